@@ -1,0 +1,202 @@
+"""Checkpoints: the only module that talks to orbax.
+
+A checkpoint directory holds numbered steps; each step stores
+
+* ``state`` — a pytree of arrays (NamedTuples of ``jax.Array``/``np.ndarray``), saved with
+  ``ocp.args.StandardSave`` and restored onto a template (e.g. ``jax.eval_shape(init, ...)``)
+  so NamedTuples come back as NamedTuples;
+* ``meta`` — a JSON-serialisable dict (config, names, static settings) via
+  ``ocp.args.JsonSave``.
+
+Saves are atomic per step (orbax writes to a temporary folder and renames it when complete),
+and :func:`restore` falls back to the newest step that restores cleanly when a later step is
+damaged, naming what it skipped. Higher-level helpers (latent models, policies) build on
+:func:`save` / :func:`restore` in their own modules.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+
+__all__ = ["save", "restore", "latest_step", "all_steps", "CheckpointWarning"]
+
+
+class CheckpointWarning(UserWarning):
+    """A damaged checkpoint step was skipped during restore."""
+
+
+def _ocp():
+    import orbax.checkpoint as ocp
+
+    return ocp
+
+
+def _manager(directory: Path, keep: int | None = None, create: bool = True):
+    ocp = _ocp()
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=create)
+    return ocp.CheckpointManager(directory, options=options)
+
+
+def _abs(directory: str | os.PathLike) -> Path:
+    return Path(directory).expanduser().resolve()
+
+
+def _to_numpy_tree(tree: Any) -> Any:
+    return jax.tree_util.tree_map(lambda x: np.asarray(x), tree)
+
+
+def save(
+    directory: str | os.PathLike,
+    step: int,
+    state: Any,
+    meta: dict | None = None,
+    *,
+    keep: int | None = 3,
+) -> Path:
+    """Saves ``state`` (pytree of arrays) and ``meta`` (JSON dict) as step ``step``.
+
+    Args:
+      directory: checkpoint folder (created if needed; made absolute).
+      step: non-negative integer step number.
+      state: pytree of arrays.
+      meta: JSON-serialisable dict stored beside the arrays.
+      keep: how many most recent steps to keep (``None`` keeps all).
+
+    Returns:
+      The absolute path of the written step folder.
+    """
+    ocp = _ocp()
+    directory = _abs(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    mngr = _manager(directory, keep=keep)
+    try:
+        mngr.save(
+            int(step),
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_numpy_tree(state)),
+                meta=ocp.args.JsonSave(dict(meta or {})),
+            ),
+            force=True,
+        )
+        mngr.wait_until_finished()
+    finally:
+        mngr.close()
+    return directory / str(int(step))
+
+
+def all_steps(directory: str | os.PathLike) -> list[int]:
+    """Complete steps present in ``directory`` (ascending); ``[]`` if none or missing."""
+    directory = _abs(directory)
+    if not directory.is_dir():
+        return []
+    mngr = _manager(directory, create=False)
+    try:
+        return sorted(int(s) for s in mngr.all_steps())
+    finally:
+        mngr.close()
+
+
+def latest_step(directory: str | os.PathLike) -> int | None:
+    """Newest complete step in ``directory`` or ``None``."""
+    steps = all_steps(directory)
+    return steps[-1] if steps else None
+
+
+def _check_files(step_dir: Path) -> None:
+    """Raises if an obviously required file of the step is missing or empty."""
+    for item in ("state", "meta"):
+        sub = step_dir / item
+        if not sub.exists():
+            raise JaxlrlError(f"checkpoint item '{item}' is missing", file=step_dir)
+    meta_files = [p for p in (step_dir / "meta").rglob("*") if p.is_file()]
+    if not meta_files or all(p.stat().st_size == 0 for p in meta_files):
+        raise JaxlrlError("checkpoint metadata is empty (truncated save?)", file=step_dir / "meta")
+
+
+def _restore_step(directory: Path, step: int, template: Any | None) -> tuple[Any, dict]:
+    ocp = _ocp()
+    _check_files(directory / str(step))
+    mngr = _manager(directory, create=False)
+    try:
+        if template is None:
+            state_args = ocp.args.StandardRestore()
+        else:
+            abstract = jax.tree_util.tree_map(
+                lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
+                if not isinstance(x, jax.ShapeDtypeStruct)
+                else x,
+                template,
+            )
+            state_args = ocp.args.StandardRestore(abstract)
+        out = mngr.restore(
+            step, args=ocp.args.Composite(state=state_args, meta=ocp.args.JsonRestore())
+        )
+    finally:
+        mngr.close()
+    state = out["state"]
+    state = jax.tree_util.tree_map(lambda x: np.asarray(x), state)
+    return state, dict(out["meta"] or {})
+
+
+def restore(
+    directory: str | os.PathLike,
+    template: Any | None = None,
+    *,
+    step: int | None = None,
+    fallback: bool = True,
+) -> tuple[Any, dict, int]:
+    """Restores a step saved by :func:`save`.
+
+    Args:
+      directory: checkpoint folder.
+      template: pytree with the saved structure (arrays or ``jax.ShapeDtypeStruct``);
+        NamedTuples in it come back as NamedTuples. ``None`` restores nested dicts.
+      step: which step; ``None`` means the newest one that restores cleanly.
+      fallback: with ``step=None``, skip damaged newer steps (with a
+        :class:`CheckpointWarning`) instead of failing.
+
+    Returns:
+      ``(state, meta, step)`` with numpy arrays in ``state``.
+
+    Raises:
+      JaxlrlError: the folder is missing, holds no complete step, or the step is damaged.
+    """
+    directory = _abs(directory)
+    if not directory.is_dir():
+        raise JaxlrlError("checkpoint directory does not exist", file=directory)
+    steps = all_steps(directory)
+    if not steps:
+        raise JaxlrlError("no complete checkpoint step found (empty or interrupted save)",
+                          file=directory)
+    if step is not None:
+        if step not in steps:
+            raise JaxlrlError(f"step {step} not found; available steps: {steps}", file=directory)
+        candidates = [step]
+    else:
+        candidates = steps[::-1] if fallback else steps[-1:]
+    errors = []
+    for s in candidates:
+        try:
+            state, meta = _restore_step(directory, s, template)
+        except JaxlrlError as err:
+            errors.append(f"step {s}: {err}")
+        except Exception as err:  # orbax/tensorstore raise many types for damaged files
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            errors.append(f"step {s}: {type(err).__name__}: {first[:300]}")
+        else:
+            if errors:
+                warnings.warn(
+                    f"{directory}: skipped damaged checkpoint step(s): " + "; ".join(errors)
+                    + f"; restored step {s}",
+                    CheckpointWarning,
+                    stacklevel=2,
+                )
+            return state, meta, s
+    raise JaxlrlError("checkpoint cannot be restored: " + "; ".join(errors), file=directory)
