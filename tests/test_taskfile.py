@@ -1,0 +1,100 @@
+"""Task-file parsing: valid TOML/JSON, and every bad field named with its file."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.taskfile import BoxSpec, load_task_file, parse_task_dict
+
+GOOD_TOML = """
+seeds = 4
+start = "guard"
+offset = [1.0, 0.0, -2.0]
+
+[learner]
+episodes = 50
+
+[[task]]
+name = "a"
+target = { min = [-2, 12, 18], max = [2, 15, 23] }
+obstacles = [ { min = [-2, 12, 18], max = [0, 15, 23] } ]
+
+[[task]]
+name = "b"
+target = { min = [-2, 12, 18], max = [0, 15, 23] }
+start = 17
+"""
+
+
+def test_toml_and_json_agree(tmp_path):
+    p = tmp_path / "t.toml"
+    p.write_text(GOOD_TOML)
+    tf = load_task_file(p)
+    assert [t.name for t in tf.tasks] == ["a", "b"]
+    assert tf.seeds == 4 and tf.learner == {"episodes": 50}
+    # the stated offset is applied to every box
+    assert tf.tasks[0].target == BoxSpec((-1.0, 12.0, 16.0), (3.0, 15.0, 21.0))
+    assert tf.tasks[0].obstacles[0] == BoxSpec((-1.0, 12.0, 16.0), (1.0, 15.0, 21.0))
+    assert tf.tasks[1].start == 17 and tf.tasks[0].start == "guard"
+    j = tmp_path / "t.json"
+    raw = tf.to_dict()
+    raw["offset"] = [0.0, 0.0, 0.0]  # boxes are already shifted
+    j.write_text(json.dumps(raw))
+    tf2 = load_task_file(j)
+    assert tf2.tasks == tf.tasks
+
+
+@pytest.mark.parametrize(
+    "mutate, field, text",
+    [
+        (lambda d: d["task"][0]["target"].update(min=[3, 12, 18]), "task[0].target", "greater"),
+        (lambda d: d["task"][0]["target"].update(min=[0, 12]), "task[0].target.min", "3 numbers"),
+        (lambda d: d["task"][0]["target"].update(max=[0, "x", 1]), "task[0].target.max[1]", "number"),
+        (lambda d: d["task"][0]["target"].update(max=[0, float("nan"), 1]), "task[0].target.max[1]", "finite"),
+        (lambda d: d["task"][0].pop("target"), "task[0].target", "missing"),
+        (lambda d: d["task"][0].update(effector="nose"), "task[0].effector", "left_fist"),
+        (lambda d: d["task"][0].update(start=-1), "task[0].start", ">= 0"),
+        (lambda d: d["task"][0].update(start="home"), "task[0].start", "guard"),
+        (lambda d: d["task"][0].update(colour=1), "task[0]", "unknown"),
+        (lambda d: d["task"][1].update(name="a"), "task[1].name", "duplicate"),
+        (lambda d: d.update(seeds=0), "seeds", "positive"),
+        (lambda d: d.update(task=[]), "task", "non-empty"),
+        (lambda d: d.update(offset=[1, 2]), "offset", "3 numbers"),
+        (lambda d: d["task"][0].update(obstacles={"min": [0, 0, 0]}), "task[0].obstacles", "list"),
+        (lambda d: d.update(learner=3), "learner", "table"),
+    ],
+)
+def test_bad_fields_are_named(tmp_path, mutate, field, text):
+    import tomllib
+
+    data = tomllib.loads(GOOD_TOML)
+    mutate(data)
+    with pytest.raises(JaxlrlError, match=text) as err:
+        parse_task_dict(data, file="tasks.toml")
+    assert err.value.field == field
+    assert "tasks.toml" in str(err.value)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(JaxlrlError, match="not found"):
+        load_task_file(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seeds = 3\n[[task]\nname = 'x'\n")
+    with pytest.raises(JaxlrlError) as err:
+        load_task_file(bad)
+    assert err.value.line == 2 and "bad.toml" in str(err.value)
+    js = tmp_path / "bad.json"
+    js.write_text('{"task": [\n{"name": "a",}\n]}')
+    with pytest.raises(JaxlrlError) as err:
+        load_task_file(js)
+    assert err.value.line == 2
+    nb = tmp_path / "nb.toml"
+    nb.write_bytes(b"seeds = 3\n\xff\xfe\n")
+    with pytest.raises(JaxlrlError, match="UTF-8"):
+        load_task_file(nb)
+    yml = tmp_path / "t.yaml"
+    yml.write_text("a: 1")
+    with pytest.raises(JaxlrlError, match="suffix"):
+        load_task_file(yml)
