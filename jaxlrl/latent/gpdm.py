@@ -1,0 +1,153 @@
+"""Gaussian Process Dynamical Model (multi-sequence, first/second order, balanced).
+
+Objective (Wang, Fleet & Hertzmann, TPAMI 2008, eqs. 6–16; balanced weighting after
+Urtasun, Fleet & Fua, CVPR 2006)::
+
+    L = L_Y + λ L_X + Σ ln θ_Y + Σ ln α + Σ_d w_d² / (2κ²)
+    L_Y = D/2 ln|K_Y| + ½ tr(K_Y⁻¹ Y W² Yᵀ) − N ln|W|
+    L_X = Q/2 ln|K_X| + ½ tr(K_X⁻¹ X_out X_outᵀ) + ½ Σ_p ‖x_{s_p}‖²
+
+with ``K_X`` over the dynamics inputs of all sequences, ``(N − oP) × (N − oP)`` for order
+``o`` and ``P`` sequences. Gaussian normalising constants are included so values compare
+across models.
+
+Which choices follow the paper and which follow the authors' (Jack Wang's) code:
+
+* paper: the objective terms above, κ = 10³, the linear + RBF dynamics kernel, one
+  Gaussian prior per sequence start, ``K_X`` of size ``(N−P)×(N−P)`` (first order);
+  λ = D/Q for the balanced GPDM (Urtasun et al.), λ = 1 otherwise;
+* code: hyperparameters are optimised as logarithms and the ``1/θ`` priors enter as
+  ``+Σ log θ`` with no Jacobian term (the paper's priors are on θ itself); X initialised
+  by whitened PCA; second-order / velocity dynamics as in the code's ``modelType``
+  options. The prior covers (θ1, θ2, θ4) of the Y kernel (bias excluded) and all four α.
+* ours: W is optimised jointly with everything else (as log w) by L-BFGS, instead of the
+  code's closed-form update every few iterations; second order uses one RBF width on the
+  stacked input ``[x_{t}, x_{t+1}]``.
+
+Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlrl.latent.gplvm import GPParams, obs_nll
+from jaxlrl.latent.kernels import clamp_log, dyn_kernel, gp_nll, LOG_BOUNDS_X, LOG_BOUNDS_Y
+
+__all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
+
+#: Width of the Gaussian prior on the channel scales w_d (Wang et al. 2008, §3.3).
+KAPPA = 1e3
+
+
+def dynamics_indices(seq_starts, n: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Window starts and prior frames of a multi-sequence dataset.
+
+    Args:
+      seq_starts: ``[P]`` first-frame index of each sequence (ascending, first is 0).
+      n: number of frames ``N``.
+      order: dynamics order ``o`` (1 or 2).
+
+    Returns:
+      ``(in_idx [N − oP], start_idx [oP])``: ``in_idx`` are the frames ``t`` such that
+      ``t + o`` is in the same sequence (window ``t .. t+o``); ``start_idx`` the first ``o``
+      frames of each sequence (they get the start prior).
+    """
+    starts = np.asarray(seq_starts, dtype=np.int64)
+    ends = np.append(starts[1:], n)
+    in_idx, start_idx = [], []
+    for s, e in zip(starts, ends):
+        in_idx.extend(range(s, e - order))
+        start_idx.extend(range(s, s + order))
+    return np.asarray(in_idx, dtype=np.int32), np.asarray(start_idx, dtype=np.int32)
+
+
+def dynamics_pairs(
+    x: jax.Array, in_idx: jax.Array, *, order: int, velocity: bool
+) -> tuple[jax.Array, jax.Array]:
+    """Dynamics inputs and outputs from latents.
+
+    Args:
+      x: ``[N, Q]`` latents.
+      in_idx: ``[M]`` window starts from :func:`dynamics_indices`.
+      order: 1 (``x_t → x_{t+1}``) or 2 (``[x_t, x_{t+1}] → x_{t+2}``).
+      velocity: outputs are ``x_{t+o} − x_{t+o−1}`` instead of ``x_{t+o}``.
+
+    Returns:
+      ``(x_in [M, oQ], x_out [M, Q])``.
+    """
+    if order == 1:
+        x_in = x[in_idx]
+    else:
+        x_in = jnp.concatenate([x[in_idx], x[in_idx + 1]], axis=1)
+    x_out = x[in_idx + order]
+    if velocity:
+        x_out = x_out - x[in_idx + order - 1]
+    return x_in, x_out
+
+
+def dyn_nll(
+    x: jax.Array,
+    log_kx: jax.Array,
+    in_idx: jax.Array,
+    start_idx: jax.Array,
+    *,
+    order: int,
+    velocity: bool,
+    jitter: jax.Array | float,
+) -> jax.Array:
+    """Dynamics term ``L_X`` (with start priors and normalising constants).
+
+    References:
+      Wang et al. 2008, eqs. (10)–(12) (first order), §3.2 (higher order).
+    """
+    x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
+    m = x_in.shape[0]
+    k = dyn_kernel(x_in, x_in, log_kx, white=True) + jitter * jnp.eye(m, dtype=x.dtype)
+    xs = x[start_idx]
+    prior = 0.5 * jnp.sum(xs * xs) + 0.5 * xs.size * math.log(2 * math.pi)
+    return gp_nll(k, x_out) + prior
+
+
+def gpdm_objective(
+    params: GPParams,
+    y: jax.Array,
+    in_idx: jax.Array,
+    start_idx: jax.Array,
+    *,
+    lam: float,
+    order: int = 1,
+    velocity: bool = False,
+    bias: bool = False,
+    jitter: jax.Array | float = 1e-8,
+) -> jax.Array:
+    """GPDM negative log-posterior (see the module docstring for the formula).
+
+    Args:
+      params: ``x [N, Q]``, ``log_ky [4]``, ``log_kx [4]``, ``log_w [D]``.
+      y: ``[N, D]`` standardised data.
+      in_idx: ``[N − oP]`` window starts (:func:`dynamics_indices`).
+      start_idx: ``[oP]`` first frames of each sequence.
+      lam: weight λ of ``L_X`` (1, or D/Q for the balanced GPDM).
+      order: dynamics order (1 or 2).
+      velocity: model velocities ``x_{t+o} − x_{t+o−1}``.
+      bias: add a bias term to the Y kernel (not in the paper; no prior on it).
+      jitter: diagonal jitter for both kernel matrices.
+
+    Returns:
+      Scalar objective (lower is better).
+
+    References:
+      Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
+    """
+    l_y = obs_nll(params.x, params.log_ky, params.log_w, y, bias=bias, jitter=jitter)
+    l_x = dyn_nll(params.x, params.log_kx, in_idx, start_idx, order=order,
+                  velocity=velocity, jitter=jitter)
+    ly = clamp_log(params.log_ky, LOG_BOUNDS_Y)
+    lx = clamp_log(params.log_kx, LOG_BOUNDS_X)
+    hyper = ly[0] + ly[1] + ly[3] + jnp.sum(lx)
+    w2 = jnp.exp(2.0 * params.log_w)
+    return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)

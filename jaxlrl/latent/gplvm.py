@@ -1,0 +1,123 @@
+"""GPLVM: parameters, PCA initialisation and the MAP objective.
+
+Shape legend: ``N`` frames, ``D`` observed channels, ``Q`` latent dims.
+
+References:
+  Lawrence, "Probabilistic non-linear principal component analysis with Gaussian process
+  latent variable models", JMLR 6, 2005 (eq. 6, objective; §3 PCA initialisation).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlrl.latent.kernels import gp_nll, rbf_y
+
+__all__ = ["GPParams", "pca", "obs_nll", "x_prior_nll", "gplvm_objective"]
+
+
+class GPParams(NamedTuple):
+    """Unconstrained parameters shared by every latent model (what the optimiser sees).
+
+    Leaves unused by a model (e.g. ``log_kx`` in a GPLVM) get zero gradient.
+    """
+
+    x: jax.Array       # [N, Q] latents, or back-constraint weights A [N, Q] (bc-gplvm)
+    log_ky: jax.Array  # [4] log (rbf variance, inverse squared width, bias, noise precision)
+    log_kx: jax.Array  # [4] log (α1 rbf variance, α2 inverse width, α3 linear, α4 precision)
+    log_w: jax.Array   # [D] log per-channel scales w_d (GPDM)
+
+
+def pca(y: np.ndarray, q: int, *, whiten: bool = True) -> np.ndarray:
+    """PCA latents of centred data.
+
+    Args:
+      y: ``[N, D]`` data (centred inside).
+      q: latent dimension ``Q``.
+      whiten: scale every latent dimension to unit variance (Wang's GPDM code, GPy);
+        otherwise the projections ``Y V_Q`` themselves.
+
+    Returns:
+      ``[N, Q]`` float64 latents, sign-fixed so each column's largest entry is positive.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    yc = y - y.mean(axis=0)
+    u, s, vt = np.linalg.svd(yc, full_matrices=False)
+    x = u[:, :q] * s[:q]
+    signs = np.sign(x[np.argmax(np.abs(x), axis=0), np.arange(q)])
+    signs[signs == 0] = 1.0
+    x = x * signs
+    if whiten:
+        x = x / np.maximum(x.std(axis=0), 1e-12)
+    return x
+
+
+def obs_nll(
+    x: jax.Array,
+    log_ky: jax.Array,
+    log_w: jax.Array | None,
+    y: jax.Array,
+    *,
+    bias: bool,
+    jitter: jax.Array | float,
+) -> jax.Array:
+    """Observation term ``L_Y = D/2 ln|K_Y| + ½ tr(K_Y⁻¹ Y W² Yᵀ) − N ln|W| + ND/2 ln 2π``.
+
+    Args:
+      x: ``[N, Q]`` latents.
+      log_ky: ``[4]`` Y-kernel log-hyperparameters.
+      log_w: ``[D]`` log channel scales, or ``None`` for ``W = I`` (plain GPLVM).
+      y: ``[N, D]`` standardised data.
+      bias: include the kernel bias term.
+      jitter: added to the diagonal of ``K_Y``.
+
+    Returns:
+      Scalar.
+
+    References:
+      Wang et al. 2008, eq. (7) (with W); Lawrence 2005, eq. (6) (W = I).
+    """
+    n = x.shape[0]
+    k = rbf_y(x, x, log_ky, bias=bias, white=True) + jitter * jnp.eye(n, dtype=x.dtype)
+    if log_w is None:
+        return gp_nll(k, y)
+    return gp_nll(k, y * jnp.exp(log_w)[None, :]) - n * jnp.sum(log_w)
+
+
+def x_prior_nll(x: jax.Array) -> jax.Array:
+    """Isotropic unit Gaussian prior ``½‖X‖²_F + NQ/2 ln 2π`` on latents ``[N, Q]``."""
+    return 0.5 * jnp.sum(x * x) + 0.5 * x.size * math.log(2 * math.pi)
+
+
+def gplvm_objective(
+    params: GPParams,
+    y: jax.Array,
+    *,
+    bias: bool = True,
+    x_prior: bool = True,
+    jitter: jax.Array | float = 1e-8,
+) -> jax.Array:
+    """GPLVM negative log-posterior ``L_Y(X) [+ ½‖X‖²]`` with ``W = I``.
+
+    Args:
+      params: parameters (``x`` are the latents ``[N, Q]``; ``log_kx``/``log_w`` unused).
+      y: ``[N, D]`` standardised data.
+      bias: RBF + bias + white kernel (``False``: RBF + white, as GPy's ``GPLVM(Y, Q, RBF)``).
+      x_prior: add the MAP unit-Gaussian prior on ``X`` (``False``: maximum likelihood,
+        the objective GPy's GPLVM minimises).
+      jitter: diagonal jitter.
+
+    Returns:
+      Scalar objective (lower is better), including Gaussian normalising constants.
+
+    References:
+      Lawrence 2005, eq. (6).
+    """
+    value = obs_nll(params.x, params.log_ky, None, y, bias=bias, jitter=jitter)
+    if x_prior:
+        value = value + x_prior_nll(params.x)
+    return value

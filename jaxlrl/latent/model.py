@@ -1,0 +1,175 @@
+"""The fitted latent model: arrays (a NamedTuple) plus static settings (a frozen dataclass).
+
+Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences,
+``M = N − oP`` dynamics pairs (GPDM; 0 otherwise), ``Qi`` dynamics input dims.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
+from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
+from jaxlrl.latent.gplvm import GPParams, gplvm_objective
+from jaxlrl.latent.kernels import dyn_kernel, rbf_y
+
+__all__ = ["MODELS", "ModelSpec", "FitData", "LatentArrays", "LatentModel", "objective",
+           "latents_of", "build_model"]
+
+MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+    """Static (hashable) description of a model: never traced."""
+
+    model: str = "gpdm"          # one of MODELS
+    latent_dim: int = 2          # Q
+    lam: float = 1.0             # weight of L_X (D/Q when balanced)
+    order: int = 1               # dynamics order
+    velocity: bool = False       # velocity dynamics
+    bias: bool = False           # bias term in the Y kernel
+    x_prior: bool = True         # unit-Gaussian prior on X (GPLVM / bc-GPLVM)
+    bc_gamma: float = 1.0        # back-constraint inverse squared width
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelSpec":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+class FitData(NamedTuple):
+    """Arrays an objective needs besides the parameters."""
+
+    y: jax.Array          # [N, D] standardised data
+    in_idx: jax.Array     # [M] dynamics window starts (int32)
+    start_idx: jax.Array  # [oP] sequence-start frames (int32)
+    kbc: jax.Array        # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
+
+
+def objective(params: GPParams, data: FitData, jitter, spec: ModelSpec) -> jax.Array:
+    """The objective of ``spec.model`` (scalar, lower is better)."""
+    if spec.model == "gpdm":
+        return gpdm_objective(params, data.y, data.in_idx, data.start_idx, lam=spec.lam,
+                              order=spec.order, velocity=spec.velocity, bias=spec.bias,
+                              jitter=jitter)
+    if spec.model == "gplvm":
+        return gplvm_objective(params, data.y, bias=spec.bias, x_prior=spec.x_prior,
+                               jitter=jitter)
+    if spec.model == "bc-gplvm":
+        return bc_objective(params, data.y, data.kbc, bias=spec.bias, x_prior=spec.x_prior,
+                            jitter=jitter)
+    if spec.model == "pca":  # latents fixed at PCA; only the kernel is learned
+        frozen = params._replace(x=jax.lax.stop_gradient(params.x))
+        return gplvm_objective(frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter)
+    raise ValueError(f"unknown model {spec.model!r}")
+
+
+def latents_of(params: GPParams, data: FitData, spec: ModelSpec) -> jax.Array:
+    """Latent points ``[N, Q]`` of the parameters (``K_bc A`` for the back-constrained model)."""
+    if spec.model == "bc-gplvm":
+        return bc_latents(params.x, data.kbc)
+    return params.x
+
+
+class LatentArrays(NamedTuple):
+    """Every array of a fitted model (what a checkpoint stores)."""
+
+    params: GPParams       # the optimised unconstrained parameters
+    x: jax.Array           # [N, Q] latents
+    y: jax.Array           # [N, D] standardised training data
+    mean: jax.Array        # [D] standardiser mean (data units)
+    std: jax.Array         # [D] standardiser scale (data units)
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array      # [N, N] lower Cholesky factor of K_Y (+ jitter)
+    alpha_y: jax.Array     # [N, D] K_Y⁻¹ Y
+    x_in: jax.Array        # [M, Qi] dynamics inputs
+    chol_x: jax.Array      # [M, M] lower Cholesky factor of K_X (+ jitter)
+    alpha_x: jax.Array     # [M, Q] K_X⁻¹ X_out
+    y_bc: jax.Array        # [N, D] data the back-constraint is anchored on (or [0, D])
+    a_bc: jax.Array        # [N, Q] back-constraint weights (or [0, Q])
+    jitter: jax.Array      # [] diagonal jitter used
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class LatentModel:
+    """A fitted latent model: arrays plus the static :class:`ModelSpec` (a pytree)."""
+
+    arrays: LatentArrays
+    spec: ModelSpec = dataclasses.field(metadata=dict(static=True))
+
+    @property
+    def x(self) -> jax.Array:
+        return self.arrays.x
+
+    @property
+    def params(self) -> GPParams:
+        return self.arrays.params
+
+    @property
+    def seq_starts(self) -> jax.Array:
+        return self.arrays.seq_starts
+
+    @property
+    def latent_dim(self) -> int:
+        return self.spec.latent_dim
+
+    def standardise(self, y) -> jax.Array:
+        return (jnp.asarray(y) - self.arrays.mean) / self.arrays.std
+
+    def unstandardise(self, z) -> jax.Array:
+        return jnp.asarray(z) * self.arrays.std + self.arrays.mean
+
+
+def _chol_alpha(k, r):
+    chol = jnp.linalg.cholesky(k)
+    return chol, jax.scipy.linalg.cho_solve((chol, True), r)
+
+
+def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
+                mean, std, seq_starts) -> LatentModel:
+    """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
+    x = latents_of(params, data, spec)
+    n = x.shape[0]
+    k = rbf_y(x, x, params.log_ky, bias=spec.bias, white=True) + jitter * jnp.eye(n)
+    chol_y, alpha_y = _chol_alpha(k, data.y)
+    q = x.shape[1]
+    if spec.model == "gpdm":
+        x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
+        m = x_in.shape[0]
+        kx = dyn_kernel(x_in, x_in, params.log_kx, white=True) + jitter * jnp.eye(m)
+        chol_x, alpha_x = _chol_alpha(kx, x_out)
+    else:
+        x_in = jnp.zeros((0, q * spec.order), x.dtype)
+        chol_x = jnp.zeros((0, 0), x.dtype)
+        alpha_x = jnp.zeros((0, q), x.dtype)
+    if spec.model == "bc-gplvm":
+        y_bc, a_bc = data.y, params.x
+    else:
+        y_bc = jnp.zeros((0, data.y.shape[1]), x.dtype)
+        a_bc = jnp.zeros((0, q), x.dtype)
+    arrays = LatentArrays(
+        params=params, x=x, y=data.y, mean=jnp.asarray(mean), std=jnp.asarray(std),
+        seq_starts=jnp.asarray(seq_starts, jnp.int32), chol_y=chol_y, alpha_y=alpha_y,
+        x_in=x_in, chol_x=chol_x, alpha_x=alpha_x, y_bc=y_bc, a_bc=a_bc,
+        jitter=jnp.asarray(jitter, x.dtype),
+    )
+    return LatentModel(arrays=arrays, spec=spec)
+
+
+def bc_project(model: LatentModel, y_std: jax.Array) -> jax.Array:
+    """Back-constraint mapping ``x* = k_bc(y*, Y) A`` for standardised ``y_std [M, D]``."""
+    return bc_kernel(y_std, model.arrays.y_bc, model.spec.bc_gamma) @ model.arrays.a_bc
+
+
+def np_tree(tree):
+    """Host copy of a pytree (numpy leaves)."""
+    return jax.tree_util.tree_map(np.asarray, tree)

@@ -1,0 +1,130 @@
+"""Root handling: unwrap root Euler angles and move sequences into/out of the body frame.
+
+Body frame of a sequence: the root of its FIRST frame sits at the origin of the ground plane
+(root x = z = 0, height y kept) and the sequence faces +z: its heading (by default the
+circular mean over the sequence of the yaw of the root's forward axis — boxers twist the
+pelvis by up to ~90° within one punch, so the mean points along the punch better than the
+guard frame does; ``heading="first"`` uses the first frame) is removed. The removed heading θ (radians, about +y) and ground origin o = (x0, 0, z0)
+are returned as a :class:`BodyFrame` so world poses can be restored exactly (up to
+equivalent Euler angles).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.fk import euler_matrix_np
+from jaxlrl.motion.skeleton import Skeleton
+
+
+class BodyFrame(NamedTuple):
+    """What was removed from one sequence."""
+
+    heading: float  # radians, rotation about +y that was removed
+    origin: np.ndarray  # [3] (x0, 0, z0) ground-plane translation that was removed
+
+
+def _root_idx(skeleton: Skeleton) -> tuple[list[int], list[int]]:
+    names = skeleton.channel_names
+    try:
+        t = [names.index(f"root.t{a}") for a in "xyz"]
+        r = [names.index(f"root.r{a}") for a in "xyz"]
+    except ValueError:
+        raise JaxlrlError("body-frame handling needs root tx ty tz rx ry rz channels", field="root.order") from None
+    if skeleton.root_axis != "XYZ" or any(abs(v) > 0 for v in skeleton.root_orientation):
+        raise JaxlrlError("body-frame handling expects root axis XYZ and zero orientation", field="root.axis")
+    return t, r
+
+
+def unwrap_root(skeleton: Skeleton, poses) -> np.ndarray:
+    """Unwrap the root rotation channels along time (removes 360° jumps). ``poses [N, D]``."""
+    poses = np.array(poses, dtype=np.float64)
+    _, r = _root_idx(skeleton)
+    poses[:, r] = np.rad2deg(np.unwrap(np.deg2rad(poses[:, r]), axis=0))
+    return poses
+
+
+def root_matrices(skeleton: Skeleton, poses) -> np.ndarray:
+    """Root rotation matrices ``[N, 3, 3]`` (Rz·Ry·Rx of the root rx, ry, rz)."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    _, r = _root_idx(skeleton)
+    a = np.deg2rad(poses[:, r])
+    return _rzyx(a[:, 0], a[:, 1], a[:, 2])
+
+
+def _rzyx(x, y, z) -> np.ndarray:
+    cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), np.sin(z)
+    R = np.empty(np.shape(x) + (3, 3))
+    R[..., 0, 0] = cz * cy
+    R[..., 0, 1] = cz * sy * sx - sz * cx
+    R[..., 0, 2] = cz * sy * cx + sz * sx
+    R[..., 1, 0] = sz * cy
+    R[..., 1, 1] = sz * sy * sx + cz * cx
+    R[..., 1, 2] = sz * sy * cx - cz * sx
+    R[..., 2, 0] = -sy
+    R[..., 2, 1] = cy * sx
+    R[..., 2, 2] = cy * cx
+    return R
+
+
+def _xyz_from_rzyx(R: np.ndarray) -> np.ndarray:
+    y = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    x = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    z = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([x, y, z], axis=-1)
+
+
+def root_heading(skeleton: Skeleton, poses) -> np.ndarray:
+    """Heading per frame ``[N]`` (radians): yaw of the root's forward (+z) axis about +y."""
+    R = root_matrices(skeleton, poses)
+    f = R[:, :, 2]
+    return np.arctan2(f[:, 0], f[:, 2])
+
+
+def _rotate_root(skeleton: Skeleton, poses: np.ndarray, theta: float, origin: np.ndarray, inverse: bool):
+    t, r = _root_idx(skeleton)
+    out = np.array(poses, dtype=np.float64)
+    Ry = euler_matrix_np([theta], "Y")
+    R = root_matrices(skeleton, out)
+    if inverse:  # body -> world
+        Rn = Ry @ R
+        p = out[:, t] @ Ry.T + origin
+    else:  # world -> body
+        Rn = Ry.T @ R
+        p = (out[:, t] - origin) @ Ry
+    ang = np.rad2deg(np.unwrap(_xyz_from_rzyx(Rn), axis=0))
+    out[:, r] = ang
+    out[:, t] = p
+    return out
+
+
+def to_body_frame(skeleton: Skeleton, poses, *, heading: str = "mean") -> tuple[np.ndarray, BodyFrame]:
+    """Express one sequence ``[T, D]`` in its body frame (see module docstring).
+
+    Args:
+      skeleton: the skeleton.
+      poses: [T, D] world poses.
+      heading: ``"mean"`` (circular mean over the sequence) or ``"first"`` (first frame).
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels or len(poses) == 0:
+        raise JaxlrlError(f"expected a sequence of shape [T, {skeleton.n_channels}], got {poses.shape}",
+                          field="poses")
+    t, _ = _root_idx(skeleton)
+    if heading == "first":
+        theta = float(root_heading(skeleton, poses[:1])[0])
+    elif heading == "mean":
+        h = root_heading(skeleton, poses)
+        theta = float(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
+    else:
+        raise JaxlrlError(f"heading must be 'mean' or 'first', got {heading!r}", field="heading")
+    origin = np.array([poses[0, t[0]], 0.0, poses[0, t[2]]])
+    return _rotate_root(skeleton, poses, theta, origin, inverse=False), BodyFrame(theta, origin)
+
+
+def from_body_frame(skeleton: Skeleton, poses, frame: BodyFrame) -> np.ndarray:
+    """Restore world poses ``[T, D]`` from body-frame poses and the removed :class:`BodyFrame`."""
+    return _rotate_root(skeleton, np.asarray(poses, dtype=np.float64), float(frame.heading),
+                        np.asarray(frame.origin, dtype=np.float64), inverse=True)

@@ -1,0 +1,216 @@
+"""Punch segmentation of continuous boxing takes.
+
+A punch is a peak of wrist extension: the fist (hand segment end) far from the shoulder
+(clavicle end), in front of the body. Each peak is cut at the extension minima on either
+side (guard → strike → guard), labelled by hand and height, and the cut sequences are
+resampled (120 → 30 fps), expressed in their body frame and (optionally) mirrored so that
+right-hand punches become left-hand ones.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.skeleton import Skeleton, mirror_poses
+
+
+class Punch(NamedTuple):
+    """One punch found in a take (frame indices at the take's native rate)."""
+
+    hand: str  # "left" | "right"
+    height: str  # "high" | "middle" | "low"
+    start: int  # first frame (guard)
+    end: int  # last frame, exclusive
+    take: str  # take name (file stem) or ""
+    peak: int = -1  # strike frame
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmentConfig:
+    """Static settings of :func:`segment_punches` (times in seconds, lengths in arm lengths).
+
+    Attributes:
+      ext_threshold: minimum peak extension |fist − shoulder| / arm length.
+      fwd_threshold: minimum forward (body +z) reach of the fist at the peak / arm length.
+      prominence: minimum rise of the extension from the guard minimum before the peak.
+      min_gap: minimum time between two peaks of the same hand.
+      max_half: longest guard→strike (and strike→guard) half of a cut.
+      smooth: moving-average window for the extension signal.
+      high_min: fist height above (median shoulder height + this·arm length) -> "high"
+        (head level).
+      low_max: fist height below (median shoulder height + this·arm length) -> "low".
+      crouch_drop: root lowered by more than this fraction of its median height and the
+        fist not high -> "low".
+    """
+
+    ext_threshold: float = 0.78
+    fwd_threshold: float = 0.5
+    prominence: float = 0.22
+    min_gap: float = 0.3
+    max_half: float = 0.6
+    smooth: float = 0.04
+    high_min: float = 0.1
+    low_max: float = -0.45
+    crouch_drop: float = 0.1
+
+
+def _heading_frame_rel(skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str) -> np.ndarray:
+    """(fist − shoulder) rotated into the per-frame heading frame, [N, 3]."""
+    from jaxlrl.motion.root import root_heading
+
+    th = root_heading(skeleton, poses)
+    sh = X[:, skeleton.joint_index(side[0] + "clavicle")]
+    fi = X[:, skeleton.joint_index(side[0] + "hand")]
+    d = fi - sh
+    c, s = np.cos(th), np.sin(th)
+    # rotate by -theta about y: x' = c x - s z, z' = s x + c z
+    return np.stack([c * d[:, 0] - s * d[:, 2], d[:, 1], s * d[:, 0] + c * d[:, 2]], axis=1)
+
+
+def arm_length(skeleton: Skeleton, side: str) -> float:
+    return float(sum(skeleton.bone(side[0] + n).length for n in ("humerus", "radius", "wrist", "hand")))
+
+
+def punch_signals(skeleton: Skeleton, poses, fps: float = 120.0, cfg: SegmentConfig = SegmentConfig()) -> dict:
+    """Per-frame signals used by the segmenter (also drawn by ``plot_segmentation``).
+
+    Returns dict with, per side ``"left"``/``"right"``: ``ext`` [N], ``fwd`` [N], ``height`` [N]
+    (fist minus shoulder height, arm lengths), ``fist_y`` [N] (data units); and ``root_y`` [N].
+    """
+    from jaxlrl.motion.fk import fk_numpy
+
+    poses = np.asarray(poses, dtype=np.float64)
+    X = fk_numpy(skeleton, poses)
+    w = max(1, int(round(cfg.smooth * fps)))
+    ker = np.ones(w) / w
+    out = {"root_y": X[:, 0, 1]}
+    for side in ("left", "right"):
+        rel = _heading_frame_rel(skeleton, X, poses, side) / arm_length(skeleton, side)
+        ext = np.linalg.norm(rel, axis=1)
+        if w > 1:
+            ext = np.convolve(np.pad(ext, (w // 2, w - 1 - w // 2), mode="edge"), ker, mode="valid")
+        sh_y = X[:, skeleton.joint_index(side[0] + "clavicle"), 1]
+        fist_y = X[:, skeleton.joint_index(side[0] + "hand"), 1]
+        height = (fist_y - np.median(sh_y)) / arm_length(skeleton, side)
+        out[side] = {"ext": ext, "fwd": rel[:, 2], "height": height,
+                     "fist_y": X[:, skeleton.joint_index(side[0] + "hand"), 1]}
+    return out
+
+
+def segment_punches(skeleton: Skeleton, poses, fps: float = 120.0, *, take: str = "",
+                    cfg: SegmentConfig = SegmentConfig(), signals: dict | None = None) -> list[Punch]:
+    """Find punches in a continuous take.
+
+    Args:
+      skeleton: the take's skeleton (needs l/r clavicle, humerus, radius, wrist, hand).
+      poses: [N, D] the take.
+      fps: its frame rate.
+      take: name stored in each :class:`Punch`.
+      cfg: thresholds (see :class:`SegmentConfig`).
+      signals: precomputed :func:`punch_signals` output (optional).
+
+    Returns:
+      punches sorted by strike frame.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
+        raise JaxlrlError(f"expected poses [N, {skeleton.n_channels}], got {poses.shape}", field="poses")
+    sig = signals if signals is not None else punch_signals(skeleton, poses, fps, cfg)
+    N = len(poses)
+    gap = max(1, int(round(cfg.min_gap * fps)))
+    half = max(2, int(round(cfg.max_half * fps)))
+    root_med = float(np.median(sig["root_y"]))
+    found: list[Punch] = []
+    for side in ("left", "right"):
+        ext, fwd, hgt = sig[side]["ext"], sig[side]["fwd"], sig[side]["height"]
+        cand = []
+        for t in range(1, N - 1):
+            lo, hi = max(0, t - gap), min(N, t + gap + 1)
+            if ext[t] < cfg.ext_threshold or fwd[t] < cfg.fwd_threshold or ext[t] < ext[lo:hi].max():
+                continue
+            if cand and t - cand[-1] <= gap:  # plateau: keep the first
+                continue
+            s0 = max(0, t - half)
+            start = s0 + int(np.argmin(ext[s0:t + 1]))
+            e1 = min(N, t + half + 1)
+            end = t + int(np.argmin(ext[t:e1])) + 1
+            if ext[t] - ext[start] < cfg.prominence or start >= t or end - 1 <= t:
+                continue
+            cand.append(t)
+            crouch = sig["root_y"][t] < root_med * (1 - cfg.crouch_drop)
+            if hgt[t] < cfg.low_max or (crouch and hgt[t] < cfg.high_min):
+                height = "low"
+            elif hgt[t] > cfg.high_min:
+                height = "high"
+            else:
+                height = "middle"
+            found.append(Punch(side, height, start, end, take, t))
+    return sorted(found, key=lambda p: p.peak)
+
+
+def count_punches(punches: Sequence[Punch]) -> dict[str, dict[str, int]]:
+    """Counts by hand × height: ``{"left": {"high": n, ...}, "right": {...}}``."""
+    out = {h: {k: 0 for k in ("high", "middle", "low")} for h in ("left", "right")}
+    for p in punches:
+        out[p.hand][p.height] += 1
+    return out
+
+
+def resample(poses, fps_in: float, fps_out: float) -> np.ndarray:
+    """Linear resampling of ``poses [T, D]`` from ``fps_in`` to ``fps_out`` (angles must be unwrapped)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    T = len(poses)
+    if T < 2 or fps_in == fps_out:
+        return poses.copy()
+    dur = (T - 1) / fps_in
+    n = int(np.floor(dur * fps_out + 1e-9)) + 1
+    t_out = np.arange(n) / fps_out
+    t_in = np.arange(T) / fps_in
+    return np.stack([np.interp(t_out, t_in, poses[:, d]) for d in range(poses.shape[1])], axis=1)
+
+
+def load_cmu_punches(asf: str | os.PathLike, amcs: Sequence[str | os.PathLike], *, fps: float = 30.0,
+                     mirror: bool = True, source_fps: float = 120.0, cfg: SegmentConfig = SegmentConfig()):
+    """Load CMU takes, segment punches, resample, move to the body frame, mirror right punches.
+
+    Args:
+      asf: skeleton file.
+      amcs: take files (``source_fps`` each, 120 for CMU).
+      fps: output frame rate.
+      mirror: mirror right-hand punches onto the left side (labels get ``mirrored: True``,
+        ``hand: "left"``); otherwise keep them as right-hand sequences.
+      source_fps: the takes' frame rate.
+      cfg: segmenter settings.
+
+    Returns:
+      :class:`jaxlrl.motion.dataset.Dataset` with one sequence per punch.
+    """
+    from jaxlrl.motion.amc import load_amc
+    from jaxlrl.motion.asf import load_asf
+    from jaxlrl.motion.dataset import Dataset
+    from jaxlrl.motion.root import to_body_frame, unwrap_root
+
+    sk = load_asf(asf)
+    seqs, labels, frames = [], [], []
+    for path in amcs:
+        take = Path(path).stem
+        poses = unwrap_root(sk, load_amc(path, sk))
+        for p in segment_punches(sk, poses, source_fps, take=take, cfg=cfg):
+            seg = poses[p.start:p.end]
+            seg = resample(seg, source_fps, fps)
+            mirrored = mirror and p.hand == "right"
+            if mirrored:
+                seg = mirror_poses(sk, seg)
+            body, fr = to_body_frame(sk, seg)
+            seqs.append(body)
+            frames.append(fr)
+            labels.append({"pattern": p.height, "hand": "left" if mirrored else p.hand, "mirrored": bool(mirrored),
+                           "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})"})
+    if not seqs:
+        raise JaxlrlError("no punches found in the given takes", file=str(amcs[0]) if amcs else None)
+    return Dataset.from_sequences(sk, seqs, fps=fps, labels=labels, frames=frames)

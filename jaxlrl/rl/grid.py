@@ -1,0 +1,187 @@
+"""The grid MDP over the latent space: S = nx·ny states, 8 neighbour moves, deterministic.
+
+State ``s = ix * ny + iy`` is the grid point ``(gx[ix], gy[iy])`` (the latent grid's
+ordering). Action ``a`` moves by ``ACTIONS[a] = (dix, diy)``.
+
+Border (a documented choice): a move that would leave the grid keeps the agent where it is
+(``next_state[s, a] = s``) and pays the reward of the state it stays in, as in the usual
+grid-world convention. No action is ever masked, so every state has the same 8 actions and
+the Q-table is a dense ``[S, A]`` array.
+
+References:
+  Reinforcement Learning in Latent Space, Sec. 4 (states are latent grid points; actions move
+  to a neighbouring grid point).
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Sequence
+
+import jax
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+
+__all__ = ["ACTIONS", "GridMDP", "make_grid_mdp", "mdp_from_latent_grid", "nearest_state",
+           "default_start", "state_index", "state_coords"]
+
+#: The 8 neighbour moves ``(dix, diy)``; the index is the action id.
+ACTIONS: tuple[tuple[int, int], ...] = (
+    (-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+class GridMDP(NamedTuple):
+    """Arrays of the deterministic grid MDP (a pytree; sizes come from the shapes).
+
+    Attributes:
+      next_state: ``[S, A]`` int32 successor of each state/action (border: stay).
+      coords: ``[S, 2]`` int32 grid indices ``(ix, iy)`` of each state.
+      points: ``[S, Q]`` latent coordinates of each state (Q = 2 usually).
+      variance: ``[S]`` predictive variance of the latent model at each state.
+      effector: ``[S, 3]`` effector (e.g. left fist) position, body frame, data units.
+      body_points: ``[S, K, 3]`` body points checked against obstacles (e.g. the arm joints).
+    """
+
+    next_state: jax.Array  # [S, A] int32
+    coords: jax.Array      # [S, 2] int32
+    points: jax.Array      # [S, Q]
+    variance: jax.Array    # [S]
+    effector: jax.Array    # [S, 3]
+    body_points: jax.Array  # [S, K, 3]
+
+    @property
+    def num_states(self) -> int:
+        return int(np.shape(self.next_state)[0])
+
+    @property
+    def num_actions(self) -> int:
+        return int(np.shape(self.next_state)[1])
+
+
+def state_index(ix, iy, ny: int):
+    """``s = ix * ny + iy`` (works on ints and arrays)."""
+    return ix * ny + iy
+
+
+def state_coords(s, ny: int):
+    """Inverse of :func:`state_index`: ``(ix, iy)``."""
+    return s // ny, s % ny
+
+
+def _next_state_table(nx: int, ny: int) -> np.ndarray:
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    ix, iy = ix.reshape(-1), iy.reshape(-1)
+    cols = []
+    for dix, diy in ACTIONS:
+        jx, jy = ix + dix, iy + diy
+        inside = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+        cols.append(np.where(inside, jx * ny + jy, ix * ny + iy))
+    return np.stack(cols, axis=1).astype(np.int32)
+
+
+def _finite(name: str, arr: np.ndarray) -> None:
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0, 0])
+        raise JaxlrlError(f"non-finite value (NaN/inf) at grid state {bad}; expected finite "
+                          "numbers everywhere", field=name)
+
+
+def make_grid_mdp(
+    shape: tuple[int, int],
+    variance: jax.typing.ArrayLike,
+    effector: jax.typing.ArrayLike,
+    body_points: jax.typing.ArrayLike | None = None,
+    *,
+    points: jax.typing.ArrayLike | None = None,
+) -> GridMDP:
+    """Builds the grid MDP from plain per-state arrays.
+
+    Args:
+      shape: ``(nx, ny)``; ``S = nx * ny``.
+      variance: ``[S]`` predictive variance per state (finite, ≥ 0).
+      effector: ``[S, 3]`` effector position per state.
+      body_points: ``[S, K, 3]`` points checked against obstacles; ``None`` uses the effector
+        alone (``K = 1``).
+      points: ``[S, Q]`` latent coordinates; ``None`` uses the integer grid coordinates.
+
+    Returns:
+      A :class:`GridMDP` with numpy arrays (float64 geometry, int32 tables).
+
+    Raises:
+      JaxlrlError: wrong shapes or non-finite values (named by field).
+    """
+    if len(tuple(shape)) != 2 or any(int(n) < 1 for n in shape):
+        raise JaxlrlError(f"grid shape must be two positive ints, got {shape!r}", field="shape")
+    nx, ny = (int(n) for n in shape)
+    S = nx * ny
+    variance = np.asarray(variance, dtype=np.float64)
+    effector = np.asarray(effector, dtype=np.float64)
+    if variance.shape != (S,):
+        raise JaxlrlError(f"expected shape [S={S}], got {variance.shape}", field="variance")
+    if effector.shape != (S, 3):
+        raise JaxlrlError(f"expected shape [S={S}, 3], got {effector.shape}", field="effector")
+    if body_points is None:
+        body_points = effector[:, None, :]
+    body_points = np.asarray(body_points, dtype=np.float64)
+    if body_points.ndim != 3 or body_points.shape[0] != S or body_points.shape[2] != 3:
+        raise JaxlrlError(f"expected shape [S={S}, K, 3], got {body_points.shape}",
+                          field="body_points")
+    _finite("variance", variance)
+    _finite("effector", effector)
+    _finite("body_points", body_points)
+    if np.any(variance < 0):
+        raise JaxlrlError("variance must be >= 0", field="variance")
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    coords = np.stack([ix.reshape(-1), iy.reshape(-1)], axis=1).astype(np.int32)
+    if points is None:
+        points = coords.astype(np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[0] != S:
+        raise JaxlrlError(f"expected shape [S={S}, Q], got {points.shape}", field="points")
+    return GridMDP(next_state=_next_state_table(nx, ny), coords=coords, points=points,
+                   variance=variance, effector=effector, body_points=body_points)
+
+
+def mdp_from_latent_grid(grid: Any, arm_joint_indices: Sequence[int] | None = None,
+                         *, effector_joint_index: int | None = None) -> GridMDP:
+    """Builds the MDP from a latent grid (duck-typed: reads only the fields named below).
+
+    Args:
+      grid: object with ``axes = (gx [nx], gy [ny])``, ``points [S, Q]``, ``variance [S]``,
+        ``joints [S, J, 3]`` and ``fist [S, 3]`` (the latent package's ``LatentGrid``).
+      arm_joint_indices: joint indices (into J) of the body points checked against
+        obstacles; ``None`` checks the effector only.
+      effector_joint_index: use ``joints[:, index]`` as the effector instead of ``fist``.
+
+    Returns:
+      The :class:`GridMDP`.
+    """
+    gx, gy = grid.axes
+    shape = (int(np.shape(gx)[0]), int(np.shape(gy)[0]))
+    joints = np.asarray(grid.joints, dtype=np.float64)
+    if effector_joint_index is None:
+        effector = np.asarray(grid.fist, dtype=np.float64)
+    else:
+        effector = joints[:, int(effector_joint_index)]
+    body = None
+    if arm_joint_indices is not None:
+        idx = np.asarray(list(arm_joint_indices), dtype=np.int64)
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= joints.shape[1]:
+            raise JaxlrlError(f"arm joint indices must lie in [0, {joints.shape[1]}), got "
+                              f"{idx.tolist()}", field="arm_joint_indices")
+        body = np.concatenate([joints[:, idx], effector[:, None]], axis=1)
+    return make_grid_mdp(shape, grid.variance, effector, body, points=grid.points)
+
+
+def nearest_state(mdp: GridMDP, point: jax.typing.ArrayLike) -> int:
+    """Grid state nearest (Euclidean, latent space) to ``point [Q]``."""
+    pts = np.asarray(mdp.points)
+    point = np.asarray(point, dtype=np.float64).reshape(-1)
+    if point.shape != (pts.shape[1],) or not np.all(np.isfinite(point)):
+        raise JaxlrlError(f"expected a finite latent point of length {pts.shape[1]}, got "
+                          f"{point.tolist()}", field="start")
+    return int(np.argmin(np.sum((pts - point) ** 2, axis=1)))
+
+
+def default_start(mdp: GridMDP) -> int:
+    """The most confident (lowest-variance) state; used when no guard-pose point is given."""
+    return int(np.argmin(np.asarray(mdp.variance)))

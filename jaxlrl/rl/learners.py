@@ -1,0 +1,339 @@
+"""Tabular learners on the grid MDP, written for ONE learner (callers ``vmap``).
+
+The learner of the paper (its Figure 1, Sutton & Barto's SARSA(λ) with accumulating
+traces), replacing traces, and Watkins's Q(λ), each with a dense trace table
+(``e [S, A]``, every pair updated every step, exactly as Figure 1) or a sparse trace (a ring
+buffer of the last ``K`` visited pairs; pairs older than ``K`` steps carry a trace below
+``(γλ)^K <= trace_tol`` and are dropped).
+
+One environment step of one learner (Figure 1, SARSA)::
+
+    s' = next_state[s, a];  r = reward[s']           (blocked: s' = s, r = reward[s] + penalty)
+    a' = ε-greedy(Q[s', :])                          (chosen before the update)
+    δ  = r + γ Q[s', a'] − Q[s, a]                   (Q[terminal, :] ≡ 0)
+    e[s, a] += 1            (replacing: e[s, a] = 1)
+    Q += α δ e;  e *= γ λ                            (all s, a)
+
+Watkins's Q(λ): ``δ = r + γ max_b Q[s', b] − Q[s, a]`` and traces are cut (``e = 0``) when
+``a'`` is exploratory (``Q[s', a'] < max_b Q[s', b]``).
+
+Episodes and traces: traces are cleared at the start of every episode. An episode ends on
+entering a terminal state or after ``max_steps`` steps (truncation bootstraps as usual).
+The learner resets itself (``s = start``, ``a = ε-greedy(Q[start])``) inside the step, so a
+batch of learners runs in lockstep while their episodes end at different steps.
+
+Random draws (explicit, per learner): step ``t`` of episode ``ep`` uses the two 32-bit words
+``draw_words(key, ep * max_steps + t + 1)``: word 0 selects ``a'``; word 1 selects the first
+action of the next episode if this step ends the episode. Counter 0 (word 1) selects the very
+first action. A learner's trajectory therefore depends only on its own key — never on the
+batch it runs in or on how the run is chunked. ε-greedy from one word ``w``: ``a_rand = w mod
+A``, ``u = (w >> 8) / 2^24``; explore (take ``a_rand``) iff ``u < ε``, else the greedy action
+with ties broken by the first maximum in cyclic order starting at ``a_rand``.
+
+References:
+  Sutton & Barto (1998), Reinforcement Learning: An Introduction, Fig. 7.11 (SARSA(λ)),
+  Fig. 7.14 (Watkins's Q(λ)), Sec. 7.8 (replacing traces); the paper's Figure 1.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+
+__all__ = ["LearnerConfig", "LearnerState", "DenseTrace", "SparseTrace", "init_learner",
+           "learner_step", "egreedy", "draw_words", "ALGORITHMS", "TRACES", "IMPLS", "RNGS"]
+
+ALGORITHMS = ("sarsa", "watkins_q")
+TRACES = ("accumulating", "replacing")
+IMPLS = ("dense", "sparse")
+RNGS = ("threefry", "hash")
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerConfig:
+    """Static learner settings (hashable; never traced).
+
+    Args:
+      algorithm: ``"sarsa"`` (Figure 1) or ``"watkins_q"``.
+      trace: ``"accumulating"`` (Figure 1) or ``"replacing"``.
+      impl: ``"dense"`` (all ``S×A`` pairs per step) or ``"sparse"`` (ring buffer).
+      alpha: step size in (0, 1].
+      gamma: discount in [0, 1].
+      lam: trace decay λ in [0, 1].
+      epsilon: exploration rate in [0, 1].
+      episodes: episodes per learner (E).
+      max_steps: steps per episode before truncation (T).
+      trace_tol: sparse traces below this are dropped (sets ``K``).
+      trace_len: sparse buffer length ``K``; ``None`` gives ``ceil(log tol / log γλ)``
+        capped at ``max_steps`` (then sparse equals dense exactly).
+      eval_every: the greedy path is evaluated every this many episodes (convergence
+        resolution); learners synchronise at these boundaries.
+      path_len: greedy path length ``L`` (``None``: ``max_steps + 1``).
+      dtype: ``"float32"`` or ``"float64"`` for Q, traces and rewards.
+      rng: per-step draws from ``"threefry"`` (``jax.random.fold_in``) or ``"hash"`` (a
+        cheap integer hash of the key words and the step counter).
+    """
+
+    algorithm: str = "sarsa"
+    trace: str = "accumulating"
+    impl: str = "dense"
+    alpha: float = 0.3
+    gamma: float = 0.9
+    lam: float = 0.95
+    epsilon: float = 0.1
+    episodes: int = 300
+    max_steps: int = 200
+    trace_tol: float = 10 ** -4.5
+    trace_len: int | None = None
+    eval_every: int = 10
+    path_len: int | None = None
+    dtype: str = "float32"
+    rng: str = "threefry"
+
+    def __post_init__(self):
+        for name, options in (("algorithm", ALGORITHMS), ("trace", TRACES), ("impl", IMPLS),
+                              ("rng", RNGS), ("dtype", ("float32", "float64"))):
+            if getattr(self, name) not in options:
+                raise JaxlrlError(f"expected one of {options}, got {getattr(self, name)!r}",
+                                  field=name)
+
+        def num(name):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise JaxlrlError(f"expected a finite number, got {v!r}", field=name)
+            object.__setattr__(self, name, float(v))
+            return float(v)
+
+        if not 0.0 < num("alpha") <= 1.0:
+            raise JaxlrlError(f"alpha must be in (0, 1], got {self.alpha}", field="alpha")
+        if not 0.0 <= num("gamma") <= 1.0:
+            raise JaxlrlError(f"gamma must be in [0, 1], got {self.gamma}", field="gamma")
+        if not 0.0 <= num("lam") <= 1.0:
+            raise JaxlrlError(f"lam (λ) must be in [0, 1], got {self.lam}", field="lam")
+        if not 0.0 <= num("epsilon") <= 1.0:
+            raise JaxlrlError(f"epsilon must be in [0, 1], got {self.epsilon}", field="epsilon")
+        if not 0.0 < num("trace_tol") < 1.0:
+            raise JaxlrlError(f"trace_tol must be in (0, 1), got {self.trace_tol}",
+                              field="trace_tol")
+        for name in ("episodes", "max_steps", "eval_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise JaxlrlError(f"expected a positive int, got {v!r}", field=name)
+            object.__setattr__(self, name, int(v))
+        for name in ("trace_len", "path_len"):
+            v = getattr(self, name)
+            if v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                    raise JaxlrlError(f"expected a positive int or None, got {v!r}", field=name)
+                object.__setattr__(self, name, int(v))
+        if self.episodes * self.max_steps + 1 >= 2 ** 31:
+            raise JaxlrlError("episodes * max_steps must stay below 2^31 (step counter)",
+                              field="episodes")
+
+    @property
+    def sparse_len(self) -> int:
+        """Ring-buffer length ``K`` of the sparse trace."""
+        if self.trace_len is not None:
+            return min(self.trace_len, self.max_steps)
+        gl = self.gamma * self.lam
+        if gl <= 0.0:
+            return 1
+        if gl >= 1.0:
+            return self.max_steps
+        return int(min(self.max_steps, math.ceil(math.log(self.trace_tol) / math.log(gl))))
+
+    @property
+    def greedy_len(self) -> int:
+        return self.path_len if self.path_len is not None else self.max_steps + 1
+
+    @property
+    def jnp_dtype(self):
+        return jnp.dtype(self.dtype)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class DenseTrace(NamedTuple):
+    e: jax.Array  # [S, A]
+
+
+class SparseTrace(NamedTuple):
+    s: jax.Array    # [K] int32 states of the last K visited pairs
+    a: jax.Array    # [K] int32 actions
+    e: jax.Array    # [K] trace values
+    ptr: jax.Array  # [] int32 next slot
+
+
+class LearnerState(NamedTuple):
+    """State of one learner (batch it with a leading ``B`` axis).
+
+    Attributes:
+      q: ``[S, A]`` action values.
+      trace: :class:`DenseTrace` or :class:`SparseTrace`.
+      s, a: current state and chosen action (int32 scalars).
+      t: steps taken in the current episode.
+      ep: episodes completed.
+      ret: undiscounted return of the current episode so far.
+      steps: ``[E]`` int32 length of each completed episode.
+      returns: ``[E]`` undiscounted return of each completed episode.
+    """
+
+    q: jax.Array
+    trace: DenseTrace | SparseTrace
+    s: jax.Array
+    a: jax.Array
+    t: jax.Array
+    ep: jax.Array
+    ret: jax.Array
+    steps: jax.Array
+    returns: jax.Array
+
+
+def _lowbias32(x):
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def draw_words(key: jax.Array, counter: jax.typing.ArrayLike, rng: str = "threefry") -> jax.Array:
+    """Two uint32 words for step ``counter`` of the learner with ``key`` (``[2]``).
+
+    ``"threefry"``: the key data of ``jax.random.fold_in(key, counter)`` (one threefry-2x32
+    hash of the counter). ``"hash"``: a lowbias32 integer hash of the key words and counter.
+    """
+    counter = jnp.asarray(counter, jnp.uint32)
+    if rng == "threefry":
+        return jax.random.key_data(jax.random.fold_in(key, counter))[:2].astype(jnp.uint32)
+    k = jax.random.key_data(key).astype(jnp.uint32)
+    h0 = _lowbias32(k[0] ^ _lowbias32(counter ^ k[1]))
+    h1 = _lowbias32(h0 ^ (k[1] + jnp.uint32(0x9E3779B9)))
+    return jnp.stack([h0, h1])
+
+
+def egreedy(q_row: jax.Array, word: jax.Array, epsilon: float) -> jax.Array:
+    """ε-greedy action from ``q_row [A]`` and one uint32 draw (see module docstring)."""
+    A = q_row.shape[0]
+    a_rand = (word % jnp.uint32(A)).astype(jnp.int32)
+    u = (word >> 8).astype(jnp.float32) * jnp.float32(2.0 ** -24)
+    order = (a_rand + jnp.arange(A, dtype=jnp.int32)) % A
+    greedy = order[jnp.argmax(q_row[order])].astype(jnp.int32)
+    return jnp.where(u < jnp.float32(epsilon), a_rand, greedy)
+
+
+def init_learner(cfg: LearnerConfig, key: jax.Array, num_states: int, num_actions: int,
+                 start: jax.typing.ArrayLike) -> LearnerState:
+    """Fresh learner: ``Q = 0``, empty traces, at ``start`` with its first action drawn."""
+    dt = cfg.jnp_dtype
+    q = jnp.zeros((num_states, num_actions), dt)
+    if cfg.impl == "dense":
+        trace = DenseTrace(jnp.zeros((num_states, num_actions), dt))
+    else:
+        K = cfg.sparse_len
+        trace = SparseTrace(jnp.zeros(K, jnp.int32), jnp.zeros(K, jnp.int32), jnp.zeros(K, dt),
+                            jnp.zeros((), jnp.int32))
+    start = jnp.asarray(start, jnp.int32)
+    a0 = egreedy(q[start], draw_words(key, 0, cfg.rng)[1], cfg.epsilon)
+    E = cfg.episodes
+    return LearnerState(q=q, trace=trace, s=start, a=a0, t=jnp.zeros((), jnp.int32),
+                        ep=jnp.zeros((), jnp.int32), ret=jnp.zeros((), dt),
+                        steps=jnp.zeros(E, jnp.int32), returns=jnp.zeros(E, dt))
+
+
+def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
+                 next_state: jax.Array, reward: jax.Array, terminal: jax.Array,
+                 blocked: jax.Array, penalty: jax.Array, start: jax.Array,
+                 ep_end: jax.Array) -> LearnerState:
+    """One environment step + learning update of one learner (a no-op once ``ep >= ep_end``).
+
+    Args:
+      cfg: learner settings.
+      state: the learner.
+      key: the learner's key.
+      next_state: ``[S, A]`` int32 transitions.
+      reward, terminal, blocked, penalty: ``[S]`` task arrays (see ``TaskArrays``).
+      start: int32 start state.
+      ep_end: the learner is active while ``state.ep < ep_end``.
+
+    Returns:
+      The updated learner.
+
+    References:
+      The paper's Figure 1; Sutton & Barto (1998) Figs. 7.11, 7.14.
+    """
+    dt = cfg.jnp_dtype
+    gamma, gl = jnp.asarray(cfg.gamma, dt), jnp.asarray(cfg.gamma * cfg.lam, dt)
+    alpha = jnp.asarray(cfg.alpha, dt)
+    q, s, a = state.q, state.s, state.a
+    active = state.ep < ep_end
+    s2 = next_state[s, a]
+    blk = blocked[s2]
+    r = jnp.where(blk, reward[s] + penalty[s2], reward[s2]).astype(dt)
+    s2 = jnp.where(blk, s, s2)
+    term = terminal[s2]
+    t1 = state.t + 1
+    end = term | (t1 >= cfg.max_steps)
+    words = draw_words(key, state.ep * cfg.max_steps + state.t + 1, cfg.rng)
+    row2 = q[s2]
+    a2 = egreedy(row2, words[0], cfg.epsilon)
+    qmax2 = jnp.max(row2)
+    boot = row2[a2] if cfg.algorithm == "sarsa" else qmax2
+    delta = r + jnp.where(term, jnp.zeros((), dt), gamma * boot) - q[s, a]
+    delta = jnp.where(active, delta, jnp.zeros((), dt))
+    if cfg.algorithm == "watkins_q":
+        decay = jnp.where(row2[a2] >= qmax2, gl, jnp.zeros((), dt))
+    else:
+        decay = gl
+    decay = jnp.where(end, jnp.zeros((), dt), decay)
+    one = active.astype(dt)
+
+    if cfg.impl == "dense":
+        e = state.trace.e
+        if cfg.trace == "accumulating":
+            e = e.at[s, a].add(one)
+        else:
+            e = e.at[s, a].set(jnp.where(active, jnp.ones((), dt), e[s, a]))
+        q = q + (alpha * delta) * e
+        e = e * jnp.where(active, decay, jnp.ones((), dt))
+        trace = DenseTrace(e)
+    else:
+        tr = state.trace
+        K = tr.e.shape[0]
+        be = tr.e
+        if cfg.trace == "replacing":
+            be = jnp.where((tr.s == s) & (tr.a == a), jnp.zeros((), dt), be)
+        bs = tr.s.at[tr.ptr].set(s)
+        ba = tr.a.at[tr.ptr].set(a)
+        be = be.at[tr.ptr].set(jnp.ones((), dt))
+        q = q.at[bs, ba].add((alpha * delta) * be)
+        be = be * decay
+        trace = SparseTrace(
+            s=jnp.where(active, bs, tr.s), a=jnp.where(active, ba, tr.a),
+            e=jnp.where(active, be, tr.e),
+            ptr=jnp.where(active, (tr.ptr + 1) % K, tr.ptr).astype(jnp.int32))
+
+    ret = state.ret + r
+    a0 = egreedy(q[start], words[1], cfg.epsilon)
+    idx = jnp.minimum(state.ep, cfg.episodes - 1)
+    write = active & end
+    steps = state.steps.at[idx].set(jnp.where(write, t1, state.steps[idx]))
+    returns = state.returns.at[idx].set(jnp.where(write, ret, state.returns[idx]))
+    keep = ~active
+    new_s = jnp.where(end, start, s2)
+    new_a = jnp.where(end, a0, a2)
+    return LearnerState(
+        q=q, trace=trace,
+        s=jnp.where(keep, s, new_s).astype(jnp.int32),
+        a=jnp.where(keep, a, new_a).astype(jnp.int32),
+        t=jnp.where(keep, state.t, jnp.where(end, 0, t1)).astype(jnp.int32),
+        ep=(state.ep + write.astype(jnp.int32)).astype(jnp.int32),
+        ret=jnp.where(keep, state.ret, jnp.where(end, jnp.zeros((), dt), ret)),
+        steps=steps, returns=returns)

@@ -1,0 +1,179 @@
+"""Batched runs: vmap == separate runs, sharding, retrace guard, toy paths, checkpoints."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task, greedy_path,
+                       load_policy, make_grid_mdp, run_batch, save_policy, stack_tasks)
+from jaxlrl.rl.batch import trace_count
+
+NX, NY, ROW = 7, 5, 2  # corridor of confident states along iy = ROW
+
+
+def corridor_mdp():
+    ix, iy = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
+    var = np.where(iy == ROW, 0.01, 0.01 + 0.5 * np.abs(iy - ROW)).reshape(-1)
+    eff = np.stack([ix, iy, 0 * ix], -1).reshape(-1, 3).astype(float)
+    return make_grid_mdp((NX, NY), var, eff)
+
+
+def sid(ix, iy):
+    return ix * NY + iy
+
+
+TARGET = Box((NX - 1.5, ROW - 0.5, -1), (NX - 0.5, ROW + 0.5, 1))
+RCFG = RewardConfig(variance_weight=3.0, target_reward=5.0, step_reward=-0.05)
+CFG = LearnerConfig(episodes=100, max_steps=60, alpha=0.5, epsilon=0.1, eval_every=10)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    mdp = corridor_mdp()
+    tasks = [Task("straight", TARGET),
+             Task("blocked", TARGET, obstacles=(Box((2.5, ROW - 0.5, -1), (3.5, ROW + 0.5, 1)),))]
+    arrays = stack_tasks([compile_task(mdp, t, RCFG) for t in tasks])
+    starts = np.array([sid(0, ROW), sid(0, ROW)])
+    return mdp, tasks, arrays, starts
+
+
+@pytest.fixture(scope="module")
+def batch(setup):
+    mdp, tasks, arrays, starts = setup
+    return run_batch(mdp, arrays, starts, [0, 1, 2], CFG)
+
+
+def test_batch_layout_and_outputs(batch):
+    B, E = 6, CFG.episodes
+    assert batch.q.shape == (B, NX * NY, 8) and batch.steps.shape == (B, E)
+    np.testing.assert_array_equal(batch.task_index, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(batch.seed, [0, 1, 2, 0, 1, 2])
+    assert np.all(batch.steps >= 1) and np.all(batch.steps <= CFG.max_steps)
+    assert batch.path.shape == (B, CFG.max_steps + 1)
+    assert np.all((batch.converged_episode >= CFG.eval_every)
+                  & (batch.converged_episode <= E))
+
+
+def test_vmap_equals_separate_runs(setup, batch):
+    mdp, tasks, arrays, starts = setup
+    for t in range(2):
+        one_task = stack_tasks([type(arrays)(*(np.asarray(f)[t] for f in arrays))])
+        for k, seed in enumerate([0, 1, 2]):
+            single = run_batch(mdp, one_task, starts[t:t + 1], [seed], CFG)
+            b = t * 3 + k
+            np.testing.assert_array_equal(single.q[0], batch.q[b])
+            np.testing.assert_array_equal(single.steps[0], batch.steps[b])
+            np.testing.assert_array_equal(single.returns[0], batch.returns[b])
+            np.testing.assert_array_equal(single.path[0], batch.path[b])
+            assert single.converged_episode[0] == batch.converged_episode[b]
+
+
+def test_no_retrace(setup, batch):
+    mdp, tasks, arrays, starts = setup
+    n = trace_count(CFG)
+    assert n >= 1
+    again = run_batch(mdp, arrays, starts[::-1].copy(), [5, 6, 7], CFG)
+    assert trace_count(CFG) == n  # same shapes and config: compiled once
+    assert not np.array_equal(again.q, batch.q)
+
+
+def test_greedy_path_is_shortest_safe_path(setup, batch):
+    mdp, tasks, arrays, starts = setup
+    straight = [sid(ix, ROW) for ix in range(NX)]
+    for b in range(3):  # no obstacle: the corridor itself
+        assert batch.success[b]
+        np.testing.assert_array_equal(batch.path[b, :batch.path_len[b]], straight)
+    obstacle = sid(3, ROW)
+    assert arrays.obstacle[1, obstacle] and arrays.terminal[1, obstacle]
+    for b in range(3, 6):  # obstacle on the corridor: a one-state detour, same length
+        path = batch.path[b, :batch.path_len[b]]
+        assert batch.success[b]
+        assert obstacle not in path and len(path) == NX
+        off = [s for s in path if s % NY != ROW]
+        assert len(off) == 1 and off[0] // NY == 3
+
+
+def test_greedy_path_public(setup, batch):
+    mdp, tasks, arrays, starts = setup
+    one = type(arrays)(*(np.asarray(f)[0] for f in arrays))
+    path, length, success = greedy_path(mdp, one, batch.q[0], int(starts[0]),
+                                        CFG.max_steps + 1)
+    np.testing.assert_array_equal(np.asarray(path), batch.path[0])
+    assert int(length) == batch.path_len[0] and bool(success)
+
+
+def test_learner_independent_of_batch_composition(setup):
+    """A learner's result does not depend on who shares its batch (both RNGs)."""
+    mdp, tasks, arrays, starts = setup
+    for rng in ("threefry", "hash"):
+        cfg = LearnerConfig(episodes=10, max_steps=40, eval_every=5, impl="sparse", rng=rng)
+        big = run_batch(mdp, arrays, starts, [11, 12, 13, 14], cfg)
+        small = run_batch(mdp, arrays, starts, [13], cfg)
+        np.testing.assert_array_equal(big.q[[2, 6]], small.q)
+        np.testing.assert_array_equal(big.steps[[2, 6]], small.steps)
+
+
+def test_resume_equals_uninterrupted(setup, tmp_path):
+    mdp, tasks, arrays, starts = setup
+    cfg = LearnerConfig(episodes=30, max_steps=40, eval_every=5, impl="sparse")
+    full = run_batch(mdp, arrays, starts, [3, 4], cfg)
+    ck = tmp_path / "run"
+    run_batch(mdp, arrays, starts, [3, 4], cfg, checkpoint_dir=ck, chunk_episodes=10,
+              specs=tasks)
+    # simulate a run killed after its first checkpoint: drop the later steps
+    for step in (20, 30):
+        shutil.rmtree(ck / str(step))
+    resumed = run_batch(mdp, arrays, starts, [3, 4], cfg, checkpoint_dir=ck, resume=True,
+                        chunk_episodes=10, specs=tasks)
+    for name in ("q", "steps", "returns", "path", "converged_episode", "success"):
+        np.testing.assert_array_equal(getattr(resumed, name), getattr(full, name), err_msg=name)
+    # a checkpoint of another run is refused, naming what differs
+    from jaxlrl.errors import JaxlrlError
+
+    with pytest.raises(JaxlrlError, match="key_data"):
+        run_batch(mdp, arrays, starts, [3, 5], cfg, checkpoint_dir=ck, resume=True,
+                  chunk_episodes=10)
+
+
+def test_policy_roundtrip(setup, batch, tmp_path):
+    mdp, tasks, arrays, starts = setup
+    save_policy(tmp_path / "pol", batch, CFG, specs=tasks, extra={"note": "x"})
+    res, cfg, meta = load_policy(tmp_path / "pol")
+    assert cfg == CFG and meta["specs"][1]["name"] == "blocked" and meta["extra"]["note"] == "x"
+    for name in batch._fields:
+        np.testing.assert_array_equal(getattr(res, name), getattr(batch, name), err_msg=name)
+
+
+SHARD_SCRIPT = textwrap.dedent("""
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    assert jax.device_count() == 4, jax.devices()
+    import sys; sys.path.insert(0, {tests!r})
+    from test_rl_batch import corridor_mdp, TARGET, RCFG, sid, ROW
+    from jaxlrl.rl import LearnerConfig, Task, Box, compile_task, run_batch, stack_tasks
+    mdp = corridor_mdp()
+    arrays = stack_tasks([compile_task(mdp, Task("a", TARGET), RCFG)])
+    cfg = LearnerConfig(episodes=10, max_steps=40, eval_every=5, impl="sparse")
+    seeds = [0, 1, 2, 3, 4, 5]   # 6 learners over 4 devices: exercises padding
+    sharded = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg)
+    single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False)
+    for name in sharded._fields:
+        np.testing.assert_array_equal(getattr(sharded, name), getattr(single, name), name)
+    print("SHARD_OK")
+""")
+
+
+def test_sharded_equals_unsharded(tmp_path):
+    script = tmp_path / "shard.py"
+    script.write_text(SHARD_SCRIPT.format(tests=os.path.dirname(__file__)))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and "SHARD_OK" in out.stdout, out.stderr[-3000:]

@@ -1,0 +1,218 @@
+"""Learners against an independent NumPy implementation of the paper's Figure 1."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task, draw_words,
+                       make_grid_mdp, make_keys, make_task_arrays, run_batch, stack_tasks)
+
+NX, NY = 5, 4
+
+
+def _toy_mdp(variance=None):
+    ix, iy = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
+    var = (0.05 + 0.3 * ((ix - 2.0) ** 2 + (iy - 1.5) ** 2)).reshape(-1)
+    eff = np.stack([ix, iy, 0 * ix], -1).reshape(-1, 3).astype(float)
+    return make_grid_mdp((NX, NY), var if variance is None else variance, eff)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    mdp = _toy_mdp()
+    task = Task("corner", Box((3.5, 2.5, -1), (4.5, 3.5, 1)),
+                obstacles=(Box((1.5, 0.5, -1), (2.5, 1.5, 1)),))
+    ta = compile_task(mdp, task, RewardConfig(step_reward=-0.05, target_reward=5.0))
+    return mdp, ta
+
+
+def _egreedy_np(q_row, w, eps):
+    A = q_row.shape[0]
+    a_rand = int(w) % A
+    u = np.float32(int(w) >> 8) * np.float32(2.0 ** -24)
+    if u < np.float32(eps):
+        return a_rand
+    order = [(a_rand + i) % A for i in range(A)]
+    return order[int(np.argmax([q_row[o] for o in order]))]
+
+
+def figure1_numpy(next_state, reward, terminal, start, cfg, words):
+    """SARSA(λ) (Figure 1) / Watkins Q(λ) with dense traces, given the per-step draws.
+
+    ``words[c]`` are the two uint32 draws of step counter ``c`` (see ``draw_words``).
+    """
+    S, A = next_state.shape
+    Q = np.zeros((S, A))
+    steps, returns = [], []
+    a = _egreedy_np(Q[start], words[0][1], cfg.epsilon)
+    for ep in range(cfg.episodes):
+        e = np.zeros((S, A))                       # traces cleared every episode
+        s, ret = start, 0.0
+        for t in range(cfg.max_steps):
+            w = words[ep * cfg.max_steps + t + 1]
+            s2 = next_state[s, a]                  # take a, observe r, s'
+            r = reward[s2]
+            a2 = _egreedy_np(Q[s2], w[0], cfg.epsilon)   # choose a' from s' (ε-greedy)
+            row2 = Q[s2].copy()
+            if terminal[s2]:
+                delta = r - Q[s, a]
+            elif cfg.algorithm == "sarsa":
+                delta = r + cfg.gamma * Q[s2, a2] - Q[s, a]
+            else:
+                delta = r + cfg.gamma * row2.max() - Q[s, a]
+            if cfg.trace == "accumulating":
+                e[s, a] += 1.0
+            else:
+                e[s, a] = 1.0
+            for si in range(S):                    # for all s, a
+                for ai in range(A):
+                    Q[si, ai] += cfg.alpha * delta * e[si, ai]
+                    if cfg.algorithm == "watkins_q" and row2[a2] < row2.max():
+                        e[si, ai] = 0.0
+                    else:
+                        e[si, ai] *= cfg.gamma * cfg.lam
+            ret += r
+            s, a = s2, a2
+            if terminal[s2] or t + 1 == cfg.max_steps:
+                steps.append(t + 1)
+                returns.append(ret)
+                a = _egreedy_np(Q[start], w[1], cfg.epsilon)
+                break
+    return Q, np.array(steps), np.array(returns)
+
+
+def _words(seed, cfg):
+    key = make_keys([seed])[0]
+    import jax
+
+    counters = np.arange(cfg.episodes * cfg.max_steps + 1)
+    return np.asarray(jax.vmap(lambda c: draw_words(key, c, cfg.rng))(counters))
+
+
+@pytest.mark.parametrize("algorithm,trace", [("sarsa", "accumulating"), ("sarsa", "replacing"),
+                                             ("watkins_q", "accumulating")])
+def test_matches_numpy_figure1(toy, algorithm, trace):
+    mdp, ta = toy
+    cfg = LearnerConfig(algorithm=algorithm, trace=trace, impl="dense", alpha=0.4,
+                        epsilon=0.2, episodes=12, max_steps=25, dtype="float64", eval_every=4)
+    start, seed = 0, 7
+    res = run_batch(mdp, stack_tasks([ta]), [start], [seed], cfg)
+    q_ref, steps_ref, ret_ref = figure1_numpy(np.asarray(mdp.next_state), np.asarray(ta.reward),
+                                              np.asarray(ta.terminal), start, cfg,
+                                              _words(seed, cfg))
+    np.testing.assert_array_equal(res.steps[0], steps_ref)
+    np.testing.assert_allclose(res.returns[0], ret_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.q[0], q_ref, rtol=0, atol=1e-12)
+    assert np.abs(q_ref).max() > 0.1  # the reference actually learned something
+
+
+@pytest.mark.parametrize("algorithm,trace", [("sarsa", "replacing"), ("watkins_q", "replacing")])
+def test_sparse_equals_dense(toy, algorithm, trace):
+    mdp, ta = toy
+    base = dict(algorithm=algorithm, trace=trace, alpha=0.4, epsilon=0.2, episodes=12,
+                max_steps=25, dtype="float64", eval_every=4)
+    dense = run_batch(mdp, stack_tasks([ta]), [0], [3, 4], LearnerConfig(impl="dense", **base))
+    # K = max_steps: nothing is truncated, so sparse must equal dense up to rounding
+    full = run_batch(mdp, stack_tasks([ta]), [0], [3, 4],
+                     LearnerConfig(impl="sparse", trace_len=25, **base))
+    np.testing.assert_allclose(full.q, dense.q, atol=1e-12)
+    np.testing.assert_array_equal(full.steps, dense.steps)
+
+
+def test_sparse_truncation_close_to_dense(toy):
+    """Default K from the tolerance: pairs older than K steps (trace < tol) are dropped."""
+    mdp, ta = toy
+    base = dict(alpha=0.4, epsilon=0.2, episodes=12, dtype="float64", eval_every=4,
+                max_steps=100, trace_tol=1e-3)
+    dense = run_batch(mdp, stack_tasks([ta]), [0], [3, 4], LearnerConfig(impl="dense", **base))
+    cfg = LearnerConfig(impl="sparse", **base)
+    assert cfg.sparse_len == 45
+    trunc = run_batch(mdp, stack_tasks([ta]), [0], [3, 4], cfg)
+    assert dense.steps.max() > cfg.sparse_len  # some episodes are long enough to truncate
+    np.testing.assert_array_equal(trunc.steps, dense.steps)
+    # dropped trace mass per step <= alpha |delta| tol / (1 - γλ) ≈ 0.4 * 5 * 7e-3
+    np.testing.assert_allclose(trunc.q, dense.q, atol=1.5e-2)
+    assert not np.allclose(trunc.q, dense.q, atol=1e-12, rtol=0)  # truncation did happen
+
+
+def test_sparse_len_formula():
+    cfg = LearnerConfig(gamma=0.9, lam=0.95, trace_tol=10 ** -4.5, max_steps=1000)
+    assert cfg.sparse_len == int(np.ceil(np.log(10 ** -4.5) / np.log(0.855)))
+    assert 0.855 ** cfg.sparse_len <= 10 ** -4.5 < 0.855 ** (cfg.sparse_len - 1)
+    assert LearnerConfig(lam=1.0, gamma=1.0, max_steps=50).sparse_len == 50
+    assert LearnerConfig(lam=0.0).sparse_len == 1
+
+
+@pytest.mark.parametrize("field,value", [("alpha", 0.0), ("alpha", 1.5), ("lam", -0.1),
+                                         ("lam", 1.1), ("gamma", 2.0), ("epsilon", -1.0),
+                                         ("episodes", 0), ("algorithm", "td"),
+                                         ("trace", "dutch"), ("impl", "gpu"),
+                                         ("alpha", float("nan"))])
+def test_config_errors(field, value):
+    with pytest.raises(JaxlrlError) as err:
+        LearnerConfig(**{field: value})
+    assert err.value.field == field
+
+
+def test_box_and_task_errors():
+    with pytest.raises(JaxlrlError, match="min > max along x"):
+        Box((2, 12, 18), (-2, 15, 23))
+    with pytest.raises(JaxlrlError) as err:
+        Box((0, 0), (1, 1, 1))
+    assert err.value.field == "lo"
+    with pytest.raises(JaxlrlError):
+        Box((0, 0, float("nan")), (1, 1, 1))
+    with pytest.raises(JaxlrlError) as err:
+        Task("t", Box((0, 0, 0), (1, 1, 1)), effector="nose")
+    assert err.value.field == "effector"
+    with pytest.raises(JaxlrlError):
+        Task("", Box((0, 0, 0), (1, 1, 1)))
+
+
+def test_unreachable_target_box_reported():
+    mdp = _toy_mdp()
+    task = Task("far", Box((-2, 12, 18), (2, 15, 23)))
+    with pytest.raises(JaxlrlError, match=r"'far'.*reaches x \[0, 4\]") as err:
+        compile_task(mdp, task)
+    assert err.value.field == "target"
+
+
+def test_target_walled_off_reported():
+    mdp = _toy_mdp()
+    # obstacle column ix = 2 cuts the grid in two; target on the far side from start 0
+    task = Task("walled", Box((3.5, -1, -1), (4.5, 9, 1)), obstacles=(Box((1.5, -1, -1),
+                                                                          (2.5, 9, 1)),))
+    ta = compile_task(mdp, task)
+    with pytest.raises(JaxlrlError, match="no target state is reachable"):
+        run_batch(mdp, stack_tasks([ta]), [0], [0], LearnerConfig(episodes=2, eval_every=1))
+
+
+def test_nan_rewards_rejected():
+    S = NX * NY
+    reward = np.zeros(S)
+    reward[3] = np.nan
+    with pytest.raises(JaxlrlError, match="NaN") as err:
+        make_task_arrays(reward, np.arange(S) == S - 1)
+    assert err.value.field == "reward"
+    var = np.ones(S)
+    var[5] = np.nan
+    with pytest.raises(JaxlrlError, match="non-finite") as err:
+        _toy_mdp(variance=var)
+    assert err.value.field == "variance"
+    mdp = _toy_mdp()
+    good = make_task_arrays(np.zeros(S), np.arange(S) == S - 1)
+    bad = good._replace(reward=np.where(np.arange(S) == 2, np.nan, 0.0))
+    with pytest.raises(JaxlrlError, match="NaN"):
+        run_batch(mdp, stack_tasks([bad]), [0], [0], LearnerConfig(episodes=2, eval_every=1))
+
+
+def test_bad_start_rejected(toy):
+    mdp, ta = toy
+    cfg = LearnerConfig(episodes=2, eval_every=1)
+    with pytest.raises(JaxlrlError) as err:
+        run_batch(mdp, stack_tasks([ta]), [NX * NY], [0], cfg)
+    assert err.value.field == "start"
+    target_state = int(np.flatnonzero(ta.target)[0])
+    with pytest.raises(JaxlrlError, match="terminal"):
+        run_batch(mdp, stack_tasks([ta]), [target_state], [0], cfg)
