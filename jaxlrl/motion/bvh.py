@@ -98,15 +98,20 @@ def _unwrap_deg(a: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.unwrap(np.deg2rad(a), axis=0))
 
 
+_LOCAL_JIT: dict = {}
+
+
 def _local_rotations_np(skeleton: Skeleton, poses: np.ndarray) -> np.ndarray:
+    """Local rotations C·M·C⁻¹ ``[N, J, 3, 3]`` via the FK code (jitted once per skeleton/shape)."""
     import jax
-    import jax.numpy as jnp
 
     from jaxlrl.motion.fk import _local_rotations
 
-    with jax.default_device(jax.devices("cpu")[0]):
-        L = _local_rotations(_tables(skeleton), jnp.asarray(poses, dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32))
-    return np.asarray(L, dtype=np.float64)
+    if skeleton not in _LOCAL_JIT:
+        tab = _tables(skeleton)
+        _LOCAL_JIT[skeleton] = jax.jit(lambda p: _local_rotations(tab, p))
+    dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
+    return np.asarray(_LOCAL_JIT[skeleton](np.asarray(poses, dtype=dtype)), dtype=np.float64)
 
 
 def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *, scale: float = 1.0) -> None:

@@ -1,0 +1,180 @@
+"""Benchmark: GPLVM/GPDM objective+gradient evaluations and fits against GPy's GPLVM.
+
+Writes ``experiments/results/bench_latent.json``. Same data, same machine, same run:
+
+* seconds per objective+gradient evaluation: ours (GPLVM, GPDM; Q = 2 and 3) and GPy's
+  ``GPLVM(Y, 2, RBF)``; the floor (one Cholesky + one triangular inverse per kernel matrix);
+* L-BFGS fits: GPy's ``lbfgsb`` and ours (matching objective: RBF + white, no X prior), with
+  our time to reach GPy's final objective value;
+* vmapped restarts against the same restarts run one after another;
+* peak resident memory of the process.
+
+Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxlrl import motion  # noqa: E402
+from jaxlrl.latent import FitConfig, fit  # noqa: E402
+from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
+from jaxlrl.latent.model import objective  # noqa: E402
+
+
+def _time(fn, *args, reps=5):
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def _data(n_target, quick):
+    ds = motion.make_punching_dataset(0, n_variations=3 if quick else 12, n_frames=40)
+    lengths = ds.seq_lengths if not callable(ds.seq_lengths) else ds.seq_lengths()
+    keep = int(np.searchsorted(np.cumsum(lengths), n_target, side="right"))
+    keep = max(keep, 1)
+    n = int(np.sum(lengths[:keep]))
+    return ds.Y[:n], np.asarray(ds.seq_starts[:keep])
+
+
+def _eval_time(y, s, cfg):
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data,
+                          jnp.asarray(prep.x0))
+    p = jax.tree_util.tree_map(lambda a: a[0], st.params)
+    vg = jax.jit(jax.value_and_grad(lambda p: objective(p, prep.data, cfg.jitter, prep.spec)))
+    return _time(vg, p), prep
+
+
+def _floor(n):
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(n, n))
+    k = jnp.asarray(a @ a.T / n + np.eye(n))
+
+    @jax.jit
+    def f(k):
+        chol = jnp.linalg.cholesky(k)
+        return jax.scipy.linalg.solve_triangular(chol, jnp.eye(n, dtype=k.dtype), lower=True)
+
+    return _time(f, k)
+
+
+def _gpy(y, iters):
+    try:
+        import GPy
+    except Exception as err:  # noqa: BLE001
+        return None, f"GPy not available: {type(err).__name__}: {err}"
+    m = GPy.models.GPLVM(y, 2, kernel=GPy.kern.RBF(2))
+    x0 = m.optimizer_array.copy()
+    m._objective_grads(x0)
+    reps = []
+    for _ in range(3):
+        t = time.perf_counter()
+        m._objective_grads(x0)
+        reps.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    m.optimize("lbfgsb", max_iters=iters, messages=False)
+    fit_s = time.perf_counter() - t
+    n, d = y.shape
+    return {"eval_s": min(reps), "fit_s": fit_s, "final_objective": float(m.objective_function()),
+            "iters": iters}, None
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small case (N ≈ 360)")
+    ap.add_argument("--iters", type=int, default=None)
+    ap.add_argument("--restarts", type=int, default=4)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
+    args = ap.parse_args(argv)
+    n_target = 360 if args.quick else 1200
+    iters = args.iters or (30 if args.quick else 100)
+    y, s = _data(n_target, args.quick)
+    n, d = y.shape
+    print(f"data: N={n}, D={d}, P={len(s)}", flush=True)
+    res = {"n": n, "d": d, "sequences": int(len(s)), "quick": bool(args.quick),
+           "device": str(jax.devices()[0]), "iters": iters}
+
+    ystd = (y - y.mean(0)) / np.where(y.std(0) > 1e-8, y.std(0), 1.0)
+    gpy, why = _gpy(ystd, iters)
+    res["gpy_gplvm_eval_s"] = None if gpy is None else gpy["eval_s"]
+    res["gpy_gplvm_fit_s"] = None if gpy is None else gpy["fit_s"]
+    res["gpy_final_objective"] = None if gpy is None else gpy["final_objective"]
+    res["gpy_note"] = why
+    print("gpy", gpy or why, flush=True)
+
+    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior)
+    cfg_gp = FitConfig(model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False,
+                       init_noise=0.0)
+    res["gplvm_eval_s"], _ = _eval_time(y, s, cfg_gp)
+    for q in (2, 3):
+        key = "gpdm_eval_s" if q == 2 else "gpdm_q3_eval_s"
+        res[key], prep = _eval_time(y, s, FitConfig(model="gpdm", latent_dim=q))
+        if q == 3:
+            res["gplvm_q3_eval_s"], _ = _eval_time(
+                y, s, FitConfig(model="gplvm", latent_dim=3, bias=False, x_prior=False))
+    m_dyn = n - len(s)
+    res["floor_eval_s"] = _floor(n)
+    res["floor_dyn_eval_s"] = _floor(m_dyn)
+    res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
+    res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
+    if gpy is not None:
+        res["speedup_gplvm_vs_gpy"] = gpy["eval_s"] / res["gplvm_eval_s"]
+        res["speedup_gpdm_vs_gpy_gplvm"] = gpy["eval_s"] / res["gpdm_eval_s"]
+    print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
+
+    # fits (compile excluded: each is run twice, the second timed)
+    for name, cfg in (("gplvm", cfg_gp), ("gpdm", FitConfig(model="gpdm", iters=iters))):
+        fit(y, s, cfg)
+        t = time.perf_counter()
+        _, info = fit(y, s, cfg)
+        dt = time.perf_counter() - t
+        res[f"{name}_fit_s"] = dt
+        res[f"{name}_final_objective"] = info.objective
+        res[f"{name}_fit_iters"] = info.n_iters
+        if name == "gplvm" and gpy is not None:
+            hit = np.nonzero(info.history <= gpy["final_objective"])[0]
+            res["gplvm_time_to_gpy_objective_s"] = (
+                None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1))
+        print(name, dt, info.objective, info.message, flush=True)
+
+    # restarts: batched by vmap vs one after another (same iterations, compile excluded)
+    r = args.restarts
+    cfg_r = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=r, init_noise=0.1)
+    cfg_1 = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=1, init_noise=0.1)
+    fit(y, s, cfg_r)
+    fit(y, s, cfg_1)
+    t = time.perf_counter()
+    fit(y, s, cfg_r)
+    res["restarts_batched_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    for i in range(r):
+        fit(y, s, FitConfig(model="gplvm", iters=cfg_1.iters, restarts=1, init_noise=0.1, seed=i))
+    res["restarts_sequential_s"] = time.perf_counter() - t
+    res["restarts"] = r
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2))
+    print(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

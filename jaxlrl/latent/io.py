@@ -1,0 +1,111 @@
+"""Saving and loading fitted latent models (built on :mod:`jaxlrl.checkpoint`).
+
+A model checkpoint stores the :class:`~jaxlrl.latent.model.LatentArrays` (latents,
+parameters, standardiser, cached Cholesky factors) as the orbax state and, as JSON meta, the
+model spec, the fit config, the dataset description (skeleton reference, channel names, ...)
+and anything extra. Restoring gives the very same arrays, hence bit-identical predictions.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import numpy as np
+
+from jaxlrl import checkpoint
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent.gplvm import GPParams
+from jaxlrl.latent.model import LatentArrays, LatentModel, ModelSpec
+
+__all__ = ["save_model", "load_model", "FORMAT"]
+
+#: Identifies the checkpoint layout written by :func:`save_model`.
+FORMAT = "jaxlrl.latent.model/1"
+
+
+def _jsonable(d):
+    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist")
+                                 else str(o)))
+
+
+def save_model(directory, model: LatentModel, *, config, dataset_meta: dict | None = None,
+               step: int = 0, extra: dict | None = None):
+    """Writes ``model`` to ``directory`` as checkpoint step ``step``.
+
+    Args:
+      directory: checkpoint folder (created if needed).
+      model: the fitted model.
+      config: the :class:`~jaxlrl.latent.fit.FitConfig` it was fitted with.
+      dataset_meta: JSON-serialisable description of the data (e.g. ``Dataset.meta_dict()``,
+        which holds the skeleton).
+      step: checkpoint step number.
+      extra: further JSON-serialisable information (metrics, objective, ...).
+
+    Returns:
+      The path of the written step folder.
+    """
+    cfg = config.to_dict() if hasattr(config, "to_dict") else dict(config)
+    meta = _jsonable({
+        "format": FORMAT,
+        "spec": model.spec.to_dict(),
+        "config": cfg,
+        "dataset": dataset_meta,
+        "extra": extra or {},
+        "shapes": {k: list(np.shape(v)) for k, v in
+                   zip(LatentArrays._fields, model.arrays) if k != "params"},
+    })
+    state = jax.tree_util.tree_map(np.asarray, model.arrays)
+    return checkpoint.save(directory, step, state, meta, keep=None)
+
+
+def _template(meta: dict) -> LatentArrays:
+    shapes = meta["shapes"]
+    n, q = shapes["x"]
+    d = shapes["y"][1]
+    f8 = np.float64
+
+    def z(name, dtype=f8):
+        return np.zeros(shapes[name], dtype)
+
+    params = GPParams(x=np.zeros((n, q), f8), log_ky=np.zeros(4, f8),
+                      log_kx=np.zeros(4, f8), log_w=np.zeros(d, f8))
+    return LatentArrays(params=params, **{k: z(k, np.int32 if k == "seq_starts" else f8)
+                                          for k in LatentArrays._fields if k != "params"})
+
+
+def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict]:
+    """Restores a model written by :func:`save_model`.
+
+    Returns:
+      ``(model, meta)``; ``meta`` holds ``spec``, ``config``, ``dataset``, ``extra``.
+
+    Raises:
+      JaxlrlError: the folder is missing, holds no model, or the checkpoint is damaged.
+    """
+    directory = os.fspath(directory)
+    # The meta comes first so the arrays restore onto a template (NamedTuples stay so).
+    _, meta, found = checkpoint.restore(directory, None, step=step)
+    if meta.get("format") != FORMAT or "spec" not in meta or "shapes" not in meta:
+        raise JaxlrlError(f"not a latent-model checkpoint (format {meta.get('format')!r}, "
+                          f"expected {FORMAT!r})", file=directory)
+    try:
+        template = _template(meta)
+    except (KeyError, TypeError, ValueError) as err:
+        raise JaxlrlError(f"latent-model checkpoint metadata is damaged: {err}",
+                          file=directory) from None
+    arrays, meta, _ = checkpoint.restore(directory, template, step=found)
+    arrays = LatentArrays(params=GPParams(*arrays.params), **{
+        k: v for k, v in zip(LatentArrays._fields, arrays) if k != "params"})
+    for name, shape in meta["shapes"].items():
+        got = list(np.shape(getattr(arrays, name)))
+        if got != list(shape):
+            raise JaxlrlError(f"array '{name}' has shape {got}, expected {shape}",
+                              file=directory, field=name)
+    leaves = jax.tree_util.tree_leaves(arrays)
+    if not all(np.all(np.isfinite(l)) for l in leaves if np.issubdtype(l.dtype, np.floating)):
+        raise JaxlrlError("latent-model checkpoint holds non-finite values (damaged)",
+                          file=directory)
+    spec = ModelSpec.from_dict(meta["spec"])
+    arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
+    return LatentModel(arrays=arrays, spec=spec), meta

@@ -1,0 +1,278 @@
+"""Predictions from a fitted model: poses and variances at latent points, dynamics,
+rollouts, out-of-sample projection, and the latent grid the RL side consumes.
+
+All predictions use the Cholesky factors cached in the model.
+
+Shape legend: ``M`` query points, ``N`` frames, ``D`` channels, ``Q`` latent dims,
+``T`` time steps, ``S`` grid states, ``J`` joints.
+
+References:
+  Wang, Fleet & Hertzmann 2008, eqs. (36)–(37) (dynamics mean/variance); Rasmussen &
+  Williams 2006, eqs. (2.25)–(2.26) (GP predictive mean and variance).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent.kernels import LOG_BOUNDS_Y, clamp_log, dyn_kernel, rbf_y, sqdist
+from jaxlrl.latent.model import LatentModel, bc_project
+
+__all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "LatentGrid",
+           "make_grid", "grid_points"]
+
+
+def _predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    a = model.arrays
+    kstar = rbf_y(x, a.x, a.params.log_ky, bias=model.spec.bias, white=False)  # [M, N]
+    mean = kstar @ a.alpha_y
+    v = jax.scipy.linalg.solve_triangular(a.chol_y, kstar.T, lower=True)  # [N, M]
+    lt = jnp.exp(clamp_log(a.params.log_ky, LOG_BOUNDS_Y))
+    prior = lt[0] + (lt[2] if model.spec.bias else 0.0)
+    var = jnp.maximum(prior - jnp.sum(v * v, axis=0), 0.0)
+    return mean, var
+
+
+@jax.jit
+def predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Predictive mean in standardised units ``[M, D]`` and latent-function variance ``[M]``."""
+    return _predict_std(model, x)
+
+
+@jax.jit
+def _predict(model: LatentModel, x):
+    mean, var = _predict_std(model, x)
+    return model.unstandardise(mean), var
+
+
+def predict(model: LatentModel, x) -> tuple[jax.Array, jax.Array]:
+    """Mean pose and variance at latent points.
+
+    ``μ(x) = Yᵀ K_Y⁻¹ k(x)`` (then un-standardised), ``σ²(x) = k(x, x) − k(x)ᵀ K_Y⁻¹ k(x)``
+    (noise-free; in standardised units, the same for every channel up to ``1/w_d²``).
+
+    Args:
+      model: a fitted model.
+      x: ``[M, Q]`` latent points.
+
+    Returns:
+      ``(mean [M, D] in data units, var [M])``.
+    """
+    x = jnp.asarray(x, model.arrays.x.dtype)
+    chex.assert_rank(x, 2)
+    chex.assert_axis_dimension(x, 1, model.latent_dim)
+    return _predict(model, x)
+
+
+@jax.jit
+def _dyn_predict(model: LatentModel, x_in):
+    a = model.arrays
+    kstar = dyn_kernel(x_in, a.x_in, a.params.log_kx, white=False)  # [M, Mtr]
+    mean = kstar @ a.alpha_x
+    v = jax.scipy.linalg.solve_triangular(a.chol_x, kstar.T, lower=True)
+    kself = jnp.diagonal(dyn_kernel(x_in, x_in, a.params.log_kx, white=False))
+    var = jnp.maximum(kself - jnp.sum(v * v, axis=0), 0.0)
+    return mean, var
+
+
+def dynamics_predict(model: LatentModel, x_in) -> tuple[jax.Array, jax.Array]:
+    """GPDM dynamics mean and variance.
+
+    Args:
+      model: a fitted GPDM.
+      x_in: ``[M, oQ]`` dynamics inputs (``x_t``, or ``[x_{t-1}, x_t]`` for second order).
+
+    Returns:
+      ``(mean [M, Q], var [M])``; the mean is the next latent (or the velocity when the
+      model was fitted with ``velocity=True``).
+
+    References:
+      Wang et al. 2008, eqs. (36)–(37).
+    """
+    if model.spec.model != "gpdm":
+        raise JaxlrlError(f"dynamics prediction needs a GPDM, this model is "
+                          f"{model.spec.model!r}", field="model")
+    x_in = jnp.asarray(x_in, model.arrays.x.dtype)
+    chex.assert_rank(x_in, 2)
+    chex.assert_axis_dimension(x_in, 1, model.latent_dim * model.spec.order)
+    return _dyn_predict(model, x_in)
+
+
+def rollout(model: LatentModel, x_init, steps: int) -> jax.Array:
+    """Mean-prediction rollout of the GPDM dynamics.
+
+    Args:
+      model: a fitted GPDM.
+      x_init: ``[o, Q]`` the first ``o`` latents (``o`` = dynamics order).
+      steps: number ``T`` of predicted steps.
+
+    Returns:
+      ``[o + T, Q]`` the initial latents followed by the predicted ones.
+    """
+    if model.spec.model != "gpdm":
+        raise JaxlrlError(f"rollout needs a GPDM, this model is {model.spec.model!r}",
+                          field="model")
+    x_init = jnp.asarray(x_init, model.arrays.x.dtype)
+    order = model.spec.order
+    chex.assert_shape(x_init, (order, model.latent_dim))
+    return _rollout(model, x_init, int(steps))
+
+
+def _rollout_impl(model, x_init, steps):
+    def step(hist, _):
+        x_in = hist.reshape(1, -1)
+        mean, _ = _dyn_predict(model, x_in)
+        nxt = mean[0] + (hist[-1] if model.spec.velocity else 0.0)
+        return jnp.concatenate([hist[1:], nxt[None]], axis=0), nxt
+
+    _, xs = jax.lax.scan(step, x_init, None, length=steps)
+    return jnp.concatenate([x_init, xs], axis=0)
+
+
+_rollout = jax.jit(_rollout_impl, static_argnums=2)
+
+
+# ---------------------------------------------------------------------------------------
+# out-of-sample projection
+
+
+def _opt_project(model: LatentModel, ystd, x0, iters: int):
+    a = model.arrays
+    w2 = jnp.exp(2.0 * a.params.log_w) if model.spec.model == "gpdm" else 1.0
+    noise = 1.0 / jnp.exp(clamp_log(a.params.log_ky, LOG_BOUNDS_Y))[3]
+    d = ystd.shape[-1]
+
+    def energy(x, yv):
+        mean, var = _predict_std(model, x[None])
+        s2 = var[0] + noise
+        r = yv - mean[0]
+        return 0.5 * jnp.sum(w2 * r * r) / s2 + 0.5 * d * jnp.log(s2) + 0.5 * jnp.sum(x * x)
+
+    opt = optax.lbfgs()
+
+    def one(yv, xi):
+        fn = lambda x: energy(x, yv)  # noqa: E731
+        vg = optax.value_and_grad_from_state(fn)
+
+        def body(_, carry):
+            x, st = carry
+            v, g = vg(x, state=st)
+            u, st = opt.update(g, st, x, value=v, grad=g, value_fn=fn)
+            xn = optax.apply_updates(x, u)
+            okk = jnp.all(jnp.isfinite(xn))
+            return jnp.where(okk, xn, x), st
+
+        x, _ = jax.lax.fori_loop(0, iters, body, (xi, opt.init(xi)))
+        return x
+
+    return jax.vmap(one)(ystd, x0)
+
+
+_opt_project_jit = jax.jit(_opt_project, static_argnums=3)
+
+
+@jax.jit
+def _nearest_latent(model: LatentModel, ystd):
+    d2 = sqdist(ystd, model.arrays.y)
+    return model.arrays.x[jnp.argmin(d2, axis=1)]
+
+
+def project(model: LatentModel, y, *, iters: int = 50) -> jax.Array:
+    """Out-of-sample projection of poses to latent points.
+
+    Back-constrained models use their mapping ``x* = k_bc(y*, Y) A``; ``pca`` models the
+    linear PCA map; the others minimise the negative log predictive density of ``y*`` plus
+    the unit prior over ``x*`` (L-BFGS, ``iters`` steps, from the latent of the nearest
+    training frame), with the model fixed.
+
+    Args:
+      model: a fitted model.
+      y: ``[M, D]`` poses in data units.
+      iters: optimisation steps (optimisation-based projection only).
+
+    Returns:
+      ``[M, Q]`` latent points.
+    """
+    a = model.arrays
+    y = jnp.asarray(y, a.x.dtype)
+    chex.assert_rank(y, 2)
+    chex.assert_axis_dimension(y, 1, a.y.shape[1])
+    if not bool(jnp.all(jnp.isfinite(y))):
+        raise JaxlrlError("poses to project contain NaN/inf", field="y")
+    ystd = model.standardise(y)
+    if model.spec.model == "bc-gplvm":
+        return jax.jit(bc_project)(model, ystd)
+    if model.spec.model == "pca":
+        coef, *_ = jnp.linalg.lstsq(a.y, a.x)
+        return ystd @ coef
+    x0 = _nearest_latent(model, ystd)
+    return _opt_project_jit(model, ystd, x0, int(iters))
+
+
+# ---------------------------------------------------------------------------------------
+# the latent grid
+
+
+class LatentGrid(NamedTuple):
+    """Latent grid over the data's bounding box (the RL state space).
+
+    State ``s = ix * ny + iy`` sits at ``points[s] = (gx[ix], gy[iy])``.
+    """
+
+    points: jax.Array      # [S, 2]
+    axes: tuple            # (gx [nx], gy [ny])
+    mean_pose: jax.Array   # [S, D] data units
+    variance: jax.Array    # [S]
+    joints: jax.Array      # [S, J, 3] FK joint positions
+    fist: jax.Array        # [S, 3] effector position
+
+
+def grid_points(x, *, shape=(50, 40), margin=0.1):
+    """Grid axes and points ``[S, 2]`` over the bounding box of ``x [N, 2]`` plus a margin
+    (a fraction of the box size on every side)."""
+    x = np.asarray(x)
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    span = np.maximum(hi - lo, 1e-9)
+    lo, hi = lo - margin * span, hi + margin * span
+    gx = np.linspace(lo[0], hi[0], int(shape[0]))
+    gy = np.linspace(lo[1], hi[1], int(shape[1]))
+    pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    return gx, gy, pts
+
+
+def make_grid(model: LatentModel, skeleton, *, shape=(50, 40), margin=0.1,
+              effector: str = "left_fist") -> LatentGrid:
+    """Predictions and forward kinematics on a latent grid.
+
+    Args:
+      model: a fitted model with ``Q = 2``.
+      skeleton: :class:`jaxlrl.motion.Skeleton` of the data's channels.
+      shape: ``(nx, ny)`` grid points per axis (``S = nx * ny``).
+      margin: grid extends past the latent bounding box by this fraction per side.
+      effector: joint whose position is ``fist``.
+
+    Returns:
+      :class:`LatentGrid`.
+    """
+    if model.latent_dim != 2:
+        raise JaxlrlError(f"the latent grid needs a 2-D latent space, this model has Q = "
+                          f"{model.latent_dim}", field="latent_dim")
+    if len(shape) != 2 or min(int(shape[0]), int(shape[1])) < 2:
+        raise JaxlrlError(f"grid shape must be two sizes >= 2, got {shape}", field="shape")
+    if not (margin >= 0):
+        raise JaxlrlError(f"margin must be >= 0, got {margin}", field="margin")
+    from jaxlrl.motion import effector_index, fk
+
+    gx, gy, pts = grid_points(np.asarray(model.x), shape=shape, margin=margin)
+    points = jnp.asarray(pts, model.arrays.x.dtype)
+    mean, var = predict(model, points)
+    joints = jax.jit(fk, static_argnums=0)(skeleton, mean)
+    fist = joints[:, effector_index(skeleton, effector)]
+    return LatentGrid(points=points, axes=(jnp.asarray(gx), jnp.asarray(gy)), mean_pose=mean,
+                      variance=var, joints=joints, fist=fist)

@@ -1,0 +1,35 @@
+"""``jaxlrl fit`` end to end (in-process, small synthetic dataset)."""
+import json
+
+import pytest
+
+from jaxlrl.cli import main
+
+ARGS = ["fit", "--synthetic", "--variations", "2", "--frames", "20", "--model", "gpdm",
+        "--iters", "30", "--json"]
+
+
+@pytest.mark.slow
+def test_fit_cli_json_checkpoint_figure_and_no_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(ARGS + ["--out", str(out)]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for k in ("objective", "rmse", "max_jump_ratio", "trustworthiness", "continuity"):
+        assert isinstance(res[k], float)
+    assert (out / "latent_map.png").stat().st_size > 0 and (out / "fit.json").exists()
+    from jaxlrl.latent import load_model
+    m, meta = load_model(out / "model")
+    assert meta["dataset"] is not None and m.x.shape[1] == 2
+    # an existing folder is never silently overwritten
+    assert main(ARGS + ["--out", str(out)]) == 2
+    assert "not empty" in capsys.readouterr().err
+    # resume continues (here: an already finished fit) and reproduces the result
+    assert main(ARGS + ["--out", str(out), "--resume"]) == 0
+    res2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res2["objective"] == res["objective"]
+
+
+def test_fit_cli_bad_input(tmp_path, capsys):
+    assert main(["fit", "--asf", str(tmp_path / "missing.asf"), "--amc", "x.amc",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "file not found" in capsys.readouterr().err

@@ -1,0 +1,49 @@
+"""Continuity metrics against naive reference implementations."""
+import numpy as np
+import pytest
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import continuity_metrics, jump_ratios, trustworthiness
+
+
+def naive_trust(high, low, k):
+    n = len(high)
+    dh = np.linalg.norm(high[:, None] - high[None], axis=-1)
+    dl = np.linalg.norm(low[:, None] - low[None], axis=-1)
+    total = 0.0
+    for i in range(n):
+        order_h = [j for j in np.argsort(dh[i], kind="stable") if j != i]
+        rank = {j: r + 1 for r, j in enumerate(order_h)}
+        nn_l = [j for j in np.argsort(dl[i], kind="stable") if j != i][:k]
+        nn_h = set(order_h[:k])
+        total += sum(rank[j] - k for j in nn_l if j not in nn_h)
+    return 1 - 2.0 / (n * k * (2 * n - 3 * k - 1)) * total
+
+
+def test_trustworthiness_matches_naive():
+    rng = np.random.default_rng(0)
+    high = rng.normal(size=(40, 6))
+    low = high[:, :2] + 0.3 * rng.normal(size=(40, 2))
+    for k in (3, 7):
+        assert trustworthiness(high, low, k) == pytest.approx(naive_trust(high, low, k), abs=1e-12)
+        assert trustworthiness(low, high, k) == pytest.approx(naive_trust(low, high, k), abs=1e-12)
+    assert trustworthiness(high, high, 5) == pytest.approx(1.0)
+
+
+def test_jump_ratio_and_rmse():
+    x = np.array([[0.0, 0], [1, 0], [2, 0], [6, 0], [7, 0], [0, 5], [0, 6], [0, 7]])
+    r = jump_ratios(x, np.array([0, 5]))
+    np.testing.assert_allclose(r, [4.0 / 1.0, 1.0])
+    y = np.arange(16.0).reshape(8, 2)
+    m = continuity_metrics(y, x, np.array([0, 5]), k=2, Y_rec=y + 0.5)
+    assert m["rmse"] == pytest.approx(0.5) and m["max_jump_ratio"] == pytest.approx(4.0)
+    assert set(m) >= {"rmse", "max_jump_ratio", "trustworthiness", "continuity"}
+    m2 = continuity_metrics(y, x, np.array([0, 5]), k=2)  # model-free reconstruction
+    assert m2["rmse"] > 0
+
+
+def test_metric_input_errors():
+    with pytest.raises(JaxlrlError, match="same N"):
+        continuity_metrics(np.zeros((5, 3)), np.zeros((4, 2)), np.array([0]))
+    with pytest.raises(JaxlrlError, match="k must"):
+        continuity_metrics(np.zeros((5, 3)), np.zeros((5, 2)), np.array([0]), k=10)
