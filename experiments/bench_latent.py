@@ -28,7 +28,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
-from jaxlrl.latent import FitConfig, fit  # noqa: E402
+from jaxlrl.latent import FitConfig, continuity_metrics, fit, predict  # noqa: E402
+from jaxlrl.latent.predict import grid_points  # noqa: E402
 from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
@@ -49,7 +50,9 @@ def _data(n_target, quick):
     keep = int(np.searchsorted(np.cumsum(lengths), n_target, side="right"))
     keep = max(keep, 1)
     n = int(np.sum(lengths[:keep]))
-    return ds.Y[:n], np.asarray(ds.seq_starts[:keep])
+    pats = [str(lab.get("pattern", "")) for lab in ds.labels[:keep]]
+    names = sorted(set(pats))
+    return ds.Y[:n], np.asarray(ds.seq_starts[:keep]), [names.index(p) for p in pats]
 
 
 def _eval_time(y, s, cfg):
@@ -105,7 +108,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     n_target = 360 if args.quick else 1200
     iters = args.iters or (30 if args.quick else 100)
-    y, s = _data(n_target, args.quick)
+    y, s, groups = _data(n_target, args.quick)
     n, d = y.shape
     print(f"data: N={n}, D={d}, P={len(s)}", flush=True)
     res = {"n": n, "d": d, "sequences": int(len(s)), "quick": bool(args.quick),
@@ -140,11 +143,19 @@ def main(argv=None):
     print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
 
     # fits (compile excluded: each is run twice, the second timed)
+    panels = []
     for name, cfg in (("gplvm", cfg_gp), ("gpdm", FitConfig(model="gpdm", iters=iters))):
         fit(y, s, cfg)
         t = time.perf_counter()
-        _, info = fit(y, s, cfg)
+        model, info = fit(y, s, cfg)
         dt = time.perf_counter() - t
+        x = np.asarray(model.x)
+        mets = continuity_metrics(y, x, s, Y_rec=np.asarray(predict(model, x)[0]))
+        res[f"{name}_metrics"] = mets
+        gx, gy, pts = grid_points(x)
+        panels.append((f"{name}: max jump ratio {mets['max_jump_ratio']:.2f}, "
+                       f"T {mets['trustworthiness']:.3f}, C {mets['continuity']:.3f}", x,
+                       (gx, gy, np.asarray(predict(model, pts)[1]))))
         res[f"{name}_fit_s"] = dt
         res[f"{name}_final_objective"] = info.objective
         res[f"{name}_fit_iters"] = info.n_iters
@@ -153,6 +164,14 @@ def main(argv=None):
             res["gplvm_time_to_gpy_objective_s"] = (
                 None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1))
         print(name, dt, info.objective, info.message, flush=True)
+
+    try:
+        from jaxlrl.viz.latent import plot_latent_maps
+
+        fig = plot_latent_maps(panels, s, groups=groups)
+        fig.savefig(Path(args.out).parent / "latent_maps.png", dpi=90)
+    except Exception as err:  # noqa: BLE001  (the figure is a by-product)
+        print("figure failed:", err)
 
     # restarts: batched by vmap vs one after another (same iterations, compile excluded)
     r = args.restarts

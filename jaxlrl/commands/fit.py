@@ -86,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
               "n_iters": info.n_iters, "converged": info.converged, "message": info.message,
               "n": int(x.shape[0]), "d": int(ds.Y.shape[1]), "latent_dim": args.latent_dim,
               "out": str(out)}
+    if (out / "model").exists():  # only reachable with --resume: the fit is re-finalised
+        shutil.rmtree(out / "model")
     latent.save_model(out / "model", model, config=cfg, dataset_meta=ds.meta_dict(),
                       extra={k: v for k, v in result.items() if k != "out"})
     from jaxlrl.viz.latent import plot_latent_map

@@ -55,8 +55,17 @@ def save_model(directory, model: LatentModel, *, config, dataset_meta: dict | No
         "shapes": {k: list(np.shape(v)) for k, v in
                    zip(LatentArrays._fields, model.arrays) if k != "params"},
     })
-    state = jax.tree_util.tree_map(np.asarray, model.arrays)
-    return checkpoint.save(directory, step, state, meta, keep=None)
+    return checkpoint.save(directory, step, _to_state(model.arrays), meta, keep=None)
+
+
+def _to_state(arrays: LatentArrays) -> dict:
+    """Checkpoint state: the non-empty arrays (orbax cannot store zero-size ones; their
+    shapes are in the meta and they come back as zeros)."""
+    state = {"params": jax.tree_util.tree_map(np.asarray, arrays.params)}
+    for k, v in zip(LatentArrays._fields, arrays):
+        if k != "params" and np.size(v) > 0:
+            state[k] = np.asarray(v)
+    return state
 
 
 def _template(meta: dict) -> LatentArrays:
@@ -72,6 +81,11 @@ def _template(meta: dict) -> LatentArrays:
                       log_kx=np.zeros(4, f8), log_w=np.zeros(d, f8))
     return LatentArrays(params=params, **{k: z(k, np.int32 if k == "seq_starts" else f8)
                                           for k in LatentArrays._fields if k != "params"})
+
+
+def _from_state(state: dict, template: LatentArrays) -> LatentArrays:
+    vals = {k: state.get(k, getattr(template, k)) for k in LatentArrays._fields if k != "params"}
+    return LatentArrays(params=GPParams(*state["params"]), **vals)
 
 
 def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict]:
@@ -94,9 +108,8 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
     except (KeyError, TypeError, ValueError) as err:
         raise JaxlrlError(f"latent-model checkpoint metadata is damaged: {err}",
                           file=directory) from None
-    arrays, meta, _ = checkpoint.restore(directory, template, step=found)
-    arrays = LatentArrays(params=GPParams(*arrays.params), **{
-        k: v for k, v in zip(LatentArrays._fields, arrays) if k != "params"})
+    state, meta, _ = checkpoint.restore(directory, _to_state(template), step=found)
+    arrays = _from_state(state, template)
     for name, shape in meta["shapes"].items():
         got = list(np.shape(getattr(arrays, name)))
         if got != list(shape):

@@ -109,7 +109,8 @@ def _nll_parts(k: jax.Array, r: jax.Array):
     chol = jnp.linalg.cholesky(k)
     eye = jnp.eye(n, dtype=k.dtype)
     linv = jax.scipy.linalg.solve_triangular(chol, eye, lower=True)
-    kinv = linv.T @ linv
+    # K⁻¹ = L⁻ᵀ L⁻¹ as a second triangular solve: cheaper than the dense product on CPU.
+    kinv = jax.scipy.linalg.solve_triangular(chol, linv, lower=True, trans=1)
     alpha = kinv @ r
     logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol)))
     value = 0.5 * d * logdet + 0.5 * jnp.sum(r * alpha) + 0.5 * n * d * math.log(2 * math.pi)

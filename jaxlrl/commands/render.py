@@ -1,0 +1,37 @@
+"""``jaxlrl render``: a run folder (model + policy checkpoints) → figures and animations again."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "render", help="redraw the figures and punch animations of a finished run",
+        description="Restores the latent model and the policy checkpoint of a run folder "
+                    "(written by `jaxlrl demo` or `jaxlrl plan`) and draws its figures, punch "
+                    "strips and GIFs again into --out (default RUN/render).")
+    p.add_argument("run", help="run folder (holds config.json, model/ or a model reference, "
+                               "policy/)")
+    p.add_argument("--out", default=None, help="output folder (default RUN/render)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from jaxlrl import plan as P
+    from jaxlrl.commands._common import prepare_out
+
+    run_dir = Path(args.run).expanduser().resolve()
+    result, dataset, model, grid = P.load_run(run_dir)
+    out = prepare_out(args.out or str(run_dir / "render"), default_name="render",
+                      resume=False, overwrite=args.overwrite, marker="config.json")
+    written = P.write_figures(out, dataset, model, grid, result, animate=not args.no_animate)
+    print(P.summary_table(result.summary()))
+    print(json.dumps({"written": written}, indent=1))
+    sys.stdout.flush()
+    return 0
