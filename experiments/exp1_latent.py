@@ -1,0 +1,124 @@
+"""Experiment 1: the latent space (the paper's Figures 2/3, 5 and 6).
+
+* Figure 2/3 analogue: standard GPLVM vs GPDM latent maps (training points, temporal lines,
+  log-variance background) for 3 sequences (one per pattern) and for the whole dataset,
+  with the continuity metrics printed on each panel;
+* Figure 5 analogue: the GPDM map with the three patterns coloured, and a strip of poses
+  synthesised at grid points between the training data;
+* Figure 6 analogue: the reachable punching area (fist positions of all grid states with
+  forward reach above a threshold).
+
+Run: ``python experiments/exp1_latent.py [--data cmu] [--quick]``; writes
+``experiments/results/exp1_<data>.json`` and ``exp1_<data>_*.png``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from _common import parser, plan_config, write_json  # noqa: E402
+from jaxlrl import latent, motion  # noqa: E402
+from jaxlrl import plan as P  # noqa: E402
+from jaxlrl.viz import latent as vlat  # noqa: E402
+from jaxlrl.viz import motion as vmot  # noqa: E402
+from jaxlrl.viz import plan as vplan  # noqa: E402
+
+
+def fit_and_measure(ds, cfg, kind):
+    c = dataclasses.replace(cfg, model=kind)
+    t0 = time.perf_counter()
+    model, info = P.fit_latent(ds, c)
+    x = np.asarray(model.x)
+    mean, _ = latent.predict(model, x)
+    k = min(10, max(1, int((ds.n_frames - 1) / 1.5) - 1))
+    metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, k=k, Y_rec=np.asarray(mean))
+    metrics.update(objective=float(info.objective), fit_s=time.perf_counter() - t0,
+                   n_iters=int(info.n_iters))
+    grid = P.build_grid(model, ds, c)
+    return model, grid, metrics
+
+
+def panel_title(kind, m):
+    return (f"{kind}: rmse {m['rmse']:.2f}, max jump {m['max_jump_ratio']:.1f}×\n"
+            f"trust {m['trustworthiness']:.3f}, cont {m['continuity']:.3f}")
+
+
+def main():
+    args = parser(__doc__.split("\n\n")[0]).parse_args()
+    from pathlib import Path
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else (50, 40))
+    ds = P.load_dataset(cfg)
+    groups = P._pattern_groups(ds)
+    first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
+    subsets = {"three": ds.subset(first), "all": ds}
+    results = {"data": args.data, "n_frames": ds.n_frames, "n_sequences": ds.n_sequences}
+    models = {}
+    for name, d in subsets.items():
+        panels = []
+        for kind in ("gplvm", "gpdm"):
+            model, grid, m = fit_and_measure(d, cfg, kind)
+            models[(name, kind)] = (model, grid)
+            results[f"{name}_{kind}"] = m
+            print(f"[{name}] {kind}: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()
+                                                   if isinstance(v, float)))
+            panels.append((panel_title(kind, m), np.asarray(model.x),
+                           (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]),
+                            np.asarray(grid.variance))))
+        fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts),
+                                    groups=P._pattern_groups(d))
+        fig.suptitle(f"GPLVM vs GPDM latent space, {name} sequences ({args.data})", y=1.03)
+        fig.savefig(out / f"exp1_{args.data}_fig2_3_{name}.png", dpi=90, bbox_inches="tight")
+        plt.close(fig)
+    # Figure 5: GPDM map (patterns coloured) + poses synthesised between training data
+    model, grid = models[("all", "gpdm")]
+    x = np.asarray(model.x)
+    centres = [x[np.concatenate([np.arange(s, e) for s, e, g2 in
+                                 zip(ds.seq_starts, np.r_[ds.seq_starts[1:], ds.n_frames],
+                                     groups) if g2 == g])].mean(0) for g in np.unique(groups)]
+    a, b = centres[0], centres[-1]
+    line = np.linspace(a, b, 8)
+    idx = [P._nearest_state(grid, p) for p in line]
+    fig, axes = plt.subplots(2, 1, figsize=(14, 10))
+    vlat._draw(axes[0], x, ds.seq_starts, groups,
+               (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
+               "GPDM latent space, patterns coloured; white crosses: synthesised poses below")
+    pts = np.asarray(grid.points)[idx]
+    axes[0].plot(pts[:, 0], pts[:, 1], "wx-", ms=9, mew=2)
+    vmot.plot_stick_figures(ds.skeleton, np.asarray(grid.mean_pose)[idx], n=8, ax=axes[1],
+                            title="poses synthesised at grid points between the patterns")
+    fig.savefig(out / f"exp1_{args.data}_fig5.png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    # Figure 6: reachable punching area
+    fist_data = motion.fk_numpy(ds.skeleton, ds.Y)[:, motion.effector_index(ds.skeleton)]
+    thr = float(np.quantile(fist_data[:, 2], 0.5))
+    fist = np.asarray(grid.fist)
+    results["reach"] = {"forward_threshold": thr, "states_kept": int((fist[:, 2] > thr).sum()),
+                        "fist_min": fist.min(0).tolist(), "fist_max": fist.max(0).tolist(),
+                        "data_fist_min": fist_data.min(0).tolist(),
+                        "data_fist_max": fist_data.max(0).tolist()}
+    fig = vplan.plot_reach(fist, np.asarray(grid.variance), forward_min=thr,
+                           data_fist=fist_data)
+    fig.savefig(out / f"exp1_{args.data}_fig6.png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    results["gpdm_beats_gplvm"] = {
+        k: bool(results["all_gpdm"][k] > results["all_gplvm"][k]) if k != "max_jump_ratio"
+        else bool(results["all_gpdm"][k] < results["all_gplvm"][k])
+        for k in ("max_jump_ratio", "trustworthiness", "continuity")}
+    write_json(out / f"exp1_{args.data}.json", results)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""Experiment 2: punching targets (the paper's Figure 7 and its obstacle claim), plus the
+ablation behind the paper's central claim (plan in PCA / GPLVM / GPDM latent spaces).
+
+For each of the paper's four tasks (boxes in the body frame, shifted by a stated offset when
+our skeleton cannot reach the paper's coordinates): the greedy path on the latent variance
+map, steps and return per episode (mean ± std over seeds), success rate, episodes to
+convergence, path length, novelty of the terminal pose and whether (a)'s solution differs
+from (b)'s; a stick-figure GIF of each best punch with its boxes; AMC and BVH exports.
+
+Run: ``python experiments/exp2_punching.py [--data cmu] [--quick]``; writes
+``experiments/results/exp2_<data>.json``, ``exp2_<data>_*.png`` and the GPDM run folder
+``experiments/results/runs/exp2_<data>/`` (GIFs, exports, checkpoints).
+"""
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+from _common import parser, plan_config, write_json  # noqa: E402
+from jaxlrl import latent  # noqa: E402
+from jaxlrl import plan as P  # noqa: E402
+
+
+def smoothness(outcome, dataset) -> dict:
+    """Pose steps along the planned path in units of the data's median frame step."""
+    Z = dataset.standardise(outcome.poses)
+    steps = np.linalg.norm(np.diff(Z, axis=0), axis=-1) if len(Z) > 1 else np.zeros(1)
+    ref = P._frame_spacing(dataset.standardise(dataset.Y), np.asarray(dataset.seq_starts))
+    return {"mean_pose_step": float(steps.mean() / ref), "max_pose_step": float(steps.max() / ref)}
+
+
+def main():
+    p = parser(__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=32)
+    p.add_argument("--models", nargs="+", default=["gpdm", "gplvm", "pca"])
+    args = p.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = 8 if args.quick else args.seeds
+    learner = {"episodes": 100} if args.quick else {}
+    offset = P.CMU_OFFSET if args.data == "cmu" else P.DEMO_OFFSET
+    task_file = P.paper_task_file(offset, seeds=seeds)
+    cfg = plan_config(args, seeds=seeds, learner=learner)
+    ds = P.load_dataset(cfg)
+    results = {"data": args.data, "offset": list(offset), "offset_note": P.DEMO_OFFSET_NOTE
+               if args.data == "synthetic" else P.CMU_OFFSET_NOTE, "seeds": seeds,
+               "tasks": [t.to_dict() for t in task_file.tasks], "models": {}}
+    for kind in args.models:
+        c = dataclasses.replace(cfg, model=kind)
+        t0 = time.perf_counter()
+        model, info = P.fit_latent(ds, c)
+        fit_s = time.perf_counter() - t0
+        grid = P.build_grid(model, ds, c)
+        result = P.plan(model, ds, grid, task_file, c)
+        summary = result.summary()
+        for row, o in zip(summary["tasks"], result.outcomes):
+            row.update(smoothness(o, ds))
+        summary.update(fit_s=fit_s, objective=float(info.objective))
+        results["models"][kind] = summary
+        print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
+        print(P.summary_table(summary))
+        if kind == "gpdm":
+            run = out / "runs" / f"exp2_{args.data}"
+            if run.exists():
+                shutil.rmtree(run)
+            latent.save_model(run / "model", model, config=P._fit_config(c),
+                              dataset_meta=ds.meta_dict())
+            (run / "config.json").write_text(__import__("json").dumps(
+                {"config": c.to_dict(), "tasks": task_file.to_dict()}, indent=2))
+            P.write_run(run, ds, model, grid, result, cfg=c)
+            for name in ("paths", "curves", "reach"):
+                shutil.copy(run / "figures" / f"{name}.png", out / f"exp2_{args.data}_{name}.png")
+            shutil.copy(run / "animations" / "punch_a.gif", out / f"exp2_{args.data}_punch_a.gif")
+    write_json(out / f"exp2_{args.data}.json", results)
+
+
+if __name__ == "__main__":
+    main()
