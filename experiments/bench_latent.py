@@ -169,7 +169,7 @@ def main(argv=None):
         from jaxlrl.viz.latent import plot_latent_maps
 
         fig = plot_latent_maps(panels, s, groups=groups)
-        fig.savefig(Path(args.out).parent / "latent_maps.png", dpi=90)
+        fig.savefig(Path(args.out).parent / "bench_latent_maps.png", dpi=90)
     except Exception as err:  # noqa: BLE001  (the figure is a by-product)
         print("figure failed:", err)
 

@@ -63,7 +63,7 @@ class FitConfig:
 
     model: str = "gpdm"
     latent_dim: int = 2
-    iters: int = 60
+    iters: int = 40
     optimizer: str = "lbfgs"
     learning_rate: float = 0.01
     balanced: bool = True
