@@ -25,15 +25,16 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from _common import parser, plan_config, write_json  # noqa: E402
-from jaxlrl import latent  # noqa: E402
+from jaxlrl import latent, motion  # noqa: E402
 from jaxlrl import plan as P  # noqa: E402
 
 
-def smoothness(outcome, dataset) -> dict:
-    """Pose steps along the planned path in units of the data's median frame step."""
-    Z = dataset.standardise(outcome.poses)
-    steps = np.linalg.norm(np.diff(Z, axis=0), axis=-1) if len(Z) > 1 else np.zeros(1)
-    ref = P._frame_spacing(dataset.standardise(dataset.Y), np.asarray(dataset.seq_starts))
+def smoothness(outcome, dataset, data_joints) -> dict:
+    """RMS joint steps along the planned path, in units of the data's median frame step."""
+    J = outcome.joints
+    steps = (np.sqrt(np.mean(np.sum(np.diff(J, axis=0) ** 2, -1), -1)) if len(J) > 1
+             else np.zeros(1))
+    ref = P._joint_step(data_joints, np.asarray(dataset.seq_starts))
     return {"mean_pose_step": float(steps.mean() / ref), "max_pose_step": float(steps.max() / ref)}
 
 
@@ -50,6 +51,7 @@ def main():
     task_file = P.paper_task_file(offset, seeds=seeds)
     cfg = plan_config(args, seeds=seeds, learner=learner)
     ds = P.load_dataset(cfg)
+    data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     results = {"data": args.data, "offset": list(offset), "offset_note": P.DEMO_OFFSET_NOTE
                if args.data == "synthetic" else P.CMU_OFFSET_NOTE, "seeds": seeds,
                "tasks": [t.to_dict() for t in task_file.tasks], "models": {}}
@@ -62,7 +64,7 @@ def main():
         result = P.plan(model, ds, grid, task_file, c)
         summary = result.summary()
         for row, o in zip(summary["tasks"], result.outcomes):
-            row.update(smoothness(o, ds))
+            row.update(smoothness(o, ds, data_joints))
         summary.update(fit_s=fit_s, objective=float(info.objective))
         results["models"][kind] = summary
         print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")

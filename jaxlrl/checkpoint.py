@@ -77,13 +77,14 @@ def save(
     directory.mkdir(parents=True, exist_ok=True)
     mngr = _manager(directory, keep=keep)
     try:
+        if int(step) in mngr.all_steps():  # re-saving a step (e.g. a resumed run's result)
+            mngr.delete(int(step))
         mngr.save(
             int(step),
             args=ocp.args.Composite(
                 state=ocp.args.StandardSave(_to_numpy_tree(state)),
                 meta=ocp.args.JsonSave(dict(meta or {})),
             ),
-            force=True,
         )
         mngr.wait_until_finished()
     finally:

@@ -60,7 +60,9 @@ PAPER_TASKS: tuple[dict, ...] = (
 
 #: Learner settings the planner uses unless a config or task file overrides them
 #: (see the note on λ in ``jaxlrl.rl.learners``; the paper's Figure 1 algorithm).
-PLAN_LEARNER_DEFAULTS: dict = {}
+#: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense)
+#: and several times faster on CPU.
+PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
 #: Reward settings the planner uses unless overridden.
 PLAN_REWARD_DEFAULTS: dict = {}
 
@@ -264,8 +266,8 @@ class TaskOutcome:
       episodes_to_converge: median over successful seeds of the episode after which the
         greedy path stopped changing (``None`` if no seed succeeded).
       path_length: moves in the best path (``None`` if no seed succeeded).
-      terminal_novelty: distance from the terminal pose to the nearest training frame
-        divided by the median consecutive-frame distance (standardised space).
+      terminal_novelty: RMS joint distance from the terminal pose to the nearest training
+        frame over the median consecutive-frame joint step (see :func:`terminal_novelty`).
       terminal_is_new: ``terminal_novelty > 1`` — the terminal pose is farther from every
         training frame than a typical frame step, i.e. synthesised, not replayed.
     """
@@ -359,20 +361,29 @@ def resolve_start(start, model, dataset, grid) -> int:
     return _nearest_state(grid, np.asarray(start, float))
 
 
-def _frame_spacing(Z: np.ndarray, seq_starts: np.ndarray) -> float:
-    ends = np.r_[seq_starts[1:], len(Z)]
-    steps = [np.linalg.norm(np.diff(Z[s:e], axis=0), axis=-1) for s, e in zip(seq_starts, ends)
-             if e - s > 1]
+def _joint_step(J: np.ndarray, seq_starts: np.ndarray) -> float:
+    """Median RMS joint displacement between consecutive frames ``J [N, J, 3]``."""
+    ends = np.r_[seq_starts[1:], len(J)]
+    steps = [np.sqrt(np.mean(np.sum(np.diff(J[s:e], axis=0) ** 2, -1), -1))
+             for s, e in zip(seq_starts, ends) if e - s > 1]
     steps = np.concatenate(steps) if steps else np.zeros(1)
     return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
 
 
-def terminal_novelty(pose: np.ndarray, dataset) -> float:
-    """Nearest-training-frame distance of ``pose`` [D] over the median frame step."""
-    Z = dataset.standardise(dataset.Y)
-    z = dataset.standardise(np.asarray(pose)[None])[0]
-    d_min = float(np.min(np.linalg.norm(Z - z[None], axis=-1)))
-    return d_min / _frame_spacing(Z, np.asarray(dataset.seq_starts))
+def terminal_novelty(pose: np.ndarray, dataset, data_joints: np.ndarray | None = None) -> float:
+    """How new a pose is: RMS joint distance (FK, body frame) to the nearest training frame
+    divided by the median RMS joint step between consecutive training frames.
+
+    A value above 1 means the pose is farther from every training frame than the data moves
+    in one frame: it was synthesised by the latent model, not replayed.
+    """
+    from jaxlrl import motion
+
+    if data_joints is None:
+        data_joints = motion.fk_numpy(dataset.skeleton, dataset.Y)
+    j = motion.fk_numpy(dataset.skeleton, np.asarray(pose)[None])[0]
+    d = np.sqrt(np.mean(np.sum((data_joints - j[None]) ** 2, -1), -1))
+    return float(d.min()) / _joint_step(data_joints, np.asarray(dataset.seq_starts))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -433,6 +444,7 @@ def outcomes_from_batch(batch, prep: PreparedTasks, task_file: TaskFile, dataset
     mean_pose = np.asarray(grid.mean_pose)
     points = np.asarray(grid.points)
     outcomes = []
+    data_joints = motion.fk_numpy(dataset.skeleton, dataset.Y)
     for t, spec in enumerate(task_file.tasks):
         idx = np.arange(t * seeds, (t + 1) * seeds)
         success = np.asarray(batch.success)[idx].astype(bool)
@@ -444,7 +456,7 @@ def outcomes_from_batch(batch, prep: PreparedTasks, task_file: TaskFile, dataset
         path = path[path >= 0]
         poses = mean_pose[path]
         conv = np.asarray(batch.converged_episode)[idx][success]
-        novelty = terminal_novelty(poses[-1], dataset)
+        novelty = terminal_novelty(poses[-1], dataset, data_joints)
         outcomes.append(TaskOutcome(
             name=spec.name, best=best, path=path, latent_path=points[path], poses=poses,
             joints=np.asarray(motion.fk_numpy(dataset.skeleton, poses)),

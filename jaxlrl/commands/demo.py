@@ -21,7 +21,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default=None, help="run folder (default checkpoints/demo-<time>)")
     p.add_argument("--seeds", type=int, default=32, help="learners per task (default 32)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per learner")
-    p.add_argument("--fit-iters", type=int, default=None, help="GPDM optimiser iterations")
+    p.add_argument("--fit-iters", type=int, default=30, help="GPDM optimiser iterations (default 30)")
     p.add_argument("--model", choices=("gpdm", "gplvm", "bc-gplvm", "pca"), default="gpdm")
     p.add_argument("--grid", type=int, nargs=2, default=(50, 40), metavar=("NX", "NY"))
     p.add_argument("--variations", type=int, default=10, help="sequences per pattern")

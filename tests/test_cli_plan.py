@@ -1,0 +1,87 @@
+"""`jaxlrl demo`, `jaxlrl plan` and `jaxlrl render` end to end (small settings), resume,
+no silent overwrite, and one-line errors."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxlrl.cli import main
+
+SMALL_DEMO = ["--variations", "3", "--fit-iters", "10", "--grid", "24", "20", "--seeds", "3",
+              "--episodes", "40"]
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    assert main(["demo", "--out", str(out), *SMALL_DEMO]) == 0
+    return out
+
+
+def test_demo_writes_everything(demo_run, capsys):
+    s = json.loads((demo_run / "summary.json").read_text())
+    assert [r["name"] for r in s["tasks"]] == ["a", "b", "c", "d"]
+    for r in s["tasks"]:
+        assert {"name", "success_rate", "episodes_to_converge", "path_length",
+                "terminal_is_new"} <= set(r)
+    assert s["wall_s"] > 0 and s["offset"] == [2.0, 8.0, -10.0]
+    assert "a_differs_from_b" in s
+    for f in ("figures/latent_map.png", "figures/reach.png", "figures/paths.png",
+              "figures/curves.png", "animations/punch_a.gif", "exports/punch_a.amc",
+              "exports/punch_d.bvh", "config.json"):
+        assert (demo_run / f).stat().st_size > 0, f
+    assert (demo_run / "animations/punch_a.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    for ck in ("model", "policy", "policies", "fit_state"):
+        assert (demo_run / ck).is_dir(), ck
+
+
+def test_existing_run_dir_is_not_overwritten(demo_run, capsys):
+    before = (demo_run / "summary.json").read_text()
+    assert main(["demo", "--out", str(demo_run), *SMALL_DEMO]) == 2
+    err = capsys.readouterr().err
+    assert "exists" in err and "--resume" in err and len(err.strip().splitlines()) == 1
+    assert (demo_run / "summary.json").read_text() == before
+
+
+def test_demo_resume_of_a_finished_run_gives_same_policy(demo_run):
+    from jaxlrl import rl
+
+    q0 = rl.load_policy(demo_run / "policy")[0].q
+    (demo_run / "summary.json").unlink()
+    assert main(["demo", "--out", str(demo_run), "--resume", "--no-animate", *SMALL_DEMO]) == 0
+    q1 = rl.load_policy(demo_run / "policy")[0].q
+    np.testing.assert_array_equal(q0, q1)
+    assert (demo_run / "summary.json").is_file()
+
+
+def test_plan_from_model_and_render(demo_run, tmp_path):
+    tasks = tmp_path / "tasks.json"
+    cfg = json.loads((demo_run / "config.json").read_text())
+    tasks.write_text(json.dumps({"seeds": 2, "learner": {"episodes": 20},
+                                 "task": cfg["tasks"]["task"][:2]}))
+    out = tmp_path / "plan"
+    assert main(["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out),
+                 "--no-animate", "--json"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in s["tasks"]] == ["a", "b"]
+    assert (out / "policy").is_dir() and (out / "exports/punch_b.bvh").is_file()
+    r = tmp_path / "render"
+    assert main(["render", str(out), "--out", str(r), "--no-animate"]) == 0
+    assert (r / "figures/paths.png").stat().st_size > 10_000
+
+
+def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[task]]\nname = "x"\ntarget = { min = [0, 0, 0], max = [-1, 0, 0] }\n')
+    proc = subprocess.run([sys.executable, "-m", "jaxlrl.cli", "plan", "--model", str(demo_run),
+                           "--tasks", str(bad), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "bad.toml" in proc.stderr and "task[0].target" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

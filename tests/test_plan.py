@@ -1,0 +1,155 @@
+"""The planning pipeline end to end on a small grid: data → GPDM → grid → tasks → learners →
+best trace → poses → FK, plus run writing/restoring and the paper-task definitions."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxlrl import motion
+from jaxlrl import plan as P
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.taskfile import parse_task_dict
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = P.PlanConfig(data_variations=2, fit_iters=8, grid_shape=(16, 12), seeds=3,
+                       learner={"episodes": 40, "max_steps": 60})
+    ds = P.load_dataset(cfg)
+    model, info = P.fit_latent(ds, cfg)
+    grid = P.build_grid(model, ds, cfg)
+    return cfg, ds, model, grid
+
+
+def _box_around(grid, state, half=0.6):
+    f = np.asarray(grid.fist)[state]
+    return {"min": list(f - half), "max": list(f + half)}
+
+
+def _tasks(grid, start):
+    """A target around the fist of the grid state farthest (in fist z) from the start."""
+    fist = np.asarray(grid.fist)
+    far = int(np.argmax(fist[:, 2] - 10 * (np.asarray(grid.variance) > np.median(grid.variance))))
+    return parse_task_dict({"task": [
+        {"name": "reach", "target": _box_around(grid, far)},
+        {"name": "blocked", "target": _box_around(grid, far),
+         "obstacles": [_box_around(grid, far, 0.1)]},
+    ]}, file="<test>")
+
+
+def test_pipeline_end_to_end(small, tmp_path):
+    cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, grid)
+    tf = _tasks(grid, start)
+    res = P.plan(model, ds, grid, tf, cfg)
+    B = len(tf.tasks) * cfg.seeds
+    assert res.batch.q.shape == (B, 16 * 12, 8)
+    assert res.batch.steps.shape == (B, 40)
+    o = res.outcomes[0]
+    # the best path starts at the guard state, follows grid moves and its poses are the
+    # grid's mean poses, whose FK is what is returned
+    assert o.path[0] == res.start_states[0] == start
+    coords = np.stack(np.unravel_index(o.path, (16, 12)), -1)
+    assert np.all(np.abs(np.diff(coords, axis=0)) <= 1)
+    np.testing.assert_allclose(o.poses, np.asarray(grid.mean_pose)[o.path])
+    np.testing.assert_allclose(o.joints, motion.fk_numpy(ds.skeleton, o.poses), atol=1e-9)
+    if o.success:
+        fist = o.joints[-1, motion.effector_index(ds.skeleton)]
+        box = tf.tasks[0].target
+        assert np.all(fist >= np.array(box.lo) - 1e-9) and np.all(fist <= np.array(box.hi) + 1e-9)
+    assert 0.0 <= o.success_rate <= 1.0
+    assert res.outcomes[0].success_rate > 0, "the reachable task was never solved"
+    s = res.summary()
+    assert [r["name"] for r in s["tasks"]] == ["reach", "blocked"]
+    for r in s["tasks"]:
+        assert set(r) >= {"name", "success_rate", "episodes_to_converge", "path_length",
+                          "terminal_is_new"}
+    # write the run, restore it, and get the same outcomes back
+    out = tmp_path / "run"
+    P.fit_or_resume  # the CLI path is covered in test_cli_plan
+    from jaxlrl import latent
+
+    latent.save_model(out / "model", model, config=P._fit_config(cfg),
+                      dataset_meta=ds.meta_dict())
+    (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(),
+                                                 "tasks": tf.to_dict()}))
+    summary = P.write_run(out, ds, model, grid, res, cfg=cfg, animate=False)
+    assert json.loads((out / "summary.json").read_text())["tasks"] == summary["tasks"]
+    for name in ("latent_map", "reach", "paths", "curves"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
+    for t in tf.tasks:
+        amc, bvh = out / "exports" / f"punch_{t.name}.amc", out / "exports" / f"punch_{t.name}.bvh"
+        np.testing.assert_allclose(motion.load_amc(amc, ds.skeleton),
+                                   res.outcomes[0 if t.name == "reach" else 1].poses, atol=1e-5)
+        _, bposes, _ = motion.load_bvh(bvh)
+        assert len(bposes) == len(res.outcomes[0 if t.name == "reach" else 1].poses)
+    res2, ds2, model2, grid2 = P.load_run(out)
+    np.testing.assert_array_equal(res2.batch.q, res.batch.q)
+    np.testing.assert_array_equal(np.asarray(grid2.variance), np.asarray(grid.variance))
+    for a, b in zip(res2.outcomes, res.outcomes):
+        np.testing.assert_array_equal(a.path, b.path)
+        assert a.success_rate == b.success_rate
+
+
+def test_obstacle_changes_or_blocks_the_solution(small):
+    cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, grid)
+    tf = _tasks(grid, start)
+    res = P.plan(model, ds, grid, tf, cfg)
+    free, blocked = res.outcomes
+    ob = tf.tasks[1].obstacles[0]
+    arm = np.asarray(grid.joints)[:, list(motion.arm_indices(ds.skeleton, "left"))]
+    inside = np.all((arm >= np.array(ob.lo)) & (arm <= np.array(ob.hi)), -1).any(-1)
+    # no state of the obstacle-task's best successful path touches the obstacle
+    if blocked.success:
+        assert not inside[blocked.path[1:]].any()
+
+
+def test_terminal_novelty_is_zero_on_training_frames(small):
+    cfg, ds, model, grid = small
+    assert P.terminal_novelty(ds.Y[5], ds) == pytest.approx(0.0, abs=1e-9)
+    # a pose halfway between two distant frames is new
+    mid = 0.5 * (ds.Y[0] + ds.Y[ds.seq_starts[-1] + 20])
+    assert P.terminal_novelty(mid, ds) > 1.0
+
+
+def test_unreachable_target_is_reported(small):
+    cfg, ds, model, grid = small
+    tf = parse_task_dict({"task": [{"name": "moon", "target": {"min": [0, 500, 0],
+                                                               "max": [1, 501, 1]}}]},
+                         file="tasks.toml")
+    with pytest.raises(JaxlrlError) as err:
+        P.plan(model, ds, grid, tf, cfg)
+    assert "moon" in str(err.value) and "tasks.toml" in str(err.value)
+
+
+def test_paper_tasks_and_offset_are_stated():
+    tf = P.paper_task_file()
+    assert [t.name for t in tf.tasks] == ["a", "b", "c", "d"]
+    assert tf.tasks[0].target.lo == (-2.0, 12.0, 18.0) and tf.tasks[0].target.hi == (2.0, 15.0, 23.0)
+    assert tf.tasks[0].obstacles[0].hi == (0.0, 15.0, 23.0)
+    d = P.demo_task_file()
+    off = np.array(P.DEMO_OFFSET)
+    for a, b in zip(tf.tasks, d.tasks):
+        np.testing.assert_allclose(np.array(b.target.lo) - np.array(a.target.lo), off)
+    assert d.offset == P.DEMO_OFFSET
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"data": "bvh"}, "data"), ({"model": "vae"}, "model"), ({"latent_dim": 3}, "latent_dim"),
+    ({"grid_shape": (1, 5)}, "grid_shape"), ({"seeds": 0}, "seeds"),
+    ({"data": "cmu"}, "asf/amc"), ({"grid_margin": -1.0}, "grid_margin"),
+])
+def test_config_validation(kw, field):
+    with pytest.raises(JaxlrlError) as err:
+        P.PlanConfig(**kw)
+    assert err.value.field == field
+
+
+def test_config_json_round_trip():
+    cfg = P.PlanConfig(seeds=4, learner={"episodes": 5}, grid_shape=(10, 8))
+    assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(JaxlrlError, match="unknown"):
+        P.PlanConfig.from_dict({"seedz": 3})
