@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import read_text
 
 __all__ = ["BoxSpec", "TaskSpec", "TaskFile", "load_task_file", "parse_task_dict", "EFFECTOR_NAMES"]
 
@@ -221,12 +222,7 @@ def load_task_file(path: str | os.PathLike) -> TaskFile:
     """Reads and validates a ``.toml`` or ``.json`` task file."""
     path = Path(path)
     file = str(path)
-    if not path.is_file():
-        raise JaxlrlError("task file not found", file=file)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise JaxlrlError(f"not UTF-8 text (byte {err.start})", file=file) from None
+    text = read_text(path, "task file")
     suffix = path.suffix.lower()
     if suffix == ".toml":
         try:

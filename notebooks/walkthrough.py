@@ -39,10 +39,10 @@ from jaxlrl.viz import rl as vrl
 SMALL = os.environ.get("JAXLRL_NOTEBOOK_SMALL") == "1"
 cfg = P.PlanConfig(
     data_variations=3 if SMALL else 10,
-    fit_iters=20 if SMALL else None,
-    grid_shape=(24, 20) if SMALL else (50, 40),
+    fit_iters=10 if SMALL else 30,
+    grid_shape=(20, 16) if SMALL else (50, 40),
     seeds=4 if SMALL else 32,
-    learner={"episodes": 60} if SMALL else {},
+    learner={"episodes": 40} if SMALL else {},
 )
 cfg
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import read_text
 from jaxlrl.motion.skeleton import Skeleton
 
 
@@ -33,10 +34,7 @@ def load_amc(path: str | os.PathLike, skeleton: Skeleton) -> np.ndarray:
       poses [N, D] float64.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise JaxlrlError(f"cannot read AMC file: {err.strerror}", file=path) from None
+    text = read_text(path, "AMC file")
     return parse_amc(text, skeleton, file=str(path))
 
 

@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import read_text
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -30,10 +31,7 @@ def _num(tok: str, *, file, line: int, field: str) -> float:
 def load_asf(path: str | os.PathLike) -> Skeleton:
     """Parse the ASF file at ``path``."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise JaxlrlError(f"cannot read ASF file: {err.strerror}", file=path) from None
+    text = read_text(path, "ASF file")
     return parse_asf(text, file=str(path))
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import read_text
 from jaxlrl.motion.fk import _tables, euler_matrix_np
 from jaxlrl.motion.skeleton import Skeleton
 
@@ -208,10 +209,7 @@ def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:
       (hierarchy, poses [N, C] raw channel values in file order (degrees), fps).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise JaxlrlError(f"cannot read BVH file: {err.strerror}", file=path) from None
+    text = read_text(path, "BVH file")
     return parse_bvh(text, file=str(path))
 
 

@@ -1,0 +1,29 @@
+"""Reading user text files with errors that name the file (missing, unreadable, not UTF-8)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from jaxlrl.errors import JaxlrlError
+
+
+def read_text(path: str | os.PathLike, what: str) -> str:
+    """The UTF-8 text of ``path``; a :class:`JaxlrlError` naming it otherwise.
+
+    Args:
+      path: the file.
+      what: what the file should be ("ASF file", "task file", ...), for the message.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise JaxlrlError(f"cannot read {what}: not found", file=path) from None
+    except OSError as err:
+        raise JaxlrlError(f"cannot read {what}: {err.strerror}", file=path) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise JaxlrlError(f"{what} is not UTF-8 text (byte {err.start})", file=path,
+                          line=line) from None
