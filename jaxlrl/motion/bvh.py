@@ -347,6 +347,10 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
     if len(rows) != n_frames:
         raise JaxlrlError(f"truncated file: 'Frames: {n_frames}' but {len(rows)} frame rows", file=file,
                           line=max(n, 1), field="Frames")
+    missing = [names[j] for j, o in enumerate(offsets) if o is None]
+    if missing:
+        raise JaxlrlError(f"joint {missing[0]!r} has no OFFSET (or its '{{' block is missing)",
+                          file=file, field=missing[0])
     sk = BvhSkeleton(names=tuple(names), parents=tuple(parents), offsets=np.asarray(offsets, dtype=np.float64),
                      channels=tuple(channels), end_sites=tuple(ends))
     poses = np.asarray(rows, dtype=np.float64).reshape(n_frames, C)
