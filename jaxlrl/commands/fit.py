@@ -25,6 +25,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restarts", type=int, default=1)
+    p.add_argument("--chunk-iters", type=int, default=None,
+                   help="iterations between checkpoints of fit_state (default 25)")
     p.add_argument("--optimizer", choices=("lbfgs", "adam"), default="lbfgs")
     p.add_argument("--variations", type=int, default=10,
                    help="synthetic: variations per pattern")
@@ -61,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         raise JaxlrlError("--out exists and is not a folder", file=out, field="--out")
     nonempty = out.is_dir() and any(out.iterdir())
     if args.resume:
-        if not (out / "fit_state").is_dir():
+        # an existing empty --out is a fit killed before its first checkpoint: start afresh
+        if not (out / "fit_state").is_dir() and not (out.is_dir() and not nonempty):
             raise JaxlrlError("nothing to resume: no fit_state checkpoint in --out", file=out,
                               field="--resume")
     elif nonempty:
@@ -74,7 +77,12 @@ def run(args: argparse.Namespace) -> int:
     if args.iters is not None and args.iters < 1:
         raise JaxlrlError(f"--iters must be >= 1, got {args.iters}", field="--iters")
     ds = _dataset(args)
+    if args.chunk_iters is not None and args.chunk_iters < 1:
+        raise JaxlrlError(f"--chunk-iters must be >= 1, got {args.chunk_iters}",
+                          field="--chunk-iters")
     kw = {} if args.iters is None else {"iters": args.iters}
+    if args.chunk_iters is not None:
+        kw["chunk_iters"] = args.chunk_iters
     cfg = latent.FitConfig(model=args.model, latent_dim=args.latent_dim, seed=args.seed,
                            restarts=args.restarts, optimizer=args.optimizer, **kw)
     model, info = latent.fit(ds.Y, ds.seq_starts, cfg, progress=not args.json,

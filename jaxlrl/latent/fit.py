@@ -273,6 +273,12 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
         return _FNS_CACHE[key]
     opt = _optimizer(cfg)
     lbfgs = cfg.optimizer == "lbfgs"
+
+    def opt_init(params):
+        # optax leaves some scalars weak-typed; a weak leaf makes ``run`` retrace once the
+        # state has passed through it (or through a checkpoint), so make them strong
+        return jax.tree_util.tree_map(lambda a: jax.lax.convert_element_type(a, a.dtype),
+                                      opt.init(params))
     n_hist = int(cfg.iters)
 
     def f(params, data, jitter):
@@ -293,7 +299,7 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
         )
         if spec.model == "bc-gplvm":
             params = params._replace(x=_bc_init(data.kbc, x))
-        return LoopState(params=params, good=params, opt_state=opt.init(params),
+        return LoopState(params=params, good=params, opt_state=opt_init(params),
                          it=jnp.zeros((), jnp.int32), value=jnp.asarray(jnp.inf, dt),
                          status=jnp.zeros((), jnp.int32),
                          history=jnp.full((n_hist,), jnp.nan, dt),
@@ -345,7 +351,7 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
     run_batched = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
     init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
     value = jax.jit(jax.vmap(f, in_axes=(0, None, 0)))
-    reset = jax.jit(jax.vmap(opt.init))
+    reset = jax.jit(jax.vmap(opt_init))
     fns = FitFns(init=init, run=run, run_batched=run_batched, init_batched=init_batched,
                  value=value, reset=reset, spec=spec)
     _FNS_CACHE[key] = fns
@@ -416,11 +422,11 @@ def fit(
     chunk = int(cfg.chunk_iters) if chunked else int(cfg.iters)
     chunk_index = 0
     retries = np.zeros(int(cfg.restarts), np.int64)
-    if resume:
+    if resume and checkpoint_dir is None:
+        raise JaxlrlError("resume needs a checkpoint directory", field="checkpoint_dir")
+    if resume and _has_step(checkpoint_dir):  # no complete step yet: start afresh
         from jaxlrl import checkpoint as ckpt
 
-        if checkpoint_dir is None:
-            raise JaxlrlError("resume needs a checkpoint directory", field="checkpoint_dir")
         template = {"loop": np_tree(state), "retries": retries}
         restored, meta, step = ckpt.restore(checkpoint_dir, template)
         if meta.get("config") != _cfg_json(cfg):
@@ -492,6 +498,12 @@ def _cfg_json(cfg: FitConfig) -> dict:
     import json
 
     return json.loads(json.dumps(cfg.to_dict()))
+
+
+def _has_step(checkpoint_dir) -> bool:
+    from jaxlrl import checkpoint as ckpt
+
+    return ckpt.latest_step(checkpoint_dir) is not None
 
 
 def _retry(fns: FitFns, state: LoopState, mask: np.ndarray) -> LoopState:

@@ -76,8 +76,10 @@ def plot_greedy_path(gx, gy, variance, path, *, target=None, obstacle=None, ax=N
         fig, ax = plt.subplots(figsize=(5, 4))
     else:
         fig = ax.figure
-    mesh = ax.pcolormesh(gx, gy, var.T, shading="auto", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="predictive variance")
+    # log scale: the confident (low-variance) band around the data spans decades
+    mesh = ax.pcolormesh(gx, gy, np.log10(np.maximum(var, 1e-12)).T, shading="auto",
+                         cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="log10 predictive variance")
     for name, m, color in (("target", target, "red"), ("obstacle", obstacle, "white")):
         if m is not None:
             ax.contour(gx, gy, np.asarray(m, float).reshape(nx, ny).T, levels=[0.5],
