@@ -180,16 +180,24 @@ def check_dirs(dirs: list[Path]) -> dict:
     return {"ok": not errors, "errors": errors, "steps": n}
 
 
+def _flat(tree) -> dict[str, np.ndarray]:
+    import jax
+
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {jax.tree_util.keystr(p): np.asarray(v) for p, v in leaves}
+
+
 def final_arrays(kind: str, out: Path) -> dict[str, np.ndarray]:
+    """Every array of the final model (``model.arrays``) or policy (``BatchResult``)."""
     if kind == "fit":
         from jaxlrl import latent
 
         model, _ = latent.load_model(out / "model")
-        return {k: np.asarray(v) for k, v in model.arrays._asdict().items()}
+        return _flat(model.arrays)
     from jaxlrl import rl
 
     res, _, _ = rl.load_policy(out / "policy")
-    return {k: np.asarray(v) for k, v in res._asdict().items()}
+    return _flat(res)
 
 
 def bit_equal(a: dict, b: dict) -> tuple[bool, list[str]]:
@@ -394,6 +402,17 @@ def setup(work: Path, case: dict, cache: Path) -> dict:
                                                             "plan": round(t_plan, 1)}}
 
 
+def rerun_identical(case: dict, work: Path, cache: Path, refs: dict) -> dict:
+    """Uninterrupted reruns compared with the references (process-to-process determinism)."""
+    out = {}
+    for kind in ("fit", "plan"):
+        again, _ = reference(kind, case, work / "rerun", cache) if (work / "rerun").mkdir(
+            exist_ok=True) is None else (None, 0)
+        same, bad = bit_equal(refs[kind], again)
+        out[kind] = {"identical": same, "differing_fields": bad}
+    return out
+
+
 # kill points: (kind, events); several events = kill, resume, kill again, ..., resume
 FULL_POINTS = [
     ("fit", ["compile"]), ("fit", ["mid"]), ("fit", ["save"]), ("fit", ["mid2"]),
@@ -408,7 +427,8 @@ QUICK_POINTS = [("fit", ["compile"]), ("fit", ["save"]), ("plan", ["mid"]),
 QUICK_DAMAGE = [("plan", "truncate")]
 
 
-def run_all(quick: bool, work: Path, points=None, damage=None, case=None) -> dict:
+def run_all(quick: bool, work: Path, points=None, damage=None, case=None,
+            check_rerun: bool = True) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -432,6 +452,7 @@ def run_all(quick: bool, work: Path, points=None, damage=None, case=None) -> dic
               f"fallback={rec.get('fallback_step')}/{rec.get('expected_fallback_step')} "
               f"bit_identical={rec.get('bit_identical')} clean={rec['resumed_cleanly']}",
               flush=True)
+    rerun = rerun_identical(case, work, cache, refs) if check_rerun else None
     n_kills = sum(sum(1 for k in r["kills"] if k and not k.get("missed")) for r in details)
     return {
         "quick": quick,
@@ -442,6 +463,7 @@ def run_all(quick: bool, work: Path, points=None, damage=None, case=None) -> dic
         "bit_identical": sum(bool(r.get("bit_identical")) for r in details),
         "restorable": sum(bool(r.get("restorable", {}).get("ok")) for r in details),
         "reference_wall_s": refs["ref_wall_s"],
+        "uninterrupted_rerun_identical": rerun,
         "wall_s": round(time.perf_counter() - t0, 1),
         "determinism": ("fit (float64 L-BFGS) and plan (integer-keyed learners) run as the "
                         "same XLA CPU executables in the reference and resumed runs, and "

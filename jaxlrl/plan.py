@@ -63,7 +63,9 @@ PAPER_TASKS: tuple[dict, ...] = (
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense)
 #: and several times faster on CPU.
 PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
-#: Reward settings the planner uses unless overridden.
+#: Reward settings the planner uses unless overridden (the paper's linear variance term;
+#: ``{"variance_scale": "log"}`` in a task file's ``[reward]`` keeps paths closer to the
+#: data, but with the default weights it solved fewer seeds of task (d) in our runs).
 PLAN_REWARD_DEFAULTS: dict = {}
 
 

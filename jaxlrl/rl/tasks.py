@@ -37,6 +37,8 @@ __all__ = ["Box", "Task", "RewardConfig", "TaskArrays", "compile_task", "stack_t
            "make_task_arrays", "check_start", "EFFECTOR_NAMES"]
 
 EFFECTOR_NAMES = ("left_fist", "right_fist")
+#: Variance floor of the ``"log"`` variance scale.
+VARIANCE_FLOOR = 1e-12
 
 
 def _vec3(value, field: str) -> tuple[float, float, float]:
@@ -135,6 +137,11 @@ class RewardConfig:
       obstacle_penalty: magnitude (>= 0) paid on entering / bumping into an obstacle.
       obstacle_mode: ``"terminate"`` or ``"block"``.
       step_reward: added to every transition (<= 0 favours short paths; default 0).
+      variance_scale: ``"linear"`` (the formula above) or ``"log"`` (the same normalisation
+        applied to ``log var``, floored at :data:`VARIANCE_FLOOR`): GP variance spans many
+        decades, and on the linear scale everything but the far corners of the grid scores
+        ≈ 0, so paths cut through poorly supported regions; the log scale keeps them on
+        the data.
     """
 
     variance_weight: float = 1.0
@@ -142,6 +149,7 @@ class RewardConfig:
     obstacle_penalty: float = 10.0
     obstacle_mode: str = "terminate"
     step_reward: float = 0.0
+    variance_scale: str = "linear"
 
     def __post_init__(self):
         for name in ("variance_weight", "target_reward", "obstacle_penalty", "step_reward"):
@@ -156,6 +164,9 @@ class RewardConfig:
         if self.obstacle_penalty < 0:
             raise JaxlrlError(f"expected >= 0 (a magnitude), got {self.obstacle_penalty}",
                               field="obstacle_penalty")
+        if self.variance_scale not in ("linear", "log"):
+            raise JaxlrlError(f"expected 'linear' or 'log', got {self.variance_scale!r}",
+                              field="variance_scale")
         if self.obstacle_mode not in ("terminate", "block"):
             raise JaxlrlError(f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",
                               field="obstacle_mode")
@@ -269,6 +280,8 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
     if not target.any():
         raise JaxlrlError(f"task {task.name!r}: every grid state inside the target box also "
                           "touches an obstacle; no state can succeed", field="obstacles")
+    if cfg.variance_scale == "log":  # confidence measured in decades of GP variance
+        var = np.log(np.maximum(var, VARIANCE_FLOOR))
     span = float(var.max() - var.min())
     r_var = -cfg.variance_weight * ((var - var.min()) / span if span > 0 else np.zeros_like(var))
     reward = r_var + cfg.step_reward + cfg.target_reward * target
