@@ -38,6 +38,29 @@ def smoothness(outcome, dataset, data_joints) -> dict:
     return {"mean_pose_step": float(steps.mean() / ref), "max_pose_step": float(steps.max() / ref)}
 
 
+def choose_offset(grid, base=(0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+    """A body-frame shift (integer y/z steps around ``base``) that puts every paper box over
+    confident grid states: maximises the smallest number of below-median-variance grid
+    states whose fist lies in a task's target (obstacle states excluded)."""
+    fist = np.asarray(grid.fist)
+    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
+    best, best_score = tuple(base), -1
+    for dy in range(-4, 13):
+        for dz in range(-12, 5):
+            off = (base[0], base[1] + dy, base[2] + dz)
+            tf = P.paper_task_file(off)
+            counts = []
+            for t in tf.tasks:
+                inside = np.all((fist >= t.target.lo) & (fist <= t.target.hi), -1) & conf
+                for ob in t.obstacles:
+                    inside &= ~np.all((fist >= ob.lo) & (fist <= ob.hi), -1)
+                counts.append(int(inside.sum()))
+            score = min(counts) - 1e-3 * (abs(dy) + abs(dz))
+            if score > best_score:
+                best, best_score = off, score
+    return best
+
+
 def main():
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=32)
@@ -47,13 +70,18 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     seeds = 8 if args.quick else args.seeds
     learner = {"episodes": 100} if args.quick else {}
-    offset = P.CMU_OFFSET if args.data == "cmu" else P.DEMO_OFFSET
-    task_file = P.paper_task_file(offset, seeds=seeds)
     cfg = plan_config(args, seeds=seeds, learner=learner)
     ds = P.load_dataset(cfg)
+    offset = P.DEMO_OFFSET
+    if args.data == "cmu":  # the offset is chosen on the GPDM grid and stated in the results
+        gm, _ = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
+        offset = choose_offset(P.build_grid(gm, ds, cfg))
+        print(f"CMU offset chosen on the GPDM grid: {offset}")
+    task_file = P.paper_task_file(offset, seeds=seeds)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     results = {"data": args.data, "offset": list(offset), "offset_note": P.DEMO_OFFSET_NOTE
-               if args.data == "synthetic" else P.CMU_OFFSET_NOTE, "seeds": seeds,
+               if args.data == "synthetic" else P.CMU_OFFSET_NOTE + "; chosen by choose_offset "
+               "on the GPDM grid", "seeds": seeds,
                "tasks": [t.to_dict() for t in task_file.tasks], "models": {}}
     for kind in args.models:
         c = dataclasses.replace(cfg, model=kind)

@@ -406,8 +406,8 @@ def rerun_identical(case: dict, work: Path, cache: Path, refs: dict) -> dict:
     """Uninterrupted reruns compared with the references (process-to-process determinism)."""
     out = {}
     for kind in ("fit", "plan"):
-        again, _ = reference(kind, case, work / "rerun", cache) if (work / "rerun").mkdir(
-            exist_ok=True) is None else (None, 0)
+        (work / "rerun").mkdir(exist_ok=True)
+        again, _ = reference(kind, case, work / "rerun", cache)
         same, bad = bit_equal(refs[kind], again)
         out[kind] = {"identical": same, "differing_fields": bad}
     return out
