@@ -35,6 +35,9 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    os.environ.setdefault("MPLBACKEND", "Agg")  # figures are written to files, never shown
     import jax
 
     jax.config.update("jax_enable_x64", True)

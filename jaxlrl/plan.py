@@ -577,9 +577,6 @@ def _boxes(spec: TaskSpec) -> list[tuple]:
 def write_figures(out: Path, dataset, model, grid, result: PlanResult | None,
                   *, animate: bool = True) -> list[str]:
     """Latent map, reach, Figure-7 panels, punch strips and GIFs into ``out``; returns paths."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     from jaxlrl import motion

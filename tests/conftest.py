@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import os
 
+os.environ.setdefault("MPLBACKEND", "Agg")
+
 import jax
 
 jax.config.update("jax_enable_x64", True)

@@ -45,9 +45,6 @@ def plot_latent_map(x, seq_starts, *, groups=None, var_grid=None, title=None):
     Returns:
       ``matplotlib.figure.Figure``.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -58,9 +55,6 @@ def plot_latent_map(x, seq_starts, *, groups=None, var_grid=None, title=None):
 
 def plot_latent_maps(panels, seq_starts, *, groups=None):
     """Side-by-side latent maps; ``panels`` is a list of ``(title, x [N, Q], var_grid|None)``."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 5), squeeze=False)

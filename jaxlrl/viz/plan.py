@@ -37,9 +37,6 @@ def plot_reach(fist, variance, *, forward_min: float | None = None,
     Returns:
       The matplotlib Figure (3-D scatter plus side and front projections).
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     fist = np.asarray(fist, float)
