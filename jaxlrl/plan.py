@@ -158,10 +158,8 @@ DEMO_OFFSET_NOTE = ("the paper's boxes (z 18-23 forward, y 12-20 up) are out of 
                     "a stated offset; sizes and relative layout are the paper's")
 
 
-#: Body-frame shift for CMU subject 13 (see ``experiments/exp2_punching.py``): its fist
-#: reaches z ≈ 20 forward but never below y ≈ 15.5 (root ≈ 17 units high), so the paper's
-#: boxes are lifted to the subject's punching height.
-CMU_OFFSET: tuple[float, float, float] = (0.0, 8.0, -4.0)
+#: Why CMU boxes are shifted: ``experiments/exp2_punching.py --data cmu`` picks the shift on
+#: the fitted GPDM grid (``choose_offset``) and writes it into its results.
 CMU_OFFSET_NOTE = ("the paper's boxes lie below CMU subject 13's fist range (y >= 15.5) and at "
                    "the edge of its forward reach, so every box is shifted by a stated offset")
 
