@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from _common import parser, plan_config, write_json  # noqa: E402
 from jaxlrl import latent, motion  # noqa: E402
+from jaxlrl.errors import JaxlrlError  # noqa: E402
 from jaxlrl import plan as P  # noqa: E402
 
 
@@ -73,8 +74,11 @@ def main():
     cfg = plan_config(args, seeds=seeds, learner=learner)
     ds = P.load_dataset(cfg)
     offset = P.DEMO_OFFSET
+    fitted = {}
     if args.data == "cmu":  # the offset is chosen on the GPDM grid and stated in the results
-        gm, _ = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
+        t0 = time.perf_counter()
+        gm, ginfo = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
+        fitted["gpdm"] = (gm, ginfo, time.perf_counter() - t0)
         offset = choose_offset(P.build_grid(gm, ds, cfg))
         print(f"CMU offset chosen on the GPDM grid: {offset}")
     task_file = P.paper_task_file(offset, seeds=seeds)
@@ -86,10 +90,15 @@ def main():
     for kind in args.models:
         c = dataclasses.replace(cfg, model=kind)
         t0 = time.perf_counter()
-        model, info = P.fit_latent(ds, c)
-        fit_s = time.perf_counter() - t0
+        model, info, fit_s = fitted.get(kind) or (*P.fit_latent(ds, c), None)
+        fit_s = fit_s if fit_s is not None else time.perf_counter() - t0
         grid = P.build_grid(model, ds, c)
-        result = P.plan(model, ds, grid, task_file, c)
+        try:
+            result = P.plan(model, ds, grid, task_file, c)
+        except JaxlrlError as err:  # e.g. a box this latent space cannot reach: report it
+            results["models"][kind] = {"error": str(err), "fit_s": fit_s}
+            print(f"== {kind}: {err}")
+            continue
         summary = result.summary()
         for row, o in zip(summary["tasks"], result.outcomes):
             row.update(smoothness(o, ds, data_joints))

@@ -1,5 +1,6 @@
 """SIGKILL + ``--resume`` of ``jaxlrl fit`` and ``jaxlrl plan`` subprocesses (the core of
-``experiments/kill_resume.py``): one fit kill point, one plan kill point, one damaged step."""
+``experiments/kill_resume.py``): a fit killed mid-optimisation, and a plan killed
+mid-learning whose newest checkpoint step is then truncated (resume falls back a step)."""
 from __future__ import annotations
 
 import importlib.util
@@ -22,7 +23,7 @@ def test_kill_resume_is_bit_identical_and_restorable(tmp_path):
     K = _harness()
     case = K.make_case(quick=True, optimizer="adam")  # Adam compiles in seconds
     case["episodes"] = 40
-    res = K.run_all(True, tmp_path, points=[("fit", ["mid"]), ("plan", ["mid"])],
+    res = K.run_all(True, tmp_path, points=[("fit", ["mid"])],
                     damage=[("plan", "truncate")], case=case, check_rerun=False)
     for rec in res["details"]:
         assert rec["completed"], rec
@@ -33,4 +34,4 @@ def test_kill_resume_is_bit_identical_and_restorable(tmp_path):
     dmg = res["details"][-1]
     assert dmg["fallback_step"] == dmg["expected_fallback_step"] is not None
     assert dmg["error_names_step"], dmg
-    assert res["resumed_cleanly"] == res["kill_points_tried"] == 3
+    assert res["resumed_cleanly"] == res["kill_points_tried"] == 2
