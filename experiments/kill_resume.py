@@ -489,7 +489,7 @@ def main(argv=None) -> int:
             print(f"work folder: {work}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2, default=str))
+    out.write_text(json.dumps(res, indent=2, default=str).replace(str(work), "<work>"))
     print(f"kill points tried {res['kill_points_tried']}, resumed cleanly "
           f"{res['resumed_cleanly']}, bit-identical {res['bit_identical']} "
           f"({res['wall_s']} s); wrote {out}")
