@@ -1,6 +1,7 @@
 """Reading user text files with errors that name the file (missing, unreadable, not UTF-8)."""
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -27,3 +28,16 @@ def read_text(path: str | os.PathLike, what: str) -> str:
         line = data[: err.start].count(b"\n") + 1
         raise JaxlrlError(f"{what} is not UTF-8 text (byte {err.start})", file=path,
                           line=line) from None
+
+
+def parse_number(tok: str, *, file, line: int, field: str) -> float:
+    """A finite float from a text token; a :class:`JaxlrlError` at ``file:line`` otherwise."""
+    try:
+        v = float(tok)
+    except ValueError:
+        raise JaxlrlError(f"expected a number, got {tok!r}", file=file, line=line,
+                          field=field) from None
+    if not math.isfinite(v):
+        raise JaxlrlError(f"expected a finite number, got {tok!r}", file=file, line=line,
+                          field=field)
+    return v

@@ -1,7 +1,9 @@
-"""Helpers shared by the run-producing commands (demo, plan): output folders, progress."""
+"""Helpers shared by the run-producing commands (demo, plan): flags, output folders, report."""
 from __future__ import annotations
 
+import json
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -46,3 +48,28 @@ def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: 
         shutil.rmtree(path)
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def add_run_flags(p, what: str) -> None:
+    """``--resume``, ``--overwrite``, ``--no-animate``, ``--json`` of a run command."""
+    p.add_argument("--resume", action="store_true", help=f"continue an interrupted {what} in --out")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+def report(out: Path, summary: dict, t0: float, *, as_json: bool, note: str | None = None) -> int:
+    """Adds the wall time, rewrites ``summary.json`` and prints the table (or the JSON)."""
+    from jaxlrl.plan import summary_table
+
+    summary["wall_s"] = time.perf_counter() - t0
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(summary_table(summary))
+        if note:
+            print(note)
+        print(f"wall time {summary['wall_s']:.1f} s; wrote {out}")
+    sys.stdout.flush()
+    return 0

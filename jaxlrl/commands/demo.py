@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 
+from jaxlrl.commands._common import add_run_flags
 from jaxlrl.errors import JaxlrlError
 
 
@@ -25,16 +25,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--model", choices=("gpdm", "gplvm", "bc-gplvm", "pca"), default="gpdm")
     p.add_argument("--grid", type=int, nargs=2, default=(50, 40), metavar=("NX", "NY"))
     p.add_argument("--variations", type=int, default=10, help="sequences per pattern")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted demo in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_run_flags(p, "demo")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import plan as P
-    from jaxlrl.commands._common import prepare_out
+    from jaxlrl.commands._common import prepare_out, report
 
     t0 = time.perf_counter()
     for name in ("seeds", "episodes", "fit_iters", "variations"):
@@ -72,14 +69,6 @@ def run(args: argparse.Namespace) -> int:
                           extra={"fit": info, "fit_s": fit_s,
                                  "task_offset_note": P.DEMO_OFFSET_NOTE},
                           animate=not args.no_animate)
-    summary["wall_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(P.summary_table(summary))
-        print(f"boxes shifted by {list(task_file.offset)} (body frame, data units): "
-              f"{P.DEMO_OFFSET_NOTE}")
-        print(f"wall time {summary['wall_s']:.1f} s; wrote {out}")
-    sys.stdout.flush()
-    return 0
+    return report(out, summary, t0, as_json=args.json,
+                  note=f"boxes shifted by {list(task_file.offset)} (body frame, data units): "
+                       f"{P.DEMO_OFFSET_NOTE}")

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 
+from jaxlrl.commands._common import add_run_flags
 from jaxlrl.errors import JaxlrlError
 
 
@@ -23,17 +23,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--grid", type=int, nargs=2, default=None, metavar=("NX", "NY"),
                    help="latent grid size (default 50 40)")
     p.add_argument("--out", required=True, help="run folder (must not exist or be empty)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted plan in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_run_flags(p, "plan")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import latent
     from jaxlrl import plan as P
-    from jaxlrl.commands._common import prepare_out
+    from jaxlrl.commands._common import prepare_out, report
     from jaxlrl.taskfile import load_task_file
 
     t0 = time.perf_counter()
@@ -65,12 +62,4 @@ def run(args: argparse.Namespace) -> int:
                     checkpoint_dir=out / "policies", resume=args.resume)
     summary = P.write_run(out, dataset, model, grid, result, cfg=cfg,
                           extra={"model_dir": str(mdir)}, animate=not args.no_animate)
-    summary["wall_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(P.summary_table(summary))
-        print(f"wall time {summary['wall_s']:.1f} s; wrote {out}")
-    sys.stdout.flush()
-    return 0
+    return report(out, summary, t0, as_json=args.json)

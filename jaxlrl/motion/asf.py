@@ -12,20 +12,13 @@ import re
 from pathlib import Path
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 
 
-def _num(tok: str, *, file, line: int, field: str) -> float:
-    try:
-        v = float(tok)
-    except ValueError:
-        raise JaxlrlError(f"expected a number, got {tok!r}", file=file, line=line, field=field) from None
-    if not math.isfinite(v):
-        raise JaxlrlError(f"expected a finite number, got {tok!r}", file=file, line=line, field=field)
-    return v
 
 
 def load_asf(path: str | os.PathLike) -> Skeleton:

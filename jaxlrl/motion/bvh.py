@@ -9,13 +9,13 @@ so BVH tools reproduce exactly the joint positions of :func:`jaxlrl.motion.fk`.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
 from jaxlrl.motion.fk import _tables, euler_matrix_np
 from jaxlrl.motion.skeleton import Skeleton
@@ -192,14 +192,6 @@ def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *, 
     Path(path).write_text("\n".join(out) + "\n")
 
 
-def _num(tok, *, file, line, field) -> float:
-    try:
-        v = float(tok)
-    except ValueError:
-        raise JaxlrlError(f"expected a number, got {tok!r}", file=file, line=line, field=field) from None
-    if not math.isfinite(v):
-        raise JaxlrlError(f"expected a finite number, got {tok!r}", file=file, line=line, field=field)
-    return v
 
 
 def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:
