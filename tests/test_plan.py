@@ -153,3 +153,20 @@ def test_config_json_round_trip():
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(JaxlrlError, match="unknown"):
         P.PlanConfig.from_dict({"seedz": 3})
+
+
+def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path):
+    cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, grid)
+    tf = _tasks(grid, start)
+    r1 = P.plan(model, ds, grid, tf, cfg)
+    r2 = P.plan(model, ds, grid, tf, cfg)
+    np.testing.assert_array_equal(r1.batch.q, r2.batch.q)
+    np.testing.assert_array_equal(r1.batch.path, r2.batch.path)
+    f1 = P.export_punches(tmp_path / "one", ds, r1)
+    f2 = P.export_punches(tmp_path / "two", ds, r2)
+    for a, b in zip(f1, f2):
+        assert open(a, "rb").read() == open(b, "rb").read()
+    # the grid (latent model -> poses -> FK) is rebuilt bit-identically
+    g2 = P.build_grid(model, ds, cfg)
+    np.testing.assert_array_equal(np.asarray(g2.fist), np.asarray(grid.fist))
