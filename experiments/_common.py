@@ -5,6 +5,10 @@ import argparse
 import json
 from pathlib import Path
 
+from jaxlrl import runtime
+
+runtime.configure()  # XLA flags before the first computation (see jaxlrl/runtime.py)
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 

@@ -20,6 +20,9 @@ import sys
 import time
 from pathlib import Path
 
+from jaxlrl import runtime  # noqa: E402
+
+runtime.configure()  # XLA flags before the first computation
 import jax
 
 jax.config.update("jax_enable_x64", True)

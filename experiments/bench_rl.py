@@ -26,6 +26,9 @@ if "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_force_host_platform_device_count=2").strip()
 
+from jaxlrl import runtime  # noqa: E402
+
+runtime.configure()  # XLA flags before the first computation
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 

@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures are written to files, never shown
+    from jaxlrl import runtime
+
+    runtime.configure()  # before the first computation initialises the XLA backend
     import jax
 
     jax.config.update("jax_enable_x64", True)

@@ -5,6 +5,10 @@ import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from jaxlrl import runtime  # noqa: E402
+
+runtime.configure()  # XLA flags (Eigen-pool deadlock guard) before any computation
+
 import jax
 
 jax.config.update("jax_enable_x64", True)

@@ -178,7 +178,8 @@ SHARD_SCRIPT = textwrap.dedent("""
 def test_sharded_equals_unsharded(tmp_path):
     script = tmp_path / "shard.py"
     script.write_text(SHARD_SCRIPT.format(tests=os.path.dirname(__file__)))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4 "
+                                      "--xla_cpu_multi_thread_eigen=false",
                JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
                          text=True, timeout=300)
