@@ -14,10 +14,16 @@ SAFE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 
 def configure() -> None:
-    """Adds :data:`SAFE_XLA_FLAGS` to ``XLA_FLAGS`` (kept if the user set them otherwise)."""
+    """Adds :data:`SAFE_XLA_FLAGS` to ``XLA_FLAGS`` (kept if the user set them otherwise) and
+    turns off asynchronous dispatch on CPU (``jax_cpu_enable_async_dispatch``; a hang of
+    while-loops under CPU async dispatch is reported in jax-ml/jax#25861 — the Eigen flag
+    alone did not stop our vmapped-restart hang)."""
     flags = os.environ.get("XLA_FLAGS", "")
     for flag in SAFE_XLA_FLAGS:
         name = flag.split("=")[0]
         if name not in flags:
             flags = f"{flags} {flag}".strip()
     os.environ["XLA_FLAGS"] = flags
+    import jax
+
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
