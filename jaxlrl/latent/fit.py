@@ -348,7 +348,13 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
         until = jnp.minimum(until, n_hist)
         return jax.lax.while_loop(cond, body, state)
 
-    run_batched = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    # Restarts run inside ONE compiled call, mapped with ``lax.map`` rather than ``vmap``:
+    # a vmapped L-BFGS loop (nested while-loops with a batched predicate) intermittently
+    # deadlocked XLA's CPU runtime on 2 cores (all threads parked on futexes; neither
+    # --xla_cpu_multi_thread_eigen=false nor synchronous dispatch cured it), while the
+    # un-batched loop never did. Results equal a Python loop over restarts (tested).
+    run_batched = jax.jit(lambda states, data, n: jax.lax.map(lambda st: run(st, data, n),
+                                                             states))
     init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
     value = jax.jit(jax.vmap(f, in_axes=(0, None, 0)))
     reset = jax.jit(jax.vmap(opt_init))
