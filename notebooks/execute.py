@@ -24,7 +24,14 @@ def execute(source: Path, out: Path | None, *, small: bool, timeout: int = 900) 
                                  "language": "python"}
     client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
                             resources={"metadata": {"path": str(source.parent)}})
-    client.execute()
+    # the kernel must use its inline backend: an inherited MPLBACKEND=Agg (set by the CLI
+    # and the test suite) would leave the notebook without figures
+    saved = os.environ.pop("MPLBACKEND", None)
+    try:
+        client.execute()
+    finally:
+        if saved is not None:
+            os.environ["MPLBACKEND"] = saved
     out = out or source.with_suffix(".ipynb")
     nbformat.write(nb, out)
     return out
