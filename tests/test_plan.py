@@ -68,7 +68,6 @@ def test_pipeline_end_to_end(small, tmp_path):
                           "terminal_is_new"}
     # write the run, restore it, and get the same outcomes back
     out = tmp_path / "run"
-    P.fit_or_resume  # the CLI path is covered in test_cli_plan
     from jaxlrl import latent
 
     latent.save_model(out / "model", model, config=P._fit_config(cfg),
