@@ -1,10 +1,12 @@
 """Kernels and the hand-written-VJP GP likelihood against NumPy references."""
 import numpy as np
 import jax
+import pytest
 import jax.numpy as jnp
 from jax.test_util import check_grads
 
-from jaxlrl.latent.kernels import dyn_kernel, gp_nll, gp_nll_reference_autodiff, rbf_y
+from jaxlrl.latent.kernels import (dyn_kernel, gp_nll, gp_nll_reference_autodiff, gp_nll_xla,
+                                   rbf_gram, rbf_y, sqdist)
 
 
 def _np_gp_nll(k, r):
@@ -52,22 +54,82 @@ def test_gp_nll_value_matches_numpy():
     np.testing.assert_allclose(jax.jit(gp_nll)(k, r), _np_gp_nll(k, r), rtol=1e-11)
 
 
-def test_gp_nll_custom_vjp_matches_autodiff_and_numerics():
+def _tri(g):
+    """Symmetric gradient G -> the upper-triangular form gp_nll returns (2G above, G on)."""
+    return np.triu(2.0 * g) - np.diag(np.diag(g))
+
+
+@pytest.mark.parametrize("nll", [gp_nll, gp_nll_xla], ids=["cpu-lapack", "xla"])
+def test_gp_nll_custom_vjp_matches_autodiff_and_numerics(nll):
     rng = np.random.default_rng(3)
     k, r = jnp.asarray(_spd(rng, 6)), jnp.asarray(rng.normal(size=(6, 2)))
-    # symmetric perturbations only: the VJP is the gradient w.r.t. a symmetric K
+    # K is read from its upper triangle, so finite differences in ANY direction (also
+    # non-symmetric ones, which change only the entries read) must match the VJP
+    check_grads(nll, (k, r), order=1, modes=("rev",), eps=1e-5)
     sym = lambda a: 0.5 * (a + a.T)  # noqa: E731
-    f = lambda a, r: gp_nll(sym(a), r)  # noqa: E731
-    check_grads(f, (k, r), order=1, modes=("rev",), eps=1e-5)
-    g1 = jax.grad(gp_nll, argnums=(0, 1))(k, r)
-    g2 = jax.grad(gp_nll_reference_autodiff, argnums=(0, 1))(k, r)
-    np.testing.assert_allclose(sym(g1[0]), sym(g2[0]), rtol=1e-8, atol=1e-10)
+    check_grads(lambda a, r: nll(sym(a), r), (k, r), order=1, modes=("rev",), eps=1e-5)
+    g1 = jax.grad(nll, argnums=(0, 1))(k, r)
+    g2 = jax.grad(gp_nll_reference_autodiff, argnums=(0, 1))(k, r)  # symmetric form
+    np.testing.assert_allclose(g1[0], _tri(np.asarray(g2[0])), rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(g1[1], g2[1], rtol=1e-8, atol=1e-10)
     kinv = np.linalg.inv(np.asarray(k))
     a = kinv @ np.asarray(r)
-    np.testing.assert_allclose(g1[0], 0.5 * (2 * kinv - a @ a.T), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(g1[0], _tri(0.5 * (2 * kinv - a @ a.T)), rtol=1e-8, atol=1e-10)
 
 
-def test_gp_nll_nonpositive_matrix_gives_nonfinite():
+def test_gp_nll_reads_only_the_upper_triangle():
+    rng = np.random.default_rng(4)
+    k, r = _spd(rng, 5), rng.normal(size=(5, 3))
+    messy = np.triu(k) + np.tril(rng.normal(size=(5, 5)), -1)  # garbage below the diagonal
+    for nll in (gp_nll, gp_nll_xla):
+        np.testing.assert_allclose(nll(jnp.asarray(messy), jnp.asarray(r)), _np_gp_nll(k, r),
+                                   rtol=1e-11)
+
+
+def test_lapack_route_equals_xla_route_jit_and_vmap():
+    rng = np.random.default_rng(5)
+    ks = jnp.asarray(np.stack([_spd(rng, 40) for _ in range(3)]))
+    rs = jnp.asarray(rng.normal(size=(3, 40, 4)))
+    vg = lambda f: jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1))))  # noqa: E731
+    (v1, (gk1, gr1)), (v2, (gk2, gr2)) = vg(gp_nll)(ks, rs), vg(gp_nll_xla)(ks, rs)
+    np.testing.assert_allclose(v1, v2, rtol=1e-12)
+    np.testing.assert_allclose(gk1, gk2, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(gr1, gr2, rtol=1e-9, atol=1e-11)
+    for i in range(3):  # the batched callback equals one call per element
+        np.testing.assert_allclose(v1[i], gp_nll(ks[i], rs[i]), rtol=1e-13)
+    np.testing.assert_allclose(jax.vmap(gp_nll)(ks, rs), v1, rtol=1e-13)  # value-only path
+
+
+def test_rbf_gram_vjp_matches_autodiff_of_the_formula():
+    rng = np.random.default_rng(6)
+    x = jnp.asarray(rng.normal(size=(9, 3)))
+    lv, lg = jnp.asarray(0.3), jnp.asarray(-0.4)
+    w = jnp.asarray(rng.normal(size=(9, 9)))  # a non-symmetric cotangent
+
+    def plain(x, lv, lg):
+        d2 = jnp.sum((x[:, None, :] - x[None, :, :]) ** 2, -1)
+        return jnp.exp(lv - 0.5 * jnp.exp(lg) * d2)
+
+    np.testing.assert_allclose(rbf_gram(x, lv, lg), plain(x, lv, lg), rtol=1e-13)
+    g1 = jax.grad(lambda *a: jnp.sum(w * rbf_gram(*a)), argnums=(0, 1, 2))(x, lv, lg)
+    g2 = jax.grad(lambda *a: jnp.sum(w * plain(*a)), argnums=(0, 1, 2))(x, lv, lg)
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+    check_grads(rbf_gram, (x, lv, lg), order=1, modes=("rev",), eps=1e-5)
+
+
+def test_sqdist_wide_inputs_match_numpy():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(6, 40)), rng.normal(size=(5, 40))
+    ref = ((a[:, None] - b[None]) ** 2).sum(-1)
+    np.testing.assert_allclose(sqdist(jnp.asarray(a), jnp.asarray(b)), ref, rtol=1e-11)
+    np.testing.assert_array_equal(np.diag(sqdist(jnp.asarray(a[:, :3]), jnp.asarray(a[:, :3]))), 0.0)
+
+
+@pytest.mark.parametrize("nll", [gp_nll, gp_nll_xla], ids=["cpu-lapack", "xla"])
+def test_gp_nll_nonpositive_matrix_gives_nonfinite(nll):
     k = jnp.asarray([[1.0, 2.0], [2.0, 1.0]])
-    assert not np.isfinite(float(gp_nll(k, jnp.ones((2, 1)))))
+    assert not np.isfinite(float(nll(k, jnp.ones((2, 1)))))
+    v, (gk, gr) = jax.value_and_grad(nll, argnums=(0, 1))(k, jnp.ones((2, 1)))
+    assert not np.isfinite(float(v))
+    assert not np.all(np.isfinite(np.asarray(gk)))

@@ -35,7 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlrl.latent.gplvm import GPParams, obs_nll
-from jaxlrl.latent.kernels import clamp_log, dyn_kernel, gp_nll, LOG_BOUNDS_X, LOG_BOUNDS_Y
+from jaxlrl.latent.kernels import (LOG_BOUNDS_X, LOG_BOUNDS_Y, add_diagonal, clamp_log,
+                                   dyn_kernel, gp_nll)
 
 __all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
 
@@ -105,8 +106,7 @@ def dyn_nll(
       Wang et al. 2008, eqs. (10)–(12) (first order), §3.2 (higher order).
     """
     x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
-    m = x_in.shape[0]
-    k = dyn_kernel(x_in, x_in, log_kx, white=True) + jitter * jnp.eye(m, dtype=x.dtype)
+    k = add_diagonal(dyn_kernel(x_in, x_in, log_kx, white=True), jitter)
     xs = x[start_idx]
     prior = 0.5 * jnp.sum(xs * xs) + 0.5 * xs.size * math.log(2 * math.pi)
     return gp_nll(k, x_out) + prior

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.kernels import gp_nll, rbf_y
+from jaxlrl.latent.kernels import add_diagonal, gp_nll, rbf_y
 
 __all__ = ["GPParams", "pca", "obs_nll", "x_prior_nll", "gplvm_objective"]
 
@@ -82,7 +82,7 @@ def obs_nll(
       Wang et al. 2008, eq. (7) (with W); Lawrence 2005, eq. (6) (W = I).
     """
     n = x.shape[0]
-    k = rbf_y(x, x, log_ky, bias=bias, white=True) + jitter * jnp.eye(n, dtype=x.dtype)
+    k = add_diagonal(rbf_y(x, x, log_ky, bias=bias, white=True), jitter)
     if log_w is None:
         return gp_nll(k, y)
     return gp_nll(k, y * jnp.exp(log_w)[None, :]) - n * jnp.sum(log_w)

@@ -18,6 +18,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "LOG_BOUNDS_Y",
@@ -26,7 +27,10 @@ __all__ = [
     "sqdist",
     "rbf_y",
     "dyn_kernel",
+    "add_diagonal",
+    "rbf_gram",
     "gp_nll",
+    "gp_nll_xla",
     "gp_nll_reference_autodiff",
 ]
 
@@ -47,9 +51,68 @@ def clamp_log(log_theta: jax.Array, bounds) -> jax.Array:
 
 
 def sqdist(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Squared Euclidean distances ``[N, M]`` between rows of ``a [N, Q]`` and ``b [M, Q]``."""
-    d = a[:, None, :] - b[None, :, :]
-    return jnp.sum(d * d, axis=-1)
+    """Squared Euclidean distances ``[N, M]`` between rows of ``a [N, Q]`` and ``b [M, Q]``.
+
+    For ``Q ≤ 16`` (latent spaces) the per-dimension differences are summed in one fused
+    elementwise loop: exact (a zero diagonal for ``a is b``) and without an ``[N, M, Q]``
+    intermediate, whose minor-axis reduction was 10× slower on CPU. Wider inputs (data
+    space, ``D = 62``) use ``‖a‖² + ‖b‖² − 2abᵀ`` clamped at 0.
+    """
+    q = a.shape[1]
+    if q <= 16:
+        acc = jnp.zeros((a.shape[0], b.shape[0]), jnp.result_type(a, b))
+        for i in range(q):
+            diff = a[:, i, None] - b[None, :, i]
+            acc = acc + diff * diff
+        return acc
+    sa, sb = jnp.sum(a * a, axis=1), jnp.sum(b * b, axis=1)
+    return jnp.maximum(sa[:, None] + sb[None, :] - 2.0 * (a @ b.T), 0.0)
+
+
+def add_diagonal(k: jax.Array, value: jax.Array | float) -> jax.Array:
+    """``k + value·I`` for square ``k`` as an in-place diagonal update (no ``N×N`` identity)."""
+    idx = jnp.arange(k.shape[0])
+    return k.at[idx, idx].add(jnp.asarray(value, k.dtype))
+
+
+@jax.custom_vjp
+def rbf_gram(x: jax.Array, log_var: jax.Array, log_gamma: jax.Array) -> jax.Array:
+    """RBF Gram matrix ``v exp(−γ/2 ‖x_i − x_j‖²)`` ``[N, N]`` with a fused hand-written VJP.
+
+    Args:
+      x: ``[N, Q]`` points.
+      log_var: ``[]`` log variance ``v`` (already clamped by the caller).
+      log_gamma: ``[]`` log inverse squared width ``γ``.
+
+    The VJP of a cotangent ``G`` with ``H = G ∘ K``: ``∂/∂ log v = ΣH``,
+    ``∂/∂ log γ = −γ/2 Σ H ∘ D²``, ``∂/∂x_i = −γ [(r_i + c_i) x_i − (H x)_i − (Hᵀx)_i]``
+    (``r``/``c`` the row/column sums of ``H``): a few passes over ``N²`` numbers instead
+    of autodiff's ``[N, N, Q]`` broadcasts. ``G`` need not be symmetric.
+    """
+    return jnp.exp(log_var - 0.5 * jnp.exp(log_gamma) * sqdist(x, x))
+
+
+def _rbf_gram_fwd(x, log_var, log_gamma):
+    k = rbf_gram(x, log_var, log_gamma)
+    return k, (x, k, log_gamma)
+
+
+def _rbf_gram_bwd(res, g):
+    x, k, log_gamma = res
+    gamma = jnp.exp(log_gamma)
+    h = g * k
+    rs, cs = jnp.sum(h, axis=1), jnp.sum(h, axis=0)
+    hx = h @ x
+    htx = h.T @ x
+    sq = jnp.sum(x * x, axis=1)
+    d_log_var = jnp.sum(rs)
+    # Σ H∘D² = Σ_i (r_i + c_i)‖x_i‖² − 2 Σ_i x_i·(H x)_i
+    d_log_gamma = -0.5 * gamma * (jnp.dot(rs + cs, sq) - 2.0 * jnp.sum(x * hx))
+    dx = -gamma * ((rs + cs)[:, None] * x - hx - htx)
+    return dx, d_log_var.astype(log_gamma.dtype), d_log_gamma
+
+
+rbf_gram.defvjp(_rbf_gram_fwd, _rbf_gram_bwd)
 
 
 def rbf_y(
@@ -59,10 +122,11 @@ def rbf_y(
 
     Args:
       xa: ``[N, Q]`` latent points.
-      xb: ``[M, Q]`` latent points (``white`` requires ``xb is xa`` semantically, ``N == M``).
+      xb: ``[M, Q]`` latent points. Passing the same array as ``xa`` (``rbf_y(x, x, …)``)
+        selects the Gram-matrix path with the fused VJP (:func:`rbf_gram`).
       log_ky: ``[4]`` log of (variance θ1, inverse squared width θ2, bias θ3, precision θ4).
       bias: add the constant bias term θ3.
-      white: add the white-noise diagonal θ4⁻¹ I.
+      white: add the white-noise diagonal θ4⁻¹ I (requires ``N == M``).
 
     Returns:
       ``[N, M]`` kernel matrix.
@@ -70,12 +134,15 @@ def rbf_y(
     References:
       Wang et al. 2008, eq. (8) (RBF + white); the bias term follows GPy/Lawrence's GPLVM.
     """
-    lt = jnp.exp(clamp_log(log_ky, LOG_BOUNDS_Y))
-    k = lt[0] * jnp.exp(-0.5 * lt[1] * sqdist(xa, xb))
+    ly = clamp_log(log_ky, LOG_BOUNDS_Y)
+    if xb is xa:
+        k = rbf_gram(xa, ly[0], ly[1])
+    else:
+        k = jnp.exp(ly[0] - 0.5 * jnp.exp(ly[1]) * sqdist(xa, xb))
     if bias:
-        k = k + lt[2]
+        k = k + jnp.exp(ly[2])
     if white:
-        k = k + jnp.eye(xa.shape[0], dtype=k.dtype) / lt[3]
+        k = add_diagonal(k, jnp.exp(-ly[3]))
     return k
 
 
@@ -86,7 +153,7 @@ def dyn_kernel(
 
     Args:
       xa: ``[N, Qi]`` dynamics inputs (``Qi = Q`` first order, ``2Q`` second order).
-      xb: ``[M, Qi]``.
+      xb: ``[M, Qi]`` (the same array as ``xa`` selects the fused-VJP Gram path).
       log_kx: ``[4]`` log of (α1, α2, α3, α4).
       white: add ``α4⁻¹ I``.
 
@@ -97,24 +164,135 @@ def dyn_kernel(
       Wang et al. 2008, eq. (11) (linear + RBF). For second order the paper uses separate
       widths for ``x_{t-1}`` and ``x_{t-2}``; we use one width on the stacked input.
     """
-    la = jnp.exp(clamp_log(log_kx, LOG_BOUNDS_X))
-    k = la[0] * jnp.exp(-0.5 * la[1] * sqdist(xa, xb)) + la[2] * (xa @ xb.T)
+    lx = clamp_log(log_kx, LOG_BOUNDS_X)
+    if xb is xa:
+        k = rbf_gram(xa, lx[0], lx[1])
+    else:
+        k = jnp.exp(lx[0] - 0.5 * jnp.exp(lx[1]) * sqdist(xa, xb))
+    k = k + jnp.exp(lx[2]) * (xa @ xb.T)
     if white:
-        k = k + jnp.eye(xa.shape[0], dtype=k.dtype) / la[3]
+        k = add_diagonal(k, jnp.exp(-lx[3]))
     return k
 
 
-def _nll_parts(k: jax.Array, r: jax.Array):
+# --- the GP likelihood --------------------------------------------------------------------
+#
+# Both implementations read K from its UPPER triangle only (LAPACK convention), so the exact
+# gradient w.r.t. K is upper-triangular: ``2 G_ij`` above the diagonal, ``G_ii`` on it, where
+# ``G = ½ (D K⁻¹ − K⁻¹RRᵀK⁻¹)`` is the symmetric gradient. Both carry the same information
+# for a symmetric K (any kernel's Jacobian is symmetric), and the triangular form spares the
+# CPU path a full N×N transpose.
+
+
+def _const(n, d):
+    return 0.5 * n * d * math.log(2 * math.pi)
+
+
+def _lapack(names, arr, blas=False):
+    import scipy.linalg  # a dependency of jax itself; imported lazily
+
+    get = scipy.linalg.get_blas_funcs if blas else scipy.linalg.get_lapack_funcs
+    return get(names, (arr,))
+
+
+def _host_loop(fn, k, r, outs):
+    """Applies ``fn(k2d, r2d)`` over leading batch axes (``vmap_method='broadcast_all'``)."""
+    k, r = np.asarray(k), np.asarray(r)
+    if k.ndim == 2:
+        return fn(k, r)
+    batch = k.shape[:-2]
+    res = [np.empty(batch + o.shape, o.dtype) for o in outs]
+    for idx in np.ndindex(*batch):
+        for buf, val in zip(res, fn(k[idx], r[idx])):
+            buf[idx] = val
+    return tuple(res)
+
+
+def _host_value(k, r):
+    """LAPACK: ``potrf`` + ``potrs`` → NLL value (NaN when K is not positive definite)."""
     n, d = r.shape
-    chol = jnp.linalg.cholesky(k)
+    potrf, potrs = _lapack(("potrf", "potrs"), k)
+    # k.T is the F-ordered view of K; potrf(lower) on it reads the upper triangle of K
+    c, info = potrf(k.T, lower=1, clean=0)
+    if info != 0:
+        return (np.asarray(np.nan, k.dtype),)
+    alpha, info = potrs(c, r, lower=1)
+    logdet = 2.0 * np.sum(np.log(np.diagonal(c)))
+    return (np.asarray(0.5 * d * logdet + 0.5 * np.sum(r * alpha) + _const(n, d), k.dtype),)
+
+
+def _host_value_grad(k, r):
+    """LAPACK/BLAS: ``potrf`` + ``potri`` (K⁻¹ from the factor in ⅔n³ flops) + ``symm`` +
+    ``syrk`` → value, the upper-triangular K-gradient (C order; lower part unspecified) and
+    ``α = K⁻¹R``."""
+    n, d = r.shape
+    potrf, potri = _lapack(("potrf", "potri"), k)
+    symm, syrk = _lapack(("symm", "syrk"), k, blas=True)
+    c, info = potrf(k.T, lower=1, clean=0)  # one copy of K (F order), factor in place
+    if info != 0:
+        nan = np.full((), np.nan, k.dtype)
+        return nan, np.full(k.shape, np.nan, k.dtype), np.full(r.shape, np.nan, k.dtype)
+    logdet = 2.0 * np.sum(np.log(np.diagonal(c)))
+    kinv, info = potri(c, lower=1, overwrite_c=1)
+    alpha = symm(1.0, kinv, r, side=0, lower=1)
+    value = 0.5 * d * logdet + 0.5 * np.sum(r * alpha) + _const(n, d)
+    # lower triangle ← D K⁻¹ − ααᵀ = 2G; then the diagonal halved to G_ii
+    gk = syrk(-1.0, alpha, beta=float(d), c=kinv, lower=1, overwrite_c=1)
+    diag = np.einsum("ii->i", gk)
+    diag *= 0.5
+    # F-ordered lower triangle == C-ordered upper triangle of the transpose view
+    return np.asarray(value, k.dtype), gk.T, np.ascontiguousarray(alpha)
+
+
+def _xla_factor(k):
+    return jax.lax.linalg.cholesky(k.T, symmetrize_input=False)  # reads K's upper triangle
+
+
+def _xla_value(k, r):
+    n, d = r.shape
+    chol = _xla_factor(k)
+    alpha = jax.scipy.linalg.cho_solve((chol, True), r)
+    logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol)))
+    return 0.5 * d * logdet + 0.5 * jnp.sum(r * alpha) + _const(n, d)
+
+
+def _xla_value_grad(k, r):
+    n, d = r.shape
+    chol = _xla_factor(k)
     eye = jnp.eye(n, dtype=k.dtype)
     linv = jax.scipy.linalg.solve_triangular(chol, eye, lower=True)
-    # K⁻¹ = L⁻ᵀ L⁻¹ as a second triangular solve: cheaper than the dense product on CPU.
     kinv = jax.scipy.linalg.solve_triangular(chol, linv, lower=True, trans=1)
     alpha = kinv @ r
     logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol)))
-    value = 0.5 * d * logdet + 0.5 * jnp.sum(r * alpha) + 0.5 * n * d * math.log(2 * math.pi)
-    return value, kinv, alpha
+    value = 0.5 * d * logdet + 0.5 * jnp.sum(r * alpha) + _const(n, d)
+    m = d * kinv - alpha @ alpha.T
+    gk = jnp.triu(m) - 0.5 * jnp.diag(jnp.diagonal(m))
+    return value, gk, alpha
+
+
+def _cpu_value(k, r):
+    out = jax.ShapeDtypeStruct((), k.dtype)
+    (value,) = jax.pure_callback(
+        lambda k_, r_: _host_loop(_host_value, k_, r_, (np.empty((), k.dtype),)),
+        (out,), k, r, vmap_method="broadcast_all")
+    return value
+
+
+def _cpu_value_grad(k, r):
+    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
+            jax.ShapeDtypeStruct(r.shape, k.dtype))
+    like = tuple(np.empty(o.shape, o.dtype) for o in outs)
+    return jax.pure_callback(lambda k_, r_: _host_loop(_host_value_grad, k_, r_, like),
+                             outs, k, r, vmap_method="broadcast_all")
+
+
+def _check_gp_inputs(k, r):
+    if k.ndim != 2 or k.shape[0] != k.shape[1] or r.ndim != 2 or r.shape[0] != k.shape[0]:
+        raise ValueError(f"gp_nll expects K [N, N] and R [N, D], got {k.shape} and {r.shape}")
+    dt = jnp.result_type(k, r)
+    if not jnp.issubdtype(dt, jnp.floating):
+        dt = jnp.result_type(float)
+    return jnp.asarray(k, dt), jnp.asarray(r, dt)
 
 
 @jax.custom_vjp
@@ -123,9 +301,17 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
 
     ``L = D/2 ln|K| + 1/2 tr(K⁻¹ R Rᵀ) + N D/2 ln 2π``.
 
-    The VJP is hand-written: ``∂L/∂K = ½ (D K⁻¹ − K⁻¹ R Rᵀ K⁻¹)`` and ``∂L/∂R = K⁻¹ R``, from
-    one Cholesky and one triangular inverse, instead of differentiating through the
-    factorisation. A failed Cholesky gives a non-finite value (callers test ``isfinite``).
+    ``K`` is read from its upper triangle (as LAPACK does), so ``jax.grad`` w.r.t. ``K`` is
+    upper-triangular: ``2 G_ij`` above the diagonal and ``G_ii`` on it, with the symmetric
+    gradient ``G = ½ (D K⁻¹ − K⁻¹ R Rᵀ K⁻¹)``; through any kernel function (whose Jacobian
+    is symmetric) this gives exactly the gradient ``G`` would. ``∂L/∂R = K⁻¹ R``.
+
+    On CPU the value and gradient come from LAPACK/BLAS through ``jax.pure_callback``:
+    ``potrf`` + ``potri`` (K⁻¹ from the factor in ⅔n³ flops) + ``symm`` + ``syrk`` —
+    XLA has no ``potri`` and its float64 matmul is ~4× slower than BLAS on these CPUs, so the
+    pure-XLA route (Cholesky + two triangular solves against I) costs 2× more per
+    evaluation. On other platforms (GPU) the pure-XLA route is used. A failed Cholesky gives
+    a non-finite value and gradient (callers test ``isfinite``).
 
     Args:
       k: ``[N, N]`` symmetric positive-definite kernel matrix.
@@ -137,22 +323,42 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     References:
       Wang et al. 2008, eqs. (7) and (10); Lawrence 2005, eq. (6) and its gradient.
     """
-    return _nll_parts(k, r)[0]
+    k, r = _check_gp_inputs(k, r)
+    return jax.lax.platform_dependent(k, r, cpu=_cpu_value, default=_xla_value)
 
 
 def _gp_nll_fwd(k, r):
-    value, kinv, alpha = _nll_parts(k, r)
-    return value, (kinv, alpha)
+    k, r = _check_gp_inputs(k, r)
+    value, gk, alpha = jax.lax.platform_dependent(k, r, cpu=_cpu_value_grad,
+                                                  default=_xla_value_grad)
+    return value, (gk, alpha)
 
 
 def _gp_nll_bwd(res, g):
-    kinv, alpha = res
-    d = alpha.shape[1]
-    dk = 0.5 * (d * kinv - alpha @ alpha.T)
-    return g * dk, g * alpha
+    gk, alpha = res
+    return g * jnp.triu(gk), g * alpha
 
 
 gp_nll.defvjp(_gp_nll_fwd, _gp_nll_bwd)
+
+
+def gp_nll_xla(k: jax.Array, r: jax.Array) -> jax.Array:
+    """:func:`gp_nll` forced onto the pure-XLA route on every platform (same VJP form); for
+    tests and benchmarks that compare the two routes."""
+    return _gp_nll_xla(*_check_gp_inputs(k, r))
+
+
+@jax.custom_vjp
+def _gp_nll_xla(k, r):
+    return _xla_value(k, r)
+
+
+def _gp_nll_xla_fwd(k, r):
+    value, gk, alpha = _xla_value_grad(k, r)
+    return value, (gk, alpha)
+
+
+_gp_nll_xla.defvjp(_gp_nll_xla_fwd, _gp_nll_bwd)
 
 
 def gp_nll_reference_autodiff(k: jax.Array, r: jax.Array) -> jax.Array:

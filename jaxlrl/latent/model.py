@@ -15,7 +15,7 @@ import numpy as np
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
-from jaxlrl.latent.kernels import dyn_kernel, rbf_y
+from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
 
 __all__ = ["MODELS", "ModelSpec", "FitData", "LatentArrays", "LatentModel", "objective",
            "latents_of", "build_model"]
@@ -138,14 +138,12 @@ def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
                 mean, std, seq_starts) -> LatentModel:
     """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
     x = latents_of(params, data, spec)
-    n = x.shape[0]
-    k = rbf_y(x, x, params.log_ky, bias=spec.bias, white=True) + jitter * jnp.eye(n)
+    k = add_diagonal(rbf_y(x, x, params.log_ky, bias=spec.bias, white=True), jitter)
     chol_y, alpha_y = _chol_alpha(k, data.y)
     q = x.shape[1]
     if spec.model == "gpdm":
         x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
-        m = x_in.shape[0]
-        kx = dyn_kernel(x_in, x_in, params.log_kx, white=True) + jitter * jnp.eye(m)
+        kx = add_diagonal(dyn_kernel(x_in, x_in, params.log_kx, white=True), jitter)
         chol_x, alpha_x = _chol_alpha(kx, x_out)
     else:
         x_in = jnp.zeros((0, q * spec.order), x.dtype)
