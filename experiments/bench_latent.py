@@ -37,7 +37,7 @@ from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
 
-def _time(fn, *args, reps=5):
+def _time(fn, *args, reps=9):
     jax.block_until_ready(fn(*args))
     best = np.inf
     for _ in range(reps):
@@ -69,16 +69,31 @@ def _eval_time(y, s, cfg):
 
 
 def _floor(n):
+    """Seconds of one Cholesky plus one triangular inverse of an ``n×n`` SPD matrix, by the
+    cheapest route on this machine: ``(min, xla, lapack)`` — XLA (``cholesky`` +
+    ``solve_triangular`` against I, what a pure-JAX likelihood must do) and LAPACK
+    (``potrf`` + ``trtri`` through SciPy, no JAX)."""
+    import scipy.linalg
+
     rng = np.random.default_rng(0)
     a = rng.normal(size=(n, n))
-    k = jnp.asarray(a @ a.T / n + np.eye(n))
+    k_np = a @ a.T / n + np.eye(n)
+    k = jnp.asarray(k_np)
 
     @jax.jit
     def f(k):
         chol = jnp.linalg.cholesky(k)
         return jax.scipy.linalg.solve_triangular(chol, jnp.eye(n, dtype=k.dtype), lower=True)
 
-    return _time(f, k)
+    potrf, trtri = scipy.linalg.get_lapack_funcs(("potrf", "trtri"), (k_np,))
+
+    def g():
+        c, _ = potrf(k_np, lower=1, clean=0)
+        return trtri(c, lower=1, overwrite_c=1)
+
+    xla = _time(f, k)
+    lapack = _time(g)
+    return min(xla, lapack), xla, lapack
 
 
 def _gpy(y, iters):
@@ -90,7 +105,7 @@ def _gpy(y, iters):
     x0 = m.optimizer_array.copy()
     m._objective_grads(x0)
     reps = []
-    for _ in range(3):
+    for _ in range(9):
         t = time.perf_counter()
         m._objective_grads(x0)
         reps.append(time.perf_counter() - t)
@@ -136,8 +151,8 @@ def main(argv=None):
             res["gplvm_q3_eval_s"], _ = _eval_time(
                 y, s, FitConfig(model="gplvm", latent_dim=3, bias=False, x_prior=False))
     m_dyn = n - len(s)
-    res["floor_eval_s"] = _floor(n)
-    res["floor_dyn_eval_s"] = _floor(m_dyn)
+    res["floor_eval_s"], res["floor_xla_eval_s"], res["floor_lapack_eval_s"] = _floor(n)
+    res["floor_dyn_eval_s"], _, _ = _floor(m_dyn)
     res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
     res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
     if gpy is not None:

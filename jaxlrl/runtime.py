@@ -5,12 +5,41 @@ forever) when executing vmapped while-loops with linear algebra — we hit it in
 restarts on jaxlib 0.10.2; the same symptom and the same cure are reported upstream-adjacent
 (PyAutoFit #1528/#1530: ``--xla_cpu_multi_thread_eigen=false`` removes the hang). Entry
 points call :func:`configure` before the first computation; library import never does.
+
+``configure`` also keeps glibc's allocator from returning every large block to the kernel
+(:func:`tune_malloc`): the GP likelihood hands ``N×N`` matrices (11.5 MB at N = 1200)
+between XLA and LAPACK through host callbacks, and with glibc's defaults each of those
+buffers is a fresh ``mmap`` whose first touch page-faults — a third of a GPLVM
+objective+gradient evaluation at N = 1200 went to page faults
+(``experiments/bench_latent.py``).
 """
 from __future__ import annotations
 
 import os
 
 SAFE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
+
+#: ``mallopt`` parameters (glibc ``malloc.h``) and the values :func:`tune_malloc` sets.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD = 32 * 2**20   # glibc's maximum for 64-bit; blocks below come from the heap
+TRIM_THRESHOLD = 1 * 2**30    # keep up to 1 GiB of freed heap for reuse
+
+
+def tune_malloc() -> bool:
+    """Serves blocks below 32 MiB from the reusable heap instead of fresh ``mmap`` pages
+    (glibc only; returns whether it applied). Environment settings of
+    ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_TRIM_THRESHOLD_`` win."""
+    if "MALLOC_MMAP_THRESHOLD_" in os.environ or "MALLOC_TRIM_THRESHOLD_" in os.environ:
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        ok = libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+        ok = ok and libc.mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+        return bool(ok)
+    except (OSError, AttributeError):  # not glibc
+        return False
 
 
 def configure() -> None:
@@ -24,6 +53,7 @@ def configure() -> None:
         if name not in flags:
             flags = f"{flags} {flag}".strip()
     os.environ["XLA_FLAGS"] = flags
+    tune_malloc()
     import jax
 
     jax.config.update("jax_cpu_enable_async_dispatch", False)
