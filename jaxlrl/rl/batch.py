@@ -23,8 +23,7 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl.grid import GridMDP
-from jaxlrl.rl.learners import (LearnerConfig, LearnerState, flush_trace, init_learner,
-                                learner_step)
+from jaxlrl.rl.learners import LearnerConfig, LearnerState, init_learner, learner_step
 from jaxlrl.rl.tasks import Task, TaskArrays, check_start
 
 __all__ = ["BatchResult", "BatchState", "run_batch", "greedy_path", "make_keys", "trace_count"]
@@ -147,7 +146,6 @@ def _local_block(cfg: LearnerConfig, state: BatchState, keys, tidx, starts, tabl
     step = jax.vmap(one)
     learner = jax.lax.while_loop(lambda ls: jnp.any(ls.ep < ep_end),
                                  lambda ls: step(ls, keys, tidx, starts), state.learner)
-    learner = jax.vmap(flush_trace)(learner)  # sparse: deferred increments into Q
     L = state.path.shape[1]
     path, _, _ = jax.vmap(lambda q, ti, st: _greedy(next_state, terminal[ti], blocked[ti],
                                                      target[ti], q, st, L))(learner.q, tidx,

@@ -47,7 +47,7 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 
 __all__ = ["LearnerConfig", "LearnerState", "DenseTrace", "SparseTrace", "init_learner",
-           "learner_step", "flush_trace", "current_q", "egreedy", "draw_words", "ALGORITHMS", "TRACES", "IMPLS", "RNGS"]
+           "learner_step", "egreedy", "draw_words", "ALGORITHMS", "TRACES", "IMPLS", "RNGS"]
 
 ALGORITHMS = ("sarsa", "watkins_q")
 TRACES = ("accumulating", "replacing")
@@ -165,18 +165,9 @@ class DenseTrace(NamedTuple):
 
 
 class SparseTrace(NamedTuple):
-    """Ring buffer of the last ``K`` visited pairs with their deferred Q increments.
-
-    ``c[k]`` is the part of ``α Σ_t δ_t e_t`` that entry ``k`` has earned but not yet written
-    into ``Q``; the learner's action values are ``Q + Σ_k c[k] 1[(s, a) = (s_k, a_k)]``
-    (:func:`current_q`). An entry's increment is written into ``Q`` once, when its slot is
-    reused (``K`` steps after the visit), or at an evaluation point (:func:`flush_trace`).
-    """
-
     s: jax.Array    # [K] int32 states of the last K visited pairs
     a: jax.Array    # [K] int32 actions
     e: jax.Array    # [K] trace values
-    c: jax.Array    # [K] deferred Q increments
     ptr: jax.Array  # [] int32 next slot
 
 
@@ -248,36 +239,13 @@ def init_learner(cfg: LearnerConfig, key: jax.Array, num_states: int, num_action
     else:
         K = cfg.sparse_len
         trace = SparseTrace(jnp.zeros(K, jnp.int32), jnp.zeros(K, jnp.int32), jnp.zeros(K, dt),
-                            jnp.zeros(K, dt), jnp.zeros((), jnp.int32))
+                            jnp.zeros((), jnp.int32))
     start = jnp.asarray(start, jnp.int32)
     a0 = egreedy(q[start], draw_words(key, 0, cfg.rng)[1], cfg.epsilon)
     E = cfg.episodes
     return LearnerState(q=q, trace=trace, s=start, a=a0, t=jnp.zeros((), jnp.int32),
                         ep=jnp.zeros((), jnp.int32), ret=jnp.zeros((), dt),
                         steps=jnp.zeros(E, jnp.int32), returns=jnp.zeros(E, dt))
-
-
-def _row(q: jax.Array, trace: SparseTrace, s: jax.Array) -> jax.Array:
-    """Current action values ``[A]`` of state ``s``: the stored row plus the deferred
-    increments of the buffer entries at ``s`` (a ``K × A`` masked sum, no scatter)."""
-    A = q.shape[1]
-    hit = (trace.s == s)[:, None] & (trace.a[:, None] == jnp.arange(A, dtype=jnp.int32))
-    return q[s] + jnp.sum(jnp.where(hit, trace.c[:, None], jnp.zeros((), q.dtype)), axis=0)
-
-
-def flush_trace(state: LearnerState) -> LearnerState:
-    """Writes a sparse trace's deferred increments into ``Q`` (``c = 0`` after; the action
-    values :func:`current_q` returns are unchanged). A no-op for dense traces."""
-    tr = state.trace
-    if not isinstance(tr, SparseTrace):
-        return state
-    q = state.q.at[tr.s, tr.a].add(tr.c)
-    return state._replace(q=q, trace=tr._replace(c=jnp.zeros_like(tr.c)))
-
-
-def current_q(state: LearnerState) -> jax.Array:
-    """The learner's action values ``[S, A]`` (stored ``Q`` plus deferred increments)."""
-    return flush_trace(state).q
 
 
 def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
@@ -314,13 +282,11 @@ def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
     t1 = state.t + 1
     end = term | (t1 >= cfg.max_steps)
     words = draw_words(key, state.ep * cfg.max_steps + state.t + 1, cfg.rng)
-    sparse = cfg.impl == "sparse"
-    row2 = _row(q, state.trace, s2) if sparse else q[s2]
-    q_sa = _row(q, state.trace, s)[a] if sparse else q[s, a]
+    row2 = q[s2]
     a2 = egreedy(row2, words[0], cfg.epsilon)
     qmax2 = jnp.max(row2)
     boot = row2[a2] if cfg.algorithm == "sarsa" else qmax2
-    delta = r + jnp.where(term, jnp.zeros((), dt), gamma * boot) - q_sa
+    delta = r + jnp.where(term, jnp.zeros((), dt), gamma * boot) - q[s, a]
     delta = jnp.where(active, delta, jnp.zeros((), dt))
     if cfg.algorithm == "watkins_q":
         decay = jnp.where(row2[a2] >= qmax2, gl, jnp.zeros((), dt))
@@ -329,7 +295,7 @@ def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
     decay = jnp.where(end, jnp.zeros((), dt), decay)
     one = active.astype(dt)
 
-    if not sparse:
+    if cfg.impl == "dense":
         e = state.trace.e
         if cfg.trace == "accumulating":
             e = e.at[s, a].add(one)
@@ -338,30 +304,24 @@ def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
         q = q + (alpha * delta) * e
         e = e * jnp.where(active, decay, jnp.ones((), dt))
         trace = DenseTrace(e)
-        row0 = q[start]
     else:
         tr = state.trace
         K = tr.e.shape[0]
         be = tr.e
         if cfg.trace == "replacing":
             be = jnp.where((tr.s == s) & (tr.a == a), jnp.zeros((), dt), be)
-        # the slot's previous pair leaves the buffer: its increment is written into Q once
-        q = q.at[tr.s[tr.ptr], tr.a[tr.ptr]].add(jnp.where(active, tr.c[tr.ptr],
-                                                           jnp.zeros((), dt)))
-        slot = jnp.arange(K) == tr.ptr
-        bs = jnp.where(slot, s, tr.s)
-        ba = jnp.where(slot, a, tr.a)
-        be = jnp.where(slot, jnp.ones((), dt), be)
-        bc = jnp.where(slot, jnp.zeros((), dt), tr.c) + (alpha * delta) * be
+        bs = tr.s.at[tr.ptr].set(s)
+        ba = tr.a.at[tr.ptr].set(a)
+        be = be.at[tr.ptr].set(jnp.ones((), dt))
+        q = q.at[bs, ba].add((alpha * delta) * be)
         be = be * decay
         trace = SparseTrace(
             s=jnp.where(active, bs, tr.s), a=jnp.where(active, ba, tr.a),
-            e=jnp.where(active, be, tr.e), c=jnp.where(active, bc, tr.c),
+            e=jnp.where(active, be, tr.e),
             ptr=jnp.where(active, (tr.ptr + 1) % K, tr.ptr).astype(jnp.int32))
-        row0 = _row(q, trace, start)
 
     ret = state.ret + r
-    a0 = egreedy(row0, words[1], cfg.epsilon)
+    a0 = egreedy(q[start], words[1], cfg.epsilon)
     idx = jnp.minimum(state.ep, cfg.episodes - 1)
     write = active & end
     steps = state.steps.at[idx].set(jnp.where(write, t1, state.steps[idx]))
