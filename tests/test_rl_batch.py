@@ -12,6 +12,7 @@ import pytest
 
 from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task, greedy_path,
                        load_policy, make_grid_mdp, run_batch, save_policy, stack_tasks)
+from jaxlrl.rl import batch as batch_mod
 from jaxlrl.rl.batch import trace_count
 
 NX, NY, ROW = 7, 5, 2  # corridor of confident states along iy = ROW
@@ -125,6 +126,23 @@ def test_learner_independent_of_batch_composition(setup):
         np.testing.assert_array_equal(big.steps[[2, 6]], small.steps)
 
 
+@pytest.mark.parametrize("impl", ["sparse", "dense"])
+def test_compaction_is_bit_identical(setup, impl):
+    """Moving unfinished learners into smaller lockstep batches changes nothing: 16
+    learners compacted down to batches of 2 equal one uncompacted batch, field by field."""
+    mdp, tasks, arrays, starts = setup
+    cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=4, impl=impl, rng="hash",
+                        epsilon=0.3)
+    seeds = list(range(8))
+    plain = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=None)
+    sizes_before = batch_mod._compiled_steps(cfg, 1)._cache_size()
+    packed = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=2)
+    assert batch_mod._compiled_steps(cfg, 1)._cache_size() > sizes_before  # it did compact
+    assert np.ptp(plain.steps.reshape(16, 3, 4).sum(-1), axis=0).max() > 0  # uneven blocks
+    for name in plain._fields:
+        np.testing.assert_array_equal(getattr(packed, name), getattr(plain, name), err_msg=name)
+
+
 def test_resume_equals_uninterrupted(setup, tmp_path):
     mdp, tasks, arrays, starts = setup
     cfg = LearnerConfig(episodes=30, max_steps=40, eval_every=5, impl="sparse")
@@ -171,6 +189,12 @@ SHARD_SCRIPT = textwrap.dedent("""
     single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False)
     for name in sharded._fields:
         np.testing.assert_array_equal(getattr(sharded, name), getattr(single, name), name)
+    # sharded AND compacted (32 learners on 4 devices, batches down to 4) == single device
+    seeds = list(range(32))
+    packed = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, compact_min=4)
+    single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False, compact_min=None)
+    for name in packed._fields:
+        np.testing.assert_array_equal(getattr(packed, name), getattr(single, name), name)
     print("SHARD_OK")
 """)
 

@@ -9,7 +9,11 @@ the batch axis is split over them with ``jax.shard_map`` (each device loops over
 learners); the results equal the single-device run.
 
 A host loop over evaluation blocks is the only door out of jit: it drives progress bars
-and checkpoints (every ``chunk_episodes``); results do not depend on either.
+and checkpoints (every ``chunk_episodes``), and compacts the batch inside a block — once at
+most half of the lockstep batch still has episodes to run, the active learners move to a
+batch half the size, so finished learners stop costing masked no-op steps (on the
+benchmark's tasks 57% of the lockstep steps were no-ops without it). Results depend on none
+of these.
 """
 from __future__ import annotations
 
@@ -134,9 +138,10 @@ def _tables(mdp, tasks, cfg):
             jnp.asarray(tasks.penalty, dt), jnp.asarray(tasks.target, bool))
 
 
-def _local_block(cfg: LearnerConfig, state: BatchState, keys, tidx, starts, tables, ep_end):
-    """Runs one evaluation block for a (local) batch: steps until every learner has
-    completed ``ep_end`` episodes, then evaluates the greedy paths."""
+def _local_steps(cfg: LearnerConfig, learner: LearnerState, keys, tidx, starts, tables,
+                 ep_end, min_active):
+    """Steps a (local) batch in lockstep while more than ``min_active`` of its learners have
+    fewer than ``ep_end`` episodes (``min_active = 0``: until every learner is done)."""
     next_state, reward, terminal, blocked, penalty, target = tables
 
     def one(ls, key, ti, st):
@@ -144,8 +149,14 @@ def _local_block(cfg: LearnerConfig, state: BatchState, keys, tidx, starts, tabl
                             penalty[ti], st, ep_end)
 
     step = jax.vmap(one)
-    learner = jax.lax.while_loop(lambda ls: jnp.any(ls.ep < ep_end),
-                                 lambda ls: step(ls, keys, tidx, starts), state.learner)
+    return jax.lax.while_loop(lambda ls: jnp.sum(ls.ep < ep_end) > min_active,
+                              lambda ls: step(ls, keys, tidx, starts), learner)
+
+
+def _local_eval(state: BatchState, tidx, starts, tables, ep_end):
+    """Greedy paths at the end of an evaluation block, and the convergence bookkeeping."""
+    next_state, reward, terminal, blocked, penalty, target = tables
+    learner = state.learner
     L = state.path.shape[1]
     path, _, _ = jax.vmap(lambda q, ti, st: _greedy(next_state, terminal[ti], blocked[ti],
                                                      target[ti], q, st, L))(learner.q, tidx,
@@ -164,20 +175,103 @@ def trace_count(cfg: LearnerConfig, num_devices: int = 1) -> int:
     return _TRACES.get((cfg, num_devices), 0)
 
 
+def _shard(fn, num_devices, n_batched, n_rest):
+    if num_devices <= 1:
+        return fn
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    mesh = Mesh(np.array(jax.devices()[:num_devices]), ("b",))
+    return jax.shard_map(fn, mesh=mesh, in_specs=(P("b"),) * n_batched + (P(),) * n_rest,
+                         out_specs=P("b"), check_vma=False)
+
+
 @functools.lru_cache(maxsize=32)
-def _compiled_block(cfg: LearnerConfig, num_devices: int):
-    """The jitted block function for ``cfg`` (cached, so repeated runs never retrace)."""
+def _compiled_steps(cfg: LearnerConfig, num_devices: int):
+    """The jitted stepping loop for ``cfg`` (cached, so repeated runs never retrace; each
+    batch size compiles once)."""
     def fn(*args):
         _TRACES[(cfg, num_devices)] = _TRACES.get((cfg, num_devices), 0) + 1  # trace time only
-        return _local_block(cfg, *args)
+        return _local_steps(cfg, *args)
 
-    if num_devices > 1:
-        from jax.sharding import Mesh, PartitionSpec as P
+    return jax.jit(_shard(fn, num_devices, 4, 3))
 
-        mesh = Mesh(np.array(jax.devices()[:num_devices]), ("b",))
-        fn = jax.shard_map(fn, mesh=mesh, in_specs=(P("b"), P("b"), P("b"), P("b"), P(), P()),
-                           out_specs=P("b"), check_vma=False)
-    return jax.jit(fn)
+
+@functools.lru_cache(maxsize=32)
+def _compiled_eval(num_devices: int):
+    return jax.jit(_shard(_local_eval, num_devices, 3, 2))
+
+
+def _ladder(size: int, active: int, ndev: int, floor: int) -> int:
+    """Batch size for ``active`` learners: the smallest of ``size, size/2, size/4, …`` (kept
+    a multiple of ``ndev`` and at least ``floor``) that holds them."""
+    new = size
+    while new // 2 >= max(active, floor, ndev) and (new // 2) % ndev == 0:
+        new //= 2
+    return new
+
+
+def _put(tree, sharding):
+    return jax.device_put(tree, sharding) if sharding is not None else jax.device_put(tree)
+
+
+def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sharding,
+               compact_min):
+    """Runs every learner of the batch to ``ep_end`` episodes, compacting the batch.
+
+    All learners start in one lockstep batch. When at most half of a working batch is still
+    active (the others have finished the block and would only run masked no-op steps), the
+    active ones are gathered into a batch of half the size (or less) and go on in lockstep
+    there; finished learners are written back into the full batch. Each learner's
+    computation is elementwise in the batch, so the results are bit-identical to one
+    uncompacted batch (tested). Working sizes come from a fixed ladder (B, B/2, …, not
+    below ``compact_min``; ``None`` disables compaction), each compiled once.
+    """
+    steps = _compiled_steps(cfg, ndev)
+    ep_end_j = jnp.asarray(ep_end, jnp.int32)
+
+    def halvable(n):
+        return (compact_min is not None and n // 2 >= max(compact_min, ndev)
+                and (n // 2) % ndev == 0)
+
+    size = int(starts_b.shape[0])
+    if not halvable(size):
+        return steps(learner, keys_b, tidx_b, starts_b, tables, ep_end_j, jnp.int32(0))
+    tree_map = jax.tree_util.tree_map
+    tidx_np, starts_np = np.asarray(tidx_b), np.asarray(starts_b)
+    idx = np.arange(size)
+    work, wkeys, wtidx, wstarts = learner, keys_b, tidx_b, starts_b
+    full = None  # host copy of the whole batch, from the first compaction on
+    while True:
+        n = idx.size
+        half = halvable(n)
+        # each device's loop stops once at most half of its own shard is active
+        min_active = jnp.int32((n // 2) // ndev if half else 0)
+        work = steps(work, wkeys, wtidx, wstarts, tables, ep_end_j, min_active)
+        if not half:
+            break
+        work_np = tree_map(np.asarray, jax.device_get(work))
+        full = work_np if full is None else tree_map(lambda f, w: _set_rows(f, idx, w),
+                                                     full, work_np)
+        active = np.nonzero(work_np.ep < ep_end)[0]
+        if active.size == 0:
+            return _put(full, sharding)
+        new = _ladder(n, active.size, ndev, compact_min)
+        pad = np.nonzero(work_np.ep >= ep_end)[0][0]  # an idle learner fills the batch
+        pos = np.concatenate([active, np.full(new - active.size, pad)])
+        idx = idx[pos]
+        work = _put(tree_map(lambda w: w[pos], work_np), sharding)
+        wkeys = _put(keys_b[jnp.asarray(idx)], sharding)
+        wtidx, wstarts = _put(tidx_np[idx], sharding), _put(starts_np[idx], sharding)
+    if full is None:
+        return work
+    work_np = tree_map(np.asarray, jax.device_get(work))
+    return _put(tree_map(lambda f, w: _set_rows(f, idx, w), full, work_np), sharding)
+
+
+def _set_rows(full, idx, rows):
+    full = np.array(full, copy=True) if not full.flags.writeable else full
+    full[idx] = rows
+    return full
 
 
 def _validate(mdp, tasks, starts, cfg):
@@ -226,6 +320,7 @@ def run_batch(
     chunk_episodes: int | None = None,
     specs: Sequence[Task] | None = None,
     shard: bool = True,
+    compact_min: int | None = 64,
 ) -> BatchResult:
     """Trains ``B = T * K`` learners (task-major, ``b = t * K + k``) in lockstep.
 
@@ -243,6 +338,9 @@ def run_batch(
         whole run).
       specs: the :class:`Task` objects (stored in the checkpoint metadata).
       shard: split the batch over all visible devices when there are several.
+      compact_min: smallest working batch of the compaction (learners that finished an
+        evaluation block leave the lockstep batch, which halves while at least this many
+        slots remain; ``None``: never compact). Results do not depend on it.
 
     Returns:
       :class:`BatchResult`.
@@ -286,6 +384,7 @@ def run_batch(
                 state, done = restored
                 state = jax.tree_util.tree_map(jnp.asarray, state)
 
+    shard_b = None
     if ndev > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
@@ -293,7 +392,7 @@ def run_batch(
         shard_b = NamedSharding(mesh, P("b"))
         state, keys_b, tidx_b, starts_b = jax.device_put((state, keys_b, tidx_b, starts_b),
                                                          shard_b)
-    block = _compiled_block(cfg, ndev)
+    evaluate = _compiled_eval(ndev)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -303,7 +402,10 @@ def run_batch(
     if not ends or ends[-1] != cfg.episodes:
         ends = ends + ([cfg.episodes] if done < cfg.episodes else [])
     for end in ends:
-        state = block(state, keys_b, tidx_b, starts_b, tables, jnp.asarray(end, jnp.int32))
+        learner = _run_block(cfg, state.learner, keys_b, tidx_b, starts_b, tables, end, ndev,
+                             shard_b, compact_min)
+        state = evaluate(state._replace(learner=learner), tidx_b, starts_b, tables,
+                         jnp.asarray(end, jnp.int32))
         if bar is not None:
             bar.update(end - done)
         done = end
