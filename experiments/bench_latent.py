@@ -6,7 +6,8 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   ``GPLVM(Y, 2, RBF)``; the floor (one Cholesky + one triangular inverse per kernel matrix);
 * L-BFGS fits: GPy's ``lbfgsb`` and ours (matching objective: RBF + white, no X prior), with
   our time to reach GPy's final objective value;
-* vmapped restarts against the same restarts run one after another;
+* batched restarts (``lax.map`` in one compiled call, and ``jax.vmap``) against the same
+  restarts run one after another;
 * peak resident memory of the process.
 
 Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
@@ -191,19 +192,35 @@ def main(argv=None):
     except Exception as err:  # noqa: BLE001  (the figure is a by-product)
         print("figure failed:", err)
 
-    # restarts: batched by vmap vs one after another (same iterations, compile excluded)
+    # restarts: the same R initialisations in one compiled call vs one after another (same
+    # compiled single-restart loop), compile excluded; plus a jax.vmap over restarts
     r = args.restarts
     cfg_r = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=r, init_noise=0.1)
-    cfg_1 = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=1, init_noise=0.1)
-    fit(y, s, cfg_r)
-    fit(y, s, cfg_1)
+    prep = prepare(y, s, cfg_r)
+    fns = make_fit(cfg_r, prep.spec)
+    states = fns.init_batched(jax.random.split(jax.random.key(0), r), prep.data,
+                              jnp.asarray(prep.x0))
+    until = jnp.asarray(cfg_r.iters, jnp.int32)
+    singles = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], states) for i in range(r)]
+    vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
+
+    def once(fn, *a):
+        jax.block_until_ready(fn(*a))  # compile
+        t = time.perf_counter()
+        out = jax.block_until_ready(fn(*a))
+        return time.perf_counter() - t, out
+
+    res["restarts_batched_s"], out_b = once(fns.run_batched, states, prep.data, until)
+    jax.block_until_ready(fns.run_batched(singles[0], prep.data, until))
     t = time.perf_counter()
-    fit(y, s, cfg_r)
-    res["restarts_batched_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    for i in range(r):
-        fit(y, s, FitConfig(model="gplvm", iters=cfg_1.iters, restarts=1, init_noise=0.1, seed=i))
+    outs = [jax.block_until_ready(fns.run_batched(one, prep.data, until)) for one in singles]
     res["restarts_sequential_s"] = time.perf_counter() - t
+    res["restarts_vmap_s"], out_v = once(vmapped, states, prep.data, until)
+    seq_values = np.concatenate([np.asarray(o.value) for o in outs])
+    res["restarts_batched_equals_sequential"] = bool(
+        np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0))
+    res["restarts_iters"] = cfg_r.iters
+    res["restarts_mechanism"] = "lax.map inside one jit (run_batched)"
     res["restarts"] = r
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out = Path(args.out)
