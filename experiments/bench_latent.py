@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from _machine import cpu_jiffies, steal_fraction  # noqa: E402
 from jaxlrl import runtime  # noqa: E402
 
 runtime.configure()  # XLA flags before the first computation
@@ -38,16 +39,6 @@ from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
 
-def _time(fn, *args, reps=9):
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
-
-
 def _data(n_target, quick):
     ds = motion.make_punching_dataset(0, n_variations=3 if quick else 12, n_frames=40)
     lengths = ds.seq_lengths if not callable(ds.seq_lengths) else ds.seq_lengths()
@@ -59,21 +50,35 @@ def _data(n_target, quick):
     return ds.Y[:n], np.asarray(ds.seq_starts[:keep]), [names.index(p) for p in pats]
 
 
-def _eval_time(y, s, cfg):
+def _eval_fn(y, s, cfg):
+    """A blocking zero-argument callable: one objective + gradient evaluation of ``cfg``."""
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
     st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data,
                           jnp.asarray(prep.x0))
     p = jax.tree_util.tree_map(lambda a: a[0], st.params)
     vg = jax.jit(jax.value_and_grad(lambda p: objective(p, prep.data, cfg.jitter, prep.spec)))
-    return _time(vg, p), prep
+    jax.block_until_ready(vg(p))  # compile
+    return lambda: jax.block_until_ready(vg(p))
 
 
-def _floor(n):
-    """Seconds of one Cholesky plus one triangular inverse of an ``n×n`` SPD matrix, by the
-    cheapest route on this machine: ``(min, xla, lapack)`` — XLA (``cholesky`` +
-    ``solve_triangular`` against I, what a pure-JAX likelihood must do) and LAPACK
-    (``potrf`` + ``trtri`` through SciPy, no JAX)."""
+def _interleaved(fns: dict, rounds: int) -> dict:
+    """Times every callable once per round, round-robin, so all contenders see the same
+    machine conditions (other tenants, CPU steal); returns ``{name: (min_s, median_s)}``."""
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t)
+    return {k: (float(np.min(v)), float(np.median(v))) for k, v in times.items()}
+
+
+def _floor_fns(n):
+    """Callables for one Cholesky plus one triangular inverse of an ``n×n`` SPD matrix:
+    ``(xla, lapack)`` — XLA (``cholesky`` + ``solve_triangular`` against I, what a pure-JAX
+    likelihood must do) and LAPACK (``potrf`` + ``trtri`` through SciPy, no JAX). The floor
+    is the cheaper of the two."""
     import scipy.linalg
 
     rng = np.random.default_rng(0)
@@ -92,12 +97,11 @@ def _floor(n):
         c, _ = potrf(k_np, lower=1, clean=0)
         return trtri(c, lower=1, overwrite_c=1)
 
-    xla = _time(f, k)
-    lapack = _time(g)
-    return min(xla, lapack), xla, lapack
+    jax.block_until_ready(f(k))
+    return (lambda: jax.block_until_ready(f(k))), g
 
 
-def _gpy(y, iters):
+def _gpy_model(y):
     try:
         import GPy
     except Exception as err:  # noqa: BLE001
@@ -105,17 +109,14 @@ def _gpy(y, iters):
     m = GPy.models.GPLVM(y, 2, kernel=GPy.kern.RBF(2))
     x0 = m.optimizer_array.copy()
     m._objective_grads(x0)
-    reps = []
-    for _ in range(9):
-        t = time.perf_counter()
-        m._objective_grads(x0)
-        reps.append(time.perf_counter() - t)
+    return (m, x0), None
+
+
+def _gpy_fit(m, iters):
     t = time.perf_counter()
     m.optimize("lbfgsb", max_iters=iters, messages=False)
-    fit_s = time.perf_counter() - t
-    n, d = y.shape
-    return {"eval_s": min(reps), "fit_s": fit_s, "final_objective": float(m.objective_function()),
-            "iters": iters}, None
+    return {"fit_s": time.perf_counter() - t, "final_objective": float(m.objective_function()),
+            "iters": iters}
 
 
 def main(argv=None):
@@ -123,6 +124,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small case (N ≈ 360)")
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--restarts", type=int, default=4)
+    ap.add_argument("--rounds", type=int, default=11,
+                    help="interleaved timing rounds per evaluation (min is reported)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     args = ap.parse_args(argv)
     n_target = 360 if args.quick else 1200
@@ -134,32 +137,48 @@ def main(argv=None):
            "device": str(jax.devices()[0]), "iters": iters}
 
     ystd = (y - y.mean(0)) / np.where(y.std(0) > 1e-8, y.std(0), 1.0)
-    gpy, why = _gpy(ystd, iters)
-    res["gpy_gplvm_eval_s"] = None if gpy is None else gpy["eval_s"]
-    res["gpy_gplvm_fit_s"] = None if gpy is None else gpy["fit_s"]
-    res["gpy_final_objective"] = None if gpy is None else gpy["final_objective"]
+    gpy, why = _gpy_model(ystd)
     res["gpy_note"] = why
-    print("gpy", gpy or why, flush=True)
-
     # our GPLVM with GPy's objective (RBF + white, no bias, no X prior)
     cfg_gp = FitConfig(model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False,
                        init_noise=0.0)
-    res["gplvm_eval_s"], _ = _eval_time(y, s, cfg_gp)
-    for q in (2, 3):
-        key = "gpdm_eval_s" if q == 2 else "gpdm_q3_eval_s"
-        res[key], prep = _eval_time(y, s, FitConfig(model="gpdm", latent_dim=q))
-        if q == 3:
-            res["gplvm_q3_eval_s"], _ = _eval_time(
-                y, s, FitConfig(model="gplvm", latent_dim=3, bias=False, x_prior=False))
     m_dyn = n - len(s)
-    res["floor_eval_s"], res["floor_xla_eval_s"], res["floor_lapack_eval_s"] = _floor(n)
-    res["floor_dyn_eval_s"], _, _ = _floor(m_dyn)
+    contenders = {"gplvm": _eval_fn(y, s, cfg_gp),
+                  "gpdm": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2)),
+                  "gplvm_q3": _eval_fn(y, s, FitConfig(model="gplvm", latent_dim=3, bias=False,
+                                                       x_prior=False)),
+                  "gpdm_q3": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=3))}
+    (contenders["floor_xla"], contenders["floor_lapack"]) = _floor_fns(n)
+    (contenders["floor_dyn_xla"], contenders["floor_dyn_lapack"]) = _floor_fns(m_dyn)
+    if gpy is not None:
+        m, x0 = gpy
+        contenders["gpy_gplvm"] = lambda: m._objective_grads(x0)
+    before = cpu_jiffies()
+    timed = _interleaved(contenders, rounds=args.rounds)
+    res["eval_cpu_steal_fraction"] = steal_fraction(before, cpu_jiffies())
+    res["eval_rounds"] = args.rounds
+    res["eval_median_s"] = {k: v[1] for k, v in timed.items()}
+    best = {k: v[0] for k, v in timed.items()}
+    res["gpy_gplvm_eval_s"] = best.get("gpy_gplvm")
+    res["gplvm_eval_s"], res["gpdm_eval_s"] = best["gplvm"], best["gpdm"]
+    res["gplvm_q3_eval_s"], res["gpdm_q3_eval_s"] = best["gplvm_q3"], best["gpdm_q3"]
+    res["floor_xla_eval_s"], res["floor_lapack_eval_s"] = best["floor_xla"], best["floor_lapack"]
+    res["floor_eval_s"] = min(best["floor_xla"], best["floor_lapack"])
+    res["floor_dyn_eval_s"] = min(best["floor_dyn_xla"], best["floor_dyn_lapack"])
     res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
     res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
     if gpy is not None:
-        res["speedup_gplvm_vs_gpy"] = gpy["eval_s"] / res["gplvm_eval_s"]
-        res["speedup_gpdm_vs_gpy_gplvm"] = gpy["eval_s"] / res["gpdm_eval_s"]
+        res["speedup_gplvm_vs_gpy"] = res["gpy_gplvm_eval_s"] / res["gplvm_eval_s"]
+        res["speedup_gpdm_vs_gpy_gplvm"] = res["gpy_gplvm_eval_s"] / res["gpdm_eval_s"]
     print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
+    if gpy is not None:
+        fit_gpy = _gpy_fit(gpy[0], iters)
+        res["gpy_gplvm_fit_s"], res["gpy_final_objective"] = (fit_gpy["fit_s"],
+                                                              fit_gpy["final_objective"])
+        gpy = {"final_objective": fit_gpy["final_objective"]}
+        print("gpy fit", fit_gpy, flush=True)
+    else:
+        res["gpy_gplvm_fit_s"] = res["gpy_final_objective"] = None
 
     # fits (compile excluded: each is run twice, the second timed)
     panels = []

@@ -26,6 +26,7 @@ if "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_force_host_platform_device_count=2").strip()
 
+from _machine import cpu_jiffies, steal_fraction  # noqa: E402
 from jaxlrl import runtime  # noqa: E402
 
 runtime.configure()  # XLA flags before the first computation
@@ -127,9 +128,11 @@ def bench_one(mdp, arrays, starts, batch, cfg):
     t0 = time.perf_counter()
     run_batch(mdp, arrays, starts, seeds, cfg)
     first = time.perf_counter() - t0
+    before = cpu_jiffies()
     t0 = time.perf_counter()
     res = run_batch(mdp, arrays, starts, seeds + 10_000, cfg)
     wall = time.perf_counter() - t0
+    steal = steal_fraction(before, cpu_jiffies())
     total = int(res.steps.sum())
     return {
         "variant": f"{cfg.impl}/{cfg.rng}", "impl": cfg.impl, "rng": cfg.rng,
@@ -138,7 +141,7 @@ def bench_one(mdp, arrays, starts, batch, cfg):
         "compile_s": max(first - wall, 0.0), "success_rate": float(res.success.mean()),
         "mean_episode_length": float(res.steps.mean()),
         "final_mean_episode_length": float(res.steps[:, -max(1, cfg.episodes // 5):].mean()),
-        "peak_rss_mb": peak_rss_mb(),
+        "peak_rss_mb": peak_rss_mb(), "cpu_steal_fraction": steal,
     }
 
 
