@@ -9,11 +9,10 @@ the batch axis is split over them with ``jax.shard_map`` (each device loops over
 learners); the results equal the single-device run.
 
 A host loop over evaluation blocks is the only door out of jit: it drives progress bars
-and checkpoints (every ``chunk_episodes``), and compacts the batch inside a block — once at
-most half of the lockstep batch still has episodes to run, the active learners move to a
-batch half the size, so finished learners stop costing masked no-op steps (on the
-benchmark's tasks 57% of the lockstep steps were no-ops without it). Results depend on none
-of these.
+and checkpoints (every ``chunk_episodes``), and compacts the batch inside a block — once the
+learners that still have episodes to run fit a batch ~1/√2 the size, they move there, so
+finished learners stop costing masked no-op steps (on the benchmark's tasks 57% of the
+lockstep steps were no-ops without it). Results depend on none of these.
 """
 from __future__ import annotations
 
@@ -201,13 +200,22 @@ def _compiled_eval(num_devices: int):
     return jax.jit(_shard(_local_eval, num_devices, 3, 2))
 
 
-def _ladder(size: int, active: int, ndev: int, floor: int) -> int:
-    """Batch size for ``active`` learners: the smallest of ``size, size/2, size/4, …`` (kept
-    a multiple of ``ndev`` and at least ``floor``) that holds them."""
-    new = size
-    while new // 2 >= max(active, floor, ndev) and (new // 2) % ndev == 0:
-        new //= 2
-    return new
+#: Ratio of consecutive working-batch sizes in the compaction ladder.
+SHRINK = 2 ** 0.5
+
+
+def _ladder(size: int, ndev: int, floor: int | None) -> list[int]:
+    """Working-batch sizes ``size > s1 > s2 …``: each about ``size / √2^k``, a multiple of
+    ``ndev``, not below ``floor`` (just ``[size]`` when ``floor`` is ``None``)."""
+    sizes = [size]
+    if floor is None:
+        return sizes
+    floor = max(floor, ndev)
+    while True:
+        nxt = int(sizes[-1] / SHRINK) // ndev * ndev
+        if nxt < floor or nxt >= sizes[-1]:
+            return sizes
+        sizes.append(nxt)
 
 
 def _put(tree, sharding):
@@ -218,36 +226,32 @@ def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sha
                compact_min):
     """Runs every learner of the batch to ``ep_end`` episodes, compacting the batch.
 
-    All learners start in one lockstep batch. When at most half of a working batch is still
-    active (the others have finished the block and would only run masked no-op steps), the
-    active ones are gathered into a batch of half the size (or less) and go on in lockstep
-    there; finished learners are written back into the full batch. Each learner's
+    All learners start in one lockstep batch. Once the active learners (the others have
+    finished the block and would only run masked no-op steps) fit the next, ~1/√2 smaller
+    rung of a fixed ladder of batch sizes (:func:`_ladder`; not below ``compact_min``,
+    ``None`` disables compaction), they are gathered into a batch of that size and go on in
+    lockstep there; finished learners are written back into the full batch. Each learner's
     computation is elementwise in the batch, so the results are bit-identical to one
-    uncompacted batch (tested). Working sizes come from a fixed ladder (B, B/2, …, not
-    below ``compact_min``; ``None`` disables compaction), each compiled once.
+    uncompacted batch (tested); each rung compiles once.
     """
     steps = _compiled_steps(cfg, ndev)
     ep_end_j = jnp.asarray(ep_end, jnp.int32)
-
-    def halvable(n):
-        return (compact_min is not None and n // 2 >= max(compact_min, ndev)
-                and (n // 2) % ndev == 0)
-
     size = int(starts_b.shape[0])
-    if not halvable(size):
+    ladder = _ladder(size, ndev, compact_min)
+    if len(ladder) == 1:
         return steps(learner, keys_b, tidx_b, starts_b, tables, ep_end_j, jnp.int32(0))
     tree_map = jax.tree_util.tree_map
     tidx_np, starts_np = np.asarray(tidx_b), np.asarray(starts_b)
     idx = np.arange(size)
     work, wkeys, wtidx, wstarts = learner, keys_b, tidx_b, starts_b
     full = None  # host copy of the whole batch, from the first compaction on
+    rung = 0
     while True:
-        n = idx.size
-        half = halvable(n)
-        # each device's loop stops once at most half of its own shard is active
-        min_active = jnp.int32((n // 2) // ndev if half else 0)
+        last = rung + 1 >= len(ladder)
+        # each device's loop stops once its active learners fit its share of the next rung
+        min_active = jnp.int32(0 if last else ladder[rung + 1] // ndev)
         work = steps(work, wkeys, wtidx, wstarts, tables, ep_end_j, min_active)
-        if not half:
+        if last:
             break
         work_np = tree_map(np.asarray, jax.device_get(work))
         full = work_np if full is None else tree_map(lambda f, w: _set_rows(f, idx, w),
@@ -255,7 +259,8 @@ def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sha
         active = np.nonzero(work_np.ep < ep_end)[0]
         if active.size == 0:
             return _put(full, sharding)
-        new = _ladder(n, active.size, ndev, compact_min)
+        rung = max(r for r in range(rung + 1, len(ladder)) if ladder[r] >= active.size)
+        new = ladder[rung]
         pad = np.nonzero(work_np.ep >= ep_end)[0][0]  # an idle learner fills the batch
         pos = np.concatenate([active, np.full(new - active.size, pad)])
         idx = idx[pos]
@@ -339,8 +344,8 @@ def run_batch(
       specs: the :class:`Task` objects (stored in the checkpoint metadata).
       shard: split the batch over all visible devices when there are several.
       compact_min: smallest working batch of the compaction (learners that finished an
-        evaluation block leave the lockstep batch, which halves while at least this many
-        slots remain; ``None``: never compact). Results do not depend on it.
+        evaluation block leave the lockstep batch, which shrinks by ~1/√2 steps down to
+        this size; ``None``: never compact). Results do not depend on it.
 
     Returns:
       :class:`BatchResult`.
