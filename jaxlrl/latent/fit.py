@@ -1,10 +1,11 @@
-"""Fitting latent models: one jitted optimisation loop (L-BFGS or Adam), vmapped restarts.
+"""Fitting latent models: one jitted optimisation loop (L-BFGS or Adam), batched restarts.
 
 The loop is a ``lax.while_loop`` inside one ``jax.jit``; it runs for at most a given
 iteration count (a traced argument, so any chunk length reuses the compiled loop), so
-progress bars and checkpoints are a host loop over chunks. Restarts are a ``vmap`` over the
-loop state. A non-finite objective or gradient (e.g. a failed Cholesky) stops that restart at
-its last finite parameters; :func:`fit` then retries it with ten times the jitter.
+progress bars and checkpoints are a host loop over chunks. Restarts are a ``lax.map`` over
+the loop state inside one jit (see :func:`make_fit` for why not ``vmap``). A non-finite
+objective or gradient (e.g. a failed Cholesky) stops that restart at its last finite
+parameters; :func:`fit` then retries it with ten times the jitter.
 
 Shape legend: ``R`` restarts, ``N`` frames, ``D`` channels, ``Q`` latent dims.
 """
@@ -46,7 +47,7 @@ class FitConfig:
       balanced: GPDM λ = D/Q (else λ = 1).
       dynamics_order: 1 or 2.
       velocity: model velocities in the dynamics.
-      restarts: ``R`` random restarts (vmapped); the best objective wins.
+      restarts: ``R`` random restarts (batched in one compiled call); the best objective wins.
       seed: PRNG seed of the restart perturbations.
       init: ``'pca_whiten'`` or ``'pca'``.
       init_noise: std of the Gaussian perturbation added to the PCA latents per restart.
@@ -251,7 +252,7 @@ class FitFns(NamedTuple):
 
     init: Callable    # (key, data, x0) -> LoopState                    (one restart)
     run: Callable     # (state, data, until) -> LoopState               (one restart)
-    run_batched: Callable  # jitted vmap of ``run`` over restarts
+    run_batched: Callable  # jitted lax.map of ``run`` over restarts
     init_batched: Callable  # (keys [R], data, x0) -> LoopState [R]
     value: Callable   # jitted (params [R], data, jitter [R]) -> [R] objectives
     reset: Callable   # (params) -> fresh optimiser state
@@ -352,7 +353,10 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
     # a vmapped L-BFGS loop (nested while-loops with a batched predicate) intermittently
     # deadlocked XLA's CPU runtime on 2 cores (all threads parked on futexes; neither
     # --xla_cpu_multi_thread_eigen=false nor synchronous dispatch cured it), while the
-    # un-batched loop never did. Results equal a Python loop over restarts (tested).
+    # un-batched loop never did. Results equal a Python loop over restarts (tested). It is
+    # also faster: under vmap the zoom line search's branches run for every restart
+    # (experiments/bench_latent.py: 4 restarts 6.98 s mapped, 8.60 s one after another,
+    # 22.3 s vmapped).
     run_batched = jax.jit(lambda states, data, n: jax.lax.map(lambda st: run(st, data, n),
                                                              states))
     init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
