@@ -36,18 +36,17 @@ from jaxlrl import motion  # noqa: E402
 from jaxlrl.latent import FitConfig, continuity_metrics, fit, predict  # noqa: E402
 from jaxlrl.latent.predict import grid_points  # noqa: E402
 from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
+from jaxlrl.viz.latent import pattern_groups  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
 
 def _data(n_target, quick):
+    """The first whole sequences of the embedded dataset holding at most ``n_target`` frames:
+    ``(Y, seq_starts, colour groups)``."""
     ds = motion.make_punching_dataset(0, n_variations=3 if quick else 12, n_frames=40)
-    lengths = ds.seq_lengths if not callable(ds.seq_lengths) else ds.seq_lengths()
-    keep = int(np.searchsorted(np.cumsum(lengths), n_target, side="right"))
-    keep = max(keep, 1)
-    n = int(np.sum(lengths[:keep]))
-    pats = [str(lab.get("pattern", "")) for lab in ds.labels[:keep]]
-    names = sorted(set(pats))
-    return ds.Y[:n], np.asarray(ds.seq_starts[:keep]), [names.index(p) for p in pats]
+    keep = int(np.searchsorted(np.cumsum(ds.seq_lengths), n_target, side="right"))
+    ds = ds.subset(range(max(keep, 1)))
+    return ds.Y, np.asarray(ds.seq_starts), pattern_groups(ds)
 
 
 def _eval_fn(y, s, cfg):
@@ -136,12 +135,12 @@ def main(argv=None):
     res = {"n": n, "d": d, "sequences": int(len(s)), "quick": bool(args.quick),
            "device": str(jax.devices()[0]), "iters": iters}
 
-    ystd = (y - y.mean(0)) / np.where(y.std(0) > 1e-8, y.std(0), 1.0)
-    gpy, why = _gpy_model(ystd)
-    res["gpy_note"] = why
-    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior)
+    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior); GPy fits the very
+    # data ours does (standardised by ``prepare``)
     cfg_gp = FitConfig(model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False,
                        init_noise=0.0)
+    gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
+    res["gpy_note"] = why
     m_dyn = n - len(s)
     contenders = {"gplvm": _eval_fn(y, s, cfg_gp),
                   "gpdm": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2)),
@@ -175,7 +174,6 @@ def main(argv=None):
         fit_gpy = _gpy_fit(gpy[0], iters)
         res["gpy_gplvm_fit_s"], res["gpy_final_objective"] = (fit_gpy["fit_s"],
                                                               fit_gpy["final_objective"])
-        gpy = {"final_objective": fit_gpy["final_objective"]}
         print("gpy fit", fit_gpy, flush=True)
     else:
         res["gpy_gplvm_fit_s"] = res["gpy_final_objective"] = None
@@ -198,7 +196,7 @@ def main(argv=None):
         res[f"{name}_final_objective"] = info.objective
         res[f"{name}_fit_iters"] = info.n_iters
         if name == "gplvm" and gpy is not None:
-            hit = np.nonzero(info.history <= gpy["final_objective"])[0]
+            hit = np.nonzero(info.history <= res["gpy_final_objective"])[0]
             res["gplvm_time_to_gpy_objective_s"] = (
                 None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1))
         print(name, dt, info.objective, info.message, flush=True)
