@@ -61,7 +61,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     cfg = plan_config(args, grid_shape=(30, 24) if args.quick else (50, 40))
     ds = P.load_dataset(cfg)
-    groups = P._pattern_groups(ds)
+    groups = vlat.pattern_groups(ds)
     first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
     subsets = {"three": ds.subset(first), "all": ds}
     results = {"data": args.data, "n_frames": ds.n_frames, "n_sequences": ds.n_sequences}
@@ -78,7 +78,7 @@ def main():
                            (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]),
                             np.asarray(grid.variance))))
         fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts),
-                                    groups=P._pattern_groups(d))
+                                    groups=vlat.pattern_groups(d))
         fig.suptitle(f"GPLVM vs GPDM latent space, {name} sequences ({args.data})", y=1.03)
         fig.savefig(out / f"exp1_{args.data}_fig2_3_{name}.png", dpi=90, bbox_inches="tight")
         plt.close(fig)

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from jaxlrl import checkpoint
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.taskfile import BoxSpec, TaskFile, TaskSpec, parse_task_dict
 
@@ -221,7 +222,7 @@ def fit_or_resume(out: str | os.PathLike, dataset, cfg: PlanConfig, *, progress:
 
     out = Path(out)
     t0 = time.perf_counter()
-    if resume and latent_checkpoint_done(out / "model"):
+    if resume and checkpoint.latest_step(out / "model") is not None:
         model, meta = latent.load_model(out / "model")
         return model, dict(meta.get("extra", {}).get("fit", {})), 0.0
     fit_cfg = _fit_config(cfg)
@@ -231,12 +232,6 @@ def fit_or_resume(out: str | os.PathLike, dataset, cfg: PlanConfig, *, progress:
     latent.save_model(out / "model", model, config=fit_cfg, dataset_meta=dataset.meta_dict(),
                       extra={"fit": info})
     return model, info, time.perf_counter() - t0
-
-
-def latent_checkpoint_done(path: Path) -> bool:
-    from jaxlrl import checkpoint
-
-    return checkpoint.latest_step(path) is not None
 
 
 def build_grid(model, dataset, cfg: PlanConfig):
@@ -382,8 +377,13 @@ def terminal_novelty(pose: np.ndarray, dataset, data_joints: np.ndarray | None =
     if data_joints is None:
         data_joints = motion.fk_numpy(dataset.skeleton, dataset.Y)
     j = motion.fk_numpy(dataset.skeleton, np.asarray(pose)[None])[0]
-    d = np.sqrt(np.mean(np.sum((data_joints - j[None]) ** 2, -1), -1))
-    return float(d.min()) / _joint_step(data_joints, np.asarray(dataset.seq_starts))
+    return _novelty(j, data_joints, _joint_step(data_joints, np.asarray(dataset.seq_starts)))
+
+
+def _novelty(joints, data_joints, step) -> float:
+    """Nearest-frame RMS joint distance of ``joints [J, 3]`` over ``step``."""
+    d = np.sqrt(np.mean(np.sum((data_joints - joints[None]) ** 2, -1), -1))
+    return float(d.min()) / step
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -444,7 +444,9 @@ def outcomes_from_batch(batch, prep: PreparedTasks, task_file: TaskFile, dataset
     mean_pose = np.asarray(grid.mean_pose)
     points = np.asarray(grid.points)
     outcomes = []
+    grid_joints = np.asarray(grid.joints)  # FK of every grid pose, already computed
     data_joints = motion.fk_numpy(dataset.skeleton, dataset.Y)
+    step = _joint_step(data_joints, np.asarray(dataset.seq_starts))
     for t, spec in enumerate(task_file.tasks):
         idx = np.arange(t * seeds, (t + 1) * seeds)
         success = np.asarray(batch.success)[idx].astype(bool)
@@ -456,10 +458,11 @@ def outcomes_from_batch(batch, prep: PreparedTasks, task_file: TaskFile, dataset
         path = path[path >= 0]
         poses = mean_pose[path]
         conv = np.asarray(batch.converged_episode)[idx][success]
-        novelty = terminal_novelty(poses[-1], dataset, data_joints)
+        joints = grid_joints[path]
+        novelty = _novelty(joints[-1], data_joints, step)
         outcomes.append(TaskOutcome(
             name=spec.name, best=best, path=path, latent_path=points[path], poses=poses,
-            joints=np.asarray(motion.fk_numpy(dataset.skeleton, poses)),
+            joints=joints,
             success=bool(success[best - idx[0]]), success_rate=float(success.mean()),
             episodes_to_converge=float(np.median(conv)) if conv.size else None,
             path_length=int(len(path) - 1) if success.any() else None,
@@ -561,12 +564,6 @@ def dataset_from_model(model, meta: dict):
 # writing a run
 
 
-def _pattern_groups(dataset) -> np.ndarray:
-    names = sorted({l.get("pattern", "?") for l in dataset.labels},
-                   key=lambda n: ("high", "middle", "low").index(n) if n in ("high", "middle", "low") else 9)
-    return np.array([names.index(l.get("pattern", "?")) for l in dataset.labels])
-
-
 def _boxes(spec: TaskSpec) -> list[tuple]:
     return [(spec.target.lo, spec.target.hi, "tab:green")] + [
         (b.lo, b.hi, "tab:red") for b in spec.obstacles]
@@ -596,7 +593,7 @@ def write_figures(out: Path, dataset, model, grid, result: PlanResult | None,
         written.append(str(path))
 
     save(vlat.plot_latent_map(np.asarray(model.x), np.asarray(dataset.seq_starts),
-                              groups=_pattern_groups(dataset), var_grid=(gx, gy, var),
+                              groups=vlat.pattern_groups(dataset), var_grid=(gx, gy, var),
                               title=f"{model.spec.model} latent space (patterns coloured)"),
          "latent_map.png")
     fist_data = np.asarray(motion.fk_numpy(dataset.skeleton, dataset.Y))[

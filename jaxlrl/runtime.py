@@ -1,10 +1,13 @@
 """Process-level JAX/XLA settings applied by entry points (CLI, tests, experiment scripts).
 
-XLA's multi-threaded Eigen pool on CPU can wedge (all worker threads parked on futexes,
-forever) when executing vmapped while-loops with linear algebra — we hit it in vmapped GP
-restarts on jaxlib 0.10.2; the same symptom and the same cure are reported upstream-adjacent
-(PyAutoFit #1528/#1530: ``--xla_cpu_multi_thread_eigen=false`` removes the hang). Entry
-points call :func:`configure` before the first computation; library import never does.
+XLA's CPU runtime can wedge (all worker threads parked on futexes, forever) when executing
+vmapped while-loops with linear algebra — we hit it in vmapped GP restarts on jaxlib 0.10.2.
+The cure was structural: restarts run as ``lax.map`` (:func:`jaxlrl.latent.fit.make_fit`).
+``--xla_cpu_multi_thread_eigen=false`` (reported to remove a similar hang, PyAutoFit
+#1528/#1530) and synchronous CPU dispatch (jax-ml/jax#25861) did not cure ours alone; they
+stay set as precautions (at N = 1200 a Cholesky plus triangular solves took the same time
+with and without the Eigen flag). Entry points call
+:func:`configure` before the first computation; library import never does.
 
 ``configure`` also keeps glibc's allocator from returning every large block to the kernel
 (:func:`tune_malloc`): the GP likelihood hands ``N×N`` matrices (11.5 MB at N = 1200)
@@ -43,10 +46,9 @@ def tune_malloc() -> bool:
 
 
 def configure() -> None:
-    """Adds :data:`SAFE_XLA_FLAGS` to ``XLA_FLAGS`` (kept if the user set them otherwise) and
-    turns off asynchronous dispatch on CPU (``jax_cpu_enable_async_dispatch``; a hang of
-    while-loops under CPU async dispatch is reported in jax-ml/jax#25861 — the Eigen flag
-    alone did not stop our vmapped-restart hang)."""
+    """Adds :data:`SAFE_XLA_FLAGS` to ``XLA_FLAGS`` (kept if the user set them otherwise),
+    turns off asynchronous dispatch on CPU (``jax_cpu_enable_async_dispatch``) and applies
+    :func:`tune_malloc` (see the module docstring)."""
     flags = os.environ.get("XLA_FLAGS", "")
     for flag in SAFE_XLA_FLAGS:
         name = flag.split("=")[0]

@@ -72,7 +72,7 @@ mean, _ = latent.predict(model, x)
 metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, k=5, Y_rec=np.asarray(mean))
 print({k: round(float(v), 3) for k, v in metrics.items()})
 gx, gy = (np.asarray(a) for a in grid.axes)
-fig = vlat.plot_latent_map(x, ds.seq_starts, groups=P._pattern_groups(ds),
+fig = vlat.plot_latent_map(x, ds.seq_starts, groups=vlat.pattern_groups(ds),
                            var_grid=(gx, gy, np.asarray(grid.variance)),
                            title="GPDM latent space: trajectories over log variance")
 plt.show()

@@ -1,4 +1,5 @@
-"""Helpers shared by the run-producing commands (demo, plan): flags, output folders, report."""
+"""Helpers shared by the run-producing commands (demo, plan, fit, render): flags, output
+folders, report."""
 from __future__ import annotations
 
 import json
@@ -11,7 +12,7 @@ from jaxlrl.errors import JaxlrlError
 
 
 def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: bool,
-                marker: str) -> Path:
+                marker: str, resume_empty: bool = False) -> Path:
     """Resolves the run folder; never silently overwrites one that exists.
 
     Args:
@@ -19,7 +20,9 @@ def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: 
       default_name: run name prefix for the default folder.
       resume: continue the run in ``out`` (which must hold ``marker``).
       overwrite: delete an existing ``out`` first.
-      marker: file written at the start of every run (``config.json``).
+      marker: file or folder written at the start of every run (``config.json``).
+      resume_empty: ``--resume`` also accepts an existing empty folder (a run killed before
+        it wrote ``marker``; it starts afresh).
     """
     from jaxlrl.paths import default_runs_dir
 
@@ -38,7 +41,7 @@ def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: 
         raise JaxlrlError("--out exists and is not a folder", file=path, field="--out")
     nonempty = path.is_dir() and any(path.iterdir())
     if resume:
-        if not (path / marker).is_file():
+        if not ((path / marker).exists() or (resume_empty and path.is_dir() and not nonempty)):
             raise JaxlrlError(f"nothing to resume: {marker} not found in the run folder",
                               file=path, field="--resume")
     elif nonempty:
@@ -50,11 +53,12 @@ def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: 
     return path
 
 
-def add_run_flags(p, what: str) -> None:
-    """``--resume``, ``--overwrite``, ``--no-animate``, ``--json`` of a run command."""
+def add_run_flags(p, what: str, *, animate: bool = True) -> None:
+    """``--resume``, ``--overwrite``, ``--json`` (and ``--no-animate``) of a run command."""
     p.add_argument("--resume", action="store_true", help=f"continue an interrupted {what} in --out")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
+    if animate:
+        p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 

@@ -7,6 +7,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from jaxlrl.commands._common import add_run_flags, prepare_out
 from jaxlrl.errors import JaxlrlError
 
 
@@ -32,9 +33,7 @@ def add_parser(subparsers) -> None:
                    help="synthetic: variations per pattern")
     p.add_argument("--frames", type=int, default=40, help="synthetic: frames per sequence")
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
-    p.add_argument("--json", action="store_true", help="print results as one JSON object")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted fit in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    add_run_flags(p, "fit", animate=False)
     p.set_defaults(func=run)
 
 
@@ -58,28 +57,14 @@ def run(args: argparse.Namespace) -> int:
     from jaxlrl import latent
     from jaxlrl.latent.predict import grid_points
 
-    out = Path(args.out).expanduser().resolve()
-    if out.exists() and not out.is_dir():
-        raise JaxlrlError("--out exists and is not a folder", file=out, field="--out")
-    nonempty = out.is_dir() and any(out.iterdir())
-    if args.resume:
-        # an existing empty --out is a fit killed before its first checkpoint: start afresh
-        if not (out / "fit_state").is_dir() and not (out.is_dir() and not nonempty):
-            raise JaxlrlError("nothing to resume: no fit_state checkpoint in --out", file=out,
-                              field="--resume")
-    elif nonempty:
-        if not args.overwrite:
-            raise JaxlrlError("output folder exists and is not empty; pass --resume to "
-                              "continue its fit or --overwrite to replace it", file=out,
-                              field="--out")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
     if args.iters is not None and args.iters < 1:
         raise JaxlrlError(f"--iters must be >= 1, got {args.iters}", field="--iters")
-    ds = _dataset(args)
     if args.chunk_iters is not None and args.chunk_iters < 1:
         raise JaxlrlError(f"--chunk-iters must be >= 1, got {args.chunk_iters}",
                           field="--chunk-iters")
+    ds = _dataset(args)
+    out = prepare_out(args.out, default_name="fit", resume=args.resume,
+                      overwrite=args.overwrite, marker="fit_state", resume_empty=True)
     kw = {} if args.iters is None else {"iters": args.iters}
     if args.chunk_iters is not None:
         kw["chunk_iters"] = args.chunk_iters
@@ -98,15 +83,14 @@ def run(args: argparse.Namespace) -> int:
         shutil.rmtree(out / "model")
     latent.save_model(out / "model", model, config=cfg, dataset_meta=ds.meta_dict(),
                       extra={k: v for k, v in result.items() if k != "out"})
-    from jaxlrl.viz.latent import plot_latent_map
+    from jaxlrl.viz.latent import pattern_groups, plot_latent_map
 
     var_grid = None
     if args.latent_dim == 2:
         gx, gy, pts = grid_points(x, shape=(50, 40), margin=0.1)
         _, var = latent.predict(model, pts)
         var_grid = (gx, gy, np.asarray(var))
-    pattern_names = sorted({str(lab.get("pattern", "")) for lab in ds.labels})
-    groups = [pattern_names.index(str(lab.get("pattern", ""))) for lab in ds.labels]
+    groups = pattern_groups(ds)
     fig = plot_latent_map(x, ds.seq_starts, groups=groups, var_grid=var_grid,
                           title=f"{args.model} latent space (objective {info.objective:.1f})")
     fig.savefig(out / "latent_map.png", dpi=100)

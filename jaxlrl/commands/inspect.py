@@ -20,8 +20,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from jaxlrl.errors import JaxlrlError
     from jaxlrl.motion import (count_punches, load_amc, load_asf, make_punching_dataset, punch_signals,
                                segment_punches, unwrap_root)
@@ -113,5 +111,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {h:<5} " + "  ".join(f"{k} {v}" for k, v in counts[h].items()))
     for f in figures:
         print(f"wrote {f}")
-    del np
     return 0

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxlrl import checkpoint as ckpt
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma, init_bc_weights
 from jaxlrl.latent.gpdm import dynamics_indices
@@ -434,9 +435,7 @@ def fit(
     retries = np.zeros(int(cfg.restarts), np.int64)
     if resume and checkpoint_dir is None:
         raise JaxlrlError("resume needs a checkpoint directory", field="checkpoint_dir")
-    if resume and _has_step(checkpoint_dir):  # no complete step yet: start afresh
-        from jaxlrl import checkpoint as ckpt
-
+    if resume and ckpt.latest_step(checkpoint_dir) is not None:  # else nothing to resume yet
         template = {"loop": np_tree(state), "retries": retries}
         restored, meta, step = ckpt.restore(checkpoint_dir, template)
         if meta.get("config") != _cfg_json(cfg):
@@ -471,8 +470,6 @@ def fit(
                 bar.update(int(np.max(np.asarray(state.it))) - before)
                 bar.set_postfix(objective=f"{float(np.min(np.asarray(state.value))):.4g}")
             if checkpoint_dir is not None:
-                from jaxlrl import checkpoint as ckpt
-
                 ckpt.save(checkpoint_dir, chunk_index,
                           {"loop": np_tree(state), "retries": retries},
                           {"config": _cfg_json(cfg), "chunk": chunk_index}, keep=2)
@@ -508,12 +505,6 @@ def _cfg_json(cfg: FitConfig) -> dict:
     import json
 
     return json.loads(json.dumps(cfg.to_dict()))
-
-
-def _has_step(checkpoint_dir) -> bool:
-    from jaxlrl import checkpoint as ckpt
-
-    return ckpt.latest_step(checkpoint_dir) is not None
 
 
 def _retry(fns: FitFns, state: LoopState, mask: np.ndarray) -> LoopState:

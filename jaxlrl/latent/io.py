@@ -84,8 +84,12 @@ def _template(meta: dict) -> LatentArrays:
 
 
 def _from_state(state: dict, template: LatentArrays) -> LatentArrays:
+    """Arrays from a checkpoint state (restored without a template, so ``params`` is a dict
+    by field name); arrays missing from the state (the zero-size ones) come from
+    ``template``."""
     vals = {k: state.get(k, getattr(template, k)) for k in LatentArrays._fields if k != "params"}
-    return LatentArrays(params=GPParams(*state["params"]), **vals)
+    params = state["params"]
+    return LatentArrays(params=GPParams(**{k: params[k] for k in GPParams._fields}), **vals)
 
 
 def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict]:
@@ -98,22 +102,23 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
       JaxlrlError: the folder is missing, holds no model, or the checkpoint is damaged.
     """
     directory = os.fspath(directory)
-    # The meta comes first so the arrays restore onto a template (NamedTuples stay so).
-    _, meta, found = checkpoint.restore(directory, None, step=step)
+    state, meta, _ = checkpoint.restore(directory, None, step=step)
     if meta.get("format") != FORMAT or "spec" not in meta or "shapes" not in meta:
         raise JaxlrlError(f"not a latent-model checkpoint (format {meta.get('format')!r}, "
                           f"expected {FORMAT!r})", file=directory)
     try:
         template = _template(meta)
+        arrays = _from_state(state, template)
     except (KeyError, TypeError, ValueError) as err:
-        raise JaxlrlError(f"latent-model checkpoint metadata is damaged: {err}",
+        raise JaxlrlError(f"latent-model checkpoint is damaged: {err}",
                           file=directory) from None
-    state, meta, _ = checkpoint.restore(directory, _to_state(template), step=found)
-    arrays = _from_state(state, template)
-    for name, shape in meta["shapes"].items():
-        got = list(np.shape(getattr(arrays, name)))
+    expected = {**meta["shapes"], **{f"params.{k}": np.shape(v)
+                                     for k, v in zip(GPParams._fields, template.params)}}
+    for name, shape in expected.items():
+        obj = arrays.params if name.startswith("params.") else arrays
+        got = list(np.shape(getattr(obj, name.split(".")[-1])))
         if got != list(shape):
-            raise JaxlrlError(f"array '{name}' has shape {got}, expected {shape}",
+            raise JaxlrlError(f"array '{name}' has shape {got}, expected {list(shape)}",
                               file=directory, field=name)
     leaves = jax.tree_util.tree_leaves(arrays)
     if not all(np.all(np.isfinite(l)) for l in leaves if np.issubdtype(l.dtype, np.floating)):

@@ -196,7 +196,8 @@ def _lapack(names, arr, blas=False):
 
 
 def _host_loop(fn, k, r, outs):
-    """Applies ``fn(k2d, r2d)`` over leading batch axes (``vmap_method='broadcast_all'``)."""
+    """Applies ``fn(k2d, r2d)`` over leading batch axes (``vmap_method='broadcast_all'``);
+    ``outs`` are the per-element result shapes (``ShapeDtypeStruct``)."""
     k, r = np.asarray(k), np.asarray(r)
     if k.ndim == 2:
         return fn(k, r)
@@ -270,20 +271,22 @@ def _xla_value_grad(k, r):
     return value, gk, alpha
 
 
+def _lapack_call(host_fn, outs, k, r):
+    """``host_fn`` on the host through ``pure_callback``; under ``vmap`` the callback gets the
+    whole batch and loops over it (:func:`_host_loop`)."""
+    return jax.pure_callback(lambda k_, r_: _host_loop(host_fn, k_, r_, outs), outs, k, r,
+                             vmap_method="broadcast_all")
+
+
 def _cpu_value(k, r):
-    out = jax.ShapeDtypeStruct((), k.dtype)
-    (value,) = jax.pure_callback(
-        lambda k_, r_: _host_loop(_host_value, k_, r_, (np.empty((), k.dtype),)),
-        (out,), k, r, vmap_method="broadcast_all")
+    (value,) = _lapack_call(_host_value, (jax.ShapeDtypeStruct((), k.dtype),), k, r)
     return value
 
 
 def _cpu_value_grad(k, r):
     outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
             jax.ShapeDtypeStruct(r.shape, k.dtype))
-    like = tuple(np.empty(o.shape, o.dtype) for o in outs)
-    return jax.pure_callback(lambda k_, r_: _host_loop(_host_value_grad, k_, r_, like),
-                             outs, k, r, vmap_method="broadcast_all")
+    return _lapack_call(_host_value_grad, outs, k, r)
 
 
 def _check_gp_inputs(k, r):

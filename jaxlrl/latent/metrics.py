@@ -23,13 +23,24 @@ def _sqdist(a: np.ndarray) -> np.ndarray:
     return d2
 
 
-def _ranks(d2: np.ndarray) -> np.ndarray:
+def _order(a: np.ndarray) -> np.ndarray:
+    """``order[i]`` = the other points sorted by distance from ``i`` (self last)."""
+    return np.argsort(_sqdist(a), axis=1, kind="stable")
+
+
+def _ranks(order: np.ndarray) -> np.ndarray:
     """``ranks[i, j]`` = rank of j among i's neighbours (1 = nearest; self gets N)."""
-    n = d2.shape[0]
-    order = np.argsort(d2, axis=1, kind="stable")
+    n = order.shape[0]
     ranks = np.empty((n, n), dtype=np.int64)
     ranks[np.arange(n)[:, None], order] = np.arange(1, n + 1)[None, :]
     return ranks
+
+
+def _trust(order_high: np.ndarray, order_low: np.ndarray, k: int) -> float:
+    n = order_high.shape[0]
+    r = np.take_along_axis(_ranks(order_high), order_low[:, :k], axis=1)
+    penalty = np.sum(np.maximum(r - k, 0))
+    return float(1.0 - 2.0 / (n * k * (2 * n - 3 * k - 1)) * penalty)
 
 
 def trustworthiness(high: np.ndarray, low: np.ndarray, k: int) -> float:
@@ -39,12 +50,7 @@ def trustworthiness(high: np.ndarray, low: np.ndarray, k: int) -> float:
     the ``k`` nearest neighbours of ``i`` in ``low`` that are not among its ``k`` nearest in
     ``high`` and ``r(i, j)`` the rank of ``j`` in ``high``.
     """
-    n = high.shape[0]
-    r_high = _ranks(_sqdist(high))
-    nn_low = np.argsort(_sqdist(low), axis=1, kind="stable")[:, :k]
-    r = np.take_along_axis(r_high, nn_low, axis=1)
-    penalty = np.sum(np.maximum(r - k, 0))
-    return float(1.0 - 2.0 / (n * k * (2 * n - 3 * k - 1)) * penalty)
+    return _trust(_order(high), _order(low), k)
 
 
 def jump_ratios(x: np.ndarray, seq_starts: np.ndarray) -> np.ndarray:
@@ -90,9 +96,9 @@ def continuity_metrics(Y, X, seq_starts, *, k: int = 10, Y_rec=None) -> dict:
     if not (1 <= k < (n - 1) / 1.5):
         raise JaxlrlError(f"k must satisfy 1 <= k < (N-1)/1.5 = {(n - 1) / 1.5:.1f}, got {k}",
                           field="k")
+    order_y, order_x = _order(Y), _order(X)  # each sorted once for all three uses
     if Y_rec is None:
-        nn = np.argsort(_sqdist(X), axis=1, kind="stable")[:, :k]
-        Y_rec = Y[nn].mean(axis=1)
+        Y_rec = Y[order_x[:, :k]].mean(axis=1)
     Y_rec = np.asarray(Y_rec, dtype=np.float64)
     if Y_rec.shape != Y.shape:
         raise JaxlrlError(f"Y_rec must have shape {Y.shape}, got {Y_rec.shape}", field="Y_rec")
@@ -101,7 +107,7 @@ def continuity_metrics(Y, X, seq_starts, *, k: int = 10, Y_rec=None) -> dict:
         "rmse": float(np.sqrt(np.mean((Y - Y_rec) ** 2))),
         "max_jump_ratio": float(ratios.max()),
         "mean_jump_ratio": float(ratios.mean()),
-        "trustworthiness": trustworthiness(Y, X, k),
-        "continuity": trustworthiness(X, Y, k),
+        "trustworthiness": _trust(order_y, order_x, k),
+        "continuity": _trust(order_x, order_y, k),
         "k": int(k),
     }

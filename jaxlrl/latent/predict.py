@@ -171,7 +171,9 @@ def _opt_project(model: LatentModel, ystd, x0, iters: int):
         x, _ = jax.lax.fori_loop(0, iters, body, (xi, opt.init(xi)))
         return x
 
-    return jax.vmap(one)(ystd, x0)
+    # lax.map, not vmap: a vmapped L-BFGS loop runs its line search's branches for every
+    # point and risks the XLA CPU hang described in jaxlrl/latent/fit.py:make_fit
+    return jax.lax.map(lambda a: one(*a), (ystd, x0))
 
 
 _opt_project_jit = jax.jit(_opt_project, static_argnums=3)

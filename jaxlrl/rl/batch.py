@@ -238,8 +238,6 @@ def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sha
     ep_end_j = jnp.asarray(ep_end, jnp.int32)
     size = int(starts_b.shape[0])
     ladder = _ladder(size, ndev, compact_min)
-    if len(ladder) == 1:
-        return steps(learner, keys_b, tidx_b, starts_b, tables, ep_end_j, jnp.int32(0))
     tree_map = jax.tree_util.tree_map
     tidx_np, starts_np = np.asarray(tidx_b), np.asarray(starts_b)
     idx = np.arange(size)

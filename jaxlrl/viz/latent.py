@@ -6,7 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_latent_map", "plot_latent_maps"]
+__all__ = ["PATTERN_ORDER", "pattern_groups", "plot_latent_map", "plot_latent_maps"]
+
+#: Colour order of the punch patterns in latent maps (others follow).
+PATTERN_ORDER = ("high", "middle", "low")
+
+
+def pattern_groups(dataset) -> np.ndarray:
+    """Colour group of every sequence of ``dataset`` by its ``pattern`` label, high/middle/low
+    first (the same colours in every latent map)."""
+    pats = [str(lab.get("pattern", "?")) for lab in dataset.labels]
+    names = sorted(set(pats), key=lambda n: (PATTERN_ORDER.index(n) if n in PATTERN_ORDER
+                                             else len(PATTERN_ORDER), n))
+    return np.array([names.index(p) for p in pats])
 
 
 def _draw(ax, x, seq_starts, groups=None, var_grid=None, title=None):

@@ -118,8 +118,7 @@ def plot_segmentation(signals: dict, punches: Sequence, *, fps: float = 120.0, t
 
 
 def animate_stick(skeleton, poses, path_gif: str | os.PathLike, *, boxes: Sequence = (), fps: float = 30.0,
-                  view: str = "side", target: Sequence | None = None, obstacles: Sequence = (),
-                  title: str | None = None) -> str:
+                  view: str = "side", title: str | None = None) -> str:
     """Write a stick-figure GIF (matplotlib ``PillowWriter``).
 
     Args:
@@ -130,8 +129,6 @@ def animate_stick(skeleton, poses, path_gif: str | os.PathLike, *, boxes: Sequen
         (green) and the rest obstacles (red) unless a colour is given.
       fps: frame rate of the GIF.
       view: ``"side"``, ``"front"`` or ``"top"``.
-      target: alternative to ``boxes``: one target AABB ``(lo, hi)`` (green).
-      obstacles: alternative to ``boxes``: obstacle AABBs (red).
       title: title.
 
     Returns:
@@ -145,9 +142,6 @@ def animate_stick(skeleton, poses, path_gif: str | os.PathLike, *, boxes: Sequen
     for k, b in enumerate(boxes):
         col = b[2] if len(b) > 2 else ("tab:green" if k == 0 else "tab:red")
         items.append((np.asarray(b[0]), np.asarray(b[1]), col))
-    if target is not None:
-        items.append((np.asarray(target[0]), np.asarray(target[1]), "tab:green"))
-    items += [(np.asarray(lo), np.asarray(hi), "tab:red") for lo, hi in obstacles]
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     pts = [X[..., [h, v]].reshape(-1, 2)] + [np.array([[lo[h], lo[v]], [hi[h], hi[v]]]) for lo, hi, _ in items]
     allp = np.concatenate(pts)
