@@ -33,7 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
-from jaxlrl.latent import FitConfig, continuity_metrics, fit, predict  # noqa: E402
+from jaxlrl.latent import FitConfig, continuity_metrics, fit, native, predict  # noqa: E402
 from jaxlrl.latent.predict import grid_points  # noqa: E402
 from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
 from jaxlrl.viz.latent import pattern_groups  # noqa: E402
@@ -49,8 +49,12 @@ def _data(n_target, quick):
     return ds.Y, np.asarray(ds.seq_starts), pattern_groups(ds)
 
 
-def _eval_fn(y, s, cfg):
-    """A blocking zero-argument callable: one objective + gradient evaluation of ``cfg``."""
+def _eval_fn(y, s, cfg, callback=False):
+    """A blocking zero-argument callable: one objective + gradient evaluation of ``cfg``
+    (``callback``: the likelihood on the ``pure_callback`` route instead of the native one)."""
+    if callback:
+        with native.disabled():
+            return _eval_fn(y, s, cfg)
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
     st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data,
@@ -75,10 +79,13 @@ def _interleaved(fns: dict, rounds: int) -> dict:
 
 def _floor_fns(n):
     """Callables for one Cholesky plus one triangular inverse of an ``n×n`` SPD matrix:
-    ``(xla, lapack)`` — XLA (``cholesky`` + ``solve_triangular`` against I, what a pure-JAX
-    likelihood must do) and LAPACK (``potrf`` + ``trtri`` through SciPy, no JAX). The floor
-    is the cheaper of the two."""
+    ``{"xla", "lapack", "native"}`` — XLA (``cholesky`` + ``solve_triangular`` against I,
+    what a pure-JAX likelihood must do), LAPACK (``potrf`` + ``trtri`` through SciPy, no
+    JAX) and the recursive blocked ``potrf`` + ``trtri`` of our native kernel (absent when
+    it is not built). The floor is the cheapest of them."""
     import scipy.linalg
+
+    from jaxlrl.latent import native
 
     rng = np.random.default_rng(0)
     a = rng.normal(size=(n, n))
@@ -97,7 +104,16 @@ def _floor_fns(n):
         return trtri(c, lower=1, overwrite_c=1)
 
     jax.block_until_ready(f(k))
-    return (lambda: jax.block_until_ready(f(k))), g
+    fns = {"xla": lambda: jax.block_until_ready(f(k)), "lapack": g}
+    lib = native.load()
+    if lib is not None:
+        def h():
+            c = np.asfortranarray(k_np)  # one copy, as potrf(clean=0) makes
+            lib.potrf(c)
+            lib.trtri(c)
+
+        fns["native"] = h
+    return fns
 
 
 def _gpy_model(y):
@@ -147,8 +163,14 @@ def main(argv=None):
                   "gplvm_q3": _eval_fn(y, s, FitConfig(model="gplvm", latent_dim=3, bias=False,
                                                        x_prior=False)),
                   "gpdm_q3": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=3))}
-    (contenders["floor_xla"], contenders["floor_lapack"]) = _floor_fns(n)
-    (contenders["floor_dyn_xla"], contenders["floor_dyn_lapack"]) = _floor_fns(m_dyn)
+    res["native_kernel"] = native.status()
+    if native.load() is not None:
+        contenders["gplvm_callback"] = _eval_fn(y, s, cfg_gp, callback=True)
+        contenders["gpdm_callback"] = _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2),
+                                               callback=True)
+    for tag, size in (("", n), ("_dyn", m_dyn)):
+        for how, fn in _floor_fns(size).items():
+            contenders[f"floor{tag}_{how}"] = fn
     if gpy is not None:
         m, x0 = gpy
         contenders["gpy_gplvm"] = lambda: m._objective_grads(x0)
@@ -161,11 +183,19 @@ def main(argv=None):
     res["gpy_gplvm_eval_s"] = best.get("gpy_gplvm")
     res["gplvm_eval_s"], res["gpdm_eval_s"] = best["gplvm"], best["gpdm"]
     res["gplvm_q3_eval_s"], res["gpdm_q3_eval_s"] = best["gplvm_q3"], best["gpdm_q3"]
-    res["floor_xla_eval_s"], res["floor_lapack_eval_s"] = best["floor_xla"], best["floor_lapack"]
-    res["floor_eval_s"] = min(best["floor_xla"], best["floor_lapack"])
-    res["floor_dyn_eval_s"] = min(best["floor_dyn_xla"], best["floor_dyn_lapack"])
+    for name in ("gplvm_callback", "gpdm_callback"):
+        res[f"{name}_eval_s"] = best.get(name)
+    for tag in ("", "_dyn"):
+        floors = {how: best.get(f"floor{tag}_{how}") for how in ("xla", "lapack", "native")}
+        for how, sec in floors.items():
+            res[f"floor{tag}_{how}_eval_s"] = sec
+        # the floor: the cheapest Cholesky + triangular inverse we can run
+        res[f"floor{tag}_eval_s"] = min(v for v in floors.values() if v is not None)
     res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
     res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
+    res["gplvm_over_lapack_floor"] = res["gplvm_eval_s"] / res["floor_lapack_eval_s"]
+    res["gpdm_over_lapack_floor"] = res["gpdm_eval_s"] / (res["floor_lapack_eval_s"]
+                                                          + res["floor_dyn_lapack_eval_s"])
     if gpy is not None:
         res["speedup_gplvm_vs_gpy"] = res["gpy_gplvm_eval_s"] / res["gplvm_eval_s"]
         res["speedup_gpdm_vs_gpy_gplvm"] = res["gpy_gplvm_eval_s"] / res["gpdm_eval_s"]

@@ -1,12 +1,19 @@
 """Kernels and the hand-written-VJP GP likelihood against NumPy references."""
+import os
+
 import numpy as np
 import jax
 import pytest
 import jax.numpy as jnp
 from jax.test_util import check_grads
 
-from jaxlrl.latent.kernels import (dyn_kernel, gp_nll, gp_nll_reference_autodiff, gp_nll_xla,
-                                   rbf_gram, rbf_y, sqdist)
+from jaxlrl.latent import native
+from jaxlrl.latent.kernels import (dyn_kernel, gp_nll, gp_nll_callback, gp_nll_reference_autodiff,
+                                   gp_nll_xla, rbf_gram, rbf_y, sqdist)
+
+# gp_nll on CPU is the native FFI kernel (test_native_kernel_is_built asserts it loaded)
+ROUTES = pytest.mark.parametrize("nll", [gp_nll, gp_nll_callback, gp_nll_xla],
+                                 ids=["cpu-native", "cpu-callback", "xla"])
 
 
 def _np_gp_nll(k, r):
@@ -59,7 +66,7 @@ def _tri(g):
     return np.triu(2.0 * g) - np.diag(np.diag(g))
 
 
-@pytest.mark.parametrize("nll", [gp_nll, gp_nll_xla], ids=["cpu-lapack", "xla"])
+@ROUTES
 def test_gp_nll_custom_vjp_matches_autodiff_and_numerics(nll):
     rng = np.random.default_rng(3)
     k, r = jnp.asarray(_spd(rng, 6)), jnp.asarray(rng.normal(size=(6, 2)))
@@ -81,23 +88,67 @@ def test_gp_nll_reads_only_the_upper_triangle():
     rng = np.random.default_rng(4)
     k, r = _spd(rng, 5), rng.normal(size=(5, 3))
     messy = np.triu(k) + np.tril(rng.normal(size=(5, 5)), -1)  # garbage below the diagonal
-    for nll in (gp_nll, gp_nll_xla):
+    for nll in (gp_nll, gp_nll_callback, gp_nll_xla):
         np.testing.assert_allclose(nll(jnp.asarray(messy), jnp.asarray(r)), _np_gp_nll(k, r),
                                    rtol=1e-11)
 
 
-def test_lapack_route_equals_xla_route_jit_and_vmap():
+@pytest.mark.parametrize("nll", [gp_nll, gp_nll_callback], ids=["cpu-native", "cpu-callback"])
+def test_cpu_routes_equal_xla_route_jit_and_vmap(nll):
     rng = np.random.default_rng(5)
-    ks = jnp.asarray(np.stack([_spd(rng, 40) for _ in range(3)]))
-    rs = jnp.asarray(rng.normal(size=(3, 40, 4)))
+    # N = 150 > the native kernel's 64-block, so its recursive factorisations recurse
+    ks = jnp.asarray(np.stack([_spd(rng, 150) for _ in range(3)]))
+    rs = jnp.asarray(rng.normal(size=(3, 150, 4)))
     vg = lambda f: jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1))))  # noqa: E731
-    (v1, (gk1, gr1)), (v2, (gk2, gr2)) = vg(gp_nll)(ks, rs), vg(gp_nll_xla)(ks, rs)
+    (v1, (gk1, gr1)), (v2, (gk2, gr2)) = vg(nll)(ks, rs), vg(gp_nll_xla)(ks, rs)
     np.testing.assert_allclose(v1, v2, rtol=1e-12)
     np.testing.assert_allclose(gk1, gk2, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(gr1, gr2, rtol=1e-9, atol=1e-11)
-    for i in range(3):  # the batched callback equals one call per element
-        np.testing.assert_allclose(v1[i], gp_nll(ks[i], rs[i]), rtol=1e-13)
-    np.testing.assert_allclose(jax.vmap(gp_nll)(ks, rs), v1, rtol=1e-13)  # value-only path
+    assert np.all(np.tril(np.asarray(gk1), -1) == 0.0)  # exactly triangular
+    for i in range(3):  # the batched call equals one call per element
+        np.testing.assert_allclose(v1[i], nll(ks[i], rs[i]), rtol=1e-13)
+    np.testing.assert_allclose(jax.vmap(nll)(ks, rs), v1, rtol=1e-13)  # value-only path
+    # a batch with one non-positive-definite member poisons that member only
+    bad = ks.at[1].set(-ks[1])
+    v3, (gk3, gr3) = vg(nll)(bad, rs)
+    assert np.isnan(v3[1]) and np.all(np.isnan(gr3[1]))
+    assert np.all(np.isnan(np.asarray(gk3[1])[np.triu_indices(150)]))
+    np.testing.assert_allclose(np.asarray(v3)[[0, 2]], np.asarray(v1)[[0, 2]], rtol=1e-13)
+
+
+def test_native_kernel_is_built():
+    """The CPU route under test is the native one (CI has a C++ compiler); set
+    JAXLRL_NATIVE=0 to test a machine without one."""
+    if os.environ.get(native.DISABLE_ENV) == "0":
+        assert native.load() is None and "JAXLRL_NATIVE=0" in native.status()
+        return
+    assert native.load() is not None, native.status()
+    assert native.status().startswith("loaded from")
+
+
+@pytest.mark.skipif(os.environ.get(native.DISABLE_ENV) == "0", reason="native kernel disabled")
+@pytest.mark.parametrize("n", [5, 64, 65, 203, 517])
+def test_native_recursive_factorisations_match_lapack(n):
+    from scipy.linalg import lapack
+
+    lib = native.load()
+    rng = np.random.default_rng(n)
+    k = np.asfortranarray(_spd(rng, n))
+    c = k.copy(order="F")
+    assert lib.potrf(c) == 0
+    c_ref, _ = lapack.dpotrf(k, lower=1)
+    np.testing.assert_allclose(np.tril(c), np.tril(c_ref), rtol=1e-10, atol=1e-12)
+    w = c.copy(order="F")
+    assert lib.trtri(w) == 0
+    np.testing.assert_allclose(np.tril(w) @ np.tril(c), np.eye(n), atol=1e-10)
+    lib.lauum(w)
+    np.testing.assert_allclose(np.tril(w), np.tril(np.linalg.inv(k)), rtol=1e-9, atol=1e-11)
+    bad = k.copy(order="F")
+    bad[n // 2, n // 2] = -1.0  # first non-positive leading minor at n//2 + 1 (or earlier)
+    info = lib.potrf(bad)
+    assert 1 <= info <= n // 2 + 1
+    with pytest.raises(ValueError, match="F-ordered float64"):
+        lib.potrf(np.ascontiguousarray(k)[:, :-1])
 
 
 def test_rbf_gram_vjp_matches_autodiff_of_the_formula():
@@ -126,7 +177,7 @@ def test_sqdist_wide_inputs_match_numpy():
     np.testing.assert_array_equal(np.diag(sqdist(jnp.asarray(a[:, :3]), jnp.asarray(a[:, :3]))), 0.0)
 
 
-@pytest.mark.parametrize("nll", [gp_nll, gp_nll_xla], ids=["cpu-lapack", "xla"])
+@ROUTES
 def test_gp_nll_nonpositive_matrix_gives_nonfinite(nll):
     k = jnp.asarray([[1.0, 2.0], [2.0, 1.0]])
     assert not np.isfinite(float(nll(k, jnp.ones((2, 1)))))

@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlrl.latent import native
+
 __all__ = [
     "LOG_BOUNDS_Y",
     "LOG_BOUNDS_X",
@@ -31,6 +33,7 @@ __all__ = [
     "rbf_gram",
     "gp_nll",
     "gp_nll_xla",
+    "gp_nll_callback",
     "gp_nll_reference_autodiff",
 ]
 
@@ -278,15 +281,29 @@ def _lapack_call(host_fn, outs, k, r):
                              vmap_method="broadcast_all")
 
 
+def _native_call(target, k, r):
+    """The native FFI kernel (:mod:`jaxlrl.latent.native`): works in place on K's buffer
+    (aliased to the gradient output, so XLA copies K only when it is still needed)."""
+    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
+            jax.ShapeDtypeStruct(r.shape, k.dtype))
+    return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
+                            input_output_aliases={0: 1})(k, r)
+
+
+def _use_native(k):
+    return k.dtype == np.float64 and native.active()
+
+
 def _cpu_value(k, r):
-    (value,) = _lapack_call(_host_value, (jax.ShapeDtypeStruct((), k.dtype),), k, r)
-    return value
+    if _use_native(k):
+        return _native_call(native.TARGET_VALUE, k, r)[0]
+    return _callback_value(k, r)
 
 
 def _cpu_value_grad(k, r):
-    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
-            jax.ShapeDtypeStruct(r.shape, k.dtype))
-    return _lapack_call(_host_value_grad, outs, k, r)
+    if _use_native(k):
+        return _native_call(native.TARGET_VALUE_GRAD, k, r)  # gradient already triangular
+    return _callback_value_grad(k, r)
 
 
 def _check_gp_inputs(k, r):
@@ -309,12 +326,16 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     gradient ``G = ½ (D K⁻¹ − K⁻¹ R Rᵀ K⁻¹)``; through any kernel function (whose Jacobian
     is symmetric) this gives exactly the gradient ``G`` would. ``∂L/∂R = K⁻¹ R``.
 
-    On CPU the value and gradient come from LAPACK/BLAS through ``jax.pure_callback``:
-    ``potrf`` + ``potri`` (K⁻¹ from the factor in ⅔n³ flops) + ``symm`` + ``syrk`` —
-    XLA has no ``potri`` and its float64 matmul is ~4× slower than BLAS on these CPUs, so the
-    pure-XLA route (Cholesky + two triangular solves against I) costs 2× more per
-    evaluation. On other platforms (GPU) the pure-XLA route is used. A failed Cholesky gives
-    a non-finite value and gradient (callers test ``isfinite``).
+    On CPU the value and gradient come from the native XLA FFI kernel
+    (:mod:`jaxlrl.latent.native`, built on first use): in place on XLA's buffers, a
+    recursive blocked Cholesky, triangular inverse and ``WᵀW`` (K⁻¹ in n³ flops, mostly in
+    BLAS-3 ``syrk``/``trmm``) + ``symm`` + ``syrk`` over SciPy's OpenBLAS, with no Python
+    and no copy of K. Where it cannot be built the same LAPACK routines run through
+    ``jax.pure_callback`` (:func:`gp_nll_callback`, ~1.5× slower at N = 1200). XLA itself
+    has no ``potri`` and its float64 matmul is ~4× slower than BLAS on these CPUs, so the
+    pure-XLA route (Cholesky + two triangular solves against I, :func:`gp_nll_xla`) is used
+    only on other platforms (GPU). A failed Cholesky gives a non-finite value and gradient
+    (callers test ``isfinite``).
 
     Args:
       k: ``[N, N]`` symmetric positive-definite kernel matrix.
@@ -338,30 +359,52 @@ def _gp_nll_fwd(k, r):
 
 
 def _gp_nll_bwd(res, g):
-    gk, alpha = res
-    return g * jnp.triu(gk), g * alpha
+    gk, alpha = res  # gk is upper-triangular on every route
+    return g * gk, g * alpha
 
 
 gp_nll.defvjp(_gp_nll_fwd, _gp_nll_bwd)
 
 
+def _fixed_route(value_fn, value_grad_fn):
+    @jax.custom_vjp
+    def nll(k, r):
+        return value_fn(k, r)
+
+    def fwd(k, r):
+        value, gk, alpha = value_grad_fn(k, r)
+        return value, (gk, alpha)
+
+    nll.defvjp(fwd, _gp_nll_bwd)
+    return nll
+
+
+def _callback_value_grad(k, r):
+    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
+            jax.ShapeDtypeStruct(r.shape, k.dtype))
+    value, gk, alpha = _lapack_call(_host_value_grad, outs, k, r)
+    return value, jnp.triu(gk), alpha
+
+
+def _callback_value(k, r):
+    (value,) = _lapack_call(_host_value, (jax.ShapeDtypeStruct((), k.dtype),), k, r)
+    return value
+
+
+_gp_nll_xla = _fixed_route(_xla_value, _xla_value_grad)
+_gp_nll_callback = _fixed_route(_callback_value, _callback_value_grad)
+
+
 def gp_nll_xla(k: jax.Array, r: jax.Array) -> jax.Array:
     """:func:`gp_nll` forced onto the pure-XLA route on every platform (same VJP form); for
-    tests and benchmarks that compare the two routes."""
+    tests and benchmarks that compare the routes."""
     return _gp_nll_xla(*_check_gp_inputs(k, r))
 
 
-@jax.custom_vjp
-def _gp_nll_xla(k, r):
-    return _xla_value(k, r)
-
-
-def _gp_nll_xla_fwd(k, r):
-    value, gk, alpha = _xla_value_grad(k, r)
-    return value, (gk, alpha)
-
-
-_gp_nll_xla.defvjp(_gp_nll_xla_fwd, _gp_nll_bwd)
+def gp_nll_callback(k: jax.Array, r: jax.Array) -> jax.Array:
+    """:func:`gp_nll` forced onto the host-callback route (``jax.pure_callback`` to SciPy's
+    LAPACK; the CPU fallback when the native kernel cannot be built). Same VJP form."""
+    return _gp_nll_callback(*_check_gp_inputs(k, r))
 
 
 def gp_nll_reference_autodiff(k: jax.Array, r: jax.Array) -> jax.Array:

@@ -1,0 +1,257 @@
+// XLA FFI handlers for the Gaussian-process negative log-likelihood on CPU, and the
+// recursive blocked Cholesky / triangular inverse / L^T L routines they are built on.
+//
+//   L = D/2 ln|K| + 1/2 tr(K^-1 R R^T) + N D/2 ln 2pi,
+//   dL/dK = G = 1/2 (D K^-1 - K^-1 R R^T K^-1),  dL/dR = K^-1 R.
+//
+// Built and loaded at run time by jaxlrl/latent/native.py (c++ and the FFI headers that
+// ship with jaxlib; nothing is linked). The BLAS/LAPACK routines are SciPy's OpenBLAS,
+// whose function pointers (scipy.linalg.cython_blas / cython_lapack) are handed over by
+// jaxlrl_set_blas before any handler is registered. The handlers work in place on XLA's
+// buffers and never touch Python, so they hold no GIL and copy nothing but R.
+//
+// Layout. XLA passes row-major buffers. A row-major K read column-major is K^T, so the
+// column-major lower triangle ('L') is K's upper triangle: K is read from its upper
+// triangle only, and the K-gradient is returned upper-triangular (row-major): 2 G_ij above
+// the diagonal, G_ii on it, zeros below. A row-major R [N, D] read column-major is R^T
+// [D, N]; alpha = K^-1 R is formed as R^T K^-1 with right-side BLAS calls, so nothing is
+// ever transposed.
+//
+// Why recursive blocked factorisations: OpenBLAS's potrf/trtri/lauum reach 25-38 GFLOP/s
+// on two cores at N = 1200 while its dgemm/dsyrk reach ~85. Splitting in halves down to
+// kBlock puts nearly all flops in dsyrk/dtrsm/dtrmm (the ReLAPACK scheme: Peise &
+// Bientinesi, "Recursive algorithms for dense linear algebra: the ReLAPACK collection",
+// 2017), which measured 1.3-1.5x faster than the LAPACK routines here.
+//
+// Batching (vmap_method="broadcast_all"): every leading axis is a batch axis and the
+// handlers loop over it. A failed Cholesky (K not positive definite) or a non-finite
+// result gives a NaN value, gradient and alpha for that element; callers test isfinite.
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+using potrf_t = void(char* uplo, int* n, double* a, int* lda, int* info);  // also lauum
+using trtri_t = void(char* uplo, char* diag, int* n, double* a, int* lda, int* info);
+using trsm_t = void(char* side, char* uplo, char* transa, char* diag, int* m, int* n,
+                    double* alpha, double* a, int* lda, double* b, int* ldb);  // also trmm
+using syrk_t = void(char* uplo, char* trans, int* n, int* k, double* alpha, double* a,
+                    int* lda, double* beta, double* c, int* ldc);
+using symm_t = void(char* side, char* uplo, int* m, int* n, double* alpha, double* a,
+                    int* lda, double* b, int* ldb, double* beta, double* c, int* ldc);
+
+potrf_t* g_potrf = nullptr;
+trtri_t* g_trtri = nullptr;
+potrf_t* g_lauum = nullptr;
+trsm_t* g_trsm = nullptr;
+trsm_t* g_trmm = nullptr;
+syrk_t* g_syrk = nullptr;
+symm_t* g_symm = nullptr;
+
+constexpr int kBlock = 64;  // below this the LAPACK routine itself runs
+constexpr double kLog2Pi = 1.8378770664093453;
+char kL = 'L', kR = 'R', kT = 'T', kN = 'N';
+
+int Split(int n) { return n >= 32 ? (n / 2 + 7) / 8 * 8 : n / 2; }  // aligned first half
+
+// Lower Cholesky factor in place (column-major, leading dimension lda). Returns LAPACK's
+// info: 0, or the order of the first non-positive-definite leading minor.
+int Potrf(double* a, int n, int lda) {
+  int info = 0;
+  if (n <= kBlock) {
+    g_potrf(&kL, &n, a, &lda, &info);
+    return info;
+  }
+  int n1 = Split(n), n2 = n - n1;
+  double one = 1.0, minus_one = -1.0;
+  double* a21 = a + n1;
+  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
+  if (int i = Potrf(a, n1, lda)) return i;
+  g_trsm(&kR, &kL, &kT, &kN, &n2, &n1, &one, a, &lda, a21, &lda);  // L21 = A21 L11^-T
+  g_syrk(&kL, &kN, &n2, &n1, &minus_one, a21, &lda, &one, a22, &lda);  // A22 -= L21 L21^T
+  int i = Potrf(a22, n2, lda);
+  return i ? i + n1 : 0;
+}
+
+// Inverse of a non-unit lower-triangular matrix in place:
+// [[L11, 0], [L21, L22]]^-1 = [[W11, 0], [-W22 L21 W11, W22]].
+int Trtri(double* a, int n, int lda) {
+  int info = 0;
+  if (n <= kBlock) {
+    g_trtri(&kL, &kN, &n, a, &lda, &info);
+    return info;
+  }
+  int n1 = Split(n), n2 = n - n1;
+  double one = 1.0, minus_one = -1.0;
+  double* a21 = a + n1;
+  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
+  if (int i = Trtri(a, n1, lda)) return i;
+  if (int i = Trtri(a22, n2, lda)) return i + n1;
+  g_trmm(&kR, &kL, &kN, &kN, &n2, &n1, &minus_one, a, &lda, a21, &lda);  // -L21 W11
+  g_trmm(&kL, &kL, &kN, &kN, &n2, &n1, &one, a22, &lda, a21, &lda);      // W22 (...)
+  return 0;
+}
+
+// W^T W of a lower-triangular W, in place (lower triangle), as LAPACK's lauum('L').
+void Lauum(double* a, int n, int lda) {
+  int info = 0;
+  if (n <= kBlock) {
+    g_lauum(&kL, &n, a, &lda, &info);
+    return;
+  }
+  int n1 = Split(n), n2 = n - n1;
+  double one = 1.0;
+  double* a21 = a + n1;
+  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
+  Lauum(a, n1, lda);
+  g_syrk(&kL, &kT, &n1, &n2, &one, a21, &lda, &one, a, &lda);       // += W21^T W21
+  g_trmm(&kL, &kL, &kT, &kN, &n2, &n1, &one, a22, &lda, a21, &lda);  // W22^T W21
+  Lauum(a22, n2, lda);
+}
+
+void FillNaN(double* p, int64_t count) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int64_t i = 0; i < count; ++i) p[i] = nan;
+}
+
+// One element. k: row-major N x N (upper triangle read); work: N x N output, may alias k;
+// alpha: row-major N x D output (alpha = K^-1 R).
+void GpElement(const double* k, const double* r, double* value, double* work,
+               double* alpha, int n, int d, bool grad) {
+  const int64_t nn = static_cast<int64_t>(n) * n;
+  const int64_t nd = static_cast<int64_t>(n) * d;
+  if (work != k) std::memcpy(work, k, sizeof(double) * nn);
+  int ld = n, ldr = d;
+  double one = 1.0, zero = 0.0;
+  if (Potrf(work, n, ld) != 0) {
+    *value = std::numeric_limits<double>::quiet_NaN();
+    FillNaN(work, nn);
+    FillNaN(alpha, nd);
+    return;
+  }
+  double logdet = 0.0;
+  for (int64_t i = 0; i < n; ++i) logdet += std::log(work[i * n + i]);
+  logdet *= 2.0;
+  if (!grad) {
+    // X L^T = R^T -> X = R^T L^-T; Z L = X -> Z = R^T K^-1 = alpha^T
+    std::memcpy(alpha, r, sizeof(double) * nd);
+    if (d > 0) {
+      g_trsm(&kR, &kL, &kT, &kN, &ldr, &ld, &one, work, &ld, alpha, &ldr);
+      g_trsm(&kR, &kL, &kN, &kN, &ldr, &ld, &one, work, &ld, alpha, &ldr);
+    }
+  } else {
+    Trtri(work, n, ld);  // cannot fail after a successful factorisation
+    Lauum(work, n, ld);  // lower triangle <- K^-1
+    if (d > 0) {
+      g_symm(&kR, &kL, &ldr, &ld, &one, work, &ld, const_cast<double*>(r), &ldr, &zero,
+             alpha, &ldr);  // alpha^T = R^T K^-1
+    }
+  }
+  double quad = 0.0;
+  for (int64_t i = 0; i < nd; ++i) quad += r[i] * alpha[i];
+  *value = 0.5 * d * logdet + 0.5 * quad + 0.5 * static_cast<double>(nd) * kLog2Pi;
+  if (!std::isfinite(*value)) {  // NaN/inf in K or R: poison everything, not just a part
+    *value = std::numeric_limits<double>::quiet_NaN();
+    FillNaN(work, nn);
+    FillNaN(alpha, nd);
+    return;
+  }
+  if (!grad) return;
+  if (d > 0) {
+    double minus_one = -1.0, beta = static_cast<double>(d);
+    // lower triangle <- D K^-1 - alpha alpha^T = 2G
+    g_syrk(&kL, &kT, &ld, &ldr, &minus_one, alpha, &ldr, &beta, work, &ld);
+  } else {
+    std::memset(work, 0, sizeof(double) * nn);  // D = 0: the gradient is zero
+  }
+  for (int64_t j = 0; j < n; ++j) {
+    double* col = work + j * n;               // column j (column-major) == row j (row-major)
+    std::memset(col, 0, sizeof(double) * j);  // strictly upper (column-major) -> 0
+    col[j] *= 0.5;                            // diagonal: 2 G_jj -> G_jj
+  }
+}
+
+ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+                  ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+                  ffi::ResultBuffer<ffi::F64> alpha, bool grad) {
+  if (g_potrf == nullptr)
+    return ffi::Error::Internal("jaxlrl gp_nll: BLAS/LAPACK pointers were never set");
+  auto kd = k.dimensions();
+  auto rd = r.dimensions();
+  if (kd.size() < 2 || rd.size() != kd.size())
+    return ffi::Error::InvalidArgument("jaxlrl gp_nll: expected K [..., N, N], R [..., N, D]");
+  const int64_t n = kd[kd.size() - 1];
+  const int64_t d = rd[rd.size() - 1];
+  if (kd[kd.size() - 2] != n || rd[rd.size() - 2] != n)
+    return ffi::Error::InvalidArgument("jaxlrl gp_nll: K must be square with R's rows");
+  if (n > (int64_t{1} << 30) || d > (int64_t{1} << 30))
+    return ffi::Error::InvalidArgument("jaxlrl gp_nll: too large for 32-bit LAPACK");
+  const int64_t nn = n * n, nd = n * d;
+  const int64_t batch = nn == 0 ? 0 : static_cast<int64_t>(k.element_count()) / nn;
+  for (int64_t b = 0; b < batch; ++b) {
+    GpElement(k.typed_data() + b * nn, r.typed_data() + b * nd, value->typed_data() + b,
+              work->typed_data() + b * nn, alpha->typed_data() + b * nd,
+              static_cast<int>(n), static_cast<int>(d), grad);
+  }
+  return ffi::Error::Success();
+}
+
+ffi::Error GpValueGrad(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+                       ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+                       ffi::ResultBuffer<ffi::F64> alpha) {
+  return GpImpl(k, r, value, work, alpha, true);
+}
+
+ffi::Error GpValue(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+                   ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+                   ffi::ResultBuffer<ffi::F64> alpha) {
+  return GpImpl(k, r, value, work, alpha, false);
+}
+
+}  // namespace
+
+// Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm. Returns 0 on
+// success, 1 if any is null.
+extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm,
+                               void* trmm, void* syrk, void* symm) {
+  if (!potrf || !trtri || !lauum || !trsm || !trmm || !syrk || !symm) return 1;
+  g_trtri = reinterpret_cast<trtri_t*>(trtri);
+  g_lauum = reinterpret_cast<potrf_t*>(lauum);
+  g_trsm = reinterpret_cast<trsm_t*>(trsm);
+  g_trmm = reinterpret_cast<trsm_t*>(trmm);
+  g_syrk = reinterpret_cast<syrk_t*>(syrk);
+  g_symm = reinterpret_cast<symm_t*>(symm);
+  g_potrf = reinterpret_cast<potrf_t*>(potrf);  // last: the handlers test this one
+  return 0;
+}
+
+// The recursive routines on a column-major n x n array (lower triangle), for tests and the
+// benchmark floor. Return LAPACK's info (lauum: always 0).
+extern "C" int jaxlrl_potrf(double* a, int n) { return Potrf(a, n, n); }
+extern "C" int jaxlrl_trtri(double* a, int n) { return Trtri(a, n, n); }
+extern "C" int jaxlrl_lauum(double* a, int n) {
+  Lauum(a, n, n);
+  return 0;
+}
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad, GpValueGrad,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>());
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, GpValue,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>());
