@@ -65,12 +65,18 @@ def _eval_fn(y, s, cfg, callback=False):
     return lambda: jax.block_until_ready(vg(p))
 
 
-def _interleaved(fns: dict, rounds: int) -> dict:
+def _interleaved(fns: dict, rounds: int, gap: float = 0.0) -> dict:
     """Times every callable once per round, round-robin, so all contenders see the same
-    machine conditions (other tenants, CPU steal); returns ``{name: (min_s, median_s)}``."""
+    machine conditions (other tenants, CPU steal); returns ``{name: (min_s, median_s)}``.
+
+    ``gap`` seconds of sleep precede each call: OpenBLAS worker threads spin for up to
+    ~0.1 s after a call before parking, and GPy (NumPy's OpenBLAS) and ours (SciPy's) are
+    different OpenBLAS instances, so without a gap each contender would share the cores
+    with the previous one's spinning threads."""
     times = {k: [] for k in fns}
     for _ in range(rounds):
         for name, fn in fns.items():
+            time.sleep(gap)
             t = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t)
@@ -141,6 +147,10 @@ def main(argv=None):
     ap.add_argument("--restarts", type=int, default=4)
     ap.add_argument("--rounds", type=int, default=11,
                     help="interleaved timing rounds per evaluation (min is reported)")
+    ap.add_argument("--gap", type=float, default=0.2,
+                    help="seconds of idle before each timed evaluation (see _interleaved)")
+    ap.add_argument("--restart-rounds", type=int, default=2,
+                    help="alternating rounds of batched / sequential restarts (min reported)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     args = ap.parse_args(argv)
     n_target = 360 if args.quick else 1200
@@ -175,9 +185,9 @@ def main(argv=None):
         m, x0 = gpy
         contenders["gpy_gplvm"] = lambda: m._objective_grads(x0)
     before = cpu_jiffies()
-    timed = _interleaved(contenders, rounds=args.rounds)
+    timed = _interleaved(contenders, rounds=args.rounds, gap=args.gap)
     res["eval_cpu_steal_fraction"] = steal_fraction(before, cpu_jiffies())
-    res["eval_rounds"] = args.rounds
+    res["eval_rounds"], res["eval_gap_s"] = args.rounds, args.gap
     res["eval_median_s"] = {k: v[1] for k, v in timed.items()}
     best = {k: v[0] for k, v in timed.items()}
     res["gpy_gplvm_eval_s"] = best.get("gpy_gplvm")
@@ -251,18 +261,22 @@ def main(argv=None):
     singles = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], states) for i in range(r)]
     vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
 
-    def once(fn, *a):
-        jax.block_until_ready(fn(*a))  # compile
-        t = time.perf_counter()
-        out = jax.block_until_ready(fn(*a))
-        return time.perf_counter() - t, out
+    def sequential():
+        return [jax.block_until_ready(fns.run_batched(one, prep.data, until)) for one in singles]
 
-    res["restarts_batched_s"], out_b = once(fns.run_batched, states, prep.data, until)
+    # compile excluded; batched and sequential alternate (same machine conditions)
+    out_b = jax.block_until_ready(fns.run_batched(states, prep.data, until))
     jax.block_until_ready(fns.run_batched(singles[0], prep.data, until))
+    timed_r = _interleaved({"batched": lambda: fns.run_batched(states, prep.data, until),
+                            "sequential": sequential}, rounds=args.restart_rounds, gap=args.gap)
+    res["restarts_batched_s"], res["restarts_sequential_s"] = (timed_r["batched"][0],
+                                                               timed_r["sequential"][0])
+    res["restarts_rounds"] = args.restart_rounds
+    outs = sequential()
+    jax.block_until_ready(vmapped(states, prep.data, until))  # compile
     t = time.perf_counter()
-    outs = [jax.block_until_ready(fns.run_batched(one, prep.data, until)) for one in singles]
-    res["restarts_sequential_s"] = time.perf_counter() - t
-    res["restarts_vmap_s"], out_v = once(vmapped, states, prep.data, until)
+    jax.block_until_ready(vmapped(states, prep.data, until))
+    res["restarts_vmap_s"] = time.perf_counter() - t
     seq_values = np.concatenate([np.asarray(o.value) for o in outs])
     res["restarts_batched_equals_sequential"] = bool(
         np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0))

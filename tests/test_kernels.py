@@ -184,3 +184,23 @@ def test_gp_nll_nonpositive_matrix_gives_nonfinite(nll):
     v, (gk, gr) = jax.value_and_grad(nll, argnums=(0, 1))(k, jnp.ones((2, 1)))
     assert not np.isfinite(float(v))
     assert not np.all(np.isfinite(np.asarray(gk)))
+
+
+@pytest.mark.skipif(os.environ.get(native.DISABLE_ENV) == "0", reason="native kernel disabled")
+def test_route_is_chosen_at_trace_time_and_not_shared_by_trace_caches():
+    rng = np.random.default_rng(8)
+    k, r = jnp.asarray(_spd(rng, 12)), jnp.asarray(rng.normal(size=(12, 2)))
+    f = lambda k, r: gp_nll(k, r) * 2.0  # noqa: E731
+
+    def hlo(fn):
+        return jax.jit(jax.value_and_grad(fn)).lower(k, r).compile().as_text()
+
+    with native.disabled():  # traced first: must not leak into the native trace below
+        assert native.TARGET_VALUE_GRAD not in hlo(f)
+        assert "callback" in hlo(f)
+    text = hlo(f)
+    assert native.TARGET_VALUE_GRAD in text and "callback" not in text
+    with native.disabled():
+        np.testing.assert_allclose(jax.jit(f)(k, r), jax.jit(lambda *a: f(*a) + 0.0)(k, r))
+    np.testing.assert_allclose(jax.jit(f)(k, r), 2.0 * _np_gp_nll(np.asarray(k), np.asarray(r)),
+                               rtol=1e-11)

@@ -290,20 +290,57 @@ def _native_call(target, k, r):
                             input_output_aliases={0: 1})(k, r)
 
 
-def _use_native(k):
-    return k.dtype == np.float64 and native.active()
+def _native_value(k, r):
+    return _native_call(native.TARGET_VALUE, k, r)[0]
 
 
-def _cpu_value(k, r):
-    if _use_native(k):
-        return _native_call(native.TARGET_VALUE, k, r)[0]
-    return _callback_value(k, r)
+def _native_value_grad(k, r):
+    return _native_call(native.TARGET_VALUE_GRAD, k, r)  # gradient already triangular
 
 
-def _cpu_value_grad(k, r):
-    if _use_native(k):
-        return _native_call(native.TARGET_VALUE_GRAD, k, r)  # gradient already triangular
-    return _callback_value_grad(k, r)
+def _callback_value(k, r):
+    (value,) = _lapack_call(_host_value, (jax.ShapeDtypeStruct((), k.dtype),), k, r)
+    return value
+
+
+def _callback_value_grad(k, r):
+    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
+            jax.ShapeDtypeStruct(r.shape, k.dtype))
+    value, gk, alpha = _lapack_call(_host_value_grad, outs, k, r)
+    return value, jnp.triu(gk), alpha
+
+
+def _gp_nll_bwd(res, g):
+    gk, alpha = res  # gk is upper-triangular on every route
+    return g * gk, g * alpha
+
+
+def _fixed_route(value_fn, value_grad_fn):
+    """A custom-VJP likelihood from a value function and a ``(value, triangular K-gradient,
+    K⁻¹R)`` function. Each route is its own custom_vjp object: JAX caches traces per object,
+    so a route chosen at trace time must never share one."""
+    @jax.custom_vjp
+    def nll(k, r):
+        return value_fn(k, r)
+
+    def fwd(k, r):
+        value, gk, alpha = value_grad_fn(k, r)
+        return value, (gk, alpha)
+
+    nll.defvjp(fwd, _gp_nll_bwd)
+    return nll
+
+
+def _cpu_or_xla(cpu_fn, other_fn):
+    return lambda k, r: jax.lax.platform_dependent(k, r, cpu=cpu_fn, default=other_fn)
+
+
+_gp_nll_native = _fixed_route(_cpu_or_xla(_native_value, _xla_value),
+                              _cpu_or_xla(_native_value_grad, _xla_value_grad))
+_gp_nll_host = _fixed_route(_cpu_or_xla(_callback_value, _xla_value),
+                            _cpu_or_xla(_callback_value_grad, _xla_value_grad))
+_gp_nll_xla = _fixed_route(_xla_value, _xla_value_grad)
+_gp_nll_callback = _fixed_route(_callback_value, _callback_value_grad)
 
 
 def _check_gp_inputs(k, r):
@@ -315,7 +352,6 @@ def _check_gp_inputs(k, r):
     return jnp.asarray(k, dt), jnp.asarray(r, dt)
 
 
-@jax.custom_vjp
 def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     """Gaussian-process negative log-likelihood of ``D`` independent columns.
 
@@ -348,51 +384,9 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
       Wang et al. 2008, eqs. (7) and (10); Lawrence 2005, eq. (6) and its gradient.
     """
     k, r = _check_gp_inputs(k, r)
-    return jax.lax.platform_dependent(k, r, cpu=_cpu_value, default=_xla_value)
-
-
-def _gp_nll_fwd(k, r):
-    k, r = _check_gp_inputs(k, r)
-    value, gk, alpha = jax.lax.platform_dependent(k, r, cpu=_cpu_value_grad,
-                                                  default=_xla_value_grad)
-    return value, (gk, alpha)
-
-
-def _gp_nll_bwd(res, g):
-    gk, alpha = res  # gk is upper-triangular on every route
-    return g * gk, g * alpha
-
-
-gp_nll.defvjp(_gp_nll_fwd, _gp_nll_bwd)
-
-
-def _fixed_route(value_fn, value_grad_fn):
-    @jax.custom_vjp
-    def nll(k, r):
-        return value_fn(k, r)
-
-    def fwd(k, r):
-        value, gk, alpha = value_grad_fn(k, r)
-        return value, (gk, alpha)
-
-    nll.defvjp(fwd, _gp_nll_bwd)
-    return nll
-
-
-def _callback_value_grad(k, r):
-    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
-            jax.ShapeDtypeStruct(r.shape, k.dtype))
-    value, gk, alpha = _lapack_call(_host_value_grad, outs, k, r)
-    return value, jnp.triu(gk), alpha
-
-
-def _callback_value(k, r):
-    (value,) = _lapack_call(_host_value, (jax.ShapeDtypeStruct((), k.dtype),), k, r)
-    return value
-
-
-_gp_nll_xla = _fixed_route(_xla_value, _xla_value_grad)
-_gp_nll_callback = _fixed_route(_callback_value, _callback_value_grad)
+    if k.dtype == np.float64 and native.active():  # decided at trace time
+        return _gp_nll_native(k, r)
+    return _gp_nll_host(k, r)
 
 
 def gp_nll_xla(k: jax.Array, r: jax.Array) -> jax.Array:
