@@ -202,5 +202,5 @@ def test_route_is_chosen_at_trace_time_and_not_shared_by_trace_caches():
     assert native.TARGET_VALUE_GRAD in text and "callback" not in text
     with native.disabled():
         np.testing.assert_allclose(jax.jit(f)(k, r), jax.jit(lambda *a: f(*a) + 0.0)(k, r))
-    np.testing.assert_allclose(jax.jit(f)(k, r), 2.0 * _np_gp_nll(np.asarray(k), np.asarray(r)),
-                               rtol=1e-11)
+    expected = 2.0 * _np_gp_nll(np.asarray(k), np.asarray(r))
+    np.testing.assert_allclose(jax.jit(f)(k, r), expected, rtol=1e-11)

@@ -61,7 +61,8 @@ class NativeLib:
     _cdll: ctypes.CDLL
 
     def _call(self, name: str, a: np.ndarray) -> int:
-        if a.dtype != np.float64 or a.ndim != 2 or a.shape[0] != a.shape[1] or not a.flags.f_contiguous:
+        square = a.ndim == 2 and a.shape[0] == a.shape[1]
+        if a.dtype != np.float64 or not square or not a.flags.f_contiguous:
             raise ValueError(f"{name} expects a square F-ordered float64 array, got "
                              f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})")
         fn = getattr(self._cdll, name)
@@ -144,23 +145,30 @@ def _compiler_command(include_dir: str, out: Path) -> list[str]:
 
 
 def _build(include_dir: str, jaxlib_version: str) -> Path:
-    folder = cache_dir()
     key_cmd = " ".join(_compiler_command(include_dir, Path("OUT")))
     digest = hashlib.sha256()
     for part in (SOURCE.read_bytes(), key_cmd.encode(), jaxlib_version.encode(),
                  sys.platform.encode()):
         digest.update(part)
         digest.update(b"\0")
-    path = folder / f"gp_ffi-{digest.hexdigest()[:16]}.so"
-    if path.is_file():
-        return path
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=".gp_ffi-", suffix=".so", dir=folder)
-        os.close(fd)
-    except OSError as e:
-        raise _Unavailable(f"cannot write the build cache {folder}: {e} "
-                           f"(set {CACHE_ENV} to a writable folder)") from e
+    name = f"gp_ffi-{digest.hexdigest()[:16]}.so"
+    # the cache folder, else a per-user temporary one (read-only home, sandboxes)
+    uid = getattr(os, "getuid", lambda: 0)()
+    folders = [cache_dir(), Path(tempfile.gettempdir()) / f"jaxlrl-{uid}"]
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    errors = []
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp_name = tempfile.mkstemp(prefix=".gp_ffi-", suffix=".so", dir=folder)
+            os.close(fd)
+            break
+        except OSError as e:
+            errors.append(f"{folder}: {e}")
+    else:
+        raise _Unavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
     tmp = Path(tmp_name)
     cmd = _compiler_command(include_dir, tmp)
     try:
@@ -173,13 +181,15 @@ def _build(include_dir: str, jaxlib_version: str) -> Path:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
         raise _Unavailable(f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): "
                            + " | ".join(tail))
+    path = folder / name
     os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
     return path
 
 
 def _capsule_pointer(capsule) -> int:
     api = ctypes.pythonapi
-    api.PyCapsule_GetName.restype, api.PyCapsule_GetName.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
     api.PyCapsule_GetPointer.restype = ctypes.c_void_p
     api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
     return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
