@@ -21,6 +21,16 @@ from __future__ import annotations
 import os
 
 SAFE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
+DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count"
+MAX_CPU_DEVICES = 16
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on (its affinity mask, else ``os.cpu_count()``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 #: ``mallopt`` parameters (glibc ``malloc.h``) and the values :func:`tune_malloc` sets.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
@@ -46,11 +56,17 @@ def tune_malloc() -> bool:
 
 
 def configure() -> None:
-    """Adds :data:`SAFE_XLA_FLAGS` to ``XLA_FLAGS`` (kept if the user set them otherwise),
-    turns off asynchronous dispatch on CPU (``jax_cpu_enable_async_dispatch``) and applies
-    :func:`tune_malloc` (see the module docstring)."""
+    """Adds :data:`SAFE_XLA_FLAGS` and one XLA CPU device per core (at most
+    :data:`MAX_CPU_DEVICES`) to ``XLA_FLAGS`` (kept if the user set them otherwise), turns
+    off asynchronous dispatch on CPU (``jax_cpu_enable_async_dispatch``) and applies
+    :func:`tune_malloc` (see the module docstring).
+
+    The CPU devices let batched work run side by side in one compiled call: fit restarts
+    (:func:`jaxlrl.latent.fit.make_fit`) and learner batches (:func:`jaxlrl.rl.run_batch`)
+    are split over them; everything else runs on device 0 as before."""
     flags = os.environ.get("XLA_FLAGS", "")
-    for flag in SAFE_XLA_FLAGS:
+    wanted = SAFE_XLA_FLAGS + (f"{DEVICE_COUNT_FLAG}={min(cpu_cores(), MAX_CPU_DEVICES)}",)
+    for flag in wanted:
         name = flag.split("=")[0]
         if name not in flags:
             flags = f"{flags} {flag}".strip()

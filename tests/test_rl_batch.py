@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 import pytest
 
@@ -78,10 +79,11 @@ def test_vmap_equals_separate_runs(setup, batch):
 
 def test_no_retrace(setup, batch):
     mdp, tasks, arrays, starts = setup
-    n = trace_count(CFG)
+    ndev = jax.device_count()  # run_batch shards over every device (conftest: one per core)
+    n = trace_count(CFG, ndev)
     assert n >= 1
     again = run_batch(mdp, arrays, starts[::-1].copy(), [5, 6, 7], CFG)
-    assert trace_count(CFG) == n  # same shapes and config: compiled once
+    assert trace_count(CFG, ndev) == n  # same shapes and config: compiled once
     assert not np.array_equal(again.q, batch.q)
 
 
@@ -135,9 +137,9 @@ def test_compaction_is_bit_identical(setup, impl):
                         epsilon=0.3)
     seeds = list(range(8))
     plain = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=None)
-    sizes_before = batch_mod._compiled_steps(cfg, 1)._cache_size()
+    sizes_before = batch_mod._compiled_steps(cfg, jax.device_count())._cache_size()
     packed = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=2)
-    assert batch_mod._compiled_steps(cfg, 1)._cache_size() > sizes_before  # it did compact
+    assert batch_mod._compiled_steps(cfg, jax.device_count())._cache_size() > sizes_before  # it did compact
     assert np.ptp(plain.steps.reshape(16, 3, 4).sum(-1), axis=0).max() > 0  # uneven blocks
     for name in plain._fields:
         np.testing.assert_array_equal(getattr(packed, name), getattr(plain, name), err_msg=name)

@@ -12,7 +12,9 @@ Shape legend: ``R`` restarts, ``N`` frames, ``D`` channels, ``Q`` latent dims.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import os
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -22,6 +24,7 @@ import optax
 
 from jaxlrl import checkpoint as ckpt
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import native
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma, init_bc_weights
 from jaxlrl.latent.gpdm import dynamics_indices
 from jaxlrl.latent.gplvm import GPParams, pca
@@ -253,7 +256,7 @@ class FitFns(NamedTuple):
 
     init: Callable    # (key, data, x0) -> LoopState                    (one restart)
     run: Callable     # (state, data, until) -> LoopState               (one restart)
-    run_batched: Callable  # jitted lax.map of ``run`` over restarts
+    run_batched: Callable  # jitted ``run`` over restarts (devices x lax.map, _map_restarts)
     init_batched: Callable  # (keys [R], data, x0) -> LoopState [R]
     value: Callable   # jitted (params [R], data, jitter [R]) -> [R] objectives
     reset: Callable   # (params) -> fresh optimiser state
@@ -350,16 +353,15 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
         until = jnp.minimum(until, n_hist)
         return jax.lax.while_loop(cond, body, state)
 
-    # Restarts run inside ONE compiled call, mapped with ``lax.map`` rather than ``vmap``:
-    # a vmapped L-BFGS loop (nested while-loops with a batched predicate) intermittently
-    # deadlocked XLA's CPU runtime on 2 cores (all threads parked on futexes; neither
-    # --xla_cpu_multi_thread_eigen=false nor synchronous dispatch cured it), while the
-    # un-batched loop never did. Results equal a Python loop over restarts (tested). It is
-    # also faster: under vmap the zoom line search's branches run for every restart
-    # (experiments/bench_latent.py: 4 restarts 6.98 s mapped, 8.60 s one after another,
-    # 22.3 s vmapped).
-    run_batched = jax.jit(lambda states, data, n: jax.lax.map(lambda st: run(st, data, n),
-                                                             states))
+    # Restarts run inside ONE compiled call: split over the CPU devices (each device maps
+    # its share with ``lax.map``, one BLAS thread per device), or ``lax.map`` on one device.
+    # Not ``vmap``: a vmapped L-BFGS loop (nested while-loops with a batched predicate)
+    # intermittently deadlocked XLA's CPU runtime on 2 cores, and it is slow — each
+    # iteration runs the zoom line search until the slowest restart's ends, so a batch
+    # costs the restart count times the longest line search (experiments/bench_latent.py:
+    # 4 restarts took 4.3x as long vmapped as one after another). Results equal a Python
+    # loop over restarts (tested).
+    run_batched = jax.jit(functools.partial(_map_restarts, run))
     init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
     value = jax.jit(jax.vmap(f, in_axes=(0, None, 0)))
     reset = jax.jit(jax.vmap(opt_init))
@@ -367,6 +369,36 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
                  value=value, reset=reset, spec=spec)
     _FNS_CACHE[key] = fns
     return fns
+
+
+def _map_restarts(run, states, data, n):
+    """``run`` over the leading (restart) axis of ``states``. With several CPU devices
+    (``jaxlrl.runtime.configure`` makes one per core) the restarts are split over them with
+    ``shard_map`` — each device maps its share with ``lax.map`` and its likelihoods use
+    ``cores / devices`` BLAS threads, so the devices do not fight over the cores; padded
+    with copies of the last restart to a multiple of the device count. Otherwise
+    ``lax.map`` on one device."""
+    r = jax.tree_util.tree_leaves(states)[0].shape[0]
+    devices = [d for d in jax.local_devices() if d.platform == "cpu"]
+    ndev = min(len(devices), r)
+    if ndev < 2 or jax.default_backend() != "cpu":
+        return jax.lax.map(lambda st: run(st, data, n), states)
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    pad = (-r) % ndev
+    if pad:
+        states = jax.tree_util.tree_map(
+            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states)
+    threads = max(1, (os.cpu_count() or 1) // ndev)
+
+    def local(st, data, n):
+        with native.blas_threads(threads):  # read while tracing the likelihoods
+            return jax.lax.map(lambda one: run(one, data, n), st)
+
+    mesh = Mesh(np.array(devices[:ndev]), ("restart",))
+    out = jax.shard_map(local, mesh=mesh, in_specs=(P("restart"), P(), P()),
+                        out_specs=P("restart"), check_vma=False)(states, data, n)
+    return jax.tree_util.tree_map(lambda a: a[:r], out) if pad else out
 
 
 def _bc_init(kbc, x0, ridge=1e-3):

@@ -53,6 +53,10 @@ trsm_t* g_trsm = nullptr;
 trsm_t* g_trmm = nullptr;
 syrk_t* g_syrk = nullptr;
 symm_t* g_symm = nullptr;
+// OpenBLAS's openblas_set_num_threads_local (thread-local thread count, returns the old
+// one); null when SciPy's BLAS does not have it (then blas_threads is ignored).
+using set_threads_t = int(int);
+set_threads_t* g_set_threads_local = nullptr;
 
 constexpr int kBlock = 64;  // below this the LAPACK routine itself runs
 constexpr double kLog2Pi = 1.8378770664093453;
@@ -177,9 +181,26 @@ void GpElement(const double* k, const double* r, double* value, double* work,
   }
 }
 
+// Sets this thread's OpenBLAS thread count for the scope (n <= 0: leaves it alone). Used
+// when several XLA devices run GP likelihoods at once (sharded restarts): one BLAS thread
+// per device measured 1.4x the throughput of every device asking for all cores.
+class BlasThreads {
+ public:
+  explicit BlasThreads(int n) : active_(n > 0 && g_set_threads_local != nullptr) {
+    if (active_) previous_ = g_set_threads_local(n);
+  }
+  ~BlasThreads() {
+    if (active_) g_set_threads_local(previous_);
+  }
+
+ private:
+  bool active_;
+  int previous_ = 0;
+};
+
 ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                   ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                  ffi::ResultBuffer<ffi::F64> alpha, bool grad) {
+                  ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads, bool grad) {
   if (g_potrf == nullptr)
     return ffi::Error::Internal("jaxlrl gp_nll: BLAS/LAPACK pointers were never set");
   auto kd = k.dimensions();
@@ -194,6 +215,7 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
     return ffi::Error::InvalidArgument("jaxlrl gp_nll: too large for 32-bit LAPACK");
   const int64_t nn = n * n, nd = n * d;
   const int64_t batch = nn == 0 ? 0 : static_cast<int64_t>(k.element_count()) / nn;
+  BlasThreads threads(blas_threads);
   for (int64_t b = 0; b < batch; ++b) {
     GpElement(k.typed_data() + b * nn, r.typed_data() + b * nd, value->typed_data() + b,
               work->typed_data() + b * nn, alpha->typed_data() + b * nd,
@@ -204,23 +226,24 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
 
 ffi::Error GpValueGrad(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                        ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                       ffi::ResultBuffer<ffi::F64> alpha) {
-  return GpImpl(k, r, value, work, alpha, true);
+                       ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
+  return GpImpl(k, r, value, work, alpha, blas_threads, true);
 }
 
 ffi::Error GpValue(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                    ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                   ffi::ResultBuffer<ffi::F64> alpha) {
-  return GpImpl(k, r, value, work, alpha, false);
+                   ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
+  return GpImpl(k, r, value, work, alpha, blas_threads, false);
 }
 
 }  // namespace
 
-// Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm. Returns 0 on
-// success, 1 if any is null.
+// Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm, and (may be
+// null) openblas_set_num_threads_local. Returns 0 on success, 1 if a routine is null.
 extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm,
-                               void* trmm, void* syrk, void* symm) {
+                               void* trmm, void* syrk, void* symm, void* set_threads_local) {
   if (!potrf || !trtri || !lauum || !trsm || !trmm || !syrk || !symm) return 1;
+  g_set_threads_local = reinterpret_cast<set_threads_t*>(set_threads_local);
   g_trtri = reinterpret_cast<trtri_t*>(trtri);
   g_lauum = reinterpret_cast<potrf_t*>(lauum);
   g_trsm = reinterpret_cast<trsm_t*>(trsm);
@@ -246,7 +269,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad, GpValueGrad,
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>());
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Attr<int32_t>("blas_threads"));
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, GpValue,
                               ffi::Ffi::Bind()
@@ -254,4 +278,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, GpValue,
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>());
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Attr<int32_t>("blas_threads"));

@@ -281,21 +281,14 @@ def _lapack_call(host_fn, outs, k, r):
                              vmap_method="broadcast_all")
 
 
-def _native_call(target, k, r):
+def _native_call(target, k, r, threads):
     """The native FFI kernel (:mod:`jaxlrl.latent.native`): works in place on K's buffer
-    (aliased to the gradient output, so XLA copies K only when it is still needed)."""
+    (aliased to the gradient output, so XLA copies K only when it is still needed);
+    ``threads`` OpenBLAS threads (0: OpenBLAS's setting)."""
     outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
             jax.ShapeDtypeStruct(r.shape, k.dtype))
     return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
-                            input_output_aliases={0: 1})(k, r)
-
-
-def _native_value(k, r):
-    return _native_call(native.TARGET_VALUE, k, r)[0]
-
-
-def _native_value_grad(k, r):
-    return _native_call(native.TARGET_VALUE_GRAD, k, r)  # gradient already triangular
+                            input_output_aliases={0: 1})(k, r, blas_threads=np.int32(threads))
 
 
 def _callback_value(k, r):
@@ -335,8 +328,23 @@ def _cpu_or_xla(cpu_fn, other_fn):
     return lambda k, r: jax.lax.platform_dependent(k, r, cpu=cpu_fn, default=other_fn)
 
 
-_gp_nll_native = _fixed_route(_cpu_or_xla(_native_value, _xla_value),
-                              _cpu_or_xla(_native_value_grad, _xla_value_grad))
+_NATIVE_ROUTES: dict = {}
+
+
+def _native_route(threads: int):
+    """The native route with ``threads`` BLAS threads, one custom_vjp object per setting."""
+    if threads not in _NATIVE_ROUTES:
+        def value(k, r):
+            return _native_call(native.TARGET_VALUE, k, r, threads)[0]
+
+        def value_grad(k, r):
+            return _native_call(native.TARGET_VALUE_GRAD, k, r, threads)  # triangular
+
+        _NATIVE_ROUTES[threads] = _fixed_route(_cpu_or_xla(value, _xla_value),
+                                               _cpu_or_xla(value_grad, _xla_value_grad))
+    return _NATIVE_ROUTES[threads]
+
+
 _gp_nll_host = _fixed_route(_cpu_or_xla(_callback_value, _xla_value),
                             _cpu_or_xla(_callback_value_grad, _xla_value_grad))
 _gp_nll_xla = _fixed_route(_xla_value, _xla_value_grad)
@@ -385,7 +393,7 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     """
     k, r = _check_gp_inputs(k, r)
     if k.dtype == np.float64 and native.active():  # decided at trace time
-        return _gp_nll_native(k, r)
+        return _native_route(native.current_blas_threads())(k, r)
     return _gp_nll_host(k, r)
 
 

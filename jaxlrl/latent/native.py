@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NativeLib", "load", "active", "disabled", "status", "cache_dir", "DISABLE_ENV",
-           "CACHE_ENV"]
+__all__ = ["NativeLib", "load", "active", "disabled", "blas_threads", "current_blas_threads",
+           "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
 
 #: Set to ``0`` to keep the native kernel off (the ``pure_callback`` route is used).
 DISABLE_ENV = "JAXLRL_NATIVE"
@@ -59,6 +59,8 @@ class NativeLib:
 
     path: Path
     _cdll: ctypes.CDLL
+    #: whether the handlers can set OpenBLAS's per-thread thread count (``blas_threads``)
+    thread_control: bool = False
 
     def _call(self, name: str, a: np.ndarray) -> int:
         square = a.ndim == 2 and a.shape[0] == a.shape[1]
@@ -132,6 +134,25 @@ def disabled():
         yield
     finally:
         _off.depth -= 1
+
+
+@contextlib.contextmanager
+def blas_threads(n: int):
+    """Within the block (this thread), newly traced GP likelihoods run their BLAS calls on
+    ``n`` OpenBLAS threads (0: OpenBLAS's own setting). For code that runs several
+    likelihoods at once on different XLA devices (:func:`jaxlrl.latent.fit.make_fit`'s
+    sharded restarts); ignored when SciPy's BLAS lacks ``openblas_set_num_threads_local``."""
+    old = getattr(_off, "threads", 0)
+    _off.threads = int(n)
+    try:
+        yield
+    finally:
+        _off.threads = old
+
+
+def current_blas_threads() -> int:
+    """The :func:`blas_threads` setting in force for this thread (0: none)."""
+    return getattr(_off, "threads", 0)
 
 
 class _Unavailable(Exception):
@@ -215,11 +236,27 @@ def _load() -> NativeLib:
         ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in _BLAS_ORDER]
     except (KeyError, AttributeError) as e:
         raise _Unavailable(f"SciPy does not export {e} through cython_blas/cython_lapack") from e
-    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * len(ptrs)
+    set_threads = _openblas_set_threads_local()
+    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * (len(ptrs) + 1)
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
-    if cdll.jaxlrl_set_blas(*ptrs) != 0:
+    if cdll.jaxlrl_set_blas(*ptrs, set_threads) != 0:
         raise _Unavailable("a SciPy BLAS/LAPACK pointer was null")
     for target in (TARGET_VALUE_GRAD, TARGET_VALUE):
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(cdll, target)),
                                     platform="cpu")
-    return NativeLib(path, cdll)
+    return NativeLib(path, cdll, thread_control=set_threads is not None)
+
+
+def _openblas_set_threads_local() -> int | None:
+    """Address of ``openblas_set_num_threads_local`` in SciPy's bundled OpenBLAS (the one
+    behind ``cython_blas`` in PyPI wheels), or ``None`` (other BLAS builds)."""
+    import scipy
+
+    libs = Path(scipy.__file__).resolve().parent.parent / "scipy.libs"
+    for cand in sorted(libs.glob("libscipy_openblas*.so*")):
+        try:
+            fn = ctypes.CDLL(str(cand)).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        return ctypes.cast(fn, ctypes.c_void_p).value
+    return None
