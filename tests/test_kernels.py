@@ -11,6 +11,8 @@ from jaxlrl.latent import native
 from jaxlrl.latent.kernels import (dyn_kernel, gp_nll, gp_nll_callback, gp_nll_reference_autodiff,
                                    gp_nll_xla, rbf_gram, rbf_y, sqdist)
 
+NATIVE_ON = os.environ.get(native.DISABLE_ENV) != "0"
+
 # gp_nll on CPU is the native FFI kernel (test_native_kernel_is_built asserts it loaded)
 ROUTES = pytest.mark.parametrize("nll", [gp_nll, gp_nll_callback, gp_nll_xla],
                                  ids=["cpu-native", "cpu-callback", "xla"])
@@ -204,3 +206,40 @@ def test_route_is_chosen_at_trace_time_and_not_shared_by_trace_caches():
         np.testing.assert_allclose(jax.jit(f)(k, r), jax.jit(lambda *a: f(*a) + 0.0)(k, r))
     expected = 2.0 * _np_gp_nll(np.asarray(k), np.asarray(r))
     np.testing.assert_allclose(jax.jit(f)(k, r), expected, rtol=1e-11)
+
+
+@pytest.mark.parametrize("mode", ["side-by-side", "one-after-the-other", "fallback"])
+def test_gp_nll_pair_equals_two_calls(mode):
+    from jaxlrl.latent.kernels import gp_nll_pair
+
+    rng = np.random.default_rng(9)
+    k1 = jnp.asarray(np.stack([_spd(rng, 130) for _ in range(2)]))
+    k2 = jnp.asarray(np.stack([_spd(rng, 97) for _ in range(2)]))
+    r1, r2 = jnp.asarray(rng.normal(size=(2, 130, 5))), jnp.asarray(rng.normal(size=(2, 97, 2)))
+
+    def pair_sum(a, b, c, d):
+        v1, v2 = gp_nll_pair(a, b, c, d)
+        return 2.0 * v1 + 3.0 * v2
+
+    def ref_sum(a, b, c, d):
+        return 2.0 * gp_nll_xla(a, b) + 3.0 * gp_nll_xla(c, d)
+
+    vg = lambda f: jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1, 2, 3))))  # noqa: E731
+    ctx = {"side-by-side": native.blas_threads(0), "one-after-the-other": native.blas_threads(1),
+           "fallback": native.disabled()}[mode]
+    with ctx:
+        v1, g1 = vg(pair_sum)(k1, r1, k2, r2)
+        vals = jax.jit(jax.vmap(gp_nll_pair))(k1, r1, k2, r2)  # value-only path
+        text = jax.jit(pair_sum).lower(k1[0], r1[0], k2[0], r2[0]).compile().as_text()
+    v2, g2 = vg(ref_sum)(k1, r1, k2, r2)
+    np.testing.assert_allclose(v1, v2, rtol=1e-12)
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(vals[0], jax.vmap(gp_nll_xla)(k1, r1), rtol=1e-12)
+    np.testing.assert_allclose(vals[1], jax.vmap(gp_nll_xla)(k2, r2), rtol=1e-12)
+    if NATIVE_ON:
+        assert (native.TARGET_PAIR_VALUE in text) == (mode != "fallback")
+    # a non-positive-definite second member poisons that value only
+    bad = jax.jit(gp_nll_pair)(k1[0], r1[0], -k2[0], r2[0])
+    np.testing.assert_allclose(bad[0], gp_nll_xla(k1[0], r1[0]), rtol=1e-12)
+    assert np.isnan(bad[1])

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import os
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -25,6 +24,7 @@ import optax
 from jaxlrl import checkpoint as ckpt
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
+from jaxlrl.runtime import cpu_cores
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma, init_bc_weights
 from jaxlrl.latent.gpdm import dynamics_indices
 from jaxlrl.latent.gplvm import GPParams, pca
@@ -389,7 +389,7 @@ def _map_restarts(run, states, data, n):
     if pad:
         states = jax.tree_util.tree_map(
             lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states)
-    threads = max(1, (os.cpu_count() or 1) // ndev)
+    threads = max(1, cpu_cores() // ndev)
 
     def local(st, data, n):
         with native.blas_threads(threads):  # read while tracing the likelihoods

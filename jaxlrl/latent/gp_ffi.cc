@@ -30,6 +30,8 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <system_error>
+#include <thread>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -198,9 +200,19 @@ class BlasThreads {
   int previous_ = 0;
 };
 
-ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
-                  ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                  ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads, bool grad) {
+// One likelihood's buffers, checked: K [..., N, N], R [..., N, D] and their outputs.
+struct GpJob {
+  const double* k;
+  const double* r;
+  double* value;
+  double* work;
+  double* alpha;
+  int64_t n, d, batch;
+};
+
+ffi::Error MakeJob(ffi::Buffer<ffi::F64>& k, ffi::Buffer<ffi::F64>& r,
+                   ffi::ResultBuffer<ffi::F64>& value, ffi::ResultBuffer<ffi::F64>& work,
+                   ffi::ResultBuffer<ffi::F64>& alpha, GpJob* job) {
   if (g_potrf == nullptr)
     return ffi::Error::Internal("jaxlrl gp_nll: BLAS/LAPACK pointers were never set");
   auto kd = k.dimensions();
@@ -213,14 +225,29 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
     return ffi::Error::InvalidArgument("jaxlrl gp_nll: K must be square with R's rows");
   if (n > (int64_t{1} << 30) || d > (int64_t{1} << 30))
     return ffi::Error::InvalidArgument("jaxlrl gp_nll: too large for 32-bit LAPACK");
-  const int64_t nn = n * n, nd = n * d;
-  const int64_t batch = nn == 0 ? 0 : static_cast<int64_t>(k.element_count()) / nn;
+  const int64_t nn = n * n;
+  *job = GpJob{k.typed_data(), r.typed_data(), value->typed_data(), work->typed_data(),
+               alpha->typed_data(), n, d,
+               nn == 0 ? 0 : static_cast<int64_t>(k.element_count()) / nn};
+  return ffi::Error::Success();
+}
+
+void RunJob(const GpJob& job, int32_t blas_threads, bool grad) {
   BlasThreads threads(blas_threads);
-  for (int64_t b = 0; b < batch; ++b) {
-    GpElement(k.typed_data() + b * nn, r.typed_data() + b * nd, value->typed_data() + b,
-              work->typed_data() + b * nn, alpha->typed_data() + b * nd,
-              static_cast<int>(n), static_cast<int>(d), grad);
+  const int64_t nn = job.n * job.n, nd = job.n * job.d;
+  for (int64_t b = 0; b < job.batch; ++b) {
+    GpElement(job.k + b * nn, job.r + b * nd, job.value + b, job.work + b * nn,
+              job.alpha + b * nd, static_cast<int>(job.n), static_cast<int>(job.d), grad);
   }
+}
+
+ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+                  ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+                  ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads, bool grad) {
+  GpJob job;
+  ffi::Error err = MakeJob(k, r, value, work, alpha, &job);
+  if (!err.success()) return err;
+  RunJob(job, blas_threads, grad);
   return ffi::Error::Success();
 }
 
@@ -234,6 +261,53 @@ ffi::Error GpValue(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                    ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
                    ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
   return GpImpl(k, r, value, work, alpha, blas_threads, false);
+}
+
+// Two independent likelihoods (the GPDM's K_Y and K_X). With parallel != 0 the second runs
+// on its own thread while the first runs on XLA's, each with blas_threads BLAS threads:
+// OpenBLAS's two-thread level-3 calls at N ~ 1200 reach only ~1.2x one thread, so two
+// single-threaded factorisations side by side finish sooner than one after the other.
+ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
+                      ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
+                      ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
+                      ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
+                      ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
+                      int32_t blas_threads, int32_t parallel, bool grad) {
+  GpJob job1, job2;
+  ffi::Error err = MakeJob(k1, r1, v1, w1, a1, &job1);
+  if (!err.success()) return err;
+  err = MakeJob(k2, r2, v2, w2, a2, &job2);
+  if (!err.success()) return err;
+  if (parallel != 0) {
+    try {
+      std::thread second([&] { RunJob(job2, blas_threads, grad); });
+      RunJob(job1, blas_threads, grad);
+      second.join();
+      return ffi::Error::Success();
+    } catch (const std::system_error&) {  // no thread to be had: one after the other
+    }
+  }
+  RunJob(job1, blas_threads, grad);
+  RunJob(job2, blas_threads, grad);
+  return ffi::Error::Success();
+}
+
+ffi::Error GpPairValueGrad(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
+                           ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
+                           ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
+                           ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
+                           ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
+                           int32_t blas_threads, int32_t parallel) {
+  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, true);
+}
+
+ffi::Error GpPairValue(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
+                       ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
+                       ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
+                       ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
+                       ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
+                       int32_t blas_threads, int32_t parallel) {
+  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, false);
 }
 
 }  // namespace
@@ -280,3 +354,33 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, GpValue,
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Attr<int32_t>("blas_threads"));
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value_grad, GpPairValueGrad,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Attr<int32_t>("blas_threads")
+                                  .Attr<int32_t>("parallel"));
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value, GpPairValue,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Attr<int32_t>("blas_threads")
+                                  .Attr<int32_t>("parallel"));

@@ -34,9 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.gplvm import GPParams, obs_nll
+from jaxlrl.latent.gplvm import GPParams, obs_parts
 from jaxlrl.latent.kernels import (LOG_BOUNDS_X, LOG_BOUNDS_Y, add_diagonal, clamp_log,
-                                   dyn_kernel, gp_nll)
+                                   dyn_kernel, gp_nll, gp_nll_pair)
 
 __all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
 
@@ -105,11 +105,18 @@ def dyn_nll(
     References:
       Wang et al. 2008, eqs. (10)–(12) (first order), §3.2 (higher order).
     """
+    k, x_out, prior = dyn_parts(x, log_kx, in_idx, start_idx, order=order,
+                                velocity=velocity, jitter=jitter)
+    return gp_nll(k, x_out) + prior
+
+
+def dyn_parts(x, log_kx, in_idx, start_idx, *, order, velocity, jitter):
+    """``(K_X, X_out, start prior)``: :func:`dyn_nll` is ``gp_nll(K_X, X_out) + prior``."""
     x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
     k = add_diagonal(dyn_kernel(x_in, x_in, log_kx, white=True), jitter)
     xs = x[start_idx]
     prior = 0.5 * jnp.sum(xs * xs) + 0.5 * xs.size * math.log(2 * math.pi)
-    return gp_nll(k, x_out) + prior
+    return k, x_out, prior
 
 
 def gpdm_objective(
@@ -143,9 +150,12 @@ def gpdm_objective(
     References:
       Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
     """
-    l_y = obs_nll(params.x, params.log_ky, params.log_w, y, bias=bias, jitter=jitter)
-    l_x = dyn_nll(params.x, params.log_kx, in_idx, start_idx, order=order,
-                  velocity=velocity, jitter=jitter)
+    k_y, r_y, extra_y = obs_parts(params.x, params.log_ky, params.log_w, y, bias=bias,
+                                  jitter=jitter)
+    k_x, r_x, prior_x = dyn_parts(params.x, params.log_kx, in_idx, start_idx, order=order,
+                                  velocity=velocity, jitter=jitter)
+    nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x)  # side by side on CPU
+    l_y, l_x = nll_y + extra_y, nll_x + prior_x
     ly = clamp_log(params.log_ky, LOG_BOUNDS_Y)
     lx = clamp_log(params.log_kx, LOG_BOUNDS_X)
     hyper = ly[0] + ly[1] + ly[3] + jnp.sum(lx)

@@ -81,11 +81,17 @@ def obs_nll(
     References:
       Wang et al. 2008, eq. (7) (with W); Lawrence 2005, eq. (6) (W = I).
     """
-    n = x.shape[0]
+    k, r, extra = obs_parts(x, log_ky, log_w, y, bias=bias, jitter=jitter)
+    return gp_nll(k, r) + extra
+
+
+def obs_parts(x, log_ky, log_w, y, *, bias, jitter):
+    """``(K_Y, R, extra)``: :func:`obs_nll` is ``gp_nll(K_Y, R) + extra`` with ``R = Y W``
+    and ``extra = −N ln|W|`` (``R = Y``, ``extra = 0`` for ``log_w = None``)."""
     k = add_diagonal(rbf_y(x, x, log_ky, bias=bias, white=True), jitter)
     if log_w is None:
-        return gp_nll(k, y)
-    return gp_nll(k, y * jnp.exp(log_w)[None, :]) - n * jnp.sum(log_w)
+        return k, y, jnp.zeros((), k.dtype)
+    return k, y * jnp.exp(log_w)[None, :], -x.shape[0] * jnp.sum(log_w)
 
 
 def x_prior_nll(x: jax.Array) -> jax.Array:

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlrl.latent import native
+from jaxlrl.runtime import cpu_cores
 
 __all__ = [
     "LOG_BOUNDS_Y",
@@ -34,6 +35,7 @@ __all__ = [
     "gp_nll",
     "gp_nll_xla",
     "gp_nll_callback",
+    "gp_nll_pair",
     "gp_nll_reference_autodiff",
 ]
 
@@ -395,6 +397,78 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     if k.dtype == np.float64 and native.active():  # decided at trace time
         return _native_route(native.current_blas_threads())(k, r)
     return _gp_nll_host(k, r)
+
+
+_PAIR_ROUTES: dict = {}
+
+
+def _pair_route(threads: int, parallel: bool):
+    """Two likelihoods in one native call (side by side when ``parallel``); one custom_vjp
+    object per setting. Other platforms: the XLA route twice."""
+    key = (threads, parallel)
+    if key in _PAIR_ROUTES:
+        return _PAIR_ROUTES[key]
+
+    def call(target, k1, r1, k2, r2):
+        outs = tuple(s for k, r in ((k1, r1), (k2, r2))
+                     for s in (jax.ShapeDtypeStruct((), k.dtype),
+                               jax.ShapeDtypeStruct(k.shape, k.dtype),
+                               jax.ShapeDtypeStruct(r.shape, k.dtype)))
+        return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
+                                input_output_aliases={0: 1, 2: 4})(
+            k1, r1, k2, r2, blas_threads=np.int32(threads), parallel=np.int32(parallel))
+
+    def value_cpu(k1, r1, k2, r2):
+        out = call(native.TARGET_PAIR_VALUE, k1, r1, k2, r2)
+        return out[0], out[3]
+
+    def value_xla(k1, r1, k2, r2):
+        return _xla_value(k1, r1), _xla_value(k2, r2)
+
+    def value_grad_xla(k1, r1, k2, r2):
+        return _xla_value_grad(k1, r1) + _xla_value_grad(k2, r2)
+
+    def on_cpu(cpu_fn, other_fn):
+        return lambda *a: jax.lax.platform_dependent(*a, cpu=cpu_fn, default=other_fn)
+
+    @jax.custom_vjp
+    def pair(k1, r1, k2, r2):
+        return on_cpu(value_cpu, value_xla)(k1, r1, k2, r2)
+
+    def fwd(k1, r1, k2, r2):
+        v1, g1, a1, v2, g2, a2 = on_cpu(
+            lambda *a: call(native.TARGET_PAIR_VALUE_GRAD, *a), value_grad_xla)(k1, r1, k2, r2)
+        return (v1, v2), (g1, a1, g2, a2)
+
+    def bwd(res, cot):
+        g1, a1, g2, a2 = res
+        c1, c2 = cot
+        return c1 * g1, c1 * a1, c2 * g2, c2 * a2
+
+    pair.defvjp(fwd, bwd)
+    _PAIR_ROUTES[key] = pair
+    return pair
+
+
+def gp_nll_pair(k1: jax.Array, r1: jax.Array, k2: jax.Array,
+                r2: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(gp_nll(k1, r1), gp_nll(k2, r2))`` — two independent likelihoods (the GPDM's
+    observation and dynamics terms) with the same values and gradients.
+
+    On CPU with the native kernel both run in one call, side by side on their own threads
+    with half the cores' BLAS threads each (OpenBLAS's two-thread calls at N ≈ 1200 reach
+    only ~1.2× one thread, so this beats one after the other). Inside sharded restarts
+    (:func:`jaxlrl.latent.native.blas_threads` set) they run one after the other.
+    """
+    k1, r1 = _check_gp_inputs(k1, r1)
+    k2, r2 = _check_gp_inputs(k2, r2)
+    if k1.dtype == np.float64 and k2.dtype == np.float64 and native.active():
+        threads = native.current_blas_threads()
+        parallel = threads == 0
+        if parallel:
+            threads = max(1, cpu_cores() // 2)
+        return _pair_route(threads, parallel)(k1, r1, k2, r2)
+    return gp_nll(k1, r1), gp_nll(k2, r2)
 
 
 def gp_nll_xla(k: jax.Array, r: jax.Array) -> jax.Array:

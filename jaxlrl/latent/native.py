@@ -42,6 +42,8 @@ CACHE_ENV = "JAXLRL_CACHE_DIR"
 SOURCE = Path(__file__).with_name("gp_ffi.cc")
 TARGET_VALUE_GRAD = "jaxlrl_gp_value_grad"
 TARGET_VALUE = "jaxlrl_gp_value"
+TARGET_PAIR_VALUE_GRAD = "jaxlrl_gp_pair_value_grad"
+TARGET_PAIR_VALUE = "jaxlrl_gp_pair_value"
 _BLAS_ORDER = (("lapack", "dpotrf"), ("lapack", "dtrtri"), ("lapack", "dlauum"),
                ("blas", "dtrsm"), ("blas", "dtrmm"), ("blas", "dsyrk"), ("blas", "dsymm"))
 _BUILD_TIMEOUT_S = 300
@@ -161,7 +163,7 @@ class _Unavailable(Exception):
 
 def _compiler_command(include_dir: str, out: Path) -> list[str]:
     cxx = os.environ.get("CXX", "c++")
-    return [cxx, "-O2", "-std=c++17", "-shared", "-fPIC", "-w", "-I", include_dir,
+    return [cxx, "-O2", "-std=c++17", "-shared", "-fPIC", "-pthread", "-w", "-I", include_dir,
             str(SOURCE), "-o", str(out)]
 
 
@@ -241,7 +243,7 @@ def _load() -> NativeLib:
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
     if cdll.jaxlrl_set_blas(*ptrs, set_threads) != 0:
         raise _Unavailable("a SciPy BLAS/LAPACK pointer was null")
-    for target in (TARGET_VALUE_GRAD, TARGET_VALUE):
+    for target in (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE):
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(cdll, target)),
                                     platform="cpu")
     return NativeLib(path, cdll, thread_control=set_threads is not None)
