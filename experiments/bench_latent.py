@@ -6,8 +6,8 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   ``GPLVM(Y, 2, RBF)``; the floor (one Cholesky + one triangular inverse per kernel matrix);
 * L-BFGS fits: GPy's ``lbfgsb`` and ours (matching objective: RBF + white, no X prior), with
   our time to reach GPy's final objective value;
-* batched restarts (``lax.map`` in one compiled call, and ``jax.vmap``) against the same
-  restarts run one after another;
+* batched restarts (one compiled call: split over the CPU devices, ``lax.map`` on each;
+  and ``jax.vmap``) against the same restarts run one after another;
 * peak resident memory of the process.
 
 Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from jaxlrl import motion  # noqa: E402
 from jaxlrl.latent import FitConfig, continuity_metrics, fit, native, predict  # noqa: E402
 from jaxlrl.latent.predict import grid_points  # noqa: E402
-from jaxlrl.latent.fit import make_fit, prepare  # noqa: E402
+from jaxlrl.latent.fit import make_fit, prepare, restart_devices  # noqa: E402
 from jaxlrl.viz.latent import pattern_groups  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
@@ -267,8 +267,9 @@ def main(argv=None):
     # compile excluded; batched and sequential alternate (same machine conditions)
     out_b = jax.block_until_ready(fns.run_batched(states, prep.data, until))
     jax.block_until_ready(fns.run_batched(singles[0], prep.data, until))
-    timed_r = _interleaved({"batched": lambda: fns.run_batched(states, prep.data, until),
-                            "sequential": sequential}, rounds=args.restart_rounds, gap=args.gap)
+    timed_r = _interleaved(
+        {"batched": lambda: jax.block_until_ready(fns.run_batched(states, prep.data, until)),
+         "sequential": sequential}, rounds=args.restart_rounds, gap=args.gap)
     res["restarts_batched_s"], res["restarts_sequential_s"] = (timed_r["batched"][0],
                                                                timed_r["sequential"][0])
     res["restarts_rounds"] = args.restart_rounds
@@ -281,7 +282,11 @@ def main(argv=None):
     res["restarts_batched_equals_sequential"] = bool(
         np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0))
     res["restarts_iters"] = cfg_r.iters
-    res["restarts_mechanism"] = "lax.map inside one jit (run_batched)"
+    ndev = restart_devices(r)
+    res["restarts_devices"] = ndev
+    res["restarts_mechanism"] = (f"shard_map over {ndev} CPU devices, lax.map on each, one "
+                                 "compiled call (run_batched)" if ndev > 1 else
+                                 "lax.map inside one jit (run_batched)")
     res["restarts"] = r
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out = Path(args.out)

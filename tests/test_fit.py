@@ -6,7 +6,7 @@ import pytest
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, fit
-from jaxlrl.latent.fit import STATUS_NONFINITE, _retry, make_fit, prepare
+from jaxlrl.latent.fit import STATUS_NONFINITE, _retry, make_fit, prepare, restart_devices
 from jaxlrl.latent.synthetic import cycles_dataset
 
 CFG = FitConfig(model="gplvm", iters=60)
@@ -54,6 +54,11 @@ def test_vmap_over_restarts_equals_python_loop(data):
     keys = jax.random.split(jax.random.key(3), 3)
     states = fns.init_batched(keys, prep.data, jnp.asarray(prep.x0))
     batched = fns.run_batched(states, prep.data, jnp.asarray(8, jnp.int32))
+    # conftest's runtime.configure() makes one CPU device per core: on CI's 2 cores the 3
+    # restarts are padded to 4 and split over 2 devices (shard_map), each mapping its share
+    ndev = restart_devices(3)
+    assert ndev == min(jax.device_count(), 3)
+    assert len(batched.value.sharding.device_set) == ndev
     run_one = jax.jit(fns.run)
     for r in range(3):
         one = run_one(jax.tree_util.tree_map(lambda a: a[r], states), prep.data, jnp.asarray(8, jnp.int32))

@@ -371,6 +371,14 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
     return fns
 
 
+def restart_devices(restarts: int) -> int:
+    """How many devices ``run_batched`` splits ``restarts`` over: the local CPU devices, at
+    most one per restart (1 = ``lax.map`` on one device; always 1 off CPU)."""
+    if jax.default_backend() != "cpu":
+        return 1
+    return max(1, min(jax.local_device_count(), int(restarts)))
+
+
 def _map_restarts(run, states, data, n):
     """``run`` over the leading (restart) axis of ``states``. With several CPU devices
     (``jaxlrl.runtime.configure`` makes one per core) the restarts are split over them with
@@ -379,9 +387,8 @@ def _map_restarts(run, states, data, n):
     with copies of the last restart to a multiple of the device count. Otherwise
     ``lax.map`` on one device."""
     r = jax.tree_util.tree_leaves(states)[0].shape[0]
-    devices = [d for d in jax.local_devices() if d.platform == "cpu"]
-    ndev = min(len(devices), r)
-    if ndev < 2 or jax.default_backend() != "cpu":
+    ndev = restart_devices(r)
+    if ndev < 2:
         return jax.lax.map(lambda st: run(st, data, n), states)
     from jax.sharding import Mesh, PartitionSpec as P
 
@@ -395,7 +402,7 @@ def _map_restarts(run, states, data, n):
         with native.blas_threads(threads):  # read while tracing the likelihoods
             return jax.lax.map(lambda one: run(one, data, n), st)
 
-    mesh = Mesh(np.array(devices[:ndev]), ("restart",))
+    mesh = Mesh(np.array(jax.local_devices()[:ndev]), ("restart",))
     out = jax.shard_map(local, mesh=mesh, in_specs=(P("restart"), P(), P()),
                         out_specs=P("restart"), check_vma=False)(states, data, n)
     return jax.tree_util.tree_map(lambda a: a[:r], out) if pad else out

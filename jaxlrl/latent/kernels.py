@@ -327,7 +327,7 @@ def _fixed_route(value_fn, value_grad_fn):
 
 
 def _cpu_or_xla(cpu_fn, other_fn):
-    return lambda k, r: jax.lax.platform_dependent(k, r, cpu=cpu_fn, default=other_fn)
+    return lambda *args: jax.lax.platform_dependent(*args, cpu=cpu_fn, default=other_fn)
 
 
 _NATIVE_ROUTES: dict = {}
@@ -428,15 +428,12 @@ def _pair_route(threads: int, parallel: bool):
     def value_grad_xla(k1, r1, k2, r2):
         return _xla_value_grad(k1, r1) + _xla_value_grad(k2, r2)
 
-    def on_cpu(cpu_fn, other_fn):
-        return lambda *a: jax.lax.platform_dependent(*a, cpu=cpu_fn, default=other_fn)
-
     @jax.custom_vjp
     def pair(k1, r1, k2, r2):
-        return on_cpu(value_cpu, value_xla)(k1, r1, k2, r2)
+        return _cpu_or_xla(value_cpu, value_xla)(k1, r1, k2, r2)
 
     def fwd(k1, r1, k2, r2):
-        v1, g1, a1, v2, g2, a2 = on_cpu(
+        v1, g1, a1, v2, g2, a2 = _cpu_or_xla(
             lambda *a: call(native.TARGET_PAIR_VALUE_GRAD, *a), value_grad_xla)(k1, r1, k2, r2)
         return (v1, v2), (g1, a1, g2, a2)
 
