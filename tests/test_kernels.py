@@ -171,6 +171,29 @@ def test_rbf_gram_vjp_matches_autodiff_of_the_formula():
     check_grads(rbf_gram, (x, lv, lg), order=1, modes=("rev",), eps=1e-5)
 
 
+def test_rbf_lin_gram_vjp_matches_autodiff_of_the_formula():
+    from jaxlrl.latent.kernels import rbf_lin_gram
+
+    rng = np.random.default_rng(10)
+    x = jnp.asarray(rng.normal(size=(11, 4)))
+    args = (x, jnp.asarray(0.2), jnp.asarray(-0.3), jnp.asarray(-1.1))
+    w = jnp.asarray(rng.normal(size=(11, 11)))  # a non-symmetric cotangent
+
+    def plain(x, lv, lg, ll):
+        d2 = jnp.sum((x[:, None, :] - x[None, :, :]) ** 2, -1)
+        return jnp.exp(lv - 0.5 * jnp.exp(lg) * d2) + jnp.exp(ll) * (x @ x.T)
+
+    np.testing.assert_allclose(rbf_lin_gram(*args), plain(*args), rtol=1e-13)
+    g1 = jax.grad(lambda *a: jnp.sum(w * rbf_lin_gram(*a)), argnums=(0, 1, 2, 3))(*args)
+    g2 = jax.grad(lambda *a: jnp.sum(w * plain(*a)), argnums=(0, 1, 2, 3))(*args)
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+    check_grads(rbf_lin_gram, args, order=1, modes=("rev",), eps=1e-5)
+    wide = jnp.asarray(rng.normal(size=(5, 20)))  # Q > 16: the dot path
+    np.testing.assert_allclose(rbf_lin_gram(wide, *args[1:]), plain(wide, *args[1:]),
+                               rtol=1e-12)
+
+
 def test_sqdist_wide_inputs_match_numpy():
     rng = np.random.default_rng(7)
     a, b = rng.normal(size=(6, 40)), rng.normal(size=(5, 40))
