@@ -9,12 +9,13 @@ stay set as precautions (at N = 1200 a Cholesky plus triangular solves took the 
 with and without the Eigen flag). Entry points call
 :func:`configure` before the first computation; library import never does.
 
-``configure`` also keeps glibc's allocator from returning every large block to the kernel
-(:func:`tune_malloc`): the GP likelihood hands ``N×N`` matrices (11.5 MB at N = 1200)
-between XLA and LAPACK through host callbacks, and with glibc's defaults each of those
-buffers is a fresh ``mmap`` whose first touch page-faults — a third of a GPLVM
-objective+gradient evaluation at N = 1200 went to page faults
-(``experiments/bench_latent.py``).
+``configure`` also makes one XLA CPU device per core (restarts and learner batches are
+split over them in one compiled call), and keeps glibc's allocator from returning every
+large block to the kernel (:func:`tune_malloc`): with glibc's defaults each ``N×N``
+buffer (11.5 MB at N = 1200) is a fresh ``mmap`` whose first touch page-faults — a third
+of a GPLVM objective+gradient evaluation at N = 1200 went to page faults when the
+likelihood still handed its matrices to LAPACK through host callbacks (the fallback route
+of :mod:`jaxlrl.latent.kernels`).
 """
 from __future__ import annotations
 

@@ -266,3 +266,19 @@ def test_gp_nll_pair_equals_two_calls(mode):
     bad = jax.jit(gp_nll_pair)(k1[0], r1[0], -k2[0], r2[0])
     np.testing.assert_allclose(bad[0], gp_nll_xla(k1[0], r1[0]), rtol=1e-12)
     assert np.isnan(bad[1])
+
+
+def test_native_results_are_bit_reproducible_side_by_side():
+    """The pair runs two factorisations on two threads; OpenBLAS's thread count is
+    process-wide, so a thread restoring it mid-call once changed the other's rounding."""
+    from jaxlrl.latent.kernels import gp_nll_pair
+
+    rng = np.random.default_rng(11)
+    k1, k2 = jnp.asarray(_spd(rng, 120)), jnp.asarray(_spd(rng, 114))
+    r1, r2 = jnp.asarray(rng.normal(size=(120, 30))), jnp.asarray(rng.normal(size=(114, 2)))
+    f = jax.jit(jax.value_and_grad(lambda *a: sum(gp_nll_pair(*a)), argnums=(0, 1, 2, 3)))
+    first = [np.asarray(a) for a in jax.tree_util.tree_leaves(f(k1, r1, k2, r2))]
+    for _ in range(25):
+        again = [np.asarray(a) for a in jax.tree_util.tree_leaves(f(k1, r1, k2, r2))]
+        for a, b in zip(first, again):
+            np.testing.assert_array_equal(a, b)

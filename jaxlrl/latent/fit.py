@@ -2,8 +2,9 @@
 
 The loop is a ``lax.while_loop`` inside one ``jax.jit``; it runs for at most a given
 iteration count (a traced argument, so any chunk length reuses the compiled loop), so
-progress bars and checkpoints are a host loop over chunks. Restarts are a ``lax.map`` over
-the loop state inside one jit (see :func:`make_fit` for why not ``vmap``). A non-finite
+progress bars and checkpoints are a host loop over chunks. Restarts run in one compiled
+call, split over the CPU devices with a ``lax.map`` over the loop state on each
+(:func:`_map_restarts`; see :func:`make_fit` for why not ``vmap``). A non-finite
 objective or gradient (e.g. a failed Cholesky) stops that restart at its last finite
 parameters; :func:`fit` then retries it with ten times the jitter.
 

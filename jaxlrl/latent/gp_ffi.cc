@@ -55,10 +55,15 @@ trsm_t* g_trsm = nullptr;
 trsm_t* g_trmm = nullptr;
 syrk_t* g_syrk = nullptr;
 symm_t* g_symm = nullptr;
-// OpenBLAS's openblas_set_num_threads_local (thread-local thread count, returns the old
-// one); null when SciPy's BLAS does not have it (then blas_threads is ignored).
+// OpenBLAS's openblas_set_num_threads_local, or null when SciPy's BLAS does not have it
+// (then blas_threads is ignored). Despite its name it measured process-wide here: one
+// thread's set-and-restore changed the thread count (and the rounding) of another thread's
+// factorisations. So every call sets the count it needs and nothing restores: concurrent
+// calls in one program (the pair below, restarts sharded over devices) all ask for the
+// same count, which keeps results bit-reproducible.
 using set_threads_t = int(int);
-set_threads_t* g_set_threads_local = nullptr;
+set_threads_t* g_set_threads = nullptr;
+int g_default_threads = 0;  // OpenBLAS's own count when the kernel was loaded
 
 constexpr int kBlock = 64;  // below this the LAPACK routine itself runs
 constexpr double kLog2Pi = 1.8378770664093453;
@@ -183,22 +188,13 @@ void GpElement(const double* k, const double* r, double* value, double* work,
   }
 }
 
-// Sets this thread's OpenBLAS thread count for the scope (n <= 0: leaves it alone). Used
-// when several XLA devices run GP likelihoods at once (sharded restarts): one BLAS thread
-// per device measured 1.4x the throughput of every device asking for all cores.
-class BlasThreads {
- public:
-  explicit BlasThreads(int n) : active_(n > 0 && g_set_threads_local != nullptr) {
-    if (active_) previous_ = g_set_threads_local(n);
-  }
-  ~BlasThreads() {
-    if (active_) g_set_threads_local(previous_);
-  }
-
- private:
-  bool active_;
-  int previous_ = 0;
-};
+// Sets OpenBLAS's thread count for the calls that follow (n <= 0: the count OpenBLAS had
+// when the kernel was loaded). Not restored; see g_set_threads.
+void SetBlasThreads(int n) {
+  if (g_set_threads == nullptr) return;
+  int want = n > 0 ? n : g_default_threads;
+  if (want > 0) g_set_threads(want);
+}
 
 // One likelihood's buffers, checked: K [..., N, N], R [..., N, D] and their outputs.
 struct GpJob {
@@ -232,8 +228,7 @@ ffi::Error MakeJob(ffi::Buffer<ffi::F64>& k, ffi::Buffer<ffi::F64>& r,
   return ffi::Error::Success();
 }
 
-void RunJob(const GpJob& job, int32_t blas_threads, bool grad) {
-  BlasThreads threads(blas_threads);
+void RunJob(const GpJob& job, bool grad) {
   const int64_t nn = job.n * job.n, nd = job.n * job.d;
   for (int64_t b = 0; b < job.batch; ++b) {
     GpElement(job.k + b * nn, job.r + b * nd, job.value + b, job.work + b * nn,
@@ -247,7 +242,8 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
   GpJob job;
   ffi::Error err = MakeJob(k, r, value, work, alpha, &job);
   if (!err.success()) return err;
-  RunJob(job, blas_threads, grad);
+  SetBlasThreads(blas_threads);
+  RunJob(job, grad);
   return ffi::Error::Success();
 }
 
@@ -264,7 +260,7 @@ ffi::Error GpValue(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
 }
 
 // Two independent likelihoods (the GPDM's K_Y and K_X). With parallel != 0 the second runs
-// on its own thread while the first runs on XLA's, each with blas_threads BLAS threads:
+// on its own thread while the first runs on XLA's, with blas_threads BLAS threads:
 // OpenBLAS's two-thread level-3 calls at N ~ 1200 reach only ~1.2x one thread, so two
 // single-threaded factorisations side by side finish sooner than one after the other.
 ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
@@ -278,17 +274,18 @@ ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
   if (!err.success()) return err;
   err = MakeJob(k2, r2, v2, w2, a2, &job2);
   if (!err.success()) return err;
+  SetBlasThreads(blas_threads);  // before the second thread starts: both run with it
   if (parallel != 0) {
     try {
-      std::thread second([&] { RunJob(job2, blas_threads, grad); });
-      RunJob(job1, blas_threads, grad);
+      std::thread second([&] { RunJob(job2, grad); });
+      RunJob(job1, grad);
       second.join();
       return ffi::Error::Success();
     } catch (const std::system_error&) {  // no thread to be had: one after the other
     }
   }
-  RunJob(job1, blas_threads, grad);
-  RunJob(job2, blas_threads, grad);
+  RunJob(job1, grad);
+  RunJob(job2, grad);
   return ffi::Error::Success();
 }
 
@@ -313,11 +310,14 @@ ffi::Error GpPairValue(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
 }  // namespace
 
 // Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm, and (may be
-// null) openblas_set_num_threads_local. Returns 0 on success, 1 if a routine is null.
+// null) openblas_set_num_threads_local with OpenBLAS's current thread count. Returns 0 on
+// success, 1 if a routine is null.
 extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm,
-                               void* trmm, void* syrk, void* symm, void* set_threads_local) {
+                               void* trmm, void* syrk, void* symm, void* set_threads,
+                               int default_threads) {
   if (!potrf || !trtri || !lauum || !trsm || !trmm || !syrk || !symm) return 1;
-  g_set_threads_local = reinterpret_cast<set_threads_t*>(set_threads_local);
+  g_set_threads = reinterpret_cast<set_threads_t*>(set_threads);
+  g_default_threads = default_threads;
   g_trtri = reinterpret_cast<trtri_t*>(trtri);
   g_lauum = reinterpret_cast<potrf_t*>(lauum);
   g_trsm = reinterpret_cast<trsm_t*>(trsm);

@@ -238,10 +238,10 @@ def _load() -> NativeLib:
         ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in _BLAS_ORDER]
     except (KeyError, AttributeError) as e:
         raise _Unavailable(f"SciPy does not export {e} through cython_blas/cython_lapack") from e
-    set_threads = _openblas_set_threads_local()
-    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * (len(ptrs) + 1)
+    set_threads, default_threads = _openblas_thread_control()
+    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * (len(ptrs) + 1) + [ctypes.c_int]
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
-    if cdll.jaxlrl_set_blas(*ptrs, set_threads) != 0:
+    if cdll.jaxlrl_set_blas(*ptrs, set_threads, default_threads) != 0:
         raise _Unavailable("a SciPy BLAS/LAPACK pointer was null")
     for target in (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE):
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(cdll, target)),
@@ -249,16 +249,23 @@ def _load() -> NativeLib:
     return NativeLib(path, cdll, thread_control=set_threads is not None)
 
 
-def _openblas_set_threads_local() -> int | None:
-    """Address of ``openblas_set_num_threads_local`` in SciPy's bundled OpenBLAS (the one
-    behind ``cython_blas`` in PyPI wheels), or ``None`` (other BLAS builds)."""
+
+
+def _openblas_thread_control() -> tuple[int | None, int]:
+    """``(address of openblas_set_num_threads_local, OpenBLAS's current thread count)`` in
+    SciPy's bundled OpenBLAS (the one behind ``cython_blas`` in PyPI wheels), or
+    ``(None, 0)`` for other BLAS builds."""
     import scipy
 
     libs = Path(scipy.__file__).resolve().parent.parent / "scipy.libs"
     for cand in sorted(libs.glob("libscipy_openblas*.so*")):
         try:
-            fn = ctypes.CDLL(str(cand)).openblas_set_num_threads_local
+            lib = ctypes.CDLL(str(cand))
+            setter = lib.openblas_set_num_threads_local
+            getter = getattr(lib, "scipy_openblas_get_num_threads", None) or getattr(
+                lib, "openblas_get_num_threads")
         except (OSError, AttributeError):
             continue
-        return ctypes.cast(fn, ctypes.c_void_p).value
-    return None
+        getter.restype = ctypes.c_int
+        return ctypes.cast(setter, ctypes.c_void_p).value, int(getter())
+    return None, 0
