@@ -59,3 +59,20 @@ def test_callback_route_is_the_fallback_and_matches_xla():
     np.testing.assert_allclose(v1, v2, rtol=1e-12)
     for x, y in zip(g1, g2):
         np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.skipif(NATIVE_OFF, reason="native kernel disabled")
+def test_side_by_side_pair_leaves_openblas_thread_count_alone():
+    """OpenBLAS's thread count is process-wide: after a side-by-side pair (one BLAS thread
+    per likelihood) SciPy's own LAPACK must be back on its usual count."""
+    from jaxlrl.latent.kernels import gp_nll_pair
+
+    lib = native.load()
+    if not lib.thread_control:
+        pytest.skip("SciPy's BLAS has no openblas_set_num_threads_local")
+    setter, before = native._openblas_thread_control()
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(80, 80))
+    k = a @ a.T / 80 + np.eye(80)
+    jax.block_until_ready(jax.jit(jax.grad(lambda k: sum(gp_nll_pair(k, k[:, :3], k, k[:, :2]))))(k))
+    assert native._openblas_thread_control()[1] == before

@@ -25,12 +25,12 @@ import optax
 from jaxlrl import checkpoint as ckpt
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
-from jaxlrl.runtime import cpu_cores
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma, init_bc_weights
 from jaxlrl.latent.gpdm import dynamics_indices
 from jaxlrl.latent.gplvm import GPParams, pca
 from jaxlrl.latent.model import (MODELS, FitData, LatentModel, ModelSpec, build_model,
                                  objective, np_tree)
+from jaxlrl.runtime import cpu_cores
 
 __all__ = ["FitConfig", "FitInfo", "LoopState", "validate_inputs", "prepare", "make_fit",
            "fit", "STATUS_RUNNING", "STATUS_CONVERGED", "STATUS_NONFINITE"]
@@ -362,7 +362,16 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
     # costs the restart count times the longest line search (experiments/bench_latent.py:
     # 4 restarts took 4.3x as long vmapped as one after another). Results equal a Python
     # loop over restarts (tested).
-    run_batched = jax.jit(functools.partial(_map_restarts, run))
+    run_batched_jit = jax.jit(functools.partial(_map_restarts, run))
+
+    def run_batched(states, data, n):
+        out = run_batched_jit(states, data, n)
+        if restart_devices(jax.tree_util.tree_leaves(states)[0].shape[0]) > 1:
+            jax.block_until_ready(out)  # the devices ran with one BLAS thread each
+            native.reset_blas_threads()
+        return out
+
+    run_batched._cache_size = run_batched_jit._cache_size  # the retrace guard's view
     init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
     value = jax.jit(jax.vmap(f, in_axes=(0, None, 0)))
     reset = jax.jit(jax.vmap(opt_init))

@@ -280,6 +280,7 @@ ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
       std::thread second([&] { RunJob(job2, grad); });
       RunJob(job1, grad);
       second.join();
+      SetBlasThreads(0);  // back to OpenBLAS's own count for everyone else (SciPy, NumPy)
       return ffi::Error::Success();
     } catch (const std::system_error&) {  // no thread to be had: one after the other
     }
@@ -327,6 +328,10 @@ extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm
   g_potrf = reinterpret_cast<potrf_t*>(potrf);  // last: the handlers test this one
   return 0;
 }
+
+// OpenBLAS's thread count back to what it was when the kernel was loaded (after sharded
+// restarts, which leave it at one thread per device).
+extern "C" void jaxlrl_reset_blas_threads() { SetBlasThreads(0); }
 
 // The recursive routines on a column-major n x n array (lower triangle), for tests and the
 // benchmark floor. Return LAPACK's info (lauum: always 0).

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["NativeLib", "load", "active", "disabled", "blas_threads", "current_blas_threads",
-           "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
+           "reset_blas_threads", "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
 
 #: Set to ``0`` to keep the native kernel off (the ``pure_callback`` route is used).
 DISABLE_ENV = "JAXLRL_NATIVE"
@@ -150,6 +150,14 @@ def blas_threads(n: int):
         yield
     finally:
         _off.threads = old
+
+
+def reset_blas_threads() -> None:
+    """Puts OpenBLAS's (process-wide) thread count back to what it was when the kernel was
+    loaded; :func:`jaxlrl.latent.fit.make_fit`'s sharded restarts call it when they end."""
+    lib = _state.get("lib")
+    if lib is not None:
+        lib._cdll.jaxlrl_reset_blas_threads()
 
 
 def current_blas_threads() -> int:
