@@ -69,7 +69,18 @@ constexpr int kBlock = 64;  // below this the LAPACK routine itself runs
 constexpr double kLog2Pi = 1.8378770664093453;
 char kL = 'L', kR = 'R', kT = 'T', kN = 'N';
 
-int Split(int n) { return n >= 32 ? (n / 2 + 7) / 8 * 8 : n / 2; }  // aligned first half
+// The 2 x 2 block split [[A11, .], [A21, A22]] of an n x n column-major array: A11 is
+// n1 x n1 (about half, a multiple of 8), A21 n2 x n1, A22 n2 x n2.
+struct Halves {
+  int n1, n2;
+  double* a21;
+  double* a22;
+};
+
+Halves Split(double* a, int n, int lda) {
+  int n1 = n >= 32 ? (n / 2 + 7) / 8 * 8 : n / 2;
+  return Halves{n1, n - n1, a + n1, a + static_cast<int64_t>(n1) * lda + n1};
+}
 
 // Lower Cholesky factor in place (column-major, leading dimension lda). Returns LAPACK's
 // info: 0, or the order of the first non-positive-definite leading minor.
@@ -79,10 +90,8 @@ int Potrf(double* a, int n, int lda) {
     g_potrf(&kL, &n, a, &lda, &info);
     return info;
   }
-  int n1 = Split(n), n2 = n - n1;
+  auto [n1, n2, a21, a22] = Split(a, n, lda);
   double one = 1.0, minus_one = -1.0;
-  double* a21 = a + n1;
-  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
   if (int i = Potrf(a, n1, lda)) return i;
   g_trsm(&kR, &kL, &kT, &kN, &n2, &n1, &one, a, &lda, a21, &lda);  // L21 = A21 L11^-T
   g_syrk(&kL, &kN, &n2, &n1, &minus_one, a21, &lda, &one, a22, &lda);  // A22 -= L21 L21^T
@@ -98,10 +107,8 @@ int Trtri(double* a, int n, int lda) {
     g_trtri(&kL, &kN, &n, a, &lda, &info);
     return info;
   }
-  int n1 = Split(n), n2 = n - n1;
+  auto [n1, n2, a21, a22] = Split(a, n, lda);
   double one = 1.0, minus_one = -1.0;
-  double* a21 = a + n1;
-  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
   if (int i = Trtri(a, n1, lda)) return i;
   if (int i = Trtri(a22, n2, lda)) return i + n1;
   g_trmm(&kR, &kL, &kN, &kN, &n2, &n1, &minus_one, a, &lda, a21, &lda);  // -L21 W11
@@ -116,10 +123,8 @@ void Lauum(double* a, int n, int lda) {
     g_lauum(&kL, &n, a, &lda, &info);
     return;
   }
-  int n1 = Split(n), n2 = n - n1;
+  auto [n1, n2, a21, a22] = Split(a, n, lda);
   double one = 1.0;
-  double* a21 = a + n1;
-  double* a22 = a + static_cast<int64_t>(n1) * lda + n1;
   Lauum(a, n1, lda);
   g_syrk(&kL, &kT, &n1, &n2, &one, a21, &lda, &one, a, &lda);       // += W21^T W21
   g_trmm(&kL, &kL, &kT, &kN, &n2, &n1, &one, a22, &lda, a21, &lda);  // W22^T W21
@@ -247,16 +252,11 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
   return ffi::Error::Success();
 }
 
-ffi::Error GpValueGrad(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
-                       ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                       ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
-  return GpImpl(k, r, value, work, alpha, blas_threads, true);
-}
-
-ffi::Error GpValue(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
-                   ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                   ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
-  return GpImpl(k, r, value, work, alpha, blas_threads, false);
+template <bool kGrad>
+ffi::Error Gp(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+              ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+              ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
+  return GpImpl(k, r, value, work, alpha, blas_threads, kGrad);
 }
 
 // Two independent likelihoods (the GPDM's K_Y and K_X). With parallel != 0 the second runs
@@ -290,22 +290,14 @@ ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
   return ffi::Error::Success();
 }
 
-ffi::Error GpPairValueGrad(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
-                           ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
-                           ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
-                           ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
-                           ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
-                           int32_t blas_threads, int32_t parallel) {
-  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, true);
-}
-
-ffi::Error GpPairValue(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
-                       ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
-                       ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
-                       ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
-                       ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
-                       int32_t blas_threads, int32_t parallel) {
-  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, false);
+template <bool kGrad>
+ffi::Error GpPair(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
+                  ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
+                  ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
+                  ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
+                  ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
+                  int32_t blas_threads, int32_t parallel) {
+  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, kGrad);
 }
 
 }  // namespace
@@ -342,50 +334,39 @@ extern "C" int jaxlrl_lauum(double* a, int n) {
   return 0;
 }
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad, GpValueGrad,
-                              ffi::Ffi::Bind()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Attr<int32_t>("blas_threads"));
+namespace {
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, GpValue,
-                              ffi::Ffi::Bind()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Attr<int32_t>("blas_threads"));
+// K, R -> value, gradient (aliased to K), alpha; attribute blas_threads.
+auto SingleBinding() {
+  return ffi::Ffi::Bind()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Attr<int32_t>("blas_threads");
+}
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value_grad, GpPairValueGrad,
-                              ffi::Ffi::Bind()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Attr<int32_t>("blas_threads")
-                                  .Attr<int32_t>("parallel"));
+// K1, R1, K2, R2 -> (value, gradient, alpha) for each; attributes blas_threads, parallel.
+auto PairBinding() {
+  return ffi::Ffi::Bind()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Attr<int32_t>("blas_threads")
+      .Attr<int32_t>("parallel");
+}
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value, GpPairValue,
-                              ffi::Ffi::Bind()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Attr<int32_t>("blas_threads")
-                                  .Attr<int32_t>("parallel"));
+}  // namespace
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad, Gp<true>, SingleBinding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, Gp<false>, SingleBinding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value_grad, GpPair<true>, PairBinding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value, GpPair<false>, PairBinding());
