@@ -414,8 +414,8 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     (:mod:`jaxlrl.latent.native`, built on first use): in place on XLA's buffers, a
     recursive blocked Cholesky, triangular inverse and ``WᵀW`` (K⁻¹ in n³ flops, mostly in
     BLAS-3 ``syrk``/``trmm``) + ``symm`` + ``syrk`` over SciPy's OpenBLAS, with no Python
-    and no copy of K. Where it cannot be built the same LAPACK routines run through
-    ``jax.pure_callback`` (:func:`gp_nll_callback`, ~1.5× slower at N = 1200). XLA itself
+    and no copy of K. Where it cannot be built, SciPy's LAPACK ``potrf`` + ``potri`` run
+    through ``jax.pure_callback`` (:func:`gp_nll_callback`, 1.1–1.5× slower at N = 1200). XLA itself
     has no ``potri`` and its float64 matmul is ~4× slower than BLAS on these CPUs, so the
     pure-XLA route (Cholesky + two triangular solves against I, :func:`gp_nll_xla`) is used
     only on other platforms (GPU). A failed Cholesky gives a non-finite value and gradient

@@ -12,8 +12,8 @@ handlers. Nothing is linked: the BLAS/LAPACK function pointers are SciPy's
 
 When the build is impossible (no compiler, no headers, ``JAXLRL_NATIVE=0``), :func:`load`
 returns ``None`` and :mod:`jaxlrl.latent.kernels` keeps its ``jax.pure_callback`` route over
-the same LAPACK routines — correct, about 1.5× slower at N = 1200. The reason is kept in
-:func:`status` and given once as a ``RuntimeWarning``.
+SciPy's LAPACK ``potrf``/``potri`` — correct, 1.1–1.5× slower at N = 1200 (GPLVM–GPDM). The reason
+is kept in :func:`status` and given once as a ``RuntimeWarning``.
 """
 from __future__ import annotations
 
