@@ -173,8 +173,9 @@ def main(argv=None):
                   "gplvm_q3": _eval_fn(y, s, FitConfig(model="gplvm", latent_dim=3, bias=False,
                                                        x_prior=False)),
                   "gpdm_q3": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=3))}
-    res["native_kernel"] = native.status()
-    if native.load() is not None:
+    lib = native.load()  # the file name only: the cache folder is this machine's
+    res["native_kernel"] = f"loaded {lib.path.name}" if lib is not None else native.status()
+    if lib is not None:
         contenders["gplvm_callback"] = _eval_fn(y, s, cfg_gp, callback=True)
         contenders["gpdm_callback"] = _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2),
                                                callback=True)

@@ -14,6 +14,7 @@ References:
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -321,13 +322,17 @@ def _lapack_call(host_fn, outs, k, r):
                              vmap_method="broadcast_all")
 
 
+def _result_shapes(k, r):
+    """Shapes of ``(value, K-gradient, K⁻¹R)`` for one likelihood."""
+    return (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
+            jax.ShapeDtypeStruct(r.shape, k.dtype))
+
+
 def _native_call(target, k, r, threads):
     """The native FFI kernel (:mod:`jaxlrl.latent.native`): works in place on K's buffer
     (aliased to the gradient output, so XLA copies K only when it is still needed);
     ``threads`` OpenBLAS threads (0: OpenBLAS's setting)."""
-    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
-            jax.ShapeDtypeStruct(r.shape, k.dtype))
-    return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
+    return jax.ffi.ffi_call(target, _result_shapes(k, r), vmap_method="broadcast_all",
                             input_output_aliases={0: 1})(k, r, blas_threads=np.int32(threads))
 
 
@@ -337,9 +342,7 @@ def _callback_value(k, r):
 
 
 def _callback_value_grad(k, r):
-    outs = (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
-            jax.ShapeDtypeStruct(r.shape, k.dtype))
-    value, gk, alpha = _lapack_call(_host_value_grad, outs, k, r)
+    value, gk, alpha = _lapack_call(_host_value_grad, _result_shapes(k, r), k, r)
     return value, jnp.triu(gk), alpha
 
 
@@ -368,21 +371,16 @@ def _cpu_or_xla(cpu_fn, other_fn):
     return lambda *args: jax.lax.platform_dependent(*args, cpu=cpu_fn, default=other_fn)
 
 
-_NATIVE_ROUTES: dict = {}
-
-
+@functools.cache
 def _native_route(threads: int):
     """The native route with ``threads`` BLAS threads, one custom_vjp object per setting."""
-    if threads not in _NATIVE_ROUTES:
-        def value(k, r):
-            return _native_call(native.TARGET_VALUE, k, r, threads)[0]
+    def value(k, r):
+        return _native_call(native.TARGET_VALUE, k, r, threads)[0]
 
-        def value_grad(k, r):
-            return _native_call(native.TARGET_VALUE_GRAD, k, r, threads)  # triangular
+    def value_grad(k, r):
+        return _native_call(native.TARGET_VALUE_GRAD, k, r, threads)  # triangular
 
-        _NATIVE_ROUTES[threads] = _fixed_route(_cpu_or_xla(value, _xla_value),
-                                               _cpu_or_xla(value_grad, _xla_value_grad))
-    return _NATIVE_ROUTES[threads]
+    return _fixed_route(_cpu_or_xla(value, _xla_value), _cpu_or_xla(value_grad, _xla_value_grad))
 
 
 _gp_nll_host = _fixed_route(_cpu_or_xla(_callback_value, _xla_value),
@@ -437,21 +435,12 @@ def gp_nll(k: jax.Array, r: jax.Array) -> jax.Array:
     return _gp_nll_host(k, r)
 
 
-_PAIR_ROUTES: dict = {}
-
-
+@functools.cache
 def _pair_route(threads: int, parallel: bool):
     """Two likelihoods in one native call (side by side when ``parallel``); one custom_vjp
     object per setting. Other platforms: the XLA route twice."""
-    key = (threads, parallel)
-    if key in _PAIR_ROUTES:
-        return _PAIR_ROUTES[key]
-
     def call(target, k1, r1, k2, r2):
-        outs = tuple(s for k, r in ((k1, r1), (k2, r2))
-                     for s in (jax.ShapeDtypeStruct((), k.dtype),
-                               jax.ShapeDtypeStruct(k.shape, k.dtype),
-                               jax.ShapeDtypeStruct(r.shape, k.dtype)))
+        outs = _result_shapes(k1, r1) + _result_shapes(k2, r2)
         return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
                                 input_output_aliases={0: 1, 2: 4})(
             k1, r1, k2, r2, blas_threads=np.int32(threads), parallel=np.int32(parallel))
@@ -476,12 +465,9 @@ def _pair_route(threads: int, parallel: bool):
         return (v1, v2), (g1, a1, g2, a2)
 
     def bwd(res, cot):
-        g1, a1, g2, a2 = res
-        c1, c2 = cot
-        return c1 * g1, c1 * a1, c2 * g2, c2 * a2
+        return _gp_nll_bwd(res[:2], cot[0]) + _gp_nll_bwd(res[2:], cot[1])
 
     pair.defvjp(fwd, bwd)
-    _PAIR_ROUTES[key] = pair
     return pair
 
 

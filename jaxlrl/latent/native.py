@@ -50,7 +50,7 @@ _BUILD_TIMEOUT_S = 300
 
 _lock = threading.Lock()
 _state: dict = {}
-_off = threading.local()
+_trace_ctx = threading.local()  # disabled() depth and blas_threads() setting, per thread
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,7 @@ def load() -> NativeLib | None:
 
 def active() -> bool:
     """Whether GP likelihoods traced now use the native kernel (loaded, not :func:`disabled`)."""
-    return not getattr(_off, "depth", 0) and load() is not None
+    return not getattr(_trace_ctx, "depth", 0) and load() is not None
 
 
 @contextlib.contextmanager
@@ -131,11 +131,11 @@ def disabled():
     """Within the block (this thread), newly traced GP likelihoods take the
     ``pure_callback`` route; functions compiled before are unaffected. For benchmarks and
     tests that compare the two CPU routes."""
-    _off.depth = getattr(_off, "depth", 0) + 1
+    _trace_ctx.depth = getattr(_trace_ctx, "depth", 0) + 1
     try:
         yield
     finally:
-        _off.depth -= 1
+        _trace_ctx.depth -= 1
 
 
 @contextlib.contextmanager
@@ -144,12 +144,12 @@ def blas_threads(n: int):
     ``n`` OpenBLAS threads (0: OpenBLAS's own setting). For code that runs several
     likelihoods at once on different XLA devices (:func:`jaxlrl.latent.fit.make_fit`'s
     sharded restarts); ignored when SciPy's BLAS lacks ``openblas_set_num_threads_local``."""
-    old = getattr(_off, "threads", 0)
-    _off.threads = int(n)
+    old = getattr(_trace_ctx, "threads", 0)
+    _trace_ctx.threads = int(n)
     try:
         yield
     finally:
-        _off.threads = old
+        _trace_ctx.threads = old
 
 
 def reset_blas_threads() -> None:
@@ -162,7 +162,7 @@ def reset_blas_threads() -> None:
 
 def current_blas_threads() -> int:
     """The :func:`blas_threads` setting in force for this thread (0: none)."""
-    return getattr(_off, "threads", 0)
+    return getattr(_trace_ctx, "threads", 0)
 
 
 class _Unavailable(Exception):
