@@ -12,12 +12,13 @@ import dataclasses
 import os
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
-from jaxlrl.motion.fk import _tables, euler_matrix_np
+from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.skeleton import Skeleton
 
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -99,23 +100,65 @@ def _unwrap_deg(a: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.unwrap(np.deg2rad(a), axis=0))
 
 
-_LOCAL_JIT: dict = {}
+#: Local rotations jitted with the skeleton static (``jax.jit`` caches per skeleton/shape).
+_local_rotations_jit = jax.jit(local_rotations, static_argnums=0)
 
 
 def _local_rotations_np(skeleton: Skeleton, poses: np.ndarray) -> np.ndarray:
-    """Local rotations C·M·C⁻¹ ``[N, J, 3, 3]`` via the FK code (jitted once per skeleton/shape)."""
-    import jax
-
-    from jaxlrl.motion.fk import _local_rotations
-
-    if skeleton not in _LOCAL_JIT:
-        tab = _tables(skeleton)
-        _LOCAL_JIT[skeleton] = jax.jit(lambda p: _local_rotations(tab, p))
+    """Local rotations C·M·C⁻¹ ``[N, J, 3, 3]`` via the FK code, as float64 NumPy."""
     dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
-    return np.asarray(_LOCAL_JIT[skeleton](np.asarray(poses, dtype=dtype)), dtype=np.float64)
+    rot = _local_rotations_jit(skeleton, np.asarray(poses, dtype=dtype))
+    return np.asarray(rot, dtype=np.float64)
 
 
-def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *, scale: float = 1.0) -> None:
+def _fmt(v) -> str:
+    return " ".join(repr(float(x)) for x in v)
+
+
+def _children(parents) -> dict[int, list[int]]:
+    children: dict[int, list[int]] = {}
+    for j, p in enumerate(parents):
+        children.setdefault(p, []).append(j)
+    return children
+
+
+def _hierarchy_lines(skeleton: Skeleton, tab, scale: float) -> tuple[list[str], list[int]]:
+    """The BVH ``HIERARCHY`` block and the joints in its (depth-first) channel order.
+
+    Iterative (an explicit stack), so any bone-chain depth is written without recursion.
+    """
+    names, parents = skeleton.joint_names, skeleton.parents
+    children = _children(parents)
+    out: list[str] = ["HIERARCHY"]
+    order: list[int] = []
+    stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, closing)
+    while stack:
+        j, depth, closing = stack.pop()
+        ind = "  " * depth
+        kids = children.get(j, [])
+        if closing:
+            if not kids:
+                out += [f"{ind}  End Site", f"{ind}  {{",
+                        f"{ind}    OFFSET {_fmt(tab.offsets[j] * scale)}", f"{ind}  }}"]
+            out.append(ind + "}")
+            continue
+        order.append(j)
+        if parents[j] < 0:
+            out += [f"{ind}ROOT {names[j]}", ind + "{",
+                    f"{ind}  OFFSET {_fmt(tab.root_position * scale)}",
+                    f"{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation "
+                    "Xrotation"]
+        else:
+            out += [f"{ind}JOINT {names[j]}", ind + "{",
+                    f"{ind}  OFFSET {_fmt(tab.offsets[parents[j]] * scale)}",
+                    f"{ind}  CHANNELS 3 Zrotation Yrotation Xrotation"]
+        stack.append((j, depth, True))
+        stack.extend((c, depth + 1, False) for c in reversed(kids))
+    return out, order
+
+
+def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *,
+             scale: float = 1.0) -> None:
     """Write poses ``[N, D]`` of ``skeleton`` as a BVH file at frame rate ``fps``.
 
     Args:
@@ -127,71 +170,22 @@ def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *, 
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses")
+        raise JaxlrlError(f"expected poses of shape [N, {skeleton.n_channels}], got "
+                          f"{poses.shape}", field="poses")
     if not np.all(np.isfinite(poses)):
         raise JaxlrlError("poses contain NaN or inf", field="poses")
     if not (fps > 0):
         raise JaxlrlError(f"expected a positive frame rate, got {fps}", field="fps")
-    tab = _tables(skeleton)
-    L = _local_rotations_np(skeleton, poses)  # [N, J, 3, 3]
-    eul = _unwrap_deg(np.rad2deg(_zyx_from_matrix(L)))  # [N, J, 3] (z, y, x)
-    names = skeleton.joint_names
-    parents = skeleton.parents
-    children: dict[int, list[int]] = {}
-    for j, p in enumerate(parents):
-        children.setdefault(p, []).append(j)
-    out: list[str] = ["HIERARCHY"]
-
-    def fmt(v):
-        return " ".join(repr(float(x)) for x in v)
-
-    def emit(j: int, depth: int):
-        ind = "  " * depth
-        par = parents[j]
-        off = np.zeros(3) if par < 0 else tab.offsets[par] * scale
-        if par < 0:
-            out.append(f"{ind}ROOT {names[j]}")
-        else:
-            out.append(f"{ind}JOINT {names[j]}")
-        out.append(ind + "{")
-        if par < 0:
-            out.append(f"{ind}  OFFSET {fmt(tab.root_position * scale)}")
-            out.append(f"{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation")
-        else:
-            out.append(f"{ind}  OFFSET {fmt(off)}")
-            out.append(f"{ind}  CHANNELS 3 Zrotation Yrotation Xrotation")
-        kids = children.get(j, [])
-        for c in kids:
-            emit(c, depth + 1)
-        if not kids:
-            out.append(f"{ind}  End Site")
-            out.append(f"{ind}  {{")
-            out.append(f"{ind}    OFFSET {fmt(tab.offsets[j] * scale)}")
-            out.append(f"{ind}  }}")
-        out.append(ind + "}")
-
-    emit(0, 0)
-    order: list[int] = []
-
-    def walk(j):
-        order.append(j)
-        for c in children.get(j, []):
-            walk(c)
-
-    walk(0)
+    tab = fk_tables(skeleton)
+    rot = _local_rotations_np(skeleton, poses)  # [N, J, 3, 3]
+    eul = _unwrap_deg(np.rad2deg(_zyx_from_matrix(rot)))  # [N, J, 3] (z, y, x)
+    out, order = _hierarchy_lines(skeleton, tab, scale)
     pad = np.concatenate([poses, np.zeros((len(poses), 1))], axis=1)
     trans = pad[:, tab.trans_idx] * scale
-    out.append("MOTION")
-    out.append(f"Frames: {len(poses)}")
-    out.append(f"Frame Time: {1.0 / fps!r}")
-    for n in range(len(poses)):
-        row = list(trans[n])
-        for j in order:
-            row.extend(eul[n, j])
-        out.append(fmt(row))
+    rows = np.concatenate([trans, eul[:, order].reshape(len(poses), -1)], axis=1)
+    out += ["MOTION", f"Frames: {len(poses)}", f"Frame Time: {1.0 / fps!r}"]
+    out += [_fmt(row) for row in rows]
     Path(path).write_text("\n".join(out) + "\n")
-
-
 
 
 def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:

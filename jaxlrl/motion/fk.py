@@ -15,8 +15,6 @@ References:
 """
 from __future__ import annotations
 
-import functools
-
 import chex
 import jax
 import jax.numpy as jnp
@@ -45,8 +43,9 @@ def euler_matrix_np(angles, order: str = "XYZ") -> np.ndarray:
     return R
 
 
-class _Tables:
-    """Static (numpy) tables derived from a skeleton, cached per skeleton."""
+class FKTables:
+    """Static (numpy) tables derived from a skeleton: axis frames ``C [J, 3, 3]``, bone
+    offsets ``[J, 3]``, the channel gather table, rotation orders and the tree levels."""
 
     def __init__(self, sk: Skeleton):
         to_rad = np.pi / 180.0 if sk.angle_unit == "deg" else 1.0
@@ -99,9 +98,9 @@ class _Tables:
         self.J = J
 
 
-@functools.lru_cache(maxsize=64)
-def _tables(sk: Skeleton) -> _Tables:
-    return _Tables(sk)
+def fk_tables(skeleton: Skeleton) -> FKTables:
+    """The :class:`FKTables` of ``skeleton`` (built at trace time; cheap next to FK itself)."""
+    return FKTables(skeleton)
 
 
 def _elem(axis: str, a: jax.Array) -> jax.Array:
@@ -117,8 +116,12 @@ def _elem(axis: str, a: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def _local_rotations(tab: _Tables, poses: jax.Array) -> jax.Array:
-    """``[..., J, 3, 3]`` local rotations C·M·C⁻¹ (vectorised over joints)."""
+def local_rotations(skeleton: Skeleton, poses: jax.typing.ArrayLike) -> jax.Array:
+    """``[..., J, 3, 3]`` local rotations C·M·C⁻¹ of ``poses [..., D]`` (vectorised over joints)."""
+    return _local_rotations(fk_tables(skeleton), jnp.asarray(poses))
+
+
+def _local_rotations(tab: FKTables, poses: jax.Array) -> jax.Array:
     pad = jnp.concatenate([poses, jnp.zeros(poses.shape[:-1] + (1,), poses.dtype)], axis=-1)
     ang = pad[..., tab.idx] * tab.to_rad  # [..., J, 3]
     M = None
@@ -139,7 +142,7 @@ def fk_with_rotations(skeleton: Skeleton, poses: jax.typing.ArrayLike) -> tuple[
     poses = jnp.asarray(poses)
     if not jnp.issubdtype(poses.dtype, jnp.floating):
         poses = poses.astype(jnp.result_type(float))
-    tab = _tables(skeleton)
+    tab = fk_tables(skeleton)
     chex.assert_axis_dimension(poses, -1, tab.D)
     L = _local_rotations(tab, poses)
     off = jnp.asarray(tab.offsets, poses.dtype)
@@ -171,7 +174,7 @@ def fk(skeleton: Skeleton, poses: jax.typing.ArrayLike) -> jax.Array:
 
 def rest_positions(skeleton: Skeleton) -> np.ndarray:
     """``[J, 3]`` rest positions straight from the ASF (root position + chained offsets)."""
-    tab = _tables(skeleton)
+    tab = fk_tables(skeleton)
     X = np.zeros((tab.J, 3))
     for j in tab.topo:
         p = tab.parents[j]
@@ -195,7 +198,9 @@ def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
     return tuple(skeleton.joint_index(s + n) for n in ("clavicle", "humerus", "radius", "wrist", "hand"))
 
 
-_JIT_CACHE: dict = {}
+#: FK jitted with the skeleton static: one program per (skeleton, chunk shape, dtype), cached
+#: by ``jax.jit`` itself.
+_fk_jit = jax.jit(fk, static_argnums=0)
 
 
 def fk_numpy(skeleton: Skeleton, poses, *, chunk: int = 1024) -> np.ndarray:
@@ -204,15 +209,9 @@ def fk_numpy(skeleton: Skeleton, poses, *, chunk: int = 1024) -> np.ndarray:
     One jitted program per (skeleton, chunk, dtype) is compiled and reused for any N (the last
     chunk is padded), so loading many takes of different lengths compiles once.
     """
-    import jax
-
     poses = np.asarray(poses)
     dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
     poses = poses.astype(dtype).reshape(-1, skeleton.n_channels)
-    key = (skeleton, chunk, dtype)
-    if key not in _JIT_CACHE:
-        _JIT_CACHE[key] = jax.jit(lambda p: fk(skeleton, p))
-    f = _JIT_CACHE[key]
     N = len(poses)
     out = np.empty((N, skeleton.n_joints, 3), dtype=dtype)
     for s in range(0, N, chunk):
@@ -220,5 +219,5 @@ def fk_numpy(skeleton: Skeleton, poses, *, chunk: int = 1024) -> np.ndarray:
         n = len(part)
         if n < chunk:
             part = np.concatenate([part, np.zeros((chunk - n, part.shape[1]), dtype)], axis=0)
-        out[s:s + n] = np.asarray(f(part))[:n]
+        out[s:s + n] = np.asarray(_fk_jit(skeleton, part))[:n]
     return out
