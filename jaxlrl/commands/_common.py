@@ -1,56 +1,19 @@
-"""Helpers shared by the run-producing commands (demo, plan, fit, render): flags, output
-folders, report."""
+"""Helpers shared by the run-producing commands (demo, plan, fit, render): flags and the
+printed report. Run folders belong to :class:`jaxlrl.pipeline.RunDir`."""
 from __future__ import annotations
 
 import json
-import shutil
 import sys
-import time
 from pathlib import Path
 
-from jaxlrl.errors import JaxlrlError
 
+def positive(value: int | None, flag: str) -> None:
+    """Raises a :class:`~jaxlrl.errors.JaxlrlError` naming ``flag`` unless ``value`` is
+    ``None`` or >= 1."""
+    from jaxlrl.errors import JaxlrlError
 
-def prepare_out(out: str | None, *, default_name: str, resume: bool, overwrite: bool,
-                marker: str, resume_empty: bool = False) -> Path:
-    """Resolves the run folder; never silently overwrites one that exists.
-
-    Args:
-      out: ``--out`` (``None``: ``checkpoints/<default_name>-<timestamp>``).
-      default_name: run name prefix for the default folder.
-      resume: continue the run in ``out`` (which must hold ``marker``).
-      overwrite: delete an existing ``out`` first.
-      marker: file or folder written at the start of every run (``config.json``).
-      resume_empty: ``--resume`` also accepts an existing empty folder (a run killed before
-        it wrote ``marker``; it starts afresh).
-    """
-    from jaxlrl.paths import default_runs_dir
-
-    if out is None:
-        if resume:
-            raise JaxlrlError("--resume needs the run folder: pass --out DIR", field="--resume")
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        path = default_runs_dir() / f"{default_name}-{stamp}"
-        k = 1
-        while path.exists():
-            path = default_runs_dir() / f"{default_name}-{stamp}-{k}"
-            k += 1
-    else:
-        path = Path(out).expanduser().resolve()
-    if path.exists() and not path.is_dir():
-        raise JaxlrlError("--out exists and is not a folder", file=path, field="--out")
-    nonempty = path.is_dir() and any(path.iterdir())
-    if resume:
-        if not ((path / marker).exists() or (resume_empty and path.is_dir() and not nonempty)):
-            raise JaxlrlError(f"nothing to resume: {marker} not found in the run folder",
-                              file=path, field="--resume")
-    elif nonempty:
-        if not overwrite:
-            raise JaxlrlError("run folder exists and is not empty; pass --resume to continue "
-                              "it or --overwrite to replace it", file=path, field="--out")
-        shutil.rmtree(path)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    if value is not None and value < 1:
+        raise JaxlrlError(f"expected a positive integer, got {value}", field=flag)
 
 
 def add_run_flags(p, what: str, *, animate: bool = True) -> None:
@@ -62,12 +25,10 @@ def add_run_flags(p, what: str, *, animate: bool = True) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 
-def report(out: Path, summary: dict, t0: float, *, as_json: bool, note: str | None = None) -> int:
-    """Adds the wall time, rewrites ``summary.json`` and prints the table (or the JSON)."""
-    from jaxlrl.plan import summary_table
+def report(out: Path, summary: dict, *, as_json: bool, note: str | None = None) -> int:
+    """Prints the summary table (or the summary as JSON) of a run written to ``out``."""
+    from jaxlrl.pipeline import summary_table
 
-    summary["wall_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if as_json:
         print(json.dumps(summary))
     else:

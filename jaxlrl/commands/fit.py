@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
-from jaxlrl.commands._common import add_run_flags, prepare_out
+from jaxlrl.commands._common import add_run_flags
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
 
 
 def add_parser(subparsers) -> None:
@@ -21,7 +21,7 @@ def add_parser(subparsers) -> None:
                      help="the embedded procedural punching dataset (default)")
     src.add_argument("--asf", help="CMU skeleton file (with --amc)")
     p.add_argument("--amc", nargs="+", help="CMU take(s); segmented into punches first")
-    p.add_argument("--model", choices=("gpdm", "gplvm", "bc-gplvm", "pca"), default="gpdm")
+    p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
     p.add_argument("--seed", type=int, default=0)
@@ -52,10 +52,7 @@ def _dataset(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from jaxlrl import latent
-    from jaxlrl.latent.predict import grid_points
+    from jaxlrl import latent, pipeline
 
     if args.iters is not None and args.iters < 1:
         raise JaxlrlError(f"--iters must be >= 1, got {args.iters}", field="--iters")
@@ -63,44 +60,19 @@ def run(args: argparse.Namespace) -> int:
         raise JaxlrlError(f"--chunk-iters must be >= 1, got {args.chunk_iters}",
                           field="--chunk-iters")
     ds = _dataset(args)
-    out = prepare_out(args.out, default_name="fit", resume=args.resume,
-                      overwrite=args.overwrite, marker="fit_state", resume_empty=True)
     kw = {} if args.iters is None else {"iters": args.iters}
     if args.chunk_iters is not None:
         kw["chunk_iters"] = args.chunk_iters
     cfg = latent.FitConfig(model=args.model, latent_dim=args.latent_dim, seed=args.seed,
                            restarts=args.restarts, optimizer=args.optimizer, **kw)
-    model, info = latent.fit(ds.Y, ds.seq_starts, cfg, progress=not args.json,
-                             checkpoint_dir=out / "fit_state", resume=args.resume)
-    x = np.asarray(model.x)
-    mean, _ = latent.predict(model, x)
-    metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, Y_rec=np.asarray(mean))
-    result = {"model": args.model, "objective": info.objective, **metrics,
-              "n_iters": info.n_iters, "converged": info.converged, "message": info.message,
-              "n": int(x.shape[0]), "d": int(ds.Y.shape[1]), "latent_dim": args.latent_dim,
-              "out": str(out)}
-    if (out / "model").exists():  # only reachable with --resume: the fit is re-finalised
-        shutil.rmtree(out / "model")
-    latent.save_model(out / "model", model, config=cfg, dataset_meta=ds.meta_dict(),
-                      extra={k: v for k, v in result.items() if k != "out"})
-    from jaxlrl.viz.latent import pattern_groups, plot_latent_map
-
-    var_grid = None
-    if args.latent_dim == 2:
-        gx, gy, pts = grid_points(x, shape=(50, 40), margin=0.1)
-        _, var = latent.predict(model, pts)
-        var_grid = (gx, gy, np.asarray(var))
-    groups = pattern_groups(ds)
-    fig = plot_latent_map(x, ds.seq_starts, groups=groups, var_grid=var_grid,
-                          title=f"{args.model} latent space (objective {info.objective:.1f})")
-    fig.savefig(out / "latent_map.png", dpi=100)
-    (out / "fit.json").write_text(json.dumps(result, indent=2))
+    result = pipeline.fit_run(ds, cfg, out=args.out, resume=args.resume,
+                              overwrite=args.overwrite, progress=not args.json)
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{args.model}: objective {info.objective:.4f} ({info.message})")
+        print(f"{args.model}: objective {result['objective']:.4f} ({result['message']})")
         for k in ("rmse", "max_jump_ratio", "trustworthiness", "continuity"):
-            print(f"  {k:16s} {metrics[k]:.4f}")
-        print(f"wrote {out}")
+            print(f"  {k:16s} {result[k]:.4f}")
+        print(f"wrote {result['out']}")
     sys.stdout.flush()
     return 0

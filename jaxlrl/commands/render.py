@@ -21,17 +21,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from jaxlrl import pipeline
 
-    from jaxlrl import plan as P
-    from jaxlrl.commands._common import prepare_out
-
-    run_dir = Path(args.run).expanduser().resolve()
-    result, dataset, model, grid = P.load_run(run_dir)
-    out = prepare_out(args.out or str(run_dir / "render"), default_name="render",
-                      resume=False, overwrite=args.overwrite, marker="config.json")
-    written = P.write_figures(out, dataset, model, grid, result, animate=not args.no_animate)
-    print(P.summary_table(result.summary()))
+    result, written = pipeline.render_run(args.run, out=args.out, overwrite=args.overwrite,
+                                          animate=not args.no_animate)
+    print(pipeline.summary_table(result.summary()))
     print(json.dumps({"written": written}, indent=1))
     sys.stdout.flush()
     return 0

@@ -12,8 +12,6 @@ References:
 """
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import chex
 import jax
 import jax.numpy as jnp
@@ -24,8 +22,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.kernels import LOG_BOUNDS_Y, clamp_log, dyn_kernel, rbf_y, sqdist
 from jaxlrl.latent.model import LatentModel, bc_project
 
-__all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "LatentGrid",
-           "make_grid", "grid_points"]
+__all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "grid_points"]
 
 
 def _predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -221,20 +218,6 @@ def project(model: LatentModel, y, *, iters: int = 50) -> jax.Array:
 # the latent grid
 
 
-class LatentGrid(NamedTuple):
-    """Latent grid over the data's bounding box (the RL state space).
-
-    State ``s = ix * ny + iy`` sits at ``points[s] = (gx[ix], gy[iy])``.
-    """
-
-    points: jax.Array      # [S, 2]
-    axes: tuple            # (gx [nx], gy [ny])
-    mean_pose: jax.Array   # [S, D] data units
-    variance: jax.Array    # [S]
-    joints: jax.Array      # [S, J, 3] FK joint positions
-    fist: jax.Array        # [S, 3] effector position
-
-
 def grid_points(x, *, shape=(50, 40), margin=0.1):
     """Grid axes and points ``[S, 2]`` over the bounding box of ``x [N, 2]`` plus a margin
     (a fraction of the box size on every side)."""
@@ -246,35 +229,3 @@ def grid_points(x, *, shape=(50, 40), margin=0.1):
     gy = np.linspace(lo[1], hi[1], int(shape[1]))
     pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
     return gx, gy, pts
-
-
-def make_grid(model: LatentModel, skeleton, *, shape=(50, 40), margin=0.1,
-              effector: str = "left_fist") -> LatentGrid:
-    """Predictions and forward kinematics on a latent grid.
-
-    Args:
-      model: a fitted model with ``Q = 2``.
-      skeleton: :class:`jaxlrl.motion.Skeleton` of the data's channels.
-      shape: ``(nx, ny)`` grid points per axis (``S = nx * ny``).
-      margin: grid extends past the latent bounding box by this fraction per side.
-      effector: joint whose position is ``fist``.
-
-    Returns:
-      :class:`LatentGrid`.
-    """
-    if model.latent_dim != 2:
-        raise JaxlrlError(f"the latent grid needs a 2-D latent space, this model has Q = "
-                          f"{model.latent_dim}", field="latent_dim")
-    if len(shape) != 2 or min(int(shape[0]), int(shape[1])) < 2:
-        raise JaxlrlError(f"grid shape must be two sizes >= 2, got {shape}", field="shape")
-    if not (margin >= 0):
-        raise JaxlrlError(f"margin must be >= 0, got {margin}", field="margin")
-    from jaxlrl.motion import effector_index, fk
-
-    gx, gy, pts = grid_points(np.asarray(model.x), shape=shape, margin=margin)
-    points = jnp.asarray(pts, model.arrays.x.dtype)
-    mean, var = predict(model, points)
-    joints = jax.jit(fk, static_argnums=0)(skeleton, mean)
-    fist = joints[:, effector_index(skeleton, effector)]
-    return LatentGrid(points=points, axes=(jnp.asarray(gx), jnp.asarray(gy)), mean_pose=mean,
-                      variance=var, joints=joints, fist=fist)

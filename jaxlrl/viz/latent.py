@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PATTERN_ORDER", "pattern_groups", "plot_latent_map", "plot_latent_maps"]
+__all__ = ["PATTERN_ORDER", "draw_latent_map", "pattern_groups", "plot_latent_map",
+           "plot_latent_maps"]
 
 #: Colour order of the punch patterns in latent maps (others follow).
 PATTERN_ORDER = ("high", "middle", "low")
@@ -21,7 +22,9 @@ def pattern_groups(dataset) -> np.ndarray:
     return np.array([names.index(p) for p in pats])
 
 
-def _draw(ax, x, seq_starts, groups=None, var_grid=None, title=None):
+def draw_latent_map(ax, x, seq_starts, groups=None, var_grid=None, title=None) -> None:
+    """Draws latent trajectories over an optional log-variance image into ``ax`` (the
+    arguments of :func:`plot_latent_map`)."""
     x = np.asarray(x)
     n = x.shape[0]
     starts = np.asarray(seq_starts, dtype=np.int64)
@@ -60,7 +63,7 @@ def plot_latent_map(x, seq_starts, *, groups=None, var_grid=None, title=None):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 5))
-    _draw(ax, x, seq_starts, groups, var_grid, title)
+    draw_latent_map(ax, x, seq_starts, groups, var_grid, title)
     fig.tight_layout()
     return fig
 
@@ -71,6 +74,6 @@ def plot_latent_maps(panels, seq_starts, *, groups=None):
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 5), squeeze=False)
     for ax, (title, x, vg) in zip(axes[0], panels):
-        _draw(ax, x, seq_starts, groups, vg, title)
+        draw_latent_map(ax, x, seq_starts, groups, vg, title)
     fig.tight_layout()
     return fig

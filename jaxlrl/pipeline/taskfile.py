@@ -19,7 +19,10 @@ Format (TOML shown; JSON has the same structure)::
     obstacles = [ { min = [-2, 12, 18], max = [0, 15, 23] } ]
 
 Every field is validated here with a :class:`JaxlrlError` naming the file and the field
-(``task[2].target.min``) and what was expected, before anything is traced.
+(``task[2].target.min``) and what was expected, before anything is traced. Tasks parse
+straight into :class:`jaxlrl.rl.Task` / :class:`jaxlrl.rl.Box` (``min``/``max`` in files are
+``lo``/``hi`` in Python); the start of each task (``"guard"``, a state index or a latent point)
+is kept beside it in :attr:`TaskFile.starts`.
 """
 from __future__ import annotations
 
@@ -33,61 +36,79 @@ from pathlib import Path
 from typing import Any
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl import Box, Task
+from jaxlrl.rl.tasks import EFFECTOR_NAMES  # public there; `jaxlrl.rl.EFFECTOR_NAMES` after the rl merge
 from jaxlrl.textio import read_text
 
-__all__ = ["BoxSpec", "TaskSpec", "TaskFile", "load_task_file", "parse_task_dict", "EFFECTOR_NAMES"]
+__all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict", "task_dict"]
 
-EFFECTOR_NAMES = ("left_fist", "right_fist")
-_TOP_KEYS = {"seeds", "effector", "start", "offset", "learner", "reward", "task", "tasks"}
-_TASK_KEYS = {"name", "target", "obstacles", "effector", "start"}
+#: A task's start: ``"guard"`` (the dataset's guard frame), a grid state index, or a latent
+#: point (2 or 3 numbers; the first ``Q`` are used).
+Start = str | int | tuple[float, ...]
 
-
-@dataclasses.dataclass(frozen=True)
-class BoxSpec:
-    """An axis-aligned box in the body frame (data units): ``lo`` / ``hi`` corners."""
-
-    lo: tuple[float, float, float]
-    hi: tuple[float, float, float]
-
-    def shifted(self, offset) -> "BoxSpec":
-        return BoxSpec(tuple(a + o for a, o in zip(self.lo, offset)),
-                       tuple(a + o for a, o in zip(self.hi, offset)))
-
-    def to_dict(self) -> dict:
-        return {"min": list(self.lo), "max": list(self.hi)}
+_TOP_KEYS = frozenset({"seeds", "effector", "start", "offset", "learner", "reward", "task",
+                       "tasks"})
+_TASK_KEYS = frozenset({"name", "target", "obstacles", "effector", "start"})
 
 
-@dataclasses.dataclass(frozen=True)
-class TaskSpec:
-    """One planning task as read from a file (before compiling onto a grid)."""
+def box_dict(box: Box) -> dict:
+    """A box as the task file writes it: ``{"min": [x, y, z], "max": [x, y, z]}``."""
+    return {"min": list(box.lo), "max": list(box.hi)}
 
-    name: str
-    target: BoxSpec
-    obstacles: tuple[BoxSpec, ...] = ()
-    effector: str = "left_fist"
-    start: str | int | tuple[float, ...] = "guard"
 
-    def to_dict(self) -> dict:
-        start = list(self.start) if isinstance(self.start, tuple) else self.start
-        return {"name": self.name, "target": self.target.to_dict(),
-                "obstacles": [b.to_dict() for b in self.obstacles],
-                "effector": self.effector, "start": start}
+def task_dict(task: Task, start: Start) -> dict:
+    """A task (and its start) as the task file writes it (``min``/``max`` boxes)."""
+    return {"name": task.name, "target": box_dict(task.target),
+            "obstacles": [box_dict(b) for b in task.obstacles], "effector": task.effector,
+            "start": list(start) if isinstance(start, tuple) else start}
+
+
+def _shifted(box: Box, offset) -> Box:
+    return Box(tuple(a + o for a, o in zip(box.lo, offset)),
+               tuple(a + o for a, o in zip(box.hi, offset)))
 
 
 @dataclasses.dataclass(frozen=True)
 class TaskFile:
-    """A parsed task file."""
+    """A parsed task file.
 
-    tasks: tuple[TaskSpec, ...]
+    Attributes:
+      tasks: the tasks, boxes already shifted by ``offset`` (``rl.Task.start`` holds the
+        state index when the file gives one, else ``None``).
+      starts: each task's start as written (``"guard"``, a state index or a latent point).
+      seeds: learners per task (``None``: the run config's).
+      offset: body-frame shift applied to every box (data units), stated in outputs.
+      learner: overrides of :class:`jaxlrl.rl.LearnerConfig` fields.
+      reward: overrides of :class:`jaxlrl.rl.RewardConfig` fields.
+      source: the file name (for messages).
+    """
+
+    tasks: tuple[Task, ...]
+    starts: tuple[Start, ...] = ()
     seeds: int | None = None
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     learner: dict = dataclasses.field(default_factory=dict)
     reward: dict = dataclasses.field(default_factory=dict)
     source: str | None = None
 
+    def __post_init__(self):
+        if not self.starts:
+            object.__setattr__(self, "starts", tuple(
+                "guard" if t.start is None else int(t.start) for t in self.tasks))
+        if len(self.starts) != len(self.tasks):
+            raise JaxlrlError(f"expected one start per task ({len(self.tasks)}), got "
+                              f"{len(self.starts)}", file=self.source, field="start")
+
     def to_dict(self) -> dict:
+        """The file's content as a dict (boxes already shifted; ``offset`` is only stated:
+        reset it to zero before parsing the dict again)."""
         return {"seeds": self.seeds, "offset": list(self.offset), "learner": dict(self.learner),
-                "reward": dict(self.reward), "task": [t.to_dict() for t in self.tasks]}
+                "reward": dict(self.reward),
+                "task": [task_dict(t, s) for t, s in zip(self.tasks, self.starts)]}
+
+    def with_seeds(self, seeds: int | None) -> "TaskFile":
+        """The same file with ``seeds`` replaced."""
+        return dataclasses.replace(self, seeds=seeds)
 
 
 def _err(msg: str, file: str | None, field: str) -> JaxlrlError:
@@ -109,7 +130,7 @@ def _vec3(value: Any, file, field) -> tuple[float, float, float]:
     return tuple(_number(v, file, f"{field}[{i}]") for i, v in enumerate(value))
 
 
-def _box(value: Any, file, field) -> BoxSpec:
+def _box(value: Any, file, field) -> Box:
     if not isinstance(value, dict):
         raise _err(f"expected a table {{min = [x, y, z], max = [x, y, z]}}, got {value!r}",
                    file, field)
@@ -125,7 +146,7 @@ def _box(value: Any, file, field) -> BoxSpec:
         if lo[i] > hi[i]:
             raise _err(f"min.{axis} = {lo[i]} is greater than max.{axis} = {hi[i]}; expected "
                        "min <= max on every axis", file, field)
-    return BoxSpec(lo, hi)
+    return Box(lo, hi)
 
 
 def _start(value: Any, file, field):
@@ -181,7 +202,7 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
     effector = _effector(data.get("effector", "left_fist"), file, "effector")
     start = _start(data.get("start", "guard"), file, "start")
     offset = _vec3(data.get("offset", [0.0, 0.0, 0.0]), file, "offset")
-    tasks, names = [], set()
+    tasks, starts, names = [], [], set()
     for i, t in enumerate(raw_tasks):
         f = f"{key}[{i}]"
         if not isinstance(t, dict):
@@ -199,19 +220,19 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         names.add(name)
         if "target" not in t:
             raise _err("missing 'target' box", file, f"{f}.target")
-        target = _box(t["target"], file, f"{f}.target").shifted(offset)
+        target = _shifted(_box(t["target"], file, f"{f}.target"), offset)
         obstacles_raw = t.get("obstacles", [])
         if not isinstance(obstacles_raw, list):
             raise _err(f"expected a list of boxes, got {obstacles_raw!r}", file, f"{f}.obstacles")
-        obstacles = tuple(_box(b, file, f"{f}.obstacles[{j}]").shifted(offset)
+        obstacles = tuple(_shifted(_box(b, file, f"{f}.obstacles[{j}]"), offset)
                           for j, b in enumerate(obstacles_raw))
-        tasks.append(TaskSpec(
-            name=name, target=target, obstacles=obstacles,
-            effector=_effector(t.get("effector", effector), file, f"{f}.effector"),
-            start=_start(t.get("start", start), file, f"{f}.start"),
-        ))
+        task_effector = _effector(t.get("effector", effector), file, f"{f}.effector")
+        task_start = _start(t.get("start", start), file, f"{f}.start")
+        tasks.append(Task(name=name, target=target, obstacles=obstacles, effector=task_effector,
+                          start=task_start if isinstance(task_start, int) else None))
+        starts.append(task_start)
     return TaskFile(
-        tasks=tuple(tasks), seeds=seeds, offset=offset,
+        tasks=tuple(tasks), starts=tuple(starts), seeds=seeds, offset=offset,
         learner=_settings(data.get("learner", {}), file, "learner"),
         reward=_settings(data.get("reward", {}), file, "reward"),
         source=file,

@@ -1,0 +1,230 @@
+"""Run configuration: :class:`PlanConfig` (saved as ``config.json`` with every run), the
+defaults every command reads (defined once here), and the paper's Experiment-2 tasks.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Sequence
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import MODELS, FitConfig
+from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
+from jaxlrl.rl import LearnerConfig, RewardConfig
+
+__all__ = [
+    "CMU_OFFSET_NOTE", "DATA_SOURCES", "DEFAULT_GRID_MARGIN", "DEFAULT_GRID_SHAPE",
+    "DEFAULT_MODEL", "DEFAULT_SEEDS", "DEMO_FIT_ITERS", "DEMO_OFFSET", "DEMO_OFFSET_NOTE",
+    "MODELS", "PAPER_TASKS", "PLAN_LEARNER_DEFAULTS", "PLAN_REWARD_DEFAULTS", "PlanConfig",
+    "demo_task_file", "learner_config", "paper_task_file", "reward_config",
+]
+
+#: Latent grid ``(nx, ny)`` the learners plan on (the paper's 50 × 40).
+DEFAULT_GRID_SHAPE: tuple[int, int] = (50, 40)
+#: Fraction of the latent bounding box the grid extends past it on every side.
+DEFAULT_GRID_MARGIN: float = 0.1
+#: Learners (seeds) per task.
+DEFAULT_SEEDS: int = 32
+#: Latent model of a run unless another is chosen (one of :data:`MODELS`).
+DEFAULT_MODEL: str = "gpdm"
+#: GPDM optimiser iterations of ``jaxlrl demo``.
+DEMO_FIT_ITERS: int = 30
+#: Where the training data comes from.
+DATA_SOURCES: tuple[str, ...] = ("synthetic", "cmu")
+
+#: Learner settings the planner uses unless a config or task file overrides them
+#: (see the note on λ in ``jaxlrl.rl.learners``; the paper's Figure 1 algorithm).
+#: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense)
+#: and several times faster on CPU.
+PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
+#: Reward settings the planner uses unless overridden (the paper's linear variance term;
+#: ``{"variance_scale": "log"}`` in a task file's ``[reward]`` keeps paths closer to the
+#: data, but with the default weights it solved fewer seeds of task (d) in our runs).
+PLAN_REWARD_DEFAULTS: dict = {}
+
+#: The paper's four Experiment-2 tasks (body frame, the paper's ASF units; Figure 7 a–d).
+PAPER_TASKS: tuple[dict, ...] = (
+    {"name": "a", "target": {"min": [-2, 12, 18], "max": [2, 15, 23]},
+     "obstacles": [{"min": [-2, 12, 18], "max": [0, 15, 23]}]},
+    {"name": "b", "target": {"min": [-2, 12, 18], "max": [0, 15, 23]}},
+    {"name": "c", "target": {"min": [-2, 15, 18], "max": [2, 16, 23]}},
+    {"name": "d", "target": {"min": [-2, 18, 18], "max": [0, 20, 23]}},
+)
+
+#: Body-frame shift (data units) applied to the paper's boxes for the embedded skeleton.
+#: The paper's boxes lie at z = 18..23 (forward) and y = 12..20 (up); our CMU-style skeleton
+#: stands with its root at y ≈ 16.7 and its left fist reaches z ≈ 12 at most (arm ≈ 11.7
+#: units), so the paper's boxes are out of reach. The shift keeps the boxes' sizes and their
+#: relative layout (a/b overlap, c above, d highest) and moves them into the reachable area.
+DEMO_OFFSET: tuple[float, float, float] = (2.0, 8.0, -10.0)
+DEMO_OFFSET_NOTE = ("the paper's boxes (z 18-23 forward, y 12-20 up) are out of reach of the "
+                    "embedded skeleton (root y 16.7, fist z <= 12.3), so every box is shifted by "
+                    "a stated offset; sizes and relative layout are the paper's")
+#: Why CMU boxes are shifted: ``experiments/exp2_punching.py --data cmu`` picks the shift on
+#: the fitted GPDM grid (:func:`jaxlrl.pipeline.choose_offset`) and writes it into its results.
+CMU_OFFSET_NOTE = ("the paper's boxes lie below CMU subject 13's fist range (y >= 15.5) and at "
+                   "the edge of its forward reach, so every box is shifted by a stated offset")
+
+
+def _settings_error(kind: str, err: TypeError, names: set[str], given: dict) -> JaxlrlError:
+    unknown = sorted(set(given) - names)
+    what = f"unknown {kind} setting(s) {unknown}" if unknown else f"bad {kind} settings: {err}"
+    return JaxlrlError(what, field=kind)
+
+
+def learner_config(overrides: dict | None = None, *, base: LearnerConfig | None = None
+                   ) -> LearnerConfig:
+    """A :class:`~jaxlrl.rl.LearnerConfig` from overrides of ``base`` (default: the planner's
+    defaults, :data:`PLAN_LEARNER_DEFAULTS`).
+
+    Raises:
+      JaxlrlError: an unknown field (named) or a bad value.
+    """
+    overrides = dict(overrides or {})
+    try:
+        if base is None:
+            return LearnerConfig(**{**PLAN_LEARNER_DEFAULTS, **overrides})
+        return dataclasses.replace(base, **overrides)
+    except TypeError as err:
+        names = {f.name for f in dataclasses.fields(LearnerConfig)}
+        raise _settings_error("learner", err, names, overrides) from None
+
+
+def reward_config(overrides: dict | None = None, *, base: RewardConfig | None = None
+                  ) -> RewardConfig:
+    """A :class:`~jaxlrl.rl.RewardConfig` from overrides of ``base`` (default: the planner's
+    defaults, :data:`PLAN_REWARD_DEFAULTS`).
+
+    Raises:
+      JaxlrlError: an unknown field (named) or a bad value.
+    """
+    overrides = dict(overrides or {})
+    try:
+        if base is None:
+            return RewardConfig(**{**PLAN_REWARD_DEFAULTS, **overrides})
+        return dataclasses.replace(base, **overrides)
+    except TypeError as err:
+        names = {f.name for f in dataclasses.fields(RewardConfig)}
+        raise _settings_error("reward", err, names, overrides) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanConfig:
+    """Everything a run depends on (saved as ``config.json``).
+
+    Attributes:
+      data: ``"synthetic"`` (embedded generator) or ``"cmu"`` (``asf`` + ``amc`` files).
+      asf, amc: CMU skeleton and takes (``data="cmu"``).
+      data_seed: generator seed.
+      data_variations: generator sequences per pattern.
+      model: latent model kind (one of :data:`MODELS`).
+      latent_dim: Q (the grid needs 2).
+      fit_iters: optimiser iterations (``None``: the fitter's default).
+      fit_seed: fit seed (restarts, initial noise).
+      grid_shape: (nx, ny) grid over the latent bounding box.
+      grid_margin: fraction of the bounding box added on each side.
+      seeds: learners per task.
+      learner: the learners' settings; a dict is read as overrides of
+        :data:`PLAN_LEARNER_DEFAULTS` (what ``config.json`` files of older runs hold).
+      reward: the reward settings; a dict is read as overrides of
+        :data:`PLAN_REWARD_DEFAULTS`.
+    """
+
+    data: str = "synthetic"
+    asf: str | None = None
+    amc: tuple[str, ...] = ()
+    data_seed: int = 0
+    data_variations: int = 10
+    model: str = DEFAULT_MODEL
+    latent_dim: int = 2
+    fit_iters: int | None = None
+    fit_seed: int = 0
+    grid_shape: tuple[int, int] = DEFAULT_GRID_SHAPE
+    grid_margin: float = DEFAULT_GRID_MARGIN
+    seeds: int = DEFAULT_SEEDS
+    learner: LearnerConfig = dataclasses.field(default_factory=learner_config)
+    reward: RewardConfig = dataclasses.field(default_factory=reward_config)
+
+    def __post_init__(self):
+        self._check()
+        object.__setattr__(self, "amc", tuple(str(a) for a in self.amc))
+        object.__setattr__(self, "grid_shape", tuple(int(n) for n in self.grid_shape))
+        if isinstance(self.learner, dict):
+            object.__setattr__(self, "learner", learner_config(self.learner))
+        if isinstance(self.reward, dict):
+            object.__setattr__(self, "reward", reward_config(self.reward))
+        if not isinstance(self.learner, LearnerConfig):
+            raise JaxlrlError(f"expected a LearnerConfig, got {self.learner!r}", field="learner")
+        if not isinstance(self.reward, RewardConfig):
+            raise JaxlrlError(f"expected a RewardConfig, got {self.reward!r}", field="reward")
+
+    def _check(self) -> None:
+        if self.data not in DATA_SOURCES:
+            raise JaxlrlError(f"expected 'synthetic' or 'cmu', got {self.data!r}", field="data")
+        if self.data == "cmu" and (not self.asf or not self.amc):
+            raise JaxlrlError("data='cmu' needs an ASF file and at least one AMC file",
+                              field="asf/amc")
+        if self.model not in MODELS:
+            raise JaxlrlError(f"expected one of {', '.join(MODELS)}, got {self.model!r}",
+                              field="model")
+        if self.latent_dim != 2:
+            raise JaxlrlError(f"the planning grid is 2-D: latent_dim must be 2, got "
+                              f"{self.latent_dim}", field="latent_dim")
+        if len(self.grid_shape) != 2 or any(int(n) < 2 for n in self.grid_shape):
+            raise JaxlrlError(f"expected two grid sizes >= 2, got {self.grid_shape!r}",
+                              field="grid_shape")
+        if not (isinstance(self.seeds, int) and self.seeds >= 1):
+            raise JaxlrlError(f"expected a positive integer, got {self.seeds!r}", field="seeds")
+        if not (math.isfinite(self.grid_margin) and self.grid_margin >= 0):
+            raise JaxlrlError(f"expected a margin >= 0, got {self.grid_margin!r}",
+                              field="grid_margin")
+
+    def fit_config(self) -> FitConfig:
+        """The :class:`~jaxlrl.latent.FitConfig` of this run's latent model."""
+        kwargs: dict[str, Any] = {"model": self.model, "latent_dim": self.latent_dim,
+                                  "seed": self.fit_seed}
+        if self.fit_iters is not None:
+            kwargs["iters"] = self.fit_iters
+        return FitConfig(**kwargs)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (learner and reward written in full)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["amc"] = list(self.amc)
+        d["grid_shape"] = list(self.grid_shape)
+        d["learner"] = self.learner.to_dict()
+        d["reward"] = self.reward.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PlanConfig":
+        """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides).
+
+        Raises:
+          JaxlrlError: unknown keys (named), here or in ``learner`` / ``reward``.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise JaxlrlError(f"unknown config key(s) {sorted(unknown)}", field="config")
+        d = dict(d)
+        if "amc" in d:
+            d["amc"] = tuple(d["amc"])
+        if "grid_shape" in d:
+            d["grid_shape"] = tuple(d["grid_shape"])
+        for key in ("learner", "reward"):
+            if key in d and not isinstance(d[key], dict):
+                raise JaxlrlError(f"expected a table of settings, got {d[key]!r}", field=key)
+        return cls(**d)
+
+
+def paper_task_file(offset: Sequence[float] = (0.0, 0.0, 0.0), seeds: int | None = None
+                    ) -> TaskFile:
+    """The paper's four tasks, shifted by a stated body-frame ``offset`` (data units)."""
+    return parse_task_dict({"task": [dict(t) for t in PAPER_TASKS], "offset": list(offset),
+                            **({"seeds": seeds} if seeds else {})}, file="<paper tasks>")
+
+
+def demo_task_file(seeds: int | None = DEFAULT_SEEDS) -> TaskFile:
+    """The paper's four tasks shifted by :data:`DEMO_OFFSET` (what ``jaxlrl demo`` plans)."""
+    return paper_task_file(DEMO_OFFSET, seeds=seeds)

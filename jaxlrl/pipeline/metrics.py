@@ -1,0 +1,112 @@
+"""Numbers a plan is judged by: novelty of a pose, joint steps, path return and smoothness.
+
+All functions take and return numpy (host) values; joints are FK positions in the body frame
+(data units).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from jaxlrl.motion import Dataset, fk_numpy
+from jaxlrl.rl import TaskArrays
+
+__all__ = ["joint_step", "novelty", "path_return", "path_smoothness", "pose_steps",
+           "terminal_novelty"]
+
+
+def pose_steps(joints: np.ndarray) -> np.ndarray:
+    """RMS joint displacement between consecutive frames.
+
+    Args:
+      joints: ``[N, J, 3]`` joint positions.
+
+    Returns:
+      ``[N - 1]`` RMS over joints of each frame-to-frame displacement.
+    """
+    return np.sqrt(np.mean(np.sum(np.diff(joints, axis=0) ** 2, -1), -1))
+
+
+def joint_step(joints: np.ndarray, seq_starts: np.ndarray) -> float:
+    """Median RMS joint displacement between consecutive frames of the same sequence.
+
+    Args:
+      joints: ``[N, J, 3]`` joint positions of all frames.
+      seq_starts: ``[P]`` first frame of each sequence.
+
+    Returns:
+      The median of the non-zero steps (1.0 when no frame moves).
+    """
+    ends = np.r_[seq_starts[1:], len(joints)]
+    steps = [pose_steps(joints[s:e]) for s, e in zip(seq_starts, ends) if e - s > 1]
+    steps = np.concatenate(steps) if steps else np.zeros(1)
+    return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+
+
+def novelty(joints: np.ndarray, data_joints: np.ndarray, step: float) -> float:
+    """Nearest-frame RMS joint distance of one pose, in units of ``step``.
+
+    Args:
+      joints: ``[J, 3]`` joint positions of the pose.
+      data_joints: ``[N, J, 3]`` joint positions of the training frames.
+      step: the distance unit (:func:`joint_step` of the training data).
+
+    Returns:
+      ``min_n RMS(joints - data_joints[n]) / step``.
+    """
+    d = np.sqrt(np.mean(np.sum((data_joints - joints[None]) ** 2, -1), -1))
+    return float(d.min()) / step
+
+
+def terminal_novelty(pose: np.ndarray, dataset: Dataset,
+                     data_joints: np.ndarray | None = None) -> float:
+    """How new a pose is: RMS joint distance (FK, body frame) to the nearest training frame
+    divided by the median RMS joint step between consecutive training frames.
+
+    A value above 1 means the pose is farther from every training frame than the data moves
+    in one frame: it was synthesised by the latent model, not replayed.
+
+    Args:
+      pose: ``[D]`` pose (data units).
+      dataset: the training data.
+      data_joints: ``[N, J, 3]`` FK of ``dataset.Y`` if already computed.
+
+    Returns:
+      The novelty (>= 0).
+    """
+    if data_joints is None:
+        data_joints = fk_numpy(dataset.skeleton, dataset.Y)
+    j = fk_numpy(dataset.skeleton, np.asarray(pose)[None])[0]
+    return novelty(j, data_joints, joint_step(data_joints, np.asarray(dataset.seq_starts)))
+
+
+def path_return(path: np.ndarray, length: int, task_arrays: TaskArrays, gamma: float) -> float:
+    """Discounted return of a greedy path (reward of each entered state).
+
+    Args:
+      path: ``[L]`` grid states (``-1`` padding).
+      length: number of valid entries of ``path``.
+      task_arrays: the task's arrays (``reward [S]``).
+      gamma: discount.
+
+    Returns:
+      ``sum_t gamma^t reward[path[t + 1]]``.
+    """
+    reward = np.asarray(task_arrays.reward)
+    states = np.asarray(path)[1: int(length)]
+    states = states[states >= 0]
+    return float(np.sum(reward[states] * gamma ** np.arange(len(states))))
+
+
+def path_smoothness(joints: np.ndarray, ref_step: float) -> dict[str, float]:
+    """RMS joint steps along a planned path in units of the data's median frame step.
+
+    Args:
+      joints: ``[T, J, 3]`` joint positions along the path.
+      ref_step: the unit (:func:`joint_step` of the training data).
+
+    Returns:
+      ``{"mean_pose_step": ..., "max_pose_step": ...}``.
+    """
+    steps = pose_steps(joints) if len(joints) > 1 else np.zeros(1)
+    return {"mean_pose_step": float(steps.mean() / ref_step),
+            "max_pose_step": float(steps.max() / ref_step)}

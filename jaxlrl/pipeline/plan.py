@@ -1,0 +1,329 @@
+"""Tasks → grid MDP → batched learners → the best trace per task → poses and FK.
+
+:func:`prepare_tasks` builds the MDP on a :class:`~jaxlrl.pipeline.space.LatentGrid`
+(``rl.mdp_from_latent_grid``), compiles every task (``rl.compile_task``) and resolves the
+start states (``rl.nearest_state``); :func:`plan` runs all tasks × seeds learners in one
+``rl.run_batch`` call (the only one in the pipeline) and :func:`outcomes_from_batch` picks
+each task's best learner and measures its path (:mod:`jaxlrl.pipeline.metrics`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Sequence
+
+import numpy as np
+
+from jaxlrl import rl
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import LatentModel
+from jaxlrl.motion import Dataset, arm_indices, effector_index, fk_numpy
+from jaxlrl.pipeline.config import PlanConfig, learner_config, paper_task_file, reward_config
+from jaxlrl.pipeline.metrics import joint_step, novelty, path_return
+from jaxlrl.pipeline.rundir import RunDir
+from jaxlrl.pipeline.space import LatentGrid
+from jaxlrl.pipeline.taskfile import Start, TaskFile
+
+__all__ = ["PlanResult", "PreparedTasks", "TaskOutcome", "choose_offset", "outcomes_from_batch",
+           "plan", "plan_result", "prepare_tasks", "resolve_start", "summary_table"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskOutcome:
+    """What one task produced (the best learner over seeds, plus batch statistics).
+
+    Attributes:
+      name: task name.
+      best: batch index of the best learner (highest-return greedy path among successes).
+      path: grid states of the best greedy path [T].
+      latent_path: latent points of that path [T, Q].
+      poses: synthesised poses along the path [T, D] (data units).
+      joints: FK joint positions along the path [T, J, 3].
+      success: the best learner's greedy path reaches the target.
+      success_rate: fraction of seeds whose greedy path reaches the target.
+      episodes_to_converge: median over successful seeds of the episode after which the
+        greedy path stopped changing (``None`` if no seed succeeded).
+      path_length: moves in the best path (``None`` if no seed succeeded).
+      terminal_novelty: RMS joint distance from the terminal pose to the nearest training
+        frame over the median consecutive-frame joint step (see
+        :func:`jaxlrl.pipeline.terminal_novelty`).
+      terminal_is_new: ``terminal_novelty > 1`` — the terminal pose is farther from every
+        training frame than a typical frame step, i.e. synthesised, not replayed.
+    """
+
+    name: str
+    best: int
+    path: np.ndarray
+    latent_path: np.ndarray
+    poses: np.ndarray
+    joints: np.ndarray
+    success: bool
+    success_rate: float
+    episodes_to_converge: float | None
+    path_length: int | None
+    terminal_novelty: float
+    terminal_is_new: bool
+
+    def summary(self) -> dict:
+        """The task's row of ``summary.json``."""
+        return {
+            "name": self.name,
+            "success_rate": float(self.success_rate),
+            "episodes_to_converge": self.episodes_to_converge,
+            "path_length": self.path_length,
+            "terminal_is_new": bool(self.terminal_is_new),
+            "terminal_novelty": float(self.terminal_novelty),
+            "best_learner": int(self.best),
+        }
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PreparedTasks:
+    """Tasks compiled onto a grid: what the learners need (and what rendering re-derives).
+
+    Attributes:
+      mdp: the grid MDP.
+      compiled: per-task arrays (``[S]`` fields), one per task.
+      starts: ``[T]`` start state per task.
+      seeds: learners per task (K).
+      learner_config, reward_config: the settings after the task file's overrides.
+    """
+
+    mdp: rl.GridMDP
+    compiled: tuple[rl.TaskArrays, ...]
+    starts: np.ndarray
+    seeds: int
+    learner_config: rl.LearnerConfig
+    reward_config: rl.RewardConfig
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Everything :func:`plan` computed (numpy arrays).
+
+    Attributes:
+      tasks: the tasks (boxes already shifted by the file's offset).
+      task_file: the parsed task file.
+      start_states: grid start state per task [T].
+      batch: the learners' :class:`jaxlrl.rl.BatchResult` (B = T × seeds).
+      outcomes: one :class:`TaskOutcome` per task.
+      learner_config, reward_config: what the learners ran with.
+      mdp: the :class:`jaxlrl.rl.GridMDP` built from the grid.
+      compiled: the per-task :class:`jaxlrl.rl.TaskArrays`.
+      wall_s: seconds spent in :func:`plan`.
+    """
+
+    tasks: tuple[rl.Task, ...]
+    task_file: TaskFile
+    start_states: np.ndarray
+    batch: rl.BatchResult
+    outcomes: tuple[TaskOutcome, ...]
+    learner_config: rl.LearnerConfig
+    reward_config: rl.RewardConfig
+    mdp: rl.GridMDP
+    compiled: tuple[rl.TaskArrays, ...]
+    wall_s: float
+
+    def summary(self) -> dict:
+        """``tasks`` rows, ``plan_wall_s``, ``offset`` and (tasks a and b) ``a_differs_from_b``."""
+        rows = [o.summary() for o in self.outcomes]
+        out = {"tasks": rows, "plan_wall_s": self.wall_s, "offset": list(self.task_file.offset)}
+        by_name = {o.name: o for o in self.outcomes}
+        if "a" in by_name and "b" in by_name:
+            a, b = by_name["a"], by_name["b"]
+            out["a_differs_from_b"] = bool(
+                a.path.shape != b.path.shape or not np.array_equal(a.path, b.path))
+        return out
+
+
+def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.GridMDP) -> int:
+    """Grid state for a task's ``start``.
+
+    Args:
+      start: ``"guard"`` (the latent point of the dataset's guard frame), a state index, or
+        a latent point (its first ``Q`` numbers are used).
+      model: the fitted latent model.
+      dataset: its training data.
+      mdp: the grid MDP (``points [S, Q]``).
+
+    Returns:
+      The state index (nearest grid point, ``rl.nearest_state``).
+    """
+    points = np.asarray(mdp.points)
+    n_states, q = points.shape
+    if isinstance(start, str):
+        return rl.nearest_state(mdp, np.asarray(model.x)[dataset.guard_frame][:q])
+    if isinstance(start, int):
+        if start >= n_states:
+            raise JaxlrlError(f"start state {start} is outside the grid (S = {n_states})",
+                              field="start")
+        return start
+    return rl.nearest_state(mdp, np.asarray(start, float)[:q])
+
+
+def _settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:
+    """The config's learner/reward settings with the task file's tables on top."""
+    try:
+        return (learner_config(task_file.learner, base=cfg.learner),
+                reward_config(task_file.reward, base=cfg.reward))
+    except JaxlrlError as err:
+        raise JaxlrlError(err.message, file=task_file.source, field=err.field) from None
+
+
+def _effector(task_file: TaskFile) -> str:
+    effectors = {t.effector for t in task_file.tasks}
+    if len(effectors) != 1:
+        raise JaxlrlError("all tasks of one plan must use the same effector, got "
+                          f"{sorted(effectors)}", file=task_file.source, field="effector")
+    return effectors.pop()
+
+
+def prepare_tasks(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile,
+                  cfg: PlanConfig) -> PreparedTasks:
+    """Grid MDP, per-task reward arrays and start states (validated, before any jit).
+
+    Raises:
+      JaxlrlError: bad learner/reward settings, mixed effectors, an unreachable target or a
+        start outside the grid (naming the task file and the task).
+    """
+    learner_cfg, reward_cfg = _settings(cfg, task_file)
+    effector = _effector(task_file)
+    side = "left" if effector == "left_fist" else "right"
+    skeleton = dataset.skeleton
+    mdp = rl.mdp_from_latent_grid(grid, arm_indices(skeleton, side),
+                                  effector_joint_index=effector_index(skeleton, effector))
+    compiled, starts = [], []
+    for task, start in zip(task_file.tasks, task_file.starts):
+        try:
+            compiled.append(rl.compile_task(mdp, task, reward_cfg))
+        except JaxlrlError as err:
+            raise JaxlrlError(err.message, file=task_file.source,
+                              field=f"task {task.name}") from None
+        starts.append(resolve_start(start, model, dataset, mdp))
+    return PreparedTasks(mdp=mdp, compiled=tuple(compiled), starts=np.asarray(starts, np.int32),
+                         seeds=int(task_file.seeds or cfg.seeds), learner_config=learner_cfg,
+                         reward_config=reward_cfg)
+
+
+def _outcome(t: int, name: str, batch: rl.BatchResult, prep: PreparedTasks, grid: LatentGrid,
+             data_joints: np.ndarray, step: float) -> TaskOutcome:
+    seeds, gamma = prep.seeds, prep.learner_config.gamma
+    idx = np.arange(t * seeds, (t + 1) * seeds)
+    success = np.asarray(batch.success)[idx].astype(bool)
+    path_ret = np.array([path_return(batch.path[b], batch.path_len[b], prep.compiled[t], gamma)
+                         for b in idx])
+    score = np.where(success, path_ret, -np.inf) if success.any() else path_ret
+    best = int(idx[np.argmax(score)])
+    path = np.asarray(batch.path[best])[: int(batch.path_len[best])]
+    path = path[path >= 0]
+    conv = np.asarray(batch.converged_episode)[idx][success]
+    joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
+    nov = novelty(joints[-1], data_joints, step)
+    return TaskOutcome(
+        name=name, best=best, path=path, latent_path=np.asarray(grid.points)[path],
+        poses=np.asarray(grid.mean_pose)[path], joints=joints,
+        success=bool(success[best - idx[0]]), success_rate=float(success.mean()),
+        episodes_to_converge=float(np.median(conv)) if conv.size else None,
+        path_length=int(len(path) - 1) if success.any() else None,
+        terminal_novelty=nov, terminal_is_new=bool(nov > 1.0))
+
+
+def outcomes_from_batch(batch: rl.BatchResult, prep: PreparedTasks, task_file: TaskFile,
+                        dataset: Dataset, grid: LatentGrid) -> tuple[TaskOutcome, ...]:
+    """Best learner per task (highest-return successful greedy path) and its poses/FK."""
+    data_joints = fk_numpy(dataset.skeleton, dataset.Y)
+    step = joint_step(data_joints, np.asarray(dataset.seq_starts))
+    return tuple(_outcome(t, task.name, batch, prep, grid, data_joints, step)
+                 for t, task in enumerate(task_file.tasks))
+
+
+def plan_result(prep: PreparedTasks, batch: rl.BatchResult, task_file: TaskFile,
+                dataset: Dataset, grid: LatentGrid, wall_s: float = 0.0) -> PlanResult:
+    """A :class:`PlanResult` from prepared tasks and the learners' batch (also restored)."""
+    return PlanResult(tasks=task_file.tasks, task_file=task_file, start_states=prep.starts,
+                      batch=batch,
+                      outcomes=outcomes_from_batch(batch, prep, task_file, dataset, grid),
+                      learner_config=prep.learner_config, reward_config=prep.reward_config,
+                      mdp=prep.mdp, compiled=prep.compiled, wall_s=wall_s)
+
+
+def plan(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile,
+         cfg: PlanConfig, *, progress: bool = False, run: RunDir | None = None) -> PlanResult:
+    """Runs every task × seed learner in one batched call and extracts the best traces.
+
+    Args:
+      model: fitted latent model (its latents locate the guard start state).
+      dataset: the training data (novelty of terminal poses is measured against it).
+      grid: the planning grid (:func:`jaxlrl.pipeline.build_grid`).
+      task_file: tasks (boxes in the body frame, already offset).
+      cfg: run config (seeds, learner and reward settings; the task file's learner/reward
+        tables override the config's).
+      progress: tqdm bar over episodes.
+      run: checkpoint the learners into ``run.policies_dir`` about every sixth of the run
+        (orbax); with ``run.resume`` continue from the last complete chunk (same final
+        Q-tables).
+
+    Returns:
+      A :class:`PlanResult`.
+    """
+    t0 = time.perf_counter()
+    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
+    lc = prep.learner_config
+    chunk, checkpoint_dir, resume = None, None, False
+    if run is not None:
+        chunk = max(lc.eval_every, (lc.episodes // 6) // lc.eval_every * lc.eval_every)
+        checkpoint_dir, resume = run.policies_dir, run.resume
+    batch = rl.run_batch(prep.mdp, rl.stack_tasks(prep.compiled), prep.starts,
+                         np.arange(prep.seeds), lc, progress=progress,
+                         checkpoint_dir=checkpoint_dir, resume=resume, chunk_episodes=chunk,
+                         specs=list(task_file.tasks))
+    batch = rl.BatchResult(*[np.asarray(x) for x in batch])
+    return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
+
+
+def choose_offset(grid: LatentGrid, base: Sequence[float] = (0.0, 0.0, 0.0)
+                  ) -> tuple[float, float, float]:
+    """A body-frame shift of the paper's boxes (integer y/z steps around ``base``) that puts
+    every box over confident grid states.
+
+    Maximises the smallest number, over the paper's tasks, of below-median-variance grid
+    states whose fist lies in the task's target and in none of its obstacles
+    (``rl.Box.contains``); ties go to the smaller shift.
+
+    Args:
+      grid: the planning grid (``fist [S, 3]``, ``variance [S]``).
+      base: ``(x, y, z)`` shift to search around.
+
+    Returns:
+      The chosen ``(x, y, z)`` offset.
+    """
+    fist = np.asarray(grid.fist)
+    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
+    best, best_score = tuple(base), -1.0
+    for dy in range(-4, 13):
+        for dz in range(-12, 5):
+            off = (base[0], base[1] + dy, base[2] + dz)
+            counts = []
+            for task in paper_task_file(off).tasks:
+                inside = task.target.contains(fist) & conf
+                for ob in task.obstacles:
+                    inside &= ~ob.contains(fist)
+                counts.append(int(inside.sum()))
+            score = min(counts) - 1e-3 * (abs(dy) + abs(dz))
+            if score > best_score:
+                best, best_score = off, score
+    return best
+
+
+def summary_table(summary: dict) -> str:
+    """A plain-text table of ``summary["tasks"]``."""
+    head = f"{'task':<8}{'success':>9}{'episodes':>10}{'moves':>7}{'new pose':>10}{'novelty':>9}"
+    lines = [head, "-" * len(head)]
+    for r in summary["tasks"]:
+        ep = "-" if r["episodes_to_converge"] is None else f"{r['episodes_to_converge']:.0f}"
+        pl = "-" if r["path_length"] is None else str(r["path_length"])
+        lines.append(f"{r['name']:<8}{r['success_rate']:>9.0%}{ep:>10}{pl:>7}"
+                     f"{str(r['terminal_is_new']):>10}{r['terminal_novelty']:>9.2f}")
+    if "a_differs_from_b" in summary:
+        lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
+    return "\n".join(lines)

@@ -1,0 +1,99 @@
+"""The planning state space: a grid over the 2-D latent space, the model's predicted pose and
+variance at every grid point, and the forward kinematics of those poses.
+
+The GP layer (:mod:`jaxlrl.latent`) predicts poses; this module composes its predictions
+with :func:`jaxlrl.motion.fk`, so the latent package never needs to know about fists.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlrl import rl
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import LatentModel, grid_points, predict
+from jaxlrl.motion import Dataset, Skeleton, effector_index, fk
+from jaxlrl.pipeline.config import DEFAULT_GRID_MARGIN, DEFAULT_GRID_SHAPE, PlanConfig
+
+__all__ = ["LatentGrid", "build_grid", "grid_state", "make_grid", "variance_grid"]
+
+
+class LatentGrid(NamedTuple):
+    """Latent grid over the data's bounding box (the RL state space).
+
+    State ``s = ix * ny + iy`` sits at ``points[s] = (gx[ix], gy[iy])``.
+    """
+
+    points: jax.Array      # [S, 2]
+    axes: tuple            # (gx [nx], gy [ny])
+    mean_pose: jax.Array   # [S, D] data units
+    variance: jax.Array    # [S]
+    joints: jax.Array      # [S, J, 3] FK joint positions
+    fist: jax.Array        # [S, 3] effector position
+
+
+def _check_grid(model: LatentModel, shape, margin) -> None:
+    if model.latent_dim != 2:
+        raise JaxlrlError(f"the latent grid needs a 2-D latent space, this model has Q = "
+                          f"{model.latent_dim}", field="latent_dim")
+    if len(shape) != 2 or min(int(shape[0]), int(shape[1])) < 2:
+        raise JaxlrlError(f"grid shape must be two sizes >= 2, got {shape}", field="shape")
+    if not (margin >= 0):
+        raise JaxlrlError(f"margin must be >= 0, got {margin}", field="margin")
+
+
+def make_grid(model: LatentModel, skeleton: Skeleton, *,
+              shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
+              margin: float = DEFAULT_GRID_MARGIN, effector: str = "left_fist") -> LatentGrid:
+    """Predictions and forward kinematics on a latent grid.
+
+    Args:
+      model: a fitted model with ``Q = 2``.
+      skeleton: :class:`jaxlrl.motion.Skeleton` of the data's channels.
+      shape: ``(nx, ny)`` grid points per axis (``S = nx * ny``).
+      margin: grid extends past the latent bounding box by this fraction per side.
+      effector: joint whose position is ``fist``.
+
+    Returns:
+      :class:`LatentGrid` (``points [S, 2]``, ``mean_pose [S, D]``, ``variance [S]``,
+      ``joints [S, J, 3]``, ``fist [S, 3]``).
+
+    Raises:
+      JaxlrlError: ``Q != 2``, a grid size below 2 or a negative margin.
+    """
+    _check_grid(model, shape, margin)
+    gx, gy, pts = grid_points(np.asarray(model.x), shape=shape, margin=margin)
+    points = jnp.asarray(pts, model.arrays.x.dtype)
+    mean, var = predict(model, points)
+    joints = jax.jit(fk, static_argnums=0)(skeleton, mean)
+    fist = joints[:, effector_index(skeleton, effector)]
+    return LatentGrid(points=points, axes=(jnp.asarray(gx), jnp.asarray(gy)), mean_pose=mean,
+                      variance=var, joints=joints, fist=fist)
+
+
+def build_grid(model: LatentModel, dataset: Dataset, cfg: PlanConfig) -> LatentGrid:
+    """The grid of a run (``cfg.grid_shape``, ``cfg.grid_margin``) on ``dataset``'s skeleton."""
+    return make_grid(model, dataset.skeleton, shape=cfg.grid_shape, margin=cfg.grid_margin)
+
+
+def variance_grid(model: LatentModel, *, shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
+                  margin: float = DEFAULT_GRID_MARGIN
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predictive variance on the latent grid (no poses or FK): for latent-map figures.
+
+    Returns:
+      ``(gx [nx], gy [ny], var [S])`` with ``s = ix * ny + iy``.
+    """
+    _check_grid(model, shape, margin)
+    gx, gy, pts = grid_points(np.asarray(model.x), shape=shape, margin=margin)
+    _, var = predict(model, pts)
+    return gx, gy, np.asarray(var)
+
+
+def grid_state(grid: LatentGrid, point: jax.typing.ArrayLike) -> int:
+    """Grid state nearest (Euclidean, latent space) to ``point [Q]`` (``rl.nearest_state``)."""
+    mdp = rl.mdp_from_latent_grid(grid)
+    return rl.nearest_state(mdp, point)
