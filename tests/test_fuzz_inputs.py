@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from jaxlrl import motion
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.taskfile import load_task_file
+from jaxlrl.pipeline import load_task_file
 
 SETTINGS = settings(max_examples=150, deadline=2000, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

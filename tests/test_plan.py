@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from jaxlrl import motion
-from jaxlrl import plan as P
+from jaxlrl import motion, rl
+from jaxlrl import pipeline as P
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.taskfile import parse_task_dict
+from jaxlrl.pipeline import parse_task_dict
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def _tasks(grid, start):
 
 def test_pipeline_end_to_end(small, tmp_path):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, grid)
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     res = P.plan(model, ds, grid, tf, cfg)
     B = len(tf.tasks) * cfg.seeds
@@ -67,15 +67,15 @@ def test_pipeline_end_to_end(small, tmp_path):
         assert set(r) >= {"name", "success_rate", "episodes_to_converge", "path_length",
                           "terminal_is_new"}
     # write the run, restore it, and get the same outcomes back
-    out = tmp_path / "run"
-    from jaxlrl import latent
-
-    latent.save_model(out / "model", model, config=P._fit_config(cfg),
-                      dataset_meta=ds.meta_dict())
-    (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(),
-                                                 "tasks": tf.to_dict()}))
-    summary = P.write_run(out, ds, model, grid, res, cfg=cfg, animate=False)
+    run = P.RunDir.create(tmp_path / "run", default_name="run")
+    out = run.path
+    run.save_model(model, cfg.fit_config(), ds)
+    run.write_config(cfg, tf)
+    summary = P.write_run(run, ds, model, grid, res, cfg=cfg, animate=False)
+    run.write_summary(summary)
     assert json.loads((out / "summary.json").read_text())["tasks"] == summary["tasks"]
+    with pytest.raises(JaxlrlError, match="already written"):
+        run.write_summary(summary)
     for name in ("latent_map", "reach", "paths", "curves"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
     for t in tf.tasks:
@@ -94,7 +94,7 @@ def test_pipeline_end_to_end(small, tmp_path):
 
 def test_obstacle_changes_or_blocks_the_solution(small):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, grid)
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     res = P.plan(model, ds, grid, tf, cfg)
     free, blocked = res.outcomes
@@ -149,21 +149,85 @@ def test_config_validation(kw, field):
 
 def test_config_json_round_trip():
     cfg = P.PlanConfig(seeds=4, learner={"episodes": 5}, grid_shape=(10, 8))
+    assert isinstance(cfg.learner, rl.LearnerConfig) and isinstance(cfg.reward, rl.RewardConfig)
+    # a dict is read as overrides of the planner's defaults (impl = "sparse")
+    assert cfg.learner == rl.LearnerConfig(impl="sparse", episodes=5)
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
-    with pytest.raises(JaxlrlError, match="unknown"):
+    with pytest.raises(JaxlrlError, match="seedz"):
         P.PlanConfig.from_dict({"seedz": 3})
+    with pytest.raises(JaxlrlError, match="episodez") as err:
+        P.PlanConfig.from_dict({"learner": {"episodez": 3}})
+    assert err.value.field == "learner"
+    with pytest.raises(JaxlrlError, match="weight") as err:
+        P.PlanConfig.from_dict({"reward": {"weight": 3}})
+    assert err.value.field == "reward"
+
+
+def test_config_of_an_older_run_still_loads():
+    """config.json written before the redesign: learner/reward as dicts of overrides."""
+    old = {"data": "synthetic", "asf": None, "amc": [], "data_seed": 0, "data_variations": 3,
+           "model": "gpdm", "latent_dim": 2, "fit_iters": 10, "fit_seed": 0,
+           "grid_shape": [24, 20], "grid_margin": 0.1, "seeds": 3,
+           "learner": {"episodes": 40}, "reward": {}}
+    cfg = P.PlanConfig.from_dict(old)
+    assert cfg.learner == P.learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
+    assert cfg.reward == rl.RewardConfig()
+
+
+def test_task_file_settings_override_the_config(small):
+    cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    tf = _tasks(grid, start)
+    tf = P.TaskFile(**{**tf.__dict__, "learner": {"max_steps": 30},
+                       "reward": {"variance_weight": 2.0}})
+    prep = P.prepare_tasks(model, ds, grid, tf, cfg)
+    assert prep.learner_config == rl.LearnerConfig(impl="sparse", episodes=40, max_steps=30)
+    assert prep.reward_config == rl.RewardConfig(variance_weight=2.0)
+    bad = P.TaskFile(**{**tf.__dict__, "learner": {"speed": 1}, "source": "t.toml"})
+    with pytest.raises(JaxlrlError, match="speed") as err:
+        P.prepare_tasks(model, ds, grid, bad, cfg)
+    assert "t.toml" in str(err.value)
+
+
+def test_choose_offset_puts_every_paper_box_over_confident_states(small):
+    cfg, ds, model, grid = small
+    off = P.choose_offset(grid, base=P.DEMO_OFFSET)
+    fist = np.asarray(grid.fist)
+    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
+    counts = []
+    for t in P.paper_task_file(off).tasks:
+        inside = t.target.contains(fist) & conf
+        for ob in t.obstacles:
+            inside &= ~ob.contains(fist)
+        counts.append(int(inside.sum()))
+    assert min(counts) >= 1
+
+
+def test_metrics_against_hand_values():
+    J = np.zeros((4, 2, 3))
+    J[1, :, 0] = 1.0  # step 1 (RMS over joints)
+    J[2, :, 0] = 3.0  # step 2
+    J[3, :, 0] = 3.0  # step 0
+    np.testing.assert_allclose(P.pose_steps(J), [1.0, 2.0, 0.0])
+    assert P.joint_step(J, np.array([0])) == pytest.approx(1.5)  # median of non-zero steps
+    assert P.novelty(J[1] + [0.0, 0.0, 0.5], J, 0.5) == pytest.approx(1.0)
+    s = P.path_smoothness(J, 2.0)
+    assert s == {"mean_pose_step": pytest.approx(0.5), "max_pose_step": pytest.approx(1.0)}
+    ta = rl.make_task_arrays(np.array([0.0, 1.0, 2.0, 10.0]), np.array([0, 0, 0, 1], bool))
+    # entered states 1, 2, 3 with gamma 0.5: 1 + 0.5 * 2 + 0.25 * 10
+    assert P.path_return(np.array([0, 1, 2, 3, -1]), 4, ta, 0.5) == pytest.approx(4.5)
 
 
 def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, grid)
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     r1 = P.plan(model, ds, grid, tf, cfg)
     r2 = P.plan(model, ds, grid, tf, cfg)
     np.testing.assert_array_equal(r1.batch.q, r2.batch.q)
     np.testing.assert_array_equal(r1.batch.path, r2.batch.path)
-    f1 = P.export_punches(tmp_path / "one", ds, r1)
-    f2 = P.export_punches(tmp_path / "two", ds, r2)
+    f1 = P.RunDir.create(tmp_path / "one", default_name="one").export_punches(ds, r1)
+    f2 = P.RunDir.create(tmp_path / "two", default_name="two").export_punches(ds, r2)
     for a, b in zip(f1, f2):
         assert open(a, "rb").read() == open(b, "rb").read()
     # the grid (latent model -> poses -> FK) is rebuilt bit-identically

@@ -3,8 +3,7 @@ import numpy as np
 import jax.numpy as jnp
 import pytest
 
-from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent import (FitConfig, dynamics_predict, fit, make_grid, predict, project, rollout)
+from jaxlrl.latent import (FitConfig, dynamics_predict, fit, predict, project, rollout)
 from jaxlrl.latent.synthetic import cycles_dataset
 
 
@@ -57,27 +56,3 @@ def test_optimisation_projection_lands_near_latents(gpdm_fit):
     xp = np.asarray(project(m, y[idx]))
     span = np.linalg.norm(x.max(0) - x.min(0))
     assert np.max(np.linalg.norm(xp - x[idx], axis=1)) < 0.05 * span
-
-
-def test_grid_requires_two_dims():
-    y, s, _ = cycles_dataset(3, 2, 20, 10, seed=0)
-    m, _ = fit(y, s, FitConfig(model="pca", latent_dim=3, iters=5))
-    with pytest.raises(JaxlrlError, match="2-D latent space"):
-        make_grid(m, None)
-
-
-@pytest.mark.slow
-def test_make_grid_on_punching_data():
-    from jaxlrl import motion
-    ds = motion.make_punching_dataset(0, n_variations=2, n_frames=20)
-    m, _ = fit(ds.Y, ds.seq_starts, FitConfig(model="gpdm", iters=30))
-    g = make_grid(m, ds.skeleton, shape=(12, 10))
-    gx, gy = g.axes
-    assert g.points.shape == (120, 2) and len(gx) == 12 and len(gy) == 10
-    np.testing.assert_allclose(g.points[3 * 10 + 7], [gx[3], gy[7]])
-    assert g.mean_pose.shape == (120, ds.Y.shape[1]) and g.variance.shape == (120,)
-    j = motion.fk(ds.skeleton, g.mean_pose)
-    np.testing.assert_allclose(g.joints, j, rtol=1e-12)
-    np.testing.assert_allclose(g.fist, j[:, motion.effector_index(ds.skeleton, "left_fist")])
-    x = np.asarray(m.x)
-    assert x.min(0)[0] > float(gx[0]) and x.max(0)[0] < float(gx[-1])

@@ -6,7 +6,8 @@ import json
 import pytest
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.taskfile import BoxSpec, load_task_file, parse_task_dict
+from jaxlrl.pipeline import load_task_file, parse_task_dict
+from jaxlrl.rl import Box, Task
 
 GOOD_TOML = """
 seeds = 4
@@ -35,15 +36,27 @@ def test_toml_and_json_agree(tmp_path):
     assert [t.name for t in tf.tasks] == ["a", "b"]
     assert tf.seeds == 4 and tf.learner == {"episodes": 50}
     # the stated offset is applied to every box
-    assert tf.tasks[0].target == BoxSpec((-1.0, 12.0, 16.0), (3.0, 15.0, 21.0))
-    assert tf.tasks[0].obstacles[0] == BoxSpec((-1.0, 12.0, 16.0), (1.0, 15.0, 21.0))
-    assert tf.tasks[1].start == 17 and tf.tasks[0].start == "guard"
+    assert all(isinstance(t, Task) for t in tf.tasks)
+    assert tf.tasks[0].target == Box((-1.0, 12.0, 16.0), (3.0, 15.0, 21.0))
+    assert tf.tasks[0].obstacles[0] == Box((-1.0, 12.0, 16.0), (1.0, 15.0, 21.0))
+    assert tf.starts == ("guard", 17)
+    assert tf.tasks[1].start == 17 and tf.tasks[0].start is None
+    # files keep min/max corners
+    assert tf.to_dict()["task"][0]["target"] == {"min": [-1.0, 12.0, 16.0],
+                                                 "max": [3.0, 15.0, 21.0]}
     j = tmp_path / "t.json"
     raw = tf.to_dict()
     raw["offset"] = [0.0, 0.0, 0.0]  # boxes are already shifted
     j.write_text(json.dumps(raw))
     tf2 = load_task_file(j)
-    assert tf2.tasks == tf.tasks
+    assert tf2.tasks == tf.tasks and tf2.starts == tf.starts
+
+
+def test_latent_point_start_is_kept_beside_the_task():
+    tf = parse_task_dict({"start": [0.5, -1.0], "task": [
+        {"name": "a", "target": {"min": [0, 0, 0], "max": [1, 1, 1]}}]})
+    assert tf.starts == ((0.5, -1.0),) and tf.tasks[0].start is None
+    assert tf.to_dict()["task"][0]["start"] == [0.5, -1.0]
 
 
 @pytest.mark.parametrize(
