@@ -24,7 +24,7 @@ def parser(description: str) -> argparse.ArgumentParser:
 
 def plan_config(args, **kw):
     from jaxlrl.paths import cmu_dir
-    from jaxlrl.plan import PlanConfig
+    from jaxlrl.pipeline import PlanConfig
 
     if args.data == "cmu":
         d = cmu_dir()

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from _common import parser, plan_config, write_json  # noqa: E402
 from jaxlrl import latent, motion  # noqa: E402
-from jaxlrl import plan as P  # noqa: E402
+from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.viz import latent as vlat  # noqa: E402
 from jaxlrl.viz import motion as vmot  # noqa: E402
 from jaxlrl.viz import plan as vplan  # noqa: E402
@@ -59,7 +59,7 @@ def main():
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else (50, 40))
+    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else P.DEFAULT_GRID_SHAPE)
     ds = P.load_dataset(cfg)
     groups = vlat.pattern_groups(ds)
     first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
@@ -90,9 +90,9 @@ def main():
                                      groups) if g2 == g])].mean(0) for g in np.unique(groups)]
     a, b = centres[0], centres[-1]
     line = np.linspace(a, b, 8)
-    idx = [P._nearest_state(grid, p) for p in line]
+    idx = [P.grid_state(grid, p) for p in line]
     fig, axes = plt.subplots(2, 1, figsize=(14, 10))
-    vlat._draw(axes[0], x, ds.seq_starts, groups,
+    vlat.draw_latent_map(axes[0], x, ds.seq_starts, groups,
                (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
                "GPDM latent space, patterns coloured; white crosses: synthesised poses below")
     pts = np.asarray(grid.points)[idx]

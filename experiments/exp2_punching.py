@@ -25,41 +25,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from _common import parser, plan_config, write_json  # noqa: E402
-from jaxlrl import latent, motion  # noqa: E402
+from jaxlrl import motion  # noqa: E402
 from jaxlrl.errors import JaxlrlError  # noqa: E402
-from jaxlrl import plan as P  # noqa: E402
-
-
-def smoothness(outcome, dataset, data_joints) -> dict:
-    """RMS joint steps along the planned path, in units of the data's median frame step."""
-    J = outcome.joints
-    steps = (np.sqrt(np.mean(np.sum(np.diff(J, axis=0) ** 2, -1), -1)) if len(J) > 1
-             else np.zeros(1))
-    ref = P._joint_step(data_joints, np.asarray(dataset.seq_starts))
-    return {"mean_pose_step": float(steps.mean() / ref), "max_pose_step": float(steps.max() / ref)}
-
-
-def choose_offset(grid, base=(0.0, 0.0, 0.0)) -> tuple[float, float, float]:
-    """A body-frame shift (integer y/z steps around ``base``) that puts every paper box over
-    confident grid states: maximises the smallest number of below-median-variance grid
-    states whose fist lies in a task's target (obstacle states excluded)."""
-    fist = np.asarray(grid.fist)
-    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
-    best, best_score = tuple(base), -1
-    for dy in range(-4, 13):
-        for dz in range(-12, 5):
-            off = (base[0], base[1] + dy, base[2] + dz)
-            tf = P.paper_task_file(off)
-            counts = []
-            for t in tf.tasks:
-                inside = np.all((fist >= t.target.lo) & (fist <= t.target.hi), -1) & conf
-                for ob in t.obstacles:
-                    inside &= ~np.all((fist >= ob.lo) & (fist <= ob.hi), -1)
-                counts.append(int(inside.sum()))
-            score = min(counts) - 1e-3 * (abs(dy) + abs(dz))
-            if score > best_score:
-                best, best_score = off, score
-    return best
+from jaxlrl import pipeline as P  # noqa: E402
 
 
 def main():
@@ -79,14 +47,15 @@ def main():
         t0 = time.perf_counter()
         gm, ginfo = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
         fitted["gpdm"] = (gm, ginfo, time.perf_counter() - t0)
-        offset = choose_offset(P.build_grid(gm, ds, cfg))
+        offset = P.choose_offset(P.build_grid(gm, ds, cfg))
         print(f"CMU offset chosen on the GPDM grid: {offset}")
     task_file = P.paper_task_file(offset, seeds=seeds)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
+    ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
     results = {"data": args.data, "offset": list(offset), "offset_note": P.DEMO_OFFSET_NOTE
                if args.data == "synthetic" else P.CMU_OFFSET_NOTE + "; chosen by choose_offset "
                "on the GPDM grid", "seeds": seeds,
-               "tasks": [t.to_dict() for t in task_file.tasks], "models": {}}
+               "tasks": task_file.to_dict()["task"], "models": {}}
     for kind in args.models:
         c = dataclasses.replace(cfg, model=kind)
         t0 = time.perf_counter()
@@ -101,23 +70,20 @@ def main():
             continue
         summary = result.summary()
         for row, o in zip(summary["tasks"], result.outcomes):
-            row.update(smoothness(o, ds, data_joints))
+            row.update(P.path_smoothness(o.joints, ref_step))
         summary.update(fit_s=fit_s, objective=float(info.objective))
         results["models"][kind] = summary
         print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
         print(P.summary_table(summary))
         if kind == "gpdm":
-            run = out / "runs" / f"exp2_{args.data}"
-            if run.exists():
-                shutil.rmtree(run)
-            latent.save_model(run / "model", model, config=P._fit_config(c),
-                              dataset_meta=ds.meta_dict())
-            (run / "config.json").write_text(__import__("json").dumps(
-                {"config": c.to_dict(), "tasks": task_file.to_dict()}, indent=2))
-            P.write_run(run, ds, model, grid, result, cfg=c)
+            run = P.RunDir.create(out / "runs" / f"exp2_{args.data}", default_name="exp2",
+                                  overwrite=True)
+            run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
+            run.write_config(c, task_file)
+            run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))
             for name in ("paths", "curves", "reach"):
-                shutil.copy(run / "figures" / f"{name}.png", out / f"exp2_{args.data}_{name}.png")
-            shutil.copy(run / "animations" / "punch_a.gif", out / f"exp2_{args.data}_punch_a.gif")
+                shutil.copy(run.figures_dir / f"{name}.png", out / f"exp2_{args.data}_{name}.png")
+            shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{args.data}_punch_a.gif")
     write_json(out / f"exp2_{args.data}.json", results)
 
 

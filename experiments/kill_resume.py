@@ -366,11 +366,9 @@ def make_case(quick: bool, optimizer: str = "lbfgs") -> dict:
 
 def write_task_file(fit_dir: Path, case: dict, path: Path) -> None:
     """A reach task whose target box is around the fist of the grid state farthest in z."""
-    from jaxlrl import latent
-    from jaxlrl import plan as P
+    from jaxlrl import pipeline as P
 
-    model, meta = latent.load_model(fit_dir / "model")
-    ds = P.dataset_from_model(model, meta)
+    model, ds, _ = P.load_model_and_dataset(fit_dir)
     cfg = P.PlanConfig(model=model.spec.model, seeds=case["seeds"],
                        grid_shape=tuple(case["grid"]))
     grid = P.build_grid(model, ds, cfg)

@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from jaxlrl import latent, motion
-from jaxlrl import plan as P
+from jaxlrl import pipeline as P
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import rl as vrl
@@ -40,7 +40,7 @@ SMALL = os.environ.get("JAXLRL_NOTEBOOK_SMALL") == "1"
 cfg = P.PlanConfig(
     data_variations=3 if SMALL else 10,
     fit_iters=10 if SMALL else 30,
-    grid_shape=(20, 16) if SMALL else (50, 40),
+    grid_shape=(20, 16) if SMALL else P.DEFAULT_GRID_SHAPE,
     seeds=4 if SMALL else 32,
     learner={"episodes": 40} if SMALL else {},
 )
@@ -106,9 +106,8 @@ plt.show()
 # %%
 o = result.outcomes[0]
 spec = result.tasks[0]
-boxes = [(spec.target.lo, spec.target.hi, "tab:green")] + [
-    (bx.lo, bx.hi, "tab:red") for bx in spec.obstacles]
-vmot.plot_stick_figures(ds.skeleton, o.poses, n=min(8, len(o.poses)), boxes=boxes,
+vmot.plot_stick_figures(ds.skeleton, o.poses, n=min(8, len(o.poses)),
+                        boxes=P.task_boxes(spec),
                         title=f"task {spec.name}: {len(o.path) - 1} moves, "
                               f"terminal pose new: {o.terminal_is_new}")
 plt.show()
