@@ -33,7 +33,7 @@ def test_make_grid_on_punching_data():
     x = np.asarray(m.x)
     assert x.min(0)[0] > float(gx[0]) and x.max(0)[0] < float(gx[-1])
     # the variance-only grid matches, and grid_state is the nearest grid point
-    vx, vy, var = variance_grid(m, shape=(12, 10))
+    _, _, var = variance_grid(m, shape=(12, 10))
     np.testing.assert_allclose(var, np.asarray(g.variance))
     _, _, pts = grid_points(x, shape=(12, 10))
     np.testing.assert_allclose(np.asarray(predict(m, pts)[1]), var)

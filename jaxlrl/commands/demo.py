@@ -9,8 +9,14 @@ from __future__ import annotations
 import argparse
 
 from jaxlrl.commands._common import add_run_flags, positive, report
-from jaxlrl.pipeline.config import (DEFAULT_GRID_SHAPE, DEFAULT_MODEL, DEFAULT_SEEDS,
-                                    DEMO_FIT_ITERS, MODELS, PlanConfig)
+from jaxlrl.pipeline.config import (
+    DEFAULT_GRID_SHAPE,
+    DEFAULT_MODEL,
+    DEFAULT_SEEDS,
+    DEMO_FIT_ITERS,
+    MODELS,
+    PlanConfig,
+)
 
 
 def add_parser(subparsers) -> None:

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import MODELS, FitConfig
@@ -197,7 +198,7 @@ class PlanConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PlanConfig":
+    def from_dict(cls, d: dict) -> PlanConfig:
         """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides).
 
         Raises:

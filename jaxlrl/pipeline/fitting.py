@@ -18,8 +18,17 @@ from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import PlanConfig
 from jaxlrl.pipeline.rundir import RunDir, model_dir
 
-__all__ = ["FitOutcome", "dataset_from_model", "fit_into", "fit_latent", "fit_metrics",
-           "info_dict", "load_dataset", "load_model_and_dataset", "ModelSource"]
+__all__ = [
+    "FitOutcome",
+    "ModelSource",
+    "dataset_from_model",
+    "fit_into",
+    "fit_latent",
+    "fit_metrics",
+    "info_dict",
+    "load_dataset",
+    "load_model_and_dataset",
+]
 
 
 class FitOutcome(NamedTuple):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -18,7 +18,12 @@ from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel
 from jaxlrl.motion import Dataset, arm_indices, effector_index, fk_numpy
-from jaxlrl.pipeline.config import PlanConfig, learner_config, paper_task_file, reward_config
+from jaxlrl.pipeline.config import (
+    PlanConfig,
+    learner_config,
+    paper_task_file,
+    reward_config,
+)
 from jaxlrl.pipeline.metrics import joint_step, novelty, path_return
 from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.space import LatentGrid
@@ -323,7 +328,7 @@ def summary_table(summary: dict) -> str:
         ep = "-" if r["episodes_to_converge"] is None else f"{r['episodes_to_converge']:.0f}"
         pl = "-" if r["path_length"] is None else str(r["path_length"])
         lines.append(f"{r['name']:<8}{r['success_rate']:>9.0%}{ep:>10}{pl:>7}"
-                     f"{str(r['terminal_is_new']):>10}{r['terminal_novelty']:>9.2f}")
+                     f"{r['terminal_is_new']!s:>10}{r['terminal_novelty']:>9.2f}")
     if "a_differs_from_b" in summary:
         lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
     return "\n".join(lines)

@@ -75,7 +75,7 @@ class RunDir:
     @classmethod
     def create(cls, out: str | os.PathLike | None, *, default_name: str, resume: bool = False,
                overwrite: bool = False, marker: str = CONFIG_FILE,
-               resume_empty: bool = False) -> "RunDir":
+               resume_empty: bool = False) -> RunDir:
         """Resolves and creates the run folder; never silently overwrites one that exists.
 
         Args:
@@ -115,7 +115,7 @@ class RunDir:
         return cls(path, resume=resume)
 
     @classmethod
-    def open(cls, path: str | os.PathLike) -> "RunDir":
+    def open(cls, path: str | os.PathLike) -> RunDir:
         """An existing run folder (to read; it must hold ``config.json``)."""
         run = cls(path)
         if not run.config_path.is_file():

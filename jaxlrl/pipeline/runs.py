@@ -7,19 +7,30 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel
 from jaxlrl.motion import Dataset
-from jaxlrl.pipeline.config import (DEFAULT_GRID_MARGIN, DEFAULT_GRID_SHAPE, DEFAULT_SEEDS,
-                                    DEMO_OFFSET_NOTE, PlanConfig)
+from jaxlrl.pipeline.config import (
+    DEFAULT_GRID_MARGIN,
+    DEFAULT_GRID_SHAPE,
+    DEFAULT_SEEDS,
+    DEMO_OFFSET_NOTE,
+    PlanConfig,
+)
 from jaxlrl.pipeline.figures import write_figures, write_latent_map
-from jaxlrl.pipeline.fitting import (fit_into, fit_latent, fit_metrics, load_dataset,
-                                     load_model_and_dataset)
+from jaxlrl.pipeline.fitting import (
+    fit_into,
+    fit_latent,
+    fit_metrics,
+    load_dataset,
+    load_model_and_dataset,
+)
 from jaxlrl.pipeline.plan import PlanResult, plan, plan_result, prepare_tasks
 from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid

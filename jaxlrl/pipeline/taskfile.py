@@ -31,13 +31,16 @@ import json
 import math
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
+import tomllib
+
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import Box, Task
-from jaxlrl.rl.tasks import EFFECTOR_NAMES  # public there; `jaxlrl.rl.EFFECTOR_NAMES` after the rl merge
+from jaxlrl.rl.tasks import (
+    EFFECTOR_NAMES,  # public there; `jaxlrl.rl.EFFECTOR_NAMES` after the rl merge
+)
 from jaxlrl.textio import read_text
 
 __all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict", "task_dict"]
@@ -106,7 +109,7 @@ class TaskFile:
                 "reward": dict(self.reward),
                 "task": [task_dict(t, s) for t, s in zip(self.tasks, self.starts)]}
 
-    def with_seeds(self, seeds: int | None) -> "TaskFile":
+    def with_seeds(self, seeds: int | None) -> TaskFile:
         """The same file with ``seeds`` replaced."""
         return dataclasses.replace(self, seeds=seeds)
 
