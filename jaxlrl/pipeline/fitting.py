@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -16,18 +16,13 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import PlanConfig
-from jaxlrl.pipeline.rundir import RunDir, model_dir
+
+if TYPE_CHECKING:  # rundir.py imports this module
+    from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = [
-    "FitOutcome",
-    "ModelSource",
-    "dataset_from_model",
-    "fit_into",
-    "fit_latent",
-    "fit_metrics",
-    "info_dict",
-    "load_dataset",
-    "load_model_and_dataset",
+    "FitOutcome", "ModelSource", "dataset_from_model", "fit_into", "fit_latent", "fit_metrics",
+    "info_dict", "load_dataset", "load_model_and_dataset", "model_dir",
 ]
 
 
@@ -110,6 +105,16 @@ def fit_metrics(model: LatentModel, dataset: Dataset, *, k: int | None = None) -
     kw = {} if k is None else {"k": k}
     return latent.continuity_metrics(dataset.Y, x, dataset.seq_starts, Y_rec=np.asarray(mean),
                                      **kw)
+
+
+def model_dir(path: str | os.PathLike) -> Path:
+    """The latent-model checkpoint folder in ``path`` (a run / fit folder or the checkpoint)."""
+    path = Path(path).expanduser().resolve()
+    if (path / "model").is_dir():
+        return path / "model"
+    if not path.exists():
+        raise JaxlrlError("model folder does not exist", file=path, field="--model")
+    return path
 
 
 def dataset_from_model(model: LatentModel, meta: dict) -> Dataset:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,9 +26,11 @@ from jaxlrl.pipeline.config import (
     reward_config,
 )
 from jaxlrl.pipeline.metrics import joint_step, novelty, path_return
-from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.space import LatentGrid
 from jaxlrl.pipeline.taskfile import Start, TaskFile
+
+if TYPE_CHECKING:  # rundir.py imports this module
+    from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = ["PlanResult", "PreparedTasks", "TaskOutcome", "choose_offset", "outcomes_from_batch",
            "plan", "plan_result", "prepare_tasks", "resolve_start", "summary_table"]

@@ -3,7 +3,8 @@
 A :class:`RunDir` creates the folder (never silently over an existing one), writes
 ``config.json`` and checks it on ``--resume``, knows where the checkpoints live (``model/``,
 ``fit_state/``, ``policies/``, ``policy/``), writes the AMC/BVH exports and writes
-``summary.json`` once. Commands and experiments go through it.
+``summary.json`` once. Commands and experiments go through it; :func:`load_run` restores a
+finished run from its folder.
 
 Layout::
 
@@ -14,24 +15,27 @@ Layout::
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, NamedTuple
+
+import numpy as np
 
 from jaxlrl import checkpoint, latent, motion, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
+from jaxlrl.pipeline.fitting import load_model_and_dataset, model_dir
+from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
+from jaxlrl.pipeline.space import LatentGrid, build_grid
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 
-if TYPE_CHECKING:  # plan.py imports this module
-    from jaxlrl.pipeline.plan import PlanResult
-
-__all__ = ["CONFIG_FILE", "SUMMARY_FILE", "RunDir", "model_dir"]
+__all__ = ["CONFIG_FILE", "SUMMARY_FILE", "LoadedRun", "RunDir", "load_run", "model_dir"]
 
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
@@ -44,16 +48,6 @@ def _default_path(default_name: str) -> Path:
     while path.exists():
         path = default_runs_dir() / f"{default_name}-{stamp}-{k}"
         k += 1
-    return path
-
-
-def model_dir(path: str | os.PathLike) -> Path:
-    """The latent-model checkpoint folder in ``path`` (a run / fit folder or the checkpoint)."""
-    path = Path(path).expanduser().resolve()
-    if (path / "model").is_dir():
-        return path / "model"
-    if not path.exists():
-        raise JaxlrlError("model folder does not exist", file=path, field="--model")
     return path
 
 
@@ -196,8 +190,8 @@ class RunDir:
             cfg = PlanConfig.from_dict(saved["config"])
             task_file = parse_task_dict({**saved["tasks"], "offset": [0.0, 0.0, 0.0]},
                                         file=str(self.config_path))
-            task_file = TaskFile(**{**task_file.__dict__, "offset": tuple(
-                float(v) for v in saved["tasks"].get("offset", (0.0, 0.0, 0.0)))})
+            offset = saved["tasks"].get("offset", (0.0, 0.0, 0.0))
+            task_file = dataclasses.replace(task_file, offset=tuple(float(v) for v in offset))
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise JaxlrlError(f"unreadable run config: {err}", file=self.config_path) from None
         model = saved.get("model")
@@ -261,3 +255,34 @@ class RunDir:
         path = self.path / name
         path.write_text(json.dumps(content, indent=2))
         return path
+
+
+class LoadedRun(NamedTuple):
+    """A run restored from its folder (:func:`load_run`)."""
+
+    result: PlanResult
+    dataset: Dataset
+    model: latent.LatentModel
+    grid: LatentGrid
+
+
+def load_run(path: str | os.PathLike) -> LoadedRun:
+    """Restores a run written by ``jaxlrl demo`` / ``jaxlrl plan``.
+
+    The grid and the per-task arrays are recomputed from the model and the saved config
+    (deterministic); Q-tables, curves and paths come from the policy checkpoint.
+
+    Raises:
+      JaxlrlError: not a run folder, an unreadable config, or a policy that does not match
+        the run's tasks × seeds.
+    """
+    run_dir = RunDir.open(path)
+    cfg, task_file, model_ref = run_dir.read_config()
+    model, dataset, _ = load_model_and_dataset(model_ref or run_dir.path)
+    grid = build_grid(model, dataset, cfg)
+    batch = run_dir.load_policy()
+    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
+    if int(np.shape(batch.q)[0]) != len(task_file.tasks) * prep.seeds:
+        raise JaxlrlError("policy checkpoint does not match the run's tasks × seeds",
+                          file=run_dir.policy_dir)
+    return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)

@@ -1,7 +1,7 @@
 """Whole runs: the in-memory chain (:func:`run`), and the jobs behind the commands, each
 owning its folder through a :class:`~jaxlrl.pipeline.rundir.RunDir`: :func:`demo_run`,
-:func:`plan_run`, :func:`fit_run`, :func:`render_run`; :func:`write_run` / :func:`load_run`
-put a run on disk and restore it.
+:func:`plan_run`, :func:`fit_run`, :func:`render_run`; :func:`write_run` puts a planned run
+on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 """
 from __future__ import annotations
 
@@ -9,11 +9,9 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
-from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import (
@@ -31,28 +29,18 @@ from jaxlrl.pipeline.fitting import (
     load_dataset,
     load_model_and_dataset,
 )
-from jaxlrl.pipeline.plan import PlanResult, plan, plan_result, prepare_tasks
-from jaxlrl.pipeline.rundir import RunDir
+from jaxlrl.pipeline.plan import PlanResult, plan
+from jaxlrl.pipeline.rundir import RunDir, load_run
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
 
-__all__ = ["LoadedRun", "demo_run", "fit_run", "load_run", "plan_run", "render_run", "run",
-           "write_run"]
+__all__ = ["demo_run", "fit_run", "plan_run", "render_run", "run", "write_run"]
 
 Log = Callable[[str], None]
 
 
 def _quiet(_: str) -> None:
     return None
-
-
-class LoadedRun(NamedTuple):
-    """A run restored from its folder (:func:`load_run`)."""
-
-    result: PlanResult
-    dataset: Dataset
-    model: LatentModel
-    grid: LatentGrid
 
 
 def run(cfg: PlanConfig, task_file: TaskFile, *, progress: bool = False
@@ -202,28 +190,6 @@ def fit_run(dataset: Dataset, fit_cfg: FitConfig, *, out: str | os.PathLike,
                      f"{fit_cfg.model} latent space (objective {info['objective']:.1f})")
     run_dir.write_json("fit.json", result)
     return result
-
-
-def load_run(path: str | os.PathLike) -> LoadedRun:
-    """Restores a run written by :func:`demo_run` / :func:`plan_run`.
-
-    The grid and the per-task arrays are recomputed from the model and the saved config
-    (deterministic); Q-tables, curves and paths come from the policy checkpoint.
-
-    Raises:
-      JaxlrlError: not a run folder, an unreadable config, or a policy that does not match
-        the run's tasks × seeds.
-    """
-    run_dir = RunDir.open(path)
-    cfg, task_file, model_ref = run_dir.read_config()
-    model, dataset, _ = load_model_and_dataset(model_ref or run_dir.path)
-    grid = build_grid(model, dataset, cfg)
-    batch = run_dir.load_policy()
-    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
-    if int(np.shape(batch.q)[0]) != len(task_file.tasks) * prep.seeds:
-        raise JaxlrlError("policy checkpoint does not match the run's tasks × seeds",
-                          file=run_dir.policy_dir)
-    return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)
 
 
 def render_run(path: str | os.PathLike, *, out: str | os.PathLike | None = None,
