@@ -30,12 +30,12 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
-from jaxlrl.pipeline.fitting import load_model_and_dataset, model_dir
+from jaxlrl.pipeline.fitting import load_model_and_dataset
 from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
 from jaxlrl.pipeline.space import LatentGrid, build_grid
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 
-__all__ = ["CONFIG_FILE", "SUMMARY_FILE", "LoadedRun", "RunDir", "load_run", "model_dir"]
+__all__ = ["CONFIG_FILE", "SUMMARY_FILE", "LoadedRun", "RunDir", "load_run"]
 
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
