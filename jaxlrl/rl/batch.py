@@ -1,99 +1,100 @@
 """Batched learning: B = T tasks × K seeds learners in lockstep inside one jit.
 
-The learner of :mod:`jaxlrl.rl.learners` is written for one instance; here it is ``vmap``-ed
-over a batch axis that enumerates (task, seed) pairs, task-major (``b = t * K + k``). Every
-``eval_every`` episodes the learners synchronise and the greedy path of each is evaluated
-(for convergence); between those points each learner runs its own episodes without
-waiting for the others (a learner whose episode ended resets itself). With several devices
-the batch axis is split over them with ``jax.shard_map`` (each device loops over its own
-learners); the results equal the single-device run.
+The learner of :mod:`jaxlrl.rl.learners` is written for one instance; :func:`make_run`
+``vmap``-s it over a batch axis that enumerates (task, seed) pairs, task-major
+(``b = t * K + k``), and returns pure functions: ``init``, ``run_block`` (step every learner
+to the end of an evaluation block) and ``evaluate`` (greedy paths and convergence). Every
+``eval_every`` episodes the learners synchronise and the greedy path of each is evaluated;
+between those points each learner runs its own episodes without waiting for the others (a
+learner whose episode ended resets itself). With several devices the batch axis is split
+over them with ``jax.shard_map`` (each device loops over its own learners); the results
+equal the single-device run.
 
-A host loop over evaluation blocks is the only door out of jit: it drives progress bars
-and checkpoints (every ``chunk_episodes``), and compacts the batch inside a block — once the
-learners that still have episodes to run fit a batch ~1/√2 the size, they move there, so
-finished learners stop costing masked no-op steps (on the benchmark's tasks 57% of the
-lockstep steps were no-ops without it). Results depend on none of these.
+:func:`run_batch` is the thin host loop over evaluation blocks, the only door out of jit.
+After each block it calls the caller's ``on_block`` hook (checkpoints:
+:func:`jaxlrl.rl.run_checkpointer`; progress: :func:`jaxlrl.rl.progress_bar`), and inside a
+block it compacts the batch — once the learners that still have episodes to run fit a batch
+~1/√2 the size, they move there, so finished learners stop costing masked no-op steps (on the
+benchmark's tasks 57% of the lockstep steps were no-ops without it). Results depend on none
+of these. The block and evaluation functions are jitted once per (config, device count,
+batch size) by ``jax.jit``'s own cache (``cfg`` is a static, hashable argument).
 """
+
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl.grid import GridMDP
-from jaxlrl.rl.learners import LearnerConfig, LearnerState, init_learner, learner_step
-from jaxlrl.rl.tasks import Task, TaskArrays, check_start
+from jaxlrl.rl.env import env_step
+from jaxlrl.rl.learners import LearnerConfig, init_learner, learner_step, make_keys
+from jaxlrl.rl.tasks import check_start
+from jaxlrl.rl.types import (
+    BatchResult,
+    BatchState,
+    BlockEvent,
+    GridMDP,
+    LearnerState,
+    TaskArrays,
+)
 
-__all__ = ["BatchResult", "BatchState", "run_batch", "greedy_path", "make_keys", "trace_count"]
+__all__ = [
+    "RunFns",
+    "make_run",
+    "run_batch",
+    "greedy_path",
+    "make_keys",
+    "batch_layout",
+    "SHRINK",
+]
 
+#: Ratio of consecutive working-batch sizes in the compaction ladder.
+SHRINK = 2**0.5
 
-class BatchState(NamedTuple):
-    """Everything a run carries between blocks (all leaves have a leading ``B`` axis).
-
-    Attributes:
-      learner: the batched :class:`LearnerState`.
-      path: ``[B, L]`` int32 greedy path at the last evaluation (``-1`` padded).
-      converged: ``[B]`` int32 episodes completed at the first evaluation whose greedy path
-        equals every later one (so far).
-    """
-
-    learner: LearnerState
-    path: jax.Array
-    converged: jax.Array
-
-
-class BatchResult(NamedTuple):
-    """Outputs of :func:`run_batch` (numpy arrays).
-
-    Attributes:
-      q: ``[B, S, A]`` final action values.
-      steps: ``[B, E]`` steps per episode.
-      returns: ``[B, E]`` undiscounted return per episode.
-      path: ``[B, L]`` greedy path from the start (state ids, ``-1`` padded).
-      path_len: ``[B]`` number of states in ``path``.
-      success: ``[B]`` bool, the greedy path ends in a target state.
-      converged_episode: ``[B]`` episodes after which the greedy path stopped changing
-        (resolution ``eval_every``).
-      task_index: ``[B]`` task of each learner.
-      seed: ``[B]`` index into ``seeds`` of each learner.
-    """
-
-    q: np.ndarray
-    steps: np.ndarray
-    returns: np.ndarray
-    path: np.ndarray
-    path_len: np.ndarray
-    success: np.ndarray
-    converged_episode: np.ndarray
-    task_index: np.ndarray
-    seed: np.ndarray
+#: ``(mdp, tasks)`` as the jitted functions take them: a :class:`GridMDP` holding only
+#: ``next_state [S, A]`` int32 and stacked :class:`TaskArrays` (``[T, S]``, rewards in
+#: ``cfg.dtype``).
+Env = tuple[GridMDP, TaskArrays]
 
 
-def _greedy(next_state, terminal, blocked, target, q, start, L):
+class RunFns(NamedTuple):
+    """Pure functions of a batched run (see :func:`make_run`)."""
+
+    init: Callable[..., BatchState]
+    run_block: Callable[..., LearnerState]
+    evaluate: Callable[..., BatchState]
+
+
+def _greedy(mdp, task, q, start, L):
     """Greedy rollout of one learner: ``(path [L], length, success)`` (ties: lowest action)."""
 
     def body(carry, _):
         s, done = carry
-        s2 = next_state[s, jnp.argmax(q[s])]
-        s2 = jnp.where(blocked[s2], s, s2)
+        s2, _, term = env_step(mdp, task, s, jnp.argmax(q[s]))
         out = jnp.where(done, -1, s2)
-        return (jnp.where(done, s, s2), done | terminal[s2]), out
+        return (jnp.where(done, s, s2), done | term), out
 
     start = jnp.asarray(start, jnp.int32)
-    (last, done), rest = jax.lax.scan(body, (start, terminal[start]), None, length=L - 1)
+    (last, done), rest = jax.lax.scan(body, (start, task.terminal[start]), None, length=L - 1)
     path = jnp.concatenate([start[None], rest.astype(jnp.int32)])
     length = jnp.sum(path >= 0).astype(jnp.int32)
-    success = done & target[last]
+    success = done & task.target[last]
     return path, length, success
 
 
-def greedy_path(mdp: GridMDP, task_arrays: TaskArrays, q: jax.typing.ArrayLike,
-                start: int, max_len: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+def greedy_path(
+    mdp: GridMDP,
+    task_arrays: TaskArrays,
+    q: jax.typing.ArrayLike,
+    start: int,
+    max_len: int,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Greedy path from ``start`` under ``q``.
 
     Follows ``argmax_a q[s, a]`` (ties: lowest action id) until a terminal state or
@@ -114,94 +115,103 @@ def greedy_path(mdp: GridMDP, task_arrays: TaskArrays, q: jax.typing.ArrayLike,
     chex.assert_rank(q, 2)
     chex.assert_shape(q, np.shape(mdp.next_state))
     chex.assert_rank(jnp.asarray(task_arrays.terminal), 1)
-    return _greedy(jnp.asarray(mdp.next_state), jnp.asarray(task_arrays.terminal),
-                   jnp.asarray(task_arrays.blocked), jnp.asarray(task_arrays.target), q,
-                   start, int(max_len))
+    task = TaskArrays(*(jnp.asarray(f) for f in task_arrays))
+    return _greedy(_env_mdp(mdp), task, q, start, int(max_len))
 
 
-def make_keys(seeds, impl: str | None = None) -> jax.Array:
-    """Typed keys ``[K]`` from integer seeds (an entry point: ``jax.random.key(seed)``)."""
-    if isinstance(seeds, jax.Array) and jnp.issubdtype(seeds.dtype, jax.dtypes.prng_key):
-        return seeds
-    seeds = np.asarray(seeds)
-    if seeds.ndim != 1 or seeds.size == 0 or not np.issubdtype(seeds.dtype, np.integer):
-        raise JaxlrlError(f"expected a 1-D list of integer seeds or typed keys, got "
-                          f"{seeds.dtype} {seeds.shape}", field="seeds")
-    return jnp.stack([jax.random.key(int(s), impl=impl) for s in seeds])
-
-
-def _tables(mdp, tasks, cfg):
-    dt = cfg.jnp_dtype
-    return (jnp.asarray(mdp.next_state, jnp.int32), jnp.asarray(tasks.reward, dt),
-            jnp.asarray(tasks.terminal, bool), jnp.asarray(tasks.blocked, bool),
-            jnp.asarray(tasks.penalty, dt), jnp.asarray(tasks.target, bool))
-
-
-def _local_steps(cfg: LearnerConfig, learner: LearnerState, keys, tidx, starts, tables,
-                 ep_end, min_active):
-    """Steps a (local) batch in lockstep while more than ``min_active`` of its learners have
-    fewer than ``ep_end`` episodes (``min_active = 0``: until every learner is done)."""
-    next_state, reward, terminal, blocked, penalty, target = tables
-
-    def one(ls, key, ti, st):
-        return learner_step(cfg, ls, key, next_state, reward[ti], terminal[ti], blocked[ti],
-                            penalty[ti], st, ep_end)
-
-    step = jax.vmap(one)
-    return jax.lax.while_loop(lambda ls: jnp.sum(ls.ep < ep_end) > min_active,
-                              lambda ls: step(ls, keys, tidx, starts), learner)
-
-
-def _local_eval(state: BatchState, tidx, starts, tables, ep_end):
-    """Greedy paths at the end of an evaluation block, and the convergence bookkeeping."""
-    next_state, reward, terminal, blocked, penalty, target = tables
-    learner = state.learner
-    L = state.path.shape[1]
-    path, _, _ = jax.vmap(lambda q, ti, st: _greedy(next_state, terminal[ti], blocked[ti],
-                                                     target[ti], q, st, L))(learner.q, tidx,
-                                                                            starts)
-    changed = jnp.any(path != state.path, axis=1)
-    converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
-    return BatchState(learner, path, converged)
-
-
-#: How often each (config, devices) block function was traced (diagnostics; see tests).
-_TRACES: dict = {}
-
-
-def trace_count(cfg: LearnerConfig, num_devices: int = 1) -> int:
-    """Number of times the block function for ``cfg`` has been traced (retrace guard)."""
-    return _TRACES.get((cfg, num_devices), 0)
+def _mesh(num_devices: int) -> Mesh:
+    return Mesh(np.array(jax.devices()[:num_devices]), ("b",))
 
 
 def _shard(fn, num_devices, n_batched, n_rest):
+    """``fn`` split over ``num_devices`` along the batch axis of its first arguments."""
     if num_devices <= 1:
         return fn
-    from jax.sharding import Mesh, PartitionSpec as P
-
-    mesh = Mesh(np.array(jax.devices()[:num_devices]), ("b",))
-    return jax.shard_map(fn, mesh=mesh, in_specs=(P("b"),) * n_batched + (P(),) * n_rest,
-                         out_specs=P("b"), check_vma=False)
-
-
-@functools.lru_cache(maxsize=32)
-def _compiled_steps(cfg: LearnerConfig, num_devices: int):
-    """The jitted stepping loop for ``cfg`` (cached, so repeated runs never retrace; each
-    batch size compiles once)."""
-    def fn(*args):
-        _TRACES[(cfg, num_devices)] = _TRACES.get((cfg, num_devices), 0) + 1  # trace time only
-        return _local_steps(cfg, *args)
-
-    return jax.jit(_shard(fn, num_devices, 4, 3))
+    specs = (PartitionSpec("b"),) * n_batched + (PartitionSpec(),) * n_rest
+    return jax.shard_map(
+        fn, mesh=_mesh(num_devices), in_specs=specs, out_specs=PartitionSpec("b"),
+        check_vma=False,
+    )
 
 
-@functools.lru_cache(maxsize=32)
-def _compiled_eval(num_devices: int):
-    return jax.jit(_shard(_local_eval, num_devices, 3, 2))
+def make_run(
+    cfg: LearnerConfig, num_states: int, num_actions: int, *, num_devices: int = 1
+) -> RunFns:
+    """Pure functions of a batched run of ``cfg`` learners (PureJaxRL's ``make_train``).
+
+    Args:
+      cfg: learner settings (static).
+      num_states: ``S``.
+      num_actions: ``A``.
+      num_devices: split the batch axis over this many devices (``shard_map``); the batch
+        must then be a multiple of it.
+
+    Returns:
+      :class:`RunFns` with
+
+      * ``init(keys [B], starts [B]) -> BatchState``: fresh learners (paths ``-2``: not yet
+        evaluated);
+      * ``run_block(learner, keys [B], task_index [B], starts [B], env, ep_end, min_active)
+        -> LearnerState``: steps the batch in lockstep while more than ``min_active``
+        learners (per device) have fewer than ``ep_end`` episodes (``0``: until all do);
+        ``env = (mdp, tasks)`` (see :data:`Env`);
+      * ``evaluate(state, task_index [B], starts [B], env, ep_end) -> BatchState``: greedy
+        paths ``[B, L]`` and the convergence bookkeeping at the end of a block.
+    """
+
+    def init(keys, starts):
+        learner = jax.vmap(lambda k, st: init_learner(cfg, k, num_states, num_actions, st))(
+            keys, starts
+        )
+        B = starts.shape[0]
+        return BatchState(
+            learner, jnp.full((B, cfg.greedy_len), -2, jnp.int32), jnp.zeros(B, jnp.int32)
+        )
+
+    def run_block(learner, keys, tidx, starts, env, ep_end, min_active):
+        mdp, tasks = env
+
+        def one(ls, key, ti, st):
+            task = TaskArrays(*(f[ti] for f in tasks))
+            return learner_step(cfg, ls, key, mdp, task, st, ep_end)
+
+        step = jax.vmap(one)
+        return jax.lax.while_loop(
+            lambda ls: jnp.sum(ls.ep < ep_end) > min_active,
+            lambda ls: step(ls, keys, tidx, starts),
+            learner,
+        )
+
+    def evaluate(state, tidx, starts, env, ep_end):
+        mdp, tasks = env
+        L = state.path.shape[1]
+
+        def one(q, ti, st):
+            return _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L)[0]
+
+        path = jax.vmap(one)(state.learner.q, tidx, starts)
+        changed = jnp.any(path != state.path, axis=1)
+        converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
+        return BatchState(state.learner, path, converged)
+
+    return RunFns(
+        init, _shard(run_block, num_devices, 4, 3), _shard(evaluate, num_devices, 3, 2)
+    )
 
 
-#: Ratio of consecutive working-batch sizes in the compaction ladder.
-SHRINK = 2 ** 0.5
+@functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
+def _block_step(learner, keys, tidx, starts, env, ep_end, min_active, *, cfg, num_devices):
+    S, A = learner.q.shape[1:]
+    fns = make_run(cfg, S, A, num_devices=num_devices)
+    return fns.run_block(learner, keys, tidx, starts, env, ep_end, min_active)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
+def _evaluate(state, tidx, starts, env, ep_end, *, cfg, num_devices):
+    S, A = state.learner.q.shape[1:]
+    return make_run(cfg, S, A, num_devices=num_devices).evaluate(
+        state, tidx, starts, env, ep_end
+    )
 
 
 def _ladder(size: int, ndev: int, floor: int | None) -> list[int]:
@@ -222,8 +232,33 @@ def _put(tree, sharding):
     return jax.device_put(tree, sharding) if sharding is not None else jax.device_put(tree)
 
 
-def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sharding,
-               compact_min):
+def _host(tree):
+    return jax.tree_util.tree_map(np.asarray, jax.device_get(tree))
+
+
+def _merge(full, idx, rows):
+    """``full`` with rows ``idx`` replaced by ``rows`` (every leaf; numpy, in place)."""
+
+    def one(f, w):
+        f = np.array(f, copy=True) if not f.flags.writeable else f
+        f[idx] = w
+        return f
+
+    return jax.tree_util.tree_map(one, full, rows)
+
+
+def _compact(work_np, ep_end, ladder, rung):
+    """Next rung and the rows (into the working batch) that fill it: the active learners,
+    then copies of an idle one (``None`` when no learner is active)."""
+    active = np.nonzero(work_np.ep < ep_end)[0]
+    if active.size == 0:
+        return rung, None
+    rung = max(r for r in range(rung + 1, len(ladder)) if ladder[r] >= active.size)
+    pad = np.nonzero(work_np.ep >= ep_end)[0][0]
+    return rung, np.concatenate([active, np.full(ladder[rung] - active.size, pad)])
+
+
+def _run_block(cfg, learner, keys_b, tidx_b, starts_b, env, ep_end, ndev, sharding, compact_min):
     """Runs every learner of the batch to ``ep_end`` episodes, compacting the batch.
 
     All learners start in one lockstep batch. Once the active learners (the others have
@@ -233,48 +268,38 @@ def _run_block(cfg, learner, keys_b, tidx_b, starts_b, tables, ep_end, ndev, sha
     lockstep there; finished learners are written back into the full batch. Each learner's
     computation is elementwise in the batch, so the results are bit-identical to one
     uncompacted batch (tested); each rung compiles once.
+
+    Returns:
+      ``(learner, batch sizes run)``.
     """
-    steps = _compiled_steps(cfg, ndev)
     ep_end_j = jnp.asarray(ep_end, jnp.int32)
-    size = int(starts_b.shape[0])
-    ladder = _ladder(size, ndev, compact_min)
-    tree_map = jax.tree_util.tree_map
+    ladder = _ladder(int(starts_b.shape[0]), ndev, compact_min)
     tidx_np, starts_np = np.asarray(tidx_b), np.asarray(starts_b)
-    idx = np.arange(size)
+    idx = np.arange(ladder[0])  # row of the full batch held by each working row
     work, wkeys, wtidx, wstarts = learner, keys_b, tidx_b, starts_b
-    full = None  # host copy of the whole batch, from the first compaction on
-    rung = 0
+    full, rung, sizes = None, 0, [ladder[0]]  # full: host copy, from the first compaction on
     while True:
         last = rung + 1 >= len(ladder)
         # each device's loop stops once its active learners fit its share of the next rung
         min_active = jnp.int32(0 if last else ladder[rung + 1] // ndev)
-        work = steps(work, wkeys, wtidx, wstarts, tables, ep_end_j, min_active)
+        work = _block_step(
+            work, wkeys, wtidx, wstarts, env, ep_end_j, min_active, cfg=cfg, num_devices=ndev
+        )
         if last:
             break
-        work_np = tree_map(np.asarray, jax.device_get(work))
-        full = work_np if full is None else tree_map(lambda f, w: _set_rows(f, idx, w),
-                                                     full, work_np)
-        active = np.nonzero(work_np.ep < ep_end)[0]
-        if active.size == 0:
-            return _put(full, sharding)
-        rung = max(r for r in range(rung + 1, len(ladder)) if ladder[r] >= active.size)
-        new = ladder[rung]
-        pad = np.nonzero(work_np.ep >= ep_end)[0][0]  # an idle learner fills the batch
-        pos = np.concatenate([active, np.full(new - active.size, pad)])
+        work_np = _host(work)
+        full = work_np if full is None else _merge(full, idx, work_np)
+        rung, pos = _compact(work_np, ep_end, ladder, rung)
+        if pos is None:
+            return _put(full, sharding), tuple(sizes)
         idx = idx[pos]
-        work = _put(tree_map(lambda w: w[pos], work_np), sharding)
+        sizes.append(ladder[rung])
+        work = _put(jax.tree_util.tree_map(lambda w: w[pos], work_np), sharding)
         wkeys = _put(keys_b[jnp.asarray(idx)], sharding)
         wtidx, wstarts = _put(tidx_np[idx], sharding), _put(starts_np[idx], sharding)
     if full is None:
-        return work
-    work_np = tree_map(np.asarray, jax.device_get(work))
-    return _put(tree_map(lambda f, w: _set_rows(f, idx, w), full, work_np), sharding)
-
-
-def _set_rows(full, idx, rows):
-    full = np.array(full, copy=True) if not full.flags.writeable else full
-    full[idx] = rows
-    return full
+        return work, tuple(sizes)
+    return _put(_merge(full, idx, _host(work)), sharding), tuple(sizes)
 
 
 def _validate(mdp, tasks, starts, cfg):
@@ -287,59 +312,127 @@ def _validate(mdp, tasks, starts, cfg):
     for name in TaskArrays._fields:
         arr = np.asarray(getattr(tasks, name))
         if arr.ndim != 2 or arr.shape[1] != S:
-            raise JaxlrlError(f"expected stacked task arrays of shape [T, S={S}], got "
-                              f"{arr.shape} (use stack_tasks)", field=name)
+            raise JaxlrlError(
+                f"expected stacked task arrays of shape [T, S={S}], got {arr.shape} "
+                "(use stack_tasks)",
+                field=name,
+            )
     T = np.shape(tasks.reward)[0]
     if not np.all(np.isfinite(np.asarray(tasks.reward))):
-        raise JaxlrlError("task rewards contain NaN/inf; expected finite rewards",
-                          field="reward")
+        raise JaxlrlError("task rewards contain NaN/inf; expected finite rewards", field="reward")
     starts = np.asarray(starts)
     if starts.shape != (T,) or not np.issubdtype(starts.dtype, np.integer):
-        raise JaxlrlError(f"expected {T} integer start states (one per task), got "
-                          f"{starts.dtype} {starts.shape}", field="starts")
+        raise JaxlrlError(
+            f"expected {T} integer start states (one per task), got {starts.dtype} "
+            f"{starts.shape}",
+            field="starts",
+        )
     for t in range(T):
-        check_start(mdp, TaskArrays(*(np.asarray(f)[t] for f in tasks)), int(starts[t]),
-                    name=f"#{t}")
+        check_start(
+            mdp, TaskArrays(*(np.asarray(f)[t] for f in tasks)), int(starts[t]), name=f"#{t}"
+        )
     return starts.astype(np.int32)
 
 
-def _init_state(cfg, keys_b, starts_b, S, A):
-    learner = jax.vmap(lambda k, st: init_learner(cfg, k, S, A, st))(keys_b, starts_b)
-    B = starts_b.shape[0]
-    return BatchState(learner, jnp.full((B, cfg.greedy_len), -2, jnp.int32),
-                      jnp.zeros(B, jnp.int32))
+def batch_layout(num_tasks: int, num_seeds: int, num_devices: int = 1):
+    """Learner order of a batched run (task-major, ``b = t * K + k``) and its padding.
+
+    Args:
+      num_tasks: ``T``.
+      num_seeds: ``K``.
+      num_devices: the batch is padded to ``Bp``, a multiple of this.
+
+    Returns:
+      ``(task_index [B], seed_index [B], pad [Bp])`` int32; ``pad`` maps each row of the
+      padded batch to a learner (padding repeats learner 0).
+    """
+    B = num_tasks * num_seeds
+    tidx = np.repeat(np.arange(num_tasks, dtype=np.int32), num_seeds)
+    sidx = np.tile(np.arange(num_seeds, dtype=np.int32), num_tasks)
+    Bp = -(-B // num_devices) * num_devices
+    pad = np.concatenate([np.arange(B), np.zeros(Bp - B, np.int64)]).astype(np.int32)
+    return tidx, sidx, pad
+
+
+def _env_mdp(mdp) -> GridMDP:
+    """The MDP as the jitted step reads it: only ``next_state`` (int32)."""
+    return GridMDP(
+        next_state=jnp.asarray(mdp.next_state, jnp.int32),
+        coords=None,
+        points=None,
+        variance=None,
+        effector=None,
+        body_points=None,
+    )
+
+
+def _device_env(mdp, tasks, cfg) -> Env:
+    dt = cfg.jnp_dtype
+    stacked = TaskArrays(
+        reward=jnp.asarray(tasks.reward, dt),
+        terminal=jnp.asarray(tasks.terminal, bool),
+        blocked=jnp.asarray(tasks.blocked, bool),
+        penalty=jnp.asarray(tasks.penalty, dt),
+        target=jnp.asarray(tasks.target, bool),
+        obstacle=jnp.asarray(tasks.obstacle, bool),
+    )
+    return _env_mdp(mdp), stacked
+
+
+def _initial_state(fns, initial, keys_b, starts_b, pad, B, episodes):
+    """Fresh learners, or ``initial = (state [B], episodes_done)`` padded like the batch."""
+    if initial is None:
+        return fns.init(keys_b, starts_b), 0
+    state, done = initial
+    want = jax.eval_shape(fns.init, keys_b[:B], starts_b[:B])
+    leaves, wants = jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(want)
+    if jax.tree_util.tree_structure(state) != jax.tree_util.tree_structure(want) or any(
+        np.shape(x) != w.shape or np.asarray(x).dtype != w.dtype for x, w in zip(leaves, wants)
+    ):
+        raise JaxlrlError(
+            f"initial state does not fit this run ({B} learners, this config)", field="initial"
+        )
+    if isinstance(done, bool) or int(done) != done or not 0 <= int(done) <= episodes:
+        raise JaxlrlError(
+            f"episodes done must be in [0, {episodes}], got {done!r}", field="initial"
+        )
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x)[pad]), state), int(done)
+
+
+def _block_ends(done: int, cfg: LearnerConfig) -> list[int]:
+    """Episode counts at which the remaining evaluation blocks end."""
+    ends = list(range(done + cfg.eval_every, cfg.episodes + 1, cfg.eval_every))
+    if not ends or ends[-1] != cfg.episodes:
+        ends = ends + ([cfg.episodes] if done < cfg.episodes else [])
+    return ends
 
 
 def run_batch(
     mdp: GridMDP,
     tasks: TaskArrays,
     starts: jax.typing.ArrayLike,
-    seeds,
+    seeds: Any,
     cfg: LearnerConfig,
     *,
-    progress: bool = False,
-    checkpoint_dir=None,
-    resume: bool = False,
-    chunk_episodes: int | None = None,
-    specs: Sequence[Task] | None = None,
+    initial: tuple[BatchState, int] | None = None,
+    on_block: Callable[[BlockEvent], None] | None = None,
     shard: bool = True,
     compact_min: int | None = 64,
 ) -> BatchResult:
     """Trains ``B = T * K`` learners (task-major, ``b = t * K + k``) in lockstep.
 
     Args:
-      mdp: the grid MDP.
+      mdp: the grid MDP (``next_state [S, A]``).
       tasks: stacked :class:`TaskArrays` (``[T, S]`` fields).
       starts: ``[T]`` start state of each task.
       seeds: ``[K]`` integer seeds or typed keys; learner ``b`` uses ``seeds[b % K]``.
       cfg: learner settings.
-      progress: show a tqdm bar over episodes.
-      checkpoint_dir: save the run state every ``chunk_episodes`` episodes and at the end.
-      resume: continue from the newest checkpoint in ``checkpoint_dir`` (which must hold the
-        same tasks, seeds and config); the result equals an uninterrupted run.
-      chunk_episodes: checkpoint interval (a multiple of ``cfg.eval_every``; default: the
-        whole run).
-      specs: the :class:`Task` objects (stored in the checkpoint metadata).
+      initial: ``(state, episodes_done)`` to continue from (a :class:`BatchState` with
+        leading axis ``B``, e.g. from :func:`jaxlrl.rl.restore_run_state`); the result
+        equals an uninterrupted run. ``None``: fresh learners.
+      on_block: called with a :class:`BlockEvent` after each evaluation block (compose
+        :func:`jaxlrl.rl.run_checkpointer`, :func:`jaxlrl.rl.progress_bar` with
+        :func:`jaxlrl.rl.chain_hooks`).
       shard: split the batch over all visible devices when there are several.
       compact_min: smallest working batch of the compaction (learners that finished an
         evaluation block leave the lockstep batch, which shrinks by ~1/√2 steps down to
@@ -349,88 +442,58 @@ def run_batch(
       :class:`BatchResult`.
 
     Raises:
-      JaxlrlError: bad shapes, NaN rewards, invalid or unreachable starts, a checkpoint
-        that does not match the run.
+      JaxlrlError: bad shapes, NaN rewards, invalid or unreachable starts, an ``initial``
+        state that does not fit the run.
     """
     starts = _validate(mdp, tasks, starts, cfg)
     keys = make_keys(seeds)
     T, K = starts.shape[0], keys.shape[0]
-    B = T * K
-    S, A = np.shape(mdp.next_state)
-    if chunk_episodes is None:
-        chunk_episodes = cfg.episodes
-    if (isinstance(chunk_episodes, bool) or int(chunk_episodes) < 1
-            or int(chunk_episodes) % cfg.eval_every):
-        raise JaxlrlError(f"chunk_episodes must be a positive multiple of eval_every "
-                          f"({cfg.eval_every}), got {chunk_episodes!r}", field="chunk_episodes")
-    tidx = np.repeat(np.arange(T, dtype=np.int32), K)
-    sidx = np.tile(np.arange(K, dtype=np.int32), T)
     ndev = jax.device_count() if shard else 1
     ndev = ndev if ndev > 1 else 1
-    Bp = -(-B // ndev) * ndev  # padded batch (padding repeats learner 0; dropped at the end)
-    pad = np.concatenate([np.arange(B), np.zeros(Bp - B, np.int64)]).astype(np.int32)
+    tidx, sidx, pad = batch_layout(T, K, ndev)
     keys_b = keys[sidx[pad]]
-    tidx_b = jnp.asarray(tidx[pad])
-    starts_b = jnp.asarray(starts[tidx[pad]])
-    tables = _tables(mdp, tasks, cfg)
-    state = _init_state(cfg, keys_b, starts_b, S, A)
-    done = 0
-
-    meta = None
-    if checkpoint_dir is not None:
-        from jaxlrl.rl import io as rl_io
-
-        meta = rl_io.run_meta(cfg, tasks, starts, keys, specs)
-        if resume:
-            restored = rl_io.restore_run(checkpoint_dir, state, meta)
-            if restored is not None:
-                state, done = restored
-                state = jax.tree_util.tree_map(jnp.asarray, state)
-
-    shard_b = None
+    tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
+    env = _device_env(mdp, tasks, cfg)
+    fns = make_run(cfg, *np.shape(mdp.next_state))
+    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg.episodes)
+    sharding = None
     if ndev > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-
-        mesh = Mesh(np.array(jax.devices()[:ndev]), ("b",))
-        shard_b = NamedSharding(mesh, P("b"))
-        state, keys_b, tidx_b, starts_b = jax.device_put((state, keys_b, tidx_b, starts_b),
-                                                         shard_b)
-    evaluate = _compiled_eval(ndev)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.episodes, initial=done, unit="ep", desc=f"{B} learners")
-    ends = list(range(done + cfg.eval_every, cfg.episodes + 1, cfg.eval_every))
-    if not ends or ends[-1] != cfg.episodes:
-        ends = ends + ([cfg.episodes] if done < cfg.episodes else [])
-    for end in ends:
-        learner = _run_block(cfg, state.learner, keys_b, tidx_b, starts_b, tables, end, ndev,
-                             shard_b, compact_min)
-        state = evaluate(state._replace(learner=learner), tidx_b, starts_b, tables,
-                         jnp.asarray(end, jnp.int32))
-        if bar is not None:
-            bar.update(end - done)
+        sharding = NamedSharding(_mesh(ndev), PartitionSpec("b"))
+        state, keys_b, tidx_b, starts_b = jax.device_put(
+            (state, keys_b, tidx_b, starts_b), sharding
+        )
+    for end in _block_ends(done, cfg):
+        learner, sizes = _run_block(
+            cfg, state.learner, keys_b, tidx_b, starts_b, env, end, ndev, sharding, compact_min
+        )
+        state = _evaluate(
+            state._replace(learner=learner), tidx_b, starts_b, env, jnp.asarray(end, jnp.int32),
+            cfg=cfg, num_devices=ndev,
+        )
+        if on_block is not None:
+            on_block(BlockEvent(state, end, done, cfg.episodes, T * K, sizes))
         done = end
-        if checkpoint_dir is not None and (end % chunk_episodes == 0 or end == cfg.episodes):
-            rl_io.save_run(checkpoint_dir, state, meta, end)
-    if bar is not None:
-        bar.close()
-    state = jax.tree_util.tree_map(lambda x: np.asarray(x)[:B], jax.device_get(state))
-    return _result(mdp, tasks, state, tidx, sidx, cfg)
+    state = jax.tree_util.tree_map(lambda x: np.asarray(x)[: T * K], jax.device_get(state))
+    return _result(tasks, state, tidx, sidx)
 
 
-def _result(mdp, tasks, state: BatchState, tidx, sidx, cfg) -> BatchResult:
+def _result(tasks, state: BatchState, tidx, sidx) -> BatchResult:
     path = np.asarray(state.path)
-    if np.any(path == -2):  # never evaluated (zero blocks run): evaluate now
+    if np.any(path == -2):  # never evaluated (zero blocks run)
         raise JaxlrlError("run has no evaluated greedy path", field="episodes")
     path_len = (path >= 0).sum(axis=1).astype(np.int32)
     last = path[np.arange(path.shape[0]), path_len - 1]
     target = np.asarray(tasks.target)[tidx, last]
     terminal = np.asarray(tasks.terminal)[tidx, last]
     ln = state.learner
-    return BatchResult(q=np.asarray(ln.q), steps=np.asarray(ln.steps),
-                       returns=np.asarray(ln.returns), path=path, path_len=path_len,
-                       success=(target & terminal).astype(bool),
-                       converged_episode=np.asarray(state.converged), task_index=tidx,
-                       seed=sidx)
+    return BatchResult(
+        q=np.asarray(ln.q),
+        steps=np.asarray(ln.steps),
+        returns=np.asarray(ln.returns),
+        path=path,
+        path_len=path_len,
+        success=(target & terminal).astype(bool),
+        converged_episode=np.asarray(state.converged),
+        task_index=tidx,
+        seed=sidx,
+    )

@@ -14,12 +14,13 @@ References:
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Sequence
 
 import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl.types import GridMDP
 
 __all__ = ["ACTIONS", "GridMDP", "make_grid_mdp", "mdp_from_latent_grid", "nearest_state",
            "default_start", "state_index", "state_coords"]
@@ -27,34 +28,6 @@ __all__ = ["ACTIONS", "GridMDP", "make_grid_mdp", "mdp_from_latent_grid", "neare
 #: The 8 neighbour moves ``(dix, diy)``; the index is the action id.
 ACTIONS: tuple[tuple[int, int], ...] = (
     (-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
-
-
-class GridMDP(NamedTuple):
-    """Arrays of the deterministic grid MDP (a pytree; sizes come from the shapes).
-
-    Attributes:
-      next_state: ``[S, A]`` int32 successor of each state/action (border: stay).
-      coords: ``[S, 2]`` int32 grid indices ``(ix, iy)`` of each state.
-      points: ``[S, Q]`` latent coordinates of each state (Q = 2 usually).
-      variance: ``[S]`` predictive variance of the latent model at each state.
-      effector: ``[S, 3]`` effector (e.g. left fist) position, body frame, data units.
-      body_points: ``[S, K, 3]`` body points checked against obstacles (e.g. the arm joints).
-    """
-
-    next_state: jax.Array  # [S, A] int32
-    coords: jax.Array      # [S, 2] int32
-    points: jax.Array      # [S, Q]
-    variance: jax.Array    # [S]
-    effector: jax.Array    # [S, 3]
-    body_points: jax.Array  # [S, K, 3]
-
-    @property
-    def num_states(self) -> int:
-        return int(np.shape(self.next_state)[0])
-
-    @property
-    def num_actions(self) -> int:
-        return int(np.shape(self.next_state)[1])
 
 
 def state_index(ix, iy, ny: int):
@@ -141,9 +114,19 @@ def make_grid_mdp(
                    variance=variance, effector=effector, body_points=body_points)
 
 
-def mdp_from_latent_grid(grid: Any, arm_joint_indices: Sequence[int] | None = None,
-                         *, effector_joint_index: int | None = None) -> GridMDP:
+def mdp_from_latent_grid(
+    grid: Any,
+    arm_joint_indices: Sequence[int] | None = None,
+    *,
+    effector_joint_index: int | None = None,
+) -> GridMDP:
     """Builds the MDP from a latent grid (duck-typed: reads only the fields named below).
+
+    With ``arm_joint_indices`` and ``effector_joint_index`` from the skeleton (e.g.
+    ``motion.arm_indices(skeleton, side)`` and ``motion.effector_index(skeleton, effector)``)
+    this is the MDP the planning pipeline builds: effector ``joints[:, effector_joint_index]``,
+    body points ``joints[:, arm_joint_indices]`` (:func:`jaxlrl.rl.compile_task` checks the
+    effector against obstacles as well).
 
     Args:
       grid: object with ``axes = (gx [nx], gy [ny])``, ``points [S, Q]``, ``variance [S]``,
@@ -153,27 +136,51 @@ def mdp_from_latent_grid(grid: Any, arm_joint_indices: Sequence[int] | None = No
       effector_joint_index: use ``joints[:, index]`` as the effector instead of ``fist``.
 
     Returns:
-      The :class:`GridMDP`.
+      The :class:`GridMDP` (``body_points [S, len(arm_joint_indices), 3]``).
+
+    Raises:
+      JaxlrlError: joint indices outside ``[0, J)``, or what :func:`make_grid_mdp` raises.
     """
     gx, gy = grid.axes
     shape = (int(np.shape(gx)[0]), int(np.shape(gy)[0]))
     joints = np.asarray(grid.joints, dtype=np.float64)
+    J = joints.shape[1]
     if effector_joint_index is None:
         effector = np.asarray(grid.fist, dtype=np.float64)
     else:
+        if not 0 <= int(effector_joint_index) < J:
+            raise JaxlrlError(
+                f"effector joint index must lie in [0, {J}), got {effector_joint_index}",
+                field="effector_joint_index",
+            )
         effector = joints[:, int(effector_joint_index)]
     body = None
     if arm_joint_indices is not None:
         idx = np.asarray(list(arm_joint_indices), dtype=np.int64)
-        if idx.size == 0 or idx.min() < 0 or idx.max() >= joints.shape[1]:
-            raise JaxlrlError(f"arm joint indices must lie in [0, {joints.shape[1]}), got "
-                              f"{idx.tolist()}", field="arm_joint_indices")
-        body = np.concatenate([joints[:, idx], effector[:, None]], axis=1)
-    return make_grid_mdp(shape, grid.variance, effector, body, points=grid.points)
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= J:
+            raise JaxlrlError(
+                f"arm joint indices must lie in [0, {J}), got {idx.tolist()}",
+                field="arm_joint_indices",
+            )
+        body = joints[:, idx]
+    return make_grid_mdp(
+        shape, np.asarray(grid.variance), effector, body, points=np.asarray(grid.points)
+    )
 
 
 def nearest_state(mdp: GridMDP, point: jax.typing.ArrayLike) -> int:
-    """Grid state nearest (Euclidean, latent space) to ``point [Q]``."""
+    """Grid state nearest (Euclidean, latent space) to ``point [Q]`` (ties: lowest state).
+
+    Args:
+      mdp: the grid MDP (``points [S, Q]``).
+      point: ``[Q]`` latent point (pass ``x[:Q]`` for a model with more latent dims).
+
+    Returns:
+      The state index.
+
+    Raises:
+      JaxlrlError: ``point`` is not ``Q`` finite numbers.
+    """
     pts = np.asarray(mdp.points)
     point = np.asarray(point, dtype=np.float64).reshape(-1)
     if point.shape != (pts.shape[1],) or not np.all(np.isfinite(point)):

@@ -38,16 +38,41 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import Any, Mapping
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl.env import env_step
+from jaxlrl.rl.types import (
+    DenseTrace,
+    GridMDP,
+    LearnerState,
+    SparseTrace,
+    TaskArrays,
+    config_from_dict,
+)
 
-__all__ = ["LearnerConfig", "LearnerState", "DenseTrace", "SparseTrace", "init_learner",
-           "learner_step", "egreedy", "draw_words", "ALGORITHMS", "TRACES", "IMPLS", "RNGS"]
+__all__ = [
+    "LearnerConfig",
+    "LearnerState",
+    "DenseTrace",
+    "SparseTrace",
+    "init_learner",
+    "learner_step",
+    "sarsa_td",
+    "q_lambda_td",
+    "egreedy",
+    "draw_words",
+    "make_keys",
+    "ALGORITHMS",
+    "TRACES",
+    "IMPLS",
+    "RNGS",
+]
 
 ALGORITHMS = ("sarsa", "watkins_q")
 TRACES = ("accumulating", "replacing")
@@ -156,44 +181,18 @@ class LearnerConfig:
     def jnp_dtype(self):
         return jnp.dtype(self.dtype)
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, file: str | None = None) -> LearnerConfig:
+        """Builds the config from ``{field: value}`` (missing fields: defaults).
+
+        Raises:
+          JaxlrlError: an unknown key (named) or an invalid value.
+        """
+        return config_from_dict(cls, data, file=file)
+
     def to_dict(self) -> dict:
+        """``{field: value}``; :meth:`from_dict` inverts it."""
         return dataclasses.asdict(self)
-
-
-class DenseTrace(NamedTuple):
-    e: jax.Array  # [S, A]
-
-
-class SparseTrace(NamedTuple):
-    s: jax.Array    # [K] int32 states of the last K visited pairs
-    a: jax.Array    # [K] int32 actions
-    e: jax.Array    # [K] trace values
-    ptr: jax.Array  # [] int32 next slot
-
-
-class LearnerState(NamedTuple):
-    """State of one learner (batch it with a leading ``B`` axis).
-
-    Attributes:
-      q: ``[S, A]`` action values.
-      trace: :class:`DenseTrace` or :class:`SparseTrace`.
-      s, a: current state and chosen action (int32 scalars).
-      t: steps taken in the current episode.
-      ep: episodes completed.
-      ret: undiscounted return of the current episode so far.
-      steps: ``[E]`` int32 length of each completed episode.
-      returns: ``[E]`` undiscounted return of each completed episode.
-    """
-
-    q: jax.Array
-    trace: DenseTrace | SparseTrace
-    s: jax.Array
-    a: jax.Array
-    t: jax.Array
-    ep: jax.Array
-    ret: jax.Array
-    steps: jax.Array
-    returns: jax.Array
 
 
 def _lowbias32(x):
@@ -248,18 +247,174 @@ def init_learner(cfg: LearnerConfig, key: jax.Array, num_states: int, num_action
                         steps=jnp.zeros(E, jnp.int32), returns=jnp.zeros(E, dt))
 
 
-def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
-                 next_state: jax.Array, reward: jax.Array, terminal: jax.Array,
-                 blocked: jax.Array, penalty: jax.Array, start: jax.Array,
-                 ep_end: jax.Array) -> LearnerState:
-    """One environment step + learning update of one learner (a no-op once ``ep >= ep_end``).
+def make_keys(seeds: Any, impl: str | None = None) -> jax.Array:
+    """Typed keys ``[K]`` from integer seeds (an entry point: ``jax.random.key(seed)``).
+
+    Args:
+      seeds: ``[K]`` integer seeds, or typed keys (returned unchanged).
+      impl: PRNG implementation (``None``: JAX's default).
+
+    Returns:
+      ``[K]`` typed keys.
+
+    Raises:
+      JaxlrlError: not a non-empty 1-D list of integers.
+    """
+    if isinstance(seeds, jax.Array) and jnp.issubdtype(seeds.dtype, jax.dtypes.prng_key):
+        return seeds
+    seeds = np.asarray(seeds)
+    if seeds.ndim != 1 or seeds.size == 0 or not np.issubdtype(seeds.dtype, np.integer):
+        raise JaxlrlError(
+            f"expected a 1-D list of integer seeds or typed keys, got {seeds.dtype} "
+            f"{seeds.shape}",
+            field="seeds",
+        )
+    return jnp.stack([jax.random.key(int(s), impl=impl) for s in seeds])
+
+
+def _bootstrap(discount_t, v_t):
+    """``discount_t * v_t``, exactly 0 where ``discount_t == 0`` (a terminal step ignores
+    ``v_t``). The select also keeps XLA from contracting ``r + d * v`` into one fused
+    multiply-add, so the TD error rounds as the NumPy reference does (bit for bit)."""
+    return jnp.where(discount_t == 0, jnp.zeros_like(v_t), discount_t * v_t)
+
+
+def sarsa_td(
+    q_tm1: jax.Array,
+    a_tm1: jax.typing.ArrayLike,
+    r_t: jax.typing.ArrayLike,
+    discount_t: jax.typing.ArrayLike,
+    q_t: jax.Array,
+    a_t: jax.typing.ArrayLike,
+) -> jax.Array:
+    """SARSA temporal-difference error ``δ = r_t + discount_t q_t[a_t] − q_tm1[a_tm1]``.
+
+    Args:
+      q_tm1: ``[A]`` action values at the state the move left.
+      a_tm1: int scalar action taken there.
+      r_t: scalar reward of the move.
+      discount_t: scalar discount (``γ``, or 0 on entering a terminal state).
+      q_t: ``[A]`` action values at the state entered.
+      a_t: int scalar action chosen there (ε-greedy, before the update).
+
+    Returns:
+      Scalar TD error (dtype of ``q_tm1``).
+
+    References:
+      Sutton & Barto (1998), Fig. 7.11 (SARSA(λ)); the paper's Figure 1.
+    """
+    chex.assert_rank([q_tm1, a_tm1, r_t, discount_t, q_t, a_t], [1, 0, 0, 0, 1, 0])
+    chex.assert_type([a_tm1, a_t], int)
+    target_tm1 = r_t + _bootstrap(discount_t, q_t[a_t])
+    return target_tm1 - q_tm1[a_tm1]
+
+
+def q_lambda_td(
+    q_tm1: jax.Array,
+    a_tm1: jax.typing.ArrayLike,
+    r_t: jax.typing.ArrayLike,
+    discount_t: jax.typing.ArrayLike,
+    q_t: jax.Array,
+) -> jax.Array:
+    """Watkins Q(λ) TD error ``δ = r_t + discount_t max_b q_t[b] − q_tm1[a_tm1]``.
+
+    Args:
+      q_tm1: ``[A]`` action values at the state the move left.
+      a_tm1: int scalar action taken there.
+      r_t: scalar reward of the move.
+      discount_t: scalar discount (``γ``, or 0 on entering a terminal state).
+      q_t: ``[A]`` action values at the state entered.
+
+    Returns:
+      Scalar TD error (dtype of ``q_tm1``).
+
+    References:
+      Sutton & Barto (1998), Fig. 7.14 (Watkins's Q(λ)).
+    """
+    chex.assert_rank([q_tm1, a_tm1, r_t, discount_t, q_t], [1, 0, 0, 0, 1])
+    chex.assert_type(a_tm1, int)
+    target_tm1 = r_t + _bootstrap(discount_t, jnp.max(q_t))
+    return target_tm1 - q_tm1[a_tm1]
+
+
+def _dense_update(cfg, trace, q, s, a, step, decay, active):
+    """Trace bump at ``(s, a)``, ``Q += step e``, decay (the dense table, every pair)."""
+    dt = cfg.jnp_dtype
+    e = trace.e
+    if cfg.trace == "accumulating":
+        e = e.at[s, a].add(active.astype(dt))
+    else:
+        e = e.at[s, a].set(jnp.where(active, jnp.ones((), dt), e[s, a]))
+    q = q + step * e
+    e = e * jnp.where(active, decay, jnp.ones((), dt))
+    return q, DenseTrace(e)
+
+
+def _sparse_update(cfg, trace, q, s, a, step, decay, active):
+    """The same on the ring buffer of the last ``K`` visited pairs."""
+    dt = cfg.jnp_dtype
+    K = trace.e.shape[0]
+    be = trace.e
+    if cfg.trace == "replacing":
+        be = jnp.where((trace.s == s) & (trace.a == a), jnp.zeros((), dt), be)
+    bs = trace.s.at[trace.ptr].set(s)
+    ba = trace.a.at[trace.ptr].set(a)
+    be = be.at[trace.ptr].set(jnp.ones((), dt))
+    q = q.at[bs, ba].add(step * be)
+    be = be * decay
+    return q, SparseTrace(
+        s=jnp.where(active, bs, trace.s),
+        a=jnp.where(active, ba, trace.a),
+        e=jnp.where(active, be, trace.e),
+        ptr=jnp.where(active, (trace.ptr + 1) % K, trace.ptr).astype(jnp.int32),
+    )
+
+
+def _advance(cfg, state, q, trace, active, end, s2, a2, r, a0, start):
+    """Position, episode counters and curves after the step (frozen while inactive)."""
+    dt = cfg.jnp_dtype
+    t1 = state.t + 1
+    ret = state.ret + r
+    idx = jnp.minimum(state.ep, cfg.episodes - 1)
+    write = active & end
+    steps = state.steps.at[idx].set(jnp.where(write, t1, state.steps[idx]))
+    returns = state.returns.at[idx].set(jnp.where(write, ret, state.returns[idx]))
+    keep = ~active
+    new_s = jnp.where(end, start, s2)
+    new_a = jnp.where(end, a0, a2)
+    return LearnerState(
+        q=q,
+        trace=trace,
+        s=jnp.where(keep, state.s, new_s).astype(jnp.int32),
+        a=jnp.where(keep, state.a, new_a).astype(jnp.int32),
+        t=jnp.where(keep, state.t, jnp.where(end, 0, t1)).astype(jnp.int32),
+        ep=(state.ep + write.astype(jnp.int32)).astype(jnp.int32),
+        ret=jnp.where(keep, state.ret, jnp.where(end, jnp.zeros((), dt), ret)),
+        steps=steps,
+        returns=returns,
+    )
+
+
+def learner_step(
+    cfg: LearnerConfig,
+    state: LearnerState,
+    key: jax.Array,
+    mdp: GridMDP,
+    task: TaskArrays,
+    start: jax.typing.ArrayLike,
+    ep_end: jax.typing.ArrayLike,
+) -> LearnerState:
+    """One environment step + learning update of one learner (no-op once ``ep >= ep_end``).
+
+    Composes :func:`jaxlrl.rl.env_step`, :func:`sarsa_td` (or :func:`q_lambda_td`) and the
+    trace update (dense table or sparse ring buffer), as in the module docstring.
 
     Args:
       cfg: learner settings.
-      state: the learner.
-      key: the learner's key.
-      next_state: ``[S, A]`` int32 transitions.
-      reward, terminal, blocked, penalty: ``[S]`` task arrays (see ``TaskArrays``).
+      state: the learner (``q [S, A]``; see :class:`LearnerState`).
+      key: the learner's typed key.
+      mdp: the grid MDP (``next_state [S, A]`` int32 is read).
+      task: one task (``[S]`` fields, rewards in ``cfg.dtype``).
       start: int32 start state.
       ep_end: the learner is active while ``state.ep < ep_end``.
 
@@ -269,71 +424,27 @@ def learner_step(cfg: LearnerConfig, state: LearnerState, key: jax.Array,
     References:
       The paper's Figure 1; Sutton & Barto (1998) Figs. 7.11, 7.14.
     """
+    chex.assert_rank([state.q, task.reward], [2, 1])
     dt = cfg.jnp_dtype
     gamma, gl = jnp.asarray(cfg.gamma, dt), jnp.asarray(cfg.gamma * cfg.lam, dt)
-    alpha = jnp.asarray(cfg.alpha, dt)
     q, s, a = state.q, state.s, state.a
     active = state.ep < ep_end
-    s2 = next_state[s, a]
-    blk = blocked[s2]
-    r = jnp.where(blk, reward[s] + penalty[s2], reward[s2]).astype(dt)
-    s2 = jnp.where(blk, s, s2)
-    term = terminal[s2]
-    t1 = state.t + 1
-    end = term | (t1 >= cfg.max_steps)
+    s2, r, term = env_step(mdp, task, s, a)
+    r = r.astype(dt)
+    end = term | (state.t + 1 >= cfg.max_steps)
     words = draw_words(key, state.ep * cfg.max_steps + state.t + 1, cfg.rng)
     row2 = q[s2]
     a2 = egreedy(row2, words[0], cfg.epsilon)
-    qmax2 = jnp.max(row2)
-    boot = row2[a2] if cfg.algorithm == "sarsa" else qmax2
-    delta = r + jnp.where(term, jnp.zeros((), dt), gamma * boot) - q[s, a]
-    delta = jnp.where(active, delta, jnp.zeros((), dt))
-    if cfg.algorithm == "watkins_q":
-        decay = jnp.where(row2[a2] >= qmax2, gl, jnp.zeros((), dt))
-    else:
+    discount = jnp.where(term, jnp.zeros((), dt), gamma)
+    if cfg.algorithm == "sarsa":
+        delta = sarsa_td(q[s], a, r, discount, row2, a2)
         decay = gl
-    decay = jnp.where(end, jnp.zeros((), dt), decay)
-    one = active.astype(dt)
-
-    if cfg.impl == "dense":
-        e = state.trace.e
-        if cfg.trace == "accumulating":
-            e = e.at[s, a].add(one)
-        else:
-            e = e.at[s, a].set(jnp.where(active, jnp.ones((), dt), e[s, a]))
-        q = q + (alpha * delta) * e
-        e = e * jnp.where(active, decay, jnp.ones((), dt))
-        trace = DenseTrace(e)
     else:
-        tr = state.trace
-        K = tr.e.shape[0]
-        be = tr.e
-        if cfg.trace == "replacing":
-            be = jnp.where((tr.s == s) & (tr.a == a), jnp.zeros((), dt), be)
-        bs = tr.s.at[tr.ptr].set(s)
-        ba = tr.a.at[tr.ptr].set(a)
-        be = be.at[tr.ptr].set(jnp.ones((), dt))
-        q = q.at[bs, ba].add((alpha * delta) * be)
-        be = be * decay
-        trace = SparseTrace(
-            s=jnp.where(active, bs, tr.s), a=jnp.where(active, ba, tr.a),
-            e=jnp.where(active, be, tr.e),
-            ptr=jnp.where(active, (tr.ptr + 1) % K, tr.ptr).astype(jnp.int32))
-
-    ret = state.ret + r
+        delta = q_lambda_td(q[s], a, r, discount, row2)
+        decay = jnp.where(row2[a2] >= jnp.max(row2), gl, jnp.zeros((), dt))  # cut: explored
+    delta = jnp.where(active, delta, jnp.zeros((), dt))
+    decay = jnp.where(end, jnp.zeros((), dt), decay)
+    update = _dense_update if cfg.impl == "dense" else _sparse_update
+    q, trace = update(cfg, state.trace, q, s, a, jnp.asarray(cfg.alpha, dt) * delta, decay, active)
     a0 = egreedy(q[start], words[1], cfg.epsilon)
-    idx = jnp.minimum(state.ep, cfg.episodes - 1)
-    write = active & end
-    steps = state.steps.at[idx].set(jnp.where(write, t1, state.steps[idx]))
-    returns = state.returns.at[idx].set(jnp.where(write, ret, state.returns[idx]))
-    keep = ~active
-    new_s = jnp.where(end, start, s2)
-    new_a = jnp.where(end, a0, a2)
-    return LearnerState(
-        q=q, trace=trace,
-        s=jnp.where(keep, s, new_s).astype(jnp.int32),
-        a=jnp.where(keep, a, new_a).astype(jnp.int32),
-        t=jnp.where(keep, state.t, jnp.where(end, 0, t1)).astype(jnp.int32),
-        ep=(state.ep + write.astype(jnp.int32)).astype(jnp.int32),
-        ret=jnp.where(keep, state.ret, jnp.where(end, jnp.zeros((), dt), ret)),
-        steps=steps, returns=returns)
+    return _advance(cfg, state, q, trace, active, end, s2, a2, r, a0, start)

@@ -25,31 +25,48 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from typing import NamedTuple, Sequence
+from typing import Any, Mapping, Sequence
 
-import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl.grid import GridMDP
+from jaxlrl.rl.types import GridMDP, TaskArrays, config_from_dict
 
 __all__ = ["Box", "Task", "RewardConfig", "TaskArrays", "compile_task", "stack_tasks",
-           "make_task_arrays", "check_start", "EFFECTOR_NAMES"]
+           "make_task_arrays", "check_start", "EFFECTOR_NAMES", "vec3"]
 
+#: Effector names a :class:`Task` may use (the one definition; the task-file parser uses it).
 EFFECTOR_NAMES = ("left_fist", "right_fist")
 #: Variance floor of the ``"log"`` variance scale.
 VARIANCE_FLOOR = 1e-12
 
 
-def _vec3(value, field: str) -> tuple[float, float, float]:
+def vec3(value: Any, field: str, *, file: str | None = None) -> tuple[float, float, float]:
+    """Three finite floats ``(x, y, z)`` from ``value`` (a list or tuple of three numbers).
+
+    Args:
+      value: the candidate (e.g. a box corner read from a task file).
+      field: name used in errors.
+      file: the file ``value`` came from, if any (named in errors).
+
+    Returns:
+      ``(x, y, z)`` as Python floats.
+
+    Raises:
+      JaxlrlError: not three numbers, or a NaN/inf.
+    """
     try:
         vals = tuple(float(v) for v in value)
     except (TypeError, ValueError):
-        raise JaxlrlError(f"expected three numbers, got {value!r}", field=field) from None
+        raise JaxlrlError(
+            f"expected three numbers, got {value!r}", file=file, field=field
+        ) from None
     if len(vals) != 3:
-        raise JaxlrlError(f"expected three numbers (x, y, z), got {len(vals)}", field=field)
+        raise JaxlrlError(
+            f"expected three numbers (x, y, z), got {len(vals)}", file=file, field=field
+        )
     if not all(math.isfinite(v) for v in vals):
-        raise JaxlrlError(f"expected finite numbers, got {list(vals)}", field=field)
+        raise JaxlrlError(f"expected finite numbers, got {list(vals)}", file=file, field=field)
     return vals
 
 
@@ -66,7 +83,7 @@ class Box:
     hi: tuple[float, float, float]
 
     def __post_init__(self):
-        lo, hi = _vec3(self.lo, "lo"), _vec3(self.hi, "hi")
+        lo, hi = vec3(self.lo, "lo"), vec3(self.hi, "hi")
         bad = [ax for ax, a, b in zip("xyz", lo, hi) if a > b]
         if bad:
             raise JaxlrlError(f"box min > max along {','.join(bad)}: min {list(lo)}, max "
@@ -171,28 +188,18 @@ class RewardConfig:
             raise JaxlrlError(f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",
                               field="obstacle_mode")
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, file: str | None = None) -> RewardConfig:
+        """Builds the config from ``{field: value}`` (missing fields: defaults).
+
+        Raises:
+          JaxlrlError: an unknown key (named) or an invalid value.
+        """
+        return config_from_dict(cls, data, file=file)
+
     def to_dict(self) -> dict:
+        """``{field: value}``; :meth:`from_dict` inverts it."""
         return dataclasses.asdict(self)
-
-
-class TaskArrays(NamedTuple):
-    """One task as per-state arrays (stack along a leading ``[T]`` axis for batches).
-
-    Attributes:
-      reward: ``[S]`` reward of entering each state.
-      terminal: ``[S]`` bool, entering ends the episode.
-      blocked: ``[S]`` bool, moves into the state are refused (``"block"`` mode).
-      penalty: ``[S]`` extra reward (<= 0) paid when a move into the state is refused.
-      target: ``[S]`` bool, the effector is inside the target (and no obstacle is hit).
-      obstacle: ``[S]`` bool, a body point is inside an obstacle.
-    """
-
-    reward: jax.Array    # [S] float
-    terminal: jax.Array  # [S] bool
-    blocked: jax.Array   # [S] bool
-    penalty: jax.Array   # [S] float
-    target: jax.Array    # [S] bool
-    obstacle: jax.Array  # [S] bool
 
 
 def make_task_arrays(reward, terminal, *, target=None, blocked=None, penalty=None,
