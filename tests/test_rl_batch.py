@@ -1,20 +1,25 @@
 """Batched runs: vmap == separate runs, sharding, retrace guard, toy paths, checkpoints."""
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
 import sys
 import textwrap
 
+import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task, greedy_path,
-                       load_policy, make_grid_mdp, run_batch, save_policy, stack_tasks)
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, batch_layout, chain_hooks,
+                       compile_task, greedy_path, learner_step, load_policy, make_grid_mdp,
+                       make_keys, make_run, progress_bar, restore_run_state, run_batch,
+                       run_checkpointer, save_policy, stack_tasks)
 from jaxlrl.rl import batch as batch_mod
-from jaxlrl.rl.batch import trace_count
 
 NX, NY, ROW = 7, 5, 2  # corridor of confident states along iy = ROW
 
@@ -77,14 +82,41 @@ def test_vmap_equals_separate_runs(setup, batch):
             assert single.converged_episode[0] == batch.converged_episode[b]
 
 
-def test_no_retrace(setup, batch):
+def test_no_retrace(setup, batch, monkeypatch):
+    """Same shapes and config: run_batch reuses jit's compiled block (learner_step, which
+    the block traces, is never traced again); a new config does trace."""
     mdp, tasks, arrays, starts = setup
-    ndev = jax.device_count()  # run_batch shards over every device (conftest: one per core)
-    n = trace_count(CFG, ndev)
-    assert n >= 1
+    chex.clear_trace_counter()
+    monkeypatch.setattr(batch_mod, "learner_step", chex.assert_max_traces(learner_step, n=0))
     again = run_batch(mdp, arrays, starts[::-1].copy(), [5, 6, 7], CFG)
-    assert trace_count(CFG, ndev) == n  # same shapes and config: compiled once
     assert not np.array_equal(again.q, batch.q)
+    with pytest.raises(AssertionError, match="traced > 0 times"):  # the guard does fire
+        run_batch(mdp, arrays, starts, [5, 6, 7], dataclasses.replace(CFG, episodes=20))
+    chex.clear_trace_counter()
+
+
+def test_make_run_is_pure_and_jits_once(setup):
+    """make_run's functions under one jit: traced once for two batches of one shape, and
+    a block of episodes equals run_batch's learners."""
+    mdp, tasks, arrays, starts = setup
+    cfg = LearnerConfig(episodes=5, max_steps=40, eval_every=5, impl="sparse")
+    fns = make_run(cfg, *np.shape(mdp.next_state))
+    tidx, sidx, _ = batch_layout(2, 3)
+    dt = cfg.jnp_dtype
+    task_j = type(arrays)(*(jnp.asarray(f, dt if f.dtype.kind == "f" else f.dtype)
+                            for f in map(np.asarray, arrays)))
+    mdp_j = mdp._replace(next_state=jnp.asarray(mdp.next_state, jnp.int32))
+    block = jax.jit(chex.assert_max_traces(fns.run_block, n=1))
+    outs = []
+    for seeds in ([0, 1, 2], [7, 8, 9]):
+        keys = make_keys(seeds)[sidx]
+        st = jnp.asarray(starts[tidx], jnp.int32)
+        state = fns.init(keys, st)
+        outs.append(block(state.learner, keys, jnp.asarray(tidx), st, (mdp_j, task_j),
+                          jnp.int32(5), jnp.int32(0)))
+    ref = run_batch(mdp, arrays, starts, [7, 8, 9], cfg, compact_min=None)
+    np.testing.assert_array_equal(np.asarray(outs[1].q), ref.q)
+    np.testing.assert_array_equal(np.asarray(outs[1].steps), ref.steps)
 
 
 def test_greedy_path_is_shortest_safe_path(setup, batch):
@@ -137,9 +169,9 @@ def test_compaction_is_bit_identical(setup, impl):
                         epsilon=0.3)
     seeds = list(range(8))
     plain = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=None)
-    sizes_before = batch_mod._compiled_steps(cfg, jax.device_count())._cache_size()
-    packed = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=2)
-    assert batch_mod._compiled_steps(cfg, jax.device_count())._cache_size() > sizes_before  # it did compact
+    events = []
+    packed = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=2, on_block=events.append)
+    assert any(len(e.batch_sizes) > 1 for e in events)  # it did compact
     assert np.ptp(plain.steps.reshape(16, 3, 4).sum(-1), axis=0).max() > 0  # uneven blocks
     for name in plain._fields:
         np.testing.assert_array_equal(getattr(packed, name), getattr(plain, name), err_msg=name)
@@ -150,21 +182,35 @@ def test_resume_equals_uninterrupted(setup, tmp_path):
     cfg = LearnerConfig(episodes=30, max_steps=40, eval_every=5, impl="sparse")
     full = run_batch(mdp, arrays, starts, [3, 4], cfg)
     ck = tmp_path / "run"
-    run_batch(mdp, arrays, starts, [3, 4], cfg, checkpoint_dir=ck, chunk_episodes=10,
-              specs=tasks)
+    assert restore_run_state(ck, cfg, mdp, arrays, starts, [3, 4]) is None  # nothing yet
+    save = run_checkpointer(ck, cfg, arrays, starts, [3, 4], tasks, every=10)
+    run_batch(mdp, arrays, starts, [3, 4], cfg, on_block=save)
     # simulate a run killed after its first checkpoint: drop the later steps
     for step in (20, 30):
         shutil.rmtree(ck / str(step))
-    resumed = run_batch(mdp, arrays, starts, [3, 4], cfg, checkpoint_dir=ck, resume=True,
-                        chunk_episodes=10, specs=tasks)
+    initial = restore_run_state(ck, cfg, mdp, arrays, starts, [3, 4])
+    assert initial is not None and initial[1] == 10
+    resumed = run_batch(mdp, arrays, starts, [3, 4], cfg, initial=initial, on_block=save)
     for name in ("q", "steps", "returns", "path", "converged_episode", "success"):
         np.testing.assert_array_equal(getattr(resumed, name), getattr(full, name), err_msg=name)
     # a checkpoint of another run is refused, naming what differs
-    from jaxlrl.errors import JaxlrlError
-
     with pytest.raises(JaxlrlError, match="key_data"):
-        run_batch(mdp, arrays, starts, [3, 5], cfg, checkpoint_dir=ck, resume=True,
-                  chunk_episodes=10)
+        restore_run_state(ck, cfg, mdp, arrays, starts, [3, 5])
+    with pytest.raises(JaxlrlError, match="initial"):  # a state of another batch size
+        run_batch(mdp, arrays, starts, [3, 4, 5], cfg, initial=initial)
+    with pytest.raises(JaxlrlError, match="multiple of eval_every"):
+        run_checkpointer(ck, cfg, arrays, starts, [3, 4], every=7)
+
+
+def test_hooks_see_every_block(setup):
+    mdp, tasks, arrays, starts = setup
+    cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=5)
+    events = []
+    run_batch(mdp, arrays, starts, [0], cfg, on_block=chain_hooks(progress_bar(disable=True),
+                                                                 None, events.append))
+    assert [(e.episodes_before, e.episodes_done) for e in events] == [(0, 5), (5, 10), (10, 12)]
+    assert all(e.episodes_total == 12 and e.num_learners == 2 for e in events)
+    assert events[-1].state.path.shape[0] >= 2
 
 
 def test_policy_roundtrip(setup, batch, tmp_path):
