@@ -216,3 +216,144 @@ def test_bad_start_rejected(toy):
     target_state = int(np.flatnonzero(ta.target)[0])
     with pytest.raises(JaxlrlError, match="terminal"):
         run_batch(mdp, stack_tasks([ta]), [target_state], [0], cfg)
+
+
+# --- the TD functions and the environment step, against hand-computed values --------------
+
+TD_CASES = [  # q_tm1, a_tm1, r_t, discount_t, q_t, a_t, sarsa δ, Q(λ) δ
+    ([1.0, 2.0, 3.0], 1, 0.5, 0.9, [4.0, -1.0, 0.0], 0, 0.5 + 0.9 * 4.0 - 2.0, 0.5 + 3.6 - 2.0),
+    ([1.0, 2.0, 3.0], 2, -1.0, 0.9, [4.0, -1.0, 0.0], 1, -1.0 - 0.9 - 3.0, -1.0 + 3.6 - 3.0),
+    ([0.0, 0.0], 0, 5.0, 0.0, [7.0, 9.0], 1, 5.0, 5.0),  # terminal: q_t ignored
+    ([0.0, 0.0], 0, 5.0, 0.0, [np.inf, np.nan], 1, 5.0, 5.0),  # even when not finite
+]
+
+
+@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("case", TD_CASES)
+def test_td_errors_hand_computed(case, jit):
+    import jax
+    import jax.numpy as jnp
+
+    from jaxlrl.rl import q_lambda_td, sarsa_td
+
+    q_tm1, a_tm1, r_t, d_t, q_t, a_t, want_sarsa, want_q = case
+    args = (jnp.asarray(q_tm1), jnp.int32(a_tm1), jnp.float64(r_t), jnp.float64(d_t),
+            jnp.asarray(q_t))
+    sarsa = jax.jit(sarsa_td) if jit else sarsa_td
+    qlam = jax.jit(q_lambda_td) if jit else q_lambda_td
+    assert float(sarsa(*args, jnp.int32(a_t))) == pytest.approx(want_sarsa, abs=1e-12)
+    assert float(qlam(*args)) == pytest.approx(want_q, abs=1e-12)
+
+
+def test_td_error_batched_equals_loop():
+    import jax
+    import jax.numpy as jnp
+
+    from jaxlrl.rl import sarsa_td
+
+    rng = np.random.default_rng(0)
+    q_tm1, q_t = rng.normal(size=(2, 6, 4))
+    a_tm1, a_t = rng.integers(0, 4, size=(2, 6))
+    r, d = rng.normal(size=6), np.where(rng.random(6) < 0.3, 0.0, 0.9)
+    got = jax.vmap(sarsa_td)(jnp.asarray(q_tm1), jnp.asarray(a_tm1, jnp.int32), jnp.asarray(r),
+                             jnp.asarray(d), jnp.asarray(q_t), jnp.asarray(a_t, jnp.int32))
+    want = [r[i] + d[i] * q_t[i, a_t[i]] - q_tm1[i, a_tm1[i]] for i in range(6)]
+    np.testing.assert_allclose(np.asarray(got), want, rtol=0, atol=1e-12)
+
+
+def test_td_error_rank_checked():
+    import jax.numpy as jnp
+
+    from jaxlrl.rl import sarsa_td
+
+    with pytest.raises(AssertionError):
+        sarsa_td(jnp.zeros((2, 3)), 0, 0.0, 0.9, jnp.zeros(3), 0)
+
+
+def test_env_step_hand_computed():
+    import jax
+
+    from jaxlrl.rl import env_step
+
+    mdp = _toy_mdp()
+    S = NX * NY
+    reward = np.arange(S, dtype=float)
+    blocked = np.zeros(S, bool)
+    blocked[1 * NY + 1] = True  # (1, 1)
+    terminal = np.zeros(S, bool)
+    terminal[2 * NY + 0] = True  # (2, 0)
+    task = make_task_arrays(reward, terminal, blocked=blocked,
+                            penalty=np.where(blocked, -3.0, 0.0))
+    step = jax.jit(env_step)
+    # (0, 0) --(+1, +1)--> (1, 1) is blocked: stay, pay reward[s] + penalty
+    s2, r, done = step(mdp, task, 0, 7)
+    assert (int(s2), float(r), bool(done)) == (0, reward[0] - 3.0, False)
+    # (1, 0) --(+1, 0)--> (2, 0) terminal, pays reward of the state entered
+    s2, r, done = env_step(mdp, task, 1 * NY + 0, 6)
+    assert (int(s2), float(r), bool(done)) == (2 * NY, reward[2 * NY], True)
+    # off the grid: stay, pay the state's own reward
+    s2, r, done = env_step(mdp, task, 0, 0)
+    assert (int(s2), float(r), bool(done)) == (0, reward[0], False)
+
+
+# --- configs from/to dicts -----------------------------------------------------------------
+
+@pytest.mark.parametrize("cls", [LearnerConfig, RewardConfig])
+def test_config_dict_roundtrip_and_unknown_keys(cls):
+    cfg = cls()
+    assert cls.from_dict(cfg.to_dict()) == cfg
+    assert cls.from_dict({}) == cfg
+    with pytest.raises(JaxlrlError, match="bogus") as err:
+        cls.from_dict({**cfg.to_dict(), "bogus": 1, "zzz": 2}, file="tasks.toml")
+    assert "zzz" in err.value.message and err.value.file == "tasks.toml"
+    with pytest.raises(JaxlrlError):
+        cls.from_dict([("a", 1)])
+
+
+def test_learner_from_dict_validates_values():
+    assert LearnerConfig.from_dict({"episodes": 7, "lam": 0.5}).episodes == 7
+    with pytest.raises(JaxlrlError) as err:
+        LearnerConfig.from_dict({"alpha": 2.0})
+    assert err.value.field == "alpha"
+
+
+def test_vec3_and_effector_names():
+    from jaxlrl.rl import EFFECTOR_NAMES, vec3
+
+    assert EFFECTOR_NAMES == ("left_fist", "right_fist")
+    assert vec3([1, 2, 3], "lo") == (1.0, 2.0, 3.0)
+    with pytest.raises(JaxlrlError) as err:
+        vec3([1, 2], "target.min", file="t.toml")
+    assert err.value.field == "target.min" and err.value.file == "t.toml"
+    with pytest.raises(JaxlrlError, match="finite"):
+        vec3([1, float("nan"), 3], "lo")
+
+
+# --- the latent-grid MDP as the planning pipeline builds it --------------------------------
+
+def test_mdp_from_latent_grid_matches_plan_construction():
+    from types import SimpleNamespace
+
+    from jaxlrl.rl import mdp_from_latent_grid, nearest_state
+
+    rng = np.random.default_rng(1)
+    gx, gy = np.linspace(-1, 1, 4), np.linspace(0, 2, 3)
+    S, J = 12, 6
+    pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    grid = SimpleNamespace(axes=(gx, gy), points=pts, variance=rng.random(S),
+                           joints=rng.normal(size=(S, J, 3)), fist=rng.normal(size=(S, 3)))
+    arm, eff = [1, 2], 3
+    got = mdp_from_latent_grid(grid, arm, effector_joint_index=eff)
+    # what jaxlrl.plan.prepare_tasks builds by hand
+    want = make_grid_mdp((4, 3), np.asarray(grid.variance), grid.joints[:, eff],
+                         grid.joints[:, arm], points=pts)
+    for name in want._fields:
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    np.testing.assert_array_equal(mdp_from_latent_grid(grid).effector, grid.fist)
+    with pytest.raises(JaxlrlError):
+        mdp_from_latent_grid(grid, [J])
+    with pytest.raises(JaxlrlError):
+        mdp_from_latent_grid(grid, arm, effector_joint_index=J)
+    # nearest_state: the plan's formula (argmin of squared distance, first on ties)
+    for x in rng.normal(size=(5, 2)):
+        assert nearest_state(got, x) == int(np.argmin(((pts - x) ** 2).sum(-1)))
