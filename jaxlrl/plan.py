@@ -498,10 +498,15 @@ def plan(model, dataset, grid, task_file: TaskFile, cfg: PlanConfig, *,
     chunk = None
     if checkpoint_dir is not None:
         chunk = max(lc.eval_every, (lc.episodes // 6) // lc.eval_every * lc.eval_every)
-    batch = rl.run_batch(prep.mdp, rl.stack_tasks(prep.compiled), prep.starts,
-                         np.arange(prep.seeds), lc, progress=progress,
-                         checkpoint_dir=checkpoint_dir, resume=resume, chunk_episodes=chunk,
-                         specs=[_rl_task(s) for s in task_file.tasks])
+    tasks, seeds = rl.stack_tasks(prep.compiled), np.arange(prep.seeds)
+    initial, save = None, None
+    if checkpoint_dir is not None:
+        if resume:
+            initial = rl.restore_run_state(checkpoint_dir, lc, prep.mdp, tasks, prep.starts, seeds)
+        save = rl.run_checkpointer(checkpoint_dir, lc, tasks, prep.starts, seeds,
+                                   [_rl_task(s) for s in task_file.tasks], every=chunk)
+    batch = rl.run_batch(prep.mdp, tasks, prep.starts, seeds, lc, initial=initial,
+                         on_block=rl.chain_hooks(rl.progress_bar() if progress else None, save))
     batch = type(batch)(*[np.asarray(x) for x in batch])
     return _result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
 
