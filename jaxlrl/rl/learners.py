@@ -17,6 +17,11 @@ One environment step of one learner (Figure 1, SARSA)::
 Watkins's Q(λ): ``δ = r + γ max_b Q[s', b] − Q[s, a]`` and traces are cut (``e = 0``) when
 ``a'`` is exploratory (``Q[s', a'] < max_b Q[s', b]``).
 
+The pieces are separate pure functions (rlax / gymnax style): the move is
+:func:`jaxlrl.rl.env_step`, the TD error :func:`sarsa_td` / :func:`q_lambda_td` (discount
+``γ``, 0 on entering a terminal state), and :func:`learner_step` composes them with the trace
+update (dense table or sparse ring buffer).
+
 Episodes and traces: traces are cleared at the start of every episode. An episode ends on
 entering a terminal state or after ``max_steps`` steps (truncation bootstraps as usual).
 The learner resets itself (``s = start``, ``a = ε-greedy(Q[start])``) inside the step, so a
