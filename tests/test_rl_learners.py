@@ -322,11 +322,16 @@ def test_vec3_and_effector_names():
 
     assert EFFECTOR_NAMES == ("left_fist", "right_fist")
     assert vec3([1, 2, 3], "lo") == (1.0, 2.0, 3.0)
+    assert vec3(np.array([1.5, 2, 3]), "lo") == (1.5, 2.0, 3.0)
     with pytest.raises(JaxlrlError) as err:
         vec3([1, 2], "target.min", file="t.toml")
     assert err.value.field == "target.min" and err.value.file == "t.toml"
-    with pytest.raises(JaxlrlError, match="finite"):
+    with pytest.raises(JaxlrlError, match="finite") as err:
         vec3([1, float("nan"), 3], "lo")
+    assert err.value.field == "lo[1]"
+    for bad in ("123", [1, True, 3], [1, "2", 3], {"x": 1}):
+        with pytest.raises(JaxlrlError):
+            vec3(bad, "lo")
 
 
 # --- the latent-grid MDP as the planning pipeline builds it --------------------------------

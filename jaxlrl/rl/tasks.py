@@ -42,32 +42,36 @@ VARIANCE_FLOOR = 1e-12
 
 
 def vec3(value: Any, field: str, *, file: str | None = None) -> tuple[float, float, float]:
-    """Three finite floats ``(x, y, z)`` from ``value`` (a list or tuple of three numbers).
+    """Three finite floats ``(x, y, z)`` from a list, tuple or ``[3]`` array of numbers.
 
     Args:
       value: the candidate (e.g. a box corner read from a task file).
-      field: name used in errors.
+      field: name used in errors (an element's error names ``field[i]``).
       file: the file ``value`` came from, if any (named in errors).
 
     Returns:
       ``(x, y, z)`` as Python floats.
 
     Raises:
-      JaxlrlError: not three numbers, or a NaN/inf.
+      JaxlrlError: not a sequence of three numbers (bools and strings are not numbers), or
+        a NaN/inf.
     """
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
+    if isinstance(value, np.ndarray):
+        value = value.tolist() if value.ndim == 1 else value
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise JaxlrlError(
-            f"expected three numbers, got {value!r}", file=file, field=field
-        ) from None
-    if len(vals) != 3:
-        raise JaxlrlError(
-            f"expected three numbers (x, y, z), got {len(vals)}", file=file, field=field
+            f"expected a list of 3 numbers [x, y, z], got {value!r}", file=file, field=field
         )
-    if not all(math.isfinite(v) for v in vals):
-        raise JaxlrlError(f"expected finite numbers, got {list(vals)}", file=file, field=field)
-    return vals
+    vals = []
+    for i, v in enumerate(value):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.number)):
+            raise JaxlrlError(f"expected a number, got {v!r}", file=file, field=f"{field}[{i}]")
+        if not math.isfinite(float(v)):
+            raise JaxlrlError(
+                f"expected a finite number, got {v!r}", file=file, field=f"{field}[{i}]"
+            )
+        vals.append(float(v))
+    return tuple(vals)
 
 
 @dataclasses.dataclass(frozen=True)
