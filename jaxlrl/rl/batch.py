@@ -23,7 +23,8 @@ batch size) by ``jax.jit``'s own cache (``cfg`` is a static, hashable argument).
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -45,13 +46,13 @@ from jaxlrl.rl.types import (
 )
 
 __all__ = [
+    "SHRINK",
     "RunFns",
-    "make_run",
-    "run_batch",
+    "batch_layout",
     "greedy_path",
     "make_keys",
-    "batch_layout",
-    "SHRINK",
+    "make_run",
+    "run_batch",
 ]
 
 #: Ratio of consecutive working-batch sizes in the compaction ladder.
@@ -129,7 +130,10 @@ def _shard(fn, num_devices, n_batched, n_rest):
         return fn
     specs = (PartitionSpec("b"),) * n_batched + (PartitionSpec(),) * n_rest
     return jax.shard_map(
-        fn, mesh=_mesh(num_devices), in_specs=specs, out_specs=PartitionSpec("b"),
+        fn,
+        mesh=_mesh(num_devices),
+        in_specs=specs,
+        out_specs=PartitionSpec("b"),
         check_vma=False,
     )
 
@@ -194,9 +198,7 @@ def make_run(
         converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
         return BatchState(state.learner, path, converged)
 
-    return RunFns(
-        init, _shard(run_block, num_devices, 4, 3), _shard(evaluate, num_devices, 3, 2)
-    )
+    return RunFns(init, _shard(run_block, num_devices, 4, 3), _shard(evaluate, num_devices, 3, 2))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
@@ -209,9 +211,7 @@ def _block_step(learner, keys, tidx, starts, env, ep_end, min_active, *, cfg, nu
 @functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
 def _evaluate(state, tidx, starts, env, ep_end, *, cfg, num_devices):
     S, A = state.learner.q.shape[1:]
-    return make_run(cfg, S, A, num_devices=num_devices).evaluate(
-        state, tidx, starts, env, ep_end
-    )
+    return make_run(cfg, S, A, num_devices=num_devices).evaluate(state, tidx, starts, env, ep_end)
 
 
 def _ladder(size: int, ndev: int, floor: int | None) -> list[int]:
@@ -245,6 +245,11 @@ def _merge(full, idx, rows):
         return f
 
     return jax.tree_util.tree_map(one, full, rows)
+
+
+def _take(tree, rows):
+    """Rows ``rows`` of every leaf of ``tree``."""
+    return jax.tree_util.tree_map(lambda x: x[rows], tree)
 
 
 def _compact(work_np, ep_end, ladder, rung):
@@ -294,7 +299,7 @@ def _run_block(cfg, learner, keys_b, tidx_b, starts_b, env, ep_end, ndev, shardi
             return _put(full, sharding), tuple(sizes)
         idx = idx[pos]
         sizes.append(ladder[rung])
-        work = _put(jax.tree_util.tree_map(lambda w: w[pos], work_np), sharding)
+        work = _put(_take(work_np, pos), sharding)
         wkeys = _put(keys_b[jnp.asarray(idx)], sharding)
         wtidx, wstarts = _put(tidx_np[idx], sharding), _put(starts_np[idx], sharding)
     if full is None:
@@ -323,8 +328,7 @@ def _validate(mdp, tasks, starts, cfg):
     starts = np.asarray(starts)
     if starts.shape != (T,) or not np.issubdtype(starts.dtype, np.integer):
         raise JaxlrlError(
-            f"expected {T} integer start states (one per task), got {starts.dtype} "
-            f"{starts.shape}",
+            f"expected {T} integer start states (one per task), got {starts.dtype} {starts.shape}",
             field="starts",
         )
     for t in range(T):
@@ -449,7 +453,7 @@ def run_batch(
     keys = make_keys(seeds)
     T, K = starts.shape[0], keys.shape[0]
     ndev = jax.device_count() if shard else 1
-    ndev = ndev if ndev > 1 else 1
+    ndev = max(1, ndev)
     tidx, sidx, pad = batch_layout(T, K, ndev)
     keys_b = keys[sidx[pad]]
     tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
@@ -467,8 +471,13 @@ def run_batch(
             cfg, state.learner, keys_b, tidx_b, starts_b, env, end, ndev, sharding, compact_min
         )
         state = _evaluate(
-            state._replace(learner=learner), tidx_b, starts_b, env, jnp.asarray(end, jnp.int32),
-            cfg=cfg, num_devices=ndev,
+            state._replace(learner=learner),
+            tidx_b,
+            starts_b,
+            env,
+            jnp.asarray(end, jnp.int32),
+            cfg=cfg,
+            num_devices=ndev,
         )
         if on_block is not None:
             on_block(BlockEvent(state, end, done, cfg.episodes, T * K, sizes))

@@ -14,7 +14,8 @@ References:
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import numpy as np
@@ -22,8 +23,16 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl.types import GridMDP
 
-__all__ = ["ACTIONS", "GridMDP", "make_grid_mdp", "mdp_from_latent_grid", "nearest_state",
-           "default_start", "state_index", "state_coords"]
+__all__ = [
+    "ACTIONS",
+    "GridMDP",
+    "default_start",
+    "make_grid_mdp",
+    "mdp_from_latent_grid",
+    "nearest_state",
+    "state_coords",
+    "state_index",
+]
 
 #: The 8 neighbour moves ``(dix, diy)``; the index is the action id.
 ACTIONS: tuple[tuple[int, int], ...] = (

@@ -8,7 +8,7 @@ The host loop imports none of these; callers compose what they need::
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from tqdm.auto import tqdm
 

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import numpy as np
@@ -34,12 +35,12 @@ from jaxlrl.rl.tasks import Task
 from jaxlrl.rl.types import BatchResult, BatchState, BlockEvent, GridMDP, TaskArrays
 
 __all__ = [
-    "run_meta",
-    "save_run",
-    "run_checkpointer",
-    "restore_run_state",
-    "save_policy",
     "load_policy",
+    "restore_run_state",
+    "run_checkpointer",
+    "run_meta",
+    "save_policy",
+    "save_run",
 ]
 
 RUN_KIND = "jaxlrl.rl.run"

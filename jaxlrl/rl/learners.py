@@ -43,7 +43,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import chex
 import jax
@@ -62,21 +63,21 @@ from jaxlrl.rl.types import (
 )
 
 __all__ = [
-    "LearnerConfig",
-    "LearnerState",
-    "DenseTrace",
-    "SparseTrace",
-    "init_learner",
-    "learner_step",
-    "sarsa_td",
-    "q_lambda_td",
-    "egreedy",
-    "draw_words",
-    "make_keys",
     "ALGORITHMS",
-    "TRACES",
     "IMPLS",
     "RNGS",
+    "TRACES",
+    "DenseTrace",
+    "LearnerConfig",
+    "LearnerState",
+    "SparseTrace",
+    "draw_words",
+    "egreedy",
+    "init_learner",
+    "learner_step",
+    "make_keys",
+    "q_lambda_td",
+    "sarsa_td",
 ]
 
 ALGORITHMS = ("sarsa", "watkins_q")

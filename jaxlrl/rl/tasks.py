@@ -25,15 +25,26 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl.types import GridMDP, TaskArrays, config_from_dict
 
-__all__ = ["Box", "Task", "RewardConfig", "TaskArrays", "compile_task", "stack_tasks",
-           "make_task_arrays", "check_start", "EFFECTOR_NAMES", "vec3"]
+__all__ = [
+    "EFFECTOR_NAMES",
+    "Box",
+    "RewardConfig",
+    "Task",
+    "TaskArrays",
+    "check_start",
+    "compile_task",
+    "make_task_arrays",
+    "stack_tasks",
+    "vec3",
+]
 
 #: Effector names a :class:`Task` may use (the one definition; the task-file parser uses it).
 EFFECTOR_NAMES = ("left_fist", "right_fist")

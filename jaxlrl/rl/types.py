@@ -9,7 +9,8 @@ length, ``Q`` latent dims.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -17,14 +18,14 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 
 __all__ = [
-    "GridMDP",
-    "TaskArrays",
-    "DenseTrace",
-    "SparseTrace",
-    "LearnerState",
-    "BatchState",
     "BatchResult",
+    "BatchState",
     "BlockEvent",
+    "DenseTrace",
+    "GridMDP",
+    "LearnerState",
+    "SparseTrace",
+    "TaskArrays",
     "config_from_dict",
 ]
 
