@@ -277,14 +277,17 @@ def plan(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: Task
     t0 = time.perf_counter()
     prep = prepare_tasks(model, dataset, grid, task_file, cfg)
     lc = prep.learner_config
-    chunk, checkpoint_dir, resume = None, None, False
+    tasks, seeds = rl.stack_tasks(prep.compiled), np.arange(prep.seeds)
+    initial, save = None, None
     if run is not None:
         chunk = max(lc.eval_every, (lc.episodes // 6) // lc.eval_every * lc.eval_every)
-        checkpoint_dir, resume = run.policies_dir, run.resume
-    batch = rl.run_batch(prep.mdp, rl.stack_tasks(prep.compiled), prep.starts,
-                         np.arange(prep.seeds), lc, progress=progress,
-                         checkpoint_dir=checkpoint_dir, resume=resume, chunk_episodes=chunk,
-                         specs=list(task_file.tasks))
+        if run.resume:
+            initial = rl.restore_run_state(run.policies_dir, lc, prep.mdp, tasks, prep.starts,
+                                           seeds)
+        save = rl.run_checkpointer(run.policies_dir, lc, tasks, prep.starts, seeds,
+                                   list(task_file.tasks), every=chunk)
+    batch = rl.run_batch(prep.mdp, tasks, prep.starts, seeds, lc, initial=initial,
+                         on_block=rl.chain_hooks(rl.progress_bar() if progress else None, save))
     batch = rl.BatchResult(*[np.asarray(x) for x in batch])
     return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
 

@@ -37,10 +37,7 @@ from typing import Any
 import tomllib
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl import Box, Task
-from jaxlrl.rl.tasks import (
-    EFFECTOR_NAMES,  # public there; `jaxlrl.rl.EFFECTOR_NAMES` after the rl merge
-)
+from jaxlrl.rl import EFFECTOR_NAMES, Box, Task, vec3
 from jaxlrl.textio import read_text
 
 __all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict", "task_dict"]
@@ -127,12 +124,6 @@ def _number(value: Any, file, field) -> float:
     return value
 
 
-def _vec3(value: Any, file, field) -> tuple[float, float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise _err(f"expected a list of 3 numbers [x, y, z], got {value!r}", file, field)
-    return tuple(_number(v, file, f"{field}[{i}]") for i, v in enumerate(value))
-
-
 def _box(value: Any, file, field) -> Box:
     if not isinstance(value, dict):
         raise _err(f"expected a table {{min = [x, y, z], max = [x, y, z]}}, got {value!r}",
@@ -143,8 +134,8 @@ def _box(value: Any, file, field) -> Box:
     for key in ("min", "max"):
         if key not in value:
             raise _err(f"missing '{key}' corner", file, field)
-    lo = _vec3(value["min"], file, f"{field}.min")
-    hi = _vec3(value["max"], file, f"{field}.max")
+    lo = vec3(value["min"], f"{field}.min", file=file)
+    hi = vec3(value["max"], f"{field}.max", file=file)
     for i, axis in enumerate("xyz"):
         if lo[i] > hi[i]:
             raise _err(f"min.{axis} = {lo[i]} is greater than max.{axis} = {hi[i]}; expected "
@@ -204,7 +195,7 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         raise _err(f"expected a positive integer, got {seeds!r}", file, "seeds")
     effector = _effector(data.get("effector", "left_fist"), file, "effector")
     start = _start(data.get("start", "guard"), file, "start")
-    offset = _vec3(data.get("offset", [0.0, 0.0, 0.0]), file, "offset")
+    offset = vec3(data.get("offset", [0.0, 0.0, 0.0]), "offset", file=file)
     tasks, starts, names = [], [], set()
     for i, t in enumerate(raw_tasks):
         f = f"{key}[{i}]"
