@@ -53,6 +53,7 @@ def bc_objective(
     bias: bool = True,
     x_prior: bool = True,
     jitter: jax.Array | float = 1e-8,
+    impl: str = "auto",
 ) -> jax.Array:
     """GPLVM objective at the back-constrained latents ``X = K_bc A`` (``params.x`` is A).
 
@@ -60,7 +61,7 @@ def bc_objective(
       Lawrence & Quiñonero-Candela 2006, eq. (4) with Lawrence 2005, eq. (6).
     """
     x = bc_latents(params.x, kbc)
-    value = obs_nll(x, params.log_ky, None, y, bias=bias, jitter=jitter)
+    value = obs_nll(x, params.ky, None, y, bias=bias, jitter=jitter, impl=impl)
     if x_prior:
         value = value + x_prior_nll(x)
     return value

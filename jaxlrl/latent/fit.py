@@ -1,12 +1,16 @@
 """Fitting latent models: one jitted optimisation loop (L-BFGS or Adam), batched restarts.
 
 The loop is a ``lax.while_loop`` inside one ``jax.jit``; it runs for at most a given
-iteration count (a traced argument, so any chunk length reuses the compiled loop), so
-progress bars and checkpoints are a host loop over chunks. Restarts run in one compiled
-call, split over the CPU devices with a ``lax.map`` over the loop state on each
-(:func:`_map_restarts`; see :func:`make_fit` for why not ``vmap``). A non-finite
-objective or gradient (e.g. a failed Cholesky) stops that restart at its last finite
-parameters; :func:`fit` then retries it with ten times the jitter.
+iteration count (a traced argument, so any chunk length reuses the compiled loop).
+:func:`make_fit` returns the pure functions; :func:`fit` is a thin host loop over jitted
+chunks that calls an ``on_chunk`` hook after each (checkpoints, progress bars:
+:mod:`jaxlrl.latent.io`, :mod:`jaxlrl.latent.hooks`) and continues from an ``initial``
+state the caller restored. Restarts run in one compiled call, split over the CPU devices
+with a ``lax.map`` over the loop state on each (see :func:`run_restarts` for why not
+``vmap``). A non-finite objective or gradient (e.g. a failed Cholesky) stops that restart
+at its last finite parameters; :func:`fit` then retries it with ten times the jitter
+(:func:`raise_jitter`). The BLAS thread count the route needs is set on the host around
+the loop (:func:`loop_blas_threads`) and restored when the fit returns.
 
 Shape legend: ``R`` restarts, ``N`` frames, ``D`` channels, ``Q`` latent dims.
 """
@@ -22,18 +26,22 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxlrl import checkpoint as ckpt
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
+
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent import native
-from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma, init_bc_weights
+from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma
 from jaxlrl.latent.gpdm import dynamics_indices
 from jaxlrl.latent.gplvm import GPParams, pca
-from jaxlrl.latent.model import (MODELS, FitData, LatentModel, ModelSpec, build_model,
-                                 objective, np_tree)
+from jaxlrl.latent.kernels import DYN_THETA0, RBF_THETA0, log_params
+from jaxlrl.latent.likelihood import IMPLS, blas_threads, host_impl, pair_blas_threads
+from jaxlrl.latent.model import MODELS, FitData, LatentModel, ModelSpec, build_model, objective
 from jaxlrl.runtime import cpu_cores
 
-__all__ = ["FitConfig", "FitInfo", "LoopState", "validate_inputs", "prepare", "make_fit",
-           "fit", "STATUS_RUNNING", "STATUS_CONVERGED", "STATUS_NONFINITE"]
+__all__ = ["FitConfig", "FitInfo", "LoopState", "FitState", "FitFns", "Prepared",
+           "validate_inputs", "prepare", "make_fit", "initial_state", "fit", "raise_jitter",
+           "restart_devices", "run_restarts", "loop_blas_threads", "STATUS_RUNNING",
+           "STATUS_CONVERGED", "STATUS_NONFINITE"]
 
 STATUS_RUNNING, STATUS_CONVERGED, STATUS_NONFINITE = 0, 1, 2
 
@@ -63,8 +71,10 @@ class FitConfig:
       ftol: stop when the relative objective change falls below this.
       gtol: stop when the largest gradient entry falls below this.
       memory_size: L-BFGS history.
-      chunk_iters: iterations per jitted chunk when progress/checkpoints are on.
+      chunk_iters: iterations per jitted chunk when :func:`fit` has an ``on_chunk`` hook.
       bc_gamma: back-constraint inverse squared width (``None``: 1/median squared distance).
+      likelihood: GP-likelihood route, ``'auto' | 'native' | 'lapack' | 'xla'``
+        (:mod:`jaxlrl.latent.likelihood`); resolved once on the host into ``ModelSpec``.
     """
 
     model: str = "gpdm"
@@ -88,14 +98,24 @@ class FitConfig:
     memory_size: int = 10
     chunk_iters: int = 25
     bc_gamma: float | None = None
+    likelihood: str = "auto"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "FitConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        """The config of ``d`` (missing keys take their defaults).
+
+        Raises:
+          JaxlrlError: ``d`` has keys that are not fields, naming them.
+        """
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise JaxlrlError(f"unknown FitConfig key(s) {unknown}; expected some of {names}",
+                              field=unknown[0])
+        return cls(**d)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +133,7 @@ class FitInfo:
 
 
 class LoopState(NamedTuple):
-    """State of one restart's optimisation loop (batched over ``R`` by vmap)."""
+    """State of one restart's optimisation loop (batched over ``R`` restarts)."""
 
     params: GPParams   # current iterate
     good: GPParams     # last iterate with a finite objective and gradient
@@ -123,6 +143,15 @@ class LoopState(NamedTuple):
     status: jax.Array  # [] int32: 0 running, 1 converged, 2 non-finite
     history: jax.Array  # [iters] objective per iteration (nan where not run)
     jitter: jax.Array  # [] float64
+
+
+class FitState(NamedTuple):
+    """What :func:`fit`'s host loop carries: given to ``on_chunk`` after every chunk, and
+    what ``initial`` continues from (a checkpoint stores exactly this)."""
+
+    loop: LoopState       # every restart's loop state (leaves [R, ...])
+    retries: np.ndarray   # [R] int64 jitter raises so far
+    chunk: int            # jitted chunks run so far (counts on across a resume)
 
 
 # ---------------------------------------------------------------------------------------
@@ -144,6 +173,9 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
     if cfg.init not in ("pca", "pca_whiten"):
         raise JaxlrlError(f"unknown init {cfg.init!r}; expected 'pca' or 'pca_whiten'",
                           field="init")
+    if cfg.likelihood not in IMPLS:
+        raise JaxlrlError(f"unknown likelihood route {cfg.likelihood!r}; expected one of "
+                          f"{IMPLS}", field="likelihood")
     if cfg.dynamics_order not in (1, 2):
         raise JaxlrlError(f"dynamics_order must be 1 or 2, got {cfg.dynamics_order}",
                           field="dynamics_order")
@@ -200,7 +232,8 @@ def _spec(cfg: FitConfig, ystd: np.ndarray) -> ModelSpec:
     return ModelSpec(model=cfg.model, latent_dim=q,
                      lam=(d / q) if cfg.balanced else 1.0,
                      order=int(cfg.dynamics_order), velocity=bool(cfg.velocity),
-                     bias=bool(bias), x_prior=bool(cfg.x_prior), bc_gamma=gamma)
+                     bias=bool(bias), x_prior=bool(cfg.x_prior), bc_gamma=gamma,
+                     likelihood=host_impl(cfg.likelihood))  # loads the kernel: host side
 
 
 class Prepared(NamedTuple):
@@ -213,7 +246,8 @@ class Prepared(NamedTuple):
 
 
 def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
-    """Validates, standardises and builds the objective's data (host side)."""
+    """Validates, standardises and builds the objective's data, and resolves the likelihood
+    route (host side, before anything is traced)."""
     y, s = validate_inputs(y, seq_starts, cfg)
     mean = y.mean(axis=0)
     std = y.std(axis=0)
@@ -236,10 +270,31 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
 # the jitted loop
 
 
-def _optimizer(cfg: FitConfig) -> optax.GradientTransformation:
-    if cfg.optimizer == "adam":
-        return optax.adam(cfg.learning_rate)
-    return optax.lbfgs(memory_size=cfg.memory_size,
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The settings of :class:`FitConfig` the jitted loop depends on (hashable, static)."""
+
+    optimizer: str
+    learning_rate: float
+    memory_size: int
+    ftol: float
+    gtol: float
+    init_noise: float
+    iters: int
+    jitter: float
+
+    @classmethod
+    def of(cls, cfg: FitConfig) -> "LoopConfig":
+        return cls(optimizer=cfg.optimizer, learning_rate=float(cfg.learning_rate),
+                   memory_size=int(cfg.memory_size), ftol=float(cfg.ftol),
+                   gtol=float(cfg.gtol), init_noise=float(cfg.init_noise),
+                   iters=int(cfg.iters), jitter=float(cfg.jitter))
+
+
+def _optimizer(loop: LoopConfig) -> optax.GradientTransformation:
+    if loop.optimizer == "adam":
+        return optax.adam(loop.learning_rate)
+    return optax.lbfgs(memory_size=loop.memory_size,
                        linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=20))
 
 
@@ -252,170 +307,11 @@ def _select(pred, a, b):
     return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
 
 
-class FitFns(NamedTuple):
-    """Pure functions of one configuration (see :func:`make_fit`)."""
-
-    init: Callable    # (key, data, x0) -> LoopState                    (one restart)
-    run: Callable     # (state, data, until) -> LoopState               (one restart)
-    run_batched: Callable  # jitted ``run`` over restarts (devices x lax.map, _map_restarts)
-    init_batched: Callable  # (keys [R], data, x0) -> LoopState [R]
-    value: Callable   # jitted (params [R], data, jitter [R]) -> [R] objectives
-    reset: Callable   # (params) -> fresh optimiser state
-    spec: ModelSpec
-
-
-_FNS_CACHE: dict = {}
-
-
-def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
-    """Pure init/run functions for ``cfg``; jitted ones are shared between equal configs.
-
-    ``run(state, data, until)`` iterates while the status is running and ``it < until``
-    (``until`` is traced, so chunks of any length reuse one compilation).
-    """
-    key = (cfg.optimizer, cfg.learning_rate, cfg.memory_size, cfg.ftol, cfg.gtol,
-           cfg.init_noise, int(cfg.iters), spec)
-    if key in _FNS_CACHE:
-        return _FNS_CACHE[key]
-    opt = _optimizer(cfg)
-    lbfgs = cfg.optimizer == "lbfgs"
-
-    def opt_init(params):
-        # optax leaves some scalars weak-typed; a weak leaf makes ``run`` retrace once the
-        # state has passed through it (or through a checkpoint), so make them strong
-        return jax.tree_util.tree_map(lambda a: jax.lax.convert_element_type(a, a.dtype),
-                                      opt.init(params))
-    n_hist = int(cfg.iters)
-
-    def f(params, data, jitter):
-        return objective(params, data, jitter, spec)
-
-    def init(k, data, x0):
-        noise = cfg.init_noise * jax.random.normal(k, x0.shape, x0.dtype)
-        x = x0 + noise
-        if spec.model == "pca":
-            x = x0
-        d = data.y.shape[1]
-        dt = x0.dtype
-        params = GPParams(
-            x=x,
-            log_ky=jnp.log(jnp.asarray([1.0, 1.0, 1e-3, 100.0], dt)),
-            log_kx=jnp.log(jnp.asarray([1.0, 1.0, 0.1, 100.0], dt)),
-            log_w=jnp.zeros((d,), dt),
-        )
-        if spec.model == "bc-gplvm":
-            params = params._replace(x=_bc_init(data.kbc, x))
-        return LoopState(params=params, good=params, opt_state=opt_init(params),
-                         it=jnp.zeros((), jnp.int32), value=jnp.asarray(jnp.inf, dt),
-                         status=jnp.zeros((), jnp.int32),
-                         history=jnp.full((n_hist,), jnp.nan, dt),
-                         jitter=jnp.asarray(cfg.jitter, dt))
-
-    def run(state: LoopState, data: FitData, until) -> LoopState:
-        def fn(p):
-            return f(p, data, state.jitter)
-
-        vg_state = optax.value_and_grad_from_state(fn)
-        vg_plain = jax.value_and_grad(fn)
-
-        def cond(st):
-            return (st.status == STATUS_RUNNING) & (st.it < until)
-
-        def body(st):
-            if lbfgs:
-                v, g = vg_state(st.params, state=st.opt_state)
-            else:
-                v, g = vg_plain(st.params)
-            ok = jnp.isfinite(v) & _tree_finite(g)
-            gmax = jnp.max(jnp.stack([jnp.max(jnp.abs(l)) for l in
-                                      jax.tree_util.tree_leaves(g)]))
-            small_change = jnp.abs(st.value - v) <= cfg.ftol * jnp.maximum(1.0, jnp.abs(v))
-            conv = ok & ((small_change & (st.it > 0)) | (gmax < cfg.gtol))
-            if lbfgs:
-                updates, new_opt = opt.update(g, st.opt_state, st.params, value=v, grad=g,
-                                              value_fn=fn)
-            else:
-                updates, new_opt = opt.update(g, st.opt_state, st.params)
-            new_params = optax.apply_updates(st.params, updates)
-            proceed = ok & ~conv
-            hist = jnp.where(ok, st.history.at[st.it].set(v), st.history)
-            return LoopState(
-                params=_select(proceed, new_params, _select(ok, st.params, st.good)),
-                good=_select(ok, st.params, st.good),
-                opt_state=_select(proceed, new_opt, st.opt_state),
-                it=st.it + proceed.astype(jnp.int32),
-                value=jnp.where(ok, v, st.value),
-                status=jnp.where(ok, jnp.where(conv, STATUS_CONVERGED, STATUS_RUNNING),
-                                 STATUS_NONFINITE).astype(jnp.int32),
-                history=hist,
-                jitter=st.jitter,
-            )
-
-        until = jnp.minimum(until, n_hist)
-        return jax.lax.while_loop(cond, body, state)
-
-    # Restarts run inside ONE compiled call: split over the CPU devices (each device maps
-    # its share with ``lax.map``, one BLAS thread per device), or ``lax.map`` on one device.
-    # Not ``vmap``: a vmapped L-BFGS loop (nested while-loops with a batched predicate)
-    # intermittently deadlocked XLA's CPU runtime on 2 cores, and it is slow — each
-    # iteration runs the zoom line search until the slowest restart's ends, so a batch
-    # costs the restart count times the longest line search (experiments/bench_latent.py:
-    # 4 restarts took 4.3x as long vmapped as one after another). Results equal a Python
-    # loop over restarts (tested).
-    run_batched_jit = jax.jit(functools.partial(_map_restarts, run))
-
-    def run_batched(states, data, n):
-        out = run_batched_jit(states, data, n)
-        if restart_devices(jax.tree_util.tree_leaves(states)[0].shape[0]) > 1:
-            jax.block_until_ready(out)  # the devices ran with one BLAS thread each
-            native.reset_blas_threads()
-        return out
-
-    run_batched._cache_size = run_batched_jit._cache_size  # the retrace guard's view
-    init_batched = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
-    value = jax.jit(jax.vmap(f, in_axes=(0, None, 0)))
-    reset = jax.jit(jax.vmap(opt_init))
-    fns = FitFns(init=init, run=run, run_batched=run_batched, init_batched=init_batched,
-                 value=value, reset=reset, spec=spec)
-    _FNS_CACHE[key] = fns
-    return fns
-
-
-def restart_devices(restarts: int) -> int:
-    """How many devices ``run_batched`` splits ``restarts`` over: the local CPU devices, at
-    most one per restart (1 = ``lax.map`` on one device; always 1 off CPU)."""
-    if jax.default_backend() != "cpu":
-        return 1
-    return max(1, min(jax.local_device_count(), int(restarts)))
-
-
-def _map_restarts(run, states, data, n):
-    """``run`` over the leading (restart) axis of ``states``. With several CPU devices
-    (``jaxlrl.runtime.configure`` makes one per core) the restarts are split over them with
-    ``shard_map`` — each device maps its share with ``lax.map`` and its likelihoods use
-    ``cores / devices`` BLAS threads, so the devices do not fight over the cores; padded
-    with copies of the last restart to a multiple of the device count. Otherwise
-    ``lax.map`` on one device."""
-    r = jax.tree_util.tree_leaves(states)[0].shape[0]
-    ndev = restart_devices(r)
-    if ndev < 2:
-        return jax.lax.map(lambda st: run(st, data, n), states)
-    from jax.sharding import Mesh, PartitionSpec as P
-
-    pad = (-r) % ndev
-    if pad:
-        states = jax.tree_util.tree_map(
-            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states)
-    threads = max(1, cpu_cores() // ndev)
-
-    def local(st, data, n):
-        with native.blas_threads(threads):  # read while tracing the likelihoods
-            return jax.lax.map(lambda one: run(one, data, n), st)
-
-    mesh = Mesh(np.array(jax.local_devices()[:ndev]), ("restart",))
-    out = jax.shard_map(local, mesh=mesh, in_specs=(P("restart"), P(), P()),
-                        out_specs=P("restart"), check_vma=False)(states, data, n)
-    return jax.tree_util.tree_map(lambda a: a[:r], out) if pad else out
+def _opt_init(params: GPParams, loop: LoopConfig):
+    # optax leaves some scalars weak-typed; a weak leaf makes ``run`` retrace once the state
+    # has passed through it (or through a checkpoint), so make them strong
+    return jax.tree_util.tree_map(lambda a: jax.lax.convert_element_type(a, a.dtype),
+                                  _optimizer(loop).init(params))
 
 
 def _bc_init(kbc, x0, ridge=1e-3):
@@ -423,11 +319,222 @@ def _bc_init(kbc, x0, ridge=1e-3):
     return jnp.linalg.solve(kbc.T @ kbc + ridge * jnp.eye(n, dtype=kbc.dtype), kbc.T @ x0)
 
 
-_build_model = jax.jit(build_model, static_argnames=("spec",))
+def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -> LoopState:
+    """The initial loop state of one restart: PCA latents ``x0 [N, Q]`` plus noise."""
+    x = x0 + loop.init_noise * jax.random.normal(key, x0.shape, x0.dtype)
+    if spec.model == "pca":
+        x = x0
+    dt = x0.dtype
+    params = GPParams(x=x, ky=log_params(RBF_THETA0, dt), kx=log_params(DYN_THETA0, dt),
+                      log_w=jnp.zeros((data.y.shape[1],), dt))
+    if spec.model == "bc-gplvm":
+        params = params._replace(x=_bc_init(data.kbc, x))
+    return LoopState(params=params, good=params, opt_state=_opt_init(params, loop),
+                     it=jnp.zeros((), jnp.int32), value=jnp.asarray(jnp.inf, dt),
+                     status=jnp.zeros((), jnp.int32),
+                     history=jnp.full((loop.iters,), jnp.nan, dt),
+                     jitter=jnp.asarray(loop.jitter, dt))
+
+
+def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
+    """One optimiser iteration of objective ``fn``; keeps the last finite iterate."""
+    opt = _optimizer(loop)
+    if loop.optimizer == "lbfgs":
+        v, g = optax.value_and_grad_from_state(fn)(st.params, state=st.opt_state)
+    else:
+        v, g = jax.value_and_grad(fn)(st.params)
+    ok = jnp.isfinite(v) & _tree_finite(g)
+    gmax = jnp.max(jnp.stack([jnp.max(jnp.abs(l)) for l in jax.tree_util.tree_leaves(g)]))
+    small_change = jnp.abs(st.value - v) <= loop.ftol * jnp.maximum(1.0, jnp.abs(v))
+    conv = ok & ((small_change & (st.it > 0)) | (gmax < loop.gtol))
+    if loop.optimizer == "lbfgs":
+        updates, new_opt = opt.update(g, st.opt_state, st.params, value=v, grad=g,
+                                      value_fn=fn)
+    else:
+        updates, new_opt = opt.update(g, st.opt_state, st.params)
+    new_params = optax.apply_updates(st.params, updates)
+    proceed = ok & ~conv
+    return LoopState(
+        params=_select(proceed, new_params, _select(ok, st.params, st.good)),
+        good=_select(ok, st.params, st.good),
+        opt_state=_select(proceed, new_opt, st.opt_state),
+        it=st.it + proceed.astype(jnp.int32),
+        value=jnp.where(ok, v, st.value),
+        status=jnp.where(ok, jnp.where(conv, STATUS_CONVERGED, STATUS_RUNNING),
+                         STATUS_NONFINITE).astype(jnp.int32),
+        history=jnp.where(ok, st.history.at[st.it].set(v), st.history),
+        jitter=st.jitter,
+    )
+
+
+def run_restart(state: LoopState, data: FitData, until, *, loop: LoopConfig, spec: ModelSpec,
+                side_by_side: bool = True) -> LoopState:
+    """Iterates one restart while it is running and ``it < until`` (traced)."""
+
+    def fn(p):
+        return objective(p, data, state.jitter, spec, side_by_side=side_by_side)
+
+    until = jnp.minimum(until, loop.iters)
+    return jax.lax.while_loop(lambda st: (st.status == STATUS_RUNNING) & (st.it < until),
+                              lambda st: _step(st, fn, loop), state)
+
+
+def restart_devices(restarts: int) -> int:
+    """How many devices :func:`run_restarts` splits ``restarts`` over: the local CPU devices,
+    at most one per restart (1 = ``lax.map`` on one device; always 1 off CPU)."""
+    if jax.default_backend() != "cpu":
+        return 1
+    return max(1, min(jax.local_device_count(), int(restarts)))
+
+
+def loop_blas_threads(spec: ModelSpec, devices: int) -> int | None:
+    """BLAS threads the likelihoods of a fit need (set on the host around the loop):
+    ``cores / devices`` when restarts are split over ``devices > 1`` (so the devices do not
+    fight over the cores), half the cores per likelihood for the GPDM's side-by-side native
+    pair, else ``None`` (leave OpenBLAS's count alone)."""
+    if devices > 1:
+        return max(1, cpu_cores() // devices)
+    if spec.model == "gpdm" and spec.likelihood == "native":
+        return pair_blas_threads()
+    return None
+
+
+def run_restarts(states: LoopState, data: FitData, until, *, loop: LoopConfig,
+                 spec: ModelSpec) -> LoopState:
+    """:func:`run_restart` over the leading (restart) axis of ``states``, in one compiled
+    call. With several CPU devices (``jaxlrl.runtime.configure`` makes one per core) the
+    restarts are split over them with ``shard_map`` — each device maps its share with
+    ``lax.map``, the GPDM's two likelihoods one after the other (run it under
+    ``blas_threads(loop_blas_threads(...))``); padded with copies of the last restart to a
+    multiple of the device count. Otherwise ``lax.map`` on one device.
+
+    Not ``vmap``: a vmapped L-BFGS loop (nested while-loops with a batched predicate)
+    intermittently deadlocked XLA's CPU runtime on 2 cores, and it is slow — each iteration
+    runs the zoom line search until the slowest restart's ends (experiments/bench_latent.py:
+    4 restarts took 4.3x as long vmapped as one after another). Results equal a Python loop
+    over restarts (tested)."""
+    r = jax.tree_util.tree_leaves(states)[0].shape[0]
+    ndev = restart_devices(r)
+    one = functools.partial(run_restart, loop=loop, spec=spec, side_by_side=ndev < 2)
+    if ndev < 2:
+        return jax.lax.map(lambda st: one(st, data, until), states)
+    pad = (-r) % ndev
+    if pad:
+        states = jax.tree_util.tree_map(
+            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states)
+
+    def local(st, data, n):
+        return jax.lax.map(lambda s: one(s, data, n), st)
+
+    mesh = Mesh(np.array(jax.local_devices()[:ndev]), ("restart",))
+    out = jax.shard_map(local, mesh=mesh, in_specs=(P("restart"), P(), P()),
+                        out_specs=P("restart"), check_vma=False)(states, data, until)
+    return jax.tree_util.tree_map(lambda a: a[:r], out) if pad else out
+
+
+def _objective_of(params, data, jitter, *, spec):
+    return objective(params, data, jitter, spec)
+
+
+def _init_restarts(keys, data, x0, *, loop, spec):
+    return jax.vmap(lambda k: init_restart(k, data, x0, loop=loop, spec=spec))(keys)
+
+
+def _values(params, data, jitter, *, spec):
+    return jax.vmap(functools.partial(_objective_of, spec=spec), in_axes=(0, None, 0))(
+        params, data, jitter)
+
+
+def _reset(params, *, loop):
+    return jax.vmap(functools.partial(_opt_init, loop=loop))(params)
+
+
+# the jitted functions, shared by every make_fit of equal statics (jit's own cache)
+_RUN_RESTARTS = jax.jit(run_restarts, static_argnames=("loop", "spec"))
+_INIT_RESTARTS = jax.jit(_init_restarts, static_argnames=("loop", "spec"))
+_VALUES = jax.jit(_values, static_argnames=("spec",))
+_RESET = jax.jit(_reset, static_argnames=("loop",))
+_BUILD_MODEL = jax.jit(build_model, static_argnames=("spec",))
+
+
+class FitFns(NamedTuple):
+    """Pure functions of one configuration (see :func:`make_fit`)."""
+
+    init: Callable          # (key, data, x0) -> LoopState                     (one restart)
+    run: Callable           # (state, data, until) -> LoopState                (one restart)
+    run_batched: Callable   # jitted (states [R], data, until) -> states [R]  (run_restarts)
+    init_batched: Callable  # jitted (keys [R], data, x0) -> LoopState [R]
+    value: Callable         # jitted (params [R], data, jitter [R]) -> [R] objectives
+    reset: Callable         # jitted (params [R]) -> fresh optimiser states [R]
+    spec: ModelSpec
+
+
+def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
+    """Pure init/run functions for ``cfg`` and ``spec``; the jitted ones take the static
+    settings as static arguments, so equal configs share their compilations.
+
+    ``run(state, data, until)`` iterates while the status is running and ``it < until``
+    (``until`` is traced, so chunks of any length reuse one compilation).
+    """
+    loop = LoopConfig.of(cfg)
+    return FitFns(init=functools.partial(init_restart, loop=loop, spec=spec),
+                  run=functools.partial(run_restart, loop=loop, spec=spec),
+                  run_batched=functools.partial(_RUN_RESTARTS, loop=loop, spec=spec),
+                  init_batched=functools.partial(_INIT_RESTARTS, loop=loop, spec=spec),
+                  value=functools.partial(_VALUES, spec=spec),
+                  reset=functools.partial(_RESET, loop=loop), spec=spec)
 
 
 # ---------------------------------------------------------------------------------------
-# public entry point
+# the host loop
+
+
+def raise_jitter(fns: FitFns, state: LoopState, mask: np.ndarray) -> LoopState:
+    """Retry after a Cholesky failure: raises the jitter ×10 (at least 1e-6) of the masked
+    restarts (``mask [R]``) and restarts their optimiser from their last good parameters."""
+    m = jnp.asarray(mask)
+    new_jitter = jnp.where(m, jnp.maximum(10.0 * state.jitter, 1e-6), state.jitter)
+    fresh = fns.reset(state.good)
+
+    def sel(a, b):
+        return jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    return state._replace(
+        params=jax.tree_util.tree_map(sel, state.good, state.params),
+        opt_state=jax.tree_util.tree_map(sel, fresh, state.opt_state),
+        status=jnp.where(m, STATUS_RUNNING, state.status).astype(jnp.int32),
+        value=jnp.where(m, jnp.inf, state.value),
+        jitter=new_jitter,
+    )
+
+
+def initial_state(prep: Prepared, cfg: FitConfig) -> FitState:
+    """The fit state before the first chunk: every restart initialised (keys from
+    ``cfg.seed``), no retries, no chunk run. Also the template a checkpoint restores onto."""
+    fns = make_fit(cfg, prep.spec)
+    keys = jax.random.split(jax.random.key(int(cfg.seed)), int(cfg.restarts))
+    loop = fns.init_batched(keys, prep.data, jnp.asarray(prep.x0))
+    return FitState(loop=loop, retries=np.zeros(int(cfg.restarts), np.int64), chunk=0)
+
+
+def _optimise(fns: FitFns, data: FitData, st: FitState, cfg: FitConfig, chunk: int,
+              on_chunk) -> FitState:
+    """Jitted chunks of at most ``chunk`` iterations until every restart has stopped, with
+    the jitter raised where a restart failed and retries remain; ``on_chunk`` after each."""
+    while True:
+        its, status = np.asarray(st.loop.it), np.asarray(st.loop.status)
+        retry = (status == STATUS_NONFINITE) & (st.retries < cfg.max_retries) & (its < cfg.iters)
+        if retry.any():
+            st = st._replace(loop=raise_jitter(fns, st.loop, retry), retries=st.retries + retry)
+            continue
+        active = (status == STATUS_RUNNING) & (its < cfg.iters)
+        if not active.any():
+            return st
+        until = int(min(its[active].min() + chunk, cfg.iters))
+        loop = fns.run_batched(st.loop, data, jnp.asarray(until, jnp.int32))
+        st = FitState(loop=loop, retries=st.retries, chunk=st.chunk + 1)
+        if on_chunk is not None:
+            on_chunk(st)
 
 
 def _status_message(status, it, iters, retries_used, jitter) -> str:
@@ -443,15 +550,37 @@ def _status_message(status, it, iters, retries_used, jitter) -> str:
     return msg
 
 
+def _result(prep: Prepared, st: FitState, finals: np.ndarray, cfg: FitConfig):
+    """The best restart's model and the fit's :class:`FitInfo`."""
+    finals_safe = np.where(np.isfinite(finals), finals, np.inf)
+    best = int(np.argmin(finals_safe))
+    if not np.isfinite(finals_safe[best]):
+        raise JaxlrlError("every restart failed: the objective is non-finite even at the "
+                          "initial parameters (check the data scale)", field="Y")
+    pick = jax.tree_util.tree_map(lambda a: a[best], st.loop)
+    model = _BUILD_MODEL(pick.good, prep.data, pick.jitter, prep.spec,
+                         jnp.asarray(prep.mean), jnp.asarray(prep.std),
+                         jnp.asarray(prep.seq_starts, jnp.int32))
+    it = int(pick.it)
+    hist = np.asarray(pick.history)[: max(it, 1)]
+    hist = hist[np.isfinite(hist)]
+    status = int(pick.status)
+    info = FitInfo(objective=float(finals[best]), n_iters=it,
+                   converged=status == STATUS_CONVERGED,
+                   message=_status_message(status, it, cfg.iters, int(st.retries[best]),
+                                           float(pick.jitter)),
+                   history=hist, restart_objectives=finals, best_restart=best,
+                   jitter=float(pick.jitter))
+    return model, info
+
+
 def fit(
     y,
     seq_starts,
     cfg: FitConfig,
     *,
-    progress: bool = False,
-    checkpoint_dir=None,
-    resume: bool = False,
-    callback: Callable[[int, LoopState], None] | None = None,
+    initial: FitState | None = None,
+    on_chunk: Callable[[FitState], None] | None = None,
 ) -> tuple[LatentModel, FitInfo]:
     """Fits a latent model to raw data.
 
@@ -459,117 +588,26 @@ def fit(
       y: ``[N, D]`` raw data (standardised inside; the statistics live in the model).
       seq_starts: ``[P]`` first frame of each sequence.
       cfg: the configuration.
-      progress: show a tqdm bar (one jitted chunk of ``cfg.chunk_iters`` per update).
-      checkpoint_dir: if set, the loop state of every restart is saved there (via
-        :mod:`jaxlrl.checkpoint`) after each chunk.
-      resume: continue from the newest step in ``checkpoint_dir``; with the same chunking
-        the result is bit-identical to an uninterrupted run.
-      callback: called as ``callback(chunk_index, state)`` after each chunk (host side).
+      initial: a state to continue from (e.g. :func:`jaxlrl.latent.io.restore_fit_state`);
+        with the same chunking the result is bit-identical to an uninterrupted run.
+      on_chunk: called on the host with the :class:`FitState` after each jitted chunk of
+        ``cfg.chunk_iters`` iterations (checkpoint savers, progress bars:
+        :func:`jaxlrl.latent.io.fit_checkpointer`, :func:`jaxlrl.latent.hooks.tqdm_progress`).
+        Without it the loop runs in one chunk.
 
     Returns:
       ``(model, info)``.
 
     Raises:
-      JaxlrlError: bad data or config (before anything is traced), or an unusable
-        resume checkpoint.
+      JaxlrlError: bad data or config (before anything is traced).
     """
     prep = prepare(y, seq_starts, cfg)
     fns = make_fit(cfg, prep.spec)
-    x0 = jnp.asarray(prep.x0)
-    keys = jax.random.split(jax.random.key(int(cfg.seed)), int(cfg.restarts))
-    state = fns.init_batched(keys, prep.data, x0)
-    chunked = progress or checkpoint_dir is not None or callback is not None
-    chunk = int(cfg.chunk_iters) if chunked else int(cfg.iters)
-    chunk_index = 0
-    retries = np.zeros(int(cfg.restarts), np.int64)
-    if resume and checkpoint_dir is None:
-        raise JaxlrlError("resume needs a checkpoint directory", field="checkpoint_dir")
-    if resume and ckpt.latest_step(checkpoint_dir) is not None:  # else nothing to resume yet
-        template = {"loop": np_tree(state), "retries": retries}
-        restored, meta, step = ckpt.restore(checkpoint_dir, template)
-        if meta.get("config") != _cfg_json(cfg):
-            raise JaxlrlError("the checkpoint was written with a different configuration: "
-                              f"{meta.get('config')}", file=checkpoint_dir, field="config")
-        state = jax.tree_util.tree_map(jnp.asarray, restored["loop"])
-        retries = np.asarray(restored["retries"])
-        chunk_index = int(step)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=int(cfg.iters), desc=f"fit {cfg.model}", unit="it")
-        bar.update(int(np.max(np.asarray(state.it))))
-    try:
-        while True:
-            its = np.asarray(state.it)
-            status = np.asarray(state.status)
-            active = (status == STATUS_RUNNING) & (its < cfg.iters)
-            retry = (status == STATUS_NONFINITE) & (retries < cfg.max_retries) & (its < cfg.iters)
-            if retry.any():
-                state = _retry(fns, state, retry)
-                retries = retries + retry
-                continue
-            if not active.any():
-                break
-            until = int(min(its[active].min() + chunk, cfg.iters)) if chunked else cfg.iters
-            before = int(its.max())
-            state = fns.run_batched(state, prep.data, jnp.asarray(until, jnp.int32))
-            chunk_index += 1
-            if bar is not None:
-                bar.update(int(np.max(np.asarray(state.it))) - before)
-                bar.set_postfix(objective=f"{float(np.min(np.asarray(state.value))):.4g}")
-            if checkpoint_dir is not None:
-                ckpt.save(checkpoint_dir, chunk_index,
-                          {"loop": np_tree(state), "retries": retries},
-                          {"config": _cfg_json(cfg), "chunk": chunk_index}, keep=2)
-            if callback is not None:
-                callback(chunk_index, state)
-    finally:
-        if bar is not None:
-            bar.close()
-    finals = np.asarray(fns.value(state.good, prep.data, state.jitter))
-    finals_safe = np.where(np.isfinite(finals), finals, np.inf)
-    best = int(np.argmin(finals_safe))
-    if not np.isfinite(finals_safe[best]):
-        raise JaxlrlError("every restart failed: the objective is non-finite even at the "
-                          "initial parameters (check the data scale)", field="Y")
-    pick = jax.tree_util.tree_map(lambda a: a[best], state)
-    model = _build_model(pick.good, prep.data, pick.jitter, prep.spec,
-                         jnp.asarray(prep.mean), jnp.asarray(prep.std),
-                         jnp.asarray(prep.seq_starts, jnp.int32))
-    it = int(pick.it)
-    hist = np.asarray(pick.history)[: max(it, 1)]
-    hist = hist[np.isfinite(hist)]
-    st = int(pick.status)
-    info = FitInfo(objective=float(finals[best]), n_iters=it,
-                   converged=st == STATUS_CONVERGED,
-                   message=_status_message(st, it, cfg.iters, int(retries[best]),
-                                           float(pick.jitter)),
-                   history=hist, restart_objectives=finals, best_restart=best,
-                   jitter=float(pick.jitter))
-    return model, info
-
-
-def _cfg_json(cfg: FitConfig) -> dict:
-    import json
-
-    return json.loads(json.dumps(cfg.to_dict()))
-
-
-def _retry(fns: FitFns, state: LoopState, mask: np.ndarray) -> LoopState:
-    """Raises the jitter ×10 (at least 1e-6) of masked restarts and restarts their optimiser
-    from their last good parameters."""
-    m = jnp.asarray(mask)
-    new_jitter = jnp.where(m, jnp.maximum(10.0 * state.jitter, 1e-6), state.jitter)
-    fresh = fns.reset(state.good)
-
-    def sel(a, b):
-        return jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-
-    return state._replace(
-        params=jax.tree_util.tree_map(sel, state.good, state.params),
-        opt_state=jax.tree_util.tree_map(sel, fresh, state.opt_state),
-        status=jnp.where(m, STATUS_RUNNING, state.status).astype(jnp.int32),
-        value=jnp.where(m, jnp.inf, state.value),
-        jitter=new_jitter,
-    )
+    st = initial if initial is not None else initial_state(prep, cfg)
+    chunk = int(cfg.chunk_iters) if on_chunk is not None else int(cfg.iters)
+    devices = restart_devices(int(cfg.restarts))
+    with blas_threads(loop_blas_threads(prep.spec, devices)):
+        st = _optimise(fns, prep.data, st, cfg, chunk, on_chunk)
+    with blas_threads(loop_blas_threads(prep.spec, 1)):
+        finals = np.asarray(fns.value(st.loop.good, prep.data, st.loop.jitter))
+    return _result(prep, st, finals, cfg)

@@ -55,15 +55,9 @@ trsm_t* g_trsm = nullptr;
 trsm_t* g_trmm = nullptr;
 syrk_t* g_syrk = nullptr;
 symm_t* g_symm = nullptr;
-// OpenBLAS's openblas_set_num_threads_local, or null when SciPy's BLAS does not have it
-// (then blas_threads is ignored). Despite its name it measured process-wide here: one
-// thread's set-and-restore changed the thread count (and the rounding) of another thread's
-// factorisations. So every call sets the count it needs and nothing restores: concurrent
-// calls in one program (the pair below, restarts sharded over devices) all ask for the
-// same count, which keeps results bit-reproducible.
-using set_threads_t = int(int);
-set_threads_t* g_set_threads = nullptr;
-int g_default_threads = 0;  // OpenBLAS's own count when the kernel was loaded
+// The BLAS thread count is never touched here: OpenBLAS's setting is process-wide (it is
+// SciPy's and the user's too), so the host sets it around the calls that need another
+// count (jaxlrl.latent.likelihood.blas_threads, a threadpoolctl context) and restores it.
 
 constexpr int kBlock = 64;  // below this the LAPACK routine itself runs
 constexpr double kLog2Pi = 1.8378770664093453;
@@ -193,14 +187,6 @@ void GpElement(const double* k, const double* r, double* value, double* work,
   }
 }
 
-// Sets OpenBLAS's thread count for the calls that follow (n <= 0: the count OpenBLAS had
-// when the kernel was loaded). Not restored; see g_set_threads.
-void SetBlasThreads(int n) {
-  if (g_set_threads == nullptr) return;
-  int want = n > 0 ? n : g_default_threads;
-  if (want > 0) g_set_threads(want);
-}
-
 // One likelihood's buffers, checked: K [..., N, N], R [..., N, D] and their outputs.
 struct GpJob {
   const double* k;
@@ -243,11 +229,10 @@ void RunJob(const GpJob& job, bool grad) {
 
 ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                   ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                  ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads, bool grad) {
+                  ffi::ResultBuffer<ffi::F64> alpha, bool grad) {
   GpJob job;
   ffi::Error err = MakeJob(k, r, value, work, alpha, &job);
   if (!err.success()) return err;
-  SetBlasThreads(blas_threads);
   RunJob(job, grad);
   return ffi::Error::Success();
 }
@@ -255,32 +240,30 @@ ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
 template <bool kGrad>
 ffi::Error Gp(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
               ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-              ffi::ResultBuffer<ffi::F64> alpha, int32_t blas_threads) {
-  return GpImpl(k, r, value, work, alpha, blas_threads, kGrad);
+              ffi::ResultBuffer<ffi::F64> alpha) {
+  return GpImpl(k, r, value, work, alpha, kGrad);
 }
 
 // Two independent likelihoods (the GPDM's K_Y and K_X). With parallel != 0 the second runs
-// on its own thread while the first runs on XLA's, with blas_threads BLAS threads:
+// on its own thread while the first runs on XLA's (with the BLAS thread count the host set:
 // OpenBLAS's two-thread level-3 calls at N ~ 1200 reach only ~1.2x one thread, so two
-// single-threaded factorisations side by side finish sooner than one after the other.
+// single-threaded factorisations side by side finish sooner than one after the other).
 ffi::Error GpPairImpl(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
                       ffi::Buffer<ffi::F64> k2, ffi::Buffer<ffi::F64> r2,
                       ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
                       ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
                       ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
-                      int32_t blas_threads, int32_t parallel, bool grad) {
+                      int32_t parallel, bool grad) {
   GpJob job1, job2;
   ffi::Error err = MakeJob(k1, r1, v1, w1, a1, &job1);
   if (!err.success()) return err;
   err = MakeJob(k2, r2, v2, w2, a2, &job2);
   if (!err.success()) return err;
-  SetBlasThreads(blas_threads);  // before the second thread starts: both run with it
   if (parallel != 0) {
     try {
       std::thread second([&] { RunJob(job2, grad); });
       RunJob(job1, grad);
       second.join();
-      SetBlasThreads(0);  // back to OpenBLAS's own count for everyone else (SciPy, NumPy)
       return ffi::Error::Success();
     } catch (const std::system_error&) {  // no thread to be had: one after the other
     }
@@ -296,21 +279,17 @@ ffi::Error GpPair(ffi::Buffer<ffi::F64> k1, ffi::Buffer<ffi::F64> r1,
                   ffi::ResultBuffer<ffi::F64> v1, ffi::ResultBuffer<ffi::F64> w1,
                   ffi::ResultBuffer<ffi::F64> a1, ffi::ResultBuffer<ffi::F64> v2,
                   ffi::ResultBuffer<ffi::F64> w2, ffi::ResultBuffer<ffi::F64> a2,
-                  int32_t blas_threads, int32_t parallel) {
-  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, blas_threads, parallel, kGrad);
+                  int32_t parallel) {
+  return GpPairImpl(k1, r1, k2, r2, v1, w1, a1, v2, w2, a2, parallel, kGrad);
 }
 
 }  // namespace
 
-// Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm, and (may be
-// null) openblas_set_num_threads_local with OpenBLAS's current thread count. Returns 0 on
+// Pointers to SciPy's dpotrf, dtrtri, dlauum, dtrsm, dtrmm, dsyrk, dsymm. Returns 0 on
 // success, 1 if a routine is null.
 extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm,
-                               void* trmm, void* syrk, void* symm, void* set_threads,
-                               int default_threads) {
+                               void* trmm, void* syrk, void* symm) {
   if (!potrf || !trtri || !lauum || !trsm || !trmm || !syrk || !symm) return 1;
-  g_set_threads = reinterpret_cast<set_threads_t*>(set_threads);
-  g_default_threads = default_threads;
   g_trtri = reinterpret_cast<trtri_t*>(trtri);
   g_lauum = reinterpret_cast<potrf_t*>(lauum);
   g_trsm = reinterpret_cast<trsm_t*>(trsm);
@@ -320,10 +299,6 @@ extern "C" int jaxlrl_set_blas(void* potrf, void* trtri, void* lauum, void* trsm
   g_potrf = reinterpret_cast<potrf_t*>(potrf);  // last: the handlers test this one
   return 0;
 }
-
-// OpenBLAS's thread count back to what it was when the kernel was loaded (after sharded
-// restarts, which leave it at one thread per device).
-extern "C" void jaxlrl_reset_blas_threads() { SetBlasThreads(0); }
 
 // The recursive routines on a column-major n x n array (lower triangle), for tests and the
 // benchmark floor. Return LAPACK's info (lauum: always 0).
@@ -336,18 +311,17 @@ extern "C" int jaxlrl_lauum(double* a, int n) {
 
 namespace {
 
-// K, R -> value, gradient (aliased to K), alpha; attribute blas_threads.
+// K, R -> value, gradient (aliased to K), alpha.
 auto SingleBinding() {
   return ffi::Ffi::Bind()
       .Arg<ffi::Buffer<ffi::F64>>()
       .Arg<ffi::Buffer<ffi::F64>>()
       .Ret<ffi::Buffer<ffi::F64>>()
       .Ret<ffi::Buffer<ffi::F64>>()
-      .Ret<ffi::Buffer<ffi::F64>>()
-      .Attr<int32_t>("blas_threads");
+      .Ret<ffi::Buffer<ffi::F64>>();
 }
 
-// K1, R1, K2, R2 -> (value, gradient, alpha) for each; attributes blas_threads, parallel.
+// K1, R1, K2, R2 -> (value, gradient, alpha) for each; attribute parallel.
 auto PairBinding() {
   return ffi::Ffi::Bind()
       .Arg<ffi::Buffer<ffi::F64>>()
@@ -360,7 +334,6 @@ auto PairBinding() {
       .Ret<ffi::Buffer<ffi::F64>>()
       .Ret<ffi::Buffer<ffi::F64>>()
       .Ret<ffi::Buffer<ffi::F64>>()
-      .Attr<int32_t>("blas_threads")
       .Attr<int32_t>("parallel");
 }
 

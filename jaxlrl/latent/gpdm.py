@@ -35,8 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlrl.latent.gplvm import GPParams, obs_parts
-from jaxlrl.latent.kernels import (LOG_BOUNDS_X, LOG_BOUNDS_Y, add_diagonal, clamp_log,
-                                   dyn_kernel, gp_nll, gp_nll_pair)
+from jaxlrl.latent.kernels import (DYN_BOUNDS, RBF_BOUNDS, DynParams, add_diagonal, clamp_log,
+                                   dyn_kernel)
+from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair
 
 __all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
 
@@ -92,28 +93,29 @@ def dynamics_pairs(
 
 def dyn_nll(
     x: jax.Array,
-    log_kx: jax.Array,
+    kx: DynParams,
     in_idx: jax.Array,
     start_idx: jax.Array,
     *,
     order: int,
     velocity: bool,
     jitter: jax.Array | float,
+    impl: str = "auto",
 ) -> jax.Array:
     """Dynamics term ``L_X`` (with start priors and normalising constants).
 
     References:
       Wang et al. 2008, eqs. (10)–(12) (first order), §3.2 (higher order).
     """
-    k, x_out, prior = dyn_parts(x, log_kx, in_idx, start_idx, order=order,
+    k, x_out, prior = dyn_parts(x, kx, in_idx, start_idx, order=order,
                                 velocity=velocity, jitter=jitter)
-    return gp_nll(k, x_out) + prior
+    return gp_nll(k, x_out, impl=impl) + prior
 
 
-def dyn_parts(x, log_kx, in_idx, start_idx, *, order, velocity, jitter):
+def dyn_parts(x, kx, in_idx, start_idx, *, order, velocity, jitter):
     """``(K_X, X_out, start prior)``: :func:`dyn_nll` is ``gp_nll(K_X, X_out) + prior``."""
     x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
-    k = add_diagonal(dyn_kernel(x_in, x_in, log_kx, white=True), jitter)
+    k = add_diagonal(dyn_kernel(x_in, x_in, kx, white=True), jitter)
     xs = x[start_idx]
     prior = 0.5 * jnp.sum(xs * xs) + 0.5 * xs.size * math.log(2 * math.pi)
     return k, x_out, prior
@@ -130,11 +132,13 @@ def gpdm_objective(
     velocity: bool = False,
     bias: bool = False,
     jitter: jax.Array | float = 1e-8,
+    impl: str = "auto",
+    side_by_side: bool = True,
 ) -> jax.Array:
     """GPDM negative log-posterior (see the module docstring for the formula).
 
     Args:
-      params: ``x [N, Q]``, ``log_ky [4]``, ``log_kx [4]``, ``log_w [D]``.
+      params: ``x [N, Q]``, ``ky``, ``kx`` (named log-hyperparameters), ``log_w [D]``.
       y: ``[N, D]`` standardised data.
       in_idx: ``[N − oP]`` window starts (:func:`dynamics_indices`).
       start_idx: ``[oP]`` first frames of each sequence.
@@ -143,6 +147,8 @@ def gpdm_objective(
       velocity: model velocities ``x_{t+o} − x_{t+o−1}``.
       bias: add a bias term to the Y kernel (not in the paper; no prior on it).
       jitter: diagonal jitter for both kernel matrices.
+      impl: likelihood route (static; :func:`jaxlrl.latent.likelihood.gp_nll_pair`).
+      side_by_side: the native route runs both likelihoods on two threads (static).
 
     Returns:
       Scalar objective (lower is better).
@@ -150,14 +156,15 @@ def gpdm_objective(
     References:
       Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
     """
-    k_y, r_y, extra_y = obs_parts(params.x, params.log_ky, params.log_w, y, bias=bias,
+    k_y, r_y, extra_y = obs_parts(params.x, params.ky, params.log_w, y, bias=bias,
                                   jitter=jitter)
-    k_x, r_x, prior_x = dyn_parts(params.x, params.log_kx, in_idx, start_idx, order=order,
+    k_x, r_x, prior_x = dyn_parts(params.x, params.kx, in_idx, start_idx, order=order,
                                   velocity=velocity, jitter=jitter)
-    nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x)  # side by side on CPU
+    nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x, impl=impl, side_by_side=side_by_side)
     l_y, l_x = nll_y + extra_y, nll_x + prior_x
-    ly = clamp_log(params.log_ky, LOG_BOUNDS_Y)
-    lx = clamp_log(params.log_kx, LOG_BOUNDS_X)
-    hyper = ly[0] + ly[1] + ly[3] + jnp.sum(lx)
+    ly = clamp_log(params.ky, RBF_BOUNDS)
+    lx = clamp_log(params.kx, DYN_BOUNDS)
+    # +Σ log θ over (θ1, θ2, θ4) and all four α; the α sum as one 4-vector reduction
+    hyper = ly.log_var + ly.log_gamma + ly.log_beta + jnp.sum(jnp.stack(lx))
     w2 = jnp.exp(2.0 * params.log_w)
     return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)

@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.kernels import add_diagonal, gp_nll, rbf_y
+from jaxlrl.latent.kernels import DynParams, RBFParams, add_diagonal, rbf_y
+from jaxlrl.latent.likelihood import gp_nll
 
 __all__ = ["GPParams", "pca", "obs_nll", "x_prior_nll", "gplvm_objective"]
 
@@ -23,13 +24,13 @@ __all__ = ["GPParams", "pca", "obs_nll", "x_prior_nll", "gplvm_objective"]
 class GPParams(NamedTuple):
     """Unconstrained parameters shared by every latent model (what the optimiser sees).
 
-    Leaves unused by a model (e.g. ``log_kx`` in a GPLVM) get zero gradient.
+    Leaves unused by a model (e.g. ``kx`` in a GPLVM) get zero gradient.
     """
 
-    x: jax.Array       # [N, Q] latents, or back-constraint weights A [N, Q] (bc-gplvm)
-    log_ky: jax.Array  # [4] log (rbf variance, inverse squared width, bias, noise precision)
-    log_kx: jax.Array  # [4] log (α1 rbf variance, α2 inverse width, α3 linear, α4 precision)
-    log_w: jax.Array   # [D] log per-channel scales w_d (GPDM)
+    x: jax.Array     # [N, Q] latents, or back-constraint weights A [N, Q] (bc-gplvm)
+    ky: RBFParams    # [] each: observation-kernel log-hyperparameters
+    kx: DynParams    # [] each: dynamics-kernel log-hyperparameters (GPDM)
+    log_w: jax.Array  # [D] log per-channel scales w_d (GPDM)
 
 
 def pca(y: np.ndarray, q: int, *, whiten: bool = True) -> np.ndarray:
@@ -58,22 +59,24 @@ def pca(y: np.ndarray, q: int, *, whiten: bool = True) -> np.ndarray:
 
 def obs_nll(
     x: jax.Array,
-    log_ky: jax.Array,
+    ky: RBFParams,
     log_w: jax.Array | None,
     y: jax.Array,
     *,
     bias: bool,
     jitter: jax.Array | float,
+    impl: str = "auto",
 ) -> jax.Array:
     """Observation term ``L_Y = D/2 ln|K_Y| + ½ tr(K_Y⁻¹ Y W² Yᵀ) − N ln|W| + ND/2 ln 2π``.
 
     Args:
       x: ``[N, Q]`` latents.
-      log_ky: ``[4]`` Y-kernel log-hyperparameters.
+      ky: Y-kernel log-hyperparameters.
       log_w: ``[D]`` log channel scales, or ``None`` for ``W = I`` (plain GPLVM).
       y: ``[N, D]`` standardised data.
       bias: include the kernel bias term.
       jitter: added to the diagonal of ``K_Y``.
+      impl: likelihood route (:func:`jaxlrl.latent.likelihood.gp_nll`).
 
     Returns:
       Scalar.
@@ -81,14 +84,14 @@ def obs_nll(
     References:
       Wang et al. 2008, eq. (7) (with W); Lawrence 2005, eq. (6) (W = I).
     """
-    k, r, extra = obs_parts(x, log_ky, log_w, y, bias=bias, jitter=jitter)
-    return gp_nll(k, r) + extra
+    k, r, extra = obs_parts(x, ky, log_w, y, bias=bias, jitter=jitter)
+    return gp_nll(k, r, impl=impl) + extra
 
 
-def obs_parts(x, log_ky, log_w, y, *, bias, jitter):
+def obs_parts(x, ky, log_w, y, *, bias, jitter):
     """``(K_Y, R, extra)``: :func:`obs_nll` is ``gp_nll(K_Y, R) + extra`` with ``R = Y W``
     and ``extra = −N ln|W|`` (``R = Y``, ``extra = 0`` for ``log_w = None``)."""
-    k = add_diagonal(rbf_y(x, x, log_ky, bias=bias, white=True), jitter)
+    k = add_diagonal(rbf_y(x, x, ky, bias=bias, white=True), jitter)
     if log_w is None:
         return k, y, jnp.zeros((), k.dtype)
     return k, y * jnp.exp(log_w)[None, :], -x.shape[0] * jnp.sum(log_w)
@@ -106,16 +109,18 @@ def gplvm_objective(
     bias: bool = True,
     x_prior: bool = True,
     jitter: jax.Array | float = 1e-8,
+    impl: str = "auto",
 ) -> jax.Array:
     """GPLVM negative log-posterior ``L_Y(X) [+ ½‖X‖²]`` with ``W = I``.
 
     Args:
-      params: parameters (``x`` are the latents ``[N, Q]``; ``log_kx``/``log_w`` unused).
+      params: parameters (``x`` are the latents ``[N, Q]``; ``kx``/``log_w`` unused).
       y: ``[N, D]`` standardised data.
       bias: RBF + bias + white kernel (``False``: RBF + white, as GPy's ``GPLVM(Y, Q, RBF)``).
       x_prior: add the MAP unit-Gaussian prior on ``X`` (``False``: maximum likelihood,
         the objective GPy's GPLVM minimises).
       jitter: diagonal jitter.
+      impl: likelihood route (static).
 
     Returns:
       Scalar objective (lower is better), including Gaussian normalising constants.
@@ -123,7 +128,7 @@ def gplvm_objective(
     References:
       Lawrence 2005, eq. (6).
     """
-    value = obs_nll(params.x, params.log_ky, None, y, bias=bias, jitter=jitter)
+    value = obs_nll(params.x, params.ky, None, y, bias=bias, jitter=jitter, impl=impl)
     if x_prior:
         value = value + x_prior_nll(params.x)
     return value

@@ -1,9 +1,17 @@
-"""Saving and loading fitted latent models (built on :mod:`jaxlrl.checkpoint`).
+"""Saving and loading fitted latent models and fit states (built on :mod:`jaxlrl.checkpoint`).
 
 A model checkpoint stores the :class:`~jaxlrl.latent.model.LatentArrays` (latents,
 parameters, standardiser, cached Cholesky factors) as the orbax state and, as JSON meta, the
 model spec, the fit config, the dataset description (skeleton reference, channel names, ...)
-and anything extra. Restoring gives the very same arrays, hence bit-identical predictions.
+and anything extra. Restoring gives the very same arrays, hence bit-identical predictions. Models written
+before the hyperparameters had names (``log_ky`` / ``log_kx`` vectors) load too.
+
+A fit-state checkpoint (:func:`fit_checkpointer`, :func:`restore_fit_state`) stores the
+:class:`~jaxlrl.latent.fit.FitState` of every restart after each chunk, so an interrupted
+:func:`~jaxlrl.latent.fit.fit` continues bit-identically:
+
+    model, info = fit(y, starts, cfg, on_chunk=fit_checkpointer(folder, cfg),
+                      initial=restore_fit_state(folder, cfg, y, starts))
 """
 from __future__ import annotations
 
@@ -13,12 +21,16 @@ import os
 import jax
 import numpy as np
 
+from typing import Callable
+
 from jaxlrl import checkpoint
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent.fit import FitConfig, FitState, initial_state, prepare
 from jaxlrl.latent.gplvm import GPParams
+from jaxlrl.latent.kernels import DynParams, RBFParams
 from jaxlrl.latent.model import LatentArrays, LatentModel, ModelSpec
 
-__all__ = ["save_model", "load_model", "FORMAT"]
+__all__ = ["save_model", "load_model", "FORMAT", "fit_checkpointer", "restore_fit_state"]
 
 #: Identifies the checkpoint layout written by :func:`save_model`.
 FORMAT = "jaxlrl.latent.model/1"
@@ -77,8 +89,8 @@ def _template(meta: dict) -> LatentArrays:
     def z(name, dtype=f8):
         return np.zeros(shapes[name], dtype)
 
-    params = GPParams(x=np.zeros((n, q), f8), log_ky=np.zeros(4, f8),
-                      log_kx=np.zeros(4, f8), log_w=np.zeros(d, f8))
+    params = GPParams(x=np.zeros((n, q), f8), ky=RBFParams(*np.zeros((4,), f8)),
+                      kx=DynParams(*np.zeros((4,), f8)), log_w=np.zeros(d, f8))
     return LatentArrays(params=params, **{k: z(k, np.int32 if k == "seq_starts" else f8)
                                           for k in LatentArrays._fields if k != "params"})
 
@@ -88,8 +100,18 @@ def _from_state(state: dict, template: LatentArrays) -> LatentArrays:
     by field name); arrays missing from the state (the zero-size ones) come from
     ``template``."""
     vals = {k: state.get(k, getattr(template, k)) for k in LatentArrays._fields if k != "params"}
-    params = state["params"]
-    return LatentArrays(params=GPParams(**{k: params[k] for k in GPParams._fields}), **vals)
+    return LatentArrays(params=_params_from_state(state["params"]), **vals)
+
+
+def _params_from_state(p: dict) -> GPParams:
+    """:class:`GPParams` from a restored dict: named hyperparameters, or the ``[4]`` vectors
+    ``log_ky`` / ``log_kx`` of checkpoints written before they had names (same order)."""
+    if "log_ky" in p:
+        ky, kx = RBFParams(*np.asarray(p["log_ky"])), DynParams(*np.asarray(p["log_kx"]))
+    else:
+        ky = RBFParams(**{k: np.asarray(p["ky"][k]) for k in RBFParams._fields})
+        kx = DynParams(**{k: np.asarray(p["kx"][k]) for k in DynParams._fields})
+    return GPParams(x=p["x"], ky=ky, kx=kx, log_w=p["log_w"])
 
 
 def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict]:
@@ -112,8 +134,8 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
     except (KeyError, TypeError, ValueError) as err:
         raise JaxlrlError(f"latent-model checkpoint is damaged: {err}",
                           file=directory) from None
-    expected = {**meta["shapes"], **{f"params.{k}": np.shape(v)
-                                     for k, v in zip(GPParams._fields, template.params)}}
+    expected = {**meta["shapes"], "params.x": np.shape(template.params.x),
+                "params.log_w": np.shape(template.params.log_w)}
     for name, shape in expected.items():
         obj = arrays.params if name.startswith("params.") else arrays
         got = list(np.shape(getattr(obj, name.split(".")[-1])))
@@ -127,3 +149,46 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
     spec = ModelSpec.from_dict(meta["spec"])
     arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
     return LatentModel(arrays=arrays, spec=spec), meta
+
+
+# ---------------------------------------------------------------------------------------
+# fit-state checkpoints (the hooks of jaxlrl.latent.fit.fit)
+
+
+def _cfg_json(cfg: FitConfig) -> dict:
+    return json.loads(json.dumps(cfg.to_dict()))
+
+
+def _fit_state_tree(st: FitState) -> dict:
+    return {"loop": jax.tree_util.tree_map(np.asarray, st.loop), "retries": np.asarray(st.retries)}
+
+
+def fit_checkpointer(directory, cfg: FitConfig, *, keep: int = 2) -> Callable[[FitState], None]:
+    """An ``on_chunk`` hook for :func:`~jaxlrl.latent.fit.fit` that saves the fit state to
+    ``directory`` as step ``state.chunk`` (the newest ``keep`` steps are kept), with
+    ``cfg`` as meta so :func:`restore_fit_state` can refuse another configuration."""
+    meta = {"config": _cfg_json(cfg)}
+
+    def save(st: FitState) -> None:
+        checkpoint.save(directory, st.chunk, _fit_state_tree(st),
+                        {**meta, "chunk": st.chunk}, keep=keep)
+
+    return save
+
+
+def restore_fit_state(directory, cfg: FitConfig, y, seq_starts) -> FitState | None:
+    """The newest fit state in ``directory`` (for ``fit(..., initial=)``), or ``None`` when
+    there is none yet (nothing to resume: start afresh).
+
+    Raises:
+      JaxlrlError: the checkpoint was written with another configuration, or is damaged.
+    """
+    if directory is None or checkpoint.latest_step(directory) is None:
+        return None
+    template = initial_state(prepare(y, seq_starts, cfg), cfg)
+    restored, meta, step = checkpoint.restore(directory, _fit_state_tree(template))
+    if meta.get("config") != _cfg_json(cfg):
+        raise JaxlrlError("the checkpoint was written with a different configuration: "
+                          f"{meta.get('config')}", file=directory, field="config")
+    return FitState(loop=jax.tree_util.tree_map(jax.numpy.asarray, restored["loop"]),
+                    retries=np.asarray(restored["retries"]), chunk=int(step))

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
@@ -20,6 +21,7 @@ from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
 __all__ = ["MODELS", "ModelSpec", "FitData", "LatentArrays", "LatentModel", "objective",
            "latents_of", "build_model"]
 
+#: The latent models (``FitConfig.model``, ``ModelSpec.model``).
 MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
 
 
@@ -35,14 +37,24 @@ class ModelSpec:
     bias: bool = False           # bias term in the Y kernel
     x_prior: bool = True         # unit-Gaussian prior on X (GPLVM / bc-GPLVM)
     bc_gamma: float = 1.0        # back-constraint inverse squared width
+    likelihood: str = "auto"     # GP-likelihood route (jaxlrl.latent.likelihood.IMPLS)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelSpec":
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        """The spec of ``d`` (missing keys take their defaults).
+
+        Raises:
+          JaxlrlError: ``d`` has keys that are not fields, naming them.
+        """
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise JaxlrlError(f"unknown ModelSpec key(s) {unknown}; expected some of {names}",
+                              field=unknown[0])
+        return cls(**d)
 
 
 class FitData(NamedTuple):
@@ -54,21 +66,26 @@ class FitData(NamedTuple):
     kbc: jax.Array        # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
 
 
-def objective(params: GPParams, data: FitData, jitter, spec: ModelSpec) -> jax.Array:
-    """The objective of ``spec.model`` (scalar, lower is better)."""
+def objective(params: GPParams, data: FitData, jitter, spec: ModelSpec, *,
+              side_by_side: bool = True) -> jax.Array:
+    """The objective of ``spec.model`` (scalar, lower is better), its likelihoods on the
+    route ``spec.likelihood``; ``side_by_side`` (static): the GPDM's native pair on two
+    threads (see :func:`jaxlrl.latent.likelihood.gp_nll_pair`)."""
+    impl = spec.likelihood
     if spec.model == "gpdm":
         return gpdm_objective(params, data.y, data.in_idx, data.start_idx, lam=spec.lam,
                               order=spec.order, velocity=spec.velocity, bias=spec.bias,
-                              jitter=jitter)
+                              jitter=jitter, impl=impl, side_by_side=side_by_side)
     if spec.model == "gplvm":
         return gplvm_objective(params, data.y, bias=spec.bias, x_prior=spec.x_prior,
-                               jitter=jitter)
+                               jitter=jitter, impl=impl)
     if spec.model == "bc-gplvm":
         return bc_objective(params, data.y, data.kbc, bias=spec.bias, x_prior=spec.x_prior,
-                            jitter=jitter)
+                            jitter=jitter, impl=impl)
     if spec.model == "pca":  # latents fixed at PCA; only the kernel is learned
         frozen = params._replace(x=jax.lax.stop_gradient(params.x))
-        return gplvm_objective(frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter)
+        return gplvm_objective(frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter,
+                               impl=impl)
     raise ValueError(f"unknown model {spec.model!r}")
 
 
@@ -138,12 +155,12 @@ def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
                 mean, std, seq_starts) -> LatentModel:
     """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
     x = latents_of(params, data, spec)
-    k = add_diagonal(rbf_y(x, x, params.log_ky, bias=spec.bias, white=True), jitter)
+    k = add_diagonal(rbf_y(x, x, params.ky, bias=spec.bias, white=True), jitter)
     chol_y, alpha_y = _chol_alpha(k, data.y)
     q = x.shape[1]
     if spec.model == "gpdm":
         x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
-        kx = add_diagonal(dyn_kernel(x_in, x_in, params.log_kx, white=True), jitter)
+        kx = add_diagonal(dyn_kernel(x_in, x_in, params.kx, white=True), jitter)
         chol_x, alpha_x = _chol_alpha(kx, x_out)
     else:
         x_in = jnp.zeros((0, q * spec.order), x.dtype)

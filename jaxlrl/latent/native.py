@@ -1,4 +1,4 @@
-"""The native CPU kernel of the GP likelihood: built on first use, loaded, registered with XLA.
+"""The native CPU kernel of the GP likelihood: built, loaded and registered on the host.
 
 ``gp_ffi.cc`` (beside this file) holds XLA FFI handlers that evaluate the GP negative
 log-likelihood and its gradient in place on XLA's buffers, with recursive blocked
@@ -10,31 +10,36 @@ a hash of the source, the compiler command and the jaxlib version, and registers
 handlers. Nothing is linked: the BLAS/LAPACK function pointers are SciPy's
 (``scipy.linalg.cython_blas`` / ``cython_lapack``), handed over before registration.
 
-When the build is impossible (no compiler, no headers, ``JAXLRL_NATIVE=0``), :func:`load`
-returns ``None`` and :mod:`jaxlrl.latent.kernels` keeps its ``jax.pure_callback`` route over
-SciPy's LAPACK ``potrf``/``potri`` — correct, 1.1–1.5× slower at N = 1200 (GPLVM–GPDM). The reason
-is kept in :func:`status` and given once as a ``RuntimeWarning``.
+:func:`load` runs on the host, outside any trace: :func:`jaxlrl.latent.likelihood.host_impl`
+calls it when a fit resolves its likelihood route. Its result is cached for the process
+(``functools.cache``), so ``JAXLRL_NATIVE`` is read once. When the build is impossible (no
+compiler, no headers, ``JAXLRL_NATIVE=0``), :func:`load` returns ``None``, the route
+``"auto"`` resolves to ``"lapack"`` (``jax.pure_callback`` over SciPy's LAPACK
+``potrf``/``potri`` — correct, 1.1–1.5× slower at N = 1200), and the reason is kept in
+:func:`status` and given once as a ``RuntimeWarning``. The kernel never changes the BLAS
+thread count (see :func:`jaxlrl.latent.likelihood.blas_threads`).
 """
 from __future__ import annotations
 
-import contextlib
 import ctypes
+import functools
 import hashlib
 import os
 import subprocess
 import sys
 import tempfile
-import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import jax
+import jaxlib
 import numpy as np
 
-__all__ = ["NativeLib", "load", "active", "disabled", "blas_threads", "current_blas_threads",
-           "reset_blas_threads", "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
+__all__ = ["NativeLib", "NativeUnavailable", "load", "load_result", "build", "build_and_load",
+           "native_disabled", "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
 
-#: Set to ``0`` to keep the native kernel off (the ``pure_callback`` route is used).
+#: Set to ``0`` to keep the native kernel off (route ``"auto"`` then resolves to ``"lapack"``).
 DISABLE_ENV = "JAXLRL_NATIVE"
 #: Folder for the compiled library.
 CACHE_ENV = "JAXLRL_CACHE_DIR"
@@ -44,13 +49,10 @@ TARGET_VALUE_GRAD = "jaxlrl_gp_value_grad"
 TARGET_VALUE = "jaxlrl_gp_value"
 TARGET_PAIR_VALUE_GRAD = "jaxlrl_gp_pair_value_grad"
 TARGET_PAIR_VALUE = "jaxlrl_gp_pair_value"
-_BLAS_ORDER = (("lapack", "dpotrf"), ("lapack", "dtrtri"), ("lapack", "dlauum"),
-               ("blas", "dtrsm"), ("blas", "dtrmm"), ("blas", "dsyrk"), ("blas", "dsymm"))
-_BUILD_TIMEOUT_S = 300
-
-_lock = threading.Lock()
-_state: dict = {}
-_trace_ctx = threading.local()  # disabled() depth and blas_threads() setting, per thread
+TARGETS = (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE)
+BLAS_ORDER = (("lapack", "dpotrf"), ("lapack", "dtrtri"), ("lapack", "dlauum"),
+              ("blas", "dtrsm"), ("blas", "dtrmm"), ("blas", "dsyrk"), ("blas", "dsymm"))
+BUILD_TIMEOUT_S = 300
 
 
 @dataclass(frozen=True)
@@ -60,16 +62,14 @@ class NativeLib:
     benchmark floor)."""
 
     path: Path
-    _cdll: ctypes.CDLL
-    #: whether the handlers can set OpenBLAS's per-thread thread count (``blas_threads``)
-    thread_control: bool = False
+    cdll: ctypes.CDLL
 
     def _call(self, name: str, a: np.ndarray) -> int:
         square = a.ndim == 2 and a.shape[0] == a.shape[1]
         if a.dtype != np.float64 or not square or not a.flags.f_contiguous:
             raise ValueError(f"{name} expects a square F-ordered float64 array, got "
                              f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})")
-        fn = getattr(self._cdll, name)
+        fn = getattr(self.cdll, name)
         fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
         return int(fn(a.ctypes.data, a.shape[0]))
 
@@ -95,78 +95,40 @@ def cache_dir() -> Path:
     return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "jaxlrl"
 
 
-def status() -> str:
-    """``"loaded from PATH"``, ``"not built: REASON"``, or ``"not tried"``."""
-    if "lib" not in _state:
-        return "not tried"
-    lib = _state["lib"]
-    return f"loaded from {lib.path}" if lib is not None else f"not built: {_state['why']}"
+def native_disabled() -> bool:
+    """Whether ``$JAXLRL_NATIVE`` switches the native kernel off (``0``/``false``/``no``/``off``)."""
+    return os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
+
+
+@functools.cache
+def load_result() -> tuple[NativeLib | None, str]:
+    """``(library, "")`` or ``(None, reason)``: :func:`build_and_load` once per process (the
+    one cache of this module; tests call ``load_result.cache_clear()``). Warns once with the
+    reason when the kernel cannot be had."""
+    try:
+        return build_and_load(), ""
+    except NativeUnavailable as e:
+        warnings.warn(f"jaxlrl: native GP kernel unavailable ({e}); the GP likelihood uses "
+                      "the slower pure_callback route", RuntimeWarning, stacklevel=3)
+        return None, str(e)
 
 
 def load() -> NativeLib | None:
-    """Builds (once per machine), loads and registers the native kernel; ``None`` when it
-    cannot (the reason: :func:`status`). Safe to call often and from several threads."""
-    if "lib" in _state:
-        return _state["lib"]
-    with _lock:
-        if "lib" not in _state:
-            try:
-                lib, why = _load(), ""
-            except _Unavailable as e:
-                lib, why = None, str(e)
-                warnings.warn(f"jaxlrl: native GP kernel unavailable ({why}); the GP "
-                              "likelihood uses the slower pure_callback route",
-                              RuntimeWarning, stacklevel=3)
-            _state["lib"], _state["why"] = lib, why
-    return _state["lib"]
+    """The loaded native kernel, built on the first call in this process; ``None`` when it
+    cannot be (the reason: :func:`status`). Call on the host, outside any trace."""
+    return load_result()[0]
 
 
-def active() -> bool:
-    """Whether GP likelihoods traced now use the native kernel (loaded, not :func:`disabled`)."""
-    return not getattr(_trace_ctx, "depth", 0) and load() is not None
+def status() -> str:
+    """``"loaded from PATH"``, ``"not built: REASON"``, or ``"not tried"``."""
+    if load_result.cache_info().currsize == 0:
+        return "not tried"
+    lib, why = load_result()
+    return f"loaded from {lib.path}" if lib is not None else f"not built: {why}"
 
 
-@contextlib.contextmanager
-def disabled():
-    """Within the block (this thread), newly traced GP likelihoods take the
-    ``pure_callback`` route; functions compiled before are unaffected. For benchmarks and
-    tests that compare the two CPU routes."""
-    _trace_ctx.depth = getattr(_trace_ctx, "depth", 0) + 1
-    try:
-        yield
-    finally:
-        _trace_ctx.depth -= 1
-
-
-@contextlib.contextmanager
-def blas_threads(n: int):
-    """Within the block (this thread), newly traced GP likelihoods run their BLAS calls on
-    ``n`` OpenBLAS threads (0: OpenBLAS's own setting). For code that runs several
-    likelihoods at once on different XLA devices (:func:`jaxlrl.latent.fit.make_fit`'s
-    sharded restarts); ignored when SciPy's BLAS lacks ``openblas_set_num_threads_local``."""
-    old = getattr(_trace_ctx, "threads", 0)
-    _trace_ctx.threads = int(n)
-    try:
-        yield
-    finally:
-        _trace_ctx.threads = old
-
-
-def reset_blas_threads() -> None:
-    """Puts OpenBLAS's (process-wide) thread count back to what it was when the kernel was
-    loaded; :func:`jaxlrl.latent.fit.make_fit`'s sharded restarts call it when they end."""
-    lib = _state.get("lib")
-    if lib is not None:
-        lib._cdll.jaxlrl_reset_blas_threads()
-
-
-def current_blas_threads() -> int:
-    """The :func:`blas_threads` setting in force for this thread (0: none)."""
-    return getattr(_trace_ctx, "threads", 0)
-
-
-class _Unavailable(Exception):
-    pass
+class NativeUnavailable(Exception):
+    """The native kernel cannot be built or loaded here (the message says why)."""
 
 
 def _compiler_command(include_dir: str, out: Path) -> list[str]:
@@ -175,7 +137,9 @@ def _compiler_command(include_dir: str, out: Path) -> list[str]:
             str(SOURCE), "-o", str(out)]
 
 
-def _build(include_dir: str, jaxlib_version: str) -> Path:
+def build(include_dir: str, jaxlib_version: str) -> Path:
+    """The shared library for these headers and jaxlib version: from the cache folder, else
+    compiled into it (atomically). Raises :class:`NativeUnavailable`."""
     key_cmd = " ".join(_compiler_command(include_dir, Path("OUT")))
     digest = hashlib.sha256()
     for part in (SOURCE.read_bytes(), key_cmd.encode(), jaxlib_version.encode(),
@@ -199,18 +163,18 @@ def _build(include_dir: str, jaxlib_version: str) -> Path:
         except OSError as e:
             errors.append(f"{folder}: {e}")
     else:
-        raise _Unavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
+        raise NativeUnavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
     tmp = Path(tmp_name)
     cmd = _compiler_command(include_dir, tmp)
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_BUILD_TIMEOUT_S)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
     except (OSError, subprocess.TimeoutExpired) as e:
         tmp.unlink(missing_ok=True)
-        raise _Unavailable(f"cannot run the C++ compiler {cmd[0]!r}: {e} (set CXX)") from e
+        raise NativeUnavailable(f"cannot run the C++ compiler {cmd[0]!r}: {e} (set CXX)") from e
     if proc.returncode != 0:
         tmp.unlink(missing_ok=True)
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise _Unavailable(f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): "
+        raise NativeUnavailable(f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): "
                            + " | ".join(tail))
     path = folder / name
     os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
@@ -226,54 +190,31 @@ def _capsule_pointer(capsule) -> int:
     return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
 
 
-def _load() -> NativeLib:
-    if os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
-        raise _Unavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
-    import jax
-    import jaxlib
+def build_and_load() -> NativeLib:
+    """Builds (or finds) the library, loads it, hands it SciPy's BLAS/LAPACK and registers
+    its FFI targets with XLA; uncached (see :func:`load`). Raises :class:`NativeUnavailable`."""
+    if native_disabled():
+        raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
     from scipy.linalg import cython_blas, cython_lapack
 
     include_dir = jax.ffi.include_dir()
     if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
-        raise _Unavailable(f"no XLA FFI headers under {include_dir}")
-    path = _build(include_dir, jaxlib.__version__)
+        raise NativeUnavailable(f"no XLA FFI headers under {include_dir}")
+    path = build(include_dir, jaxlib.__version__)
     try:
         cdll = ctypes.CDLL(str(path))
     except OSError as e:
-        raise _Unavailable(f"cannot load {path}: {e}") from e
+        raise NativeUnavailable(f"cannot load {path}: {e}") from e
     mods = {"lapack": cython_lapack, "blas": cython_blas}
     try:
-        ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in _BLAS_ORDER]
+        ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in BLAS_ORDER]
     except (KeyError, AttributeError) as e:
-        raise _Unavailable(f"SciPy does not export {e} through cython_blas/cython_lapack") from e
-    set_threads, default_threads = _openblas_thread_control()
-    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * (len(ptrs) + 1) + [ctypes.c_int]
+        raise NativeUnavailable(f"SciPy does not export {e} through cython_blas/cython_lapack") from e
+    cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * len(ptrs)
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
-    if cdll.jaxlrl_set_blas(*ptrs, set_threads, default_threads) != 0:
-        raise _Unavailable("a SciPy BLAS/LAPACK pointer was null")
-    for target in (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE):
+    if cdll.jaxlrl_set_blas(*ptrs) != 0:
+        raise NativeUnavailable("a SciPy BLAS/LAPACK pointer was null")
+    for target in TARGETS:
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(cdll, target)),
                                     platform="cpu")
-    return NativeLib(path, cdll, thread_control=set_threads is not None)
-
-
-
-
-def _openblas_thread_control() -> tuple[int | None, int]:
-    """``(address of openblas_set_num_threads_local, OpenBLAS's current thread count)`` in
-    SciPy's bundled OpenBLAS (the one behind ``cython_blas`` in PyPI wheels), or
-    ``(None, 0)`` for other BLAS builds."""
-    import scipy
-
-    libs = Path(scipy.__file__).resolve().parent.parent / "scipy.libs"
-    for cand in sorted(libs.glob("libscipy_openblas*.so*")):
-        try:
-            lib = ctypes.CDLL(str(cand))
-            setter = lib.openblas_set_num_threads_local
-            getter = getattr(lib, "scipy_openblas_get_num_threads", None) or getattr(
-                lib, "openblas_get_num_threads")
-        except (OSError, AttributeError):
-            continue
-        getter.restype = ctypes.c_int
-        return ctypes.cast(setter, ctypes.c_void_p).value, int(getter())
-    return None, 0
+    return NativeLib(path, cdll)

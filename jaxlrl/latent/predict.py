@@ -21,7 +21,7 @@ import numpy as np
 import optax
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent.kernels import LOG_BOUNDS_Y, clamp_log, dyn_kernel, rbf_y, sqdist
+from jaxlrl.latent.kernels import RBF_BOUNDS, clamp_log, dyn_kernel, rbf_y, sqdist
 from jaxlrl.latent.model import LatentModel, bc_project
 
 __all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "LatentGrid",
@@ -30,11 +30,11 @@ __all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "
 
 def _predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     a = model.arrays
-    kstar = rbf_y(x, a.x, a.params.log_ky, bias=model.spec.bias, white=False)  # [M, N]
+    kstar = rbf_y(x, a.x, a.params.ky, bias=model.spec.bias, white=False)  # [M, N]
     mean = kstar @ a.alpha_y
     v = jax.scipy.linalg.solve_triangular(a.chol_y, kstar.T, lower=True)  # [N, M]
-    lt = jnp.exp(clamp_log(a.params.log_ky, LOG_BOUNDS_Y))
-    prior = lt[0] + (lt[2] if model.spec.bias else 0.0)
+    ky = clamp_log(a.params.ky, RBF_BOUNDS)
+    prior = jnp.exp(ky.log_var) + (jnp.exp(ky.log_bias) if model.spec.bias else 0.0)
     var = jnp.maximum(prior - jnp.sum(v * v, axis=0), 0.0)
     return mean, var
 
@@ -73,10 +73,10 @@ def predict(model: LatentModel, x) -> tuple[jax.Array, jax.Array]:
 @jax.jit
 def _dyn_predict(model: LatentModel, x_in):
     a = model.arrays
-    kstar = dyn_kernel(x_in, a.x_in, a.params.log_kx, white=False)  # [M, Mtr]
+    kstar = dyn_kernel(x_in, a.x_in, a.params.kx, white=False)  # [M, Mtr]
     mean = kstar @ a.alpha_x
     v = jax.scipy.linalg.solve_triangular(a.chol_x, kstar.T, lower=True)
-    kself = jnp.diagonal(dyn_kernel(x_in, x_in, a.params.log_kx, white=False))
+    kself = jnp.diagonal(dyn_kernel(x_in, x_in, a.params.kx, white=False))
     var = jnp.maximum(kself - jnp.sum(v * v, axis=0), 0.0)
     return mean, var
 
@@ -145,7 +145,7 @@ _rollout = jax.jit(_rollout_impl, static_argnums=2)
 def _opt_project(model: LatentModel, ystd, x0, iters: int):
     a = model.arrays
     w2 = jnp.exp(2.0 * a.params.log_w) if model.spec.model == "gpdm" else 1.0
-    noise = 1.0 / jnp.exp(clamp_log(a.params.log_ky, LOG_BOUNDS_Y))[3]
+    noise = 1.0 / jnp.exp(clamp_log(a.params.ky, RBF_BOUNDS).log_beta)
     d = ystd.shape[-1]
 
     def energy(x, yv):
