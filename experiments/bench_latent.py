@@ -35,7 +35,10 @@ import numpy as np  # noqa: E402
 from jaxlrl import motion  # noqa: E402
 from jaxlrl.latent import FitConfig, continuity_metrics, fit, native, predict  # noqa: E402
 from jaxlrl.latent.predict import grid_points  # noqa: E402
-from jaxlrl.latent.fit import make_fit, prepare, restart_devices  # noqa: E402
+import dataclasses  # noqa: E402
+
+from jaxlrl.latent.fit import loop_blas_threads, make_fit, prepare, restart_devices  # noqa: E402
+from jaxlrl.latent.likelihood import blas_threads  # noqa: E402
 from jaxlrl.viz.latent import pattern_groups  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
 
@@ -51,18 +54,24 @@ def _data(n_target, quick):
 
 def _eval_fn(y, s, cfg, callback=False):
     """A blocking zero-argument callable: one objective + gradient evaluation of ``cfg``
-    (``callback``: the likelihood on the ``pure_callback`` route instead of the native one)."""
+    (``callback``: the likelihood on the ``pure_callback`` route instead of the native one),
+    on the BLAS thread count a fit of ``cfg`` uses."""
     if callback:
-        with native.disabled():
-            return _eval_fn(y, s, cfg)
+        cfg = dataclasses.replace(cfg, likelihood="lapack")
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
     st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data,
                           jnp.asarray(prep.x0))
     p = jax.tree_util.tree_map(lambda a: a[0], st.params)
     vg = jax.jit(jax.value_and_grad(lambda p: objective(p, prep.data, cfg.jitter, prep.spec)))
-    jax.block_until_ready(vg(p))  # compile
-    return lambda: jax.block_until_ready(vg(p))
+    threads = loop_blas_threads(prep.spec, 1)
+
+    def run():
+        with blas_threads(threads):
+            return jax.block_until_ready(vg(p))
+
+    run()  # compile
+    return run
 
 
 def _interleaved(fns: dict, rounds: int, gap: float = 0.0) -> dict:
@@ -262,15 +271,18 @@ def main(argv=None):
     singles = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], states) for i in range(r)]
     vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
 
+    def run(st):  # on the BLAS thread count fit() uses for this many restarts
+        with blas_threads(loop_blas_threads(prep.spec, restart_devices(st.it.shape[0]))):
+            return jax.block_until_ready(fns.run_batched(st, prep.data, until))
+
     def sequential():
-        return [jax.block_until_ready(fns.run_batched(one, prep.data, until)) for one in singles]
+        return [run(one) for one in singles]
 
     # compile excluded; batched and sequential alternate (same machine conditions)
-    out_b = jax.block_until_ready(fns.run_batched(states, prep.data, until))
-    jax.block_until_ready(fns.run_batched(singles[0], prep.data, until))
-    timed_r = _interleaved(
-        {"batched": lambda: jax.block_until_ready(fns.run_batched(states, prep.data, until)),
-         "sequential": sequential}, rounds=args.restart_rounds, gap=args.gap)
+    out_b = run(states)
+    run(singles[0])
+    timed_r = _interleaved({"batched": lambda: run(states), "sequential": sequential},
+                           rounds=args.restart_rounds, gap=args.gap)
     res["restarts_batched_s"], res["restarts_sequential_s"] = (timed_r["batched"][0],
                                                                timed_r["sequential"][0])
     res["restarts_rounds"] = args.restart_rounds

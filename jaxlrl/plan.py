@@ -15,6 +15,7 @@ experiment scripts can use the results directly.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -203,7 +204,9 @@ def fit_latent(dataset, cfg: PlanConfig, *, progress: bool = False):
     """Fits the configured latent model on ``dataset``; returns ``(model, info)``."""
     from jaxlrl import latent
 
-    return latent.fit(dataset.Y, dataset.seq_starts, _fit_config(cfg), progress=progress)
+    fit_cfg = _fit_config(cfg)
+    with latent.tqdm_progress(fit_cfg) if progress else contextlib.nullcontext() as bar:
+        return latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, on_chunk=bar)
 
 
 def _info_dict(info) -> dict:
@@ -226,8 +229,13 @@ def fit_or_resume(out: str | os.PathLike, dataset, cfg: PlanConfig, *, progress:
         model, meta = latent.load_model(out / "model")
         return model, dict(meta.get("extra", {}).get("fit", {})), 0.0
     fit_cfg = _fit_config(cfg)
-    model, info = latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, progress=progress,
-                             checkpoint_dir=out / "fit_state", resume=resume)
+    state_dir = out / "fit_state"
+    initial = (latent.restore_fit_state(state_dir, fit_cfg, dataset.Y, dataset.seq_starts)
+               if resume else None)
+    save = latent.fit_checkpointer(state_dir, fit_cfg)
+    with latent.tqdm_progress(fit_cfg) if progress else contextlib.nullcontext() as bar:
+        model, info = latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, initial=initial,
+                                 on_chunk=latent.chain(bar, save))
     info = _info_dict(info)
     latent.save_model(out / "model", model, config=fit_cfg, dataset_meta=dataset.meta_dict(),
                       extra={"fit": info})

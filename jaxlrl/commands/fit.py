@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
@@ -70,8 +71,13 @@ def run(args: argparse.Namespace) -> int:
         kw["chunk_iters"] = args.chunk_iters
     cfg = latent.FitConfig(model=args.model, latent_dim=args.latent_dim, seed=args.seed,
                            restarts=args.restarts, optimizer=args.optimizer, **kw)
-    model, info = latent.fit(ds.Y, ds.seq_starts, cfg, progress=not args.json,
-                             checkpoint_dir=out / "fit_state", resume=args.resume)
+    state_dir = out / "fit_state"
+    initial = (latent.restore_fit_state(state_dir, cfg, ds.Y, ds.seq_starts)
+               if args.resume else None)
+    save = latent.fit_checkpointer(state_dir, cfg)
+    with contextlib.nullcontext() if args.json else latent.tqdm_progress(cfg) as bar:
+        model, info = latent.fit(ds.Y, ds.seq_starts, cfg, initial=initial,
+                                 on_chunk=latent.chain(bar, save))
     x = np.asarray(model.x)
     mean, _ = latent.predict(model, x)
     metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, Y_rec=np.asarray(mean))
