@@ -6,6 +6,7 @@ from jax.test_util import check_grads
 from jaxlrl.latent import FitConfig, fit, project
 from jaxlrl.latent.backconstraint import bc_kernel, bc_objective, default_bc_gamma
 from jaxlrl.latent.gplvm import GPParams
+from jaxlrl.latent.kernels import DynParams, RBFParams
 from jaxlrl.latent.synthetic import cycles_dataset
 
 
@@ -16,7 +17,8 @@ def test_bc_objective_matches_numpy():
     gamma = default_bc_gamma(y)
     a = rng.normal(size=(n, q))
     lky = np.log([1.0, 0.7, 0.02, 25.0])
-    p = GPParams(x=jnp.asarray(a), log_ky=jnp.asarray(lky), log_kx=jnp.zeros(4), log_w=jnp.zeros(d))
+    p = GPParams(x=jnp.asarray(a), ky=RBFParams(*jnp.asarray(lky)), kx=DynParams(*jnp.zeros(4)),
+                 log_w=jnp.zeros(d))
     kbc = bc_kernel(jnp.asarray(y), jnp.asarray(y), gamma)
     got = bc_objective(p, jnp.asarray(y), kbc, jitter=1e-6)
     dy2 = ((y[:, None] - y[None]) ** 2).sum(-1)

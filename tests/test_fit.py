@@ -1,13 +1,23 @@
-"""Fitting: input validation, vmapped restarts, no retrace, non-finite handling, resume."""
+"""Fitting: input validation, vmapped restarts, no retrace, non-finite handling, resume,
+BLAS threads set on the host and restored, strict config dicts."""
+import chex
 import numpy as np
 import jax
 import jax.numpy as jnp
 import pytest
+from threadpoolctl import threadpool_info
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent import FitConfig, fit
-from jaxlrl.latent.fit import STATUS_NONFINITE, _retry, make_fit, prepare, restart_devices
+from jaxlrl.latent import FitConfig, ModelSpec, fit, fit_checkpointer, restore_fit_state
+from jaxlrl.latent.fit import (STATUS_NONFINITE, initial_state, loop_blas_threads, make_fit, prepare,
+                               raise_jitter, restart_devices)
 from jaxlrl.latent.synthetic import cycles_dataset
+
+TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+
+
+def _blas_counts():
+    return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
 
 CFG = FitConfig(model="gplvm", iters=60)
 
@@ -37,10 +47,18 @@ def test_bad_input_raises_before_tracing(data, mutate, match):
 def test_fit_decreases_objective_and_does_not_retrace(data):
     y, s = data
     m1, info1 = fit(y, s, CFG)
-    fns = make_fit(CFG, prepare(y, s, CFG).spec)
-    sizes = (fns.run_batched._cache_size(), fns.init_batched._cache_size(), fns.value._cache_size())
-    m2, info2 = fit(y, s, CFG)
-    assert (fns.run_batched._cache_size(), fns.init_batched._cache_size(), fns.value._cache_size()) == sizes
+    traces = []
+
+    def listen(event, duration, **kwargs):
+        if event == TRACE_EVENT:
+            traces.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        m2, info2 = fit(y, s, CFG)  # a second fit of an equal config traces nothing
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert traces == []
     assert info1.objective == info2.objective
     assert info1.history[-1] < info1.history[0] and info1.objective <= info1.history[0]
     assert np.all(np.isfinite(np.asarray(m1.x)))
@@ -80,7 +98,7 @@ def test_cholesky_failure_stops_at_last_good_and_retry_recovers(data):
     assert int(out.status[0]) == STATUS_NONFINITE
     np.testing.assert_array_equal(out.good.x, st.params.x)
     assert np.all(np.isfinite(np.asarray(out.params.x)))
-    fixed = _retry(fns, out, np.array([True]))
+    fixed = raise_jitter(fns, out, np.array([True]))
     assert float(fixed.jitter[0]) == pytest.approx(1e-6)
     again = fns.run_batched(fixed, prep.data, jnp.asarray(5, jnp.int32))
     assert int(again.status[0]) != STATUS_NONFINITE and int(again.it[0]) == 5
@@ -90,16 +108,71 @@ def test_cholesky_failure_stops_at_last_good_and_retry_recovers(data):
 def test_resume_is_bit_identical(data, tmp_path):
     y, s = data
     cfg = FitConfig(model="gplvm", iters=60, chunk_iters=20)
-    ref, ref_info = fit(y, s, cfg, checkpoint_dir=tmp_path / "a")
+    assert restore_fit_state(tmp_path / "a", cfg, y, s) is None  # nothing to resume yet
+    ref, ref_info = fit(y, s, cfg, on_chunk=fit_checkpointer(tmp_path / "a", cfg))
+    save = fit_checkpointer(tmp_path / "b", cfg)
 
-    def stop(i, state):
-        if i == 1:
+    def stop(st):
+        save(st)
+        if st.chunk == 1:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        fit(y, s, cfg, checkpoint_dir=tmp_path / "b", callback=stop)
-    res, res_info = fit(y, s, cfg, checkpoint_dir=tmp_path / "b", resume=True)
+        fit(y, s, cfg, on_chunk=stop)
+    initial = restore_fit_state(tmp_path / "b", cfg, y, s)
+    assert initial.chunk == 1 and int(np.max(initial.loop.it)) == 20
+    res, res_info = fit(y, s, cfg, initial=initial, on_chunk=save)
     np.testing.assert_array_equal(np.asarray(res.x), np.asarray(ref.x))
     assert res_info.objective == ref_info.objective
     with pytest.raises(JaxlrlError, match="different configuration"):
-        fit(y, s, FitConfig(model="gplvm", iters=61, chunk_iters=20), checkpoint_dir=tmp_path / "b", resume=True)
+        restore_fit_state(tmp_path / "b", FitConfig(model="gplvm", iters=61, chunk_iters=20), y, s)
+
+
+def test_restored_state_does_not_retrace(data, tmp_path):
+    """Leaves come back from a checkpoint with their dtypes (no weak types): the jitted
+    chunk traces once for a fresh and a restored state."""
+    y, s = data
+    cfg = FitConfig(model="gplvm", iters=10, chunk_iters=5)
+    fit(y, s, cfg, on_chunk=fit_checkpointer(tmp_path, cfg))
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    run = jax.jit(chex.assert_max_traces(lambda st, n: fns.run_batched(st, prep.data, n), n=1))
+    until = jnp.asarray(3, jnp.int32)
+    run(initial_state(prep, cfg).loop, until)
+    run(restore_fit_state(tmp_path, cfg, y, s).loop, until)
+
+
+@pytest.mark.parametrize("model,restarts", [("gpdm", 1), ("gplvm", 2)])
+def test_fit_sets_blas_threads_on_the_host_and_restores_them(data, model, restarts):
+    y, s = data
+    cfg = FitConfig(model=model, iters=6, chunk_iters=3, restarts=restarts)
+    want = loop_blas_threads(prepare(y, s, cfg).spec, restart_devices(restarts))
+    before = _blas_counts()
+    seen = []
+    fit(y, s, cfg, on_chunk=lambda st: seen.append(_blas_counts()))
+    assert seen and all(c == (before if want is None else [want] * len(before)) for c in seen)
+    assert _blas_counts() == before  # the process as the fit found it
+    with pytest.raises(KeyboardInterrupt):  # also when the loop is interrupted
+        fit(y, s, cfg, on_chunk=lambda st: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert _blas_counts() == before
+
+
+def test_config_dicts_reject_unknown_keys():
+    cfg = FitConfig(model="gplvm", likelihood="xla")
+    assert FitConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(JaxlrlError, match="unknown FitConfig key.*'itres'"):
+        FitConfig.from_dict({"model": "gplvm", "itres": 3})
+    spec = ModelSpec(model="gplvm", likelihood="lapack")
+    assert ModelSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(JaxlrlError, match="unknown ModelSpec key.*'lamda'"):
+        ModelSpec.from_dict({"lamda": 1.0})
+    with pytest.raises(JaxlrlError, match="unknown likelihood route"):
+        fit(np.zeros((5, 3)), np.array([0]), FitConfig(likelihood="gpu"))
+
+
+def test_likelihood_routes_agree(data):
+    y, s = data
+    infos = {impl: fit(y, s, FitConfig(model="gpdm", iters=15, likelihood=impl))[1]
+             for impl in ("auto", "lapack", "xla")}
+    for impl in ("lapack", "xla"):
+        assert infos[impl].objective == pytest.approx(infos["auto"].objective, rel=1e-8)

@@ -7,6 +7,7 @@ from jax.test_util import check_grads
 from jaxlrl.latent import FitConfig, continuity_metrics, fit, predict
 from jaxlrl.latent.gpdm import KAPPA, dynamics_indices, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams
+from jaxlrl.latent.kernels import DynParams, RBFParams
 from jaxlrl.latent.synthetic import cycles_dataset
 
 L2PI = np.log(2 * np.pi)
@@ -43,8 +44,10 @@ def np_gpdm(x, lky, lkx, lw, y, starts, lam, order, velocity, jitter):
 
 
 def _setup(rng, n=14, q=2, d=5):
-    p = GPParams(x=jnp.asarray(rng.normal(size=(n, q))), log_ky=jnp.asarray(np.log([1.1, 0.9, 0.01, 40.0])),
-                 log_kx=jnp.asarray(np.log([0.8, 1.2, 0.2, 30.0])), log_w=jnp.asarray(0.1 * rng.normal(size=d)))
+    p = GPParams(x=jnp.asarray(rng.normal(size=(n, q))),
+                 ky=RBFParams(*jnp.log(jnp.asarray([1.1, 0.9, 0.01, 40.0]))),
+                 kx=DynParams(*jnp.log(jnp.asarray([0.8, 1.2, 0.2, 30.0]))),
+                 log_w=jnp.asarray(0.1 * rng.normal(size=d)))
     return p, rng.normal(size=(n, d)), np.array([0, 5, 9])
 
 

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 from jax.test_util import check_grads
 
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective, pca
+from jaxlrl.latent.kernels import DynParams, RBFParams
 
 
 def np_gplvm(x, log_ky, y, bias, x_prior, jitter):
@@ -20,8 +21,8 @@ def np_gplvm(x, log_ky, y, bias, x_prior, jitter):
 
 def _params(rng, n=9, q=2, d=4):
     return GPParams(x=jnp.asarray(rng.normal(size=(n, q))),
-                    log_ky=jnp.asarray(np.log([1.2, 0.8, 0.01, 30.0])),
-                    log_kx=jnp.zeros(4), log_w=jnp.zeros(d))
+                    ky=RBFParams(*jnp.log(jnp.asarray([1.2, 0.8, 0.01, 30.0]))),
+                    kx=DynParams(*jnp.zeros(4)), log_w=jnp.zeros(d))
 
 
 def test_gplvm_objective_matches_numpy():
@@ -31,7 +32,7 @@ def test_gplvm_objective_matches_numpy():
     for bias in (True, False):
         for xp in (True, False):
             got = gplvm_objective(p, jnp.asarray(y), bias=bias, x_prior=xp, jitter=1e-6)
-            want = np_gplvm(np.asarray(p.x), np.asarray(p.log_ky), y, bias, xp, 1e-6)
+            want = np_gplvm(np.asarray(p.x), np.asarray(p.ky), y, bias, xp, 1e-6)
             np.testing.assert_allclose(got, want, rtol=1e-11)
 
 
