@@ -185,6 +185,11 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
     if not (cfg.jitter >= 0 and math.isfinite(cfg.jitter)):
         raise JaxlrlError(f"jitter must be a finite number >= 0, got {cfg.jitter}",
                           field="jitter")
+    return _validate_data(y, seq_starts, cfg)
+
+
+def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The data half of :func:`validate_inputs`."""
     y = np.asarray(y)
     if y.ndim != 2:
         raise JaxlrlError(f"Y must be a [N, D] array, got shape {y.shape}", field="Y")

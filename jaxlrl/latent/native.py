@@ -35,6 +35,7 @@ from pathlib import Path
 import jax
 import jaxlib
 import numpy as np
+from scipy.linalg import cython_blas, cython_lapack
 
 __all__ = ["NativeLib", "NativeUnavailable", "load", "load_result", "build", "build_and_load",
            "native_disabled", "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
@@ -195,8 +196,6 @@ def build_and_load() -> NativeLib:
     its FFI targets with XLA; uncached (see :func:`load`). Raises :class:`NativeUnavailable`."""
     if native_disabled():
         raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
-    from scipy.linalg import cython_blas, cython_lapack
-
     include_dir = jax.ffi.include_dir()
     if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
         raise NativeUnavailable(f"no XLA FFI headers under {include_dir}")
