@@ -9,8 +9,8 @@ from threadpoolctl import threadpool_info
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, ModelSpec, fit, fit_checkpointer, restore_fit_state
-from jaxlrl.latent.fit import (STATUS_NONFINITE, initial_state, loop_blas_threads, make_fit, prepare,
-                               raise_jitter, restart_devices)
+from jaxlrl.latent.fit import (STATUS_NONFINITE, initial_state, loop_blas_threads, make_fit,
+                               prepare, raise_jitter, restart_devices)
 from jaxlrl.latent.synthetic import cycles_dataset
 
 TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"

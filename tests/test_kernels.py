@@ -4,7 +4,8 @@ import jax
 import jax.numpy as jnp
 from jax.test_util import check_grads
 
-from jaxlrl.latent.kernels import DynParams, RBFParams, dyn_kernel, rbf_gram, rbf_lin_gram, rbf_y, sqdist
+from jaxlrl.latent.kernels import (DynParams, RBFParams, dyn_kernel, rbf_gram, rbf_lin_gram, rbf_y,
+                                   sqdist)
 
 
 def test_rbf_y_matches_numpy():
@@ -21,7 +22,8 @@ def test_rbf_y_matches_numpy():
 
 def test_rbf_clamps_log_hyperparameters():
     x = jnp.zeros((2, 2))
-    k = rbf_y(x, x, RBFParams(log_var=50.0, log_gamma=0.0, log_bias=-50.0, log_beta=50.0), bias=False, white=False)
+    ky = RBFParams(log_var=50.0, log_gamma=0.0, log_bias=-50.0, log_beta=50.0)
+    k = rbf_y(x, x, ky, bias=False, white=False)
     np.testing.assert_allclose(k[0, 0], np.exp(9.0))
 
 

@@ -64,6 +64,7 @@ def test_checkpoints_written_before_named_hyperparameters_still_load(fitted, tmp
     checkpoint.save(tmp_path / "old", 0, {**state, "params": old}, meta)
     m2, _ = load_model(tmp_path / "old")
     assert isinstance(m2.params.ky, RBFParams) and isinstance(m2.params.kx, DynParams)
-    np.testing.assert_array_equal(np.asarray(m2.params.ky.log_beta), np.asarray(m.params.ky.log_beta))
+    np.testing.assert_array_equal(np.asarray(m2.params.ky.log_beta),
+                                  np.asarray(m.params.ky.log_beta))
     pts = np.random.default_rng(1).normal(size=(5, 2))
     np.testing.assert_array_equal(predict(m2, pts)[0], predict(m, pts)[0])

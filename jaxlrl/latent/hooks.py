@@ -1,7 +1,7 @@
 """``on_chunk`` hooks for :func:`jaxlrl.latent.fit.fit`: a tqdm progress bar and composition.
 
 A hook is any callable ``hook(state: FitState)``, called on the host after every jitted
-chunk; checkpoint savers are in :mod:`jaxlrl.latent.io` (:func:`~jaxlrl.latent.io.fit_checkpointer`)::
+chunk; the checkpoint saver is :func:`jaxlrl.latent.io.fit_checkpointer`::
 
     with tqdm_progress(cfg) as bar:
         model, info = fit(y, starts, cfg, on_chunk=chain(fit_checkpointer(folder, cfg), bar))

@@ -3,8 +3,9 @@
 A model checkpoint stores the :class:`~jaxlrl.latent.model.LatentArrays` (latents,
 parameters, standardiser, cached Cholesky factors) as the orbax state and, as JSON meta, the
 model spec, the fit config, the dataset description (skeleton reference, channel names, ...)
-and anything extra. Restoring gives the very same arrays, hence bit-identical predictions. Models written
-before the hyperparameters had names (``log_ky`` / ``log_kx`` vectors) load too.
+and anything extra. Restoring gives the very same arrays, hence bit-identical predictions.
+Models written before the hyperparameters had names (``log_ky`` / ``log_kx`` vectors) load
+too.
 
 A fit-state checkpoint (:func:`fit_checkpointer`, :func:`restore_fit_state`) stores the
 :class:`~jaxlrl.latent.fit.FitState` of every restart after each chunk, so an interrupted

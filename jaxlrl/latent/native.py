@@ -97,7 +97,7 @@ def cache_dir() -> Path:
 
 
 def native_disabled() -> bool:
-    """Whether ``$JAXLRL_NATIVE`` switches the native kernel off (``0``/``false``/``no``/``off``)."""
+    """Whether ``$JAXLRL_NATIVE`` switches the native kernel off (0, false, no, off)."""
     return os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
 
 
@@ -208,7 +208,8 @@ def build_and_load() -> NativeLib:
     try:
         ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in BLAS_ORDER]
     except (KeyError, AttributeError) as e:
-        raise NativeUnavailable(f"SciPy does not export {e} through cython_blas/cython_lapack") from e
+        raise NativeUnavailable(f"SciPy does not export {e} through cython_blas/cython_lapack"
+                                ) from e
     cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * len(ptrs)
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
     if cdll.jaxlrl_set_blas(*ptrs) != 0:
