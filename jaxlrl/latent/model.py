@@ -10,7 +10,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
@@ -183,8 +182,3 @@ def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
 def bc_project(model: LatentModel, y_std: jax.Array) -> jax.Array:
     """Back-constraint mapping ``x* = k_bc(y*, Y) A`` for standardised ``y_std [M, D]``."""
     return bc_kernel(y_std, model.arrays.y_bc, model.spec.bc_gamma) @ model.arrays.a_bc
-
-
-def np_tree(tree):
-    """Host copy of a pytree (numpy leaves)."""
-    return jax.tree_util.tree_map(np.asarray, tree)
