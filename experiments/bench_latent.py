@@ -272,7 +272,8 @@ def main(argv=None):
     vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
 
     def run(st):  # on the BLAS thread count fit() uses for this many restarts
-        with blas_threads(loop_blas_threads(prep.spec, restart_devices(st.it.shape[0]))):
+        ndev = restart_devices(st.it.shape[0], route=prep.spec.likelihood)
+        with blas_threads(loop_blas_threads(prep.spec, ndev)):
             return jax.block_until_ready(fns.run_batched(st, prep.data, until))
 
     def sequential():
@@ -295,7 +296,7 @@ def main(argv=None):
     res["restarts_batched_equals_sequential"] = bool(
         np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0))
     res["restarts_iters"] = cfg_r.iters
-    ndev = restart_devices(r)
+    ndev = restart_devices(r, route=prep.spec.likelihood)
     res["restarts_devices"] = ndev
     res["restarts_mechanism"] = (f"shard_map over {ndev} CPU devices, lax.map on each, one "
                                  "compiled call (run_batched)" if ndev > 1 else

@@ -74,8 +74,8 @@ def test_vmap_over_restarts_equals_python_loop(data):
     batched = fns.run_batched(states, prep.data, jnp.asarray(8, jnp.int32))
     # conftest's runtime.configure() makes one CPU device per core: on CI's 2 cores the 3
     # restarts are padded to 4 and split over 2 devices (shard_map), each mapping its share
-    ndev = restart_devices(3)
-    assert ndev == min(jax.device_count(), 3)
+    ndev = restart_devices(3, route=prep.spec.likelihood)
+    assert ndev == (1 if prep.spec.likelihood == "lapack" else min(jax.device_count(), 3))
     assert len(batched.value.sharding.device_set) == ndev
     run_one = jax.jit(fns.run)
     for r in range(3):
@@ -146,7 +146,8 @@ def test_restored_state_does_not_retrace(data, tmp_path):
 def test_fit_sets_blas_threads_on_the_host_and_restores_them(data, model, restarts):
     y, s = data
     cfg = FitConfig(model=model, iters=6, chunk_iters=3, restarts=restarts)
-    want = loop_blas_threads(prepare(y, s, cfg).spec, restart_devices(restarts))
+    spec = prepare(y, s, cfg).spec
+    want = loop_blas_threads(spec, restart_devices(restarts, route=spec.likelihood))
     before = _blas_counts()
     seen = []
     fit(y, s, cfg, on_chunk=lambda st: seen.append(_blas_counts()))

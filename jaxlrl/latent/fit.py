@@ -384,10 +384,12 @@ def run_restart(state: LoopState, data: FitData, until, *, loop: LoopConfig, spe
                               lambda st: _step(st, fn, loop), state)
 
 
-def restart_devices(restarts: int) -> int:
+def restart_devices(restarts: int, *, route: str = "native") -> int:
     """How many devices :func:`run_restarts` splits ``restarts`` over: the local CPU devices,
-    at most one per restart (1 = ``lax.map`` on one device; always 1 off CPU)."""
-    if jax.default_backend() != "cpu":
+    at most one per restart (1 = ``lax.map`` on one device; always 1 off CPU, and on the
+    ``"lapack"`` likelihood route, whose ``pure_callback`` inside ``shard_map`` over two CPU
+    devices deadlocked XLA's CPU runtime)."""
+    if jax.default_backend() != "cpu" or route == "lapack":
         return 1
     return max(1, min(jax.local_device_count(), int(restarts)))
 
@@ -419,7 +421,7 @@ def run_restarts(states: LoopState, data: FitData, until, *, loop: LoopConfig,
     4 restarts took 4.3x as long vmapped as one after another). Results equal a Python loop
     over restarts (tested)."""
     r = jax.tree_util.tree_leaves(states)[0].shape[0]
-    ndev = restart_devices(r)
+    ndev = restart_devices(r, route=spec.likelihood)
     one = functools.partial(run_restart, loop=loop, spec=spec, side_by_side=ndev < 2)
     if ndev < 2:
         return jax.lax.map(lambda st: one(st, data, until), states)
@@ -610,7 +612,7 @@ def fit(
     fns = make_fit(cfg, prep.spec)
     st = initial if initial is not None else initial_state(prep, cfg)
     chunk = int(cfg.chunk_iters) if on_chunk is not None else int(cfg.iters)
-    devices = restart_devices(int(cfg.restarts))
+    devices = restart_devices(int(cfg.restarts), route=prep.spec.likelihood)
     with blas_threads(loop_blas_threads(prep.spec, devices)):
         st = _optimise(fns, prep.data, st, cfg, chunk, on_chunk)
     with blas_threads(loop_blas_threads(prep.spec, 1)):
