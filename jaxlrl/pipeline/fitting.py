@@ -4,6 +4,8 @@ dataset stored with a model checkpoint.
 """
 from __future__ import annotations
 
+import contextlib
+
 import os
 import time
 from pathlib import Path
@@ -72,10 +74,15 @@ def fit_latent(dataset: Dataset, fit_cfg: FitConfig | PlanConfig, *, progress: b
     """
     if isinstance(fit_cfg, PlanConfig):
         fit_cfg = fit_cfg.fit_config()
-    checkpoint_dir = None if run is None else run.fit_state_dir
-    resume = False if run is None else run.resume
-    return latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, progress=progress,
-                      checkpoint_dir=checkpoint_dir, resume=resume)
+    initial, save = None, None
+    if run is not None:
+        if run.resume:
+            initial = latent.restore_fit_state(run.fit_state_dir, fit_cfg, dataset.Y,
+                                               dataset.seq_starts)
+        save = latent.fit_checkpointer(run.fit_state_dir, fit_cfg)
+    with latent.tqdm_progress(fit_cfg) if progress else contextlib.nullcontext() as bar:
+        return latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, initial=initial,
+                          on_chunk=latent.chain(bar, save))
 
 
 def fit_into(run: RunDir, dataset: Dataset, fit_cfg: FitConfig, *,
