@@ -1,4 +1,5 @@
 """Shared set-up of the experiment scripts (not an algorithm: data choice and output paths)."""
+
 from __future__ import annotations
 
 import argparse
@@ -14,8 +15,12 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def parser(description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
-    p.add_argument("--data", choices=("synthetic", "cmu"), default="synthetic",
-                   help="embedded generator or CMU subject 13 (from $JAXLRL_CMU_DIR)")
+    p.add_argument(
+        "--data",
+        choices=("synthetic", "cmu"),
+        default="synthetic",
+        help="embedded generator or CMU subject 13 (from $JAXLRL_CMU_DIR)",
+    )
     p.add_argument("--out", default=str(RESULTS), help="results folder")
     p.add_argument("--iters", type=int, default=None, help="fit iterations")
     p.add_argument("--quick", action="store_true", help="small, fast settings")
@@ -28,8 +33,9 @@ def plan_config(args, **kw):
 
     if args.data == "cmu":
         d = cmu_dir()
-        kw.update(data="cmu", asf=str(d / "13.asf"),
-                  amc=(str(d / "13_17.amc"), str(d / "13_18.amc")))
+        kw.update(
+            data="cmu", asf=str(d / "13.asf"), amc=(str(d / "13_17.amc"), str(d / "13_18.amc"))
+        )
     if args.quick:
         kw.setdefault("data_variations", 4)
     return PlanConfig(fit_iters=args.iters, **kw)

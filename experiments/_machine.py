@@ -1,5 +1,6 @@
 """CPU-steal bookkeeping for the benchmarks (a shared VM's other tenants take CPU time that
 no timer inside the process can see; the benchmarks report the stolen fraction)."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -12,6 +12,7 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
 
 Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 from _machine import cpu_jiffies, steal_fraction  # noqa: E402
+
 from jaxlrl import runtime  # noqa: E402
 
 runtime.configure()  # XLA flags before the first computation
@@ -29,18 +31,18 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import dataclasses  # noqa: E402
+
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
 from jaxlrl.latent import FitConfig, continuity_metrics, fit, native, predict  # noqa: E402
-from jaxlrl.latent.predict import grid_points  # noqa: E402
-import dataclasses  # noqa: E402
-
 from jaxlrl.latent.fit import loop_blas_threads, make_fit, prepare, restart_devices  # noqa: E402
 from jaxlrl.latent.likelihood import blas_threads  # noqa: E402
-from jaxlrl.viz.latent import pattern_groups  # noqa: E402
 from jaxlrl.latent.model import objective  # noqa: E402
+from jaxlrl.latent.predict import grid_points  # noqa: E402
+from jaxlrl.viz.latent import pattern_groups  # noqa: E402
 
 
 def _data(n_target, quick):
@@ -60,8 +62,7 @@ def _eval_fn(y, s, cfg, callback=False):
         cfg = dataclasses.replace(cfg, likelihood="lapack")
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
-    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data,
-                          jnp.asarray(prep.x0))
+    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data, jnp.asarray(prep.x0))
     p = jax.tree_util.tree_map(lambda a: a[0], st.params)
     vg = jax.jit(jax.value_and_grad(lambda p: objective(p, prep.data, cfg.jitter, prep.spec)))
     threads = loop_blas_threads(prep.spec, 1)
@@ -122,6 +123,7 @@ def _floor_fns(n):
     fns = {"xla": lambda: jax.block_until_ready(f(k)), "lapack": g}
     lib = native.load()
     if lib is not None:
+
         def h():
             c = np.asfortranarray(k_np)  # one copy, as potrf(clean=0) makes
             lib.potrf(c)
@@ -145,8 +147,11 @@ def _gpy_model(y):
 def _gpy_fit(m, iters):
     t = time.perf_counter()
     m.optimize("lbfgsb", max_iters=iters, messages=False)
-    return {"fit_s": time.perf_counter() - t, "final_objective": float(m.objective_function()),
-            "iters": iters}
+    return {
+        "fit_s": time.perf_counter() - t,
+        "final_objective": float(m.objective_function()),
+        "iters": iters,
+    }
 
 
 def main(argv=None):
@@ -154,12 +159,24 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small case (N ≈ 360)")
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--restarts", type=int, default=4)
-    ap.add_argument("--rounds", type=int, default=11,
-                    help="interleaved timing rounds per evaluation (min is reported)")
-    ap.add_argument("--gap", type=float, default=0.2,
-                    help="seconds of idle before each timed evaluation (see _interleaved)")
-    ap.add_argument("--restart-rounds", type=int, default=2,
-                    help="alternating rounds of batched / sequential restarts (min reported)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=11,
+        help="interleaved timing rounds per evaluation (min is reported)",
+    )
+    ap.add_argument(
+        "--gap",
+        type=float,
+        default=0.2,
+        help="seconds of idle before each timed evaluation (see _interleaved)",
+    )
+    ap.add_argument(
+        "--restart-rounds",
+        type=int,
+        default=2,
+        help="alternating rounds of batched / sequential restarts (min reported)",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     args = ap.parse_args(argv)
     n_target = 360 if args.quick else 1200
@@ -167,27 +184,38 @@ def main(argv=None):
     y, s, groups = _data(n_target, args.quick)
     n, d = y.shape
     print(f"data: N={n}, D={d}, P={len(s)}", flush=True)
-    res = {"n": n, "d": d, "sequences": int(len(s)), "quick": bool(args.quick),
-           "device": str(jax.devices()[0]), "iters": iters}
+    res = {
+        "n": n,
+        "d": d,
+        "sequences": int(len(s)),
+        "quick": bool(args.quick),
+        "device": str(jax.devices()[0]),
+        "iters": iters,
+    }
 
     # our GPLVM with GPy's objective (RBF + white, no bias, no X prior); GPy fits the very
     # data ours does (standardised by ``prepare``)
-    cfg_gp = FitConfig(model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False,
-                       init_noise=0.0)
+    cfg_gp = FitConfig(
+        model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False, init_noise=0.0
+    )
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
     m_dyn = n - len(s)
-    contenders = {"gplvm": _eval_fn(y, s, cfg_gp),
-                  "gpdm": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2)),
-                  "gplvm_q3": _eval_fn(y, s, FitConfig(model="gplvm", latent_dim=3, bias=False,
-                                                       x_prior=False)),
-                  "gpdm_q3": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=3))}
+    contenders = {
+        "gplvm": _eval_fn(y, s, cfg_gp),
+        "gpdm": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2)),
+        "gplvm_q3": _eval_fn(
+            y, s, FitConfig(model="gplvm", latent_dim=3, bias=False, x_prior=False)
+        ),
+        "gpdm_q3": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=3)),
+    }
     lib = native.load()  # the file name only: the cache folder is this machine's
     res["native_kernel"] = f"loaded {lib.path.name}" if lib is not None else native.status()
     if lib is not None:
         contenders["gplvm_callback"] = _eval_fn(y, s, cfg_gp, callback=True)
-        contenders["gpdm_callback"] = _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2),
-                                               callback=True)
+        contenders["gpdm_callback"] = _eval_fn(
+            y, s, FitConfig(model="gpdm", latent_dim=2), callback=True
+        )
     for tag, size in (("", n), ("_dyn", m_dyn)):
         for how, fn in _floor_fns(size).items():
             contenders[f"floor{tag}_{how}"] = fn
@@ -214,16 +242,19 @@ def main(argv=None):
     res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
     res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
     res["gplvm_over_lapack_floor"] = res["gplvm_eval_s"] / res["floor_lapack_eval_s"]
-    res["gpdm_over_lapack_floor"] = res["gpdm_eval_s"] / (res["floor_lapack_eval_s"]
-                                                          + res["floor_dyn_lapack_eval_s"])
+    res["gpdm_over_lapack_floor"] = res["gpdm_eval_s"] / (
+        res["floor_lapack_eval_s"] + res["floor_dyn_lapack_eval_s"]
+    )
     if gpy is not None:
         res["speedup_gplvm_vs_gpy"] = res["gpy_gplvm_eval_s"] / res["gplvm_eval_s"]
         res["speedup_gpdm_vs_gpy_gplvm"] = res["gpy_gplvm_eval_s"] / res["gpdm_eval_s"]
     print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
     if gpy is not None:
         fit_gpy = _gpy_fit(gpy[0], iters)
-        res["gpy_gplvm_fit_s"], res["gpy_final_objective"] = (fit_gpy["fit_s"],
-                                                              fit_gpy["final_objective"])
+        res["gpy_gplvm_fit_s"], res["gpy_final_objective"] = (
+            fit_gpy["fit_s"],
+            fit_gpy["final_objective"],
+        )
         print("gpy fit", fit_gpy, flush=True)
     else:
         res["gpy_gplvm_fit_s"] = res["gpy_final_objective"] = None
@@ -239,16 +270,22 @@ def main(argv=None):
         mets = continuity_metrics(y, x, s, Y_rec=np.asarray(predict(model, x)[0]))
         res[f"{name}_metrics"] = mets
         gx, gy, pts = grid_points(x)
-        panels.append((f"{name}: max jump ratio {mets['max_jump_ratio']:.2f}, "
-                       f"T {mets['trustworthiness']:.3f}, C {mets['continuity']:.3f}", x,
-                       (gx, gy, np.asarray(predict(model, pts)[1]))))
+        panels.append(
+            (
+                f"{name}: max jump ratio {mets['max_jump_ratio']:.2f}, "
+                f"T {mets['trustworthiness']:.3f}, C {mets['continuity']:.3f}",
+                x,
+                (gx, gy, np.asarray(predict(model, pts)[1])),
+            )
+        )
         res[f"{name}_fit_s"] = dt
         res[f"{name}_final_objective"] = info.objective
         res[f"{name}_fit_iters"] = info.n_iters
         if name == "gplvm" and gpy is not None:
             hit = np.nonzero(info.history <= res["gpy_final_objective"])[0]
             res["gplvm_time_to_gpy_objective_s"] = (
-                None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1))
+                None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1)
+            )
         print(name, dt, info.objective, info.message, flush=True)
 
     try:
@@ -265,10 +302,11 @@ def main(argv=None):
     cfg_r = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=r, init_noise=0.1)
     prep = prepare(y, s, cfg_r)
     fns = make_fit(cfg_r, prep.spec)
-    states = fns.init_batched(jax.random.split(jax.random.key(0), r), prep.data,
-                              jnp.asarray(prep.x0))
+    states = fns.init_batched(
+        jax.random.split(jax.random.key(0), r), prep.data, jnp.asarray(prep.x0)
+    )
     until = jnp.asarray(cfg_r.iters, jnp.int32)
-    singles = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], states) for i in range(r)]
+    singles = [jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], states) for i in range(r)]
     vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
 
     def run(st):  # on the BLAS thread count fit() uses for this many restarts
@@ -282,10 +320,15 @@ def main(argv=None):
     # compile excluded; batched and sequential alternate (same machine conditions)
     out_b = run(states)
     run(singles[0])
-    timed_r = _interleaved({"batched": lambda: run(states), "sequential": sequential},
-                           rounds=args.restart_rounds, gap=args.gap)
-    res["restarts_batched_s"], res["restarts_sequential_s"] = (timed_r["batched"][0],
-                                                               timed_r["sequential"][0])
+    timed_r = _interleaved(
+        {"batched": lambda: run(states), "sequential": sequential},
+        rounds=args.restart_rounds,
+        gap=args.gap,
+    )
+    res["restarts_batched_s"], res["restarts_sequential_s"] = (
+        timed_r["batched"][0],
+        timed_r["sequential"][0],
+    )
     res["restarts_rounds"] = args.restart_rounds
     outs = sequential()
     jax.block_until_ready(vmapped(states, prep.data, until))  # compile
@@ -294,13 +337,16 @@ def main(argv=None):
     res["restarts_vmap_s"] = time.perf_counter() - t
     seq_values = np.concatenate([np.asarray(o.value) for o in outs])
     res["restarts_batched_equals_sequential"] = bool(
-        np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0))
+        np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0)
+    )
     res["restarts_iters"] = cfg_r.iters
     ndev = restart_devices(r, route=prep.spec.likelihood)
     res["restarts_devices"] = ndev
-    res["restarts_mechanism"] = (f"shard_map over {ndev} CPU devices, lax.map on each, one "
-                                 "compiled call (run_batched)" if ndev > 1 else
-                                 "lax.map inside one jit (run_batched)")
+    res["restarts_mechanism"] = (
+        f"shard_map over {ndev} CPU devices, lax.map on each, one compiled call (run_batched)"
+        if ndev > 1
+        else "lax.map inside one jit (run_batched)"
+    )
     res["restarts"] = r
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out = Path(args.out)

@@ -10,6 +10,7 @@ speed. Writes ``experiments/results/bench_rl.json``.
     python experiments/bench_rl.py            # full (a few minutes on 2 cores)
     python experiments/bench_rl.py --quick    # under a minute
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,18 +24,28 @@ from pathlib import Path
 
 if "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     # splitting the batch over 2 host devices uses both cores (see the issue's measurements)
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_force_host_platform_device_count=2").strip()
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    ).strip()
 
 from _machine import cpu_jiffies, steal_fraction  # noqa: E402
+
 from jaxlrl import runtime  # noqa: E402
 
 runtime.configure()  # XLA flags before the first computation
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task,  # noqa: E402
-                       make_grid_mdp, run_batch, stack_tasks)
+from jaxlrl.rl import (
+    Box,
+    LearnerConfig,
+    RewardConfig,
+    Task,
+    compile_task,  # noqa: E402
+    make_grid_mdp,
+    run_batch,
+    stack_tasks,
+)
 
 NX, NY, A = 50, 40, 8
 
@@ -45,11 +56,12 @@ def synthetic_grid():
     gx, gy = np.linspace(-2, 2, NX), np.linspace(-1.6, 1.6, NY)
     X, Y = np.meshgrid(gx, gy, indexing="ij")
     dist = np.abs(Y - 0.6 * np.sin(1.5 * X))
-    var = (0.02 + 1.0 - np.exp(-(dist / 0.35) ** 2)).reshape(-1)
+    var = (0.02 + 1.0 - np.exp(-((dist / 0.35) ** 2))).reshape(-1)
     fist = np.stack([4 * X, 14 + 3 * Y, 18 + 2 * np.cos(X) + Y], -1).reshape(-1, 3)
     elbow = 0.5 * fist + np.array([0.0, 7.0, 9.0])
-    return make_grid_mdp((NX, NY), var, fist, np.stack([elbow, fist], 1),
-                         points=np.stack([X, Y], -1).reshape(-1, 2))
+    return make_grid_mdp(
+        (NX, NY), var, fist, np.stack([elbow, fist], 1), points=np.stack([X, Y], -1).reshape(-1, 2)
+    )
 
 
 def tasks_for(mdp):
@@ -61,8 +73,13 @@ def tasks_for(mdp):
         s = int(np.argmin(np.where(np.abs(np.asarray(mdp.points)[:, 0] - xt) < 0.05, var, 9)))
         c = fist[s]
         target = Box(tuple(c - [0.4, 0.4, 0.4]), tuple(c + [0.4, 0.4, 0.4]))
-        mid = fist[int(np.argmin(np.where(np.abs(np.asarray(mdp.points)[:, 0] - (xt - 1.5) / 2) < 0.05,
-                                          var, 9)))]
+        mid = fist[
+            int(
+                np.argmin(
+                    np.where(np.abs(np.asarray(mdp.points)[:, 0] - (xt - 1.5) / 2) < 0.05, var, 9)
+                )
+            )
+        ]
         obst = Box(tuple(mid - [0.3, 0.3, 0.3]), tuple(mid + [0.3, 0.3, 0.3]))
         out.append(Task(f"t{i}", target))
         out.append(Task(f"t{i}_obst", target, obstacles=(obst,)))
@@ -75,8 +92,12 @@ def numpy_figure1_steps_per_s(next_state, reward, terminal, start, cfg, budget_s
     S = next_state.shape[0]
     Q = np.zeros((S, A), np.float32)
     e = np.zeros((S, A), np.float32)
-    gl, alpha, gamma, eps = np.float32(cfg.gamma * cfg.lam), np.float32(cfg.alpha), \
-        np.float32(cfg.gamma), cfg.epsilon
+    gl, alpha, gamma, eps = (
+        np.float32(cfg.gamma * cfg.lam),
+        np.float32(cfg.alpha),
+        np.float32(cfg.gamma),
+        cfg.epsilon,
+    )
 
     def choose(row):
         return int(rng.integers(A)) if rng.random() < eps else int(np.argmax(row))
@@ -101,7 +122,7 @@ def numpy_figure1_steps_per_s(next_state, reward, terminal, start, cfg, budget_s
     return steps / (time.perf_counter() - t0)
 
 
-def bandwidth_gb_s(nbytes=256 * 2 ** 20, reps=5):
+def bandwidth_gb_s(nbytes=256 * 2**20, reps=5):
     """Copy bandwidth (read + write) of a large float32 array with NumPy."""
     a = np.ones(nbytes // 4, np.float32)
     b = np.empty_like(a)
@@ -135,13 +156,21 @@ def bench_one(mdp, arrays, starts, batch, cfg):
     steal = steal_fraction(before, cpu_jiffies())
     total = int(res.steps.sum())
     return {
-        "variant": f"{cfg.impl}/{cfg.rng}", "impl": cfg.impl, "rng": cfg.rng,
-        "algorithm": cfg.algorithm, "batch": int(T * per_task), "episodes": cfg.episodes,
-        "learner_steps": total, "run_s": wall, "steps_per_s": total / wall,
-        "compile_s": max(first - wall, 0.0), "success_rate": float(res.success.mean()),
+        "variant": f"{cfg.impl}/{cfg.rng}",
+        "impl": cfg.impl,
+        "rng": cfg.rng,
+        "algorithm": cfg.algorithm,
+        "batch": int(T * per_task),
+        "episodes": cfg.episodes,
+        "learner_steps": total,
+        "run_s": wall,
+        "steps_per_s": total / wall,
+        "compile_s": max(first - wall, 0.0),
+        "success_rate": float(res.success.mean()),
         "mean_episode_length": float(res.steps.mean()),
-        "final_mean_episode_length": float(res.steps[:, -max(1, cfg.episodes // 5):].mean()),
-        "peak_rss_mb": peak_rss_mb(), "cpu_steal_fraction": steal,
+        "final_mean_episode_length": float(res.steps[:, -max(1, cfg.episodes // 5) :].mean()),
+        "peak_rss_mb": peak_rss_mb(),
+        "cpu_steal_fraction": steal,
     }
 
 
@@ -158,8 +187,15 @@ def main(argv=None):
     starts = np.full(len(specs), start)
     episodes = 10 if args.quick else 40
     batches = (1, 64, 1024) if not args.quick else (1, 64)
-    base = dict(episodes=episodes, max_steps=200, eval_every=episodes // 2, alpha=0.3,
-                lam=0.95, gamma=0.9, epsilon=0.1)
+    base = {
+        "episodes": episodes,
+        "max_steps": 200,
+        "eval_every": episodes // 2,
+        "alpha": 0.3,
+        "lam": 0.95,
+        "gamma": 0.9,
+        "epsilon": 0.1,
+    }
     runs = []
     for batch in batches:
         for impl, rng in (("dense", "threefry"), ("sparse", "threefry"), ("sparse", "hash")):
@@ -168,33 +204,55 @@ def main(argv=None):
             cfg = LearnerConfig(impl=impl, rng=rng, **base)
             r = bench_one(mdp, arrays, starts, batch, cfg)
             runs.append(r)
-            print(f"{r['variant']:16s} B={r['batch']:5d} {r['steps_per_s']:.3e} steps/s "
-                  f"compile {r['compile_s']:.1f}s success {r['success_rate']:.2f} "
-                  f"mean len {r['mean_episode_length']:.1f}", flush=True)
+            print(
+                f"{r['variant']:16s} B={r['batch']:5d} {r['steps_per_s']:.3e} steps/s "
+                f"compile {r['compile_s']:.1f}s success {r['success_rate']:.2f} "
+                f"mean len {r['mean_episode_length']:.1f}",
+                flush=True,
+            )
     np_cfg = LearnerConfig(**base)
-    np_sps = numpy_figure1_steps_per_s(np.asarray(mdp.next_state),
-                                       np.asarray(arrays.reward[0], np.float32),
-                                       np.asarray(arrays.terminal[0]), start, np_cfg,
-                                       2.0 if args.quick else 5.0)
+    np_sps = numpy_figure1_steps_per_s(
+        np.asarray(mdp.next_state),
+        np.asarray(arrays.reward[0], np.float32),
+        np.asarray(arrays.terminal[0]),
+        start,
+        np_cfg,
+        2.0 if args.quick else 5.0,
+    )
     bw = bandwidth_gb_s()
     bytes_per_step = 2 * 2 * NX * NY * A * 4
     bound = bw * 1e9 / bytes_per_step
-    dense_big = [r for r in runs if r["impl"] == "dense" and r["batch"] == max(
-        x["batch"] for x in runs if x["impl"] == "dense")]
+    dense_big = [
+        r
+        for r in runs
+        if r["impl"] == "dense"
+        and r["batch"] == max(x["batch"] for x in runs if x["impl"] == "dense")
+    ]
     out = {
-        "quick": args.quick, "grid": [NX, NY, A], "devices": jax.device_count(),
-        "platform": platform.platform(), "cpu_count": os.cpu_count(),
-        "runs": runs, "numpy_steps_per_s": np_sps, "bandwidth_gb_s": bw,
-        "dense_bytes_per_step": bytes_per_step, "dense_bound_steps_per_s": bound,
+        "quick": args.quick,
+        "grid": [NX, NY, A],
+        "devices": jax.device_count(),
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "runs": runs,
+        "numpy_steps_per_s": np_sps,
+        "bandwidth_gb_s": bw,
+        "dense_bytes_per_step": bytes_per_step,
+        "dense_bound_steps_per_s": bound,
         "dense_fraction_of_bound": (dense_big[0]["steps_per_s"] / bound) if dense_big else None,
         "peak_rss_mb": peak_rss_mb(),
     }
     best = max((r for r in runs if r["batch"] == max(batches)), key=lambda r: r["steps_per_s"])
-    out["best_at_max_batch"] = {"variant": best["variant"], "steps_per_s": best["steps_per_s"],
-                                "speedup_vs_numpy": best["steps_per_s"] / np_sps}
-    print(f"numpy {np_sps:.3e} steps/s; bandwidth {bw:.1f} GB/s -> dense bound {bound:.3e} "
-          f"steps/s; best at B={max(batches)}: {best['variant']} {best['steps_per_s']:.3e} "
-          f"({best['steps_per_s'] / np_sps:.1f}x numpy)")
+    out["best_at_max_batch"] = {
+        "variant": best["variant"],
+        "steps_per_s": best["steps_per_s"],
+        "speedup_vs_numpy": best["steps_per_s"] / np_sps,
+    }
+    print(
+        f"numpy {np_sps:.3e} steps/s; bandwidth {bw:.1f} GB/s -> dense bound {bound:.3e} "
+        f"steps/s; best at B={max(batches)}: {best['variant']} {best['steps_per_s']:.3e} "
+        f"({best['steps_per_s'] / np_sps:.1f}x numpy)"
+    )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
     return 0

@@ -11,6 +11,7 @@
 Run: ``python experiments/exp1_latent.py [--data cmu] [--quick]``; writes
 ``experiments/results/exp1_<data>.json`` and ``exp1_<data>_*.png``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,8 +26,8 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 from _common import parser, plan_config, write_json  # noqa: E402
+
 from jaxlrl import latent, motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.viz import latent as vlat  # noqa: E402
@@ -42,15 +43,18 @@ def fit_and_measure(ds, cfg, kind):
     mean, _ = latent.predict(model, x)
     k = min(10, max(1, int((ds.n_frames - 1) / 1.5) - 1))
     metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, k=k, Y_rec=np.asarray(mean))
-    metrics.update(objective=float(info.objective), fit_s=time.perf_counter() - t0,
-                   n_iters=int(info.n_iters))
+    metrics.update(
+        objective=float(info.objective), fit_s=time.perf_counter() - t0, n_iters=int(info.n_iters)
+    )
     grid = P.build_grid(model, ds, c)
     return model, grid, metrics
 
 
 def panel_title(kind, m):
-    return (f"{kind}: rmse {m['rmse']:.2f}, max jump {m['max_jump_ratio']:.1f}×\n"
-            f"trust {m['trustworthiness']:.3f}, cont {m['continuity']:.3f}")
+    return (
+        f"{kind}: rmse {m['rmse']:.2f}, max jump {m['max_jump_ratio']:.1f}×\n"
+        f"trust {m['trustworthiness']:.3f}, cont {m['continuity']:.3f}"
+    )
 
 
 def main():
@@ -72,51 +76,82 @@ def main():
             model, grid, m = fit_and_measure(d, cfg, kind)
             models[(name, kind)] = (model, grid)
             results[f"{name}_{kind}"] = m
-            print(f"[{name}] {kind}: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()
-                                                   if isinstance(v, float)))
-            panels.append((panel_title(kind, m), np.asarray(model.x),
-                           (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]),
-                            np.asarray(grid.variance))))
-        fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts),
-                                    groups=vlat.pattern_groups(d))
+            print(
+                f"[{name}] {kind}: "
+                + ", ".join(f"{k} {v:.3f}" for k, v in m.items() if isinstance(v, float))
+            )
+            panels.append(
+                (
+                    panel_title(kind, m),
+                    np.asarray(model.x),
+                    (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
+                )
+            )
+        fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts), groups=vlat.pattern_groups(d))
         fig.suptitle(f"GPLVM vs GPDM latent space, {name} sequences ({args.data})", y=1.03)
         fig.savefig(out / f"exp1_{args.data}_fig2_3_{name}.png", dpi=90, bbox_inches="tight")
         plt.close(fig)
     # Figure 5: GPDM map (patterns coloured) + poses synthesised between training data
     model, grid = models[("all", "gpdm")]
     x = np.asarray(model.x)
-    centres = [x[np.concatenate([np.arange(s, e) for s, e, g2 in
-                                 zip(ds.seq_starts, np.r_[ds.seq_starts[1:], ds.n_frames],
-                                     groups) if g2 == g])].mean(0) for g in np.unique(groups)]
+    centres = [
+        x[
+            np.concatenate(
+                [
+                    np.arange(s, e)
+                    for s, e, g2 in zip(
+                        ds.seq_starts, np.r_[ds.seq_starts[1:], ds.n_frames], groups
+                    )
+                    if g2 == g
+                ]
+            )
+        ].mean(0)
+        for g in np.unique(groups)
+    ]
     a, b = centres[0], centres[-1]
     line = np.linspace(a, b, 8)
     idx = [P.grid_state(grid, p) for p in line]
     fig, axes = plt.subplots(2, 1, figsize=(14, 10))
-    vlat.draw_latent_map(axes[0], x, ds.seq_starts, groups,
-               (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
-               "GPDM latent space, patterns coloured; white crosses: synthesised poses below")
+    vlat.draw_latent_map(
+        axes[0],
+        x,
+        ds.seq_starts,
+        groups,
+        (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
+        "GPDM latent space, patterns coloured; white crosses: synthesised poses below",
+    )
     pts = np.asarray(grid.points)[idx]
     axes[0].plot(pts[:, 0], pts[:, 1], "wx-", ms=9, mew=2)
-    vmot.plot_stick_figures(ds.skeleton, np.asarray(grid.mean_pose)[idx], n=8, ax=axes[1],
-                            title="poses synthesised at grid points between the patterns")
+    vmot.plot_stick_figures(
+        ds.skeleton,
+        np.asarray(grid.mean_pose)[idx],
+        n=8,
+        ax=axes[1],
+        title="poses synthesised at grid points between the patterns",
+    )
     fig.savefig(out / f"exp1_{args.data}_fig5.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
     # Figure 6: reachable punching area
     fist_data = motion.fk_numpy(ds.skeleton, ds.Y)[:, motion.effector_index(ds.skeleton)]
     thr = float(np.quantile(fist_data[:, 2], 0.5))
     fist = np.asarray(grid.fist)
-    results["reach"] = {"forward_threshold": thr, "states_kept": int((fist[:, 2] > thr).sum()),
-                        "fist_min": fist.min(0).tolist(), "fist_max": fist.max(0).tolist(),
-                        "data_fist_min": fist_data.min(0).tolist(),
-                        "data_fist_max": fist_data.max(0).tolist()}
-    fig = vplan.plot_reach(fist, np.asarray(grid.variance), forward_min=thr,
-                           data_fist=fist_data)
+    results["reach"] = {
+        "forward_threshold": thr,
+        "states_kept": int((fist[:, 2] > thr).sum()),
+        "fist_min": fist.min(0).tolist(),
+        "fist_max": fist.max(0).tolist(),
+        "data_fist_min": fist_data.min(0).tolist(),
+        "data_fist_max": fist_data.max(0).tolist(),
+    }
+    fig = vplan.plot_reach(fist, np.asarray(grid.variance), forward_min=thr, data_fist=fist_data)
     fig.savefig(out / f"exp1_{args.data}_fig6.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
     results["gpdm_beats_gplvm"] = {
-        k: bool(results["all_gpdm"][k] > results["all_gplvm"][k]) if k != "max_jump_ratio"
+        k: bool(results["all_gpdm"][k] > results["all_gplvm"][k])
+        if k != "max_jump_ratio"
         else bool(results["all_gpdm"][k] < results["all_gplvm"][k])
-        for k in ("max_jump_ratio", "trustworthiness", "continuity")}
+        for k in ("max_jump_ratio", "trustworthiness", "continuity")
+    }
     write_json(out / f"exp1_{args.data}.json", results)
 
 

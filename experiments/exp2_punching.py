@@ -11,6 +11,7 @@ Run: ``python experiments/exp2_punching.py [--data cmu] [--quick]``; writes
 ``experiments/results/exp2_<data>.json``, ``exp2_<data>_*.png`` and the GPDM run folder
 ``experiments/results/runs/exp2_<data>/`` (GIFs, exports, checkpoints).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,11 +24,11 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
-
 from _common import parser, plan_config, write_json  # noqa: E402
+
 from jaxlrl import motion  # noqa: E402
-from jaxlrl.errors import JaxlrlError  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.errors import JaxlrlError  # noqa: E402
 
 
 def main():
@@ -52,10 +53,16 @@ def main():
     task_file = P.paper_task_file(offset, seeds=seeds)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
-    results = {"data": args.data, "offset": list(offset), "offset_note": P.DEMO_OFFSET_NOTE
-               if args.data == "synthetic" else P.CMU_OFFSET_NOTE + "; chosen by choose_offset "
-               "on the GPDM grid", "seeds": seeds,
-               "tasks": task_file.to_dict()["task"], "models": {}}
+    results = {
+        "data": args.data,
+        "offset": list(offset),
+        "offset_note": P.DEMO_OFFSET_NOTE
+        if args.data == "synthetic"
+        else P.CMU_OFFSET_NOTE + "; chosen by choose_offset on the GPDM grid",
+        "seeds": seeds,
+        "tasks": task_file.to_dict()["task"],
+        "models": {},
+    }
     for kind in args.models:
         c = dataclasses.replace(cfg, model=kind)
         t0 = time.perf_counter()
@@ -76,8 +83,9 @@ def main():
         print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
         print(P.summary_table(summary))
         if kind == "gpdm":
-            run = P.RunDir.create(out / "runs" / f"exp2_{args.data}", default_name="exp2",
-                                  overwrite=True)
+            run = P.RunDir.create(
+                out / "runs" / f"exp2_{args.data}", default_name="exp2", overwrite=True
+            )
             run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
             run.write_config(c, task_file)
             run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))

@@ -19,6 +19,7 @@ for the compile kill points, which use an empty cache so the kill lands in XLA c
 
 Usage: ``python experiments/kill_resume.py [--quick] [--out FILE]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,9 +52,11 @@ def _env(cache: Path | None) -> dict:
     env = dict(os.environ, JAX_LOG_COMPILES="1", PYTHONUNBUFFERED="1")
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     if cache is not None:
-        env.update(JAX_COMPILATION_CACHE_DIR=str(cache),
-                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="-1")
+        env.update(
+            JAX_COMPILATION_CACHE_DIR=str(cache),
+            JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+            JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="-1",
+        )
     return env
 
 
@@ -62,9 +65,14 @@ class Child:
 
     def __init__(self, argv: list[str], cache: Path | None):
         self.t0 = time.perf_counter()
-        self.proc = subprocess.Popen([sys.executable, "-m", "jaxlrl.cli", *argv], cwd=ROOT,
-                                     env=_env(cache), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "jaxlrl.cli", *argv],
+            cwd=ROOT,
+            env=_env(cache),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.err: list[str] = []
         self.out = ""
         self._t = threading.Thread(target=self._read, daemon=True)
@@ -139,8 +147,9 @@ def kill_at(child: Child, event: str, ckpt: Path, final: Path, kind: str) -> dic
         ok = _wait_until(child, lambda: bool(set(_tmp_dirs(ckpt)) - start))
         info["tmp_seen"] = sorted(set(_tmp_dirs(ckpt)) - start)
     elif event == "final_save":  # while the final model / policy is being written
-        ok = _wait_until(child, lambda: final.is_dir() and (bool(_tmp_dirs(final))
-                                                            or any(final.iterdir())))
+        ok = _wait_until(
+            child, lambda: final.is_dir() and (bool(_tmp_dirs(final)) or any(final.iterdir()))
+        )
         info["tmp_seen"] = _tmp_dirs(final)
     else:
         raise ValueError(event)
@@ -201,16 +210,23 @@ def final_arrays(kind: str, out: Path) -> dict[str, np.ndarray]:
 
 
 def bit_equal(a: dict, b: dict) -> tuple[bool, list[str]]:
-    bad = [k for k in a if k not in b or a[k].dtype != b[k].dtype or a[k].shape != b[k].shape
-           or a[k].tobytes() != b[k].tobytes()]
+    bad = [
+        k
+        for k in a
+        if k not in b
+        or a[k].dtype != b[k].dtype
+        or a[k].shape != b[k].shape
+        or a[k].tobytes() != b[k].tobytes()
+    ]
     return not bad, bad
 
 
 def final_checks(kind: str, out: Path, ref: dict) -> dict:
     from jaxlrl import latent, rl
 
-    ckpts = [out / "fit_state", out / "model"] if kind == "fit" else [out / "policies",
-                                                                     out / "policy"]
+    ckpts = (
+        [out / "fit_state", out / "model"] if kind == "fit" else [out / "policies", out / "policy"]
+    )
     restore = check_dirs(ckpts)
     try:  # the high-level loaders too
         latent.load_model(out / "model") if kind == "fit" else rl.load_policy(out / "policy")
@@ -219,8 +235,12 @@ def final_checks(kind: str, out: Path, ref: dict) -> dict:
         restore["errors"].append(f"loader: {err}")
     leftover = [f"{d.name}/{t}" for d in ckpts for t in _tmp_dirs(d)]
     same, differing = bit_equal(ref, final_arrays(kind, out))
-    return {"bit_identical": same, "differing_fields": differing, "restorable": restore,
-            "leftover_tmp": leftover}
+    return {
+        "bit_identical": same,
+        "differing_fields": differing,
+        "restorable": restore,
+        "leftover_tmp": leftover,
+    }
 
 
 # ---------------------------------------------------------------------------------------
@@ -233,12 +253,14 @@ def argv_for(kind: str, case: dict, out: Path, resume: bool) -> list[str]:
 
 
 def paths(kind: str, out: Path) -> tuple[Path, Path]:
-    return ((out / "fit_state", out / "model") if kind == "fit"
-            else (out / "policies", out / "policy"))
+    return (
+        (out / "fit_state", out / "model") if kind == "fit" else (out / "policies", out / "policy")
+    )
 
 
-def kill_point(kind: str, case: dict, events: list[str], work: Path, cache: Path,
-               ref: dict, name: str) -> dict:
+def kill_point(
+    kind: str, case: dict, events: list[str], work: Path, cache: Path, ref: dict, name: str
+) -> dict:
     """Runs, kills at each of ``events`` in turn (resuming in between), then resumes to the end."""
     out = work / name
     ckpt, final = paths(kind, out)
@@ -253,8 +275,14 @@ def kill_point(kind: str, case: dict, events: list[str], work: Path, cache: Path
             rc = child.wait()
             kills.append({"event": ev, "missed": True, "rc": rc, "stderr": child.tail()})
             if rc != 0:
-                return {"name": name, "kind": kind, "events": events, "kills": kills,
-                        "completed": False, "resumed_cleanly": False}
+                return {
+                    "name": name,
+                    "kind": kind,
+                    "events": events,
+                    "kills": kills,
+                    "completed": False,
+                    "resumed_cleanly": False,
+                }
             break
         kills.append(info)
         resume = True
@@ -266,19 +294,28 @@ def kill_point(kind: str, case: dict, events: list[str], work: Path, cache: Path
         if rc == 0:
             break
     completed = (rc == 0) if resume else True
-    rec = {"name": name, "kind": kind, "events": events, "kills": kills,
-           "resume_runs": resumes, "completed": completed,
-           "wall_s": round(time.perf_counter() - t0, 1)}
+    rec = {
+        "name": name,
+        "kind": kind,
+        "events": events,
+        "kills": kills,
+        "resume_runs": resumes,
+        "completed": completed,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
     if not completed:
         rec.update(resumed_cleanly=False, stderr=child.tail() if child else "")
         return rec
     rec.update(final_checks(kind, out, ref))
     landed = all(not k.get("missed") for k in kills)
     rec["all_kills_landed"] = landed
-    rec["resumed_cleanly"] = bool(completed and rec["bit_identical"] and rec["restorable"]["ok"]
-                                  and not rec["leftover_tmp"]
-                                  and all(k.get("restorable_after_kill", {"ok": True})["ok"]
-                                          for k in kills))
+    rec["resumed_cleanly"] = bool(
+        completed
+        and rec["bit_identical"]
+        and rec["restorable"]["ok"]
+        and not rec["leftover_tmp"]
+        and all(k.get("restorable_after_kill", {"ok": True})["ok"] for k in kills)
+    )
     if cold:
         shutil.rmtree(run_cache, ignore_errors=True)
     return rec
@@ -289,8 +326,9 @@ def kill_point(kind: str, case: dict, events: list[str], work: Path, cache: Path
 
 
 def _damage(step_dir: Path, how: str) -> str:
-    files = sorted((p for p in (step_dir / "state").rglob("*") if p.is_file()),
-                   key=lambda p: -p.stat().st_size)
+    files = sorted(
+        (p for p in (step_dir / "state").rglob("*") if p.is_file()), key=lambda p: -p.stat().st_size
+    )
     if how == "truncate":  # the biggest array data file, cut in half
         f = files[0]
         f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
@@ -305,8 +343,9 @@ def _damage(step_dir: Path, how: str) -> str:
     return str(f.relative_to(step_dir.parent.parent))
 
 
-def damage_point(kind: str, case: dict, how: str, work: Path, cache: Path, ref: dict,
-                 name: str) -> dict:
+def damage_point(
+    kind: str, case: dict, how: str, work: Path, cache: Path, ref: dict, name: str
+) -> dict:
     """Kills mid-run, damages the newest complete step, checks the error names it and that
     ``--resume`` falls back to the previous step and ends bit-identical."""
     from jaxlrl import checkpoint
@@ -336,7 +375,8 @@ def damage_point(kind: str, case: dict, how: str, work: Path, cache: Path, ref: 
     rec["expected_fallback_step"] = steps[-2] if len(steps) > 1 else None
     rec["warning"] = next((str(x.message)[:400] for x in w), None)
     rec["error_names_step"] = bool(rec["direct_error"]) and str(ckpt / str(newest)) in (
-        rec["direct_error"] + (rec["warning"] or ""))
+        rec["direct_error"] + (rec["warning"] or "")
+    )
     child = Child(argv_for(kind, case, out, True), cache)
     rc = child.wait()
     rec["resume_runs"] = 1
@@ -346,9 +386,13 @@ def damage_point(kind: str, case: dict, how: str, work: Path, cache: Path, ref: 
         rec.update(resumed_cleanly=False, stderr=child.tail())
         return rec
     rec.update(final_checks(kind, out, ref))
-    rec["resumed_cleanly"] = bool(rec["bit_identical"] and rec["restorable"]["ok"]
-                                  and got == rec["expected_fallback_step"]
-                                  and rec["error_names_step"] and not rec["leftover_tmp"])
+    rec["resumed_cleanly"] = bool(
+        rec["bit_identical"]
+        and rec["restorable"]["ok"]
+        and got == rec["expected_fallback_step"]
+        and rec["error_names_step"]
+        and not rec["leftover_tmp"]
+    )
     return rec
 
 
@@ -358,8 +402,21 @@ def damage_point(kind: str, case: dict, how: str, work: Path, cache: Path, ref: 
 
 def make_case(quick: bool, optimizer: str = "lbfgs") -> dict:
     iters, chunk = (20, 4) if quick else (40, 5)
-    fit_args = ["--synthetic", "--variations", "2", "--frames", "20", "--iters", str(iters),
-                "--chunk-iters", str(chunk), "--seed", "0", "--optimizer", optimizer]
+    fit_args = [
+        "--synthetic",
+        "--variations",
+        "2",
+        "--frames",
+        "20",
+        "--iters",
+        str(iters),
+        "--chunk-iters",
+        str(chunk),
+        "--seed",
+        "0",
+        "--optimizer",
+        optimizer,
+    ]
     episodes = 60 if quick else 120
     return {"fit_args": fit_args, "episodes": episodes, "seeds": 2, "grid": (12, 10)}
 
@@ -369,14 +426,20 @@ def write_task_file(fit_dir: Path, case: dict, path: Path) -> None:
     from jaxlrl import pipeline as P
 
     model, ds, _ = P.load_model_and_dataset(fit_dir)
-    cfg = P.PlanConfig(model=model.spec.model, seeds=case["seeds"],
-                       grid_shape=tuple(case["grid"]))
+    cfg = P.PlanConfig(model=model.spec.model, seeds=case["seeds"], grid_shape=tuple(case["grid"]))
     grid = P.build_grid(model, ds, cfg)
     fist = np.asarray(grid.fist)
     far = int(np.argmax(fist[:, 2]))
     box = {"min": [float(v) for v in fist[far] - 0.6], "max": [float(v) for v in fist[far] + 0.6]}
-    path.write_text(json.dumps({"seeds": case["seeds"], "learner": {"episodes": case["episodes"]},
-                                "task": [{"name": "reach", "target": box}]}))
+    path.write_text(
+        json.dumps(
+            {
+                "seeds": case["seeds"],
+                "learner": {"episodes": case["episodes"]},
+                "task": [{"name": "reach", "target": box}],
+            }
+        )
+    )
 
 
 def reference(kind: str, case: dict, work: Path, cache: Path) -> tuple[dict, float]:
@@ -393,11 +456,21 @@ def setup(work: Path, case: dict, cache: Path) -> dict:
     ref_fit, t_fit = reference("fit", case, work, cache)
     tasks = work / "tasks.json"
     write_task_file(work / "ref-fit", case, tasks)
-    case["plan_args"] = ["--model", str(work / "ref-fit"), "--tasks", str(tasks), "--grid",
-                         *map(str, case["grid"]), "--no-animate"]
+    case["plan_args"] = [
+        "--model",
+        str(work / "ref-fit"),
+        "--tasks",
+        str(tasks),
+        "--grid",
+        *map(str, case["grid"]),
+        "--no-animate",
+    ]
     ref_plan, t_plan = reference("plan", case, work, cache)
-    return {"fit": ref_fit, "plan": ref_plan, "ref_wall_s": {"fit": round(t_fit, 1),
-                                                            "plan": round(t_plan, 1)}}
+    return {
+        "fit": ref_fit,
+        "plan": ref_plan,
+        "ref_wall_s": {"fit": round(t_fit, 1), "plan": round(t_plan, 1)},
+    }
 
 
 def rerun_identical(case: dict, work: Path, cache: Path, refs: dict) -> dict:
@@ -413,20 +486,32 @@ def rerun_identical(case: dict, work: Path, cache: Path, refs: dict) -> dict:
 
 # kill points: (kind, events); several events = kill, resume, kill again, ..., resume
 FULL_POINTS = [
-    ("fit", ["compile"]), ("fit", ["mid"]), ("fit", ["save"]), ("fit", ["mid2"]),
-    ("fit", ["final_save"]), ("fit", ["mid", "save", "mid"]),
-    ("plan", ["compile"]), ("plan", ["mid"]), ("plan", ["save"]), ("plan", ["mid2"]),
-    ("plan", ["final_save"]), ("plan", ["mid", "save", "mid"]),
+    ("fit", ["compile"]),
+    ("fit", ["mid"]),
+    ("fit", ["save"]),
+    ("fit", ["mid2"]),
+    ("fit", ["final_save"]),
+    ("fit", ["mid", "save", "mid"]),
+    ("plan", ["compile"]),
+    ("plan", ["mid"]),
+    ("plan", ["save"]),
+    ("plan", ["mid2"]),
+    ("plan", ["final_save"]),
+    ("plan", ["mid", "save", "mid"]),
 ]
-FULL_DAMAGE = [("fit", "truncate"), ("fit", "remove_state_file"), ("plan", "truncate"),
-               ("plan", "remove_meta")]
-QUICK_POINTS = [("fit", ["compile"]), ("fit", ["save"]), ("plan", ["mid"]),
-                ("plan", ["save"])]
+FULL_DAMAGE = [
+    ("fit", "truncate"),
+    ("fit", "remove_state_file"),
+    ("plan", "truncate"),
+    ("plan", "remove_meta"),
+]
+QUICK_POINTS = [("fit", ["compile"]), ("fit", ["save"]), ("plan", ["mid"]), ("plan", ["save"])]
 QUICK_DAMAGE = [("plan", "truncate")]
 
 
-def run_all(quick: bool, work: Path, points=None, damage=None, case=None,
-            check_rerun: bool = True) -> dict:
+def run_all(
+    quick: bool, work: Path, points=None, damage=None, case=None, check_rerun: bool = True
+) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -440,21 +525,25 @@ def run_all(quick: bool, work: Path, points=None, damage=None, case=None,
     for i, (kind, events) in enumerate(points):
         rec = kill_point(kind, case, events, work, cache, refs[kind], f"{kind}-k{i}")
         details.append(rec)
-        print(f"{rec['name']:10s} {'+'.join(events):18s} completed={rec['completed']} "
-              f"bit_identical={rec.get('bit_identical')} clean={rec['resumed_cleanly']}",
-              flush=True)
+        print(
+            f"{rec['name']:10s} {'+'.join(events):18s} completed={rec['completed']} "
+            f"bit_identical={rec.get('bit_identical')} clean={rec['resumed_cleanly']}",
+            flush=True,
+        )
     for i, (kind, how) in enumerate(damage):
         rec = damage_point(kind, case, how, work, cache, refs[kind], f"{kind}-d{i}")
         details.append(rec)
-        print(f"{rec['name']:10s} {'damage:' + how:18s} completed={rec['completed']} "
-              f"fallback={rec.get('fallback_step')}/{rec.get('expected_fallback_step')} "
-              f"bit_identical={rec.get('bit_identical')} clean={rec['resumed_cleanly']}",
-              flush=True)
+        print(
+            f"{rec['name']:10s} {'damage:' + how:18s} completed={rec['completed']} "
+            f"fallback={rec.get('fallback_step')}/{rec.get('expected_fallback_step')} "
+            f"bit_identical={rec.get('bit_identical')} clean={rec['resumed_cleanly']}",
+            flush=True,
+        )
     rerun = rerun_identical(case, work, cache, refs) if check_rerun else None
     n_kills = sum(sum(1 for k in r["kills"] if k and not k.get("missed")) for r in details)
     return {
         "quick": quick,
-        "case": {k: v for k, v in case.items()},
+        "case": dict(case.items()),
         "kill_points_tried": len(details),
         "kills_landed": n_kills,
         "resumed_cleanly": sum(bool(r["resumed_cleanly"]) for r in details),
@@ -463,10 +552,12 @@ def run_all(quick: bool, work: Path, points=None, damage=None, case=None,
         "reference_wall_s": refs["ref_wall_s"],
         "uninterrupted_rerun_identical": rerun,
         "wall_s": round(time.perf_counter() - t0, 1),
-        "determinism": ("fit (float64 L-BFGS) and plan (integer-keyed learners) run as the "
-                        "same XLA CPU executables in the reference and resumed runs, and "
-                        "resume restores the exact loop state (params, optimiser state, "
-                        "PRNG keys, counters), so results are compared bit for bit"),
+        "determinism": (
+            "fit (float64 L-BFGS) and plan (integer-keyed learners) run as the "
+            "same XLA CPU executables in the reference and resumed runs, and "
+            "resume restores the exact loop state (params, optimiser state, "
+            "PRNG keys, counters), so results are compared bit for bit"
+        ),
         "details": details,
     }
 
@@ -488,9 +579,11 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=str).replace(str(work), "<work>"))
-    print(f"kill points tried {res['kill_points_tried']}, resumed cleanly "
-          f"{res['resumed_cleanly']}, bit-identical {res['bit_identical']} "
-          f"({res['wall_s']} s); wrote {out}")
+    print(
+        f"kill points tried {res['kill_points_tried']}, resumed cleanly "
+        f"{res['resumed_cleanly']}, bit-identical {res['bit_identical']} "
+        f"({res['wall_s']} s); wrote {out}"
+    )
     return 0 if res["resumed_cleanly"] == res["kill_points_tried"] else 1
 
 

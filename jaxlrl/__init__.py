@@ -5,6 +5,7 @@ Sub-packages: :mod:`jaxlrl.motion` (ASF/AMC/BVH, FK, datasets), :mod:`jaxlrl.lat
 :mod:`jaxlrl.pipeline` (the pipeline). Importing the package never enables float64; entry points
 do (``jax.config.update("jax_enable_x64", True)``).
 """
+
 from jaxlrl.errors import JaxlrlError
 
 __version__ = "0.1.0"

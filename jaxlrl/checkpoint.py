@@ -13,6 +13,7 @@ and :func:`restore` falls back to the newest step that restores cleanly when a l
 damaged, naming what it skipped. Higher-level helpers (latent models, policies) build on
 :func:`save` / :func:`restore` in their own modules.
 """
+
 from __future__ import annotations
 
 import os
@@ -130,9 +131,11 @@ def _restore_step(directory: Path, step: int, template: Any | None) -> tuple[Any
             state_args = ocp.args.StandardRestore()
         else:
             abstract = jax.tree_util.tree_map(
-                lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
-                if not isinstance(x, jax.ShapeDtypeStruct)
-                else x,
+                lambda x: (
+                    jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
+                    if not isinstance(x, jax.ShapeDtypeStruct)
+                    else x
+                ),
                 template,
             )
             state_args = ocp.args.StandardRestore(abstract)
@@ -174,8 +177,9 @@ def restore(
         raise JaxlrlError("checkpoint directory does not exist", file=directory)
     steps = all_steps(directory)
     if not steps:
-        raise JaxlrlError("no complete checkpoint step found (empty or interrupted save)",
-                          file=directory)
+        raise JaxlrlError(
+            "no complete checkpoint step found (empty or interrupted save)", file=directory
+        )
     if step is not None:
         if step not in steps:
             raise JaxlrlError(f"step {step} not found; available steps: {steps}", file=directory)
@@ -194,7 +198,8 @@ def restore(
         else:
             if errors:
                 warnings.warn(
-                    f"{directory}: skipped damaged checkpoint step(s): " + "; ".join(errors)
+                    f"{directory}: skipped damaged checkpoint step(s): "
+                    + "; ".join(errors)
                     + f"; restored step {s}",
                     CheckpointWarning,
                     stacklevel=2,

@@ -6,6 +6,7 @@ Each sub-command lives in ``jaxlrl/commands/<name>.py`` and exposes
 Any :class:`jaxlrl.errors.JaxlrlError` is printed as one line on stderr and the process exits
 with status 2 — no traceback.
 """
+
 from __future__ import annotations
 
 import argparse

@@ -1,4 +1,5 @@
 """Where the library finds the CMU data and writes runs (configurable by environment)."""
+
 from __future__ import annotations
 
 import os

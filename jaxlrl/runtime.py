@@ -17,6 +17,7 @@ of a GPLVM objective+gradient evaluation at N = 1200 went to page faults when th
 likelihood still handed its matrices to LAPACK through host callbacks (the fallback route
 of :mod:`jaxlrl.latent.kernels`).
 """
+
 from __future__ import annotations
 
 import os
@@ -33,10 +34,11 @@ def cpu_cores() -> int:
     except (AttributeError, OSError):
         return os.cpu_count() or 1
 
+
 #: ``mallopt`` parameters (glibc ``malloc.h``) and the values :func:`tune_malloc` sets.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-MMAP_THRESHOLD = 32 * 2**20   # glibc's maximum for 64-bit; blocks below come from the heap
-TRIM_THRESHOLD = 1 * 2**30    # keep up to 1 GiB of freed heap for reuse
+MMAP_THRESHOLD = 32 * 2**20  # glibc's maximum for 64-bit; blocks below come from the heap
+TRIM_THRESHOLD = 1 * 2**30  # keep up to 1 GiB of freed heap for reuse
 
 
 def tune_malloc() -> bool:

@@ -1,4 +1,5 @@
 """Reading user text files with errors that name the file (missing, unreadable, not UTF-8)."""
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,9 @@ def read_text(path: str | os.PathLike, what: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
         line = data[: err.start].count(b"\n") + 1
-        raise JaxlrlError(f"{what} is not UTF-8 text (byte {err.start})", file=path,
-                          line=line) from None
+        raise JaxlrlError(
+            f"{what} is not UTF-8 text (byte {err.start})", file=path, line=line
+        ) from None
 
 
 def parse_number(tok: str, *, file, line: int, field: str) -> float:
@@ -35,9 +37,11 @@ def parse_number(tok: str, *, file, line: int, field: str) -> float:
     try:
         v = float(tok)
     except ValueError:
-        raise JaxlrlError(f"expected a number, got {tok!r}", file=file, line=line,
-                          field=field) from None
+        raise JaxlrlError(
+            f"expected a number, got {tok!r}", file=file, line=line, field=field
+        ) from None
     if not math.isfinite(v):
-        raise JaxlrlError(f"expected a finite number, got {tok!r}", file=file, line=line,
-                          field=field)
+        raise JaxlrlError(
+            f"expected a finite number, got {tok!r}", file=file, line=line, field=field
+        )
     return v

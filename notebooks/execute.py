@@ -4,6 +4,7 @@ Usage: ``python notebooks/execute.py [notebooks/walkthrough.py] [--small] [--out
 ``--small`` sets ``JAXLRL_NOTEBOOK_SMALL=1`` (what CI runs). Without ``--out`` the executed
 notebook is written next to the source as ``<name>.ipynb``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,10 +21,17 @@ def execute(source: Path, out: Path | None, *, small: bool, timeout: int = 900) 
     if small:
         os.environ["JAXLRL_NOTEBOOK_SMALL"] = "1"
     nb = jupytext.read(source)
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
-                                 "language": "python"}
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                            resources={"metadata": {"path": str(source.parent)}})
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
+    client = NotebookClient(
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(source.parent)}},
+    )
     # the kernel must use its inline backend: an inherited MPLBACKEND=Agg (set by the CLI
     # and the test suite) would leave the notebook without figures
     saved = os.environ.pop("MPLBACKEND", None)

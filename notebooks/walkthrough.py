@@ -30,7 +30,7 @@ jax.config.update("jax_enable_x64", True)  # GP code is float64 (entry points en
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jaxlrl import latent, motion
+from jaxlrl import latent
 from jaxlrl import pipeline as P
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
@@ -44,7 +44,7 @@ cfg = P.PlanConfig(
     seeds=4 if SMALL else 32,
     learner={"episodes": 40} if SMALL else {},
 )
-cfg
+print(cfg)
 
 # %% [markdown]
 # ## 1. Data: the embedded punching set
@@ -72,9 +72,13 @@ mean, _ = latent.predict(model, x)
 metrics = latent.continuity_metrics(ds.Y, x, ds.seq_starts, k=5, Y_rec=np.asarray(mean))
 print({k: round(float(v), 3) for k, v in metrics.items()})
 gx, gy = (np.asarray(a) for a in grid.axes)
-fig = vlat.plot_latent_map(x, ds.seq_starts, groups=vlat.pattern_groups(ds),
-                           var_grid=(gx, gy, np.asarray(grid.variance)),
-                           title="GPDM latent space: trajectories over log variance")
+fig = vlat.plot_latent_map(
+    x,
+    ds.seq_starts,
+    groups=vlat.pattern_groups(ds),
+    var_grid=(gx, gy, np.asarray(grid.variance)),
+    title="GPDM latent space: trajectories over log variance",
+)
 plt.show()
 
 # %% [markdown]
@@ -92,12 +96,21 @@ print(P.summary_table(summary))
 # %%
 fig, axes = plt.subplots(1, len(result.tasks), figsize=(5 * len(result.tasks), 4))
 for ax, spec, o, ta in zip(axes, result.tasks, result.outcomes, result.compiled):
-    vrl.plot_greedy_path(gx, gy, np.asarray(grid.variance), o.path, target=np.asarray(ta.target),
-                         obstacle=np.asarray(ta.obstacle), ax=ax, title=f"task {spec.name}")
+    vrl.plot_greedy_path(
+        gx,
+        gy,
+        np.asarray(grid.variance),
+        o.path,
+        target=np.asarray(ta.target),
+        obstacle=np.asarray(ta.obstacle),
+        ax=ax,
+        title=f"task {spec.name}",
+    )
 plt.show()
 b = result.batch
-vrl.plot_learning_curves(b.steps, b.returns, groups=b.task_index,
-                         labels=[s.name for s in result.tasks])
+vrl.plot_learning_curves(
+    b.steps, b.returns, groups=b.task_index, labels=[s.name for s in result.tasks]
+)
 plt.show()
 
 # %% [markdown]
@@ -106,8 +119,11 @@ plt.show()
 # %%
 o = result.outcomes[0]
 spec = result.tasks[0]
-vmot.plot_stick_figures(ds.skeleton, o.poses, n=min(8, len(o.poses)),
-                        boxes=P.task_boxes(spec),
-                        title=f"task {spec.name}: {len(o.path) - 1} moves, "
-                              f"terminal pose new: {o.terminal_is_new}")
+vmot.plot_stick_figures(
+    ds.skeleton,
+    o.poses,
+    n=min(8, len(o.poses)),
+    boxes=P.task_boxes(spec),
+    title=f"task {spec.name}: {len(o.path) - 1} moves, terminal pose new: {o.terminal_is_new}",
+)
 plt.show()

@@ -1,4 +1,5 @@
 """Test configuration: float64 on (entry point), CMU data location, shared fixtures."""
+
 from __future__ import annotations
 
 import os

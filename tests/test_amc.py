@@ -1,4 +1,5 @@
 """AMC reader/writer: real takes, exact round trip, every malformed-input case."""
+
 import time
 
 import numpy as np

@@ -1,7 +1,7 @@
 """ASF parser: real CMU skeleton and every malformed-input case."""
+
 import json
 
-import numpy as np
 import pytest
 
 from jaxlrl.errors import JaxlrlError
@@ -20,12 +20,22 @@ def test_cmu_skeleton(cmu_path):
     assert len(sk.bones) == 30 and sk.n_joints == 31 and sk.n_channels == 62
     fem = sk.bone("lfemur")
     assert fem.id == 2 and fem.parent == "lhipjoint" and fem.length == pytest.approx(7.61162)
-    assert fem.axis == (0.0, 0.0, 20.0) and fem.axis_order == "XYZ" and fem.dofs == ("rx", "ry", "rz")
+    assert (
+        fem.axis == (0.0, 0.0, 20.0) and fem.axis_order == "XYZ" and fem.dofs == ("rx", "ry", "rz")
+    )
     assert fem.limits == ((-160.0, 20.0), (-70.0, 70.0), (-60.0, 70.0))
     assert sk.bone("lhipjoint").dofs == () and sk.bone("lthumb").parent == "lwrist"
     assert sk.bone("lclavicle").parent == "thorax"
     names = sk.channel_names
-    assert names[:7] == ("root.tx", "root.ty", "root.tz", "root.rx", "root.ry", "root.rz", "lfemur.rx")
+    assert names[:7] == (
+        "root.tx",
+        "root.ty",
+        "root.tz",
+        "root.rx",
+        "root.ry",
+        "root.rz",
+        "lfemur.rx",
+    )
     assert sk.channel_index("lhumerus.rz") == names.index("lhumerus.rz")
     assert sk.parents[sk.joint_index("lhand")] == sk.joint_index("lwrist")
     assert sk.to_metres(0.45) == pytest.approx(0.0254)
@@ -51,11 +61,26 @@ def _line_of(text, needle):
 @pytest.mark.parametrize(
     "old,new,needle,what",
     [
-        ("direction 0.34202 -0.939693 0  ", "direction 0.34202 abc 0", "direction 0.34202 abc", "number"),
+        (
+            "direction 0.34202 -0.939693 0  ",
+            "direction 0.34202 abc 0",
+            "direction 0.34202 abc",
+            "number",
+        ),
         ("length 7.61162", "length nan", "length nan", "finite"),
         ("length 7.61162", "length inf", "length inf", "finite"),
-        ("direction 0.34202 -0.939693 0  ", "direction 0.34202 -0.939693", "direction 0.34202 -0.939693\n", "3 numbers"),
-        ("    dof rx ry rz\n    limits (-160.0 20.0)", "    dof rx qq rz\n    limits (-160.0 20.0)", "dof rx qq rz", "dofs"),
+        (
+            "direction 0.34202 -0.939693 0  ",
+            "direction 0.34202 -0.939693",
+            "direction 0.34202 -0.939693\n",
+            "3 numbers",
+        ),
+        (
+            "    dof rx ry rz\n    limits (-160.0 20.0)",
+            "    dof rx qq rz\n    limits (-160.0 20.0)",
+            "dof rx qq rz",
+            "dofs",
+        ),
         ("lfemur ltibia", "lfemur ltibiaX", "lfemur ltibiaX", "unknown bone"),
     ],
 )

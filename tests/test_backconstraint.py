@@ -1,6 +1,7 @@
 """Back-constrained GPLVM: objective vs NumPy, gradients, projection of training frames."""
-import numpy as np
+
 import jax.numpy as jnp
+import numpy as np
 from jax.test_util import check_grads
 
 from jaxlrl.latent import FitConfig, fit, project
@@ -17,19 +18,38 @@ def test_bc_objective_matches_numpy():
     gamma = default_bc_gamma(y)
     a = rng.normal(size=(n, q))
     lky = np.log([1.0, 0.7, 0.02, 25.0])
-    p = GPParams(x=jnp.asarray(a), ky=RBFParams(*jnp.asarray(lky)), kx=DynParams(*jnp.zeros(4)),
-                 log_w=jnp.zeros(d))
+    p = GPParams(
+        x=jnp.asarray(a),
+        ky=RBFParams(*jnp.asarray(lky)),
+        kx=DynParams(*jnp.zeros(4)),
+        log_w=jnp.zeros(d),
+    )
     kbc = bc_kernel(jnp.asarray(y), jnp.asarray(y), gamma)
     got = bc_objective(p, jnp.asarray(y), kbc, jitter=1e-6)
     dy2 = ((y[:, None] - y[None]) ** 2).sum(-1)
     x = np.exp(-0.5 * gamma * dy2) @ a
     th = np.exp(lky)
-    k = th[0] * np.exp(-0.5 * th[1] * ((x[:, None] - x[None]) ** 2).sum(-1)) + th[2] + np.eye(n) / th[3] + 1e-6 * np.eye(n)
-    want = (0.5 * d * np.linalg.slogdet(k)[1] + 0.5 * np.trace(np.linalg.solve(k, y @ y.T))
-            + 0.5 * n * d * np.log(2 * np.pi) + 0.5 * np.sum(x ** 2) + 0.5 * x.size * np.log(2 * np.pi))
+    k = (
+        th[0] * np.exp(-0.5 * th[1] * ((x[:, None] - x[None]) ** 2).sum(-1))
+        + th[2]
+        + np.eye(n) / th[3]
+        + 1e-6 * np.eye(n)
+    )
+    want = (
+        0.5 * d * np.linalg.slogdet(k)[1]
+        + 0.5 * np.trace(np.linalg.solve(k, y @ y.T))
+        + 0.5 * n * d * np.log(2 * np.pi)
+        + 0.5 * np.sum(x**2)
+        + 0.5 * x.size * np.log(2 * np.pi)
+    )
     np.testing.assert_allclose(got, want, rtol=1e-11)
-    check_grads(lambda p: bc_objective(p, jnp.asarray(y), kbc, jitter=1e-6), (p,), order=1,
-                modes=("rev",), eps=1e-5)
+    check_grads(
+        lambda p: bc_objective(p, jnp.asarray(y), kbc, jitter=1e-6),
+        (p,),
+        order=1,
+        modes=("rev",),
+        eps=1e-5,
+    )
 
 
 def test_bc_projection_of_training_frames_lands_on_their_latents():

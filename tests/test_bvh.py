@@ -1,4 +1,5 @@
 """BVH export: our reader and the independent ``bvhio`` parser reproduce the FK joint positions."""
+
 import numpy as np
 import pytest
 
@@ -29,7 +30,7 @@ def test_reader_roundtrip(exported):
     pos = bsk.positions(P)
     np.testing.assert_allclose(pos[:, : sk.n_joints], _bone_starts(sk, X), atol=1e-9)
     leaves = [p for p, _ in bsk.end_sites]
-    np.testing.assert_allclose(pos[:, sk.n_joints:], X[:, leaves], atol=1e-9)
+    np.testing.assert_allclose(pos[:, sk.n_joints :], X[:, leaves], atol=1e-9)
 
 
 def test_bvhio_independent_parser(exported):
@@ -80,8 +81,12 @@ def test_good_small():
         ("1 2 3 10 20 30 5 5 5", "1 2 x 10 20 30 5 5 5", 20, "expected a number"),
         ("1 2 3 10 20 30 5 5 5", "1 2 nan 10 20 30 5 5 5", 20, "finite"),
         ("1 2 3 10 20 30 5 5 5", "1 2 inf 10 20 30 5 5 5", 20, "finite"),
-        ("    CHANNELS 3 Zrotation Yrotation Xrotation", "    CHANNELS 3 Zrotation Wrotation Xrotation", 9,
-         "unknown channel"),
+        (
+            "    CHANNELS 3 Zrotation Yrotation Xrotation",
+            "    CHANNELS 3 Zrotation Wrotation Xrotation",
+            9,
+            "unknown channel",
+        ),
         ("  JOINT a\n", "  JOINT\n", 6, "expected 'JOINT <name>'"),
         ("    OFFSET 0 1 0\n    CHANNELS", "    OFFSET 0 1\n    CHANNELS", 8, "expected 3 numbers"),
     ],

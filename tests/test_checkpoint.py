@@ -1,4 +1,5 @@
 """jaxlrl.checkpoint: round trip, NamedTuple templates, damaged steps, clear errors."""
+
 from __future__ import annotations
 
 import shutil

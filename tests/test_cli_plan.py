@@ -1,5 +1,6 @@
 """`jaxlrl demo`, `jaxlrl plan` and `jaxlrl render` end to end (small settings), resume,
 no silent overwrite, and one-line errors."""
+
 from __future__ import annotations
 
 import json
@@ -11,8 +12,19 @@ import pytest
 
 from jaxlrl.cli import main
 
-SMALL_DEMO = ["--variations", "3", "--fit-iters", "10", "--grid", "24", "20", "--seeds", "3",
-              "--episodes", "40"]
+SMALL_DEMO = [
+    "--variations",
+    "3",
+    "--fit-iters",
+    "10",
+    "--grid",
+    "24",
+    "20",
+    "--seeds",
+    "3",
+    "--episodes",
+    "40",
+]
 
 
 @pytest.fixture(scope="module")
@@ -26,13 +38,25 @@ def test_demo_writes_everything(demo_run, capsys):
     s = json.loads((demo_run / "summary.json").read_text())
     assert [r["name"] for r in s["tasks"]] == ["a", "b", "c", "d"]
     for r in s["tasks"]:
-        assert {"name", "success_rate", "episodes_to_converge", "path_length",
-                "terminal_is_new"} <= set(r)
+        assert {
+            "name",
+            "success_rate",
+            "episodes_to_converge",
+            "path_length",
+            "terminal_is_new",
+        } <= set(r)
     assert s["wall_s"] > 0 and s["offset"] == [2.0, 8.0, -10.0]
     assert "a_differs_from_b" in s
-    for f in ("figures/latent_map.png", "figures/reach.png", "figures/paths.png",
-              "figures/curves.png", "animations/punch_a.gif", "exports/punch_a.amc",
-              "exports/punch_d.bvh", "config.json"):
+    for f in (
+        "figures/latent_map.png",
+        "figures/reach.png",
+        "figures/paths.png",
+        "figures/curves.png",
+        "animations/punch_a.gif",
+        "exports/punch_a.amc",
+        "exports/punch_d.bvh",
+        "config.json",
+    ):
         assert (demo_run / f).stat().st_size > 0, f
     assert (demo_run / "animations/punch_a.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     for ck in ("model", "policy", "policies", "fit_state"):
@@ -61,11 +85,26 @@ def test_demo_resume_of_a_finished_run_gives_same_policy(demo_run):
 def test_plan_from_model_and_render(demo_run, tmp_path):
     tasks = tmp_path / "tasks.json"
     cfg = json.loads((demo_run / "config.json").read_text())
-    tasks.write_text(json.dumps({"seeds": 2, "learner": {"episodes": 20},
-                                 "task": cfg["tasks"]["task"][:2]}))
+    tasks.write_text(
+        json.dumps({"seeds": 2, "learner": {"episodes": 20}, "task": cfg["tasks"]["task"][:2]})
+    )
     out = tmp_path / "plan"
-    assert main(["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out),
-                 "--no-animate", "--json"]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--model",
+                str(demo_run),
+                "--tasks",
+                str(tasks),
+                "--out",
+                str(out),
+                "--no-animate",
+                "--json",
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in s["tasks"]] == ["a", "b"]
     assert (out / "policy").is_dir() and (out / "exports/punch_b.bvh").is_file()
@@ -77,9 +116,22 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
 def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):
     bad = tmp_path / "bad.toml"
     bad.write_text('[[task]]\nname = "x"\ntarget = { min = [0, 0, 0], max = [-1, 0, 0] }\n')
-    proc = subprocess.run([sys.executable, "-m", "jaxlrl.cli", "plan", "--model", str(demo_run),
-                           "--tasks", str(bad), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "jaxlrl.cli",
+            "plan",
+            "--model",
+            str(demo_run),
+            "--tasks",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "bad.toml" in proc.stderr and "task[0].target" in proc.stderr

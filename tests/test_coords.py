@@ -31,8 +31,9 @@ def test_arm_chains_are_shifted_per_state():
     np.testing.assert_allclose(got, arm - root[:, None])
 
 
-@pytest.mark.parametrize(("frame", "units", "field"),
-                         [("pelvis", "inch", "frame"), ("root", "feet", "units")])
+@pytest.mark.parametrize(
+    ("frame", "units", "field"), [("pelvis", "inch", "frame"), ("root", "feet", "units")]
+)
 def test_bad_reading_names_the_field(frame, units, field):
     with pytest.raises(JaxlrlError) as err:
         coords.Reading(frame, units)

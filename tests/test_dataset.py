@@ -1,4 +1,5 @@
 """The Dataset value."""
+
 import json
 
 import numpy as np
@@ -41,7 +42,11 @@ def test_subset_and_meta(ds):
     meta = json.loads(json.dumps(ds.meta_dict()))
     back = Dataset.from_parts(ds.arrays(), meta)
     np.testing.assert_array_equal(back.Y, ds.Y)
-    assert back.skeleton == ds.skeleton and back.labels == ds.labels and back.guard_frame == ds.guard_frame
+    assert (
+        back.skeleton == ds.skeleton
+        and back.labels == ds.labels
+        and back.guard_frame == ds.guard_frame
+    )
     assert back.fps == ds.fps and back.channel_names == ds.channel_names
 
 

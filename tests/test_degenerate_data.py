@@ -1,4 +1,5 @@
 """Degenerate data: the fit either succeeds without NaN or stops with a clear message."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -53,10 +54,13 @@ def test_single_sequence(base):
     _fit_ok(Y, np.array([0]))
 
 
-@pytest.mark.parametrize("starts, text", [
-    (np.array([0, 39]), "at least 2"),  # a sequence of one frame
-    (np.array([0, 20, 20]), "seq_starts|sequence"),  # an empty sequence
-])
+@pytest.mark.parametrize(
+    "starts, text",
+    [
+        (np.array([0, 39]), "at least 2"),  # a sequence of one frame
+        (np.array([0, 20, 20]), "seq_starts|sequence"),  # an empty sequence
+    ],
+)
 def test_too_short_sequences_are_refused(base, starts, text):
     Y, _ = base
     with pytest.raises(JaxlrlError, match=text):

@@ -1,16 +1,24 @@
 """Fitting: input validation, vmapped restarts, no retrace, non-finite handling, resume,
 BLAS threads set on the host and restored, strict config dicts."""
+
 import chex
-import numpy as np
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, ModelSpec, fit, fit_checkpointer, restore_fit_state
-from jaxlrl.latent.fit import (STATUS_NONFINITE, initial_state, loop_blas_threads, make_fit,
-                               prepare, raise_jitter, restart_devices)
+from jaxlrl.latent.fit import (
+    STATUS_NONFINITE,
+    initial_state,
+    loop_blas_threads,
+    make_fit,
+    prepare,
+    raise_jitter,
+    restart_devices,
+)
 from jaxlrl.latent.synthetic import cycles_dataset
 
 TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
@@ -18,6 +26,7 @@ TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
 
 def _blas_counts():
     return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+
 
 CFG = FitConfig(model="gplvm", iters=60)
 
@@ -28,16 +37,28 @@ def data():
     return y, s
 
 
-@pytest.mark.parametrize("mutate,match", [
-    (lambda y, s, c: (np.where(np.arange(y.size).reshape(y.shape) == 7, np.nan, y), s, c), "non-finite"),
-    (lambda y, s, c: (np.where(np.arange(y.size).reshape(y.shape) == 3, np.inf, y), s, c), "non-finite"),
-    (lambda y, s, c: (y[:2], np.array([0]), c), "at least 3 frames"),
-    (lambda y, s, c: (y[:, :2], s, c), "smaller than the data dimension"),
-    (lambda y, s, c: (y, np.array([0, 1, 20]), FitConfig(model="gpdm")), "needs at least 2"),
-    (lambda y, s, c: (y, np.array([0, 2, 20]), FitConfig(model="gpdm", dynamics_order=2)), "second-order"),
-    (lambda y, s, c: (y, np.array([0, 30, 10]), c), "increase strictly"),
-    (lambda y, s, c: (y, s, FitConfig(model="gpxx")), "unknown model"),
-])
+@pytest.mark.parametrize(
+    "mutate,match",
+    [
+        (
+            lambda y, s, c: (np.where(np.arange(y.size).reshape(y.shape) == 7, np.nan, y), s, c),
+            "non-finite",
+        ),
+        (
+            lambda y, s, c: (np.where(np.arange(y.size).reshape(y.shape) == 3, np.inf, y), s, c),
+            "non-finite",
+        ),
+        (lambda y, s, c: (y[:2], np.array([0]), c), "at least 3 frames"),
+        (lambda y, s, c: (y[:, :2], s, c), "smaller than the data dimension"),
+        (lambda y, s, c: (y, np.array([0, 1, 20]), FitConfig(model="gpdm")), "needs at least 2"),
+        (
+            lambda y, s, c: (y, np.array([0, 2, 20]), FitConfig(model="gpdm", dynamics_order=2)),
+            "second-order",
+        ),
+        (lambda y, s, c: (y, np.array([0, 30, 10]), c), "increase strictly"),
+        (lambda y, s, c: (y, s, FitConfig(model="gpxx")), "unknown model"),
+    ],
+)
 def test_bad_input_raises_before_tracing(data, mutate, match):
     y, s, c = mutate(*data, CFG)
     with pytest.raises(JaxlrlError, match=match):
@@ -79,7 +100,11 @@ def test_vmap_over_restarts_equals_python_loop(data):
     assert len(batched.value.sharding.device_set) == ndev
     run_one = jax.jit(fns.run)
     for r in range(3):
-        one = run_one(jax.tree_util.tree_map(lambda a: a[r], states), prep.data, jnp.asarray(8, jnp.int32))
+        one = run_one(
+            jax.tree_util.tree_map(lambda a, r=r: a[r], states),
+            prep.data,
+            jnp.asarray(8, jnp.int32),
+        )
         np.testing.assert_allclose(batched.good.x[r], one.good.x, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(batched.value[r], one.value, rtol=1e-12)
     # the public fit with restarts picks the best restart by objective
@@ -173,7 +198,9 @@ def test_config_dicts_reject_unknown_keys():
 
 def test_likelihood_routes_agree(data):
     y, s = data
-    infos = {impl: fit(y, s, FitConfig(model="gpdm", iters=15, likelihood=impl))[1]
-             for impl in ("auto", "lapack", "xla")}
+    infos = {
+        impl: fit(y, s, FitConfig(model="gpdm", iters=15, likelihood=impl))[1]
+        for impl in ("auto", "lapack", "xla")
+    }
     for impl in ("lapack", "xla"):
         assert infos[impl].objective == pytest.approx(infos["auto"].objective, rel=1e-8)

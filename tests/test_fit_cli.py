@@ -1,12 +1,24 @@
 """``jaxlrl fit`` end to end (in-process, small synthetic dataset)."""
+
 import json
 
 import pytest
 
 from jaxlrl.cli import main
 
-ARGS = ["fit", "--synthetic", "--variations", "2", "--frames", "20", "--model", "gpdm",
-        "--iters", "30", "--json"]
+ARGS = [
+    "fit",
+    "--synthetic",
+    "--variations",
+    "2",
+    "--frames",
+    "20",
+    "--model",
+    "gpdm",
+    "--iters",
+    "30",
+    "--json",
+]
 
 
 @pytest.mark.slow
@@ -18,6 +30,7 @@ def test_fit_cli_json_checkpoint_figure_and_no_overwrite(tmp_path, capsys):
         assert isinstance(res[k], float)
     assert (out / "latent_map.png").stat().st_size > 0 and (out / "fit.json").exists()
     from jaxlrl.latent import load_model
+
     m, meta = load_model(out / "model")
     assert meta["dataset"] is not None and m.x.shape[1] == 2
     # an existing folder is never silently overwritten
@@ -30,6 +43,18 @@ def test_fit_cli_json_checkpoint_figure_and_no_overwrite(tmp_path, capsys):
 
 
 def test_fit_cli_bad_input(tmp_path, capsys):
-    assert main(["fit", "--asf", str(tmp_path / "missing.asf"), "--amc", "x.amc",
-                 "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "fit",
+                "--asf",
+                str(tmp_path / "missing.asf"),
+                "--amc",
+                "x.amc",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "file not found" in capsys.readouterr().err

@@ -1,10 +1,19 @@
 """Forward kinematics against an independent NumPy implementation and ASF invariants."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlrl.motion import (arm_indices, effector_index, fk, fk_numpy, load_amc, load_asf, rest_positions)
+from jaxlrl.motion import (
+    arm_indices,
+    effector_index,
+    fk,
+    fk_numpy,
+    load_amc,
+    load_asf,
+    rest_positions,
+)
 
 
 @pytest.fixture(scope="module")
@@ -24,17 +33,22 @@ def positions(sk, take):
 
 def _R(axis, a):
     c, s = np.cos(a), np.sin(a)
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
-            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis]
 
 
 def numpy_fk(sk, pose):
     """Independent per-bone recursion (dict by bone name), ASF: G = G_p C M C^-1."""
     vals = dict(zip(sk.channel_names, pose))
     pos = {"root": np.array([vals["root.tx"], vals["root.ty"], vals["root.tz"]])}
-    rot = {"root": _R("z", np.deg2rad(vals["root.rz"])) @ _R("y", np.deg2rad(vals["root.ry"]))
-           @ _R("x", np.deg2rad(vals["root.rx"]))}
+    rot = {
+        "root": _R("z", np.deg2rad(vals["root.rz"]))
+        @ _R("y", np.deg2rad(vals["root.ry"]))
+        @ _R("x", np.deg2rad(vals["root.rx"]))
+    }
     todo = list(sk.bones)
     while todo:
         b = todo.pop(0)
@@ -67,8 +81,19 @@ def test_zero_pose_is_rest(sk):
     X = fk_numpy(sk, np.zeros((1, sk.n_channels)))[0]  # reuses the module's compiled chunk
     np.testing.assert_allclose(X, rest_positions(sk), atol=1e-12)
     lhand = sk.joint_index("lhand")
-    expect = sum(np.asarray(sk.bone(n).direction) * sk.bone(n).length
-                 for n in ("lowerback", "upperback", "thorax", "lclavicle", "lhumerus", "lradius", "lwrist", "lhand"))
+    expect = sum(
+        np.asarray(sk.bone(n).direction) * sk.bone(n).length
+        for n in (
+            "lowerback",
+            "upperback",
+            "thorax",
+            "lclavicle",
+            "lhumerus",
+            "lradius",
+            "lwrist",
+            "lhand",
+        )
+    )
     np.testing.assert_allclose(X[lhand], expect, atol=1e-12)
 
 
@@ -77,10 +102,14 @@ def test_vmap_jit_and_grad(sk, take):
 
     @jax.jit
     def both(batch):
-        return jax.vmap(lambda p: fk(sk, p))(batch), jax.grad(lambda p: fk(sk, p)[i].sum())(batch[0])
+        return jax.vmap(lambda p: fk(sk, p))(batch), jax.grad(lambda p: fk(sk, p)[i].sum())(
+            batch[0]
+        )
 
     X, g = both(jnp.asarray(take[100:105]))
-    np.testing.assert_allclose(np.asarray(X), np.stack([numpy_fk(sk, p) for p in take[100:105]]), atol=1e-10)
+    np.testing.assert_allclose(
+        np.asarray(X), np.stack([numpy_fk(sk, p) for p in take[100:105]]), atol=1e-10
+    )
     assert np.all(np.isfinite(np.asarray(g))) and np.abs(np.asarray(g)).max() > 0
     # the fist does not depend on the legs
     assert float(jnp.abs(g[sk.channel_index("ltibia.rx")])) == 0.0
@@ -89,7 +118,8 @@ def test_vmap_jit_and_grad(sk, take):
 def test_effectors(sk):
     assert effector_index(sk, "left_fist") == sk.joint_index("lhand")
     assert effector_index(sk, "right_fist") == sk.joint_index("rhand")
-    assert arm_indices(sk, "left") == tuple(sk.joint_index(n) for n in
-                                           ("lclavicle", "lhumerus", "lradius", "lwrist", "lhand"))
+    assert arm_indices(sk, "left") == tuple(
+        sk.joint_index(n) for n in ("lclavicle", "lhumerus", "lradius", "lwrist", "lhand")
+    )
     with pytest.raises(KeyError):
         effector_index(sk, "nose")

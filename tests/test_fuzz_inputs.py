@@ -4,6 +4,7 @@ Random mutations of valid ASF, AMC, BVH and task files — truncation, deleted l
 tokens, huge numbers, NaN, garbage tokens, non-UTF-8 bytes — must either parse or raise
 :class:`JaxlrlError`; never another exception, never a hang (hypothesis deadline).
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -18,8 +19,12 @@ from jaxlrl import motion
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline import load_task_file
 
-SETTINGS = settings(max_examples=150, deadline=2000, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = settings(
+    max_examples=150,
+    deadline=2000,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 TASKS_TOML = b"""seeds = 4
 start = "guard"
@@ -46,8 +51,23 @@ def valid_files(cmu_path):
     return {"asf": asf, "amc": amc, "bvh": bvh, "toml": TASKS_TOML, "skeleton": sk}
 
 
-_REPLACEMENTS = [b"1e308", b"-1e308", b"nan", b"inf", b"x", b"", b"(", b")", b"\xff\xfe",
-                 b"\x00", b"999999999999999999999", b"begin", b"end", b"{", b"]"]
+_REPLACEMENTS = [
+    b"1e308",
+    b"-1e308",
+    b"nan",
+    b"inf",
+    b"x",
+    b"",
+    b"(",
+    b")",
+    b"\xff\xfe",
+    b"\x00",
+    b"999999999999999999999",
+    b"begin",
+    b"end",
+    b"{",
+    b"]",
+]
 
 
 @st.composite
@@ -58,7 +78,7 @@ def mutations(draw, data: bytes):
         return data[: draw(st.integers(0, max(0, len(data) - 1)))]
     i = draw(st.integers(0, len(lines) - 1))
     if kind == "delete":
-        return b"\n".join(lines[:i] + lines[i + 1:])
+        return b"\n".join(lines[:i] + lines[i + 1 :])
     if kind == "dup":
         return b"\n".join(lines[:i] + [lines[i]] + lines[i:])
     toks = lines[i].split(b" ")
@@ -106,8 +126,9 @@ def test_asf_mutations(valid_files, data):
 @SETTINGS
 def test_amc_mutations(valid_files, data):
     blob = data.draw(mutations(valid_files["amc"]))
-    poses = _only_project_errors(lambda p: motion.load_amc(p, valid_files["skeleton"]), blob,
-                                 ".amc")
+    poses = _only_project_errors(
+        lambda p: motion.load_amc(p, valid_files["skeleton"]), blob, ".amc"
+    )
     if poses is not None:
         _check_poses(poses)
         assert poses.shape[1] == valid_files["skeleton"].n_channels

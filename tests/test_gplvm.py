@@ -1,6 +1,7 @@
 """GPLVM objective and PCA initialisation against NumPy references."""
-import numpy as np
+
 import jax.numpy as jnp
+import numpy as np
 from jax.test_util import check_grads
 
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective, pca
@@ -11,18 +12,30 @@ def np_gplvm(x, log_ky, y, bias, x_prior, jitter):
     th = np.exp(log_ky)
     n, d = y.shape
     d2 = ((x[:, None] - x[None]) ** 2).sum(-1)
-    k = th[0] * np.exp(-0.5 * th[1] * d2) + (th[2] if bias else 0) + np.eye(n) / th[3] + jitter * np.eye(n)
+    k = (
+        th[0] * np.exp(-0.5 * th[1] * d2)
+        + (th[2] if bias else 0)
+        + np.eye(n) / th[3]
+        + jitter * np.eye(n)
+    )
     _, logdet = np.linalg.slogdet(k)
-    v = 0.5 * d * logdet + 0.5 * np.trace(np.linalg.solve(k, y @ y.T)) + 0.5 * n * d * np.log(2 * np.pi)
+    v = (
+        0.5 * d * logdet
+        + 0.5 * np.trace(np.linalg.solve(k, y @ y.T))
+        + 0.5 * n * d * np.log(2 * np.pi)
+    )
     if x_prior:
-        v += 0.5 * np.sum(x ** 2) + 0.5 * x.size * np.log(2 * np.pi)
+        v += 0.5 * np.sum(x**2) + 0.5 * x.size * np.log(2 * np.pi)
     return v
 
 
 def _params(rng, n=9, q=2, d=4):
-    return GPParams(x=jnp.asarray(rng.normal(size=(n, q))),
-                    ky=RBFParams(*jnp.log(jnp.asarray([1.2, 0.8, 0.01, 30.0]))),
-                    kx=DynParams(*jnp.zeros(4)), log_w=jnp.zeros(d))
+    return GPParams(
+        x=jnp.asarray(rng.normal(size=(n, q))),
+        ky=RBFParams(*jnp.log(jnp.asarray([1.2, 0.8, 0.01, 30.0]))),
+        kx=DynParams(*jnp.zeros(4)),
+        log_w=jnp.zeros(d),
+    )
 
 
 def test_gplvm_objective_matches_numpy():

@@ -1,11 +1,19 @@
 """Covariance functions and their fused VJPs against NumPy references."""
-import numpy as np
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.test_util import check_grads
 
-from jaxlrl.latent.kernels import (DynParams, RBFParams, dyn_kernel, rbf_gram, rbf_lin_gram, rbf_y,
-                                   sqdist)
+from jaxlrl.latent.kernels import (
+    DynParams,
+    RBFParams,
+    dyn_kernel,
+    rbf_gram,
+    rbf_lin_gram,
+    rbf_y,
+    sqdist,
+)
 
 
 def test_rbf_y_matches_numpy():
@@ -17,7 +25,9 @@ def test_rbf_y_matches_numpy():
     np.testing.assert_allclose(k, th[0] * np.exp(-0.5 * th[1] * d2) + th[2], rtol=1e-12)
     kw = rbf_y(jnp.asarray(xa), jnp.asarray(xa), RBFParams(*jnp.log(th)), bias=False, white=True)
     d2 = ((xa[:, None] - xa[None]) ** 2).sum(-1)
-    np.testing.assert_allclose(kw, th[0] * np.exp(-0.5 * th[1] * d2) + np.eye(5) / th[3], rtol=1e-12)
+    np.testing.assert_allclose(
+        kw, th[0] * np.exp(-0.5 * th[1] * d2) + np.eye(5) / th[3], rtol=1e-12
+    )
 
 
 def test_rbf_clamps_log_hyperparameters():
@@ -71,8 +81,7 @@ def test_rbf_lin_gram_vjp_matches_autodiff_of_the_formula():
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
     check_grads(rbf_lin_gram, args, order=1, modes=("rev",), eps=1e-5)
     wide = jnp.asarray(rng.normal(size=(5, 20)))  # Q > 16: the dot path
-    np.testing.assert_allclose(rbf_lin_gram(wide, *args[1:]), plain(wide, *args[1:]),
-                               rtol=1e-12)
+    np.testing.assert_allclose(rbf_lin_gram(wide, *args[1:]), plain(wide, *args[1:]), rtol=1e-12)
 
 
 def test_sqdist_wide_inputs_match_numpy():
@@ -80,4 +89,6 @@ def test_sqdist_wide_inputs_match_numpy():
     a, b = rng.normal(size=(6, 40)), rng.normal(size=(5, 40))
     ref = ((a[:, None] - b[None]) ** 2).sum(-1)
     np.testing.assert_allclose(sqdist(jnp.asarray(a), jnp.asarray(b)), ref, rtol=1e-11)
-    np.testing.assert_array_equal(np.diag(sqdist(jnp.asarray(a[:, :3]), jnp.asarray(a[:, :3]))), 0.0)
+    np.testing.assert_array_equal(
+        np.diag(sqdist(jnp.asarray(a[:, :3]), jnp.asarray(a[:, :3]))), 0.0
+    )

@@ -1,6 +1,7 @@
 """SIGKILL + ``--resume`` of ``jaxlrl fit`` and ``jaxlrl plan`` subprocesses (the core of
 ``experiments/kill_resume.py``): a fit killed mid-optimisation, and a plan killed
 mid-learning whose newest checkpoint step is then truncated (resume falls back a step)."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -23,8 +24,14 @@ def test_kill_resume_is_bit_identical_and_restorable(tmp_path):
     K = _harness()
     case = K.make_case(quick=True, optimizer="adam")  # Adam compiles in seconds
     case["episodes"] = 40
-    res = K.run_all(True, tmp_path, points=[("fit", ["mid"])],
-                    damage=[("plan", "truncate")], case=case, check_rerun=False)
+    res = K.run_all(
+        True,
+        tmp_path,
+        points=[("fit", ["mid"])],
+        damage=[("plan", "truncate")],
+        case=case,
+        check_rerun=False,
+    )
     for rec in res["details"]:
         assert rec["completed"], rec
         assert all(k and not k.get("missed") for k in rec["kills"]), rec["kills"]

@@ -1,4 +1,5 @@
 """Model checkpoints: bit-identical predictions after restore; clear errors when damaged."""
+
 import shutil
 
 import numpy as np
@@ -57,14 +58,18 @@ def test_checkpoints_written_before_named_hyperparameters_still_load(fitted, tmp
     save_model(tmp_path / "new", m, config=cfg)
     state, meta, _ = checkpoint.restore(tmp_path / "new", None)
     p = state["params"]
-    old = {"x": p["x"], "log_w": p["log_w"],
-           "log_ky": np.stack([p["ky"][k] for k in RBFParams._fields]),
-           "log_kx": np.stack([p["kx"][k] for k in DynParams._fields])}
+    old = {
+        "x": p["x"],
+        "log_w": p["log_w"],
+        "log_ky": np.stack([p["ky"][k] for k in RBFParams._fields]),
+        "log_kx": np.stack([p["kx"][k] for k in DynParams._fields]),
+    }
     meta["spec"].pop("likelihood")  # older specs had no route
     checkpoint.save(tmp_path / "old", 0, {**state, "params": old}, meta)
     m2, _ = load_model(tmp_path / "old")
     assert isinstance(m2.params.ky, RBFParams) and isinstance(m2.params.kx, DynParams)
-    np.testing.assert_array_equal(np.asarray(m2.params.ky.log_beta),
-                                  np.asarray(m.params.ky.log_beta))
+    np.testing.assert_array_equal(
+        np.asarray(m2.params.ky.log_beta), np.asarray(m.params.ky.log_beta)
+    )
     pts = np.random.default_rng(1).normal(size=(5, 2))
     np.testing.assert_array_equal(predict(m2, pts)[0], predict(m, pts)[0])

@@ -1,5 +1,6 @@
 """The GP likelihood on every route (native FFI, LAPACK callback, XLA) against NumPy
 references; explicit routes; BLAS threads set on the host and restored."""
+
 import functools
 import os
 
@@ -12,16 +13,24 @@ from threadpoolctl import threadpool_info
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
-from jaxlrl.latent.likelihood import (blas_threads, gp_nll, gp_nll_pair, gp_nll_reference_autodiff,
-                                      host_impl, pair_blas_threads, resolve_impl)
+from jaxlrl.latent.likelihood import (
+    blas_threads,
+    gp_nll,
+    gp_nll_pair,
+    gp_nll_reference_autodiff,
+    host_impl,
+    pair_blas_threads,
+    resolve_impl,
+)
 
 NATIVE_ON = os.environ.get(native.DISABLE_ENV) != "0"
 gp_nll_lapack = functools.partial(gp_nll, impl="lapack")
 gp_nll_xla = functools.partial(gp_nll, impl="xla")
 
 # gp_nll ("auto") on CPU is the native FFI kernel (test_native_kernel_is_built asserts it loaded)
-ROUTES = pytest.mark.parametrize("nll", [gp_nll, gp_nll_lapack, gp_nll_xla],
-                                 ids=["cpu-native", "cpu-callback", "xla"])
+ROUTES = pytest.mark.parametrize(
+    "nll", [gp_nll, gp_nll_lapack, gp_nll_xla], ids=["cpu-native", "cpu-callback", "xla"]
+)
 
 
 def _blas_counts():
@@ -31,7 +40,11 @@ def _blas_counts():
 def _np_gp_nll(k, r):
     n, d = r.shape
     _, logdet = np.linalg.slogdet(k)
-    return 0.5 * d * logdet + 0.5 * np.trace(np.linalg.solve(k, r) @ r.T) + 0.5 * n * d * np.log(2 * np.pi)
+    return (
+        0.5 * d * logdet
+        + 0.5 * np.trace(np.linalg.solve(k, r) @ r.T)
+        + 0.5 * n * d * np.log(2 * np.pi)
+    )
 
 
 def _spd(rng, n):
@@ -74,8 +87,9 @@ def test_gp_nll_reads_only_the_upper_triangle():
     k, r = _spd(rng, 5), rng.normal(size=(5, 3))
     messy = np.triu(k) + np.tril(rng.normal(size=(5, 5)), -1)  # garbage below the diagonal
     for nll in (gp_nll, gp_nll_lapack, gp_nll_xla):
-        np.testing.assert_allclose(nll(jnp.asarray(messy), jnp.asarray(r)), _np_gp_nll(k, r),
-                                   rtol=1e-11)
+        np.testing.assert_allclose(
+            nll(jnp.asarray(messy), jnp.asarray(r)), _np_gp_nll(k, r), rtol=1e-11
+        )
 
 
 @pytest.mark.parametrize("nll", [gp_nll, gp_nll_lapack], ids=["cpu-native", "cpu-callback"])
@@ -167,8 +181,12 @@ def test_route_is_a_static_argument_in_the_jit_cache_key():
     f = jax.jit(lambda k, r, impl: gp_nll(k, r, impl=impl) * 2.0, static_argnames="impl")
 
     def hlo(impl):
-        return jax.jit(jax.value_and_grad(lambda k, r: gp_nll(k, r, impl=impl))).lower(
-            k, r).compile().as_text()
+        return (
+            jax.jit(jax.value_and_grad(lambda k, r: gp_nll(k, r, impl=impl)))
+            .lower(k, r)
+            .compile()
+            .as_text()
+        )
 
     lapack = hlo("lapack")  # traced first: must not leak into the native trace below
     assert native.TARGET_VALUE_GRAD not in lapack and "callback" in lapack
@@ -187,8 +205,11 @@ def test_gp_nll_pair_equals_two_calls(mode):
     k2 = jnp.asarray(np.stack([_spd(rng, 97) for _ in range(2)]))
     r1, r2 = jnp.asarray(rng.normal(size=(2, 130, 5))), jnp.asarray(rng.normal(size=(2, 97, 2)))
 
-    kw = {"side-by-side": {}, "one-after-the-other": {"side_by_side": False},
-          "fallback": {"impl": "lapack"}}[mode]
+    kw = {
+        "side-by-side": {},
+        "one-after-the-other": {"side_by_side": False},
+        "fallback": {"impl": "lapack"},
+    }[mode]
     pair = functools.partial(gp_nll_pair, **kw)
 
     def pair_sum(a, b, c, d):
@@ -243,4 +264,3 @@ def test_blas_threads_restores_the_process_state():
     assert _blas_counts() == before
     with blas_threads(None):
         assert _blas_counts() == before
-

@@ -1,4 +1,5 @@
 """Continuity metrics against naive reference implementations."""
+
 import numpy as np
 import pytest
 

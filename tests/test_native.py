@@ -1,4 +1,5 @@
 """Building, caching and failing to build the native GP-likelihood kernel."""
+
 import os
 import warnings
 
@@ -34,10 +35,13 @@ def test_build_is_cached_by_source_and_compiler(tmp_path, monkeypatch):
     assert other != path and other.is_file()
 
 
-@pytest.mark.parametrize("cxx, expected", [("/nonexistent/c++", "cannot run the C++ compiler"),
-                                           ("false", "failed on gp_ffi.cc")])
-def test_unbuildable_kernel_falls_back_with_a_reason(tmp_path, monkeypatch, fresh_loader, cxx,
-                                                     expected):
+@pytest.mark.parametrize(
+    "cxx, expected",
+    [("/nonexistent/c++", "cannot run the C++ compiler"), ("false", "failed on gp_ffi.cc")],
+)
+def test_unbuildable_kernel_falls_back_with_a_reason(
+    tmp_path, monkeypatch, fresh_loader, cxx, expected
+):
     monkeypatch.setenv(native.CACHE_ENV, str(tmp_path))
     monkeypatch.setenv("CXX", cxx)
     monkeypatch.delenv(native.DISABLE_ENV, raising=False)
@@ -88,7 +92,10 @@ def test_kernel_leaves_openblas_thread_count_alone():
     a = rng.normal(size=(80, 80))
     k = a @ a.T / 80 + np.eye(80)
     for side_by_side in (True, False):
-        f = jax.jit(jax.grad(lambda k: sum(gp_nll_pair(k, k[:, :3], k, k[:, :2],
-                                                       side_by_side=side_by_side))))
+        f = jax.jit(
+            jax.grad(
+                lambda k, s=side_by_side: sum(gp_nll_pair(k, k[:, :3], k, k[:, :2], side_by_side=s))
+            )
+        )
         jax.block_until_ready(f(k))
         assert counts() == before

@@ -1,4 +1,5 @@
 """The walkthrough notebook executes top to bottom (small mode) and shows its figures."""
+
 from __future__ import annotations
 
 import importlib.util

@@ -1,8 +1,10 @@
 """The planning pipeline end to end on a small grid: data → GPDM → grid → tasks → learners →
 best trace → poses → FK, plus run writing/restoring and the paper-task definitions."""
+
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +17,13 @@ from jaxlrl.pipeline import parse_task_dict
 
 @pytest.fixture(scope="module")
 def small():
-    cfg = P.PlanConfig(data_variations=2, fit_iters=8, grid_shape=(16, 12), seeds=3,
-                       learner={"episodes": 40, "max_steps": 60})
+    cfg = P.PlanConfig(
+        data_variations=2,
+        fit_iters=8,
+        grid_shape=(16, 12),
+        seeds=3,
+        learner={"episodes": 40, "max_steps": 60},
+    )
     ds = P.load_dataset(cfg)
     model, info = P.fit_latent(ds, cfg)
     grid = P.build_grid(model, ds, cfg)
@@ -32,11 +39,19 @@ def _tasks(grid, start):
     """A target around the fist of the grid state farthest (in fist z) from the start."""
     fist = np.asarray(grid.fist)
     far = int(np.argmax(fist[:, 2] - 10 * (np.asarray(grid.variance) > np.median(grid.variance))))
-    return parse_task_dict({"task": [
-        {"name": "reach", "target": _box_around(grid, far)},
-        {"name": "blocked", "target": _box_around(grid, far),
-         "obstacles": [_box_around(grid, far, 0.1)]},
-    ]}, file="<test>")
+    return parse_task_dict(
+        {
+            "task": [
+                {"name": "reach", "target": _box_around(grid, far)},
+                {
+                    "name": "blocked",
+                    "target": _box_around(grid, far),
+                    "obstacles": [_box_around(grid, far, 0.1)],
+                },
+            ]
+        },
+        file="<test>",
+    )
 
 
 def test_pipeline_end_to_end(small, tmp_path):
@@ -64,8 +79,13 @@ def test_pipeline_end_to_end(small, tmp_path):
     s = res.summary()
     assert [r["name"] for r in s["tasks"]] == ["reach", "blocked"]
     for r in s["tasks"]:
-        assert set(r) >= {"name", "success_rate", "episodes_to_converge", "path_length",
-                          "terminal_is_new"}
+        assert set(r) >= {
+            "name",
+            "success_rate",
+            "episodes_to_converge",
+            "path_length",
+            "terminal_is_new",
+        }
     # write the run, restore it, and get the same outcomes back
     run = P.RunDir.create(tmp_path / "run", default_name="run")
     out = run.path
@@ -80,8 +100,11 @@ def test_pipeline_end_to_end(small, tmp_path):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
     for t in tf.tasks:
         amc, bvh = out / "exports" / f"punch_{t.name}.amc", out / "exports" / f"punch_{t.name}.bvh"
-        np.testing.assert_allclose(motion.load_amc(amc, ds.skeleton),
-                                   res.outcomes[0 if t.name == "reach" else 1].poses, atol=1e-5)
+        np.testing.assert_allclose(
+            motion.load_amc(amc, ds.skeleton),
+            res.outcomes[0 if t.name == "reach" else 1].poses,
+            atol=1e-5,
+        )
         _, bposes, _ = motion.load_bvh(bvh)
         assert len(bposes) == len(res.outcomes[0 if t.name == "reach" else 1].poses)
     res2, ds2, model2, grid2 = P.load_run(out)
@@ -116,9 +139,10 @@ def test_terminal_novelty_is_zero_on_training_frames(small):
 
 def test_unreachable_target_is_reported(small):
     cfg, ds, model, grid = small
-    tf = parse_task_dict({"task": [{"name": "moon", "target": {"min": [0, 500, 0],
-                                                               "max": [1, 501, 1]}}]},
-                         file="tasks.toml")
+    tf = parse_task_dict(
+        {"task": [{"name": "moon", "target": {"min": [0, 500, 0], "max": [1, 501, 1]}}]},
+        file="tasks.toml",
+    )
     with pytest.raises(JaxlrlError) as err:
         P.plan(model, ds, grid, tf, cfg)
     assert "moon" in str(err.value) and "tasks.toml" in str(err.value)
@@ -127,7 +151,11 @@ def test_unreachable_target_is_reported(small):
 def test_paper_tasks_and_offset_are_stated():
     tf = P.paper_task_file()
     assert [t.name for t in tf.tasks] == ["a", "b", "c", "d"]
-    assert tf.tasks[0].target.lo == (-2.0, 12.0, 18.0) and tf.tasks[0].target.hi == (2.0, 15.0, 23.0)
+    assert tf.tasks[0].target.lo == (-2.0, 12.0, 18.0) and tf.tasks[0].target.hi == (
+        2.0,
+        15.0,
+        23.0,
+    )
     assert tf.tasks[0].obstacles[0].hi == (0.0, 15.0, 23.0)
     d = P.demo_task_file()
     off = np.array(P.DEMO_OFFSET)
@@ -136,11 +164,18 @@ def test_paper_tasks_and_offset_are_stated():
     assert d.offset == P.DEMO_OFFSET
 
 
-@pytest.mark.parametrize("kw, field", [
-    ({"data": "bvh"}, "data"), ({"model": "vae"}, "model"), ({"latent_dim": 3}, "latent_dim"),
-    ({"grid_shape": (1, 5)}, "grid_shape"), ({"seeds": 0}, "seeds"),
-    ({"data": "cmu"}, "asf/amc"), ({"grid_margin": -1.0}, "grid_margin"),
-])
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"data": "bvh"}, "data"),
+        ({"model": "vae"}, "model"),
+        ({"latent_dim": 3}, "latent_dim"),
+        ({"grid_shape": (1, 5)}, "grid_shape"),
+        ({"seeds": 0}, "seeds"),
+        ({"data": "cmu"}, "asf/amc"),
+        ({"grid_margin": -1.0}, "grid_margin"),
+    ],
+)
 def test_config_validation(kw, field):
     with pytest.raises(JaxlrlError) as err:
         P.PlanConfig(**kw)
@@ -165,10 +200,22 @@ def test_config_json_round_trip():
 
 def test_config_of_an_older_run_still_loads():
     """config.json written before the redesign: learner/reward as dicts of overrides."""
-    old = {"data": "synthetic", "asf": None, "amc": [], "data_seed": 0, "data_variations": 3,
-           "model": "gpdm", "latent_dim": 2, "fit_iters": 10, "fit_seed": 0,
-           "grid_shape": [24, 20], "grid_margin": 0.1, "seeds": 3,
-           "learner": {"episodes": 40}, "reward": {}}
+    old = {
+        "data": "synthetic",
+        "asf": None,
+        "amc": [],
+        "data_seed": 0,
+        "data_variations": 3,
+        "model": "gpdm",
+        "latent_dim": 2,
+        "fit_iters": 10,
+        "fit_seed": 0,
+        "grid_shape": [24, 20],
+        "grid_margin": 0.1,
+        "seeds": 3,
+        "learner": {"episodes": 40},
+        "reward": {},
+    }
     cfg = P.PlanConfig.from_dict(old)
     assert cfg.learner == P.learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
     assert cfg.reward == rl.RewardConfig()
@@ -178,8 +225,9 @@ def test_task_file_settings_override_the_config(small):
     cfg, ds, model, grid = small
     start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
-    tf = P.TaskFile(**{**tf.__dict__, "learner": {"max_steps": 30},
-                       "reward": {"variance_weight": 2.0}})
+    tf = P.TaskFile(
+        **{**tf.__dict__, "learner": {"max_steps": 30}, "reward": {"variance_weight": 2.0}}
+    )
     prep = P.prepare_tasks(model, ds, grid, tf, cfg)
     assert prep.learner_config == rl.LearnerConfig(impl="sparse", episodes=40, max_steps=30)
     assert prep.reward_config == rl.RewardConfig(variance_weight=2.0)
@@ -229,7 +277,7 @@ def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path
     f1 = P.RunDir.create(tmp_path / "one", default_name="one").export_punches(ds, r1)
     f2 = P.RunDir.create(tmp_path / "two", default_name="two").export_punches(ds, r2)
     for a, b in zip(f1, f2):
-        assert open(a, "rb").read() == open(b, "rb").read()
+        assert Path(a).read_bytes() == Path(b).read_bytes()
     # the grid (latent model -> poses -> FK) is rebuilt bit-identically
     g2 = P.build_grid(model, ds, cfg)
     np.testing.assert_array_equal(np.asarray(g2.fist), np.asarray(grid.fist))

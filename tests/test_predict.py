@@ -1,9 +1,9 @@
 """Predictions: reproduce training frames, variance lowest near data, dynamics, projection, grid."""
+
 import numpy as np
-import jax.numpy as jnp
 import pytest
 
-from jaxlrl.latent import (FitConfig, dynamics_predict, fit, predict, project, rollout)
+from jaxlrl.latent import FitConfig, dynamics_predict, fit, predict, project, rollout
 from jaxlrl.latent.synthetic import cycles_dataset
 
 
@@ -29,6 +29,7 @@ def test_variance_lowest_near_data(gpdm_fit):
     _, var_far = predict(m, far[None])
     assert np.max(var_train) < 0.1 * float(var_far[0])
     from jaxlrl.latent.predict import grid_points
+
     gx, gy, pts = grid_points(x, shape=(30, 20))
     _, vg = predict(m, pts)
     vg = np.asarray(vg)
@@ -40,7 +41,7 @@ def test_variance_lowest_near_data(gpdm_fit):
 def test_dynamics_and_rollout(gpdm_fit):
     y, s, m = gpdm_fit
     x = np.asarray(m.x)
-    mean, var = dynamics_predict(m, x[s[0]:s[0] + 5])
+    mean, var = dynamics_predict(m, x[s[0] : s[0] + 5])
     assert mean.shape == (5, 2) and np.all(np.asarray(var) >= 0)
     step = np.median(np.linalg.norm(np.diff(x[:20], axis=0), axis=1))
     assert np.max(np.linalg.norm(np.asarray(mean) - x[1:6], axis=1)) < 3 * step

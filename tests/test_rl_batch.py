@@ -1,4 +1,5 @@
 """Batched runs: vmap == separate runs, sharding, retrace guard, toy paths, checkpoints."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,10 +16,27 @@ import numpy as np
 import pytest
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, batch_layout, chain_hooks,
-                       compile_task, greedy_path, learner_step, load_policy, make_grid_mdp,
-                       make_keys, make_run, progress_bar, restore_run_state, run_batch,
-                       run_checkpointer, save_policy, stack_tasks)
+from jaxlrl.rl import (
+    Box,
+    LearnerConfig,
+    RewardConfig,
+    Task,
+    batch_layout,
+    chain_hooks,
+    compile_task,
+    greedy_path,
+    learner_step,
+    load_policy,
+    make_grid_mdp,
+    make_keys,
+    make_run,
+    progress_bar,
+    restore_run_state,
+    run_batch,
+    run_checkpointer,
+    save_policy,
+    stack_tasks,
+)
 from jaxlrl.rl import batch as batch_mod
 
 NX, NY, ROW = 7, 5, 2  # corridor of confident states along iy = ROW
@@ -37,15 +55,18 @@ def sid(ix, iy):
 
 TARGET = Box((NX - 1.5, ROW - 0.5, -1), (NX - 0.5, ROW + 0.5, 1))
 RCFG = RewardConfig(variance_weight=3.0, target_reward=5.0, step_reward=-0.05)
-CFG = LearnerConfig(episodes=200, max_steps=60, alpha=0.3, lam=0.3, trace="replacing", epsilon=0.1,
-                    eval_every=10)
+CFG = LearnerConfig(
+    episodes=200, max_steps=60, alpha=0.3, lam=0.3, trace="replacing", epsilon=0.1, eval_every=10
+)
 
 
 @pytest.fixture(scope="module")
 def setup():
     mdp = corridor_mdp()
-    tasks = [Task("straight", TARGET),
-             Task("blocked", TARGET, obstacles=(Box((2.5, ROW - 0.5, -1), (3.5, ROW + 0.5, 1)),))]
+    tasks = [
+        Task("straight", TARGET),
+        Task("blocked", TARGET, obstacles=(Box((2.5, ROW - 0.5, -1), (3.5, ROW + 0.5, 1)),)),
+    ]
     arrays = stack_tasks([compile_task(mdp, t, RCFG) for t in tasks])
     starts = np.array([sid(0, ROW), sid(0, ROW)])
     return mdp, tasks, arrays, starts
@@ -64,8 +85,7 @@ def test_batch_layout_and_outputs(batch):
     np.testing.assert_array_equal(batch.seed, [0, 1, 2, 0, 1, 2])
     assert np.all(batch.steps >= 1) and np.all(batch.steps <= CFG.max_steps)
     assert batch.path.shape == (B, CFG.max_steps + 1)
-    assert np.all((batch.converged_episode >= CFG.eval_every)
-                  & (batch.converged_episode <= E))
+    assert np.all((batch.converged_episode >= CFG.eval_every) & (batch.converged_episode <= E))
 
 
 def test_vmap_equals_separate_runs(setup, batch):
@@ -73,7 +93,7 @@ def test_vmap_equals_separate_runs(setup, batch):
     for t in range(2):
         one_task = stack_tasks([type(arrays)(*(np.asarray(f)[t] for f in arrays))])
         for k, seed in enumerate([0, 1, 2]):
-            single = run_batch(mdp, one_task, starts[t:t + 1], [seed], CFG)
+            single = run_batch(mdp, one_task, starts[t : t + 1], [seed], CFG)
             b = t * 3 + k
             np.testing.assert_array_equal(single.q[0], batch.q[b])
             np.testing.assert_array_equal(single.steps[0], batch.steps[b])
@@ -103,8 +123,9 @@ def test_make_run_is_pure_and_jits_once(setup):
     fns = make_run(cfg, *np.shape(mdp.next_state))
     tidx, sidx, _ = batch_layout(2, 3)
     dt = cfg.jnp_dtype
-    task_j = type(arrays)(*(jnp.asarray(f, dt if f.dtype.kind == "f" else f.dtype)
-                            for f in map(np.asarray, arrays)))
+    task_j = type(arrays)(
+        *(jnp.asarray(f, dt if f.dtype.kind == "f" else f.dtype) for f in map(np.asarray, arrays))
+    )
     mdp_j = mdp._replace(next_state=jnp.asarray(mdp.next_state, jnp.int32))
     block = jax.jit(chex.assert_max_traces(fns.run_block, n=1))
     outs = []
@@ -112,8 +133,17 @@ def test_make_run_is_pure_and_jits_once(setup):
         keys = make_keys(seeds)[sidx]
         st = jnp.asarray(starts[tidx], jnp.int32)
         state = fns.init(keys, st)
-        outs.append(block(state.learner, keys, jnp.asarray(tidx), st, (mdp_j, task_j),
-                          jnp.int32(5), jnp.int32(0)))
+        outs.append(
+            block(
+                state.learner,
+                keys,
+                jnp.asarray(tidx),
+                st,
+                (mdp_j, task_j),
+                jnp.int32(5),
+                jnp.int32(0),
+            )
+        )
     ref = run_batch(mdp, arrays, starts, [7, 8, 9], cfg, compact_min=None)
     np.testing.assert_array_equal(np.asarray(outs[1].q), ref.q)
     np.testing.assert_array_equal(np.asarray(outs[1].steps), ref.steps)
@@ -124,12 +154,12 @@ def test_greedy_path_is_shortest_safe_path(setup, batch):
     straight = [sid(ix, ROW) for ix in range(NX)]
     for b in range(3):  # no obstacle: the corridor itself
         assert batch.success[b]
-        np.testing.assert_array_equal(batch.path[b, :batch.path_len[b]], straight)
+        np.testing.assert_array_equal(batch.path[b, : batch.path_len[b]], straight)
     obstacle = sid(3, ROW)
     assert arrays.obstacle[1, obstacle] and arrays.terminal[1, obstacle]
     best, best_ret = None, -np.inf
     for b in range(3, 6):  # obstacle on the corridor: every learner goes round it
-        path = batch.path[b, :batch.path_len[b]]
+        path = batch.path[b, : batch.path_len[b]]
         assert batch.success[b] and obstacle not in path
         ret = arrays.reward[1, path[1:]].sum()
         if ret > best_ret:
@@ -142,8 +172,7 @@ def test_greedy_path_is_shortest_safe_path(setup, batch):
 def test_greedy_path_public(setup, batch):
     mdp, tasks, arrays, starts = setup
     one = type(arrays)(*(np.asarray(f)[0] for f in arrays))
-    path, length, success = greedy_path(mdp, one, batch.q[0], int(starts[0]),
-                                        CFG.max_steps + 1)
+    path, length, success = greedy_path(mdp, one, batch.q[0], int(starts[0]), CFG.max_steps + 1)
     np.testing.assert_array_equal(np.asarray(path), batch.path[0])
     assert int(length) == batch.path_len[0] and bool(success)
 
@@ -165,8 +194,7 @@ def test_compaction_is_bit_identical(setup, impl):
     """Moving unfinished learners into smaller lockstep batches changes nothing: 16
     learners compacted down to batches of 2 equal one uncompacted batch, field by field."""
     mdp, tasks, arrays, starts = setup
-    cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=4, impl=impl, rng="hash",
-                        epsilon=0.3)
+    cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=4, impl=impl, rng="hash", epsilon=0.3)
     seeds = list(range(8))
     plain = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=None)
     events = []
@@ -206,8 +234,14 @@ def test_hooks_see_every_block(setup):
     mdp, tasks, arrays, starts = setup
     cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=5)
     events = []
-    run_batch(mdp, arrays, starts, [0], cfg, on_block=chain_hooks(progress_bar(disable=True),
-                                                                 None, events.append))
+    run_batch(
+        mdp,
+        arrays,
+        starts,
+        [0],
+        cfg,
+        on_block=chain_hooks(progress_bar(disable=True), None, events.append),
+    )
     assert [(e.episodes_before, e.episodes_done) for e in events] == [(0, 5), (5, 10), (10, 12)]
     assert all(e.episodes_total == 12 and e.num_learners == 2 for e in events)
     assert events[-1].state.path.shape[0] >= 2
@@ -250,9 +284,12 @@ SHARD_SCRIPT = textwrap.dedent("""
 def test_sharded_equals_unsharded(tmp_path):
     script = tmp_path / "shard.py"
     script.write_text(SHARD_SCRIPT.format(tests=os.path.dirname(__file__)))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4 "
-                                      "--xla_cpu_multi_thread_eigen=false",
-               JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
-                         text=True, timeout=300)
+    env = dict(
+        os.environ,
+        XLA_FLAGS="--xla_force_host_platform_device_count=4 --xla_cpu_multi_thread_eigen=false",
+        JAX_PLATFORMS="cpu",
+    )
+    out = subprocess.run(
+        [sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0 and "SHARD_OK" in out.stdout, out.stderr[-3000:]

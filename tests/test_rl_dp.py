@@ -29,8 +29,7 @@ def _toy(seed: int, shape=(4, 3), *, planning=False):
         blocked[rng.choice(np.flatnonzero(~terminal), 2, replace=False)] = True
         penalty = -rng.uniform(0, 3, S) * blocked
         reward = -rng.uniform(0, 1, S) + 10.0 * terminal if planning else rng.normal(size=S)
-        tasks.append(rl.make_task_arrays(reward, terminal, blocked=blocked,
-                                         penalty=penalty))
+        tasks.append(rl.make_task_arrays(reward, terminal, blocked=blocked, penalty=penalty))
     return mdp, tasks
 
 

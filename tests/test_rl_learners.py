@@ -1,12 +1,24 @@
 """Learners against an independent NumPy implementation of the paper's Figure 1."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl import (Box, LearnerConfig, RewardConfig, Task, compile_task, draw_words,
-                       make_grid_mdp, make_keys, make_task_arrays, run_batch, stack_tasks)
+from jaxlrl.rl import (
+    Box,
+    LearnerConfig,
+    RewardConfig,
+    Task,
+    compile_task,
+    draw_words,
+    make_grid_mdp,
+    make_keys,
+    make_task_arrays,
+    run_batch,
+    stack_tasks,
+)
 
 NX, NY = 5, 4
 
@@ -21,8 +33,11 @@ def _toy_mdp(variance=None):
 @pytest.fixture(scope="module")
 def toy():
     mdp = _toy_mdp()
-    task = Task("corner", Box((3.5, 2.5, -1), (4.5, 3.5, 1)),
-                obstacles=(Box((1.5, 0.5, -1), (2.5, 1.5, 1)),))
+    task = Task(
+        "corner",
+        Box((3.5, 2.5, -1), (4.5, 3.5, 1)),
+        obstacles=(Box((1.5, 0.5, -1), (2.5, 1.5, 1)),),
+    )
     ta = compile_task(mdp, task, RewardConfig(step_reward=-0.05, target_reward=5.0))
     return mdp, ta
 
@@ -30,7 +45,7 @@ def toy():
 def _egreedy_np(q_row, w, eps):
     A = q_row.shape[0]
     a_rand = int(w) % A
-    u = np.float32(int(w) >> 8) * np.float32(2.0 ** -24)
+    u = np.float32(int(w) >> 8) * np.float32(2.0**-24)
     if u < np.float32(eps):
         return a_rand
     order = [(a_rand + i) % A for i in range(A)]
@@ -47,13 +62,13 @@ def figure1_numpy(next_state, reward, terminal, start, cfg, words):
     steps, returns = [], []
     a = _egreedy_np(Q[start], words[0][1], cfg.epsilon)
     for ep in range(cfg.episodes):
-        e = np.zeros((S, A))                       # traces cleared every episode
+        e = np.zeros((S, A))  # traces cleared every episode
         s, ret = start, 0.0
         for t in range(cfg.max_steps):
             w = words[ep * cfg.max_steps + t + 1]
-            s2 = next_state[s, a]                  # take a, observe r, s'
+            s2 = next_state[s, a]  # take a, observe r, s'
             r = reward[s2]
-            a2 = _egreedy_np(Q[s2], w[0], cfg.epsilon)   # choose a' from s' (ε-greedy)
+            a2 = _egreedy_np(Q[s2], w[0], cfg.epsilon)  # choose a' from s' (ε-greedy)
             row2 = Q[s2].copy()
             if terminal[s2]:
                 delta = r - Q[s, a]
@@ -65,7 +80,7 @@ def figure1_numpy(next_state, reward, terminal, start, cfg, words):
                 e[s, a] += 1.0
             else:
                 e[s, a] = 1.0
-            for si in range(S):                    # for all s, a
+            for si in range(S):  # for all s, a
                 for ai in range(A):
                     Q[si, ai] += cfg.alpha * delta * e[si, ai]
                     if cfg.algorithm == "watkins_q" and row2[a2] < row2.max():
@@ -90,17 +105,33 @@ def _words(seed, cfg):
     return np.asarray(jax.vmap(lambda c: draw_words(key, c, cfg.rng))(counters))
 
 
-@pytest.mark.parametrize("algorithm,trace", [("sarsa", "accumulating"), ("sarsa", "replacing"),
-                                             ("watkins_q", "accumulating")])
+@pytest.mark.parametrize(
+    "algorithm,trace",
+    [("sarsa", "accumulating"), ("sarsa", "replacing"), ("watkins_q", "accumulating")],
+)
 def test_matches_numpy_figure1(toy, algorithm, trace):
     mdp, ta = toy
-    cfg = LearnerConfig(algorithm=algorithm, trace=trace, impl="dense", alpha=0.4,
-                        epsilon=0.2, episodes=12, max_steps=25, dtype="float64", eval_every=4)
+    cfg = LearnerConfig(
+        algorithm=algorithm,
+        trace=trace,
+        impl="dense",
+        alpha=0.4,
+        epsilon=0.2,
+        episodes=12,
+        max_steps=25,
+        dtype="float64",
+        eval_every=4,
+    )
     start, seed = 0, 7
     res = run_batch(mdp, stack_tasks([ta]), [start], [seed], cfg)
-    q_ref, steps_ref, ret_ref = figure1_numpy(np.asarray(mdp.next_state), np.asarray(ta.reward),
-                                              np.asarray(ta.terminal), start, cfg,
-                                              _words(seed, cfg))
+    q_ref, steps_ref, ret_ref = figure1_numpy(
+        np.asarray(mdp.next_state),
+        np.asarray(ta.reward),
+        np.asarray(ta.terminal),
+        start,
+        cfg,
+        _words(seed, cfg),
+    )
     np.testing.assert_array_equal(res.steps[0], steps_ref)
     np.testing.assert_allclose(res.returns[0], ret_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(res.q[0], q_ref, rtol=0, atol=1e-12)
@@ -110,12 +141,21 @@ def test_matches_numpy_figure1(toy, algorithm, trace):
 @pytest.mark.parametrize("algorithm,trace", [("sarsa", "replacing"), ("watkins_q", "replacing")])
 def test_sparse_equals_dense(toy, algorithm, trace):
     mdp, ta = toy
-    base = dict(algorithm=algorithm, trace=trace, alpha=0.4, epsilon=0.2, episodes=12,
-                max_steps=25, dtype="float64", eval_every=4)
+    base = {
+        "algorithm": algorithm,
+        "trace": trace,
+        "alpha": 0.4,
+        "epsilon": 0.2,
+        "episodes": 12,
+        "max_steps": 25,
+        "dtype": "float64",
+        "eval_every": 4,
+    }
     dense = run_batch(mdp, stack_tasks([ta]), [0], [3, 4], LearnerConfig(impl="dense", **base))
     # K = max_steps: nothing is truncated, so sparse must equal dense up to rounding
-    full = run_batch(mdp, stack_tasks([ta]), [0], [3, 4],
-                     LearnerConfig(impl="sparse", trace_len=25, **base))
+    full = run_batch(
+        mdp, stack_tasks([ta]), [0], [3, 4], LearnerConfig(impl="sparse", trace_len=25, **base)
+    )
     np.testing.assert_allclose(full.q, dense.q, atol=1e-12)
     np.testing.assert_array_equal(full.steps, dense.steps)
 
@@ -123,8 +163,15 @@ def test_sparse_equals_dense(toy, algorithm, trace):
 def test_sparse_truncation_close_to_dense(toy):
     """Default K from the tolerance: pairs older than K steps (trace < tol) are dropped."""
     mdp, ta = toy
-    base = dict(alpha=0.4, epsilon=0.2, episodes=12, dtype="float64", eval_every=4,
-                max_steps=100, trace_tol=1e-3)
+    base = {
+        "alpha": 0.4,
+        "epsilon": 0.2,
+        "episodes": 12,
+        "dtype": "float64",
+        "eval_every": 4,
+        "max_steps": 100,
+        "trace_tol": 1e-3,
+    }
     dense = run_batch(mdp, stack_tasks([ta]), [0], [3, 4], LearnerConfig(impl="dense", **base))
     cfg = LearnerConfig(impl="sparse", **base)
     assert cfg.sparse_len == 45
@@ -137,18 +184,29 @@ def test_sparse_truncation_close_to_dense(toy):
 
 
 def test_sparse_len_formula():
-    cfg = LearnerConfig(gamma=0.9, lam=0.95, trace_tol=10 ** -4.5, max_steps=1000)
-    assert cfg.sparse_len == int(np.ceil(np.log(10 ** -4.5) / np.log(0.855)))
-    assert 0.855 ** cfg.sparse_len <= 10 ** -4.5 < 0.855 ** (cfg.sparse_len - 1)
+    cfg = LearnerConfig(gamma=0.9, lam=0.95, trace_tol=10**-4.5, max_steps=1000)
+    assert cfg.sparse_len == int(np.ceil(np.log(10**-4.5) / np.log(0.855)))
+    assert 0.855**cfg.sparse_len <= 10**-4.5 < 0.855 ** (cfg.sparse_len - 1)
     assert LearnerConfig(lam=1.0, gamma=1.0, max_steps=50).sparse_len == 50
     assert LearnerConfig(lam=0.0).sparse_len == 1
 
 
-@pytest.mark.parametrize("field,value", [("alpha", 0.0), ("alpha", 1.5), ("lam", -0.1),
-                                         ("lam", 1.1), ("gamma", 2.0), ("epsilon", -1.0),
-                                         ("episodes", 0), ("algorithm", "td"),
-                                         ("trace", "dutch"), ("impl", "gpu"),
-                                         ("alpha", float("nan"))])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("alpha", 0.0),
+        ("alpha", 1.5),
+        ("lam", -0.1),
+        ("lam", 1.1),
+        ("gamma", 2.0),
+        ("epsilon", -1.0),
+        ("episodes", 0),
+        ("algorithm", "td"),
+        ("trace", "dutch"),
+        ("impl", "gpu"),
+        ("alpha", float("nan")),
+    ],
+)
 def test_config_errors(field, value):
     with pytest.raises(JaxlrlError) as err:
         LearnerConfig(**{field: value})
@@ -181,8 +239,9 @@ def test_unreachable_target_box_reported():
 def test_target_walled_off_reported():
     mdp = _toy_mdp()
     # obstacle column ix = 2 cuts the grid in two; target on the far side from start 0
-    task = Task("walled", Box((3.5, -1, -1), (4.5, 9, 1)), obstacles=(Box((1.5, -1, -1),
-                                                                          (2.5, 9, 1)),))
+    task = Task(
+        "walled", Box((3.5, -1, -1), (4.5, 9, 1)), obstacles=(Box((1.5, -1, -1), (2.5, 9, 1)),)
+    )
     ta = compile_task(mdp, task)
     with pytest.raises(JaxlrlError, match="no target state is reachable"):
         run_batch(mdp, stack_tasks([ta]), [0], [0], LearnerConfig(episodes=2, eval_every=1))
@@ -237,8 +296,13 @@ def test_td_errors_hand_computed(case, jit):
     from jaxlrl.rl import q_lambda_td, sarsa_td
 
     q_tm1, a_tm1, r_t, d_t, q_t, a_t, want_sarsa, want_q = case
-    args = (jnp.asarray(q_tm1), jnp.int32(a_tm1), jnp.float64(r_t), jnp.float64(d_t),
-            jnp.asarray(q_t))
+    args = (
+        jnp.asarray(q_tm1),
+        jnp.int32(a_tm1),
+        jnp.float64(r_t),
+        jnp.float64(d_t),
+        jnp.asarray(q_t),
+    )
     sarsa = jax.jit(sarsa_td) if jit else sarsa_td
     qlam = jax.jit(q_lambda_td) if jit else q_lambda_td
     assert float(sarsa(*args, jnp.int32(a_t))) == pytest.approx(want_sarsa, abs=1e-12)
@@ -255,8 +319,14 @@ def test_td_error_batched_equals_loop():
     q_tm1, q_t = rng.normal(size=(2, 6, 4))
     a_tm1, a_t = rng.integers(0, 4, size=(2, 6))
     r, d = rng.normal(size=6), np.where(rng.random(6) < 0.3, 0.0, 0.9)
-    got = jax.vmap(sarsa_td)(jnp.asarray(q_tm1), jnp.asarray(a_tm1, jnp.int32), jnp.asarray(r),
-                             jnp.asarray(d), jnp.asarray(q_t), jnp.asarray(a_t, jnp.int32))
+    got = jax.vmap(sarsa_td)(
+        jnp.asarray(q_tm1),
+        jnp.asarray(a_tm1, jnp.int32),
+        jnp.asarray(r),
+        jnp.asarray(d),
+        jnp.asarray(q_t),
+        jnp.asarray(a_t, jnp.int32),
+    )
     want = [r[i] + d[i] * q_t[i, a_t[i]] - q_tm1[i, a_tm1[i]] for i in range(6)]
     np.testing.assert_allclose(np.asarray(got), want, rtol=0, atol=1e-12)
 
@@ -282,8 +352,7 @@ def test_env_step_hand_computed():
     blocked[1 * NY + 1] = True  # (1, 1)
     terminal = np.zeros(S, bool)
     terminal[2 * NY + 0] = True  # (2, 0)
-    task = make_task_arrays(reward, terminal, blocked=blocked,
-                            penalty=np.where(blocked, -3.0, 0.0))
+    task = make_task_arrays(reward, terminal, blocked=blocked, penalty=np.where(blocked, -3.0, 0.0))
     step = jax.jit(env_step)
     # (0, 0) --(+1, +1)--> (1, 1) is blocked: stay, pay reward[s] + penalty
     s2, r, done = step(mdp, task, 0, 7)
@@ -297,6 +366,7 @@ def test_env_step_hand_computed():
 
 
 # --- configs from/to dicts -----------------------------------------------------------------
+
 
 @pytest.mark.parametrize("cls", [LearnerConfig, RewardConfig])
 def test_config_dict_roundtrip_and_unknown_keys(cls):
@@ -336,6 +406,7 @@ def test_vec3_and_effector_names():
 
 # --- the latent-grid MDP as the planning pipeline builds it --------------------------------
 
+
 def test_mdp_from_latent_grid_matches_plan_construction():
     from types import SimpleNamespace
 
@@ -345,13 +416,19 @@ def test_mdp_from_latent_grid_matches_plan_construction():
     gx, gy = np.linspace(-1, 1, 4), np.linspace(0, 2, 3)
     S, J = 12, 6
     pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
-    grid = SimpleNamespace(axes=(gx, gy), points=pts, variance=rng.random(S),
-                           joints=rng.normal(size=(S, J, 3)), fist=rng.normal(size=(S, 3)))
+    grid = SimpleNamespace(
+        axes=(gx, gy),
+        points=pts,
+        variance=rng.random(S),
+        joints=rng.normal(size=(S, J, 3)),
+        fist=rng.normal(size=(S, 3)),
+    )
     arm, eff = [1, 2], 3
     got = mdp_from_latent_grid(grid, arm, effector_joint_index=eff)
     # what jaxlrl.plan.prepare_tasks builds by hand
-    want = make_grid_mdp((4, 3), np.asarray(grid.variance), grid.joints[:, eff],
-                         grid.joints[:, arm], points=pts)
+    want = make_grid_mdp(
+        (4, 3), np.asarray(grid.variance), grid.joints[:, eff], grid.joints[:, arm], points=pts
+    )
     for name in want._fields:
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
     np.testing.assert_array_equal(mdp_from_latent_grid(grid).effector, grid.fist)

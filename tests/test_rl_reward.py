@@ -1,4 +1,5 @@
 """Reward variance scales: the log scale normalises log-variance exactly like the linear one."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """RL figures: they draw what they are given."""
+
 from __future__ import annotations
 
 import matplotlib

@@ -1,4 +1,5 @@
 """RunDir: the one owner of a run folder (creation, config.json, summary.json)."""
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,9 @@ def test_create_refuses_a_non_empty_folder_unless_resume_or_overwrite(tmp_path):
     assert RunDir.create(out, default_name="t", overwrite=True).path == out.resolve()
     assert not (out / "x").exists()
     # an empty folder can be resumed where the caller allows it (a fit killed early)
-    assert RunDir.create(out, default_name="t", resume=True, marker="fit_state",
-                         resume_empty=True).resume
+    assert RunDir.create(
+        out, default_name="t", resume=True, marker="fit_state", resume_empty=True
+    ).resume
     (tmp_path / "file").write_text("")
     with pytest.raises(JaxlrlError, match="not a folder"):
         RunDir.create(tmp_path / "file", default_name="t")

@@ -1,9 +1,22 @@
 """Root handling and punch segmentation on CMU subject 13."""
+
 import numpy as np
 import pytest
 
-from jaxlrl.motion import (count_punches, fk_numpy, from_body_frame, load_amc, load_asf, load_cmu_punches,
-                           punch_signals, resample, root_heading, segment_punches, to_body_frame, unwrap_root)
+from jaxlrl.motion import (
+    count_punches,
+    fk_numpy,
+    from_body_frame,
+    load_amc,
+    load_asf,
+    load_cmu_punches,
+    punch_signals,
+    resample,
+    root_heading,
+    segment_punches,
+    to_body_frame,
+    unwrap_root,
+)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +47,9 @@ def test_body_frame_roundtrip(sk, take):
     assert body[0, sk.channel_index("root.ty")] == seq[0, sk.channel_index("root.ty")]
     h = root_heading(sk, body)
     assert abs(np.arctan2(np.sin(h).mean(), np.cos(h).mean())) < 1e-9  # faces +z on average
-    np.testing.assert_allclose(fk_numpy(sk, from_body_frame(sk, body, frame)), fk_numpy(sk, seq), atol=1e-9)
+    np.testing.assert_allclose(
+        fk_numpy(sk, from_body_frame(sk, body, frame)), fk_numpy(sk, seq), atol=1e-9
+    )
     # heading of the first frame
     body1, _ = to_body_frame(sk, seq, heading="first")
     assert abs(root_heading(sk, body1[:1])[0]) < 1e-9
@@ -73,7 +88,7 @@ def test_load_cmu_punches(cmu_ds):
     sh, fi = ds.skeleton.joint_index("lclavicle"), ds.skeleton.joint_index("lhand")
     arm = sum(ds.skeleton.bone(n).length for n in ("lhumerus", "lradius", "lwrist", "lhand"))
     for s, n in zip(starts, ds.seq_lengths):
-        ext = np.linalg.norm(X[s:s + n, fi] - X[s:s + n, sh], axis=1)
+        ext = np.linalg.norm(X[s : s + n, fi] - X[s : s + n, sh], axis=1)
         assert ext.max() > 0.7 * arm
     # world poses are restored
     w = ds.world_sequence(0)

@@ -1,4 +1,5 @@
 """The planning state space: latent grid predictions composed with FK."""
+
 from __future__ import annotations
 
 import numpy as np

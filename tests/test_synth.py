@@ -1,4 +1,5 @@
 """The embedded procedural punching dataset."""
+
 import time
 
 import numpy as np
@@ -36,7 +37,7 @@ def test_deterministic(ds):
 
 def test_joint_limits(ds):
     lim = ds.skeleton.channel_limits
-    assert np.all(ds.Y >= lim[:, 0] - 1e-9) and np.all(ds.Y <= lim[:, 1] + 1e-9)
+    assert np.all(lim[:, 0] - 1e-9 <= ds.Y) and np.all(lim[:, 1] + 1e-9 >= ds.Y)
 
 
 def test_fist_reaches_forward(ds, X):
@@ -45,7 +46,7 @@ def test_fist_reaches_forward(ds, X):
     arm = sum(sk.bone(n).length for n in ("lhumerus", "lradius", "lwrist", "lhand"))
     heights = {}
     for p, (s, n) in enumerate(zip(ds.seq_starts, ds.seq_lengths)):
-        F = X[s:s + n, fist]
+        F = X[s : s + n, fist]
         k = int(np.argmax(F[:, 2]))  # strike frame
         assert F[k, 2] - F[0, 2] > 4.0  # reaches forward from the guard
         assert np.linalg.norm(F[k] - X[s + k, shoulder]) > 0.8 * arm  # arm (nearly) straight
@@ -58,13 +59,13 @@ def test_fist_reaches_forward(ds, X):
 def test_low_pattern_crouches(ds, X):
     sk = ds.skeleton
     for p, (s, n) in enumerate(zip(ds.seq_starts, ds.seq_lengths)):
-        root_y = ds.Y[s:s + n, sk.channel_index("root.ty")]
-        knee = ds.Y[s:s + n, sk.channel_index("ltibia.rx")]
+        root_y = ds.Y[s : s + n, sk.channel_index("root.ty")]
+        knee = ds.Y[s : s + n, sk.channel_index("ltibia.rx")]
         if ds.labels[p]["pattern"] == "low":
             assert root_y.min() < root_y[0] - 2.0 and knee.max() > knee[0] + 30
         else:
             assert np.ptp(root_y) < 1.0  # (a middle punch may blend slightly toward low)
-        feet = X[s:s + n][:, [sk.joint_index("ltoes"), sk.joint_index("rtoes")], 1]
+        feet = X[s : s + n][:, [sk.joint_index("ltoes"), sk.joint_index("rtoes")], 1]
         assert feet.min() > -0.5 and feet.max() < 1.6  # feet stay near the ground
 
 
@@ -73,7 +74,15 @@ def test_mirror_is_reflection(ds, X):
     Y = ds.Y[::50]
     Xm = fk_numpy(sk, mirror_poses(sk, Y))
     names = sk.joint_names
-    swap = [names.index(("r" + n[1:]) if n[0] == "l" and n != "lowerback" and n != "lowerneck" else
-                        ("l" + n[1:]) if n[0] == "r" and n != "root" else n) for n in names]
+    swap = [
+        names.index(
+            ("r" + n[1:])
+            if n[0] == "l" and n != "lowerback" and n != "lowerneck"
+            else ("l" + n[1:])
+            if n[0] == "r" and n != "root"
+            else n
+        )
+        for n in names
+    ]
     ref = X[::50][:, swap] * np.array([-1.0, 1.0, 1.0])
     np.testing.assert_allclose(Xm, ref, atol=1e-6)

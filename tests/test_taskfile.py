@@ -1,4 +1,5 @@
 """Task-file parsing: valid TOML/JSON, and every bad field named with its file."""
+
 from __future__ import annotations
 
 import json
@@ -42,8 +43,10 @@ def test_toml_and_json_agree(tmp_path):
     assert tf.starts == ("guard", 17)
     assert tf.tasks[1].start == 17 and tf.tasks[0].start is None
     # files keep min/max corners
-    assert tf.to_dict()["task"][0]["target"] == {"min": [-1.0, 12.0, 16.0],
-                                                 "max": [3.0, 15.0, 21.0]}
+    assert tf.to_dict()["task"][0]["target"] == {
+        "min": [-1.0, 12.0, 16.0],
+        "max": [3.0, 15.0, 21.0],
+    }
     j = tmp_path / "t.json"
     raw = tf.to_dict()
     raw["offset"] = [0.0, 0.0, 0.0]  # boxes are already shifted
@@ -53,8 +56,12 @@ def test_toml_and_json_agree(tmp_path):
 
 
 def test_latent_point_start_is_kept_beside_the_task():
-    tf = parse_task_dict({"start": [0.5, -1.0], "task": [
-        {"name": "a", "target": {"min": [0, 0, 0], "max": [1, 1, 1]}}]})
+    tf = parse_task_dict(
+        {
+            "start": [0.5, -1.0],
+            "task": [{"name": "a", "target": {"min": [0, 0, 0], "max": [1, 1, 1]}}],
+        }
+    )
     assert tf.starts == ((0.5, -1.0),) and tf.tasks[0].start is None
     assert tf.to_dict()["task"][0]["start"] == [0.5, -1.0]
 
@@ -64,8 +71,16 @@ def test_latent_point_start_is_kept_beside_the_task():
     [
         (lambda d: d["task"][0]["target"].update(min=[3, 12, 18]), "task[0].target", "greater"),
         (lambda d: d["task"][0]["target"].update(min=[0, 12]), "task[0].target.min", "3 numbers"),
-        (lambda d: d["task"][0]["target"].update(max=[0, "x", 1]), "task[0].target.max[1]", "number"),
-        (lambda d: d["task"][0]["target"].update(max=[0, float("nan"), 1]), "task[0].target.max[1]", "finite"),
+        (
+            lambda d: d["task"][0]["target"].update(max=[0, "x", 1]),
+            "task[0].target.max[1]",
+            "number",
+        ),
+        (
+            lambda d: d["task"][0]["target"].update(max=[0, float("nan"), 1]),
+            "task[0].target.max[1]",
+            "finite",
+        ),
         (lambda d: d["task"][0].pop("target"), "task[0].target", "missing"),
         (lambda d: d["task"][0].update(effector="nose"), "task[0].effector", "left_fist"),
         (lambda d: d["task"][0].update(start=-1), "task[0].start", ">= 0"),

@@ -1,5 +1,6 @@
 """Helpers shared by the run-producing commands (demo, plan, fit, render): flags and the
 printed report. Run folders belong to :class:`jaxlrl.pipeline.RunDir`."""
+
 from __future__ import annotations
 
 import json

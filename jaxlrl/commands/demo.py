@@ -4,6 +4,7 @@ Embedded punching dataset → GPDM fit → 50×40 latent grid → the paper's fo
 × 32 seeds in one batched call → figures, punch GIFs, AMC/BVH exports, checkpoints and
 ``summary.json`` in ``checkpoints/demo-<time>/`` (or ``--out``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,18 +23,27 @@ from jaxlrl.pipeline.config import (
 def add_parser(subparsers) -> None:
     data_variations = PlanConfig.__dataclass_fields__["data_variations"].default
     p = subparsers.add_parser(
-        "demo", help="the main job: fit a GPDM on the embedded data and plan the paper's punches",
-        description=__doc__.split("\n\n")[1] if __doc__ else None)
+        "demo",
+        help="the main job: fit a GPDM on the embedded data and plan the paper's punches",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
     p.add_argument("--out", default=None, help="run folder (default checkpoints/demo-<time>)")
-    p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS,
-                   help=f"learners per task (default {DEFAULT_SEEDS})")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=DEFAULT_SEEDS,
+        help=f"learners per task (default {DEFAULT_SEEDS})",
+    )
     p.add_argument("--episodes", type=int, default=None, help="episodes per learner")
-    p.add_argument("--fit-iters", type=int, default=DEMO_FIT_ITERS,
-                   help=f"GPDM optimiser iterations (default {DEMO_FIT_ITERS})")
+    p.add_argument(
+        "--fit-iters",
+        type=int,
+        default=DEMO_FIT_ITERS,
+        help=f"GPDM optimiser iterations (default {DEMO_FIT_ITERS})",
+    )
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--grid", type=int, nargs=2, default=DEFAULT_GRID_SHAPE, metavar=("NX", "NY"))
-    p.add_argument("--variations", type=int, default=data_variations,
-                   help="sequences per pattern")
+    p.add_argument("--variations", type=int, default=data_variations, help="sequences per pattern")
     add_run_flags(p, "demo")
     p.set_defaults(func=run)
 
@@ -44,14 +54,30 @@ def run(args: argparse.Namespace) -> int:
     for name in ("seeds", "episodes", "fit_iters", "variations"):
         positive(getattr(args, name), f"--{name.replace('_', '-')}")
     learner = {} if args.episodes is None else {"episodes": args.episodes}
-    cfg = pipeline.PlanConfig(model=args.model, fit_iters=args.fit_iters, seeds=args.seeds,
-                              grid_shape=tuple(args.grid), learner=learner,
-                              data_variations=args.variations)
+    cfg = pipeline.PlanConfig(
+        model=args.model,
+        fit_iters=args.fit_iters,
+        seeds=args.seeds,
+        grid_shape=tuple(args.grid),
+        learner=learner,
+        data_variations=args.variations,
+    )
     task_file = pipeline.demo_task_file(seeds=args.seeds)
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
     run_dir, summary = pipeline.demo_run(
-        cfg, task_file, out=args.out, resume=args.resume, overwrite=args.overwrite,
-        progress=not args.json, animate=not args.no_animate, log=log)
-    return report(run_dir.path, summary, as_json=args.json,
-                  note=f"boxes shifted by {list(task_file.offset)} (body frame, data units): "
-                       f"{pipeline.DEMO_OFFSET_NOTE}")
+        cfg,
+        task_file,
+        out=args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        progress=not args.json,
+        animate=not args.no_animate,
+        log=log,
+    )
+    return report(
+        run_dir.path,
+        summary,
+        as_json=args.json,
+        note=f"boxes shifted by {list(task_file.offset)} (body frame, data units): "
+        f"{pipeline.DEMO_OFFSET_NOTE}",
+    )

@@ -1,8 +1,8 @@
 """``jaxlrl fit``: fit a latent model to motion data and write a checkpoint + figure."""
+
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 from pathlib import Path
@@ -14,12 +14,17 @@ from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "fit", help="fit a latent model (GPDM, GPLVM, back-constrained GPLVM, PCA)",
+        "fit",
+        help="fit a latent model (GPDM, GPLVM, back-constrained GPLVM, PCA)",
         description="Fits a latent model, writes DIR/model (checkpoint), DIR/latent_map.png, "
-                    "DIR/fit.json, and prints the objective and continuity metrics.")
+        "DIR/fit.json, and prints the objective and continuity metrics.",
+    )
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--synthetic", action="store_true",
-                     help="the embedded procedural punching dataset (default)")
+    src.add_argument(
+        "--synthetic",
+        action="store_true",
+        help="the embedded procedural punching dataset (default)",
+    )
     src.add_argument("--asf", help="CMU skeleton file (with --amc)")
     p.add_argument("--amc", nargs="+", help="CMU take(s); segmented into punches first")
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
@@ -27,11 +32,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restarts", type=int, default=1)
-    p.add_argument("--chunk-iters", type=int, default=None,
-                   help="iterations between checkpoints of fit_state (default 25)")
+    p.add_argument(
+        "--chunk-iters",
+        type=int,
+        default=None,
+        help="iterations between checkpoints of fit_state (default 25)",
+    )
     p.add_argument("--optimizer", choices=("lbfgs", "adam"), default="lbfgs")
-    p.add_argument("--variations", type=int, default=10,
-                   help="synthetic: variations per pattern")
+    p.add_argument("--variations", type=int, default=10, help="synthetic: variations per pattern")
     p.add_argument("--frames", type=int, default=40, help="synthetic: frames per sequence")
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
     add_run_flags(p, "fit", animate=False)
@@ -48,8 +56,9 @@ def _dataset(args):
             if not Path(f).is_file():
                 raise JaxlrlError("file not found", file=f)
         return motion.load_cmu_punches(args.asf, args.amc)
-    return motion.make_punching_dataset(seed=args.seed, n_variations=args.variations,
-                                        n_frames=args.frames)
+    return motion.make_punching_dataset(
+        seed=args.seed, n_variations=args.variations, n_frames=args.frames
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,16 +67,24 @@ def run(args: argparse.Namespace) -> int:
     if args.iters is not None and args.iters < 1:
         raise JaxlrlError(f"--iters must be >= 1, got {args.iters}", field="--iters")
     if args.chunk_iters is not None and args.chunk_iters < 1:
-        raise JaxlrlError(f"--chunk-iters must be >= 1, got {args.chunk_iters}",
-                          field="--chunk-iters")
+        raise JaxlrlError(
+            f"--chunk-iters must be >= 1, got {args.chunk_iters}", field="--chunk-iters"
+        )
     ds = _dataset(args)
     kw = {} if args.iters is None else {"iters": args.iters}
     if args.chunk_iters is not None:
         kw["chunk_iters"] = args.chunk_iters
-    cfg = latent.FitConfig(model=args.model, latent_dim=args.latent_dim, seed=args.seed,
-                           restarts=args.restarts, optimizer=args.optimizer, **kw)
-    result = pipeline.fit_run(ds, cfg, out=args.out, resume=args.resume,
-                              overwrite=args.overwrite, progress=not args.json)
+    cfg = latent.FitConfig(
+        model=args.model,
+        latent_dim=args.latent_dim,
+        seed=args.seed,
+        restarts=args.restarts,
+        optimizer=args.optimizer,
+        **kw,
+    )
+    result = pipeline.fit_run(
+        ds, cfg, out=args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.json
+    )
     if args.json:
         print(json.dumps(result))
     else:

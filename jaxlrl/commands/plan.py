@@ -1,4 +1,5 @@
 """``jaxlrl plan``: a latent-model checkpoint + a task file → policies, figures, exports."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,17 +10,29 @@ from jaxlrl.pipeline.config import DEFAULT_GRID_SHAPE, DEFAULT_SEEDS
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "plan", help="plan punches for the tasks of a file on a fitted latent model",
+        "plan",
+        help="plan punches for the tasks of a file on a fitted latent model",
         description="Loads a latent model (the --out folder of `jaxlrl fit`, or a run folder), "
-                    "runs tasks x seeds learners in one batch, writes the policy checkpoint, "
-                    "figures, punch animations, AMC/BVH exports and summary.json to --out.")
+        "runs tasks x seeds learners in one batch, writes the policy checkpoint, "
+        "figures, punch animations, AMC/BVH exports and summary.json to --out.",
+    )
     p.add_argument("--model", required=True, help="folder written by `jaxlrl fit` (or its model/)")
     p.add_argument("--tasks", required=True, help="task file (.toml or .json)")
-    p.add_argument("--seeds", type=int, default=None, help="learners per task (default: the "
-                   f"task file's `seeds`, else {DEFAULT_SEEDS})")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help=f"learners per task (default: the task file's `seeds`, else {DEFAULT_SEEDS})",
+    )
     p.add_argument("--episodes", type=int, default=None, help="episodes per learner")
-    p.add_argument("--grid", type=int, nargs=2, default=None, metavar=("NX", "NY"),
-                   help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE))
+    p.add_argument(
+        "--grid",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("NX", "NY"),
+        help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE),
+    )
     p.add_argument("--out", required=True, help="run folder (must not exist or be empty)")
     add_run_flags(p, "plan")
     p.set_defaults(func=run)
@@ -32,7 +45,15 @@ def run(args: argparse.Namespace) -> int:
     positive(args.seeds, "--seeds")
     positive(args.episodes, "--episodes")
     run_dir, summary = pipeline.plan_run(
-        args.model, task_file, out=args.out, resume=args.resume, overwrite=args.overwrite,
-        seeds=args.seeds, learner=None if args.episodes is None else {"episodes": args.episodes},
-        grid_shape=args.grid, progress=not args.json, animate=not args.no_animate)
+        args.model,
+        task_file,
+        out=args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        seeds=args.seeds,
+        learner=None if args.episodes is None else {"episodes": args.episodes},
+        grid_shape=args.grid,
+        progress=not args.json,
+        animate=not args.no_animate,
+    )
     return report(run_dir.path, summary, as_json=args.json)

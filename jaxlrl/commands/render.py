@@ -1,4 +1,5 @@
 """``jaxlrl render``: a run folder (model + policy checkpoints) → figures and animations again."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,12 +9,15 @@ import sys
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "render", help="redraw the figures and punch animations of a finished run",
+        "render",
+        help="redraw the figures and punch animations of a finished run",
         description="Restores the latent model and the policy checkpoint of a run folder "
-                    "(written by `jaxlrl demo` or `jaxlrl plan`) and draws its figures, punch "
-                    "strips and GIFs again into --out (default RUN/render).")
-    p.add_argument("run", help="run folder (holds config.json, model/ or a model reference, "
-                               "policy/)")
+        "(written by `jaxlrl demo` or `jaxlrl plan`) and draws its figures, punch "
+        "strips and GIFs again into --out (default RUN/render).",
+    )
+    p.add_argument(
+        "run", help="run folder (holds config.json, model/ or a model reference, policy/)"
+    )
     p.add_argument("--out", default=None, help="output folder (default RUN/render)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-animate", action="store_true", help="skip GIFs and punch strips")
@@ -23,8 +27,9 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import pipeline
 
-    result, written = pipeline.render_run(args.run, out=args.out, overwrite=args.overwrite,
-                                          animate=not args.no_animate)
+    result, written = pipeline.render_run(
+        args.run, out=args.out, overwrite=args.overwrite, animate=not args.no_animate
+    )
     print(pipeline.summary_table(result.summary()))
     print(json.dumps({"written": written}, indent=1))
     sys.stdout.flush()

@@ -6,6 +6,7 @@ References:
   Lawrence & Quiñonero-Candela, "Local distance preservation in the GP-LVM through back
   constraints", ICML 2006 (§3, RBF back-constraint).
 """
+
 from __future__ import annotations
 
 import jax

@@ -14,18 +14,19 @@ the loop (:func:`loop_blas_threads`) and restored when the fit returns.
 
 Shape legend: ``R`` restarts, ``N`` frames, ``D`` channels, ``Q`` latent dims.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import functools
 import math
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
@@ -38,10 +39,26 @@ from jaxlrl.latent.likelihood import IMPLS, blas_threads, host_impl, pair_blas_t
 from jaxlrl.latent.model import MODELS, FitData, LatentModel, ModelSpec, build_model, objective
 from jaxlrl.runtime import cpu_cores
 
-__all__ = ["FitConfig", "FitInfo", "LoopState", "FitState", "FitFns", "Prepared",
-           "validate_inputs", "prepare", "make_fit", "initial_state", "fit", "raise_jitter",
-           "restart_devices", "run_restarts", "loop_blas_threads", "STATUS_RUNNING",
-           "STATUS_CONVERGED", "STATUS_NONFINITE"]
+__all__ = [
+    "FitConfig",
+    "FitInfo",
+    "LoopState",
+    "FitState",
+    "FitFns",
+    "Prepared",
+    "validate_inputs",
+    "prepare",
+    "make_fit",
+    "initial_state",
+    "fit",
+    "raise_jitter",
+    "restart_devices",
+    "run_restarts",
+    "loop_blas_threads",
+    "STATUS_RUNNING",
+    "STATUS_CONVERGED",
+    "STATUS_NONFINITE",
+]
 
 STATUS_RUNNING, STATUS_CONVERGED, STATUS_NONFINITE = 0, 1, 2
 
@@ -104,7 +121,7 @@ class FitConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FitConfig":
+    def from_dict(cls, d: dict) -> FitConfig:
         """The config of ``d`` (missing keys take their defaults).
 
         Raises:
@@ -113,8 +130,9 @@ class FitConfig:
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(d) - set(names))
         if unknown:
-            raise JaxlrlError(f"unknown FitConfig key(s) {unknown}; expected some of {names}",
-                              field=unknown[0])
+            raise JaxlrlError(
+                f"unknown FitConfig key(s) {unknown}; expected some of {names}", field=unknown[0]
+            )
         return cls(**d)
 
 
@@ -122,24 +140,24 @@ class FitConfig:
 class FitInfo:
     """What a fit reports (host values)."""
 
-    objective: float              # final objective of the best restart
-    n_iters: int                  # iterations the best restart ran
-    converged: bool               # met ftol/gtol before ``iters``
-    message: str                  # human-readable outcome
-    history: np.ndarray           # [n_iters] objective per iteration (best restart)
+    objective: float  # final objective of the best restart
+    n_iters: int  # iterations the best restart ran
+    converged: bool  # met ftol/gtol before ``iters``
+    message: str  # human-readable outcome
+    history: np.ndarray  # [n_iters] objective per iteration (best restart)
     restart_objectives: np.ndarray  # [R]
     best_restart: int
-    jitter: float                 # jitter of the best restart at the end
+    jitter: float  # jitter of the best restart at the end
 
 
 class LoopState(NamedTuple):
     """State of one restart's optimisation loop (batched over ``R`` restarts)."""
 
-    params: GPParams   # current iterate
-    good: GPParams     # last iterate with a finite objective and gradient
-    opt_state: Any     # optax state
-    it: jax.Array      # [] int32 iterations applied
-    value: jax.Array   # [] last finite objective
+    params: GPParams  # current iterate
+    good: GPParams  # last iterate with a finite objective and gradient
+    opt_state: Any  # optax state
+    it: jax.Array  # [] int32 iterations applied
+    value: jax.Array  # [] last finite objective
     status: jax.Array  # [] int32: 0 running, 1 converged, 2 non-finite
     history: jax.Array  # [iters] objective per iteration (nan where not run)
     jitter: jax.Array  # [] float64
@@ -149,9 +167,9 @@ class FitState(NamedTuple):
     """What :func:`fit`'s host loop carries: given to ``on_chunk`` after every chunk, and
     what ``initial`` continues from (a checkpoint stores exactly this)."""
 
-    loop: LoopState       # every restart's loop state (leaves [R, ...])
-    retries: np.ndarray   # [R] int64 jitter raises so far
-    chunk: int            # jitted chunks run so far (counts on across a resume)
+    loop: LoopState  # every restart's loop state (leaves [R, ...])
+    retries: np.ndarray  # [R] int64 jitter raises so far
+    chunk: int  # jitted chunks run so far (counts on across a resume)
 
 
 # ---------------------------------------------------------------------------------------
@@ -165,26 +183,29 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
       JaxlrlError: naming the field and what was expected.
     """
     if cfg.model not in MODELS:
-        raise JaxlrlError(f"unknown model {cfg.model!r}; expected one of {MODELS}",
-                          field="model")
+        raise JaxlrlError(f"unknown model {cfg.model!r}; expected one of {MODELS}", field="model")
     if cfg.optimizer not in ("lbfgs", "adam"):
-        raise JaxlrlError(f"unknown optimizer {cfg.optimizer!r}; expected 'lbfgs' or 'adam'",
-                          field="optimizer")
+        raise JaxlrlError(
+            f"unknown optimizer {cfg.optimizer!r}; expected 'lbfgs' or 'adam'", field="optimizer"
+        )
     if cfg.init not in ("pca", "pca_whiten"):
-        raise JaxlrlError(f"unknown init {cfg.init!r}; expected 'pca' or 'pca_whiten'",
-                          field="init")
+        raise JaxlrlError(
+            f"unknown init {cfg.init!r}; expected 'pca' or 'pca_whiten'", field="init"
+        )
     if cfg.likelihood not in IMPLS:
-        raise JaxlrlError(f"unknown likelihood route {cfg.likelihood!r}; expected one of "
-                          f"{IMPLS}", field="likelihood")
+        raise JaxlrlError(
+            f"unknown likelihood route {cfg.likelihood!r}; expected one of {IMPLS}",
+            field="likelihood",
+        )
     if cfg.dynamics_order not in (1, 2):
-        raise JaxlrlError(f"dynamics_order must be 1 or 2, got {cfg.dynamics_order}",
-                          field="dynamics_order")
+        raise JaxlrlError(
+            f"dynamics_order must be 1 or 2, got {cfg.dynamics_order}", field="dynamics_order"
+        )
     for name in ("iters", "restarts", "chunk_iters", "latent_dim"):
         if int(getattr(cfg, name)) < 1:
             raise JaxlrlError(f"{name} must be >= 1, got {getattr(cfg, name)}", field=name)
     if not (cfg.jitter >= 0 and math.isfinite(cfg.jitter)):
-        raise JaxlrlError(f"jitter must be a finite number >= 0, got {cfg.jitter}",
-                          field="jitter")
+        raise JaxlrlError(f"jitter must be a finite number >= 0, got {cfg.jitter}", field="jitter")
     return _validate_data(y, seq_starts, cfg)
 
 
@@ -200,30 +221,40 @@ def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarra
     bad = ~np.isfinite(y)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise JaxlrlError(f"Y has {int(bad.sum())} non-finite value(s) (NaN/inf), first at "
-                          f"frame {r}, channel {c}; expected finite numbers", field="Y")
+        raise JaxlrlError(
+            f"Y has {int(bad.sum())} non-finite value(s) (NaN/inf), first at "
+            f"frame {r}, channel {c}; expected finite numbers",
+            field="Y",
+        )
     if n < 3:
         raise JaxlrlError(f"need at least 3 frames, got N = {n}", field="Y")
     q = int(cfg.latent_dim)
     if q >= d:
-        raise JaxlrlError(f"latent_dim Q = {q} must be smaller than the data dimension "
-                          f"D = {d}", field="latent_dim")
+        raise JaxlrlError(
+            f"latent_dim Q = {q} must be smaller than the data dimension D = {d}",
+            field="latent_dim",
+        )
     s = np.asarray(seq_starts)
     if s.ndim != 1 or s.size == 0 or not np.issubdtype(s.dtype, np.integer):
-        raise JaxlrlError(f"seq_starts must be a non-empty 1-D integer array, got {s!r}",
-                          field="seq_starts")
+        raise JaxlrlError(
+            f"seq_starts must be a non-empty 1-D integer array, got {s!r}", field="seq_starts"
+        )
     s = s.astype(np.int64)
     if s[0] != 0 or np.any(np.diff(s) <= 0) or s[-1] >= n:
-        raise JaxlrlError(f"seq_starts must start at 0, increase strictly and stay below "
-                          f"N = {n}; got {s.tolist()}", field="seq_starts")
+        raise JaxlrlError(
+            f"seq_starts must start at 0, increase strictly and stay below "
+            f"N = {n}; got {s.tolist()}",
+            field="seq_starts",
+        )
     lengths = np.diff(np.append(s, n))
     need = 1 + (cfg.dynamics_order if cfg.model == "gpdm" else 1)
     if np.any(lengths < need):
         p = int(np.argmax(lengths < need))
-        raise JaxlrlError(f"sequence {p} (start {s[p]}) has {lengths[p]} frame(s); every "
-                          f"sequence needs at least {need}"
-                          + (" for second-order dynamics" if need == 3 else ""),
-                          field="seq_starts")
+        raise JaxlrlError(
+            f"sequence {p} (start {s[p]}) has {lengths[p]} frame(s); every "
+            f"sequence needs at least {need}" + (" for second-order dynamics" if need == 3 else ""),
+            field="seq_starts",
+        )
     return y, s
 
 
@@ -234,11 +265,17 @@ def _spec(cfg: FitConfig, ystd: np.ndarray) -> ModelSpec:
     gamma = 1.0
     if cfg.model == "bc-gplvm":
         gamma = float(cfg.bc_gamma) if cfg.bc_gamma is not None else default_bc_gamma(ystd)
-    return ModelSpec(model=cfg.model, latent_dim=q,
-                     lam=(d / q) if cfg.balanced else 1.0,
-                     order=int(cfg.dynamics_order), velocity=bool(cfg.velocity),
-                     bias=bool(bias), x_prior=bool(cfg.x_prior), bc_gamma=gamma,
-                     likelihood=host_impl(cfg.likelihood))  # loads the kernel: host side
+    return ModelSpec(
+        model=cfg.model,
+        latent_dim=q,
+        lam=(d / q) if cfg.balanced else 1.0,
+        order=int(cfg.dynamics_order),
+        velocity=bool(cfg.velocity),
+        bias=bool(bias),
+        x_prior=bool(cfg.x_prior),
+        bc_gamma=gamma,
+        likelihood=host_impl(cfg.likelihood),
+    )  # loads the kernel: host side
 
 
 class Prepared(NamedTuple):
@@ -265,8 +302,12 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
         kbc = np.asarray(bc_kernel(jnp.asarray(ystd), jnp.asarray(ystd), spec.bc_gamma))
     else:
         kbc = np.zeros((0, 0))
-    data = FitData(y=jnp.asarray(ystd), in_idx=jnp.asarray(in_idx),
-                   start_idx=jnp.asarray(start_idx), kbc=jnp.asarray(kbc))
+    data = FitData(
+        y=jnp.asarray(ystd),
+        in_idx=jnp.asarray(in_idx),
+        start_idx=jnp.asarray(start_idx),
+        kbc=jnp.asarray(kbc),
+    )
     x0 = pca(ystd, spec.latent_dim, whiten=cfg.init == "pca_whiten")
     return Prepared(data, spec, mean, std, s, x0)
 
@@ -289,18 +330,26 @@ class LoopConfig:
     jitter: float
 
     @classmethod
-    def of(cls, cfg: FitConfig) -> "LoopConfig":
-        return cls(optimizer=cfg.optimizer, learning_rate=float(cfg.learning_rate),
-                   memory_size=int(cfg.memory_size), ftol=float(cfg.ftol),
-                   gtol=float(cfg.gtol), init_noise=float(cfg.init_noise),
-                   iters=int(cfg.iters), jitter=float(cfg.jitter))
+    def of(cls, cfg: FitConfig) -> LoopConfig:
+        return cls(
+            optimizer=cfg.optimizer,
+            learning_rate=float(cfg.learning_rate),
+            memory_size=int(cfg.memory_size),
+            ftol=float(cfg.ftol),
+            gtol=float(cfg.gtol),
+            init_noise=float(cfg.init_noise),
+            iters=int(cfg.iters),
+            jitter=float(cfg.jitter),
+        )
 
 
 def _optimizer(loop: LoopConfig) -> optax.GradientTransformation:
     if loop.optimizer == "adam":
         return optax.adam(loop.learning_rate)
-    return optax.lbfgs(memory_size=loop.memory_size,
-                       linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=20))
+    return optax.lbfgs(
+        memory_size=loop.memory_size,
+        linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=20),
+    )
 
 
 def _tree_finite(tree) -> jax.Array:
@@ -315,8 +364,9 @@ def _select(pred, a, b):
 def _opt_init(params: GPParams, loop: LoopConfig):
     # optax leaves some scalars weak-typed; a weak leaf makes ``run`` retrace once the state
     # has passed through it (or through a checkpoint), so make them strong
-    return jax.tree_util.tree_map(lambda a: jax.lax.convert_element_type(a, a.dtype),
-                                  _optimizer(loop).init(params))
+    return jax.tree_util.tree_map(
+        lambda a: jax.lax.convert_element_type(a, a.dtype), _optimizer(loop).init(params)
+    )
 
 
 def _bc_init(kbc, x0, ridge=1e-3):
@@ -330,15 +380,24 @@ def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -
     if spec.model == "pca":
         x = x0
     dt = x0.dtype
-    params = GPParams(x=x, ky=log_params(RBF_THETA0, dt), kx=log_params(DYN_THETA0, dt),
-                      log_w=jnp.zeros((data.y.shape[1],), dt))
+    params = GPParams(
+        x=x,
+        ky=log_params(RBF_THETA0, dt),
+        kx=log_params(DYN_THETA0, dt),
+        log_w=jnp.zeros((data.y.shape[1],), dt),
+    )
     if spec.model == "bc-gplvm":
         params = params._replace(x=_bc_init(data.kbc, x))
-    return LoopState(params=params, good=params, opt_state=_opt_init(params, loop),
-                     it=jnp.zeros((), jnp.int32), value=jnp.asarray(jnp.inf, dt),
-                     status=jnp.zeros((), jnp.int32),
-                     history=jnp.full((loop.iters,), jnp.nan, dt),
-                     jitter=jnp.asarray(loop.jitter, dt))
+    return LoopState(
+        params=params,
+        good=params,
+        opt_state=_opt_init(params, loop),
+        it=jnp.zeros((), jnp.int32),
+        value=jnp.asarray(jnp.inf, dt),
+        status=jnp.zeros((), jnp.int32),
+        history=jnp.full((loop.iters,), jnp.nan, dt),
+        jitter=jnp.asarray(loop.jitter, dt),
+    )
 
 
 def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
@@ -353,8 +412,7 @@ def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
     small_change = jnp.abs(st.value - v) <= loop.ftol * jnp.maximum(1.0, jnp.abs(v))
     conv = ok & ((small_change & (st.it > 0)) | (gmax < loop.gtol))
     if loop.optimizer == "lbfgs":
-        updates, new_opt = opt.update(g, st.opt_state, st.params, value=v, grad=g,
-                                      value_fn=fn)
+        updates, new_opt = opt.update(g, st.opt_state, st.params, value=v, grad=g, value_fn=fn)
     else:
         updates, new_opt = opt.update(g, st.opt_state, st.params)
     new_params = optax.apply_updates(st.params, updates)
@@ -365,23 +423,34 @@ def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
         opt_state=_select(proceed, new_opt, st.opt_state),
         it=st.it + proceed.astype(jnp.int32),
         value=jnp.where(ok, v, st.value),
-        status=jnp.where(ok, jnp.where(conv, STATUS_CONVERGED, STATUS_RUNNING),
-                         STATUS_NONFINITE).astype(jnp.int32),
+        status=jnp.where(
+            ok, jnp.where(conv, STATUS_CONVERGED, STATUS_RUNNING), STATUS_NONFINITE
+        ).astype(jnp.int32),
         history=jnp.where(ok, st.history.at[st.it].set(v), st.history),
         jitter=st.jitter,
     )
 
 
-def run_restart(state: LoopState, data: FitData, until, *, loop: LoopConfig, spec: ModelSpec,
-                side_by_side: bool = True) -> LoopState:
+def run_restart(
+    state: LoopState,
+    data: FitData,
+    until,
+    *,
+    loop: LoopConfig,
+    spec: ModelSpec,
+    side_by_side: bool = True,
+) -> LoopState:
     """Iterates one restart while it is running and ``it < until`` (traced)."""
 
     def fn(p):
         return objective(p, data, state.jitter, spec, side_by_side=side_by_side)
 
     until = jnp.minimum(until, loop.iters)
-    return jax.lax.while_loop(lambda st: (st.status == STATUS_RUNNING) & (st.it < until),
-                              lambda st: _step(st, fn, loop), state)
+    return jax.lax.while_loop(
+        lambda st: (st.status == STATUS_RUNNING) & (st.it < until),
+        lambda st: _step(st, fn, loop),
+        state,
+    )
 
 
 def restart_devices(restarts: int, *, route: str = "native") -> int:
@@ -406,8 +475,9 @@ def loop_blas_threads(spec: ModelSpec, devices: int) -> int | None:
     return None
 
 
-def run_restarts(states: LoopState, data: FitData, until, *, loop: LoopConfig,
-                 spec: ModelSpec) -> LoopState:
+def run_restarts(
+    states: LoopState, data: FitData, until, *, loop: LoopConfig, spec: ModelSpec
+) -> LoopState:
     """:func:`run_restart` over the leading (restart) axis of ``states``, in one compiled
     call. With several CPU devices (``jaxlrl.runtime.configure`` makes one per core) the
     restarts are split over them with ``shard_map`` — each device maps its share with
@@ -428,14 +498,16 @@ def run_restarts(states: LoopState, data: FitData, until, *, loop: LoopConfig,
     pad = (-r) % ndev
     if pad:
         states = jax.tree_util.tree_map(
-            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states)
+            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), states
+        )
 
     def local(st, data, n):
         return jax.lax.map(lambda s: one(s, data, n), st)
 
     mesh = Mesh(np.array(jax.local_devices()[:ndev]), ("restart",))
-    out = jax.shard_map(local, mesh=mesh, in_specs=(P("restart"), P(), P()),
-                        out_specs=P("restart"), check_vma=False)(states, data, until)
+    out = jax.shard_map(
+        local, mesh=mesh, in_specs=(P("restart"), P(), P()), out_specs=P("restart"), check_vma=False
+    )(states, data, until)
     return jax.tree_util.tree_map(lambda a: a[:r], out) if pad else out
 
 
@@ -449,7 +521,8 @@ def _init_restarts(keys, data, x0, *, loop, spec):
 
 def _values(params, data, jitter, *, spec):
     return jax.vmap(functools.partial(_objective_of, spec=spec), in_axes=(0, None, 0))(
-        params, data, jitter)
+        params, data, jitter
+    )
 
 
 def _reset(params, *, loop):
@@ -467,12 +540,12 @@ _BUILD_MODEL = jax.jit(build_model, static_argnames=("spec",))
 class FitFns(NamedTuple):
     """Pure functions of one configuration (see :func:`make_fit`)."""
 
-    init: Callable          # (key, data, x0) -> LoopState                     (one restart)
-    run: Callable           # (state, data, until) -> LoopState                (one restart)
-    run_batched: Callable   # jitted (states [R], data, until) -> states [R]  (run_restarts)
+    init: Callable  # (key, data, x0) -> LoopState                     (one restart)
+    run: Callable  # (state, data, until) -> LoopState                (one restart)
+    run_batched: Callable  # jitted (states [R], data, until) -> states [R]  (run_restarts)
     init_batched: Callable  # jitted (keys [R], data, x0) -> LoopState [R]
-    value: Callable         # jitted (params [R], data, jitter [R]) -> [R] objectives
-    reset: Callable         # jitted (params [R]) -> fresh optimiser states [R]
+    value: Callable  # jitted (params [R], data, jitter [R]) -> [R] objectives
+    reset: Callable  # jitted (params [R]) -> fresh optimiser states [R]
     spec: ModelSpec
 
 
@@ -484,12 +557,15 @@ def make_fit(cfg: FitConfig, spec: ModelSpec) -> FitFns:
     (``until`` is traced, so chunks of any length reuse one compilation).
     """
     loop = LoopConfig.of(cfg)
-    return FitFns(init=functools.partial(init_restart, loop=loop, spec=spec),
-                  run=functools.partial(run_restart, loop=loop, spec=spec),
-                  run_batched=functools.partial(_RUN_RESTARTS, loop=loop, spec=spec),
-                  init_batched=functools.partial(_INIT_RESTARTS, loop=loop, spec=spec),
-                  value=functools.partial(_VALUES, spec=spec),
-                  reset=functools.partial(_RESET, loop=loop), spec=spec)
+    return FitFns(
+        init=functools.partial(init_restart, loop=loop, spec=spec),
+        run=functools.partial(run_restart, loop=loop, spec=spec),
+        run_batched=functools.partial(_RUN_RESTARTS, loop=loop, spec=spec),
+        init_batched=functools.partial(_INIT_RESTARTS, loop=loop, spec=spec),
+        value=functools.partial(_VALUES, spec=spec),
+        reset=functools.partial(_RESET, loop=loop),
+        spec=spec,
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -524,8 +600,9 @@ def initial_state(prep: Prepared, cfg: FitConfig) -> FitState:
     return FitState(loop=loop, retries=np.zeros(int(cfg.restarts), np.int64), chunk=0)
 
 
-def _optimise(fns: FitFns, data: FitData, st: FitState, cfg: FitConfig, chunk: int,
-              on_chunk) -> FitState:
+def _optimise(
+    fns: FitFns, data: FitData, st: FitState, cfg: FitConfig, chunk: int, on_chunk
+) -> FitState:
     """Jitted chunks of at most ``chunk`` iterations until every restart has stopped, with
     the jitter raised where a restart failed and retries remain; ``on_chunk`` after each."""
     while True:
@@ -548,8 +625,10 @@ def _status_message(status, it, iters, retries_used, jitter) -> str:
     if status == STATUS_CONVERGED:
         msg = f"converged after {it} iterations"
     elif status == STATUS_NONFINITE:
-        msg = (f"stopped at the last good parameters after {it} iterations: non-finite "
-               f"objective (Cholesky failure) even with jitter {jitter:.1e}")
+        msg = (
+            f"stopped at the last good parameters after {it} iterations: non-finite "
+            f"objective (Cholesky failure) even with jitter {jitter:.1e}"
+        )
     else:
         msg = f"reached the iteration limit ({iters}) without meeting the tolerances"
     if retries_used:
@@ -562,22 +641,35 @@ def _result(prep: Prepared, st: FitState, finals: np.ndarray, cfg: FitConfig):
     finals_safe = np.where(np.isfinite(finals), finals, np.inf)
     best = int(np.argmin(finals_safe))
     if not np.isfinite(finals_safe[best]):
-        raise JaxlrlError("every restart failed: the objective is non-finite even at the "
-                          "initial parameters (check the data scale)", field="Y")
+        raise JaxlrlError(
+            "every restart failed: the objective is non-finite even at the "
+            "initial parameters (check the data scale)",
+            field="Y",
+        )
     pick = jax.tree_util.tree_map(lambda a: a[best], st.loop)
-    model = _BUILD_MODEL(pick.good, prep.data, pick.jitter, prep.spec,
-                         jnp.asarray(prep.mean), jnp.asarray(prep.std),
-                         jnp.asarray(prep.seq_starts, jnp.int32))
+    model = _BUILD_MODEL(
+        pick.good,
+        prep.data,
+        pick.jitter,
+        prep.spec,
+        jnp.asarray(prep.mean),
+        jnp.asarray(prep.std),
+        jnp.asarray(prep.seq_starts, jnp.int32),
+    )
     it = int(pick.it)
     hist = np.asarray(pick.history)[: max(it, 1)]
     hist = hist[np.isfinite(hist)]
     status = int(pick.status)
-    info = FitInfo(objective=float(finals[best]), n_iters=it,
-                   converged=status == STATUS_CONVERGED,
-                   message=_status_message(status, it, cfg.iters, int(st.retries[best]),
-                                           float(pick.jitter)),
-                   history=hist, restart_objectives=finals, best_restart=best,
-                   jitter=float(pick.jitter))
+    info = FitInfo(
+        objective=float(finals[best]),
+        n_iters=it,
+        converged=status == STATUS_CONVERGED,
+        message=_status_message(status, it, cfg.iters, int(st.retries[best]), float(pick.jitter)),
+        history=hist,
+        restart_objectives=finals,
+        best_restart=best,
+        jitter=float(pick.jitter),
+    )
     return model, info
 
 

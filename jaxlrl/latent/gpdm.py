@@ -26,6 +26,7 @@ Which choices follow the paper and which follow the authors' (Jack Wang's) code:
 
 Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,8 +36,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlrl.latent.gplvm import GPParams, obs_parts
-from jaxlrl.latent.kernels import (DYN_BOUNDS, RBF_BOUNDS, DynParams, add_diagonal, clamp_log,
-                                   dyn_kernel)
+from jaxlrl.latent.kernels import (
+    DYN_BOUNDS,
+    RBF_BOUNDS,
+    DynParams,
+    add_diagonal,
+    clamp_log,
+    dyn_kernel,
+)
 from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair
 
 __all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
@@ -107,8 +114,9 @@ def dyn_nll(
     References:
       Wang et al. 2008, eqs. (10)–(12) (first order), §3.2 (higher order).
     """
-    k, x_out, prior = dyn_parts(x, kx, in_idx, start_idx, order=order,
-                                velocity=velocity, jitter=jitter)
+    k, x_out, prior = dyn_parts(
+        x, kx, in_idx, start_idx, order=order, velocity=velocity, jitter=jitter
+    )
     return gp_nll(k, x_out, impl=impl) + prior
 
 
@@ -156,10 +164,10 @@ def gpdm_objective(
     References:
       Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
     """
-    k_y, r_y, extra_y = obs_parts(params.x, params.ky, params.log_w, y, bias=bias,
-                                  jitter=jitter)
-    k_x, r_x, prior_x = dyn_parts(params.x, params.kx, in_idx, start_idx, order=order,
-                                  velocity=velocity, jitter=jitter)
+    k_y, r_y, extra_y = obs_parts(params.x, params.ky, params.log_w, y, bias=bias, jitter=jitter)
+    k_x, r_x, prior_x = dyn_parts(
+        params.x, params.kx, in_idx, start_idx, order=order, velocity=velocity, jitter=jitter
+    )
     nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x, impl=impl, side_by_side=side_by_side)
     l_y, l_x = nll_y + extra_y, nll_x + prior_x
     ly = clamp_log(params.ky, RBF_BOUNDS)

@@ -6,6 +6,7 @@ References:
   Lawrence, "Probabilistic non-linear principal component analysis with Gaussian process
   latent variable models", JMLR 6, 2005 (eq. 6, objective; §3 PCA initialisation).
 """
+
 from __future__ import annotations
 
 import math
@@ -27,9 +28,9 @@ class GPParams(NamedTuple):
     Leaves unused by a model (e.g. ``kx`` in a GPLVM) get zero gradient.
     """
 
-    x: jax.Array     # [N, Q] latents, or back-constraint weights A [N, Q] (bc-gplvm)
-    ky: RBFParams    # [] each: observation-kernel log-hyperparameters
-    kx: DynParams    # [] each: dynamics-kernel log-hyperparameters (GPDM)
+    x: jax.Array  # [N, Q] latents, or back-constraint weights A [N, Q] (bc-gplvm)
+    ky: RBFParams  # [] each: observation-kernel log-hyperparameters
+    kx: DynParams  # [] each: dynamics-kernel log-hyperparameters (GPDM)
     log_w: jax.Array  # [D] log per-channel scales w_d (GPDM)
 
 

@@ -6,10 +6,11 @@ chunk; the checkpoint saver is :func:`jaxlrl.latent.io.fit_checkpointer`::
     with tqdm_progress(cfg) as bar:
         model, info = fit(y, starts, cfg, on_chunk=chain(fit_checkpointer(folder, cfg), bar))
 """
+
 from __future__ import annotations
 
 import contextlib
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from tqdm.auto import tqdm

@@ -14,15 +14,15 @@ A fit-state checkpoint (:func:`fit_checkpointer`, :func:`restore_fit_state`) sto
     model, info = fit(y, starts, cfg, on_chunk=fit_checkpointer(folder, cfg),
                       initial=restore_fit_state(folder, cfg, y, starts))
 """
+
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 
 import jax
 import numpy as np
-
-from typing import Callable
 
 from jaxlrl import checkpoint
 from jaxlrl.errors import JaxlrlError
@@ -38,12 +38,20 @@ FORMAT = "jaxlrl.latent.model/1"
 
 
 def _jsonable(d):
-    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist")
-                                 else str(o)))
+    return json.loads(
+        json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    )
 
 
-def save_model(directory, model: LatentModel, *, config, dataset_meta: dict | None = None,
-               step: int = 0, extra: dict | None = None):
+def save_model(
+    directory,
+    model: LatentModel,
+    *,
+    config,
+    dataset_meta: dict | None = None,
+    step: int = 0,
+    extra: dict | None = None,
+):
     """Writes ``model`` to ``directory`` as checkpoint step ``step``.
 
     Args:
@@ -59,15 +67,20 @@ def save_model(directory, model: LatentModel, *, config, dataset_meta: dict | No
       The path of the written step folder.
     """
     cfg = config.to_dict() if hasattr(config, "to_dict") else dict(config)
-    meta = _jsonable({
-        "format": FORMAT,
-        "spec": model.spec.to_dict(),
-        "config": cfg,
-        "dataset": dataset_meta,
-        "extra": extra or {},
-        "shapes": {k: list(np.shape(v)) for k, v in
-                   zip(LatentArrays._fields, model.arrays) if k != "params"},
-    })
+    meta = _jsonable(
+        {
+            "format": FORMAT,
+            "spec": model.spec.to_dict(),
+            "config": cfg,
+            "dataset": dataset_meta,
+            "extra": extra or {},
+            "shapes": {
+                k: list(np.shape(v))
+                for k, v in zip(LatentArrays._fields, model.arrays)
+                if k != "params"
+            },
+        }
+    )
     return checkpoint.save(directory, step, _to_state(model.arrays), meta, keep=None)
 
 
@@ -90,10 +103,20 @@ def _template(meta: dict) -> LatentArrays:
     def z(name, dtype=f8):
         return np.zeros(shapes[name], dtype)
 
-    params = GPParams(x=np.zeros((n, q), f8), ky=RBFParams(*np.zeros((4,), f8)),
-                      kx=DynParams(*np.zeros((4,), f8)), log_w=np.zeros(d, f8))
-    return LatentArrays(params=params, **{k: z(k, np.int32 if k == "seq_starts" else f8)
-                                          for k in LatentArrays._fields if k != "params"})
+    params = GPParams(
+        x=np.zeros((n, q), f8),
+        ky=RBFParams(*np.zeros((4,), f8)),
+        kx=DynParams(*np.zeros((4,), f8)),
+        log_w=np.zeros(d, f8),
+    )
+    return LatentArrays(
+        params=params,
+        **{
+            k: z(k, np.int32 if k == "seq_starts" else f8)
+            for k in LatentArrays._fields
+            if k != "params"
+        },
+    )
 
 
 def _from_state(state: dict, template: LatentArrays) -> LatentArrays:
@@ -127,26 +150,34 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
     directory = os.fspath(directory)
     state, meta, _ = checkpoint.restore(directory, None, step=step)
     if meta.get("format") != FORMAT or "spec" not in meta or "shapes" not in meta:
-        raise JaxlrlError(f"not a latent-model checkpoint (format {meta.get('format')!r}, "
-                          f"expected {FORMAT!r})", file=directory)
+        raise JaxlrlError(
+            f"not a latent-model checkpoint (format {meta.get('format')!r}, expected {FORMAT!r})",
+            file=directory,
+        )
     try:
         template = _template(meta)
         arrays = _from_state(state, template)
     except (KeyError, TypeError, ValueError) as err:
-        raise JaxlrlError(f"latent-model checkpoint is damaged: {err}",
-                          file=directory) from None
-    expected = {**meta["shapes"], "params.x": np.shape(template.params.x),
-                "params.log_w": np.shape(template.params.log_w)}
+        raise JaxlrlError(f"latent-model checkpoint is damaged: {err}", file=directory) from None
+    expected = {
+        **meta["shapes"],
+        "params.x": np.shape(template.params.x),
+        "params.log_w": np.shape(template.params.log_w),
+    }
     for name, shape in expected.items():
         obj = arrays.params if name.startswith("params.") else arrays
         got = list(np.shape(getattr(obj, name.split(".")[-1])))
         if got != list(shape):
-            raise JaxlrlError(f"array '{name}' has shape {got}, expected {list(shape)}",
-                              file=directory, field=name)
+            raise JaxlrlError(
+                f"array '{name}' has shape {got}, expected {list(shape)}",
+                file=directory,
+                field=name,
+            )
     leaves = jax.tree_util.tree_leaves(arrays)
     if not all(np.all(np.isfinite(l)) for l in leaves if np.issubdtype(l.dtype, np.floating)):
-        raise JaxlrlError("latent-model checkpoint holds non-finite values (damaged)",
-                          file=directory)
+        raise JaxlrlError(
+            "latent-model checkpoint holds non-finite values (damaged)", file=directory
+        )
     spec = ModelSpec.from_dict(meta["spec"])
     arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
     return LatentModel(arrays=arrays, spec=spec), meta
@@ -171,8 +202,9 @@ def fit_checkpointer(directory, cfg: FitConfig, *, keep: int = 2) -> Callable[[F
     meta = {"config": _cfg_json(cfg)}
 
     def save(st: FitState) -> None:
-        checkpoint.save(directory, st.chunk, _fit_state_tree(st),
-                        {**meta, "chunk": st.chunk}, keep=keep)
+        checkpoint.save(
+            directory, st.chunk, _fit_state_tree(st), {**meta, "chunk": st.chunk}, keep=keep
+        )
 
     return save
 
@@ -189,7 +221,13 @@ def restore_fit_state(directory, cfg: FitConfig, y, seq_starts) -> FitState | No
     template = initial_state(prepare(y, seq_starts, cfg), cfg)
     restored, meta, step = checkpoint.restore(directory, _fit_state_tree(template))
     if meta.get("config") != _cfg_json(cfg):
-        raise JaxlrlError("the checkpoint was written with a different configuration: "
-                          f"{meta.get('config')}", file=directory, field="config")
-    return FitState(loop=jax.tree_util.tree_map(jax.numpy.asarray, restored["loop"]),
-                    retries=np.asarray(restored["retries"]), chunk=int(step))
+        raise JaxlrlError(
+            f"the checkpoint was written with a different configuration: {meta.get('config')}",
+            file=directory,
+            field="config",
+        )
+    return FitState(
+        loop=jax.tree_util.tree_map(jax.numpy.asarray, restored["loop"]),
+        retries=np.asarray(restored["retries"]),
+        chunk=int(step),
+    )

@@ -13,6 +13,7 @@ References:
   (eqs. 8 and 11 for the kernels). Lawrence, "Probabilistic non-linear principal component
   analysis with Gaussian process latent variable models", JMLR 2005.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,31 +39,37 @@ __all__ = [
     "rbf_lin_gram",
 ]
 
+
 class RBFParams(NamedTuple):
     """Log-hyperparameters of the observation kernel :func:`rbf_y` (each ``[]``)."""
 
-    log_var: jax.Array    # log θ1, RBF variance
+    log_var: jax.Array  # log θ1, RBF variance
     log_gamma: jax.Array  # log θ2, inverse squared width
-    log_bias: jax.Array   # log θ3, bias (used only with ``bias=True``)
-    log_beta: jax.Array   # log θ4, noise precision
+    log_bias: jax.Array  # log θ3, bias (used only with ``bias=True``)
+    log_beta: jax.Array  # log θ4, noise precision
 
 
 class DynParams(NamedTuple):
     """Log-hyperparameters of the dynamics kernel :func:`dyn_kernel` (each ``[]``)."""
 
-    log_var: jax.Array    # log α1, RBF variance
+    log_var: jax.Array  # log α1, RBF variance
     log_gamma: jax.Array  # log α2, inverse squared width
-    log_lin: jax.Array    # log α3, linear weight
-    log_beta: jax.Array   # log α4, noise precision
+    log_lin: jax.Array  # log α3, linear weight
+    log_beta: jax.Array  # log α4, noise precision
 
 
 #: Clamp intervals ``(lo, hi)`` of the Y-kernel log-hyperparameters. The upper bound of
 #: ``log β`` is the noise floor (noise variance ≥ 1e-6 in standardised units).
-RBF_BOUNDS = RBFParams(log_var=(-9.0, 9.0), log_gamma=(-9.0, 9.0), log_bias=(-14.0, 5.0),
-                       log_beta=(-9.0, math.log(1e6)))
+RBF_BOUNDS = RBFParams(
+    log_var=(-9.0, 9.0),
+    log_gamma=(-9.0, 9.0),
+    log_bias=(-14.0, 5.0),
+    log_beta=(-9.0, math.log(1e6)),
+)
 #: Clamp intervals of the dynamics-kernel log-hyperparameters.
-DYN_BOUNDS = DynParams(log_var=(-9.0, 9.0), log_gamma=(-9.0, 9.0), log_lin=(-14.0, 9.0),
-                       log_beta=(-9.0, math.log(1e6)))
+DYN_BOUNDS = DynParams(
+    log_var=(-9.0, 9.0), log_gamma=(-9.0, 9.0), log_lin=(-14.0, 9.0), log_beta=(-9.0, math.log(1e6))
+)
 #: Initial hyperparameter VALUES of a fit, by field (θ = exp of the field): θ = (1, 1, 1e-3,
 #: 100), α = (1, 1, 0.1, 100); :func:`log_params` turns them into log-hyperparameters.
 RBF_THETA0 = RBFParams(log_var=1.0, log_gamma=1.0, log_bias=1e-3, log_beta=100.0)
@@ -157,8 +164,9 @@ def _outer(x):
 
 
 @jax.custom_vjp
-def rbf_lin_gram(x: jax.Array, log_var: jax.Array, log_gamma: jax.Array,
-                 log_lin: jax.Array) -> jax.Array:
+def rbf_lin_gram(
+    x: jax.Array, log_var: jax.Array, log_gamma: jax.Array, log_lin: jax.Array
+) -> jax.Array:
     """``v exp(−γ/2 ‖x_i − x_j‖²) + c x_iᵀx_j`` ``[N, N]`` (the dynamics kernel's Gram
     matrix) with a fused hand-written VJP: the RBF part as :func:`rbf_gram`, the linear
     part ``∂/∂ log c = c Σ_i x_i·(G x)_i`` and ``∂/∂x = c (G x + Gᵀx)``. Autodiff of the
@@ -232,8 +240,9 @@ def dyn_kernel(xa: jax.Array, xb: jax.Array, kx: DynParams, *, white: bool) -> j
     if xb is xa:
         k = rbf_lin_gram(xa, p.log_var, p.log_gamma, p.log_lin)
     else:
-        k = (jnp.exp(p.log_var - 0.5 * jnp.exp(p.log_gamma) * sqdist(xa, xb))
-             + jnp.exp(p.log_lin) * (xa @ xb.T))
+        k = jnp.exp(p.log_var - 0.5 * jnp.exp(p.log_gamma) * sqdist(xa, xb)) + jnp.exp(
+            p.log_lin
+        ) * (xa @ xb.T)
     if white:
         k = add_diagonal(k, jnp.exp(-p.log_beta))
     return k

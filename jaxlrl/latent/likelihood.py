@@ -27,6 +27,7 @@ Shape legend: ``N`` frames, ``D`` columns (channels or latent dims).
 References:
   Wang, Fleet & Hertzmann 2008, eqs. (7) and (10); Lawrence 2005, eq. (6) and its gradient.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -42,8 +43,16 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
 from jaxlrl.runtime import cpu_cores
 
-__all__ = ["IMPLS", "resolve_impl", "host_impl", "gp_nll", "gp_nll_pair",
-           "gp_nll_reference_autodiff", "blas_threads", "pair_blas_threads"]
+__all__ = [
+    "IMPLS",
+    "resolve_impl",
+    "host_impl",
+    "gp_nll",
+    "gp_nll_pair",
+    "gp_nll_reference_autodiff",
+    "blas_threads",
+    "pair_blas_threads",
+]
 
 #: Values of ``impl``: ``"auto"`` and the three routes.
 IMPLS = ("auto", "native", "lapack", "xla")
@@ -59,11 +68,15 @@ def resolve_impl(impl: str, dtype, *, native_available: bool) -> str:
       JaxlrlError: unknown ``impl``, or ``"native"`` when the kernel is not available.
     """
     if impl not in IMPLS:
-        raise JaxlrlError(f"unknown likelihood route {impl!r}; expected one of {IMPLS}",
-                          field="likelihood")
+        raise JaxlrlError(
+            f"unknown likelihood route {impl!r}; expected one of {IMPLS}", field="likelihood"
+        )
     if impl == "native" and not native_available:
-        raise JaxlrlError(f"likelihood route 'native' asked for, but the native kernel is "
-                          f"unavailable ({native.status()})", field="likelihood")
+        raise JaxlrlError(
+            f"likelihood route 'native' asked for, but the native kernel is "
+            f"unavailable ({native.status()})",
+            field="likelihood",
+        )
     if impl == "auto":
         impl = "native" if native_available else "lapack"
     if impl == "native" and np.dtype(dtype) != np.float64:
@@ -110,8 +123,11 @@ def _const(n, d):
 
 def _result_shapes(k, r):
     """Shapes of ``(value, K-gradient, K⁻¹R)`` for one likelihood."""
-    return (jax.ShapeDtypeStruct((), k.dtype), jax.ShapeDtypeStruct(k.shape, k.dtype),
-            jax.ShapeDtypeStruct(r.shape, k.dtype))
+    return (
+        jax.ShapeDtypeStruct((), k.dtype),
+        jax.ShapeDtypeStruct(k.shape, k.dtype),
+        jax.ShapeDtypeStruct(r.shape, k.dtype),
+    )
 
 
 def _lapack_host(k, r, grad):
@@ -123,8 +139,11 @@ def _lapack_host(k, r, grad):
     c, info = potrf(k.T, lower=1, clean=0)  # k.T is K F-ordered: reads K's upper triangle
     if info != 0:
         nan = np.full((), np.nan, k.dtype)
-        return (nan, np.full(k.shape, np.nan, k.dtype), np.full(r.shape, np.nan, k.dtype)
-                ) if grad else (nan,)
+        return (
+            (nan, np.full(k.shape, np.nan, k.dtype), np.full(r.shape, np.nan, k.dtype))
+            if grad
+            else (nan,)
+        )
     logdet = 2.0 * np.sum(np.log(np.diagonal(c)))
     if not grad:
         alpha, info = potrs(c, r, lower=1)
@@ -155,8 +174,9 @@ def _lapack_batched(k, r, grad, outs):
 
 def _lapack(k, r, grad):
     outs = _result_shapes(k, r) if grad else _result_shapes(k, r)[:1]
-    res = jax.pure_callback(lambda k_, r_: _lapack_batched(k_, r_, grad, outs), outs, k, r,
-                            vmap_method="broadcast_all")
+    res = jax.pure_callback(
+        lambda k_, r_: _lapack_batched(k_, r_, grad, outs), outs, k, r, vmap_method="broadcast_all"
+    )
     return (res[0], jnp.triu(res[1]), res[2]) if grad else res
 
 
@@ -164,8 +184,9 @@ def _native(k, r, grad):
     """The FFI kernel, in place on K's buffer (aliased to the gradient output, so XLA copies
     K only when it is still needed); its gradient is exactly triangular."""
     target = native.TARGET_VALUE_GRAD if grad else native.TARGET_VALUE
-    out = jax.ffi.ffi_call(target, _result_shapes(k, r), vmap_method="broadcast_all",
-                           input_output_aliases={0: 1})(k, r)
+    out = jax.ffi.ffi_call(
+        target, _result_shapes(k, r), vmap_method="broadcast_all", input_output_aliases={0: 1}
+    )(k, r)
     return tuple(out) if grad else (out[0],)
 
 
@@ -189,7 +210,8 @@ def _xla(k, r, grad):
 def _on_cpu(cpu_fn):
     """``cpu_fn`` on CPU, the XLA route elsewhere (decided by the platform, not the host)."""
     return lambda k, r, grad: jax.lax.platform_dependent(
-        k, r, cpu=lambda k, r: cpu_fn(k, r, grad), default=lambda k, r: _xla(k, r, grad))
+        k, r, cpu=lambda k, r: cpu_fn(k, r, grad), default=lambda k, r: _xla(k, r, grad)
+    )
 
 
 def _with_vjp(route):
@@ -212,8 +234,11 @@ def _with_vjp(route):
 
 
 #: The likelihood of each route (constant).
-_ROUTES = {"native": _with_vjp(_on_cpu(_native)), "lapack": _with_vjp(_on_cpu(_lapack)),
-           "xla": _with_vjp(_xla)}
+_ROUTES = {
+    "native": _with_vjp(_on_cpu(_native)),
+    "lapack": _with_vjp(_on_cpu(_lapack)),
+    "xla": _with_vjp(_xla),
+}
 
 
 def _check_gp_inputs(k, r):
@@ -256,14 +281,15 @@ def _pair_route(parallel: bool):
 
     def call(target, k1, r1, k2, r2):
         outs = _result_shapes(k1, r1) + _result_shapes(k2, r2)
-        return jax.ffi.ffi_call(target, outs, vmap_method="broadcast_all",
-                                input_output_aliases={0: 1, 2: 4})(
-            k1, r1, k2, r2, parallel=np.int32(parallel))
+        return jax.ffi.ffi_call(
+            target, outs, vmap_method="broadcast_all", input_output_aliases={0: 1, 2: 4}
+        )(k1, r1, k2, r2, parallel=np.int32(parallel))
 
     def both(grad):
         def cpu(k1, r1, k2, r2):
-            out = call(native.TARGET_PAIR_VALUE_GRAD if grad else native.TARGET_PAIR_VALUE,
-                       k1, r1, k2, r2)
+            out = call(
+                native.TARGET_PAIR_VALUE_GRAD if grad else native.TARGET_PAIR_VALUE, k1, r1, k2, r2
+            )
             return tuple(out) if grad else (out[0], out[3])
 
         def other(k1, r1, k2, r2):

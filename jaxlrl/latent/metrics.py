@@ -7,6 +7,7 @@ References:
   Venna & Kaski, "Neighborhood preservation in nonlinear projection methods: an
   experimental study", ICANN 2001 (trustworthiness and continuity, eqs. 1–2).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -90,12 +91,14 @@ def continuity_metrics(Y, X, seq_starts, *, k: int = 10, Y_rec=None) -> dict:
     Y = np.asarray(Y, dtype=np.float64)
     X = np.asarray(X, dtype=np.float64)
     if Y.ndim != 2 or X.ndim != 2 or Y.shape[0] != X.shape[0]:
-        raise JaxlrlError(f"Y [N, D] and X [N, Q] must have the same N; got {Y.shape} and "
-                          f"{X.shape}", field="X")
+        raise JaxlrlError(
+            f"Y [N, D] and X [N, Q] must have the same N; got {Y.shape} and {X.shape}", field="X"
+        )
     n = Y.shape[0]
     if not (1 <= k < (n - 1) / 1.5):
-        raise JaxlrlError(f"k must satisfy 1 <= k < (N-1)/1.5 = {(n - 1) / 1.5:.1f}, got {k}",
-                          field="k")
+        raise JaxlrlError(
+            f"k must satisfy 1 <= k < (N-1)/1.5 = {(n - 1) / 1.5:.1f}, got {k}", field="k"
+        )
     order_y, order_x = _order(Y), _order(X)  # each sorted once for all three uses
     if Y_rec is None:
         Y_rec = Y[order_x[:, :k]].mean(axis=1)

@@ -3,6 +3,7 @@
 Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences,
 ``M = N − oP`` dynamics pairs (GPDM; 0 otherwise), ``Qi`` dynamics input dims.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,8 +18,16 @@ from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
 from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
 
-__all__ = ["MODELS", "ModelSpec", "FitData", "LatentArrays", "LatentModel", "objective",
-           "latents_of", "build_model"]
+__all__ = [
+    "MODELS",
+    "ModelSpec",
+    "FitData",
+    "LatentArrays",
+    "LatentModel",
+    "objective",
+    "latents_of",
+    "build_model",
+]
 
 #: The latent models (``FitConfig.model``, ``ModelSpec.model``).
 MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
@@ -28,21 +37,21 @@ MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
 class ModelSpec:
     """Static (hashable) description of a model: never traced."""
 
-    model: str = "gpdm"          # one of MODELS
-    latent_dim: int = 2          # Q
-    lam: float = 1.0             # weight of L_X (D/Q when balanced)
-    order: int = 1               # dynamics order
-    velocity: bool = False       # velocity dynamics
-    bias: bool = False           # bias term in the Y kernel
-    x_prior: bool = True         # unit-Gaussian prior on X (GPLVM / bc-GPLVM)
-    bc_gamma: float = 1.0        # back-constraint inverse squared width
-    likelihood: str = "auto"     # GP-likelihood route (jaxlrl.latent.likelihood.IMPLS)
+    model: str = "gpdm"  # one of MODELS
+    latent_dim: int = 2  # Q
+    lam: float = 1.0  # weight of L_X (D/Q when balanced)
+    order: int = 1  # dynamics order
+    velocity: bool = False  # velocity dynamics
+    bias: bool = False  # bias term in the Y kernel
+    x_prior: bool = True  # unit-Gaussian prior on X (GPLVM / bc-GPLVM)
+    bc_gamma: float = 1.0  # back-constraint inverse squared width
+    likelihood: str = "auto"  # GP-likelihood route (jaxlrl.latent.likelihood.IMPLS)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ModelSpec":
+    def from_dict(cls, d: dict) -> ModelSpec:
         """The spec of ``d`` (missing keys take their defaults).
 
         Raises:
@@ -51,40 +60,55 @@ class ModelSpec:
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(d) - set(names))
         if unknown:
-            raise JaxlrlError(f"unknown ModelSpec key(s) {unknown}; expected some of {names}",
-                              field=unknown[0])
+            raise JaxlrlError(
+                f"unknown ModelSpec key(s) {unknown}; expected some of {names}", field=unknown[0]
+            )
         return cls(**d)
 
 
 class FitData(NamedTuple):
     """Arrays an objective needs besides the parameters."""
 
-    y: jax.Array          # [N, D] standardised data
-    in_idx: jax.Array     # [M] dynamics window starts (int32)
+    y: jax.Array  # [N, D] standardised data
+    in_idx: jax.Array  # [M] dynamics window starts (int32)
     start_idx: jax.Array  # [oP] sequence-start frames (int32)
-    kbc: jax.Array        # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
+    kbc: jax.Array  # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
 
 
-def objective(params: GPParams, data: FitData, jitter, spec: ModelSpec, *,
-              side_by_side: bool = True) -> jax.Array:
+def objective(
+    params: GPParams, data: FitData, jitter, spec: ModelSpec, *, side_by_side: bool = True
+) -> jax.Array:
     """The objective of ``spec.model`` (scalar, lower is better), its likelihoods on the
     route ``spec.likelihood``; ``side_by_side`` (static): the GPDM's native pair on two
     threads (see :func:`jaxlrl.latent.likelihood.gp_nll_pair`)."""
     impl = spec.likelihood
     if spec.model == "gpdm":
-        return gpdm_objective(params, data.y, data.in_idx, data.start_idx, lam=spec.lam,
-                              order=spec.order, velocity=spec.velocity, bias=spec.bias,
-                              jitter=jitter, impl=impl, side_by_side=side_by_side)
+        return gpdm_objective(
+            params,
+            data.y,
+            data.in_idx,
+            data.start_idx,
+            lam=spec.lam,
+            order=spec.order,
+            velocity=spec.velocity,
+            bias=spec.bias,
+            jitter=jitter,
+            impl=impl,
+            side_by_side=side_by_side,
+        )
     if spec.model == "gplvm":
-        return gplvm_objective(params, data.y, bias=spec.bias, x_prior=spec.x_prior,
-                               jitter=jitter, impl=impl)
+        return gplvm_objective(
+            params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter, impl=impl
+        )
     if spec.model == "bc-gplvm":
-        return bc_objective(params, data.y, data.kbc, bias=spec.bias, x_prior=spec.x_prior,
-                            jitter=jitter, impl=impl)
+        return bc_objective(
+            params, data.y, data.kbc, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter, impl=impl
+        )
     if spec.model == "pca":  # latents fixed at PCA; only the kernel is learned
         frozen = params._replace(x=jax.lax.stop_gradient(params.x))
-        return gplvm_objective(frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter,
-                               impl=impl)
+        return gplvm_objective(
+            frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter, impl=impl
+        )
     raise ValueError(f"unknown model {spec.model!r}")
 
 
@@ -98,20 +122,20 @@ def latents_of(params: GPParams, data: FitData, spec: ModelSpec) -> jax.Array:
 class LatentArrays(NamedTuple):
     """Every array of a fitted model (what a checkpoint stores)."""
 
-    params: GPParams       # the optimised unconstrained parameters
-    x: jax.Array           # [N, Q] latents
-    y: jax.Array           # [N, D] standardised training data
-    mean: jax.Array        # [D] standardiser mean (data units)
-    std: jax.Array         # [D] standardiser scale (data units)
+    params: GPParams  # the optimised unconstrained parameters
+    x: jax.Array  # [N, Q] latents
+    y: jax.Array  # [N, D] standardised training data
+    mean: jax.Array  # [D] standardiser mean (data units)
+    std: jax.Array  # [D] standardiser scale (data units)
     seq_starts: jax.Array  # [P] int32
-    chol_y: jax.Array      # [N, N] lower Cholesky factor of K_Y (+ jitter)
-    alpha_y: jax.Array     # [N, D] K_Y⁻¹ Y
-    x_in: jax.Array        # [M, Qi] dynamics inputs
-    chol_x: jax.Array      # [M, M] lower Cholesky factor of K_X (+ jitter)
-    alpha_x: jax.Array     # [M, Q] K_X⁻¹ X_out
-    y_bc: jax.Array        # [N, D] data the back-constraint is anchored on (or [0, D])
-    a_bc: jax.Array        # [N, Q] back-constraint weights (or [0, Q])
-    jitter: jax.Array      # [] diagonal jitter used
+    chol_y: jax.Array  # [N, N] lower Cholesky factor of K_Y (+ jitter)
+    alpha_y: jax.Array  # [N, D] K_Y⁻¹ Y
+    x_in: jax.Array  # [M, Qi] dynamics inputs
+    chol_x: jax.Array  # [M, M] lower Cholesky factor of K_X (+ jitter)
+    alpha_x: jax.Array  # [M, Q] K_X⁻¹ X_out
+    y_bc: jax.Array  # [N, D] data the back-constraint is anchored on (or [0, D])
+    a_bc: jax.Array  # [N, Q] back-constraint weights (or [0, Q])
+    jitter: jax.Array  # [] diagonal jitter used
 
 
 @jax.tree_util.register_dataclass
@@ -120,7 +144,7 @@ class LatentModel:
     """A fitted latent model: arrays plus the static :class:`ModelSpec` (a pytree)."""
 
     arrays: LatentArrays
-    spec: ModelSpec = dataclasses.field(metadata=dict(static=True))
+    spec: ModelSpec = dataclasses.field(metadata={"static": True})
 
     @property
     def x(self) -> jax.Array:
@@ -150,8 +174,9 @@ def _chol_alpha(k, r):
     return chol, jax.scipy.linalg.cho_solve((chol, True), r)
 
 
-def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
-                mean, std, seq_starts) -> LatentModel:
+def build_model(
+    params: GPParams, data: FitData, jitter, spec: ModelSpec, mean, std, seq_starts
+) -> LatentModel:
     """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
     x = latents_of(params, data, spec)
     k = add_diagonal(rbf_y(x, x, params.ky, bias=spec.bias, white=True), jitter)
@@ -171,9 +196,19 @@ def build_model(params: GPParams, data: FitData, jitter, spec: ModelSpec,
         y_bc = jnp.zeros((0, data.y.shape[1]), x.dtype)
         a_bc = jnp.zeros((0, q), x.dtype)
     arrays = LatentArrays(
-        params=params, x=x, y=data.y, mean=jnp.asarray(mean), std=jnp.asarray(std),
-        seq_starts=jnp.asarray(seq_starts, jnp.int32), chol_y=chol_y, alpha_y=alpha_y,
-        x_in=x_in, chol_x=chol_x, alpha_x=alpha_x, y_bc=y_bc, a_bc=a_bc,
+        params=params,
+        x=x,
+        y=data.y,
+        mean=jnp.asarray(mean),
+        std=jnp.asarray(std),
+        seq_starts=jnp.asarray(seq_starts, jnp.int32),
+        chol_y=chol_y,
+        alpha_y=alpha_y,
+        x_in=x_in,
+        chol_x=chol_x,
+        alpha_x=alpha_x,
+        y_bc=y_bc,
+        a_bc=a_bc,
         jitter=jnp.asarray(jitter, x.dtype),
     )
     return LatentModel(arrays=arrays, spec=spec)

@@ -19,6 +19,7 @@ compiler, no headers, ``JAXLRL_NATIVE=0``), :func:`load` returns ``None``, the r
 :func:`status` and given once as a ``RuntimeWarning``. The kernel never changes the BLAS
 thread count (see :func:`jaxlrl.latent.likelihood.blas_threads`).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -37,8 +38,19 @@ import jaxlib
 import numpy as np
 from scipy.linalg import cython_blas, cython_lapack
 
-__all__ = ["NativeLib", "NativeUnavailable", "load", "load_result", "build", "build_and_load",
-           "native_disabled", "status", "cache_dir", "DISABLE_ENV", "CACHE_ENV"]
+__all__ = [
+    "NativeLib",
+    "NativeUnavailable",
+    "load",
+    "load_result",
+    "build",
+    "build_and_load",
+    "native_disabled",
+    "status",
+    "cache_dir",
+    "DISABLE_ENV",
+    "CACHE_ENV",
+]
 
 #: Set to ``0`` to keep the native kernel off (route ``"auto"`` then resolves to ``"lapack"``).
 DISABLE_ENV = "JAXLRL_NATIVE"
@@ -51,8 +63,15 @@ TARGET_VALUE = "jaxlrl_gp_value"
 TARGET_PAIR_VALUE_GRAD = "jaxlrl_gp_pair_value_grad"
 TARGET_PAIR_VALUE = "jaxlrl_gp_pair_value"
 TARGETS = (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE)
-BLAS_ORDER = (("lapack", "dpotrf"), ("lapack", "dtrtri"), ("lapack", "dlauum"),
-              ("blas", "dtrsm"), ("blas", "dtrmm"), ("blas", "dsyrk"), ("blas", "dsymm"))
+BLAS_ORDER = (
+    ("lapack", "dpotrf"),
+    ("lapack", "dtrtri"),
+    ("lapack", "dlauum"),
+    ("blas", "dtrsm"),
+    ("blas", "dtrmm"),
+    ("blas", "dsyrk"),
+    ("blas", "dsymm"),
+)
 BUILD_TIMEOUT_S = 300
 
 
@@ -68,8 +87,10 @@ class NativeLib:
     def _call(self, name: str, a: np.ndarray) -> int:
         square = a.ndim == 2 and a.shape[0] == a.shape[1]
         if a.dtype != np.float64 or not square or not a.flags.f_contiguous:
-            raise ValueError(f"{name} expects a square F-ordered float64 array, got "
-                             f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})")
+            raise ValueError(
+                f"{name} expects a square F-ordered float64 array, got "
+                f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})"
+            )
         fn = getattr(self.cdll, name)
         fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
         return int(fn(a.ctypes.data, a.shape[0]))
@@ -109,8 +130,12 @@ def load_result() -> tuple[NativeLib | None, str]:
     try:
         return build_and_load(), ""
     except NativeUnavailable as e:
-        warnings.warn(f"jaxlrl: native GP kernel unavailable ({e}); the GP likelihood uses "
-                      "the slower pure_callback route", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"jaxlrl: native GP kernel unavailable ({e}); the GP likelihood uses "
+            "the slower pure_callback route",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         return None, str(e)
 
 
@@ -134,8 +159,20 @@ class NativeUnavailable(Exception):
 
 def _compiler_command(include_dir: str, out: Path) -> list[str]:
     cxx = os.environ.get("CXX", "c++")
-    return [cxx, "-O2", "-std=c++17", "-shared", "-fPIC", "-pthread", "-w", "-I", include_dir,
-            str(SOURCE), "-o", str(out)]
+    return [
+        cxx,
+        "-O2",
+        "-std=c++17",
+        "-shared",
+        "-fPIC",
+        "-pthread",
+        "-w",
+        "-I",
+        include_dir,
+        str(SOURCE),
+        "-o",
+        str(out),
+    ]
 
 
 def build(include_dir: str, jaxlib_version: str) -> Path:
@@ -143,8 +180,12 @@ def build(include_dir: str, jaxlib_version: str) -> Path:
     compiled into it (atomically). Raises :class:`NativeUnavailable`."""
     key_cmd = " ".join(_compiler_command(include_dir, Path("OUT")))
     digest = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), key_cmd.encode(), jaxlib_version.encode(),
-                 sys.platform.encode()):
+    for part in (
+        SOURCE.read_bytes(),
+        key_cmd.encode(),
+        jaxlib_version.encode(),
+        sys.platform.encode(),
+    ):
         digest.update(part)
         digest.update(b"\0")
     name = f"gp_ffi-{digest.hexdigest()[:16]}.so"
@@ -175,8 +216,9 @@ def build(include_dir: str, jaxlib_version: str) -> Path:
     if proc.returncode != 0:
         tmp.unlink(missing_ok=True)
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise NativeUnavailable(f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): "
-                           + " | ".join(tail))
+        raise NativeUnavailable(
+            f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): " + " | ".join(tail)
+        )
     path = folder / name
     os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
     return path
@@ -208,13 +250,15 @@ def build_and_load() -> NativeLib:
     try:
         ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in BLAS_ORDER]
     except (KeyError, AttributeError) as e:
-        raise NativeUnavailable(f"SciPy does not export {e} through cython_blas/cython_lapack"
-                                ) from e
+        raise NativeUnavailable(
+            f"SciPy does not export {e} through cython_blas/cython_lapack"
+        ) from e
     cdll.jaxlrl_set_blas.argtypes = [ctypes.c_void_p] * len(ptrs)
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
     if cdll.jaxlrl_set_blas(*ptrs) != 0:
         raise NativeUnavailable("a SciPy BLAS/LAPACK pointer was null")
     for target in TARGETS:
-        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(cdll, target)),
-                                    platform="cpu")
+        jax.ffi.register_ffi_target(
+            target, jax.ffi.pycapsule(getattr(cdll, target)), platform="cpu"
+        )
     return NativeLib(path, cdll)

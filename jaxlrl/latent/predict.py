@@ -10,6 +10,7 @@ References:
   Wang, Fleet & Hertzmann 2008, eqs. (36)–(37) (dynamics mean/variance); Rasmussen &
   Williams 2006, eqs. (2.25)–(2.26) (GP predictive mean and variance).
 """
+
 from __future__ import annotations
 
 import chex
@@ -93,8 +94,9 @@ def dynamics_predict(model: LatentModel, x_in) -> tuple[jax.Array, jax.Array]:
       Wang et al. 2008, eqs. (36)–(37).
     """
     if model.spec.model != "gpdm":
-        raise JaxlrlError(f"dynamics prediction needs a GPDM, this model is "
-                          f"{model.spec.model!r}", field="model")
+        raise JaxlrlError(
+            f"dynamics prediction needs a GPDM, this model is {model.spec.model!r}", field="model"
+        )
     x_in = jnp.asarray(x_in, model.arrays.x.dtype)
     chex.assert_rank(x_in, 2)
     chex.assert_axis_dimension(x_in, 1, model.latent_dim * model.spec.order)
@@ -113,8 +115,9 @@ def rollout(model: LatentModel, x_init, steps: int) -> jax.Array:
       ``[o + T, Q]`` the initial latents followed by the predicted ones.
     """
     if model.spec.model != "gpdm":
-        raise JaxlrlError(f"rollout needs a GPDM, this model is {model.spec.model!r}",
-                          field="model")
+        raise JaxlrlError(
+            f"rollout needs a GPDM, this model is {model.spec.model!r}", field="model"
+        )
     x_init = jnp.asarray(x_init, model.arrays.x.dtype)
     order = model.spec.order
     chex.assert_shape(x_init, (order, model.latent_dim))

@@ -2,6 +2,7 @@
 
 Shape legend: ``N`` frames, ``D`` channels, ``P`` sequences.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,6 +3,7 @@
 Poses are ``[N, D]`` float64 in the channel order of ``skeleton.channel_names`` (root
 channels first, then bone dofs in bone file order), in the file's units (degrees for CMU).
 """
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.textio import read_text
 from jaxlrl.motion.skeleton import Skeleton
+from jaxlrl.textio import read_text
 
 
 def _layout(skeleton: Skeleton) -> dict[str, tuple[int, int]]:
@@ -56,7 +57,11 @@ def parse_amc(text: str, skeleton: Skeleton, file: str = "<amc>") -> np.ndarray:
         if missing:
             raise JaxlrlError(
                 f"frame {expected_frame - 1} is missing bone(s) {', '.join(missing)}; "
-                f"expected one line per bone with dofs", file=file, line=at_line, field=missing[0])
+                f"expected one line per bone with dofs",
+                file=file,
+                line=at_line,
+                field=missing[0],
+            )
         frames.append(cur)
 
     for idx, raw in enumerate(lines):
@@ -71,38 +76,60 @@ def parse_amc(text: str, skeleton: Skeleton, file: str = "<amc>") -> np.ndarray:
             if expected_frame is None:
                 expected_frame = k
             elif k != expected_frame:
-                raise JaxlrlError(f"expected frame number {expected_frame}, got {k}", file=file, line=ln,
-                                  field="frame")
+                raise JaxlrlError(
+                    f"expected frame number {expected_frame}, got {k}",
+                    file=file,
+                    line=ln,
+                    field="frame",
+                )
             expected_frame += 1
             cur = np.zeros(D)
             seen = set()
             frame_start_lines.append(ln)
             continue
         if cur is None:
-            raise JaxlrlError(f"expected a frame number before bone data, got {t[0]!r}", file=file, line=ln)
+            raise JaxlrlError(
+                f"expected a frame number before bone data, got {t[0]!r}", file=file, line=ln
+            )
         bone = t[0]
         if bone not in names_with_dofs:
             what = "has no dofs in the skeleton" if bone in all_bones else "is not in the skeleton"
-            raise JaxlrlError(f"bone {bone!r} {what}; expected one of the skeleton's bones with dofs",
-                              file=file, line=ln, field=bone)
+            raise JaxlrlError(
+                f"bone {bone!r} {what}; expected one of the skeleton's bones with dofs",
+                file=file,
+                line=ln,
+                field=bone,
+            )
         if bone in seen:
-            raise JaxlrlError(f"bone {bone!r} given twice in frame {expected_frame - 1}", file=file, line=ln,
-                              field=bone)
+            raise JaxlrlError(
+                f"bone {bone!r} given twice in frame {expected_frame - 1}",
+                file=file,
+                line=ln,
+                field=bone,
+            )
         off, cnt = layout[bone]
         vals = t[1:]
         if len(vals) != cnt:
-            raise JaxlrlError(f"bone {bone!r}: expected {cnt} values, got {len(vals)}", file=file, line=ln,
-                              field=bone)
+            raise JaxlrlError(
+                f"bone {bone!r}: expected {cnt} values, got {len(vals)}",
+                file=file,
+                line=ln,
+                field=bone,
+            )
         try:
-            cur[off:off + cnt] = list(map(float, vals))
+            cur[off : off + cnt] = list(map(float, vals))
         except ValueError:
             bad = next(tok for tok in vals if not _is_float(tok))
-            raise JaxlrlError(f"bone {bone!r}: expected a number, got {bad!r}", file=file, line=ln,
-                              field=bone) from None
+            raise JaxlrlError(
+                f"bone {bone!r}: expected a number, got {bad!r}", file=file, line=ln, field=bone
+            ) from None
         seen.add(bone)
     if cur is None:
-        raise JaxlrlError("no frames found; expected frame numbers followed by bone lines", file=file,
-                          line=max(1, len(lines)))
+        raise JaxlrlError(
+            "no frames found; expected frame numbers followed by bone lines",
+            file=file,
+            line=max(1, len(lines)),
+        )
     close(len(lines))
     out = np.stack(frames).astype(np.float64)
     if not np.all(np.isfinite(out)):
@@ -124,8 +151,12 @@ def _raise_non_finite(lines, file):
         if len(t) > 1 and not raw.lstrip().startswith(("#", ":")):
             for tok in t[1:]:
                 if _is_float(tok) and not math.isfinite(float(tok)):
-                    raise JaxlrlError(f"bone {t[0]!r}: expected a finite number, got {tok!r}", file=file,
-                                      line=idx + 1, field=t[0])
+                    raise JaxlrlError(
+                        f"bone {t[0]!r}: expected a finite number, got {tok!r}",
+                        file=file,
+                        line=idx + 1,
+                        field=t[0],
+                    )
     raise JaxlrlError("non-finite value", file=file)  # pragma: no cover
 
 
@@ -133,7 +164,9 @@ def save_amc(path: str | os.PathLike, skeleton: Skeleton, poses) -> None:
     """Write ``poses [N, D]`` as an AMC file (``repr``-exact floats: reading it back is exact)."""
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses")
+        raise JaxlrlError(
+            f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
+        )
     if not np.all(np.isfinite(poses)):
         raise JaxlrlError("poses contain NaN or inf", field="poses")
     layout = _layout(skeleton)
@@ -147,5 +180,5 @@ def save_amc(path: str | os.PathLike, skeleton: Skeleton, poses) -> None:
         out.append(str(n + 1))
         for b in order:
             off, cnt = layout[b]
-            out.append(b + " " + " ".join(repr(float(v)) for v in row[off:off + cnt]))
+            out.append(b + " " + " ".join(repr(float(v)) for v in row[off : off + cnt]))
     Path(path).write_text("\n".join(out) + "\n")

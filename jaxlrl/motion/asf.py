@@ -4,6 +4,7 @@ Reads units, root order/axis/position/orientation, every bone (id, name, directi
 length, axis with its rotation order, dofs, limits) and the hierarchy. Any malformed input
 raises :class:`jaxlrl.errors.JaxlrlError` naming the file, the line and what was expected.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,13 +13,11 @@ import re
 from pathlib import Path
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.skeleton import Bone, Skeleton
 from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
-from jaxlrl.motion.skeleton import Bone, Skeleton
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
-
-
 
 
 def load_asf(path: str | os.PathLike) -> Skeleton:
@@ -66,31 +65,57 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
         if section == "units":
             if t[0] == "length":
                 if len(t) != 2:
-                    raise JaxlrlError("expected 'length <value>'", file=file, line=ln, field="units.length")
+                    raise JaxlrlError(
+                        "expected 'length <value>'", file=file, line=ln, field="units.length"
+                    )
                 length_unit = _num(t[1], file=file, line=ln, field="units.length")
                 if length_unit <= 0:
-                    raise JaxlrlError("expected a positive length unit", file=file, line=ln, field="units.length")
+                    raise JaxlrlError(
+                        "expected a positive length unit", file=file, line=ln, field="units.length"
+                    )
             elif t[0] == "angle":
                 if len(t) != 2 or t[1].lower() not in ("deg", "rad"):
-                    raise JaxlrlError("expected 'angle deg' or 'angle rad'", file=file, line=ln, field="units.angle")
+                    raise JaxlrlError(
+                        "expected 'angle deg' or 'angle rad'",
+                        file=file,
+                        line=ln,
+                        field="units.angle",
+                    )
                 angle_unit = t[1].lower()
         elif section == "root":
             key = t[0].lower()
             if key == "order":
                 order = tuple(x.lower() for x in t[1:])
-                if not order or any(x not in _DOFS[:6] for x in order) or len(set(order)) != len(order):
+                if (
+                    not order
+                    or any(x not in _DOFS[:6] for x in order)
+                    or len(set(order)) != len(order)
+                ):
                     raise JaxlrlError(
-                        f"expected root order of distinct TX TY TZ RX RY RZ, got {' '.join(t[1:])!r}",
-                        file=file, line=ln, field="root.order")
+                        "expected root order of distinct TX TY TZ RX RY RZ, got "
+                        f"{' '.join(t[1:])!r}",
+                        file=file,
+                        line=ln,
+                        field="root.order",
+                    )
                 root_order = order
             elif key == "axis":
                 if len(t) != 2 or sorted(t[1].upper()) != ["X", "Y", "Z"]:
-                    raise JaxlrlError("expected 'axis' with a permutation of XYZ", file=file, line=ln, field="root.axis")
+                    raise JaxlrlError(
+                        "expected 'axis' with a permutation of XYZ",
+                        file=file,
+                        line=ln,
+                        field="root.axis",
+                    )
                 root_axis = t[1].upper()
             elif key in ("position", "orientation"):
                 if len(t) != 4:
-                    raise JaxlrlError(f"expected 3 numbers after '{key}', got {len(t) - 1}",
-                                      file=file, line=ln, field=f"root.{key}")
+                    raise JaxlrlError(
+                        f"expected 3 numbers after '{key}', got {len(t) - 1}",
+                        file=file,
+                        line=ln,
+                        field=f"root.{key}",
+                    )
                 v = tuple(_num(x, file=file, line=ln, field=f"root.{key}") for x in t[1:])
                 if key == "position":
                     root_position = v
@@ -98,7 +123,12 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                     root_orientation = v
         elif section == "bonedata":
             if t[0] != "begin":
-                raise JaxlrlError(f"expected 'begin' of a bone, got {t[0]!r}", file=file, line=ln, field="bonedata")
+                raise JaxlrlError(
+                    f"expected 'begin' of a bone, got {t[0]!r}",
+                    file=file,
+                    line=ln,
+                    field="bonedata",
+                )
             i = _parse_bone(lines, i + 1, file, bones, bone_order)
             continue
         elif section == "hierarchy":
@@ -112,14 +142,25 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                 continue
             par = t[0]
             if par != "root" and par not in bones:
-                raise JaxlrlError(f"hierarchy names unknown bone {par!r}; expected a bone defined in :bonedata",
-                                  file=file, line=ln, field="hierarchy")
+                raise JaxlrlError(
+                    f"hierarchy names unknown bone {par!r}; expected a bone defined in :bonedata",
+                    file=file,
+                    line=ln,
+                    field="hierarchy",
+                )
             for child in t[1:]:
                 if child not in bones:
-                    raise JaxlrlError(f"hierarchy names unknown bone {child!r}; expected a bone defined in :bonedata",
-                                      file=file, line=ln, field="hierarchy")
+                    raise JaxlrlError(
+                        f"hierarchy names unknown bone {child!r}; expected a bone defined in "
+                        ":bonedata",
+                        file=file,
+                        line=ln,
+                        field="hierarchy",
+                    )
                 if child in parent_of:
-                    raise JaxlrlError(f"bone {child!r} has two parents", file=file, line=ln, field="hierarchy")
+                    raise JaxlrlError(
+                        f"bone {child!r} has two parents", file=file, line=ln, field="hierarchy"
+                    )
                 parent_of[child] = par
         i += 1
 
@@ -128,32 +169,56 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
     if "hierarchy" not in seen_sections:
         raise JaxlrlError("truncated file: expected a :hierarchy section", file=file, line=n)
     if "hierarchy_end" not in seen_sections:
-        raise JaxlrlError("truncated file: expected 'end' closing the :hierarchy", file=file, line=n)
+        raise JaxlrlError(
+            "truncated file: expected 'end' closing the :hierarchy", file=file, line=n
+        )
     for b in bone_order:
         if b not in parent_of:
-            raise JaxlrlError(f"bone {b!r} (line {bones[b]['line']}) is missing from the hierarchy",
-                              file=file, line=bones[b]["line"], field="hierarchy")
+            raise JaxlrlError(
+                f"bone {b!r} (line {bones[b]['line']}) is missing from the hierarchy",
+                file=file,
+                line=bones[b]["line"],
+                field="hierarchy",
+            )
     # cycles: every bone must reach the root
     for b in bone_order:
         seen = set()
         p = b
         while p != "root":
             if p in seen:
-                raise JaxlrlError(f"hierarchy has a cycle through {b!r}", file=file, line=bones[b]["line"], field="hierarchy")
+                raise JaxlrlError(
+                    f"hierarchy has a cycle through {b!r}",
+                    file=file,
+                    line=bones[b]["line"],
+                    field="hierarchy",
+                )
             seen.add(p)
             p = parent_of[p]
 
     out = tuple(
         Bone(
-            id=bones[b]["id"], name=b, parent=parent_of[b], direction=bones[b]["direction"],
-            length=bones[b]["length"], axis=bones[b]["axis"], axis_order=bones[b]["axis_order"],
-            dofs=bones[b]["dofs"], limits=bones[b]["limits"],
+            id=bones[b]["id"],
+            name=b,
+            parent=parent_of[b],
+            direction=bones[b]["direction"],
+            length=bones[b]["length"],
+            axis=bones[b]["axis"],
+            axis_order=bones[b]["axis_order"],
+            dofs=bones[b]["dofs"],
+            limits=bones[b]["limits"],
         )
         for b in bone_order
     )
-    return Skeleton(name=name, length_unit=length_unit, angle_unit=angle_unit, root_order=root_order,
-                    root_axis=root_axis, root_position=root_position, root_orientation=root_orientation,
-                    bones=out)
+    return Skeleton(
+        name=name,
+        length_unit=length_unit,
+        angle_unit=angle_unit,
+        root_order=root_order,
+        root_axis=root_axis,
+        root_position=root_position,
+        root_orientation=root_orientation,
+        bones=out,
+    )
 
 
 _LIMIT_RE = re.compile(r"\(\s*([^\s()]+)\s+([^\s()]+)\s*\)")
@@ -162,7 +227,9 @@ _LIMIT_RE = re.compile(r"\(\s*([^\s()]+)\s+([^\s()]+)\s*\)")
 def _parse_limit(s: str, *, file, line, field) -> tuple[float, float]:
     m = _LIMIT_RE.fullmatch(s.strip())
     if not m:
-        raise JaxlrlError(f"expected a limit '(lo hi)', got {s.strip()!r}", file=file, line=line, field=field)
+        raise JaxlrlError(
+            f"expected a limit '(lo hi)', got {s.strip()!r}", file=file, line=line, field=field
+        )
     vals = []
     for tok in m.groups():
         low = tok.lower()
@@ -173,7 +240,9 @@ def _parse_limit(s: str, *, file, line, field) -> tuple[float, float]:
         else:
             vals.append(_num(tok, file=file, line=line, field=field))
     if vals[0] > vals[1]:
-        raise JaxlrlError(f"expected lo <= hi in limit {s.strip()!r}", file=file, line=line, field=field)
+        raise JaxlrlError(
+            f"expected lo <= hi in limit {s.strip()!r}", file=file, line=line, field=field
+        )
     return vals[0], vals[1]
 
 
@@ -193,14 +262,18 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
         if key == "end":
             break
         if key.startswith(":"):
-            raise JaxlrlError(f"truncated bone: expected 'end' before {t[0]!r}", file=file, line=ln, field=where)
+            raise JaxlrlError(
+                f"truncated bone: expected 'end' before {t[0]!r}", file=file, line=ln, field=where
+            )
         if key == "id":
             if len(t) != 2:
                 raise JaxlrlError("expected 'id <int>'", file=file, line=ln, field=f"{where}.id")
             try:
                 info["id"] = int(t[1])
             except ValueError:
-                raise JaxlrlError(f"expected an integer id, got {t[1]!r}", file=file, line=ln, field=f"{where}.id") from None
+                raise JaxlrlError(
+                    f"expected an integer id, got {t[1]!r}", file=file, line=ln, field=f"{where}.id"
+                ) from None
         elif key == "name":
             if len(t) != 2:
                 raise JaxlrlError("expected 'name <bone>'", file=file, line=ln, field="name")
@@ -210,49 +283,89 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
             info["line"] = ln
         elif key == "direction":
             if len(t) != 4:
-                raise JaxlrlError(f"expected 3 numbers after 'direction', got {len(t) - 1}", file=file, line=ln,
-                                  field=f"{where}.direction")
-            info["direction"] = tuple(_num(x, file=file, line=ln, field=f"{where}.direction") for x in t[1:])
+                raise JaxlrlError(
+                    f"expected 3 numbers after 'direction', got {len(t) - 1}",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.direction",
+                )
+            info["direction"] = tuple(
+                _num(x, file=file, line=ln, field=f"{where}.direction") for x in t[1:]
+            )
         elif key == "length":
             if len(t) != 2:
-                raise JaxlrlError(f"expected 1 number after 'length', got {len(t) - 1}", file=file, line=ln,
-                                  field=f"{where}.length")
+                raise JaxlrlError(
+                    f"expected 1 number after 'length', got {len(t) - 1}",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.length",
+                )
             info["length"] = _num(t[1], file=file, line=ln, field=f"{where}.length")
             if info["length"] < 0:
-                raise JaxlrlError("expected a non-negative length", file=file, line=ln, field=f"{where}.length")
+                raise JaxlrlError(
+                    "expected a non-negative length", file=file, line=ln, field=f"{where}.length"
+                )
         elif key == "axis":
             if len(t) != 5 or sorted(t[4].upper()) != ["X", "Y", "Z"]:
-                raise JaxlrlError("expected 'axis <a> <b> <c> <order>' with order a permutation of XYZ",
-                                  file=file, line=ln, field=f"{where}.axis")
+                raise JaxlrlError(
+                    "expected 'axis <a> <b> <c> <order>' with order a permutation of XYZ",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.axis",
+                )
             info["axis"] = tuple(_num(x, file=file, line=ln, field=f"{where}.axis") for x in t[1:4])
             info["axis_order"] = t[4].upper()
         elif key == "dof":
             dofs = tuple(x.lower() for x in t[1:])
             bad = [x for x in dofs if x not in ("rx", "ry", "rz")]
             if not dofs or bad or len(set(dofs)) != len(dofs):
-                raise JaxlrlError(f"expected distinct rotational dofs among rx ry rz, got {' '.join(t[1:])!r}",
-                                  file=file, line=ln, field=f"{where}.dof")
+                raise JaxlrlError(
+                    f"expected distinct rotational dofs among rx ry rz, got {' '.join(t[1:])!r}",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.dof",
+                )
             info["dofs"] = dofs
         elif key == "limits":
             if not info["dofs"]:
-                raise JaxlrlError("'limits' before 'dof'", file=file, line=ln, field=f"{where}.limits")
-            lims = [_parse_limit(raw.split(None, 1)[1], file=file, line=ln, field=f"{where}.limits")]
+                raise JaxlrlError(
+                    "'limits' before 'dof'", file=file, line=ln, field=f"{where}.limits"
+                )
+            lims = [
+                _parse_limit(raw.split(None, 1)[1], file=file, line=ln, field=f"{where}.limits")
+            ]
             for _ in range(len(info["dofs"]) - 1):
                 i += 1
                 if i >= n:
-                    raise JaxlrlError(f"truncated file: expected {len(info['dofs'])} limits", file=file, line=n,
-                                      field=f"{where}.limits")
-                lims.append(_parse_limit(lines[i].split("#", 1)[0], file=file, line=i + 1, field=f"{where}.limits"))
+                    raise JaxlrlError(
+                        f"truncated file: expected {len(info['dofs'])} limits",
+                        file=file,
+                        line=n,
+                        field=f"{where}.limits",
+                    )
+                lims.append(
+                    _parse_limit(
+                        lines[i].split("#", 1)[0], file=file, line=i + 1, field=f"{where}.limits"
+                    )
+                )
             info["limits"] = tuple(lims)
         # other keys (bodymass, cofmass) are ignored
         i += 1
     else:
-        raise JaxlrlError("truncated file: expected 'end' closing the bone", file=file, line=n,
-                          field=info.get("name", "bonedata"))
+        raise JaxlrlError(
+            "truncated file: expected 'end' closing the bone",
+            file=file,
+            line=n,
+            field=info.get("name", "bonedata"),
+        )
     for req in ("id", "name", "direction", "length", "axis"):
         if req not in info:
-            raise JaxlrlError(f"bone is missing its '{req}' line", file=file, line=i + 1,
-                              field=info.get("name", "bonedata"))
+            raise JaxlrlError(
+                f"bone is missing its '{req}' line",
+                file=file,
+                line=i + 1,
+                field=info.get("name", "bonedata"),
+            )
     if not info["limits"]:
         info["limits"] = tuple((-math.inf, math.inf) for _ in info["dofs"])
     bones[info["name"]] = info

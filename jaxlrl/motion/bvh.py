@@ -6,6 +6,7 @@ orientation), leaves get an ``End Site`` at the bone end. The joint's rotation i
 local rotation L = C·M·C⁻¹, written as ``Zrotation Yrotation Xrotation`` (L = Rz·Ry·Rx),
 so BVH tools reproduce exactly the joint positions of :func:`jaxlrl.motion.fk`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,10 +17,10 @@ import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.textio import parse_number as _num
-from jaxlrl.textio import read_text
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.skeleton import Skeleton
+from jaxlrl.textio import parse_number as _num
+from jaxlrl.textio import read_text
 
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 
@@ -138,27 +139,37 @@ def _hierarchy_lines(skeleton: Skeleton, tab, scale: float) -> tuple[list[str], 
         kids = children.get(j, [])
         if closing:
             if not kids:
-                out += [f"{ind}  End Site", f"{ind}  {{",
-                        f"{ind}    OFFSET {_fmt(tab.offsets[j] * scale)}", f"{ind}  }}"]
+                out += [
+                    f"{ind}  End Site",
+                    f"{ind}  {{",
+                    f"{ind}    OFFSET {_fmt(tab.offsets[j] * scale)}",
+                    f"{ind}  }}",
+                ]
             out.append(ind + "}")
             continue
         order.append(j)
         if parents[j] < 0:
-            out += [f"{ind}ROOT {names[j]}", ind + "{",
-                    f"{ind}  OFFSET {_fmt(tab.root_position * scale)}",
-                    f"{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation "
-                    "Xrotation"]
+            out += [
+                f"{ind}ROOT {names[j]}",
+                ind + "{",
+                f"{ind}  OFFSET {_fmt(tab.root_position * scale)}",
+                f"{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
+            ]
         else:
-            out += [f"{ind}JOINT {names[j]}", ind + "{",
-                    f"{ind}  OFFSET {_fmt(tab.offsets[parents[j]] * scale)}",
-                    f"{ind}  CHANNELS 3 Zrotation Yrotation Xrotation"]
+            out += [
+                f"{ind}JOINT {names[j]}",
+                ind + "{",
+                f"{ind}  OFFSET {_fmt(tab.offsets[parents[j]] * scale)}",
+                f"{ind}  CHANNELS 3 Zrotation Yrotation Xrotation",
+            ]
         stack.append((j, depth, True))
         stack.extend((c, depth + 1, False) for c in reversed(kids))
     return out, order
 
 
-def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *,
-             scale: float = 1.0) -> None:
+def save_bvh(
+    path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *, scale: float = 1.0
+) -> None:
     """Write poses ``[N, D]`` of ``skeleton`` as a BVH file at frame rate ``fps``.
 
     Args:
@@ -170,8 +181,9 @@ def save_bvh(path: str | os.PathLike, skeleton: Skeleton, poses, fps: float, *,
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(f"expected poses of shape [N, {skeleton.n_channels}], got "
-                          f"{poses.shape}", field="poses")
+        raise JaxlrlError(
+            f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
+        )
     if not np.all(np.isfinite(poses)):
         raise JaxlrlError("poses contain NaN or inf", field="poses")
     if not (fps > 0):
@@ -217,7 +229,9 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
     while i < n and not toks(i):
         i += 1
     if i >= n or toks(i)[0] != "HIERARCHY":
-        raise JaxlrlError("expected 'HIERARCHY' as the first line", file=file, line=min(i + 1, max(n, 1)))
+        raise JaxlrlError(
+            "expected 'HIERARCHY' as the first line", file=file, line=min(i + 1, max(n, 1))
+        )
     i += 1
     pending = None  # ("joint", idx) or ("end", parent) awaiting '{'
     current_end = None
@@ -231,7 +245,9 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         key = t[0]
         if key in ("ROOT", "JOINT"):
             if (key == "ROOT") != (not names and not stack):
-                raise JaxlrlError(f"unexpected {key}; expected one ROOT then JOINTs inside it", file=file, line=ln)
+                raise JaxlrlError(
+                    f"unexpected {key}; expected one ROOT then JOINTs inside it", file=file, line=ln
+                )
             if len(t) != 2:
                 raise JaxlrlError(f"expected '{key} <name>'", file=file, line=ln, field="joint")
             parent = -1 if key == "ROOT" else stack[-1]
@@ -264,7 +280,9 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                     raise JaxlrlError("End Site without OFFSET", file=file, line=ln)
                 ends.append((current_end[0], current_end[1]))
             elif offsets[top] is None:
-                raise JaxlrlError(f"joint {names[top]!r} has no OFFSET", file=file, line=ln, field=names[top])
+                raise JaxlrlError(
+                    f"joint {names[top]!r} has no OFFSET", file=file, line=ln, field=names[top]
+                )
             if not stack:
                 done = True
                 break
@@ -272,8 +290,12 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
             if not stack:
                 raise JaxlrlError("OFFSET outside a joint", file=file, line=ln)
             if len(t) != 4:
-                raise JaxlrlError(f"expected 3 numbers after OFFSET, got {len(t) - 1}", file=file, line=ln,
-                                  field="OFFSET")
+                raise JaxlrlError(
+                    f"expected 3 numbers after OFFSET, got {len(t) - 1}",
+                    file=file,
+                    line=ln,
+                    field="OFFSET",
+                )
             v = tuple(_num(x, file=file, line=ln, field="OFFSET") for x in t[1:])
             if stack[-1] == -2:
                 current_end[1] = v
@@ -286,39 +308,55 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
             try:
                 k = int(t[1])
             except (IndexError, ValueError):
-                raise JaxlrlError("expected 'CHANNELS <count> <names...>'", file=file, line=ln,
-                                  field=names[j]) from None
+                raise JaxlrlError(
+                    "expected 'CHANNELS <count> <names...>'", file=file, line=ln, field=names[j]
+                ) from None
             cs = tuple(t[2:])
             if len(cs) != k:
-                raise JaxlrlError(f"CHANNELS says {k} but lists {len(cs)}", file=file, line=ln, field=names[j])
+                raise JaxlrlError(
+                    f"CHANNELS says {k} but lists {len(cs)}", file=file, line=ln, field=names[j]
+                )
             bad = [c for c in cs if c not in _CHANNELS]
             if bad:
-                raise JaxlrlError(f"unknown channel {bad[0]!r}; expected one of {', '.join(_CHANNELS)}", file=file,
-                                  line=ln, field=names[j])
+                raise JaxlrlError(
+                    f"unknown channel {bad[0]!r}; expected one of {', '.join(_CHANNELS)}",
+                    file=file,
+                    line=ln,
+                    field=names[j],
+                )
             channels[j] = cs
         else:
             raise JaxlrlError(f"unexpected {key!r} in HIERARCHY", file=file, line=ln)
     if not done:
-        raise JaxlrlError("truncated file: HIERARCHY not closed; expected '}' and a MOTION section",
-                          file=file, line=max(n, 1))
+        raise JaxlrlError(
+            "truncated file: HIERARCHY not closed; expected '}' and a MOTION section",
+            file=file,
+            line=max(n, 1),
+        )
     # MOTION
     while i < n and not toks(i):
         i += 1
     if i >= n or toks(i)[0] != "MOTION":
-        raise JaxlrlError("truncated file: expected 'MOTION'", file=file, line=min(i + 1, max(n, 1)))
+        raise JaxlrlError(
+            "truncated file: expected 'MOTION'", file=file, line=min(i + 1, max(n, 1))
+        )
     i += 1
     if i >= n or not lines[i].startswith("Frames:"):
         raise JaxlrlError("expected 'Frames: <count>'", file=file, line=min(i + 1, n))
     try:
         n_frames = int(lines[i].split(":", 1)[1])
     except ValueError:
-        raise JaxlrlError("expected an integer frame count", file=file, line=i + 1, field="Frames") from None
+        raise JaxlrlError(
+            "expected an integer frame count", file=file, line=i + 1, field="Frames"
+        ) from None
     i += 1
     if i >= n or not lines[i].startswith("Frame Time:"):
         raise JaxlrlError("expected 'Frame Time: <seconds>'", file=file, line=min(i + 1, n))
     dt = _num(lines[i].split(":", 1)[1].strip(), file=file, line=i + 1, field="Frame Time")
     if dt <= 0:
-        raise JaxlrlError("expected a positive frame time", file=file, line=i + 1, field="Frame Time")
+        raise JaxlrlError(
+            "expected a positive frame time", file=file, line=i + 1, field="Frame Time"
+        )
     i += 1
     C = sum(len(c) for c in channels)
     rows = []
@@ -327,17 +365,33 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         if not t:
             continue
         if len(t) != C:
-            raise JaxlrlError(f"expected {C} values in frame row, got {len(t)}", file=file, line=k + 1,
-                              field=f"frame {len(rows)}")
+            raise JaxlrlError(
+                f"expected {C} values in frame row, got {len(t)}",
+                file=file,
+                line=k + 1,
+                field=f"frame {len(rows)}",
+            )
         rows.append([_num(x, file=file, line=k + 1, field=f"frame {len(rows)}") for x in t])
     if len(rows) != n_frames:
-        raise JaxlrlError(f"truncated file: 'Frames: {n_frames}' but {len(rows)} frame rows", file=file,
-                          line=max(n, 1), field="Frames")
+        raise JaxlrlError(
+            f"truncated file: 'Frames: {n_frames}' but {len(rows)} frame rows",
+            file=file,
+            line=max(n, 1),
+            field="Frames",
+        )
     missing = [names[j] for j, o in enumerate(offsets) if o is None]
     if missing:
-        raise JaxlrlError(f"joint {missing[0]!r} has no OFFSET (or its '{{' block is missing)",
-                          file=file, field=missing[0])
-    sk = BvhSkeleton(names=tuple(names), parents=tuple(parents), offsets=np.asarray(offsets, dtype=np.float64),
-                     channels=tuple(channels), end_sites=tuple(ends))
+        raise JaxlrlError(
+            f"joint {missing[0]!r} has no OFFSET (or its '{{' block is missing)",
+            file=file,
+            field=missing[0],
+        )
+    sk = BvhSkeleton(
+        names=tuple(names),
+        parents=tuple(parents),
+        offsets=np.asarray(offsets, dtype=np.float64),
+        channels=tuple(channels),
+        end_sites=tuple(ends),
+    )
     poses = np.asarray(rows, dtype=np.float64).reshape(n_frames, C)
     return sk, poses, 1.0 / dt

@@ -1,8 +1,9 @@
-"""The :class:`Dataset` value: pose sequences in the body frame plus everything needed to use them."""
+"""The :class:`Dataset` value: pose sequences in the body frame plus what is needed to use them."""
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,9 +46,16 @@ class Dataset:
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
-    def from_sequences(cls, skeleton: Skeleton, seqs: Sequence[np.ndarray], *, fps: float,
-                       labels: Sequence[dict], frames: Sequence | None = None,
-                       guard_frame: int | None = None) -> "Dataset":
+    def from_sequences(
+        cls,
+        skeleton: Skeleton,
+        seqs: Sequence[np.ndarray],
+        *,
+        fps: float,
+        labels: Sequence[dict],
+        frames: Sequence | None = None,
+        guard_frame: int | None = None,
+    ) -> Dataset:
         """Stack sequences ``[T_p, D]`` into a dataset; computes mean/std and a guard frame.
 
         ``frames``: optional per-sequence :class:`jaxlrl.motion.root.BodyFrame`. The guard frame
@@ -60,7 +68,9 @@ class Dataset:
             raise JaxlrlError("expected at least one sequence", field="seqs")
         for k, s in enumerate(seqs):
             if s.ndim != 2 or s.shape[1] != D or len(s) < 1:
-                raise JaxlrlError(f"sequence {k}: expected shape [T, {D}], got {s.shape}", field="seqs")
+                raise JaxlrlError(
+                    f"sequence {k}: expected shape [T, {D}], got {s.shape}", field="seqs"
+                )
         if len(labels) != len(seqs):
             raise JaxlrlError(f"expected {len(seqs)} labels, got {len(labels)}", field="labels")
         Y = np.concatenate(seqs, axis=0)
@@ -77,9 +87,19 @@ class Dataset:
         if frames is not None:
             heading = np.asarray([f.heading for f in frames], dtype=np.float64)
             origin = np.asarray([f.origin for f in frames], dtype=np.float64).reshape(len(seqs), 3)
-        return cls(Y=Y, seq_starts=starts, skeleton=skeleton, channel_names=skeleton.channel_names, fps=float(fps),
-                   labels=tuple(dict(l) for l in labels), mean=mean, std=std, guard_frame=int(guard_frame),
-                   heading=heading, origin=origin)
+        return cls(
+            Y=Y,
+            seq_starts=starts,
+            skeleton=skeleton,
+            channel_names=skeleton.channel_names,
+            fps=float(fps),
+            labels=tuple(dict(l) for l in labels),
+            mean=mean,
+            std=std,
+            guard_frame=int(guard_frame),
+            heading=heading,
+            origin=origin,
+        )
 
     # ---- views --------------------------------------------------------------------------
     @property
@@ -112,19 +132,26 @@ class Dataset:
         """Z · std + mean."""
         return np.asarray(Z) * self.std + self.mean
 
-    def subset(self, seq_indices) -> "Dataset":
+    def subset(self, seq_indices) -> Dataset:
         """Dataset of the chosen sequences (stats recomputed; guard frame re-chosen)."""
         idx = [int(i) for i in np.atleast_1d(seq_indices)]
         if not idx or any(i < 0 or i >= self.n_sequences for i in idx):
-            raise JaxlrlError(f"expected sequence indices in [0, {self.n_sequences})", field="seq_indices")
+            raise JaxlrlError(
+                f"expected sequence indices in [0, {self.n_sequences})", field="seq_indices"
+            )
         seqs = self.sequences()
         frames = None
         if self.heading is not None:
             from jaxlrl.motion.root import BodyFrame
 
             frames = [BodyFrame(float(self.heading[i]), self.origin[i]) for i in idx]
-        return Dataset.from_sequences(self.skeleton, [seqs[i] for i in idx], fps=self.fps,
-                                      labels=[self.labels[i] for i in idx], frames=frames)
+        return Dataset.from_sequences(
+            self.skeleton,
+            [seqs[i] for i in idx],
+            fps=self.fps,
+            labels=[self.labels[i] for i in idx],
+            frames=frames,
+        )
 
     def world_sequence(self, p: int) -> np.ndarray:
         """Sequence ``p`` restored to world coordinates (undoing the body frame)."""
@@ -133,7 +160,9 @@ class Dataset:
         seq = self.sequences()[p]
         if self.heading is None:
             return seq.copy()
-        return from_body_frame(self.skeleton, seq, BodyFrame(float(self.heading[p]), self.origin[p]))
+        return from_body_frame(
+            self.skeleton, seq, BodyFrame(float(self.heading[p]), self.origin[p])
+        )
 
     # ---- serialisation ------------------------------------------------------------------
     def meta_dict(self) -> dict:
@@ -154,12 +183,21 @@ class Dataset:
         return {"Y": self.Y, "seq_starts": self.seq_starts, "mean": self.mean, "std": self.std}
 
     @classmethod
-    def from_parts(cls, arrays: dict, meta: dict) -> "Dataset":
+    def from_parts(cls, arrays: dict, meta: dict) -> Dataset:
         """Inverse of (:meth:`arrays`, :meth:`meta_dict`)."""
         sk = skeleton_from_dict(meta["skeleton"])
-        return cls(Y=np.asarray(arrays["Y"], dtype=np.float64), seq_starts=np.asarray(arrays["seq_starts"], np.int64),
-                   skeleton=sk, channel_names=tuple(meta["channel_names"]), fps=float(meta["fps"]),
-                   labels=tuple(dict(l) for l in meta["labels"]), mean=np.asarray(arrays["mean"], np.float64),
-                   std=np.asarray(arrays["std"], np.float64), guard_frame=int(meta["guard_frame"]),
-                   heading=None if meta.get("heading") is None else np.asarray(meta["heading"], np.float64),
-                   origin=None if meta.get("origin") is None else np.asarray(meta["origin"], np.float64))
+        return cls(
+            Y=np.asarray(arrays["Y"], dtype=np.float64),
+            seq_starts=np.asarray(arrays["seq_starts"], np.int64),
+            skeleton=sk,
+            channel_names=tuple(meta["channel_names"]),
+            fps=float(meta["fps"]),
+            labels=tuple(dict(l) for l in meta["labels"]),
+            mean=np.asarray(arrays["mean"], np.float64),
+            std=np.asarray(arrays["std"], np.float64),
+            guard_frame=int(meta["guard_frame"]),
+            heading=None
+            if meta.get("heading") is None
+            else np.asarray(meta["heading"], np.float64),
+            origin=None if meta.get("origin") is None else np.asarray(meta["origin"], np.float64),
+        )

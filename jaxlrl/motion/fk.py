@@ -13,6 +13,7 @@ References:
   Acclaim ASF/AMC specification (Lander, "Working with motion capture file formats", 1998);
   CMU mocap ASF/AMC conventions (mocap.cs.cmu.edu).
 """
+
 from __future__ import annotations
 
 import chex
@@ -137,8 +138,10 @@ def _local_rotations(tab: FKTables, poses: jax.Array) -> jax.Array:
     return C @ M @ Ci
 
 
-def fk_with_rotations(skeleton: Skeleton, poses: jax.typing.ArrayLike) -> tuple[jax.Array, jax.Array]:
-    """Forward kinematics returning positions ``[..., J, 3]`` and global rotations ``[..., J, 3, 3]``."""
+def fk_with_rotations(
+    skeleton: Skeleton, poses: jax.typing.ArrayLike
+) -> tuple[jax.Array, jax.Array]:
+    """Forward kinematics: positions ``[..., J, 3]`` and global rotations ``[..., J, 3, 3]``."""
     poses = jnp.asarray(poses)
     if not jnp.issubdtype(poses.dtype, jnp.floating):
         poses = poses.astype(jnp.result_type(float))
@@ -146,7 +149,9 @@ def fk_with_rotations(skeleton: Skeleton, poses: jax.typing.ArrayLike) -> tuple[
     chex.assert_axis_dimension(poses, -1, tab.D)
     L = _local_rotations(tab, poses)
     off = jnp.asarray(tab.offsets, poses.dtype)
-    t = jnp.concatenate([poses, jnp.zeros(poses.shape[:-1] + (1,), poses.dtype)], axis=-1)[..., tab.trans_idx]
+    t = jnp.concatenate([poses, jnp.zeros(poses.shape[:-1] + (1,), poses.dtype)], axis=-1)[
+        ..., tab.trans_idx
+    ]
     G = L  # level 0 (root) is already global
     X = jnp.zeros(poses.shape[:-1] + (tab.J, 3), poses.dtype)
     X = X.at[..., 0, :].set(t + jnp.asarray(tab.root_position, poses.dtype))
@@ -195,7 +200,9 @@ def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
     if side not in ("left", "right"):
         raise KeyError(f"side must be 'left' or 'right', got {side!r}")
     s = side[0]
-    return tuple(skeleton.joint_index(s + n) for n in ("clavicle", "humerus", "radius", "wrist", "hand"))
+    return tuple(
+        skeleton.joint_index(s + n) for n in ("clavicle", "humerus", "radius", "wrist", "hand")
+    )
 
 
 #: FK jitted with the skeleton static: one program per (skeleton, chunk shape, dtype), cached
@@ -215,9 +222,9 @@ def fk_numpy(skeleton: Skeleton, poses, *, chunk: int = 1024) -> np.ndarray:
     N = len(poses)
     out = np.empty((N, skeleton.n_joints, 3), dtype=dtype)
     for s in range(0, N, chunk):
-        part = poses[s:s + chunk]
+        part = poses[s : s + chunk]
         n = len(part)
         if n < chunk:
             part = np.concatenate([part, np.zeros((chunk - n, part.shape[1]), dtype)], axis=0)
-        out[s:s + n] = np.asarray(_fk_jit(skeleton, part))[:n]
+        out[s : s + n] = np.asarray(_fk_jit(skeleton, part))[:n]
     return out

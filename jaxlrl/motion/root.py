@@ -4,10 +4,11 @@ Body frame of a sequence: the root of its FIRST frame sits at the origin of the 
 (root x = z = 0, height y kept) and the sequence faces +z: its heading (by default the
 circular mean over the sequence of the yaw of the root's forward axis — boxers twist the
 pelvis by up to ~90° within one punch, so the mean points along the punch better than the
-guard frame does; ``heading="first"`` uses the first frame) is removed. The removed heading θ (radians, about +y) and ground origin o = (x0, 0, z0)
-are returned as a :class:`BodyFrame` so world poses can be restored exactly (up to
-equivalent Euler angles).
+guard frame does; ``heading="first"`` uses the first frame) is removed. The removed heading
+θ (radians, about +y) and ground origin o = (x0, 0, z0) are returned as a :class:`BodyFrame`
+so world poses can be restored exactly (up to equivalent Euler angles).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -32,9 +33,13 @@ def _root_idx(skeleton: Skeleton) -> tuple[list[int], list[int]]:
         t = [names.index(f"root.t{a}") for a in "xyz"]
         r = [names.index(f"root.r{a}") for a in "xyz"]
     except ValueError:
-        raise JaxlrlError("body-frame handling needs root tx ty tz rx ry rz channels", field="root.order") from None
+        raise JaxlrlError(
+            "body-frame handling needs root tx ty tz rx ry rz channels", field="root.order"
+        ) from None
     if skeleton.root_axis != "XYZ" or any(abs(v) > 0 for v in skeleton.root_orientation):
-        raise JaxlrlError("body-frame handling expects root axis XYZ and zero orientation", field="root.axis")
+        raise JaxlrlError(
+            "body-frame handling expects root axis XYZ and zero orientation", field="root.axis"
+        )
     return t, r
 
 
@@ -83,7 +88,9 @@ def root_heading(skeleton: Skeleton, poses) -> np.ndarray:
     return np.arctan2(f[:, 0], f[:, 2])
 
 
-def _rotate_root(skeleton: Skeleton, poses: np.ndarray, theta: float, origin: np.ndarray, inverse: bool):
+def _rotate_root(
+    skeleton: Skeleton, poses: np.ndarray, theta: float, origin: np.ndarray, inverse: bool
+):
     t, r = _root_idx(skeleton)
     out = np.array(poses, dtype=np.float64)
     Ry = euler_matrix_np([theta], "Y")
@@ -100,7 +107,9 @@ def _rotate_root(skeleton: Skeleton, poses: np.ndarray, theta: float, origin: np
     return out
 
 
-def to_body_frame(skeleton: Skeleton, poses, *, heading: str = "mean") -> tuple[np.ndarray, BodyFrame]:
+def to_body_frame(
+    skeleton: Skeleton, poses, *, heading: str = "mean"
+) -> tuple[np.ndarray, BodyFrame]:
     """Express one sequence ``[T, D]`` in its body frame (see module docstring).
 
     Args:
@@ -110,8 +119,10 @@ def to_body_frame(skeleton: Skeleton, poses, *, heading: str = "mean") -> tuple[
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels or len(poses) == 0:
-        raise JaxlrlError(f"expected a sequence of shape [T, {skeleton.n_channels}], got {poses.shape}",
-                          field="poses")
+        raise JaxlrlError(
+            f"expected a sequence of shape [T, {skeleton.n_channels}], got {poses.shape}",
+            field="poses",
+        )
     t, _ = _root_idx(skeleton)
     if heading == "first":
         theta = float(root_heading(skeleton, poses[:1])[0])
@@ -126,5 +137,10 @@ def to_body_frame(skeleton: Skeleton, poses, *, heading: str = "mean") -> tuple[
 
 def from_body_frame(skeleton: Skeleton, poses, frame: BodyFrame) -> np.ndarray:
     """Restore world poses ``[T, D]`` from body-frame poses and the removed :class:`BodyFrame`."""
-    return _rotate_root(skeleton, np.asarray(poses, dtype=np.float64), float(frame.heading),
-                        np.asarray(frame.origin, dtype=np.float64), inverse=True)
+    return _rotate_root(
+        skeleton,
+        np.asarray(poses, dtype=np.float64),
+        float(frame.heading),
+        np.asarray(frame.origin, dtype=np.float64),
+        inverse=True,
+    )

@@ -6,12 +6,14 @@ side (guard → strike → guard), labelled by hand and height, and the cut sequ
 resampled (120 → 30 fps), expressed in their body frame and (optionally) mirrored so that
 right-hand punches become left-hand ones.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,7 +61,9 @@ class SegmentConfig:
     crouch_drop: float = 0.1
 
 
-def _heading_frame_rel(skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str) -> np.ndarray:
+def _heading_frame_rel(
+    skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str
+) -> np.ndarray:
     """(fist − shoulder) rotated into the per-frame heading frame, [N, 3]."""
     from jaxlrl.motion.root import root_heading
 
@@ -73,10 +77,14 @@ def _heading_frame_rel(skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, sid
 
 
 def arm_length(skeleton: Skeleton, side: str) -> float:
-    return float(sum(skeleton.bone(side[0] + n).length for n in ("humerus", "radius", "wrist", "hand")))
+    return float(
+        sum(skeleton.bone(side[0] + n).length for n in ("humerus", "radius", "wrist", "hand"))
+    )
 
 
-def punch_signals(skeleton: Skeleton, poses, fps: float = 120.0, cfg: SegmentConfig = SegmentConfig()) -> dict:
+def punch_signals(
+    skeleton: Skeleton, poses, fps: float = 120.0, cfg: SegmentConfig = SegmentConfig()
+) -> dict:
     """Per-frame signals used by the segmenter (also drawn by ``plot_segmentation``).
 
     Returns dict with, per side ``"left"``/``"right"``: ``ext`` [N], ``fwd`` [N], ``height`` [N]
@@ -97,13 +105,24 @@ def punch_signals(skeleton: Skeleton, poses, fps: float = 120.0, cfg: SegmentCon
         sh_y = X[:, skeleton.joint_index(side[0] + "clavicle"), 1]
         fist_y = X[:, skeleton.joint_index(side[0] + "hand"), 1]
         height = (fist_y - np.median(sh_y)) / arm_length(skeleton, side)
-        out[side] = {"ext": ext, "fwd": rel[:, 2], "height": height,
-                     "fist_y": X[:, skeleton.joint_index(side[0] + "hand"), 1]}
+        out[side] = {
+            "ext": ext,
+            "fwd": rel[:, 2],
+            "height": height,
+            "fist_y": X[:, skeleton.joint_index(side[0] + "hand"), 1],
+        }
     return out
 
 
-def segment_punches(skeleton: Skeleton, poses, fps: float = 120.0, *, take: str = "",
-                    cfg: SegmentConfig = SegmentConfig(), signals: dict | None = None) -> list[Punch]:
+def segment_punches(
+    skeleton: Skeleton,
+    poses,
+    fps: float = 120.0,
+    *,
+    take: str = "",
+    cfg: SegmentConfig = SegmentConfig(),
+    signals: dict | None = None,
+) -> list[Punch]:
     """Find punches in a continuous take.
 
     Args:
@@ -119,7 +138,9 @@ def segment_punches(skeleton: Skeleton, poses, fps: float = 120.0, *, take: str 
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(f"expected poses [N, {skeleton.n_channels}], got {poses.shape}", field="poses")
+        raise JaxlrlError(
+            f"expected poses [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
+        )
     sig = signals if signals is not None else punch_signals(skeleton, poses, fps, cfg)
     N = len(poses)
     gap = max(1, int(round(cfg.min_gap * fps)))
@@ -131,12 +152,16 @@ def segment_punches(skeleton: Skeleton, poses, fps: float = 120.0, *, take: str 
         cand = []
         for t in range(1, N - 1):
             lo, hi = max(0, t - gap), min(N, t + gap + 1)
-            if ext[t] < cfg.ext_threshold or fwd[t] < cfg.fwd_threshold or ext[t] < ext[lo:hi].max():
+            if (
+                ext[t] < cfg.ext_threshold
+                or fwd[t] < cfg.fwd_threshold
+                or ext[t] < ext[lo:hi].max()
+            ):
                 continue
             if cand and t - cand[-1] <= gap:  # plateau: keep the first
                 continue
             s0 = max(0, t - half)
-            start = s0 + int(np.argmin(ext[s0:t + 1]))
+            start = s0 + int(np.argmin(ext[s0 : t + 1]))
             e1 = min(N, t + half + 1)
             end = t + int(np.argmin(ext[t:e1])) + 1
             if ext[t] - ext[start] < cfg.prominence or start >= t or end - 1 <= t:
@@ -155,14 +180,17 @@ def segment_punches(skeleton: Skeleton, poses, fps: float = 120.0, *, take: str 
 
 def count_punches(punches: Sequence[Punch]) -> dict[str, dict[str, int]]:
     """Counts by hand × height: ``{"left": {"high": n, ...}, "right": {...}}``."""
-    out = {h: {k: 0 for k in ("high", "middle", "low")} for h in ("left", "right")}
+    out = {h: dict.fromkeys(("high", "middle", "low"), 0) for h in ("left", "right")}
     for p in punches:
         out[p.hand][p.height] += 1
     return out
 
 
 def resample(poses, fps_in: float, fps_out: float) -> np.ndarray:
-    """Linear resampling of ``poses [T, D]`` from ``fps_in`` to ``fps_out`` (angles must be unwrapped)."""
+    """Linear resampling of ``poses [T, D]`` from ``fps_in`` to ``fps_out``.
+
+    Angles must be unwrapped first (no ±180° jumps).
+    """
     poses = np.asarray(poses, dtype=np.float64)
     T = len(poses)
     if T < 2 or fps_in == fps_out:
@@ -174,8 +202,15 @@ def resample(poses, fps_in: float, fps_out: float) -> np.ndarray:
     return np.stack([np.interp(t_out, t_in, poses[:, d]) for d in range(poses.shape[1])], axis=1)
 
 
-def load_cmu_punches(asf: str | os.PathLike, amcs: Sequence[str | os.PathLike], *, fps: float = 30.0,
-                     mirror: bool = True, source_fps: float = 120.0, cfg: SegmentConfig = SegmentConfig()):
+def load_cmu_punches(
+    asf: str | os.PathLike,
+    amcs: Sequence[str | os.PathLike],
+    *,
+    fps: float = 30.0,
+    mirror: bool = True,
+    source_fps: float = 120.0,
+    cfg: SegmentConfig = SegmentConfig(),
+):
     """Load CMU takes, segment punches, resample, move to the body frame, mirror right punches.
 
     Args:
@@ -201,7 +236,7 @@ def load_cmu_punches(asf: str | os.PathLike, amcs: Sequence[str | os.PathLike], 
         take = Path(path).stem
         poses = unwrap_root(sk, load_amc(path, sk))
         for p in segment_punches(sk, poses, source_fps, take=take, cfg=cfg):
-            seg = poses[p.start:p.end]
+            seg = poses[p.start : p.end]
             seg = resample(seg, source_fps, fps)
             mirrored = mirror and p.hand == "right"
             if mirrored:
@@ -209,8 +244,16 @@ def load_cmu_punches(asf: str | os.PathLike, amcs: Sequence[str | os.PathLike], 
             body, fr = to_body_frame(sk, seg)
             seqs.append(body)
             frames.append(fr)
-            labels.append({"pattern": p.height, "hand": "left" if mirrored else p.hand, "mirrored": bool(mirrored),
-                           "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})"})
+            labels.append(
+                {
+                    "pattern": p.height,
+                    "hand": "left" if mirrored else p.hand,
+                    "mirrored": bool(mirrored),
+                    "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})",
+                }
+            )
     if not seqs:
-        raise JaxlrlError("no punches found in the given takes", file=str(amcs[0]) if amcs else None)
+        raise JaxlrlError(
+            "no punches found in the given takes", file=str(amcs[0]) if amcs else None
+        )
     return Dataset.from_sequences(sk, seqs, fps=fps, labels=labels, frames=frames)

@@ -6,6 +6,7 @@ in the ASF ``:root order`` (``root.tx root.ty root.tz root.rx root.ry root.rz`` 
 then every bone's dofs in bone file order (``lfemur.rx``, ``lfemur.ry``, ...). For the CMU
 skeleton ``D = 62``.
 """
+
 from __future__ import annotations
 
 import dataclasses

@@ -1,6 +1,7 @@
 """Run configuration: :class:`PlanConfig` (saved as ``config.json`` with every run), the
 defaults every command reads (defined once here), and the paper's Experiment-2 tasks.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -14,10 +15,24 @@ from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import LearnerConfig, RewardConfig
 
 __all__ = [
-    "CMU_OFFSET_NOTE", "DATA_SOURCES", "DEFAULT_GRID_MARGIN", "DEFAULT_GRID_SHAPE",
-    "DEFAULT_MODEL", "DEFAULT_SEEDS", "DEMO_FIT_ITERS", "DEMO_OFFSET", "DEMO_OFFSET_NOTE",
-    "MODELS", "PAPER_TASKS", "PLAN_LEARNER_DEFAULTS", "PLAN_REWARD_DEFAULTS", "PlanConfig",
-    "demo_task_file", "learner_config", "paper_task_file", "reward_config",
+    "CMU_OFFSET_NOTE",
+    "DATA_SOURCES",
+    "DEFAULT_GRID_MARGIN",
+    "DEFAULT_GRID_SHAPE",
+    "DEFAULT_MODEL",
+    "DEFAULT_SEEDS",
+    "DEMO_FIT_ITERS",
+    "DEMO_OFFSET",
+    "DEMO_OFFSET_NOTE",
+    "MODELS",
+    "PAPER_TASKS",
+    "PLAN_LEARNER_DEFAULTS",
+    "PLAN_REWARD_DEFAULTS",
+    "PlanConfig",
+    "demo_task_file",
+    "learner_config",
+    "paper_task_file",
+    "reward_config",
 ]
 
 #: Latent grid ``(nx, ny)`` the learners plan on (the paper's 50 × 40).
@@ -45,8 +60,11 @@ PLAN_REWARD_DEFAULTS: dict = {}
 
 #: The paper's four Experiment-2 tasks (body frame, the paper's ASF units; Figure 7 a–d).
 PAPER_TASKS: tuple[dict, ...] = (
-    {"name": "a", "target": {"min": [-2, 12, 18], "max": [2, 15, 23]},
-     "obstacles": [{"min": [-2, 12, 18], "max": [0, 15, 23]}]},
+    {
+        "name": "a",
+        "target": {"min": [-2, 12, 18], "max": [2, 15, 23]},
+        "obstacles": [{"min": [-2, 12, 18], "max": [0, 15, 23]}],
+    },
     {"name": "b", "target": {"min": [-2, 12, 18], "max": [0, 15, 23]}},
     {"name": "c", "target": {"min": [-2, 15, 18], "max": [2, 16, 23]}},
     {"name": "d", "target": {"min": [-2, 18, 18], "max": [0, 20, 23]}},
@@ -58,13 +76,17 @@ PAPER_TASKS: tuple[dict, ...] = (
 #: units), so the paper's boxes are out of reach. The shift keeps the boxes' sizes and their
 #: relative layout (a/b overlap, c above, d highest) and moves them into the reachable area.
 DEMO_OFFSET: tuple[float, float, float] = (2.0, 8.0, -10.0)
-DEMO_OFFSET_NOTE = ("the paper's boxes (z 18-23 forward, y 12-20 up) are out of reach of the "
-                    "embedded skeleton (root y 16.7, fist z <= 12.3), so every box is shifted by "
-                    "a stated offset; sizes and relative layout are the paper's")
+DEMO_OFFSET_NOTE = (
+    "the paper's boxes (z 18-23 forward, y 12-20 up) are out of reach of the "
+    "embedded skeleton (root y 16.7, fist z <= 12.3), so every box is shifted by "
+    "a stated offset; sizes and relative layout are the paper's"
+)
 #: Why CMU boxes are shifted: ``experiments/exp2_punching.py --data cmu`` picks the shift on
 #: the fitted GPDM grid (:func:`jaxlrl.pipeline.choose_offset`) and writes it into its results.
-CMU_OFFSET_NOTE = ("the paper's boxes lie below CMU subject 13's fist range (y >= 15.5) and at "
-                   "the edge of its forward reach, so every box is shifted by a stated offset")
+CMU_OFFSET_NOTE = (
+    "the paper's boxes lie below CMU subject 13's fist range (y >= 15.5) and at "
+    "the edge of its forward reach, so every box is shifted by a stated offset"
+)
 
 
 def _settings_error(kind: str, err: TypeError, names: set[str], given: dict) -> JaxlrlError:
@@ -73,8 +95,9 @@ def _settings_error(kind: str, err: TypeError, names: set[str], given: dict) -> 
     return JaxlrlError(what, field=kind)
 
 
-def learner_config(overrides: dict | None = None, *, base: LearnerConfig | None = None
-                   ) -> LearnerConfig:
+def learner_config(
+    overrides: dict | None = None, *, base: LearnerConfig | None = None
+) -> LearnerConfig:
     """A :class:`~jaxlrl.rl.LearnerConfig` from overrides of ``base`` (default: the planner's
     defaults, :data:`PLAN_LEARNER_DEFAULTS`).
 
@@ -91,8 +114,9 @@ def learner_config(overrides: dict | None = None, *, base: LearnerConfig | None 
         raise _settings_error("learner", err, names, overrides) from None
 
 
-def reward_config(overrides: dict | None = None, *, base: RewardConfig | None = None
-                  ) -> RewardConfig:
+def reward_config(
+    overrides: dict | None = None, *, base: RewardConfig | None = None
+) -> RewardConfig:
     """A :class:`~jaxlrl.rl.RewardConfig` from overrides of ``base`` (default: the planner's
     defaults, :data:`PLAN_REWARD_DEFAULTS`).
 
@@ -163,27 +187,36 @@ class PlanConfig:
         if self.data not in DATA_SOURCES:
             raise JaxlrlError(f"expected 'synthetic' or 'cmu', got {self.data!r}", field="data")
         if self.data == "cmu" and (not self.asf or not self.amc):
-            raise JaxlrlError("data='cmu' needs an ASF file and at least one AMC file",
-                              field="asf/amc")
+            raise JaxlrlError(
+                "data='cmu' needs an ASF file and at least one AMC file", field="asf/amc"
+            )
         if self.model not in MODELS:
-            raise JaxlrlError(f"expected one of {', '.join(MODELS)}, got {self.model!r}",
-                              field="model")
+            raise JaxlrlError(
+                f"expected one of {', '.join(MODELS)}, got {self.model!r}", field="model"
+            )
         if self.latent_dim != 2:
-            raise JaxlrlError(f"the planning grid is 2-D: latent_dim must be 2, got "
-                              f"{self.latent_dim}", field="latent_dim")
+            raise JaxlrlError(
+                f"the planning grid is 2-D: latent_dim must be 2, got {self.latent_dim}",
+                field="latent_dim",
+            )
         if len(self.grid_shape) != 2 or any(int(n) < 2 for n in self.grid_shape):
-            raise JaxlrlError(f"expected two grid sizes >= 2, got {self.grid_shape!r}",
-                              field="grid_shape")
+            raise JaxlrlError(
+                f"expected two grid sizes >= 2, got {self.grid_shape!r}", field="grid_shape"
+            )
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
             raise JaxlrlError(f"expected a positive integer, got {self.seeds!r}", field="seeds")
         if not (math.isfinite(self.grid_margin) and self.grid_margin >= 0):
-            raise JaxlrlError(f"expected a margin >= 0, got {self.grid_margin!r}",
-                              field="grid_margin")
+            raise JaxlrlError(
+                f"expected a margin >= 0, got {self.grid_margin!r}", field="grid_margin"
+            )
 
     def fit_config(self) -> FitConfig:
         """The :class:`~jaxlrl.latent.FitConfig` of this run's latent model."""
-        kwargs: dict[str, Any] = {"model": self.model, "latent_dim": self.latent_dim,
-                                  "seed": self.fit_seed}
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "latent_dim": self.latent_dim,
+            "seed": self.fit_seed,
+        }
         if self.fit_iters is not None:
             kwargs["iters"] = self.fit_iters
         return FitConfig(**kwargs)
@@ -219,11 +252,18 @@ class PlanConfig:
         return cls(**d)
 
 
-def paper_task_file(offset: Sequence[float] = (0.0, 0.0, 0.0), seeds: int | None = None
-                    ) -> TaskFile:
+def paper_task_file(
+    offset: Sequence[float] = (0.0, 0.0, 0.0), seeds: int | None = None
+) -> TaskFile:
     """The paper's four tasks, shifted by a stated body-frame ``offset`` (data units)."""
-    return parse_task_dict({"task": [dict(t) for t in PAPER_TASKS], "offset": list(offset),
-                            **({"seeds": seeds} if seeds else {})}, file="<paper tasks>")
+    return parse_task_dict(
+        {
+            "task": [dict(t) for t in PAPER_TASKS],
+            "offset": list(offset),
+            **({"seeds": seeds} if seeds else {}),
+        },
+        file="<paper tasks>",
+    )
 
 
 def demo_task_file(seeds: int | None = DEFAULT_SEEDS) -> TaskFile:

@@ -24,8 +24,16 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 
-__all__ = ["FRAMES", "UNITS", "Reading", "PAPER_READING", "DATA_READING", "READINGS",
-           "unit_scale", "to_reading"]
+__all__ = [
+    "FRAMES",
+    "UNITS",
+    "Reading",
+    "PAPER_READING",
+    "DATA_READING",
+    "READINGS",
+    "unit_scale",
+    "to_reading",
+]
 
 #: Task-box origins (see the module docstring).
 FRAMES = ("ground", "root")
@@ -48,11 +56,9 @@ class Reading:
 
     def __post_init__(self):
         if self.frame not in FRAMES:
-            raise JaxlrlError(f"expected one of {list(FRAMES)}, got {self.frame!r}",
-                              field="frame")
+            raise JaxlrlError(f"expected one of {list(FRAMES)}, got {self.frame!r}", field="frame")
         if self.units not in UNITS:
-            raise JaxlrlError(f"expected one of {list(UNITS)}, got {self.units!r}",
-                              field="units")
+            raise JaxlrlError(f"expected one of {list(UNITS)}, got {self.units!r}", field="units")
 
     @property
     def name(self) -> str:
@@ -73,11 +79,13 @@ READINGS = (DATA_READING, Reading("root", "data"), PAPER_READING, Reading("groun
 def unit_scale(units: str, length_unit: float) -> float:
     """Factor taking skeleton data units to ``units`` (data = inches × ``length_unit``)."""
     if not (np.isfinite(length_unit) and length_unit > 0):
-        raise JaxlrlError(f"expected a positive skeleton length unit, got {length_unit!r}",
-                          field="length_unit")
+        raise JaxlrlError(
+            f"expected a positive skeleton length unit, got {length_unit!r}", field="length_unit"
+        )
     inches = 1.0 / length_unit
-    return {"data": 1.0, "inch": inches, "cm": inches * _INCH_M * 100.0,
-            "m": inches * _INCH_M}[Reading("root", units).units]
+    return {"data": 1.0, "inch": inches, "cm": inches * _INCH_M * 100.0, "m": inches * _INCH_M}[
+        Reading("root", units).units
+    ]
 
 
 def to_reading(points, root, reading: Reading, length_unit: float) -> np.ndarray:
@@ -97,7 +105,9 @@ def to_reading(points, root, reading: Reading, length_unit: float) -> np.ndarray
     if reading.frame == "root":
         root = np.asarray(root, np.float64)
         if root.shape != (points.shape[0], 3):
-            raise JaxlrlError(f"expected root positions of shape [{points.shape[0]}, 3], got "
-                              f"{root.shape}", field="root")
+            raise JaxlrlError(
+                f"expected root positions of shape [{points.shape[0]}, 3], got {root.shape}",
+                field="root",
+            )
         points = points - root.reshape((points.shape[0],) + (1,) * (points.ndim - 2) + (3,))
     return points * unit_scale(reading.units, length_unit)

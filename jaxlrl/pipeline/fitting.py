@@ -2,10 +2,10 @@
 ``latent.fit`` call, checkpointed into a :class:`~jaxlrl.pipeline.rundir.RunDir`), and the
 dataset stored with a model checkpoint.
 """
+
 from __future__ import annotations
 
 import contextlib
-
 import os
 import time
 from pathlib import Path
@@ -23,8 +23,16 @@ if TYPE_CHECKING:  # rundir.py imports this module
     from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = [
-    "FitOutcome", "ModelSource", "dataset_from_model", "fit_into", "fit_latent", "fit_metrics",
-    "info_dict", "load_dataset", "load_model_and_dataset", "model_dir",
+    "FitOutcome",
+    "ModelSource",
+    "dataset_from_model",
+    "fit_into",
+    "fit_latent",
+    "fit_metrics",
+    "info_dict",
+    "load_dataset",
+    "load_model_and_dataset",
+    "model_dir",
 ]
 
 
@@ -54,12 +62,21 @@ _INFO_KEYS = ("objective", "n_iters", "converged", "message")
 
 def info_dict(info: FitInfo) -> dict:
     """JSON-ready summary of a :class:`~jaxlrl.latent.FitInfo`."""
-    return {"objective": float(info.objective), "n_iters": int(info.n_iters),
-            "converged": bool(info.converged), "message": str(info.message)}
+    return {
+        "objective": float(info.objective),
+        "n_iters": int(info.n_iters),
+        "converged": bool(info.converged),
+        "message": str(info.message),
+    }
 
 
-def fit_latent(dataset: Dataset, fit_cfg: FitConfig | PlanConfig, *, progress: bool = False,
-               run: RunDir | None = None) -> tuple[LatentModel, FitInfo]:
+def fit_latent(
+    dataset: Dataset,
+    fit_cfg: FitConfig | PlanConfig,
+    *,
+    progress: bool = False,
+    run: RunDir | None = None,
+) -> tuple[LatentModel, FitInfo]:
     """Fits a latent model on ``dataset`` (the pipeline's only call of ``latent.fit``).
 
     Args:
@@ -77,16 +94,23 @@ def fit_latent(dataset: Dataset, fit_cfg: FitConfig | PlanConfig, *, progress: b
     initial, save = None, None
     if run is not None:
         if run.resume:
-            initial = latent.restore_fit_state(run.fit_state_dir, fit_cfg, dataset.Y,
-                                               dataset.seq_starts)
+            initial = latent.restore_fit_state(
+                run.fit_state_dir, fit_cfg, dataset.Y, dataset.seq_starts
+            )
         save = latent.fit_checkpointer(run.fit_state_dir, fit_cfg)
     with latent.tqdm_progress(fit_cfg) if progress else contextlib.nullcontext() as bar:
-        return latent.fit(dataset.Y, dataset.seq_starts, fit_cfg, initial=initial,
-                          on_chunk=latent.chain(bar, save))
+        return latent.fit(
+            dataset.Y,
+            dataset.seq_starts,
+            fit_cfg,
+            initial=initial,
+            on_chunk=latent.chain(bar, save),
+        )
 
 
-def fit_into(run: RunDir, dataset: Dataset, fit_cfg: FitConfig, *,
-             progress: bool = False) -> FitOutcome:
+def fit_into(
+    run: RunDir, dataset: Dataset, fit_cfg: FitConfig, *, progress: bool = False
+) -> FitOutcome:
     """Fits into ``run.model_dir`` (fit state in ``run.fit_state_dir``), or, resuming a run
     whose model is finished, loads it.
 
@@ -110,8 +134,7 @@ def fit_metrics(model: LatentModel, dataset: Dataset, *, k: int | None = None) -
     x = np.asarray(model.x)
     mean, _ = latent.predict(model, x)
     kw = {} if k is None else {"k": k}
-    return latent.continuity_metrics(dataset.Y, x, dataset.seq_starts, Y_rec=np.asarray(mean),
-                                     **kw)
+    return latent.continuity_metrics(dataset.Y, x, dataset.seq_starts, Y_rec=np.asarray(mean), **kw)
 
 
 def model_dir(path: str | os.PathLike) -> Path:
@@ -128,13 +151,15 @@ def dataset_from_model(model: LatentModel, meta: dict) -> Dataset:
     """The training :class:`~jaxlrl.motion.Dataset` stored with a latent-model checkpoint."""
     dmeta = meta.get("dataset")
     if not dmeta or "skeleton" not in dmeta:
-        raise JaxlrlError("model checkpoint has no dataset description (skeleton, guard frame)",
-                          field="dataset")
+        raise JaxlrlError(
+            "model checkpoint has no dataset description (skeleton, guard frame)", field="dataset"
+        )
     a = model.arrays
     std, mean = np.asarray(a.std), np.asarray(a.mean)
     Y = np.asarray(a.y) * std + mean
-    return Dataset.from_parts({"Y": Y, "seq_starts": np.asarray(a.seq_starts), "mean": mean,
-                               "std": std}, dmeta)
+    return Dataset.from_parts(
+        {"Y": Y, "seq_starts": np.asarray(a.seq_starts), "mean": mean, "std": std}, dmeta
+    )
 
 
 class ModelSource(NamedTuple):

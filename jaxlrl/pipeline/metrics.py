@@ -3,6 +3,7 @@
 All functions take and return numpy (host) values; joints are FK positions in the body frame
 (data units).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,8 +11,14 @@ import numpy as np
 from jaxlrl.motion import Dataset, fk_numpy
 from jaxlrl.rl import TaskArrays
 
-__all__ = ["joint_step", "novelty", "path_return", "path_smoothness", "pose_steps",
-           "terminal_novelty"]
+__all__ = [
+    "joint_step",
+    "novelty",
+    "path_return",
+    "path_smoothness",
+    "pose_steps",
+    "terminal_novelty",
+]
 
 
 def pose_steps(joints: np.ndarray) -> np.ndarray:
@@ -57,8 +64,9 @@ def novelty(joints: np.ndarray, data_joints: np.ndarray, step: float) -> float:
     return float(d.min()) / step
 
 
-def terminal_novelty(pose: np.ndarray, dataset: Dataset,
-                     data_joints: np.ndarray | None = None) -> float:
+def terminal_novelty(
+    pose: np.ndarray, dataset: Dataset, data_joints: np.ndarray | None = None
+) -> float:
     """How new a pose is: RMS joint distance (FK, body frame) to the nearest training frame
     divided by the median RMS joint step between consecutive training frames.
 
@@ -92,7 +100,7 @@ def path_return(path: np.ndarray, length: int, task_arrays: TaskArrays, gamma: f
       ``sum_t gamma^t reward[path[t + 1]]``.
     """
     reward = np.asarray(task_arrays.reward)
-    states = np.asarray(path)[1: int(length)]
+    states = np.asarray(path)[1 : int(length)]
     states = states[states >= 0]
     return float(np.sum(reward[states] * gamma ** np.arange(len(states))))
 
@@ -108,5 +116,7 @@ def path_smoothness(joints: np.ndarray, ref_step: float) -> dict[str, float]:
       ``{"mean_pose_step": ..., "max_pose_step": ...}``.
     """
     steps = pose_steps(joints) if len(joints) > 1 else np.zeros(1)
-    return {"mean_pose_step": float(steps.mean() / ref_step),
-            "max_pose_step": float(steps.max() / ref_step)}
+    return {
+        "mean_pose_step": float(steps.mean() / ref_step),
+        "max_pose_step": float(steps.max() / ref_step),
+    }

@@ -6,6 +6,7 @@ start states (``rl.nearest_state``); :func:`plan` runs all tasks × seeds learne
 ``rl.run_batch`` call (the only one in the pipeline) and :func:`outcomes_from_batch` picks
 each task's best learner and measures its path (:mod:`jaxlrl.pipeline.metrics`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -32,8 +33,18 @@ from jaxlrl.pipeline.taskfile import Start, TaskFile
 if TYPE_CHECKING:  # rundir.py imports this module
     from jaxlrl.pipeline.rundir import RunDir
 
-__all__ = ["PlanResult", "PreparedTasks", "TaskOutcome", "choose_offset", "outcomes_from_batch",
-           "plan", "plan_result", "prepare_tasks", "resolve_start", "summary_table"]
+__all__ = [
+    "PlanResult",
+    "PreparedTasks",
+    "TaskOutcome",
+    "choose_offset",
+    "outcomes_from_batch",
+    "plan",
+    "plan_result",
+    "prepare_tasks",
+    "resolve_start",
+    "summary_table",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,7 +151,8 @@ class PlanResult:
         if "a" in by_name and "b" in by_name:
             a, b = by_name["a"], by_name["b"]
             out["a_differs_from_b"] = bool(
-                a.path.shape != b.path.shape or not np.array_equal(a.path, b.path))
+                a.path.shape != b.path.shape or not np.array_equal(a.path, b.path)
+            )
         return out
 
 
@@ -163,8 +175,9 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
         return rl.nearest_state(mdp, np.asarray(model.x)[dataset.guard_frame][:q])
     if isinstance(start, int):
         if start >= n_states:
-            raise JaxlrlError(f"start state {start} is outside the grid (S = {n_states})",
-                              field="start")
+            raise JaxlrlError(
+                f"start state {start} is outside the grid (S = {n_states})", field="start"
+            )
         return start
     return rl.nearest_state(mdp, np.asarray(start, float)[:q])
 
@@ -172,8 +185,10 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
 def _settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:
     """The config's learner/reward settings with the task file's tables on top."""
     try:
-        return (learner_config(task_file.learner, base=cfg.learner),
-                reward_config(task_file.reward, base=cfg.reward))
+        return (
+            learner_config(task_file.learner, base=cfg.learner),
+            reward_config(task_file.reward, base=cfg.reward),
+        )
     except JaxlrlError as err:
         raise JaxlrlError(err.message, file=task_file.source, field=err.field) from None
 
@@ -181,13 +196,17 @@ def _settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, r
 def _effector(task_file: TaskFile) -> str:
     effectors = {t.effector for t in task_file.tasks}
     if len(effectors) != 1:
-        raise JaxlrlError("all tasks of one plan must use the same effector, got "
-                          f"{sorted(effectors)}", file=task_file.source, field="effector")
+        raise JaxlrlError(
+            f"all tasks of one plan must use the same effector, got {sorted(effectors)}",
+            file=task_file.source,
+            field="effector",
+        )
     return effectors.pop()
 
 
-def prepare_tasks(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile,
-                  cfg: PlanConfig) -> PreparedTasks:
+def prepare_tasks(
+    model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile, cfg: PlanConfig
+) -> PreparedTasks:
     """Grid MDP, per-task reward arrays and start states (validated, before any jit).
 
     Raises:
@@ -198,28 +217,43 @@ def prepare_tasks(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_f
     effector = _effector(task_file)
     side = "left" if effector == "left_fist" else "right"
     skeleton = dataset.skeleton
-    mdp = rl.mdp_from_latent_grid(grid, arm_indices(skeleton, side),
-                                  effector_joint_index=effector_index(skeleton, effector))
+    mdp = rl.mdp_from_latent_grid(
+        grid, arm_indices(skeleton, side), effector_joint_index=effector_index(skeleton, effector)
+    )
     compiled, starts = [], []
     for task, start in zip(task_file.tasks, task_file.starts):
         try:
             compiled.append(rl.compile_task(mdp, task, reward_cfg))
         except JaxlrlError as err:
-            raise JaxlrlError(err.message, file=task_file.source,
-                              field=f"task {task.name}") from None
+            raise JaxlrlError(
+                err.message, file=task_file.source, field=f"task {task.name}"
+            ) from None
         starts.append(resolve_start(start, model, dataset, mdp))
-    return PreparedTasks(mdp=mdp, compiled=tuple(compiled), starts=np.asarray(starts, np.int32),
-                         seeds=int(task_file.seeds or cfg.seeds), learner_config=learner_cfg,
-                         reward_config=reward_cfg)
+    return PreparedTasks(
+        mdp=mdp,
+        compiled=tuple(compiled),
+        starts=np.asarray(starts, np.int32),
+        seeds=int(task_file.seeds or cfg.seeds),
+        learner_config=learner_cfg,
+        reward_config=reward_cfg,
+    )
 
 
-def _outcome(t: int, name: str, batch: rl.BatchResult, prep: PreparedTasks, grid: LatentGrid,
-             data_joints: np.ndarray, step: float) -> TaskOutcome:
+def _outcome(
+    t: int,
+    name: str,
+    batch: rl.BatchResult,
+    prep: PreparedTasks,
+    grid: LatentGrid,
+    data_joints: np.ndarray,
+    step: float,
+) -> TaskOutcome:
     seeds, gamma = prep.seeds, prep.learner_config.gamma
     idx = np.arange(t * seeds, (t + 1) * seeds)
     success = np.asarray(batch.success)[idx].astype(bool)
-    path_ret = np.array([path_return(batch.path[b], batch.path_len[b], prep.compiled[t], gamma)
-                         for b in idx])
+    path_ret = np.array(
+        [path_return(batch.path[b], batch.path_len[b], prep.compiled[t], gamma) for b in idx]
+    )
     score = np.where(success, path_ret, -np.inf) if success.any() else path_ret
     best = int(idx[np.argmax(score)])
     path = np.asarray(batch.path[best])[: int(batch.path_len[best])]
@@ -228,35 +262,70 @@ def _outcome(t: int, name: str, batch: rl.BatchResult, prep: PreparedTasks, grid
     joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
     nov = novelty(joints[-1], data_joints, step)
     return TaskOutcome(
-        name=name, best=best, path=path, latent_path=np.asarray(grid.points)[path],
-        poses=np.asarray(grid.mean_pose)[path], joints=joints,
-        success=bool(success[best - idx[0]]), success_rate=float(success.mean()),
+        name=name,
+        best=best,
+        path=path,
+        latent_path=np.asarray(grid.points)[path],
+        poses=np.asarray(grid.mean_pose)[path],
+        joints=joints,
+        success=bool(success[best - idx[0]]),
+        success_rate=float(success.mean()),
         episodes_to_converge=float(np.median(conv)) if conv.size else None,
         path_length=int(len(path) - 1) if success.any() else None,
-        terminal_novelty=nov, terminal_is_new=bool(nov > 1.0))
+        terminal_novelty=nov,
+        terminal_is_new=bool(nov > 1.0),
+    )
 
 
-def outcomes_from_batch(batch: rl.BatchResult, prep: PreparedTasks, task_file: TaskFile,
-                        dataset: Dataset, grid: LatentGrid) -> tuple[TaskOutcome, ...]:
+def outcomes_from_batch(
+    batch: rl.BatchResult,
+    prep: PreparedTasks,
+    task_file: TaskFile,
+    dataset: Dataset,
+    grid: LatentGrid,
+) -> tuple[TaskOutcome, ...]:
     """Best learner per task (highest-return successful greedy path) and its poses/FK."""
     data_joints = fk_numpy(dataset.skeleton, dataset.Y)
     step = joint_step(data_joints, np.asarray(dataset.seq_starts))
-    return tuple(_outcome(t, task.name, batch, prep, grid, data_joints, step)
-                 for t, task in enumerate(task_file.tasks))
+    return tuple(
+        _outcome(t, task.name, batch, prep, grid, data_joints, step)
+        for t, task in enumerate(task_file.tasks)
+    )
 
 
-def plan_result(prep: PreparedTasks, batch: rl.BatchResult, task_file: TaskFile,
-                dataset: Dataset, grid: LatentGrid, wall_s: float = 0.0) -> PlanResult:
+def plan_result(
+    prep: PreparedTasks,
+    batch: rl.BatchResult,
+    task_file: TaskFile,
+    dataset: Dataset,
+    grid: LatentGrid,
+    wall_s: float = 0.0,
+) -> PlanResult:
     """A :class:`PlanResult` from prepared tasks and the learners' batch (also restored)."""
-    return PlanResult(tasks=task_file.tasks, task_file=task_file, start_states=prep.starts,
-                      batch=batch,
-                      outcomes=outcomes_from_batch(batch, prep, task_file, dataset, grid),
-                      learner_config=prep.learner_config, reward_config=prep.reward_config,
-                      mdp=prep.mdp, compiled=prep.compiled, wall_s=wall_s)
+    return PlanResult(
+        tasks=task_file.tasks,
+        task_file=task_file,
+        start_states=prep.starts,
+        batch=batch,
+        outcomes=outcomes_from_batch(batch, prep, task_file, dataset, grid),
+        learner_config=prep.learner_config,
+        reward_config=prep.reward_config,
+        mdp=prep.mdp,
+        compiled=prep.compiled,
+        wall_s=wall_s,
+    )
 
 
-def plan(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile,
-         cfg: PlanConfig, *, progress: bool = False, run: RunDir | None = None) -> PlanResult:
+def plan(
+    model: LatentModel,
+    dataset: Dataset,
+    grid: LatentGrid,
+    task_file: TaskFile,
+    cfg: PlanConfig,
+    *,
+    progress: bool = False,
+    run: RunDir | None = None,
+) -> PlanResult:
     """Runs every task × seed learner in one batched call and extracts the best traces.
 
     Args:
@@ -282,18 +351,28 @@ def plan(model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: Task
     if run is not None:
         chunk = max(lc.eval_every, (lc.episodes // 6) // lc.eval_every * lc.eval_every)
         if run.resume:
-            initial = rl.restore_run_state(run.policies_dir, lc, prep.mdp, tasks, prep.starts,
-                                           seeds)
-        save = rl.run_checkpointer(run.policies_dir, lc, tasks, prep.starts, seeds,
-                                   list(task_file.tasks), every=chunk)
-    batch = rl.run_batch(prep.mdp, tasks, prep.starts, seeds, lc, initial=initial,
-                         on_block=rl.chain_hooks(rl.progress_bar() if progress else None, save))
+            initial = rl.restore_run_state(
+                run.policies_dir, lc, prep.mdp, tasks, prep.starts, seeds
+            )
+        save = rl.run_checkpointer(
+            run.policies_dir, lc, tasks, prep.starts, seeds, list(task_file.tasks), every=chunk
+        )
+    batch = rl.run_batch(
+        prep.mdp,
+        tasks,
+        prep.starts,
+        seeds,
+        lc,
+        initial=initial,
+        on_block=rl.chain_hooks(rl.progress_bar() if progress else None, save),
+    )
     batch = rl.BatchResult(*[np.asarray(x) for x in batch])
     return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
 
 
-def choose_offset(grid: LatentGrid, base: Sequence[float] = (0.0, 0.0, 0.0)
-                  ) -> tuple[float, float, float]:
+def choose_offset(
+    grid: LatentGrid, base: Sequence[float] = (0.0, 0.0, 0.0)
+) -> tuple[float, float, float]:
     """A body-frame shift of the paper's boxes (integer y/z steps around ``base``) that puts
     every box over confident grid states.
 
@@ -333,8 +412,10 @@ def summary_table(summary: dict) -> str:
     for r in summary["tasks"]:
         ep = "-" if r["episodes_to_converge"] is None else f"{r['episodes_to_converge']:.0f}"
         pl = "-" if r["path_length"] is None else str(r["path_length"])
-        lines.append(f"{r['name']:<8}{r['success_rate']:>9.0%}{ep:>10}{pl:>7}"
-                     f"{r['terminal_is_new']!s:>10}{r['terminal_novelty']:>9.2f}")
+        lines.append(
+            f"{r['name']:<8}{r['success_rate']:>9.0%}{ep:>10}{pl:>7}"
+            f"{r['terminal_is_new']!s:>10}{r['terminal_novelty']:>9.2f}"
+        )
     if "a_differs_from_b" in summary:
         lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
     return "\n".join(lines)

@@ -13,6 +13,7 @@ Layout::
     policies/        learner checkpoints (resume)     policy/      final Q-tables, curves
     figures/ animations/ exports/                     summary.json
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -67,9 +68,16 @@ class RunDir:
     # ---- creating and opening
 
     @classmethod
-    def create(cls, out: str | os.PathLike | None, *, default_name: str, resume: bool = False,
-               overwrite: bool = False, marker: str = CONFIG_FILE,
-               resume_empty: bool = False) -> RunDir:
+    def create(
+        cls,
+        out: str | os.PathLike | None,
+        *,
+        default_name: str,
+        resume: bool = False,
+        overwrite: bool = False,
+        marker: str = CONFIG_FILE,
+        resume_empty: bool = False,
+    ) -> RunDir:
         """Resolves and creates the run folder; never silently overwrites one that exists.
 
         Args:
@@ -87,8 +95,7 @@ class RunDir:
         """
         if out is None:
             if resume:
-                raise JaxlrlError("--resume needs the run folder: pass --out DIR",
-                                  field="--resume")
+                raise JaxlrlError("--resume needs the run folder: pass --out DIR", field="--resume")
             path = _default_path(default_name)
         else:
             path = Path(out).expanduser().resolve()
@@ -97,13 +104,19 @@ class RunDir:
         nonempty = path.is_dir() and any(path.iterdir())
         if resume:
             if not ((path / marker).exists() or (resume_empty and path.is_dir() and not nonempty)):
-                raise JaxlrlError(f"nothing to resume: {marker} not found in the run folder",
-                                  file=path, field="--resume")
+                raise JaxlrlError(
+                    f"nothing to resume: {marker} not found in the run folder",
+                    file=path,
+                    field="--resume",
+                )
         elif nonempty:
             if not overwrite:
-                raise JaxlrlError("run folder exists and is not empty; pass --resume to "
-                                  "continue it or --overwrite to replace it", file=path,
-                                  field="--out")
+                raise JaxlrlError(
+                    "run folder exists and is not empty; pass --resume to "
+                    "continue it or --overwrite to replace it",
+                    file=path,
+                    field="--out",
+                )
             shutil.rmtree(path)
         path.mkdir(parents=True, exist_ok=True)
         return cls(path, resume=resume)
@@ -164,8 +177,9 @@ class RunDir:
 
     # ---- config.json
 
-    def write_config(self, cfg: PlanConfig, task_file: TaskFile, *,
-                     model: str | os.PathLike | None = None) -> None:
+    def write_config(
+        self, cfg: PlanConfig, task_file: TaskFile, *, model: str | os.PathLike | None = None
+    ) -> None:
         """Writes ``config.json``; on resume checks it against the interrupted run instead.
 
         Raises:
@@ -174,8 +188,11 @@ class RunDir:
         if self.resume:
             saved_cfg, saved_tasks, _ = self.read_config()
             if saved_cfg != cfg or saved_tasks.to_dict() != task_file.to_dict():
-                raise JaxlrlError("config or tasks differ from the interrupted run; resume "
-                                  "with the same arguments", file=self.config_path)
+                raise JaxlrlError(
+                    "config or tasks differ from the interrupted run; resume "
+                    "with the same arguments",
+                    file=self.config_path,
+                )
             return
         content: dict[str, Any] = {"config": cfg.to_dict(), "tasks": task_file.to_dict()}
         if model is not None:
@@ -188,8 +205,9 @@ class RunDir:
         try:
             saved = json.loads(self.config_path.read_text())
             cfg = PlanConfig.from_dict(saved["config"])
-            task_file = parse_task_dict({**saved["tasks"], "offset": [0.0, 0.0, 0.0]},
-                                        file=str(self.config_path))
+            task_file = parse_task_dict(
+                {**saved["tasks"], "offset": [0.0, 0.0, 0.0]}, file=str(self.config_path)
+            )
             offset = saved["tasks"].get("offset", (0.0, 0.0, 0.0))
             task_file = dataclasses.replace(task_file, offset=tuple(float(v) for v in offset))
         except (json.JSONDecodeError, KeyError, TypeError) as err:
@@ -199,13 +217,19 @@ class RunDir:
 
     # ---- checkpoints
 
-    def save_model(self, model: latent.LatentModel, fit_cfg: latent.FitConfig,
-                   dataset: Dataset, extra: dict | None = None) -> None:
+    def save_model(
+        self,
+        model: latent.LatentModel,
+        fit_cfg: latent.FitConfig,
+        dataset: Dataset,
+        extra: dict | None = None,
+    ) -> None:
         """Writes the latent model (with its dataset description) to ``model/``."""
         if self.model_dir.exists():  # a resumed fit is finalised again
             shutil.rmtree(self.model_dir)
-        latent.save_model(self.model_dir, model, config=fit_cfg,
-                          dataset_meta=dataset.meta_dict(), extra=extra)
+        latent.save_model(
+            self.model_dir, model, config=fit_cfg, dataset_meta=dataset.meta_dict(), extra=extra
+        )
 
     def has_model(self) -> bool:
         """Whether ``model/`` holds a finished latent-model checkpoint."""
@@ -213,10 +237,16 @@ class RunDir:
 
     def save_policy(self, result: PlanResult) -> None:
         """Writes the learners' final state (and the tasks and start states) to ``policy/``."""
-        rl.save_policy(self.policy_dir, result.batch, result.learner_config,
-                       list(result.tasks),
-                       extra={"task_file": result.task_file.to_dict(),
-                              "start_states": [int(s) for s in result.start_states]})
+        rl.save_policy(
+            self.policy_dir,
+            result.batch,
+            result.learner_config,
+            list(result.tasks),
+            extra={
+                "task_file": result.task_file.to_dict(),
+                "start_states": [int(s) for s in result.start_states],
+            },
+        )
 
     def load_policy(self) -> rl.BatchResult:
         """The final learner state from ``policy/``."""
@@ -283,6 +313,7 @@ def load_run(path: str | os.PathLike) -> LoadedRun:
     batch = run_dir.load_policy()
     prep = prepare_tasks(model, dataset, grid, task_file, cfg)
     if int(np.shape(batch.q)[0]) != len(task_file.tasks) * prep.seeds:
-        raise JaxlrlError("policy checkpoint does not match the run's tasks × seeds",
-                          file=run_dir.policy_dir)
+        raise JaxlrlError(
+            "policy checkpoint does not match the run's tasks × seeds", file=run_dir.policy_dir
+        )
     return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)

@@ -3,6 +3,7 @@ owning its folder through a :class:`~jaxlrl.pipeline.rundir.RunDir`: :func:`demo
 :func:`plan_run`, :func:`fit_run`, :func:`render_run`; :func:`write_run` puts a planned run
 on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 """
+
 from __future__ import annotations
 
 import os
@@ -43,8 +44,9 @@ def _quiet(_: str) -> None:
     return None
 
 
-def run(cfg: PlanConfig, task_file: TaskFile, *, progress: bool = False
-        ) -> tuple[Dataset, LatentModel, FitInfo, LatentGrid, PlanResult]:
+def run(
+    cfg: PlanConfig, task_file: TaskFile, *, progress: bool = False
+) -> tuple[Dataset, LatentModel, FitInfo, LatentGrid, PlanResult]:
     """data → model → grid → plan in memory; returns ``(dataset, model, fit_info, grid,
     result)``."""
     dataset = load_dataset(cfg)
@@ -54,9 +56,17 @@ def run(cfg: PlanConfig, task_file: TaskFile, *, progress: bool = False
     return dataset, model, info, grid, result
 
 
-def write_run(run_dir: RunDir, dataset: Dataset, model: LatentModel, grid: LatentGrid,
-              result: PlanResult, *, cfg: PlanConfig, extra: dict | None = None,
-              animate: bool = True) -> dict:
+def write_run(
+    run_dir: RunDir,
+    dataset: Dataset,
+    model: LatentModel,
+    grid: LatentGrid,
+    result: PlanResult,
+    *,
+    cfg: PlanConfig,
+    extra: dict | None = None,
+    animate: bool = True,
+) -> dict:
     """Figures, animations, AMC/BVH exports and the policy checkpoint of a planned run.
 
     Returns:
@@ -81,9 +91,17 @@ def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
     return summary
 
 
-def demo_run(cfg: PlanConfig, task_file: TaskFile, *, out: str | os.PathLike | None = None,
-             resume: bool = False, overwrite: bool = False, progress: bool = False,
-             animate: bool = True, log: Log = _quiet) -> tuple[RunDir, dict]:
+def demo_run(
+    cfg: PlanConfig,
+    task_file: TaskFile,
+    *,
+    out: str | os.PathLike | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+    animate: bool = True,
+    log: Log = _quiet,
+) -> tuple[RunDir, dict]:
     """``jaxlrl demo``: embedded data → fit (or resume) → grid → plan → outputs.
 
     Args:
@@ -104,23 +122,41 @@ def demo_run(cfg: PlanConfig, task_file: TaskFile, *, out: str | os.PathLike | N
     run_dir.write_config(cfg, task_file)
     log(f"jaxlrl demo → {run_dir.path}")
     dataset = load_dataset(cfg)
-    log(f"data: embedded punching set, {dataset.n_sequences} sequences, "
-        f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels")
+    log(
+        f"data: embedded punching set, {dataset.n_sequences} sequences, "
+        f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
+    )
     fitted = fit_into(run_dir, dataset, cfg.fit_config(), progress=progress)
     log(f"fit: {cfg.model} objective {fitted.info['objective']:.1f} ({fitted.seconds:.1f} s)")
     grid = build_grid(fitted.model, dataset, cfg)
     result = plan(fitted.model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
     log(f"plan: {len(task_file.tasks)} tasks × {task_file.seeds} seeds in {result.wall_s:.1f} s")
-    summary = write_run(run_dir, dataset, fitted.model, grid, result, cfg=cfg,
-                        extra={"fit": fitted.info, "fit_s": fitted.seconds,
-                               "task_offset_note": DEMO_OFFSET_NOTE}, animate=animate)
+    summary = write_run(
+        run_dir,
+        dataset,
+        fitted.model,
+        grid,
+        result,
+        cfg=cfg,
+        extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": DEMO_OFFSET_NOTE},
+        animate=animate,
+    )
     return run_dir, _finish(run_dir, summary, t0)
 
 
-def plan_run(model_path: str | os.PathLike, task_file: TaskFile, *, out: str | os.PathLike,
-             resume: bool = False, overwrite: bool = False, seeds: int | None = None,
-             learner: dict | None = None, grid_shape: tuple[int, int] | None = None,
-             progress: bool = False, animate: bool = True) -> tuple[RunDir, dict]:
+def plan_run(
+    model_path: str | os.PathLike,
+    task_file: TaskFile,
+    *,
+    out: str | os.PathLike,
+    resume: bool = False,
+    overwrite: bool = False,
+    seeds: int | None = None,
+    learner: dict | None = None,
+    grid_shape: tuple[int, int] | None = None,
+    progress: bool = False,
+    animate: bool = True,
+) -> tuple[RunDir, dict]:
     """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
 
     The model is loaded before the run folder is touched.
@@ -144,20 +180,39 @@ def plan_run(model_path: str | os.PathLike, task_file: TaskFile, *, out: str | o
     source = load_model_and_dataset(model_path)
     model, dataset = source.model, source.dataset
     run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
-    cfg = PlanConfig(model=model.spec.model, seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
-                     grid_shape=tuple(grid_shape or DEFAULT_GRID_SHAPE), learner=learner or {})
+    cfg = PlanConfig(
+        model=model.spec.model,
+        seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
+        grid_shape=tuple(grid_shape or DEFAULT_GRID_SHAPE),
+        learner=learner or {},
+    )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)
     run_dir.write_config(cfg, task_file, model=source.path)
     grid = build_grid(model, dataset, cfg)
     result = plan(model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
-    summary = write_run(run_dir, dataset, model, grid, result, cfg=cfg,
-                        extra={"model_dir": str(source.path)}, animate=animate)
+    summary = write_run(
+        run_dir,
+        dataset,
+        model,
+        grid,
+        result,
+        cfg=cfg,
+        extra={"model_dir": str(source.path)},
+        animate=animate,
+    )
     return run_dir, _finish(run_dir, summary, t0)
 
 
-def fit_run(dataset: Dataset, fit_cfg: FitConfig, *, out: str | os.PathLike,
-            resume: bool = False, overwrite: bool = False, progress: bool = False) -> dict:
+def fit_run(
+    dataset: Dataset,
+    fit_cfg: FitConfig,
+    *,
+    out: str | os.PathLike,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> dict:
     """``jaxlrl fit``: fit (or resume) into ``out/model``, metrics, ``latent_map.png`` and
     ``fit.json``.
 
@@ -173,28 +228,51 @@ def fit_run(dataset: Dataset, fit_cfg: FitConfig, *, out: str | os.PathLike,
     Returns:
       The ``fit.json`` content (objective, fit info, continuity metrics, sizes, ``out``).
     """
-    run_dir = RunDir.create(out, default_name="fit", resume=resume, overwrite=overwrite,
-                            marker="fit_state", resume_empty=True)
+    run_dir = RunDir.create(
+        out,
+        default_name="fit",
+        resume=resume,
+        overwrite=overwrite,
+        marker="fit_state",
+        resume_empty=True,
+    )
     fitted = fit_into(run_dir, dataset, fit_cfg, progress=progress)
     model, info = fitted.model, fitted.info
     metrics = fit_metrics(model, dataset)
     x = np.asarray(model.x)
-    result = {"model": fit_cfg.model, "objective": info["objective"], **metrics,
-              "n_iters": info["n_iters"], "converged": info["converged"],
-              "message": info["message"], "n": int(x.shape[0]), "d": int(dataset.Y.shape[1]),
-              "latent_dim": fit_cfg.latent_dim, "out": str(run_dir.path)}
+    result = {
+        "model": fit_cfg.model,
+        "objective": info["objective"],
+        **metrics,
+        "n_iters": info["n_iters"],
+        "converged": info["converged"],
+        "message": info["message"],
+        "n": int(x.shape[0]),
+        "d": int(dataset.Y.shape[1]),
+        "latent_dim": fit_cfg.latent_dim,
+        "out": str(run_dir.path),
+    }
     var_grid = None
     if fit_cfg.latent_dim == 2:
         var_grid = variance_grid(model, shape=DEFAULT_GRID_SHAPE, margin=DEFAULT_GRID_MARGIN)
-    write_latent_map(run_dir.path / "latent_map.png", model, dataset, var_grid,
-                     f"{fit_cfg.model} latent space (objective {info['objective']:.1f})")
+    write_latent_map(
+        run_dir.path / "latent_map.png",
+        model,
+        dataset,
+        var_grid,
+        f"{fit_cfg.model} latent space (objective {info['objective']:.1f})",
+    )
     run_dir.write_json("fit.json", result)
     return result
 
 
-def render_run(path: str | os.PathLike, *, out: str | os.PathLike | None = None,
-               overwrite: bool = False, animate: bool = True
-               ) -> tuple[PlanResult, list[str]]:
+def render_run(
+    path: str | os.PathLike,
+    *,
+    out: str | os.PathLike | None = None,
+    overwrite: bool = False,
+    animate: bool = True,
+) -> tuple[PlanResult, list[str]]:
     """``jaxlrl render``: the figures and animations of a finished run, drawn again into
     ``out`` (default ``RUN/render``; created after the run is restored).
 
@@ -204,6 +282,7 @@ def render_run(path: str | os.PathLike, *, out: str | os.PathLike | None = None,
     loaded = load_run(path)
     out = out or Path(path).expanduser().resolve() / "render"
     out_dir = RunDir.create(out, default_name="render", overwrite=overwrite)
-    written = write_figures(out_dir, loaded.dataset, loaded.model, loaded.grid, loaded.result,
-                            animate=animate)
+    written = write_figures(
+        out_dir, loaded.dataset, loaded.model, loaded.grid, loaded.result, animate=animate
+    )
     return loaded.result, written

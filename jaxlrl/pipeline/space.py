@@ -4,6 +4,7 @@ variance at every grid point, and the forward kinematics of those poses.
 The GP layer (:mod:`jaxlrl.latent`) predicts poses; this module composes its predictions
 with :func:`jaxlrl.motion.fk`, so the latent package never needs to know about fists.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -27,27 +28,34 @@ class LatentGrid(NamedTuple):
     State ``s = ix * ny + iy`` sits at ``points[s] = (gx[ix], gy[iy])``.
     """
 
-    points: jax.Array      # [S, 2]
-    axes: tuple            # (gx [nx], gy [ny])
-    mean_pose: jax.Array   # [S, D] data units
-    variance: jax.Array    # [S]
-    joints: jax.Array      # [S, J, 3] FK joint positions
-    fist: jax.Array        # [S, 3] effector position
+    points: jax.Array  # [S, 2]
+    axes: tuple  # (gx [nx], gy [ny])
+    mean_pose: jax.Array  # [S, D] data units
+    variance: jax.Array  # [S]
+    joints: jax.Array  # [S, J, 3] FK joint positions
+    fist: jax.Array  # [S, 3] effector position
 
 
 def _check_grid(model: LatentModel, shape, margin) -> None:
     if model.latent_dim != 2:
-        raise JaxlrlError(f"the latent grid needs a 2-D latent space, this model has Q = "
-                          f"{model.latent_dim}", field="latent_dim")
+        raise JaxlrlError(
+            f"the latent grid needs a 2-D latent space, this model has Q = {model.latent_dim}",
+            field="latent_dim",
+        )
     if len(shape) != 2 or min(int(shape[0]), int(shape[1])) < 2:
         raise JaxlrlError(f"grid shape must be two sizes >= 2, got {shape}", field="shape")
     if not (margin >= 0):
         raise JaxlrlError(f"margin must be >= 0, got {margin}", field="margin")
 
 
-def make_grid(model: LatentModel, skeleton: Skeleton, *,
-              shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
-              margin: float = DEFAULT_GRID_MARGIN, effector: str = "left_fist") -> LatentGrid:
+def make_grid(
+    model: LatentModel,
+    skeleton: Skeleton,
+    *,
+    shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
+    margin: float = DEFAULT_GRID_MARGIN,
+    effector: str = "left_fist",
+) -> LatentGrid:
     """Predictions and forward kinematics on a latent grid.
 
     Args:
@@ -70,8 +78,14 @@ def make_grid(model: LatentModel, skeleton: Skeleton, *,
     mean, var = predict(model, points)
     joints = jax.jit(fk, static_argnums=0)(skeleton, mean)
     fist = joints[:, effector_index(skeleton, effector)]
-    return LatentGrid(points=points, axes=(jnp.asarray(gx), jnp.asarray(gy)), mean_pose=mean,
-                      variance=var, joints=joints, fist=fist)
+    return LatentGrid(
+        points=points,
+        axes=(jnp.asarray(gx), jnp.asarray(gy)),
+        mean_pose=mean,
+        variance=var,
+        joints=joints,
+        fist=fist,
+    )
 
 
 def build_grid(model: LatentModel, dataset: Dataset, cfg: PlanConfig) -> LatentGrid:
@@ -79,9 +93,12 @@ def build_grid(model: LatentModel, dataset: Dataset, cfg: PlanConfig) -> LatentG
     return make_grid(model, dataset.skeleton, shape=cfg.grid_shape, margin=cfg.grid_margin)
 
 
-def variance_grid(model: LatentModel, *, shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
-                  margin: float = DEFAULT_GRID_MARGIN
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def variance_grid(
+    model: LatentModel,
+    *,
+    shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
+    margin: float = DEFAULT_GRID_MARGIN,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predictive variance on the latent grid (no poses or FK): for latent-map figures.
 
     Returns:

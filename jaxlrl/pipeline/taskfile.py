@@ -5,7 +5,7 @@ Format (TOML shown; JSON has the same structure)::
     seeds = 32                       # learners per task (optional)
     effector = "left_fist"           # default for every task (optional)
     start = "guard"                  # "guard" | grid state index | [x, y] latent point
-    offset = [0.0, 0.0, 0.0]         # added to every box (body frame, data units), stated in outputs
+    offset = [0.0, 0.0, 0.0]         # added to every box (body frame, data units); in outputs
 
     [learner]                        # any LearnerConfig field (optional)
     episodes = 300
@@ -24,6 +24,7 @@ straight into :class:`jaxlrl.rl.Task` / :class:`jaxlrl.rl.Box` (``min``/``max`` 
 ``lo``/``hi`` in Python); the start of each task (``"guard"``, a state index or a latent point)
 is kept beside it in :attr:`TaskFile.starts`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,10 +32,9 @@ import json
 import math
 import os
 import re
+import tomllib
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import EFFECTOR_NAMES, Box, Task, vec3
@@ -46,8 +46,9 @@ __all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict",
 #: point (2 or 3 numbers; the first ``Q`` are used).
 Start = str | int | tuple[float, ...]
 
-_TOP_KEYS = frozenset({"seeds", "effector", "start", "offset", "learner", "reward", "task",
-                       "tasks"})
+_TOP_KEYS = frozenset(
+    {"seeds", "effector", "start", "offset", "learner", "reward", "task", "tasks"}
+)
 _TASK_KEYS = frozenset({"name", "target", "obstacles", "effector", "start"})
 
 
@@ -58,14 +59,19 @@ def box_dict(box: Box) -> dict:
 
 def task_dict(task: Task, start: Start) -> dict:
     """A task (and its start) as the task file writes it (``min``/``max`` boxes)."""
-    return {"name": task.name, "target": box_dict(task.target),
-            "obstacles": [box_dict(b) for b in task.obstacles], "effector": task.effector,
-            "start": list(start) if isinstance(start, tuple) else start}
+    return {
+        "name": task.name,
+        "target": box_dict(task.target),
+        "obstacles": [box_dict(b) for b in task.obstacles],
+        "effector": task.effector,
+        "start": list(start) if isinstance(start, tuple) else start,
+    }
 
 
 def _shifted(box: Box, offset) -> Box:
-    return Box(tuple(a + o for a, o in zip(box.lo, offset)),
-               tuple(a + o for a, o in zip(box.hi, offset)))
+    return Box(
+        tuple(a + o for a, o in zip(box.lo, offset)), tuple(a + o for a, o in zip(box.hi, offset))
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,18 +99,28 @@ class TaskFile:
 
     def __post_init__(self):
         if not self.starts:
-            object.__setattr__(self, "starts", tuple(
-                "guard" if t.start is None else int(t.start) for t in self.tasks))
+            object.__setattr__(
+                self,
+                "starts",
+                tuple("guard" if t.start is None else int(t.start) for t in self.tasks),
+            )
         if len(self.starts) != len(self.tasks):
-            raise JaxlrlError(f"expected one start per task ({len(self.tasks)}), got "
-                              f"{len(self.starts)}", file=self.source, field="start")
+            raise JaxlrlError(
+                f"expected one start per task ({len(self.tasks)}), got {len(self.starts)}",
+                file=self.source,
+                field="start",
+            )
 
     def to_dict(self) -> dict:
         """The file's content as a dict (boxes already shifted; ``offset`` is only stated:
         reset it to zero before parsing the dict again)."""
-        return {"seeds": self.seeds, "offset": list(self.offset), "learner": dict(self.learner),
-                "reward": dict(self.reward),
-                "task": [task_dict(t, s) for t, s in zip(self.tasks, self.starts)]}
+        return {
+            "seeds": self.seeds,
+            "offset": list(self.offset),
+            "learner": dict(self.learner),
+            "reward": dict(self.reward),
+            "task": [task_dict(t, s) for t, s in zip(self.tasks, self.starts)],
+        }
 
     def with_seeds(self, seeds: int | None) -> TaskFile:
         """The same file with ``seeds`` replaced."""
@@ -126,8 +142,9 @@ def _number(value: Any, file, field) -> float:
 
 def _box(value: Any, file, field) -> Box:
     if not isinstance(value, dict):
-        raise _err(f"expected a table {{min = [x, y, z], max = [x, y, z]}}, got {value!r}",
-                   file, field)
+        raise _err(
+            f"expected a table {{min = [x, y, z], max = [x, y, z]}}, got {value!r}", file, field
+        )
     unknown = set(value) - {"min", "max"}
     if unknown:
         raise _err(f"unknown key(s) {sorted(unknown)}; expected 'min' and 'max'", file, field)
@@ -138,16 +155,23 @@ def _box(value: Any, file, field) -> Box:
     hi = vec3(value["max"], f"{field}.max", file=file)
     for i, axis in enumerate("xyz"):
         if lo[i] > hi[i]:
-            raise _err(f"min.{axis} = {lo[i]} is greater than max.{axis} = {hi[i]}; expected "
-                       "min <= max on every axis", file, field)
+            raise _err(
+                f"min.{axis} = {lo[i]} is greater than max.{axis} = {hi[i]}; expected "
+                "min <= max on every axis",
+                file,
+                field,
+            )
     return Box(lo, hi)
 
 
 def _start(value: Any, file, field):
     if isinstance(value, str):
         if value != "guard":
-            raise _err(f"expected \"guard\", a grid state index or a latent point [x, y]; "
-                       f"got {value!r}", file, field)
+            raise _err(
+                f'expected "guard", a grid state index or a latent point [x, y]; got {value!r}',
+                file,
+                field,
+            )
         return value
     if isinstance(value, bool):
         raise _err(f"expected a grid state index or a latent point, got {value!r}", file, field)
@@ -157,8 +181,9 @@ def _start(value: Any, file, field):
         return value
     if isinstance(value, (list, tuple)) and len(value) in (2, 3):
         return tuple(_number(v, file, f"{field}[{i}]") for i, v in enumerate(value))
-    raise _err(f"expected \"guard\", a grid state index or a latent point [x, y]; got {value!r}",
-               file, field)
+    raise _err(
+        f'expected "guard", a grid state index or a latent point [x, y]; got {value!r}', file, field
+    )
 
 
 def _effector(value: Any, file, field) -> str:
@@ -182,8 +207,11 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         raise _err("expected a table at the top level", file, "<root>")
     unknown = set(data) - _TOP_KEYS
     if unknown:
-        raise _err(f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TOP_KEYS)}",
-                   file, "<root>")
+        raise _err(
+            f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TOP_KEYS)}",
+            file,
+            "<root>",
+        )
     if "task" in data and "tasks" in data:
         raise _err("give either 'task' or 'tasks', not both", file, "tasks")
     raw_tasks = data.get("task", data.get("tasks"))
@@ -203,12 +231,20 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
             raise _err(f"expected a table, got {t!r}", file, f)
         unknown = set(t) - _TASK_KEYS
         if unknown:
-            raise _err(f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TASK_KEYS)}",
-                       file, f)
+            raise _err(
+                f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TASK_KEYS)}", file, f
+            )
         name = t.get("name", f"task{i}")
-        if not isinstance(name, str) or not name or not name.replace("-", "_").replace(".", "_").isidentifier():
-            raise _err(f"expected a short name of letters, digits, '_', '-', got {name!r}",
-                       file, f"{f}.name")
+        if (
+            not isinstance(name, str)
+            or not name
+            or not name.replace("-", "_").replace(".", "_").isidentifier()
+        ):
+            raise _err(
+                f"expected a short name of letters, digits, '_', '-', got {name!r}",
+                file,
+                f"{f}.name",
+            )
         if name in names:
             raise _err(f"duplicate task name {name!r}", file, f"{f}.name")
         names.add(name)
@@ -218,15 +254,27 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         obstacles_raw = t.get("obstacles", [])
         if not isinstance(obstacles_raw, list):
             raise _err(f"expected a list of boxes, got {obstacles_raw!r}", file, f"{f}.obstacles")
-        obstacles = tuple(_shifted(_box(b, file, f"{f}.obstacles[{j}]"), offset)
-                          for j, b in enumerate(obstacles_raw))
+        obstacles = tuple(
+            _shifted(_box(b, file, f"{f}.obstacles[{j}]"), offset)
+            for j, b in enumerate(obstacles_raw)
+        )
         task_effector = _effector(t.get("effector", effector), file, f"{f}.effector")
         task_start = _start(t.get("start", start), file, f"{f}.start")
-        tasks.append(Task(name=name, target=target, obstacles=obstacles, effector=task_effector,
-                          start=task_start if isinstance(task_start, int) else None))
+        tasks.append(
+            Task(
+                name=name,
+                target=target,
+                obstacles=obstacles,
+                effector=task_effector,
+                start=task_start if isinstance(task_start, int) else None,
+            )
+        )
         starts.append(task_start)
     return TaskFile(
-        tasks=tuple(tasks), starts=tuple(starts), seeds=seeds, offset=offset,
+        tasks=tuple(tasks),
+        starts=tuple(starts),
+        seeds=seeds,
+        offset=offset,
         learner=_settings(data.get("learner", {}), file, "learner"),
         reward=_settings(data.get("reward", {}), file, "reward"),
         source=file,

@@ -58,8 +58,9 @@ def _transitions(next_state, reward, terminal, blocked, penalty):
     return r, s2, terminal[s2]
 
 
-def bellman_backup(v: jax.Array, r: jax.Array, s2: jax.Array, term: jax.Array,
-                   gamma: float) -> jax.Array:
+def bellman_backup(
+    v: jax.Array, r: jax.Array, s2: jax.Array, term: jax.Array, gamma: float
+) -> jax.Array:
     """One Bellman optimality backup ``Q(s, a) = r + γ [¬term] v(s')``.
 
     Args:
@@ -76,8 +77,7 @@ def bellman_backup(v: jax.Array, r: jax.Array, s2: jax.Array, term: jax.Array,
 
 
 def _solve_one(next_state, task, gamma, tol, max_iters):
-    r, s2, term = _transitions(next_state, task.reward, task.terminal, task.blocked,
-                               task.penalty)
+    r, s2, term = _transitions(next_state, task.reward, task.terminal, task.blocked, task.penalty)
     S, A = next_state.shape
 
     def cond(carry):
@@ -90,8 +90,12 @@ def _solve_one(next_state, task, gamma, tol, max_iters):
         v_new = jnp.max(q, axis=1)
         return v_new, q, it + 1, jnp.max(jnp.abs(v_new - v))
 
-    init = (jnp.zeros(S, r.dtype), jnp.zeros((S, A), r.dtype), jnp.zeros((), jnp.int32),
-            jnp.asarray(jnp.inf, r.dtype))
+    init = (
+        jnp.zeros(S, r.dtype),
+        jnp.zeros((S, A), r.dtype),
+        jnp.zeros((), jnp.int32),
+        jnp.asarray(jnp.inf, r.dtype),
+    )
     v, q, it, res = jax.lax.while_loop(cond, body, init)
     return q, v, it, res
 
@@ -99,11 +103,13 @@ def _solve_one(next_state, task, gamma, tol, max_iters):
 @jax.jit
 def _solve(next_state, tasks, gamma, tol, max_iters):
     return jax.vmap(_solve_one, in_axes=(None, 0, None, None, None))(
-        next_state, tasks, gamma, tol, max_iters)
+        next_state, tasks, gamma, tol, max_iters
+    )
 
 
-def value_iteration(mdp: GridMDP, tasks: TaskArrays, gamma: float, *, tol: float = 1e-10,
-                    max_iters: int = 10_000) -> DPResult:
+def value_iteration(
+    mdp: GridMDP, tasks: TaskArrays, gamma: float, *, tol: float = 1e-10, max_iters: int = 10_000
+) -> DPResult:
     """Optimal action values of ``T`` tasks on one MDP, in one jit (vmapped over tasks).
 
     Starting from ``V = 0``, sweeps ``V ← max_a Q(V)`` until the sup-norm change is at most
@@ -126,8 +132,13 @@ def value_iteration(mdp: GridMDP, tasks: TaskArrays, gamma: float, *, tol: float
     arrays = type(tasks)(*(jnp.asarray(f) for f in tasks))
     chex.assert_rank(arrays.reward, 2)
     arrays = arrays._replace(reward=arrays.reward.astype(dt), penalty=arrays.penalty.astype(dt))
-    q, v, it, res = _solve(next_state, arrays, jnp.asarray(gamma, dt), jnp.asarray(tol, dt),
-                           jnp.asarray(max_iters, jnp.int32))
+    q, v, it, res = _solve(
+        next_state,
+        arrays,
+        jnp.asarray(gamma, dt),
+        jnp.asarray(tol, dt),
+        jnp.asarray(max_iters, jnp.int32),
+    )
     return DPResult(q=q, v=v, iters=it, residual=res)
 
 

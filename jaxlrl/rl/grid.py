@@ -12,6 +12,7 @@ References:
   Reinforcement Learning in Latent Space, Sec. 4 (states are latent grid points; actions move
   to a neighbouring grid point).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -36,7 +37,15 @@ __all__ = [
 
 #: The 8 neighbour moves ``(dix, diy)``; the index is the action id.
 ACTIONS: tuple[tuple[int, int], ...] = (
-    (-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+    (-1, -1),
+    (-1, 0),
+    (-1, 1),
+    (0, -1),
+    (0, 1),
+    (1, -1),
+    (1, 0),
+    (1, 1),
+)
 
 
 def state_index(ix, iy, ny: int):
@@ -63,8 +72,10 @@ def _next_state_table(nx: int, ny: int) -> np.ndarray:
 def _finite(name: str, arr: np.ndarray) -> None:
     if not np.all(np.isfinite(arr)):
         bad = int(np.argwhere(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0, 0])
-        raise JaxlrlError(f"non-finite value (NaN/inf) at grid state {bad}; expected finite "
-                          "numbers everywhere", field=name)
+        raise JaxlrlError(
+            f"non-finite value (NaN/inf) at grid state {bad}; expected finite numbers everywhere",
+            field=name,
+        )
 
 
 def make_grid_mdp(
@@ -105,8 +116,9 @@ def make_grid_mdp(
         body_points = effector[:, None, :]
     body_points = np.asarray(body_points, dtype=np.float64)
     if body_points.ndim != 3 or body_points.shape[0] != S or body_points.shape[2] != 3:
-        raise JaxlrlError(f"expected shape [S={S}, K, 3], got {body_points.shape}",
-                          field="body_points")
+        raise JaxlrlError(
+            f"expected shape [S={S}, K, 3], got {body_points.shape}", field="body_points"
+        )
     _finite("variance", variance)
     _finite("effector", effector)
     _finite("body_points", body_points)
@@ -119,8 +131,14 @@ def make_grid_mdp(
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[0] != S:
         raise JaxlrlError(f"expected shape [S={S}, Q], got {points.shape}", field="points")
-    return GridMDP(next_state=_next_state_table(nx, ny), coords=coords, points=points,
-                   variance=variance, effector=effector, body_points=body_points)
+    return GridMDP(
+        next_state=_next_state_table(nx, ny),
+        coords=coords,
+        points=points,
+        variance=variance,
+        effector=effector,
+        body_points=body_points,
+    )
 
 
 def mdp_from_latent_grid(
@@ -193,8 +211,10 @@ def nearest_state(mdp: GridMDP, point: jax.typing.ArrayLike) -> int:
     pts = np.asarray(mdp.points)
     point = np.asarray(point, dtype=np.float64).reshape(-1)
     if point.shape != (pts.shape[1],) or not np.all(np.isfinite(point)):
-        raise JaxlrlError(f"expected a finite latent point of length {pts.shape[1]}, got "
-                          f"{point.tolist()}", field="start")
+        raise JaxlrlError(
+            f"expected a finite latent point of length {pts.shape[1]}, got {point.tolist()}",
+            field="start",
+        )
     return int(np.argmin(np.sum((pts - point) ** 2, axis=1)))
 
 

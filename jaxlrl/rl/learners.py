@@ -39,6 +39,7 @@ References:
   Sutton & Barto (1998), Reinforcement Learning: An Introduction, Fig. 7.11 (SARSA(λ)),
   Fig. 7.14 (Watkins's Q(λ)), Sec. 7.8 (replacing traces); the paper's Figure 1.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -120,7 +121,7 @@ class LearnerConfig:
     epsilon: float = 0.1
     episodes: int = 300
     max_steps: int = 200
-    trace_tol: float = 10 ** -4.5
+    trace_tol: float = 10**-4.5
     trace_len: int | None = None
     eval_every: int = 10
     path_len: int | None = None
@@ -128,11 +129,17 @@ class LearnerConfig:
     rng: str = "threefry"
 
     def __post_init__(self):
-        for name, options in (("algorithm", ALGORITHMS), ("trace", TRACES), ("impl", IMPLS),
-                              ("rng", RNGS), ("dtype", ("float32", "float64"))):
+        for name, options in (
+            ("algorithm", ALGORITHMS),
+            ("trace", TRACES),
+            ("impl", IMPLS),
+            ("rng", RNGS),
+            ("dtype", ("float32", "float64")),
+        ):
             if getattr(self, name) not in options:
-                raise JaxlrlError(f"expected one of {options}, got {getattr(self, name)!r}",
-                                  field=name)
+                raise JaxlrlError(
+                    f"expected one of {options}, got {getattr(self, name)!r}", field=name
+                )
 
         def num(name):
             v = getattr(self, name)
@@ -150,8 +157,9 @@ class LearnerConfig:
         if not 0.0 <= num("epsilon") <= 1.0:
             raise JaxlrlError(f"epsilon must be in [0, 1], got {self.epsilon}", field="epsilon")
         if not 0.0 < num("trace_tol") < 1.0:
-            raise JaxlrlError(f"trace_tol must be in (0, 1), got {self.trace_tol}",
-                              field="trace_tol")
+            raise JaxlrlError(
+                f"trace_tol must be in (0, 1), got {self.trace_tol}", field="trace_tol"
+            )
         for name in ("episodes", "max_steps", "eval_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -163,9 +171,10 @@ class LearnerConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                     raise JaxlrlError(f"expected a positive int or None, got {v!r}", field=name)
                 object.__setattr__(self, name, int(v))
-        if self.episodes * self.max_steps + 1 >= 2 ** 31:
-            raise JaxlrlError("episodes * max_steps must stay below 2^31 (step counter)",
-                              field="episodes")
+        if self.episodes * self.max_steps + 1 >= 2**31:
+            raise JaxlrlError(
+                "episodes * max_steps must stay below 2^31 (step counter)", field="episodes"
+            )
 
     @property
     def sparse_len(self) -> int:
@@ -228,14 +237,19 @@ def egreedy(q_row: jax.Array, word: jax.Array, epsilon: float) -> jax.Array:
     """ε-greedy action from ``q_row [A]`` and one uint32 draw (see module docstring)."""
     A = q_row.shape[0]
     a_rand = (word % jnp.uint32(A)).astype(jnp.int32)
-    u = (word >> 8).astype(jnp.float32) * jnp.float32(2.0 ** -24)
+    u = (word >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
     order = (a_rand + jnp.arange(A, dtype=jnp.int32)) % A
     greedy = order[jnp.argmax(q_row[order])].astype(jnp.int32)
     return jnp.where(u < jnp.float32(epsilon), a_rand, greedy)
 
 
-def init_learner(cfg: LearnerConfig, key: jax.Array, num_states: int, num_actions: int,
-                 start: jax.typing.ArrayLike) -> LearnerState:
+def init_learner(
+    cfg: LearnerConfig,
+    key: jax.Array,
+    num_states: int,
+    num_actions: int,
+    start: jax.typing.ArrayLike,
+) -> LearnerState:
     """Fresh learner: ``Q = 0``, empty traces, at ``start`` with its first action drawn."""
     dt = cfg.jnp_dtype
     q = jnp.zeros((num_states, num_actions), dt)
@@ -243,14 +257,26 @@ def init_learner(cfg: LearnerConfig, key: jax.Array, num_states: int, num_action
         trace = DenseTrace(jnp.zeros((num_states, num_actions), dt))
     else:
         K = cfg.sparse_len
-        trace = SparseTrace(jnp.zeros(K, jnp.int32), jnp.zeros(K, jnp.int32), jnp.zeros(K, dt),
-                            jnp.zeros((), jnp.int32))
+        trace = SparseTrace(
+            jnp.zeros(K, jnp.int32),
+            jnp.zeros(K, jnp.int32),
+            jnp.zeros(K, dt),
+            jnp.zeros((), jnp.int32),
+        )
     start = jnp.asarray(start, jnp.int32)
     a0 = egreedy(q[start], draw_words(key, 0, cfg.rng)[1], cfg.epsilon)
     E = cfg.episodes
-    return LearnerState(q=q, trace=trace, s=start, a=a0, t=jnp.zeros((), jnp.int32),
-                        ep=jnp.zeros((), jnp.int32), ret=jnp.zeros((), dt),
-                        steps=jnp.zeros(E, jnp.int32), returns=jnp.zeros(E, dt))
+    return LearnerState(
+        q=q,
+        trace=trace,
+        s=start,
+        a=a0,
+        t=jnp.zeros((), jnp.int32),
+        ep=jnp.zeros((), jnp.int32),
+        ret=jnp.zeros((), dt),
+        steps=jnp.zeros(E, jnp.int32),
+        returns=jnp.zeros(E, dt),
+    )
 
 
 def make_keys(seeds: Any, impl: str | None = None) -> jax.Array:
@@ -271,8 +297,7 @@ def make_keys(seeds: Any, impl: str | None = None) -> jax.Array:
     seeds = np.asarray(seeds)
     if seeds.ndim != 1 or seeds.size == 0 or not np.issubdtype(seeds.dtype, np.integer):
         raise JaxlrlError(
-            f"expected a 1-D list of integer seeds or typed keys, got {seeds.dtype} "
-            f"{seeds.shape}",
+            f"expected a 1-D list of integer seeds or typed keys, got {seeds.dtype} {seeds.shape}",
             field="seeds",
         )
     return jnp.stack([jax.random.key(int(s), impl=impl) for s in seeds])

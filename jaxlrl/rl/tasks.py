@@ -20,6 +20,7 @@ Target states are terminal. Obstacles (``RewardConfig.obstacle_mode``):
 
 A state that is both target and obstacle counts as obstacle (never a success).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -101,8 +102,11 @@ class Box:
         lo, hi = vec3(self.lo, "lo"), vec3(self.hi, "hi")
         bad = [ax for ax, a, b in zip("xyz", lo, hi) if a > b]
         if bad:
-            raise JaxlrlError(f"box min > max along {','.join(bad)}: min {list(lo)}, max "
-                              f"{list(hi)}; expected min <= max", field="lo")
+            raise JaxlrlError(
+                f"box min > max along {','.join(bad)}: min {list(lo)}, max "
+                f"{list(hi)}; expected min <= max",
+                field="lo",
+            )
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
 
@@ -142,21 +146,29 @@ class Task:
         obstacles = tuple(self.obstacles)
         for i, box in enumerate(obstacles):
             if not isinstance(box, Box):
-                raise JaxlrlError(f"expected a Box, got {type(box).__name__}",
-                                  field=f"obstacles[{i}]")
+                raise JaxlrlError(
+                    f"expected a Box, got {type(box).__name__}", field=f"obstacles[{i}]"
+                )
         object.__setattr__(self, "obstacles", obstacles)
         if self.effector not in EFFECTOR_NAMES:
-            raise JaxlrlError(f"expected one of {EFFECTOR_NAMES}, got {self.effector!r}",
-                              field="effector")
-        if self.start is not None and (isinstance(self.start, bool) or int(self.start) != self.start
-                                       or self.start < 0):
-            raise JaxlrlError(f"expected a non-negative state index or None, got {self.start!r}",
-                              field="start")
+            raise JaxlrlError(
+                f"expected one of {EFFECTOR_NAMES}, got {self.effector!r}", field="effector"
+            )
+        if self.start is not None and (
+            isinstance(self.start, bool) or int(self.start) != self.start or self.start < 0
+        ):
+            raise JaxlrlError(
+                f"expected a non-negative state index or None, got {self.start!r}", field="start"
+            )
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "target": self.target.to_dict(),
-                "obstacles": [b.to_dict() for b in self.obstacles],
-                "effector": self.effector, "start": self.start}
+        return {
+            "name": self.name,
+            "target": self.target.to_dict(),
+            "obstacles": [b.to_dict() for b in self.obstacles],
+            "effector": self.effector,
+            "start": self.start,
+        }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,14 +206,19 @@ class RewardConfig:
         if self.target_reward <= 0:
             raise JaxlrlError(f"expected > 0, got {self.target_reward}", field="target_reward")
         if self.obstacle_penalty < 0:
-            raise JaxlrlError(f"expected >= 0 (a magnitude), got {self.obstacle_penalty}",
-                              field="obstacle_penalty")
+            raise JaxlrlError(
+                f"expected >= 0 (a magnitude), got {self.obstacle_penalty}",
+                field="obstacle_penalty",
+            )
         if self.variance_scale not in ("linear", "log"):
-            raise JaxlrlError(f"expected 'linear' or 'log', got {self.variance_scale!r}",
-                              field="variance_scale")
+            raise JaxlrlError(
+                f"expected 'linear' or 'log', got {self.variance_scale!r}", field="variance_scale"
+            )
         if self.obstacle_mode not in ("terminate", "block"):
-            raise JaxlrlError(f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",
-                              field="obstacle_mode")
+            raise JaxlrlError(
+                f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",
+                field="obstacle_mode",
+            )
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, file: str | None = None) -> RewardConfig:
@@ -217,8 +234,9 @@ class RewardConfig:
         return dataclasses.asdict(self)
 
 
-def make_task_arrays(reward, terminal, *, target=None, blocked=None, penalty=None,
-                     obstacle=None, name: str = "task") -> TaskArrays:
+def make_task_arrays(
+    reward, terminal, *, target=None, blocked=None, penalty=None, obstacle=None, name: str = "task"
+) -> TaskArrays:
     """Validated :class:`TaskArrays` from raw per-state maps (toy problems, custom rewards).
 
     Args:
@@ -233,13 +251,17 @@ def make_task_arrays(reward, terminal, *, target=None, blocked=None, penalty=Non
     """
     reward = np.asarray(reward, dtype=np.float64)
     if reward.ndim != 1:
-        raise JaxlrlError(f"task {name!r}: expected reward of shape [S], got {reward.shape}",
-                          field="reward")
+        raise JaxlrlError(
+            f"task {name!r}: expected reward of shape [S], got {reward.shape}", field="reward"
+        )
     S = reward.shape[0]
     bad = np.flatnonzero(~np.isfinite(reward))
     if bad.size:
-        raise JaxlrlError(f"task {name!r}: reward is NaN/inf at {bad.size} state(s) "
-                          f"(first: {int(bad[0])}); expected finite rewards", field="reward")
+        raise JaxlrlError(
+            f"task {name!r}: reward is NaN/inf at {bad.size} state(s) "
+            f"(first: {int(bad[0])}); expected finite rewards",
+            field="reward",
+        )
 
     def _bool(x, default, field):
         x = np.full(S, default, bool) if x is None else np.asarray(x, dtype=bool)
@@ -253,12 +275,19 @@ def make_task_arrays(reward, terminal, *, target=None, blocked=None, penalty=Non
     obstacle = _bool(obstacle, False, "obstacle")
     penalty = np.zeros(S) if penalty is None else np.asarray(penalty, dtype=np.float64)
     if penalty.shape != (S,) or not np.all(np.isfinite(penalty)):
-        raise JaxlrlError(f"task {name!r}: expected finite penalty of shape [S={S}]",
-                          field="penalty")
+        raise JaxlrlError(
+            f"task {name!r}: expected finite penalty of shape [S={S}]", field="penalty"
+        )
     if not target.any():
         raise JaxlrlError(f"task {name!r}: no target state", field="target")
-    return TaskArrays(reward=reward, terminal=terminal, blocked=blocked, penalty=penalty,
-                      target=target, obstacle=obstacle)
+    return TaskArrays(
+        reward=reward,
+        terminal=terminal,
+        blocked=blocked,
+        penalty=penalty,
+        target=target,
+        obstacle=obstacle,
+    )
 
 
 def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = None) -> TaskArrays:
@@ -293,15 +322,20 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
             f"task {task.name!r}: no grid state puts the {task.effector} inside the target box "
             f"{list(task.target.lo)}–{list(task.target.hi)}; the {task.effector} reaches "
             f"x [{lo[0]:.3g}, {hi[0]:.3g}], y [{lo[1]:.3g}, {hi[1]:.3g}], "
-            f"z [{lo[2]:.3g}, {hi[2]:.3g}]", field="target")
+            f"z [{lo[2]:.3g}, {hi[2]:.3g}]",
+            field="target",
+        )
     pts = np.concatenate([body, eff[:, None]], axis=1)
     obstacle = np.zeros(var.shape[0], bool)
     for box in task.obstacles:
         obstacle |= box.contains(pts).any(axis=1)
     target = in_target & ~obstacle
     if not target.any():
-        raise JaxlrlError(f"task {task.name!r}: every grid state inside the target box also "
-                          "touches an obstacle; no state can succeed", field="obstacles")
+        raise JaxlrlError(
+            f"task {task.name!r}: every grid state inside the target box also "
+            "touches an obstacle; no state can succeed",
+            field="obstacles",
+        )
     if cfg.variance_scale == "log":  # confidence measured in decades of GP variance
         var = np.log(np.maximum(var, VARIANCE_FLOOR))
     span = float(var.max() - var.min())
@@ -316,8 +350,15 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
         terminal = target.copy()
         blocked = obstacle.copy()
         penalty = -cfg.obstacle_penalty * obstacle
-    return make_task_arrays(reward, terminal, target=target, blocked=blocked, penalty=penalty,
-                            obstacle=obstacle, name=task.name)
+    return make_task_arrays(
+        reward,
+        terminal,
+        target=target,
+        blocked=blocked,
+        penalty=penalty,
+        obstacle=obstacle,
+        name=task.name,
+    )
 
 
 def stack_tasks(tasks: Sequence[TaskArrays]) -> TaskArrays:
@@ -343,14 +384,18 @@ def check_start(mdp: GridMDP, task: TaskArrays, start: int, *, name: str = "task
     nxt = np.asarray(mdp.next_state)
     S = nxt.shape[0]
     if isinstance(start, bool) or int(start) != start or not 0 <= int(start) < S:
-        raise JaxlrlError(f"task {name!r}: start state must be an int in [0, {S}), got {start!r}",
-                          field="start")
+        raise JaxlrlError(
+            f"task {name!r}: start state must be an int in [0, {S}), got {start!r}", field="start"
+        )
     start = int(start)
     terminal, blocked = np.asarray(task.terminal), np.asarray(task.blocked)
     target = np.asarray(task.target)
     if terminal[start] or blocked[start]:
-        raise JaxlrlError(f"task {name!r}: start state {start} is terminal or inside an "
-                          "obstacle; expected a free state", field="start")
+        raise JaxlrlError(
+            f"task {name!r}: start state {start} is terminal or inside an "
+            "obstacle; expected a free state",
+            field="start",
+        )
     seen = np.zeros(S, bool)
     seen[start] = True
     queue = deque([start])
@@ -364,6 +409,8 @@ def check_start(mdp: GridMDP, task: TaskArrays, start: int, *, name: str = "task
                 return
             if not terminal[s2]:
                 queue.append(int(s2))
-    raise JaxlrlError(f"task {name!r}: no target state is reachable from start state {start} "
-                      f"without passing an obstacle ({int(seen.sum())} states reachable)",
-                      field="target")
+    raise JaxlrlError(
+        f"task {name!r}: no target state is reachable from start state {start} "
+        f"without passing an obstacle ({int(seen.sum())} states reachable)",
+        field="target",
+    )

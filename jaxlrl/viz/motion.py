@@ -1,8 +1,9 @@
 """Motion pictures: stick-figure strips, punch segmentation, stick-figure GIFs (numpy in)."""
+
 from __future__ import annotations
 
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -16,9 +17,13 @@ def _segments(skeleton):
 
 
 def _colour(name: str) -> str:
-    if name.startswith("l") and any(k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")):
+    if name.startswith("l") and any(
+        k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")
+    ):
         return "tab:red"
-    if name.startswith("r") and any(k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")):
+    if name.startswith("r") and any(
+        k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")
+    ):
         return "tab:blue"
     return "0.25"
 
@@ -29,9 +34,18 @@ def _positions(skeleton, poses) -> np.ndarray:
     return fk_numpy(skeleton, np.atleast_2d(np.asarray(poses, dtype=np.float64)))
 
 
-def plot_stick_figures(skeleton, poses, *, n: int = 8, frames: Sequence[int] | None = None, view: str = "side",
-                       spacing: float | None = None, title: str | None = None, ax=None,
-                       boxes: Sequence = ()) -> Figure:
+def plot_stick_figures(
+    skeleton,
+    poses,
+    *,
+    n: int = 8,
+    frames: Sequence[int] | None = None,
+    view: str = "side",
+    spacing: float | None = None,
+    title: str | None = None,
+    ax=None,
+    boxes: Sequence = (),
+) -> Figure:
     """A strip of stick figures.
 
     Args:
@@ -65,9 +79,15 @@ def plot_stick_figures(skeleton, poses, *, n: int = 8, frames: Sequence[int] | N
         off = k * spacing - P[0, h]
         for lo, hi, col in boxes:
             lo, hi = np.asarray(lo), np.asarray(hi)
-            ax.add_patch(plt.Rectangle((lo[h] + off, lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.25))
+            ax.add_patch(
+                plt.Rectangle(
+                    (lo[h] + off, lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.25
+                )
+            )
         for j, p in _segments(skeleton):
-            ax.plot([P[p, h] + off, P[j, h] + off], [P[p, v], P[j, v]], color=_colour(names[j]), lw=2)
+            ax.plot(
+                [P[p, h] + off, P[j, h] + off], [P[p, v], P[j, v]], color=_colour(names[j]), lw=2
+            )
         ax.text(off + P[0, h], np.min(X[..., v]) - 2.0, str(int(f)), ha="center", fontsize=8)
     ax.axhline(0.0, color="0.7", lw=0.8)
     ax.set_aspect("equal")
@@ -78,7 +98,9 @@ def plot_stick_figures(skeleton, poses, *, n: int = 8, frames: Sequence[int] | N
     return fig
 
 
-def plot_segmentation(signals: dict, punches: Sequence, *, fps: float = 120.0, title: str | None = None) -> Figure:
+def plot_segmentation(
+    signals: dict, punches: Sequence, *, fps: float = 120.0, title: str | None = None
+) -> Figure:
     """Fist height and extension over time with the punch cuts.
 
     Args:
@@ -92,8 +114,12 @@ def plot_segmentation(signals: dict, punches: Sequence, *, fps: float = 120.0, t
     N = len(signals["root_y"])
     t = np.arange(N) / fps
     for side in ("left", "right"):
-        axes[0].plot(t, signals[side]["fist_y"], color=colours[side], lw=0.9, label=f"{side} fist height")
-        axes[1].plot(t, signals[side]["ext"], color=colours[side], lw=0.9, label=f"{side} extension")
+        axes[0].plot(
+            t, signals[side]["fist_y"], color=colours[side], lw=0.9, label=f"{side} fist height"
+        )
+        axes[1].plot(
+            t, signals[side]["ext"], color=colours[side], lw=0.9, label=f"{side} extension"
+        )
     axes[0].plot(t, signals["root_y"], color="0.4", lw=0.8, label="root height")
     marks = {"high": "^", "middle": "o", "low": "v"}
     for p in punches:
@@ -103,7 +129,9 @@ def plot_segmentation(signals: dict, punches: Sequence, *, fps: float = 120.0, t
             ax.axvline(p.start / fps, color=c, lw=0.6, ls="--")
             ax.axvline(p.end / fps, color=c, lw=0.6, ls=":")
         if p.peak >= 0:
-            axes[0].plot(p.peak / fps, signals[p.hand]["fist_y"][p.peak], marks[p.height], color=c, ms=7)
+            axes[0].plot(
+                p.peak / fps, signals[p.hand]["fist_y"][p.peak], marks[p.height], color=c, ms=7
+            )
     axes[0].set_ylabel("height (data units)")
     axes[1].set_ylabel("|fist − shoulder| / arm")
     axes[1].set_xlabel("time (s)")
@@ -117,8 +145,16 @@ def plot_segmentation(signals: dict, punches: Sequence, *, fps: float = 120.0, t
     return fig
 
 
-def animate_stick(skeleton, poses, path_gif: str | os.PathLike, *, boxes: Sequence = (), fps: float = 30.0,
-                  view: str = "side", title: str | None = None) -> str:
+def animate_stick(
+    skeleton,
+    poses,
+    path_gif: str | os.PathLike,
+    *,
+    boxes: Sequence = (),
+    fps: float = 30.0,
+    view: str = "side",
+    title: str | None = None,
+) -> str:
     """Write a stick-figure GIF (matplotlib ``PillowWriter``).
 
     Args:
@@ -143,14 +179,18 @@ def animate_stick(skeleton, poses, path_gif: str | os.PathLike, *, boxes: Sequen
         col = b[2] if len(b) > 2 else ("tab:green" if k == 0 else "tab:red")
         items.append((np.asarray(b[0]), np.asarray(b[1]), col))
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    pts = [X[..., [h, v]].reshape(-1, 2)] + [np.array([[lo[h], lo[v]], [hi[h], hi[v]]]) for lo, hi, _ in items]
+    pts = [X[..., [h, v]].reshape(-1, 2)] + [
+        np.array([[lo[h], lo[v]], [hi[h], hi[v]]]) for lo, hi, _ in items
+    ]
     allp = np.concatenate(pts)
     lo_, hi_ = allp.min(0) - 2.0, allp.max(0) + 2.0
     ax.set_xlim(lo_[0], hi_[0])
     ax.set_ylim(min(lo_[1], -0.5), hi_[1])
     ax.set_aspect("equal")
     for lo, hi, col in items:
-        ax.add_patch(plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.3))
+        ax.add_patch(
+            plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.3)
+        )
     ax.axhline(0.0, color="0.7", lw=0.8)
     names = skeleton.joint_names
     segs = _segments(skeleton)

@@ -1,7 +1,8 @@
 """Figures of a planning run: the reachable punching area (paper Figure 6) and Figure 7 panels."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -11,8 +12,9 @@ __all__ = ["plot_reach", "box_edges"]
 def box_edges(lo, hi) -> list[np.ndarray]:
     """The 12 edges of an AABB as ``[2, 3]`` segments."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                        for z in (lo[2], hi[2])])
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
     edges = []
     for i in range(8):
         for j in range(i + 1, 8):
@@ -21,8 +23,15 @@ def box_edges(lo, hi) -> list[np.ndarray]:
     return edges
 
 
-def plot_reach(fist, variance, *, forward_min: float | None = None,
-               boxes: Sequence[tuple] = (), data_fist=None, title: str | None = None):
+def plot_reach(
+    fist,
+    variance,
+    *,
+    forward_min: float | None = None,
+    boxes: Sequence[tuple] = (),
+    data_fist=None,
+    title: str | None = None,
+):
     """Reachable punching area: fist positions of all grid states (paper Figure 6).
 
     Args:
@@ -51,8 +60,10 @@ def plot_reach(fist, variance, *, forward_min: float | None = None,
     ax3.set_xlabel("x (lateral)")
     ax3.set_ylabel("z (forward)")
     ax3.set_zlabel("y (up)")
-    views = [(fig.add_subplot(1, 3, 2), 2, 1, "side view: z forward, y up"),
-             (fig.add_subplot(1, 3, 3), 0, 1, "front view: x lateral, y up")]
+    views = [
+        (fig.add_subplot(1, 3, 2), 2, 1, "side view: z forward, y up"),
+        (fig.add_subplot(1, 3, 3), 0, 1, "front view: x lateral, y up"),
+    ]
     for ax, h, v, name in views:
         if data_fist is not None:
             d = np.asarray(data_fist)
@@ -64,10 +75,21 @@ def plot_reach(fist, variance, *, forward_min: float | None = None,
         for e in box_edges(lo, hi):
             ax3.plot(e[:, 0], e[:, 2], e[:, 1], color=colour, lw=1)
         for ax, h, v, _ in views:
-            ax.add_patch(plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], fill=False,
-                                       ec=colour, lw=1.5, label=label))
+            ax.add_patch(
+                plt.Rectangle(
+                    (lo[h], lo[v]),
+                    hi[h] - lo[h],
+                    hi[v] - lo[v],
+                    fill=False,
+                    ec=colour,
+                    lw=1.5,
+                    label=label,
+                )
+            )
     fig.colorbar(sc, ax=[a for a, *_ in views], label="log10 GP variance", shrink=0.8)
     views[0][0].legend(loc="lower left", fontsize=7)
-    fig.suptitle(title or f"reachable punching area: {int(keep.sum())} grid states with "
-                 f"z > {forward_min:.1f}")
+    fig.suptitle(
+        title
+        or f"reachable punching area: {int(keep.sum())} grid states with z > {forward_min:.1f}"
+    )
     return fig

@@ -2,18 +2,25 @@
 
 Numpy in, matplotlib ``Figure`` out; no state, no jax.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 __all__ = ["plot_learning_curves", "plot_greedy_path"]
 
 
-def plot_learning_curves(steps, returns, groups: Sequence[int] | None = None,
-                         labels: Sequence[str] | None = None, *, spread: str = "std",
-                         fig=None):
+def plot_learning_curves(
+    steps,
+    returns,
+    groups: Sequence[int] | None = None,
+    labels: Sequence[str] | None = None,
+    *,
+    spread: str = "std",
+    fig=None,
+):
     """Steps and return per episode, mean ± spread over seeds, one line per group.
 
     Args:
@@ -31,8 +38,9 @@ def plot_learning_curves(steps, returns, groups: Sequence[int] | None = None,
 
     steps, returns = np.asarray(steps, float), np.asarray(returns, float)
     if steps.ndim != 2 or steps.shape != returns.shape:
-        raise ValueError(f"steps and returns must both be [B, E], got {steps.shape}, "
-                         f"{returns.shape}")
+        raise ValueError(
+            f"steps and returns must both be [B, E], got {steps.shape}, {returns.shape}"
+        )
     groups = np.zeros(steps.shape[0], int) if groups is None else np.asarray(groups)
     fig = fig or plt.figure(figsize=(9, 3.5))
     ax1, ax2 = fig.subplots(1, 2)
@@ -42,8 +50,11 @@ def plot_learning_curves(steps, returns, groups: Sequence[int] | None = None,
         for ax, data in ((ax1, steps), (ax2, returns)):
             d = data[groups == g]
             m = d.mean(axis=0)
-            lo, hi = ((m - d.std(axis=0), m + d.std(axis=0)) if spread == "std"
-                      else (d.min(axis=0), d.max(axis=0)))
+            lo, hi = (
+                (m - d.std(axis=0), m + d.std(axis=0))
+                if spread == "std"
+                else (d.min(axis=0), d.max(axis=0))
+            )
             ax.plot(ep, m, label=label)
             ax.fill_between(ep, lo, hi, alpha=0.2)
     ax1.set(xlabel="episode", ylabel="steps per episode")
@@ -53,8 +64,9 @@ def plot_learning_curves(steps, returns, groups: Sequence[int] | None = None,
     return fig
 
 
-def plot_greedy_path(gx, gy, variance, path, *, target=None, obstacle=None, ax=None,
-                     title: str | None = None):
+def plot_greedy_path(
+    gx, gy, variance, path, *, target=None, obstacle=None, ax=None, title: str | None = None
+):
     """A greedy path drawn over the 2-D variance map.
 
     Args:
@@ -77,13 +89,18 @@ def plot_greedy_path(gx, gy, variance, path, *, target=None, obstacle=None, ax=N
     else:
         fig = ax.figure
     # log scale: the confident (low-variance) band around the data spans decades
-    mesh = ax.pcolormesh(gx, gy, np.log10(np.maximum(var, 1e-12)).T, shading="auto",
-                         cmap="viridis")
+    mesh = ax.pcolormesh(gx, gy, np.log10(np.maximum(var, 1e-12)).T, shading="auto", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label="log10 predictive variance")
-    for name, m, color in (("target", target, "red"), ("obstacle", obstacle, "white")):
+    for m, color in ((target, "red"), (obstacle, "white")):
         if m is not None:
-            ax.contour(gx, gy, np.asarray(m, float).reshape(nx, ny).T, levels=[0.5],
-                       colors=color, linewidths=1.5)
+            ax.contour(
+                gx,
+                gy,
+                np.asarray(m, float).reshape(nx, ny).T,
+                levels=[0.5],
+                colors=color,
+                linewidths=1.5,
+            )
     paths = np.atleast_2d(np.asarray(path))
     for p in paths:
         p = p[p >= 0]
