@@ -13,9 +13,13 @@ Everything is vectorised NumPy (no JAX), so 30 sequences take a few milliseconds
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.dataset import Dataset
+from jaxlrl.motion.root import BodyFrame
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 _INF = float("inf")
@@ -81,26 +85,106 @@ def default_skeleton() -> Skeleton:
                     root_position=(0.0, 0.0, 0.0), root_orientation=(0.0, 0.0, 0.0), bones=tuple(bones))
 
 
-#: Keyframe poses (channel name -> degrees / data units; unlisted channels are 0), found once by
-#: inverse kinematics on :func:`default_skeleton` (optax Adam on the FK fist error within the
-#: joint limits). Fist (body frame): guard ≈ (2.6, 25.3, 5.7) at the chin, high ≈ (1.2, 27, 12)
-#: head height, middle ≈ (1.5, 22.5, 12) chest, low ≈ (1.5, 17, 10.6) with the root lowered 3.1
-#: and knees bent ~97°.
-_KEYFRAMES: dict[str, dict[str, float]] = {
-    'guard': {"root.ty": 16.7, "lfemur.rx": -22.4, "lfemur.ry": -2.6, "lfemur.rz": -11.9, "ltibia.rx": 33.2, "lfoot.rx": -26.6, "lfoot.rz": -1.6, "rfemur.rx": -8.3, "rfemur.ry": -0.5, "rfemur.rz": 12.4, "rtibia.rx": 44.2, "rfoot.rx": -34.2, "rfoot.rz": 2.8, "lowerback.rx": 0.9, "lowerback.ry": -3.0, "lowerback.rz": 2.6, "upperback.rx": -2.2, "upperback.ry": -2.7, "upperback.rz": 3.9, "thorax.rx": -5.3, "thorax.ry": -2.4, "thorax.rz": 5.5, "lclavicle.ry": -1.8, "lclavicle.rz": 7.6, "lhumerus.rx": -12.1, "lhumerus.ry": 7.8, "lhumerus.rz": 74.0, "lradius.rx": 118.6, "lhand.rx": -0.4, "lhand.rz": 0.4, "rclavicle.ry": 1.8, "rclavicle.rz": -7.6, "rhumerus.rx": -12.1, "rhumerus.ry": -7.8, "rhumerus.rz": -74.0, "rradius.rx": 118.6, "rhand.rx": -0.4, "rhand.rz": -0.4},
-    'high': {"root.ty": 16.7, "root.ry": -9.6, "lfemur.rx": -22.4, "lfemur.ry": -2.6, "lfemur.rz": -11.9, "ltibia.rx": 33.2, "lfoot.rx": -26.6, "lfoot.rz": -1.6, "rfemur.rx": -8.3, "rfemur.ry": -0.5, "rfemur.rz": 12.4, "rtibia.rx": 44.2, "rfoot.rx": -34.2, "rfoot.rz": 2.8, "lowerback.rx": 1.7, "lowerback.ry": -12.6, "lowerback.rz": 10.9, "upperback.rx": -2.2, "upperback.ry": -12.1, "upperback.rz": 11.0, "thorax.rx": -6.7, "thorax.ry": -11.6, "thorax.rz": 11.1, "lclavicle.ry": -11.0, "lclavicle.rz": 11.5, "lhumerus.rx": -3.4, "lhumerus.ry": 7.7, "lhumerus.rz": 31.2, "lradius.rx": 14.7, "lhand.rx": -0.5, "lhand.rz": -0.1, "rclavicle.ry": 1.8, "rclavicle.rz": -7.6, "rhumerus.rx": -12.1, "rhumerus.ry": -7.8, "rhumerus.rz": -74.0, "rradius.rx": 118.6, "rhand.rx": -0.4, "rhand.rz": -0.4},
-    'middle': {"root.ty": 16.7, "root.ry": -11.0, "lfemur.rx": -22.4, "lfemur.ry": -2.6, "lfemur.rz": -11.9, "ltibia.rx": 33.2, "lfoot.rx": -26.6, "lfoot.rz": -1.6, "rfemur.rx": -8.3, "rfemur.ry": -0.5, "rfemur.rz": 12.4, "rtibia.rx": 44.2, "rfoot.rx": -34.2, "rfoot.rz": 2.8, "lowerback.rx": -2.8, "lowerback.ry": -13.2, "lowerback.rz": 9.4, "upperback.rx": -4.6, "upperback.ry": -13.1, "upperback.rz": 7.9, "thorax.rx": -7.6, "thorax.ry": -12.9, "thorax.rz": 5.7, "lclavicle.ry": -12.1, "lclavicle.rz": 3.3, "lhumerus.rx": -7.4, "lhumerus.ry": 7.9, "lhumerus.rz": 41.4, "lradius.rx": 13.5, "lhand.rz": -0.2, "rclavicle.ry": 1.8, "rclavicle.rz": -7.6, "rhumerus.rx": -12.1, "rhumerus.ry": -7.8, "rhumerus.rz": -74.0, "rradius.rx": 118.6, "rhand.rx": -0.4, "rhand.rz": -0.4},
-    'low': {"root.ty": 13.6, "root.rx": -5.6, "root.ry": -9.2, "lfemur.rx": -59.4, "lfemur.ry": -1.8, "lfemur.rz": -10.2, "ltibia.rx": 97.3, "lfoot.rx": -27.6, "lfoot.rz": -1.1, "rfemur.rx": -32.6, "rfemur.ry": 0.2, "rfemur.rz": 10.5, "rtibia.rx": 97.8, "rfoot.rx": -44.9, "rfoot.rz": 3.3, "lowerback.rx": -4.8, "lowerback.ry": -11.9, "lowerback.rz": 6.5, "upperback.rx": -5.7, "upperback.ry": -12.0, "upperback.rz": 4.8, "thorax.rx": -7.9, "thorax.ry": -11.6, "thorax.rz": 2.4, "lclavicle.ry": -10.5, "lhumerus.rx": -10.7, "lhumerus.ry": 8.3, "lhumerus.rz": 55.9, "lradius.rx": 17.3, "lhand.rx": 0.2, "lhand.rz": -0.3, "rclavicle.ry": 1.8, "rclavicle.rz": -7.6, "rhumerus.rx": -12.1, "rhumerus.ry": -7.8, "rhumerus.rz": -74.0, "rradius.rx": 118.6, "rhand.rx": -0.4, "rhand.rz": -0.4},
-    'crouch_guard': {"root.ty": 13.6, "lfemur.rx": -59.4, "lfemur.ry": -1.8, "lfemur.rz": -10.2, "ltibia.rx": 97.3, "lfoot.rx": -27.6, "lfoot.rz": -1.1, "rfemur.rx": -32.6, "rfemur.ry": 0.2, "rfemur.rz": 10.5, "rtibia.rx": 97.8, "rfoot.rx": -44.9, "rfoot.rz": 3.3, "lowerback.rx": 0.9, "lowerback.ry": -3.0, "lowerback.rz": 2.6, "upperback.rx": -2.2, "upperback.ry": -2.7, "upperback.rz": 3.9, "thorax.rx": -5.3, "thorax.ry": -2.4, "thorax.rz": 5.5, "lclavicle.ry": -1.8, "lclavicle.rz": 7.6, "lhumerus.rx": -12.1, "lhumerus.ry": 7.8, "lhumerus.rz": 74.0, "lradius.rx": 118.6, "lhand.rx": -0.4, "lhand.rz": 0.4, "rclavicle.ry": 1.8, "rclavicle.rz": -7.6, "rhumerus.rx": -12.1, "rhumerus.ry": -7.8, "rhumerus.rz": -74.0, "rradius.rx": 118.6, "rhand.rx": -0.4, "rhand.rz": -0.4},
+#: Keyframe poses (``channel=value`` pairs in degrees / data units; unlisted channels are 0),
+#: found once by inverse kinematics on :func:`default_skeleton` (Adam on the FK fist error,
+#: clipped to the joint limits, started from the previous keyframes). Fist targets in inches
+#: from the pelvis (y up, +z forward; data = inches × 0.45): guard (3, 19, 10) at the chin;
+#: strikes on the centre line — high (-1.5, 21.5, 22.5) head height, middle (-1.5, 13, 24)
+#: chest, low (-1, 7.5, 21.5) belly height with the pelvis lowered 3.1 units and the knees
+#: bent ~97°. The ``*_ret`` poses are the retraction's via-points: the elbow drops and the
+#: fist comes back lower and wider, at (3.5, y − 6…4, 15…16), than on the way out, so every
+#: punch is a loop, not a spoke.
+_KEYFRAME_TEXT: dict[str, str] = {
+    "guard": (
+        "root.ty=16.7 root.ry=-0.9 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-5.2 lowerback.ry=-3.2 lowerback.rz=6.3 "
+        "upperback.rx=-2.2 upperback.ry=-3.1 upperback.rz=3.9 thorax.rx=-5.3 thorax.ry=-3 "
+        "thorax.rz=5.5 lclavicle.ry=-2.6 lclavicle.rz=5.2 lhumerus.rx=-16.5 lhumerus.ry=2.5 "
+        "lhumerus.rz=78.6 lradius.rx=124 lhand.rz=-0.4 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
+        "rhand.rz=-0.4"
+    ),
+    "high": (
+        "root.ty=16.7 root.ry=-14.5 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-13 lowerback.ry=-12.2 lowerback.rz=18.7 "
+        "upperback.rx=-2.2 upperback.ry=-12.7 upperback.rz=11 thorax.rx=-6.7 thorax.ry=-12 "
+        "thorax.rz=11.1 lclavicle.ry=-11.9 lclavicle.rz=8.4 lhumerus.rx=-6.9 lhumerus.ry=7.4 "
+        "lhumerus.rz=43.9 lradius.rx=15.6 lhand.rz=-0.5 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
+        "rhand.rz=-0.4"
+    ),
+    "middle": (
+        "root.ty=16.7 root.ry=-13.8 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-13.7 lowerback.ry=-13.4 lowerback.rz=13.1 "
+        "upperback.rx=-4.6 upperback.ry=-14 upperback.rz=7.9 thorax.rx=-7.6 thorax.ry=-13.9 "
+        "thorax.rz=5.7 lclavicle.ry=-13.4 lclavicle.rz=1.9 lhumerus.rx=-9 lhumerus.ry=8.1 "
+        "lhumerus.rz=50.1 lradius.rx=14.4 lhand.rx=0.3 lhand.rz=-0.5 rclavicle.ry=1.8 "
+        "rclavicle.rz=-7.6 rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 "
+        "rhand.rx=-0.4 rhand.rz=-0.4"
+    ),
+    "low": (
+        "root.ty=13.6 root.rx=-5.6 root.ry=-10.8 lfemur.rx=-59.4 lfemur.ry=-1.8 lfemur.rz=-10.2 "
+        "ltibia.rx=97.3 lfoot.rx=-27.6 lfoot.rz=-1.1 rfemur.rx=-32.6 rfemur.ry=0.2 rfemur.rz=10.5 "
+        "rtibia.rx=97.8 rfoot.rx=-44.9 rfoot.rz=3.3 lowerback.rx=-11.9 lowerback.ry=-12.7 "
+        "lowerback.rz=8 upperback.rx=-5.7 upperback.ry=-13.1 upperback.rz=4.8 thorax.rx=-7.9 "
+        "thorax.ry=-12.9 thorax.rz=2.4 lclavicle.ry=-11.8 lhumerus.rx=-12.2 lhumerus.ry=8.7 "
+        "lhumerus.rz=63.6 lradius.rx=18 lhand.rx=0.5 lhand.rz=-0.6 rclavicle.ry=1.8 "
+        "rclavicle.rz=-7.6 rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 "
+        "rhand.rx=-0.4 rhand.rz=-0.4"
+    ),
+    "crouch_guard": (
+        "root.ty=13.6 root.ry=-0.9 lfemur.rx=-59.4 lfemur.ry=-1.8 lfemur.rz=-10.2 ltibia.rx=97.3 "
+        "lfoot.rx=-27.6 lfoot.rz=-1.1 rfemur.rx=-32.6 rfemur.ry=0.2 rfemur.rz=10.5 rtibia.rx=97.8 "
+        "rfoot.rx=-44.9 rfoot.rz=3.3 lowerback.rx=-5.2 lowerback.ry=-3.2 lowerback.rz=6.3 "
+        "upperback.rx=-2.2 upperback.ry=-3.1 upperback.rz=3.9 thorax.rx=-5.3 thorax.ry=-3 "
+        "thorax.rz=5.5 lclavicle.ry=-2.6 lclavicle.rz=5.2 lhumerus.rx=-16.5 lhumerus.ry=2.5 "
+        "lhumerus.rz=78.6 lradius.rx=124 lhand.rz=-0.4 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
+        "rhand.rz=-0.4"
+    ),
+    "high_ret": (
+        "root.ty=16.7 root.ry=-20.1 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-12.9 lowerback.rz=5.3 "
+        "upperback.rx=-2.2 upperback.ry=-5.6 upperback.rz=11 thorax.rx=-6.7 thorax.ry=0.9 "
+        "thorax.rz=11.1 lclavicle.ry=4 lhumerus.rx=-16.1 lhumerus.ry=14.5 lhumerus.rz=77 "
+        "lradius.rx=65.9 lhand.rx=-2.3 lhand.rz=-4.9 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
+        "rhand.rz=-0.4"
+    ),
+    "middle_ret": (
+        "root.ty=16.7 root.ry=-0.7 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-20.4 lowerback.rz=-24.7 "
+        "upperback.rx=-4.6 upperback.ry=-9 upperback.rz=7.9 thorax.rx=-7.6 thorax.ry=-5.9 "
+        "thorax.rz=5.7 lclavicle.ry=-3 lhumerus.rx=-19.1 lhumerus.ry=0.8 lhumerus.rz=84 "
+        "lradius.rx=58.7 lhand.rz=-5.6 rclavicle.ry=1.8 rclavicle.rz=-7.6 rhumerus.rx=-12.1 "
+        "rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 rhand.rz=-0.4"
+    ),
+    "low_ret": (
+        "root.ty=13.6 root.rx=-5.6 root.ry=-3.9 lfemur.rx=-59.4 lfemur.ry=-1.8 lfemur.rz=-10.2 "
+        "ltibia.rx=97.3 lfoot.rx=-27.6 lfoot.rz=-1.1 rfemur.rx=-32.6 rfemur.ry=0.2 rfemur.rz=10.5 "
+        "rtibia.rx=97.8 rfoot.rx=-44.9 rfoot.rz=3.3 lowerback.rx=-20 lowerback.ry=-14.3 "
+        "lowerback.rz=-19.8 upperback.rx=-5.7 upperback.ry=-6.2 upperback.rz=4.8 thorax.rx=-7.9 "
+        "thorax.ry=-4 thorax.rz=2.4 lclavicle.ry=-0.6 lhumerus.rx=-26.6 lhumerus.ry=5.4 "
+        "lhumerus.rz=86.4 lradius.rx=46.5 lhand.rx=0.6 lhand.rz=-4 rclavicle.ry=1.8 "
+        "rclavicle.rz=-7.6 rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 "
+        "rhand.rx=-0.4 rhand.rz=-0.4"
+    ),
 }
 
 PATTERNS = ("high", "middle", "low")
 
 
 def _key(skeleton: Skeleton, name: str) -> np.ndarray:
+    """Keyframe ``name`` as a ``[D]`` channel vector."""
     v = np.zeros(skeleton.n_channels)
-    for ch, x in _KEYFRAMES[name].items():
-        v[skeleton.channel_index(ch)] = x
+    for pair in _KEYFRAME_TEXT[name].split():
+        ch, x = pair.split("=")
+        v[skeleton.channel_index(ch)] = float(x)
     return v
 
 
@@ -116,13 +200,71 @@ def _bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, t2: np.ndarray, t3: np.
     return np.minimum(up, down)
 
 
+def _retract_bump(t: np.ndarray, t2: np.ndarray, t3: np.ndarray) -> np.ndarray:
+    """sin²-shaped bump over the retraction ``[t2, t3]``, peaking (1) half-way back."""
+    u = np.clip((t - t2) / np.maximum(t3 - t2, 1e-9), 0.0, 1.0)
+    return np.sin(np.pi * u) ** 2
+
+
+class _Keys(NamedTuple):
+    guard: np.ndarray  # [D]
+    crouch: np.ndarray  # [D] guard upper body on crouched legs
+    strike: dict  # pattern -> [D]
+    retract: dict  # pattern -> [D] offset of the retraction via-point from the straight line
+
+
+def _keys(sk: Skeleton) -> _Keys:
+    guard, crouch = _key(sk, "guard"), _key(sk, "crouch_guard")
+    strike = {p: _key(sk, p) for p in PATTERNS}
+    retract = {}
+    for p in PATTERNS:
+        base = crouch if p == "low" else guard
+        retract[p] = _key(sk, f"{p}_ret") - (base + 0.5 * (strike[p] - base))
+    return _Keys(guard, crouch, strike, retract)
+
+
+def _strike_pose(rng, pat: str, strike: dict) -> np.ndarray:
+    """A variation's strike: blended toward the neighbouring pattern's (target height)."""
+    if pat == "high":
+        return strike["high"] + rng.uniform(-0.1, 0.25) * (strike["middle"] - strike["high"])
+    if pat == "middle":
+        nb = "high" if rng.uniform() < 0.5 else "low"
+        return strike["middle"] + rng.uniform(0.0, 0.2) * (strike[nb] - strike["middle"])
+    return strike["low"] + rng.uniform(-0.1, 0.15) * (strike["middle"] - strike["low"])
+
+
+def _sequence(rng, pat: str, keys: _Keys, n_frames: int, sway_idx: np.ndarray) -> np.ndarray:
+    """One guard → strike → (lower, elbow-dropped) retraction → guard sequence ``[T, D]``."""
+    T = int(round(n_frames * rng.uniform(0.9, 1.1)))
+    t = np.arange(T, dtype=np.float64) / (T - 1)
+    t_start = rng.uniform(0.08, 0.18)
+    t_peak = t_start + rng.uniform(0.18, 0.28)
+    t_hold = t_peak + rng.uniform(0.03, 0.08)
+    t_end = min(t_hold + rng.uniform(0.3, 0.4), 0.95)
+    amp = rng.uniform(0.85, 1.0)
+    strike = _strike_pose(rng, pat, keys.strike)
+    a = amp * _bump(t, t_start, t_peak, t_hold, t_end)[:, None]
+    loop = amp * rng.uniform(0.7, 1.0) * _retract_bump(t, t_hold, t_end)[:, None]
+    if pat == "low":
+        c = _bump(t, np.array(0.0), t_peak - 0.05, t_hold + 0.05, np.array(1.0))[:, None]
+        pose = keys.guard + c * (keys.crouch - keys.guard) + a * (strike - keys.crouch)
+    else:
+        pose = keys.guard + a * (strike - keys.guard)
+    pose = pose + loop * keys.retract[pat]
+    phase = rng.uniform(0, 2 * np.pi, size=len(sway_idx))
+    pose[:, sway_idx] += rng.uniform(0.5, 2.0) * np.sin(2 * np.pi * t[:, None] + phase)
+    return pose
+
+
 def make_punching_dataset(seed: int = 0, n_variations: int = 10, n_frames: int = 40):
     """Procedural left-fist punching data: 3 patterns × ``n_variations`` sequences.
 
     Each sequence (≈ ``n_frames`` frames at 30 fps, lengths vary by ±10 %) goes guard → strike
-    → guard; the low pattern crouches (root lowers, knees bend) around the strike.
-    Variations by seed: duration, strike time, strike speed, hold, amplitude, target height,
-    small torso sway. All channels stay within the skeleton's joint limits.
+    → guard; the strike and the retraction follow different paths (on the way back the elbow
+    drops and the fist passes lower), so each punch is a loop. The low pattern crouches
+    (root lowers, knees bend) around the strike. Variations by seed: duration, strike time,
+    strike speed, hold, amplitude, target height, retraction depth, small torso sway. All
+    channels stay within the skeleton's joint limits.
 
     Args:
       seed: NumPy seed (deterministic).
@@ -133,47 +275,20 @@ def make_punching_dataset(seed: int = 0, n_variations: int = 10, n_frames: int =
       :class:`jaxlrl.motion.dataset.Dataset` (labels ``pattern``, ``hand="left"``,
       ``mirrored=False``, ``source="synthetic:<pattern>:<k>"``) at 30 fps.
     """
-    from jaxlrl.motion.dataset import Dataset
-    from jaxlrl.motion.root import BodyFrame
-
     if n_variations < 1 or n_frames < 12:
         raise JaxlrlError("expected n_variations >= 1 and n_frames >= 12", field="n_frames")
     sk = default_skeleton()
     rng = np.random.default_rng(seed)
     lim = sk.channel_limits
-    guard = _key(sk, "guard")
-    crouch = _key(sk, "crouch_guard")
-    strikes = {p: _key(sk, p) for p in PATTERNS}
-    sway_idx = np.array([sk.channel_index(c) for c in ("lowerback.ry", "upperback.rx", "thorax.rz", "head.ry")])
+    keys = _keys(sk)
+    sway = ("lowerback.ry", "upperback.rx", "thorax.rz", "head.ry")
+    sway_idx = np.array([sk.channel_index(c) for c in sway])
     seqs, labels = [], []
     for pat in PATTERNS:
         for k in range(n_variations):
-            T = int(round(n_frames * rng.uniform(0.9, 1.1)))
-            t = np.arange(T, dtype=np.float64) / (T - 1)
-            t_start = rng.uniform(0.08, 0.18)
-            t_peak = t_start + rng.uniform(0.18, 0.28)
-            t_hold = t_peak + rng.uniform(0.03, 0.08)
-            t_end = min(t_hold + rng.uniform(0.3, 0.4), 0.95)
-            amp = rng.uniform(0.85, 1.0)
-            # target height: blend toward the neighbouring pattern's strike
-            if pat == "high":
-                strike = strikes["high"] + rng.uniform(-0.1, 0.25) * (strikes["middle"] - strikes["high"])
-            elif pat == "middle":
-                nb = "high" if rng.uniform() < 0.5 else "low"
-                strike = strikes["middle"] + rng.uniform(0.0, 0.2) * (strikes[nb] - strikes["middle"])
-            else:
-                strike = strikes["low"] + rng.uniform(-0.1, 0.15) * (strikes["middle"] - strikes["low"])
-            a = amp * _bump(t, t_start, t_peak, t_hold, t_end)[:, None]
-            if pat == "low":
-                c = _bump(t, np.array(0.0), t_peak - 0.05, t_hold + 0.05, np.array(1.0))[:, None]
-                base = guard + c * (crouch - guard)
-                pose = base + a * (strike - crouch)
-            else:
-                pose = guard + a * (strike - guard)
-            phase = rng.uniform(0, 2 * np.pi, size=len(sway_idx))
-            pose[:, sway_idx] += rng.uniform(0.5, 2.0) * np.sin(2 * np.pi * t[:, None] + phase)
-            pose = np.clip(pose, lim[:, 0], lim[:, 1])
-            seqs.append(pose)
-            labels.append({"pattern": pat, "hand": "left", "mirrored": False, "source": f"synthetic:{pat}:{k}"})
+            pose = _sequence(rng, pat, keys, n_frames, sway_idx)
+            seqs.append(np.clip(pose, lim[:, 0], lim[:, 1]))
+            labels.append({"pattern": pat, "hand": "left", "mirrored": False,
+                           "source": f"synthetic:{pat}:{k}"})
     frames = [BodyFrame(0.0, np.zeros(3)) for _ in seqs]
     return Dataset.from_sequences(sk, seqs, fps=30.0, labels=labels, frames=frames)
