@@ -3,6 +3,7 @@ from jaxlrl.motion.amc import load_amc, parse_amc, save_amc
 from jaxlrl.motion.asf import load_asf, parse_asf
 from jaxlrl.motion.bvh import BvhSkeleton, load_bvh, parse_bvh, save_bvh
 from jaxlrl.motion.dataset import Dataset
+from jaxlrl.motion.ik import solve_ik
 from jaxlrl.motion.fk import (EFFECTORS, FKTables, arm_indices, effector_index, fk, fk_numpy, fk_tables,
                               fk_with_rotations, local_rotations, rest_positions)
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
@@ -18,5 +19,5 @@ __all__ = [
     "parse_bvh", "fk", "fk_numpy", "fk_tables", "FKTables", "local_rotations", "fk_with_rotations", "rest_positions", "EFFECTORS", "effector_index",
     "arm_indices", "BodyFrame", "to_body_frame", "from_body_frame", "root_heading", "unwrap_root", "Punch",
     "SegmentConfig", "segment_punches", "count_punches", "punch_signals", "resample", "load_cmu_punches",
-    "Dataset", "default_skeleton", "make_punching_dataset",
+    "Dataset", "default_skeleton", "make_punching_dataset", "solve_ik",
 ]

@@ -87,7 +87,7 @@ def default_skeleton() -> Skeleton:
 
 #: Keyframe poses (``channel=value`` pairs in degrees / data units; unlisted channels are 0),
 #: found once by inverse kinematics on :func:`default_skeleton` (Adam on the FK fist error,
-#: clipped to the joint limits, started from the previous keyframes). Fist targets in inches
+#: clipped to the joint limits; ``experiments/synth_keyframes.py`` re-solves and prints them). Fist targets in inches
 #: from the pelvis (y up, +z forward; data = inches × 0.45): guard (3, 19, 10) at the chin;
 #: strikes on the centre line — high (-1.5, 21.5, 22.5) head height, middle (-1.5, 13, 24)
 #: chest, low (-1, 7.5, 21.5) belly height with the pelvis lowered 3.1 units and the knees
@@ -108,10 +108,10 @@ _KEYFRAME_TEXT: dict[str, str] = {
     "high": (
         "root.ty=16.7 root.ry=-14.5 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
         "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
-        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-13 lowerback.ry=-12.2 lowerback.rz=18.7 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-13 lowerback.ry=-12.2 lowerback.rz=18.8 "
         "upperback.rx=-2.2 upperback.ry=-12.7 upperback.rz=11 thorax.rx=-6.7 thorax.ry=-12 "
-        "thorax.rz=11.1 lclavicle.ry=-11.9 lclavicle.rz=8.4 lhumerus.rx=-6.9 lhumerus.ry=7.4 "
-        "lhumerus.rz=43.9 lradius.rx=15.6 lhand.rz=-0.5 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "thorax.rz=11.1 lclavicle.ry=-11.9 lclavicle.rz=8.4 lhumerus.rx=-7 lhumerus.ry=7.4 "
+        "lhumerus.rz=44 lradius.rx=15.6 lhand.rz=-0.5 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
         "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
         "rhand.rz=-0.4"
     ),
@@ -146,31 +146,31 @@ _KEYFRAME_TEXT: dict[str, str] = {
         "rhand.rz=-0.4"
     ),
     "high_ret": (
-        "root.ty=16.7 root.ry=-20.1 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "root.ty=16.7 root.ry=-21.1 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
         "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
-        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-12.9 lowerback.rz=5.3 "
-        "upperback.rx=-2.2 upperback.ry=-5.6 upperback.rz=11 thorax.rx=-6.7 thorax.ry=0.9 "
-        "thorax.rz=11.1 lclavicle.ry=4 lhumerus.rx=-16.1 lhumerus.ry=14.5 lhumerus.rz=77 "
-        "lradius.rx=65.9 lhand.rx=-2.3 lhand.rz=-4.9 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-13.8 lowerback.rz=3.3 "
+        "upperback.rx=-2.2 upperback.ry=-5.6 upperback.rz=11 thorax.rx=-6.7 thorax.ry=1.3 "
+        "thorax.rz=11.1 lclavicle.ry=4.7 lhumerus.rx=-15.9 lhumerus.ry=15.2 lhumerus.rz=78.1 "
+        "lradius.rx=68.7 lhand.rx=-2.5 lhand.rz=-5.1 rclavicle.ry=1.8 rclavicle.rz=-7.6 "
         "rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 "
         "rhand.rz=-0.4"
     ),
     "middle_ret": (
-        "root.ty=16.7 root.ry=-0.7 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
+        "root.ty=16.7 root.ry=-0.9 lfemur.rx=-22.4 lfemur.ry=-2.6 lfemur.rz=-11.9 ltibia.rx=33.2 "
         "lfoot.rx=-26.6 lfoot.rz=-1.6 rfemur.rx=-8.3 rfemur.ry=-0.5 rfemur.rz=12.4 rtibia.rx=44.2 "
-        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-20.4 lowerback.rz=-24.7 "
-        "upperback.rx=-4.6 upperback.ry=-9 upperback.rz=7.9 thorax.rx=-7.6 thorax.ry=-5.9 "
-        "thorax.rz=5.7 lclavicle.ry=-3 lhumerus.rx=-19.1 lhumerus.ry=0.8 lhumerus.rz=84 "
-        "lradius.rx=58.7 lhand.rz=-5.6 rclavicle.ry=1.8 rclavicle.rz=-7.6 rhumerus.rx=-12.1 "
+        "rfoot.rx=-34.2 rfoot.rz=2.8 lowerback.rx=-20 lowerback.ry=-20.9 lowerback.rz=-26.2 "
+        "upperback.rx=-4.6 upperback.ry=-9 upperback.rz=7.9 thorax.rx=-7.6 thorax.ry=-5.8 "
+        "thorax.rz=5.7 lclavicle.ry=-2.7 lhumerus.rx=-19.3 lhumerus.ry=0.6 lhumerus.rz=84.6 "
+        "lradius.rx=60 lhand.rz=-5.7 rclavicle.ry=1.8 rclavicle.rz=-7.6 rhumerus.rx=-12.1 "
         "rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 rhand.rx=-0.4 rhand.rz=-0.4"
     ),
     "low_ret": (
-        "root.ty=13.6 root.rx=-5.6 root.ry=-3.9 lfemur.rx=-59.4 lfemur.ry=-1.8 lfemur.rz=-10.2 "
+        "root.ty=13.6 root.rx=-5.6 root.ry=-3.8 lfemur.rx=-59.4 lfemur.ry=-1.8 lfemur.rz=-10.2 "
         "ltibia.rx=97.3 lfoot.rx=-27.6 lfoot.rz=-1.1 rfemur.rx=-32.6 rfemur.ry=0.2 rfemur.rz=10.5 "
-        "rtibia.rx=97.8 rfoot.rx=-44.9 rfoot.rz=3.3 lowerback.rx=-20 lowerback.ry=-14.3 "
-        "lowerback.rz=-19.8 upperback.rx=-5.7 upperback.ry=-6.2 upperback.rz=4.8 thorax.rx=-7.9 "
-        "thorax.ry=-4 thorax.rz=2.4 lclavicle.ry=-0.6 lhumerus.rx=-26.6 lhumerus.ry=5.4 "
-        "lhumerus.rz=86.4 lradius.rx=46.5 lhand.rx=0.6 lhand.rz=-4 rclavicle.ry=1.8 "
+        "rtibia.rx=97.8 rfoot.rx=-44.9 rfoot.rz=3.3 lowerback.rx=-20 lowerback.ry=-14.6 "
+        "lowerback.rz=-21.1 upperback.rx=-5.7 upperback.ry=-6 upperback.rz=4.8 thorax.rx=-7.9 "
+        "thorax.ry=-3.7 thorax.rz=2.4 lclavicle.ry=-0.2 lhumerus.rx=-26.8 lhumerus.ry=5.2 "
+        "lhumerus.rz=87 lradius.rx=47.8 lhand.rx=0.6 lhand.rz=-4.1 rclavicle.ry=1.8 "
         "rclavicle.rz=-7.6 rhumerus.rx=-12.1 rhumerus.ry=-7.8 rhumerus.rz=-74 rradius.rx=118.6 "
         "rhand.rx=-0.4 rhand.rz=-0.4"
     ),
@@ -179,7 +179,7 @@ _KEYFRAME_TEXT: dict[str, str] = {
 PATTERNS = ("high", "middle", "low")
 
 
-def _key(skeleton: Skeleton, name: str) -> np.ndarray:
+def keyframe(skeleton: Skeleton, name: str) -> np.ndarray:
     """Keyframe ``name`` as a ``[D]`` channel vector."""
     v = np.zeros(skeleton.n_channels)
     for pair in _KEYFRAME_TEXT[name].split():
@@ -214,12 +214,12 @@ class _Keys(NamedTuple):
 
 
 def _keys(sk: Skeleton) -> _Keys:
-    guard, crouch = _key(sk, "guard"), _key(sk, "crouch_guard")
-    strike = {p: _key(sk, p) for p in PATTERNS}
+    guard, crouch = keyframe(sk, "guard"), keyframe(sk, "crouch_guard")
+    strike = {p: keyframe(sk, p) for p in PATTERNS}
     retract = {}
     for p in PATTERNS:
         base = crouch if p == "low" else guard
-        retract[p] = _key(sk, f"{p}_ret") - (base + 0.5 * (strike[p] - base))
+        retract[p] = keyframe(sk, f"{p}_ret") - (base + 0.5 * (strike[p] - base))
     return _Keys(guard, crouch, strike, retract)
 
 
