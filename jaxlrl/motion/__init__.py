@@ -16,6 +16,7 @@ from jaxlrl.motion.fk import (
     local_rotations,
     rest_positions,
 )
+from jaxlrl.motion.ik import solve_ik
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
 from jaxlrl.motion.segment import (
     Punch,
@@ -77,4 +78,5 @@ __all__ = [
     "Dataset",
     "default_skeleton",
     "make_punching_dataset",
+    "solve_ik",
 ]
