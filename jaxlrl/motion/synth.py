@@ -176,9 +176,10 @@ def default_skeleton() -> Skeleton:
 
 
 #: Keyframe poses (``channel=value`` pairs in degrees / data units; unlisted channels are 0),
-#: found once by inverse kinematics on :func:`default_skeleton` (Adam on the FK fist error,
-#: clipped to the joint limits; ``experiments/synth_keyframes.py`` re-solves and prints them). Fist targets in inches
-#: from the pelvis (y up, +z forward; data = inches × 0.45): guard (3, 19, 10) at the chin;
+#: found by inverse kinematics on :func:`default_skeleton` (Adam on the FK fist error, clipped
+#: to the joint limits; ``experiments/synth_keyframes.py`` re-solves and prints them). Fist
+#: targets in inches from the pelvis (y up, +z forward; data = inches × 0.45): guard
+#: (3, 19, 10) at the chin;
 #: strikes on the centre line — high (-1.5, 21.5, 22.5) head height, middle (-1.5, 13, 24)
 #: chest, low (-1, 7.5, 21.5) belly height with the pelvis lowered 3.1 units and the knees
 #: bent ~97°. The ``*_ret`` poses are the retraction's via-points: the elbow drops and the
