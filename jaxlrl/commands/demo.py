@@ -78,6 +78,5 @@ def run(args: argparse.Namespace) -> int:
         run_dir.path,
         summary,
         as_json=args.json,
-        note=f"boxes shifted by {list(task_file.offset)} (body frame, data units): "
-        f"{pipeline.DEMO_OFFSET_NOTE}",
+        note=pipeline.PAPER_READING_NOTE,
     )

@@ -7,6 +7,7 @@ from jaxlrl.motion.dataset import Dataset
 from jaxlrl.motion.fk import (
     EFFECTORS,
     FKTables,
+    arm_chain,
     arm_indices,
     effector_index,
     fk,
@@ -61,6 +62,7 @@ __all__ = [
     "fk_with_rotations",
     "rest_positions",
     "EFFECTORS",
+    "arm_chain",
     "effector_index",
     "arm_indices",
     "BodyFrame",

@@ -205,6 +205,14 @@ def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
     )
 
 
+def arm_chain(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
+    """The arm as a chain of joints for segment tests: the clavicle's start (its parent's end,
+    on the thorax), then :func:`arm_indices` (shoulder, elbow, wrist, hand, fist); consecutive
+    entries are the clavicle, upper arm, forearm, wrist and hand segments."""
+    arm = arm_indices(skeleton, side)
+    return (skeleton.parents[arm[0]], *arm)
+
+
 #: FK jitted with the skeleton static: one program per (skeleton, chunk shape, dtype), cached
 #: by ``jax.jit`` itself.
 _fk_jit = jax.jit(fk, static_argnums=0)

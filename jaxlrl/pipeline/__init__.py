@@ -17,16 +17,14 @@ results directly.
 """
 
 from jaxlrl.pipeline.config import (
-    CMU_OFFSET_NOTE,
     DATA_SOURCES,
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
     DEFAULT_MODEL,
     DEFAULT_SEEDS,
     DEMO_FIT_ITERS,
-    DEMO_OFFSET,
-    DEMO_OFFSET_NOTE,
     MODELS,
+    PAPER_READING_NOTE,
     PAPER_TASKS,
     PLAN_LEARNER_DEFAULTS,
     PLAN_REWARD_DEFAULTS,
@@ -95,7 +93,6 @@ from jaxlrl.pipeline.taskfile import (
 )
 
 __all__ = [
-    "CMU_OFFSET_NOTE",
     "CONFIG_FILE",
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",
@@ -103,8 +100,7 @@ __all__ = [
     "DEFAULT_MODEL",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
-    "DEMO_OFFSET",
-    "DEMO_OFFSET_NOTE",
+    "PAPER_READING_NOTE",
     "MODELS",
     "PAPER_TASKS",
     "PLAN_LEARNER_DEFAULTS",

@@ -15,15 +15,13 @@ from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import LearnerConfig, RewardConfig
 
 __all__ = [
-    "CMU_OFFSET_NOTE",
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",
     "DEFAULT_GRID_SHAPE",
     "DEFAULT_MODEL",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
-    "DEMO_OFFSET",
-    "DEMO_OFFSET_NOTE",
+    "PAPER_READING_NOTE",
     "MODELS",
     "PAPER_TASKS",
     "PLAN_LEARNER_DEFAULTS",
@@ -58,7 +56,8 @@ PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
 #: data, but with the default weights it solved fewer seeds of task (d) in our runs).
 PLAN_REWARD_DEFAULTS: dict = {}
 
-#: The paper's four Experiment-2 tasks (body frame, the paper's ASF units; Figure 7 a–d).
+#: The paper's four Experiment-2 tasks (Figure 7 a–d), as the paper gives them; task files read
+#: them as inches from the pelvis (:data:`jaxlrl.pipeline.coords.PAPER_READING`).
 PAPER_TASKS: tuple[dict, ...] = (
     {
         "name": "a",
@@ -70,22 +69,10 @@ PAPER_TASKS: tuple[dict, ...] = (
     {"name": "d", "target": {"min": [-2, 18, 18], "max": [0, 20, 23]}},
 )
 
-#: Body-frame shift (data units) applied to the paper's boxes for the embedded skeleton.
-#: The paper's boxes lie at z = 18..23 (forward) and y = 12..20 (up); our CMU-style skeleton
-#: stands with its root at y ≈ 16.7 and its left fist reaches z ≈ 12 at most (arm ≈ 11.7
-#: units), so the paper's boxes are out of reach. The shift keeps the boxes' sizes and their
-#: relative layout (a/b overlap, c above, d highest) and moves them into the reachable area.
-DEMO_OFFSET: tuple[float, float, float] = (2.0, 8.0, -10.0)
-DEMO_OFFSET_NOTE = (
-    "the paper's boxes (z 18-23 forward, y 12-20 up) are out of reach of the "
-    "embedded skeleton (root y 16.7, fist z <= 12.3), so every box is shifted by "
-    "a stated offset; sizes and relative layout are the paper's"
-)
-#: Why CMU boxes are shifted: ``experiments/exp2_punching.py --data cmu`` picks the shift on
-#: the fitted GPDM grid (:func:`jaxlrl.pipeline.choose_offset`) and writes it into its results.
-CMU_OFFSET_NOTE = (
-    "the paper's boxes lie below CMU subject 13's fist range (y >= 15.5) and at "
-    "the edge of its forward reach, so every box is shifted by a stated offset"
+#: How ``jaxlrl demo`` and the experiments read the paper's boxes: as written, no offset.
+PAPER_READING_NOTE = (
+    "the paper's boxes as written, read as inches from the pelvis (y up, +z the facing "
+    "direction; README, 'The paper's coordinates'), offset (0, 0, 0)"
 )
 
 
@@ -255,7 +242,8 @@ class PlanConfig:
 def paper_task_file(
     offset: Sequence[float] = (0.0, 0.0, 0.0), seeds: int | None = None
 ) -> TaskFile:
-    """The paper's four tasks, shifted by a stated body-frame ``offset`` (data units)."""
+    """The paper's four tasks (inches from the pelvis), shifted by a stated ``offset`` (inches;
+    an option for other data, never a default)."""
     return parse_task_dict(
         {
             "task": [dict(t) for t in PAPER_TASKS],
@@ -267,5 +255,5 @@ def paper_task_file(
 
 
 def demo_task_file(seeds: int | None = DEFAULT_SEEDS) -> TaskFile:
-    """The paper's four tasks shifted by :data:`DEMO_OFFSET` (what ``jaxlrl demo`` plans)."""
-    return paper_task_file(DEMO_OFFSET, seeds=seeds)
+    """The paper's four tasks as written, in its reading (what ``jaxlrl demo`` plans)."""
+    return paper_task_file(seeds=seeds)

@@ -19,13 +19,14 @@ import numpy as np
 from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel
-from jaxlrl.motion import Dataset, arm_indices, effector_index, fk_numpy
+from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index, fk_numpy
 from jaxlrl.pipeline.config import (
     PlanConfig,
     learner_config,
     paper_task_file,
     reward_config,
 )
+from jaxlrl.pipeline.coords import Reading, to_reading
 from jaxlrl.pipeline.metrics import joint_step, novelty, path_return
 from jaxlrl.pipeline.space import LatentGrid
 from jaxlrl.pipeline.taskfile import Start, TaskFile
@@ -146,7 +147,12 @@ class PlanResult:
     def summary(self) -> dict:
         """``tasks`` rows, ``plan_wall_s``, ``offset`` and (tasks a and b) ``a_differs_from_b``."""
         rows = [o.summary() for o in self.outcomes]
-        out = {"tasks": rows, "plan_wall_s": self.wall_s, "offset": list(self.task_file.offset)}
+        out = {
+            "tasks": rows,
+            "plan_wall_s": self.wall_s,
+            "offset": list(self.task_file.offset),
+            **self.task_file.reading.to_dict(),
+        }
         by_name = {o.name: o for o in self.outcomes}
         if "a" in by_name and "b" in by_name:
             a, b = by_name["a"], by_name["b"]
@@ -204,6 +210,29 @@ def _effector(task_file: TaskFile) -> str:
     return effectors.pop()
 
 
+def task_mdp(grid: LatentGrid, skeleton: Skeleton, effector: str, reading: Reading) -> rl.GridMDP:
+    """The grid MDP with its geometry in a task reading: the effector and the arm chain
+    (thorax → shoulder → elbow → wrist → hand → fist, checked segment by segment against
+    obstacles) of every grid pose, moved to the reading's origin and units.
+
+    Args:
+      grid: the planning grid (``joints [S, J, 3]`` by FK, body frame, data units).
+      skeleton: the skeleton (its joint indices and ASF length unit).
+      effector: ``"left_fist"`` or ``"right_fist"``.
+      reading: the task boxes' origin and units.
+    """
+    side = "left" if effector == "left_fist" else "right"
+    joints = np.asarray(grid.joints)
+    root = joints[:, 0]
+    unit = skeleton.length_unit
+    eff = to_reading(joints[:, effector_index(skeleton, effector)], root, reading, unit)
+    chain = to_reading(joints[:, list(arm_chain(skeleton, side))], root, reading, unit)
+    shape = tuple(len(a) for a in grid.axes)
+    return rl.make_grid_mdp(
+        shape, np.asarray(grid.variance), eff, chain, points=np.asarray(grid.points)
+    )
+
+
 def prepare_tasks(
     model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile, cfg: PlanConfig
 ) -> PreparedTasks:
@@ -215,11 +244,7 @@ def prepare_tasks(
     """
     learner_cfg, reward_cfg = _settings(cfg, task_file)
     effector = _effector(task_file)
-    side = "left" if effector == "left_fist" else "right"
-    skeleton = dataset.skeleton
-    mdp = rl.mdp_from_latent_grid(
-        grid, arm_indices(skeleton, side), effector_joint_index=effector_index(skeleton, effector)
-    )
+    mdp = task_mdp(grid, dataset.skeleton, effector, task_file.reading)
     compiled, starts = [], []
     for task, start in zip(task_file.tasks, task_file.starts):
         try:

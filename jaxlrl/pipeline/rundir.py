@@ -31,6 +31,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
+from jaxlrl.pipeline.coords import DATA_READING
 from jaxlrl.pipeline.fitting import load_model_and_dataset
 from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
 from jaxlrl.pipeline.space import LatentGrid, build_grid
@@ -201,13 +202,13 @@ class RunDir:
 
     def read_config(self) -> tuple[PlanConfig, TaskFile, Path | None]:
         """``(config, tasks, model folder or None)`` from ``config.json`` (also older files
-        whose learner/reward are dicts of overrides)."""
+        whose learner/reward are dicts of overrides, and whose boxes, written before task files
+        had ``frame``/``units``, are in the data's own frame)."""
         try:
             saved = json.loads(self.config_path.read_text())
             cfg = PlanConfig.from_dict(saved["config"])
-            task_file = parse_task_dict(
-                {**saved["tasks"], "offset": [0.0, 0.0, 0.0]}, file=str(self.config_path)
-            )
+            tasks = {**DATA_READING.to_dict(), **saved["tasks"], "offset": [0.0, 0.0, 0.0]}
+            task_file = parse_task_dict(tasks, file=str(self.config_path))
             offset = saved["tasks"].get("offset", (0.0, 0.0, 0.0))
             task_file = dataclasses.replace(task_file, offset=tuple(float(v) for v in offset))
         except (json.JSONDecodeError, KeyError, TypeError) as err:

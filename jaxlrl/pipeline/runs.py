@@ -19,7 +19,7 @@ from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
     DEFAULT_SEEDS,
-    DEMO_OFFSET_NOTE,
+    PAPER_READING_NOTE,
     PlanConfig,
 )
 from jaxlrl.pipeline.figures import write_figures, write_latent_map
@@ -138,7 +138,7 @@ def demo_run(
         grid,
         result,
         cfg=cfg,
-        extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": DEMO_OFFSET_NOTE},
+        extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": PAPER_READING_NOTE},
         animate=animate,
     )
     return run_dir, _finish(run_dir, summary, t0)

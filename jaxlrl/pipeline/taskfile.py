@@ -5,7 +5,9 @@ Format (TOML shown; JSON has the same structure)::
     seeds = 32                       # learners per task (optional)
     effector = "left_fist"           # default for every task (optional)
     start = "guard"                  # "guard" | grid state index | [x, y] latent point
-    offset = [0.0, 0.0, 0.0]         # added to every box (body frame, data units); in outputs
+    frame = "root"                   # box origin: "root" (pelvis, default) | "ground"
+    units = "inch"                   # box units: "inch" (default) | "cm" | "m" | "data"
+    offset = [0.0, 0.0, 0.0]         # added to every box (in the file's frame and units)
 
     [learner]                        # any LearnerConfig field (optional)
     episodes = 300
@@ -17,6 +19,11 @@ Format (TOML shown; JSON has the same structure)::
     name = "a"
     target = { min = [-2, 12, 18], max = [2, 15, 23] }
     obstacles = [ { min = [-2, 12, 18], max = [0, 15, 23] } ]
+
+Boxes are read in the file's ``frame`` and ``units`` (:mod:`jaxlrl.pipeline.coords`; the
+default, inches from the pelvis with y up and +z the facing direction, is the reading under
+which the paper's boxes fall on the captured and synthesised punches — README, "The paper's
+coordinates"); ``frame = "ground"``, ``units = "data"`` is the data's own frame.
 
 Every field is validated here with a :class:`JaxlrlError` naming the file and the field
 (``task[2].target.min``) and what was expected, before anything is traced. Tasks parse
@@ -37,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.pipeline.coords import FRAMES, PAPER_READING, UNITS, Reading
 from jaxlrl.rl import EFFECTOR_NAMES, Box, Task, vec3
 from jaxlrl.textio import read_text
 
@@ -47,7 +55,7 @@ __all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict",
 Start = str | int | tuple[float, ...]
 
 _TOP_KEYS = frozenset(
-    {"seeds", "effector", "start", "offset", "learner", "reward", "task", "tasks"}
+    {"seeds", "effector", "start", "frame", "units", "offset", "learner", "reward", "task", "tasks"}
 )
 _TASK_KEYS = frozenset({"name", "target", "obstacles", "effector", "start"})
 
@@ -83,7 +91,8 @@ class TaskFile:
         state index when the file gives one, else ``None``).
       starts: each task's start as written (``"guard"``, a state index or a latent point).
       seeds: learners per task (``None``: the run config's).
-      offset: body-frame shift applied to every box (data units), stated in outputs.
+      offset: shift applied to every box (in the reading's units), stated in outputs.
+      reading: the boxes' origin and units (:class:`jaxlrl.pipeline.coords.Reading`).
       learner: overrides of :class:`jaxlrl.rl.LearnerConfig` fields.
       reward: overrides of :class:`jaxlrl.rl.RewardConfig` fields.
       source: the file name (for messages).
@@ -93,6 +102,7 @@ class TaskFile:
     starts: tuple[Start, ...] = ()
     seeds: int | None = None
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    reading: Reading = PAPER_READING
     learner: dict = dataclasses.field(default_factory=dict)
     reward: dict = dataclasses.field(default_factory=dict)
     source: str | None = None
@@ -116,6 +126,7 @@ class TaskFile:
         reset it to zero before parsing the dict again)."""
         return {
             "seeds": self.seeds,
+            **self.reading.to_dict(),
             "offset": list(self.offset),
             "learner": dict(self.learner),
             "reward": dict(self.reward),
@@ -201,6 +212,16 @@ def _settings(value: Any, file, field) -> dict:
     return dict(value)
 
 
+def _reading(data: dict, file) -> Reading:
+    """The file's ``frame`` and ``units`` (defaults: the paper's reading)."""
+    frame = data.get("frame", PAPER_READING.frame)
+    units = data.get("units", PAPER_READING.units)
+    for key, value, options in (("frame", frame, FRAMES), ("units", units, UNITS)):
+        if value not in options:
+            raise _err(f"expected one of {list(options)}, got {value!r}", file, key)
+    return Reading(frame, units)
+
+
 def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
     """Validates a decoded task file (``dict``) and returns a :class:`TaskFile`."""
     if not isinstance(data, dict):
@@ -223,6 +244,7 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         raise _err(f"expected a positive integer, got {seeds!r}", file, "seeds")
     effector = _effector(data.get("effector", "left_fist"), file, "effector")
     start = _start(data.get("start", "guard"), file, "start")
+    reading = _reading(data, file)
     offset = vec3(data.get("offset", [0.0, 0.0, 0.0]), "offset", file=file)
     tasks, starts, names = [], [], set()
     for i, t in enumerate(raw_tasks):
@@ -275,6 +297,7 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         starts=tuple(starts),
         seeds=seeds,
         offset=offset,
+        reading=reading,
         learner=_settings(data.get("learner", {}), file, "learner"),
         reward=_settings(data.get("reward", {}), file, "reward"),
         source=file,
