@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent import LatentModel
+from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index, fk_numpy
 from jaxlrl.pipeline.config import (
     PlanConfig,
@@ -27,9 +27,10 @@ from jaxlrl.pipeline.config import (
     reward_config,
 )
 from jaxlrl.pipeline.coords import Reading, to_reading
-from jaxlrl.pipeline.metrics import joint_step, novelty, path_return
+from jaxlrl.pipeline.metrics import joint_step, novelty, path_return, path_smoothness
 from jaxlrl.pipeline.space import LatentGrid
 from jaxlrl.pipeline.taskfile import Start, TaskFile
+from jaxlrl.rl.dp import optimal_return, value_iteration
 
 if TYPE_CHECKING:  # rundir.py imports this module
     from jaxlrl.pipeline.rundir import RunDir
@@ -69,6 +70,16 @@ class TaskOutcome:
         :func:`jaxlrl.pipeline.terminal_novelty`).
       terminal_is_new: ``terminal_novelty > 1`` — the terminal pose is farther from every
         training frame than a typical frame step, i.e. synthesised, not replayed.
+      converged_episode: median over seeds of the episode after which the greedy path's
+        return stays within 1 % of its final value.
+      optimal_return: the task's exact optimum from its start (value iteration, ``rl.dp``).
+      return_ratio: the best learner's greedy-path return over ``optimal_return``.
+      optimal_fraction: fraction of seeds whose greedy path attains the optimum.
+      max_pose_step: largest RMS joint step along the best path over the data's median
+        frame step (1 = as smooth as the capture).
+      path_variance_quantile: where the path's least confident state falls among the GP
+        variances at the training data's own latent points (≤ 0.95: within the data's 95th
+        percentile).
     """
 
     name: str
@@ -83,6 +94,12 @@ class TaskOutcome:
     path_length: int | None
     terminal_novelty: float
     terminal_is_new: bool
+    converged_episode: float
+    optimal_return: float
+    return_ratio: float
+    optimal_fraction: float
+    max_pose_step: float
+    path_variance_quantile: float
 
     def summary(self) -> dict:
         """The task's row of ``summary.json``."""
@@ -94,6 +111,12 @@ class TaskOutcome:
             "terminal_is_new": bool(self.terminal_is_new),
             "terminal_novelty": float(self.terminal_novelty),
             "best_learner": int(self.best),
+            "converged_episode": float(self.converged_episode),
+            "optimal_return": float(self.optimal_return),
+            "return_ratio": float(self.return_ratio),
+            "optimal_fraction": float(self.optimal_fraction),
+            "max_pose_step": float(self.max_pose_step),
+            "path_variance_quantile": float(self.path_variance_quantile),
         }
 
 
@@ -107,6 +130,8 @@ class PreparedTasks:
       starts: ``[T]`` start state per task.
       seeds: learners per task (K).
       learner_config, reward_config: the settings after the task file's overrides.
+      optimal_returns: ``[T]`` each task's exact optimal return from its start state.
+      data_variance: ``[N]`` sorted GP variance at the training data's latent points.
     """
 
     mdp: rl.GridMDP
@@ -115,6 +140,8 @@ class PreparedTasks:
     seeds: int
     learner_config: rl.LearnerConfig
     reward_config: rl.RewardConfig
+    optimal_returns: np.ndarray
+    data_variance: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -254,14 +281,39 @@ def prepare_tasks(
                 err.message, file=task_file.source, field=f"task {task.name}"
             ) from None
         starts.append(resolve_start(start, model, dataset, mdp))
+    starts = np.asarray(starts, np.int32)
+    optimum = value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+    _, data_var = predict(model, model.x)
     return PreparedTasks(
         mdp=mdp,
         compiled=tuple(compiled),
-        starts=np.asarray(starts, np.int32),
+        starts=starts,
         seeds=int(task_file.seeds or cfg.seeds),
         learner_config=learner_cfg,
         reward_config=reward_cfg,
+        optimal_returns=optimal_return(optimum, starts),
+        data_variance=np.sort(np.asarray(data_var).reshape(-1)),
     )
+
+
+def _best_learner(t: int, batch: rl.BatchResult, prep: PreparedTasks):
+    """Task ``t``'s learners: batch indices, success, greedy-path returns and the best one."""
+    seeds, gamma = prep.seeds, prep.learner_config.gamma
+    idx = np.arange(t * seeds, (t + 1) * seeds)
+    success = np.asarray(batch.success)[idx].astype(bool)
+    path_ret = np.array(
+        [path_return(batch.path[b], batch.path_len[b], prep.compiled[t], gamma) for b in idx]
+    )
+    score = np.where(success, path_ret, -np.inf) if success.any() else path_ret
+    return idx, success, path_ret, int(idx[np.argmax(score)])
+
+
+def _oracle(path_ret: np.ndarray, optimum: float) -> tuple[float, float]:
+    """``(best return / optimum, fraction of seeds at the optimum)`` (returns are positive
+    for reachable targets: +target reward against bounded costs)."""
+    tol = 1e-6 * max(abs(optimum), 1.0)
+    ratio = float(path_ret.max() / optimum) if optimum > 0 else float("nan")
+    return ratio, float(np.mean(path_ret >= optimum - tol))
 
 
 def _outcome(
@@ -273,19 +325,15 @@ def _outcome(
     data_joints: np.ndarray,
     step: float,
 ) -> TaskOutcome:
-    seeds, gamma = prep.seeds, prep.learner_config.gamma
-    idx = np.arange(t * seeds, (t + 1) * seeds)
-    success = np.asarray(batch.success)[idx].astype(bool)
-    path_ret = np.array(
-        [path_return(batch.path[b], batch.path_len[b], prep.compiled[t], gamma) for b in idx]
-    )
-    score = np.where(success, path_ret, -np.inf) if success.any() else path_ret
-    best = int(idx[np.argmax(score)])
+    idx, success, path_ret, best = _best_learner(t, batch, prep)
     path = np.asarray(batch.path[best])[: int(batch.path_len[best])]
     path = path[path >= 0]
     conv = np.asarray(batch.converged_episode)[idx][success]
+    conv_ret = np.asarray(getattr(batch, "converged_return_episode", batch.converged_episode))
     joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
     nov = novelty(joints[-1], data_joints, step)
+    ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))
+    worst = float(np.asarray(grid.variance)[path].max())
     return TaskOutcome(
         name=name,
         best=best,
@@ -299,6 +347,14 @@ def _outcome(
         path_length=int(len(path) - 1) if success.any() else None,
         terminal_novelty=nov,
         terminal_is_new=bool(nov > 1.0),
+        converged_episode=float(np.median(conv_ret[idx])),
+        optimal_return=float(prep.optimal_returns[t]),
+        return_ratio=ratio,
+        optimal_fraction=at_optimum,
+        max_pose_step=path_smoothness(joints, step)["max_pose_step"],
+        path_variance_quantile=float(
+            np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
+        ),
     )
 
 
@@ -432,14 +488,40 @@ def choose_offset(
 
 def summary_table(summary: dict) -> str:
     """A plain-text table of ``summary["tasks"]``."""
-    head = f"{'task':<8}{'success':>9}{'episodes':>10}{'moves':>7}{'new pose':>10}{'novelty':>9}"
+    cols = (
+        "task",
+        "success",
+        "converged",
+        "moves",
+        "return/opt",
+        "max step",
+        "var q",
+        "new pose",
+        "novelty",
+    )
+    widths = (8, 9, 11, 7, 12, 10, 7, 10, 9)
+    head = "".join(
+        f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(cols, widths))
+    )
     lines = [head, "-" * len(head)]
     for r in summary["tasks"]:
-        ep = "-" if r["episodes_to_converge"] is None else f"{r['episodes_to_converge']:.0f}"
         pl = "-" if r["path_length"] is None else str(r["path_length"])
+        cells = (
+            r["name"],
+            f"{r['success_rate']:.0%}",
+            f"{r['converged_episode']:.0f}",
+            pl,
+            f"{r['return_ratio']:.3f}",
+            f"{r['max_pose_step']:.2f}",
+            f"{r['path_variance_quantile']:.2f}",
+            str(r["terminal_is_new"]),
+            f"{r['terminal_novelty']:.2f}",
+        )
         lines.append(
-            f"{r['name']:<8}{r['success_rate']:>9.0%}{ep:>10}{pl:>7}"
-            f"{r['terminal_is_new']!s:>10}{r['terminal_novelty']:>9.2f}"
+            "".join(
+                f"{c:<{w}}" if i == 0 else f"{c:>{w}}"
+                for i, (c, w) in enumerate(zip(cells, widths))
+            )
         )
     if "a_differs_from_b" in summary:
         lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
