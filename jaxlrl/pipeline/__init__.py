@@ -34,6 +34,14 @@ from jaxlrl.pipeline.config import (
     paper_task_file,
     reward_config,
 )
+from jaxlrl.pipeline.coords import (
+    DATA_READING,
+    PAPER_READING,
+    READINGS,
+    Reading,
+    box_counts,
+    to_reading,
+)
 from jaxlrl.pipeline.figures import task_boxes, write_figures, write_latent_map
 from jaxlrl.pipeline.fitting import (
     FitOutcome,
@@ -93,6 +101,12 @@ from jaxlrl.pipeline.taskfile import (
 )
 
 __all__ = [
+    "DATA_READING",
+    "PAPER_READING",
+    "READINGS",
+    "Reading",
+    "box_counts",
+    "to_reading",
     "CONFIG_FILE",
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",

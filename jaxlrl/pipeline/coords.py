@@ -111,3 +111,47 @@ def to_reading(points, root, reading: Reading, length_unit: float) -> np.ndarray
             )
         points = points - root.reshape((points.shape[0],) + (1,) * (points.ndim - 2) + (3,))
     return points * unit_scale(reading.units, length_unit)
+
+
+def box_counts(
+    joints: np.ndarray,
+    variance: np.ndarray,
+    confident_below: float,
+    boxes: dict[str, tuple],
+    reading: Reading,
+    *,
+    effector: int,
+    length_unit: float,
+    data_joints: np.ndarray | None = None,
+) -> dict[str, dict[str, int]]:
+    """How many grid states (all, and confident ones) put the effector inside each box.
+
+    Args:
+      joints: ``[S, J, 3]`` FK joints of the grid poses (body frame, data units; joint 0 is
+        the root).
+      variance: ``[S]`` GP variance of the grid poses.
+      confident_below: a state is confident when its variance is at most this (e.g. the 95th
+        percentile of the variance at the training data's latent points).
+      boxes: name → ``(lo [3], hi [3])`` in the reading.
+      reading: the boxes' origin and units.
+      effector: joint index of the effector (e.g. the left fist).
+      length_unit: the skeleton's ASF length unit.
+      data_joints: ``[N, J, 3]`` FK joints of the training frames, to count them too.
+
+    Returns:
+      name → ``{"states", "confident_states"[, "data_frames"]}``.
+    """
+    eff = to_reading(joints[:, effector], joints[:, 0], reading, length_unit)
+    confident = np.asarray(variance) <= confident_below
+    data = None
+    if data_joints is not None:
+        data = to_reading(data_joints[:, effector], data_joints[:, 0], reading, length_unit)
+    out = {}
+    for name, (lo, hi) in boxes.items():
+        lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        inside = np.all((eff >= lo) & (eff <= hi), axis=-1)
+        row = {"states": int(inside.sum()), "confident_states": int((inside & confident).sum())}
+        if data is not None:
+            row["data_frames"] = int(np.all((data >= lo) & (data <= hi), axis=-1).sum())
+        out[name] = row
+    return out
