@@ -63,3 +63,28 @@ def test_batched_shapes():
     assert geometry.chain_hits_box(chains, LO, HI).shape == (7,)
     assert not geometry.chain_hits_box(chains, LO, HI).any()
     assert geometry.chain_hits_box(chains[:, :1] * 0 + 0.5, LO, HI).all()
+
+
+def test_compile_task_flags_a_forearm_through_an_obstacle():
+    """compile_task sweeps the arm chain (+ effector): state 1's joints all lie outside the
+    obstacle but its forearm (elbow → wrist) crosses it, so it is an obstacle state; the
+    same arm shifted clear of the box (state 0) and the target state 2 are not."""
+    from jaxlrl import rl
+
+    S = 3
+    eff = np.array([[5.0, 0.0, 0.0], [5.0, 1.0, 5.0], [9.0, 0.0, 0.0]])
+    shoulder = np.array([0.5, 1.0, -3.0])
+    elbow, wrist = np.array([0.5, 1.0, -1.0]), np.array([0.5, 1.0, 4.0])
+    body = np.stack([shoulder, elbow, wrist])[None].repeat(S, axis=0)
+    body[0, :, 0] += 5.0  # state 0: the same arm, 5 units along x (clear of the box)
+    body[2, :, 0] += 8.5
+    mdp = rl.make_grid_mdp((S, 1), np.ones(S), eff, body)
+    joints = np.concatenate([body, eff[:, None]], axis=1)
+    assert not ((joints >= LO) & (joints <= HI)).all(axis=-1).any()  # no joint inside
+    task = rl.Task("t", rl.Box((8.5, -1, -1), (9.5, 1, 1)), obstacles=(rl.Box(LO, HI),))
+    ta = rl.compile_task(mdp, task, rl.RewardConfig(obstacle_penalty=2.0))
+    assert np.asarray(ta.obstacle).tolist() == [False, True, False]
+    assert np.asarray(ta.terminal).tolist() == [False, True, True]
+    # with no arm the effector alone is a point test: none of the fists is inside
+    bare = rl.compile_task(rl.make_grid_mdp((S, 1), np.ones(S), eff), task)
+    assert not np.asarray(bare.obstacle).any()

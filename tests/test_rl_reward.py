@@ -1,4 +1,4 @@
-"""Reward variance scales: the log scale normalises log-variance exactly like the linear one."""
+"""Reward variance scales: log normalises log-variance like linear; excess is 0 below a ref."""
 
 from __future__ import annotations
 
@@ -36,3 +36,39 @@ def test_bad_variance_scale():
     with pytest.raises(JaxlrlError) as err:
         rl.RewardConfig(variance_scale="sqrt")
     assert err.value.field == "variance_scale"
+
+
+def test_excess_variance_reward_hand_computed():
+    """``"excess"``: 0 up to the reference, then ``-w`` × the fraction of the log-excess."""
+    mdp, var = _mdp()  # var = logspace(-6, 0, 12): ln var_max = 0
+    task = rl.Task(name="t", target=rl.Box((10.5, -1, -1), (11.5, 1, 1)))
+    ref = 1e-2
+    cfg = rl.RewardConfig(
+        variance_weight=2.0, target_reward=5.0, variance_scale="excess", variance_ref=ref
+    )
+    ta = rl.compile_task(mdp, task, cfg)
+    lv, lref = np.log(var), np.log(ref)
+    expected = np.array([-2.0 * max(0.0, x - lref) / (0.0 - lref) for x in lv])
+    expected[11] += 5.0
+    np.testing.assert_allclose(np.asarray(ta.reward), expected, rtol=1e-12, atol=1e-12)
+    reward = np.asarray(ta.reward)
+    assert np.all(reward[var <= ref] == 0.0)
+    assert np.all(reward[(var > ref) & (np.arange(12) != 11)] < 0)
+    # by hand: state 10 has var = 10^(-6/11), ln-excess (2 - 6/11) ln 10 over 2 ln 10
+    np.testing.assert_allclose(reward[10], -2.0 * (2 - 6 / 11) / 2, rtol=1e-12)
+    # a reference above every state's variance: no variance reward anywhere
+    high = rl.RewardConfig(target_reward=5.0, variance_scale="excess", variance_ref=2.0)
+    np.testing.assert_array_equal(
+        np.asarray(rl.compile_task(mdp, task, high).reward), 5.0 * (np.arange(12) == 11)
+    )
+
+
+def test_excess_variance_config_roundtrip_and_errors():
+    cfg = rl.RewardConfig(variance_scale="excess", variance_ref=3e-4)
+    assert rl.RewardConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.to_dict()["variance_ref"] == 3e-4
+    assert rl.RewardConfig.from_dict(rl.RewardConfig().to_dict()) == rl.RewardConfig()
+    for bad in (None, 0.0, -1.0, float("nan"), float("inf"), True, "0.1"):
+        with pytest.raises(JaxlrlError) as err:
+            rl.RewardConfig(variance_scale="excess", variance_ref=bad)
+        assert err.value.field == "variance_ref"

@@ -92,8 +92,10 @@ def make_grid_mdp(
       shape: ``(nx, ny)``; ``S = nx * ny``.
       variance: ``[S]`` predictive variance per state (finite, ≥ 0).
       effector: ``[S, 3]`` effector position per state.
-      body_points: ``[S, K, 3]`` points checked against obstacles; ``None`` uses the effector
-        alone (``K = 1``).
+      body_points: ``[S, K, 3]`` chain of points checked against obstacles (consecutive
+        points are segments, e.g. the arm's joints from the thorax end to the fist; the
+        effector is appended as the chain's last point); ``None`` uses the effector alone
+        (``K = 1``: a point test).
       points: ``[S, Q]`` latent coordinates; ``None`` uses the integer grid coordinates.
 
     Returns:
@@ -152,14 +154,16 @@ def mdp_from_latent_grid(
     With ``arm_joint_indices`` and ``effector_joint_index`` from the skeleton (e.g.
     ``motion.arm_indices(skeleton, side)`` and ``motion.effector_index(skeleton, effector)``)
     this is the MDP the planning pipeline builds: effector ``joints[:, effector_joint_index]``,
-    body points ``joints[:, arm_joint_indices]`` (:func:`jaxlrl.rl.compile_task` checks the
-    effector against obstacles as well).
+    body points ``joints[:, arm_joint_indices]``, a chain in that order (e.g. thorax end →
+    shoulder → elbow → wrist → hand → fist): :func:`jaxlrl.rl.compile_task` appends the
+    effector and tests every segment between consecutive points against the obstacles.
 
     Args:
       grid: object with ``axes = (gx [nx], gy [ny])``, ``points [S, Q]``, ``variance [S]``,
         ``joints [S, J, 3]`` and ``fist [S, 3]`` (the latent package's ``LatentGrid``).
-      arm_joint_indices: joint indices (into J) of the body points checked against
-        obstacles; ``None`` checks the effector only.
+      arm_joint_indices: joint indices (into J) of the arm chain checked against obstacles,
+        ordered along the chain (segments join consecutive joints); ``None`` checks the
+        effector only.
       effector_joint_index: use ``joints[:, index]`` as the effector instead of ``fist``.
 
     Returns:

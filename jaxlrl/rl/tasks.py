@@ -8,10 +8,19 @@ Reward of entering state ``s'`` (paper Sec. 4, ``r = r_var + r_target``)::
 
     r_var(s')    = -variance_weight * (var(s') - min var) / (max var - min var)   (<= 0)
     r_target(s') = target_reward            if the effector is inside the target box
-    r_obst(s')   = -obstacle_penalty        if the effector or a body point is inside an obstacle
+    r_obst(s')   = -obstacle_penalty        if the arm chain passes through an obstacle
     r(s')        = r_var(s') + r_target(s') + r_obst(s') + step_reward
 
-so the most confident grid point scores 0 and the least confident ``-variance_weight``.
+so the most confident grid point scores 0 and the least confident ``-variance_weight``
+(``RewardConfig.variance_scale`` picks the scale: ``"linear"`` as above, ``"log"`` the same on
+``ln var``, ``"excess"`` only the excess of ``ln var`` over a reference, zero below it)::
+
+    r_var(s') = -variance_weight * max(0, ln var(s') - ln ref) / (ln max var - ln ref)
+
+The obstacle test sweeps the arm: ``GridMDP.body_points [S, K, 3]`` is a chain of points
+(consecutive points are segments, e.g. thorax end → shoulder → elbow → wrist → hand → fist)
+with the effector appended as its last point, and a state hits an obstacle when any segment
+meets the box (:func:`jaxlrl.rl.geometry.chain_hits_box`), not only when a joint lies inside.
 Target states are terminal. Obstacles (``RewardConfig.obstacle_mode``):
 
 * ``"terminate"`` (default): entering an obstacle state ends the episode with the penalty;
@@ -32,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl.geometry import chain_hits_box
 from jaxlrl.rl.types import GridMDP, TaskArrays, config_from_dict
 
 __all__ = [
@@ -49,7 +59,7 @@ __all__ = [
 
 #: Effector names a :class:`Task` may use (the one definition; the task-file parser uses it).
 EFFECTOR_NAMES = ("left_fist", "right_fist")
-#: Variance floor of the ``"log"`` variance scale.
+#: Variance floor of the ``"log"`` and ``"excess"`` variance scales.
 VARIANCE_FLOOR = 1e-12
 
 
@@ -126,7 +136,8 @@ class Task:
     Args:
       name: label used in messages and outputs.
       target: the target :class:`Box` for the effector.
-      obstacles: boxes no body point may enter.
+      obstacles: boxes no part of the arm chain (``GridMDP.body_points`` + effector) may
+        pass through.
       effector: ``"left_fist"`` or ``"right_fist"``; the MDP's ``effector`` array must hold
         this effector's positions (build one MDP per effector).
       start: start grid state; ``None`` means the caller's default (the guard pose).
@@ -185,7 +196,12 @@ class RewardConfig:
         applied to ``log var``, floored at :data:`VARIANCE_FLOOR`): GP variance spans many
         decades, and on the linear scale everything but the far corners of the grid scores
         ≈ 0, so paths cut through poorly supported regions; the log scale keeps them on
-        the data.
+        the data; ``"excess"``: ``-w * max(0, ln var - ln variance_ref) / (ln max var -
+        ln variance_ref)``, i.e. 0 on every state at most as uncertain as the reference and
+        ``-w`` at the least confident one (0 everywhere when ``max var <= variance_ref``).
+      variance_ref: the reference variance of ``"excess"`` (finite, > 0; required there,
+        ignored by the other scales), e.g. the 95th percentile of the variance at the
+        training data's latent points.
     """
 
     variance_weight: float = 1.0
@@ -194,6 +210,7 @@ class RewardConfig:
     obstacle_mode: str = "terminate"
     step_reward: float = 0.0
     variance_scale: str = "linear"
+    variance_ref: float | None = None
 
     def __post_init__(self):
         for name in ("variance_weight", "target_reward", "obstacle_penalty", "step_reward"):
@@ -210,10 +227,29 @@ class RewardConfig:
                 f"expected >= 0 (a magnitude), got {self.obstacle_penalty}",
                 field="obstacle_penalty",
             )
-        if self.variance_scale not in ("linear", "log"):
+        if self.variance_scale not in ("linear", "log", "excess"):
             raise JaxlrlError(
-                f"expected 'linear' or 'log', got {self.variance_scale!r}", field="variance_scale"
+                f"expected 'linear', 'log' or 'excess', got {self.variance_scale!r}",
+                field="variance_scale",
             )
+        ref = self.variance_ref
+        if ref is None:
+            if self.variance_scale == "excess":
+                raise JaxlrlError(
+                    "variance_scale 'excess' needs variance_ref (a finite variance > 0)",
+                    field="variance_ref",
+                )
+        else:
+            if (
+                isinstance(ref, bool)
+                or not isinstance(ref, (int, float))
+                or not math.isfinite(ref)
+                or ref <= 0
+            ):
+                raise JaxlrlError(
+                    f"expected a finite number > 0 or None, got {ref!r}", field="variance_ref"
+                )
+            object.__setattr__(self, "variance_ref", float(ref))
         if self.obstacle_mode not in ("terminate", "block"):
             raise JaxlrlError(
                 f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",
@@ -325,10 +361,10 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
             f"z [{lo[2]:.3g}, {hi[2]:.3g}]",
             field="target",
         )
-    pts = np.concatenate([body, eff[:, None]], axis=1)
+    chain = np.concatenate([body, eff[:, None]], axis=1)  # [S, K + 1, 3]: arm, then effector
     obstacle = np.zeros(var.shape[0], bool)
     for box in task.obstacles:
-        obstacle |= box.contains(pts).any(axis=1)
+        obstacle |= chain_hits_box(chain, box.lo, box.hi)
     target = in_target & ~obstacle
     if not target.any():
         raise JaxlrlError(
@@ -336,10 +372,7 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
             "touches an obstacle; no state can succeed",
             field="obstacles",
         )
-    if cfg.variance_scale == "log":  # confidence measured in decades of GP variance
-        var = np.log(np.maximum(var, VARIANCE_FLOOR))
-    span = float(var.max() - var.min())
-    r_var = -cfg.variance_weight * ((var - var.min()) / span if span > 0 else np.zeros_like(var))
+    r_var = _variance_reward(var, cfg)
     reward = r_var + cfg.step_reward + cfg.target_reward * target
     if cfg.obstacle_mode == "terminate":
         reward = reward - cfg.obstacle_penalty * obstacle
@@ -359,6 +392,21 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
         obstacle=obstacle,
         name=task.name,
     )
+
+
+def _variance_reward(var: np.ndarray, cfg: RewardConfig) -> np.ndarray:
+    """``r_var [S]`` (<= 0) of the variance ``var [S]`` on ``cfg.variance_scale``."""
+    if cfg.variance_scale == "excess":  # zero up to the reference, -w at the least confident
+        lv = np.log(np.maximum(var, VARIANCE_FLOOR))
+        ref = math.log(max(cfg.variance_ref, VARIANCE_FLOOR))
+        span = float(lv.max() - ref)
+        if span <= 0:
+            return np.zeros_like(var)
+        return -cfg.variance_weight * np.maximum(lv - ref, 0.0) / span
+    if cfg.variance_scale == "log":  # confidence measured in decades of GP variance
+        var = np.log(np.maximum(var, VARIANCE_FLOOR))
+    span = float(var.max() - var.min())
+    return -cfg.variance_weight * ((var - var.min()) / span if span > 0 else np.zeros_like(var))
 
 
 def stack_tasks(tasks: Sequence[TaskArrays]) -> TaskArrays:

@@ -39,7 +39,11 @@ class GridMDP(NamedTuple):
       points: ``[S, Q]`` latent coordinates of each state (Q = 2 usually).
       variance: ``[S]`` predictive variance of the latent model at each state.
       effector: ``[S, 3]`` effector (e.g. left fist) position, body frame, data units.
-      body_points: ``[S, K, 3]`` body points checked against obstacles (e.g. the arm joints).
+      body_points: ``[S, K, 3]`` a chain of body points checked against obstacles:
+        consecutive points are segments (e.g. the arm, thorax end → shoulder → elbow →
+        wrist → hand → fist); :func:`jaxlrl.rl.compile_task` appends the effector as the
+        chain's last point and flags a state when any segment meets an obstacle box
+        (``K = 1`` and the effector alone: a point test).
     """
 
     next_state: jax.Array  # [S, A] int32
