@@ -86,6 +86,12 @@ def test_batch_layout_and_outputs(batch):
     assert np.all(batch.steps >= 1) and np.all(batch.steps <= CFG.max_steps)
     assert batch.path.shape == (B, CFG.max_steps + 1)
     assert np.all((batch.converged_episode >= CFG.eval_every) & (batch.converged_episode <= E))
+    n = E // CFG.eval_every
+    np.testing.assert_array_equal(batch.eval_episodes, CFG.eval_every * np.arange(1, n + 1))
+    assert batch.greedy_returns.shape == (B, n) and batch.greedy_returns.dtype == np.float32
+    assert np.all(np.isfinite(batch.greedy_returns))
+    conv = batch.converged_return_episode
+    assert conv.shape == (B,) and np.all((conv >= CFG.eval_every) & (conv <= E))
 
 
 def test_vmap_equals_separate_runs(setup, batch):
@@ -100,6 +106,8 @@ def test_vmap_equals_separate_runs(setup, batch):
             np.testing.assert_array_equal(single.returns[0], batch.returns[b])
             np.testing.assert_array_equal(single.path[0], batch.path[b])
             assert single.converged_episode[0] == batch.converged_episode[b]
+            np.testing.assert_array_equal(single.greedy_returns[0], batch.greedy_returns[b])
+            assert single.converged_return_episode[0] == batch.converged_return_episode[b]
 
 
 def test_no_retrace(setup, batch, monkeypatch):
@@ -220,6 +228,8 @@ def test_resume_equals_uninterrupted(setup, tmp_path):
     assert initial is not None and initial[1] == 10
     resumed = run_batch(mdp, arrays, starts, [3, 4], cfg, initial=initial, on_block=save)
     for name in ("q", "steps", "returns", "path", "converged_episode", "success"):
+        np.testing.assert_array_equal(getattr(resumed, name), getattr(full, name), err_msg=name)
+    for name in full._fields:  # every field, the greedy-return history included
         np.testing.assert_array_equal(getattr(resumed, name), getattr(full, name), err_msg=name)
     # a checkpoint of another run is refused, naming what differs
     with pytest.raises(JaxlrlError, match="key_data"):

@@ -1,6 +1,14 @@
 """RL on the latent grid: grid MDP, tasks, SARSA(λ) / Watkins Q(λ), batched lockstep runs."""
 
-from jaxlrl.rl.batch import RunFns, batch_layout, greedy_path, make_run, run_batch
+from jaxlrl.rl.batch import (
+    RunFns,
+    batch_layout,
+    eval_episodes,
+    greedy_path,
+    make_run,
+    return_convergence,
+    run_batch,
+)
 from jaxlrl.rl.env import env_step
 from jaxlrl.rl.grid import (
     ACTIONS,
@@ -67,6 +75,7 @@ __all__ = [
     "draw_words",
     "egreedy",
     "env_step",
+    "eval_episodes",
     "greedy_path",
     "init_learner",
     "learner_step",
@@ -80,6 +89,7 @@ __all__ = [
     "progress_bar",
     "q_lambda_td",
     "restore_run_state",
+    "return_convergence",
     "run_batch",
     "run_checkpointer",
     "sarsa_td",

@@ -4,7 +4,9 @@ The learner of :mod:`jaxlrl.rl.learners` is written for one instance; :func:`mak
 ``vmap``-s it over a batch axis that enumerates (task, seed) pairs, task-major
 (``b = t * K + k``), and returns pure functions: ``init``, ``run_block`` (step every learner
 to the end of an evaluation block) and ``evaluate`` (greedy paths and convergence). Every
-``eval_every`` episodes the learners synchronise and the greedy path of each is evaluated;
+``eval_every`` episodes the learners synchronise and the greedy path of each is evaluated,
+with its discounted return (a ``[B, n_evals]`` history; :func:`return_convergence` turns it
+into the episode since which the return has settled);
 between those points each learner runs its own episodes without waiting for the others (a
 learner whose episode ended resets itself). With several devices the batch axis is split
 over them with ``jax.shard_map`` (each device loops over its own learners); the results
@@ -49,9 +51,11 @@ __all__ = [
     "SHRINK",
     "RunFns",
     "batch_layout",
+    "eval_episodes",
     "greedy_path",
     "make_keys",
     "make_run",
+    "return_convergence",
     "run_batch",
 ]
 
@@ -72,21 +76,27 @@ class RunFns(NamedTuple):
     evaluate: Callable[..., BatchState]
 
 
-def _greedy(mdp, task, q, start, L):
-    """Greedy rollout of one learner: ``(path [L], length, success)`` (ties: lowest action)."""
+def _greedy(mdp, task, q, start, L, gamma=0.0):
+    """Greedy rollout of one learner (ties: lowest action): ``(path [L], length, success,
+    ret)``, ``ret`` the discounted return ``sum_t gamma^t r_t`` of the path's moves (the
+    rewards of :func:`env_step`, dtype of ``task.reward``)."""
+    dt = task.reward.dtype
+    gamma = jnp.asarray(gamma, dt)
 
     def body(carry, _):
-        s, done = carry
-        s2, _, term = env_step(mdp, task, s, jnp.argmax(q[s]))
+        s, done, ret, disc = carry
+        s2, r, term = env_step(mdp, task, s, jnp.argmax(q[s]))
         out = jnp.where(done, -1, s2)
-        return (jnp.where(done, s, s2), done | term), out
+        ret = jnp.where(done, ret, ret + disc * r.astype(dt))
+        return (jnp.where(done, s, s2), done | term, ret, disc * gamma), out
 
     start = jnp.asarray(start, jnp.int32)
-    (last, done), rest = jax.lax.scan(body, (start, task.terminal[start]), None, length=L - 1)
+    init = (start, task.terminal[start], jnp.zeros((), dt), jnp.ones((), dt))
+    (last, done, ret, _), rest = jax.lax.scan(body, init, None, length=L - 1)
     path = jnp.concatenate([start[None], rest.astype(jnp.int32)])
     length = jnp.sum(path >= 0).astype(jnp.int32)
     success = done & task.target[last]
-    return path, length, success
+    return path, length, success, ret
 
 
 def greedy_path(
@@ -117,7 +127,57 @@ def greedy_path(
     chex.assert_shape(q, np.shape(mdp.next_state))
     chex.assert_rank(jnp.asarray(task_arrays.terminal), 1)
     task = TaskArrays(*(jnp.asarray(f) for f in task_arrays))
-    return _greedy(_env_mdp(mdp), task, q, start, int(max_len))
+    return _greedy(_env_mdp(mdp), task, q, start, int(max_len))[:3]
+
+
+def eval_episodes(cfg: LearnerConfig) -> np.ndarray:
+    """Episode counts at which a run of ``cfg`` evaluates its greedy paths.
+
+    Returns:
+      ``[n_evals]`` int32: ``eval_every, 2 * eval_every, …`` and, last, ``episodes``.
+    """
+    ends = list(range(cfg.eval_every, cfg.episodes + 1, cfg.eval_every))
+    if not ends or ends[-1] != cfg.episodes:
+        ends.append(cfg.episodes)
+    return np.asarray(ends, np.int32)
+
+
+def return_convergence(greedy_returns: Any, eval_episodes: Any, rtol: float = 0.01) -> np.ndarray:
+    """The evaluation since which each learner's greedy return has settled (host, numpy).
+
+    Learner ``b`` has converged at evaluation ``k`` when every later return is within
+    ``rtol`` of the final one: ``|G_j - G_final| <= rtol * |G_final|`` for all ``j >= k``
+    (absolute tolerance ``1e-6`` where ``G_final == 0``; a NaN, i.e. an evaluation not yet
+    run, is never within; the final evaluation always is).
+
+    Args:
+      greedy_returns: ``[B, n_evals]`` discounted return of the greedy path at each
+        evaluation (``BatchResult.greedy_returns``).
+      eval_episodes: ``[n_evals]`` episodes completed at each evaluation.
+      rtol: relative tolerance (finite, >= 0).
+
+    Returns:
+      ``[B]`` int32 ``eval_episodes[k]`` of the first such ``k``.
+
+    Raises:
+      JaxlrlError: shapes that do not match, an empty history, or a bad ``rtol``.
+    """
+    g = np.asarray(greedy_returns, np.float64)
+    ep = np.asarray(eval_episodes)
+    if g.ndim != 2 or ep.shape != (g.shape[1],) or g.shape[1] == 0:
+        raise JaxlrlError(
+            f"expected greedy_returns [B, n] and eval_episodes [n] with n >= 1, got "
+            f"{g.shape} and {ep.shape}",
+            field="greedy_returns",
+        )
+    if isinstance(rtol, bool) or not np.isfinite(rtol) or rtol < 0:
+        raise JaxlrlError(f"expected a finite rtol >= 0, got {rtol!r}", field="rtol")
+    final = g[:, -1:]
+    tol = np.where(final == 0, 1e-6, rtol * np.abs(final))
+    within = np.abs(g - final) <= tol
+    within[:, -1] = True
+    settled = np.cumprod(within[:, ::-1], axis=1).sum(axis=1)  # trailing run of "within"
+    return ep[g.shape[1] - settled].astype(np.int32)
 
 
 def _mesh(num_devices: int) -> Mesh:
@@ -153,15 +213,18 @@ def make_run(
     Returns:
       :class:`RunFns` with
 
-      * ``init(keys [B], starts [B]) -> BatchState``: fresh learners (paths ``-2``: not yet
-        evaluated);
+      * ``init(keys [B], starts [B]) -> BatchState``: fresh learners (paths ``-2`` and
+        returns NaN: not yet evaluated);
       * ``run_block(learner, keys [B], task_index [B], starts [B], env, ep_end, min_active)
         -> LearnerState``: steps the batch in lockstep while more than ``min_active``
         learners (per device) have fewer than ``ep_end`` episodes (``0``: until all do);
         ``env = (mdp, tasks)`` (see :data:`Env`);
       * ``evaluate(state, task_index [B], starts [B], env, ep_end) -> BatchState``: greedy
-        paths ``[B, L]`` and the convergence bookkeeping at the end of a block.
+        paths ``[B, L]``, their discounted returns (written to the history slot of
+        evaluation ``ceil(ep_end / eval_every) - 1``, see :func:`eval_episodes`) and the
+        convergence bookkeeping at the end of a block.
     """
+    n_evals = int(eval_episodes(cfg).shape[0])
 
     def init(keys, starts):
         learner = jax.vmap(lambda k, st: init_learner(cfg, k, num_states, num_actions, st))(
@@ -169,7 +232,10 @@ def make_run(
         )
         B = starts.shape[0]
         return BatchState(
-            learner, jnp.full((B, cfg.greedy_len), -2, jnp.int32), jnp.zeros(B, jnp.int32)
+            learner,
+            jnp.full((B, cfg.greedy_len), -2, jnp.int32),
+            jnp.zeros(B, jnp.int32),
+            jnp.full((B, n_evals), jnp.nan, cfg.jnp_dtype),
         )
 
     def run_block(learner, keys, tidx, starts, env, ep_end, min_active):
@@ -191,12 +257,15 @@ def make_run(
         L = state.path.shape[1]
 
         def one(q, ti, st):
-            return _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L)[0]
+            path, _, _, ret = _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L, cfg.gamma)
+            return path, ret
 
-        path = jax.vmap(one)(state.learner.q, tidx, starts)
+        path, ret = jax.vmap(one)(state.learner.q, tidx, starts)
         changed = jnp.any(path != state.path, axis=1)
         converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
-        return BatchState(state.learner, path, converged)
+        k = jnp.clip((ep_end + cfg.eval_every - 1) // cfg.eval_every - 1, 0, n_evals - 1)
+        history = state.greedy_return.at[:, k].set(ret.astype(state.greedy_return.dtype))
+        return BatchState(state.learner, path, converged, history)
 
     return RunFns(init, _shard(run_block, num_devices, 4, 3), _shard(evaluate, num_devices, 3, 2))
 
@@ -483,10 +552,10 @@ def run_batch(
             on_block(BlockEvent(state, end, done, cfg.episodes, T * K, sizes))
         done = end
     state = jax.tree_util.tree_map(lambda x: np.asarray(x)[: T * K], jax.device_get(state))
-    return _result(tasks, state, tidx, sidx)
+    return _result(tasks, state, tidx, sidx, cfg)
 
 
-def _result(tasks, state: BatchState, tidx, sidx) -> BatchResult:
+def _result(tasks, state: BatchState, tidx, sidx, cfg: LearnerConfig) -> BatchResult:
     path = np.asarray(state.path)
     if np.any(path == -2):  # never evaluated (zero blocks run)
         raise JaxlrlError("run has no evaluated greedy path", field="episodes")
@@ -495,6 +564,8 @@ def _result(tasks, state: BatchState, tidx, sidx) -> BatchResult:
     target = np.asarray(tasks.target)[tidx, last]
     terminal = np.asarray(tasks.terminal)[tidx, last]
     ln = state.learner
+    history = np.asarray(state.greedy_return)
+    episodes = eval_episodes(cfg)
     return BatchResult(
         q=np.asarray(ln.q),
         steps=np.asarray(ln.steps),
@@ -505,4 +576,7 @@ def _result(tasks, state: BatchState, tidx, sidx) -> BatchResult:
         converged_episode=np.asarray(state.converged),
         task_index=tidx,
         seed=sidx,
+        greedy_returns=history,
+        eval_episodes=episodes,
+        converged_return_episode=return_convergence(history, episodes),
     )

@@ -3,11 +3,11 @@
 Two kinds of checkpoint:
 
 * a **run** checkpoint: the whole :class:`~jaxlrl.rl.BatchState` (Q-tables, traces,
-  positions, curves, greedy paths), step = episodes completed; metadata holds the learner
-  config, task specs, starts, key data and a digest of the task arrays, so a restore refuses
-  a checkpoint of a different run. :func:`run_checkpointer` makes the ``on_block`` hook of
-  :func:`~jaxlrl.rl.run_batch` that writes them; :func:`restore_run_state` makes its
-  ``initial``::
+  positions, curves, greedy paths and the history of their returns), step = episodes
+  completed; metadata holds the learner config, task specs, starts, key data and a digest
+  of the task arrays, so a restore refuses a checkpoint of a different run.
+  :func:`run_checkpointer` makes the ``on_block`` hook of :func:`~jaxlrl.rl.run_batch`
+  that writes them; :func:`restore_run_state` makes its ``initial``::
 
       initial = restore_run_state(ck, cfg, mdp, tasks, starts, seeds) if resume else None
       save = run_checkpointer(ck, cfg, tasks, starts, seeds, specs, every=chunk)

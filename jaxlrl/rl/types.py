@@ -131,11 +131,15 @@ class BatchState(NamedTuple):
         before the first evaluation).
       converged: ``[B]`` int32 episodes completed at the first evaluation whose greedy path
         equals every later one (so far).
+      greedy_return: ``[B, n_evals]`` discounted return (learner's γ and dtype) of the
+        greedy path at each evaluation of the run (``jaxlrl.rl.batch.eval_episodes``);
+        NaN where not yet evaluated.
     """
 
     learner: LearnerState
     path: jax.Array  # [B, L] int32
     converged: jax.Array  # [B] int32
+    greedy_return: jax.Array  # [B, n_evals]
 
 
 class BatchResult(NamedTuple):
@@ -152,6 +156,14 @@ class BatchResult(NamedTuple):
         (resolution ``eval_every``).
       task_index: ``[B]`` task of each learner.
       seed: ``[B]`` index into ``seeds`` of each learner.
+      greedy_returns: ``[B, n_evals]`` discounted return (γ of the config, its dtype) of
+        the greedy path at each evaluation: the rewards of :func:`jaxlrl.rl.env_step` along
+        it (a refused move pays ``reward[s] + penalty[s2]``), up to its terminal state.
+      eval_episodes: ``[n_evals]`` int32 episodes completed at each evaluation
+        (``eval_every, 2 * eval_every, …, episodes``).
+      converged_return_episode: ``[B]`` int32 first evaluation episode after which the
+        greedy return stays within 1 % of its final value
+        (:func:`jaxlrl.rl.batch.return_convergence`).
     """
 
     q: np.ndarray
@@ -163,6 +175,9 @@ class BatchResult(NamedTuple):
     converged_episode: np.ndarray
     task_index: np.ndarray
     seed: np.ndarray
+    greedy_returns: np.ndarray
+    eval_episodes: np.ndarray
+    converged_return_episode: np.ndarray
 
 
 class BlockEvent(NamedTuple):
