@@ -9,7 +9,6 @@ import pytest
 
 from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.rl.batch import _device_env
 
 RIGHT = rl.ACTIONS.index((1, 0))
 
@@ -46,7 +45,12 @@ def test_evaluate_records_hand_computed_returns(dtype):
     assert state.greedy_return.shape == (2, 3) and state.greedy_return.dtype == cfg.jnp_dtype
     q = jnp.zeros_like(state.learner.q).at[:, :, RIGHT].set(1.0)
     state = state._replace(learner=state.learner._replace(q=q))
-    out = fns.evaluate(state, tidx, starts, _device_env(mdp, tasks, cfg), jnp.int32(2))
+    dt = cfg.jnp_dtype
+    env = (
+        mdp._replace(next_state=jnp.asarray(mdp.next_state, jnp.int32)),
+        rl.TaskArrays(*(jnp.asarray(f, dt if f.dtype.kind == "f" else f.dtype) for f in tasks)),
+    )
+    out = fns.evaluate(state, tidx, starts, env, jnp.int32(2))
     np.testing.assert_array_equal(np.asarray(out.path), [[0, 1, 2, 3, -1], [0, 1, 1, 1, 1]])
     hist = np.asarray(out.greedy_return)
     assert hist.dtype == np.dtype(dtype)
