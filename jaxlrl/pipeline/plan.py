@@ -30,7 +30,6 @@ from jaxlrl.pipeline.coords import Reading, to_reading
 from jaxlrl.pipeline.metrics import joint_step, novelty, path_return, path_smoothness
 from jaxlrl.pipeline.space import LatentGrid
 from jaxlrl.pipeline.taskfile import Start, TaskFile
-from jaxlrl.rl.dp import optimal_return, value_iteration
 
 if TYPE_CHECKING:  # rundir.py imports this module
     from jaxlrl.pipeline.rundir import RunDir
@@ -282,7 +281,7 @@ def prepare_tasks(
             ) from None
         starts.append(resolve_start(start, model, dataset, mdp))
     starts = np.asarray(starts, np.int32)
-    optimum = value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+    optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
     _, data_var = predict(model, model.x)
     return PreparedTasks(
         mdp=mdp,
@@ -291,7 +290,7 @@ def prepare_tasks(
         seeds=int(task_file.seeds or cfg.seeds),
         learner_config=learner_cfg,
         reward_config=reward_cfg,
-        optimal_returns=optimal_return(optimum, starts),
+        optimal_returns=rl.optimal_return(optimum, starts),
         data_variance=np.sort(np.asarray(data_var).reshape(-1)),
     )
 
@@ -329,7 +328,7 @@ def _outcome(
     path = np.asarray(batch.path[best])[: int(batch.path_len[best])]
     path = path[path >= 0]
     conv = np.asarray(batch.converged_episode)[idx][success]
-    conv_ret = np.asarray(getattr(batch, "converged_return_episode", batch.converged_episode))
+    conv_ret = np.asarray(batch.converged_return_episode)
     joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
     nov = novelty(joints[-1], data_joints, step)
     ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))

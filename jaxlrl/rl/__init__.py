@@ -9,7 +9,9 @@ from jaxlrl.rl.batch import (
     return_convergence,
     run_batch,
 )
+from jaxlrl.rl.dp import DPResult, bellman_backup, optimal_return, value_iteration
 from jaxlrl.rl.env import env_step
+from jaxlrl.rl.geometry import chain_hits_box, segments_hit_box
 from jaxlrl.rl.grid import (
     ACTIONS,
     default_start,
@@ -52,6 +54,12 @@ from jaxlrl.rl.types import (
 )
 
 __all__ = [
+    "DPResult",
+    "bellman_backup",
+    "optimal_return",
+    "value_iteration",
+    "chain_hits_box",
+    "segments_hit_box",
     "ACTIONS",
     "EFFECTOR_NAMES",
     "BatchResult",
