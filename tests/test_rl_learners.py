@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import (
     Box,
@@ -439,3 +441,26 @@ def test_mdp_from_latent_grid_matches_plan_construction():
     # nearest_state: the plan's formula (argmin of squared distance, first on ties)
     for x in rng.normal(size=(5, 2)):
         assert nearest_state(got, x) == int(np.argmin(((pts - x) ** 2).sum(-1)))
+
+
+def test_epsilon_schedule_by_hand():
+    const = rl.LearnerConfig()
+    assert rl.epsilon_at(const, jnp.asarray(7)) == const.epsilon  # constant: a Python float
+    cfg = rl.LearnerConfig(epsilon=0.5, epsilon_decay=0.9, epsilon_min=0.05)
+    got = [float(rl.epsilon_at(cfg, jnp.asarray(e))) for e in (0, 1, 2, 30)]
+    np.testing.assert_allclose(got, [0.5, 0.45, 0.405, 0.05], rtol=1e-6)
+    for bad in ({"epsilon_decay": 0.0}, {"epsilon_decay": 1.5}, {"epsilon_min": 0.2}):
+        with pytest.raises(JaxlrlError) as err:
+            rl.LearnerConfig(epsilon=0.1, **bad)
+        assert err.value.field in bad
+
+
+def test_decaying_epsilon_explores_less_late():
+    """With ε decaying to 0 the last episodes are greedy: their lengths equal the greedy path's."""
+    mdp = rl.make_grid_mdp((6, 1), np.zeros(6), np.arange(6.0)[:, None] * np.ones((1, 3)))
+    task = rl.make_task_arrays(np.r_[np.full(5, -0.1), 1.0], np.r_[np.zeros(5, bool), True])
+    cfg = rl.LearnerConfig(epsilon=1.0, epsilon_decay=0.8, episodes=60, max_steps=50)
+    res = rl.run_batch(mdp, rl.stack_tasks([task]), [0], [0, 1, 2], cfg)
+    steps = np.asarray(res.steps)
+    assert np.all(steps[:, -10:] == 5)  # straight to the target, no random moves left
+    assert steps[:, :5].mean() > 5  # early episodes wander

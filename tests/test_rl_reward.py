@@ -68,7 +68,15 @@ def test_excess_variance_config_roundtrip_and_errors():
     assert rl.RewardConfig.from_dict(cfg.to_dict()) == cfg
     assert cfg.to_dict()["variance_ref"] == 3e-4
     assert rl.RewardConfig.from_dict(rl.RewardConfig().to_dict()) == rl.RewardConfig()
-    for bad in (None, 0.0, -1.0, float("nan"), float("inf"), True, "0.1"):
+    for bad in (0.0, -1.0, float("nan"), float("inf"), True, "0.1"):
         with pytest.raises(JaxlrlError) as err:
             rl.RewardConfig(variance_scale="excess", variance_ref=bad)
         assert err.value.field == "variance_ref"
+    # no reference yet: allowed in a config (the pipeline fills it from the data), refused
+    # when a task is compiled
+    unset = rl.RewardConfig(variance_scale="excess")
+    mdp = rl.make_grid_mdp((2, 2), [0.1, 0.2, 0.3, 0.4], np.zeros((4, 3)))
+    task = rl.Task(name="t", target=rl.Box((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)))
+    with pytest.raises(JaxlrlError) as err:
+        rl.compile_task(mdp, task, unset)
+    assert err.value.field == "variance_ref"

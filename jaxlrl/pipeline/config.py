@@ -15,6 +15,7 @@ from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import LearnerConfig, RewardConfig
 
 __all__ = [
+    "CONFIDENT_QUANTILE",
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",
     "DEFAULT_GRID_SHAPE",
@@ -55,6 +56,11 @@ PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
 #: ``{"variance_scale": "log"}`` in a task file's ``[reward]`` keeps paths closer to the
 #: data, but with the default weights it solved fewer seeds of task (d) in our runs).
 PLAN_REWARD_DEFAULTS: dict = {}
+
+#: A grid state is confident when its GP variance is at most this quantile of the variance at
+#: the training data's own latent points (the reference of the ``"excess"`` variance reward,
+#: and the bound the planned paths are measured against: ``path_variance_quantile``).
+CONFIDENT_QUANTILE = 0.95
 
 #: The paper's four Experiment-2 tasks (Figure 7 a–d), as the paper gives them; task files read
 #: them as inches from the pelvis (:data:`jaxlrl.pipeline.coords.PAPER_READING`).

@@ -21,6 +21,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index, fk_numpy
 from jaxlrl.pipeline.config import (
+    CONFIDENT_QUANTILE,
     PlanConfig,
     learner_config,
     paper_task_file,
@@ -269,6 +270,10 @@ def prepare_tasks(
         start outside the grid (naming the task file and the task).
     """
     learner_cfg, reward_cfg = _settings(cfg, task_file)
+    data_var = np.sort(np.asarray(predict(model, model.x)[1]).reshape(-1))
+    if reward_cfg.variance_scale == "excess" and reward_cfg.variance_ref is None:
+        ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
+        reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
     effector = _effector(task_file)
     mdp = task_mdp(grid, dataset.skeleton, effector, task_file.reading)
     compiled, starts = [], []
@@ -282,7 +287,6 @@ def prepare_tasks(
         starts.append(resolve_start(start, model, dataset, mdp))
     starts = np.asarray(starts, np.int32)
     optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
-    _, data_var = predict(model, model.x)
     return PreparedTasks(
         mdp=mdp,
         compiled=tuple(compiled),
@@ -291,7 +295,7 @@ def prepare_tasks(
         learner_config=learner_cfg,
         reward_config=reward_cfg,
         optimal_returns=rl.optimal_return(optimum, starts),
-        data_variance=np.sort(np.asarray(data_var).reshape(-1)),
+        data_variance=data_var,
     )
 
 

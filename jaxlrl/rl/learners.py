@@ -74,6 +74,7 @@ __all__ = [
     "SparseTrace",
     "draw_words",
     "egreedy",
+    "epsilon_at",
     "init_learner",
     "learner_step",
     "make_keys",
@@ -98,7 +99,11 @@ class LearnerConfig:
       alpha: step size in (0, 1].
       gamma: discount in [0, 1].
       lam: trace decay λ in [0, 1].
-      epsilon: exploration rate in [0, 1].
+      epsilon: exploration rate in [0, 1] (at episode 0 when it decays).
+      epsilon_decay: per-episode factor in (0, 1] of the exploration rate,
+        ``ε_e = max(epsilon_min, epsilon · epsilon_decay^e)``; 1 keeps ε constant (the
+        paper's Figure 1).
+      epsilon_min: floor of the decaying exploration rate, in [0, epsilon].
       episodes: episodes per learner (E).
       max_steps: steps per episode before truncation (T).
       trace_tol: sparse traces below this are dropped (sets ``K``).
@@ -119,6 +124,8 @@ class LearnerConfig:
     gamma: float = 0.9
     lam: float = 0.95
     epsilon: float = 0.1
+    epsilon_decay: float = 1.0
+    epsilon_min: float = 0.0
     episodes: int = 300
     max_steps: int = 200
     trace_tol: float = 10**-4.5
@@ -156,6 +163,15 @@ class LearnerConfig:
             raise JaxlrlError(f"lam (λ) must be in [0, 1], got {self.lam}", field="lam")
         if not 0.0 <= num("epsilon") <= 1.0:
             raise JaxlrlError(f"epsilon must be in [0, 1], got {self.epsilon}", field="epsilon")
+        if not 0.0 < num("epsilon_decay") <= 1.0:
+            raise JaxlrlError(
+                f"epsilon_decay must be in (0, 1], got {self.epsilon_decay}", field="epsilon_decay"
+            )
+        if not 0.0 <= num("epsilon_min") <= self.epsilon:
+            raise JaxlrlError(
+                f"epsilon_min must be in [0, epsilon={self.epsilon}], got {self.epsilon_min}",
+                field="epsilon_min",
+            )
         if not 0.0 < num("trace_tol") < 1.0:
             raise JaxlrlError(
                 f"trace_tol must be in (0, 1), got {self.trace_tol}", field="trace_tol"
@@ -233,7 +249,15 @@ def draw_words(key: jax.Array, counter: jax.typing.ArrayLike, rng: str = "threef
     return jnp.stack([h0, h1])
 
 
-def egreedy(q_row: jax.Array, word: jax.Array, epsilon: float) -> jax.Array:
+def epsilon_at(cfg: LearnerConfig, episode: jax.Array) -> jax.Array | float:
+    """The exploration rate of ``episode`` (a Python float when it does not decay)."""
+    if cfg.epsilon_decay == 1.0:
+        return cfg.epsilon
+    e = jnp.float32(cfg.epsilon) * jnp.float32(cfg.epsilon_decay) ** episode.astype(jnp.float32)
+    return jnp.maximum(e, jnp.float32(cfg.epsilon_min))
+
+
+def egreedy(q_row: jax.Array, word: jax.Array, epsilon: float | jax.Array) -> jax.Array:
     """ε-greedy action from ``q_row [A]`` and one uint32 draw (see module docstring)."""
     A = q_row.shape[0]
     a_rand = (word % jnp.uint32(A)).astype(jnp.int32)
@@ -465,7 +489,7 @@ def learner_step(
     end = term | (state.t + 1 >= cfg.max_steps)
     words = draw_words(key, state.ep * cfg.max_steps + state.t + 1, cfg.rng)
     row2 = q[s2]
-    a2 = egreedy(row2, words[0], cfg.epsilon)
+    a2 = egreedy(row2, words[0], epsilon_at(cfg, state.ep))
     discount = jnp.where(term, jnp.zeros((), dt), gamma)
     if cfg.algorithm == "sarsa":
         delta = sarsa_td(q[s], a, r, discount, row2, a2)
@@ -477,5 +501,5 @@ def learner_step(
     decay = jnp.where(end, jnp.zeros((), dt), decay)
     update = _dense_update if cfg.impl == "dense" else _sparse_update
     q, trace = update(cfg, state.trace, q, s, a, jnp.asarray(cfg.alpha, dt) * delta, decay, active)
-    a0 = egreedy(q[start], words[1], cfg.epsilon)
+    a0 = egreedy(q[start], words[1], epsilon_at(cfg, state.ep + end.astype(jnp.int32)))
     return _advance(cfg, state, q, trace, active, end, s2, a2, r, a0, start)

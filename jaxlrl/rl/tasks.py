@@ -199,9 +199,10 @@ class RewardConfig:
         the data; ``"excess"``: ``-w * max(0, ln var - ln variance_ref) / (ln max var -
         ln variance_ref)``, i.e. 0 on every state at most as uncertain as the reference and
         ``-w`` at the least confident one (0 everywhere when ``max var <= variance_ref``).
-      variance_ref: the reference variance of ``"excess"`` (finite, > 0; required there,
-        ignored by the other scales), e.g. the 95th percentile of the variance at the
-        training data's latent points.
+      variance_ref: the reference variance of ``"excess"`` (finite, > 0; needed there when a
+        task is compiled, ignored by the other scales), e.g. the 95th percentile of the
+        variance at the training data's latent points (what the planning pipeline sets when
+        it is ``None``).
     """
 
     variance_weight: float = 1.0
@@ -233,13 +234,7 @@ class RewardConfig:
                 field="variance_scale",
             )
         ref = self.variance_ref
-        if ref is None:
-            if self.variance_scale == "excess":
-                raise JaxlrlError(
-                    "variance_scale 'excess' needs variance_ref (a finite variance > 0)",
-                    field="variance_ref",
-                )
-        else:
+        if ref is not None:
             if (
                 isinstance(ref, bool)
                 or not isinstance(ref, (int, float))
@@ -397,6 +392,12 @@ def compile_task(mdp: GridMDP, task: Task, reward_cfg: RewardConfig | None = Non
 def _variance_reward(var: np.ndarray, cfg: RewardConfig) -> np.ndarray:
     """``r_var [S]`` (<= 0) of the variance ``var [S]`` on ``cfg.variance_scale``."""
     if cfg.variance_scale == "excess":  # zero up to the reference, -w at the least confident
+        if cfg.variance_ref is None:
+            raise JaxlrlError(
+                "variance_scale 'excess' needs variance_ref (a finite variance > 0; the planning "
+                "pipeline sets it from the training data)",
+                field="variance_ref",
+            )
         lv = np.log(np.maximum(var, VARIANCE_FLOOR))
         ref = math.log(max(cfg.variance_ref, VARIANCE_FLOOR))
         span = float(lv.max() - ref)
