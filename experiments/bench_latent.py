@@ -154,7 +154,7 @@ def _gpy_fit(m, iters):
     }
 
 
-def main(argv=None):
+def _parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small case (N ≈ 360)")
     ap.add_argument("--iters", type=int, default=None)
@@ -178,29 +178,27 @@ def main(argv=None):
         help="alternating rounds of batched / sequential restarts (min reported)",
     )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
-    args = ap.parse_args(argv)
-    n_target = 360 if args.quick else 1200
-    iters = args.iters or (30 if args.quick else 100)
-    y, s, groups = _data(n_target, args.quick)
+    return ap.parse_args(argv)
+
+
+def _header(y, s, quick, iters):
+    """Prints the data's shape; the results' opening keys."""
     n, d = y.shape
     print(f"data: N={n}, D={d}, P={len(s)}", flush=True)
-    res = {
+    return {
         "n": n,
         "d": d,
         "sequences": int(len(s)),
-        "quick": bool(args.quick),
+        "quick": bool(quick),
         "device": str(jax.devices()[0]),
         "iters": iters,
     }
 
-    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior); GPy fits the very
-    # data ours does (standardised by ``prepare``)
-    cfg_gp = FitConfig(
-        model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False, init_noise=0.0
-    )
-    gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
-    res["gpy_note"] = why
-    m_dyn = n - len(s)
+
+def _contenders(y, s, cfg_gp, gpy, res):
+    """The timed evaluations: ours (native and, when the kernel is built, callback routes),
+    the floors on the ``n×n`` and dynamics kernel matrices, and GPy's (when available)."""
+    m_dyn = y.shape[0] - len(s)
     contenders = {
         "gplvm": _eval_fn(y, s, cfg_gp),
         "gpdm": _eval_fn(y, s, FitConfig(model="gpdm", latent_dim=2)),
@@ -216,12 +214,17 @@ def main(argv=None):
         contenders["gpdm_callback"] = _eval_fn(
             y, s, FitConfig(model="gpdm", latent_dim=2), callback=True
         )
-    for tag, size in (("", n), ("_dyn", m_dyn)):
+    for tag, size in (("", y.shape[0]), ("_dyn", m_dyn)):
         for how, fn in _floor_fns(size).items():
             contenders[f"floor{tag}_{how}"] = fn
     if gpy is not None:
         m, x0 = gpy
         contenders["gpy_gplvm"] = lambda: m._objective_grads(x0)
+    return contenders
+
+
+def _time_evaluations(contenders, args, gpy, res):
+    """Times the contenders interleaved; records their times and the ratios between them."""
     before = cpu_jiffies()
     timed = _interleaved(contenders, rounds=args.rounds, gap=args.gap)
     res["eval_cpu_steal_fraction"] = steal_fraction(before, cpu_jiffies())
@@ -239,6 +242,11 @@ def main(argv=None):
             res[f"floor{tag}_{how}_eval_s"] = sec
         # the floor: the cheapest Cholesky + triangular inverse we can run
         res[f"floor{tag}_eval_s"] = min(v for v in floors.values() if v is not None)
+    _record_eval_ratios(gpy, res)
+    print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
+
+
+def _record_eval_ratios(gpy, res):
     res["gplvm_over_floor"] = res["gplvm_eval_s"] / res["floor_eval_s"]
     res["gpdm_over_floor"] = res["gpdm_eval_s"] / (res["floor_eval_s"] + res["floor_dyn_eval_s"])
     res["gplvm_over_lapack_floor"] = res["gplvm_eval_s"] / res["floor_lapack_eval_s"]
@@ -248,7 +256,9 @@ def main(argv=None):
     if gpy is not None:
         res["speedup_gplvm_vs_gpy"] = res["gpy_gplvm_eval_s"] / res["gplvm_eval_s"]
         res["speedup_gpdm_vs_gpy_gplvm"] = res["gpy_gplvm_eval_s"] / res["gpdm_eval_s"]
-    print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
+
+
+def _time_gpy_fit(gpy, iters, res):
     if gpy is not None:
         fit_gpy = _gpy_fit(gpy[0], iters)
         res["gpy_gplvm_fit_s"], res["gpy_final_objective"] = (
@@ -259,7 +269,21 @@ def main(argv=None):
     else:
         res["gpy_gplvm_fit_s"] = res["gpy_final_objective"] = None
 
-    # fits (compile excluded: each is run twice, the second timed)
+
+def _latent_panel(name, model, x, mets):
+    """One panel of the latent-map figure: ``(title, x, (gx, gy, variance))``."""
+    gx, gy, pts = grid_points(x)
+    return (
+        f"{name}: max jump ratio {mets['max_jump_ratio']:.2f}, "
+        f"T {mets['trustworthiness']:.3f}, C {mets['continuity']:.3f}",
+        x,
+        (gx, gy, np.asarray(predict(model, pts)[1])),
+    )
+
+
+def _time_fits(y, s, cfg_gp, iters, gpy, res):
+    """Our GPLVM and GPDM fits (compile excluded: each is run twice, the second timed);
+    returns the latent-map panels."""
     panels = []
     for name, cfg in (("gplvm", cfg_gp), ("gpdm", FitConfig(model="gpdm", iters=iters))):
         fit(y, s, cfg)
@@ -269,15 +293,7 @@ def main(argv=None):
         x = np.asarray(model.x)
         mets = continuity_metrics(y, x, s, Y_rec=np.asarray(predict(model, x)[0]))
         res[f"{name}_metrics"] = mets
-        gx, gy, pts = grid_points(x)
-        panels.append(
-            (
-                f"{name}: max jump ratio {mets['max_jump_ratio']:.2f}, "
-                f"T {mets['trustworthiness']:.3f}, C {mets['continuity']:.3f}",
-                x,
-                (gx, gy, np.asarray(predict(model, pts)[1])),
-            )
-        )
+        panels.append(_latent_panel(name, model, x, mets))
         res[f"{name}_fit_s"] = dt
         res[f"{name}_final_objective"] = info.objective
         res[f"{name}_fit_iters"] = info.n_iters
@@ -287,17 +303,31 @@ def main(argv=None):
                 None if hit.size == 0 else dt * (hit[0] + 1) / max(info.n_iters, 1)
             )
         print(name, dt, info.objective, info.message, flush=True)
+    return panels
 
+
+def _save_maps(panels, s, groups, out):
     try:
         from jaxlrl.viz.latent import plot_latent_maps
 
         fig = plot_latent_maps(panels, s, groups=groups)
-        fig.savefig(Path(args.out).parent / "bench_latent_maps.png", dpi=90)
+        fig.savefig(Path(out).parent / "bench_latent_maps.png", dpi=90)
     except Exception as err:  # noqa: BLE001  (the figure is a by-product)
         print("figure failed:", err)
 
-    # restarts: the same R initialisations in one compiled call vs one after another (same
-    # compiled single-restart loop), compile excluded; plus a jax.vmap over restarts
+
+def _restart_runner(prep, fns, until):
+    def run(st):  # on the BLAS thread count fit() uses for this many restarts
+        ndev = restart_devices(st.it.shape[0], route=prep.spec.likelihood)
+        with blas_threads(loop_blas_threads(prep.spec, ndev)):
+            return jax.block_until_ready(fns.run_batched(st, prep.data, until))
+
+    return run
+
+
+def _time_restarts(y, s, iters, args, res):
+    """The same R initialisations in one compiled call vs one after another (same compiled
+    single-restart loop), compile excluded; plus a jax.vmap over restarts."""
     r = args.restarts
     cfg_r = FitConfig(model="gplvm", iters=max(10, iters // 5), restarts=r, init_noise=0.1)
     prep = prepare(y, s, cfg_r)
@@ -308,11 +338,7 @@ def main(argv=None):
     until = jnp.asarray(cfg_r.iters, jnp.int32)
     singles = [jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], states) for i in range(r)]
     vmapped = jax.jit(jax.vmap(fns.run, in_axes=(0, None, None)))
-
-    def run(st):  # on the BLAS thread count fit() uses for this many restarts
-        ndev = restart_devices(st.it.shape[0], route=prep.spec.likelihood)
-        with blas_threads(loop_blas_threads(prep.spec, ndev)):
-            return jax.block_until_ready(fns.run_batched(st, prep.data, until))
+    run = _restart_runner(prep, fns, until)
 
     def sequential():
         return [run(one) for one in singles]
@@ -331,16 +357,25 @@ def main(argv=None):
     )
     res["restarts_rounds"] = args.restart_rounds
     outs = sequential()
-    jax.block_until_ready(vmapped(states, prep.data, until))  # compile
-    t = time.perf_counter()
-    jax.block_until_ready(vmapped(states, prep.data, until))
-    res["restarts_vmap_s"] = time.perf_counter() - t
+    res["restarts_vmap_s"] = _time_vmap(vmapped, states, prep.data, until)
     seq_values = np.concatenate([np.asarray(o.value) for o in outs])
     res["restarts_batched_equals_sequential"] = bool(
         np.allclose(np.asarray(out_b.value), seq_values, rtol=1e-9, atol=0)
     )
     res["restarts_iters"] = cfg_r.iters
-    ndev = restart_devices(r, route=prep.spec.likelihood)
+    _record_restart_mechanism(r, prep.spec.likelihood, res)
+
+
+def _time_vmap(vmapped, states, data, until):
+    """Seconds of one ``vmapped`` call, compile excluded."""
+    jax.block_until_ready(vmapped(states, data, until))  # compile
+    t = time.perf_counter()
+    jax.block_until_ready(vmapped(states, data, until))
+    return time.perf_counter() - t
+
+
+def _record_restart_mechanism(r, route, res):
+    ndev = restart_devices(r, route=route)
     res["restarts_devices"] = ndev
     res["restarts_mechanism"] = (
         f"shard_map over {ndev} CPU devices, lax.map on each, one compiled call (run_batched)"
@@ -348,11 +383,37 @@ def main(argv=None):
         else "lax.map inside one jit (run_batched)"
     )
     res["restarts"] = r
-    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    out = Path(args.out)
+
+
+def _write_results(res, out):
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))
+
+
+def main(argv=None):
+    args = _parse_args(argv)
+    n_target = 360 if args.quick else 1200
+    iters = args.iters or (30 if args.quick else 100)
+    y, s, groups = _data(n_target, args.quick)
+    res = _header(y, s, args.quick, iters)
+
+    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior); GPy fits the very
+    # data ours does (standardised by ``prepare``)
+    cfg_gp = FitConfig(
+        model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False, init_noise=0.0
+    )
+    gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
+    res["gpy_note"] = why
+    contenders = _contenders(y, s, cfg_gp, gpy, res)
+    _time_evaluations(contenders, args, gpy, res)
+    _time_gpy_fit(gpy, iters, res)
+    panels = _time_fits(y, s, cfg_gp, iters, gpy, res)
+    _save_maps(panels, s, groups, args.out)
+    _time_restarts(y, s, iters, args, res)
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    _write_results(res, args.out)
     return 0
 
 

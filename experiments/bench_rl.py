@@ -174,20 +174,19 @@ def bench_one(mdp, arrays, starts, batch, cfg):
     }
 
 
-def main(argv=None):
+VARIANTS = (("dense", "threefry"), ("sparse", "threefry"), ("sparse", "hash"))
+
+
+def _parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a smaller case (< 1 minute)")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_rl.json"))
-    args = parser.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    return parser.parse_args(argv)
 
-    mdp = synthetic_grid()
-    specs, start = tasks_for(mdp)
-    arrays = stack_tasks([compile_task(mdp, t, RewardConfig(step_reward=-0.01)) for t in specs])
-    starts = np.full(len(specs), start)
-    episodes = 10 if args.quick else 40
-    batches = (1, 64, 1024) if not args.quick else (1, 64)
-    base = {
+
+def _learner_base(episodes):
+    """The learner settings every variant shares."""
+    return {
         "episodes": episodes,
         "max_steps": 200,
         "eval_every": episodes // 2,
@@ -196,9 +195,14 @@ def main(argv=None):
         "gamma": 0.9,
         "epsilon": 0.1,
     }
+
+
+def _bench_variants(mdp, arrays, starts, batches, base):
+    """Every batch size × learner variant (dense traces only up to B = 64); prints a line
+    per run and returns the runs."""
     runs = []
     for batch in batches:
-        for impl, rng in (("dense", "threefry"), ("sparse", "threefry"), ("sparse", "hash")):
+        for impl, rng in VARIANTS:
             if impl == "dense" and batch > 64:
                 continue  # memory-bound (see dense_bound_steps_per_s); minutes at B = 1024
             cfg = LearnerConfig(impl=impl, rng=rng, **base)
@@ -210,15 +214,23 @@ def main(argv=None):
                 f"mean len {r['mean_episode_length']:.1f}",
                 flush=True,
             )
-    np_cfg = LearnerConfig(**base)
-    np_sps = numpy_figure1_steps_per_s(
+    return runs
+
+
+def _numpy_baseline(mdp, arrays, start, base, quick):
+    """Steps per second of the plain NumPy Figure 1 loop on the first task."""
+    return numpy_figure1_steps_per_s(
         np.asarray(mdp.next_state),
         np.asarray(arrays.reward[0], np.float32),
         np.asarray(arrays.terminal[0]),
         start,
-        np_cfg,
-        2.0 if args.quick else 5.0,
+        LearnerConfig(**base),
+        2.0 if quick else 5.0,
     )
+
+
+def _summary(quick, runs, np_sps):
+    """The results: runs, the NumPy baseline and the dense update's bandwidth bound."""
     bw = bandwidth_gb_s()
     bytes_per_step = 2 * 2 * NX * NY * A * 4
     bound = bw * 1e9 / bytes_per_step
@@ -228,8 +240,8 @@ def main(argv=None):
         if r["impl"] == "dense"
         and r["batch"] == max(x["batch"] for x in runs if x["impl"] == "dense")
     ]
-    out = {
-        "quick": args.quick,
+    return {
+        "quick": quick,
         "grid": [NX, NY, A],
         "devices": jax.device_count(),
         "platform": platform.platform(),
@@ -242,19 +254,43 @@ def main(argv=None):
         "dense_fraction_of_bound": (dense_big[0]["steps_per_s"] / bound) if dense_big else None,
         "peak_rss_mb": peak_rss_mb(),
     }
+
+
+def _best_at_max_batch(runs, batches, np_sps):
     best = max((r for r in runs if r["batch"] == max(batches)), key=lambda r: r["steps_per_s"])
-    out["best_at_max_batch"] = {
+    return best, {
         "variant": best["variant"],
         "steps_per_s": best["steps_per_s"],
         "speedup_vs_numpy": best["steps_per_s"] / np_sps,
     }
+
+
+def _write_results(out, path):
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=2))
+
+
+def main(argv=None):
+    args = _parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+
+    mdp = synthetic_grid()
+    specs, start = tasks_for(mdp)
+    arrays = stack_tasks([compile_task(mdp, t, RewardConfig(step_reward=-0.01)) for t in specs])
+    starts = np.full(len(specs), start)
+    episodes = 10 if args.quick else 40
+    batches = (1, 64, 1024) if not args.quick else (1, 64)
+    base = _learner_base(episodes)
+    runs = _bench_variants(mdp, arrays, starts, batches, base)
+    np_sps = _numpy_baseline(mdp, arrays, start, base, args.quick)
+    out = _summary(args.quick, runs, np_sps)
+    best, out["best_at_max_batch"] = _best_at_max_batch(runs, batches, np_sps)
     print(
-        f"numpy {np_sps:.3e} steps/s; bandwidth {bw:.1f} GB/s -> dense bound {bound:.3e} "
-        f"steps/s; best at B={max(batches)}: {best['variant']} {best['steps_per_s']:.3e} "
-        f"({best['steps_per_s'] / np_sps:.1f}x numpy)"
+        f"numpy {np_sps:.3e} steps/s; bandwidth {out['bandwidth_gb_s']:.1f} GB/s -> dense bound "
+        f"{out['dense_bound_steps_per_s']:.3e} steps/s; best at B={max(batches)}: "
+        f"{best['variant']} {best['steps_per_s']:.3e} ({best['steps_per_s'] / np_sps:.1f}x numpy)"
     )
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2))
+    _write_results(out, args.out)
     return 0
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import jax
 
@@ -57,18 +58,14 @@ def panel_title(kind, m):
     )
 
 
-def main():
-    args = parser(__doc__.split("\n\n")[0]).parse_args()
-    from pathlib import Path
+def _grid_background(grid):
+    """``(gx, gy, variance)`` of a grid, for a latent-map panel's background."""
+    return (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance))
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else P.DEFAULT_GRID_SHAPE)
-    ds = P.load_dataset(cfg)
-    groups = vlat.pattern_groups(ds)
-    first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
-    subsets = {"three": ds.subset(first), "all": ds}
-    results = {"data": args.data, "n_frames": ds.n_frames, "n_sequences": ds.n_sequences}
+
+def _figures_2_3(subsets, cfg, args, out, results):
+    """GPLVM vs GPDM maps for each subset (one figure each); records each fit's metrics in
+    ``results`` and returns ``{(subset, kind): (model, grid)}``."""
     models = {}
     for name, d in subsets.items():
         panels = []
@@ -80,34 +77,31 @@ def main():
                 f"[{name}] {kind}: "
                 + ", ".join(f"{k} {v:.3f}" for k, v in m.items() if isinstance(v, float))
             )
-            panels.append(
-                (
-                    panel_title(kind, m),
-                    np.asarray(model.x),
-                    (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
-                )
-            )
+            panels.append((panel_title(kind, m), np.asarray(model.x), _grid_background(grid)))
         fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts), groups=vlat.pattern_groups(d))
         fig.suptitle(f"GPLVM vs GPDM latent space, {name} sequences ({args.data})", y=1.03)
         fig.savefig(out / f"exp1_{args.data}_fig2_3_{name}.png", dpi=90, bbox_inches="tight")
         plt.close(fig)
-    # Figure 5: GPDM map (patterns coloured) + poses synthesised between training data
-    model, grid = models[("all", "gpdm")]
-    x = np.asarray(model.x)
-    centres = [
+    return models
+
+
+def _pattern_centres(x, ds, groups):
+    """The mean latent point of each pattern's frames, in pattern order."""
+    ends = np.r_[ds.seq_starts[1:], ds.n_frames]
+    return [
         x[
             np.concatenate(
-                [
-                    np.arange(s, e)
-                    for s, e, g2 in zip(
-                        ds.seq_starts, np.r_[ds.seq_starts[1:], ds.n_frames], groups
-                    )
-                    if g2 == g
-                ]
+                [np.arange(s, e) for s, e, g2 in zip(ds.seq_starts, ends, groups) if g2 == g]
             )
         ].mean(0)
         for g in np.unique(groups)
     ]
+
+
+def _figure_5(ds, groups, model, grid, out, data):
+    """GPDM map (patterns coloured) + poses synthesised between training data."""
+    x = np.asarray(model.x)
+    centres = _pattern_centres(x, ds, groups)
     a, b = centres[0], centres[-1]
     line = np.linspace(a, b, 8)
     idx = [P.grid_state(grid, p) for p in line]
@@ -117,7 +111,7 @@ def main():
         x,
         ds.seq_starts,
         groups,
-        (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance)),
+        _grid_background(grid),
         "GPDM latent space, patterns coloured; white crosses: synthesised poses below",
     )
     pts = np.asarray(grid.points)[idx]
@@ -129,13 +123,16 @@ def main():
         ax=axes[1],
         title="poses synthesised at grid points between the patterns",
     )
-    fig.savefig(out / f"exp1_{args.data}_fig5.png", dpi=90, bbox_inches="tight")
+    fig.savefig(out / f"exp1_{data}_fig5.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
-    # Figure 6: reachable punching area
+
+
+def _figure_6(ds, grid, out, data):
+    """The reachable punching area; returns its summary for the results."""
     fist_data = motion.fk_numpy(ds.skeleton, ds.Y)[:, motion.effector_index(ds.skeleton)]
     thr = float(np.quantile(fist_data[:, 2], 0.5))
     fist = np.asarray(grid.fist)
-    results["reach"] = {
+    reach = {
         "forward_threshold": thr,
         "states_kept": int((fist[:, 2] > thr).sum()),
         "fist_min": fist.min(0).tolist(),
@@ -144,14 +141,36 @@ def main():
         "data_fist_max": fist_data.max(0).tolist(),
     }
     fig = vplan.plot_reach(fist, np.asarray(grid.variance), forward_min=thr, data_fist=fist_data)
-    fig.savefig(out / f"exp1_{args.data}_fig6.png", dpi=90, bbox_inches="tight")
+    fig.savefig(out / f"exp1_{data}_fig6.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
-    results["gpdm_beats_gplvm"] = {
+    return reach
+
+
+def _gpdm_beats_gplvm(results):
+    """Per metric, whether the GPDM fit of all sequences beats the GPLVM one."""
+    return {
         k: bool(results["all_gpdm"][k] > results["all_gplvm"][k])
         if k != "max_jump_ratio"
         else bool(results["all_gpdm"][k] < results["all_gplvm"][k])
         for k in ("max_jump_ratio", "trustworthiness", "continuity")
     }
+
+
+def main():
+    args = parser(__doc__.split("\n\n")[0]).parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else P.DEFAULT_GRID_SHAPE)
+    ds = P.load_dataset(cfg)
+    groups = vlat.pattern_groups(ds)
+    first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
+    subsets = {"three": ds.subset(first), "all": ds}
+    results = {"data": args.data, "n_frames": ds.n_frames, "n_sequences": ds.n_sequences}
+    models = _figures_2_3(subsets, cfg, args, out, results)
+    model, grid = models[("all", "gpdm")]
+    _figure_5(ds, groups, model, grid, out, args.data)
+    results["reach"] = _figure_6(ds, grid, out, args.data)
+    results["gpdm_beats_gplvm"] = _gpdm_beats_gplvm(results)
     write_json(out / f"exp1_{args.data}.json", results)
 
 

@@ -31,29 +31,29 @@ from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.errors import JaxlrlError  # noqa: E402
 
 
-def main():
+def _parse_args():
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=32)
     p.add_argument("--models", nargs="+", default=["gpdm", "gplvm", "pca"])
-    args = p.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    seeds = 8 if args.quick else args.seeds
-    learner = {"episodes": 100} if args.quick else {}
-    cfg = plan_config(args, seeds=seeds, learner=learner)
-    ds = P.load_dataset(cfg)
+    return p.parse_args()
+
+
+def _choose_offset(args, ds, cfg):
+    """The task offset and the fits already made for it: ``(offset, {kind: (model, info,
+    fit_s)})``. On CMU data the offset is chosen on the GPDM grid and stated in the results."""
     offset = P.DEMO_OFFSET
     fitted = {}
-    if args.data == "cmu":  # the offset is chosen on the GPDM grid and stated in the results
+    if args.data == "cmu":
         t0 = time.perf_counter()
         gm, ginfo = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
         fitted["gpdm"] = (gm, ginfo, time.perf_counter() - t0)
         offset = P.choose_offset(P.build_grid(gm, ds, cfg))
         print(f"CMU offset chosen on the GPDM grid: {offset}")
-    task_file = P.paper_task_file(offset, seeds=seeds)
-    data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
-    ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
-    results = {
+    return offset, fitted
+
+
+def _results_header(args, offset, seeds, task_file):
+    return {
         "data": args.data,
         "offset": list(offset),
         "offset_note": P.DEMO_OFFSET_NOTE
@@ -63,35 +63,59 @@ def main():
         "tasks": task_file.to_dict()["task"],
         "models": {},
     }
+
+
+def _save_gpdm_run(out, data, ds, model, info, grid, result, c, task_file):
+    """The GPDM run folder (model, config, figures, animations, exports) and copies of its
+    figures and punch (a) GIF beside the results."""
+    run = P.RunDir.create(out / "runs" / f"exp2_{data}", default_name="exp2", overwrite=True)
+    run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
+    run.write_config(c, task_file)
+    run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))
+    for name in ("paths", "curves", "reach"):
+        shutil.copy(run.figures_dir / f"{name}.png", out / f"exp2_{data}_{name}.png")
+    shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{data}_punch_a.gif")
+
+
+def _plan_with(kind, fitted, args, out, cfg, ds, task_file, ref_step):
+    """Fits (or reuses the fit in ``fitted`` of) one latent model, plans the tasks on its grid
+    and prints the summary; returns the model's entry of the results."""
+    c = dataclasses.replace(cfg, model=kind)
+    t0 = time.perf_counter()
+    model, info, fit_s = fitted.get(kind) or (*P.fit_latent(ds, c), None)
+    fit_s = fit_s if fit_s is not None else time.perf_counter() - t0
+    grid = P.build_grid(model, ds, c)
+    try:
+        result = P.plan(model, ds, grid, task_file, c)
+    except JaxlrlError as err:  # e.g. a box this latent space cannot reach: report it
+        print(f"== {kind}: {err}")
+        return {"error": str(err), "fit_s": fit_s}
+    summary = result.summary()
+    for row, o in zip(summary["tasks"], result.outcomes):
+        row.update(P.path_smoothness(o.joints, ref_step))
+    summary.update(fit_s=fit_s, objective=float(info.objective))
+    print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
+    print(P.summary_table(summary))
+    if kind == "gpdm":
+        _save_gpdm_run(out, args.data, ds, model, info, grid, result, c, task_file)
+    return summary
+
+
+def main():
+    args = _parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = 8 if args.quick else args.seeds
+    learner = {"episodes": 100} if args.quick else {}
+    cfg = plan_config(args, seeds=seeds, learner=learner)
+    ds = P.load_dataset(cfg)
+    offset, fitted = _choose_offset(args, ds, cfg)
+    task_file = P.paper_task_file(offset, seeds=seeds)
+    data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
+    ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
+    results = _results_header(args, offset, seeds, task_file)
     for kind in args.models:
-        c = dataclasses.replace(cfg, model=kind)
-        t0 = time.perf_counter()
-        model, info, fit_s = fitted.get(kind) or (*P.fit_latent(ds, c), None)
-        fit_s = fit_s if fit_s is not None else time.perf_counter() - t0
-        grid = P.build_grid(model, ds, c)
-        try:
-            result = P.plan(model, ds, grid, task_file, c)
-        except JaxlrlError as err:  # e.g. a box this latent space cannot reach: report it
-            results["models"][kind] = {"error": str(err), "fit_s": fit_s}
-            print(f"== {kind}: {err}")
-            continue
-        summary = result.summary()
-        for row, o in zip(summary["tasks"], result.outcomes):
-            row.update(P.path_smoothness(o.joints, ref_step))
-        summary.update(fit_s=fit_s, objective=float(info.objective))
-        results["models"][kind] = summary
-        print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
-        print(P.summary_table(summary))
-        if kind == "gpdm":
-            run = P.RunDir.create(
-                out / "runs" / f"exp2_{args.data}", default_name="exp2", overwrite=True
-            )
-            run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
-            run.write_config(c, task_file)
-            run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))
-            for name in ("paths", "curves", "reach"):
-                shutil.copy(run.figures_dir / f"{name}.png", out / f"exp2_{args.data}_{name}.png")
-            shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{args.data}_punch_a.gif")
+        results["models"][kind] = _plan_with(kind, fitted, args, out, cfg, ds, task_file, ref_step)
     write_json(out / f"exp2_{args.data}.json", results)
 
 
