@@ -1,8 +1,8 @@
 """Experiment 2: punching targets (the paper's Figure 7 and its obstacle claim), plus the
 ablation behind the paper's central claim (plan in PCA / GPLVM / GPDM latent spaces).
 
-For each of the paper's four tasks (boxes in the body frame, shifted by a stated offset when
-our skeleton cannot reach the paper's coordinates): the greedy path on the latent variance
+For each of the paper's four tasks (its boxes as written, read as inches from the pelvis, no
+offset; the same boxes for every latent space): the greedy path on the latent variance
 map, steps and return per episode (mean ± std over seeds), success rate, episodes to
 convergence, path length, novelty of the terminal pose and whether (a)'s solution differs
 from (b)'s; a stick-figure GIF of each best punch with its boxes; AMC and BVH exports.
@@ -38,27 +38,17 @@ def _parse_args():
     return p.parse_args()
 
 
-def _choose_offset(args, ds, cfg):
-    """The task offset and the fits already made for it: ``(offset, {kind: (model, info,
-    fit_s)})``. On CMU data the offset is chosen on the GPDM grid and stated in the results."""
-    offset = P.DEMO_OFFSET
-    fitted = {}
-    if args.data == "cmu":
-        t0 = time.perf_counter()
-        gm, ginfo = P.fit_latent(ds, dataclasses.replace(cfg, model="gpdm"))
-        fitted["gpdm"] = (gm, ginfo, time.perf_counter() - t0)
-        offset = P.choose_offset(P.build_grid(gm, ds, cfg))
-        print(f"CMU offset chosen on the GPDM grid: {offset}")
-    return offset, fitted
+#: Fit budget (L-BFGS iterations) of every latent space, unless ``--iters`` is given.
+FIT_ITERS = 200
 
 
-def _results_header(args, offset, seeds, task_file):
+def _results_header(args, seeds, task_file, cfg):
     return {
         "data": args.data,
-        "offset": list(offset),
-        "offset_note": P.DEMO_OFFSET_NOTE
-        if args.data == "synthetic"
-        else P.CMU_OFFSET_NOTE + "; chosen by choose_offset on the GPDM grid",
+        "offset": list(task_file.offset),
+        **task_file.reading.to_dict(),
+        "offset_note": P.PAPER_READING_NOTE,
+        "fit_iters": cfg.fit_iters,
         "seeds": seeds,
         "tasks": task_file.to_dict()["task"],
         "models": {},
@@ -77,13 +67,13 @@ def _save_gpdm_run(out, data, ds, model, info, grid, result, c, task_file):
     shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{data}_punch_a.gif")
 
 
-def _plan_with(kind, fitted, args, out, cfg, ds, task_file, ref_step):
-    """Fits (or reuses the fit in ``fitted`` of) one latent model, plans the tasks on its grid
-    and prints the summary; returns the model's entry of the results."""
+def _plan_with(kind, args, out, cfg, ds, task_file, ref_step):
+    """Fits one latent model, plans the tasks on its grid and prints the summary; returns the
+    model's entry of the results."""
     c = dataclasses.replace(cfg, model=kind)
     t0 = time.perf_counter()
-    model, info, fit_s = fitted.get(kind) or (*P.fit_latent(ds, c), None)
-    fit_s = fit_s if fit_s is not None else time.perf_counter() - t0
+    model, info = P.fit_latent(ds, c)
+    fit_s = time.perf_counter() - t0
     grid = P.build_grid(model, ds, c)
     try:
         result = P.plan(model, ds, grid, task_file, c)
@@ -93,7 +83,12 @@ def _plan_with(kind, fitted, args, out, cfg, ds, task_file, ref_step):
     summary = result.summary()
     for row, o in zip(summary["tasks"], result.outcomes):
         row.update(P.path_smoothness(o.joints, ref_step))
-    summary.update(fit_s=fit_s, objective=float(info.objective))
+    summary.update(
+        fit_s=fit_s,
+        objective=float(info.objective),
+        fit_iters=int(info.n_iters),
+        fit_converged=bool(info.converged),
+    )
     print(f"== {kind} (fit {fit_s:.1f} s, plan {result.wall_s:.1f} s)")
     print(P.summary_table(summary))
     if kind == "gpdm":
@@ -108,14 +103,15 @@ def main():
     seeds = 8 if args.quick else args.seeds
     learner = {"episodes": 100} if args.quick else {}
     cfg = plan_config(args, seeds=seeds, learner=learner)
+    if cfg.fit_iters is None:
+        cfg = dataclasses.replace(cfg, fit_iters=FIT_ITERS)
     ds = P.load_dataset(cfg)
-    offset, fitted = _choose_offset(args, ds, cfg)
-    task_file = P.paper_task_file(offset, seeds=seeds)
+    task_file = P.paper_task_file(seeds=seeds)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
-    results = _results_header(args, offset, seeds, task_file)
+    results = _results_header(args, seeds, task_file, cfg)
     for kind in args.models:
-        results["models"][kind] = _plan_with(kind, fitted, args, out, cfg, ds, task_file, ref_step)
+        results["models"][kind] = _plan_with(kind, args, out, cfg, ds, task_file, ref_step)
     write_json(out / f"exp2_{args.data}.json", results)
 
 

@@ -83,11 +83,12 @@ plt.show()
 
 # %% [markdown]
 # ## 3. Plan the paper's four tasks (targets and obstacle in the body frame)
-# The paper's boxes are out of reach of this skeleton, so they are shifted by the stated
-# `DEMO_OFFSET`; all tasks × seeds learners run in lockstep inside one jit.
+# The paper's boxes as written, read as inches from the pelvis (y up, +z forward), no offset;
+# all tasks × seeds learners run in lockstep inside one jit, and value iteration gives each
+# task's exact optimum beside the learners' result.
 
 # %%
-print("offset", P.DEMO_OFFSET, "—", P.DEMO_OFFSET_NOTE)
+print(P.PAPER_READING_NOTE)
 task_file = P.demo_task_file(seeds=cfg.seeds)
 result = P.plan(model, ds, grid, task_file, cfg)
 summary = result.summary()

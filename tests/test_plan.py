@@ -158,10 +158,13 @@ def test_paper_tasks_and_offset_are_stated():
     )
     assert tf.tasks[0].obstacles[0].hi == (0.0, 15.0, 23.0)
     d = P.demo_task_file()
-    off = np.array(P.DEMO_OFFSET)
-    for a, b in zip(tf.tasks, d.tasks):
-        np.testing.assert_allclose(np.array(b.target.lo) - np.array(a.target.lo), off)
-    assert d.offset == P.DEMO_OFFSET
+    for a, b in zip(tf.tasks, d.tasks):  # the demo plans the paper's boxes as written
+        assert a.target == b.target and a.obstacles == b.obstacles
+    assert d.offset == (0.0, 0.0, 0.0)
+    assert d.reading == P.PAPER_READING and d.reading.to_dict() == {
+        "frame": "root",
+        "units": "inch",
+    }
 
 
 @pytest.mark.parametrize(
@@ -237,18 +240,18 @@ def test_task_file_settings_override_the_config(small):
     assert "t.toml" in str(err.value)
 
 
-def test_choose_offset_puts_every_paper_box_over_confident_states(small):
+def test_paper_boxes_reach_confident_grid_states_with_no_offset(small):
+    """Read as inches from the pelvis, every paper box holds grid states of the embedded
+    data's GPDM (no offset), and the planner's MDP puts the fist there."""
     cfg, ds, model, grid = small
-    off = P.choose_offset(grid, base=P.DEMO_OFFSET)
-    fist = np.asarray(grid.fist)
-    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
-    counts = []
-    for t in P.paper_task_file(off).tasks:
-        inside = t.target.contains(fist) & conf
-        for ob in t.obstacles:
-            inside &= ~ob.contains(fist)
-        counts.append(int(inside.sum()))
-    assert min(counts) >= 1
+    tf = P.paper_task_file()
+    eff = P.to_reading(
+        np.asarray(grid.fist), np.asarray(grid.joints)[:, 0], tf.reading, ds.skeleton.length_unit
+    )
+    mdp = P.task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
+    np.testing.assert_allclose(np.asarray(mdp.effector), eff)
+    for t in tf.tasks:
+        assert t.target.contains(eff).sum() >= 1, t.name
 
 
 def test_metrics_against_hand_values():

@@ -47,15 +47,28 @@ DEMO_FIT_ITERS: int = 30
 #: Where the training data comes from.
 DATA_SOURCES: tuple[str, ...] = ("synthetic", "cmu")
 
-#: Learner settings the planner uses unless a config or task file overrides them
-#: (see the note on λ in ``jaxlrl.rl.learners``; the paper's Figure 1 algorithm).
-#: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense)
-#: and several times faster on CPU.
-PLAN_LEARNER_DEFAULTS: dict = {"impl": "sparse"}
-#: Reward settings the planner uses unless overridden (the paper's linear variance term;
-#: ``{"variance_scale": "log"}`` in a task file's ``[reward]`` keeps paths closer to the
-#: data, but with the default weights it solved fewer seeds of task (d) in our runs).
-PLAN_REWARD_DEFAULTS: dict = {}
+#: Learner settings the planner uses unless a config or task file overrides them: the paper's
+#: Figure 1 SARSA(λ) (accumulating traces, λ = 0.95) with the choices the paper leaves open
+#: made by the calibration in the README ("Choices"): γ = 0.97 (long confident detours must
+#: stay worth more than a short cut through unsupported poses), α = 0.5, ε = 0.3 decaying by
+#: 0.985 per episode (the paper's constant ε keeps the greedy path flipping between near-equal
+#: paths to the end), 400 episodes. ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant
+#: α = 0.3, ε = 0.1. The sparse (ring-buffer) trace is exact to the trace tolerance (tested
+#: against dense) and several times faster on CPU.
+PLAN_LEARNER_DEFAULTS: dict = {
+    "impl": "sparse",
+    "gamma": 0.97,
+    "alpha": 0.5,
+    "epsilon": 0.3,
+    "epsilon_decay": 0.985,
+    "episodes": 400,
+}
+#: Reward settings the planner uses unless overridden: the variance term is 0 on confident
+#: poses (at most the 95th percentile of the variance at the training latents,
+#: :data:`CONFIDENT_QUANTILE`) and falls to -10 (the target's +10) at the least confident
+#: grid state on a log scale: "low confident points ... a negative value with big magnitude".
+#: ``{"variance_scale": "linear", "variance_weight": 1}`` is the earlier, weaker reading.
+PLAN_REWARD_DEFAULTS: dict = {"variance_scale": "excess", "variance_weight": 10.0}
 
 #: A grid state is confident when its GP variance is at most this quantile of the variance at
 #: the training data's own latent points (the reference of the ``"excess"`` variance reward,

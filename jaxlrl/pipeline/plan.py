@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,7 +23,6 @@ from jaxlrl.pipeline.config import (
     CONFIDENT_QUANTILE,
     PlanConfig,
     learner_config,
-    paper_task_file,
     reward_config,
 )
 from jaxlrl.pipeline.coords import Reading, to_reading
@@ -39,12 +37,12 @@ __all__ = [
     "PlanResult",
     "PreparedTasks",
     "TaskOutcome",
-    "choose_offset",
     "outcomes_from_batch",
     "plan",
     "plan_result",
     "prepare_tasks",
     "resolve_start",
+    "task_mdp",
     "summary_table",
 ]
 
@@ -452,41 +450,6 @@ def plan(
     )
     batch = rl.BatchResult(*[np.asarray(x) for x in batch])
     return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
-
-
-def choose_offset(
-    grid: LatentGrid, base: Sequence[float] = (0.0, 0.0, 0.0)
-) -> tuple[float, float, float]:
-    """A body-frame shift of the paper's boxes (integer y/z steps around ``base``) that puts
-    every box over confident grid states.
-
-    Maximises the smallest number, over the paper's tasks, of below-median-variance grid
-    states whose fist lies in the task's target and in none of its obstacles
-    (``rl.Box.contains``); ties go to the smaller shift.
-
-    Args:
-      grid: the planning grid (``fist [S, 3]``, ``variance [S]``).
-      base: ``(x, y, z)`` shift to search around.
-
-    Returns:
-      The chosen ``(x, y, z)`` offset.
-    """
-    fist = np.asarray(grid.fist)
-    conf = np.asarray(grid.variance) <= np.median(np.asarray(grid.variance))
-    best, best_score = tuple(base), -1.0
-    for dy in range(-4, 13):
-        for dz in range(-12, 5):
-            off = (base[0], base[1] + dy, base[2] + dz)
-            counts = []
-            for task in paper_task_file(off).tasks:
-                inside = task.target.contains(fist) & conf
-                for ob in task.obstacles:
-                    inside &= ~ob.contains(fist)
-                counts.append(int(inside.sum()))
-            score = min(counts) - 1e-3 * (abs(dy) + abs(dz))
-            if score > best_score:
-                best, best_score = off, score
-    return best
 
 
 def summary_table(summary: dict) -> str:
