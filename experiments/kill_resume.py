@@ -435,6 +435,8 @@ def write_task_file(fit_dir: Path, case: dict, path: Path) -> None:
         json.dumps(
             {
                 "seeds": case["seeds"],
+                "frame": "ground",  # the box is around a grid fist, in the data's frame
+                "units": "data",
                 "learner": {"episodes": case["episodes"]},
                 "task": [{"name": "reach", "target": box}],
             }

@@ -45,7 +45,18 @@ def test_demo_writes_everything(demo_run, capsys):
             "path_length",
             "terminal_is_new",
         } <= set(r)
-    assert s["wall_s"] > 0 and s["offset"] == [2.0, 8.0, -10.0]
+    assert s["wall_s"] > 0 and s["offset"] == [0.0, 0.0, 0.0]
+    assert (s["frame"], s["units"]) == ("root", "inch")
+    for r in s["tasks"]:  # the exact optimum beside every result
+        assert np.isfinite(r["optimal_return"]) and 0 <= r["optimal_fraction"] <= 1
+        # no ratio where the optimum does not pay (not worth reaching at these settings)
+        assert (r["return_ratio"] is None) == (r["optimal_return"] <= 0)
+        assert {
+            "converged_episode",
+            "return_ratio",
+            "max_pose_step",
+            "path_variance_quantile",
+        } <= set(r)
     assert "a_differs_from_b" in s
     for f in (
         "figures/latent_map.png",

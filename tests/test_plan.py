@@ -41,6 +41,8 @@ def _tasks(grid, start):
     far = int(np.argmax(fist[:, 2] - 10 * (np.asarray(grid.variance) > np.median(grid.variance))))
     return parse_task_dict(
         {
+            "frame": "ground",  # boxes around grid fists: the data's own frame and units
+            "units": "data",
             "task": [
                 {"name": "reach", "target": _box_around(grid, far)},
                 {
@@ -48,7 +50,7 @@ def _tasks(grid, start):
                     "target": _box_around(grid, far),
                     "obstacles": [_box_around(grid, far, 0.1)],
                 },
-            ]
+            ],
         },
         file="<test>",
     )
@@ -188,8 +190,9 @@ def test_config_validation(kw, field):
 def test_config_json_round_trip():
     cfg = P.PlanConfig(seeds=4, learner={"episodes": 5}, grid_shape=(10, 8))
     assert isinstance(cfg.learner, rl.LearnerConfig) and isinstance(cfg.reward, rl.RewardConfig)
-    # a dict is read as overrides of the planner's defaults (impl = "sparse")
-    assert cfg.learner == rl.LearnerConfig(impl="sparse", episodes=5)
+    # a dict is read as overrides of the planner's defaults (PLAN_LEARNER_DEFAULTS)
+    assert cfg.learner == rl.LearnerConfig(**{**P.PLAN_LEARNER_DEFAULTS, "episodes": 5})
+    assert cfg.reward == rl.RewardConfig(**P.PLAN_REWARD_DEFAULTS)
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(JaxlrlError, match="seedz"):
         P.PlanConfig.from_dict({"seedz": 3})
@@ -221,7 +224,7 @@ def test_config_of_an_older_run_still_loads():
     }
     cfg = P.PlanConfig.from_dict(old)
     assert cfg.learner == P.learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
-    assert cfg.reward == rl.RewardConfig()
+    assert cfg.reward == P.reward_config({})  # overrides of the planner's current defaults
 
 
 def test_task_file_settings_override_the_config(small):
@@ -232,8 +235,13 @@ def test_task_file_settings_override_the_config(small):
         **{**tf.__dict__, "learner": {"max_steps": 30}, "reward": {"variance_weight": 2.0}}
     )
     prep = P.prepare_tasks(model, ds, grid, tf, cfg)
-    assert prep.learner_config == rl.LearnerConfig(impl="sparse", episodes=40, max_steps=30)
-    assert prep.reward_config == rl.RewardConfig(variance_weight=2.0)
+    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 40, "max_steps": 30}
+    assert prep.learner_config == rl.LearnerConfig(**want)
+    # the excess reward's reference is filled from the training data (its 95th percentile)
+    ref = np.quantile(prep.data_variance, P.CONFIDENT_QUANTILE)
+    assert prep.reward_config == rl.RewardConfig(
+        **{**P.PLAN_REWARD_DEFAULTS, "variance_weight": 2.0, "variance_ref": ref}
+    )
     bad = P.TaskFile(**{**tf.__dict__, "learner": {"speed": 1}, "source": "t.toml"})
     with pytest.raises(JaxlrlError, match="speed") as err:
         P.prepare_tasks(model, ds, grid, bad, cfg)

@@ -17,6 +17,7 @@ results directly.
 """
 
 from jaxlrl.pipeline.config import (
+    CONFIDENT_QUANTILE,
     DATA_SOURCES,
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
@@ -101,6 +102,7 @@ from jaxlrl.pipeline.taskfile import (
 )
 
 __all__ = [
+    "CONFIDENT_QUANTILE",
     "DATA_READING",
     "PAPER_READING",
     "READINGS",

@@ -71,7 +71,8 @@ class TaskOutcome:
       converged_episode: median over seeds of the episode after which the greedy path's
         return stays within 1 % of its final value.
       optimal_return: the task's exact optimum from its start (value iteration, ``rl.dp``).
-      return_ratio: the best learner's greedy-path return over ``optimal_return``.
+      return_ratio: the best learner's greedy-path return over ``optimal_return`` (NaN, and
+        ``None`` in the summary, when the optimum does not pay: ``optimal_return <= 0``).
       optimal_fraction: fraction of seeds whose greedy path attains the optimum.
       max_pose_step: largest RMS joint step along the best path over the data's median
         frame step (1 = as smooth as the capture).
@@ -111,7 +112,7 @@ class TaskOutcome:
             "best_learner": int(self.best),
             "converged_episode": float(self.converged_episode),
             "optimal_return": float(self.optimal_return),
-            "return_ratio": float(self.return_ratio),
+            "return_ratio": None if np.isnan(self.return_ratio) else float(self.return_ratio),
             "optimal_fraction": float(self.optimal_fraction),
             "max_pose_step": float(self.max_pose_step),
             "path_variance_quantile": float(self.path_variance_quantile),
@@ -477,7 +478,7 @@ def summary_table(summary: dict) -> str:
             f"{r['success_rate']:.0%}",
             f"{r['converged_episode']:.0f}",
             pl,
-            f"{r['return_ratio']:.3f}",
+            "-" if r["return_ratio"] is None else f"{r['return_ratio']:.3f}",
             f"{r['max_pose_step']:.2f}",
             f"{r['path_variance_quantile']:.2f}",
             str(r["terminal_is_new"]),
