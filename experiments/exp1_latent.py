@@ -35,11 +35,18 @@ from jaxlrl.viz import latent as vlat  # noqa: E402
 from jaxlrl.viz import motion as vmot  # noqa: E402
 from jaxlrl.viz import plan as vplan  # noqa: E402
 
+#: Latent models compared; "gpdm-unbalanced" is Wang et al.'s MAP GPDM (λ = 1), "gpdm" the
+#: balanced GPDM (λ = D/Q, Urtasun et al. 2006) the planner uses.
+KINDS = ("gplvm", "gpdm", "gpdm-unbalanced")
+#: Fit budget (L-BFGS iterations) of every model, unless ``--iters`` is given.
+FIT_ITERS = 200
+
 
 def fit_and_measure(ds, cfg, kind):
-    c = dataclasses.replace(cfg, model=kind)
+    c = dataclasses.replace(cfg, model=kind.split("-")[0])
+    fit_cfg = dataclasses.replace(c.fit_config(), balanced=kind != "gpdm-unbalanced")
     t0 = time.perf_counter()
-    model, info = P.fit_latent(ds, c)
+    model, info = P.fit_latent(ds, fit_cfg)
     x = np.asarray(model.x)
     mean, _ = latent.predict(model, x)
     k = min(10, max(1, int((ds.n_frames - 1) / 1.5) - 1))
@@ -69,7 +76,7 @@ def _figures_2_3(subsets, cfg, args, out, results):
     models = {}
     for name, d in subsets.items():
         panels = []
-        for kind in ("gplvm", "gpdm"):
+        for kind in KINDS:
             model, grid, m = fit_and_measure(d, cfg, kind)
             models[(name, kind)] = (model, grid)
             results[f"{name}_{kind}"] = m
@@ -79,7 +86,9 @@ def _figures_2_3(subsets, cfg, args, out, results):
             )
             panels.append((panel_title(kind, m), np.asarray(model.x), _grid_background(grid)))
         fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts), groups=vlat.pattern_groups(d))
-        fig.suptitle(f"GPLVM vs GPDM latent space, {name} sequences ({args.data})", y=1.03)
+        fig.suptitle(
+            f"GPLVM vs GPDM (balanced, unbalanced), {name} sequences ({args.data})", y=1.03
+        )
         fig.savefig(out / f"exp1_{args.data}_fig2_3_{name}.png", dpi=90, bbox_inches="tight")
         plt.close(fig)
     return models
@@ -161,11 +170,18 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = plan_config(args, grid_shape=(30, 24) if args.quick else P.DEFAULT_GRID_SHAPE)
+    if cfg.fit_iters is None:
+        cfg = dataclasses.replace(cfg, fit_iters=FIT_ITERS)
     ds = P.load_dataset(cfg)
     groups = vlat.pattern_groups(ds)
     first = [int(np.flatnonzero(groups == g)[0]) for g in np.unique(groups)]
     subsets = {"three": ds.subset(first), "all": ds}
-    results = {"data": args.data, "n_frames": ds.n_frames, "n_sequences": ds.n_sequences}
+    results = {
+        "data": args.data,
+        "n_frames": ds.n_frames,
+        "n_sequences": ds.n_sequences,
+        "fit_iters": cfg.fit_iters,
+    }
     models = _figures_2_3(subsets, cfg, args, out, results)
     model, grid = models[("all", "gpdm")]
     _figure_5(ds, groups, model, grid, out, args.data)
