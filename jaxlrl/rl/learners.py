@@ -33,7 +33,9 @@ action of the next episode if this step ends the episode. Counter 0 (word 1) sel
 first action. A learner's trajectory therefore depends only on its own key — never on the
 batch it runs in or on how the run is chunked. ε-greedy from one word ``w``: ``a_rand = w mod
 A``, ``u = (w >> 8) / 2^24``; explore (take ``a_rand``) iff ``u < ε``, else the greedy action
-with ties broken by the first maximum in cyclic order starting at ``a_rand``.
+with ties broken by the first maximum in cyclic order starting at ``a_rand``. ε is the
+config's constant (the paper's) or, with ``epsilon_decay < 1``, ``max(epsilon_min, epsilon ·
+epsilon_decay^ep)`` in episode ``ep`` (:func:`epsilon_at`).
 
 References:
   Sutton & Barto (1998), Reinforcement Learning: An Introduction, Fig. 7.11 (SARSA(λ)),
