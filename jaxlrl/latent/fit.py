@@ -38,6 +38,7 @@ from jaxlrl.latent.kernels import DYN_THETA0, RBF_THETA0, log_params
 from jaxlrl.latent.likelihood import IMPLS, blas_threads, host_impl, pair_blas_threads
 from jaxlrl.latent.model import MODELS, FitData, LatentModel, ModelSpec, build_model, objective
 from jaxlrl.runtime import cpu_cores
+from jaxlrl.settings import config_from_dict
 
 __all__ = [
     "FitConfig",
@@ -127,13 +128,7 @@ class FitConfig:
         Raises:
           JaxlrlError: ``d`` has keys that are not fields, naming them.
         """
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(d) - set(names))
-        if unknown:
-            raise JaxlrlError(
-                f"unknown FitConfig key(s) {unknown}; expected some of {names}", field=unknown[0]
-            )
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 @dataclasses.dataclass(frozen=True)

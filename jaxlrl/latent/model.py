@@ -12,11 +12,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
 from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
+from jaxlrl.settings import config_from_dict
 
 __all__ = [
     "MODELS",
@@ -57,13 +57,7 @@ class ModelSpec:
         Raises:
           JaxlrlError: ``d`` has keys that are not fields, naming them.
         """
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(d) - set(names))
-        if unknown:
-            raise JaxlrlError(
-                f"unknown ModelSpec key(s) {unknown}; expected some of {names}", field=unknown[0]
-            )
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 class FitData(NamedTuple):
