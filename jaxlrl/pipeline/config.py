@@ -65,10 +65,12 @@ PLAN_LEARNER_DEFAULTS: dict = {
 }
 #: Reward settings the planner uses unless overridden: the variance term is 0 on confident
 #: poses (at most the 95th percentile of the variance at the training latents,
-#: :data:`CONFIDENT_QUANTILE`) and falls to -10 (the target's +10) at the least confident
-#: grid state on a log scale: "low confident points ... a negative value with big magnitude".
-#: ``{"variance_scale": "linear", "variance_weight": 1}`` is the earlier, weaker reading.
-PLAN_REWARD_DEFAULTS: dict = {"variance_scale": "excess", "variance_weight": 10.0}
+#: :data:`CONFIDENT_QUANTILE`) and falls on a log scale to -1 at the least confident grid
+#: state. ``experiments/calibrate.py`` measures the weight: larger weights keep no path more
+#: confident on our grids (none of the paper's boxes is reachable through confident states
+#: alone there) but cost return (w = 10: best return 0.36-0.94 of the optimum), and w = 1
+#: gives smoother paths than the earlier linear term (``{"variance_scale": "linear"}``).
+PLAN_REWARD_DEFAULTS: dict = {"variance_scale": "excess", "variance_weight": 1.0}
 
 #: A grid state is confident when its GP variance is at most this quantile of the variance at
 #: the training data's own latent points (the reference of the ``"excess"`` variance reward,

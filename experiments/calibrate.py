@@ -1,0 +1,140 @@
+"""Calibration of the variance reward: success, return against the exact optimum, path
+confidence, smoothness and length of the best paths against the variance weight.
+
+One GPDM (the experiments' 200 L-BFGS iterations) and its 50×40 grid; the paper's four tasks
+(its boxes, inches from the pelvis); 32 seeds per task with the planner's learner settings.
+For each reward setting it reports, per task, the success rate, the best learner's return
+over the optimum (value iteration on the same rewards), where the best path's least
+confident state falls among the variances at the training latents (``path_variance_quantile``;
+≤ 0.95 is "confident"), the largest pose step over the data's frame step, and the moves; it
+also reports the same numbers for the optimum's own path, which says what the reward asks
+for, apart from how well the learners find it.
+
+Run: ``python experiments/calibrate.py [--data cmu] [--iters N]``; writes
+``experiments/results/calibrate_<data>.json`` and ``calibrate_<data>.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from _common import parser, plan_config, write_json  # noqa: E402
+
+from jaxlrl import motion, rl  # noqa: E402
+from jaxlrl import pipeline as P  # noqa: E402
+
+FIT_ITERS = 200
+#: (label, reward overrides): the earlier linear term, then the excess term by weight
+SETTINGS = (
+    ("linear w=1", {"variance_scale": "linear", "variance_weight": 1.0}),
+    ("excess w=0", {"variance_scale": "excess", "variance_weight": 0.0}),
+    ("excess w=1", {"variance_scale": "excess", "variance_weight": 1.0}),
+    ("excess w=3", {"variance_scale": "excess", "variance_weight": 3.0}),
+    ("excess w=10", {"variance_scale": "excess", "variance_weight": 10.0}),
+)
+
+
+def _optimum_paths(prep, grid, step) -> list[dict]:
+    """Quantile, largest step and moves of the greedy path under the exact optimum."""
+    opt = rl.value_iteration(prep.mdp, rl.stack_tasks(prep.compiled), prep.learner_config.gamma)
+    rows = []
+    for t, task in enumerate(prep.compiled):
+        path, n, ok = rl.greedy_path(prep.mdp, task, opt.q[t], int(prep.starts[t]), 201)
+        path = np.asarray(path)[: int(n)]
+        worst = np.asarray(grid.variance)[path].max()
+        q = np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
+        smooth = P.path_smoothness(np.asarray(grid.joints)[path], step)
+        rows.append(
+            {
+                "success": bool(ok),
+                "moves": len(path) - 1,
+                "path_variance_quantile": float(q),
+                "max_pose_step": smooth["max_pose_step"],
+            }
+        )
+    return rows
+
+
+def _one(label, reward, model, ds, grid, cfg, task_file, step) -> dict:
+    c = dataclasses.replace(cfg, reward=P.reward_config(reward))
+    result = P.plan(model, ds, grid, task_file, c)
+    prep = P.prepare_tasks(model, ds, grid, task_file, c)
+    keys = (
+        "name",
+        "success_rate",
+        "return_ratio",
+        "path_variance_quantile",
+        "max_pose_step",
+        "path_length",
+        "converged_episode",
+    )
+    rows = [{k: r[k] for k in keys} for r in result.summary()["tasks"]]
+    for row, o in zip(rows, _optimum_paths(prep, grid, step)):
+        row["optimum_path"] = o
+    print(label, P.summary_table({"tasks": result.summary()["tasks"]}), sep="\n")
+    return {"label": label, "reward": reward, "tasks": rows}
+
+
+def _figure(results, path: Path) -> None:
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    labels = [r["label"] for r in results]
+    names = [t["name"] for t in results[0]["tasks"]]
+    for ax, key, title in zip(
+        axes,
+        ("success_rate", "return_ratio", "path_variance_quantile", "path_length"),
+        (
+            "success rate",
+            "best return / optimum",
+            "path variance quantile (≤ 0.95: confident)",
+            "moves",
+        ),
+    ):
+        for j, name in enumerate(names):
+            vals = [np.nan if r["tasks"][j][key] is None else r["tasks"][j][key] for r in results]
+            ax.plot(range(len(labels)), vals, "o-", label=f"({name})")
+        ax.set_xticks(range(len(labels)), labels, rotation=30)
+        ax.set_title(title)
+    axes[2].axhline(0.95, color="k", lw=0.8, ls="--")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    args = parser(__doc__.splitlines()[0]).parse_args()
+    cfg = plan_config(args)
+    if cfg.fit_iters is None:
+        cfg = dataclasses.replace(cfg, fit_iters=FIT_ITERS)
+    ds = P.load_dataset(cfg)
+    model, _ = P.fit_latent(ds, cfg)
+    grid = P.build_grid(model, ds, cfg)
+    task_file = P.paper_task_file(seeds=cfg.seeds)
+    step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
+    results = [_one(lab, rew, model, ds, grid, cfg, task_file, step) for lab, rew in SETTINGS]
+    out = Path(args.out)
+    _figure(results, out / f"calibrate_{args.data}.png")
+    write_json(
+        out / f"calibrate_{args.data}.json",
+        {
+            "data": args.data,
+            "fit_iters": cfg.fit_iters,
+            "seeds": cfg.seeds,
+            "learner": cfg.learner.to_dict(),
+            "settings": results,
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
