@@ -55,6 +55,19 @@ def test_toml_and_json_agree(tmp_path):
     assert tf2.tasks == tf.tasks and tf2.starts == tf.starts
 
 
+def test_frame_and_units_default_to_the_paper_reading_and_round_trip(tmp_path):
+    box = {"min": [0, 0, 0], "max": [1, 1, 1]}
+    tf = parse_task_dict({"task": [{"name": "a", "target": box}]})
+    assert tf.reading.to_dict() == {"frame": "root", "units": "inch"}
+    other = parse_task_dict(
+        {"frame": "ground", "units": "cm", "task": [{"name": "a", "target": box}]}
+    )
+    assert (other.reading.frame, other.reading.units) == ("ground", "cm")
+    j = tmp_path / "t.json"
+    j.write_text(json.dumps({**other.to_dict(), "offset": [0.0, 0.0, 0.0]}))
+    assert load_task_file(j).reading == other.reading
+
+
 def test_latent_point_start_is_kept_beside_the_task():
     tf = parse_task_dict(
         {
@@ -92,6 +105,9 @@ def test_latent_point_start_is_kept_beside_the_task():
         (lambda d: d.update(offset=[1, 2]), "offset", "3 numbers"),
         (lambda d: d["task"][0].update(obstacles={"min": [0, 0, 0]}), "task[0].obstacles", "list"),
         (lambda d: d.update(learner=3), "learner", "table"),
+        (lambda d: d.update(frame="pelvis"), "frame", "root"),
+        (lambda d: d.update(units="feet"), "units", "inch"),
+        (lambda d: d.update(units=["inch"]), "units", "inch"),
     ],
 )
 def test_bad_fields_are_named(tmp_path, mutate, field, text):
