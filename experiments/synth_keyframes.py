@@ -5,7 +5,7 @@ The fist targets are stated in inches from the pelvis (y up, +z forward; the ske
 coordinates"). Each keyframe starts from the generator's current one, so a rerun on the
 committed code reproduces the committed table up to the 0.1° rounding.
 
-    python experiments/synth_keyframes.py > /tmp/keyframes.txt   # paste over _KEYFRAME_TEXT
+    python experiments/synth_keyframes.py > keyframes.txt   # then paste over _KEYFRAME_TEXT
 """
 
 import textwrap
