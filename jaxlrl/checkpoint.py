@@ -191,10 +191,10 @@ def restore(
         try:
             state, meta = _restore_step(directory, s, template)
         except JaxlrlError as err:
-            errors.append(f"step {s}: {err}")
+            errors.append(f"step {s} ({directory / str(s)}): {err}")
         except Exception as err:  # orbax/tensorstore raise many types for damaged files
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            errors.append(f"step {s}: {type(err).__name__}: {first[:300]}")
+            errors.append(f"step {s} ({directory / str(s)}): {type(err).__name__}: {first[:300]}")
         else:
             if errors:
                 warnings.warn(
