@@ -43,3 +43,35 @@ def test_bad_reading_names_the_field(frame, units, field):
 def test_root_shape_is_checked():
     with pytest.raises(JaxlrlError, match="root positions"):
         coords.to_reading(np.zeros((3, 3)), np.zeros((2, 3)), coords.PAPER_READING, 0.45)
+
+
+def test_box_counts_by_hand():
+    # three states: root at the origin; fists at 10, 20 and 30 data units forward
+    joints = np.zeros((3, 2, 3))
+    joints[:, 1, 2] = [10.0, 20.0, 30.0]
+    variance = np.array([0.1, 0.5, 0.1])
+    boxes = {"near": ([-1, -1, 19], [1, 1, 21]), "far": ([-1, -1, 60], [1, 1, 70])}
+    data_joints = joints[:1].repeat(4, axis=0)  # four frames, all with the fist at z = 10
+    got = coords.box_counts(
+        joints,
+        variance,
+        0.2,
+        boxes,
+        coords.Reading("ground", "data"),
+        effector=1,
+        length_unit=0.45,
+        data_joints=data_joints,
+    )
+    assert got["near"] == {"states": 1, "confident_states": 0, "data_frames": 0}
+    assert got["far"] == {"states": 0, "confident_states": 0, "data_frames": 0}
+    # read in inches (z / 0.45): 10 units = 22.2 in, 30 units = 66.7 in
+    inch = coords.box_counts(
+        joints,
+        variance,
+        0.2,
+        {"b": ([-1, -1, 60], [1, 1, 70])},
+        coords.Reading("ground", "inch"),
+        effector=1,
+        length_unit=0.45,
+    )
+    assert inch["b"] == {"states": 1, "confident_states": 1}
