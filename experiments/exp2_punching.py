@@ -62,7 +62,7 @@ def _save_gpdm_run(out, data, ds, model, info, grid, result, c, task_file):
     run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
     run.write_config(c, task_file)
     run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))
-    for name in ("paths", "curves", "reach"):
+    for name in ("fig6", "fig7"):
         shutil.copy(run.figures_dir / f"{name}.png", out / f"exp2_{data}_{name}.png")
     shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{data}_punch_a.gif")
 

@@ -59,10 +59,11 @@ def test_demo_writes_everything(demo_run, capsys):
         } <= set(r)
     assert "a_differs_from_b" in s
     for f in (
-        "figures/latent_map.png",
-        "figures/reach.png",
-        "figures/paths.png",
-        "figures/curves.png",
+        "figures/fig2_3.png",
+        "figures/fig5.png",
+        "figures/fig6.png",
+        "figures/fig7.png",
+        "report.html",
         "animations/punch_a.gif",
         "exports/punch_a.amc",
         "exports/punch_d.bvh",
@@ -121,7 +122,7 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
     assert (out / "policy").is_dir() and (out / "exports/punch_b.bvh").is_file()
     r = tmp_path / "render"
     assert main(["render", str(out), "--out", str(r), "--no-animate"]) == 0
-    assert (r / "figures/paths.png").stat().st_size > 10_000
+    assert (r / "figures/fig7.png").stat().st_size > 10_000 and (r / "report.html").is_file()
 
 
 def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):

@@ -13,6 +13,7 @@ from jaxlrl import motion, rl
 from jaxlrl import pipeline as P
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline import parse_task_dict
+from jaxlrl.pipeline.punch import plan_punches
 
 
 @pytest.fixture(scope="module")
@@ -98,17 +99,15 @@ def test_pipeline_end_to_end(small, tmp_path):
     assert json.loads((out / "summary.json").read_text())["tasks"] == summary["tasks"]
     with pytest.raises(JaxlrlError, match="already written"):
         run.write_summary(summary)
-    for name in ("latent_map", "reach", "paths", "curves"):
+    for name in ("fig5", "fig6", "fig7"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
-    for t in tf.tasks:
+    punches = plan_punches(model, ds, res)
+    for t, frames in zip(tf.tasks, punches):
         amc, bvh = out / "exports" / f"punch_{t.name}.amc", out / "exports" / f"punch_{t.name}.bvh"
-        np.testing.assert_allclose(
-            motion.load_amc(amc, ds.skeleton),
-            res.outcomes[0 if t.name == "reach" else 1].poses,
-            atol=1e-5,
-        )
-        _, bposes, _ = motion.load_bvh(bvh)
-        assert len(bposes) == len(res.outcomes[0 if t.name == "reach" else 1].poses)
+        # AMC and BVH hold the same frames: the path resampled to the capture's speed
+        np.testing.assert_allclose(motion.load_amc(amc, ds.skeleton), frames.poses, atol=1e-5)
+        _, bposes, fps = motion.load_bvh(bvh)
+        assert len(bposes) == len(frames.poses) and fps == pytest.approx(ds.fps)
     res2, ds2, model2, grid2 = P.load_run(out)
     np.testing.assert_array_equal(res2.batch.q, res.batch.q)
     np.testing.assert_array_equal(np.asarray(grid2.variance), np.asarray(grid.variance))
@@ -285,8 +284,9 @@ def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path
     r2 = P.plan(model, ds, grid, tf, cfg)
     np.testing.assert_array_equal(r1.batch.q, r2.batch.q)
     np.testing.assert_array_equal(r1.batch.path, r2.batch.path)
-    f1 = P.RunDir.create(tmp_path / "one", default_name="one").export_punches(ds, r1)
-    f2 = P.RunDir.create(tmp_path / "two", default_name="two").export_punches(ds, r2)
+    p1, p2 = plan_punches(model, ds, r1), plan_punches(model, ds, r2)
+    f1 = P.RunDir.create(tmp_path / "one", default_name="one").export_punches(ds, r1, p1)
+    f2 = P.RunDir.create(tmp_path / "two", default_name="two").export_punches(ds, r2, p2)
     for a, b in zip(f1, f2):
         assert Path(a).read_bytes() == Path(b).read_bytes()
     # the grid (latent model -> poses -> FK) is rebuilt bit-identically

@@ -1,5 +1,16 @@
-"""A run's figures and animations (drawn by :mod:`jaxlrl.viz`): latent map, reach, the
-Figure-7 path panels, learning curves, punch strips and GIFs.
+"""A run's figures and animations (drawn by :mod:`jaxlrl.viz` in its one visual language),
+named after the paper's figures:
+
+* ``figures/fig2_3.png`` — GPLVM vs GPDM latent maps, 3 sequences and all sequences, with
+  the continuity numbers (when the run holds the comparison models, :func:`compare_models`);
+* ``figures/fig5.png`` — the GPDM map with its patterns and poses synthesised at grid points
+  chosen to span the confident region;
+* ``figures/fig6.png`` — the reachable punching area: fist positions of the confident grid
+  states past ``z > 15`` (the task reading) as a 3-D surface beside the data's end-points;
+* ``figures/fig7.png`` — one panel group per task: path on the confidence map, steps and
+  return per episode;
+* ``figures/punch_<task>.png`` and ``animations/punch_<task>.gif`` — each best punch at the
+  capture's speed (:mod:`jaxlrl.pipeline.punch`), front and side views.
 """
 
 from __future__ import annotations
@@ -11,9 +22,12 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from jaxlrl import rl
-from jaxlrl.latent import LatentModel
+from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Dataset, effector_index, fk_numpy
+from jaxlrl.pipeline.config import CONFIDENT_QUANTILE
+from jaxlrl.pipeline.coords import PAPER_READING, Reading, to_reading
 from jaxlrl.pipeline.plan import PlanResult
+from jaxlrl.pipeline.punch import PunchFrames
 from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.space import LatentGrid
 from jaxlrl.viz import latent as vlat
@@ -21,116 +35,279 @@ from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import plan as vplan
 from jaxlrl.viz import rl as vrl
 
-__all__ = ["task_boxes", "write_figures", "write_latent_map"]
+__all__ = [
+    "FIG6_THRESHOLD",
+    "FINE",
+    "fine_variance",
+    "reach_stats",
+    "task_boxes",
+    "write_figures",
+    "write_latent_map",
+]
+
+#: The paper's Figure 6 threshold: forward reach ``z > 15`` in the task reading.
+FIG6_THRESHOLD = 15.0
+#: Confidence images are evaluated this many times finer than the planning grid per axis.
+FINE = 4
+#: Poses shown in Figure 5.
+FIG5_POSES = 6
 
 
 def task_boxes(task: rl.Task) -> list[tuple]:
-    """``(lo, hi, colour)`` of a task's target (green) and obstacles (red), for drawing."""
-    return [(task.target.lo, task.target.hi, "tab:green")] + [
-        (b.lo, b.hi, "tab:red") for b in task.obstacles
+    """``(lo, hi, kind)`` of a task's target (``"target"``) and obstacles (``"obstacle"``),
+    in the task's reading; the target first so obstacles are drawn above it."""
+    return [(task.target.lo, task.target.hi, "target")] + [
+        (b.lo, b.hi, "obstacle") for b in task.obstacles
     ]
 
 
-def _save(fig: Figure, path: Path, written: list[str], *, dpi: int = 90) -> None:
+def _save(fig: Figure, path: Path, written: list[str], *, dpi: int = 100) -> None:
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     written.append(str(path))
 
 
+def fine_variance(model: LatentModel, gx, gy, factor: int = FINE) -> tuple:
+    """``(fgx, fgy, var [S'])``: the GP variance on a grid ``factor`` times finer over the
+    same extent as ``(gx, gy)`` (state order ``ix * ny + iy``), for smooth images."""
+    gx, gy = np.asarray(gx), np.asarray(gy)
+    fgx = np.linspace(gx[0], gx[-1], factor * (len(gx) - 1) + 1)
+    fgy = np.linspace(gy[0], gy[-1], factor * (len(gy) - 1) + 1)
+    pts = np.stack(np.meshgrid(fgx, fgy, indexing="ij"), -1).reshape(-1, 2)
+    _, var = predict(model, np.asarray(pts, np.asarray(model.x).dtype))
+    return fgx, fgy, np.asarray(var, np.float64).reshape(-1)
+
+
+def _labels(dataset: Dataset) -> dict:
+    return {
+        "patterns": vlat.sequence_labels(dataset, "pattern"),
+        "hands": vlat.sequence_labels(dataset, "hand", "left"),
+    }
+
+
 def write_latent_map(
     path: Path, model: LatentModel, dataset: Dataset, var_grid: tuple | None, title: str
 ) -> str:
-    """The latent trajectories (patterns coloured) over ``var_grid = (gx, gy, var [S])``."""
+    """The latent trajectories (patterns coloured) over the confidence of ``var_grid = (gx,
+    gy, var [S])`` (drawn finer when the model is 2-D)."""
+    if var_grid is not None:
+        var_grid = fine_variance(model, var_grid[0], var_grid[1])
     fig = vlat.plot_latent_map(
         np.asarray(model.x),
         np.asarray(dataset.seq_starts),
-        groups=vlat.pattern_groups(dataset),
         var_grid=var_grid,
         title=title,
+        **_labels(dataset),
     )
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return str(path)
 
 
-def _reach(
-    figs: Path, dataset: Dataset, grid: LatentGrid, result: PlanResult | None, written: list[str]
-) -> None:
-    fist_data = np.asarray(fk_numpy(dataset.skeleton, dataset.Y))[
-        :, effector_index(dataset.skeleton, "left_fist")
-    ]
+def _confident_below(model: LatentModel) -> float:
+    data_var = np.asarray(predict(model, model.x)[1]).reshape(-1)
+    return float(np.quantile(data_var, CONFIDENT_QUANTILE))
+
+
+def _in_reading(joints: np.ndarray, reading: Reading, unit: float) -> np.ndarray:
+    """``[N, J, 3]`` body-frame joints (data units) in a reading."""
+    joints = np.asarray(joints, np.float64)
+    return to_reading(joints, joints[:, 0], reading, unit)
+
+
+def reach_stats(
+    dataset: Dataset, model: LatentModel, grid: LatentGrid, reading: Reading = PAPER_READING
+) -> dict:
+    """The numbers behind Figure 6: confident grid states whose fist is past
+    ``z > FIG6_THRESHOLD`` in ``reading``, and the training frames and sequence end-points
+    past it."""
+    unit = dataset.skeleton.length_unit
+    eff = effector_index(dataset.skeleton, "left_fist")
+    fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
+    confident = np.asarray(grid.variance) <= _confident_below(model)
+    data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
+    ends = _data_end_points(data, np.asarray(dataset.seq_starts))
+    past = fist[:, 2] > FIG6_THRESHOLD
+    return {
+        "threshold_z": FIG6_THRESHOLD,
+        **reading.to_dict(),
+        "grid_states": int(fist.shape[0]),
+        "confident_states": int(confident.sum()),
+        "confident_states_past": int((confident & past).sum()),
+        "data_frames": int(data.shape[0]),
+        "data_frames_past": int((data[:, 2] > FIG6_THRESHOLD).sum()),
+        "data_end_points_past": int((ends[:, 2] > FIG6_THRESHOLD).sum()),
+        "data_end_points": int(ends.shape[0]),
+    }
+
+
+def _data_end_points(fist: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """The fist at each sequence's farthest forward reach (``[P, 3]``)."""
+    ends = np.r_[starts[1:], len(fist)]
+    return np.stack([fist[s + int(np.argmax(fist[s:e, 2]))] for s, e in zip(starts, ends)])
+
+
+def _fig6(figs, dataset, model, grid, reading, result, written) -> None:
+    unit = dataset.skeleton.length_unit
+    eff = effector_index(dataset.skeleton, "left_fist")
+    nx, ny = (len(a) for a in grid.axes)
+    fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
+    var = np.asarray(grid.variance)
+    keep = (var <= _confident_below(model)) & (fist[:, 2] > FIG6_THRESHOLD)
+    data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
+    ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     boxes = []
     for task in result.tasks if result is not None else ():
-        boxes += [
-            (b[0], b[1], b[2], f"{task.name} {'target' if k == 0 else 'obstacle'}")
-            for k, b in enumerate(task_boxes(task))
-        ]
-    _save(
-        vplan.plot_reach(
-            np.asarray(grid.fist),
-            np.asarray(grid.variance),
-            boxes=boxes,
-            data_fist=fist_data,
-            forward_min=float(np.quantile(fist_data[:, 2], 0.5)),
-        ),
-        figs / "reach.png",
-        written,
+        boxes += [(lo, hi, kind, f"({task.name}) {kind}") for lo, hi, kind in task_boxes(task)]
+    fig = vplan.plot_reach(
+        fist.reshape(nx, ny, 3),
+        var.reshape(nx, ny),
+        keep.reshape(nx, ny),
+        threshold=FIG6_THRESHOLD,
+        units=reading.name,
+        data_ends=ends,
+        data_fist=data,
+        boxes=_distinct_boxes(boxes),
     )
+    _save(fig, figs / "fig6.png", written)
 
 
-def _paths_and_curves(figs: Path, grid: LatentGrid, result: PlanResult, written: list[str]) -> None:
+def _distinct_boxes(boxes: list) -> list:
+    """Drops a box equal to one already listed as the same kind (the paper's (b) target is
+    (a)'s obstacle: drawn once each, the obstacle hatched above)."""
+    out, seen = [], set()
+    for lo, hi, kind, label in boxes:
+        key = (tuple(np.round(lo, 6)), tuple(np.round(hi, 6)), kind)
+        if key not in seen:
+            seen.add(key)
+            out.append((lo, hi, kind, label))
+    return out
+
+
+def _fig5_states(grid: LatentGrid, model: LatentModel, start: int, k: int) -> np.ndarray:
+    """``k`` confident grid states spanning the poses the space offers: from the start
+    (guard) state, each next one the confident state farthest in pose space (RMS joint
+    distance) from those already chosen; ordered by latent x₁."""
+    joints = np.asarray(grid.joints)
+    flat = joints.reshape(len(joints), -1)
+    conf = np.flatnonzero(np.asarray(grid.variance) <= _confident_below(model))
+    if conf.size == 0:
+        conf = np.argsort(np.asarray(grid.variance))[: max(k, 1)]
+    chosen = [int(start) if start in set(conf.tolist()) else int(conf[0])]
+    d = np.full(conf.size, np.inf)
+    while len(chosen) < min(k, conf.size):
+        d = np.minimum(d, np.sqrt(np.mean((flat[conf] - flat[chosen[-1]]) ** 2, -1)))
+        chosen.append(int(conf[int(np.argmax(d))]))
+    chosen = np.asarray(chosen)
+    return chosen[np.argsort(np.asarray(grid.points)[chosen, 0])]
+
+
+def _fig5(figs, dataset, model, grid, reading, start, fine, written) -> None:
+    states = _fig5_states(grid, model, start, FIG5_POSES)
+    unit = dataset.skeleton.length_unit
+    joints = _in_reading(np.asarray(grid.joints)[states], reading, unit)
+    eff = effector_index(dataset.skeleton, "left_fist")
+    caps = [f"fist z {j[eff, 2]:.0f}, y {j[eff, 1]:.0f}" for j in joints]
+    fig = vlat.plot_latent_poses(
+        np.asarray(model.x),
+        np.asarray(dataset.seq_starts),
+        fine,
+        np.asarray(grid.points)[states],
+        joints,
+        dataset.skeleton.parents,
+        dataset.skeleton.joint_names,
+        title=f"{model.spec.model} latent space: the three patterns, and poses synthesised "
+        "at confident grid points chosen to span the space (farthest apart in pose space)",
+        units=reading.name,
+        point_labels=caps,
+        **_labels(dataset),
+    )
+    _save(fig, figs / "fig5.png", written)
+
+
+def _return_limits(result: PlanResult, t: int) -> tuple[float, float]:
+    """The feasible range of an episode's return: no more than the target reward (every
+    other reward is <= 0), no less than ``max_steps`` of the worst state reward plus the
+    obstacle penalty."""
+    rc, lc = result.reward_config, result.learner_config
+    worst = float(np.min(np.asarray(result.compiled[t].reward)))
+    lo = min(0.0, worst) * lc.max_steps - float(rc.obstacle_penalty)
+    return lo, float(rc.target_reward)
+
+
+def _fig7(figs, grid, result, fine, written) -> None:
     gx, gy = (np.asarray(a) for a in grid.axes)
     var = np.asarray(grid.variance)
-    T = len(result.tasks)
-    ncol = min(T, 4)
-    nrow = -(-T // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 4.2 * nrow), squeeze=False)
-    for t, (task, o) in enumerate(zip(result.tasks, result.outcomes)):
-        ta = result.compiled[t]
-        vrl.plot_greedy_path(
-            gx,
-            gy,
-            var,
-            o.path,
-            target=np.asarray(ta.target),
-            obstacle=np.asarray(ta.obstacle),
-            ax=axes.flat[t],
-            title=f"({task.name}) success {o.success_rate:.0%}, {len(o.path) - 1} moves",
-        )
-    for ax in list(axes.flat)[T:]:
-        ax.set_visible(False)
-    fig.tight_layout()
-    _save(fig, figs / "paths.png", written)
     b = result.batch
-    fig = vrl.plot_learning_curves(
-        b.steps, b.returns, groups=b.task_index, labels=[t.name for t in result.tasks]
-    )
-    _save(fig, figs / "curves.png", written)
+    seeds = len(b.task_index) // len(result.tasks)
+    steps, rets = np.asarray(b.steps, float), np.asarray(b.returns, float)
+    panels = []
+    for t, (task, o) in enumerate(zip(result.tasks, result.outcomes)):
+        idx = np.arange(t * seeds, (t + 1) * seeds)
+        ta = result.compiled[t]
+        moves = "-" if o.path_length is None else str(o.path_length)
+        panels.append(
+            {
+                "title": f"({task.name}) success {o.success_rate:.0%} of {seeds} seeds, "
+                f"{moves} moves",
+                "gx": gx,
+                "gy": gy,
+                "variance": var,
+                "path": o.path,
+                "target": np.asarray(ta.target),
+                "obstacle": np.asarray(ta.obstacle),
+                "steps": steps[idx],
+                "returns": rets[idx],
+                "best": int(o.best - idx[0]),
+                "step_limits": (0.0, float(result.learner_config.max_steps)),
+                "return_limits": _return_limits(result, t),
+            }
+        )
+    fig = vrl.plot_task_panels(panels, fine=fine, norm=vlat_norm(fine))
+    _save(fig, figs / "fig7.png", written)
 
 
-def _hold(poses: np.ndarray, n: int = 4) -> np.ndarray:
-    """Repeats the last pose so the strike is visible at the end of a GIF loop."""
-    return np.concatenate([poses, np.repeat(poses[-1:], n, axis=0)])
+def vlat_norm(fine):
+    from jaxlrl.viz.style import confidence_norm
+
+    return confidence_norm(fine[2])
 
 
-def _punches(run: RunDir, dataset: Dataset, result: PlanResult, written: list[str]) -> None:
+def _punches(run, dataset, result, punches, reading, written, animate) -> None:
+    sk = dataset.skeleton
+    eff = effector_index(sk, "left_fist")
     anim = run.animations_dir
-    anim.mkdir(exist_ok=True)
-    for task, o in zip(result.tasks, result.outcomes):
+    if animate:
+        anim.mkdir(exist_ok=True)
+    for task, frames in zip(result.tasks, punches):
+        joints = _in_reading(frames.joints, reading, sk.length_unit)
         boxes = task_boxes(task)
-        fig = vmot.plot_stick_figures(
-            dataset.skeleton,
-            o.poses,
-            n=min(8, len(o.poses)),
+        seconds = len(joints) / frames.fps
+        fig = vmot.plot_punch_strip(
+            joints,
+            sk.parents,
+            sk.joint_names,
             boxes=boxes,
-            title=f"task {task.name}: planned punch",
+            hold=frames.hold,
+            units=reading.name,
+            title=f"task {task.name}: planned punch, {len(joints)} frames at {frames.fps:g} fps "
+            f"({seconds:.1f} s)",
         )
         _save(fig, run.figures_dir / f"punch_{task.name}.png", written)
-        path = anim / f"punch_{task.name}.gif"
-        vmot.animate_stick(
-            dataset.skeleton, _hold(o.poses), path, boxes=boxes, fps=10.0, title=f"task {task.name}"
-        )
-        written.append(str(path))
+        if animate:
+            path = anim / f"punch_{task.name}.gif"
+            vmot.animate_punch(
+                joints,
+                sk.parents,
+                sk.joint_names,
+                path,
+                effector=eff,
+                boxes=boxes,
+                fps=frames.fps,
+                title=f"task {task.name}",
+                units=reading.name,
+            )
+            written.append(str(path))
 
 
 def write_figures(
@@ -140,29 +317,39 @@ def write_figures(
     grid: LatentGrid,
     result: PlanResult | None,
     *,
+    punches: tuple[PunchFrames, ...] = (),
+    compare: dict | None = None,
     animate: bool = True,
 ) -> list[str]:
-    """Latent map, reach, Figure-7 panels, curves, punch strips and GIFs into ``run``.
+    """The paper's figures 2/3, 5, 6 and 7, punch strips and GIFs into ``run``.
+
+    Args:
+      run: the run folder.
+      dataset, model, grid: the run's data, latent model and planning grid.
+      result: the plan (``None``: only the latent-space figures).
+      punches: each task's frames at the capture's speed (:func:`~jaxlrl.pipeline.punch.
+        plan_punches`), for the strips and GIFs.
+      compare: the Figure 2/3 models (:func:`compare_models`); ``None``: no ``fig2_3.png``.
+      animate: write the GIFs.
 
     Returns:
       The paths written.
     """
+    from jaxlrl.pipeline.compare import draw_fig2_3
+
     figs = run.figures_dir
     figs.mkdir(parents=True, exist_ok=True)
     written: list[str] = []
+    reading = result.task_file.reading if result is not None else PAPER_READING
     gx, gy = (np.asarray(a) for a in grid.axes)
-    fig = vlat.plot_latent_map(
-        np.asarray(model.x),
-        np.asarray(dataset.seq_starts),
-        groups=vlat.pattern_groups(dataset),
-        var_grid=(gx, gy, np.asarray(grid.variance)),
-        title=f"{model.spec.model} latent space (patterns coloured)",
-    )
-    _save(fig, figs / "latent_map.png", written)
-    _reach(figs, dataset, grid, result, written)
+    fine = fine_variance(model, gx, gy)
+    if len({kind for _, kind in compare or {}}) > 1:  # both kinds: the comparison
+        _save(draw_fig2_3(compare), figs / "fig2_3.png", written)
+    start = int(result.start_states[0]) if result is not None else 0
+    _fig5(figs, dataset, model, grid, reading, start, fine, written)
+    _fig6(figs, dataset, model, grid, reading, result, written)
     if result is None:
         return written
-    _paths_and_curves(figs, grid, result, written)
-    if animate:
-        _punches(run, dataset, result, written)
+    _fig7(figs, grid, result, fine, written)
+    _punches(run, dataset, result, punches, reading, written, animate)
     return written

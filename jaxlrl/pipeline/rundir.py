@@ -61,9 +61,10 @@ class RunDir:
       resume: this session continues an interrupted run in ``path``.
     """
 
-    def __init__(self, path: str | os.PathLike, *, resume: bool = False):
+    def __init__(self, path: str | os.PathLike, *, resume: bool = False, kind: str = "run"):
         self.path = Path(path).expanduser().resolve()
         self.resume = bool(resume)
+        self.kind = kind
         self._summary_written = False
 
     # ---- creating and opening
@@ -120,7 +121,7 @@ class RunDir:
                 )
             shutil.rmtree(path)
         path.mkdir(parents=True, exist_ok=True)
-        return cls(path, resume=resume)
+        return cls(path, resume=resume, kind=default_name)
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> RunDir:
@@ -256,21 +257,23 @@ class RunDir:
 
     # ---- outputs
 
-    def export_punches(self, dataset: Dataset, result: PlanResult) -> list[str]:
-        """Each task's best punch as AMC and BVH (grid-step poses, played at the data's
-        rate) in ``exports/``; returns the paths."""
+    def export_punches(self, dataset: Dataset, result: PlanResult, punches) -> list[str]:
+        """Each task's best punch as AMC and BVH in ``exports/``: the frames of ``punches``
+        (one :class:`~jaxlrl.pipeline.punch.PunchFrames` per task, resampled to the capture's
+        speed), the BVH at their frame rate; returns the paths."""
         self.exports_dir.mkdir(parents=True, exist_ok=True)
         written = []
-        for task, o in zip(result.tasks, result.outcomes):
+        for task, frames in zip(result.tasks, punches):
             amc = self.exports_dir / f"punch_{task.name}.amc"
             bvh = self.exports_dir / f"punch_{task.name}.bvh"
-            motion.save_amc(amc, dataset.skeleton, o.poses)
-            motion.save_bvh(bvh, dataset.skeleton, o.poses, fps=float(dataset.fps))
+            motion.save_amc(amc, dataset.skeleton, frames.poses)
+            motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
             written += [str(amc), str(bvh)]
         return written
 
     def write_summary(self, summary: dict) -> Path:
-        """Writes ``summary.json`` (once per session).
+        """Writes ``summary.json`` (once per session) and ``report.html`` from it and the
+        folder's figures (:func:`jaxlrl.pipeline.report.write_report`).
 
         Raises:
           JaxlrlError: it was already written by this :class:`RunDir`.
@@ -279,6 +282,9 @@ class RunDir:
             raise JaxlrlError("summary.json was already written", file=self.summary_path)
         self.summary_path.write_text(json.dumps(summary, indent=2))
         self._summary_written = True
+        from jaxlrl.pipeline.report import write_report
+
+        write_report(self.path, summary, kind=self.kind)
         return self.summary_path
 
     def write_json(self, name: str, content: dict) -> Path:

@@ -6,15 +6,16 @@ on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel
 from jaxlrl.motion import Dataset
+from jaxlrl.pipeline.compare import compare_models
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
@@ -22,7 +23,7 @@ from jaxlrl.pipeline.config import (
     PAPER_READING_NOTE,
     PlanConfig,
 )
-from jaxlrl.pipeline.figures import write_figures, write_latent_map
+from jaxlrl.pipeline.figures import reach_stats, write_figures, write_latent_map
 from jaxlrl.pipeline.fitting import (
     fit_into,
     fit_latent,
@@ -31,6 +32,8 @@ from jaxlrl.pipeline.fitting import (
     load_model_and_dataset,
 )
 from jaxlrl.pipeline.plan import PlanResult, plan
+from jaxlrl.pipeline.punch import plan_punches, punch_summary
+from jaxlrl.pipeline.report import write_fit_report
 from jaxlrl.pipeline.rundir import RunDir, load_run
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
@@ -66,20 +69,33 @@ def write_run(
     cfg: PlanConfig,
     extra: dict | None = None,
     animate: bool = True,
+    compare: dict | None = None,
 ) -> dict:
     """Figures, animations, AMC/BVH exports and the policy checkpoint of a planned run.
 
+    The punches are resampled to the capture's speed once (:func:`plan_punches`); the AMC,
+    the BVH and the GIF of each task use those frames.
+
+    Args:
+      compare: the Figure 2/3 models (:func:`~jaxlrl.pipeline.compare.compare_models`);
+        ``None``: no ``fig2_3.png``.
+
     Returns:
-      The run's summary (written to ``summary.json`` by :meth:`RunDir.write_summary`, once,
-      when the caller has added its last numbers).
+      The run's summary (written to ``summary.json``, and ``report.html`` beside it, by
+      :meth:`RunDir.write_summary`, once, when the caller has added its last numbers).
     """
-    figures = write_figures(run_dir, dataset, model, grid, result, animate=animate)
-    exports = run_dir.export_punches(dataset, result)
+    punches = plan_punches(model, dataset, result)
+    figures = write_figures(
+        run_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
+    )
+    exports = run_dir.export_punches(dataset, result, punches)
     run_dir.save_policy(result)
     summary = dict(result.summary())
     summary.update(extra or {})
     summary["config"] = cfg.to_dict()
     summary["learner"] = result.learner_config.to_dict()
+    summary["reach"] = reach_stats(dataset, model, grid, result.task_file.reading)
+    summary["punches"] = punch_summary(result, punches)
     summary["figures"] = run_dir.relative(figures)
     summary["exports"] = run_dir.relative(exports)
     return summary
@@ -140,6 +156,7 @@ def demo_run(
         cfg=cfg,
         extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": PAPER_READING_NOTE},
         animate=animate,
+        compare=compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config()),
     )
     return run_dir, _finish(run_dir, summary, t0)
 
@@ -200,6 +217,7 @@ def plan_run(
         cfg=cfg,
         extra={"model_dir": str(source.path)},
         animate=animate,
+        compare=compare_models(source.path.parent, dataset, model, cfg.fit_config(), fit=False),
     )
     return run_dir, _finish(run_dir, summary, t0)
 
@@ -263,6 +281,7 @@ def fit_run(
         f"{fit_cfg.model} latent space (objective {info['objective']:.1f})",
     )
     run_dir.write_json("fit.json", result)
+    write_fit_report(run_dir.path, result)
     return result
 
 
@@ -273,16 +292,36 @@ def render_run(
     overwrite: bool = False,
     animate: bool = True,
 ) -> tuple[PlanResult, list[str]]:
-    """``jaxlrl render``: the figures and animations of a finished run, drawn again into
-    ``out`` (default ``RUN/render``; created after the run is restored).
+    """``jaxlrl render``: the figures, animations, AMC/BVH exports and ``report.html`` of a
+    finished run, drawn again from its checkpoints into ``out`` (default ``RUN/render``;
+    created after the run is restored), with a ``summary.json`` of the restored run.
 
     Returns:
       ``(the restored result, paths written)``.
     """
     loaded = load_run(path)
-    out = out or Path(path).expanduser().resolve() / "render"
+    src = RunDir.open(path)
+    _, _, model_ref = src.read_config()
+    out = out or src.path / "render"
     out_dir = RunDir.create(out, default_name="render", overwrite=overwrite)
-    written = write_figures(
-        out_dir, loaded.dataset, loaded.model, loaded.grid, loaded.result, animate=animate
+    compare = compare_models(src.path, loaded.dataset, loaded.model, None, fit=False) or (
+        compare_models(model_ref.parent, loaded.dataset, loaded.model, None, fit=False)
+        if model_ref is not None
+        else {}
     )
-    return loaded.result, written
+    model, dataset, grid, result = loaded.model, loaded.dataset, loaded.grid, loaded.result
+    punches = plan_punches(model, dataset, result)
+    written = write_figures(
+        out_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
+    )
+    written += out_dir.export_punches(dataset, result, punches)
+    summary = dict(result.summary())
+    if src.summary_path.is_file():  # the numbers the run itself wrote (wall times, config)
+        saved = json.loads(src.summary_path.read_text())
+        summary.update({k: v for k, v in saved.items() if k not in summary})
+    summary["reach"] = reach_stats(dataset, model, grid, result.task_file.reading)
+    summary["punches"] = punch_summary(result, punches)
+    summary["rendered_from"] = str(src.path)
+    summary["figures"] = out_dir.relative(written)
+    written += [str(out_dir.write_summary(summary)), str(out_dir.path / "report.html")]
+    return result, written

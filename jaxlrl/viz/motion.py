@@ -208,3 +208,167 @@ def animate_stick(
     anim.save(str(path_gif), writer=PillowWriter(fps=max(1, int(round(fps)))))
     plt.close(fig)
     return str(path_gif)
+
+
+def _arm_colour(name: str) -> str:
+    """Stick colour of a bone in the shared style (left arm red, right arm blue)."""
+    from jaxlrl.viz import style
+
+    c = _colour(name)
+    return {"tab:red": style.LEFT_ARM, "tab:blue": style.RIGHT_ARM}.get(c, style.BODY)
+
+
+def draw_stick(ax, joints, parents, names, h: int, v: int, *, lw: float = 2.0, off=(0.0, 0.0)):
+    """One stick figure of ``joints [J, 3]`` projected on axes ``(h, v)`` into ``ax``;
+    returns the line artists (one per bone)."""
+    P = np.asarray(joints, float)
+    return [
+        ax.plot(
+            [P[p, h] + off[0], P[j, h] + off[0]],
+            [P[p, v] + off[1], P[j, v] + off[1]],
+            color=_arm_colour(names[j]),
+            lw=lw,
+            solid_capstyle="round",
+        )[0]
+        for j, p in enumerate(parents)
+        if p >= 0
+    ]
+
+
+def _box_patch(lo, hi, kind: str, h: int, v: int):
+    from jaxlrl.viz import style
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    xy, w, ht = (lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v]
+    if kind == "target":
+        return plt.Rectangle(
+            xy, w, ht, fc=style.TARGET, ec=style.TARGET, alpha=0.3, lw=1.5, zorder=1
+        )
+    return plt.Rectangle(
+        xy, w, ht, fill=False, ec=style.OBSTACLE, hatch=style.OBSTACLE_HATCH, lw=1.5, zorder=1.5
+    )
+
+
+_TWO_VIEWS = (("front (x lateral, y up)", 0, 1), ("side (z forward, y up)", 2, 1))
+
+
+def animate_punch(
+    joints,
+    parents,
+    names,
+    path_gif: str | os.PathLike,
+    *,
+    effector: int,
+    boxes: Sequence = (),
+    fps: float = 30.0,
+    title: str | None = None,
+    units: str = "",
+) -> str:
+    """A two-view (front and side) stick-figure GIF of a punch with the fist's trail.
+
+    The target (green, translucent) and the obstacles (red, hatched, above the target) are
+    drawn before the first frame, so every frame, the first included, shows them.
+
+    Args:
+      joints: ``[F, J, 3]`` joint positions per frame (x lateral, y up, z forward; the boxes'
+        reading).
+      parents: ``[J]`` parent per joint (-1 root); names: ``[J]`` joint names.
+      path_gif: output file.
+      effector: joint index of the fist (its trail is drawn).
+      boxes: ``(lo (3,), hi (3,), kind)`` with kind ``"target"`` or ``"obstacle"``.
+      fps: the GIF's frame rate (the frames' own).
+      title: title prefix.
+      units: axis unit label.
+
+    Returns:
+      the path written.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from jaxlrl.viz import style
+
+    X = np.asarray(joints, float)
+    fig, axes = plt.subplots(1, 2, figsize=(7.0, 5.2))
+    allp = np.concatenate(
+        [X.reshape(-1, 3)] + [np.stack([np.asarray(b[0]), np.asarray(b[1])]) for b in boxes]
+    )
+    lo_, hi_ = allp.min(0) - 2.0, allp.max(0) + 2.0
+    arts = []
+    for ax, (name, h, v) in zip(axes, _TWO_VIEWS):
+        ax.set_xlim(lo_[h], hi_[h])
+        ax.set_ylim(lo_[v], hi_[v])
+        ax.set_aspect("equal")
+        for lo, hi, kind in boxes:
+            ax.add_patch(_box_patch(lo, hi, kind, h, v))
+        ax.axhline(float(X[:, :, 1].min()), color="0.75", lw=0.8)
+        (trail,) = ax.plot([], [], "-", color=style.PATH, lw=1.6, zorder=4)
+        (tip,) = ax.plot([], [], "o", color=style.PATH, mec="0.1", ms=5, zorder=5)
+        lines = draw_stick(ax, X[0], parents, names, h, v)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel(units, fontsize=7)
+        ax.tick_params(labelsize=7)
+        arts.append((h, v, lines, trail, tip))
+    handles = style.stick_legend_handles()[:1] + [
+        plt.Line2D([], [], color=style.PATH, lw=1.6, label="fist trail")
+    ]
+    handles += style.box_legend_handles(path=False, start=False, obstacle=len(boxes) > 1)
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7, frameon=False)
+    label = fig.suptitle(title or "", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    segs = [(j, p) for j, p in enumerate(parents) if p >= 0]
+
+    def draw(f):
+        P = X[f]
+        for h, v, lines, trail, tip in arts:
+            for ln, (j, p) in zip(lines, segs):
+                ln.set_data([P[p, h], P[j, h]], [P[p, v], P[j, v]])
+            trail.set_data(X[: f + 1, effector, h], X[: f + 1, effector, v])
+            tip.set_data([P[effector, h]], [P[effector, v]])
+        label.set_text(f"{title + '  ' if title else ''}frame {f + 1}/{len(X)} ({fps:g} fps)")
+        return []
+
+    anim = FuncAnimation(fig, draw, frames=len(X), blit=False)
+    anim.save(str(path_gif), writer=PillowWriter(fps=max(1, int(round(fps)))))
+    plt.close(fig)
+    return str(path_gif)
+
+
+def plot_punch_strip(
+    joints,
+    parents,
+    names,
+    *,
+    n: int = 8,
+    hold: int = 0,
+    boxes: Sequence = (),
+    title: str | None = None,
+    units: str = "",
+) -> Figure:
+    """``n`` evenly spaced frames of a punch (its moving part: ``hold`` frames of guard
+    hold at each end left out), side view (z forward), each beside the task's boxes, with
+    frame numbers."""
+    X = np.asarray(joints, float)
+    a, b = hold, max(hold, len(X) - 1 - hold)
+    frames = np.unique(np.linspace(a, b, min(n, b - a + 1)).round().astype(int))
+    h, v = 2, 1
+    span = float(np.ptp(X[..., h]))
+    for lo, hi, _ in boxes:
+        span = max(span, float(np.max([hi[h], X[..., h].max()]) - np.min([lo[h], X[..., h].min()])))
+    spacing = span + 4.0
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.9 * len(frames)), 3.8))
+    for k, f in enumerate(frames):
+        off = k * spacing
+        for lo, hi, kind in boxes:
+            lo2, hi2 = np.array(lo, float), np.array(hi, float)
+            lo2[h] += off
+            hi2[h] += off
+            ax.add_patch(_box_patch(lo2, hi2, kind, h, v))
+        draw_stick(ax, X[f], parents, names, h, v, off=(off, 0.0))
+        ax.text(off + X[f, 0, h], X[..., v].min() - 3.0, f"frame {f + 1}", ha="center", fontsize=7)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_ylabel(f"y up ({units})" if units else "y up", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig

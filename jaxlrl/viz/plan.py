@@ -1,4 +1,5 @@
-"""Figures of a planning run: the reachable punching area (paper Figure 6) and Figure 7 panels."""
+"""Figures of a planning run: the reachable punching area (the paper's Figure 6), in the
+shared visual language of :mod:`jaxlrl.viz.style`."""
 
 from __future__ import annotations
 
@@ -6,7 +7,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["plot_reach", "box_edges"]
+from jaxlrl.viz import style
+
+__all__ = ["box_edges", "plot_reach"]
 
 
 def box_edges(lo, hi) -> list[np.ndarray]:
@@ -23,73 +26,147 @@ def box_edges(lo, hi) -> list[np.ndarray]:
     return edges
 
 
+def _quads(fist: np.ndarray, keep: np.ndarray, conf: np.ndarray):
+    """Grid cells whose four corners are kept: ``[C, 4, 3]`` corners and ``[C]`` confidence."""
+    k = keep[:-1, :-1] & keep[1:, :-1] & keep[1:, 1:] & keep[:-1, 1:]
+    ix, iy = np.nonzero(k)
+    corners = np.stack(
+        [fist[ix, iy], fist[ix + 1, iy], fist[ix + 1, iy + 1], fist[ix, iy + 1]], axis=1
+    )
+    c = np.mean([conf[ix, iy], conf[ix + 1, iy], conf[ix + 1, iy + 1], conf[ix, iy + 1]], axis=0)
+    return corners, c
+
+
 def plot_reach(
     fist,
     variance,
+    keep,
     *,
-    forward_min: float | None = None,
-    boxes: Sequence[tuple] = (),
+    threshold: float,
+    units: str,
+    data_ends=None,
     data_fist=None,
+    boxes: Sequence[tuple] = (),
     title: str | None = None,
 ):
-    """Reachable punching area: fist positions of all grid states (paper Figure 6).
+    """Reachable punching area (paper Figure 6): the fist positions of the confident grid
+    states past the forward threshold as a 3-D surface over the latent grid, beside the
+    training data's own end-points, and side and front projections.
 
     Args:
-      fist: ``[S, 3]`` fist position per grid state (body frame, data units; z forward).
-      variance: ``[S]`` GP variance per state (colour: log10).
-      forward_min: keep states with forward reach ``z > forward_min`` (the paper keeps
-        z > 15); ``None`` keeps the upper half of the z range.
-      boxes: ``(lo, hi, colour, label)`` AABBs to draw (targets/obstacles).
-      data_fist: ``[N, 3]`` fist positions of the training frames (drawn small, grey).
-      title: figure title.
+      fist: ``[nx, ny, 3]`` fist position of every grid state, in the task reading (x
+        lateral, y up, z forward).
+      variance: ``[nx, ny]`` GP variance per state.
+      keep: ``[nx, ny]`` bool, the states drawn (confident and ``z > threshold``).
+      threshold: the forward threshold (for the title).
+      units: the reading's name (axis labels), e.g. ``"inch from the root"``.
+      data_ends: ``[P, 3]`` the training sequences' end-points (fist at each punch's
+        farthest forward reach), same reading.
+      data_fist: ``[N, 3]`` every training frame's fist, same reading (small grey dots).
+      boxes: ``(lo, hi, kind, label)`` with kind ``"target"`` or ``"obstacle"``.
+      title: figure title (default: the counts).
 
     Returns:
-      The matplotlib Figure (3-D scatter plus side and front projections).
+      The matplotlib Figure.
     """
     import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     fist = np.asarray(fist, float)
-    variance = np.asarray(variance, float)
-    if forward_min is None:
-        forward_min = float(np.median(fist[:, 2]))
-    keep = fist[:, 2] > forward_min
-    c = np.log10(variance[keep] + 1e-12)
-    fig = plt.figure(figsize=(15, 5))
-    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
-    sc = ax3.scatter(fist[keep, 0], fist[keep, 2], fist[keep, 1], c=c, s=4, cmap="viridis_r")
-    ax3.set_xlabel("x (lateral)")
-    ax3.set_ylabel("z (forward)")
-    ax3.set_zlabel("y (up)")
+    keep = np.asarray(keep, bool)
+    conf = style.confidence(variance)
+    norm = style.confidence_norm(np.asarray(variance)[keep] if keep.any() else variance)
+    cmap = plt.get_cmap(style.CONFIDENCE_CMAP)
+    fig = plt.figure(figsize=(16, 5.6))
+    gs = fig.add_gridspec(1, 3, width_ratios=[1.35, 1, 1], wspace=0.3)
+    ax3 = fig.add_subplot(gs[0], projection="3d")
+
+    def to3(p):  # plot axes: x lateral, z forward (depth), y up
+        return p[..., [0, 2, 1]]
+
+    quads, qc = _quads(fist, keep, conf)
+    if len(quads):
+        poly = Poly3DCollection(
+            to3(quads), facecolors=cmap(norm(qc)), edgecolors="0.35", linewidths=0.2, alpha=0.9
+        )
+        ax3.add_collection3d(poly)
+    pk = fist[keep]
+    ax3.scatter(*to3(pk).T, c=conf[keep], cmap=style.CONFIDENCE_CMAP, norm=norm, s=3)
+    if data_ends is not None and len(data_ends):
+        de = to3(np.asarray(data_ends, float))
+        ax3.scatter(*de.T, marker="^", c="black", s=22, depthshade=False, label="data end-points")
+    for lo, hi, kind, _ in boxes:
+        colour = style.TARGET if kind == "target" else style.OBSTACLE
+        for e in box_edges(lo, hi):
+            ax3.plot(
+                *to3(e).T, color=colour, lw=0.9, alpha=0.55, ls="-" if kind == "target" else "--"
+            )
+    ax3.set_xlabel(f"x lateral ({units})", fontsize=8)
+    ax3.set_ylabel(f"z forward ({units})", fontsize=8)
+    ax3.set_zlabel(f"y up ({units})", fontsize=8)
+    ax3.view_init(elev=18, azim=-62)
+    if data_ends is not None and len(data_ends):
+        ax3.legend(loc="upper left", fontsize=7)
     views = [
-        (fig.add_subplot(1, 3, 2), 2, 1, "side view: z forward, y up"),
-        (fig.add_subplot(1, 3, 3), 0, 1, "front view: x lateral, y up"),
+        (fig.add_subplot(gs[1]), 2, 1, "side view (z forward, y up)"),
+        (fig.add_subplot(gs[2]), 0, 1, "front view (x lateral, y up)"),
     ]
     for ax, h, v, name in views:
         if data_fist is not None:
             d = np.asarray(data_fist)
-            ax.scatter(d[:, h], d[:, v], s=2, c="0.7", label="training frames")
-        ax.scatter(fist[keep, h], fist[keep, v], c=c, s=4, cmap="viridis_r")
-        ax.set_title(name)
-        ax.set_aspect("equal", adjustable="datalim")
-    for lo, hi, colour, label in boxes:
-        for e in box_edges(lo, hi):
-            ax3.plot(e[:, 0], e[:, 2], e[:, 1], color=colour, lw=1)
-        for ax, h, v, _ in views:
-            ax.add_patch(
-                plt.Rectangle(
-                    (lo[h], lo[v]),
-                    hi[h] - lo[h],
-                    hi[v] - lo[v],
-                    fill=False,
-                    ec=colour,
-                    lw=1.5,
-                    label=label,
-                )
+            ax.scatter(d[:, h], d[:, v], s=2, c="0.75", label="training frames", zorder=1)
+        sc = ax.scatter(
+            pk[:, h],
+            pk[:, v],
+            c=conf[keep],
+            cmap=style.CONFIDENCE_CMAP,
+            norm=norm,
+            s=6,
+            label="confident grid states",
+            zorder=2,
+        )
+        if data_ends is not None and len(data_ends):
+            de = np.asarray(data_ends)
+            ax.scatter(
+                de[:, h], de[:, v], marker="^", c="black", s=22, label="data end-points", zorder=4
             )
-    fig.colorbar(sc, ax=[a for a, *_ in views], label="log10 GP variance", shrink=0.8)
-    views[0][0].legend(loc="lower left", fontsize=7)
+        for lo, hi, kind, label in boxes:
+            lo, hi = np.asarray(lo), np.asarray(hi)
+            rect = {
+                "fill": True,
+                "fc": style.TARGET,
+                "ec": style.TARGET,
+                "alpha": 0.35,
+                "lw": 1.5,
+                "zorder": 3,
+            }
+            if kind != "target":
+                rect = {
+                    "fill": False,
+                    "ec": style.OBSTACLE,
+                    "hatch": style.OBSTACLE_HATCH,
+                    "lw": 1.5,
+                    "zorder": 3.5,
+                }
+            ax.add_patch(
+                plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], label=label, **rect)
+            )
+        if h == 2:
+            ax.axvline(threshold, color="0.3", lw=0.8, ls=":", label=f"z = {threshold:g}")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel(("z forward" if h == 2 else "x lateral") + f" ({units})", fontsize=8)
+        ax.set_ylabel(f"y up ({units})", fontsize=8)
+        ax.set_aspect("equal", adjustable="datalim")
+    fig.colorbar(sc, ax=[views[0][0], views[1][0]], label=style.CONFIDENCE_LABEL, shrink=0.85)
+    views[0][0].legend(loc="lower left", fontsize=6, framealpha=0.85)
+    n_data = 0 if data_fist is None else int((np.asarray(data_fist)[:, 2] > threshold).sum())
     fig.suptitle(
         title
-        or f"reachable punching area: {int(keep.sum())} grid states with z > {forward_min:.1f}"
+        or (
+            f"reachable punching area: {int(keep.sum())} confident grid states put the fist past "
+            f"z > {threshold:g} ({units})"
+            + ("" if data_fist is None else f"; the data: {n_data} of {len(data_fist)} frames")
+        ),
+        fontsize=10,
     )
     return fig
