@@ -62,7 +62,13 @@ def _dense(latent_path: np.ndarray, node_joints: np.ndarray, step: float) -> np.
 
 
 def _mean_pose(model: LatentModel, x: np.ndarray) -> np.ndarray:
-    return np.asarray(predict(model, np.asarray(x, np.asarray(model.x).dtype))[0], np.float64)
+    """GP mean pose ``[M, D]`` at ``x [M, Q]``; ``x`` is padded to a power-of-two length (at
+    least 64) so paths of many lengths share a few compiled shapes."""
+    x = np.asarray(x, np.asarray(model.x).dtype)
+    m = len(x)
+    size = max(64, 1 << (m - 1).bit_length())
+    padded = np.concatenate([x, np.repeat(x[-1:], size - m, 0)])
+    return np.asarray(predict(model, padded)[0], np.float64)[:m]
 
 
 def punch_frames(

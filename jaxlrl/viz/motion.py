@@ -283,7 +283,7 @@ def animate_punch(
     Returns:
       the path written.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     from jaxlrl.viz import style
 
@@ -316,20 +316,40 @@ def animate_punch(
     label = fig.suptitle(title or "", fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
     segs = [(j, p) for j, p in enumerate(parents) if p >= 0]
-
-    def draw(f):
+    moving = [label] + [a for _, _, lines, trail, tip in arts for a in (*lines, trail, tip)]
+    for a in moving:  # drawn per frame over a background rendered once (blitting)
+        a.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for f in range(len(X)):
         P = X[f]
+        canvas.restore_region(background)
         for h, v, lines, trail, tip in arts:
             for ln, (j, p) in zip(lines, segs):
                 ln.set_data([P[p, h], P[j, h]], [P[p, v], P[j, v]])
             trail.set_data(X[: f + 1, effector, h], X[: f + 1, effector, v])
             tip.set_data([P[effector, h]], [P[effector, v]])
         label.set_text(f"{title + '  ' if title else ''}frame {f + 1}/{len(X)} ({fps:g} fps)")
-        return []
-
-    anim = FuncAnimation(fig, draw, frames=len(X), blit=False)
-    anim.save(str(path_gif), writer=PillowWriter(fps=max(1, int(round(fps)))))
+        for a in moving:
+            if a.axes is not None:
+                a.axes.draw_artist(a)
+            else:
+                fig.draw_artist(a)
+        frame = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+        if not images:  # one palette for the whole GIF, from its first frame
+            palette = frame.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+        images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
     plt.close(fig)
+    images[0].save(
+        str(path_gif),
+        save_all=True,
+        append_images=images[1:],
+        duration=max(20, int(round(1000.0 / fps / 10.0)) * 10),
+        loop=0,
+        disposal=1,
+    )
     return str(path_gif)
 
 
