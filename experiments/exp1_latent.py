@@ -3,10 +3,13 @@
 * Figure 2/3 analogue: standard GPLVM vs GPDM latent maps (training points, temporal lines,
   log-variance background) for 3 sequences (one per pattern) and for the whole dataset,
   with the continuity metrics printed on each panel;
-* Figure 5 analogue: the GPDM map with the three patterns coloured, and a strip of poses
-  synthesised at grid points between the training data;
-* Figure 6 analogue: the reachable punching area (fist positions of all grid states with
-  forward reach above a threshold).
+* Figure 5 analogue: the GPDM map with the three patterns coloured, and poses synthesised at
+  confident grid points chosen to span the space, each linked to its point;
+* Figure 6 analogue: the reachable punching area (fist positions of the confident grid states
+  past the paper's z > 15, inches from the pelvis, as a 3-D surface beside the data's
+  end-points).
+
+The figures are the run folders' own (``jaxlrl.pipeline.figures``).
 
 Run: ``python experiments/exp1_latent.py [--data cmu] [--quick]``; writes
 ``experiments/results/exp1_<data>.json`` and ``exp1_<data>_*.png``.
@@ -31,9 +34,8 @@ from _common import parser, plan_config, write_json  # noqa: E402
 
 from jaxlrl import latent, motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.pipeline import figures as PF  # noqa: E402
 from jaxlrl.viz import latent as vlat  # noqa: E402
-from jaxlrl.viz import motion as vmot  # noqa: E402
-from jaxlrl.viz import plan as vplan  # noqa: E402
 
 #: Latent models compared; "gpdm-unbalanced" is Wang et al.'s MAP GPDM (λ = 1), "gpdm" the
 #: balanced GPDM (λ = D/Q, Urtasun et al. 2006) the planner uses.
@@ -65,9 +67,10 @@ def panel_title(kind, m):
     )
 
 
-def _grid_background(grid):
-    """``(gx, gy, variance)`` of a grid, for a latent-map panel's background."""
-    return (np.asarray(grid.axes[0]), np.asarray(grid.axes[1]), np.asarray(grid.variance))
+def _grid_background(model, grid):
+    """``(gx, gy, variance)`` on a grid 4× finer than the planning grid, for a smooth
+    latent-map panel background."""
+    return PF.fine_variance(model, *grid.axes)
 
 
 def _figures_2_3(subsets, cfg, args, out, results):
@@ -84,8 +87,15 @@ def _figures_2_3(subsets, cfg, args, out, results):
                 f"[{name}] {kind}: "
                 + ", ".join(f"{k} {v:.3f}" for k, v in m.items() if isinstance(v, float))
             )
-            panels.append((panel_title(kind, m), np.asarray(model.x), _grid_background(grid)))
-        fig = vlat.plot_latent_maps(panels, np.asarray(d.seq_starts), groups=vlat.pattern_groups(d))
+            panels.append(
+                (panel_title(kind, m), np.asarray(model.x), _grid_background(model, grid))
+            )
+        fig = vlat.plot_latent_maps(
+            panels,
+            np.asarray(d.seq_starts),
+            patterns=vlat.sequence_labels(d, "pattern"),
+            hands=vlat.sequence_labels(d, "hand", "left"),
+        )
         fig.suptitle(
             f"GPLVM vs GPDM (balanced, unbalanced), {name} sequences ({args.data})", y=1.03
         )
@@ -94,50 +104,17 @@ def _figures_2_3(subsets, cfg, args, out, results):
     return models
 
 
-def _pattern_centres(x, ds, groups):
-    """The mean latent point of each pattern's frames, in pattern order."""
-    ends = np.r_[ds.seq_starts[1:], ds.n_frames]
-    return [
-        x[
-            np.concatenate(
-                [np.arange(s, e) for s, e, g2 in zip(ds.seq_starts, ends, groups) if g2 == g]
-            )
-        ].mean(0)
-        for g in np.unique(groups)
-    ]
-
-
-def _figure_5(ds, groups, model, grid, out, data):
-    """GPDM map (patterns coloured) + poses synthesised between training data."""
-    x = np.asarray(model.x)
-    centres = _pattern_centres(x, ds, groups)
-    a, b = centres[0], centres[-1]
-    line = np.linspace(a, b, 8)
-    idx = [P.grid_state(grid, p) for p in line]
-    fig, axes = plt.subplots(2, 1, figsize=(14, 10))
-    vlat.draw_latent_map(
-        axes[0],
-        x,
-        ds.seq_starts,
-        groups,
-        _grid_background(grid),
-        "GPDM latent space, patterns coloured; white crosses: synthesised poses below",
-    )
-    pts = np.asarray(grid.points)[idx]
-    axes[0].plot(pts[:, 0], pts[:, 1], "wx-", ms=9, mew=2)
-    vmot.plot_stick_figures(
-        ds.skeleton,
-        np.asarray(grid.mean_pose)[idx],
-        n=8,
-        ax=axes[1],
-        title="poses synthesised at grid points between the patterns",
-    )
+def _figure_5(ds, model, grid, out, data):
+    """GPDM map (patterns coloured) + poses synthesised at confident grid points spanning the
+    space (``jaxlrl.pipeline.figures.fig5_figure``, the run folders' ``fig5.png``)."""
+    fig = PF.fig5_figure(ds, model, grid)
     fig.savefig(out / f"exp1_{data}_fig5.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
 
 
-def _figure_6(ds, grid, out, data):
-    """The reachable punching area; returns its summary for the results."""
+def _figure_6(ds, model, grid, out, data):
+    """The reachable punching area (``fig6_figure``: confident grid states past z > 15 in
+    the paper's reading, inches from the pelvis); returns its summary for the results."""
     fist_data = motion.fk_numpy(ds.skeleton, ds.Y)[:, motion.effector_index(ds.skeleton)]
     thr = float(np.quantile(fist_data[:, 2], 0.5))
     fist = np.asarray(grid.fist)
@@ -148,8 +125,9 @@ def _figure_6(ds, grid, out, data):
         "fist_max": fist.max(0).tolist(),
         "data_fist_min": fist_data.min(0).tolist(),
         "data_fist_max": fist_data.max(0).tolist(),
+        "paper_threshold": PF.reach_stats(ds, model, grid),
     }
-    fig = vplan.plot_reach(fist, np.asarray(grid.variance), forward_min=thr, data_fist=fist_data)
+    fig = PF.fig6_figure(ds, model, grid, tasks=P.paper_task_file().tasks)
     fig.savefig(out / f"exp1_{data}_fig6.png", dpi=90, bbox_inches="tight")
     plt.close(fig)
     return reach
@@ -184,8 +162,8 @@ def main():
     }
     models = _figures_2_3(subsets, cfg, args, out, results)
     model, grid = models[("all", "gpdm")]
-    _figure_5(ds, groups, model, grid, out, args.data)
-    results["reach"] = _figure_6(ds, grid, out, args.data)
+    _figure_5(ds, model, grid, out, args.data)
+    results["reach"] = _figure_6(ds, model, grid, out, args.data)
     results["gpdm_beats_gplvm"] = _gpdm_beats_gplvm(results)
     write_json(out / f"exp1_{args.data}.json", results)
 

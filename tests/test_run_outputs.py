@@ -179,7 +179,7 @@ def _render_page(report: Path) -> _Page:
     return page
 
 
-def _check_report(folder: Path, n_images: int):
+def _check_report(folder: Path, n_images: int, numbers: str = "summary.json"):
     report = folder / "report.html"
     text = report.read_text()
     assert "http://" not in text and "https://" not in text  # nothing outside the file
@@ -190,8 +190,8 @@ def _check_report(folder: Path, n_images: int):
     assert page.body.get("data-images-loaded") == str(n_images)
     for i in page.imgs:
         assert int(i["data-natural-width"]) > 0 and int(i["data-natural-height"]) > 0, i["alt"]
-    summary = json.loads((folder / "summary.json").read_text())
-    assert {k.split(".")[0] for k in page.cells} >= {"tasks", "punches", "reach", "wall_s"}
+    summary = json.loads((folder / numbers).read_text())
+    assert page.cells
     for key, shown in page.cells.items():
         want = _lookup(summary, key)
         if want is None:
@@ -206,7 +206,8 @@ def _check_report(folder: Path, n_images: int):
 def test_report_opens_in_headless_chromium_with_every_figure_and_the_summary(demo):
     # 4 figures + a frame strip per task + a GIF per task
     page = _check_report(demo, len(FIGURES) + 2 * len(TASKS))
-    assert any("success_rate" in k for k in page.cells)
+    assert {k.split(".")[0] for k in page.cells} >= {"tasks", "punches", "reach", "wall_s"}
+    assert sum(k.endswith(".success_rate") for k in page.cells) == len(TASKS)
 
 
 def test_render_rebuilds_figures_gifs_exports_and_report(demo, rendered):
@@ -218,3 +219,11 @@ def test_render_rebuilds_figures_gifs_exports_and_report(demo, rendered):
             a = (demo / "exports" / f"punch_{t}.{ext}").read_bytes()
             assert (rendered / "exports" / f"punch_{t}.{ext}").read_bytes() == a
     _check_report(rendered, len(FIGURES) + 2 * len(TASKS))
+
+
+def test_fit_folder_gets_a_report_too(tmp_path):
+    out = tmp_path / "fit"
+    args = ["fit", "--synthetic", "--variations", "2", "--frames", "20", "--iters", "5"]
+    assert main([*args, "--out", str(out), "--json"]) == 0
+    page = _check_report(out, 1, numbers="fit.json")  # the latent map
+    assert {"objective", "trustworthiness", "continuity"} <= set(page.cells)

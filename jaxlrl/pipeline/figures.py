@@ -29,15 +29,19 @@ from jaxlrl.pipeline.coords import PAPER_READING, Reading, to_reading
 from jaxlrl.pipeline.plan import PlanResult
 from jaxlrl.pipeline.punch import PunchFrames
 from jaxlrl.pipeline.rundir import RunDir
-from jaxlrl.pipeline.space import LatentGrid
+from jaxlrl.pipeline.space import LatentGrid, grid_state
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import plan as vplan
 from jaxlrl.viz import rl as vrl
+from jaxlrl.viz.style import confidence_norm
 
 __all__ = [
     "FIG6_THRESHOLD",
     "FINE",
+    "fig5_figure",
+    "fig6_figure",
+    "fig7_figure",
     "fine_variance",
     "reach_stats",
     "task_boxes",
@@ -147,7 +151,16 @@ def _data_end_points(fist: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.stack([fist[s + int(np.argmax(fist[s:e, 2]))] for s, e in zip(starts, ends)])
 
 
-def _fig6(figs, dataset, model, grid, reading, result, written) -> None:
+def fig6_figure(
+    dataset: Dataset,
+    model: LatentModel,
+    grid: LatentGrid,
+    *,
+    reading: Reading = PAPER_READING,
+    tasks: tuple = (),
+) -> Figure:
+    """The paper's Figure 6: the fist positions of the confident grid states past ``z > 15``
+    in ``reading`` as a 3-D surface beside the data's end-points, with the tasks' boxes."""
     unit = dataset.skeleton.length_unit
     eff = effector_index(dataset.skeleton, "left_fist")
     nx, ny = (len(a) for a in grid.axes)
@@ -157,7 +170,7 @@ def _fig6(figs, dataset, model, grid, reading, result, written) -> None:
     data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     boxes = []
-    for task in result.tasks if result is not None else ():
+    for task in tasks:
         boxes += [(lo, hi, kind, f"({task.name}) {kind}") for lo, hi, kind in task_boxes(task)]
     fig = vplan.plot_reach(
         fist.reshape(nx, ny, 3),
@@ -169,7 +182,7 @@ def _fig6(figs, dataset, model, grid, reading, result, written) -> None:
         data_fist=data,
         boxes=_distinct_boxes(boxes),
     )
-    _save(fig, figs / "fig6.png", written)
+    return fig
 
 
 def _distinct_boxes(boxes: list) -> list:
@@ -202,7 +215,22 @@ def _fig5_states(grid: LatentGrid, model: LatentModel, start: int, k: int) -> np
     return chosen[np.argsort(np.asarray(grid.points)[chosen, 0])]
 
 
-def _fig5(figs, dataset, model, grid, reading, start, fine, written) -> None:
+def fig5_figure(
+    dataset: Dataset,
+    model: LatentModel,
+    grid: LatentGrid,
+    *,
+    reading: Reading = PAPER_READING,
+    start: int | None = None,
+    fine: tuple | None = None,
+) -> Figure:
+    """The paper's Figure 5: the latent map with its patterns and poses synthesised at
+    confident grid points spanning the space (from the ``start`` state, default the guard
+    frame's, each next the farthest in pose space from those chosen)."""
+    if start is None:
+        start = grid_state(grid, np.asarray(model.x)[dataset.guard_frame])
+    if fine is None:
+        fine = fine_variance(model, *grid.axes)
     states = _fig5_states(grid, model, start, FIG5_POSES)
     unit = dataset.skeleton.length_unit
     joints = _in_reading(np.asarray(grid.joints)[states], reading, unit)
@@ -222,7 +250,7 @@ def _fig5(figs, dataset, model, grid, reading, start, fine, written) -> None:
         point_labels=caps,
         **_labels(dataset),
     )
-    _save(fig, figs / "fig5.png", written)
+    return fig
 
 
 def _return_limits(result: PlanResult, t: int) -> tuple[float, float]:
@@ -235,7 +263,9 @@ def _return_limits(result: PlanResult, t: int) -> tuple[float, float]:
     return lo, float(rc.target_reward)
 
 
-def _fig7(figs, grid, result, fine, written) -> None:
+def fig7_figure(grid: LatentGrid, result: PlanResult, fine: tuple) -> Figure:
+    """The paper's Figure 7: per task the best path on the confidence map (``fine``:
+    :func:`fine_variance`), steps and return per episode over seeds."""
     gx, gy = (np.asarray(a) for a in grid.axes)
     var = np.asarray(grid.variance)
     b = result.batch
@@ -263,14 +293,7 @@ def _fig7(figs, grid, result, fine, written) -> None:
                 "return_limits": _return_limits(result, t),
             }
         )
-    fig = vrl.plot_task_panels(panels, fine=fine, norm=vlat_norm(fine))
-    _save(fig, figs / "fig7.png", written)
-
-
-def vlat_norm(fine):
-    from jaxlrl.viz.style import confidence_norm
-
-    return confidence_norm(fine[2])
+    return vrl.plot_task_panels(panels, fine=fine, norm=confidence_norm(fine[2]))
 
 
 def _punches(run, dataset, result, punches, reading, written, animate) -> None:
@@ -345,11 +368,15 @@ def write_figures(
     fine = fine_variance(model, gx, gy)
     if len({kind for _, kind in compare or {}}) > 1:  # both kinds: the comparison
         _save(draw_fig2_3(compare), figs / "fig2_3.png", written)
-    start = int(result.start_states[0]) if result is not None else 0
-    _fig5(figs, dataset, model, grid, reading, start, fine, written)
-    _fig6(figs, dataset, model, grid, reading, result, written)
+    start = int(result.start_states[0]) if result is not None else None
+    fig = fig5_figure(dataset, model, grid, reading=reading, start=start, fine=fine)
+    _save(fig, figs / "fig5.png", written)
+    tasks = result.tasks if result is not None else ()
+    _save(
+        fig6_figure(dataset, model, grid, reading=reading, tasks=tasks), figs / "fig6.png", written
+    )
     if result is None:
         return written
-    _fig7(figs, grid, result, fine, written)
+    _save(fig7_figure(grid, result, fine), figs / "fig7.png", written)
     _punches(run, dataset, result, punches, reading, written, animate)
     return written

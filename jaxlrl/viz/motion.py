@@ -12,6 +12,13 @@ from matplotlib.figure import Figure  # noqa: E402
 _VIEWS = {"side": (2, 1), "front": (0, 1), "top": (0, 2)}  # (horizontal axis, vertical axis)
 
 
+def _box_colour(c: str) -> str:
+    """A box's colour: the shared style's for ``"target"`` / ``"obstacle"``, else ``c``."""
+    from jaxlrl.viz import style
+
+    return {"target": style.TARGET, "obstacle": style.OBSTACLE}.get(c, c)
+
+
 def _segments(skeleton):
     return [(j, p) for j, p in enumerate(skeleton.parents) if p >= 0]
 
@@ -81,7 +88,11 @@ def plot_stick_figures(
             lo, hi = np.asarray(lo), np.asarray(hi)
             ax.add_patch(
                 plt.Rectangle(
-                    (lo[h] + off, lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.25
+                    (lo[h] + off, lo[v]),
+                    hi[h] - lo[h],
+                    hi[v] - lo[v],
+                    color=_box_colour(col),
+                    alpha=0.25,
                 )
             )
         for j, p in _segments(skeleton):
@@ -176,7 +187,7 @@ def animate_stick(
     h, v = _VIEWS[view]
     items = []
     for k, b in enumerate(boxes):
-        col = b[2] if len(b) > 2 else ("tab:green" if k == 0 else "tab:red")
+        col = _box_colour(b[2]) if len(b) > 2 else ("tab:green" if k == 0 else "tab:red")
         items.append((np.asarray(b[0]), np.asarray(b[1]), col))
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     pts = [X[..., [h, v]].reshape(-1, 2)] + [
