@@ -11,7 +11,8 @@ Layout::
     config.json      {"config": PlanConfig, "tasks": TaskFile, "model": model folder (plan)}
     model/           latent-model checkpoint          fit_state/   fit checkpoints (resume)
     policies/        learner checkpoints (resume)     policy/      final Q-tables, curves
-    figures/ animations/ exports/                     summary.json
+    compare/         Figure 2/3 comparison fits       figures/ animations/ exports/
+    summary.json     report.html (written with summary.json)
 """
 
 from __future__ import annotations

@@ -26,15 +26,17 @@ def box_edges(lo, hi) -> list[np.ndarray]:
     return edges
 
 
-def _quads(fist: np.ndarray, keep: np.ndarray, conf: np.ndarray):
-    """Grid cells whose four corners are kept: ``[C, 4, 3]`` corners and ``[C]`` confidence."""
-    k = keep[:-1, :-1] & keep[1:, :-1] & keep[1:, 1:] & keep[:-1, 1:]
-    ix, iy = np.nonzero(k)
-    corners = np.stack(
-        [fist[ix, iy], fist[ix + 1, iy], fist[ix + 1, iy + 1], fist[ix, iy + 1]], axis=1
-    )
-    c = np.mean([conf[ix, iy], conf[ix + 1, iy], conf[ix + 1, iy + 1], conf[ix, iy + 1]], axis=0)
-    return corners, c
+def _triangles(fist: np.ndarray, keep: np.ndarray, conf: np.ndarray):
+    """Each grid cell's two triangles whose three corners are kept: ``[C, 3, 3]`` corners
+    and ``[C]`` mean confidence (the surface of the kept states over the latent grid)."""
+    c00, c10 = (slice(None, -1), slice(None, -1)), (slice(1, None), slice(None, -1))
+    c11, c01 = (slice(1, None), slice(1, None)), (slice(None, -1), slice(1, None))
+    tris, confs = [], []
+    for corners in ((c00, c10, c11), (c00, c11, c01)):
+        k = np.logical_and.reduce([keep[c] for c in corners])
+        tris.append(np.stack([fist[c][k] for c in corners], axis=1))
+        confs.append(np.mean([conf[c][k] for c in corners], axis=0))
+    return np.concatenate(tris), np.concatenate(confs)
 
 
 def plot_reach(
@@ -84,14 +86,16 @@ def plot_reach(
     def to3(p):  # plot axes: x lateral, z forward (depth), y up
         return p[..., [0, 2, 1]]
 
-    quads, qc = _quads(fist, keep, conf)
-    if len(quads):
+    tris, tc = _triangles(fist, keep, conf)
+    if len(tris):
         poly = Poly3DCollection(
-            to3(quads), facecolors=cmap(norm(qc)), edgecolors="0.35", linewidths=0.2, alpha=0.9
+            to3(tris), facecolors=cmap(norm(tc)), edgecolors="0.35", linewidths=0.2, alpha=0.9
         )
         ax3.add_collection3d(poly)
     pk = fist[keep]
-    ax3.scatter(*to3(pk).T, c=conf[keep], cmap=style.CONFIDENCE_CMAP, norm=norm, s=3)
+    ax3.scatter(
+        *to3(pk).T, c=conf[keep], cmap=style.CONFIDENCE_CMAP, norm=norm, s=9, depthshade=False
+    )
     if data_ends is not None and len(data_ends):
         de = to3(np.asarray(data_ends, float))
         ax3.scatter(*de.T, marker="^", c="black", s=22, depthshade=False, label="data end-points")

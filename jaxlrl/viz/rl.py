@@ -112,13 +112,16 @@ def _mask_image(ax, gx, gy, mask, *, colour: str, hatch: str | None, zorder: flo
     m = np.asarray(mask, float).reshape(nx, ny).T
     if not m.any():
         return
-    kw = {"colors": [colour] if hatch is None else ["none"], "alpha": alpha}
-    if hatch:
-        kw["hatches"] = [hatch]
-    cs = ax.contourf(gx, gy, m, levels=[0.5, 1.5], **kw)
+    import matplotlib
+
+    if hatch is None:
+        cs = ax.contourf(gx, gy, m, levels=[0.5, 1.5], colors=[colour], alpha=alpha)
+    else:  # hatch only, in the obstacle's colour, over a light wash so it reads on dark areas
+        with matplotlib.rc_context({"hatch.color": colour, "hatch.linewidth": 1.2}):
+            cs = ax.contourf(
+                gx, gy, m, levels=[0.5, 1.5], colors=["white"], alpha=0.35, hatches=[hatch]
+            )
     cs.set_zorder(zorder)
-    if hatch:
-        cs.set_edgecolor(colour)
     line = ax.contour(gx, gy, m, levels=[0.5], colors=[colour], linewidths=1.4)
     line.set_zorder(zorder + 0.1)
 
@@ -258,7 +261,9 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
                 ax.axhline(pn[lim][1], color="0.4", lw=0.8, ls=":", label="largest possible return")
             ax.set_ylabel(ylabel if t == 0 else "")
             ax.grid(alpha=0.3)
-        axes[2, t].set_xlabel("episode")
+        axes[2, t].set_xlabel("episode (log scale)")
+        for row in (1, 2):
+            axes[row, t].set_xscale("log")
     axes[1, 0].legend(fontsize=7, loc="upper right")
     axes[2, 0].legend(
         handles=[axes[2, 0].lines[-1]], fontsize=7, loc="lower right", framealpha=0.85
