@@ -150,7 +150,7 @@ def _choices(summary: dict) -> str:
             "plays like the capture (median step ≈ data step)",
         ),
     ]
-    return table_html(["choice", "value", "why"], [list(r) for r in rows])
+    return table_html(["choice", "value", "why"], [list(r) for r in rows], text=True)
 
 
 def write_report(folder: str | Path, summary: dict, *, kind: str) -> Path:

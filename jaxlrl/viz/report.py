@@ -23,7 +23,7 @@ h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-botto
 margin-top:1.8em}
 table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
 th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}
-th{background:#f2f2f2}td.l,th.l{text-align:left}
+th{background:#f2f2f2}td.l,th.l,table.text td,table.text th{text-align:left}
 figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:.85em;color:#555}
 pre{background:#f7f7f7;padding:.8em;overflow:auto;font-size:.8em}
@@ -57,10 +57,13 @@ def format_value(v) -> str:
     return html.escape(str(v))
 
 
-def table_html(header: Sequence[str], rows: Sequence[Sequence], *, keys=None) -> str:
+def table_html(
+    header: Sequence[str], rows: Sequence[Sequence], *, keys=None, text: bool = False
+) -> str:
     """An HTML table; ``keys[r][c]`` (or ``None``) is the ``data-key`` of a cell, whose
-    value is shown with :func:`format_value`. The first column is left-aligned."""
-    out = ["<table><tr>"]
+    value is shown with :func:`format_value`. The first column is left-aligned (every
+    column with ``text``)."""
+    out = ['<table class="text"><tr>' if text else "<table><tr>"]
     out += [
         f'<th class="{"l" if i == 0 else ""}">{html.escape(h)}</th>' for i, h in enumerate(header)
     ]
