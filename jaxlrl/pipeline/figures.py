@@ -44,6 +44,7 @@ __all__ = [
     "fig7_figure",
     "fine_variance",
     "reach_stats",
+    "spread_states",
     "task_boxes",
     "write_figures",
     "write_latent_map",
@@ -197,21 +198,36 @@ def _distinct_boxes(boxes: list) -> list:
     return out
 
 
+def spread_states(joints: np.ndarray, candidates: np.ndarray, start: int, k: int) -> np.ndarray:
+    """``k`` of the ``candidates`` (state ids) spanning the poses they offer: ``start`` (or
+    the first candidate when ``start`` is not one), then each next the candidate farthest
+    (RMS joint distance, the minimum over those already chosen) from the chosen ones.
+
+    Args:
+      joints: ``[S, J, 3]`` joint positions per state.
+      candidates: ``[C]`` state ids to choose from.
+      start: the first state.
+      k: how many (at most ``C``).
+
+    Returns:
+      ``[min(k, C)]`` state ids in the order chosen.
+    """
+    flat = np.asarray(joints, np.float64).reshape(len(joints), -1)
+    cand = np.asarray(candidates, np.int64)
+    chosen = [int(start) if int(start) in set(cand.tolist()) else int(cand[0])]
+    d = np.full(cand.size, np.inf)
+    while len(chosen) < min(k, cand.size):
+        d = np.minimum(d, np.sqrt(np.mean((flat[cand] - flat[chosen[-1]]) ** 2, -1)))
+        chosen.append(int(cand[int(np.argmax(d))]))
+    return np.asarray(chosen)
+
+
 def _fig5_states(grid: LatentGrid, model: LatentModel, start: int, k: int) -> np.ndarray:
-    """``k`` confident grid states spanning the poses the space offers: from the start
-    (guard) state, each next one the confident state farthest in pose space (RMS joint
-    distance) from those already chosen; ordered by latent x₁."""
-    joints = np.asarray(grid.joints)
-    flat = joints.reshape(len(joints), -1)
+    """:func:`spread_states` over the confident grid states, ordered by latent x₁."""
     conf = np.flatnonzero(np.asarray(grid.variance) <= _confident_below(model))
     if conf.size == 0:
         conf = np.argsort(np.asarray(grid.variance))[: max(k, 1)]
-    chosen = [int(start) if start in set(conf.tolist()) else int(conf[0])]
-    d = np.full(conf.size, np.inf)
-    while len(chosen) < min(k, conf.size):
-        d = np.minimum(d, np.sqrt(np.mean((flat[conf] - flat[chosen[-1]]) ** 2, -1)))
-        chosen.append(int(conf[int(np.argmax(d))]))
-    chosen = np.asarray(chosen)
+    chosen = spread_states(np.asarray(grid.joints), conf, start, k)
     return chosen[np.argsort(np.asarray(grid.points)[chosen, 0])]
 
 
