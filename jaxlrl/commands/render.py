@@ -10,10 +10,11 @@ import sys
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "render",
-        help="redraw the figures and punch animations of a finished run",
+        help="redraw the figures, punch animations, exports and report of a finished run",
         description="Restores the latent model and the policy checkpoint of a run folder "
-        "(written by `jaxlrl demo` or `jaxlrl plan`) and draws its figures, punch "
-        "strips and GIFs again into --out (default RUN/render).",
+        "(written by `jaxlrl demo` or `jaxlrl plan`) and draws its figures (fig2_3 from "
+        "the run's compare/ fits, fig5, fig6, fig7), punch strips and GIFs, the AMC/BVH "
+        "exports, summary.json and report.html again into --out (default RUN/render).",
     )
     p.add_argument(
         "run", help="run folder (holds config.json, model/ or a model reference, policy/)"

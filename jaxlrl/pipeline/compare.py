@@ -82,7 +82,10 @@ def compare_models(
                     if not fit:
                         continue
                     cfg = dataclasses.replace(fit_cfg, model=kind)
-                    m, info = fit_latent(data, cfg)
+                    try:
+                        m, info = fit_latent(data, cfg)
+                    except JaxlrlError:  # a subset this model cannot fit: no panel for it
+                        continue
                     latent.save_model(
                         folder,
                         m,
