@@ -35,8 +35,16 @@ def pattern_groups(dataset) -> np.ndarray:
 
 
 def sequence_labels(dataset, key: str, default: str = "?") -> list[str]:
-    """``dataset.labels[p][key]`` of every sequence (e.g. ``"pattern"``, ``"hand"``)."""
-    return [str(lab.get(key, default)) for lab in dataset.labels]
+    """``dataset.labels[p][key]`` of every sequence (e.g. ``"pattern"``). For ``"hand"``, a
+    punch mirrored onto the left hand counts as ``"right"`` (the hand that threw it), so
+    maps tell captured left-hand punches from mirrored right-hand ones."""
+    out = []
+    for lab in dataset.labels:
+        v = str(lab.get(key, default))
+        if key == "hand" and lab.get("mirrored"):
+            v = "right"
+        out.append(v)
+    return out
 
 
 def draw_confidence(ax, var_grid, *, norm=None, colorbar: bool = True, zorder: float = 0):
