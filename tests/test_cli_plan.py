@@ -120,6 +120,8 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in s["tasks"]] == ["a", "b"]
     assert (out / "policy").is_dir() and (out / "exports/punch_b.bvh").is_file()
+    # the plan folder has its report, and fig2_3 from the comparison fits of the model's run
+    assert (out / "report.html").is_file() and (out / "figures/fig2_3.png").is_file()
     r = tmp_path / "render"
     assert main(["render", str(out), "--out", str(r), "--no-animate"]) == 0
     assert (r / "figures/fig7.png").stat().st_size > 10_000 and (r / "report.html").is_file()
