@@ -124,6 +124,27 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
     assert (r / "figures/paths.png").stat().st_size > 10_000
 
 
+def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
+    tasks = tmp_path / "tasks.json"
+    cfg = json.loads((demo_run / "config.json").read_text())
+    tasks.write_text(json.dumps({"task": cfg["tasks"]["task"]}))
+    out = tmp_path / "dp"
+    args = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out)]
+    assert main([*args, "--solver", "dp", "--no-animate", "--json"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert json.loads((out / "config.json").read_text())["config"]["solver"] == "dp"
+    for r in s["tasks"]:  # one "learner" per task, at the optimum by construction
+        if r["optimal_return"] > 0:
+            assert r["success_rate"] == 1.0 and r["optimal_fraction"] == 1.0
+            assert r["return_ratio"] == pytest.approx(1.0, abs=1e-5)
+        assert r["converged_episode"] == 0
+    batch = __import__("jaxlrl").rl.load_policy(out / "policy")[0]
+    assert batch.q.shape[0] == len(s["tasks"])
+    r = tmp_path / "render"
+    assert main(["render", str(out), "--out", str(r), "--no-animate"]) == 0
+    assert (r / "figures/paths.png").stat().st_size > 10_000
+
+
 def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):
     bad = tmp_path / "bad.toml"
     bad.write_text('[[task]]\nname = "x"\ntarget = { min = [0, 0, 0], max = [-1, 0, 0] }\n')

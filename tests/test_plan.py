@@ -22,7 +22,7 @@ def small():
         fit_iters=8,
         grid_shape=(16, 12),
         seeds=3,
-        learner={"episodes": 40, "max_steps": 60},
+        learner={"episodes": 120, "max_steps": 60},
     )
     ds = P.load_dataset(cfg)
     model, info = P.fit_latent(ds, cfg)
@@ -63,7 +63,7 @@ def test_pipeline_end_to_end(small, tmp_path):
     res = P.plan(model, ds, grid, tf, cfg)
     B = len(tf.tasks) * cfg.seeds
     assert res.batch.q.shape == (B, 16 * 12, 8)
-    assert res.batch.steps.shape == (B, 40)
+    assert res.batch.steps.shape == (B, 120)
     o = res.outcomes[0]
     # the best path starts at the guard state, follows grid moves and its poses are the
     # grid's mean poses, whose FK is what is returned
@@ -235,9 +235,11 @@ def test_task_file_settings_override_the_config(small):
         **{**tf.__dict__, "learner": {"max_steps": 30}, "reward": {"variance_weight": 2.0}}
     )
     prep = P.prepare_tasks(model, ds, grid, tf, cfg)
-    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 40, "max_steps": 30}
+    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 120, "max_steps": 30}
     assert prep.learner_config == rl.LearnerConfig(**want)
-    # the excess reward's reference is filled from the training data (its 95th percentile)
+    # the excess reward's reference is filled from the training data (the 95th percentile of
+    # the grid variance at the training latents)
+    np.testing.assert_array_equal(prep.data_variance, P.confidence_reference(grid, model.x))
     ref = np.quantile(prep.data_variance, P.CONFIDENT_QUANTILE)
     assert prep.reward_config == rl.RewardConfig(
         **{**P.PLAN_REWARD_DEFAULTS, "variance_weight": 2.0, "variance_ref": ref}
@@ -292,3 +294,64 @@ def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path
     # the grid (latent model -> poses -> FK) is rebuilt bit-identically
     g2 = P.build_grid(model, ds, cfg)
     np.testing.assert_array_equal(np.asarray(g2.fist), np.asarray(grid.fist))
+
+
+def test_confidence_reference_is_the_grid_variance_at_the_data_cells(small):
+    cfg, ds, model, grid = small
+    x = np.asarray(model.x)
+    pts, var = np.asarray(grid.points), np.asarray(grid.variance)
+    by_hand = sorted(var[int(np.argmin(((pts - xi) ** 2).sum(1)))] for xi in x)
+    np.testing.assert_array_equal(P.confidence_reference(grid, x), by_hand)
+    # a grid point itself is its own cell
+    np.testing.assert_array_equal(P.confidence_reference(grid, pts[[5, 7]]), np.sort(var[[5, 7]]))
+    for bad in (np.zeros((0, 2)), np.full((3, 2), np.nan), np.zeros(4)):
+        with pytest.raises(JaxlrlError) as err:
+            P.confidence_reference(grid, bad)
+        assert err.value.field == "latents"
+
+
+def test_reward_calibration_keeps_the_optimum_on_confident_states():
+    """On a small hand-made grid, the planner's reward (the confidence penalty) makes the
+    exact optimum take a confident detour that the graded variance term alone cuts through,
+    and the learners with the planner's settings find that path within the bound."""
+    # 9 x 5 grid; row iy = 2 is an unconfident band except for a confident gap at ix = 4
+    # (8 moves round through it, against 4 straight through the band)
+    nx, ny = 9, 5
+    var = np.full((nx, ny), 1e-3)
+    var[:, 2] = 2e-3  # just past the reference: the graded term alone costs little there
+    var[4, 2] = 1e-3
+    var[8, 0] = 5e-2  # the least confident state, far from both paths
+    start = 0 * ny + 0  # state s = ix * ny + iy
+    goal = 0 * ny + 4
+    eff = np.zeros((nx * ny, 3))
+    eff[goal] = (1.0, 1.0, 1.0)
+    mdp = rl.make_grid_mdp((nx, ny), var.reshape(-1), eff)
+    task = rl.Task(name="t", target=rl.Box((0.5, 0.5, 0.5), (1.5, 1.5, 1.5)))
+    ref = 1e-3  # every state off the band is as confident as the data
+    defaults = {**P.PLAN_REWARD_DEFAULTS, "variance_ref": ref}
+    lc = P.learner_config()
+    worst = {}
+    for label, reward in (
+        ("graded only", {**defaults, "confidence_penalty": 0.0}),
+        ("planner", defaults),
+    ):
+        ta = rl.compile_task(mdp, task, rl.RewardConfig(**reward))
+        opt = rl.value_iteration(mdp, rl.stack_tasks([ta]), lc.gamma)
+        path, n, ok = rl.greedy_path(mdp, ta, np.asarray(opt.q)[0], start, 100)
+        path = np.asarray(path)[: int(n)]
+        assert bool(ok), label
+        worst[label] = float(var.reshape(-1)[path].max())
+    assert worst["graded only"] > ref  # the short cut through the band
+    assert worst["planner"] <= ref  # the confident detour through the corridor
+    ta = rl.compile_task(mdp, task, rl.RewardConfig(**defaults))
+    batch = rl.run_batch(mdp, rl.stack_tasks([ta]), np.array([start]), np.arange(16), lc)
+    ok = np.asarray(batch.success).astype(bool)
+    assert ok.mean() == 1.0
+    vs = var.reshape(-1)
+    within = [
+        vs[np.asarray(batch.path[b])[: int(batch.path_len[b])]].max() <= ref
+        for b in np.flatnonzero(ok)
+    ]
+    assert np.mean(within) >= 0.9
+    # and they settle early: the greedy return within 1 % of its final value by episode 100
+    assert np.quantile(np.asarray(batch.converged_return_episode), 0.95) <= 100

@@ -60,7 +60,7 @@ def figure1_numpy(next_state, reward, terminal, start, cfg, words):
     ``words[c]`` are the two uint32 draws of step counter ``c`` (see ``draw_words``).
     """
     S, A = next_state.shape
-    Q = np.zeros((S, A))
+    Q = np.full((S, A), cfg.q_init)
     steps, returns = [], []
     a = _egreedy_np(Q[start], words[0][1], cfg.epsilon)
     for ep in range(cfg.episodes):
@@ -108,14 +108,20 @@ def _words(seed, cfg):
 
 
 @pytest.mark.parametrize(
-    "algorithm,trace",
-    [("sarsa", "accumulating"), ("sarsa", "replacing"), ("watkins_q", "accumulating")],
+    "algorithm,trace,q_init",
+    [
+        ("sarsa", "accumulating", 0.0),
+        ("sarsa", "replacing", 0.0),
+        ("watkins_q", "accumulating", 0.0),
+        ("sarsa", "accumulating", 5.0),  # optimistic initial values (the planner's default)
+    ],
 )
-def test_matches_numpy_figure1(toy, algorithm, trace):
+def test_matches_numpy_figure1(toy, algorithm, trace, q_init):
     mdp, ta = toy
     cfg = LearnerConfig(
         algorithm=algorithm,
         trace=trace,
+        q_init=q_init,
         impl="dense",
         alpha=0.4,
         epsilon=0.2,
@@ -140,12 +146,16 @@ def test_matches_numpy_figure1(toy, algorithm, trace):
     assert np.abs(q_ref).max() > 0.1  # the reference actually learned something
 
 
-@pytest.mark.parametrize("algorithm,trace", [("sarsa", "replacing"), ("watkins_q", "replacing")])
-def test_sparse_equals_dense(toy, algorithm, trace):
+@pytest.mark.parametrize(
+    "algorithm,trace,q_init",
+    [("sarsa", "replacing", 0.0), ("watkins_q", "replacing", 0.0), ("sarsa", "accumulating", 5.0)],
+)
+def test_sparse_equals_dense(toy, algorithm, trace, q_init):
     mdp, ta = toy
     base = {
         "algorithm": algorithm,
         "trace": trace,
+        "q_init": q_init,
         "alpha": 0.4,
         "epsilon": 0.2,
         "episodes": 12,
@@ -207,6 +217,9 @@ def test_sparse_len_formula():
         ("trace", "dutch"),
         ("impl", "gpu"),
         ("alpha", float("nan")),
+        ("q_init", float("nan")),
+        ("q_init", float("inf")),
+        ("q_init", "high"),
     ],
 )
 def test_config_errors(field, value):

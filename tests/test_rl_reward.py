@@ -80,3 +80,25 @@ def test_excess_variance_config_roundtrip_and_errors():
     with pytest.raises(JaxlrlError) as err:
         rl.compile_task(mdp, task, unset)
     assert err.value.field == "variance_ref"
+
+
+def test_confidence_penalty_hand_computed():
+    """``confidence_penalty`` is paid on every state past the reference, on top of the graded
+    excess term, and nowhere else."""
+    mdp, var = _mdp()
+    task = rl.Task(name="t", target=rl.Box((10.5, -1, -1), (11.5, 1, 1)))
+    ref = 1e-2
+    base = rl.RewardConfig(
+        variance_weight=2.0, target_reward=5.0, variance_scale="excess", variance_ref=ref
+    )
+    pen = rl.RewardConfig(**{**base.to_dict(), "confidence_penalty": 3.0})
+    r0 = np.asarray(rl.compile_task(mdp, task, base).reward)
+    r1 = np.asarray(rl.compile_task(mdp, task, pen).reward)
+    np.testing.assert_allclose(r1 - r0, -3.0 * (var > ref), rtol=0, atol=1e-12)
+    # by hand, state 10 (var 10^(-6/11)): graded -2 (2 - 6/11) / 2, plus the penalty -3
+    np.testing.assert_allclose(r1[10], -2.0 * (2 - 6 / 11) / 2 - 3.0, rtol=1e-12)
+    assert rl.RewardConfig.from_dict(pen.to_dict()) == pen
+    for bad in (-1.0, float("nan"), float("inf"), True):
+        with pytest.raises(JaxlrlError) as err:
+            rl.RewardConfig(confidence_penalty=bad)
+        assert err.value.field == "confidence_penalty"

@@ -33,6 +33,13 @@ def add_parser(subparsers) -> None:
         metavar=("NX", "NY"),
         help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE),
     )
+    p.add_argument(
+        "--solver",
+        choices=("sarsa", "dp"),
+        default="sarsa",
+        help="sarsa: the batched SARSA(lambda) learners (default); dp: value iteration on the "
+        "same rewards, the exact optimum in one jit (instant plans, no learning curves)",
+    )
     p.add_argument("--out", required=True, help="run folder (must not exist or be empty)")
     add_run_flags(p, "plan")
     p.set_defaults(func=run)
@@ -55,5 +62,6 @@ def run(args: argparse.Namespace) -> int:
         grid_shape=args.grid,
         progress=not args.json,
         animate=not args.no_animate,
+        solver=args.solver,
     )
     return report(run_dir.path, summary, as_json=args.json)

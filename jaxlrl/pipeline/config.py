@@ -28,6 +28,7 @@ __all__ = [
     "PLAN_LEARNER_DEFAULTS",
     "PLAN_REWARD_DEFAULTS",
     "PlanConfig",
+    "SOLVERS",
     "demo_task_file",
     "learner_config",
     "paper_task_file",
@@ -46,35 +47,48 @@ DEFAULT_MODEL: str = "gpdm"
 DEMO_FIT_ITERS: int = 30
 #: Where the training data comes from.
 DATA_SOURCES: tuple[str, ...] = ("synthetic", "cmu")
+#: How a plan is found: ``"sarsa"`` (the paper's batched SARSA(λ) learners, the default) or
+#: ``"dp"`` (value iteration on the same rewards: the exact optimum, one "learner" per task).
+SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 
 #: Learner settings the planner uses unless a config or task file overrides them: the paper's
-#: Figure 1 SARSA(λ) (accumulating traces, λ = 0.95) with the choices the paper leaves open
-#: made by the calibration in the README ("Choices"): γ = 0.97 (long confident detours must
-#: stay worth more than a short cut through unsupported poses), α = 0.5, ε = 0.3 decaying by
-#: 0.985 per episode (the paper's constant ε keeps the greedy path flipping between near-equal
-#: paths to the end), 400 episodes. ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant
-#: α = 0.3, ε = 0.1. The sparse (ring-buffer) trace is exact to the trace tolerance (tested
-#: against dense) and several times faster on CPU.
+#: Figure 1 SARSA(λ) (accumulating traces) with the choices the paper leaves open made by the
+#: calibration in the README ("Choices"): optimistic initial values ``Q = 10`` (the target
+#: reward, which no return exceeds: every untried move looks best until tried, so the learners
+#: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
+#: λ = 0.95 one episode's trace drains the optimism of the whole path at once), γ = 0.99 (a
+#: confident detour of a dozen moves stays worth more than a short cut through unsupported
+#: poses), α = 0.5, ε = 0.05 decaying by 0.95 per episode, 200 episodes.
+#: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
+#: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
+#: several times faster on CPU.
 PLAN_LEARNER_DEFAULTS: dict = {
     "impl": "sparse",
-    "gamma": 0.97,
+    "q_init": 10.0,
+    "lam": 0.5,
+    "gamma": 0.99,
     "alpha": 0.5,
-    "epsilon": 0.3,
-    "epsilon_decay": 0.985,
-    "episodes": 400,
+    "epsilon": 0.05,
+    "epsilon_decay": 0.95,
+    "episodes": 200,
 }
 #: Reward settings the planner uses unless overridden: the variance term is 0 on confident
-#: poses (at most the 95th percentile of the variance at the training latents,
-#: :data:`CONFIDENT_QUANTILE`) and falls on a log scale to -1 at the least confident grid
-#: state. ``experiments/calibrate.py`` measures the weight: larger weights keep no path more
-#: confident on our grids (none of the paper's boxes is reachable through confident states
-#: alone there) but cost return (w = 10: best return 0.36-0.94 of the optimum), and w = 1
-#: gives smoother paths than the earlier linear term (``{"variance_scale": "linear"}``).
-PLAN_REWARD_DEFAULTS: dict = {"variance_scale": "excess", "variance_weight": 1.0}
+#: poses (at most the 95th percentile of the grid variance at the training data,
+#: :data:`CONFIDENT_QUANTILE`, :func:`~jaxlrl.pipeline.confidence_reference`), costs
+#: ``confidence_penalty`` = 1 (a tenth of the target reward, the paper's "negative value with
+#: big magnitude") on every less confident state and falls further on a log scale to -2 at
+#: the least confident grid state. ``experiments/calibrate.py`` measures the choice against
+#: the penalty: without it the exact optimum cuts through unsupported poses; larger penalties
+#: make the optimum a long confident detour the learners find less often.
+PLAN_REWARD_DEFAULTS: dict = {
+    "variance_scale": "excess",
+    "variance_weight": 1.0,
+    "confidence_penalty": 1.0,
+}
 
-#: A grid state is confident when its GP variance is at most this quantile of the variance at
-#: the training data's own latent points (the reference of the ``"excess"`` variance reward,
-#: and the bound the planned paths are measured against: ``path_variance_quantile``).
+#: A grid state is confident when its GP variance is at most this quantile of the grid
+#: variance at the training data (the reference of the ``"excess"`` variance reward, and the
+#: bound the planned paths are measured against: ``path_variance_quantile``).
 CONFIDENT_QUANTILE = 0.95
 
 #: The paper's four Experiment-2 tasks (Figure 7 a–d), as the paper gives them; task files read
@@ -161,6 +175,7 @@ class PlanConfig:
         :data:`PLAN_LEARNER_DEFAULTS` (what ``config.json`` files of older runs hold).
       reward: the reward settings; a dict is read as overrides of
         :data:`PLAN_REWARD_DEFAULTS`.
+      solver: one of :data:`SOLVERS` (``"dp"``: the exact optimum instead of learners).
     """
 
     data: str = "synthetic"
@@ -177,6 +192,7 @@ class PlanConfig:
     seeds: int = DEFAULT_SEEDS
     learner: LearnerConfig = dataclasses.field(default_factory=learner_config)
     reward: RewardConfig = dataclasses.field(default_factory=reward_config)
+    solver: str = "sarsa"
 
     def __post_init__(self):
         self._check()
@@ -197,6 +213,10 @@ class PlanConfig:
         if self.data == "cmu" and (not self.asf or not self.amc):
             raise JaxlrlError(
                 "data='cmu' needs an ASF file and at least one AMC file", field="asf/amc"
+            )
+        if self.solver not in SOLVERS:
+            raise JaxlrlError(
+                f"expected one of {', '.join(SOLVERS)}, got {self.solver!r}", field="solver"
             )
         if self.model not in MODELS:
             raise JaxlrlError(

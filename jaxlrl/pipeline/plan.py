@@ -17,7 +17,7 @@ import numpy as np
 
 from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.latent import LatentModel, predict
+from jaxlrl.latent import LatentModel
 from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index, fk_numpy
 from jaxlrl.pipeline.config import (
     CONFIDENT_QUANTILE,
@@ -27,7 +27,7 @@ from jaxlrl.pipeline.config import (
 )
 from jaxlrl.pipeline.coords import Reading, to_reading
 from jaxlrl.pipeline.metrics import joint_step, novelty, path_return, path_smoothness
-from jaxlrl.pipeline.space import LatentGrid
+from jaxlrl.pipeline.space import LatentGrid, confidence_reference
 from jaxlrl.pipeline.taskfile import Start, TaskFile
 
 if TYPE_CHECKING:  # rundir.py imports this module
@@ -35,6 +35,7 @@ if TYPE_CHECKING:  # rundir.py imports this module
 
 __all__ = [
     "PlanResult",
+    "dp_batch",
     "PreparedTasks",
     "TaskOutcome",
     "outcomes_from_batch",
@@ -76,9 +77,9 @@ class TaskOutcome:
       optimal_fraction: fraction of seeds whose greedy path attains the optimum.
       max_pose_step: largest RMS joint step along the best path over the data's median
         frame step (1 = as smooth as the capture).
-      path_variance_quantile: where the path's least confident state falls among the GP
-        variances at the training data's own latent points (≤ 0.95: within the data's 95th
-        percentile).
+      path_variance_quantile: where the path's least confident state falls among the grid
+        variances at the training data (each training latent's nearest grid state; ≤ 0.95:
+        within the data's 95th percentile).
     """
 
     name: str
@@ -130,7 +131,8 @@ class PreparedTasks:
       seeds: learners per task (K).
       learner_config, reward_config: the settings after the task file's overrides.
       optimal_returns: ``[T]`` each task's exact optimal return from its start state.
-      data_variance: ``[N]`` sorted GP variance at the training data's latent points.
+      data_variance: ``[N]`` sorted grid variance at the training data (the variance of each
+        training latent's nearest grid state, :func:`~jaxlrl.pipeline.confidence_reference`).
     """
 
     mdp: rl.GridMDP
@@ -269,7 +271,7 @@ def prepare_tasks(
         start outside the grid (naming the task file and the task).
     """
     learner_cfg, reward_cfg = _settings(cfg, task_file)
-    data_var = np.sort(np.asarray(predict(model, model.x)[1]).reshape(-1))
+    data_var = confidence_reference(grid, model.x)
     if reward_cfg.variance_scale == "excess" and reward_cfg.variance_ref is None:
         ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
         reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
@@ -290,7 +292,7 @@ def prepare_tasks(
         mdp=mdp,
         compiled=tuple(compiled),
         starts=starts,
-        seeds=int(task_file.seeds or cfg.seeds),
+        seeds=1 if cfg.solver == "dp" else int(task_file.seeds or cfg.seeds),
         learner_config=learner_cfg,
         reward_config=reward_cfg,
         optimal_returns=rl.optimal_return(optimum, starts),
@@ -428,6 +430,9 @@ def plan(
     """
     t0 = time.perf_counter()
     prep = prepare_tasks(model, dataset, grid, task_file, cfg)
+    if cfg.solver == "dp":
+        batch = dp_batch(prep)
+        return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
     lc = prep.learner_config
     tasks, seeds = rl.stack_tasks(prep.compiled), np.arange(prep.seeds)
     initial, save = None, None
@@ -451,6 +456,44 @@ def plan(
     )
     batch = rl.BatchResult(*[np.asarray(x) for x in batch])
     return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
+
+
+def dp_batch(prep: PreparedTasks) -> rl.BatchResult:
+    """The exact optimum as a one-learner-per-task :class:`~jaxlrl.rl.BatchResult`.
+
+    Value iteration (:func:`jaxlrl.rl.value_iteration`, all tasks in one jit) on the tasks'
+    rewards; row ``t`` holds task ``t``'s optimal ``Q``, its greedy path from the start and
+    that path's return, as one "episode" (``steps``/``returns`` ``[T, 1]``) converged at
+    episode 0, so every consumer of a learner batch (outcomes, figures, exports,
+    checkpoints) reads it unchanged.
+    """
+    lc = prep.learner_config
+    tasks = rl.stack_tasks(prep.compiled)
+    opt = rl.value_iteration(prep.mdp, tasks, lc.gamma)
+    q = np.asarray(opt.q)
+    T, L = len(prep.compiled), lc.greedy_len
+    paths = np.full((T, L), -1, np.int32)
+    lens, ok, rets, undisc = (np.zeros(T, np.int32), np.zeros(T, bool), np.zeros(T), np.zeros(T))
+    for t, task in enumerate(prep.compiled):
+        path, n, success = rl.greedy_path(prep.mdp, task, q[t], int(prep.starts[t]), L)
+        paths[t], lens[t], ok[t] = np.asarray(path), int(n), bool(success)
+        rets[t] = path_return(paths[t], int(n), task, lc.gamma)
+        undisc[t] = path_return(paths[t], int(n), task, 1.0)
+    zero = np.zeros(T, np.int32)
+    return rl.BatchResult(
+        q=q.astype(lc.dtype),
+        steps=np.maximum(lens - 1, 0)[:, None],
+        returns=undisc[:, None].astype(lc.dtype),
+        path=paths,
+        path_len=lens,
+        success=ok,
+        converged_episode=zero,
+        task_index=np.arange(T, dtype=np.int32),
+        seed=zero,
+        greedy_returns=rets[:, None].astype(lc.dtype),
+        eval_episodes=np.zeros(1, np.int32),
+        converged_return_episode=zero,
+    )
 
 
 def summary_table(summary: dict) -> str:

@@ -156,6 +156,7 @@ def plan_run(
     grid_shape: tuple[int, int] | None = None,
     progress: bool = False,
     animate: bool = True,
+    solver: str = "sarsa",
 ) -> tuple[RunDir, dict]:
     """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
 
@@ -172,6 +173,7 @@ def plan_run(
       grid_shape: the grid (default :data:`DEFAULT_GRID_SHAPE`).
       progress: tqdm bars.
       animate: write GIFs and punch strips.
+      solver: ``"sarsa"`` (learners) or ``"dp"`` (the exact optimum, instantly).
 
     Returns:
       ``(run folder, the summary written to summary.json)``.
@@ -185,6 +187,7 @@ def plan_run(
         seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
         grid_shape=tuple(grid_shape or DEFAULT_GRID_SHAPE),
         learner=learner or {},
+        solver=solver,
     )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)

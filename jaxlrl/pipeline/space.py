@@ -19,7 +19,14 @@ from jaxlrl.latent import LatentModel, grid_points, predict
 from jaxlrl.motion import Dataset, Skeleton, effector_index, fk
 from jaxlrl.pipeline.config import DEFAULT_GRID_MARGIN, DEFAULT_GRID_SHAPE, PlanConfig
 
-__all__ = ["LatentGrid", "build_grid", "grid_state", "make_grid", "variance_grid"]
+__all__ = [
+    "LatentGrid",
+    "build_grid",
+    "confidence_reference",
+    "grid_state",
+    "make_grid",
+    "variance_grid",
+]
 
 
 class LatentGrid(NamedTuple):
@@ -114,3 +121,33 @@ def grid_state(grid: LatentGrid, point: jax.typing.ArrayLike) -> int:
     """Grid state nearest (Euclidean, latent space) to ``point [Q]`` (``rl.nearest_state``)."""
     mdp = rl.mdp_from_latent_grid(grid)
     return rl.nearest_state(mdp, point)
+
+
+def confidence_reference(grid: LatentGrid, latents: jax.typing.ArrayLike) -> np.ndarray:
+    """The grid variance at the training data: for every training latent point, the variance
+    of its nearest grid state, sorted (``[N]``).
+
+    This is the reference the planner's confidence is measured against at the resolution it
+    plans on. The GP variance at the training points themselves is close to the noise level,
+    and grid states lie between them (up to half a cell away): measured against the points,
+    hardly a grid state is "confident" and the confident ones do not connect, on any grid
+    (``experiments/calibrate.py``). Measured against the data's own cells, every cell the data
+    passes through is as confident as the data, and the confident region follows the
+    training sequences.
+
+    Raises:
+      JaxlrlError: ``latents`` is not ``[N, 2]`` finite numbers with ``N >= 1``.
+    """
+    x = np.asarray(latents, dtype=np.float64)
+    pts = np.asarray(grid.points, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] == 0 or x.shape[1] < pts.shape[1] or not np.isfinite(x).all():
+        raise JaxlrlError(
+            f"expected finite training latents [N, >= {pts.shape[1]}], got shape {x.shape}",
+            field="latents",
+        )
+    x = x[:, : pts.shape[1]]
+    nearest = np.empty(x.shape[0], np.int64)
+    for i in range(0, x.shape[0], 1024):  # [1024, S] distances at a time
+        d = ((x[i : i + 1024, None, :] - pts[None]) ** 2).sum(-1)
+        nearest[i : i + 1024] = d.argmin(axis=1)
+    return np.sort(np.asarray(grid.variance, np.float64)[nearest])

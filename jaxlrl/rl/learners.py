@@ -117,6 +117,10 @@ class LearnerConfig:
       dtype: ``"float32"`` or ``"float64"`` for Q, traces and rewards.
       rng: per-step draws from ``"threefry"`` (``jax.random.fold_in``) or ``"hash"`` (a
         cheap integer hash of the key words and the step counter).
+      q_init: the initial value of every ``Q(s, a)`` (finite; 0 in the paper's Figure 1). A
+        value at least the best return a task can pay ("optimism in the face of
+        uncertainty") makes every untried move look best, so the learners try the moves
+        around a paying path before they settle on it.
     """
 
     algorithm: str = "sarsa"
@@ -136,6 +140,7 @@ class LearnerConfig:
     path_len: int | None = None
     dtype: str = "float32"
     rng: str = "threefry"
+    q_init: float = 0.0
 
     def __post_init__(self):
         for name, options in (
@@ -157,6 +162,7 @@ class LearnerConfig:
             object.__setattr__(self, name, float(v))
             return float(v)
 
+        num("q_init")
         if not 0.0 < num("alpha") <= 1.0:
             raise JaxlrlError(f"alpha must be in (0, 1], got {self.alpha}", field="alpha")
         if not 0.0 <= num("gamma") <= 1.0:
@@ -276,9 +282,10 @@ def init_learner(
     num_actions: int,
     start: jax.typing.ArrayLike,
 ) -> LearnerState:
-    """Fresh learner: ``Q = 0``, empty traces, at ``start`` with its first action drawn."""
+    """Fresh learner: ``Q = cfg.q_init``, empty traces, at ``start`` with its first action
+    drawn."""
     dt = cfg.jnp_dtype
-    q = jnp.zeros((num_states, num_actions), dt)
+    q = jnp.full((num_states, num_actions), cfg.q_init, dt)
     if cfg.impl == "dense":
         trace = DenseTrace(jnp.zeros((num_states, num_actions), dt))
     else:

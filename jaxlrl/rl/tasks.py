@@ -16,6 +16,11 @@ so the most confident grid point scores 0 and the least confident ``-variance_we
 ``ln var``, ``"excess"`` only the excess of ``ln var`` over a reference, zero below it)::
 
     r_var(s') = -variance_weight * max(0, ln var(s') - ln ref) / (ln max var - ln ref)
+                - confidence_penalty * [var(s') > ref]
+
+(the paper: "low confident points will be denoted with a negative value with big
+magnitude": ``confidence_penalty`` is that magnitude, paid on every state less confident than
+the reference, so a path detours through confident poses whenever the detour costs less).
 
 The obstacle test sweeps the arm: ``GridMDP.body_points [S, K, 3]`` is a chain of points
 (consecutive points are segments, e.g. thorax end → shoulder → elbow → wrist → hand → fist)
@@ -203,6 +208,8 @@ class RewardConfig:
         task is compiled, ignored by the other scales), e.g. the 95th percentile of the
         variance at the training data's latent points (what the planning pipeline sets when
         it is ``None``).
+      confidence_penalty: magnitude (>= 0) paid, on the ``"excess"`` scale, on entering any
+        state whose variance exceeds ``variance_ref`` (on top of the graded term; default 0).
     """
 
     variance_weight: float = 1.0
@@ -212,15 +219,27 @@ class RewardConfig:
     step_reward: float = 0.0
     variance_scale: str = "linear"
     variance_ref: float | None = None
+    confidence_penalty: float = 0.0
 
     def __post_init__(self):
-        for name in ("variance_weight", "target_reward", "obstacle_penalty", "step_reward"):
+        for name in (
+            "variance_weight",
+            "target_reward",
+            "obstacle_penalty",
+            "step_reward",
+            "confidence_penalty",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise JaxlrlError(f"expected a finite number, got {v!r}", field=name)
             object.__setattr__(self, name, float(v))
         if self.variance_weight < 0:
             raise JaxlrlError(f"expected >= 0, got {self.variance_weight}", field="variance_weight")
+        if self.confidence_penalty < 0:
+            raise JaxlrlError(
+                f"expected >= 0 (a magnitude), got {self.confidence_penalty}",
+                field="confidence_penalty",
+            )
         if self.target_reward <= 0:
             raise JaxlrlError(f"expected > 0, got {self.target_reward}", field="target_reward")
         if self.obstacle_penalty < 0:
@@ -403,7 +422,8 @@ def _variance_reward(var: np.ndarray, cfg: RewardConfig) -> np.ndarray:
         span = float(lv.max() - ref)
         if span <= 0:
             return np.zeros_like(var)
-        return -cfg.variance_weight * np.maximum(lv - ref, 0.0) / span
+        graded = -cfg.variance_weight * np.maximum(lv - ref, 0.0) / span
+        return graded - cfg.confidence_penalty * (lv > ref)
     if cfg.variance_scale == "log":  # confidence measured in decades of GP variance
         var = np.log(np.maximum(var, VARIANCE_FLOOR))
     span = float(var.max() - var.min())
