@@ -1,5 +1,5 @@
 """Calibration of the variance reward: success, return against the exact optimum, path
-confidence, smoothness and length of the best paths against the variance weight.
+confidence, smoothness and length of the best paths against the confidence penalty.
 
 One GPDM (the experiments' 200 L-BFGS iterations) and its 50×40 grid; the paper's four tasks
 (its boxes, inches from the pelvis); 32 seeds per task with the planner's learner settings.
@@ -8,7 +8,13 @@ over the optimum (value iteration on the same rewards), where the best path's le
 confident state falls among the variances at the training latents (``path_variance_quantile``;
 ≤ 0.95 is "confident"), the largest pose step over the data's frame step, and the moves; it
 also reports the same numbers for the optimum's own path, which says what the reward asks
-for, apart from how well the learners find it.
+for, apart from how well the learners find it. "Confident" is measured against the grid
+variance at the training latents (``pipeline.confidence_reference``), the resolution the
+planner sees.
+
+The learners are calibrated the same way: with the planner's reward, the paper's constant
+α, ε from ``Q = 0``, the earlier decaying-ε default, and optimistic starts by λ, each with
+the fraction of seeds whose greedy return settles by episode 100 (``learners`` in the JSON).
 
 Run: ``python experiments/calibrate.py [--data cmu] [--iters N]``; writes
 ``experiments/results/calibrate_<data>.json`` and ``calibrate_<data>.png``.
@@ -34,14 +40,47 @@ from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 
 FIT_ITERS = 200
-#: (label, reward overrides): the earlier linear term, then the excess term by weight
+#: (label, reward overrides): the paper-style linear term, no variance reward, then the
+#: graded excess term (weight 1) with a growing confidence penalty (the planner's: 1)
 SETTINGS = (
-    ("linear w=1", {"variance_scale": "linear", "variance_weight": 1.0}),
-    ("excess w=0", {"variance_scale": "excess", "variance_weight": 0.0}),
-    ("excess w=1", {"variance_scale": "excess", "variance_weight": 1.0}),
-    ("excess w=3", {"variance_scale": "excess", "variance_weight": 3.0}),
-    ("excess w=10", {"variance_scale": "excess", "variance_weight": 10.0}),
+    ("linear w=1", {"variance_scale": "linear", "variance_weight": 1.0, "confidence_penalty": 0}),
+    ("none", {"variance_scale": "excess", "variance_weight": 0.0, "confidence_penalty": 0.0}),
+    ("excess c=0", {"variance_scale": "excess", "variance_weight": 1.0, "confidence_penalty": 0}),
+    ("excess c=1", {"variance_scale": "excess", "variance_weight": 1.0, "confidence_penalty": 1}),
+    ("excess c=2", {"variance_scale": "excess", "variance_weight": 1.0, "confidence_penalty": 2}),
+    ("excess c=4", {"variance_scale": "excess", "variance_weight": 1.0, "confidence_penalty": 4}),
 )
+
+#: (label, learner overrides of the planner's defaults), each with the planner's reward: the
+#: paper's constants, the earlier decaying-ε default, and the optimistic start by λ
+LEARNERS = (
+    (
+        "paper: Q0=0, a=.3, e=.1, l=.95",
+        {"q_init": 0.0, "alpha": 0.3, "epsilon": 0.1, "epsilon_decay": 1.0, "lam": 0.95},
+    ),
+    (
+        "Q0=0, e=.3x.985, l=.95, 400 ep",
+        {"q_init": 0.0, "epsilon": 0.3, "epsilon_decay": 0.985, "lam": 0.95, "episodes": 400},
+    ),
+    ("Q0=10, l=.95", {"lam": 0.95}),
+    ("Q0=10, l=.3", {"lam": 0.3}),
+    ("planner: Q0=10, l=.5", {}),
+)
+
+#: grids the exact optimum is measured on (the planner's 50 × 40, and finer)
+GRIDS = ((50, 40), (75, 60), (100, 80))
+
+
+def _grids(model, ds, cfg, task_file, step) -> list[dict]:
+    """The exact optimum's path (planner's reward) per grid, tasks in file order."""
+    rows = []
+    for shape in GRIDS:
+        c = dataclasses.replace(cfg, grid_shape=shape)
+        grid = P.build_grid(model, ds, c)
+        prep = P.prepare_tasks(model, ds, grid, task_file, c)
+        rows.append({"grid_shape": list(shape), "tasks": _optimum_paths(prep, grid, step)})
+        print(shape, rows[-1]["tasks"])
+    return rows
 
 
 def _optimum_paths(prep, grid, step) -> list[dict]:
@@ -65,8 +104,10 @@ def _optimum_paths(prep, grid, step) -> list[dict]:
     return rows
 
 
-def _one(label, reward, model, ds, grid, cfg, task_file, step) -> dict:
-    c = dataclasses.replace(cfg, reward=P.reward_config(reward))
+def _one(label, reward, model, ds, grid, cfg, task_file, step, learner=None) -> dict:
+    c = dataclasses.replace(
+        cfg, reward=P.reward_config(reward), learner=P.learner_config(learner or {})
+    )
     result = P.plan(model, ds, grid, task_file, c)
     prep = P.prepare_tasks(model, ds, grid, task_file, c)
     keys = (
@@ -79,10 +120,14 @@ def _one(label, reward, model, ds, grid, cfg, task_file, step) -> dict:
         "converged_episode",
     )
     rows = [{k: r[k] for k in keys} for r in result.summary()["tasks"]]
-    for row, o in zip(rows, _optimum_paths(prep, grid, step)):
+    conv = np.asarray(result.batch.converged_return_episode).reshape(len(rows), -1)
+    for t, (row, o) in enumerate(zip(rows, _optimum_paths(prep, grid, step))):
         row["optimum_path"] = o
+        # the issue's goal: >= 95 % of seeds settled by episode 100
+        row["converged_by_100"] = float(np.mean(conv[t] <= 100))
+        row["converged_p95"] = float(np.quantile(conv[t], 0.95))
     print(label, P.summary_table({"tasks": result.summary()["tasks"]}), sep="\n")
-    return {"label": label, "reward": reward, "tasks": rows}
+    return {"label": label, "reward": reward, "learner": learner or {}, "tasks": rows}
 
 
 def _figure(results, path: Path) -> None:
@@ -122,6 +167,10 @@ def main() -> None:
     task_file = P.paper_task_file(seeds=cfg.seeds)
     step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     results = [_one(lab, rew, model, ds, grid, cfg, task_file, step) for lab, rew in SETTINGS]
+    learners = [
+        _one(lab, {}, model, ds, grid, cfg, task_file, step, learner=ov) for lab, ov in LEARNERS
+    ]
+    grids = _grids(model, ds, cfg, task_file, step)
     out = Path(args.out)
     _figure(results, out / f"calibrate_{args.data}.png")
     write_json(
@@ -131,7 +180,10 @@ def main() -> None:
             "fit_iters": cfg.fit_iters,
             "seeds": cfg.seeds,
             "learner": cfg.learner.to_dict(),
+            "reward": cfg.reward.to_dict(),
             "settings": results,
+            "learners": learners,
+            "grids": grids,
         },
     )
 

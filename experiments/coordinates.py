@@ -4,7 +4,8 @@ The paper gives its four boxes and the Figure 6 threshold "z > 15" with no units
 origin. For each candidate reading (origin on the ground or at the pelvis; data units or
 inches), this counts the grid states of a fitted GPDM (50 × 40) whose left fist lies inside
 each box — all of them, and the confident ones (GP variance at most the 95th percentile of
-the variance at the training data's own latent points) — and the training frames inside.
+the grid variance at the training data's latent points, ``pipeline.confidence_reference``)
+— and the training frames inside.
 
 Run: ``python experiments/coordinates.py [--data cmu] [--iters N]``; writes
 ``experiments/results/coordinates_<data>.json`` and prints a Markdown table.
@@ -22,7 +23,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _common import parser, plan_config, write_json  # noqa: E402
 
-from jaxlrl import latent, motion  # noqa: E402
+from jaxlrl import motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 
 #: Fit budget of the table (L-BFGS iterations), the same on both datasets.
@@ -34,8 +35,7 @@ def _boxes() -> dict[str, tuple]:
 
 
 def _counts(ds, model, grid) -> list[dict]:
-    _, data_var = latent.predict(model, model.x)
-    threshold = float(np.quantile(np.asarray(data_var), 0.95))
+    threshold = float(np.quantile(P.confidence_reference(grid, model.x), P.CONFIDENT_QUANTILE))
     joints = np.asarray(grid.joints)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     eff = motion.effector_index(ds.skeleton, "left_fist")
@@ -98,7 +98,8 @@ def main() -> None:
             "n_frames": int(ds.n_frames),
             "fit_iters": cfg.fit_iters,
             "fit_objective": float(info.objective),
-            "confident": "GP variance <= 95th percentile at the training latents",
+            "confident": "GP variance <= 95th percentile of the grid variance at the training "
+            "latents (each latent's nearest grid state; pipeline.confidence_reference)",
             "grid_shape": list(cfg.grid_shape),
             "readings": rows,
             "table_markdown": _table(rows),

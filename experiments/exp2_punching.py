@@ -96,6 +96,30 @@ def _plan_with(kind, args, out, cfg, ds, task_file, ref_step):
     return summary
 
 
+def _table(models: dict) -> str:
+    """The README's Experiment 2 table (Markdown) from the results' ``models``."""
+    head = (
+        "| model | task | success | converged (median / p95) | return / optimum | at optimum "
+        "| moves | max step | var q | new (novelty) |"
+    )
+    lines = [head, "|---" * 10 + "|"]
+    for kind, m in models.items():
+        if "error" in m:
+            lines.append(f"| {kind} | — | {m['error']} |||||||")
+            continue
+        for r in m["tasks"]:
+            ratio = "—" if r["return_ratio"] is None else f"{r['return_ratio']:.3f}"
+            lines.append(
+                f"| {kind} | {r['name']} | {r['success_rate']:.0%} | "
+                f"{r['converged_episode']:.0f} / {r['converged_episode_p95']:.0f} | {ratio} | "
+                f"{r['optimal_fraction']:.0%} | {r['path_length']} | {r['max_pose_step']:.2f} | "
+                f"{r['path_variance_quantile']:.2f} | {r['terminal_is_new']} "
+                f"({r['terminal_novelty']:.2f}) |"
+            )
+        lines.append(f"| {kind} | (a) ≠ (b) | {m.get('a_differs_from_b')} ||||||||")
+    return "\n".join(lines)
+
+
 def main():
     args = _parse_args()
     out = Path(args.out)
@@ -112,6 +136,8 @@ def main():
     results = _results_header(args, seeds, task_file, cfg)
     for kind in args.models:
         results["models"][kind] = _plan_with(kind, args, out, cfg, ds, task_file, ref_step)
+    results["table_markdown"] = _table(results["models"])
+    print(results["table_markdown"])
     write_json(out / f"exp2_{args.data}.json", results)
 
 

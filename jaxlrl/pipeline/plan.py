@@ -71,6 +71,8 @@ class TaskOutcome:
         training frame than a typical frame step, i.e. synthesised, not replayed.
       converged_episode: median over seeds of the episode after which the greedy path's
         return stays within 1 % of its final value.
+      converged_episode_p95: the same episode's 95th percentile over seeds (≤ 100: 95 % of
+        the seeds settled within 100 episodes).
       optimal_return: the task's exact optimum from its start (value iteration, ``rl.dp``).
       return_ratio: the best learner's greedy-path return over ``optimal_return`` (NaN, and
         ``None`` in the summary, when the optimum does not pay: ``optimal_return <= 0``).
@@ -95,6 +97,7 @@ class TaskOutcome:
     terminal_novelty: float
     terminal_is_new: bool
     converged_episode: float
+    converged_episode_p95: float
     optimal_return: float
     return_ratio: float
     optimal_fraction: float
@@ -112,6 +115,7 @@ class TaskOutcome:
             "terminal_novelty": float(self.terminal_novelty),
             "best_learner": int(self.best),
             "converged_episode": float(self.converged_episode),
+            "converged_episode_p95": float(self.converged_episode_p95),
             "optimal_return": float(self.optimal_return),
             "return_ratio": None if np.isnan(self.return_ratio) else float(self.return_ratio),
             "optimal_fraction": float(self.optimal_fraction),
@@ -352,6 +356,7 @@ def _outcome(
         terminal_novelty=nov,
         terminal_is_new=bool(nov > 1.0),
         converged_episode=float(np.median(conv_ret[idx])),
+        converged_episode_p95=float(np.quantile(conv_ret[idx], 0.95)),
         optimal_return=float(prep.optimal_returns[t]),
         return_ratio=ratio,
         optimal_fraction=at_optimum,
