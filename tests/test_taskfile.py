@@ -142,3 +142,15 @@ def test_bad_files(tmp_path):
     yml.write_text("a: 1")
     with pytest.raises(JaxlrlError, match="suffix"):
         load_task_file(yml)
+
+
+def test_committed_paper_task_file_is_the_papers_tasks():
+    from pathlib import Path
+
+    from jaxlrl import pipeline as P
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "tasks" / "paper.toml"
+    tf = P.load_task_file(path)
+    ref = P.paper_task_file(seeds=32)
+    assert tf.tasks == ref.tasks and tf.reading == ref.reading and tf.offset == (0.0, 0.0, 0.0)
+    assert tf.seeds == 32

@@ -58,7 +58,7 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
 #: λ = 0.95 one episode's trace drains the optimism of the whole path at once), γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), α = 0.5, ε = 0.05 decaying by 0.95 per episode, 200 episodes.
+#: poses), α = 0.5, ε = 0.02 decaying by 0.95 per episode, 200 episodes.
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
@@ -68,7 +68,7 @@ PLAN_LEARNER_DEFAULTS: dict = {
     "lam": 0.5,
     "gamma": 0.99,
     "alpha": 0.5,
-    "epsilon": 0.05,
+    "epsilon": 0.02,
     "epsilon_decay": 0.95,
     "episodes": 200,
 }
