@@ -29,7 +29,7 @@ from jaxlrl.pipeline.coords import PAPER_READING, Reading, to_reading
 from jaxlrl.pipeline.plan import PlanResult
 from jaxlrl.pipeline.punch import PunchFrames
 from jaxlrl.pipeline.rundir import RunDir
-from jaxlrl.pipeline.space import LatentGrid, grid_state
+from jaxlrl.pipeline.space import LatentGrid, confidence_reference, grid_state
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import plan as vplan
@@ -109,9 +109,10 @@ def write_latent_map(
     return str(path)
 
 
-def _confident_below(model: LatentModel) -> float:
-    data_var = np.asarray(predict(model, model.x)[1]).reshape(-1)
-    return float(np.quantile(data_var, CONFIDENT_QUANTILE))
+def _confident_below(model: LatentModel, grid: LatentGrid) -> float:
+    """The planner's confidence bound: the :data:`CONFIDENT_QUANTILE` of the grid variance at
+    the training data (:func:`~jaxlrl.pipeline.space.confidence_reference`)."""
+    return float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
 
 
 def _in_reading(joints: np.ndarray, reading: Reading, unit: float) -> np.ndarray:
@@ -129,7 +130,7 @@ def reach_stats(
     unit = dataset.skeleton.length_unit
     eff = effector_index(dataset.skeleton, "left_fist")
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
-    confident = np.asarray(grid.variance) <= _confident_below(model)
+    confident = np.asarray(grid.variance) <= _confident_below(model, grid)
     data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     past = fist[:, 2] > FIG6_THRESHOLD
@@ -167,7 +168,7 @@ def fig6_figure(
     nx, ny = (len(a) for a in grid.axes)
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
     var = np.asarray(grid.variance)
-    keep = (var <= _confident_below(model)) & (fist[:, 2] > FIG6_THRESHOLD)
+    keep = (var <= _confident_below(model, grid)) & (fist[:, 2] > FIG6_THRESHOLD)
     data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     boxes = []
@@ -224,7 +225,7 @@ def spread_states(joints: np.ndarray, candidates: np.ndarray, start: int, k: int
 
 def _fig5_states(grid: LatentGrid, model: LatentModel, start: int, k: int) -> np.ndarray:
     """:func:`spread_states` over the confident grid states, ordered by latent x₁."""
-    conf = np.flatnonzero(np.asarray(grid.variance) <= _confident_below(model))
+    conf = np.flatnonzero(np.asarray(grid.variance) <= _confident_below(model, grid))
     if conf.size == 0:
         conf = np.argsort(np.asarray(grid.variance))[: max(k, 1)]
     chosen = spread_states(np.asarray(grid.joints), conf, start, k)
