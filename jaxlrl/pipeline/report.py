@@ -140,8 +140,9 @@ def _choices(summary: dict) -> str:
         ),
         (
             "confident pose",
-            "GP variance ≤ 95th percentile of the variance at the training latents",
-            "the data's own spread",
+            "grid variance ≤ 95th percentile of the grid variance at the training data "
+            "(each training latent's nearest grid state)",
+            "the data's own spread, at the resolution planned on",
         ),
         (
             "punch export",
