@@ -58,3 +58,32 @@ def test_spread_states_picks_far_apart_poses_from_the_start():
     assert spread_states(joints, np.arange(5), 0, 3).tolist() == [0, 4, 2]
     # a start outside the candidates falls back to the first candidate
     assert spread_states(joints, np.array([1, 3]), 0, 5).tolist() == [1, 3]
+
+
+def test_task_panels_one_column_per_task_and_paths_only_without_curves():
+    import matplotlib.pyplot as plt
+
+    from jaxlrl.viz.rl import plot_task_panels
+
+    gx, gy = np.linspace(0, 1, 4), np.linspace(0, 2, 3)
+    pn = {
+        "title": "t",
+        "gx": gx,
+        "gy": gy,
+        "variance": np.linspace(1e-3, 1.0, 12),
+        "path": np.array([0, 4, 8]),
+        "target": np.arange(12) == 8,
+        "obstacle": np.arange(12) == 4,
+        "steps": np.array([[5.0, 3.0], [7.0, 2.0]]),
+        "returns": np.array([[-1.0, 9.0], [-3.0, 8.0]]),
+        "best": 0,
+        "step_limits": (0.0, 10.0),
+        "return_limits": (-20.0, 10.0),
+    }
+    full = plot_task_panels([pn, pn])
+    assert len(full.axes) == 3 * 2 + 1  # maps, steps, returns per task, one colour bar
+    np.testing.assert_allclose(full.axes[0].lines[0].get_xdata(), gx[[0, 1, 2]])
+    paths = plot_task_panels([pn, pn], curves=False)
+    assert len(paths.axes) == 2 + 1
+    plt.close(full)
+    plt.close(paths)

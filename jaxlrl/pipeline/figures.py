@@ -296,7 +296,9 @@ def fig7_figure(grid: LatentGrid, result: PlanResult, fine: tuple) -> Figure:
         panels.append(
             {
                 "title": f"({task.name}) success {o.success_rate:.0%} of {seeds} seeds, "
-                f"{moves} moves",
+                f"{moves} moves"
+                if steps.shape[1] > 1
+                else f"({task.name}) exact optimum (value iteration), {moves} moves",
                 "gx": gx,
                 "gy": gy,
                 "variance": var,
@@ -310,7 +312,10 @@ def fig7_figure(grid: LatentGrid, result: PlanResult, fine: tuple) -> Figure:
                 "return_limits": _return_limits(result, t),
             }
         )
-    return vrl.plot_task_panels(panels, fine=fine, norm=confidence_norm(fine[2]))
+    # one "episode" is the exact optimum of value iteration (``--solver dp``): no curves
+    return vrl.plot_task_panels(
+        panels, fine=fine, norm=confidence_norm(fine[2]), curves=steps.shape[1] > 1
+    )
 
 
 def _punches(run, dataset, result, punches, reading, written, animate) -> None:

@@ -215,7 +215,7 @@ def plot_greedy_path(
     return fig
 
 
-def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
+def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None, curves: bool = True):
     """The paper's Figure 7: one column per task — the best path on the confidence map
     (top), steps per episode (middle) and return per episode (bottom), mean and percentile
     band over seeds clipped to the feasible range, the best learner's curve on top.
@@ -226,6 +226,8 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
         (row of the best learner), ``step_limits`` and ``return_limits``.
       fine: the finer variance grid for the map backgrounds.
       norm: shared confidence normalisation.
+      curves: draw the learning curves (off: the paths only, e.g. for the exact optimum of
+        value iteration, which has no episodes).
 
     Returns:
       The matplotlib ``Figure``.
@@ -233,8 +235,13 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
     import matplotlib.pyplot as plt
 
     T = len(panels)
+    rows, ratios = (3, [1.25, 1, 1]) if curves else (1, [1])
     fig, axes = plt.subplots(
-        3, T, figsize=(4.3 * T, 9.6), squeeze=False, gridspec_kw={"height_ratios": [1.25, 1, 1]}
+        rows,
+        T,
+        figsize=(4.3 * T, 9.6 if curves else 3.9),
+        squeeze=False,
+        gridspec_kw={"height_ratios": ratios},
     )
     for t, pn in enumerate(panels):
         plot_greedy_path(
@@ -251,6 +258,8 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
             colorbar=t == T - 1,
             legend=t == 0 or bool(np.asarray(pn["obstacle"]).any()),
         )
+        if not curves:
+            continue
         for row, key, lim, ylabel in (
             (1, "steps", "step_limits", "steps per episode"),
             (2, "returns", "return_limits", "return per episode"),
@@ -264,6 +273,9 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None):
         axes[2, t].set_xlabel("episode (log scale)")
         for row in (1, 2):
             axes[row, t].set_xscale("log")
+    if not curves:
+        fig.tight_layout()
+        return fig
     axes[1, 0].legend(fontsize=7, loc="upper right")
     axes[2, 0].legend(
         handles=[axes[2, 0].lines[-1]], fontsize=7, loc="lower right", framealpha=0.85
