@@ -145,7 +145,7 @@ def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
     assert batch.q.shape[0] == len(s["tasks"])
     r = tmp_path / "render"
     assert main(["render", str(out), "--out", str(r), "--no-animate"]) == 0
-    assert (r / "figures/paths.png").stat().st_size > 10_000
+    assert (r / "figures/fig7.png").stat().st_size > 10_000
 
 
 def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):
