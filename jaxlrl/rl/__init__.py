@@ -6,6 +6,7 @@ from jaxlrl.rl.batch import (
     eval_episodes,
     greedy_path,
     make_run,
+    resolve_kernel,
     return_convergence,
     run_batch,
 )
@@ -100,6 +101,7 @@ __all__ = [
     "q_lambda_td",
     "restore_run_state",
     "return_convergence",
+    "resolve_kernel",
     "run_batch",
     "run_checkpointer",
     "sarsa_td",

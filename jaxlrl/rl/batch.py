@@ -24,7 +24,9 @@ batch size) by ``jax.jit``'s own cache (``cfg`` is a static, hashable argument).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import os
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -35,6 +37,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl import native
 from jaxlrl.rl.env import env_step
 from jaxlrl.rl.learners import LearnerConfig, init_learner, learner_step, make_keys
 from jaxlrl.rl.tasks import check_start
@@ -55,6 +58,7 @@ __all__ = [
     "greedy_path",
     "make_keys",
     "make_run",
+    "resolve_kernel",
     "return_convergence",
     "run_batch",
 ]
@@ -198,6 +202,37 @@ def _shard(fn, num_devices, n_batched, n_rest):
     )
 
 
+def resolve_kernel(cfg: LearnerConfig) -> LearnerConfig:
+    """``cfg`` with its ``kernel`` route resolved to ``"xla"`` or ``"native"`` (host only).
+
+    ``"auto"`` is ``"native"`` for SARSA with sparse traces on the CPU backend when the FFI
+    kernel builds and loads (:func:`jaxlrl.rl.native.load`, once per process), else
+    ``"xla"``. Call outside any trace.
+
+    Raises:
+      JaxlrlError: ``kernel="native"`` where the kernel does not apply or cannot be built.
+    """
+    if cfg.kernel == "xla":
+        return cfg
+    why = ""
+    if cfg.algorithm != "sarsa" or cfg.impl != "sparse":
+        why = f"algorithm={cfg.algorithm!r}, impl={cfg.impl!r} (it runs sarsa/sparse)"
+    elif jax.default_backend() != "cpu":
+        why = f"the {jax.default_backend()} backend (it runs on cpu)"
+    elif native.load() is None:
+        why = native.status()
+    if not why:
+        return dataclasses.replace(cfg, kernel="native")
+    if cfg.kernel == "native":
+        raise JaxlrlError(f"the native learner kernel does not apply: {why}", field="kernel")
+    return dataclasses.replace(cfg, kernel="xla")
+
+
+def _native_threads(num_devices: int) -> int:
+    """Kernel worker threads per device: the CPU cores shared out over the devices."""
+    return max(1, (os.cpu_count() or 1) // max(1, num_devices))
+
+
 def make_run(
     cfg: LearnerConfig, num_states: int, num_actions: int, *, num_devices: int = 1
 ) -> RunFns:
@@ -223,7 +258,13 @@ def make_run(
         paths ``[B, L]``, their discounted returns (written to the history slot of
         evaluation ``ceil(ep_end / eval_every) - 1``, see :func:`eval_episodes`) and the
         convergence bookkeeping at the end of a block.
+
+      With ``cfg.kernel`` resolving to ``"native"`` (:func:`resolve_kernel`), ``run_block``
+      is the FFI kernel of :mod:`jaxlrl.rl.native`: every learner runs its own steps to
+      ``ep_end`` (``min_active`` is not needed: no learner waits for another), with results
+      bit-identical to the lockstep loop.
     """
+    cfg = resolve_kernel(cfg)
     n_evals = int(eval_episodes(cfg).shape[0])
 
     def init(keys, starts):
@@ -240,6 +281,9 @@ def make_run(
 
     def run_block(learner, keys, tidx, starts, env, ep_end, min_active):
         mdp, tasks = env
+        if cfg.kernel == "native":
+            threads = _native_threads(num_devices)
+            return native.sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, threads=threads)
 
         def one(ls, key, ti, st):
             task = TaskArrays(*(f[ti] for f in tasks))
@@ -519,6 +563,9 @@ def run_batch(
         state that does not fit the run.
     """
     starts = _validate(mdp, tasks, starts, cfg)
+    cfg = resolve_kernel(cfg)
+    if cfg.kernel == "native":
+        compact_min = None  # no learner runs masked steps: nothing to compact
     keys = make_keys(seeds)
     T, K = starts.shape[0], keys.shape[0]
     ndev = jax.device_count() if shard else 1

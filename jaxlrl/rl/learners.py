@@ -68,6 +68,7 @@ from jaxlrl.rl.types import (
 __all__ = [
     "ALGORITHMS",
     "IMPLS",
+    "KERNELS",
     "RNGS",
     "TRACES",
     "DenseTrace",
@@ -88,6 +89,7 @@ ALGORITHMS = ("sarsa", "watkins_q")
 TRACES = ("accumulating", "replacing")
 IMPLS = ("dense", "sparse")
 RNGS = ("threefry", "hash")
+KERNELS = ("auto", "xla", "native")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +123,11 @@ class LearnerConfig:
         value at least the best return a task can pay ("optimism in the face of
         uncertainty") makes every untried move look best, so the learners try the moves
         around a paying path before they settle on it.
+      kernel: how a batched run steps its learners (:func:`jaxlrl.rl.make_run`):
+        ``"xla"`` the pure-JAX :func:`learner_step` vmapped in lockstep (the reference, every
+        platform), ``"native"`` the CPU FFI kernel of :mod:`jaxlrl.rl.native` (SARSA with
+        sparse traces; bit-identical results), ``"auto"`` native where it applies and can
+        be built, else xla (:func:`jaxlrl.rl.resolve_kernel`). Results do not depend on it.
     """
 
     algorithm: str = "sarsa"
@@ -141,6 +148,7 @@ class LearnerConfig:
     dtype: str = "float32"
     rng: str = "threefry"
     q_init: float = 0.0
+    kernel: str = "auto"
 
     def __post_init__(self):
         for name, options in (
@@ -148,6 +156,7 @@ class LearnerConfig:
             ("trace", TRACES),
             ("impl", IMPLS),
             ("rng", RNGS),
+            ("kernel", KERNELS),
             ("dtype", ("float32", "float64")),
         ):
             if getattr(self, name) not in options:

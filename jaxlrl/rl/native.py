@@ -1,0 +1,218 @@
+"""The native CPU kernel of the batched SARSA(λ) learner: built, loaded and registered on the host.
+
+``sarsa_ffi.cc`` (beside this file) holds an XLA FFI handler that runs a block of learners
+with sparse traces to the end of an evaluation block, in place on XLA's buffers, with the
+arithmetic of the pure-JAX step (:func:`jaxlrl.rl.learner_step`) in the same order, so the
+two are bit-identical (tested). The build follows :mod:`jaxlrl.latent.native` (which ``rl``
+does not import, by the package rules): :func:`load` compiles the source once per machine
+with ``$CXX`` (default ``c++``) against the FFI headers that ship with jaxlib, caches the
+library under ``$JAXLRL_CACHE_DIR`` (default ``$XDG_CACHE_HOME/jaxlrl`` or
+``~/.cache/jaxlrl``), keyed by a hash of the source, the compiler command and the jaxlib
+version, and registers the handlers. It runs on the host, outside any trace (the route is
+resolved by :func:`jaxlrl.rl.resolve_kernel` before jit); its result is cached for the
+process. When the build is impossible (no compiler, no headers, ``JAXLRL_NATIVE=0``) it
+returns ``None`` and the route ``"auto"`` resolves to the pure-JAX step; the reason is in
+:func:`status`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
+
+from jaxlrl.rl.learners import epsilon_at
+
+__all__ = ["load", "status", "sarsa_block", "TARGETS"]
+
+DISABLE_ENV = "JAXLRL_NATIVE"
+CACHE_ENV = "JAXLRL_CACHE_DIR"
+SOURCE = Path(__file__).with_name("sarsa_ffi.cc")
+TARGETS = {"float32": "jaxlrl_sarsa_block_f32", "float64": "jaxlrl_sarsa_block_f64"}
+BUILD_TIMEOUT_S = 300
+
+
+class NativeUnavailable(Exception):
+    """The kernel cannot be built or loaded here (the message says why)."""
+
+
+def _cache_dirs() -> list[Path]:
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        first = Path(env).expanduser()
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        first = (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "jaxlrl"
+    uid = getattr(os, "getuid", lambda: 0)()
+    return [first, Path(tempfile.gettempdir()) / f"jaxlrl-{uid}"]
+
+
+def _command(include_dir: str, out: Path) -> list[str]:
+    cxx = os.environ.get("CXX", "c++")
+    flags = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-ffp-contract=off", "-w"]
+    return [cxx, *flags, "-I", include_dir, str(SOURCE), "-o", str(out)]
+
+
+def _build(include_dir: str) -> Path:
+    digest = hashlib.sha256()
+    for part in (
+        SOURCE.read_bytes(),
+        " ".join(_command(include_dir, Path("OUT"))).encode(),
+        jaxlib.__version__.encode(),
+        sys.platform.encode(),
+    ):
+        digest.update(part + b"\0")
+    name = f"sarsa_ffi-{digest.hexdigest()[:16]}.so"
+    folders = _cache_dirs()
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    errors = []
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp_name = tempfile.mkstemp(prefix=".sarsa_ffi-", suffix=".so", dir=folder)
+            os.close(fd)
+            break
+        except OSError as e:
+            errors.append(f"{folder}: {e}")
+    else:
+        raise NativeUnavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
+    tmp = Path(tmp_name)
+    cmd = _command(include_dir, tmp)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        tmp.unlink(missing_ok=True)
+        raise NativeUnavailable(f"cannot run the C++ compiler {cmd[0]!r}: {e} (set CXX)") from e
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+        raise NativeUnavailable(f"{cmd[0]} failed on {SOURCE.name}: " + " | ".join(tail))
+    path = folder / name
+    os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
+    return path
+
+
+@functools.cache
+def _load_result() -> tuple[Path | None, str]:
+    try:
+        if os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
+            raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
+        include_dir = jax.ffi.include_dir()
+        if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
+            raise NativeUnavailable(f"no XLA FFI headers under {include_dir}")
+        path = _build(include_dir)
+        try:
+            cdll = ctypes.CDLL(str(path))
+        except OSError as e:
+            raise NativeUnavailable(f"cannot load {path}: {e}") from e
+        for target in TARGETS.values():
+            jax.ffi.register_ffi_target(
+                target, jax.ffi.pycapsule(getattr(cdll, target)), platform="cpu"
+            )
+        return path, ""
+    except NativeUnavailable as e:
+        return None, str(e)
+
+
+def load() -> Path | None:
+    """The loaded library's path (built on the first call in this process), or ``None`` when
+    it cannot be had (the reason: :func:`status`). Call on the host, outside any trace."""
+    return _load_result()[0]
+
+
+def status() -> str:
+    """``"loaded from PATH"``, ``"not built: REASON"``, or ``"not tried"``."""
+    if _load_result.cache_info().currsize == 0:
+        return "not tried"
+    path, why = _load_result()
+    return f"loaded from {path}" if path is not None else f"not built: {why}"
+
+
+def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
+    """Runs every learner of the batch to ``ep_end`` episodes with the native kernel.
+
+    Args:
+      cfg: a :class:`jaxlrl.rl.LearnerConfig` (``algorithm="sarsa"``, ``impl="sparse"``).
+      learner: the batched :class:`jaxlrl.rl.LearnerState` (leading axis ``B``).
+      keys: ``[B]`` typed keys.
+      tidx, starts: ``[B]`` int32 task index and start state.
+      env: ``(mdp, tasks)`` as :func:`jaxlrl.rl.make_run`'s functions take them.
+      ep_end: int32 scalar episode count to reach.
+      threads: worker threads of the kernel (results do not depend on it).
+
+    Returns:
+      The updated learner state (bit-identical to the pure-JAX ``run_block``).
+    """
+    mdp, tasks = env
+    tr = learner.trace
+    state = (
+        learner.q,
+        tr.s,
+        tr.a,
+        tr.e,
+        tr.ptr,
+        learner.s,
+        learner.a,
+        learner.t,
+        learner.ep,
+        learner.ret,
+        learner.steps,
+        learner.returns,
+    )
+    E = cfg.episodes
+    eps = jnp.broadcast_to(
+        jnp.asarray(epsilon_at(cfg, jnp.arange(E + 1, dtype=jnp.int32)), jnp.float32), (E + 1,)
+    )
+    words = jax.random.key_data(keys).astype(jnp.uint32).reshape(keys.shape[0], -1)[:, :2]
+    args = (
+        *state,
+        words,
+        jnp.asarray(tidx, jnp.int32),
+        jnp.asarray(starts, jnp.int32),
+        mdp.next_state,
+        tasks.reward,
+        tasks.terminal,
+        tasks.blocked,
+        tasks.penalty,
+        eps,
+        jnp.asarray(ep_end, jnp.int32),
+    )
+    out = jax.ffi.ffi_call(
+        TARGETS[cfg.dtype],
+        tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state),
+        vmap_method="sequential",
+        input_output_aliases={i: i for i in range(len(state))},
+    )(
+        *args,
+        alpha=np.float64(cfg.alpha),
+        gamma=np.float64(cfg.gamma),
+        gl=np.float64(cfg.gamma * cfg.lam),
+        max_steps=np.int32(cfg.max_steps),
+        replacing=cfg.trace == "replacing",
+        threefry=cfg.rng == "threefry",
+        threads=np.int64(threads),
+    )
+    (q, ts, ta, te, ptr, s, a, t, ep, ret, steps, returns) = out
+    return learner._replace(
+        q=q,
+        trace=tr._replace(s=ts, a=ta, e=te, ptr=ptr),
+        s=s,
+        a=a,
+        t=t,
+        ep=ep,
+        ret=ret,
+        steps=steps,
+        returns=returns,
+    )
