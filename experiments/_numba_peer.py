@@ -150,8 +150,10 @@ def _one(
 
 def _make(parallel):
     @numba.njit(parallel=parallel)
-    def run(next_state, rewards, terminals, blockeds, penalties, targets, tidx, starts, keys,
-            eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only):  # fmt: skip
+    def run(
+        next_state, rewards, terminals, blockeds, penalties, targets, tidx, starts, keys,
+        eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only,
+    ):  # fmt: skip
         B = tidx.shape[0]
         S, A = next_state.shape
         q = np.zeros((B, S, A), np.float32)

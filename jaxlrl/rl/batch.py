@@ -283,7 +283,9 @@ def make_run(
         mdp, tasks = env
         if cfg.kernel == "native":
             threads = _native_threads(num_devices)
-            return native.sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, threads=threads)
+            return native.sarsa_block(
+                cfg, learner, keys, tidx, starts, env, ep_end, threads=threads
+            )
 
         def one(ls, key, ti, st):
             task = TaskArrays(*(f[ti] for f in tasks))
