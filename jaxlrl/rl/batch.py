@@ -323,6 +323,16 @@ def _block_step(learner, keys, tidx, starts, env, ep_end, min_active, *, cfg, nu
     return fns.run_block(learner, keys, tidx, starts, env, ep_end, min_active)
 
 
+@functools.partial(jax.jit, static_argnames=("cfg", "num_states", "num_actions", "num_devices"))
+def _init(keys, starts, *, cfg, num_states, num_actions, num_devices):
+    """Fresh learners, made where they will run (batch axis split over the devices)."""
+    state = make_run(cfg, num_states, num_actions).init(keys, starts)
+    if num_devices > 1:
+        sharding = NamedSharding(_mesh(num_devices), PartitionSpec("b"))
+        state = jax.lax.with_sharding_constraint(state, sharding)
+    return state
+
+
 @functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
 def _evaluate(state, tidx, starts, env, ep_end, *, cfg, num_devices):
     S, A = state.learner.q.shape[1:]
@@ -498,10 +508,13 @@ def _device_env(mdp, tasks, cfg) -> Env:
     return _env_mdp(mdp), stacked
 
 
-def _initial_state(fns, initial, keys_b, starts_b, pad, B, episodes):
-    """Fresh learners, or ``initial = (state [B], episodes_done)`` padded like the batch."""
+def _initial_state(fns, initial, keys_b, starts_b, pad, B, cfg, shape, ndev):
+    """Fresh learners (one jitted call), or ``initial = (state [B], episodes_done)`` padded
+    like the batch."""
+    episodes = cfg.episodes
     if initial is None:
-        return fns.init(keys_b, starts_b), 0
+        S, A = shape
+        return _init(keys_b, starts_b, cfg=cfg, num_states=S, num_actions=A, num_devices=ndev), 0
     state, done = initial
     want = jax.eval_shape(fns.init, keys_b[:B], starts_b[:B])
     leaves, wants = jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(want)
@@ -576,11 +589,13 @@ def run_batch(
     keys_b = keys[sidx[pad]]
     tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
     env = _device_env(mdp, tasks, cfg)
-    fns = make_run(cfg, *np.shape(mdp.next_state))
-    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg.episodes)
+    shape = np.shape(mdp.next_state)
+    fns = make_run(cfg, *shape)
     sharding = None
     if ndev > 1:
         sharding = NamedSharding(_mesh(ndev), PartitionSpec("b"))
+    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg, shape, ndev)
+    if ndev > 1:
         state, keys_b, tidx_b, starts_b = jax.device_put(
             (state, keys_b, tidx_b, starts_b), sharding
         )

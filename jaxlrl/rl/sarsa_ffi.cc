@@ -130,13 +130,38 @@ struct Block {
   bool replacing, threefry;
 };
 
+// Per-thread scratch: the ring's flat Q indices s_k * A + a_k and its traces, contiguous.
 template <typename T>
-void RunLearner(const Block<T>& j, int64_t b) {
+struct Scratch {
+  std::vector<int32_t> idx;
+  std::vector<T> e;
+};
+
+// Q[idx_k] += step e_k for k in [lo, hi), in index order (XLA's scatter-add order).
+template <typename T>
+inline void AddTraces(T* __restrict q, const int32_t* __restrict idx, const T* __restrict e,
+                      int32_t lo, int32_t hi, T step) {
+  for (int32_t k = lo; k < hi; ++k) q[idx[k]] += step * e[k];
+}
+
+template <typename T>
+inline void Decay(T* __restrict e, int32_t lo, int32_t hi, T decay) {
+  for (int32_t k = lo; k < hi; ++k) e[k] *= decay;
+}
+
+template <typename T>
+void RunLearner(const Block<T>& j, int64_t b, Scratch<T>* scratch) {
   const int32_t A = static_cast<int32_t>(j.A), K = static_cast<int32_t>(j.K);
   T* q = j.q + b * j.S * j.A;
   int32_t* ts = j.ts + b * j.K;
   int32_t* ta = j.ta + b * j.K;
-  T* te = j.te + b * j.K;
+  T* te_out = j.te + b * j.K;
+  int32_t* idx = scratch->idx.data();
+  T* te = scratch->e.data();
+  for (int32_t k = 0; k < K; ++k) {
+    idx[k] = ts[k] * A + ta[k];
+    te[k] = te_out[k];
+  }
   int32_t ptr = j.ptr[b], s = j.s[b], a = j.a[b], t = j.t[b], ep = j.ep[b];
   T ret = j.ret[b];
   const int64_t toff = static_cast<int64_t>(j.tidx[b]) * j.S;
@@ -164,9 +189,9 @@ void RunLearner(const Block<T>& j, int64_t b) {
     const T* row2 = q + static_cast<int64_t>(s2) * A;
     const int32_t a2 = EGreedy(row2, A, w0, j.eps[ep]);
     const T boot = term ? zero : j.gamma * row2[a2];
-    const T delta = (r + boot) - q[static_cast<int64_t>(s) * A + a];
+    const int32_t sa = s * A + a;
+    const T delta = (r + boot) - q[sa];
     const T step = j.alpha * delta;
-    const T decay = end ? zero : j.gl;
     // live slots: the n most recent, ptr - n + 1 .. ptr (mod K); the rest hold e == 0
     const int32_t n = std::min(t + 1, K);
     int32_t lo = ptr - n + 1, lo2 = K;  // [max(lo, 0), ptr] and, when wrapped, [lo + K, K)
@@ -176,27 +201,28 @@ void RunLearner(const Block<T>& j, int64_t b) {
     }
     if (j.replacing) {
       for (int32_t k = lo; k <= ptr; ++k)
-        if (ts[k] == s && ta[k] == a) te[k] = zero;
+        if (idx[k] == sa) te[k] = zero;
       for (int32_t k = lo2; k < K; ++k)
-        if (ts[k] == s && ta[k] == a) te[k] = zero;
+        if (idx[k] == sa) te[k] = zero;
     }
     ts[ptr] = s;
     ta[ptr] = a;
+    idx[ptr] = sa;
     te[ptr] = one;
-    for (int32_t k = lo; k <= ptr; ++k) {
-      q[static_cast<int64_t>(ts[k]) * A + ta[k]] += step * te[k];
-      te[k] *= decay;
-    }
-    for (int32_t k = lo2; k < K; ++k) {
-      q[static_cast<int64_t>(ts[k]) * A + ta[k]] += step * te[k];
-      te[k] *= decay;
+    AddTraces(q, idx, te, lo, ptr + 1, step);
+    AddTraces(q, idx, te, lo2, K, step);
+    if (end) {  // decay 0: every slot is cleared
+      std::fill(te, te + K, zero);
+    } else {
+      Decay(te, lo, ptr + 1, j.gl);
+      Decay(te, lo2, K, j.gl);
     }
     ptr = ptr + 1 == K ? 0 : ptr + 1;
     const T ret1 = ret + r;
     if (end) {
-      const int32_t idx = std::min(ep, E - 1);
-      j.steps[b * j.E + idx] = t + 1;
-      j.returns[b * j.E + idx] = ret1;
+      const int32_t i = std::min(ep, E - 1);
+      j.steps[b * j.E + i] = t + 1;
+      j.returns[b * j.E + i] = ret1;
       a = EGreedy(q + static_cast<int64_t>(start) * A, A, w1, j.eps[ep + 1]);
       ++ep;
       s = start;
@@ -209,6 +235,7 @@ void RunLearner(const Block<T>& j, int64_t b) {
       ret = ret1;
     }
   }
+  std::copy(te, te + K, te_out);
   j.ptr[b] = ptr;
   j.s[b] = s;
   j.a[b] = a;
@@ -221,7 +248,9 @@ template <typename T>
 void RunBlock(const Block<T>& j, int64_t threads) {
   std::atomic<int64_t> next{0};
   auto work = [&j, &next]() {
-    for (int64_t b; (b = next.fetch_add(1, std::memory_order_relaxed)) < j.B;) RunLearner(j, b);
+    Scratch<T> scratch{std::vector<int32_t>(j.K), std::vector<T>(j.K)};
+    for (int64_t b; (b = next.fetch_add(1, std::memory_order_relaxed)) < j.B;)
+      RunLearner(j, b, &scratch);
   };
   threads = std::max<int64_t>(1, std::min(threads, j.B));
   std::vector<std::thread> pool;
