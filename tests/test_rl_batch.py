@@ -200,9 +200,12 @@ def test_learner_independent_of_batch_composition(setup):
 @pytest.mark.parametrize("impl", ["sparse", "dense"])
 def test_compaction_is_bit_identical(setup, impl):
     """Moving unfinished learners into smaller lockstep batches changes nothing: 16
-    learners compacted down to batches of 2 equal one uncompacted batch, field by field."""
+    learners compacted down to batches of 2 equal one uncompacted batch, field by field
+    (the lockstep XLA loop: the native kernel has no masked steps to compact away)."""
     mdp, tasks, arrays, starts = setup
-    cfg = LearnerConfig(episodes=12, max_steps=40, eval_every=4, impl=impl, rng="hash", epsilon=0.3)
+    cfg = LearnerConfig(
+        episodes=12, max_steps=40, eval_every=4, impl=impl, rng="hash", epsilon=0.3, kernel="xla"
+    )
     seeds = list(range(8))
     plain = run_batch(mdp, arrays, starts, seeds, cfg, compact_min=None)
     events = []
@@ -275,18 +278,19 @@ SHARD_SCRIPT = textwrap.dedent("""
     from jaxlrl.rl import LearnerConfig, Task, Box, compile_task, run_batch, stack_tasks
     mdp = corridor_mdp()
     arrays = stack_tasks([compile_task(mdp, Task("a", TARGET), RCFG)])
-    cfg = LearnerConfig(episodes=10, max_steps=40, eval_every=5, impl="sparse")
-    seeds = [0, 1, 2, 3, 4, 5]   # 6 learners over 4 devices: exercises padding
-    sharded = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg)
-    single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False)
-    for name in sharded._fields:
-        np.testing.assert_array_equal(getattr(sharded, name), getattr(single, name), name)
-    # sharded AND compacted (32 learners on 4 devices, batches down to 4) == single device
-    seeds = list(range(32))
-    packed = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, compact_min=4)
-    single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False, compact_min=None)
-    for name in packed._fields:
-        np.testing.assert_array_equal(getattr(packed, name), getattr(single, name), name)
+    for kernel in ("xla", "native"):  # the lockstep loop and the FFI kernel, each device's own
+        cfg = LearnerConfig(episodes=10, max_steps=40, eval_every=5, impl="sparse", kernel=kernel)
+        seeds = [0, 1, 2, 3, 4, 5]   # 6 learners over 4 devices: exercises padding
+        sharded = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg)
+        single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False)
+        for name in sharded._fields:
+            np.testing.assert_array_equal(getattr(sharded, name), getattr(single, name), name)
+        # sharded AND compacted (32 learners on 4 devices, batches down to 4) == single device
+        seeds = list(range(32))
+        packed = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, compact_min=4)
+        single = run_batch(mdp, arrays, [sid(0, ROW)], seeds, cfg, shard=False, compact_min=None)
+        for name in packed._fields:
+            np.testing.assert_array_equal(getattr(packed, name), getattr(single, name), name)
     print("SHARD_OK")
 """)
 

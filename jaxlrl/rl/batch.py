@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import os
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -36,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxlrl import runtime
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import native
 from jaxlrl.rl.env import env_step
@@ -230,7 +230,7 @@ def resolve_kernel(cfg: LearnerConfig) -> LearnerConfig:
 
 def _native_threads(num_devices: int) -> int:
     """Kernel worker threads per device: the CPU cores shared out over the devices."""
-    return max(1, (os.cpu_count() or 1) // max(1, num_devices))
+    return max(1, runtime.cpu_cores() // max(1, num_devices))
 
 
 def make_run(
