@@ -27,7 +27,7 @@ import numpy as np
 _M32 = np.uint64(0xFFFFFFFF)
 
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", cache=True)
 def _lowbias32(x):
     x = x & _M32
     x = x ^ (x >> np.uint64(16))
@@ -37,7 +37,7 @@ def _lowbias32(x):
     return x ^ (x >> np.uint64(16))
 
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", cache=True)
 def _words(k0, k1, counter):
     """:func:`jaxlrl.rl.draw_words` with ``rng="hash"``."""
     h0 = _lowbias32(k0 ^ _lowbias32(np.uint64(counter) ^ k1))
@@ -45,7 +45,7 @@ def _words(k0, k1, counter):
     return h0, h1
 
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", cache=True)
 def _egreedy(q, s, w, eps):
     A = q.shape[1]
     a_rand = np.int64(w % np.uint64(A))
@@ -60,7 +60,7 @@ def _egreedy(q, s, w, eps):
     return best
 
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", cache=True)
 def _move(next_state, reward, terminal, blocked, penalty, s, a):
     s2 = next_state[s, a]
     if blocked[s2]:
@@ -68,7 +68,7 @@ def _move(next_state, reward, terminal, blocked, penalty, s, a):
     return s2, reward[s2], terminal[s2]
 
 
-@numba.njit
+@numba.njit(cache=True)
 def _one(
     b, q, steps, returns, success, next_state, rewards, terminals, blockeds, penalties, targets,
     tidx, starts, keys, eps_table, alpha, gamma, gl, max_steps, K, replacing, dense, live_only,
@@ -149,7 +149,7 @@ def _one(
 
 
 def _make(parallel):
-    @numba.njit(parallel=parallel)
+    @numba.njit(parallel=parallel, cache=True)
     def run(
         next_state, rewards, terminals, blockeds, penalties, targets, tidx, starts, keys,
         eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only,

@@ -46,7 +46,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxlrl.pipeline.config import PLAN_LEARNER_DEFAULTS  # noqa: E402
+from jaxlrl.pipeline.config import learner_config  # noqa: E402
 from jaxlrl.rl import (  # noqa: E402
     Box,
     LearnerConfig,
@@ -293,7 +293,8 @@ def _parse_args(argv):
 def _learner_base(episodes):
     """The learner settings every variant shares: the issue's γ = 0.9, λ = 0.95 (K = 67),
     α = 0.3, and the planner's ε schedule (ε, its per-episode decay and floor)."""
-    eps = {k: PLAN_LEARNER_DEFAULTS[k] for k in ("epsilon", "epsilon_decay", "epsilon_min")}
+    plan = learner_config()
+    eps = {k: getattr(plan, k) for k in ("epsilon", "epsilon_decay", "epsilon_min")}
     return {
         "episodes": episodes,
         "max_steps": 200,
@@ -301,7 +302,7 @@ def _learner_base(episodes):
         "alpha": 0.3,
         "lam": 0.95,
         "gamma": 0.9,
-        **{k: v for k, v in eps.items() if v is not None},
+        **eps,
     }
 
 
@@ -416,18 +417,18 @@ def main(argv=None):
     cores = runtime.cpu_cores()
     devs = (1, 2) if jax.device_count() >= 2 else (1,)
     main_batch = 256 if quick else 1024
-    rounds = 2 if quick else 3
+    rounds = 1 if quick else 3
     native.load()
     print(f"native kernel: {native.status()}")
 
     # 1. every variant at the main batch size, interleaved
-    variants = [JaxVariant("sparse", "threefry", "xla", devs[-1])]
-    variants += [
-        JaxVariant("sparse", rng, "native", d) for rng in ("threefry", "hash") for d in devs
-    ]
+    xla = JaxVariant("sparse", "threefry", "xla", devs[-1])
+    variants = [] if quick else [xla]  # quick: the lockstep loop's compiles take too long
+    variants += [JaxVariant("sparse", r, "native", d) for r in ("threefry", "hash") for d in devs]
     variants += [NumbaVariant(1), NumbaVariant(cores), NumbaVariant(cores, live_only=True)]
     main_runs, main_res = bench_batch(variants, mdp, arrays, starts, main_batch, base, rounds)
-    small = [JaxVariant("dense", "threefry", "xla", devs[-1]), variants[0], variants[1]]
+    small = [JaxVariant("dense", "threefry", "xla", devs[-1]), xla]
+    small.append(JaxVariant("sparse", "threefry", "native", devs[-1]))
     runs = bench_batch(small, mdp, arrays, starts, 1 if quick else 64, base, rounds)[0]
     runs += main_runs
 
@@ -483,8 +484,9 @@ def main(argv=None):
             "speedup_vs_numpy": best["steps_per_s"] / np_sps,
             "speedup_vs_numba": best["steps_per_s"] / peer["steps_per_s"],
             "speedup_vs_numba_serial": best["steps_per_s"] / serial["steps_per_s"],
-            "speedup_vs_xla_lockstep": best["steps_per_s"]
-            / by[f"sparse/threefry/xla/d{devs[-1]}"]["steps_per_s"],
+            "speedup_vs_xla_lockstep": (
+                best["steps_per_s"] / by[xla.name]["steps_per_s"] if xla.name in by else None
+            ),
         },
         "numba_steps_per_s": peer["steps_per_s"],
         "numba_serial_steps_per_s": serial["steps_per_s"],

@@ -306,7 +306,10 @@ def make_run(
             path, _, _, ret = _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L, cfg.gamma)
             return path, ret
 
-        path, ret = jax.vmap(one)(state.learner.q, tidx, starts)
+        if cfg.kernel == "native":
+            path, ret = native.greedy(state.learner.q, tidx, starts, env, L, cfg.gamma)
+        else:
+            path, ret = jax.vmap(one)(state.learner.q, tidx, starts)
         changed = jnp.any(path != state.path, axis=1)
         converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
         k = jnp.clip((ep_end + cfg.eval_every - 1) // cfg.eval_every - 1, 0, n_evals - 1)

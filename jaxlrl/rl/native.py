@@ -33,12 +33,33 @@ import numpy as np
 
 from jaxlrl.rl.learners import epsilon_at
 
-__all__ = ["load", "status", "sarsa_block", "TARGETS"]
+__all__ = [
+    "GREEDY_TARGETS",
+    "TARGETS",
+    "greedy",
+    "load",
+    "sarsa_block",
+    "status",
+    "xla_fuses_multiply_add",
+]
+
+
+@functools.cache
+def xla_fuses_multiply_add() -> bool:
+    """Whether XLA's CPU compiler here fuses ``a + b * c`` into one multiply-add (it does
+    where the CPU has FMA instructions): the greedy return of :func:`jaxlrl.rl.batch._greedy`
+    (``ret + disc * r``) rounds accordingly, and :func:`greedy` follows. Probed once with
+    values whose fused and unfused results differ; call on the host."""
+    b = np.float32(1 + 2**-12)
+    out = jax.jit(lambda a, b, c: a + b * c)(np.float32(-1), b, b)
+    return bool(np.asarray(out) != np.float32(2**-11))
+
 
 DISABLE_ENV = "JAXLRL_NATIVE"
 CACHE_ENV = "JAXLRL_CACHE_DIR"
 SOURCE = Path(__file__).with_name("sarsa_ffi.cc")
 TARGETS = {"float32": "jaxlrl_sarsa_block_f32", "float64": "jaxlrl_sarsa_block_f64"}
+GREEDY_TARGETS = {"float32": "jaxlrl_greedy_f32", "float64": "jaxlrl_greedy_f64"}
 BUILD_TIMEOUT_S = 300
 
 
@@ -117,10 +138,11 @@ def _load_result() -> tuple[Path | None, str]:
             cdll = ctypes.CDLL(str(path))
         except OSError as e:
             raise NativeUnavailable(f"cannot load {path}: {e}") from e
-        for target in TARGETS.values():
+        for target in (*TARGETS.values(), *GREEDY_TARGETS.values()):
             jax.ffi.register_ffi_target(
                 target, jax.ffi.pycapsule(getattr(cdll, target)), platform="cpu"
             )
+        xla_fuses_multiply_add()  # probed here, on the host, before any trace needs it
         return path, ""
     except NativeUnavailable as e:
         return None, str(e)
@@ -216,3 +238,27 @@ def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
         steps=steps,
         returns=returns,
     )
+
+
+def greedy(q, tidx, starts, env, path_len: int, gamma: float):
+    """Greedy paths ``[B, L]`` int32 and their discounted returns ``[B]`` for every learner,
+    as :func:`jaxlrl.rl.batch._greedy` computes them (bit-identical, tested)."""
+    mdp, tasks = env
+    B = q.shape[0]
+    out = jax.ffi.ffi_call(
+        GREEDY_TARGETS[str(q.dtype)],
+        (jax.ShapeDtypeStruct((B, path_len), jnp.int32), jax.ShapeDtypeStruct((B,), q.dtype)),
+        vmap_method="sequential",
+    )(
+        q,
+        jnp.asarray(tidx, jnp.int32),
+        jnp.asarray(starts, jnp.int32),
+        mdp.next_state,
+        tasks.reward,
+        tasks.terminal,
+        tasks.blocked,
+        tasks.penalty,
+        gamma=np.float64(gamma),
+        fma=xla_fuses_multiply_add(),
+    )
+    return out[0], out[1]

@@ -25,6 +25,7 @@
 // not fuse them either: jaxlrl.rl.learners._bootstrap).
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <system_error>
@@ -341,6 +342,84 @@ ffi::Error SarsaBlock(ffi::RemainingArgs args, ffi::RemainingRets rets, double a
   return ffi::Error::Success();
 }
 
+// jaxlrl.rl.batch._greedy for every learner: the greedy path (argmax, ties: lowest action)
+// of L states from the start (-1 after a terminal state) and its discounted return
+// sum_t gamma^t r_t, accumulated as ret + disc * r (fused when `fma`, as XLA fuses it).
+template <typename T>
+ffi::Error Greedy(ffi::RemainingArgs args, ffi::RemainingRets rets, double gamma, bool fma) {
+  if (args.size() != 8 || rets.size() != 2)
+    return ffi::Error::InvalidArgument("jaxlrl greedy: wrong number of buffers");
+  std::vector<ffi::AnyBuffer> in;
+  for (int i = 0; i < 8; ++i) {
+    auto b = args.get<ffi::AnyBuffer>(i);
+    if (!b.has_value()) return ffi::Error::InvalidArgument("jaxlrl greedy: bad argument");
+    in.push_back(*b);
+  }
+  auto path_r = rets.get<ffi::AnyBuffer>(0);
+  auto ret_r = rets.get<ffi::AnyBuffer>(1);
+  if (!path_r.has_value() || !ret_r.has_value())
+    return ffi::Error::InvalidArgument("jaxlrl greedy: bad result");
+  auto qd = in[0].dimensions();
+  auto pd = (**path_r).dimensions();
+  if (qd.size() != 3 || pd.size() != 2)
+    return ffi::Error::InvalidArgument("jaxlrl greedy: expected q [B, S, A], path [B, L]");
+  const int64_t B = qd[0], S = qd[1], A = qd[2], L = pd[1];
+  const T* q = in[0].typed_data<T>();
+  const int32_t* tidx = in[1].typed_data<int32_t>();
+  const int32_t* starts = in[2].typed_data<int32_t>();
+  const int32_t* next_state = in[3].typed_data<int32_t>();
+  const T* rewards = in[4].typed_data<T>();
+  const bool* terminals = in[5].typed_data<bool>();
+  const bool* blockeds = in[6].typed_data<bool>();
+  const T* penalties = in[7].typed_data<T>();
+  int32_t* path = (**path_r).typed_data<int32_t>();
+  T* ret_out = (**ret_r).typed_data<T>();
+  const T g = static_cast<T>(gamma);
+  for (int64_t b = 0; b < B; ++b) {
+    const T* qb = q + b * S * A;
+    const int64_t off = static_cast<int64_t>(tidx[b]) * S;
+    const T* reward = rewards + off;
+    const bool* terminal = terminals + off;
+    const bool* blocked = blockeds + off;
+    const T* penalty = penalties + off;
+    int32_t* pb = path + b * L;
+    int32_t s = starts[b];
+    bool done = terminal[s];
+    T ret = T(0), disc = T(1);
+    pb[0] = s;
+    for (int64_t i = 1; i < L; ++i) {
+      if (done) {
+        pb[i] = -1;
+        continue;
+      }
+      const T* row = qb + static_cast<int64_t>(s) * A;
+      int32_t a = 0;
+      for (int32_t k = 1; k < A; ++k)
+        if (row[k] > row[a]) a = k;
+      int32_t s2 = next_state[static_cast<int64_t>(s) * A + a];
+      T r;
+      if (blocked[s2]) {
+        r = reward[s] + penalty[s2];
+        s2 = s;
+      } else {
+        r = reward[s2];
+      }
+      ret = fma ? std::fma(disc, r, ret) : ret + disc * r;
+      disc = disc * g;
+      pb[i] = s2;
+      s = s2;
+      done = terminal[s2];
+    }
+    ret_out[b] = ret;
+  }
+  return ffi::Error::Success();
+}
+
+auto GreedyBinding() {
+  return ffi::Ffi::Bind().RemainingArgs().RemainingRets().Attr<double>("gamma").Attr<bool>(
+      "fma");
+}
+
 auto Binding() {
   return ffi::Ffi::Bind()
       .RemainingArgs()
@@ -358,3 +437,5 @@ auto Binding() {
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_sarsa_block_f32, SarsaBlock<float>, Binding());
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_sarsa_block_f64, SarsaBlock<double>, Binding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_greedy_f32, Greedy<float>, GreedyBinding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_greedy_f64, Greedy<double>, GreedyBinding());
