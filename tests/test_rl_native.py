@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -29,10 +30,12 @@ from jaxlrl.rl import (
 from jaxlrl.rl import batch as batch_mod
 
 OBST = Box((2.5, ROW - 0.5, -1), (3.5, ROW + 0.5, 1))
+NATIVE_OFF = os.environ.get(native.DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
+needs_native = pytest.mark.skipif(NATIVE_OFF, reason="native kernel disabled")
 
 
 @pytest.fixture(scope="module")
-def setup():
+def setup():  # the native tests fail (not skip) where the kernel should build but does not
     """Three tasks: open corridor, an obstacle that ends the episode, one that blocks moves."""
     if native.load() is None:
         pytest.fail(f"the native kernel must build here: {native.status()}")
@@ -57,6 +60,7 @@ def _both(setup, cfg, seeds, **kw):
     return ref, nat
 
 
+@needs_native
 @pytest.mark.parametrize("rng", ["threefry", "hash"])
 @pytest.mark.parametrize("trace", ["accumulating", "replacing"])
 def test_native_equals_reference_bit_for_bit(setup, rng, trace):
@@ -84,6 +88,7 @@ def test_native_equals_reference_bit_for_bit(setup, rng, trace):
         np.testing.assert_array_equal(getattr(nat, name), getattr(ref, name), err_msg=name)
 
 
+@needs_native
 def test_native_equals_reference_float64(setup):
     cfg = LearnerConfig(impl="sparse", episodes=10, max_steps=40, eval_every=5, dtype="float64")
     ref, nat = _both(setup, cfg, [5, 6])
@@ -92,6 +97,7 @@ def test_native_equals_reference_float64(setup):
         np.testing.assert_array_equal(getattr(nat, name), getattr(ref, name), err_msg=name)
 
 
+@needs_native
 def test_native_block_independent_of_threads_and_batch(setup):
     """The kernel's thread count and a learner's batch mates change nothing."""
     mdp, arrays, starts = setup
@@ -121,6 +127,7 @@ def test_native_block_independent_of_threads_and_batch(setup):
         np.testing.assert_array_equal(np.asarray(a)[rows], np.asarray(c))
 
 
+@needs_native
 def test_native_resumes_mid_block_state(setup):
     """A block started from a state the XLA loop left mid-episode (partly filled ring)
     ends where the XLA loop ends."""
@@ -155,7 +162,8 @@ def _task(env, t):
 
 
 def test_resolve_kernel():
-    assert resolve_kernel(LearnerConfig(impl="sparse")).kernel == "native"
+    expect = "xla" if NATIVE_OFF else "native"
+    assert resolve_kernel(LearnerConfig(impl="sparse")).kernel == expect
     assert resolve_kernel(LearnerConfig(impl="dense")).kernel == "xla"
     assert resolve_kernel(LearnerConfig(impl="sparse", algorithm="watkins_q")).kernel == "xla"
     assert resolve_kernel(LearnerConfig(impl="sparse", kernel="xla")).kernel == "xla"
@@ -163,3 +171,26 @@ def test_resolve_kernel():
         resolve_kernel(LearnerConfig(impl="dense", kernel="native"))
     with pytest.raises(JaxlrlError, match="kernel"):
         LearnerConfig(kernel="fast")
+
+
+@needs_native
+def test_native_run_block_under_vmap(setup):
+    """``vmap`` over an extra leading axis (two replicas with different keys) equals each
+    replica alone."""
+    mdp, arrays, starts = setup
+    cfg = resolve_kernel(LearnerConfig(impl="sparse", episodes=4, max_steps=30))
+    env = batch_mod._device_env(mdp, arrays, cfg)
+    tidx, sidx, _ = batch_layout(3, 2)
+    st, ti = jnp.asarray(starts[tidx], jnp.int32), jnp.asarray(tidx)
+    fns = make_run(cfg, *np.shape(mdp.next_state))
+    keys = jnp.stack([make_keys([1, 2])[sidx], make_keys([3, 4])[sidx]])
+    states = jax.vmap(lambda k: fns.init(k, st).learner)(keys)
+
+    def block(ls, k):
+        return fns.run_block(ls, k, ti, st, env, jnp.int32(4), jnp.int32(0))
+
+    both = jax.jit(jax.vmap(block))(states, keys)
+    for r in range(2):
+        one = block(jax.tree_util.tree_map(lambda x, r=r: x[r], states), keys[r])
+        for a, b in zip(jax.tree_util.tree_leaves(both), jax.tree_util.tree_leaves(one)):
+            np.testing.assert_array_equal(np.asarray(a)[r], np.asarray(b))
