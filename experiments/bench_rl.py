@@ -222,12 +222,18 @@ def _quality(variant, res, base):
     }
 
 
+def _cpu_s():
+    """CPU seconds (user + system) used so far by every thread of this process."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def _timed(variant, mdp, arrays, starts, batch, base):
     before = cpu_jiffies()
-    t0 = time.perf_counter()
+    c0, t0 = _cpu_s(), time.perf_counter()
     res, steps = variant.run(mdp, arrays, starts, batch, base)
-    wall = time.perf_counter() - t0
-    return res, steps, wall, steps_frac(before)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    return res, steps, (wall, cpu), steps_frac(before)
 
 
 def steps_frac(before):
@@ -247,15 +253,16 @@ def bench_batch(variants, mdp, arrays, starts, batch, base, rounds):
     for r in range(rounds):
         order = variants[r % len(variants) :] + variants[: r % len(variants)]
         for v in order:
-            res, steps, wall, st = _timed(v, mdp, arrays, starts, batch, base)
-            samples[v.name].append((steps, wall))
+            res, steps, (wall, cpu), st = _timed(v, mdp, arrays, starts, batch, base)
+            samples[v.name].append((steps, wall, cpu))
             steal[v.name].append(st)
             results[v.name] = res
     out = []
     for v in variants:
-        sps = [n / w for n, w in samples[v.name]]
+        sps = [n / w for n, w, _ in samples[v.name]]
         med = float(np.median(sps))
-        walls = [w for _, w in samples[v.name]]
+        walls = [w for _, w, _ in samples[v.name]]
+        cpus = [c for _, _, c in samples[v.name]]
         entry = {
             "variant": v.name,
             "batch": batch,
@@ -266,6 +273,9 @@ def bench_batch(variants, mdp, arrays, starts, batch, base, rounds):
             "run_s": float(np.median(walls)),
             "steps_per_s": med,
             "steps_per_s_rounds": sps,
+            # contention-robust: steps per CPU-second of this process (all its threads)
+            "cpu_s": float(np.median(cpus)),
+            "steps_per_cpu_s": float(np.median([n / c for n, _, c in samples[v.name]])),
             "first_run_s": first[v.name],
             "compile_s": max(first[v.name] - float(np.median(walls)), 0.0),
             **_quality(v, results[v.name], base),
@@ -276,7 +286,8 @@ def bench_batch(variants, mdp, arrays, starts, batch, base, rounds):
             entry.update(impl=v.impl, rng=v.rng, kernel=v.kernel, algorithm="sarsa")
         out.append(entry)
         print(
-            f"{v.name:28s} B={batch:5d} {med:.3e} steps/s  first run {first[v.name]:.1f}s "
+            f"{v.name:28s} B={batch:5d} {med:.3e} steps/s {entry['steps_per_cpu_s']:.3e}/cpu-s "
+            f"first run {first[v.name]:.1f}s "
             f"success {entry['success_rate']:.2f} mean len {entry['mean_episode_length']:.1f}",
             flush=True,
         )
@@ -470,7 +481,7 @@ def main(argv=None):
         "cores": cores,
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
-        "load_average_at_start": os.getloadavg(),
+        "load_average_at_end": os.getloadavg(),
         "native_kernel": native.status(),
         "learner": base,
         "main_batch": main_batch,
@@ -491,6 +502,9 @@ def main(argv=None):
         "numba_steps_per_s": peer["steps_per_s"],
         "numba_serial_steps_per_s": serial["steps_per_s"],
         "numba_live_steps_per_s": by[NumbaVariant(cores, live_only=True).name]["steps_per_s"],
+        "best_steps_per_cpu_s": best["steps_per_cpu_s"],
+        "numba_steps_per_cpu_s": peer["steps_per_cpu_s"],
+        "numba_serial_steps_per_cpu_s": serial["steps_per_cpu_s"],
         "numba_threads": cores,
         "numba_vs_jax": check,
         "scaling": scaling,
