@@ -20,6 +20,14 @@ block it compacts the batch — once the learners that still have episodes to ru
 benchmark's tasks 57% of the lockstep steps were no-ops without it). Results depend on none
 of these. The block and evaluation functions are jitted once per (config, device count,
 batch size) by ``jax.jit``'s own cache (``cfg`` is a static, hashable argument).
+
+Two routes step the learners (``LearnerConfig.kernel``, resolved on the host by
+:func:`resolve_kernel`): ``"xla"``, the pure-JAX :func:`jaxlrl.rl.learner_step` vmapped in
+lockstep (the reference; every platform and algorithm), and ``"native"``, the CPU FFI
+kernel of :mod:`jaxlrl.rl.native` for SARSA with sparse traces, in which each learner runs
+its own steps to the end of the block (nothing to compact) and the greedy evaluation is
+native too; its results are bit-identical to the reference (tests/test_rl_native.py).
+``"auto"`` (the default) takes the native route where it applies and builds.
 """
 
 from __future__ import annotations
