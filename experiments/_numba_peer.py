@@ -7,7 +7,7 @@ one uint32 word per draw (the ``"hash"`` counter draws, ε per episode from a ta
 fills with :func:`jaxlrl.rl.epsilon_at`), accumulating or replacing traces, either a ring
 buffer of the last ``K`` visited pairs (``cfg.sparse_len``, the planner's truncation) or the
 dense ``[S, A]`` table, traces cleared at the start of each episode, truncation after
-``max_steps`` steps. Float32 throughout.
+``max_steps`` steps, Q starting at ``cfg.q_init``. Float32 throughout.
 
 ``live_only=False`` is the straightforward loop of the issue (every step visits all ``K``
 ring slots); ``live_only=True`` visits only the slots written since the episode began (the
@@ -152,11 +152,11 @@ def _make(parallel):
     @numba.njit(parallel=parallel, cache=True)
     def run(
         next_state, rewards, terminals, blockeds, penalties, targets, tidx, starts, keys,
-        eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only,
+        eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only, q_init,
     ):  # fmt: skip
         B = tidx.shape[0]
         S, A = next_state.shape
-        q = np.zeros((B, S, A), np.float32)
+        q = np.full((B, S, A), q_init, np.float32)
         steps = np.zeros((B, episodes), np.int32)
         returns = np.zeros((B, episodes), np.float32)
         success = np.zeros(B, np.bool_)
@@ -197,6 +197,7 @@ def _call(fn, next_state, tasks, tidx, starts, keys, eps_table, cfg, live_only):
         cfg.trace == "replacing",
         cfg.impl == "dense",
         bool(live_only),
+        f32(cfg.q_init),
     )
 
 

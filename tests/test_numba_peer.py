@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import _numba_peer as peer  # noqa: E402 (numba: the dev and bench extras)
 
 
-@pytest.mark.parametrize("trace", ["accumulating", "replacing"])
-def test_numba_peer_follows_the_jax_learner(trace):
+@pytest.mark.parametrize(("trace", "q_init"), [("accumulating", 0.0), ("replacing", 2.0)])
+def test_numba_peer_follows_the_jax_learner(trace, q_init):
     mdp = corridor_mdp()
     term = RewardConfig(variance_weight=3.0, target_reward=5.0, step_reward=-0.05)
     block = dataclasses.replace(term, obstacle_mode="block", obstacle_penalty=0.5)
@@ -46,6 +46,7 @@ def test_numba_peer_follows_the_jax_learner(trace):
     cfg = LearnerConfig(
         impl="sparse", rng="hash", trace=trace, episodes=20, max_steps=30, eval_every=10,
         lam=0.8, epsilon=0.5, epsilon_decay=0.9, epsilon_min=0.05, trace_len=12,
+        q_init=q_init,
     )  # fmt: skip
     seeds = [0, 1, 2, 3]
     ref = run_batch(mdp, tasks, starts, seeds, cfg)

@@ -89,6 +89,17 @@ def test_native_equals_reference_bit_for_bit(setup, rng, trace):
 
 
 @needs_native
+def test_native_equals_reference_optimistic(setup):
+    """Optimistic initial values (``q_init``), the planner's kind of setting."""
+    cfg = LearnerConfig(
+        impl="sparse", episodes=12, max_steps=40, eval_every=4, q_init=3.0, lam=0.5, gamma=0.99
+    )
+    ref, nat = _both(setup, cfg, [2, 3])
+    for name in ref._fields:
+        np.testing.assert_array_equal(getattr(nat, name), getattr(ref, name), err_msg=name)
+
+
+@needs_native
 def test_native_equals_reference_float64(setup):
     cfg = LearnerConfig(impl="sparse", episodes=10, max_steps=40, eval_every=5, dtype="float64")
     ref, nat = _both(setup, cfg, [5, 6])

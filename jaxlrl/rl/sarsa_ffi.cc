@@ -15,8 +15,9 @@
 // What makes it cheaper than the lockstep XLA loop: each learner runs its own steps to
 // ep_end with no masked no-op steps, no per-step gathers over the batch, and only the ring
 // slots written since its episode began are visited (every other slot holds e = 0 exactly,
-// since the trace decay is 0 on the step that ends an episode, and Q + alpha delta * 0 == Q
-// because Q is never -0), which skips no non-zero term. Learners are independent, so they
+// since the trace decay is 0 on the step that ends an episode, and Q + alpha delta * 0 == Q:
+// adding +-0 changes no value; only a Q of -0, from q_init = -0.0, could turn +0 in the
+// reference, an equal value), which skips no non-zero term. Learners are independent, so they
 // are split over `threads` worker threads (an atomic counter hands out learners); results
 // do not depend on the split.
 //
