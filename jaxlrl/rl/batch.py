@@ -20,10 +20,19 @@ block it compacts the batch — once the learners that still have episodes to ru
 benchmark's tasks 57% of the lockstep steps were no-ops without it). Results depend on none
 of these. The block and evaluation functions are jitted once per (config, device count,
 batch size) by ``jax.jit``'s own cache (``cfg`` is a static, hashable argument).
+
+Two routes step the learners (``LearnerConfig.kernel``, resolved on the host by
+:func:`resolve_kernel`): ``"xla"``, the pure-JAX :func:`jaxlrl.rl.learner_step` vmapped in
+lockstep (the reference; every platform and algorithm), and ``"native"``, the CPU FFI
+kernel of :mod:`jaxlrl.rl.native` for SARSA with sparse traces, in which each learner runs
+its own steps to the end of the block (nothing to compact) and the greedy evaluation is
+native too; its results are bit-identical to the reference (tests/test_rl_native.py).
+``"auto"`` (the default) takes the native route where it applies and builds.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -34,7 +43,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxlrl import runtime
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl import native
 from jaxlrl.rl.env import env_step
 from jaxlrl.rl.learners import LearnerConfig, init_learner, learner_step, make_keys
 from jaxlrl.rl.tasks import check_start
@@ -55,6 +66,7 @@ __all__ = [
     "greedy_path",
     "make_keys",
     "make_run",
+    "resolve_kernel",
     "return_convergence",
     "run_batch",
 ]
@@ -198,6 +210,37 @@ def _shard(fn, num_devices, n_batched, n_rest):
     )
 
 
+def resolve_kernel(cfg: LearnerConfig) -> LearnerConfig:
+    """``cfg`` with its ``kernel`` route resolved to ``"xla"`` or ``"native"`` (host only).
+
+    ``"auto"`` is ``"native"`` for SARSA with sparse traces on the CPU backend when the FFI
+    kernel builds and loads (:func:`jaxlrl.rl.native.load`, once per process), else
+    ``"xla"``. Call outside any trace.
+
+    Raises:
+      JaxlrlError: ``kernel="native"`` where the kernel does not apply or cannot be built.
+    """
+    if cfg.kernel == "xla":
+        return cfg
+    why = ""
+    if cfg.algorithm != "sarsa" or cfg.impl != "sparse":
+        why = f"algorithm={cfg.algorithm!r}, impl={cfg.impl!r} (it runs sarsa/sparse)"
+    elif jax.default_backend() != "cpu":
+        why = f"the {jax.default_backend()} backend (it runs on cpu)"
+    elif native.load() is None:
+        why = native.status()
+    if not why:
+        return dataclasses.replace(cfg, kernel="native")
+    if cfg.kernel == "native":
+        raise JaxlrlError(f"the native learner kernel does not apply: {why}", field="kernel")
+    return dataclasses.replace(cfg, kernel="xla")
+
+
+def _native_threads(num_devices: int) -> int:
+    """Kernel worker threads per device: the CPU cores shared out over the devices."""
+    return max(1, runtime.cpu_cores() // max(1, num_devices))
+
+
 def make_run(
     cfg: LearnerConfig, num_states: int, num_actions: int, *, num_devices: int = 1
 ) -> RunFns:
@@ -223,7 +266,13 @@ def make_run(
         paths ``[B, L]``, their discounted returns (written to the history slot of
         evaluation ``ceil(ep_end / eval_every) - 1``, see :func:`eval_episodes`) and the
         convergence bookkeeping at the end of a block.
+
+      With ``cfg.kernel`` resolving to ``"native"`` (:func:`resolve_kernel`), ``run_block``
+      is the FFI kernel of :mod:`jaxlrl.rl.native`: every learner runs its own steps to
+      ``ep_end`` (``min_active`` is not needed: no learner waits for another), with results
+      bit-identical to the lockstep loop.
     """
+    cfg = resolve_kernel(cfg)
     n_evals = int(eval_episodes(cfg).shape[0])
 
     def init(keys, starts):
@@ -240,6 +289,11 @@ def make_run(
 
     def run_block(learner, keys, tidx, starts, env, ep_end, min_active):
         mdp, tasks = env
+        if cfg.kernel == "native":
+            threads = _native_threads(num_devices)
+            return native.sarsa_block(
+                cfg, learner, keys, tidx, starts, env, ep_end, threads=threads
+            )
 
         def one(ls, key, ti, st):
             task = TaskArrays(*(f[ti] for f in tasks))
@@ -260,7 +314,10 @@ def make_run(
             path, _, _, ret = _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L, cfg.gamma)
             return path, ret
 
-        path, ret = jax.vmap(one)(state.learner.q, tidx, starts)
+        if cfg.kernel == "native":
+            path, ret = native.greedy(state.learner.q, tidx, starts, env, L, cfg.gamma)
+        else:
+            path, ret = jax.vmap(one)(state.learner.q, tidx, starts)
         changed = jnp.any(path != state.path, axis=1)
         converged = jnp.where(changed, ep_end, state.converged).astype(jnp.int32)
         k = jnp.clip((ep_end + cfg.eval_every - 1) // cfg.eval_every - 1, 0, n_evals - 1)
@@ -275,6 +332,16 @@ def _block_step(learner, keys, tidx, starts, env, ep_end, min_active, *, cfg, nu
     S, A = learner.q.shape[1:]
     fns = make_run(cfg, S, A, num_devices=num_devices)
     return fns.run_block(learner, keys, tidx, starts, env, ep_end, min_active)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "num_states", "num_actions", "num_devices"))
+def _init(keys, starts, *, cfg, num_states, num_actions, num_devices):
+    """Fresh learners, made where they will run (batch axis split over the devices)."""
+    state = make_run(cfg, num_states, num_actions).init(keys, starts)
+    if num_devices > 1:
+        sharding = NamedSharding(_mesh(num_devices), PartitionSpec("b"))
+        state = jax.lax.with_sharding_constraint(state, sharding)
+    return state
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_devices"))
@@ -452,10 +519,13 @@ def _device_env(mdp, tasks, cfg) -> Env:
     return _env_mdp(mdp), stacked
 
 
-def _initial_state(fns, initial, keys_b, starts_b, pad, B, episodes):
-    """Fresh learners, or ``initial = (state [B], episodes_done)`` padded like the batch."""
+def _initial_state(fns, initial, keys_b, starts_b, pad, B, cfg, shape, ndev):
+    """Fresh learners (one jitted call), or ``initial = (state [B], episodes_done)`` padded
+    like the batch."""
+    episodes = cfg.episodes
     if initial is None:
-        return fns.init(keys_b, starts_b), 0
+        S, A = shape
+        return _init(keys_b, starts_b, cfg=cfg, num_states=S, num_actions=A, num_devices=ndev), 0
     state, done = initial
     want = jax.eval_shape(fns.init, keys_b[:B], starts_b[:B])
     leaves, wants = jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(want)
@@ -519,6 +589,9 @@ def run_batch(
         state that does not fit the run.
     """
     starts = _validate(mdp, tasks, starts, cfg)
+    cfg = resolve_kernel(cfg)
+    if cfg.kernel == "native":
+        compact_min = None  # no learner runs masked steps: nothing to compact
     keys = make_keys(seeds)
     T, K = starts.shape[0], keys.shape[0]
     ndev = jax.device_count() if shard else 1
@@ -527,11 +600,13 @@ def run_batch(
     keys_b = keys[sidx[pad]]
     tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
     env = _device_env(mdp, tasks, cfg)
-    fns = make_run(cfg, *np.shape(mdp.next_state))
-    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg.episodes)
+    shape = np.shape(mdp.next_state)
+    fns = make_run(cfg, *shape)
     sharding = None
     if ndev > 1:
         sharding = NamedSharding(_mesh(ndev), PartitionSpec("b"))
+    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg, shape, ndev)
+    if ndev > 1:
         state, keys_b, tidx_b, starts_b = jax.device_put(
             (state, keys_b, tidx_b, starts_b), sharding
         )
