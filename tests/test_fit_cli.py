@@ -58,3 +58,19 @@ def test_fit_cli_bad_input(tmp_path, capsys):
         == 2
     )
     assert "file not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_fit_cli_sparse_reports_choice_time_and_metrics(tmp_path, capsys):
+    out = tmp_path / "sparse"
+    args = ARGS[:-3] + ["--iters", "10", "--sparse", "12", "--json", "--out", str(out)]
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    res = json.loads(cap.out.strip().splitlines()[-1])
+    assert res["sparse"] == 12 and "12 inducing points" in res["approximation"]
+    assert "fit: sparse GP with 12 inducing points" in cap.err
+    assert res["fit_seconds"] > 0 and isinstance(res["continuity"], float)
+    from jaxlrl.latent import load_model
+
+    m, _ = load_model(out / "model")
+    assert m.spec.sparse == 12 and m.arrays.z_y.shape == (12, 2)

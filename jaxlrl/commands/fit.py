@@ -39,6 +39,14 @@ def add_parser(subparsers) -> None:
         help="iterations between checkpoints of fit_state (default 25)",
     )
     p.add_argument("--optimizer", choices=("lbfgs", "adam"), default="lbfgs")
+    p.add_argument(
+        "--sparse",
+        type=int,
+        default=None,
+        metavar="M",
+        help="sparse GPDM/GPLVM with M inducing points (0: exact GP; default: exact up to "
+        "4000 frames, else 200 inducing points)",
+    )
     p.add_argument("--variations", type=int, default=10, help="synthetic: variations per pattern")
     p.add_argument("--frames", type=int, default=40, help="synthetic: frames per sequence")
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
@@ -80,8 +88,11 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         restarts=args.restarts,
         optimizer=args.optimizer,
+        sparse=args.sparse,
         **kw,
     )
+    _, reason = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
+    print(f"fit: {reason}", file=sys.stderr, flush=True)
     result = pipeline.fit_run(
         ds, cfg, out=args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.json
     )

@@ -3,12 +3,18 @@ GPLVM, fitted with jit + optax; predictions, latent grids, metrics and checkpoin
 
 from jaxlrl.latent.backconstraint import bc_kernel, bc_objective
 from jaxlrl.latent.fit import (
+    EXACT_MAX_FRAMES,
+    SPARSE_DEFAULT,
     FitConfig,
     FitInfo,
     FitState,
+    available_memory,
+    check_memory,
+    choose_sparse,
     fit,
     initial_state,
     make_fit,
+    memory_needed,
     prepare,
     validate_inputs,
 )
@@ -19,7 +25,15 @@ from jaxlrl.latent.io import fit_checkpointer, load_model, restore_fit_state, sa
 from jaxlrl.latent.kernels import DynParams, RBFParams, dyn_kernel, rbf_y
 from jaxlrl.latent.likelihood import IMPLS, gp_nll, gp_nll_pair, host_impl, resolve_impl
 from jaxlrl.latent.metrics import continuity_metrics, jump_ratios, trustworthiness
-from jaxlrl.latent.model import MODELS, FitData, LatentArrays, LatentModel, ModelSpec, objective
+from jaxlrl.latent.model import (
+    MODELS,
+    SPARSE_MODELS,
+    FitData,
+    LatentArrays,
+    LatentModel,
+    ModelSpec,
+    objective,
+)
 from jaxlrl.latent.predict import (
     dynamics_predict,
     grid_points,
@@ -27,6 +41,12 @@ from jaxlrl.latent.predict import (
     predict_std,
     project,
     rollout,
+)
+from jaxlrl.latent.sparse import (
+    SparseParams,
+    sparse_gpdm_objective,
+    sparse_gplvm_objective,
+    vfe_nll,
 )
 
 __all__ = [
@@ -38,6 +58,17 @@ __all__ = [
     "initial_state",
     "prepare",
     "validate_inputs",
+    "choose_sparse",
+    "check_memory",
+    "memory_needed",
+    "available_memory",
+    "EXACT_MAX_FRAMES",
+    "SPARSE_DEFAULT",
+    "SPARSE_MODELS",
+    "SparseParams",
+    "sparse_gpdm_objective",
+    "sparse_gplvm_objective",
+    "vfe_nll",
     "LatentModel",
     "LatentArrays",
     "ModelSpec",

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -32,11 +33,20 @@ from jax.sharding import PartitionSpec as P
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma
-from jaxlrl.latent.gpdm import dynamics_indices
+from jaxlrl.latent.gpdm import dynamics_indices, dynamics_pairs
 from jaxlrl.latent.gplvm import GPParams, pca
 from jaxlrl.latent.kernels import DYN_THETA0, RBF_THETA0, log_params
 from jaxlrl.latent.likelihood import IMPLS, blas_threads, host_impl, pair_blas_threads
-from jaxlrl.latent.model import MODELS, FitData, LatentModel, ModelSpec, build_model, objective
+from jaxlrl.latent.model import (
+    MODELS,
+    SPARSE_MODELS,
+    FitData,
+    LatentModel,
+    ModelSpec,
+    build_model,
+    objective,
+)
+from jaxlrl.latent.sparse import SparseParams, inducing_indices
 from jaxlrl.runtime import cpu_cores
 from jaxlrl.settings import config_from_dict
 
@@ -56,6 +66,12 @@ __all__ = [
     "restart_devices",
     "run_restarts",
     "loop_blas_threads",
+    "choose_sparse",
+    "memory_needed",
+    "available_memory",
+    "check_memory",
+    "EXACT_MAX_FRAMES",
+    "SPARSE_DEFAULT",
     "STATUS_RUNNING",
     "STATUS_CONVERGED",
     "STATUS_NONFINITE",
@@ -93,6 +109,9 @@ class FitConfig:
       bc_gamma: back-constraint inverse squared width (``None``: 1/median squared distance).
       likelihood: GP-likelihood route, ``'auto' | 'native' | 'lapack' | 'xla'``
         (:mod:`jaxlrl.latent.likelihood`); resolved once on the host into ``ModelSpec``.
+      sparse: inducing points ``M`` of the sparse GPDM / GPLVM (:mod:`jaxlrl.latent.sparse`);
+        ``0`` the exact GP; ``None`` chooses from ``N`` (:func:`choose_sparse`: exact up to
+        :data:`EXACT_MAX_FRAMES` frames, else ``M =`` :data:`SPARSE_DEFAULT`).
     """
 
     model: str = "gpdm"
@@ -117,6 +136,7 @@ class FitConfig:
     chunk_iters: int = 25
     bc_gamma: float | None = None
     likelihood: str = "auto"
+    sparse: int | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -201,7 +221,147 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
             raise JaxlrlError(f"{name} must be >= 1, got {getattr(cfg, name)}", field=name)
     if not (cfg.jitter >= 0 and math.isfinite(cfg.jitter)):
         raise JaxlrlError(f"jitter must be a finite number >= 0, got {cfg.jitter}", field="jitter")
-    return _validate_data(y, seq_starts, cfg)
+    if cfg.sparse is not None:
+        if isinstance(cfg.sparse, bool) or not isinstance(cfg.sparse, (int, np.integer)):
+            raise JaxlrlError(
+                f"sparse must be an integer number of inducing points (0: exact), got "
+                f"{cfg.sparse!r}",
+                field="sparse",
+            )
+        if cfg.sparse < 0:
+            raise JaxlrlError(f"sparse must be >= 0, got {cfg.sparse}", field="sparse")
+        if cfg.sparse > 0 and cfg.model not in SPARSE_MODELS:
+            raise JaxlrlError(
+                f"a sparse model exists for {SPARSE_MODELS}, not {cfg.model!r}; use sparse 0",
+                field="sparse",
+            )
+    y, s = _validate_data(y, seq_starts, cfg)
+    if cfg.sparse:
+        need = 2 if cfg.model == "gplvm" else 3
+        if cfg.sparse < need or cfg.sparse > y.shape[0]:
+            raise JaxlrlError(
+                f"sparse M = {cfg.sparse} inducing points must lie in {need} .. N = {y.shape[0]}",
+                field="sparse",
+            )
+    return y, s
+
+
+# ---------------------------------------------------------------------------------------
+# exact or sparse, and the memory a fit needs (host side, before any allocation)
+
+#: Above this many frames a fit with ``sparse=None`` is sparse: the exact GP's ``O(N³)``
+#: Cholesky per evaluation (≈ 1 s at N = 4000 on 2 cores) and ``N × N`` matrices dominate.
+EXACT_MAX_FRAMES = 4000
+#: Inducing points of an automatically chosen sparse fit.
+SPARSE_DEFAULT = 200
+#: Live float64 ``N × N`` (exact) or ``M × N`` (sparse) matrices per GP mapping while an
+#: objective and its gradient are evaluated (kernel, factor, inverse / solves, cotangents;
+#: an upper estimate from the routes' buffers), and the float64 ``N × D`` copies (data,
+#: standardised data, scaled outputs and their cotangents).
+_LIVE_SQUARE, _LIVE_CROSS, _LIVE_ROWS = 5, 12, 8
+
+
+def choose_sparse(n: int, d: int, cfg: FitConfig) -> tuple[int, str]:
+    """``(M, reason)``: the inducing points of a fit of ``n × d`` data (0 = exact) and why.
+
+    ``cfg.sparse`` given: that (``reason`` says it was asked for). ``None``: exact for
+    models without a sparse variant and up to :data:`EXACT_MAX_FRAMES` frames, else
+    :data:`SPARSE_DEFAULT` inducing points (at most ``n``). Pure: depends on ``n`` and
+    ``cfg`` only, so a resumed fit chooses the same.
+    """
+    if cfg.sparse is not None:
+        m = int(cfg.sparse)
+        if m == 0:
+            return 0, f"exact GP ({n} frames; sparse 0 asked for)"
+        return m, f"sparse GP with {m} inducing points ({n} frames; --sparse {m} asked for)"
+    if cfg.model not in SPARSE_MODELS:
+        return 0, f"exact GP ({n} frames; {cfg.model} has no sparse variant)"
+    if n <= EXACT_MAX_FRAMES:
+        return 0, f"exact GP ({n} frames <= {EXACT_MAX_FRAMES})"
+    m = min(SPARSE_DEFAULT, n)
+    return m, (
+        f"sparse GP with {m} inducing points ({n} frames > {EXACT_MAX_FRAMES}: the exact GP "
+        f"would need {_gb(memory_needed(n, d, 0, cfg))} and O(N^3) per iteration; "
+        "--sparse 0 forces it)"
+    )
+
+
+def memory_needed(n: int, d: int, m: int, cfg: FitConfig) -> int:
+    """Estimated peak bytes of a fit of ``n × d`` data with ``m`` inducing points (0: exact):
+    the float64 matrices of every GP mapping (two for a GPDM), the ``N × D`` copies and
+    the optimiser's history, per restart on one device at a time."""
+    mappings = 2 if cfg.model == "gpdm" else 1
+    f8 = 8
+    if m:
+        gp = mappings * (_LIVE_CROSS * m * n + 4 * m * m) * f8
+    else:
+        gp = mappings * _LIVE_SQUARE * n * n * f8
+        if cfg.model == "bc-gplvm":
+            gp += 2 * n * n * f8
+    rows = _LIVE_ROWS * n * d * f8
+    q = int(cfg.latent_dim)
+    history = (2 * int(cfg.memory_size) + 4) * (n + 2 * max(m, 0)) * q * f8
+    return int(gp + rows + history)
+
+
+def available_memory() -> int:
+    """Bytes this process can still allocate: ``MemAvailable`` (``/proc/meminfo``), capped
+    by the cgroup's ``memory.max`` headroom where one is set; else physical memory."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            avail = 2**63 - 1
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if limit != "max":
+            avail = min(avail, int(limit) - used)
+    except (OSError, ValueError):
+        pass
+    return int(avail)
+
+
+def _gb(b: int) -> str:
+    return f"{b / 2**30:.1f} GB"
+
+
+def check_memory(n: int, d: int, m: int, cfg: FitConfig, *, available: int | None = None):
+    """Refuses a fit that cannot fit in memory, before anything is allocated.
+
+    Raises:
+      JaxlrlError: naming the frames, the memory needed and available, and ``--sparse``.
+    """
+    need = memory_needed(n, d, m, cfg)
+    avail = available_memory() if available is None else int(available)
+    if need <= avail:
+        return
+    what = f"the sparse GP with {m} inducing points" if m else "the exact GP"
+    hint = (
+        f"fewer inducing points (--sparse M with M < {m}) or fewer frames"
+        if m
+        else (
+            f"--sparse M (inducing points, e.g. --sparse {SPARSE_DEFAULT}: about "
+            f"{_gb(memory_needed(n, d, SPARSE_DEFAULT, cfg))})"
+            if cfg.model in SPARSE_MODELS
+            else f"fewer frames, or model gpdm/gplvm with --sparse {SPARSE_DEFAULT}"
+        )
+    )
+    raise JaxlrlError(
+        f"{n} frames: {what} needs about {_gb(need)} of memory, {_gb(avail)} is available; "
+        f"use {hint}",
+        field="sparse",
+    )
 
 
 def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -253,7 +413,7 @@ def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarra
     return y, s
 
 
-def _spec(cfg: FitConfig, ystd: np.ndarray) -> ModelSpec:
+def _spec(cfg: FitConfig, ystd: np.ndarray, sparse: int = 0) -> ModelSpec:
     d = ystd.shape[1]
     q = int(cfg.latent_dim)
     bias = cfg.bias if cfg.bias is not None else cfg.model != "gpdm"
@@ -270,6 +430,7 @@ def _spec(cfg: FitConfig, ystd: np.ndarray) -> ModelSpec:
         x_prior=bool(cfg.x_prior),
         bc_gamma=gamma,
         likelihood=host_impl(cfg.likelihood),
+        sparse=int(sparse),
     )  # loads the kernel: host side
 
 
@@ -286,11 +447,13 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
     """Validates, standardises and builds the objective's data, and resolves the likelihood
     route (host side, before anything is traced)."""
     y, s = validate_inputs(y, seq_starts, cfg)
+    m, _ = choose_sparse(y.shape[0], y.shape[1], cfg)
+    check_memory(y.shape[0], y.shape[1], m, cfg)
     mean = y.mean(axis=0)
     std = y.std(axis=0)
     std = np.where(std > 1e-8 * max(1.0, float(np.abs(y).max())), std, 1.0)
     ystd = (y - mean) / std
-    spec = _spec(cfg, ystd)
+    spec = _spec(cfg, ystd, m)
     order = spec.order if cfg.model == "gpdm" else 1
     in_idx, start_idx = dynamics_indices(s, y.shape[0], order)
     if cfg.model == "bc-gplvm":
@@ -369,6 +532,19 @@ def _bc_init(kbc, x0, ridge=1e-3):
     return jnp.linalg.solve(kbc.T @ kbc + ridge * jnp.eye(n, dtype=kbc.dtype), kbc.T @ x0)
 
 
+def _sparse_init(params: GPParams, data: FitData, spec: ModelSpec) -> SparseParams:
+    """Inducing inputs at ``M`` latents spread evenly over the frames (pose mapping) and over
+    the dynamics inputs (GPDM; a GPLVM's unused ``z_x`` copies ``z_y``)."""
+    x = params.x
+    z_y = x[inducing_indices(x.shape[0], spec.sparse)]
+    if spec.model == "gpdm":
+        x_in, _ = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
+        z_x = x_in[inducing_indices(x_in.shape[0], spec.sparse)]
+    else:
+        z_x = z_y
+    return SparseParams(*params, z_y=z_y, z_x=z_x)
+
+
 def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -> LoopState:
     """The initial loop state of one restart: PCA latents ``x0 [N, Q]`` plus noise."""
     x = x0 + loop.init_noise * jax.random.normal(key, x0.shape, x0.dtype)
@@ -383,6 +559,8 @@ def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -
     )
     if spec.model == "bc-gplvm":
         params = params._replace(x=_bc_init(data.kbc, x))
+    if spec.sparse:
+        params = _sparse_init(params, data, spec)
     return LoopState(
         params=params,
         good=params,
@@ -462,7 +640,11 @@ def loop_blas_threads(spec: ModelSpec, devices: int) -> int | None:
     """BLAS threads the likelihoods of a fit need (set on the host around the loop):
     ``cores / devices`` when restarts are split over ``devices > 1`` (so the devices do not
     fight over the cores), half the cores per likelihood for the GPDM's side-by-side native
-    pair, else ``None`` (leave OpenBLAS's count alone)."""
+    pair, 1 for a sparse model (its LAPACK calls are ``M × M``; idle OpenBLAS threads
+    spinning beside XLA's doubled the CPU time of an N = 10⁴ objective), else ``None``
+    (leave OpenBLAS's count alone)."""
+    if spec.sparse:  # M × M factorisations only: more threads spin against XLA's (measured)
+        return 1
     if devices > 1:
         return max(1, cpu_cores() // devices)
     if spec.model == "gpdm" and spec.likelihood == "native":

@@ -30,6 +30,7 @@ from jaxlrl.latent.fit import FitConfig, FitState, initial_state, prepare
 from jaxlrl.latent.gplvm import GPParams
 from jaxlrl.latent.kernels import DynParams, RBFParams
 from jaxlrl.latent.model import LatentArrays, LatentModel, ModelSpec
+from jaxlrl.latent.sparse import SparseParams
 
 __all__ = ["save_model", "load_model", "FORMAT", "fit_checkpointer", "restore_fit_state"]
 
@@ -100,8 +101,11 @@ def _template(meta: dict) -> LatentArrays:
     d = shapes["y"][1]
     f8 = np.float64
 
+    # fields added later (sparse models) are absent from older checkpoints: zero-size
+    absent = {"z_y": (0, q), "chol_by": (0, 0), "chol_bx": (0, 0)}
+
     def z(name, dtype=f8):
-        return np.zeros(shapes[name], dtype)
+        return np.zeros(shapes.get(name, absent.get(name)), dtype)
 
     params = GPParams(
         x=np.zeros((n, q), f8),
@@ -135,6 +139,8 @@ def _params_from_state(p: dict) -> GPParams:
     else:
         ky = RBFParams(**{k: np.asarray(p["ky"][k]) for k in RBFParams._fields})
         kx = DynParams(**{k: np.asarray(p["kx"][k]) for k in DynParams._fields})
+    if "z_y" in p:  # a sparse model
+        return SparseParams(x=p["x"], ky=ky, kx=kx, log_w=p["log_w"], z_y=p["z_y"], z_x=p["z_x"])
     return GPParams(x=p["x"], ky=ky, kx=kx, log_w=p["log_w"])
 
 

@@ -16,6 +16,7 @@ from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
 from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
+from jaxlrl.latent.sparse import sparse_cache, sparse_gpdm_objective, sparse_gplvm_objective
 from jaxlrl.settings import config_from_dict
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "FitData",
     "LatentArrays",
     "LatentModel",
+    "SPARSE_MODELS",
     "objective",
     "latents_of",
     "build_model",
@@ -31,6 +33,8 @@ __all__ = [
 
 #: The latent models (``FitConfig.model``, ``ModelSpec.model``).
 MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
+#: The models with a sparse (inducing-point) variant (``ModelSpec.sparse > 0``).
+SPARSE_MODELS = ("gpdm", "gplvm")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +50,7 @@ class ModelSpec:
     x_prior: bool = True  # unit-Gaussian prior on X (GPLVM / bc-GPLVM)
     bc_gamma: float = 1.0  # back-constraint inverse squared width
     likelihood: str = "auto"  # GP-likelihood route (jaxlrl.latent.likelihood.IMPLS)
+    sparse: int = 0  # inducing points M of the sparse model (0: the exact GP)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -76,6 +81,22 @@ def objective(
     route ``spec.likelihood``; ``side_by_side`` (static): the GPDM's native pair on two
     threads (see :func:`jaxlrl.latent.likelihood.gp_nll_pair`)."""
     impl = spec.likelihood
+    if spec.sparse and spec.model == "gpdm":
+        return sparse_gpdm_objective(
+            params,
+            data.y,
+            data.in_idx,
+            data.start_idx,
+            lam=spec.lam,
+            order=spec.order,
+            velocity=spec.velocity,
+            bias=spec.bias,
+            jitter=jitter,
+        )
+    if spec.sparse and spec.model == "gplvm":
+        return sparse_gplvm_objective(
+            params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter
+        )
     if spec.model == "gpdm":
         return gpdm_objective(
             params,
@@ -130,6 +151,12 @@ class LatentArrays(NamedTuple):
     y_bc: jax.Array  # [N, D] data the back-constraint is anchored on (or [0, D])
     a_bc: jax.Array  # [N, Q] back-constraint weights (or [0, Q])
     jitter: jax.Array  # [] diagonal jitter used
+    # sparse models (jaxlrl.latent.sparse): chol_y / alpha_y are then L = chol(K_mm) [M, M]
+    # and α [M, D] on the inducing inputs z_y, x_in / chol_x / alpha_x those of the
+    # dynamics on its inducing inputs; the exact model has the [0, …] shapes below
+    z_y: jax.Array  # [M, Q] inducing inputs of the pose mapping (or [0, Q])
+    chol_by: jax.Array  # [M, M] L_B of the pose mapping (or [0, 0])
+    chol_bx: jax.Array  # [Mx, Mx] L_B of the dynamics (or [0, 0])
 
 
 @jax.tree_util.register_dataclass
@@ -172,6 +199,8 @@ def build_model(
     params: GPParams, data: FitData, jitter, spec: ModelSpec, mean, std, seq_starts
 ) -> LatentModel:
     """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
+    if spec.sparse:
+        return _build_sparse(params, data, jitter, spec, mean, std, seq_starts)
     x = latents_of(params, data, spec)
     k = add_diagonal(rbf_y(x, x, params.ky, bias=spec.bias, white=True), jitter)
     chol_y, alpha_y = _chol_alpha(k, data.y)
@@ -204,6 +233,44 @@ def build_model(
         y_bc=y_bc,
         a_bc=a_bc,
         jitter=jnp.asarray(jitter, x.dtype),
+        z_y=jnp.zeros((0, q), x.dtype),
+        chol_by=jnp.zeros((0, 0), x.dtype),
+        chol_bx=jnp.zeros((0, 0), x.dtype),
+    )
+    return LatentModel(arrays=arrays, spec=spec)
+
+
+def _build_sparse(params, data, jitter, spec, mean, std, seq_starts) -> LatentModel:
+    """:func:`build_model` of a sparse model (:func:`~jaxlrl.latent.sparse.sparse_cache`)."""
+    x = params.x
+    chol_y, chol_by, alpha_y, z_x, chol_x, chol_bx, alpha_x = sparse_cache(
+        params,
+        data.y,
+        data.in_idx,
+        model=spec.model,
+        order=spec.order,
+        velocity=spec.velocity,
+        bias=spec.bias,
+        jitter=jitter,
+    )
+    arrays = LatentArrays(
+        params=params,
+        x=x,
+        y=data.y,
+        mean=jnp.asarray(mean),
+        std=jnp.asarray(std),
+        seq_starts=jnp.asarray(seq_starts, jnp.int32),
+        chol_y=chol_y,
+        alpha_y=alpha_y,
+        x_in=z_x,
+        chol_x=chol_x,
+        alpha_x=alpha_x,
+        y_bc=jnp.zeros((0, data.y.shape[1]), x.dtype),
+        a_bc=jnp.zeros((0, x.shape[1]), x.dtype),
+        jitter=jnp.asarray(jitter, x.dtype),
+        z_y=params.z_y,
+        chol_by=chol_by,
+        chol_bx=chol_bx,
     )
     return LatentModel(arrays=arrays, spec=spec)
 

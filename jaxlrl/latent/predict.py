@@ -26,14 +26,26 @@ from jaxlrl.latent.model import LatentModel, bc_project
 __all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "grid_points"]
 
 
+def _explained(chol, chol_b, kstar_t):
+    """``‖L⁻¹k*‖² − ‖L_B⁻¹L⁻¹k*‖²`` per column of ``kstar_t [N, M]``: the variance the data
+    explain (exact model: no ``L_B``, ``chol`` of ``K + σ²I``; sparse: ``chol`` of ``K_mm``
+    and the bound's ``L_B``, :mod:`jaxlrl.latent.sparse`)."""
+    v = jax.scipy.linalg.solve_triangular(chol, kstar_t, lower=True)
+    out = jnp.sum(v * v, axis=0)
+    if chol_b.shape[0]:  # static: sparse model
+        u = jax.scipy.linalg.solve_triangular(chol_b, v, lower=True)
+        out = out - jnp.sum(u * u, axis=0)
+    return out
+
+
 def _predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     a = model.arrays
-    kstar = rbf_y(x, a.x, a.params.ky, bias=model.spec.bias, white=False)  # [M, N]
+    support = a.z_y if model.spec.sparse else a.x  # training latents or inducing inputs
+    kstar = rbf_y(x, support, a.params.ky, bias=model.spec.bias, white=False)  # [M, N]
     mean = kstar @ a.alpha_y
-    v = jax.scipy.linalg.solve_triangular(a.chol_y, kstar.T, lower=True)  # [N, M]
     ky = clamp_log(a.params.ky, RBF_BOUNDS)
     prior = jnp.exp(ky.log_var) + (jnp.exp(ky.log_bias) if model.spec.bias else 0.0)
-    var = jnp.maximum(prior - jnp.sum(v * v, axis=0), 0.0)
+    var = jnp.maximum(prior - _explained(a.chol_y, a.chol_by, kstar.T), 0.0)
     return mean, var
 
 
@@ -53,7 +65,9 @@ def predict(model: LatentModel, x) -> tuple[jax.Array, jax.Array]:
     """Mean pose and variance at latent points.
 
     ``μ(x) = Yᵀ K_Y⁻¹ k(x)`` (then un-standardised), ``σ²(x) = k(x, x) − k(x)ᵀ K_Y⁻¹ k(x)``
-    (noise-free; in standardised units, the same for every channel up to ``1/w_d²``).
+    (noise-free; in standardised units, the same for every channel up to ``1/w_d²``). A
+    sparse model predicts from its inducing inputs (Titsias 2009, eq. 6; see
+    :mod:`jaxlrl.latent.sparse`).
 
     Args:
       model: a fitted model.
@@ -73,9 +87,8 @@ def _dyn_predict(model: LatentModel, x_in):
     a = model.arrays
     kstar = dyn_kernel(x_in, a.x_in, a.params.kx, white=False)  # [M, Mtr]
     mean = kstar @ a.alpha_x
-    v = jax.scipy.linalg.solve_triangular(a.chol_x, kstar.T, lower=True)
     kself = jnp.diagonal(dyn_kernel(x_in, x_in, a.params.kx, white=False))
-    var = jnp.maximum(kself - jnp.sum(v * v, axis=0), 0.0)
+    var = jnp.maximum(kself - _explained(a.chol_x, a.chol_bx, kstar.T), 0.0)
     return mean, var
 
 

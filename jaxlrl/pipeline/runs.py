@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxlrl.latent import FitConfig, FitInfo, LatentModel
+from jaxlrl.latent import FitConfig, FitInfo, LatentModel, choose_sparse
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
@@ -250,6 +250,9 @@ def fit_run(
         "n": int(x.shape[0]),
         "d": int(dataset.Y.shape[1]),
         "latent_dim": fit_cfg.latent_dim,
+        "sparse": int(model.spec.sparse),
+        "approximation": choose_sparse(x.shape[0], dataset.Y.shape[1], fit_cfg)[1],
+        "fit_seconds": float(fitted.seconds),
         "out": str(run_dir.path),
     }
     var_grid = None
