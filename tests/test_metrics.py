@@ -48,3 +48,19 @@ def test_metric_input_errors():
         continuity_metrics(np.zeros((5, 3)), np.zeros((4, 2)), np.array([0]))
     with pytest.raises(JaxlrlError, match="k must"):
         continuity_metrics(np.zeros((5, 3)), np.zeros((5, 2)), np.array([0]), k=10)
+
+
+def test_streamed_blocks_and_ties_match_naive(monkeypatch):
+    """The row-block streaming (here 3 rows a block) and exact ties (duplicated points,
+    on a grid) give the naive full-sort ranks."""
+    import importlib
+
+    metrics = importlib.import_module("jaxlrl.latent.metrics")
+    monkeypatch.setattr(metrics, "CHUNK_BYTES", 8 * 40 * 3)
+    rng = np.random.default_rng(1)
+    low = np.round(rng.normal(size=(40, 2)), 0)  # many equal distances
+    high = np.concatenate([low, rng.normal(size=(40, 3))], axis=1)
+    high[5] = high[6]  # a duplicated frame
+    for k in (2, 5):
+        assert trustworthiness(high, low, k) == pytest.approx(naive_trust(high, low, k), abs=1e-12)
+        assert trustworthiness(low, high, k) == pytest.approx(naive_trust(low, high, k), abs=1e-12)

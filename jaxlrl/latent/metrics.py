@@ -17,29 +17,55 @@ from jaxlrl.errors import JaxlrlError
 __all__ = ["continuity_metrics", "trustworthiness", "jump_ratios"]
 
 
-def _sqdist(a: np.ndarray) -> np.ndarray:
-    sq = np.sum(a * a, axis=1)
-    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * a @ a.T, 0.0)
-    np.fill_diagonal(d2, np.inf)
+#: Rows of the distance matrix held at once: the metrics stream over ``[chunk, N]`` blocks
+#: (``N × N`` distance, order and rank matrices were 3+ GB at N = 10⁴).
+CHUNK_BYTES = 64 * 2**20
+
+
+def _chunks(n: int, k: int = 1):
+    rows = max(1, CHUNK_BYTES // (8 * n * max(1, k)))
+    for s in range(0, n, rows):
+        yield s, min(n, s + rows)
+
+
+def _sqdist_rows(a: np.ndarray, sq: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Squared distances ``[hi − lo, N]`` from rows ``lo:hi`` of ``a`` (self = inf)."""
+    d2 = np.maximum(sq[lo:hi, None] + sq[None, :] - 2.0 * a[lo:hi] @ a.T, 0.0)
+    d2[np.arange(hi - lo), np.arange(lo, hi)] = np.inf
     return d2
 
 
-def _order(a: np.ndarray) -> np.ndarray:
-    """``order[i]`` = the other points sorted by distance from ``i`` (self last)."""
-    return np.argsort(_sqdist(a), axis=1, kind="stable")
+def _knn(a: np.ndarray, k: int) -> np.ndarray:
+    """``[N, k]`` the ``k`` nearest other points of every point, nearest first (ties by
+    index: a stable sort of each row's distances)."""
+    sq = np.sum(a * a, axis=1)
+    out = np.empty((a.shape[0], k), np.int64)
+    for lo, hi in _chunks(a.shape[0]):
+        out[lo:hi] = np.argsort(_sqdist_rows(a, sq, lo, hi), axis=1, kind="stable")[:, :k]
+    return out
 
 
-def _ranks(order: np.ndarray) -> np.ndarray:
-    """``ranks[i, j]`` = rank of j among i's neighbours (1 = nearest; self gets N)."""
-    n = order.shape[0]
-    ranks = np.empty((n, n), dtype=np.int64)
-    ranks[np.arange(n)[:, None], order] = np.arange(1, n + 1)[None, :]
-    return ranks
+def _ranks_of(a: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``[N, k]`` rank (1 = nearest) of point ``cols[i, j]`` among ``i``'s neighbours in
+    ``a``: the position a stable sort of row ``i`` puts it at, ``#closer + #equally close
+    with a smaller index + 1``."""
+    n, k = cols.shape
+    sq = np.sum(a * a, axis=1)
+    idx = np.arange(n)
+    out = np.empty((n, k), np.int64)
+    for lo, hi in _chunks(n, k):
+        d2 = _sqdist_rows(a, sq, lo, hi)
+        c = cols[lo:hi]
+        dij = np.take_along_axis(d2, c, axis=1)[:, :, None]
+        closer = np.sum(d2[:, None, :] < dij, axis=2)
+        ties = np.sum((d2[:, None, :] == dij) & (idx[None, None, :] < c[:, :, None]), axis=2)
+        out[lo:hi] = closer + ties + 1
+    return out
 
 
-def _trust(order_high: np.ndarray, order_low: np.ndarray, k: int) -> float:
-    n = order_high.shape[0]
-    r = np.take_along_axis(_ranks(order_high), order_low[:, :k], axis=1)
+def _trust(high: np.ndarray, knn_low: np.ndarray, k: int) -> float:
+    n = high.shape[0]
+    r = _ranks_of(high, knn_low[:, :k])
     penalty = np.sum(np.maximum(r - k, 0))
     return float(1.0 - 2.0 / (n * k * (2 * n - 3 * k - 1)) * penalty)
 
@@ -49,9 +75,12 @@ def trustworthiness(high: np.ndarray, low: np.ndarray, k: int) -> float:
 
     ``T(k) = 1 − 2 / (N k (2N − 3k − 1)) Σ_i Σ_{j ∈ U_k(i)} (r(i, j) − k)``, with ``U_k(i)``
     the ``k`` nearest neighbours of ``i`` in ``low`` that are not among its ``k`` nearest in
-    ``high`` and ``r(i, j)`` the rank of ``j`` in ``high``.
+    ``high`` and ``r(i, j)`` the rank of ``j`` in ``high``. Streams over row blocks
+    (``O(N k)`` memory besides one ``[chunk, N]`` block).
     """
-    return _trust(_order(high), _order(low), k)
+    high = np.asarray(high, dtype=np.float64)
+    low = np.asarray(low, dtype=np.float64)
+    return _trust(high, _knn(low, k), k)
 
 
 def jump_ratios(x: np.ndarray, seq_starts: np.ndarray) -> np.ndarray:
@@ -99,9 +128,9 @@ def continuity_metrics(Y, X, seq_starts, *, k: int = 10, Y_rec=None) -> dict:
         raise JaxlrlError(
             f"k must satisfy 1 <= k < (N-1)/1.5 = {(n - 1) / 1.5:.1f}, got {k}", field="k"
         )
-    order_y, order_x = _order(Y), _order(X)  # each sorted once for all three uses
+    knn_y, knn_x = _knn(Y, k), _knn(X, k)  # each found once for all three uses
     if Y_rec is None:
-        Y_rec = Y[order_x[:, :k]].mean(axis=1)
+        Y_rec = Y[knn_x].mean(axis=1)
     Y_rec = np.asarray(Y_rec, dtype=np.float64)
     if Y_rec.shape != Y.shape:
         raise JaxlrlError(f"Y_rec must have shape {Y.shape}, got {Y_rec.shape}", field="Y_rec")
@@ -110,7 +139,7 @@ def continuity_metrics(Y, X, seq_starts, *, k: int = 10, Y_rec=None) -> dict:
         "rmse": float(np.sqrt(np.mean((Y - Y_rec) ** 2))),
         "max_jump_ratio": float(ratios.max()),
         "mean_jump_ratio": float(ratios.mean()),
-        "trustworthiness": _trust(order_y, order_x, k),
-        "continuity": _trust(order_x, order_y, k),
+        "trustworthiness": _trust(Y, knn_x, k),
+        "continuity": _trust(X, knn_y, k),
         "k": int(k),
     }
