@@ -74,3 +74,17 @@ def test_fit_cli_sparse_reports_choice_time_and_metrics(tmp_path, capsys):
 
     m, _ = load_model(out / "model")
     assert m.spec.sparse == 12 and m.arrays.z_y.shape == (12, 2)
+    # the grid, the planner and the exports work on the sparse model unchanged
+    tasks = tmp_path / "tasks.json"
+    box = {"min": [-2, 12, 18], "max": [2, 15, 23]}
+    tasks.write_text(
+        json.dumps(
+            {"seeds": 2, "learner": {"episodes": 10}, "task": [{"name": "a", "target": box}]}
+        )
+    )
+    plan = tmp_path / "plan"
+    argv = ["plan", "--model", str(out), "--tasks", str(tasks), "--out", str(plan)]
+    assert main([*argv, "--no-animate", "--json"]) == 0
+    summary = json.loads((plan / "summary.json").read_text())
+    assert [r["name"] for r in summary["tasks"]] == ["a"]
+    assert (plan / "exports/punch_a.bvh").is_file()
