@@ -88,3 +88,14 @@ def test_fit_cli_sparse_reports_choice_time_and_metrics(tmp_path, capsys):
     summary = json.loads((plan / "summary.json").read_text())
     assert [r["name"] for r in summary["tasks"]] == ["a"]
     assert (plan / "exports/punch_a.bvh").is_file()
+
+
+def test_fit_cli_refuses_too_large_input_before_the_run_folder(tmp_path, capsys):
+    """~200,000 frames with the exact GP: one line naming frames, memory and --sparse, exit
+    2, and no run folder written."""
+    out = tmp_path / "huge"
+    argv = ["fit", "--synthetic", "--variations", "1700", "--sparse", "0", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "203956 frames: the exact GP needs about" in err and "--sparse 200" in err
+    assert "Traceback" not in err and not out.exists()

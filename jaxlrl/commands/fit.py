@@ -91,8 +91,9 @@ def run(args: argparse.Namespace) -> int:
         sparse=args.sparse,
         **kw,
     )
-    _, reason = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
+    m, reason = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
     print(f"fit: {reason}", file=sys.stderr, flush=True)
+    latent.check_memory(ds.Y.shape[0], ds.Y.shape[1], m, cfg)  # before the run folder
     result = pipeline.fit_run(
         ds, cfg, out=args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.json
     )

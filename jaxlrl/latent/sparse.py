@@ -176,11 +176,7 @@ def _vfe_bwd(res, g):
     d_r = (r - kmn.T @ alpha) / s
     d_kdiag = 0.5 * d / s
     d_s = (
-        d * n
-        - d * jnp.sum(b_inv * aat)
-        + d * jnp.trace(aat)
-        + 2.0 * cc
-        - jnp.sum(v * (aat @ v))
+        d * n - d * jnp.sum(b_inv * aat) + d * jnp.trace(aat) + 2.0 * cc - jnp.sum(v * (aat @ v))
     ) / (2.0 * s) - (rr + d * kdiag_sum) / (2.0 * s * s)
     d_kmm = 0.5 * (d_kmm + d_kmm.T)
     return (
