@@ -58,3 +58,44 @@ def test_fit_cli_bad_input(tmp_path, capsys):
         == 2
     )
     assert "file not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_fit_cli_sparse_reports_choice_time_and_metrics(tmp_path, capsys):
+    out = tmp_path / "sparse"
+    args = ARGS[:-3] + ["--iters", "10", "--sparse", "12", "--json", "--out", str(out)]
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    res = json.loads(cap.out.strip().splitlines()[-1])
+    assert res["sparse"] == 12 and "12 inducing points" in res["approximation"]
+    assert "fit: sparse GP with 12 inducing points" in cap.err
+    assert res["fit_seconds"] > 0 and isinstance(res["continuity"], float)
+    from jaxlrl.latent import load_model
+
+    m, _ = load_model(out / "model")
+    assert m.spec.sparse == 12 and m.arrays.z_y.shape == (12, 2)
+    # the grid, the planner and the exports work on the sparse model unchanged
+    tasks = tmp_path / "tasks.json"
+    box = {"min": [-2, 12, 18], "max": [2, 15, 23]}
+    tasks.write_text(
+        json.dumps(
+            {"seeds": 2, "learner": {"episodes": 10}, "task": [{"name": "a", "target": box}]}
+        )
+    )
+    plan = tmp_path / "plan"
+    argv = ["plan", "--model", str(out), "--tasks", str(tasks), "--out", str(plan)]
+    assert main([*argv, "--no-animate", "--json"]) == 0
+    summary = json.loads((plan / "summary.json").read_text())
+    assert [r["name"] for r in summary["tasks"]] == ["a"]
+    assert (plan / "exports/punch_a.bvh").is_file()
+
+
+def test_fit_cli_refuses_too_large_input_before_the_run_folder(tmp_path, capsys):
+    """~200,000 frames with the exact GP: one line naming frames, memory and --sparse, exit
+    2, and no run folder written."""
+    out = tmp_path / "huge"
+    argv = ["fit", "--synthetic", "--variations", "1700", "--sparse", "0", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "203956 frames: the exact GP needs about" in err and "--sparse 200" in err
+    assert "Traceback" not in err and not out.exists()
