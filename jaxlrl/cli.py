@@ -5,13 +5,28 @@ Each sub-command lives in ``jaxlrl/commands/<name>.py`` and exposes
 ``jaxlrl --help`` stays fast. Entry points enable float64 (library import never does).
 Any :class:`jaxlrl.errors.JaxlrlError` is printed as one line on stderr and the process exits
 with status 2 — no traceback.
+
+Run as a process (the ``jaxlrl`` script, ``python -m jaxlrl.cli``: ``argv`` is ``None``),
+:func:`main` owns the process's signals: SIGINT and SIGTERM are blocked in every thread and
+taken by one watcher thread (``signal.sigwait``), which prints ``interrupted`` (exit 130) or
+``terminated (SIGTERM)`` (exit 143) and ends the process at once with ``os._exit`` — at any
+moment (import, compilation, learning, saving), with no ``KeyboardInterrupt`` raised into
+XLA or orbax threads and no interpreter teardown racing them. Checkpoint steps and run files
+are written atomically (a temporary folder or file, then a rename), so an interrupted run
+resumes with ``--resume`` as after a kill. A closed stdout (``| head``) ends quietly (exit 0),
+and the process leaves through ``os._exit`` after flushing, so no exit-time handler of a
+library (orbax's event loop, XLA's threads) can print a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 
 #: Sub-commands, in the order ``--help`` lists them.
 COMMANDS = ("demo", "fit", "plan", "render", "inspect")
@@ -35,9 +50,70 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    import os
+#: Exit status and message per signal (128 + the signal number).
+_SIGNALS = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated (SIGTERM)")}
+_command = ["jaxlrl"]  # the running command's name, for the watcher's message
 
+
+def _flush() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+
+
+def _watch_signals() -> None:
+    """Blocks SIGINT/SIGTERM in this thread (and so in every thread it starts later) and
+    starts the watcher that ends the process on either (see the module docstring)."""
+    signals = set(_SIGNALS)
+    signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+
+    def watch() -> None:
+        sig = signal.sigwait(signals)
+        code, what = _SIGNALS[signal.Signals(sig)]
+        with contextlib.suppress(OSError):
+            os.write(2, f"{_command[0]}: {what}\n".encode())
+        os._exit(code)
+
+    threading.Thread(target=watch, name="jaxlrl-signals", daemon=True).start()
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: further writes (and the final flush) go nowhere."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs one command; returns its exit status (see the module docstring).
+
+    Args:
+      argv: the arguments (``None``: ``sys.argv[1:]``, and the process's signals and exit
+        are handled here: the call ends the process).
+    """
+    if argv is not None:
+        return _main(argv)
+    _watch_signals()
+    try:
+        code = _main(None)
+    except BrokenPipeError:
+        _quiet_stdout()
+        code = 0
+    except SystemExit as err:  # argparse: --help, usage errors
+        code = err.code if isinstance(err.code, int) else (0 if err.code is None else 2)
+        if not isinstance(err.code, int) and err.code is not None:
+            print(err.code, file=sys.stderr)
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _quiet_stdout()
+    _flush()
+    os._exit(code)
+
+
+def _main(argv: list[str] | None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures are written to files, never shown
     from jaxlrl import runtime
 
@@ -49,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = _build_parser()
     args = parser.parse_args(argv)
+    _command[0] = f"jaxlrl {args.command}"
     try:
         code = args.func(args)
     except JaxlrlError as err:

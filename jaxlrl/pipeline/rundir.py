@@ -12,11 +12,14 @@ Layout::
     model/           latent-model checkpoint          fit_state/   fit checkpoints (resume)
     policies/        learner checkpoints (resume)     policy/      final Q-tables, curves
     figures/ animations/ exports/                     summary.json
+    .lock            the owner's PID, flock-ed for the whole run (one owner per folder)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
+import fcntl
 import json
 import os
 import shutil
@@ -37,10 +40,124 @@ from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
 from jaxlrl.pipeline.space import LatentGrid, build_grid
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 
-__all__ = ["CONFIG_FILE", "SUMMARY_FILE", "LoadedRun", "RunDir", "load_run"]
+__all__ = [
+    "CONFIG_FILE",
+    "LOCK_FILE",
+    "SUMMARY_FILE",
+    "LoadedRun",
+    "RunDir",
+    "check_out_path",
+    "load_run",
+]
 
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
+#: The owner's lock (``fcntl.flock``, held for the whole run; holds the owner's PID).
+LOCK_FILE = ".lock"
+
+#: Folders this process owns: resolved path -> open lock file descriptor (a process that
+#: opens its own folder again, e.g. ``--resume`` in the same session, keeps the one lock).
+_HELD: dict[Path, int] = {}
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` through a temporary file and a rename (a kill mid-write
+    leaves the old file or none, never half of one)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _owner_pid(lock: Path) -> str:
+    try:
+        return lock.read_text().strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def _lock(path: Path) -> int:
+    """Takes the folder's lock (non-blocking) and writes this PID into it.
+
+    Raises:
+      JaxlrlError: another process holds it (named by its PID), or it cannot be created.
+    """
+    if path in _HELD:
+        return _HELD[path]
+    lock = path / LOCK_FILE
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as err:
+        raise JaxlrlError(
+            f"cannot create the run folder's lock file: {err.strerror}", file=lock, field="--out"
+        ) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise JaxlrlError(
+                f"run folder is in use by another jaxlrl process (PID {_owner_pid(lock)}); "
+                "wait for it to finish or choose another --out",
+                file=path,
+                field="--out",
+            ) from None
+        raise JaxlrlError(f"cannot lock the run folder: {err.strerror}", file=lock) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _HELD[path] = fd
+    return fd
+
+
+def _entries(path: Path) -> list[Path]:
+    """The folder's entries other than the lock file."""
+    return [p for p in path.iterdir() if p.name != LOCK_FILE]
+
+
+def _clear(path: Path) -> None:
+    """Deletes everything in ``path`` but the lock; links are removed, never followed."""
+    for entry in _entries(path):
+        if entry.is_symlink() or not entry.is_dir():
+            entry.unlink()
+        else:
+            shutil.rmtree(entry)
+
+
+def check_out_path(out: str | os.PathLike, *, field: str = "--out") -> Path:
+    """Checks that the run folder ``out`` can be created and written, before any work.
+
+    Returns:
+      The folder, absolute (a symbolic link given as ``out`` is kept, not resolved).
+
+    Raises:
+      JaxlrlError: ``out`` is a file, lies under a file, or its nearest existing ancestor
+        is not a writable folder (``/proc``, a read-only or immutable folder).
+    """
+    path = Path(os.path.abspath(Path(out).expanduser()))
+    if path.exists() and not path.is_dir():
+        raise JaxlrlError(f"{field} exists and is not a folder", file=path, field=field)
+    probe = path
+    while not probe.exists():
+        if probe.is_symlink():
+            raise JaxlrlError(
+                f"{field} runs through a broken symbolic link", file=probe, field=field
+            )
+        probe = probe.parent
+    if not probe.is_dir():
+        raise JaxlrlError(
+            f"{field} lies under a regular file ({probe}); expected a folder path",
+            file=path,
+            field=field,
+        )
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise JaxlrlError(
+            f"cannot write in {probe} (permission denied); choose another {field}",
+            file=path,
+            field=field,
+        )
+    real = probe.resolve()
+    if real == Path("/proc") or Path("/proc") in real.parents:
+        raise JaxlrlError(f"{field} lies under /proc; choose a real folder", file=path, field=field)
+    return path
 
 
 def _default_path(default_name: str) -> Path:
@@ -91,20 +208,38 @@ class RunDir:
             before it wrote ``marker``; it starts afresh).
 
         Raises:
-          JaxlrlError: ``out`` is a file, is not empty (without ``--resume`` or
-            ``--overwrite``), or holds nothing to resume.
+          JaxlrlError: ``out`` is a file, lies under a file or in a folder that cannot be
+            written, is not empty (without ``--resume`` or ``--overwrite``), holds nothing
+            to resume, is a symbolic link given with ``--overwrite``, or is owned by
+            another running process (its PID is named; the lock, ``.lock``, is held with
+            ``fcntl.flock`` until this process exits or :meth:`release`).
         """
         if out is None:
             if resume:
                 raise JaxlrlError("--resume needs the run folder: pass --out DIR", field="--resume")
-            path = _default_path(default_name)
+            given = _default_path(default_name)
         else:
-            path = Path(out).expanduser().resolve()
-        if path.exists() and not path.is_dir():
-            raise JaxlrlError("--out exists and is not a folder", file=path, field="--out")
-        nonempty = path.is_dir() and any(path.iterdir())
+            given = Path(out)
+        given = check_out_path(given)
+        if overwrite and given.is_symlink():
+            raise JaxlrlError(
+                "--out is a symbolic link; --overwrite replaces only a real folder (pass the "
+                "folder itself)",
+                file=given,
+                field="--out",
+            )
+        path = given.resolve()
+        if resume and not path.is_dir():
+            raise JaxlrlError(
+                f"nothing to resume: {marker} not found in the run folder",
+                file=path,
+                field="--resume",
+            )
+        if path.is_dir():
+            _lock(path)  # before reading or deleting anything: one owner at a time
+        nonempty = path.is_dir() and bool(_entries(path))
         if resume:
-            if not ((path / marker).exists() or (resume_empty and path.is_dir() and not nonempty)):
+            if not ((path / marker).exists() or (resume_empty and not nonempty)):
                 raise JaxlrlError(
                     f"nothing to resume: {marker} not found in the run folder",
                     file=path,
@@ -118,9 +253,22 @@ class RunDir:
                     file=path,
                     field="--out",
                 )
-            shutil.rmtree(path)
-        path.mkdir(parents=True, exist_ok=True)
+            _clear(path)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise JaxlrlError(
+                f"cannot create the run folder: {err.strerror}", file=path, field="--out"
+            ) from None
+        _lock(path)
         return cls(path, resume=resume)
+
+    @classmethod
+    def release(self) -> None:
+        """Gives up this process's lock on the folder (the process's exit does it too)."""
+        fd = _HELD.pop(self.path, None)
+        if fd is not None:
+            os.close(fd)
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> RunDir:
@@ -198,7 +346,7 @@ class RunDir:
         content: dict[str, Any] = {"config": cfg.to_dict(), "tasks": task_file.to_dict()}
         if model is not None:
             content["model"] = str(model)
-        self.config_path.write_text(json.dumps(content, indent=2))
+        _atomic_write(self.config_path, json.dumps(content, indent=2))
 
     def read_config(self) -> tuple[PlanConfig, TaskFile, Path | None]:
         """``(config, tasks, model folder or None)`` from ``config.json`` (also older files
@@ -277,14 +425,14 @@ class RunDir:
         """
         if self._summary_written:
             raise JaxlrlError("summary.json was already written", file=self.summary_path)
-        self.summary_path.write_text(json.dumps(summary, indent=2))
+        _atomic_write(self.summary_path, json.dumps(summary, indent=2))
         self._summary_written = True
         return self.summary_path
 
     def write_json(self, name: str, content: dict) -> Path:
         """Writes another JSON file of the run (``fit.json``)."""
         path = self.path / name
-        path.write_text(json.dumps(content, indent=2))
+        _atomic_write(path, json.dumps(content, indent=2))
         return path
 
 

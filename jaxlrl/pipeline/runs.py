@@ -30,12 +30,19 @@ from jaxlrl.pipeline.fitting import (
     load_dataset,
     load_model_and_dataset,
 )
+from jaxlrl.pipeline.limits import (
+    check_finite_in,
+    check_grid_shape,
+    check_plan_resources,
+    plan_resources,
+)
 from jaxlrl.pipeline.plan import PlanResult, plan
+from jaxlrl.pipeline.plan import _settings as settings_for  # the one merge of the settings
 from jaxlrl.pipeline.rundir import RunDir, load_run
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
 
-__all__ = ["demo_run", "fit_run", "plan_run", "render_run", "run", "write_run"]
+__all__ = ["demo_run", "fit_run", "plan_run", "preflight", "render_run", "run", "write_run"]
 
 Log = Callable[[str], None]
 
@@ -85,6 +92,32 @@ def write_run(
     return summary
 
 
+def preflight(cfg: PlanConfig, task_file: TaskFile, dataset: Dataset) -> None:
+    """Every check a plan can fail from its inputs alone, before the run folder is made:
+    the learner/reward settings with the task file's tables on top, every number finite in
+    the dtype it is used in (float32 rewards), the grid limits and the memory estimate
+    (:mod:`jaxlrl.pipeline.limits`).
+
+    Raises:
+      JaxlrlError: the first check that fails.
+    """
+    check_grid_shape(cfg.grid_shape)
+    learner_cfg, reward_cfg = settings_for(cfg, task_file)
+    src = task_file.source
+    check_finite_in(reward_cfg.to_dict(), learner_cfg.dtype, what="reward", file=src)
+    check_finite_in(learner_cfg.to_dict(), learner_cfg.dtype, what="learner", file=src)
+    res = plan_resources(
+        tasks=len(task_file.tasks),
+        seeds=int(task_file.seeds or cfg.seeds),
+        grid_shape=cfg.grid_shape,
+        learner=learner_cfg,
+        channels=int(dataset.Y.shape[1]),
+        joints=dataset.skeleton.n_joints,
+        frames=int(dataset.Y.shape[0]),
+    )
+    check_plan_resources(res, file=src)
+
+
 def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
     summary["wall_s"] = time.perf_counter() - t0
     run_dir.write_summary(summary)
@@ -118,10 +151,11 @@ def demo_run(
       ``(run folder, the summary written to summary.json)``.
     """
     t0 = time.perf_counter()
+    dataset = load_dataset(cfg)
+    preflight(cfg, task_file, dataset)
     run_dir = RunDir.create(out, default_name="demo", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file)
     log(f"jaxlrl demo → {run_dir.path}")
-    dataset = load_dataset(cfg)
     log(
         f"data: embedded punching set, {dataset.n_sequences} sequences, "
         f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
@@ -159,7 +193,8 @@ def plan_run(
 ) -> tuple[RunDir, dict]:
     """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
 
-    The model is loaded before the run folder is touched.
+    The model is loaded and every input checked (:func:`preflight`) before the run folder
+    is touched.
 
     Args:
       model_path: a fit / run folder or the model checkpoint.
@@ -179,15 +214,16 @@ def plan_run(
     t0 = time.perf_counter()
     source = load_model_and_dataset(model_path)
     model, dataset = source.model, source.dataset
-    run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     cfg = PlanConfig(
         model=model.spec.model,
         seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
-        grid_shape=tuple(grid_shape or DEFAULT_GRID_SHAPE),
+        grid_shape=check_grid_shape(grid_shape or DEFAULT_GRID_SHAPE),
         learner=learner or {},
     )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)
+    preflight(cfg, task_file, dataset)
+    run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file, model=source.path)
     grid = build_grid(model, dataset, cfg)
     result = plan(model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
