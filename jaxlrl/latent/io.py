@@ -29,7 +29,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.fit import FitConfig, FitState, initial_state, prepare
 from jaxlrl.latent.gplvm import GPParams
 from jaxlrl.latent.kernels import DynParams, RBFParams
-from jaxlrl.latent.model import LatentArrays, LatentModel, ModelSpec
+from jaxlrl.latent.model import MODELS, LatentArrays, LatentModel, ModelSpec
 
 __all__ = ["save_model", "load_model", "FORMAT", "fit_checkpointer", "restore_fit_state"]
 
@@ -178,9 +178,57 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
         raise JaxlrlError(
             "latent-model checkpoint holds non-finite values (damaged)", file=directory
         )
-    spec = ModelSpec.from_dict(meta["spec"])
+    spec = _checked_spec(meta, arrays, directory)
     arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
     return LatentModel(arrays=arrays, spec=spec), meta
+
+
+def _checked_spec(meta: dict, arrays: LatentArrays, directory) -> ModelSpec:
+    """The checkpoint's :class:`ModelSpec`, checked against its arrays and its fit config:
+    the model kind (dynamics arrays only for a GPDM, back-constraint arrays only for a
+    bc-GPLVM, the config's ``model`` the same), ``latent_dim`` and ``order``.
+
+    Raises:
+      JaxlrlError: a spec that does not describe the stored arrays (a tampered meta).
+    """
+    raw = meta["spec"]
+    if not isinstance(raw, dict):
+        raise JaxlrlError(f"expected a table as the model spec, got {raw!r}", file=directory)
+    spec = ModelSpec.from_dict(raw)
+    kind = spec.model
+    if not isinstance(kind, str) or kind not in MODELS:
+        raise JaxlrlError(f"expected a model kind in {MODELS}, got {kind!r}", file=directory)
+    cfg = meta.get("config")
+    if isinstance(cfg, dict) and "model" in cfg and cfg["model"] != kind:
+        raise JaxlrlError(
+            f"model kind {kind!r} in the spec differs from {cfg['model']!r} in the fit config "
+            "(tampered checkpoint metadata)",
+            file=directory,
+            field="spec.model",
+        )
+    q = int(np.shape(arrays.x)[1])
+    for name, value in (("latent_dim", spec.latent_dim), ("order", spec.order)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise JaxlrlError(
+                f"expected a positive integer, got {value!r}", file=directory, field=f"spec.{name}"
+            )
+    if spec.latent_dim != q:
+        raise JaxlrlError(
+            f"spec says latent_dim {spec.latent_dim} but the latents have {q} columns",
+            file=directory,
+            field="spec.latent_dim",
+        )
+    has_dynamics = int(np.shape(arrays.x_in)[0]) > 0
+    has_bc = int(np.shape(arrays.a_bc)[0]) > 0
+    if has_dynamics != (kind == "gpdm") or has_bc != (kind == "bc-gplvm"):
+        stored = "GPDM dynamics" if has_dynamics else "back-constraint" if has_bc else "no"
+        raise JaxlrlError(
+            f"model kind {kind!r} does not match the stored arrays ({stored} arrays); the "
+            "checkpoint metadata was changed",
+            file=directory,
+            field="spec.model",
+        )
+    return spec
 
 
 # ---------------------------------------------------------------------------------------

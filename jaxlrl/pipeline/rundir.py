@@ -36,9 +36,12 @@ from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
 from jaxlrl.pipeline.coords import DATA_READING
 from jaxlrl.pipeline.fitting import load_model_and_dataset
+from jaxlrl.pipeline.limits import check_finite_in, check_grid_shape
 from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
 from jaxlrl.pipeline.space import LatentGrid, build_grid
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
+from jaxlrl.rl import vec3
+from jaxlrl.textio import read_text
 
 __all__ = [
     "CONFIG_FILE",
@@ -168,6 +171,69 @@ def _default_path(default_name: str) -> Path:
         path = default_runs_dir() / f"{default_name}-{stamp}-{k}"
         k += 1
     return path
+
+
+def _read_json_table(path: Path, what: str) -> dict:
+    """A JSON object from ``path`` (a one-line error for anything else)."""
+    try:
+        data = json.loads(read_text(path, what))
+    except json.JSONDecodeError as err:
+        raise JaxlrlError(f"invalid JSON: {err.msg}", file=path, line=err.lineno) from None
+    except RecursionError:
+        raise JaxlrlError("JSON nested too deeply", file=path) from None
+    if not isinstance(data, dict):
+        raise JaxlrlError(f"expected a JSON object, got {type(data).__name__}", file=path)
+    return data
+
+
+#: ``config.json``'s run settings: field -> (accepted types, ``None`` allowed).
+_CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
+    "data": ((str,), False),
+    "asf": ((str,), True),
+    "amc": ((list,), False),
+    "data_seed": ((int,), False),
+    "data_variations": ((int,), False),
+    "model": ((str,), False),
+    "latent_dim": ((int,), False),
+    "fit_iters": ((int,), True),
+    "fit_seed": ((int,), False),
+    "grid_shape": ((list,), False),
+    "grid_margin": ((int, float), False),
+    "seeds": ((int,), False),
+    "learner": ((dict,), False),
+    "reward": ((dict,), False),
+}
+
+
+def _check_plan_config(d: dict, file: Path) -> None:
+    """Types and ranges of the saved run settings (before any is used)."""
+    for key, value in d.items():
+        if key not in _CONFIG_TYPES:
+            continue  # PlanConfig.from_dict names unknown keys
+        types, nullable = _CONFIG_TYPES[key]
+        if value is None and nullable:
+            continue
+        if isinstance(value, bool) or not isinstance(value, types):
+            raise JaxlrlError(
+                f"expected {' or '.join(t.__name__ for t in types)}, got {value!r:.80}",
+                file=file,
+                field=f"config.{key}",
+            )
+    for key in ("data_variations", "latent_dim", "seeds", "fit_iters"):
+        if isinstance(d.get(key), int) and d[key] < 1:
+            raise JaxlrlError(
+                f"expected a positive integer, got {d[key]}", file=file, field=f"config.{key}"
+            )
+    if "amc" in d and not all(isinstance(a, str) for a in d["amc"]):
+        raise JaxlrlError("expected a list of file names", file=file, field="config.amc")
+    if "grid_shape" in d:
+        g = d["grid_shape"]
+        if len(g) != 2 or not all(isinstance(n, int) and not isinstance(n, bool) for n in g):
+            raise JaxlrlError(
+                f"expected two integer grid sizes, got {g!r:.80}",
+                file=file,
+                field="config.grid_shape",
+            )
 
 
 class RunDir:
@@ -352,15 +418,31 @@ class RunDir:
         """``(config, tasks, model folder or None)`` from ``config.json`` (also older files
         whose learner/reward are dicts of overrides, and whose boxes, written before task files
         had ``frame``/``units``, are in the data's own frame)."""
+        file = self.config_path
+        saved = _read_json_table(file, "run config")
+        for key, kind in (("config", dict), ("tasks", dict)):
+            if not isinstance(saved.get(key), kind):
+                raise JaxlrlError(
+                    f"expected a table '{key}', got {saved.get(key)!r:.80}", file=file, field=key
+                )
+        model = saved.get("model")
+        if model is not None and not (isinstance(model, str) and model):
+            raise JaxlrlError(
+                f"expected a folder name, got {model!r:.80}", file=file, field="model"
+            )
+        _check_plan_config(saved["config"], file)
         try:
-            saved = json.loads(self.config_path.read_text())
             cfg = PlanConfig.from_dict(saved["config"])
+            check_grid_shape(cfg.grid_shape, field="config.grid_shape")
+            check_finite_in(cfg.reward.to_dict(), cfg.learner.dtype, what="config.reward")
             tasks = {**DATA_READING.to_dict(), **saved["tasks"], "offset": [0.0, 0.0, 0.0]}
-            task_file = parse_task_dict(tasks, file=str(self.config_path))
-            offset = saved["tasks"].get("offset", (0.0, 0.0, 0.0))
-            task_file = dataclasses.replace(task_file, offset=tuple(float(v) for v in offset))
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
-            raise JaxlrlError(f"unreadable run config: {err}", file=self.config_path) from None
+            task_file = parse_task_dict(tasks, file=str(file))
+            offset = vec3(saved["tasks"].get("offset", [0.0, 0.0, 0.0]), "tasks.offset", file=file)
+            task_file = dataclasses.replace(task_file, offset=offset)
+        except JaxlrlError as err:
+            raise JaxlrlError(err.message, file=file, field=err.field) from None
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise JaxlrlError(f"unreadable run config: {err}", file=file) from None
         model = saved.get("model")
         return cfg, task_file, Path(model) if model else None
 
@@ -445,6 +527,34 @@ class LoadedRun(NamedTuple):
     grid: LatentGrid
 
 
+def _check_policy(batch: rl.BatchResult, learners: int, mdp: rl.GridMDP, file: Path) -> None:
+    """The policy's arrays against the run: ``q [B, S, A]`` with ``B`` = tasks × seeds and
+    the grid's ``S``, ``A``; paths of grid states (or -1 padding) no longer than stored."""
+    s, a = (int(n) for n in np.shape(mdp.next_state))
+    q_shape = tuple(int(n) for n in np.shape(batch.q))
+    if q_shape != (learners, s, a):
+        raise JaxlrlError(
+            f"policy checkpoint's Q-tables have shape {list(q_shape)}, expected "
+            f"[{learners}, {s}, {a}] (the run's tasks × seeds, grid states, actions)",
+            file=file,
+        )
+    path, plen = np.asarray(batch.path), np.asarray(batch.path_len)
+    if (
+        path.ndim != 2
+        or path.shape[0] != learners
+        or np.shape(plen) != (learners,)
+        or np.any(path >= s)
+        or np.any(path < -2)
+        or np.any(plen < 1)
+        or np.any(plen > path.shape[1])
+    ):
+        raise JaxlrlError(
+            "policy checkpoint's greedy paths do not fit the run's grid (damaged)", file=file
+        )
+    if not np.all(np.isfinite(np.asarray(batch.q))):
+        raise JaxlrlError("policy checkpoint holds non-finite Q-values (damaged)", file=file)
+
+
 def load_run(path: str | os.PathLike) -> LoadedRun:
     """Restores a run written by ``jaxlrl demo`` / ``jaxlrl plan``.
 
@@ -461,8 +571,5 @@ def load_run(path: str | os.PathLike) -> LoadedRun:
     grid = build_grid(model, dataset, cfg)
     batch = run_dir.load_policy()
     prep = prepare_tasks(model, dataset, grid, task_file, cfg)
-    if int(np.shape(batch.q)[0]) != len(task_file.tasks) * prep.seeds:
-        raise JaxlrlError(
-            "policy checkpoint does not match the run's tasks × seeds", file=run_dir.policy_dir
-        )
+    _check_policy(batch, len(task_file.tasks) * prep.seeds, prep.mdp, run_dir.policy_dir)
     return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)
