@@ -19,6 +19,10 @@ from jaxlrl.textio import read_text
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 
+#: Most bones a skeleton may have (ASF and BVH input): forward kinematics is compiled one
+#: level of the bone tree at a time, so the limit bounds its compile time (CMU: 30 bones).
+MAX_BONES = 256
+
 
 def load_asf(path: str | os.PathLike) -> Skeleton:
     """Parse the ASF file at ``path``."""
@@ -180,6 +184,13 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                 line=bones[b]["line"],
                 field="hierarchy",
             )
+    if len(bone_order) > MAX_BONES:
+        raise JaxlrlError(
+            f"{len(bone_order)} bones, more than the limit of {MAX_BONES} (a human skeleton "
+            "has about 30)",
+            file=file,
+            field="bonedata",
+        )
     # cycles: every bone must reach the root
     for b in bone_order:
         seen = set()

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.skeleton import Skeleton
 from jaxlrl.textio import parse_number as _num
@@ -253,6 +254,10 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
             parent = -1 if key == "ROOT" else stack[-1]
             if parent == -2:
                 raise JaxlrlError("JOINT inside an End Site", file=file, line=ln)
+            if len(names) > MAX_BONES:
+                raise JaxlrlError(
+                    f"more than {MAX_BONES} joints below the root (the limit)", file=file, line=ln
+                )
             names.append(t[1])
             parents.append(parent)
             offsets.append(None)

@@ -155,11 +155,39 @@ def fk_with_rotations(
     G = L  # level 0 (root) is already global
     X = jnp.zeros(poses.shape[:-1] + (tab.J, 3), poses.dtype)
     X = X.at[..., 0, :].set(t + jnp.asarray(tab.root_position, poses.dtype))
+    if len(tab.levels) > UNROLL_LEVELS:  # a deep tree: one compiled loop over the joints
+        return _fk_loop(tab, G, X, L, off)
     for lev in tab.levels[1:]:
         par = tab.parents_np[lev]
         Gl = G[..., par, :, :] @ L[..., lev, :, :]
         G = G.at[..., lev, :, :].set(Gl)
         X = X.at[..., lev, :].set(X[..., par, :] + jnp.einsum("...kij,kj->...ki", Gl, off[lev]))
+    return X, G
+
+
+#: Trees with more levels than this run forward kinematics as one ``lax.fori_loop`` over the
+#: joints (parent first) instead of one unrolled step per level, so compile time stays
+#: bounded for any depth (a 256-bone chain: a loop, not 256 unrolled steps).
+UNROLL_LEVELS = 32
+
+
+def _fk_loop(tab: FKTables, G, X, L, off) -> tuple[jax.Array, jax.Array]:
+    """The level loop of :func:`fk_with_rotations` as a loop over joints in topological
+    order (same products, so the same values)."""
+    order = jnp.asarray(np.asarray(tab.topo[1:], np.int32))
+    parents = jnp.asarray(tab.parents_np.astype(np.int32))
+
+    def body(k, carry):
+        G, X = carry
+        j = order[k]
+        p = parents[j]
+        g = jnp.take(G, p, axis=-3) @ jnp.take(L, j, axis=-3)
+        x = jnp.take(X, p, axis=-2) + jnp.einsum("...ij,j->...i", g, off[j])
+        G = jax.lax.dynamic_update_index_in_dim(G, g, j, axis=G.ndim - 3)
+        X = jax.lax.dynamic_update_index_in_dim(X, x, j, axis=X.ndim - 2)
+        return G, X
+
+    G, X = jax.lax.fori_loop(0, order.shape[0], body, (G, X))
     return X, G
 
 

@@ -200,6 +200,9 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
 
     Returns:
       The state index (nearest grid point, ``rl.nearest_state``).
+
+    Raises:
+      JaxlrlError: a state index past the grid, or a latent point outside its extent.
     """
     points = np.asarray(mdp.points)
     n_states, q = points.shape
@@ -211,7 +214,15 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
                 f"start state {start} is outside the grid (S = {n_states})", field="start"
             )
         return start
-    return rl.nearest_state(mdp, np.asarray(start, float)[:q])
+    point = np.asarray(start, float)[:q]
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if not np.all((point >= lo) & (point <= hi)):
+        raise JaxlrlError(
+            f"start point {point.tolist()} lies outside the grid's extent "
+            f"{lo.tolist()}–{hi.tolist()}; expected a latent point on the grid",
+            field="start",
+        )
+    return rl.nearest_state(mdp, point)
 
 
 def _settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:

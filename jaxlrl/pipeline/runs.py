@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxlrl.latent import FitConfig, FitInfo, LatentModel
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import FitConfig, FitInfo, LatentModel, grid_points
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
@@ -92,11 +93,14 @@ def write_run(
     return summary
 
 
-def preflight(cfg: PlanConfig, task_file: TaskFile, dataset: Dataset) -> None:
+def preflight(
+    cfg: PlanConfig, task_file: TaskFile, dataset: Dataset, model: LatentModel | None = None
+) -> None:
     """Every check a plan can fail from its inputs alone, before the run folder is made:
     the learner/reward settings with the task file's tables on top, every number finite in
     the dtype it is used in (float32 rewards), the grid limits and the memory estimate
-    (:mod:`jaxlrl.pipeline.limits`).
+    (:mod:`jaxlrl.pipeline.limits`); with the ``model``, the tasks' start states and latent
+    points against the grid it spans.
 
     Raises:
       JaxlrlError: the first check that fails.
@@ -116,6 +120,26 @@ def preflight(cfg: PlanConfig, task_file: TaskFile, dataset: Dataset) -> None:
         frames=int(dataset.Y.shape[0]),
     )
     check_plan_resources(res, file=src)
+    if model is not None and int(model.latent_dim) == 2:
+        gx, gy, _ = grid_points(np.asarray(model.x), shape=cfg.grid_shape, margin=cfg.grid_margin)
+        lo, hi, n_states = (gx[0], gy[0]), (gx[-1], gy[-1]), len(gx) * len(gy)
+        for task, start in zip(task_file.tasks, task_file.starts):
+            field = f"task {task.name}.start"
+            if isinstance(start, int) and start >= n_states:
+                raise JaxlrlError(
+                    f"start state {start} is outside the grid (S = {n_states})",
+                    file=src,
+                    field=field,
+                )
+            if isinstance(start, tuple) and not all(
+                a <= v <= b for v, a, b in zip(start[:2], lo, hi)
+            ):
+                raise JaxlrlError(
+                    f"start point {list(start)} lies outside the grid's extent "
+                    f"[{lo[0]:.3g}, {hi[0]:.3g}] x [{lo[1]:.3g}, {hi[1]:.3g}]",
+                    file=src,
+                    field=field,
+                )
 
 
 def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
@@ -222,7 +246,7 @@ def plan_run(
     )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)
-    preflight(cfg, task_file, dataset)
+    preflight(cfg, task_file, dataset, model)
     run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file, model=source.path)
     grid = build_grid(model, dataset, cfg)

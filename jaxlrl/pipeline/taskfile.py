@@ -48,7 +48,29 @@ from jaxlrl.pipeline.coords import FRAMES, PAPER_READING, UNITS, Reading
 from jaxlrl.rl import EFFECTOR_NAMES, Box, Task, vec3
 from jaxlrl.textio import read_text
 
-__all__ = ["Start", "TaskFile", "box_dict", "load_task_file", "parse_task_dict", "task_dict"]
+__all__ = [
+    "MAX_NAME_LEN",
+    "MAX_NESTING",
+    "MAX_OBSTACLES",
+    "MAX_TASK_FILE_BYTES",
+    "Start",
+    "TaskFile",
+    "box_dict",
+    "load_task_file",
+    "nesting_depth",
+    "parse_task_dict",
+    "task_dict",
+]
+
+#: Largest task file read (bytes), checked before reading it.
+MAX_TASK_FILE_BYTES = 1 << 20
+#: Deepest nesting of arrays, tables and dotted keys, checked before parsing (a valid file
+#: needs 4: a task's obstacles list, a box, a corner).
+MAX_NESTING = 16
+#: Longest task name (ASCII letters, digits, ``_``, ``-``, ``.``; it names export files).
+MAX_NAME_LEN = 64
+#: Most obstacle boxes per task.
+MAX_OBSTACLES = 1000
 
 #: A task's start: ``"guard"`` (the dataset's guard frame), a grid state index, or a latent
 #: point (2 or 3 numbers; the first ``Q`` are used).
@@ -260,10 +282,13 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         if (
             not isinstance(name, str)
             or not name
+            or len(name) > MAX_NAME_LEN
+            or not name.isascii()
             or not name.replace("-", "_").replace(".", "_").isidentifier()
         ):
             raise _err(
-                f"expected a short name of letters, digits, '_', '-', got {name!r}",
+                f"expected a name of at most {MAX_NAME_LEN} ASCII letters, digits, '_', '-', "
+                f"'.' (not starting with a digit), got {name!r:.100}",
                 file,
                 f"{f}.name",
             )
@@ -276,6 +301,12 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
         obstacles_raw = t.get("obstacles", [])
         if not isinstance(obstacles_raw, list):
             raise _err(f"expected a list of boxes, got {obstacles_raw!r}", file, f"{f}.obstacles")
+        if len(obstacles_raw) > MAX_OBSTACLES:
+            raise _err(
+                f"{len(obstacles_raw)} obstacles, more than the limit of {MAX_OBSTACLES} per task",
+                file,
+                f"{f}.obstacles",
+            )
         obstacles = tuple(
             _shifted(_box(b, file, f"{f}.obstacles[{j}]"), offset)
             for j, b in enumerate(obstacles_raw)
@@ -304,26 +335,109 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
     )
 
 
+def nesting_depth(text: str, *, toml: bool) -> int:
+    """Deepest nesting of ``[`` / ``{`` (plus, in TOML, the dots of a key or table header)
+    outside strings and comments: a linear scan, no recursion, run before any parser."""
+    depth = best = 0
+    i, n = 0, len(text)
+    quote = None  # the open string's delimiter
+    key_dots = 0  # dots in the current TOML key / header (outside strings)
+    in_key = True  # TOML: before the '=' of the line
+    while i < n:
+        c = text[i]
+        if quote is not None:
+            if c == "\\" and quote in ('"', '"""'):
+                i += 2
+                continue
+            if text.startswith(quote, i):
+                i += len(quote)
+                quote = None
+                continue
+            i += 1
+            continue
+        if c == '"' or (toml and c == "'"):
+            triple = c * 3
+            quote = triple if toml and text.startswith(triple, i) else c
+            i += len(quote)
+            continue
+        if toml and c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c in "[{":
+            depth += 1
+            if depth == 1 or c == "{":  # a header [a.b] / [[a.b]], or an inline table's key
+                in_key = True
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        elif toml and c == "." and in_key:
+            key_dots += 1
+        elif toml and c == "=":
+            in_key = False
+        elif toml and c == "," and depth:
+            in_key = True  # next key of an inline table
+            key_dots = 0
+        elif c == "\n":
+            in_key, key_dots = depth == 0, 0 if depth == 0 else key_dots
+        best = max(best, depth + key_dots)
+        i += 1
+    return best
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
+    seen: dict = {}
+    for key, value in pairs:
+        if key in seen:
+            raise ValueError(key)
+        seen[key] = value
+    return seen
+
+
 def load_task_file(path: str | os.PathLike) -> TaskFile:
-    """Reads and validates a ``.toml`` or ``.json`` task file."""
+    """Reads and validates a ``.toml`` or ``.json`` task file.
+
+    The file's size (:data:`MAX_TASK_FILE_BYTES`) and nesting depth (:data:`MAX_NESTING`) are
+    checked before it is parsed; JSON objects with a duplicate key are refused (as TOML
+    refuses them); a UTF-8 byte-order mark is accepted.
+    """
     path = Path(path)
     file = str(path)
-    text = read_text(path, "task file")
     suffix = path.suffix.lower()
-    if suffix == ".toml":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            line = getattr(err, "lineno", None)
-            if line is None:
-                m = re.search(r"line (\d+)", str(err))
-                line = int(m.group(1)) if m else None
-            raise JaxlrlError(f"invalid TOML: {err}", file=file, line=line) from None
-    elif suffix == ".json":
-        try:
-            data = json.loads(text, parse_constant=lambda c: float(c))
-        except json.JSONDecodeError as err:
-            raise JaxlrlError(f"invalid JSON: {err.msg}", file=file, line=err.lineno) from None
-    else:
+    if suffix not in (".toml", ".json"):
         raise JaxlrlError(f"expected a .toml or .json task file, got suffix {suffix!r}", file=file)
+    text = read_text(path, "task file", max_bytes=MAX_TASK_FILE_BYTES)
+    depth = nesting_depth(text, toml=suffix == ".toml")
+    if depth > MAX_NESTING:
+        raise JaxlrlError(
+            f"task file nests {depth} levels deep, more than the limit of {MAX_NESTING}", file=file
+        )
+    try:
+        if suffix == ".toml":
+            data = _load_toml(text, file)
+        else:
+            data = _load_json(text, file)
+    except RecursionError:
+        raise JaxlrlError("task file nests too deeply", file=file) from None
     return parse_task_dict(data, file=file)
+
+
+def _load_toml(text: str, file: str) -> Any:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        line = getattr(err, "lineno", None)
+        if line is None:
+            m = re.search(r"line (\d+)", str(err))
+            line = int(m.group(1)) if m else None
+        raise JaxlrlError(f"invalid TOML: {err}", file=file, line=line) from None
+
+
+def _load_json(text: str, file: str) -> Any:
+    try:
+        return json.loads(text, parse_constant=lambda c: float(c), object_pairs_hook=_unique_keys)
+    except json.JSONDecodeError as err:
+        raise JaxlrlError(f"invalid JSON: {err.msg}", file=file, line=err.lineno) from None
+    except ValueError as err:  # _unique_keys
+        raise JaxlrlError(
+            f"invalid JSON: duplicate key {str(err)!r} (every key once, as in TOML)", file=file
+        ) from None
