@@ -24,6 +24,7 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 
 __all__ = [
+    "MAX_FIGURE_TASKS",
     "MAX_GRID_SIDE",
     "MAX_GRID_STATES",
     "MAX_PATH_LEN",
@@ -45,6 +46,9 @@ MAX_GRID_STATES = 1_000_000
 MAX_SEEDS = 100_000
 #: Most tasks in one task file.
 MAX_TASKS = 10_000
+#: Tasks drawn one panel (strip, GIF) each; past it the first ones are drawn and a summary
+#: figure covers every task (``figures/task_summary.png``).
+MAX_FIGURE_TASKS = 16
 #: Longest greedy path a learner records (``[learner] path_len``).
 MAX_PATH_LEN = 1_000_000
 #: The estimate covers the learner state this many times (XLA's working copies of the

@@ -6,6 +6,7 @@ on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable
@@ -32,6 +33,7 @@ from jaxlrl.pipeline.fitting import (
     load_model_and_dataset,
 )
 from jaxlrl.pipeline.limits import (
+    MAX_FIGURE_TASKS,
     check_finite_in,
     check_grid_shape,
     check_plan_resources,
@@ -81,7 +83,7 @@ def write_run(
       The run's summary (written to ``summary.json`` by :meth:`RunDir.write_summary`, once,
       when the caller has added its last numbers).
     """
-    figures = write_figures(run_dir, dataset, model, grid, result, animate=animate)
+    figures = _figures(run_dir, dataset, model, grid, result, animate=animate)
     exports = run_dir.export_punches(dataset, result)
     run_dir.save_policy(result)
     summary = dict(result.summary())
@@ -140,6 +142,53 @@ def preflight(
                     file=src,
                     field=field,
                 )
+
+
+def figure_view(result: PlanResult, limit: int = MAX_FIGURE_TASKS) -> PlanResult:
+    """The first ``limit`` tasks of ``result`` (all of it when it has no more): what the
+    per-task figures draw (one panel, strip and GIF per task)."""
+    if len(result.tasks) <= limit:
+        return result
+    b = result.batch
+    keep = np.asarray(b.task_index) < limit
+    batch = type(b)(
+        **{f: (v if f == "eval_episodes" else np.asarray(v)[keep]) for f, v in b._asdict().items()}
+    )
+    return dataclasses.replace(
+        result,
+        tasks=result.tasks[:limit],
+        outcomes=result.outcomes[:limit],
+        compiled=result.compiled[:limit],
+        start_states=np.asarray(result.start_states)[:limit],
+        batch=batch,
+    )
+
+
+def _task_summary_figure(path: Path, result: PlanResult) -> str:
+    """One figure for any number of tasks: success rate and path length per task."""
+    import matplotlib.pyplot as plt
+
+    rate = np.array([o.success_rate for o in result.outcomes], float)
+    length = np.array([np.nan if o.path_length is None else o.path_length for o in result.outcomes])
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    a1.hist(rate, bins=np.linspace(0, 1, 21))
+    a1.set(xlabel="success rate over seeds", ylabel="tasks", title=f"{len(rate)} tasks")
+    ok = length[np.isfinite(length)]
+    a2.hist(ok if ok.size else [0], bins=20)
+    a2.set(xlabel="moves in the best path", ylabel="tasks", title=f"{ok.size} tasks reached")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return str(path)
+
+
+def _figures(run_dir: RunDir, dataset, model, grid, result: PlanResult, *, animate: bool) -> list:
+    """:func:`write_figures` on at most :data:`MAX_FIGURE_TASKS` tasks; past that limit the
+    first ones get their panels and every task is in ``figures/task_summary.png``."""
+    written = write_figures(run_dir, dataset, model, grid, figure_view(result), animate=animate)
+    if len(result.tasks) > MAX_FIGURE_TASKS:
+        written.append(_task_summary_figure(run_dir.figures_dir / "task_summary.png", result))
+    return written
 
 
 def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
@@ -342,7 +391,7 @@ def render_run(
     loaded = load_run(path)
     out = out or Path(path).expanduser().resolve() / "render"
     out_dir = RunDir.create(out, default_name="render", overwrite=overwrite)
-    written = write_figures(
+    written = _figures(
         out_dir, loaded.dataset, loaded.model, loaded.grid, loaded.result, animate=animate
     )
     return loaded.result, written
