@@ -118,6 +118,11 @@ def _main(argv: list[str] | None) -> int:
     from jaxlrl import runtime
 
     runtime.configure()  # before the first computation initialises the XLA backend
+    import logging
+
+    # orbax logs through absl (e.g. "Metadata file does not exist" for a damaged step, which
+    # the JaxlrlError names anyway): stderr keeps one line per error
+    logging.getLogger("absl").setLevel(logging.ERROR)
     import jax
 
     jax.config.update("jax_enable_x64", True)
