@@ -1,8 +1,10 @@
 """Property-based robustness of every text input (issue: reliability).
 
-Random mutations of valid ASF, AMC, BVH and task files — truncation, deleted lines, swapped
-tokens, huge numbers, NaN, garbage tokens, non-UTF-8 bytes — must either parse or raise
-:class:`JaxlrlError`; never another exception, never a hang (hypothesis deadline).
+Random mutations of valid ASF, AMC, BVH and task files (TOML and JSON) — truncation,
+deleted lines, swapped tokens, huge numbers, NaN, garbage tokens, non-UTF-8 bytes, a
+byte-order mark, deep nesting — must either parse or raise :class:`JaxlrlError`; never
+another exception, never a hang (hypothesis deadline). CI runs :data:`EXAMPLES` per format
+(600 in all); ``experiments/fuzz.py`` runs the same targets with 10^4 per format.
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ from jaxlrl import motion
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline import load_task_file
 
+#: Examples per format in CI (5 formats: 600 in all).
+EXAMPLES = 120
+
 SETTINGS = settings(
-    max_examples=150,
+    max_examples=EXAMPLES,
     deadline=2000,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
@@ -36,9 +41,27 @@ target = { min = [-2, 12, 18], max = [2, 15, 23] }
 obstacles = [ { min = [-2, 12, 18], max = [0, 15, 23] } ]
 """
 
+TASKS_JSON = b"""{
+  "seeds": 4,
+  "start": "guard",
+  "learner": {"episodes": 50},
+  "task": [
+    {"name": "a",
+     "target": {"min": [-2, 12, 18], "max": [2, 15, 23]},
+     "obstacles": [{"min": [-2, 12, 18], "max": [0, 15, 23]}]}
+  ]
+}
+"""
+
 
 @pytest.fixture(scope="module")
 def valid_files(cmu_path):
+    return make_valid_files(cmu_path)
+
+
+def make_valid_files(cmu_path: Path) -> dict:
+    """The valid files every mutation starts from (CMU 13 skeleton, 3 AMC frames, their
+    BVH export, the task files) and the skeleton the AMC is read with."""
     asf = (cmu_path / "13.asf").read_bytes()
     with open(cmu_path / "13_17.amc", "rb") as fh:
         lines = [next(fh) for _ in range(3 + 3 * 30)]  # header + 3 frames
@@ -48,7 +71,14 @@ def valid_files(cmu_path):
     with tempfile.TemporaryDirectory() as d:
         motion.save_bvh(Path(d) / "x.bvh", sk, poses, fps=120.0)
         bvh = (Path(d) / "x.bvh").read_bytes()
-    return {"asf": asf, "amc": amc, "bvh": bvh, "toml": TASKS_TOML, "skeleton": sk}
+    return {
+        "asf": asf,
+        "amc": amc,
+        "bvh": bvh,
+        "toml": TASKS_TOML,
+        "json": TASKS_JSON,
+        "skeleton": sk,
+    }
 
 
 _REPLACEMENTS = [
@@ -67,6 +97,12 @@ _REPLACEMENTS = [
     b"end",
     b"{",
     b"]",
+    b"\xef\xbb\xbf",  # a UTF-8 byte-order mark
+    b"[" * 5000,  # nesting past every parser's limit
+    b"{a = " * 3000,
+    b'{"a": ' * 3000,
+    b"a." * 3000 + b"a",
+    b"1e39",  # finite float64, inf in float32
 ]
 
 
@@ -113,19 +149,31 @@ def _check_poses(poses):
     assert np.all(np.isfinite(np.asarray(poses)))
 
 
-@given(data=st.data())
-@SETTINGS
-def test_asf_mutations(valid_files, data):
-    blob = data.draw(mutations(valid_files["asf"]))
+def check_task_file(blob: bytes, suffix: str):
+    tf = _only_project_errors(load_task_file, blob, suffix)
+    if tf is not None:
+        for t in tf.tasks:
+            assert all(a <= b for a, b in zip(t.target.lo, t.target.hi))
+
+
+#: format -> (the valid file's key in ``valid_files``, check(valid_files, mutated blob)):
+#: the fuzz targets, shared with ``experiments/fuzz.py``.
+TARGETS = {
+    "asf": lambda v, blob: _check_asf(blob),
+    "amc": lambda v, blob: _check_amc(v, blob),
+    "bvh": lambda v, blob: _check_bvh(blob),
+    "toml": lambda v, blob: check_task_file(blob, ".toml"),
+    "json": lambda v, blob: check_task_file(blob, ".json"),
+}
+
+
+def _check_asf(blob):
     sk = _only_project_errors(motion.load_asf, blob, ".asf")
     if sk is not None:
         assert sk.n_channels == len(sk.channel_names)
 
 
-@given(data=st.data())
-@SETTINGS
-def test_amc_mutations(valid_files, data):
-    blob = data.draw(mutations(valid_files["amc"]))
+def _check_amc(valid_files, blob):
     poses = _only_project_errors(
         lambda p: motion.load_amc(p, valid_files["skeleton"]), blob, ".amc"
     )
@@ -134,10 +182,7 @@ def test_amc_mutations(valid_files, data):
         assert poses.shape[1] == valid_files["skeleton"].n_channels
 
 
-@given(data=st.data())
-@SETTINGS
-def test_bvh_mutations(valid_files, data):
-    blob = data.draw(mutations(valid_files["bvh"]))
+def _check_bvh(blob):
     out = _only_project_errors(motion.load_bvh, blob, ".bvh")
     if out is not None:
         _check_poses(out[1])
@@ -146,8 +191,28 @@ def test_bvh_mutations(valid_files, data):
 @given(data=st.data())
 @SETTINGS
 def test_task_file_mutations(valid_files, data):
-    blob = data.draw(mutations(valid_files["toml"]))
-    tf = _only_project_errors(load_task_file, blob, ".toml")
-    if tf is not None:
-        for t in tf.tasks:
-            assert all(a <= b for a, b in zip(t.target.lo, t.target.hi))
+    check_task_file(data.draw(mutations(valid_files["toml"])), ".toml")
+
+
+@given(data=st.data())
+@SETTINGS
+def test_json_task_file_mutations(valid_files, data):
+    check_task_file(data.draw(mutations(valid_files["json"])), ".json")
+
+
+@given(data=st.data())
+@SETTINGS
+def test_asf_mutations(valid_files, data):
+    _check_asf(data.draw(mutations(valid_files["asf"])))
+
+
+@given(data=st.data())
+@SETTINGS
+def test_amc_mutations(valid_files, data):
+    _check_amc(valid_files, data.draw(mutations(valid_files["amc"])))
+
+
+@given(data=st.data())
+@SETTINGS
+def test_bvh_mutations(valid_files, data):
+    _check_bvh(data.draw(mutations(valid_files["bvh"])))
