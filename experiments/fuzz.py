@@ -1,6 +1,7 @@
 """Fuzzes every text input with the hypothesis targets of ``tests/test_fuzz_inputs.py`` at
-full size (issue 14): ``--examples`` mutated files per format (ASF, AMC, BVH, TOML and JSON
-task files; default 10^4 each, CI runs 120 each), each parsed under a watchdog.
+full size (issue 14): ``--examples`` mutated files (1-3 mutations each) per format (ASF,
+AMC, BVH, TOML and JSON task files; default 10^4 each, CI runs 120 each), each parsed
+under a watchdog.
 
 An example passes when it parses (and the parsed result is sane: finite poses, ordered
 boxes) or raises :class:`jaxlrl.errors.JaxlrlError` naming the file. Any other exception
@@ -19,6 +20,7 @@ import importlib.util
 import signal
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from _common import RESULTS, write_json
@@ -61,7 +63,7 @@ def fuzz_format(mod, valid: dict, fmt: str, examples: int, hang_s: float) -> dic
         suppress_health_check=list(HealthCheck),
     )
     def run(data):
-        blob = data.draw(mod.mutations(valid[fmt]))
+        blob = data.draw(mod.mutation_chains(valid[fmt]))
         counts["examples"] += 1
         t0 = time.perf_counter()
         signal.setitimer(signal.ITIMER_REAL, hang_s)
@@ -73,7 +75,11 @@ def fuzz_format(mod, valid: dict, fmt: str, examples: int, hang_s: float) -> dic
         except Exception as err:  # noqa: BLE001 - counting them is the point
             counts["non_project_exceptions"] += 1
             if len(failures) < 10:
-                failures.append(f"{type(err).__name__}: {str(err)[:200]}")
+                where = traceback.extract_tb(err.__traceback__)[-1]
+                failures.append(
+                    f"{type(err).__name__}: {str(err)[:200]} "
+                    f"({Path(where.filename).name}:{where.lineno})"
+                )
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
         slowest[0] = max(slowest[0], time.perf_counter() - t0)
@@ -94,6 +100,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--examples", type=int, default=10_000, help="examples per format")
     p.add_argument("--hang-s", type=float, default=10.0, help="watchdog per example (s)")
+    p.add_argument("--formats", nargs="+", default=None, help="formats to fuzz (default all)")
     p.add_argument("--out", default=str(RESULTS / "fuzz.json"))
     args = p.parse_args()
     import jax
@@ -105,7 +112,7 @@ def main() -> int:
     valid = mod.make_valid_files(cmu_dir())
     signal.signal(signal.SIGALRM, _on_alarm)
     formats = {}
-    for fmt in mod.TARGETS:
+    for fmt in args.formats or list(mod.TARGETS):
         formats[fmt] = fuzz_format(mod, valid, fmt, args.examples, args.hang_s)
         r = formats[fmt]
         print(

@@ -133,6 +133,15 @@ def mutations(draw, data: bytes):
     return b"\n".join(lines)
 
 
+@st.composite
+def mutation_chains(draw, data: bytes, max_steps: int = 3):
+    """One to ``max_steps`` :func:`mutations` applied in turn (a larger space of inputs
+    than single mutations of the short task files)."""
+    for _ in range(draw(st.integers(1, max_steps))):
+        data = draw(mutations(data))
+    return data
+
+
 def _only_project_errors(load, blob: bytes, suffix: str):
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / f"input{suffix}"
@@ -191,28 +200,28 @@ def _check_bvh(blob):
 @given(data=st.data())
 @SETTINGS
 def test_task_file_mutations(valid_files, data):
-    check_task_file(data.draw(mutations(valid_files["toml"])), ".toml")
+    check_task_file(data.draw(mutation_chains(valid_files["toml"])), ".toml")
 
 
 @given(data=st.data())
 @SETTINGS
 def test_json_task_file_mutations(valid_files, data):
-    check_task_file(data.draw(mutations(valid_files["json"])), ".json")
+    check_task_file(data.draw(mutation_chains(valid_files["json"])), ".json")
 
 
 @given(data=st.data())
 @SETTINGS
 def test_asf_mutations(valid_files, data):
-    _check_asf(data.draw(mutations(valid_files["asf"])))
+    _check_asf(data.draw(mutation_chains(valid_files["asf"])))
 
 
 @given(data=st.data())
 @SETTINGS
 def test_amc_mutations(valid_files, data):
-    _check_amc(valid_files, data.draw(mutations(valid_files["amc"])))
+    _check_amc(valid_files, data.draw(mutation_chains(valid_files["amc"])))
 
 
 @given(data=st.data())
 @SETTINGS
 def test_bvh_mutations(valid_files, data):
-    _check_bvh(data.draw(mutations(valid_files["bvh"])))
+    _check_bvh(data.draw(mutation_chains(valid_files["bvh"])))

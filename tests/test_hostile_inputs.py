@@ -80,7 +80,7 @@ def _chain_asf(n: int) -> str:
     head += "   order TX TY TZ RX RY RZ\n   axis XYZ\n   position 0 0 0\n   orientation 0 0 0\n"
     bones = "".join(
         f"  begin\n     id {i}\n     name b{i}\n     direction 0 1 0\n     length 1\n"
-        f"     axis 0 0 0 XYZ\n  end\n"
+        f"     axis 0 0 0 XYZ\n    dof rx ry rz\n  end\n"
         for i in range(1, n + 1)
     )
     links = "".join(f"    b{i} b{i + 1}\n" for i in range(1, n))
@@ -386,3 +386,60 @@ def test_one_owner_then_sigterm_then_resume_then_ctrl_c(tmp_path):
     assert resumed.returncode == 130, err
     assert _one_line(err).endswith("interrupted")
     assert min(_steps(state)) > 1  # continued from the checkpoint, not from the start
+
+
+# ---- in-process checks of the pieces behind the table
+
+
+@pytest.mark.slow
+def test_fk_of_a_deep_chain_loops_with_the_same_values(tmp_path, monkeypatch, cmu_path):
+    import importlib
+
+    import numpy as np
+
+    from jaxlrl import motion
+
+    fk_module = importlib.import_module("jaxlrl.motion.fk")
+
+    rng = np.random.default_rng(0)
+    for sk in (
+        motion.load_asf(_write(tmp_path / "c.asf", _chain_asf(12))),
+        motion.load_asf(cmu_path / "13.asf"),
+    ):
+        poses = rng.normal(scale=0.4, size=(3, sk.n_channels))
+        monkeypatch.setattr(fk_module, "UNROLL_LEVELS", 10**6)
+        levels = np.asarray(motion.fk(sk, poses))
+        monkeypatch.setattr(fk_module, "UNROLL_LEVELS", 0)
+        looped = np.asarray(motion.fk(sk, poses))
+        np.testing.assert_allclose(looped, levels, rtol=1e-12, atol=1e-12)
+    assert sk.n_joints == 31
+
+
+def test_nesting_depth_by_hand():
+    from jaxlrl.pipeline.taskfile import nesting_depth
+
+    assert nesting_depth('a = [1, [2, [3]]]\ns = "[[[[["\n', toml=True) == 3
+    assert nesting_depth("[a.b.c]\nx.y = 1  # [[[[\n", toml=True) == 3
+    assert nesting_depth('{"a": [{"b": "]]]{{{"}]}', toml=False) == 3
+    assert nesting_depth("x = 1.5\n", toml=True) == 0
+
+
+def test_plan_memory_estimate_by_hand():
+    from jaxlrl.errors import JaxlrlError
+    from jaxlrl.pipeline import limits
+    from jaxlrl.rl import LearnerConfig
+
+    lc = LearnerConfig(impl="dense", episodes=10, eval_every=5, max_steps=9)
+    res = limits.plan_resources(
+        tasks=2, seeds=3, grid_shape=(4, 5), learner=lc, channels=1, joints=1, frames=1
+    )
+    per_learner = 2 * 20 * 8 * 4 + 10 * 4 + (10 + 2 + 2) * 4 + 64  # Q + trace, path, curves
+    assert res.learner_bytes == 3 * 6 * per_learner + 2 * 20 * 24
+    assert res.grid_bytes == 20 * (8 * (3 + 1 + 3 + 1) + 8 * 4)
+    limits.check_plan_resources(res, available=res.total_bytes)
+    with pytest.raises(JaxlrlError, match="available") as err:
+        limits.check_plan_resources(res, available=res.total_bytes - 1)
+    assert "2 tasks x 3 seeds" in str(err.value)
+    with pytest.raises(JaxlrlError, match="float32"):
+        limits.check_finite_in({"target_reward": 1e39}, "float32", what="reward")
+    limits.check_finite_in({"target_reward": 1e39}, "float64", what="reward")

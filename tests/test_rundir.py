@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -56,3 +57,34 @@ def test_summary_is_written_once(tmp_path):
     assert json.loads(run.summary_path.read_text()) == {"tasks": []}
     with pytest.raises(JaxlrlError, match="already written"):
         run.write_summary({"tasks": [1]})
+
+
+def test_lock_is_held_and_renewed_and_links_are_not_followed(tmp_path):
+    import os
+
+    from jaxlrl.pipeline.rundir import LOCK_FILE
+
+    out = tmp_path / "run"
+    run = RunDir.create(out, default_name="t")
+    lock = out / LOCK_FILE
+    assert lock.read_text().strip() == str(os.getpid())
+    (out / "x").write_text("1")
+    again = RunDir.create(out, default_name="t", overwrite=True)  # same process: same owner
+    assert lock.exists() and not (out / "x").exists() and again.path == run.path
+    shutil.rmtree(out)  # deleted behind the owner's back and made again: locked afresh
+    RunDir.create(out, default_name="t")
+    assert (out / LOCK_FILE).read_text().strip() == str(os.getpid())
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    (keep / "k").write_text("mine")
+    (out / "inner").symlink_to(keep)  # a link inside the folder is removed, not followed
+    RunDir.create(out, default_name="t", overwrite=True)
+    assert (keep / "k").read_text() == "mine" and not (out / "inner").exists()
+    (tmp_path / "link").symlink_to(keep)
+    with pytest.raises(JaxlrlError, match="symbolic link"):
+        RunDir.create(tmp_path / "link", default_name="t", overwrite=True)
+    assert (keep / "k").exists()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(JaxlrlError, match="regular file"):
+        RunDir.create(tmp_path / "file" / "sub", default_name="t")
+    assert not (tmp_path / "file" / "sub").exists()

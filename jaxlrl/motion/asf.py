@@ -342,9 +342,15 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
                 raise JaxlrlError(
                     "'limits' before 'dof'", file=file, line=ln, field=f"{where}.limits"
                 )
-            lims = [
-                _parse_limit(raw.split(None, 1)[1], file=file, line=ln, field=f"{where}.limits")
-            ]
+            parts = raw.split(None, 1)
+            if len(parts) < 2:
+                raise JaxlrlError(
+                    "expected '(min max)' after 'limits'",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.limits",
+                )
+            lims = [_parse_limit(parts[1], file=file, line=ln, field=f"{where}.limits")]
             for _ in range(len(info["dofs"]) - 1):
                 i += 1
                 if i >= n:

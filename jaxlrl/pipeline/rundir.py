@@ -84,9 +84,15 @@ def _lock(path: Path) -> int:
     Raises:
       JaxlrlError: another process holds it (named by its PID), or it cannot be created.
     """
-    if path in _HELD:
-        return _HELD[path]
     lock = path / LOCK_FILE
+    if path in _HELD:
+        fd = _HELD[path]
+        try:
+            if os.fstat(fd).st_ino == os.stat(lock, follow_symlinks=False).st_ino:
+                return fd
+        except OSError:
+            pass
+        os.close(_HELD.pop(path))  # the folder was deleted and made again: lock the new one
     try:
         fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     except OSError as err:
