@@ -443,3 +443,19 @@ def test_plan_memory_estimate_by_hand():
     with pytest.raises(JaxlrlError, match="float32"):
         limits.check_finite_in({"target_reward": 1e39}, "float32", what="reward")
     limits.check_finite_in({"target_reward": 1e39}, "float64", what="reward")
+
+
+def test_what_the_fuzzer_found(cmu_path):
+    """Regressions from ``experiments/fuzz.py``: an ASF ``limits`` line without values and a
+    BVH ``JOINT`` outside any braces raised IndexError."""
+    from jaxlrl import motion
+    from jaxlrl.errors import JaxlrlError
+    from jaxlrl.motion.bvh import parse_bvh
+
+    text = (cmu_path / "13.asf").read_text()
+    bad = text.replace("limits (-160.0 20.0)", "limits", 1)
+    assert bad != text
+    with pytest.raises(JaxlrlError, match="after 'limits'"):
+        motion.parse_asf(bad, file="x.asf")
+    with pytest.raises(JaxlrlError, match="outside a joint"):
+        parse_bvh("HIERARCHY\nROOT a\nJOINT b\n{\n}\n", file="x.bvh")

@@ -251,6 +251,10 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                 )
             if len(t) != 2:
                 raise JaxlrlError(f"expected '{key} <name>'", file=file, line=ln, field="joint")
+            if key == "JOINT" and not stack:
+                raise JaxlrlError(
+                    "JOINT outside a joint's braces (missing '{'?)", file=file, line=ln
+                )
             parent = -1 if key == "ROOT" else stack[-1]
             if parent == -2:
                 raise JaxlrlError("JOINT inside an End Site", file=file, line=ln)
