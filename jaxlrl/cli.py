@@ -13,7 +13,9 @@ taken by one watcher thread (``signal.sigwait``), which prints ``interrupted`` (
 moment (import, compilation, learning, saving), with no ``KeyboardInterrupt`` raised into
 XLA or orbax threads and no interpreter teardown racing them. Checkpoint steps and run files
 are written atomically (a temporary folder or file, then a rename), so an interrupted run
-resumes with ``--resume`` as after a kill. A closed stdout (``| head``) ends quietly (exit 0),
+resumes with ``--resume`` as after a kill. A closed stdout (``| head``) ends quietly (exit 0);
+``MemoryError`` is one line (exit 2) and any other exception, a bug, one line naming it
+(exit 1; ``JAXLRL_DEBUG=1`` shows its traceback);
 and the process leaves through ``os._exit`` after flushing, so no exit-time handler of a
 library (orbax's event loop, XLA's threads) can print a traceback.
 """
@@ -101,6 +103,19 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()
         code = 0
+    except MemoryError:
+        print(f"{_command[0]}: error: out of memory; use smaller sizes", file=sys.stderr)
+        code = 2
+    except Exception as err:  # a bug: one line (JAXLRL_DEBUG=1 shows the traceback)
+        if os.environ.get("JAXLRL_DEBUG"):
+            raise
+        first = (str(err).strip().splitlines() or [""])[0][:300]
+        print(
+            f"{_command[0]}: internal error (please report; JAXLRL_DEBUG=1 shows the "
+            f"traceback): {type(err).__name__}: {first}",
+            file=sys.stderr,
+        )
+        code = 1
     except SystemExit as err:  # argparse: --help, usage errors
         code = err.code if isinstance(err.code, int) else (0 if err.code is None else 2)
         if not isinstance(err.code, int) and err.code is not None:

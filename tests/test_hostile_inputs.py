@@ -241,6 +241,12 @@ CASES = [
         "more than the limit of 256",
     ),
     (
+        "inspect --fps nan",
+        lambda t: ["inspect", "--synthetic", "--fps", "nan"],
+        2,
+        "--fps",
+    ),
+    (
         "render: config.json is not JSON",
         lambda t: ["render", str(_run_folder(t, "[1, 2"))],
         2,

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
+#: Highest frame rate ``--fps`` accepts (motion capture runs at 60-480 Hz).
+MAX_FPS = 10_000.0
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -25,7 +28,15 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
+
+    from jaxlrl.errors import JaxlrlError
     from jaxlrl.pipeline.inspect import inspect_motion, inspect_text
+
+    if not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
+        raise JaxlrlError(
+            f"expected a frame rate in (0, {MAX_FPS:g}], got {args.fps}", field="--fps"
+        )
 
     result, skeleton = inspect_motion(
         args.asf, args.amc, fps=args.fps, out=args.out, synthetic=args.synthetic
