@@ -117,6 +117,18 @@ def _check_files(step_dir: Path) -> None:
         sub = step_dir / item
         if not sub.exists():
             raise JaxlrlError(f"checkpoint item '{item}' is missing", file=step_dir)
+    state = step_dir / "state"
+    processes = sorted(state.glob("ocdbt.process_*"))
+    if processes or (state / "manifest.ocdbt").exists():
+        # OCDBT: the manifests and data files must be there; checked here because a read
+        # that fails inside orbax leaves tensorstore callbacks aimed at its closed event
+        # loop ("RuntimeError: Event loop is closed" tracebacks)
+        for manifest in [state / "manifest.ocdbt", *(p / "manifest.ocdbt" for p in processes)]:
+            if not manifest.is_file() or manifest.stat().st_size == 0:
+                raise JaxlrlError("checkpoint array manifest is missing or empty", file=manifest)
+        data = [f for d in [state, *processes] if (d / "d").is_dir() for f in (d / "d").iterdir()]
+        if not any(f.is_file() and f.stat().st_size > 0 for f in data):
+            raise JaxlrlError("checkpoint array data is missing", file=state)
     meta_files = [p for p in (step_dir / "meta").rglob("*") if p.is_file()]
     if not meta_files or all(p.stat().st_size == 0 for p in meta_files):
         raise JaxlrlError("checkpoint metadata is empty (truncated save?)", file=step_dir / "meta")
