@@ -1,4 +1,6 @@
-"""What a hostile user can type or do, run through the CLI as a subprocess (issue 14).
+"""What a hostile user can type or do, run through the CLI (issue 14): the table through
+``jaxlrl.cli.main`` in this process and a few of its cases as ``python -m jaxlrl.cli``
+processes, folder ownership, signals, tampered checkpoints and a closed stdout as processes.
 
 Every case ends with its exit status (0, 2, or 130/143 for signals) and at most one line on
 stderr — no traceback, no hang — within a minute, and a refused run leaves no ``--out``
@@ -277,20 +279,43 @@ def _run_folder(tmp: Path, config_text: str) -> Path:
     return run
 
 
-@pytest.mark.parametrize(
-    ("setup", "code", "needle"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
-)
-def test_hostile_case(tmp_path, fit_dir, setup, code, needle):
-    argv = [a.replace("{model}", str(fit_dir)) for a in setup(tmp_path)]
-    t0 = time.perf_counter()
-    res = _cli(*argv)
-    elapsed = time.perf_counter() - t0
-    line = _one_line(res.stderr)
-    assert res.returncode == code, res.stderr
+def _check_refusal(tmp_path, res_code, stderr, elapsed, code, needle):
+    line = _one_line(stderr)
+    assert res_code == code, stderr
     assert needle in line, line
     assert line.startswith("jaxlrl ") and " error: " in line, line
     assert elapsed < REFUSAL_S
     assert not (tmp_path / "out").exists()  # refused before the folder was made
+
+
+@pytest.mark.parametrize(
+    ("setup", "code", "needle"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
+)
+def test_hostile_case(tmp_path, fit_dir, capsys, setup, code, needle):
+    """Each case through ``jaxlrl.cli.main`` in this process (fast: no interpreter and JAX
+    start per case); :func:`test_hostile_cases_as_processes` runs some as processes."""
+    from jaxlrl.cli import main
+
+    argv = [a.replace("{model}", str(fit_dir)) for a in setup(tmp_path)]
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    rc = main(argv)
+    elapsed = time.perf_counter() - t0
+    _check_refusal(tmp_path, rc, capsys.readouterr().err, elapsed, code, needle)
+
+
+#: Cases also run as ``python -m jaxlrl.cli`` processes (the process path: signal watcher,
+#: exit through ``os._exit``, nothing printed at interpreter exit).
+PROCESS_CASES = ("a million seeds", "JSON nested 100000 deep", "render: config.json is not JSON")
+
+
+@pytest.mark.parametrize("name", PROCESS_CASES)
+def test_hostile_cases_as_processes(tmp_path, fit_dir, name):
+    _, setup, code, needle = next(c for c in CASES if c[0] == name)
+    argv = [a.replace("{model}", str(fit_dir)) for a in setup(tmp_path)]
+    t0 = time.perf_counter()
+    res = _cli(*argv)
+    _check_refusal(tmp_path, res.returncode, res.stderr, time.perf_counter() - t0, code, needle)
 
 
 def test_tampered_model_kind_and_deleted_checkpoint_data(tmp_path, fit_dir):
