@@ -208,6 +208,7 @@ _CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
     "seeds": ((int,), False),
     "learner": ((dict,), False),
     "reward": ((dict,), False),
+    "solver": ((str,), False),
 }
 
 
