@@ -17,7 +17,8 @@ checkpoint folders every millisecond), not fixed sleeps, because the machine is 
 A persistent compilation cache is shared by the children to keep the run short, except
 for the compile kill points, which use an empty cache so the kill lands in XLA compilation.
 
-Usage: ``python experiments/kill_resume.py [--quick] [--out FILE]``.
+Usage: ``python experiments/kill_resume.py [--quick] [--signal KILL|INT|TERM] [--out FILE]``
+(``--signal INT``: every kill point is a Ctrl-C instead).
 """
 
 from __future__ import annotations
@@ -60,6 +61,11 @@ def _env(cache: Path | None) -> dict:
     return env
 
 
+#: The signal a kill point sends (``--signal``): SIGKILL by default; SIGINT / SIGTERM check
+#: that Ctrl-C and a polite stop leave the same resumable folders as a kill (issue 14).
+KILL_SIGNAL = [signal.SIGKILL]
+
+
 class Child:
     """A ``jaxlrl`` subprocess whose stderr is collected by a thread."""
 
@@ -92,7 +98,7 @@ class Child:
         return rc
 
     def kill(self) -> None:
-        os.kill(self.proc.pid, signal.SIGKILL)
+        os.kill(self.proc.pid, KILL_SIGNAL[0])
         self.proc.wait()
         self._t.join(5)
 
@@ -569,10 +575,18 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a small case, few kill points")
     ap.add_argument("--out", default=str(RESULTS), help="result JSON")
     ap.add_argument("--keep", action="store_true", help="keep the work folder")
+    ap.add_argument(
+        "--signal",
+        choices=("KILL", "INT", "TERM"),
+        default="KILL",
+        help="what a kill point sends (default SIGKILL)",
+    )
     args = ap.parse_args(argv)
+    KILL_SIGNAL[0] = getattr(signal, f"SIG{args.signal}")
     work = Path(tempfile.mkdtemp(prefix="kill_resume-"))
     try:
         res = run_all(args.quick, work)
+        res["signal"] = f"SIG{args.signal}"
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

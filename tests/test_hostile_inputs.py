@@ -490,3 +490,32 @@ def test_what_the_fuzzer_found(cmu_path):
         motion.parse_asf(bad, file="x.asf")
     with pytest.raises(JaxlrlError, match="outside a joint"):
         parse_bvh("HIERARCHY\nROOT a\nJOINT b\n{\n}\n", file="x.bvh")
+
+
+@pytest.mark.slow
+def test_ctrl_c_mid_fit_and_mid_plan_resumes_bit_identically(tmp_path, monkeypatch):
+    """``experiments/kill_resume.py``'s harness with Ctrl-C (SIGINT) instead of SIGKILL: the
+    interrupted fit and plan resume to the uninterrupted run's arrays, bit for bit."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "kill_resume", REPO / "experiments" / "kill_resume.py"
+    )
+    harness = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(harness)
+    monkeypatch.setattr(harness, "KILL_SIGNAL", [signal.SIGINT])
+    case = harness.make_case(quick=True, optimizer="adam")
+    case["episodes"] = 40
+    res = harness.run_all(
+        True,
+        tmp_path,
+        points=[("fit", ["mid"]), ("plan", ["mid"])],
+        damage=[],
+        case=case,
+        check_rerun=False,
+    )
+    for rec in res["details"]:
+        assert rec["completed"] and rec["bit_identical"], rec
+        assert all(k and not k.get("missed") for k in rec["kills"]), rec["kills"]
+        assert rec["restorable"]["ok"] and not rec["leftover_tmp"], rec
+    assert res["resumed_cleanly"] == res["kill_points_tried"] == 2
