@@ -84,6 +84,12 @@ def test_lock_is_held_and_renewed_and_links_are_not_followed(tmp_path):
     with pytest.raises(JaxlrlError, match="symbolic link"):
         RunDir.create(tmp_path / "link", default_name="t", overwrite=True)
     assert (keep / "k").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    with pytest.raises(JaxlrlError, match="not empty"):
+        RunDir.create(mine, default_name="t")
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]  # refused: untouched
     (tmp_path / "file").write_text("")
     with pytest.raises(JaxlrlError, match="regular file"):
         RunDir.create(tmp_path / "file" / "sub", default_name="t")

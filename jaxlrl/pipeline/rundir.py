@@ -308,8 +308,6 @@ class RunDir:
                 file=path,
                 field="--resume",
             )
-        if path.is_dir():
-            _lock(path)  # before reading or deleting anything: one owner at a time
         nonempty = path.is_dir() and bool(_entries(path))
         if resume:
             if not ((path / marker).exists() or (resume_empty and not nonempty)):
@@ -318,15 +316,17 @@ class RunDir:
                     file=path,
                     field="--resume",
                 )
-        elif nonempty:
-            if not overwrite:
-                raise JaxlrlError(
-                    "run folder exists and is not empty; pass --resume to "
-                    "continue it or --overwrite to replace it",
-                    file=path,
-                    field="--out",
-                )
-            _clear(path)
+        elif nonempty and not overwrite:
+            raise JaxlrlError(
+                "run folder exists and is not empty; pass --resume to "
+                "continue it or --overwrite to replace it",
+                file=path,
+                field="--out",
+            )
+        if path.is_dir():
+            _lock(path)  # before deleting or continuing anything: one owner at a time
+            if not resume and overwrite and _entries(path):
+                _clear(path)
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as err:
