@@ -17,7 +17,9 @@ resumes with ``--resume`` as after a kill. A closed stdout (``| head``) ends qui
 ``MemoryError`` is one line (exit 2) and any other exception, a bug, one line naming it
 (exit 1; ``JAXLRL_DEBUG=1`` shows its traceback);
 and the process leaves through ``os._exit`` after flushing, so no exit-time handler of a
-library (orbax's event loop, XLA's threads) can print a traceback.
+library (orbax's event loop, XLA's threads) can print a traceback; the tensorstore callbacks
+that reach orbax's closed event loop after a failed restore are dropped
+(:func:`_quiet_closed_loops`).
 """
 
 from __future__ import annotations
@@ -79,6 +81,22 @@ def _watch_signals() -> None:
     threading.Thread(target=watch, name="jaxlrl-signals", daemon=True).start()
 
 
+def _quiet_closed_loops() -> None:
+    """Drops the one harmless unraisable exception orbax leaves behind: after a restore fails,
+    tensorstore completes the step's other reads and calls back into orbax's event loop,
+    already closed (``RuntimeError: Event loop is closed``, printed once per array). Every
+    other unraisable exception goes to the default hook."""
+    default = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        err = unraisable.exc_value
+        if isinstance(err, RuntimeError) and str(err) == "Event loop is closed":
+            return
+        default(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def _quiet_stdout() -> None:
     """After a broken pipe: further writes (and the final flush) go nowhere."""
     try:
@@ -98,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv is not None:
         return _main(argv)
     _watch_signals()
+    _quiet_closed_loops()
     try:
         code = _main(None)
     except BrokenPipeError:
