@@ -19,6 +19,10 @@ from jaxlrl.textio import read_text
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 
+#: Most bones a skeleton may have (ASF and BVH input): forward kinematics is compiled one
+#: level of the bone tree at a time, so the limit bounds its compile time (CMU: 30 bones).
+MAX_BONES = 256
+
 
 def load_asf(path: str | os.PathLike) -> Skeleton:
     """Parse the ASF file at ``path``."""
@@ -180,6 +184,13 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                 line=bones[b]["line"],
                 field="hierarchy",
             )
+    if len(bone_order) > MAX_BONES:
+        raise JaxlrlError(
+            f"{len(bone_order)} bones, more than the limit of {MAX_BONES} (a human skeleton "
+            "has about 30)",
+            file=file,
+            field="bonedata",
+        )
     # cycles: every bone must reach the root
     for b in bone_order:
         seen = set()
@@ -331,9 +342,15 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
                 raise JaxlrlError(
                     "'limits' before 'dof'", file=file, line=ln, field=f"{where}.limits"
                 )
-            lims = [
-                _parse_limit(raw.split(None, 1)[1], file=file, line=ln, field=f"{where}.limits")
-            ]
+            parts = raw.split(None, 1)
+            if len(parts) < 2:
+                raise JaxlrlError(
+                    "expected '(min max)' after 'limits'",
+                    file=file,
+                    line=ln,
+                    field=f"{where}.limits",
+                )
+            lims = [_parse_limit(parts[1], file=file, line=ln, field=f"{where}.limits")]
             for _ in range(len(info["dofs"]) - 1):
                 i += 1
                 if i >= n:

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.skeleton import Skeleton
 from jaxlrl.textio import parse_number as _num
@@ -250,9 +251,17 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                 )
             if len(t) != 2:
                 raise JaxlrlError(f"expected '{key} <name>'", file=file, line=ln, field="joint")
+            if key == "JOINT" and not stack:
+                raise JaxlrlError(
+                    "JOINT outside a joint's braces (missing '{'?)", file=file, line=ln
+                )
             parent = -1 if key == "ROOT" else stack[-1]
             if parent == -2:
                 raise JaxlrlError("JOINT inside an End Site", file=file, line=ln)
+            if len(names) > MAX_BONES:
+                raise JaxlrlError(
+                    f"more than {MAX_BONES} joints below the root (the limit)", file=file, line=ln
+                )
             names.append(t[1])
             parents.append(parent)
             offsets.append(None)

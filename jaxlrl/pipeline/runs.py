@@ -6,14 +6,17 @@ on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-from jaxlrl.latent import FitConfig, FitInfo, LatentModel, choose_sparse
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent import FitConfig, FitInfo, LatentModel, choose_sparse, grid_points
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.compare import compare_models
 from jaxlrl.pipeline.config import (
@@ -31,14 +34,22 @@ from jaxlrl.pipeline.fitting import (
     load_dataset,
     load_model_and_dataset,
 )
+from jaxlrl.pipeline.limits import (
+    MAX_FIGURE_TASKS,
+    check_finite_in,
+    check_grid_shape,
+    check_plan_resources,
+    plan_resources,
+)
 from jaxlrl.pipeline.plan import PlanResult, plan
+from jaxlrl.pipeline.plan import _settings as settings_for  # the one merge of the settings
 from jaxlrl.pipeline.punch import plan_punches, punch_summary
 from jaxlrl.pipeline.report import write_fit_report
 from jaxlrl.pipeline.rundir import RunDir, load_run
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
 
-__all__ = ["demo_run", "fit_run", "plan_run", "render_run", "run", "write_run"]
+__all__ = ["demo_run", "fit_run", "plan_run", "preflight", "render_run", "run", "write_run"]
 
 Log = Callable[[str], None]
 
@@ -85,7 +96,7 @@ def write_run(
       :meth:`RunDir.write_summary`, once, when the caller has added its last numbers).
     """
     punches = plan_punches(model, dataset, result)
-    figures = write_figures(
+    figures = _figures(
         run_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
     )
     exports = run_dir.export_punches(dataset, result, punches)
@@ -99,6 +110,113 @@ def write_run(
     summary["figures"] = run_dir.relative(figures)
     summary["exports"] = run_dir.relative(exports)
     return summary
+
+
+def preflight(
+    cfg: PlanConfig, task_file: TaskFile, dataset: Dataset, model: LatentModel | None = None
+) -> None:
+    """Every check a plan can fail from its inputs alone, before the run folder is made:
+    the learner/reward settings with the task file's tables on top, every number finite in
+    the dtype it is used in (float32 rewards), the grid limits and the memory estimate
+    (:mod:`jaxlrl.pipeline.limits`); with the ``model``, the tasks' start states and latent
+    points against the grid it spans.
+
+    Raises:
+      JaxlrlError: the first check that fails.
+    """
+    check_grid_shape(cfg.grid_shape)
+    learner_cfg, reward_cfg = settings_for(cfg, task_file)
+    src = task_file.source
+    check_finite_in(reward_cfg.to_dict(), learner_cfg.dtype, what="reward", file=src)
+    check_finite_in(learner_cfg.to_dict(), learner_cfg.dtype, what="learner", file=src)
+    res = plan_resources(
+        tasks=len(task_file.tasks),
+        seeds=int(task_file.seeds or cfg.seeds),
+        grid_shape=cfg.grid_shape,
+        learner=learner_cfg,
+        channels=int(dataset.Y.shape[1]),
+        joints=dataset.skeleton.n_joints,
+        frames=int(dataset.Y.shape[0]),
+    )
+    check_plan_resources(res, file=src)
+    if model is not None and int(model.latent_dim) == 2:
+        gx, gy, _ = grid_points(np.asarray(model.x), shape=cfg.grid_shape, margin=cfg.grid_margin)
+        lo, hi, n_states = (gx[0], gy[0]), (gx[-1], gy[-1]), len(gx) * len(gy)
+        for task, start in zip(task_file.tasks, task_file.starts):
+            field = f"task {task.name}.start"
+            if isinstance(start, int) and start >= n_states:
+                raise JaxlrlError(
+                    f"start state {start} is outside the grid (S = {n_states})",
+                    file=src,
+                    field=field,
+                )
+            if isinstance(start, tuple) and not all(
+                a <= v <= b for v, a, b in zip(start[:2], lo, hi)
+            ):
+                raise JaxlrlError(
+                    f"start point {list(start)} lies outside the grid's extent "
+                    f"[{lo[0]:.3g}, {hi[0]:.3g}] x [{lo[1]:.3g}, {hi[1]:.3g}]",
+                    file=src,
+                    field=field,
+                )
+
+
+def figure_view(result: PlanResult, limit: int = MAX_FIGURE_TASKS) -> PlanResult:
+    """The first ``limit`` tasks of ``result`` (all of it when it has no more): what the
+    per-task figures draw (one panel, strip and GIF per task)."""
+    if len(result.tasks) <= limit:
+        return result
+    b = result.batch
+    keep = np.asarray(b.task_index) < limit
+    batch = type(b)(
+        **{f: (v if f == "eval_episodes" else np.asarray(v)[keep]) for f, v in b._asdict().items()}
+    )
+    return dataclasses.replace(
+        result,
+        tasks=result.tasks[:limit],
+        outcomes=result.outcomes[:limit],
+        compiled=result.compiled[:limit],
+        start_states=np.asarray(result.start_states)[:limit],
+        batch=batch,
+    )
+
+
+def _task_summary_figure(path: Path, result: PlanResult) -> str:
+    """One figure for any number of tasks: success rate and path length per task."""
+    import matplotlib.pyplot as plt
+
+    rate = np.array([o.success_rate for o in result.outcomes], float)
+    length = np.array([np.nan if o.path_length is None else o.path_length for o in result.outcomes])
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    a1.hist(rate, bins=np.linspace(0, 1, 21))
+    a1.set(xlabel="success rate over seeds", ylabel="tasks", title=f"{len(rate)} tasks")
+    ok = length[np.isfinite(length)]
+    a2.hist(ok if ok.size else [0], bins=20)
+    a2.set(xlabel="moves in the best path", ylabel="tasks", title=f"{ok.size} tasks reached")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return str(path)
+
+
+def _figures(
+    run_dir: RunDir, dataset, model, grid, result: PlanResult, *, punches, compare, animate: bool
+) -> list:
+    """:func:`write_figures` on at most :data:`MAX_FIGURE_TASKS` tasks; past that limit the
+    first ones get their panels and every task is in ``figures/task_summary.png``."""
+    written = write_figures(
+        run_dir,
+        dataset,
+        model,
+        grid,
+        figure_view(result),
+        punches=tuple(punches)[:MAX_FIGURE_TASKS],
+        compare=compare,
+        animate=animate,
+    )
+    if len(result.tasks) > MAX_FIGURE_TASKS:
+        written.append(_task_summary_figure(run_dir.figures_dir / "task_summary.png", result))
+    return written
 
 
 def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
@@ -134,10 +252,11 @@ def demo_run(
       ``(run folder, the summary written to summary.json)``.
     """
     t0 = time.perf_counter()
+    dataset = load_dataset(cfg)
+    preflight(cfg, task_file, dataset)
     run_dir = RunDir.create(out, default_name="demo", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file)
     log(f"jaxlrl demo → {run_dir.path}")
-    dataset = load_dataset(cfg)
     log(
         f"data: embedded punching set, {dataset.n_sequences} sequences, "
         f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
@@ -177,7 +296,8 @@ def plan_run(
 ) -> tuple[RunDir, dict]:
     """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
 
-    The model is loaded before the run folder is touched.
+    The model is loaded and every input checked (:func:`preflight`) before the run folder
+    is touched.
 
     Args:
       model_path: a fit / run folder or the model checkpoint.
@@ -198,16 +318,17 @@ def plan_run(
     t0 = time.perf_counter()
     source = load_model_and_dataset(model_path)
     model, dataset = source.model, source.dataset
-    run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     cfg = PlanConfig(
         model=model.spec.model,
         seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
-        grid_shape=tuple(grid_shape or DEFAULT_GRID_SHAPE),
+        grid_shape=check_grid_shape(grid_shape or DEFAULT_GRID_SHAPE),
         learner=learner or {},
         solver=solver,
     )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)
+    preflight(cfg, task_file, dataset, model)
+    run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file, model=source.path)
     grid = build_grid(model, dataset, cfg)
     result = plan(model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
@@ -317,7 +438,7 @@ def render_run(
     )
     model, dataset, grid, result = loaded.model, loaded.dataset, loaded.grid, loaded.result
     punches = plan_punches(model, dataset, result)
-    written = write_figures(
+    written = _figures(
         out_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
     )
     written += out_dir.export_punches(dataset, result, punches)
