@@ -68,7 +68,10 @@ def test_fit_cli_sparse_reports_choice_time_and_metrics(tmp_path, capsys):
     cap = capsys.readouterr()
     res = json.loads(cap.out.strip().splitlines()[-1])
     assert res["sparse"] == 12 and "12 inducing points" in res["approximation"]
-    assert "fit: sparse GP with 12 inducing points" in cap.err
+    assert "fit: sparse GP" not in cap.err  # stderr stays for errors and signals
+    plain = tmp_path / "plain"
+    assert main([*ARGS[:-3], "--iters", "2", "--sparse", "12", "--out", str(plain)]) == 0
+    assert "fit: sparse GP with 12 inducing points" in capsys.readouterr().out
     assert res["fit_seconds"] > 0 and isinstance(res["continuity"], float)
     from jaxlrl.latent import load_model
 

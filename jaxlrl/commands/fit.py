@@ -91,11 +91,18 @@ def run(args: argparse.Namespace) -> int:
         sparse=args.sparse,
         **kw,
     )
-    m, reason = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
-    print(f"fit: {reason}", file=sys.stderr, flush=True)
+    m, _ = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
     latent.check_memory(ds.Y.shape[0], ds.Y.shape[1], m, cfg)  # before the run folder
     result = pipeline.fit_run(
-        ds, cfg, out=args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.json
+        ds,
+        cfg,
+        out=args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        progress=not args.json,
+        # stdout (stderr is kept for the one-line errors and signal messages); with --json
+        # the choice is in the result's "approximation"
+        log=(lambda line: None) if args.json else (lambda line: print(line, flush=True)),
     )
     if args.json:
         print(json.dumps(result))

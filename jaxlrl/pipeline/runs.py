@@ -354,6 +354,7 @@ def fit_run(
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = False,
+    log: Log = _quiet,
 ) -> dict:
     """``jaxlrl fit``: fit (or resume) into ``out/model``, metrics, ``latent_map.png`` and
     ``fit.json``.
@@ -366,6 +367,8 @@ def fit_run(
       resume: continue the fit in ``out`` from ``fit_state/`` (or its finished model).
       overwrite: replace an existing ``out``.
       progress: tqdm bar.
+      log: progress lines (the exact-or-sparse choice and its reason, once the folder is
+        this run's).
 
     Returns:
       The ``fit.json`` content (objective, fit info, continuity metrics, sizes, ``out``).
@@ -378,6 +381,7 @@ def fit_run(
         marker="fit_state",
         resume_empty=True,
     )
+    log(f"fit: {choose_sparse(dataset.Y.shape[0], dataset.Y.shape[1], fit_cfg)[1]}")
     fitted = fit_into(run_dir, dataset, fit_cfg, progress=progress)
     model, info = fitted.model, fitted.info
     metrics = fit_metrics(model, dataset)
