@@ -43,8 +43,9 @@ DEFAULT_GRID_MARGIN: float = 0.1
 DEFAULT_SEEDS: int = 32
 #: Latent model of a run unless another is chosen (one of :data:`MODELS`).
 DEFAULT_MODEL: str = "gpdm"
-#: GPDM optimiser iterations of ``jaxlrl demo``.
-DEMO_FIT_ITERS: int = 30
+#: GPDM optimiser iterations of ``jaxlrl demo`` (the experiments' budget: the demo plans on the
+#: same GPDM as Experiment 2's embedded-data row).
+DEMO_FIT_ITERS: int = 200
 #: Where the training data comes from.
 DATA_SOURCES: tuple[str, ...] = ("synthetic", "cmu")
 #: How a plan is found: ``"sarsa"`` (the paper's batched SARSA(λ) learners, the default) or
