@@ -113,14 +113,18 @@ def _floor_fns(n):
         chol = jnp.linalg.cholesky(k)
         return jax.scipy.linalg.solve_triangular(chol, jnp.eye(n, dtype=k.dtype), lower=True)
 
-    potrf, trtri = scipy.linalg.get_lapack_funcs(("potrf", "trtri"), (k_np,))
+    potrf, trtri, lauum = scipy.linalg.get_lapack_funcs(("potrf", "trtri", "lauum"), (k_np,))
 
     def g():
         c, _ = potrf(k_np, lower=1, clean=0)
         return trtri(c, lower=1, overwrite_c=1)
 
+    def g_grad():  # + K^-1 = L^-T L^-1: what the exact gradient's trace term needs
+        w, _ = g()
+        return lauum(w, lower=1, overwrite_c=1)
+
     jax.block_until_ready(f(k))
-    fns = {"xla": lambda: jax.block_until_ready(f(k)), "lapack": g}
+    fns = {"xla": lambda: jax.block_until_ready(f(k)), "lapack": g, "grad_lapack": g_grad}
     lib = native.load()
     if lib is not None:
 
@@ -128,8 +132,13 @@ def _floor_fns(n):
             c = np.asfortranarray(k_np)  # one copy, as potrf(clean=0) makes
             lib.potrf(c)
             lib.trtri(c)
+            return c
+
+        def h_grad():
+            lib.lauum(h())
 
         fns["native"] = h
+        fns["grad_native"] = h_grad
     return fns
 
 
@@ -242,6 +251,12 @@ def _time_evaluations(contenders, args, gpy, res):
             res[f"floor{tag}_{how}_eval_s"] = sec
         # the floor: the cheapest Cholesky + triangular inverse we can run
         res[f"floor{tag}_eval_s"] = min(v for v in floors.values() if v is not None)
+        # the exact gradient's floor: the same plus the full inverse (lauum), which the
+        # trace term tr(K^-1 dK) against every latent coordinate needs
+        grads = {how: best.get(f"floor{tag}_grad_{how}") for how in ("lapack", "native")}
+        for how, sec in grads.items():
+            res[f"gradient_floor{tag}_{how}_eval_s"] = sec
+        res[f"gradient_floor{tag}_eval_s"] = min(v for v in grads.values() if v is not None)
     _record_eval_ratios(gpy, res)
     print({k: v for k, v in res.items() if "eval" in k or "floor" in k}, flush=True)
 
@@ -252,6 +267,10 @@ def _record_eval_ratios(gpy, res):
     res["gplvm_over_lapack_floor"] = res["gplvm_eval_s"] / res["floor_lapack_eval_s"]
     res["gpdm_over_lapack_floor"] = res["gpdm_eval_s"] / (
         res["floor_lapack_eval_s"] + res["floor_dyn_lapack_eval_s"]
+    )
+    res["gplvm_over_gradient_floor"] = res["gplvm_eval_s"] / res["gradient_floor_eval_s"]
+    res["gpdm_over_gradient_floor"] = res["gpdm_eval_s"] / (
+        res["gradient_floor_eval_s"] + res["gradient_floor_dyn_eval_s"]
     )
     if gpy is not None:
         res["speedup_gplvm_vs_gpy"] = res["gpy_gplvm_eval_s"] / res["gplvm_eval_s"]
