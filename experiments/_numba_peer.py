@@ -149,7 +149,10 @@ def _one(
 
 
 def _make(parallel):
-    @numba.njit(parallel=parallel, cache=True)
+    # the on-disk cache is keyed by the closure's name and source line, the same for both
+    # variants: with cache=True the prange variant loaded the serial one's machine code
+    # (its CPU seconds equalled its wall time), so only the serial one is cached
+    @numba.njit(parallel=parallel, cache=not parallel)
     def run(
         next_state, rewards, terminals, blockeds, penalties, targets, tidx, starts, keys,
         eps_table, alpha, gamma, gl, max_steps, K, episodes, replacing, dense, live_only, q_init,
