@@ -24,11 +24,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
-import subprocess
 import sys
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +34,15 @@ import jax
 import jaxlib
 import numpy as np
 from scipy.linalg import cython_blas, cython_lapack
+
+from jaxlrl.nativebuild import (
+    CACHE_ENV,
+    DISABLE_ENV,
+    NativeUnavailable,
+    build_library,
+    cache_dir,
+    native_disabled,
+)
 
 __all__ = [
     "NativeLib",
@@ -53,9 +59,7 @@ __all__ = [
 ]
 
 #: Set to ``0`` to keep the native kernel off (route ``"auto"`` then resolves to ``"lapack"``).
-DISABLE_ENV = "JAXLRL_NATIVE"
 #: Folder for the compiled library.
-CACHE_ENV = "JAXLRL_CACHE_DIR"
 
 SOURCE = Path(__file__).with_name("gp_ffi.cc")
 TARGET_VALUE_GRAD = "jaxlrl_gp_value_grad"
@@ -72,7 +76,6 @@ BLAS_ORDER = (
     ("blas", "dsyrk"),
     ("blas", "dsymm"),
 )
-BUILD_TIMEOUT_S = 300
 
 
 @dataclass(frozen=True)
@@ -108,20 +111,6 @@ class NativeLib:
         return self._call("jaxlrl_lauum", a)
 
 
-def cache_dir() -> Path:
-    """``$JAXLRL_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxlrl``, else ``~/.cache/jaxlrl``."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "jaxlrl"
-
-
-def native_disabled() -> bool:
-    """Whether ``$JAXLRL_NATIVE`` switches the native kernel off (0, false, no, off)."""
-    return os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
-
-
 @functools.cache
 def load_result() -> tuple[NativeLib | None, str]:
     """``(library, "")`` or ``(None, reason)``: :func:`build_and_load` once per process (the
@@ -153,10 +142,6 @@ def status() -> str:
     return f"loaded from {lib.path}" if lib is not None else f"not built: {why}"
 
 
-class NativeUnavailable(Exception):
-    """The native kernel cannot be built or loaded here (the message says why)."""
-
-
 def _compiler_command(include_dir: str, out: Path) -> list[str]:
     cxx = os.environ.get("CXX", "c++")
     return [
@@ -177,51 +162,13 @@ def _compiler_command(include_dir: str, out: Path) -> list[str]:
 
 def build(include_dir: str, jaxlib_version: str) -> Path:
     """The shared library for these headers and jaxlib version: from the cache folder, else
-    compiled into it (atomically). Raises :class:`NativeUnavailable`."""
-    key_cmd = " ".join(_compiler_command(include_dir, Path("OUT")))
-    digest = hashlib.sha256()
-    for part in (
-        SOURCE.read_bytes(),
-        key_cmd.encode(),
-        jaxlib_version.encode(),
-        sys.platform.encode(),
-    ):
-        digest.update(part)
-        digest.update(b"\0")
-    name = f"gp_ffi-{digest.hexdigest()[:16]}.so"
-    # the cache folder, else a per-user temporary one (read-only home, sandboxes)
-    uid = getattr(os, "getuid", lambda: 0)()
-    folders = [cache_dir(), Path(tempfile.gettempdir()) / f"jaxlrl-{uid}"]
-    for folder in folders:
-        if (folder / name).is_file():
-            return folder / name
-    errors = []
-    for folder in folders:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(prefix=".gp_ffi-", suffix=".so", dir=folder)
-            os.close(fd)
-            break
-        except OSError as e:
-            errors.append(f"{folder}: {e}")
-    else:
-        raise NativeUnavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
-    tmp = Path(tmp_name)
-    cmd = _compiler_command(include_dir, tmp)
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        tmp.unlink(missing_ok=True)
-        raise NativeUnavailable(f"cannot run the C++ compiler {cmd[0]!r}: {e} (set CXX)") from e
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise NativeUnavailable(
-            f"{cmd[0]} failed on {SOURCE.name} (exit {proc.returncode}): " + " | ".join(tail)
-        )
-    path = folder / name
-    os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
-    return path
+    compiled into it (atomically; :func:`jaxlrl.nativebuild.build_library`). Raises
+    :class:`NativeUnavailable`."""
+    return build_library(
+        SOURCE,
+        lambda out: _compiler_command(include_dir, out),
+        (jaxlib_version.encode(), sys.platform.encode()),
+    )
 
 
 def _capsule_pointer(capsule) -> int:

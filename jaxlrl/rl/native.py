@@ -3,10 +3,10 @@
 ``sarsa_ffi.cc`` (beside this file) holds an XLA FFI handler that runs a block of learners
 with sparse traces to the end of an evaluation block, in place on XLA's buffers, with the
 arithmetic of the pure-JAX step (:func:`jaxlrl.rl.learner_step`) in the same order, so the
-two are bit-identical (tested). The build follows :mod:`jaxlrl.latent.native` (which ``rl``
-does not import, by the package rules): :func:`load` compiles the source once per machine
-with ``$CXX`` (default ``c++``) against the FFI headers that ship with jaxlib, caches the
-library under ``$JAXLRL_CACHE_DIR`` (default ``$XDG_CACHE_HOME/jaxlrl`` or
+two are bit-identical (tested). :func:`load` builds it with
+:func:`jaxlrl.nativebuild.build_library`, as the GP kernel is: it compiles the source once
+per machine with ``$CXX`` (default ``c++``) against the FFI headers that ship with jaxlib,
+caches the library under ``$JAXLRL_CACHE_DIR`` (default ``$XDG_CACHE_HOME/jaxlrl`` or
 ``~/.cache/jaxlrl``), keyed by a hash of the source, the compiler command and the jaxlib
 version, and registers the handlers. It runs on the host, outside any trace (the route is
 resolved by :func:`jaxlrl.rl.resolve_kernel` before jit); its result is cached for the
@@ -19,11 +19,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import jax
@@ -31,6 +28,7 @@ import jax.numpy as jnp
 import jaxlib
 import numpy as np
 
+from jaxlrl.nativebuild import DISABLE_ENV, NativeUnavailable, build_library, native_disabled
 from jaxlrl.rl.learners import epsilon_at
 
 __all__ = [
@@ -55,27 +53,9 @@ def xla_fuses_multiply_add() -> bool:
     return bool(np.asarray(out) != np.float32(2**-11))
 
 
-DISABLE_ENV = "JAXLRL_NATIVE"
-CACHE_ENV = "JAXLRL_CACHE_DIR"
 SOURCE = Path(__file__).with_name("sarsa_ffi.cc")
 TARGETS = {"float32": "jaxlrl_sarsa_block_f32", "float64": "jaxlrl_sarsa_block_f64"}
 GREEDY_TARGETS = {"float32": "jaxlrl_greedy_f32", "float64": "jaxlrl_greedy_f64"}
-BUILD_TIMEOUT_S = 300
-
-
-class NativeUnavailable(Exception):
-    """The kernel cannot be built or loaded here (the message says why)."""
-
-
-def _cache_dirs() -> list[Path]:
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        first = Path(env).expanduser()
-    else:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        first = (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "jaxlrl"
-    uid = getattr(os, "getuid", lambda: 0)()
-    return [first, Path(tempfile.gettempdir()) / f"jaxlrl-{uid}"]
 
 
 def _command(include_dir: str, out: Path) -> list[str]:
@@ -85,50 +65,17 @@ def _command(include_dir: str, out: Path) -> list[str]:
 
 
 def _build(include_dir: str) -> Path:
-    digest = hashlib.sha256()
-    for part in (
-        SOURCE.read_bytes(),
-        " ".join(_command(include_dir, Path("OUT"))).encode(),
-        jaxlib.__version__.encode(),
-        sys.platform.encode(),
-    ):
-        digest.update(part + b"\0")
-    name = f"sarsa_ffi-{digest.hexdigest()[:16]}.so"
-    folders = _cache_dirs()
-    for folder in folders:
-        if (folder / name).is_file():
-            return folder / name
-    errors = []
-    for folder in folders:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(prefix=".sarsa_ffi-", suffix=".so", dir=folder)
-            os.close(fd)
-            break
-        except OSError as e:
-            errors.append(f"{folder}: {e}")
-    else:
-        raise NativeUnavailable(f"no writable build folder ({'; '.join(errors)}; set {CACHE_ENV})")
-    tmp = Path(tmp_name)
-    cmd = _command(include_dir, tmp)
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        tmp.unlink(missing_ok=True)
-        raise NativeUnavailable(f"cannot run the C++ compiler {cmd[0]!r}: {e} (set CXX)") from e
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise NativeUnavailable(f"{cmd[0]} failed on {SOURCE.name}: " + " | ".join(tail))
-    path = folder / name
-    os.replace(tmp, path)  # atomic: concurrent builders each publish a complete file
-    return path
+    return build_library(
+        SOURCE,
+        lambda out: _command(include_dir, out),
+        (jaxlib.__version__.encode(), sys.platform.encode()),
+    )
 
 
 @functools.cache
 def _load_result() -> tuple[Path | None, str]:
     try:
-        if os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
+        if native_disabled():
             raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
         include_dir = jax.ffi.include_dir()
         if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
