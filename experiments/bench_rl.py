@@ -414,6 +414,11 @@ def _write_results(out, path):
     Path(path).write_text(json.dumps(out, indent=2))
 
 
+def _kernel_status() -> str:
+    path, why = native._load_result()
+    return f"loaded {path.name}" if path is not None else f"not built: {why}"
+
+
 def main(argv=None):
     args = _parse_args(argv)
     jax.config.update("jax_enable_x64", True)
@@ -482,7 +487,8 @@ def main(argv=None):
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
         "load_average_at_end": os.getloadavg(),
-        "native_kernel": native.status(),
+        # the file name only: the cache folder is this machine's
+        "native_kernel": _kernel_status(),
         "learner": base,
         "main_batch": main_batch,
         "rounds": rounds,
