@@ -43,6 +43,7 @@ __all__ = [
     "plan_result",
     "prepare_tasks",
     "resolve_start",
+    "run_settings",
     "task_mdp",
     "summary_table",
 ]
@@ -135,6 +136,8 @@ class PreparedTasks:
       seeds: learners per task (K).
       learner_config, reward_config: the settings after the task file's overrides.
       optimal_returns: ``[T]`` each task's exact optimal return from its start state.
+      optimum: the value-iteration result those returns come from (its ``q [T, S, A]`` is
+        what ``solver="dp"`` plans with).
       data_variance: ``[N]`` sorted grid variance at the training data (the variance of each
         training latent's nearest grid state, :func:`~jaxlrl.pipeline.confidence_reference`).
     """
@@ -146,6 +149,7 @@ class PreparedTasks:
     learner_config: rl.LearnerConfig
     reward_config: rl.RewardConfig
     optimal_returns: np.ndarray
+    optimum: rl.DPResult
     data_variance: np.ndarray
 
 
@@ -231,7 +235,7 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
     return rl.nearest_state(mdp, point)
 
 
-def _settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:
+def run_settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:
     """The config's learner/reward settings with the task file's tables on top."""
     try:
         return (
@@ -285,7 +289,7 @@ def prepare_tasks(
       JaxlrlError: bad learner/reward settings, mixed effectors, an unreachable target or a
         start outside the grid (naming the task file and the task).
     """
-    learner_cfg, reward_cfg = _settings(cfg, task_file)
+    learner_cfg, reward_cfg = run_settings(cfg, task_file)
     data_var = confidence_reference(grid, model.x)
     if reward_cfg.variance_scale == "excess" and reward_cfg.variance_ref is None:
         ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
@@ -311,6 +315,7 @@ def prepare_tasks(
         learner_config=learner_cfg,
         reward_config=reward_cfg,
         optimal_returns=rl.optimal_return(optimum, starts),
+        optimum=optimum,
         data_variance=data_var,
     )
 
@@ -477,16 +482,14 @@ def plan(
 def dp_batch(prep: PreparedTasks) -> rl.BatchResult:
     """The exact optimum as a one-learner-per-task :class:`~jaxlrl.rl.BatchResult`.
 
-    Value iteration (:func:`jaxlrl.rl.value_iteration`, all tasks in one jit) on the tasks'
-    rewards; row ``t`` holds task ``t``'s optimal ``Q``, its greedy path from the start and
+    The value iteration :func:`prepare_tasks` ran (all tasks in one jit, on the tasks'
+    rewards); row ``t`` holds task ``t``'s optimal ``Q``, its greedy path from the start and
     that path's return, as one "episode" (``steps``/``returns`` ``[T, 1]``) converged at
     episode 0, so every consumer of a learner batch (outcomes, figures, exports,
     checkpoints) reads it unchanged.
     """
     lc = prep.learner_config
-    tasks = rl.stack_tasks(prep.compiled)
-    opt = rl.value_iteration(prep.mdp, tasks, lc.gamma)
-    q = np.asarray(opt.q)
+    q = np.asarray(prep.optimum.q)
     T, L = len(prep.compiled), lc.greedy_len
     paths = np.full((T, L), -1, np.int32)
     lens, ok, rets, undisc = (np.zeros(T, np.int32), np.zeros(T, bool), np.zeros(T), np.zeros(T))

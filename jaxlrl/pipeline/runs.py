@@ -41,8 +41,11 @@ from jaxlrl.pipeline.limits import (
     check_plan_resources,
     plan_resources,
 )
-from jaxlrl.pipeline.plan import PlanResult, plan
-from jaxlrl.pipeline.plan import _settings as settings_for  # the one merge of the settings
+from jaxlrl.pipeline.plan import (
+    PlanResult,
+    plan,
+    run_settings,  # the one merge of the settings
+)
 from jaxlrl.pipeline.punch import plan_punches, punch_summary
 from jaxlrl.pipeline.report import write_fit_report
 from jaxlrl.pipeline.rundir import RunDir, load_run
@@ -125,7 +128,7 @@ def preflight(
       JaxlrlError: the first check that fails.
     """
     check_grid_shape(cfg.grid_shape)
-    learner_cfg, reward_cfg = settings_for(cfg, task_file)
+    learner_cfg, reward_cfg = run_settings(cfg, task_file)
     src = task_file.source
     check_finite_in(reward_cfg.to_dict(), learner_cfg.dtype, what="reward", file=src)
     check_finite_in(learner_cfg.to_dict(), learner_cfg.dtype, what="learner", file=src)
