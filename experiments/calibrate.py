@@ -1,7 +1,8 @@
 """Calibration of the variance reward: success, return against the exact optimum, path
 confidence, smoothness and length of the best paths against the confidence penalty.
 
-One GPDM (the experiments' 200 L-BFGS iterations) and its 50×40 grid; the paper's four tasks
+One GPDM (the experiments' 200 L-BFGS iterations) and the planner's grid (60×48, moves of at
+most two frame steps); the paper's four tasks
 (its boxes, inches from the pelvis); 32 seeds per task with the planner's learner settings.
 For each reward setting it reports, per task, the success rate, the best learner's return
 over the optimum (value iteration on the same rewards), where the best path's least
@@ -13,8 +14,10 @@ variance at the training latents (``pipeline.confidence_reference``), the resolu
 planner sees.
 
 The learners are calibrated the same way: with the planner's reward, the paper's constant
-α, ε from ``Q = 0``, the earlier decaying-ε default, and optimistic starts by λ, each with
-the fraction of seeds whose greedy return settles by episode 100 (``learners`` in the JSON).
+α, ε from ``Q = 0``, the earlier decaying-ε default, and optimistic starts by λ and ε decay,
+each with the fraction of seeds whose greedy return settles by episode 100 (``learners`` in
+the JSON). Last, the exact optimum's path per grid and move limit (``grids``): the grid and
+the move limit set how smooth a path can be at all.
 
 Run: ``python experiments/calibrate.py [--data cmu] [--iters N]``; writes
 ``experiments/results/calibrate_<data>.json`` and ``calibrate_<data>.png``.
@@ -38,6 +41,7 @@ from _common import parser, plan_config, write_json  # noqa: E402
 
 from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.errors import JaxlrlError  # noqa: E402
 
 FIT_ITERS = 200
 #: (label, reward overrides): the paper-style linear term, no variance reward, then the
@@ -64,23 +68,47 @@ LEARNERS = (
     ),
     ("Q0=10, l=.95", {"lam": 0.95}),
     ("Q0=10, l=.3", {"lam": 0.3}),
-    ("planner: Q0=10, l=.5", {}),
+    ("Q0=10, l=.5, e=.02x.95", {"epsilon_decay": 0.95}),
+    ("planner: Q0=10, l=.5, e=.02x.9", {}),
 )
 
-#: grids the exact optimum is measured on (the planner's 50 × 40, and finer)
-GRIDS = ((50, 40), (75, 60), (100, 80))
+#: (grid, move limit in frame steps) the exact optimum is measured on: the earlier 50 × 40
+#: grid with and without the limit, the planner's 60 × 48 with and without it, and finer
+GRIDS = (
+    ((50, 40), None),
+    ((50, 40), 2.0),
+    ((60, 48), None),
+    ((60, 48), 2.0),
+    ((75, 60), 2.0),
+    ((100, 80), 2.0),
+)
 
 
 def _grids(model, ds, cfg, task_file, step) -> list[dict]:
-    """The exact optimum's path (planner's reward) per grid, tasks in file order."""
+    """The exact optimum's path (planner's reward) per grid and move limit, tasks in file
+    order; a task the limit cuts off from the start is recorded with the planner's error."""
     rows = []
-    for shape in GRIDS:
-        c = dataclasses.replace(cfg, grid_shape=shape)
+    for shape, limit in GRIDS:
+        c = dataclasses.replace(cfg, grid_shape=shape, max_move_step=limit)
         grid = P.build_grid(model, ds, c)
-        prep = P.prepare_tasks(model, ds, grid, task_file, c)
-        rows.append({"grid_shape": list(shape), "tasks": _optimum_paths(prep, grid, step)})
-        print(shape, rows[-1]["tasks"])
+        tasks = []
+        for t in range(len(task_file.tasks)):
+            try:
+                prep = P.prepare_tasks(model, ds, grid, _one_task(task_file, t), c)
+            except JaxlrlError as err:
+                tasks.append({"success": False, "unreachable": err.message})
+                continue
+            tasks.append(_optimum_paths(prep, grid, step)[0])
+        rows.append({"grid_shape": list(shape), "max_move_step": limit, "tasks": tasks})
+        print(shape, limit, rows[-1]["tasks"])
     return rows
+
+
+def _one_task(task_file, t: int):
+    """The task file with task ``t`` only."""
+    return dataclasses.replace(
+        task_file, tasks=(task_file.tasks[t],), starts=(task_file.starts[t],)
+    )
 
 
 def _optimum_paths(prep, grid, step) -> list[dict]:

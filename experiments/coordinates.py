@@ -2,10 +2,10 @@
 
 The paper gives its four boxes and the Figure 6 threshold "z > 15" with no units and no
 origin. For each candidate reading (origin on the ground or at the pelvis; data units or
-inches), this counts the grid states of a fitted GPDM (50 × 40) whose left fist lies inside
-each box — all of them, and the confident ones (GP variance at most the 95th percentile of
-the grid variance at the training data's latent points, ``pipeline.confidence_reference``)
-— and the training frames inside.
+inches), this counts the grid states of a fitted GPDM (the planner's 60 × 48 grid) whose
+left fist lies inside each box — all of them, and the confident ones (GP variance at most
+the 95th percentile of the grid variance at the training data's latent points,
+``pipeline.confidence_reference``) — and the training frames inside.
 
 Run: ``python experiments/coordinates.py [--data cmu] [--iters N]``; writes
 ``experiments/results/coordinates_<data>.json`` and prints a Markdown table.

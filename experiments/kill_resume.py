@@ -432,7 +432,12 @@ def write_task_file(fit_dir: Path, case: dict, path: Path) -> None:
     from jaxlrl import pipeline as P
 
     model, ds, _ = P.load_model_and_dataset(fit_dir)
-    cfg = P.PlanConfig(model=model.spec.model, seeds=case["seeds"], grid_shape=tuple(case["grid"]))
+    cfg = P.PlanConfig(
+        model=model.spec.model,
+        seeds=case["seeds"],
+        grid_shape=tuple(case["grid"]),
+        max_move_step=None,
+    )
     grid = P.build_grid(model, ds, cfg)
     fist = np.asarray(grid.fist)
     far = int(np.argmax(fist[:, 2]))
@@ -471,6 +476,8 @@ def setup(work: Path, case: dict, cache: Path) -> dict:
         str(tasks),
         "--grid",
         *map(str, case["grid"]),
+        "--max-move-step",  # the cases' small grids and short fits: long moves
+        "none",
         "--no-animate",
     ]
     ref_plan, t_plan = reference("plan", case, work, cache)

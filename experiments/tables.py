@@ -43,11 +43,15 @@ def optimum_table(d: dict) -> str:
         lines.append(f"| {r['label']} | " + " | ".join(cells) + " |")
     for g in d.get("grids", []):
         cells = [
-            f"{t['path_variance_quantile']:.2f} / {t['max_pose_step']:.1f} / {t['moves']}"
+            "unreachable"
+            if "unreachable" in t
+            else f"{t['path_variance_quantile']:.2f} / {t['max_pose_step']:.1f} / {t['moves']}"
             for t in g["tasks"]
         ]
         shape = "×".join(str(n) for n in g["grid_shape"])
-        lines.append(f"| planner's reward, {shape} grid | " + " | ".join(cells) + " |")
+        limit = g.get("max_move_step")
+        moves = "no move limit" if limit is None else f"moves ≤ {limit:g} frame steps"
+        lines.append(f"| planner's reward, {shape} grid, {moves} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

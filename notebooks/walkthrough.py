@@ -39,8 +39,10 @@ from jaxlrl.viz import rl as vrl
 SMALL = os.environ.get("JAXLRL_NOTEBOOK_SMALL") == "1"
 cfg = P.PlanConfig(
     data_variations=3 if SMALL else 10,
-    fit_iters=10 if SMALL else 30,
+    fit_iters=10 if SMALL else P.DEMO_FIT_ITERS,
     grid_shape=(20, 16) if SMALL else P.DEFAULT_GRID_SHAPE,
+    # small mode's 20 x 16 grid on a 10-iteration fit has moves of many frame steps
+    max_move_step=None if SMALL else P.DEFAULT_MAX_MOVE_STEP,
     seeds=4 if SMALL else 32,
     learner={"episodes": 40} if SMALL else {},
 )

@@ -20,6 +20,8 @@ SMALL_DEMO = [
     "--grid",
     "24",
     "20",
+    "--max-move-step",  # a 24 x 20 grid on a 10-iteration fit: moves of many frame steps
+    "none",
     "--seeds",
     "3",
     "--episodes",

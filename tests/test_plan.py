@@ -22,6 +22,7 @@ def small():
         data_variations=2,
         fit_iters=8,
         grid_shape=(16, 12),
+        max_move_step=None,  # a coarse grid: moves span many frame steps (tested apart)
         seeds=3,
         learner={"episodes": 120, "max_steps": 60},
     )

@@ -17,6 +17,38 @@ def positive(value: int | None, flag: str) -> None:
         raise JaxlrlError(f"expected a positive integer, got {value}", field=flag)
 
 
+def move_limit(text: str) -> float | None:
+    """``--max-move-step``: a number > 0 (frame steps), or ``none`` for no limit."""
+    import argparse
+    import math
+
+    if text.strip().lower() in ("none", "off"):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of frame steps > 0, or 'none', got {text!r}"
+        )
+    return value
+
+
+def add_move_limit_flag(p) -> None:
+    """``--max-move-step X``: the planner's move limit (``PlanConfig.max_move_step``)."""
+    from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP
+
+    p.add_argument(
+        "--max-move-step",
+        type=move_limit,
+        default=DEFAULT_MAX_MOVE_STEP,
+        metavar="X",
+        help="largest pose change of one grid move, in the data's median frame steps; longer "
+        f"moves are stays (default {DEFAULT_MAX_MOVE_STEP:g}; 'none': no limit)",
+    )
+
+
 def add_run_flags(p, what: str, *, animate: bool = True) -> None:
     """``--resume``, ``--overwrite``, ``--json`` (and ``--no-animate``) of a run command."""
     p.add_argument("--resume", action="store_true", help=f"continue an interrupted {what} in --out")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxlrl.commands._common import add_run_flags, positive, report
+from jaxlrl.commands._common import add_move_limit_flag, add_run_flags, positive, report
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_SHAPE,
     DEFAULT_MODEL,
@@ -43,6 +43,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--grid", type=int, nargs=2, default=DEFAULT_GRID_SHAPE, metavar=("NX", "NY"))
+    add_move_limit_flag(p)
     p.add_argument("--variations", type=int, default=data_variations, help="sequences per pattern")
     add_run_flags(p, "demo")
     p.set_defaults(func=run)
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
         fit_iters=args.fit_iters,
         seeds=args.seeds,
         grid_shape=tuple(args.grid),
+        max_move_step=args.max_move_step,
         learner=learner,
         data_variations=args.variations,
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxlrl.commands._common import add_run_flags, positive, report
+from jaxlrl.commands._common import add_move_limit_flag, add_run_flags, positive, report
 from jaxlrl.pipeline.config import DEFAULT_GRID_SHAPE, DEFAULT_SEEDS
 
 
@@ -33,6 +33,7 @@ def add_parser(subparsers) -> None:
         metavar=("NX", "NY"),
         help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE),
     )
+    add_move_limit_flag(p)
     p.add_argument(
         "--solver",
         choices=("sarsa", "dp"),
@@ -63,5 +64,6 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.json,
         animate=not args.no_animate,
         solver=args.solver,
+        max_move_step=args.max_move_step,
     )
     return report(run_dir.path, summary, as_json=args.json)

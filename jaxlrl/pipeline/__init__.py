@@ -21,6 +21,7 @@ from jaxlrl.pipeline.config import (
     DATA_SOURCES,
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
+    DEFAULT_MAX_MOVE_STEP,
     DEFAULT_MODEL,
     DEFAULT_SEEDS,
     DEMO_FIT_ITERS,
@@ -60,6 +61,7 @@ from jaxlrl.pipeline.fitting import (
 from jaxlrl.pipeline.inspect import inspect_motion, inspect_text
 from jaxlrl.pipeline.metrics import (
     joint_step,
+    move_steps,
     novelty,
     path_return,
     path_smoothness,
@@ -116,6 +118,7 @@ __all__ = [
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",
     "DEFAULT_GRID_SHAPE",
+    "DEFAULT_MAX_MOVE_STEP",
     "DEFAULT_MODEL",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
@@ -158,6 +161,7 @@ __all__ = [
     "confidence_reference",
     "make_grid",
     "model_dir",
+    "move_steps",
     "novelty",
     "outcomes_from_batch",
     "paper_task_file",

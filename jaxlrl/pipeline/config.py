@@ -19,6 +19,7 @@ __all__ = [
     "DATA_SOURCES",
     "DEFAULT_GRID_MARGIN",
     "DEFAULT_GRID_SHAPE",
+    "DEFAULT_MAX_MOVE_STEP",
     "DEFAULT_MODEL",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
@@ -35,8 +36,13 @@ __all__ = [
     "reward_config",
 ]
 
-#: Latent grid ``(nx, ny)`` the learners plan on (the paper's 50 × 40).
-DEFAULT_GRID_SHAPE: tuple[int, int] = (50, 40)
+#: Latent grid ``(nx, ny)`` the learners plan on (the paper gives none; 60 × 48: with the
+#: move limit below, the coarsest grid on which every paper task has a confident route on
+#: both datasets — README, "Choices").
+DEFAULT_GRID_SHAPE: tuple[int, int] = (60, 48)
+#: Largest pose change of one grid move, in the data's median frame steps (RMS joint
+#: displacement of the two grid poses): longer moves are stays (``rl.limit_moves``).
+DEFAULT_MAX_MOVE_STEP: float = 2.0
 #: Fraction of the latent bounding box the grid extends past it on every side.
 DEFAULT_GRID_MARGIN: float = 0.1
 #: Learners (seeds) per task.
@@ -59,7 +65,7 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
 #: λ = 0.95 one episode's trace drains the optimism of the whole path at once), γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), α = 0.5, ε = 0.02 decaying by 0.95 per episode, 200 episodes.
+#: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode, 200 episodes.
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
@@ -70,7 +76,7 @@ PLAN_LEARNER_DEFAULTS: dict = {
     "gamma": 0.99,
     "alpha": 0.5,
     "epsilon": 0.02,
-    "epsilon_decay": 0.95,
+    "epsilon_decay": 0.9,
     "episodes": 200,
 }
 #: Reward settings the planner uses unless overridden: the variance term is 0 on confident
@@ -171,6 +177,9 @@ class PlanConfig:
       fit_seed: fit seed (restarts, initial noise).
       grid_shape: (nx, ny) grid over the latent bounding box.
       grid_margin: fraction of the bounding box added on each side.
+      max_move_step: largest pose change of one grid move in the data's median frame steps
+        (RMS joint displacement between the two grid poses); a longer move is a stay, like a
+        move off the grid. ``None``: no limit (what ``config.json`` files of older runs mean).
       seeds: learners per task.
       learner: the learners' settings; a dict is read as overrides of
         :data:`PLAN_LEARNER_DEFAULTS` (what ``config.json`` files of older runs hold).
@@ -190,6 +199,7 @@ class PlanConfig:
     fit_seed: int = 0
     grid_shape: tuple[int, int] = DEFAULT_GRID_SHAPE
     grid_margin: float = DEFAULT_GRID_MARGIN
+    max_move_step: float | None = DEFAULT_MAX_MOVE_STEP
     seeds: int = DEFAULT_SEEDS
     learner: LearnerConfig = dataclasses.field(default_factory=learner_config)
     reward: RewardConfig = dataclasses.field(default_factory=reward_config)
@@ -238,6 +248,15 @@ class PlanConfig:
             raise JaxlrlError(
                 f"expected a margin >= 0, got {self.grid_margin!r}", field="grid_margin"
             )
+        m = self.max_move_step
+        if m is not None and (
+            isinstance(m, bool)
+            or not isinstance(m, (int, float))
+            or not (math.isfinite(m) and m > 0)
+        ):
+            raise JaxlrlError(
+                f"expected a number > 0 (frame steps) or None, got {m!r}", field="max_move_step"
+            )
 
     def fit_config(self) -> FitConfig:
         """The :class:`~jaxlrl.latent.FitConfig` of this run's latent model."""
@@ -271,6 +290,7 @@ class PlanConfig:
         if unknown:
             raise JaxlrlError(f"unknown config key(s) {sorted(unknown)}", field="config")
         d = dict(d)
+        d.setdefault("max_move_step", None)  # older runs planned without a move limit
         if "amc" in d:
             d["amc"] = tuple(d["amc"])
         if "grid_shape" in d:

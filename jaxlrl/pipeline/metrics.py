@@ -13,6 +13,7 @@ from jaxlrl.rl import TaskArrays
 
 __all__ = [
     "joint_step",
+    "move_steps",
     "novelty",
     "path_return",
     "path_smoothness",
@@ -31,6 +32,21 @@ def pose_steps(joints: np.ndarray) -> np.ndarray:
       ``[N - 1]`` RMS over joints of each frame-to-frame displacement.
     """
     return np.sqrt(np.mean(np.sum(np.diff(joints, axis=0) ** 2, -1), -1))
+
+
+def move_steps(joints: np.ndarray, next_state: np.ndarray) -> np.ndarray:
+    """RMS joint displacement of every grid move (the unit of :func:`pose_steps`).
+
+    Args:
+      joints: ``[S, J, 3]`` joint positions of the grid poses.
+      next_state: ``[S, A]`` successor of each state and action.
+
+    Returns:
+      ``[S, A]`` RMS over joints of the displacement from ``s`` to ``next_state[s, a]``.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    nxt = np.asarray(next_state)
+    return np.sqrt(np.mean(np.sum((joints[nxt] - joints[:, None]) ** 2, -1), -1))
 
 
 def joint_step(joints: np.ndarray, seq_starts: np.ndarray) -> float:

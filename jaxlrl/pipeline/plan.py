@@ -26,7 +26,13 @@ from jaxlrl.pipeline.config import (
     reward_config,
 )
 from jaxlrl.pipeline.coords import Reading, to_reading
-from jaxlrl.pipeline.metrics import joint_step, novelty, path_return, path_smoothness
+from jaxlrl.pipeline.metrics import (
+    joint_step,
+    move_steps,
+    novelty,
+    path_return,
+    path_smoothness,
+)
 from jaxlrl.pipeline.space import LatentGrid, confidence_reference
 from jaxlrl.pipeline.taskfile import Start, TaskFile
 
@@ -140,6 +146,8 @@ class PreparedTasks:
         what ``solver="dp"`` plans with).
       data_variance: ``[N]`` sorted grid variance at the training data (the variance of each
         training latent's nearest grid state, :func:`~jaxlrl.pipeline.confidence_reference`).
+      limited_moves: fraction of the grid's in-grid moves turned into stays by
+        ``PlanConfig.max_move_step`` (0 without a limit).
     """
 
     mdp: rl.GridMDP
@@ -151,6 +159,7 @@ class PreparedTasks:
     optimal_returns: np.ndarray
     optimum: rl.DPResult
     data_variance: np.ndarray
+    limited_moves: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -167,6 +176,7 @@ class PlanResult:
       mdp: the :class:`jaxlrl.rl.GridMDP` built from the grid.
       compiled: the per-task :class:`jaxlrl.rl.TaskArrays`.
       wall_s: seconds spent in :func:`plan`.
+      limited_moves: fraction of in-grid moves the move limit turned into stays.
     """
 
     tasks: tuple[rl.Task, ...]
@@ -179,13 +189,16 @@ class PlanResult:
     mdp: rl.GridMDP
     compiled: tuple[rl.TaskArrays, ...]
     wall_s: float
+    limited_moves: float = 0.0
 
     def summary(self) -> dict:
-        """``tasks`` rows, ``plan_wall_s``, ``offset`` and (tasks a and b) ``a_differs_from_b``."""
+        """``tasks`` rows, ``plan_wall_s``, ``limited_moves``, ``offset`` and (tasks a and b)
+        ``a_differs_from_b``."""
         rows = [o.summary() for o in self.outcomes]
         out = {
             "tasks": rows,
             "plan_wall_s": self.wall_s,
+            "limited_moves": float(self.limited_moves),
             "offset": list(self.task_file.offset),
             **self.task_file.reading.to_dict(),
         }
@@ -296,6 +309,13 @@ def prepare_tasks(
         reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
     effector = _effector(task_file)
     mdp = task_mdp(grid, dataset.skeleton, effector, task_file.reading)
+    limited = 0.0
+    if cfg.max_move_step is not None:
+        step = joint_step(fk_numpy(dataset.skeleton, dataset.Y), np.asarray(dataset.seq_starts))
+        nxt = np.asarray(mdp.next_state)
+        moves = nxt != np.arange(nxt.shape[0])[:, None]
+        mdp = rl.limit_moves(mdp, move_steps(grid.joints, nxt) / step, cfg.max_move_step)
+        limited = float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves]))
     compiled, starts = [], []
     for task, start in zip(task_file.tasks, task_file.starts):
         try:
@@ -305,6 +325,19 @@ def prepare_tasks(
                 err.message, file=task_file.source, field=f"task {task.name}"
             ) from None
         starts.append(resolve_start(start, model, dataset, mdp))
+        try:
+            rl.check_start(mdp, compiled[-1], starts[-1], name=task.name)
+        except JaxlrlError as err:
+            hint = (
+                f"; the move limit ({cfg.max_move_step:g} frame steps per move) turned "
+                f"{limited:.0%} of the grid's moves into stays: plan on a finer grid (--grid) "
+                "or raise the limit (--max-move-step X, or none)"
+                if limited > 0
+                else ""
+            )
+            raise JaxlrlError(
+                err.message + hint, file=task_file.source, field=f"task {task.name}"
+            ) from None
     starts = np.asarray(starts, np.int32)
     optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
     return PreparedTasks(
@@ -317,6 +350,7 @@ def prepare_tasks(
         optimal_returns=rl.optimal_return(optimum, starts),
         optimum=optimum,
         data_variance=data_var,
+        limited_moves=limited,
     )
 
 
@@ -419,6 +453,7 @@ def plan_result(
         mdp=prep.mdp,
         compiled=prep.compiled,
         wall_s=wall_s,
+        limited_moves=prep.limited_moves,
     )
 
 

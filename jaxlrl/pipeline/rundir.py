@@ -206,6 +206,7 @@ _CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
     "fit_seed": ((int,), False),
     "grid_shape": ((list,), False),
     "grid_margin": ((int, float), False),
+    "max_move_step": ((int, float), True),
     "seeds": ((int,), False),
     "learner": ((dict,), False),
     "reward": ((dict,), False),

@@ -22,6 +22,7 @@ from jaxlrl.pipeline.compare import compare_models
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
+    DEFAULT_MAX_MOVE_STEP,
     DEFAULT_SEEDS,
     PAPER_READING_NOTE,
     PlanConfig,
@@ -296,6 +297,7 @@ def plan_run(
     progress: bool = False,
     animate: bool = True,
     solver: str = "sarsa",
+    max_move_step: float | None = DEFAULT_MAX_MOVE_STEP,
 ) -> tuple[RunDir, dict]:
     """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
 
@@ -314,6 +316,7 @@ def plan_run(
       progress: tqdm bars.
       animate: write GIFs and punch strips.
       solver: ``"sarsa"`` (learners) or ``"dp"`` (the exact optimum, instantly).
+      max_move_step: the move limit in frame steps (``None``: none).
 
     Returns:
       ``(run folder, the summary written to summary.json)``.
@@ -327,6 +330,7 @@ def plan_run(
         grid_shape=check_grid_shape(grid_shape or DEFAULT_GRID_SHAPE),
         learner=learner or {},
         solver=solver,
+        max_move_step=max_move_step,
     )
     if seeds is not None:
         task_file = task_file.with_seeds(seeds)

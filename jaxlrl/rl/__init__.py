@@ -16,6 +16,7 @@ from jaxlrl.rl.geometry import chain_hits_box, segments_hit_box
 from jaxlrl.rl.grid import (
     ACTIONS,
     default_start,
+    limit_moves,
     make_grid_mdp,
     mdp_from_latent_grid,
     nearest_state,
@@ -91,6 +92,7 @@ __all__ = [
     "init_learner",
     "learner_step",
     "load_policy",
+    "limit_moves",
     "make_grid_mdp",
     "make_keys",
     "make_run",

@@ -8,6 +8,10 @@ Border (a documented choice): a move that would leave the grid keeps the agent w
 grid-world convention. No action is ever masked, so every state has the same 8 actions and
 the Q-table is a dense ``[S, A]`` array.
 
+Move limit (optional, :func:`limit_moves`): a move whose cost (e.g. the pose change between
+the two grid poses) exceeds a limit is treated like a move off the grid — the agent stays —
+so every path the learners can take is made of short moves only.
+
 References:
   Reinforcement Learning in Latent Space, Sec. 4 (states are latent grid points; actions move
   to a neighbouring grid point).
@@ -15,6 +19,7 @@ References:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,6 +33,7 @@ __all__ = [
     "ACTIONS",
     "GridMDP",
     "default_start",
+    "limit_moves",
     "make_grid_mdp",
     "mdp_from_latent_grid",
     "nearest_state",
@@ -225,3 +231,40 @@ def nearest_state(mdp: GridMDP, point: jax.typing.ArrayLike) -> int:
 def default_start(mdp: GridMDP) -> int:
     """The most confident (lowest-variance) state; used when no guard-pose point is given."""
     return int(np.argmin(np.asarray(mdp.variance)))
+
+
+def limit_moves(mdp: GridMDP, move_cost: jax.typing.ArrayLike, limit: float) -> GridMDP:
+    """The MDP with every move costing more than ``limit`` turned into a stay.
+
+    A limited move behaves like a move off the grid (``next_state[s, a] = s``): the agent
+    stays and is paid the reward of the state it stays in. Used by the planner to keep every
+    move of a path within a pose step (``PlanConfig.max_move_step``).
+
+    Args:
+      mdp: the grid MDP.
+      move_cost: ``[S, A]`` cost of each move (finite, >= 0; stays may cost anything).
+      limit: the largest allowed cost (finite, > 0).
+
+    Returns:
+      A :class:`GridMDP` with the new ``next_state`` (every other field shared).
+
+    Raises:
+      JaxlrlError: a wrong shape, a non-finite or negative cost, or a bad limit.
+    """
+    nxt = np.asarray(mdp.next_state)
+    cost = np.asarray(move_cost, dtype=np.float64)
+    if cost.shape != nxt.shape:
+        raise JaxlrlError(
+            f"expected shape {list(nxt.shape)}, got {list(cost.shape)}", field="move_cost"
+        )
+    _finite("move_cost", cost)
+    if np.any(cost < 0):
+        raise JaxlrlError("move costs must be >= 0", field="move_cost")
+    if (
+        isinstance(limit, bool)
+        or not isinstance(limit, (int, float))
+        or not (math.isfinite(limit) and limit > 0)
+    ):
+        raise JaxlrlError(f"expected a finite number > 0, got {limit!r}", field="limit")
+    stay = np.arange(nxt.shape[0], dtype=nxt.dtype)[:, None]
+    return mdp._replace(next_state=np.where(cost > limit, stay, nxt).astype(np.int32))
