@@ -1,8 +1,8 @@
 """``jaxlrl demo``: the README's main job on the embedded dataset.
 
-Embedded punching dataset → GPDM fit → 50×40 latent grid → the paper's four Figure-7 tasks
-× 32 seeds in one batched call → figures, punch GIFs, AMC/BVH exports, checkpoints and
-``summary.json`` in ``checkpoints/demo-<time>/`` (or ``--out``).
+Embedded punching dataset → GPDM fit → 60×48 latent grid (moves of at most two frame steps)
+→ the paper's four Figure-7 tasks × 32 seeds in one batched call → figures, punch GIFs,
+AMC/BVH exports, checkpoints and ``summary.json`` in ``checkpoints/demo-<time>/`` (or ``--out``).
 """
 
 from __future__ import annotations
