@@ -36,6 +36,7 @@ class BvhSkeleton:
       offsets: [J, 3] OFFSET of each joint relative to its parent.
       channels: per joint, its channel names in file order.
       end_sites: tuple of (parent joint index, offset (3,)) for every End Site.
+      lines: per joint, the 1-based line of its ``ROOT``/``JOINT`` keyword (error messages).
     """
 
     names: tuple[str, ...]
@@ -43,6 +44,7 @@ class BvhSkeleton:
     offsets: np.ndarray
     channels: tuple[tuple[str, ...], ...]
     end_sites: tuple[tuple[int, tuple[float, float, float]], ...]
+    lines: tuple[int, ...] = ()
 
     @property
     def n_channels(self) -> int:
@@ -175,7 +177,8 @@ def save_bvh(
 
     Args:
       path: output file.
-      skeleton: the ASF skeleton the poses belong to.
+      skeleton: the skeleton the poses belong to; one read from a BVH file
+        (:func:`load_bvh_rig`) is written back in its own hierarchy and channel order.
       poses: [N, D] channel values.
       fps: frame rate (frames per second).
       scale: multiply lengths by this (e.g. ``skeleton.to_metres(1.0)`` for metres).
@@ -189,6 +192,9 @@ def save_bvh(
         raise JaxlrlError("poses contain NaN or inf", field="poses")
     if not (fps > 0):
         raise JaxlrlError(f"expected a positive frame rate, got {fps}", field="fps")
+    if skeleton.source_format == "bvh":
+        _save_source_bvh(path, skeleton, poses, fps, scale)
+        return
     tab = fk_tables(skeleton)
     rot = _local_rotations_np(skeleton, poses)  # [N, J, 3, 3]
     eul = _unwrap_deg(np.rad2deg(_zyx_from_matrix(rot)))  # [N, J, 3] (z, y, x)
@@ -221,6 +227,7 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
     offsets: list[tuple] = []
     channels: list[tuple] = []
     ends: list = []
+    joint_lines: list[int] = []
     stack: list[int] = []  # joint index, or -2 for an end site
     i = 0
 
@@ -263,6 +270,7 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                     f"more than {MAX_BONES} joints below the root (the limit)", file=file, line=ln
                 )
             names.append(t[1])
+            joint_lines.append(ln)
             parents.append(parent)
             offsets.append(None)
             channels.append(())
@@ -401,6 +409,172 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         offsets=np.asarray(offsets, dtype=np.float64),
         channels=tuple(channels),
         end_sites=tuple(ends),
+        lines=tuple(joint_lines),
     )
     poses = np.asarray(rows, dtype=np.float64).reshape(n_frames, C)
     return sk, poses, 1.0 / dt
+
+
+# ---- BVH as fitting input ---------------------------------------------------------------
+_DOF_CHANNEL = {
+    "tx": "Xposition",
+    "ty": "Yposition",
+    "tz": "Zposition",
+    "rx": "Xrotation",
+    "ry": "Yrotation",
+    "rz": "Zrotation",
+}
+
+
+def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, scale: float):
+    """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.rig.skeleton_from_bvh`) in
+    the source hierarchy and channel order: the pose vector is the MOTION row."""
+    bones = {b.name: b for b in skeleton.bones}
+    kids: dict[str, list] = {}
+    for b in skeleton.bones:
+        if b.kind == "joint":
+            kids.setdefault(bones[b.parent].parent, []).append(b)
+        elif b.kind == "end":
+            kids.setdefault(b.parent, []).append(b)
+
+    def off(b) -> np.ndarray:
+        return np.asarray(b.direction) * b.length * scale
+
+    out = [
+        "HIERARCHY",
+        f"ROOT {skeleton.root_name}",
+        "{",
+        f"  OFFSET {_fmt(np.asarray(skeleton.root_position) * scale)}",
+        f"  CHANNELS {len(skeleton.root_order)} "
+        + " ".join(_DOF_CHANNEL[c] for c in skeleton.root_order),
+    ]
+    stack: list = [(c, 1, False) for c in reversed(kids.get("root", []))]
+    while stack:
+        b, depth, closing = stack.pop()
+        ind = "  " * depth
+        if closing:
+            out.append(ind + "}")
+            continue
+        if b.kind == "end":
+            out += [f"{ind}End Site", ind + "{", f"{ind}  OFFSET {_fmt(off(b))}", ind + "}"]
+            continue
+        out += [f"{ind}JOINT {b.name}", ind + "{", f"{ind}  OFFSET {_fmt(off(bones[b.parent]))}"]
+        out.append(
+            f"{ind}  CHANNELS {len(b.dofs)}" + "".join(" " + _DOF_CHANNEL[d] for d in b.dofs)
+        )
+        stack.append((b, depth, True))
+        stack.extend((c, depth + 1, False) for c in reversed(kids.get(b.name, [])))
+    out.append("}")
+    rows = np.array(poses, dtype=np.float64)
+    t = [i for i, n in enumerate(skeleton.channel_names) if n.startswith("root.t")]
+    rows[:, t] *= scale
+    out += ["MOTION", f"Frames: {len(rows)}", f"Frame Time: {1.0 / fps!r}"]
+    out += [_fmt(row) for row in rows]
+    Path(path).write_text("\n".join(out) + "\n")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BvhTake:
+    """A BVH file read for fitting (:func:`load_bvh_rig`).
+
+    Attributes:
+      skeleton: the rig as a :class:`Skeleton` (its unit, fists and facing found).
+      poses: [N, D] the MOTION rows (channels in the file's order; degrees, file units).
+      fps: frame rate.
+      notes: what was declared, inferred or detected, one line each (``inspect`` prints them).
+    """
+
+    skeleton: Skeleton
+    poses: np.ndarray
+    fps: float
+    notes: tuple[str, ...]
+
+
+def load_bvh_rig(
+    path: str | os.PathLike, *, units: str | None = None, effector: str | None = None
+) -> BvhTake:
+    """Read a BVH file as fitting input: its hierarchy as a :class:`Skeleton`, its frames.
+
+    Args:
+      path: the BVH file.
+      units: ``"cm"``, ``"m"`` or ``"inch"``; ``None`` infers it from the standing height
+        of the rest pose (0.9–2.5 m) and says so in ``notes``.
+      effector: the left fist's joint name (``--effector``); the right one is its mirror
+        name (``LeftHand`` -> ``RightHand``). ``None``: found by name
+        (:func:`jaxlrl.motion.rig.effector_joint`).
+
+    Raises:
+      JaxlrlError: a bad file (file, line, field), an unknown unit, a unit that cannot be
+        inferred, a missing effector (with the names tried), or a rig whose up axis is not
+        +y.
+    """
+    from jaxlrl.motion import rig
+
+    path = Path(path)
+    file = str(path)
+    bsk, poses, fps = load_bvh(path)
+    sk = rig.skeleton_from_bvh(
+        bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file
+    )
+    notes = []
+    try:
+        if effector is not None:
+            left = rig.find_joint(sk, [effector])
+            if left is None:
+                joints = ", ".join(n for n in bsk.names)
+                raise JaxlrlError(
+                    f"no joint named {effector!r}; the file's joints are {joints}",
+                    file=file,
+                    field="--effector",
+                )
+            right = rig.mirror_name(left, sk.joint_names)
+            if right == left:
+                right = rig.effector_joint(sk, "right")
+            sk = dataclasses.replace(sk, effectors=(left, right))
+            how = "declared (--effector)"
+        else:
+            sk = dataclasses.replace(
+                sk, effectors=(rig.effector_joint(sk, "left"), rig.effector_joint(sk, "right"))
+            )
+            how = "found by name"
+        notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
+        up, fwd = rig.rest_axes(sk)
+    except JaxlrlError as err:
+        if err.file is None:
+            raise JaxlrlError(err.message, file=file, field=err.field) from None
+        raise
+    if rig.axis_name(up) != "+y":
+        raise JaxlrlError(
+            f"the rest pose's up axis is {rig.axis_name(up)} (root to shoulders); only y-up "
+            "rigs are read (re-export the file with Y up)",
+            file=file,
+            field="up",
+        )
+    k = 0 if abs(fwd[0]) > abs(fwd[2]) else 2
+    forward = [0.0, 0.0, 0.0]
+    forward[k] = 1.0 if fwd[k] >= 0 else -1.0
+    sk = dataclasses.replace(sk, forward=tuple(forward))
+    notes.append(
+        f"up +y, facing {rig.axis_name(forward)} (detected from the rest pose: root to "
+        f"shoulders, shoulder line x up)"
+    )
+    height = rig.standing_height(sk)
+    if units is None:
+        unit = rig.infer_unit(height)
+        if unit is None:
+            raise JaxlrlError(
+                f"cannot infer the length unit from the standing height {height:.4g} (not "
+                "0.9-2.5 m in m, inch or cm); pass --units cm|m|inch",
+                file=file,
+                field="--units",
+            )
+        source = f"inferred from the standing height {height:.4g} {unit}; --units overrides"
+    else:
+        if units not in rig.BVH_UNITS:
+            raise JaxlrlError(
+                f"expected one of {', '.join(rig.BVH_UNITS)}, got {units!r}", field="--units"
+            )
+        unit, source = units, "declared (--units)"
+    sk = dataclasses.replace(sk, length_unit=rig.BVH_UNITS[unit], unit=unit, unit_source=source)
+    notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
+    return BvhTake(sk, poses, float(fps), tuple(notes))

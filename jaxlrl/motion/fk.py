@@ -77,7 +77,7 @@ class FKTables:
         axes.append(order0)
         for j, b in enumerate(sk.bones, start=1):
             rot = [d for d in b.dofs if d[0] == "r"]
-            order = "".join(d[1].upper() for d in rot)
+            order = b.rot_order or "".join(d[1].upper() for d in rot)
             order += "".join(a for a in "XYZ" if a not in order)
             for k, ax in enumerate(order):
                 ch = f"{b.name}.r{ax.lower()}"
@@ -216,29 +216,33 @@ def rest_positions(skeleton: Skeleton) -> np.ndarray:
 
 
 def effector_index(skeleton: Skeleton, name: str = "left_fist") -> int:
-    """Joint index (into fk's J axis) of an effector in :data:`EFFECTORS`."""
+    """Joint index (into fk's J axis) of an effector in :data:`EFFECTORS` (``left_fist`` /
+    ``right_fist``), found on any rig by :func:`jaxlrl.motion.rig.effector_joint` (CMU:
+    ``lhand``'s end; a BVH rig: ``LeftHand``, ``mixamorig:LeftHand``, ... or ``--effector``)."""
+    from jaxlrl.motion.rig import effector_joint
+
     if name not in EFFECTORS:
         raise KeyError(f"unknown effector {name!r}; expected one of {sorted(EFFECTORS)}")
-    return skeleton.joint_index(EFFECTORS[name])
+    return skeleton.joint_index(effector_joint(skeleton, name.split("_")[0]))
 
 
 def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
-    """Joints along one arm, shoulder to fist: clavicle end (shoulder), humerus end (elbow),
-    radius end (wrist), wrist end, hand end (fist). Consecutive entries are arm segments."""
-    if side not in ("left", "right"):
-        raise KeyError(f"side must be 'left' or 'right', got {side!r}")
-    s = side[0]
-    return tuple(
-        skeleton.joint_index(s + n) for n in ("clavicle", "humerus", "radius", "wrist", "hand")
-    )
+    """Joints along one arm, below the chest down to the fist (CMU: clavicle end (shoulder),
+    humerus end (elbow), radius end (wrist), wrist end, hand end (fist)). Consecutive entries
+    are arm segments."""
+    return arm_chain(skeleton, side)[1:]
 
 
 def arm_chain(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
-    """The arm as a chain of joints for segment tests: the clavicle's start (its parent's end,
-    on the thorax), then :func:`arm_indices` (shoulder, elbow, wrist, hand, fist); consecutive
-    entries are the clavicle, upper arm, forearm, wrist and hand segments."""
-    arm = arm_indices(skeleton, side)
-    return (skeleton.parents[arm[0]], *arm)
+    """The arm as a chain of joints for segment tests, from the spine (the joint where the
+    two arms' chains meet; CMU: the thorax end, the clavicle's start) to the fist
+    (:func:`jaxlrl.motion.rig.arm_path`); consecutive entries are the clavicle, upper arm,
+    forearm, wrist and hand segments on CMU."""
+    from jaxlrl.motion.rig import arm_path
+
+    if side not in ("left", "right"):
+        raise KeyError(f"side must be 'left' or 'right', got {side!r}")
+    return arm_path(skeleton, side)
 
 
 #: FK jitted with the skeleton static: one program per (skeleton, chunk shape, dtype), cached

@@ -36,11 +36,54 @@ def _root_idx(skeleton: Skeleton) -> tuple[list[int], list[int]]:
         raise JaxlrlError(
             "body-frame handling needs root tx ty tz rx ry rz channels", field="root.order"
         ) from None
-    if skeleton.root_axis != "XYZ" or any(abs(v) > 0 for v in skeleton.root_orientation):
+    if sorted(skeleton.root_axis) != ["X", "Y", "Z"] or any(
+        abs(v) > 0 for v in skeleton.root_orientation
+    ):
         raise JaxlrlError(
-            "body-frame handling expects root axis XYZ and zero orientation", field="root.axis"
+            "body-frame handling expects a root rotation order of X, Y, Z (any order) and zero "
+            "orientation",
+            field="root.axis",
         )
     return t, r
+
+
+def _elem_np(axis: str, a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(np.shape(a) + (3, 3))
+    i = "XYZ".index(axis)
+    j, k = [m for m in range(3) if m != i]
+    R[..., i, i] = 1.0
+    R[..., j, j] = c
+    R[..., k, k] = c
+    sign = -1.0 if axis == "Y" else 1.0  # Ry = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    R[..., j, k] = -s * sign
+    R[..., k, j] = s * sign
+    return R
+
+
+def _root_rot(order: str, a: np.ndarray) -> np.ndarray:
+    """``[N, 3, 3]`` root rotations of angles ``a [N, 3]`` (radians, x y z) applied in
+    ``order`` (``"XYZ"``: Rz·Ry·Rx)."""
+    if order == "XYZ":
+        return _rzyx(a[:, 0], a[:, 1], a[:, 2])
+    R = np.broadcast_to(np.eye(3), (len(a), 3, 3))
+    for ax in order:
+        R = _elem_np(ax, a[:, "XYZ".index(ax)]) @ R
+    return R
+
+
+def _angles_of(order: str, R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_root_rot`: angles ``[N, 3]`` (x y z, radians)."""
+    if order == "XYZ":
+        return _xyz_from_rzyx(R)
+    from scipy.spatial.transform import Rotation
+
+    # extrinsic "yxz" = apply y, then x, then z about fixed axes = Rz·Rx·Ry
+    ang = Rotation.from_matrix(R).as_euler(order.lower())
+    out = np.empty_like(ang)
+    for k, ax in enumerate(order):
+        out[:, "XYZ".index(ax)] = ang[:, k]
+    return out
 
 
 def unwrap_root(skeleton: Skeleton, poses) -> np.ndarray:
@@ -52,11 +95,11 @@ def unwrap_root(skeleton: Skeleton, poses) -> np.ndarray:
 
 
 def root_matrices(skeleton: Skeleton, poses) -> np.ndarray:
-    """Root rotation matrices ``[N, 3, 3]`` (Rz·Ry·Rx of the root rx, ry, rz)."""
+    """Root rotation matrices ``[N, 3, 3]`` (Rz·Ry·Rx of the root rx, ry, rz for ASF; the
+    root's channel order on a BVH rig)."""
     poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
     _, r = _root_idx(skeleton)
-    a = np.deg2rad(poses[:, r])
-    return _rzyx(a[:, 0], a[:, 1], a[:, 2])
+    return _root_rot(skeleton.root_axis, np.deg2rad(poses[:, r]))
 
 
 def _rzyx(x, y, z) -> np.ndarray:
@@ -82,9 +125,10 @@ def _xyz_from_rzyx(R: np.ndarray) -> np.ndarray:
 
 
 def root_heading(skeleton: Skeleton, poses) -> np.ndarray:
-    """Heading per frame ``[N]`` (radians): yaw of the root's forward (+z) axis about +y."""
+    """Heading per frame ``[N]`` (radians): yaw about +y of the body's forward direction
+    (:attr:`Skeleton.forward` in the root's frame: +z on CMU)."""
     R = root_matrices(skeleton, poses)
-    f = R[:, :, 2]
+    f = R @ np.asarray(skeleton.forward, dtype=np.float64)
     return np.arctan2(f[:, 0], f[:, 2])
 
 
@@ -101,7 +145,7 @@ def _rotate_root(
     else:  # world -> body
         Rn = Ry.T @ R
         p = (out[:, t] - origin) @ Ry
-    ang = np.rad2deg(np.unwrap(_xyz_from_rzyx(Rn), axis=0))
+    ang = np.rad2deg(np.unwrap(_angles_of(skeleton.root_axis, Rn), axis=0))
     out[:, r] = ang
     out[:, t] = p
     return out

@@ -46,8 +46,8 @@ class SegmentConfig:
       high_min: fist height above (median shoulder height + this·arm length) -> "high"
         (head level).
       low_max: fist height below (median shoulder height + this·arm length) -> "low".
-      crouch_drop: root lowered by more than this fraction of its median height and the
-        fist not high -> "low".
+      crouch_drop: pelvis (root above the floor) lowered by more than this fraction
+        of its median height and the fist not high -> "low".
     """
 
     ext_threshold: float = 0.78
@@ -65,11 +65,13 @@ def _heading_frame_rel(
     skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str
 ) -> np.ndarray:
     """(fist − shoulder) rotated into the per-frame heading frame, [N, 3]."""
+    from jaxlrl.motion.fk import effector_index
+    from jaxlrl.motion.rig import shoulder_joint
     from jaxlrl.motion.root import root_heading
 
     th = root_heading(skeleton, poses)
-    sh = X[:, skeleton.joint_index(side[0] + "clavicle")]
-    fi = X[:, skeleton.joint_index(side[0] + "hand")]
+    sh = X[:, shoulder_joint(skeleton, side)]
+    fi = X[:, effector_index(skeleton, f"{side}_fist")]
     d = fi - sh
     c, s = np.cos(th), np.sin(th)
     # rotate by -theta about y: x' = c x - s z, z' = s x + c z
@@ -77,9 +79,11 @@ def _heading_frame_rel(
 
 
 def arm_length(skeleton: Skeleton, side: str) -> float:
-    return float(
-        sum(skeleton.bone(side[0] + n).length for n in ("humerus", "radius", "wrist", "hand"))
-    )
+    """Rest length of the arm, shoulder to fist (data units; CMU: humerus + radius + wrist +
+    hand), on any rig (:func:`jaxlrl.motion.rig.arm_length`)."""
+    from jaxlrl.motion.rig import arm_length as _arm_length
+
+    return _arm_length(skeleton, side)
 
 
 def punch_signals(
@@ -87,31 +91,45 @@ def punch_signals(
 ) -> dict:
     """Per-frame signals used by the segmenter (also drawn by ``plot_segmentation``).
 
+    Lengths are in arm lengths and times in seconds, so the same settings serve any unit,
+    scale and frame rate.
+
     Returns dict with, per side ``"left"``/``"right"``: ``ext`` [N], ``fwd`` [N], ``height`` [N]
-    (fist minus shoulder height, arm lengths), ``fist_y`` [N] (data units); and ``root_y`` [N].
+    (fist minus shoulder height, arm lengths), ``fist_y`` [N] (data units); ``root_y`` [N]
+    (data units) and ``pelvis`` [N] (root height above the floor: the median over frames of
+    the lowest joint, so the file's origin does not matter).
     """
-    from jaxlrl.motion.fk import fk_numpy
+    from jaxlrl.motion.fk import effector_index, fk_numpy
+    from jaxlrl.motion.rig import shoulder_joint
 
     poses = np.asarray(poses, dtype=np.float64)
     X = fk_numpy(skeleton, poses)
     w = max(1, int(round(cfg.smooth * fps)))
     ker = np.ones(w) / w
-    out = {"root_y": X[:, 0, 1]}
+    floor = float(np.median(X[:, :, 1].min(axis=1)))  # the take's lowest joint, typically
+    out = {"root_y": X[:, 0, 1], "pelvis": X[:, 0, 1] - floor}
     for side in ("left", "right"):
-        rel = _heading_frame_rel(skeleton, X, poses, side) / arm_length(skeleton, side)
+        arm = arm_length(skeleton, side)
+        rel = _heading_frame_rel(skeleton, X, poses, side) / arm
         ext = np.linalg.norm(rel, axis=1)
         if w > 1:
             ext = np.convolve(np.pad(ext, (w // 2, w - 1 - w // 2), mode="edge"), ker, mode="valid")
-        sh_y = X[:, skeleton.joint_index(side[0] + "clavicle"), 1]
-        fist_y = X[:, skeleton.joint_index(side[0] + "hand"), 1]
-        height = (fist_y - np.median(sh_y)) / arm_length(skeleton, side)
-        out[side] = {
-            "ext": ext,
-            "fwd": rel[:, 2],
-            "height": height,
-            "fist_y": X[:, skeleton.joint_index(side[0] + "hand"), 1],
-        }
+        sh_y = X[:, shoulder_joint(skeleton, side), 1]
+        fist_y = X[:, effector_index(skeleton, f"{side}_fist"), 1]
+        height = (fist_y - np.median(sh_y)) / arm
+        out[side] = {"ext": ext, "fwd": rel[:, 2], "height": height, "fist_y": fist_y}
     return out
+
+
+class Candidate(NamedTuple):
+    """A peak of the extension signal the segmenter looked at (native frames)."""
+
+    hand: str
+    peak: int
+    ext: float  # extension at the peak (arm lengths)
+    fwd: float  # forward reach at the peak (arm lengths)
+    accepted: bool
+    reason: str  # why it was rejected ("" when accepted)
 
 
 def segment_punches(
@@ -126,7 +144,8 @@ def segment_punches(
     """Find punches in a continuous take.
 
     Args:
-      skeleton: the take's skeleton (needs l/r clavicle, humerus, radius, wrist, hand).
+      skeleton: the take's skeleton (any rig: fists and shoulders found by
+        :mod:`jaxlrl.motion.rig`).
       poses: [N, D] the take.
       fps: its frame rate.
       take: name stored in each :class:`Punch`.
@@ -135,6 +154,32 @@ def segment_punches(
 
     Returns:
       punches sorted by strike frame.
+    """
+    return segment_report(skeleton, poses, fps, take=take, cfg=cfg, signals=signals)[0]
+
+
+#: Peaks of the extension below this (arm lengths) are not reported as candidates.
+REPORT_FLOOR = 0.5
+
+
+def segment_report(
+    skeleton: Skeleton,
+    poses,
+    fps: float = 120.0,
+    *,
+    take: str = "",
+    cfg: SegmentConfig = SegmentConfig(),
+    signals: dict | None = None,
+) -> tuple[list[Punch], list[Candidate]]:
+    """:func:`segment_punches` plus every candidate it looked at and why it was rejected.
+
+    A candidate is a frame where a hand's extension is the largest within ``min_gap`` on
+    both sides and at least :data:`REPORT_FLOOR` arm lengths. Rejection reasons:
+    ``"extension < ext_threshold"``, ``"forward reach < fwd_threshold"``, ``"plateau
+    (same peak)"``, ``"rise from guard < prominence"``, ``"cut at the take's edge"``.
+
+    Returns:
+      ``(punches sorted by strike frame, candidates sorted by frame)``.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
@@ -145,29 +190,43 @@ def segment_punches(
     N = len(poses)
     gap = max(1, int(round(cfg.min_gap * fps)))
     half = max(2, int(round(cfg.max_half * fps)))
-    root_med = float(np.median(sig["root_y"]))
+    pelvis = sig.get("pelvis", sig["root_y"])
+    pelvis_med = float(np.median(pelvis))
     found: list[Punch] = []
+    seen: list[Candidate] = []
     for side in ("left", "right"):
         ext, fwd, hgt = sig[side]["ext"], sig[side]["fwd"], sig[side]["height"]
         cand = []
         for t in range(1, N - 1):
             lo, hi = max(0, t - gap), min(N, t + gap + 1)
-            if (
-                ext[t] < cfg.ext_threshold
-                or fwd[t] < cfg.fwd_threshold
-                or ext[t] < ext[lo:hi].max()
-            ):
+            if ext[t] < ext[lo:hi].max() or ext[t] < REPORT_FLOOR:
+                continue
+
+            def reject(why, t=t):
+                seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), False, why))
+
+            if ext[t] < cfg.ext_threshold:
+                reject("extension < ext_threshold")
+                continue
+            if fwd[t] < cfg.fwd_threshold:
+                reject("forward reach < fwd_threshold")
                 continue
             if cand and t - cand[-1] <= gap:  # plateau: keep the first
+                reject("plateau (same peak)")
                 continue
             s0 = max(0, t - half)
             start = s0 + int(np.argmin(ext[s0 : t + 1]))
             e1 = min(N, t + half + 1)
             end = t + int(np.argmin(ext[t:e1])) + 1
-            if ext[t] - ext[start] < cfg.prominence or start >= t or end - 1 <= t:
+            if start >= t or end - 1 <= t:
+                reject("cut at the take's edge")
+                continue
+            if ext[t] - ext[start] < cfg.prominence:
+                reject("rise from guard < prominence")
                 continue
             cand.append(t)
-            crouch = sig["root_y"][t] < root_med * (1 - cfg.crouch_drop)
+            seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), True, ""))
+            crouch = pelvis[t] < pelvis_med * (1 - cfg.crouch_drop)
             if hgt[t] < cfg.low_max or (crouch and hgt[t] < cfg.high_min):
                 height = "low"
             elif hgt[t] > cfg.high_min:
@@ -175,7 +234,7 @@ def segment_punches(
             else:
                 height = "middle"
             found.append(Punch(side, height, start, end, take, t))
-    return sorted(found, key=lambda p: p.peak)
+    return sorted(found, key=lambda p: p.peak), sorted(seen, key=lambda c: c.peak)
 
 
 def count_punches(punches: Sequence[Punch]) -> dict[str, dict[str, int]]:

@@ -32,6 +32,12 @@ class Bone:
       axis_order: rotation order of ``axis`` (``"XYZ"``: C = Rz·Ry·Rx).
       dofs: rotational/translational dofs in file order (``("rx", "ry", "rz")``).
       limits: one ``(lo, hi)`` per dof (degrees), ``(-inf, inf)`` when not given.
+      rot_order: rotation application order (``"YXZ"``: M = Rz·Rx·Ry) when it is not the
+        dof order (a BVH joint lists ``Zrotation Xrotation Yrotation`` and applies Y first);
+        ``""``: the rotation dofs' file order (ASF).
+      kind: ``""`` an ASF bone; for a skeleton built from a BVH hierarchy ``"joint"`` (a
+        zero-length bone carrying the joint's Euler channels), ``"offset"`` (a dof-less bone
+        along the joint's OFFSET) or ``"end"`` (the OFFSET of an End Site).
     """
 
     id: int
@@ -43,6 +49,8 @@ class Bone:
     axis_order: str
     dofs: tuple[str, ...]
     limits: tuple[tuple[float, float], ...]
+    rot_order: str = ""
+    kind: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +67,15 @@ class Skeleton:
       root_orientation: root ``orientation`` Euler angles (3,), degrees.
       bones: non-root bones in file order (parents precede children is NOT assumed here;
         :attr:`topo_order` gives a parent-first order).
+      source_format: ``"asf"`` or ``"bvh"`` (the rig exports go back out in).
+      unit: the data's length unit in words (``"inch/0.45"`` for CMU, ``"cm"``, ``"m"``,
+        ``"inch"``); :attr:`length_unit` is its value in data units per inch.
+      unit_source: how the unit was found (``"asf :units length 0.45"``, ``"declared"``,
+        ``"inferred from standing height 176.2 cm"``).
+      root_name: the root joint's name in the source file (``"root"`` in ASF, ``"Hips"``...).
+      effectors: ``(left, right)`` joint names of the fists, chosen when the skeleton was
+        loaded (``--effector``); ``()``: found by name (:mod:`jaxlrl.motion.rig`).
+      forward: the body's facing direction in the root's rest frame (``(0, 0, 1)``: +z).
     """
 
     name: str
@@ -69,6 +86,12 @@ class Skeleton:
     root_position: tuple[float, float, float]
     root_orientation: tuple[float, float, float]
     bones: tuple[Bone, ...]
+    source_format: str = "asf"
+    unit: str = ""
+    unit_source: str = ""
+    root_name: str = "root"
+    effectors: tuple[str, ...] = ()
+    forward: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     # ---- joints -------------------------------------------------------------------------
     @property
@@ -174,6 +197,12 @@ def skeleton_to_dict(skeleton: Skeleton) -> dict:
         "root_axis": skeleton.root_axis,
         "root_position": [float(v) for v in skeleton.root_position],
         "root_orientation": [float(v) for v in skeleton.root_orientation],
+        "source_format": skeleton.source_format,
+        "unit": skeleton.unit,
+        "unit_source": skeleton.unit_source,
+        "root_name": skeleton.root_name,
+        "effectors": list(skeleton.effectors),
+        "forward": [float(v) for v in skeleton.forward],
         "bones": [
             {
                 "id": int(b.id),
@@ -185,6 +214,8 @@ def skeleton_to_dict(skeleton: Skeleton) -> dict:
                 "axis_order": b.axis_order,
                 "dofs": list(b.dofs),
                 "limits": [[_f(lo), _f(hi)] for lo, hi in b.limits],
+                "rot_order": b.rot_order,
+                "kind": b.kind,
             }
             for b in skeleton.bones
         ],
@@ -204,6 +235,8 @@ def skeleton_from_dict(d: dict) -> Skeleton:
             axis_order=str(b["axis_order"]),
             dofs=tuple(b["dofs"]),
             limits=tuple((_uf(lo), _uf(hi)) for lo, hi in b["limits"]),
+            rot_order=str(b.get("rot_order", "")),
+            kind=str(b.get("kind", "")),
         )
         for b in d["bones"]
     )
@@ -216,15 +249,64 @@ def skeleton_from_dict(d: dict) -> Skeleton:
         root_position=tuple(_uf(v) for v in d["root_position"]),
         root_orientation=tuple(_uf(v) for v in d["root_orientation"]),
         bones=bones,
+        # absent in checkpoints written before BVH input: an ASF skeleton
+        source_format=str(d.get("source_format", "asf")),
+        unit=str(d.get("unit", "")),
+        unit_source=str(d.get("unit_source", "")),
+        root_name=str(d.get("root_name", "root")),
+        effectors=tuple(str(e) for e in d.get("effectors", ())),
+        forward=tuple(_uf(v) for v in d.get("forward", (0.0, 0.0, 1.0))),
     )
+
+
+def mirror_name(name: str, names) -> str:
+    """The other side's joint of ``name`` among ``names`` (``name`` itself when none).
+
+    Tried in turn: ``Left``/``Right``, ``left``/``right``, ``_l``/``_r`` and ``.L``/``.R``
+    suffixes, ``L_``/``R_`` prefixes, then the CMU rule (a leading ``l``/``r``: ``lhand``).
+    """
+    names = set(names)
+    head, _, base = name.rpartition(":")
+    pre = head + ":" if head else ""
+    cands = []
+    for a, b in (("Left", "Right"), ("left", "right"), ("LEFT", "RIGHT")):
+        if a in base:
+            cands.append(base.replace(a, b))
+        if b in base:
+            cands.append(base.replace(b, a))
+    for a, b in (("_l", "_r"), ("_L", "_R"), (".L", ".R"), (".l", ".r")):
+        if base.endswith(a):
+            cands.append(base[: -len(a)] + b)
+        if base.endswith(b):
+            cands.append(base[: -len(b)] + a)
+    for a, b in (("L_", "R_"), ("l_", "r_")):
+        if base.startswith(a):
+            cands.append(b + base[len(a) :])
+        if base.startswith(b):
+            cands.append(a + base[len(b) :])
+    if base[:1] in ("l", "r"):
+        cands.append(("r" if base[0] == "l" else "l") + base[1:])
+    for c in cands:
+        if pre + c in names and pre + c != name:
+            return pre + c
+    return name
+
+
+def lateral_axis(skeleton: Skeleton) -> int:
+    """Index (0 x, 2 z) of the horizontal axis across the body (perpendicular to
+    :attr:`Skeleton.forward` and to +y up): the mirror plane's normal."""
+    f = np.abs(np.asarray(skeleton.forward, dtype=np.float64))
+    return 0 if f[2] >= f[0] else 2
 
 
 def mirror_permutation(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     """Channel permutation and signs that mirror a pose across the sagittal (x = 0) plane.
 
-    Left/right bones swap channels; with a mirror S = diag(-1, 1, 1) and mirror-symmetric
-    axes (S·C_l·S = C_r), the local rotation maps as M_r = S·M_l·S, i.e. ``rx`` keeps its sign
-    and ``ry``, ``rz`` flip; root ``tx`` flips (``ty``, ``tz`` keep), root ``ry``, ``rz`` flip.
+    Left/right bones swap channels (:func:`mirror_name`); with a mirror S = diag(-1, 1, 1)
+    (lateral axis x; :func:`lateral_axis`) and mirror-symmetric axes (S·C_l·S = C_r), the
+    local rotation maps as M_r = S·M_l·S, i.e. ``rx`` keeps its sign and ``ry``, ``rz``
+    flip; root ``tx`` flips (``ty``, ``tz`` keep), root ``ry``, ``rz`` flip. A rig facing ±x
+    mirrors across z instead (``rz`` keeps, ``rx``, ``ry`` and ``tz`` flip).
 
     Returns:
       perm [D] int: ``mirrored[:, i] = sign[i] * poses[:, perm[i]]``; sign [D] float.
@@ -233,15 +315,18 @@ def mirror_permutation(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     index = {n: i for i, n in enumerate(names)}
     perm = np.arange(len(names))
     sign = np.ones(len(names))
+    joints = skeleton.joint_names
+    lat = "xyz"[lateral_axis(skeleton)]
+    flip = {"t" + lat} | {"r" + a for a in "xyz" if a != lat}
     for i, n in enumerate(names):
-        bone, ch = n.split(".")
+        bone, ch = n.rsplit(".", 1)
         other = bone
-        if bone != "root" and bone[0] in "lr":
-            cand = ("r" if bone[0] == "l" else "l") + bone[1:]
+        if bone != "root":
+            cand = mirror_name(bone, joints)
             if f"{cand}.{ch}" in index:
                 other = cand
         perm[i] = index[f"{other}.{ch}"]
-        if ch in ("ry", "rz", "tx"):
+        if ch in flip:
             sign[i] = -1.0
     return perm, sign
 
