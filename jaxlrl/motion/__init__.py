@@ -2,7 +2,7 @@
 
 from jaxlrl.motion.amc import load_amc, parse_amc, save_amc
 from jaxlrl.motion.asf import load_asf, parse_asf
-from jaxlrl.motion.bvh import BvhSkeleton, load_bvh, parse_bvh, save_bvh
+from jaxlrl.motion.bvh import BvhSkeleton, BvhTake, load_bvh, load_bvh_rig, parse_bvh, save_bvh
 from jaxlrl.motion.dataset import Dataset
 from jaxlrl.motion.fk import (
     EFFECTORS,
@@ -20,10 +20,14 @@ from jaxlrl.motion.fk import (
 from jaxlrl.motion.ik import solve_ik
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
 from jaxlrl.motion.segment import (
+    Candidate,
     Punch,
     SegmentConfig,
     count_punches,
+    load_bvh_punches,
     load_cmu_punches,
+    punches_dataset,
+    segment_report,
     punch_signals,
     resample,
     segment_punches,
@@ -77,6 +81,12 @@ __all__ = [
     "punch_signals",
     "resample",
     "load_cmu_punches",
+    "load_bvh_punches",
+    "punches_dataset",
+    "segment_report",
+    "Candidate",
+    "BvhTake",
+    "load_bvh_rig",
     "Dataset",
     "default_skeleton",
     "make_punching_dataset",

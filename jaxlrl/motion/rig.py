@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.motion.skeleton import Bone, Skeleton, mirror_name
+from jaxlrl.motion.skeleton import Bone, Skeleton
 
 __all__ = [
     "BVH_UNITS",

@@ -202,7 +202,7 @@ def segment_report(
             if ext[t] < ext[lo:hi].max() or ext[t] < REPORT_FLOOR:
                 continue
 
-            def reject(why, t=t):
+            def reject(why, t=t, side=side, ext=ext, fwd=fwd):
                 seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), False, why))
 
             if ext[t] < cfg.ext_threshold:
@@ -226,10 +226,11 @@ def segment_report(
                 continue
             cand.append(t)
             seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), True, ""))
+            h_t = float(hgt[t])
             crouch = pelvis[t] < pelvis_med * (1 - cfg.crouch_drop)
-            if hgt[t] < cfg.low_max or (crouch and hgt[t] < cfg.high_min):
+            if h_t < cfg.low_max or (crouch and h_t < cfg.high_min):
                 height = "low"
-            elif hgt[t] > cfg.high_min:
+            elif h_t > cfg.high_min:
                 height = "high"
             else:
                 height = "middle"
@@ -261,6 +262,52 @@ def resample(poses, fps_in: float, fps_out: float) -> np.ndarray:
     return np.stack([np.interp(t_out, t_in, poses[:, d]) for d in range(poses.shape[1])], axis=1)
 
 
+def punches_dataset(
+    skeleton: Skeleton,
+    takes: Sequence[tuple[str, np.ndarray, float]],
+    *,
+    fps: float = 30.0,
+    mirror: bool = True,
+    cfg: SegmentConfig = SegmentConfig(),
+    file: str | None = None,
+):
+    """Segment continuous takes of one rig into a punch :class:`~jaxlrl.motion.Dataset`.
+
+    Args:
+      skeleton: the rig.
+      takes: ``(name, poses [N, D] with unwrapped root angles, frame rate)`` per take.
+      fps: output frame rate.
+      mirror: mirror right-hand punches onto the left side (labels get ``mirrored: True``,
+        ``hand: "left"``); otherwise keep them as right-hand sequences.
+      cfg: segmenter settings.
+      file: named in the error when no punch is found.
+    """
+    from jaxlrl.motion.dataset import Dataset
+    from jaxlrl.motion.root import to_body_frame
+
+    seqs, labels, frames = [], [], []
+    for take, poses, source_fps in takes:
+        for p in segment_punches(skeleton, poses, source_fps, take=take, cfg=cfg):
+            seg = resample(poses[p.start : p.end], source_fps, fps)
+            mirrored = mirror and p.hand == "right"
+            if mirrored:
+                seg = mirror_poses(skeleton, seg)
+            body, fr = to_body_frame(skeleton, seg)
+            seqs.append(body)
+            frames.append(fr)
+            labels.append(
+                {
+                    "pattern": p.height,
+                    "hand": "left" if mirrored else p.hand,
+                    "mirrored": bool(mirrored),
+                    "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})",
+                }
+            )
+    if not seqs:
+        raise JaxlrlError("no punches found in the given takes", file=file)
+    return Dataset.from_sequences(skeleton, seqs, fps=fps, labels=labels, frames=frames)
+
+
 def load_cmu_punches(
     asf: str | os.PathLike,
     amcs: Sequence[str | os.PathLike],
@@ -276,8 +323,7 @@ def load_cmu_punches(
       asf: skeleton file.
       amcs: take files (``source_fps`` each, 120 for CMU).
       fps: output frame rate.
-      mirror: mirror right-hand punches onto the left side (labels get ``mirrored: True``,
-        ``hand: "left"``); otherwise keep them as right-hand sequences.
+      mirror: mirror right-hand punches onto the left side.
       source_fps: the takes' frame rate.
       cfg: segmenter settings.
 
@@ -286,33 +332,49 @@ def load_cmu_punches(
     """
     from jaxlrl.motion.amc import load_amc
     from jaxlrl.motion.asf import load_asf
-    from jaxlrl.motion.dataset import Dataset
-    from jaxlrl.motion.root import to_body_frame, unwrap_root
+    from jaxlrl.motion.root import unwrap_root
 
     sk = load_asf(asf)
-    seqs, labels, frames = [], [], []
-    for path in amcs:
-        take = Path(path).stem
-        poses = unwrap_root(sk, load_amc(path, sk))
-        for p in segment_punches(sk, poses, source_fps, take=take, cfg=cfg):
-            seg = poses[p.start : p.end]
-            seg = resample(seg, source_fps, fps)
-            mirrored = mirror and p.hand == "right"
-            if mirrored:
-                seg = mirror_poses(sk, seg)
-            body, fr = to_body_frame(sk, seg)
-            seqs.append(body)
-            frames.append(fr)
-            labels.append(
-                {
-                    "pattern": p.height,
-                    "hand": "left" if mirrored else p.hand,
-                    "mirrored": bool(mirrored),
-                    "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})",
-                }
+    takes = [(Path(p).stem, unwrap_root(sk, load_amc(p, sk)), source_fps) for p in amcs]
+    return punches_dataset(
+        sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(amcs[0]) if amcs else None
+    )
+
+
+def load_bvh_punches(
+    paths: Sequence[str | os.PathLike],
+    *,
+    units: str | None = None,
+    effector: str | None = None,
+    fps: float = 30.0,
+    mirror: bool = True,
+    cfg: SegmentConfig = SegmentConfig(),
+):
+    """BVH takes of one rig (:func:`jaxlrl.motion.bvh.load_bvh_rig`) segmented into punches.
+
+    Args:
+      paths: BVH files; every file must have the first file's hierarchy.
+      units, effector: see :func:`~jaxlrl.motion.bvh.load_bvh_rig`.
+      fps, mirror, cfg: see :func:`punches_dataset`.
+
+    Returns:
+      ``(dataset, notes)``: the :class:`~jaxlrl.motion.dataset.Dataset` and the first file's
+      notes (unit, effector, facing).
+    """
+    from jaxlrl.motion.bvh import load_bvh_rig
+    from jaxlrl.motion.root import unwrap_root
+
+    if not paths:
+        raise JaxlrlError("expected at least one BVH file", field="--bvh")
+    takes, sk, notes = [], None, ()
+    for path in paths:
+        take = load_bvh_rig(path, units=units, effector=effector)
+        if sk is None:
+            sk, notes = take.skeleton, take.notes
+        elif take.skeleton.channel_names != sk.channel_names or take.skeleton.bones != sk.bones:
+            raise JaxlrlError(
+                f"hierarchy differs from {Path(paths[0]).name}'s (one rig per fit)", file=path
             )
-    if not seqs:
-        raise JaxlrlError(
-            "no punches found in the given takes", file=str(amcs[0]) if amcs else None
-        )
-    return Dataset.from_sequences(sk, seqs, fps=fps, labels=labels, frames=frames)
+        takes.append((Path(path).stem, unwrap_root(sk, take.poses), take.fps))
+    ds = punches_dataset(sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(paths[0]))
+    return ds, notes
