@@ -27,6 +27,20 @@ def add_parser(subparsers) -> None:
     )
     src.add_argument("--asf", help="CMU skeleton file (with --amc)")
     p.add_argument("--amc", nargs="+", help="CMU take(s); segmented into punches first")
+    src.add_argument(
+        "--bvh", nargs="+", metavar="FILE", help="BVH take(s) of one rig; segmented into punches"
+    )
+    p.add_argument(
+        "--effector",
+        metavar="JOINT",
+        help="BVH: the left fist's joint (default: found by name, e.g. LeftHand, "
+        "mixamorig:LeftHand, hand_l)",
+    )
+    p.add_argument(
+        "--units",
+        choices=("cm", "m", "inch"),
+        help="BVH length unit (default: inferred from the standing height, and printed)",
+    )
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
@@ -57,6 +71,19 @@ def add_parser(subparsers) -> None:
 def _dataset(args):
     from jaxlrl import motion
 
+    if args.bvh:
+        if args.amc:
+            raise JaxlrlError("give --bvh or --asf/--amc, not both", field="--bvh")
+        for f in args.bvh:
+            if not Path(f).is_file():
+                raise JaxlrlError("file not found", file=f)
+        ds, notes = motion.load_bvh_punches(args.bvh, units=args.units, effector=args.effector)
+        if not args.json:
+            for line in notes:
+                print(f"bvh: {line}", flush=True)
+        return ds
+    if args.units is not None or args.effector is not None:
+        raise JaxlrlError("--units and --effector apply to --bvh input", field="--units")
     if args.asf or args.amc:
         if not (args.asf and args.amc):
             raise JaxlrlError("real data needs both --asf and --amc", field="--asf/--amc")

@@ -13,11 +13,22 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "inspect",
         help="show skeleton, frames and punches of motion data",
-        description="Inspect ASF/AMC takes (--asf/--amc) or the embedded dataset (--synthetic, "
-        "the default).",
+        description="Inspect ASF/AMC takes (--asf/--amc), BVH takes (--bvh) or the embedded "
+        "dataset (--synthetic, the default).",
     )
     p.add_argument("--asf", help="ASF skeleton file")
     p.add_argument("--amc", nargs="+", help="AMC take files")
+    p.add_argument("--bvh", nargs="+", help="BVH take files of one rig (instead of --asf/--amc)")
+    p.add_argument(
+        "--units",
+        choices=("cm", "m", "inch"),
+        help="BVH length unit (default: inferred from the standing height, and printed)",
+    )
+    p.add_argument(
+        "--effector",
+        metavar="JOINT",
+        help="BVH joint of the left fist (default: found by name, e.g. LeftHand)",
+    )
     p.add_argument("--synthetic", action="store_true", help="inspect the embedded punching dataset")
     p.add_argument(
         "--fps", type=float, default=120.0, help="frame rate of the AMC takes (default 120)"
@@ -39,7 +50,14 @@ def run(args: argparse.Namespace) -> int:
         )
 
     result, skeleton = inspect_motion(
-        args.asf, args.amc, fps=args.fps, out=args.out, synthetic=args.synthetic
+        args.asf,
+        args.amc,
+        fps=args.fps,
+        out=args.out,
+        synthetic=args.synthetic,
+        bvh=args.bvh,
+        units=args.units,
+        effector=args.effector,
     )
     print(json.dumps(result) if args.json else inspect_text(result, skeleton))
     return 0

@@ -26,11 +26,11 @@ from jaxlrl.motion.segment import (
     count_punches,
     load_bvh_punches,
     load_cmu_punches,
-    punches_dataset,
-    segment_report,
     punch_signals,
+    punches_dataset,
     resample,
     segment_punches,
+    segment_report,
 )
 from jaxlrl.motion.skeleton import (
     Bone,

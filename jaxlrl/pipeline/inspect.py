@@ -18,9 +18,10 @@ from jaxlrl.motion import (
     count_punches,
     load_amc,
     load_asf,
+    load_bvh_rig,
     make_punching_dataset,
     punch_signals,
-    segment_punches,
+    segment_report,
     unwrap_root,
 )
 from jaxlrl.viz.motion import plot_segmentation, plot_stick_figures
@@ -35,6 +36,7 @@ class _Found(NamedTuple):
     takes: list[dict]
     punches: list[dict]
     figures: list[str]
+    notes: tuple[str, ...] | list[str] = ()
 
 
 def _save(fig: Figure, path: Path, figures: list[str]) -> None:
@@ -76,11 +78,30 @@ def _synthetic(out: Path | None) -> _Found:
 
 
 def _take(sk: Skeleton, amc: str, fps: float, out: Path | None, found: _Found) -> None:
-    poses = unwrap_root(sk, load_amc(amc, sk))
-    name = Path(amc).stem
+    _poses(sk, unwrap_root(sk, load_amc(amc, sk)), Path(amc).stem, fps, out, found)
+
+
+def _poses(sk: Skeleton, poses, name: str, fps: float, out: Path | None, found: _Found) -> None:
     sig = punch_signals(sk, poses, fps)
-    segs = segment_punches(sk, poses, fps, take=name, signals=sig)
-    found.takes.append({"name": name, "frames": len(poses), "fps": fps})
+    segs, cands = segment_report(sk, poses, fps, take=name, signals=sig)
+    found.takes.append(
+        {
+            "name": name,
+            "frames": len(poses),
+            "fps": fps,
+            "candidates": [
+                {
+                    "hand": c.hand,
+                    "peak": int(c.peak),
+                    "ext": round(c.ext, 4),
+                    "fwd": round(c.fwd, 4),
+                    "accepted": bool(c.accepted),
+                    "reason": c.reason,
+                }
+                for c in cands
+            ],
+        }
+    )
     found.punches.extend(
         {
             "hand": p.hand,
@@ -117,8 +138,11 @@ def inspect_motion(
     fps: float = 120.0,
     out: str | os.PathLike | None = None,
     synthetic: bool = False,
+    bvh: list[str] | None = None,
+    units: str | None = None,
+    effector: str | None = None,
 ) -> tuple[dict, Skeleton]:
-    """Skeleton, takes and punches of ASF/AMC files or of the embedded dataset.
+    """Skeleton, takes and punches of ASF/AMC or BVH files or of the embedded dataset.
 
     Args:
       asf: ASF skeleton (with ``amc``); ``None`` inspects the embedded dataset.
@@ -126,14 +150,22 @@ def inspect_motion(
       fps: frame rate of the AMC takes.
       out: write segmentation figures and stick-figure strips here.
       synthetic: inspect the embedded dataset even if files are given.
+      bvh: BVH takes of one rig (instead of ``asf``/``amc``; frame rate from the file).
+      units, effector: the BVH length unit and left-fist joint
+        (:func:`~jaxlrl.motion.load_bvh_rig`).
 
     Returns:
       ``(result, skeleton)``: ``result`` is ``{"source", "skeleton", "channels", "frames",
-      "takes", "punches", "counts", "figures"}`` (JSON-ready).
+      "takes", "punches", "counts", "figures", "notes"}`` (JSON-ready); each take lists the
+      segmenter's ``candidates`` (accepted, or the reason it was rejected).
 
     Raises:
       JaxlrlError: only one of ``asf`` / ``amc``, or a bad file (named with its line).
     """
+    if bvh is not None and (asf is not None or amc is not None):
+        raise JaxlrlError("give --bvh or --asf/--amc, not both", field="--bvh")
+    if bvh is None and (units is not None or effector is not None):
+        raise JaxlrlError("--units and --effector apply to --bvh input", field="--units")
     if (asf is None) != (amc is None):
         raise JaxlrlError(
             "give both --asf and --amc (or neither, for the embedded dataset)", field="--asf/--amc"
@@ -141,7 +173,17 @@ def inspect_motion(
     out = Path(out) if out else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    if asf is None or synthetic:
+    if bvh is not None and not synthetic:
+        source, found = "bvh", None
+        for path in bvh:
+            take = load_bvh_rig(path, units=units, effector=effector)
+            if found is None:
+                found = _Found(take.skeleton, [], [], [], list(take.notes))
+            elif take.skeleton.bones != found.skeleton.bones:
+                raise JaxlrlError(f"hierarchy differs from {Path(bvh[0]).name}'s", file=path)
+            sk = found.skeleton
+            _poses(sk, unwrap_root(sk, take.poses), Path(path).stem, take.fps, out, found)
+    elif asf is None or synthetic:
         source, found = "synthetic", _synthetic(out)
     else:
         source, sk = "files", load_asf(asf)
@@ -149,6 +191,8 @@ def inspect_motion(
         for take in amc:
             _take(sk, take, fps, out, found)
     sk = found.skeleton
+    from jaxlrl.motion.rig import effector_joint
+
     counts = count_punches(
         [Punch(p["hand"], p["height"], p["start"], p["end"], p["take"]) for p in found.punches]
     )
@@ -160,6 +204,12 @@ def inspect_motion(
             "joints": sk.n_joints,
             "units": sk.length_unit,
             "angle": sk.angle_unit,
+            "format": sk.source_format,
+            "unit": sk.unit or f"inch/{sk.length_unit:g}",
+            "unit_source": sk.unit_source or f"ASF :units length {sk.length_unit:g}",
+            "metres_per_unit": float(sk.to_metres(1.0)),
+            "effectors": {s: effector_joint(sk, s) for s in ("left", "right")},
+            "forward": list(sk.forward),
         },
         "channels": list(sk.channel_names),
         "frames": {t["name"]: t["frames"] for t in found.takes},
@@ -167,6 +217,7 @@ def inspect_motion(
         "punches": found.punches,
         "counts": counts,
         "figures": found.figures,
+        "notes": list(found.notes),
     }, sk
 
 
@@ -177,14 +228,36 @@ def inspect_text(result: dict, skeleton: Skeleton) -> str:
         f"skeleton {s['name']}: {s['bones']} bones + root, {skeleton.n_channels} "
         f"channels, units length {s['units']} angle {s['angle']}"
     )
-    lines = [head]
+    if skeleton.source_format == "bvh":
+        n = sum(b.kind == "joint" for b in skeleton.bones) + 1
+        head = (
+            f"skeleton {s['name']} (BVH): {n} joints, {skeleton.n_channels} channels, "
+            f"unit {s['unit']} ({s['metres_per_unit']:g} m), angle {s['angle']}"
+        )
+    lines = [head, *result.get("notes", [])]
+    bones = {b.name: b for b in skeleton.bones}
     for b in skeleton.bones:
+        if b.kind in ("offset", "end"):
+            continue
+        parent, length = b.parent, b.length
+        if b.kind == "joint":  # a BVH joint: its parent joint and OFFSET length
+            parent, length = bones[b.parent].parent, bones[b.parent].length
+            parent = skeleton.root_name if parent == "root" else parent
         lines.append(
-            f"  {b.name:<10} parent {b.parent:<10} len {b.length:7.3f}  dofs "
-            f"{' '.join(b.dofs) or '-'}"
+            f"  {b.name:<10} parent {parent:<10} len {length:7.3f}  dofs {' '.join(b.dofs) or '-'}"
         )
     for t in result["takes"]:
         lines.append(f"take {t['name']}: {t['frames']} frames at {t['fps']:g} fps")
+        cands = t.get("candidates", [])
+        if cands:
+            why: dict[str, int] = {}
+            for c in cands:
+                if not c["accepted"]:
+                    why[c["reason"]] = why.get(c["reason"], 0) + 1
+            lines.append(
+                f"  candidates {len(cands)}: {len(cands) - sum(why.values())} punches"
+                + "".join(f", {n} rejected ({r})" for r, n in sorted(why.items()))
+            )
     lines.append(f"punches: {len(result['punches'])}")
     for h in ("left", "right"):
         lines.append(f"  {h:<5} " + "  ".join(f"{k} {v}" for k, v in result["counts"][h].items()))

@@ -496,7 +496,8 @@ class RunDir:
     # ---- outputs
 
     def export_punches(self, dataset: Dataset, result: PlanResult, punches) -> list[str]:
-        """Each task's best punch as AMC and BVH in ``exports/``: the frames of ``punches``
+        """Each task's best punch as AMC and BVH in ``exports/`` (a BVH-fitted rig: BVH only, in
+        its own hierarchy and channel order): the frames of ``punches``
         (one :class:`~jaxlrl.pipeline.punch.PunchFrames` per task, resampled to the capture's
         speed), the BVH at their frame rate; returns the paths."""
         self.exports_dir.mkdir(parents=True, exist_ok=True)
@@ -504,6 +505,10 @@ class RunDir:
         for task, frames in zip(result.tasks, punches):
             amc = self.exports_dir / f"punch_{task.name}.amc"
             bvh = self.exports_dir / f"punch_{task.name}.bvh"
+            if dataset.skeleton.source_format == "bvh":  # BVH in -> BVH out, the same rig
+                motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
+                written.append(str(bvh))
+                continue
             motion.save_amc(amc, dataset.skeleton, frames.poses)
             motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
             written += [str(amc), str(bvh)]
