@@ -19,7 +19,7 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
-from jaxlrl.motion.skeleton import Skeleton
+from jaxlrl.motion.skeleton import Skeleton, mirror_name
 from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
 
@@ -527,7 +527,7 @@ def load_bvh_rig(
                     file=file,
                     field="--effector",
                 )
-            right = rig.mirror_name(left, sk.joint_names)
+            right = mirror_name(left, sk.joint_names)
             if right == left:
                 right = rig.effector_joint(sk, "right")
             sk = dataclasses.replace(sk, effectors=(left, right))
