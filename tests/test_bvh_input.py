@@ -61,13 +61,21 @@ def _fmt(v) -> str:
     return " ".join(f"{x:.10g}" for x in v)
 
 
-def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0):
+#: y-up -> z-up (a quarter turn about x: +y -> +z, +z -> -y): a Blender-style rig.
+_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0, z_up=False):
     """CMU poses as a BVH of another rig: joints renamed (:data:`_NAMES`), lengths in cm,
     every joint ``Zrotation Xrotation Yrotation`` (R = Rz·Rx·Ry) fitted to the ASF local
-    rotation C·M·C⁻¹, every ``step``-th frame (120 -> 60 fps). Returns the frames written."""
+    rotation C·M·C⁻¹, every ``step``-th frame (120 -> 60 fps); ``z_up``: the whole rig
+    turned by :data:`_Z_UP` (offsets B·o, rotations B·R·Bᵀ, root B·t). Returns the frames
+    written (CMU poses)."""
     poses = np.asarray(poses)[::step]
     tab = fk_tables(sk)
-    L = np.asarray(local_rotations(sk, poses))  # [N, J, 3, 3]
+    B = _Z_UP if z_up else np.eye(3)
+    L = B @ np.asarray(local_rotations(sk, poses)) @ B.T  # [N, J, 3, 3]
+    offsets, root_position = tab.offsets @ B.T, B @ tab.root_position
     N, J = L.shape[:2]
     # extrinsic y, x, z = Rz·Rx·Ry; columns (y, x, z) -> file order Z X Y
     yxz = np.rad2deg(Rotation.from_matrix(L.reshape(-1, 3, 3)).as_euler("yxz")).reshape(N, J, 3)
@@ -86,7 +94,7 @@ def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0):
                 out += [
                     f"{ind}\tEnd Site",
                     f"{ind}\t{{",
-                    f"{ind}\t\tOFFSET {_fmt(tab.offsets[j] * _CM)}",
+                    f"{ind}\t\tOFFSET {_fmt(offsets[j] * _CM)}",
                     f"{ind}\t}}",
                 ]
             out.append(ind + "}")
@@ -96,19 +104,19 @@ def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0):
             out += [
                 f"ROOT {_NAMES['root']}",
                 "{",
-                f"\tOFFSET {_fmt(tab.root_position * _CM)}",
+                f"\tOFFSET {_fmt(root_position * _CM)}",
                 "\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
             ]
         else:
             out += [
                 f"{ind}JOINT {_NAMES[names[j]]}",
                 ind + "{",
-                f"{ind}\tOFFSET {_fmt(tab.offsets[parents[j]] * _CM)}",
+                f"{ind}\tOFFSET {_fmt(offsets[parents[j]] * _CM)}",
                 f"{ind}\tCHANNELS 3 Zrotation Xrotation Yrotation",
             ]
         stack.append((j, depth, True))
         stack.extend((c, depth + 1, False) for c in reversed(kids.get(j, [])))
-    trans = poses[:, tab.trans_idx] * _CM
+    trans = poses[:, tab.trans_idx] @ B.T * _CM
     rows = np.concatenate([trans, zxy[:, order].reshape(N, -1)], axis=1)
     out += ["MOTION", f"Frames: {N}", f"Frame Time: {step / fps:.10g}"]
     out += [_fmt(r) for r in rows]
@@ -290,7 +298,8 @@ def test_checkpointed_skeleton_round_trip_and_old_dicts(rerigged, cmu):
     assert skeleton_from_dict(json.loads(json.dumps(skeleton_to_dict(rig)))) == rig
     hash(rig)
     old = skeleton_to_dict(cmu[0])  # a checkpoint written before BVH input
-    for k in ("source_format", "unit", "unit_source", "root_name", "effectors", "forward"):
+    keys = ("source_format", "unit", "unit_source", "root_name", "effectors", "forward", "up")
+    for k in (*keys, "world"):
         old.pop(k)
     for b in old["bones"]:
         b.pop("rot_order"), b.pop("kind")
@@ -361,3 +370,47 @@ def test_declared_units_and_a_unit_that_cannot_be_inferred(rerigged, tmp_path):
     )
     e = _err(tmp_path, tiny)
     assert "cannot infer the length unit" in e.message and e.field == "--units"
+
+
+def test_z_up_rig_is_turned_upright_and_back(cmu, rerigged, tmp_path):
+    sk, Y = cmu
+    path_y, _ = rerigged
+    path_z = tmp_path / "z_up.bvh"
+    write_rerigged_bvh(path_z, sk, Y[:1200], z_up=True)
+    ty, tz = load_bvh_rig(path_y), load_bvh_rig(path_z)
+    assert tz.skeleton.up == (0.0, 0.0, 1.0) and tz.skeleton.forward == (0.0, -1.0, 0.0)
+    assert any("up +z (detected" in n and "facing -y" in n for n in tz.notes)
+    # stored upright: the same y-up world (and the same punches) as the y-up file
+    n = len(tz.poses)
+    np.testing.assert_allclose(
+        fk_numpy(tz.skeleton, tz.poses), fk_numpy(ty.skeleton, ty.poses[:n]), atol=1e-6
+    )
+    from jaxlrl.motion import segment_punches, unwrap_root
+
+    def found(t):
+        ps = segment_punches(t.skeleton, unwrap_root(t.skeleton, t.poses[:n]), t.fps)
+        return [(p.hand, p.height, p.start, p.end) for p in ps]
+
+    assert found(tz) == found(ty) and len(found(tz)) >= 3
+    # declared axes agree with the detected ones; contradictory ones are refused
+    assert load_bvh_rig(path_z, up="+z", facing="-y").skeleton.world == tz.skeleton.world
+    with pytest.raises(JaxlrlError, match="perpendicular"):
+        load_bvh_rig(path_z, up="+z", facing="+z")
+    # exported back in the file's z-up world: the independent parser sees the file's joints
+    out = tmp_path / "back.bvh"
+    save_bvh(out, tz.skeleton, tz.poses[::50], fps=tz.fps)
+    src, P0, _ = load_bvh(path_z)
+    back, P1, _ = load_bvh(out)
+    np.testing.assert_allclose(back.positions(P1), src.positions(P0[::50]), atol=1e-6)
+    got = _inspect_z(path_z)
+    assert got["skeleton"]["up"] == [0.0, 0.0, 1.0] and len(got["punches"]) == len(found(tz))
+
+
+def _inspect_z(path):
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["inspect", "--bvh", str(path), "--up", "+z", "--facing", "-y", "--json"]) == 0
+    return json.loads(buf.getvalue())

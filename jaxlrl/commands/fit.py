@@ -41,6 +41,16 @@ def add_parser(subparsers) -> None:
         choices=("cm", "m", "inch"),
         help="BVH length unit (default: inferred from the standing height, and printed)",
     )
+    p.add_argument(
+        "--up",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="BVH rest pose's up axis (default: detected, root to shoulders)",
+    )
+    p.add_argument(
+        "--facing",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="BVH rest pose's facing axis (default: detected, shoulder line x up)",
+    )
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
@@ -77,13 +87,17 @@ def _dataset(args):
         for f in args.bvh:
             if not Path(f).is_file():
                 raise JaxlrlError("file not found", file=f)
-        ds, notes = motion.load_bvh_punches(args.bvh, units=args.units, effector=args.effector)
+        ds, notes = motion.load_bvh_punches(
+            args.bvh, units=args.units, effector=args.effector, up=args.up, facing=args.facing
+        )
         if not args.json:
             for line in notes:
                 print(f"bvh: {line}", flush=True)
         return ds
-    if args.units is not None or args.effector is not None:
-        raise JaxlrlError("--units and --effector apply to --bvh input", field="--units")
+    if any(getattr(args, k) is not None for k in ("units", "effector", "up", "facing")):
+        raise JaxlrlError(
+            "--units, --effector, --up and --facing apply to --bvh input", field="--bvh"
+        )
     if args.asf or args.amc:
         if not (args.asf and args.amc):
             raise JaxlrlError("real data needs both --asf and --amc", field="--asf/--amc")

@@ -25,6 +25,16 @@ def add_parser(subparsers) -> None:
         help="BVH length unit (default: inferred from the standing height, and printed)",
     )
     p.add_argument(
+        "--up",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="BVH rest pose's up axis (default: detected, root to shoulders)",
+    )
+    p.add_argument(
+        "--facing",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="BVH rest pose's facing axis (default: detected, shoulder line x up)",
+    )
+    p.add_argument(
         "--effector",
         metavar="JOINT",
         help="BVH joint of the left fist (default: found by name, e.g. LeftHand)",
@@ -58,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         bvh=args.bvh,
         units=args.units,
         effector=args.effector,
+        up=args.up,
+        facing=args.facing,
     )
     print(json.dumps(result) if args.json else inspect_text(result, skeleton))
     return 0

@@ -426,6 +426,12 @@ _DOF_CHANNEL = {
 }
 
 
+def _file_root(skeleton: Skeleton) -> np.ndarray:
+    """The root OFFSET in the file's world (undoing :attr:`Skeleton.world`)."""
+    p = np.asarray(skeleton.root_position, np.float64)
+    return p if not skeleton.world else np.asarray(skeleton.world).reshape(3, 3).T @ p
+
+
 def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, scale: float):
     """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.rig.skeleton_from_bvh`) in
     the source hierarchy and channel order: the pose vector is the MOTION row."""
@@ -444,7 +450,7 @@ def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, sc
         "HIERARCHY",
         f"ROOT {skeleton.root_name}",
         "{",
-        f"  OFFSET {_fmt(np.asarray(skeleton.root_position) * scale)}",
+        f"  OFFSET {_fmt(_file_root(skeleton) * scale)}",
         f"  CHANNELS {len(skeleton.root_order)} "
         + " ".join(_DOF_CHANNEL[c] for c in skeleton.root_order),
     ]
@@ -465,7 +471,7 @@ def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, sc
         stack.append((b, depth, True))
         stack.extend((c, depth + 1, False) for c in reversed(kids.get(b.name, [])))
     out.append("}")
-    rows = np.array(poses, dtype=np.float64)
+    rows = turn_root(skeleton, poses, inverse=True)
     t = [i for i, n in enumerate(skeleton.channel_names) if n.startswith("root.t")]
     rows[:, t] *= scale
     out += ["MOTION", f"Frames: {len(rows)}", f"Frame Time: {1.0 / fps!r}"]
@@ -490,8 +496,31 @@ class BvhTake:
     notes: tuple[str, ...]
 
 
+def turn_root(skeleton: Skeleton, poses: np.ndarray, *, inverse: bool) -> np.ndarray:
+    """Root channels of ``poses [N, D]`` from the file's world into the stored y-up world
+    (R' = A·R, t' = A·t with A = :attr:`Skeleton.world`), or back (``inverse``)."""
+    if not skeleton.world:
+        return np.asarray(poses, np.float64)
+    from jaxlrl.motion.root import _angles_of, _root_idx, _root_rot
+
+    A = np.asarray(skeleton.world, np.float64).reshape(3, 3)
+    if inverse:
+        A = A.T
+    out = np.array(poses, dtype=np.float64)
+    t, r = _root_idx(skeleton)
+    R = A @ _root_rot(skeleton.root_axis, np.deg2rad(out[:, r]))
+    out[:, r] = np.rad2deg(np.unwrap(_angles_of(skeleton.root_axis, R), axis=0))
+    out[:, t] = out[:, t] @ A.T
+    return out
+
+
 def load_bvh_rig(
-    path: str | os.PathLike, *, units: str | None = None, effector: str | None = None
+    path: str | os.PathLike,
+    *,
+    units: str | None = None,
+    effector: str | None = None,
+    up: str | None = None,
+    facing: str | None = None,
 ) -> BvhTake:
     """Read a BVH file as fitting input: its hierarchy as a :class:`Skeleton`, its frames.
 
@@ -502,11 +531,14 @@ def load_bvh_rig(
       effector: the left fist's joint name (``--effector``); the right one is its mirror
         name (``LeftHand`` -> ``RightHand``). ``None``: found by name
         (:func:`jaxlrl.motion.rig.effector_joint`).
+      up, facing: the rest pose's up and facing axes (``"+z"``, ``"-y"``, ...); ``None``
+        detects them (up: root to the shoulders; facing: the shoulder line × up). A rig
+        that is not y-up is turned upright about its lateral axis (:attr:`Skeleton.world`).
 
     Raises:
       JaxlrlError: a bad file (file, line, field), an unknown unit, a unit that cannot be
-        inferred, a missing effector (with the names tried), or a rig whose up axis is not
-        +y.
+        inferred, a missing effector (with the names tried), or up/facing axes that are
+        not perpendicular or put the shoulder line vertical.
     """
     from jaxlrl.motion import rig
 
@@ -538,27 +570,28 @@ def load_bvh_rig(
             )
             how = "found by name"
         notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
-        up, fwd = rig.rest_axes(sk)
+        up_d, fwd_d = rig.rest_axes(sk)
+        up_v = rig.snap(up_d) if up is None else rig.axis_vector(up, field="--up")
+        fwd_v = rig.snap(fwd_d) if facing is None else rig.axis_vector(facing, field="--facing")
+        A = rig.upright(up_v, fwd_v)
     except JaxlrlError as err:
         if err.file is None:
             raise JaxlrlError(err.message, file=file, field=err.field) from None
         raise
-    if rig.axis_name(up) != "+y":
-        raise JaxlrlError(
-            f"the rest pose's up axis is {rig.axis_name(up)} (root to shoulders); only y-up "
-            "rigs are read (re-export the file with Y up)",
-            file=file,
-            field="up",
-        )
-    k = 0 if abs(fwd[0]) > abs(fwd[2]) else 2
-    forward = [0.0, 0.0, 0.0]
-    forward[k] = 1.0 if fwd[k] >= 0 else -1.0
-    sk = dataclasses.replace(sk, forward=tuple(forward))
+    said = {True: "declared", False: "detected from the rest pose"}
     notes.append(
-        f"up +y, facing {rig.axis_name(forward)} (detected from the rest pose: root to "
-        f"shoulders, shoulder line x up)"
+        f"up {rig.axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
+        f"{rig.axis_name(fwd_v)} ({said[facing is not None]}: shoulder line x up)"
+        + ("" if np.allclose(A, np.eye(3)) else "; stored turned upright (y up)")
     )
-    height = rig.standing_height(sk)
+    sk = dataclasses.replace(
+        sk,
+        forward=tuple(float(v) for v in fwd_v),
+        up=tuple(float(v) for v in up_v),
+        world=() if np.allclose(A, np.eye(3)) else tuple(float(v) for v in A.ravel()),
+        root_position=tuple(float(v) for v in A @ np.asarray(sk.root_position)),
+    )
+    height = rig.standing_height(sk, up_v)
     if units is None:
         unit = rig.infer_unit(height)
         if unit is None:
@@ -577,4 +610,5 @@ def load_bvh_rig(
         unit, source = units, "declared (--units)"
     sk = dataclasses.replace(sk, length_unit=rig.BVH_UNITS[unit], unit=unit, unit_source=source)
     notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
+    poses = turn_root(sk, poses, inverse=False)
     return BvhTake(sk, poses, float(fps), tuple(notes))

@@ -340,10 +340,55 @@ def rest_axes(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     return up, fwd / max(np.linalg.norm(fwd), _EPS)
 
 
-def standing_height(skeleton: Skeleton) -> float:
-    """Rest-pose extent along +y (data units): the standing height of a T- or A-pose."""
-    y = _rest(skeleton)[:, 1]
+def standing_height(skeleton: Skeleton, up=(0.0, 1.0, 0.0)) -> float:
+    """Rest-pose extent along ``up`` (data units): the standing height of a T- or A-pose."""
+    y = _rest(skeleton) @ np.asarray(up, np.float64)
     return float(y.max() - y.min())
+
+
+#: Axis names accepted by ``--up`` / ``--facing``.
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z", "x", "y", "z")
+
+
+def axis_vector(name: str, *, field: str) -> np.ndarray:
+    """``"+z"`` / ``"-x"`` / ``"y"`` -> unit vector."""
+    if name not in AXES:
+        raise JaxlrlError(f"expected one of {', '.join(AXES)}, got {name!r}", field=field)
+    v = np.zeros(3)
+    v["xyz".index(name[-1])] = -1.0 if name[0] == "-" else 1.0
+    return v
+
+
+def snap(v) -> np.ndarray:
+    """The signed coordinate axis nearest ``v``."""
+    return axis_vector(axis_name(v), field="axis")
+
+
+def upright(up, forward) -> np.ndarray:
+    """Rotation A about the body's lateral axis taking the rest ``up`` (an axis) to +y, so
+    the poses live in a y-up world and a mirror across the lateral axis commutes with A.
+
+    Raises:
+      JaxlrlError: ``up`` and ``forward`` are not perpendicular axes, or the lateral axis is
+        y (a rig lying on its side).
+    """
+    up, forward = np.asarray(up, np.float64), np.asarray(forward, np.float64)
+    side = np.cross(up, forward)
+    if np.linalg.norm(side) < 0.5:
+        raise JaxlrlError(
+            f"up {axis_name(up)} and facing {axis_name(forward)} must be perpendicular axes",
+            field="--up/--facing",
+        )
+    if abs(side[1]) > 0.5:
+        raise JaxlrlError(
+            f"up {axis_name(up)} with facing {axis_name(forward)} puts the body's side along y; "
+            "only rigs whose shoulder line is horizontal (x or z) can be turned upright",
+            field="--up/--facing",
+        )
+    y = np.array([0.0, 1.0, 0.0])
+    src = np.stack([side, up, np.cross(side, up)], axis=1)
+    dst = np.stack([side, y, np.cross(side, y)], axis=1)
+    return dst @ src.T
 
 
 def infer_unit(height: float) -> str | None:

@@ -346,6 +346,8 @@ def load_bvh_punches(
     *,
     units: str | None = None,
     effector: str | None = None,
+    up: str | None = None,
+    facing: str | None = None,
     fps: float = 30.0,
     mirror: bool = True,
     cfg: SegmentConfig = SegmentConfig(),
@@ -354,7 +356,7 @@ def load_bvh_punches(
 
     Args:
       paths: BVH files; every file must have the first file's hierarchy.
-      units, effector: see :func:`~jaxlrl.motion.bvh.load_bvh_rig`.
+      units, effector, up, facing: see :func:`~jaxlrl.motion.bvh.load_bvh_rig`.
       fps, mirror, cfg: see :func:`punches_dataset`.
 
     Returns:
@@ -368,7 +370,7 @@ def load_bvh_punches(
         raise JaxlrlError("expected at least one BVH file", field="--bvh")
     takes, sk, notes = [], None, ()
     for path in paths:
-        take = load_bvh_rig(path, units=units, effector=effector)
+        take = load_bvh_rig(path, units=units, effector=effector, up=up, facing=facing)
         if sk is None:
             sk, notes = take.skeleton, take.notes
         elif take.skeleton.channel_names != sk.channel_names or take.skeleton.bones != sk.bones:

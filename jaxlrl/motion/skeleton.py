@@ -76,6 +76,10 @@ class Skeleton:
       effectors: ``(left, right)`` joint names of the fists, chosen when the skeleton was
         loaded (``--effector``); ``()``: found by name (:mod:`jaxlrl.motion.rig`).
       forward: the body's facing direction in the root's rest frame (``(0, 0, 1)``: +z).
+      up: the body's up direction in the root's rest frame (``(0, 1, 0)``: +y).
+      world: row-major 3×3 rotation A taking the file's world to the y-up world the poses
+        are stored in (root rotation A·R, root position A·x; ``()``: identity). A BVH read
+        from a z-up rig is turned upright on load and turned back on export.
     """
 
     name: str
@@ -92,6 +96,8 @@ class Skeleton:
     root_name: str = "root"
     effectors: tuple[str, ...] = ()
     forward: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    world: tuple[float, ...] = ()
 
     # ---- joints -------------------------------------------------------------------------
     @property
@@ -203,6 +209,8 @@ def skeleton_to_dict(skeleton: Skeleton) -> dict:
         "root_name": skeleton.root_name,
         "effectors": list(skeleton.effectors),
         "forward": [float(v) for v in skeleton.forward],
+        "up": [float(v) for v in skeleton.up],
+        "world": [float(v) for v in skeleton.world],
         "bones": [
             {
                 "id": int(b.id),
@@ -256,6 +264,8 @@ def skeleton_from_dict(d: dict) -> Skeleton:
         root_name=str(d.get("root_name", "root")),
         effectors=tuple(str(e) for e in d.get("effectors", ())),
         forward=tuple(_uf(v) for v in d.get("forward", (0.0, 0.0, 1.0))),
+        up=tuple(_uf(v) for v in d.get("up", (0.0, 1.0, 0.0))),
+        world=tuple(_uf(v) for v in d.get("world", ())),
     )
 
 
@@ -293,10 +303,10 @@ def mirror_name(name: str, names) -> str:
 
 
 def lateral_axis(skeleton: Skeleton) -> int:
-    """Index (0 x, 2 z) of the horizontal axis across the body (perpendicular to
-    :attr:`Skeleton.forward` and to +y up): the mirror plane's normal."""
-    f = np.abs(np.asarray(skeleton.forward, dtype=np.float64))
-    return 0 if f[2] >= f[0] else 2
+    """Index of the axis across the body (:attr:`Skeleton.up` × :attr:`Skeleton.forward`,
+    root rest frame; x on CMU): the normal of the mirror plane."""
+    side = np.cross(np.asarray(skeleton.up, np.float64), np.asarray(skeleton.forward, np.float64))
+    return int(np.argmax(np.abs(side)))
 
 
 def mirror_permutation(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:

@@ -141,6 +141,8 @@ def inspect_motion(
     bvh: list[str] | None = None,
     units: str | None = None,
     effector: str | None = None,
+    up: str | None = None,
+    facing: str | None = None,
 ) -> tuple[dict, Skeleton]:
     """Skeleton, takes and punches of ASF/AMC or BVH files or of the embedded dataset.
 
@@ -151,7 +153,7 @@ def inspect_motion(
       out: write segmentation figures and stick-figure strips here.
       synthetic: inspect the embedded dataset even if files are given.
       bvh: BVH takes of one rig (instead of ``asf``/``amc``; frame rate from the file).
-      units, effector: the BVH length unit and left-fist joint
+      units, effector, up, facing: the BVH length unit, left-fist joint and rest axes
         (:func:`~jaxlrl.motion.load_bvh_rig`).
 
     Returns:
@@ -164,8 +166,10 @@ def inspect_motion(
     """
     if bvh is not None and (asf is not None or amc is not None):
         raise JaxlrlError("give --bvh or --asf/--amc, not both", field="--bvh")
-    if bvh is None and (units is not None or effector is not None):
-        raise JaxlrlError("--units and --effector apply to --bvh input", field="--units")
+    if bvh is None and any(v is not None for v in (units, effector, up, facing)):
+        raise JaxlrlError(
+            "--units, --effector, --up and --facing apply to --bvh input", field="--bvh"
+        )
     if (asf is None) != (amc is None):
         raise JaxlrlError(
             "give both --asf and --amc (or neither, for the embedded dataset)", field="--asf/--amc"
@@ -176,7 +180,7 @@ def inspect_motion(
     if bvh is not None and not synthetic:
         source, found = "bvh", None
         for path in bvh:
-            take = load_bvh_rig(path, units=units, effector=effector)
+            take = load_bvh_rig(path, units=units, effector=effector, up=up, facing=facing)
             if found is None:
                 found = _Found(take.skeleton, [], [], [], list(take.notes))
             elif take.skeleton.bones != found.skeleton.bones:
@@ -210,6 +214,7 @@ def inspect_motion(
             "metres_per_unit": float(sk.to_metres(1.0)),
             "effectors": {s: effector_joint(sk, s) for s in ("left", "right")},
             "forward": list(sk.forward),
+            "up": list(sk.up),
         },
         "channels": list(sk.channel_names),
         "frames": {t["name"]: t["frames"] for t in found.takes},
