@@ -412,5 +412,5 @@ def _inspect_z(path):
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        assert main(["inspect", "--bvh", str(path), "--up", "+z", "--facing", "-y", "--json"]) == 0
+        assert main(["inspect", "--bvh", str(path), "--up=+z", "--facing=-y", "--json"]) == 0
     return json.loads(buf.getvalue())
