@@ -5,123 +5,26 @@ model that plans and exports, and a BVH-out round trip in the same rig."""
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from jaxlrl.cli import main
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import (
     fk_numpy,
-    fk_tables,
     load_amc,
     load_asf,
     load_bvh,
     load_bvh_rig,
-    local_rotations,
     save_bvh,
 )
 
-#: CMU bone -> the re-rig's joint name. A BVH joint sits at its CMU bone's START, so the
-#: joint at CMU's fist (lhand's end) is the one for lfingers: it is named LeftHand.
-_NAMES = {"root": "mixamorig:Hips"}
-for _s, _S in (("l", "Left"), ("r", "Right")):
-    _NAMES.update(
-        {
-            f"{_s}hipjoint": f"mixamorig:{_S}HipJoint",
-            f"{_s}femur": f"mixamorig:{_S}UpLeg",
-            f"{_s}tibia": f"mixamorig:{_S}Leg",
-            f"{_s}foot": f"mixamorig:{_S}Foot",
-            f"{_s}toes": f"mixamorig:{_S}ToeBase",
-            f"{_s}clavicle": f"mixamorig:{_S}Shoulder",
-            f"{_s}humerus": f"mixamorig:{_S}Arm",
-            f"{_s}radius": f"mixamorig:{_S}ForeArm",
-            f"{_s}wrist": f"mixamorig:{_S}WristTwist",
-            f"{_s}hand": f"mixamorig:{_S}Palm",
-            f"{_s}fingers": f"mixamorig:{_S}Hand",
-            f"{_s}thumb": f"mixamorig:{_S}HandThumb1",
-        }
-    )
-_NAMES.update(
-    {
-        "lowerback": "mixamorig:Spine",
-        "upperback": "mixamorig:Spine1",
-        "thorax": "mixamorig:Spine2",
-        "lowerneck": "mixamorig:Neck",
-        "upperneck": "mixamorig:Neck1",
-        "head": "mixamorig:Head",
-    }
-)
-#: CMU data units -> cm (ASF length 0.45: inches = units / 0.45).
-_CM = 2.54 / 0.45
-
-
-def _fmt(v) -> str:
-    return " ".join(f"{x:.10g}" for x in v)
-
-
-#: y-up -> z-up (a quarter turn about x: +y -> +z, +z -> -y): a Blender-style rig.
-_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-
-
-def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0, z_up=False):
-    """CMU poses as a BVH of another rig: joints renamed (:data:`_NAMES`), lengths in cm,
-    every joint ``Zrotation Xrotation Yrotation`` (R = Rz·Rx·Ry) fitted to the ASF local
-    rotation C·M·C⁻¹, every ``step``-th frame (120 -> 60 fps); ``z_up``: the whole rig
-    turned by :data:`_Z_UP` (offsets B·o, rotations B·R·Bᵀ, root B·t). Returns the frames
-    written (CMU poses)."""
-    poses = np.asarray(poses)[::step]
-    tab = fk_tables(sk)
-    B = _Z_UP if z_up else np.eye(3)
-    L = B @ np.asarray(local_rotations(sk, poses)) @ B.T  # [N, J, 3, 3]
-    offsets, root_position = tab.offsets @ B.T, B @ tab.root_position
-    N, J = L.shape[:2]
-    # extrinsic y, x, z = Rz·Rx·Ry; columns (y, x, z) -> file order Z X Y
-    yxz = np.rad2deg(Rotation.from_matrix(L.reshape(-1, 3, 3)).as_euler("yxz")).reshape(N, J, 3)
-    zxy = np.unwrap(yxz[..., [2, 1, 0]], period=360.0, axis=0)
-    names, parents = sk.joint_names, sk.parents
-    kids: dict[int, list[int]] = {}
-    for j, p in enumerate(parents):
-        kids.setdefault(p, []).append(j)
-    out, order = ["HIERARCHY"], []
-    stack = [(0, 0, False)]
-    while stack:
-        j, depth, closing = stack.pop()
-        ind = "\t" * depth
-        if closing:
-            if not kids.get(j):
-                out += [
-                    f"{ind}\tEnd Site",
-                    f"{ind}\t{{",
-                    f"{ind}\t\tOFFSET {_fmt(offsets[j] * _CM)}",
-                    f"{ind}\t}}",
-                ]
-            out.append(ind + "}")
-            continue
-        order.append(j)
-        if j == 0:
-            out += [
-                f"ROOT {_NAMES['root']}",
-                "{",
-                f"\tOFFSET {_fmt(root_position * _CM)}",
-                "\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
-            ]
-        else:
-            out += [
-                f"{ind}JOINT {_NAMES[names[j]]}",
-                ind + "{",
-                f"{ind}\tOFFSET {_fmt(offsets[parents[j]] * _CM)}",
-                f"{ind}\tCHANNELS 3 Zrotation Xrotation Yrotation",
-            ]
-        stack.append((j, depth, True))
-        stack.extend((c, depth + 1, False) for c in reversed(kids.get(j, [])))
-    trans = poses[:, tab.trans_idx] @ B.T * _CM
-    rows = np.concatenate([trans, zxy[:, order].reshape(N, -1)], axis=1)
-    out += ["MOTION", f"Frames: {N}", f"Frame Time: {step / fps:.10g}"]
-    out += [_fmt(r) for r in rows]
-    path.write_text("\n".join(out) + "\n")
-    return poses
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+from _rerig import CM as _CM  # noqa: E402
+from _rerig import write_rerigged_bvh  # noqa: E402
 
 
 @pytest.fixture(scope="module")

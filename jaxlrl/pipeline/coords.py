@@ -9,8 +9,11 @@ Figure 6 threshold "z > 15", but states neither units nor origin. A *reading* fi
   axes with the origin at each pose's root (pelvis) joint, so a box sits at a height above
   the pelvis and a distance in front of it whatever the stance (a crouch lowers the pelvis).
 * ``units``: ``"data"`` (the skeleton's own length unit), ``"inch"``, ``"cm"`` or ``"m"``,
-  converted with the skeleton's ASF ``:units length`` (CMU: ``length 0.45``, so
-  inches = data / 0.45).
+  converted with the skeleton's :attr:`~jaxlrl.motion.Skeleton.length_unit`, its data units
+  per inch, which every rig knows: an ASF's ``:units length`` (CMU: ``length 0.45``, so
+  inches = data / 0.45), a BVH's declared or inferred unit (cm: 2.54, m: 0.0254, inch: 1;
+  :func:`jaxlrl.motion.load_bvh_rig`). The body frame is y up, +z facing on every rig (a
+  BVH rig's facing and up axis are detected or declared when it is read).
 
 Points are mapped into the task's reading, and the boxes are tested there, so a task file's
 numbers are used exactly as written.
@@ -77,7 +80,8 @@ READINGS = (DATA_READING, Reading("root", "data"), PAPER_READING, Reading("groun
 
 
 def unit_scale(units: str, length_unit: float) -> float:
-    """Factor taking skeleton data units to ``units`` (data = inches × ``length_unit``)."""
+    """Factor taking skeleton data units to ``units`` (data = inches × ``length_unit``; any
+    rig: ASF ``length 0.45``, BVH cm ``2.54``, m ``0.0254``)."""
     if not (np.isfinite(length_unit) and length_unit > 0):
         raise JaxlrlError(
             f"expected a positive skeleton length unit, got {length_unit!r}", field="length_unit"
