@@ -49,7 +49,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--facing",
         choices=("+x", "-x", "+y", "-y", "+z", "-z"),
-        help="BVH rest pose's facing axis, e.g. --facing=-y (default: detected, shoulder line x up)",
+        help="BVH rest pose's facing axis, e.g. --facing=-y (default: shoulder line x up)",
     )
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
