@@ -301,6 +301,12 @@ def arm_path(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
     mine, theirs = up(eff), set(up(other))
     k = next((i for i, j in enumerate(mine) if j in theirs and i > 0), len(mine) - 1)
     path = mine[: k + 1][::-1]  # spine ... fist
+    if len(path) < 2 or eff == other:
+        raise JaxlrlError(
+            f"the {side} fist {names[eff]!r} has no arm chain of its own (the fists "
+            f"{names[eff]!r} and {names[other]!r} share it); name the fist with --effector",
+            field="effector",
+        )
     rest = _rest(skeleton)
     keep = [path[0]]
     for j in path[1:]:
