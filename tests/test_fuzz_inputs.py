@@ -195,6 +195,11 @@ def _check_bvh(blob):
     out = _only_project_errors(motion.load_bvh, blob, ".bvh")
     if out is not None:
         _check_poses(out[1])
+        # the same file as fitting input: a rig, or a JaxlrlError naming the file
+        take = _only_project_errors(lambda p: motion.load_bvh_rig(p, units="inch"), blob, ".bvh")
+        if take is not None:
+            assert take.poses.shape[1] == take.skeleton.n_channels
+            motion.effector_index(take.skeleton, "left_fist")
 
 
 @given(data=st.data())
