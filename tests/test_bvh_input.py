@@ -5,6 +5,7 @@ model that plans and exports, and a BVH-out round trip in the same rig."""
 from __future__ import annotations
 
 import json
+import pickle
 import sys
 from pathlib import Path
 
@@ -200,6 +201,7 @@ def test_checkpointed_skeleton_round_trip_and_old_dicts(rerigged, cmu):
     rig = load_bvh_rig(rerigged[0]).skeleton
     assert skeleton_from_dict(json.loads(json.dumps(skeleton_to_dict(rig)))) == rig
     hash(rig)
+    assert pickle.loads(pickle.dumps(rig)) == rig
     old = skeleton_to_dict(cmu[0])  # a checkpoint written before BVH input
     keys = ("source_format", "unit", "unit_source", "root_name", "effectors", "forward", "up")
     for k in (*keys, "world"):
