@@ -116,7 +116,16 @@ def main_() -> None:
             s = json.loads((run / "summary.json").read_text())
             out["plan"] = {
                 "tasks": [
-                    {k: r[k] for k in ("name", "success_rate", "return_ratio", "path_length")}
+                    {
+                        k: r[k]
+                        for k in (
+                            "name",
+                            "success_rate",
+                            "return_ratio",
+                            "optimal_return",
+                            "path_length",
+                        )
+                    }
                     for r in s["tasks"]
                 ],
                 "exports": s["exports"],
