@@ -18,6 +18,7 @@ from jaxlrl.motion.fk import (
     rest_positions,
 )
 from jaxlrl.motion.ik import solve_ik
+from jaxlrl.motion.rig import effector_joint, shoulder_joint, skeleton_from_bvh
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
 from jaxlrl.motion.segment import (
     Candidate,
@@ -87,6 +88,9 @@ __all__ = [
     "Candidate",
     "BvhTake",
     "load_bvh_rig",
+    "skeleton_from_bvh",
+    "effector_joint",
+    "shoulder_joint",
     "Dataset",
     "default_skeleton",
     "make_punching_dataset",

@@ -25,14 +25,22 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 __all__ = [
+    "AXES",
     "BVH_UNITS",
     "EFFECTOR_ALIASES",
+    "arm_length",
     "arm_path",
+    "axis_name",
+    "axis_vector",
     "effector_joint",
     "find_joint",
     "infer_unit",
+    "rest_axes",
     "shoulder_joint",
     "skeleton_from_bvh",
+    "snap",
+    "standing_height",
+    "upright",
 ]
 
 #: Declared BVH length units -> data units per inch (``Skeleton.length_unit``).
