@@ -2,7 +2,7 @@
 
 from jaxlrl.motion.amc import load_amc, parse_amc, save_amc
 from jaxlrl.motion.asf import load_asf, parse_asf
-from jaxlrl.motion.bvh import BvhSkeleton, load_bvh, parse_bvh, save_bvh
+from jaxlrl.motion.bvh import BvhSkeleton, BvhTake, load_bvh, load_bvh_rig, parse_bvh, save_bvh
 from jaxlrl.motion.dataset import Dataset
 from jaxlrl.motion.fk import (
     EFFECTORS,
@@ -18,15 +18,20 @@ from jaxlrl.motion.fk import (
     rest_positions,
 )
 from jaxlrl.motion.ik import solve_ik
+from jaxlrl.motion.rig import effector_joint, shoulder_joint, skeleton_from_bvh
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
 from jaxlrl.motion.segment import (
+    Candidate,
     Punch,
     SegmentConfig,
     count_punches,
+    load_bvh_punches,
     load_cmu_punches,
     punch_signals,
+    punches_dataset,
     resample,
     segment_punches,
+    segment_report,
 )
 from jaxlrl.motion.skeleton import (
     Bone,
@@ -77,6 +82,15 @@ __all__ = [
     "punch_signals",
     "resample",
     "load_cmu_punches",
+    "load_bvh_punches",
+    "punches_dataset",
+    "segment_report",
+    "Candidate",
+    "BvhTake",
+    "load_bvh_rig",
+    "skeleton_from_bvh",
+    "effector_joint",
+    "shoulder_joint",
     "Dataset",
     "default_skeleton",
     "make_punching_dataset",

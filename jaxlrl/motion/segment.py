@@ -46,8 +46,8 @@ class SegmentConfig:
       high_min: fist height above (median shoulder height + this·arm length) -> "high"
         (head level).
       low_max: fist height below (median shoulder height + this·arm length) -> "low".
-      crouch_drop: root lowered by more than this fraction of its median height and the
-        fist not high -> "low".
+      crouch_drop: pelvis (root above the floor) lowered by more than this fraction
+        of its median height and the fist not high -> "low".
     """
 
     ext_threshold: float = 0.78
@@ -65,11 +65,13 @@ def _heading_frame_rel(
     skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str
 ) -> np.ndarray:
     """(fist − shoulder) rotated into the per-frame heading frame, [N, 3]."""
+    from jaxlrl.motion.fk import effector_index
+    from jaxlrl.motion.rig import shoulder_joint
     from jaxlrl.motion.root import root_heading
 
     th = root_heading(skeleton, poses)
-    sh = X[:, skeleton.joint_index(side[0] + "clavicle")]
-    fi = X[:, skeleton.joint_index(side[0] + "hand")]
+    sh = X[:, shoulder_joint(skeleton, side)]
+    fi = X[:, effector_index(skeleton, f"{side}_fist")]
     d = fi - sh
     c, s = np.cos(th), np.sin(th)
     # rotate by -theta about y: x' = c x - s z, z' = s x + c z
@@ -77,9 +79,11 @@ def _heading_frame_rel(
 
 
 def arm_length(skeleton: Skeleton, side: str) -> float:
-    return float(
-        sum(skeleton.bone(side[0] + n).length for n in ("humerus", "radius", "wrist", "hand"))
-    )
+    """Rest length of the arm, shoulder to fist (data units; CMU: humerus + radius + wrist +
+    hand), on any rig (:func:`jaxlrl.motion.rig.arm_length`)."""
+    from jaxlrl.motion.rig import arm_length as _arm_length
+
+    return _arm_length(skeleton, side)
 
 
 def punch_signals(
@@ -87,31 +91,45 @@ def punch_signals(
 ) -> dict:
     """Per-frame signals used by the segmenter (also drawn by ``plot_segmentation``).
 
+    Lengths are in arm lengths and times in seconds, so the same settings serve any unit,
+    scale and frame rate.
+
     Returns dict with, per side ``"left"``/``"right"``: ``ext`` [N], ``fwd`` [N], ``height`` [N]
-    (fist minus shoulder height, arm lengths), ``fist_y`` [N] (data units); and ``root_y`` [N].
+    (fist minus shoulder height, arm lengths), ``fist_y`` [N] (data units); ``root_y`` [N]
+    (data units) and ``pelvis`` [N] (root height above the floor: the median over frames of
+    the lowest joint, so the file's origin does not matter).
     """
-    from jaxlrl.motion.fk import fk_numpy
+    from jaxlrl.motion.fk import effector_index, fk_numpy
+    from jaxlrl.motion.rig import shoulder_joint
 
     poses = np.asarray(poses, dtype=np.float64)
     X = fk_numpy(skeleton, poses)
     w = max(1, int(round(cfg.smooth * fps)))
     ker = np.ones(w) / w
-    out = {"root_y": X[:, 0, 1]}
+    floor = float(np.median(X[:, :, 1].min(axis=1)))  # the take's lowest joint, typically
+    out = {"root_y": X[:, 0, 1], "pelvis": X[:, 0, 1] - floor}
     for side in ("left", "right"):
-        rel = _heading_frame_rel(skeleton, X, poses, side) / arm_length(skeleton, side)
+        arm = arm_length(skeleton, side)
+        rel = _heading_frame_rel(skeleton, X, poses, side) / arm
         ext = np.linalg.norm(rel, axis=1)
         if w > 1:
             ext = np.convolve(np.pad(ext, (w // 2, w - 1 - w // 2), mode="edge"), ker, mode="valid")
-        sh_y = X[:, skeleton.joint_index(side[0] + "clavicle"), 1]
-        fist_y = X[:, skeleton.joint_index(side[0] + "hand"), 1]
-        height = (fist_y - np.median(sh_y)) / arm_length(skeleton, side)
-        out[side] = {
-            "ext": ext,
-            "fwd": rel[:, 2],
-            "height": height,
-            "fist_y": X[:, skeleton.joint_index(side[0] + "hand"), 1],
-        }
+        sh_y = X[:, shoulder_joint(skeleton, side), 1]
+        fist_y = X[:, effector_index(skeleton, f"{side}_fist"), 1]
+        height = (fist_y - np.median(sh_y)) / arm
+        out[side] = {"ext": ext, "fwd": rel[:, 2], "height": height, "fist_y": fist_y}
     return out
+
+
+class Candidate(NamedTuple):
+    """A peak of the extension signal the segmenter looked at (native frames)."""
+
+    hand: str
+    peak: int
+    ext: float  # extension at the peak (arm lengths)
+    fwd: float  # forward reach at the peak (arm lengths)
+    accepted: bool
+    reason: str  # why it was rejected ("" when accepted)
 
 
 def segment_punches(
@@ -126,7 +144,8 @@ def segment_punches(
     """Find punches in a continuous take.
 
     Args:
-      skeleton: the take's skeleton (needs l/r clavicle, humerus, radius, wrist, hand).
+      skeleton: the take's skeleton (any rig: fists and shoulders found by
+        :mod:`jaxlrl.motion.rig`).
       poses: [N, D] the take.
       fps: its frame rate.
       take: name stored in each :class:`Punch`.
@@ -135,6 +154,32 @@ def segment_punches(
 
     Returns:
       punches sorted by strike frame.
+    """
+    return segment_report(skeleton, poses, fps, take=take, cfg=cfg, signals=signals)[0]
+
+
+#: Peaks of the extension below this (arm lengths) are not reported as candidates.
+REPORT_FLOOR = 0.5
+
+
+def segment_report(
+    skeleton: Skeleton,
+    poses,
+    fps: float = 120.0,
+    *,
+    take: str = "",
+    cfg: SegmentConfig = SegmentConfig(),
+    signals: dict | None = None,
+) -> tuple[list[Punch], list[Candidate]]:
+    """:func:`segment_punches` plus every candidate it looked at and why it was rejected.
+
+    A candidate is a frame where a hand's extension is the largest within ``min_gap`` on
+    both sides and at least :data:`REPORT_FLOOR` arm lengths. Rejection reasons:
+    ``"extension < ext_threshold"``, ``"forward reach < fwd_threshold"``, ``"plateau
+    (same peak)"``, ``"rise from guard < prominence"``, ``"cut at the take's edge"``.
+
+    Returns:
+      ``(punches sorted by strike frame, candidates sorted by frame)``.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
@@ -145,37 +190,52 @@ def segment_punches(
     N = len(poses)
     gap = max(1, int(round(cfg.min_gap * fps)))
     half = max(2, int(round(cfg.max_half * fps)))
-    root_med = float(np.median(sig["root_y"]))
+    pelvis = sig.get("pelvis", sig["root_y"])
+    pelvis_med = float(np.median(pelvis))
     found: list[Punch] = []
+    seen: list[Candidate] = []
     for side in ("left", "right"):
         ext, fwd, hgt = sig[side]["ext"], sig[side]["fwd"], sig[side]["height"]
         cand = []
         for t in range(1, N - 1):
             lo, hi = max(0, t - gap), min(N, t + gap + 1)
-            if (
-                ext[t] < cfg.ext_threshold
-                or fwd[t] < cfg.fwd_threshold
-                or ext[t] < ext[lo:hi].max()
-            ):
+            if ext[t] < ext[lo:hi].max() or ext[t] < REPORT_FLOOR:
+                continue
+
+            def reject(why, t=t, side=side, ext=ext, fwd=fwd):
+                seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), False, why))
+
+            if ext[t] < cfg.ext_threshold:
+                reject("extension < ext_threshold")
+                continue
+            if fwd[t] < cfg.fwd_threshold:
+                reject("forward reach < fwd_threshold")
                 continue
             if cand and t - cand[-1] <= gap:  # plateau: keep the first
+                reject("plateau (same peak)")
                 continue
             s0 = max(0, t - half)
             start = s0 + int(np.argmin(ext[s0 : t + 1]))
             e1 = min(N, t + half + 1)
             end = t + int(np.argmin(ext[t:e1])) + 1
-            if ext[t] - ext[start] < cfg.prominence or start >= t or end - 1 <= t:
+            if start >= t or end - 1 <= t:
+                reject("cut at the take's edge")
+                continue
+            if ext[t] - ext[start] < cfg.prominence:
+                reject("rise from guard < prominence")
                 continue
             cand.append(t)
-            crouch = sig["root_y"][t] < root_med * (1 - cfg.crouch_drop)
-            if hgt[t] < cfg.low_max or (crouch and hgt[t] < cfg.high_min):
+            seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), True, ""))
+            h_t = float(hgt[t])
+            crouch = pelvis[t] < pelvis_med * (1 - cfg.crouch_drop)
+            if h_t < cfg.low_max or (crouch and h_t < cfg.high_min):
                 height = "low"
-            elif hgt[t] > cfg.high_min:
+            elif h_t > cfg.high_min:
                 height = "high"
             else:
                 height = "middle"
             found.append(Punch(side, height, start, end, take, t))
-    return sorted(found, key=lambda p: p.peak)
+    return sorted(found, key=lambda p: p.peak), sorted(seen, key=lambda c: c.peak)
 
 
 def count_punches(punches: Sequence[Punch]) -> dict[str, dict[str, int]]:
@@ -202,6 +262,52 @@ def resample(poses, fps_in: float, fps_out: float) -> np.ndarray:
     return np.stack([np.interp(t_out, t_in, poses[:, d]) for d in range(poses.shape[1])], axis=1)
 
 
+def punches_dataset(
+    skeleton: Skeleton,
+    takes: Sequence[tuple[str, np.ndarray, float]],
+    *,
+    fps: float = 30.0,
+    mirror: bool = True,
+    cfg: SegmentConfig = SegmentConfig(),
+    file: str | None = None,
+):
+    """Segment continuous takes of one rig into a punch :class:`~jaxlrl.motion.Dataset`.
+
+    Args:
+      skeleton: the rig.
+      takes: ``(name, poses [N, D] with unwrapped root angles, frame rate)`` per take.
+      fps: output frame rate.
+      mirror: mirror right-hand punches onto the left side (labels get ``mirrored: True``,
+        ``hand: "left"``); otherwise keep them as right-hand sequences.
+      cfg: segmenter settings.
+      file: named in the error when no punch is found.
+    """
+    from jaxlrl.motion.dataset import Dataset
+    from jaxlrl.motion.root import to_body_frame
+
+    seqs, labels, frames = [], [], []
+    for take, poses, source_fps in takes:
+        for p in segment_punches(skeleton, poses, source_fps, take=take, cfg=cfg):
+            seg = resample(poses[p.start : p.end], source_fps, fps)
+            mirrored = mirror and p.hand == "right"
+            if mirrored:
+                seg = mirror_poses(skeleton, seg)
+            body, fr = to_body_frame(skeleton, seg)
+            seqs.append(body)
+            frames.append(fr)
+            labels.append(
+                {
+                    "pattern": p.height,
+                    "hand": "left" if mirrored else p.hand,
+                    "mirrored": bool(mirrored),
+                    "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})",
+                }
+            )
+    if not seqs:
+        raise JaxlrlError("no punches found in the given takes", file=file)
+    return Dataset.from_sequences(skeleton, seqs, fps=fps, labels=labels, frames=frames)
+
+
 def load_cmu_punches(
     asf: str | os.PathLike,
     amcs: Sequence[str | os.PathLike],
@@ -217,8 +323,7 @@ def load_cmu_punches(
       asf: skeleton file.
       amcs: take files (``source_fps`` each, 120 for CMU).
       fps: output frame rate.
-      mirror: mirror right-hand punches onto the left side (labels get ``mirrored: True``,
-        ``hand: "left"``); otherwise keep them as right-hand sequences.
+      mirror: mirror right-hand punches onto the left side.
       source_fps: the takes' frame rate.
       cfg: segmenter settings.
 
@@ -227,33 +332,51 @@ def load_cmu_punches(
     """
     from jaxlrl.motion.amc import load_amc
     from jaxlrl.motion.asf import load_asf
-    from jaxlrl.motion.dataset import Dataset
-    from jaxlrl.motion.root import to_body_frame, unwrap_root
+    from jaxlrl.motion.root import unwrap_root
 
     sk = load_asf(asf)
-    seqs, labels, frames = [], [], []
-    for path in amcs:
-        take = Path(path).stem
-        poses = unwrap_root(sk, load_amc(path, sk))
-        for p in segment_punches(sk, poses, source_fps, take=take, cfg=cfg):
-            seg = poses[p.start : p.end]
-            seg = resample(seg, source_fps, fps)
-            mirrored = mirror and p.hand == "right"
-            if mirrored:
-                seg = mirror_poses(sk, seg)
-            body, fr = to_body_frame(sk, seg)
-            seqs.append(body)
-            frames.append(fr)
-            labels.append(
-                {
-                    "pattern": p.height,
-                    "hand": "left" if mirrored else p.hand,
-                    "mirrored": bool(mirrored),
-                    "source": f"{take}:{p.start}-{p.end}@{source_fps:g}fps ({p.hand})",
-                }
+    takes = [(Path(p).stem, unwrap_root(sk, load_amc(p, sk)), source_fps) for p in amcs]
+    return punches_dataset(
+        sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(amcs[0]) if amcs else None
+    )
+
+
+def load_bvh_punches(
+    paths: Sequence[str | os.PathLike],
+    *,
+    units: str | None = None,
+    effector: str | None = None,
+    up: str | None = None,
+    facing: str | None = None,
+    fps: float = 30.0,
+    mirror: bool = True,
+    cfg: SegmentConfig = SegmentConfig(),
+):
+    """BVH takes of one rig (:func:`jaxlrl.motion.bvh.load_bvh_rig`) segmented into punches.
+
+    Args:
+      paths: BVH files; every file must have the first file's hierarchy.
+      units, effector, up, facing: see :func:`~jaxlrl.motion.bvh.load_bvh_rig`.
+      fps, mirror, cfg: see :func:`punches_dataset`.
+
+    Returns:
+      ``(dataset, notes)``: the :class:`~jaxlrl.motion.dataset.Dataset` and the first file's
+      notes (unit, effector, facing).
+    """
+    from jaxlrl.motion.bvh import load_bvh_rig
+    from jaxlrl.motion.root import unwrap_root
+
+    if not paths:
+        raise JaxlrlError("expected at least one BVH file", field="--bvh")
+    takes, sk, notes = [], None, ()
+    for path in paths:
+        take = load_bvh_rig(path, units=units, effector=effector, up=up, facing=facing)
+        if sk is None:
+            sk, notes = take.skeleton, take.notes
+        elif take.skeleton.channel_names != sk.channel_names or take.skeleton.bones != sk.bones:
+            raise JaxlrlError(
+                f"hierarchy differs from {Path(paths[0]).name}'s (one rig per fit)", file=path
             )
-    if not seqs:
-        raise JaxlrlError(
-            "no punches found in the given takes", file=str(amcs[0]) if amcs else None
-        )
-    return Dataset.from_sequences(sk, seqs, fps=fps, labels=labels, frames=frames)
+        takes.append((Path(path).stem, unwrap_root(sk, take.poses), take.fps))
+    ds = punches_dataset(sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(paths[0]))
+    return ds, notes
