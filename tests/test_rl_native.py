@@ -100,6 +100,71 @@ def test_native_equals_reference_optimistic(setup):
 
 
 @needs_native
+def test_native_equals_reference_diverging(setup):
+    """Accumulating traces that diverge (α = 1, γλ = .99, a huge optimistic start: the
+    TD errors are ~1e34 and α times a pair's summed trace passes 2) overflow Q to inf and
+    then NaN while the ring evicts pairs (K < episode length): the kernel still equals the
+    reference, NaN for NaN."""
+    cfg = LearnerConfig(
+        impl="sparse",
+        episodes=8,
+        max_steps=60,
+        eval_every=4,
+        alpha=1.0,
+        gamma=0.99,
+        lam=1.0,
+        epsilon=0.3,
+        q_init=1e36,
+        trace_len=20,
+    )
+    ref, nat = _both(setup, cfg, [0, 1, 2, 3])
+    assert np.isnan(np.asarray(ref.q)).any()
+    for name in ref._fields:
+        np.testing.assert_array_equal(getattr(nat, name), getattr(ref, name), err_msg=name)
+
+
+@needs_native
+def test_native_equals_reference_non_finite_q(setup):
+    """A block started from Q-tables holding NaN and ±inf beside finite values, with stale
+    pairs in the rings: argmax ranks NaN first (XLA's argmax, in ε-greedy's cyclic order and
+    on the greedy path), and a non-finite step reaches the pairs of every ring slot (XLA's
+    scatter adds ``step * 0 = NaN`` to the slots of earlier episodes too)."""
+    mdp, arrays, starts = setup
+    cfg = LearnerConfig(impl="sparse", episodes=6, max_steps=30, trace_len=8, kernel="xla")
+    ncfg = dataclasses.replace(cfg, kernel="native")
+    env = batch_mod._device_env(mdp, arrays, cfg)
+    tidx, sidx, _ = batch_layout(3, 2)
+    keys = make_keys([4, 5])[sidx]
+    st, ti = jnp.asarray(starts[tidx], jnp.int32), jnp.asarray(tidx)
+    fns = make_run(cfg, *np.shape(mdp.next_state))
+    state = jax.jit(lambda k: fns.run_block(fns.init(k, st).learner, k, ti, st, env, 2, 0))(keys)
+    assert (np.asarray(state.trace.s) != 0).any()  # the rings hold the pairs of episode 2
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=state.q.shape).astype(np.float32)
+    pick = rng.random(q.shape)
+    q[pick < 0.03] = np.nan
+    q[(pick >= 0.03) & (pick < 0.05)] = np.inf
+    q[(pick >= 0.05) & (pick < 0.07)] = -np.inf
+    state = state._replace(q=jnp.asarray(q))
+    ref = jax.jit(lambda ls: fns.run_block(ls, keys, ti, st, env, jnp.int32(6), jnp.int32(0)))(
+        state
+    )
+    nat = make_run(ncfg, *np.shape(mdp.next_state)).run_block(
+        state, keys, ti, st, env, jnp.int32(6), jnp.int32(0)
+    )
+    assert np.isnan(np.asarray(ref.q)).sum() > np.isnan(q).sum()
+    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(nat)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    path = jax.jit(
+        jax.vmap(lambda qq, t, s0: batch_mod._greedy(env[0], _task(env, t), qq, s0, 31, 0.9))
+    )
+    p_ref = path(ref.q, ti, st)
+    p_nat = native.greedy(ref.q, ti, st, env, 31, 0.9)
+    np.testing.assert_array_equal(np.asarray(p_nat[0]), np.asarray(p_ref[0]))
+    np.testing.assert_array_equal(np.asarray(p_nat[1]), np.asarray(p_ref[3]))
+
+
+@needs_native
 def test_native_equals_reference_float64(setup):
     cfg = LearnerConfig(impl="sparse", episodes=10, max_steps=40, eval_every=5, dtype="float64")
     ref, nat = _both(setup, cfg, [5, 6])

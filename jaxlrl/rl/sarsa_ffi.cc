@@ -17,7 +17,12 @@
 // slots written since its episode began are visited (every other slot holds e = 0 exactly,
 // since the trace decay is 0 on the step that ends an episode, and Q + alpha delta * 0 == Q:
 // adding +-0 changes no value; only a Q of -0, from q_init = -0.0, could turn +0 in the
-// reference, an equal value), which skips no non-zero term. Learners are independent, so they
+// reference, an equal value), which skips no non-zero term. That holds for a finite step only:
+// once a learner's Q-table has overflowed (inf, then NaN: accumulating traces diverge when
+// alpha times a pair's summed trace passes 2, e.g. alpha = .5, gamma lambda = .94 on a learner
+// pacing between two states), step * 0 is NaN and the reference writes it to the pairs of
+// every slot, live or not; the kernel then visits all K slots in index order as well. Argmax
+// ranks NaN first, as XLA's does (ArgmaxFrom). Learners are independent, so they
 // are split over `threads` worker threads (an atomic counter hands out learners); results
 // do not depend on the split.
 //
@@ -81,23 +86,35 @@ inline void Words(bool threefry, uint32_t k0, uint32_t k1, uint32_t counter, uin
   *w1 = LowBias32(*w0 ^ (k1 + 0x9E3779B9u));
 }
 
+// jnp.argmax over row[first], row[first + 1], ... (cyclic, A entries): the first maximum, or
+// the first NaN when there is one (XLA's argmax ranks NaN above every number). A learner whose
+// Q-table overflowed (accumulating traces with a large alpha * sum of traces diverge) has NaN
+// entries; a plain `>` scan would skip them where the reference picks them.
+template <typename T>
+inline int32_t ArgmaxFrom(const T* row, int32_t A, int32_t first) {
+  int32_t best = first;
+  T bv = row[first];
+  if (std::isnan(bv)) return best;
+  for (int32_t i = 1; i < A; ++i) {
+    int32_t b = first + i;
+    if (b >= A) b -= A;
+    const T v = row[b];
+    if (std::isnan(v)) return b;
+    if (v > bv) {
+      bv = v;
+      best = b;
+    }
+  }
+  return best;
+}
+
 // jaxlrl.rl.egreedy: explore iff u < eps, else the first maximum in cyclic order from a_rand.
 template <typename T>
 inline int32_t EGreedy(const T* row, int32_t A, uint32_t w, float eps) {
   const int32_t a_rand = static_cast<int32_t>(w % static_cast<uint32_t>(A));
   const float u = static_cast<float>(w >> 8) * 5.9604644775390625e-08f;  // 2^-24
   if (u < eps) return a_rand;
-  int32_t best = a_rand;
-  T bv = row[a_rand];
-  for (int32_t i = 1; i < A; ++i) {
-    int32_t b = a_rand + i;
-    if (b >= A) b -= A;
-    if (row[b] > bv) {
-      bv = row[b];
-      best = b;
-    }
-  }
-  return best;
+  return ArgmaxFrom(row, A, a_rand);
 }
 
 template <typename T>
@@ -211,8 +228,12 @@ void RunLearner(const Block<T>& j, int64_t b, Scratch<T>* scratch) {
     ta[ptr] = a;
     idx[ptr] = sa;
     te[ptr] = one;
-    AddTraces(q, idx, te, lo, ptr + 1, step);
-    AddTraces(q, idx, te, lo2, K, step);
+    if (std::isfinite(step)) {
+      AddTraces(q, idx, te, lo, ptr + 1, step);
+      AddTraces(q, idx, te, lo2, K, step);
+    } else {  // step * 0 is NaN: the reference's dead slots (e == 0) turn their pairs NaN too
+      AddTraces(q, idx, te, 0, K, step);
+    }
     if (end) {  // decay 0: every slot is cleared
       std::fill(te, te + K, zero);
     } else {
@@ -394,9 +415,7 @@ ffi::Error Greedy(ffi::RemainingArgs args, ffi::RemainingRets rets, double gamma
         continue;
       }
       const T* row = qb + static_cast<int64_t>(s) * A;
-      int32_t a = 0;
-      for (int32_t k = 1; k < A; ++k)
-        if (row[k] > row[a]) a = k;
+      const int32_t a = ArgmaxFrom(row, static_cast<int32_t>(A), 0);
       int32_t s2 = next_state[static_cast<int64_t>(s) * A + a];
       T r;
       if (blocked[s2]) {
