@@ -142,6 +142,149 @@ def _floor_fns(n):
     return fns
 
 
+def _breakdown_fns(y, s, cfg):
+    """The GPLVM evaluation of ``cfg`` (objective + exact gradient) cut into its passes, each
+    a callable returning its own seconds, timed alone at the same size (see
+    :func:`_time_breakdown`):
+
+    * ``kernel_build``: ``K = RBF(X) + white + jitter`` (XLA, jitted, as in the objective);
+    * ``potrf``, ``trtri``, ``lauum``: the native kernel's recursive Cholesky, triangular
+      inverse and ``WᵀW`` (K⁻¹), each in place on a prepared copy (the copy is not timed);
+    * ``alpha_symm``: ``α = K⁻¹R`` (``dsymm``, 2N²D flops) and ``w_syrk``: ``D·K⁻¹ − ααᵀ``
+      in place (``dsyrk``, N²D flops), through SciPy's OpenBLAS, which the kernel calls;
+    * ``gp_ffi``: the whole native likelihood call (value, ``2G`` packed beside K, α) in a
+      jitted function that owns K's buffer (donated; the fresh copy is not timed): the five
+      passes above plus the log-determinant and ``tr(RᵀK⁻¹R)``;
+    * ``kernel_vjp``: the RBF kernel's VJP from the packed buffer (``jaxlrl_rbf_vjp``: dX,
+      d log v, d log γ, the bias and diagonal terms in one pass), jitted; and
+      ``kernel_vjp_xla``, the XLA VJP the objective ran before (``rbf_gram``'s, on a
+      separate K: six ``N²`` passes), for comparison, not part of the sum;
+    * ``copy_nn``: one ``N×N`` float64 copy (what the unfused objective added: XLA kept K
+      for the kernel's VJP while the native call overwrote it), not part of the sum;
+    * ``dispatch``: a jitted call that takes the evaluation's operands and does nothing.
+    """
+    import scipy.linalg
+
+    from jaxlrl.latent.gplvm import obs_parts
+    from jaxlrl.latent.kernels import RBF_BOUNDS, _rbf_gram_bwd, clamp_log, rbf_gram
+    from jaxlrl.latent.likelihood import _native, _native_packed, _rbf_vjp_native
+
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data, jnp.asarray(prep.x0))
+    p = jax.tree_util.tree_map(lambda a: a[0], st.params)
+    data, jitter = prep.data, cfg.jitter
+    build = jax.jit(lambda p: obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter))
+    k, r, _ = jax.block_until_ready(build(p))
+    k_np, r_np = np.asarray(k), np.asarray(r)
+    d = r_np.shape[1]
+    gp = jax.jit(_native_packed, donate_argnums=0)
+    _, packed, _ = jax.block_until_ready(gp(jnp.array(k, copy=True), r))
+    ky = clamp_log(p.ky, RBF_BOUNDS)
+    hyp = jnp.stack([jnp.exp(ky.log_var), jnp.exp(ky.log_gamma), jnp.zeros(())])
+    vjp = jax.jit(_rbf_vjp_native)
+    jax.block_until_ready(vjp(packed, p.x, hyp))
+    _, gk, _ = jax.jit(lambda k, r: _native(k, r, True))(k, r)
+    k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
+    vjp_xla = jax.jit(lambda x, k, lg, g: _rbf_gram_bwd((x, k, lg), g))
+    jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+    nothing = jax.jit(lambda p, data: p.x[0, 0])
+    jax.block_until_ready(nothing(p, data))
+    lib = native.load()
+    dsymm, dsyrk = scipy.linalg.get_blas_funcs(("symm", "syrk"), (k_np,))
+    kf = np.asfortranarray(k_np)
+    src = kf.copy(order="F")
+    lib.potrf(src)
+    chol = src.copy(order="F")
+    lib.trtri(src)
+    linv = src.copy(order="F")
+    lib.lauum(src)
+    kinv = src  # lower triangle: K⁻¹
+    alpha = dsymm(1.0, kinv, r_np, side=0, lower=1)
+    work = np.empty_like(kf)
+    out = np.empty_like(kf)
+    threads = loop_blas_threads(prep.spec, 1)
+
+    def in_place(fn, start):
+        def run():
+            np.copyto(work, start)  # untimed set-up
+            t = time.perf_counter()
+            with blas_threads(threads):
+                fn(work)
+            return time.perf_counter() - t
+
+        return run
+
+    def timed(fn, setup=lambda: None):
+        def run():
+            arg = setup()
+            t = time.perf_counter()
+            with blas_threads(threads):
+                fn(arg)
+            return time.perf_counter() - t
+
+        return run
+
+    def fresh_k():
+        return jax.block_until_ready(jnp.array(k, copy=True))
+
+    return {
+        "kernel_build": timed(lambda _: jax.block_until_ready(build(p))),
+        "potrf": in_place(lib.potrf, kf),
+        "trtri": in_place(lib.trtri, chol),
+        "lauum": in_place(lib.lauum, linv),
+        "alpha_symm": timed(lambda _: dsymm(1.0, kinv, r_np, side=0, lower=1)),
+        "w_syrk": in_place(
+            lambda w: dsyrk(-1.0, alpha, beta=float(d), c=w, trans=0, lower=1, overwrite_c=1),
+            kinv,
+        ),
+        "gp_ffi": timed(lambda kk: jax.block_until_ready(gp(kk, r)), fresh_k),
+        "kernel_vjp": timed(lambda _: jax.block_until_ready(vjp(packed, p.x, hyp))),
+        "kernel_vjp_xla": timed(
+            lambda _: jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+        ),
+        "copy_nn": timed(lambda _: np.copyto(out, kf)),
+        "dispatch": timed(lambda _: jax.block_until_ready(nothing(p, data))),
+    }
+
+
+def _time_breakdown(y, s, cfg, total_fn, args, res):
+    """Times the passes of :func:`_breakdown_fns` round-robin with the whole evaluation
+    (``total_fn``), each after ``args.gap`` s idle; records medians (``eval_breakdown_s``;
+    minima in ``eval_breakdown_min_s``), their sum over the passes the evaluation runs once
+    each (``eval_breakdown_sum_s``: ``kernel_build``, ``gp_ffi``, ``kernel_vjp``,
+    ``dispatch``), the evaluation's own median in the same rounds
+    (``eval_breakdown_total_s``) and what ``gp_ffi`` spends beyond its five BLAS/LAPACK
+    passes (``eval_breakdown_ffi_rest_s``)."""
+    parts = _breakdown_fns(y, s, cfg)
+    times = {k: [] for k in (*parts, "total")}
+    for _ in range(args.rounds):
+        for name, fn in parts.items():
+            time.sleep(args.gap)
+            times[name].append(fn())
+        time.sleep(args.gap)
+        t = time.perf_counter()
+        total_fn()
+        times["total"].append(time.perf_counter() - t)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    res["eval_breakdown_s"] = {k: med[k] for k in parts}
+    res["eval_breakdown_min_s"] = {k: float(np.min(times[k])) for k in parts}
+    once = ("kernel_build", "gp_ffi", "kernel_vjp", "dispatch")
+    res["eval_breakdown_sum_s"] = float(sum(med[k] for k in once))
+    res["eval_breakdown_total_s"] = med["total"]
+    blas = ("potrf", "trtri", "lauum", "alpha_symm", "w_syrk")
+    res["eval_breakdown_ffi_rest_s"] = med["gp_ffi"] - sum(med[k] for k in blas)
+    print(
+        "breakdown",
+        res["eval_breakdown_s"],
+        "sum",
+        res["eval_breakdown_sum_s"],
+        "total",
+        med["total"],
+        flush=True,
+    )
+
+
 def _gpy_model(y):
     try:
         import GPy
@@ -185,6 +328,11 @@ def _parse_args(argv):
         type=int,
         default=2,
         help="alternating rounds of batched / sequential restarts (min reported)",
+    )
+    ap.add_argument(
+        "--breakdown-only",
+        action="store_true",
+        help="time only the GPLVM evaluation's passes (eval_breakdown_s); prints, writes nothing",
     )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     return ap.parse_args(argv)
@@ -425,8 +573,12 @@ def main(argv=None):
     )
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
+    if args.breakdown_only:
+        _time_breakdown(y, s, cfg_gp, _eval_fn(y, s, cfg_gp), args, res)
+        return 0
     contenders = _contenders(y, s, cfg_gp, gpy, res)
     _time_evaluations(contenders, args, gpy, res)
+    _time_breakdown(y, s, cfg_gp, contenders["gplvm"], args, res)
     _time_gpy_fit(gpy, iters, res)
     panels = _time_fits(y, s, cfg_gp, iters, gpy, res)
     _save_maps(panels, s, groups, args.out)

@@ -264,3 +264,96 @@ def test_blas_threads_restores_the_process_state():
     assert _blas_counts() == before
     with blas_threads(None):
         assert _blas_counts() == before
+
+
+def _rbf_case(n=60, q=2, d=5, seed=3):
+    assert native.load() is not None
+    rng = np.random.default_rng(seed)
+    x = jnp.asarray(rng.normal(size=(n, q)))
+    r = jnp.asarray(rng.normal(size=(n, d)))
+    hyp = tuple(jnp.float64(v) for v in (0.3, -0.4, 0.05, 0.02, 1e-8))  # lv, lg, b, white, jit
+    return x, hyp, r
+
+
+def _rbf_unfused(x, lv, lg, b, white, jit, r):
+    from jaxlrl.latent.kernels import add_diagonal, rbf_gram
+
+    k = add_diagonal(add_diagonal(rbf_gram(x, lv, lg) + b, white), jit)
+    return gp_nll(k, r, impl="native")
+
+
+@pytest.mark.skipif(not NATIVE_ON, reason="native kernel disabled")
+@pytest.mark.parametrize("q", [2, 3])
+def test_gp_nll_rbf_equals_kernel_then_likelihood(q):
+    """The fused kernel + likelihood: the unfused composition's value (bit for bit: the same
+    K, the same factorisation) and gradient in every argument (to rounding), under jit and
+    vmap."""
+    from jaxlrl.latent.likelihood import gp_nll_rbf
+
+    x, hyp, r = _rbf_case(q=q)
+    args = (x, *hyp, r)
+    argnums = tuple(range(7))
+    v1, g1 = jax.jit(jax.value_and_grad(gp_nll_rbf, argnums=argnums))(*args)
+    v2, g2 = jax.jit(jax.value_and_grad(_rbf_unfused, argnums=argnums))(*args)
+    assert v1 == v2
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+    xs = jnp.stack([x, 1.3 * x])
+    gv = jax.jit(jax.vmap(jax.grad(gp_nll_rbf), in_axes=(0, *[None] * 6)))(xs, *hyp, r)
+    for i in range(2):
+        one = jax.grad(gp_nll_rbf)(xs[i], *hyp, r)
+        np.testing.assert_allclose(gv[i], one, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(one))))
+
+
+@pytest.mark.skipif(not NATIVE_ON, reason="native kernel disabled")
+def test_gp_nll_rbf_gradient_numerics():
+    from jaxlrl.latent.likelihood import gp_nll_rbf
+
+    x, hyp, r = _rbf_case(n=25, q=2, d=3)
+    check_grads(gp_nll_rbf, (x, *hyp[:4], jnp.float64(0.01), r), order=1, modes=["rev"], eps=1e-6)
+
+
+@pytest.mark.skipif(not NATIVE_ON, reason="native kernel disabled")
+def test_gp_nll_rbf_other_platform_branches_equal_native():
+    """The XLA branches (GPU, other platforms) of the packed likelihood and the kernel VJP
+    give what the native ones give (run here on CPU, called directly)."""
+    from jaxlrl.latent import likelihood as lik
+
+    x, (lv, lg, b, white, jit), r = _rbf_case()
+    k = lik._rbf_k(x, lv, lg, b, white, jit)
+    vn, pn, an = jax.jit(lik._native_packed)(k, r)
+    vx, px, ax = jax.jit(lik._xla_packed)(k, r)
+    np.testing.assert_allclose(vx, vn, rtol=1e-12)
+    np.testing.assert_allclose(px, pn, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(pn))))
+    np.testing.assert_array_equal(np.tril(pn, -1), np.tril(np.asarray(k), -1))  # K kept
+    hyp = jnp.stack([jnp.exp(lv), jnp.exp(lg), b])
+    dn, sn = jax.jit(lik._rbf_vjp_native)(pn, x, hyp)
+    dx, sx = jax.jit(lik._rbf_vjp_xla)(pn, x, hyp)
+    np.testing.assert_allclose(dx, dn, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(dn))))
+    np.testing.assert_allclose(sx, sn, rtol=1e-9)
+
+
+@pytest.mark.skipif(not NATIVE_ON, reason="native kernel disabled")
+def test_gp_nll_rbf_nonpositive_gives_nonfinite():
+    from jaxlrl.latent.likelihood import gp_nll_rbf
+
+    x, (lv, lg, b, _, jit), r = _rbf_case()
+    white = jnp.float64(-10.0)  # K = RBF - 10 I: not positive definite
+    v, g = jax.value_and_grad(gp_nll_rbf)(x, lv, lg, b, white, jit, r)
+    assert not np.isfinite(v) and not np.isfinite(np.asarray(g)).all()
+
+
+@pytest.mark.skipif(not NATIVE_ON, reason="native kernel disabled")
+def test_obs_nll_takes_the_fused_route_only_where_native():
+    from jaxlrl.latent.gplvm import obs_nll
+    from jaxlrl.latent.kernels import RBFParams
+
+    x, _, r = _rbf_case()
+    ky = RBFParams(*(jnp.float64(v) for v in (0.3, -0.4, -2.0, 3.0)))
+
+    def hlo(impl):
+        f = jax.grad(lambda x: obs_nll(x, ky, None, r, bias=True, jitter=1e-8, impl=impl))
+        return jax.jit(f).lower(x).as_text()
+
+    assert "jaxlrl_rbf_vjp" in hlo("native") and "jaxlrl_rbf_vjp" in hlo("auto")
+    assert "jaxlrl_rbf_vjp" not in hlo("lapack") and "jaxlrl_rbf_vjp" not in hlo("xla")

@@ -26,6 +26,7 @@
 // Batching (vmap_method="broadcast_all"): every leading axis is a batch axis and the
 // handlers loop over it. A failed Cholesky (K not positive definite) or a non-finite
 // result gives a NaN value, gradient and alpha for that element; callers test isfinite.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -132,8 +133,11 @@ void FillNaN(double* p, int64_t count) {
 
 // One element. k: row-major N x N (upper triangle read); work: N x N output, may alias k;
 // alpha: row-major N x D output (alpha = K^-1 R).
+// packed (with grad): the column-major strict upper triangle keeps K (never written: every
+// routine works on the lower one) and the lower one, diagonal included, holds 2G; the RBF
+// VJP (RbfVjp) reads both in one pass.
 void GpElement(const double* k, const double* r, double* value, double* work,
-               double* alpha, int n, int d, bool grad) {
+               double* alpha, int n, int d, bool grad, bool packed = false) {
   const int64_t nn = static_cast<int64_t>(n) * n;
   const int64_t nd = static_cast<int64_t>(n) * d;
   if (work != k) std::memcpy(work, k, sizeof(double) * nn);
@@ -177,9 +181,10 @@ void GpElement(const double* k, const double* r, double* value, double* work,
     double minus_one = -1.0, beta = static_cast<double>(d);
     // lower triangle <- D K^-1 - alpha alpha^T = 2G
     g_syrk(&kL, &kT, &ld, &ldr, &minus_one, alpha, &ldr, &beta, work, &ld);
-  } else {
-    std::memset(work, 0, sizeof(double) * nn);  // D = 0: the gradient is zero
+  } else {  // D = 0: the gradient is zero
+    for (int64_t j = 0; j < n; ++j) std::memset(work + j * n + j, 0, sizeof(double) * (n - j));
   }
+  if (packed) return;
   for (int64_t j = 0; j < n; ++j) {
     double* col = work + j * n;               // column j (column-major) == row j (row-major)
     std::memset(col, 0, sizeof(double) * j);  // strictly upper (column-major) -> 0
@@ -195,6 +200,7 @@ struct GpJob {
   double* work;
   double* alpha;
   int64_t n, d, batch;
+  bool packed = false;
 };
 
 ffi::Error MakeJob(ffi::Buffer<ffi::F64>& k, ffi::Buffer<ffi::F64>& r,
@@ -223,17 +229,106 @@ void RunJob(const GpJob& job, bool grad) {
   const int64_t nn = job.n * job.n, nd = job.n * job.d;
   for (int64_t b = 0; b < job.batch; ++b) {
     GpElement(job.k + b * nn, job.r + b * nd, job.value + b, job.work + b * nn,
-              job.alpha + b * nd, static_cast<int>(job.n), static_cast<int>(job.d), grad);
+              job.alpha + b * nd, static_cast<int>(job.n), static_cast<int>(job.d), grad,
+              job.packed);
   }
 }
 
 ffi::Error GpImpl(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
                   ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
-                  ffi::ResultBuffer<ffi::F64> alpha, bool grad) {
+                  ffi::ResultBuffer<ffi::F64> alpha, bool grad, bool packed = false) {
   GpJob job;
   ffi::Error err = MakeJob(k, r, value, work, alpha, &job);
   if (!err.success()) return err;
+  job.packed = packed;
   RunJob(job, grad);
+  return ffi::Error::Success();
+}
+
+ffi::Error GpPacked(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
+                    ffi::ResultBuffer<ffi::F64> value, ffi::ResultBuffer<ffi::F64> work,
+                    ffi::ResultBuffer<ffi::F64> alpha) {
+  return GpImpl(k, r, value, work, alpha, true, true);
+}
+
+// The RBF kernel's VJP from a packed buffer (GpElement with packed): column-major, 2G_rc in
+// the lower triangle (r >= c), K_rc = K_cr in the strict upper one, K = v exp(-gamma/2
+// |x_r - x_c|^2) + b + (diagonal terms). One pass over the pairs r > c, in 64 x 64 tiles
+// (the strict upper triangle is read transposed: a tile of it stays in cache), with
+// h = 2G_rc (K_rc - b), the RBF part:
+//   dx_r += h (x_r - x_c), dx_c -= h (x_r - x_c), then dx *= -gamma;
+//   sums[0] = sum h + v sum_i G_ii                   (d/d log v)
+//   sums[1] = -gamma/2 sum h |x_r - x_c|^2            (d/d log gamma)
+//   sums[2] = sum_{r>c} 2G_rc + sum_i G_ii          (d/d b: the sum of G over all entries)
+//   sums[3] = sum_i G_ii                             (d/d of a diagonal term)
+// which are rbf_gram's VJP (kernels.py) of the symmetric G and the bias's and white
+// term's, read off the triangular storage once instead of XLA's six N^2 passes.
+constexpr int kTile = 64;
+constexpr int kMaxQ = 16;
+
+void RbfVjpElement(const double* buf, const double* x, const double* hyp, double* dx,
+                   double* sums, int64_t n, int64_t q) {
+  const double v = hyp[0], gamma = hyp[1], b = hyp[2];
+  double sh = 0.0, shd = 0.0, sg = 0.0, sd = 0.0;
+  std::memset(dx, 0, sizeof(double) * n * q);
+  for (int64_t c = 0; c < n; ++c) {
+    const double gii = 0.5 * buf[c * n + c];
+    sd += gii;
+  }
+  double diff[kMaxQ];
+  for (int64_t c0 = 0; c0 < n; c0 += kTile) {
+    const int64_t c1 = std::min<int64_t>(c0 + kTile, n);
+    for (int64_t r0 = c0; r0 < n; r0 += kTile) {
+      const int64_t r1 = std::min<int64_t>(r0 + kTile, n);
+      for (int64_t c = c0; c < c1; ++c) {
+        const double* g2 = buf + c * n;  // column c: 2G_rc for r >= c
+        const double* xc = x + c * q;
+        double* dxc = dx + c * q;
+        for (int64_t r = std::max(r0, c + 1); r < r1; ++r) {
+          const double g = g2[r];
+          const double h = g * (buf[r * n + c] - b);
+          const double* xr = x + r * q;
+          double* dxr = dx + r * q;
+          double d2 = 0.0;
+          for (int64_t i = 0; i < q; ++i) {
+            diff[i] = xr[i] - xc[i];
+            d2 += diff[i] * diff[i];
+          }
+          for (int64_t i = 0; i < q; ++i) {
+            dxr[i] += h * diff[i];
+            dxc[i] -= h * diff[i];
+          }
+          sh += h;
+          shd += h * d2;
+          sg += g;
+        }
+      }
+    }
+  }
+  for (int64_t i = 0; i < n * q; ++i) dx[i] *= -gamma;
+  sums[0] = sh + v * sd;
+  sums[1] = -0.5 * gamma * shd;
+  sums[2] = sg + sd;
+  sums[3] = sd;
+}
+
+ffi::Error RbfVjp(ffi::Buffer<ffi::F64> buf, ffi::Buffer<ffi::F64> x, ffi::Buffer<ffi::F64> hyp,
+                  ffi::ResultBuffer<ffi::F64> dx, ffi::ResultBuffer<ffi::F64> sums) {
+  auto bd = buf.dimensions();
+  auto xd = x.dimensions();
+  if (bd.size() < 2 || xd.size() != bd.size())
+    return ffi::Error::InvalidArgument("jaxlrl rbf_vjp: expected buf [..., N, N], x [..., N, Q]");
+  const int64_t n = bd[bd.size() - 1], q = xd[xd.size() - 1];
+  if (bd[bd.size() - 2] != n || xd[xd.size() - 2] != n || q > kMaxQ)
+    return ffi::Error::InvalidArgument("jaxlrl rbf_vjp: buf must be N x N, x N x Q, Q <= 16");
+  const int64_t nn = n * n;
+  const int64_t batch = nn == 0 ? 0 : static_cast<int64_t>(buf.element_count()) / nn;
+  if (static_cast<int64_t>(hyp.element_count()) != 3 * batch)
+    return ffi::Error::InvalidArgument("jaxlrl rbf_vjp: hyp must be [..., 3]");
+  for (int64_t e = 0; e < batch; ++e)
+    RbfVjpElement(buf.typed_data() + e * nn, x.typed_data() + e * n * q,
+                  hyp.typed_data() + 3 * e, dx->typed_data() + e * n * q,
+                  sums->typed_data() + 4 * e, n, q);
   return ffi::Error::Success();
 }
 
@@ -337,8 +432,20 @@ auto PairBinding() {
       .Attr<int32_t>("parallel");
 }
 
+// packed buffer, x, (v, gamma, b) -> dx, sums[4].
+auto RbfVjpBinding() {
+  return ffi::Ffi::Bind()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Arg<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>()
+      .Ret<ffi::Buffer<ffi::F64>>();
+}
+
 }  // namespace
 
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad_packed, GpPacked, SingleBinding());
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_rbf_vjp, RbfVjp, RbfVjpBinding());
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value_grad, Gp<true>, SingleBinding());
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_value, Gp<false>, SingleBinding());
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxlrl_gp_pair_value_grad, GpPair<true>, PairBinding());

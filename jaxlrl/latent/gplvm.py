@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.kernels import DynParams, RBFParams, add_diagonal, rbf_y
-from jaxlrl.latent.likelihood import gp_nll
+from jaxlrl.latent.kernels import RBF_BOUNDS, DynParams, RBFParams, add_diagonal, clamp_log, rbf_y
+from jaxlrl.latent.likelihood import fused_rbf_route, gp_nll, gp_nll_rbf
 
 __all__ = ["GPParams", "pca", "obs_nll", "x_prior_nll", "gplvm_objective"]
 
@@ -85,6 +85,13 @@ def obs_nll(
     References:
       Wang et al. 2008, eq. (7) (with W); Lawrence 2005, eq. (6) (W = I).
     """
+    if log_w is None and fused_rbf_route(impl, jnp.result_type(x, y), x.shape[1]):
+        # the kernel and the likelihood in one (gp_nll_rbf): the same K, fewer N^2 passes
+        p = clamp_log(ky, RBF_BOUNDS)
+        x, y = jnp.asarray(x, jnp.float64), jnp.asarray(y, jnp.float64)
+        b = jnp.exp(p.log_bias) if bias else jnp.zeros((), x.dtype)
+        jit = jnp.asarray(jitter, x.dtype)
+        return gp_nll_rbf(x, p.log_var, p.log_gamma, b, jnp.exp(-p.log_beta), jit, y)
     k, r, extra = obs_parts(x, ky, log_w, y, bias=bias, jitter=jitter)
     return gp_nll(k, r, impl=impl) + extra
 

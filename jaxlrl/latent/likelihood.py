@@ -41,6 +41,7 @@ from threadpoolctl import threadpool_limits
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
+from jaxlrl.latent.kernels import _rbf_gram_bwd, add_diagonal, rbf_gram
 from jaxlrl.runtime import cpu_cores
 
 __all__ = [
@@ -49,6 +50,8 @@ __all__ = [
     "host_impl",
     "gp_nll",
     "gp_nll_pair",
+    "gp_nll_rbf",
+    "fused_rbf_route",
     "gp_nll_reference_autodiff",
     "blas_threads",
     "pair_blas_threads",
@@ -273,6 +276,109 @@ def gp_nll(k: jax.typing.ArrayLike, r: jax.typing.ArrayLike, *, impl: str = "aut
     """
     k, r = _check_gp_inputs(k, r)
     return _ROUTES[resolve_impl(impl, k.dtype, native_available=_native_available(impl))](k, r)
+
+
+def _rbf_k(x, log_var, log_gamma, bias, white, jitter):
+    """``K = v exp(−γ/2 D²) + b + (white + jitter) I`` with the operations (and so the
+    rounding) of :func:`jaxlrl.latent.gplvm.obs_parts` (``b = 0`` adds exactly nothing)."""
+    k = rbf_gram(x, log_var, log_gamma) + bias
+    return add_diagonal(add_diagonal(k, white), jitter)
+
+
+def _native_packed(k, r):
+    """The native likelihood leaving K's buffer packed: ``2G`` on and above the diagonal
+    (row-major), K itself below it (``gp_ffi.cc``: GpElement with ``packed``)."""
+    out = jax.ffi.ffi_call(
+        native.TARGET_VALUE_GRAD_PACKED,
+        _result_shapes(k, r),
+        vmap_method="broadcast_all",
+        input_output_aliases={0: 1},
+    )(k, r)
+    return tuple(out)
+
+
+def _xla_packed(k, r):
+    value, gk, alpha = _xla(k, r, True)
+    return value, gk + jnp.diag(jnp.diagonal(gk)) + jnp.tril(k, -1), alpha
+
+
+def _rbf_vjp_native(packed, x, hyp):
+    n, q = x.shape
+    dt = x.dtype
+    return jax.ffi.ffi_call(
+        native.TARGET_RBF_VJP,
+        (jax.ShapeDtypeStruct((n, q), dt), jax.ShapeDtypeStruct((4,), dt)),
+        vmap_method="broadcast_all",
+    )(packed, x, hyp)
+
+
+def _rbf_vjp_xla(packed, x, hyp):
+    """The same sums as the native ``jaxlrl_rbf_vjp`` from the packed buffer, in XLA."""
+    v, gamma = hyp[0], hyp[1]
+    gk = jnp.triu(packed) - 0.5 * jnp.diag(jnp.diagonal(packed))  # 2G above, G_ii on
+    k_rbf = rbf_gram(x, jnp.log(v), jnp.log(gamma))
+    dx, d_log_var, d_log_gamma = _rbf_gram_bwd((x, k_rbf, jnp.log(gamma)), gk)
+    return dx, jnp.stack([d_log_var, d_log_gamma, jnp.sum(gk), jnp.trace(gk)])
+
+
+def gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r) -> jax.Array:
+    """``gp_nll(K, R)`` of the RBF kernel matrix ``K = v exp(−γ/2 ‖x_i − x_j‖²) + b +
+    (white + jitter) I`` (``v = e^log_var``, ``γ = e^log_gamma``), the kernel and the
+    likelihood fused: on CPU with the native kernel, the backward pass reads the gradient
+    ``2G`` and K from one ``N×N`` buffer (the likelihood call leaves K in the triangle it
+    never writes) in one pass (``jaxlrl_rbf_vjp``), where the unfused composition keeps a copy
+    of K for the kernel's VJP and runs six ``N²`` passes in XLA. Same value and gradient
+    (up to rounding in the sums' order) as :func:`gp_nll` of
+    :func:`jaxlrl.latent.kernels.rbf_gram` ``+ b`` plus the diagonal.
+
+    Args:
+      x: ``[N, Q]`` latents (``Q ≤ 16``).
+      log_var, log_gamma: ``[]`` (already clamped).
+      bias, white, jitter: ``[]`` bias and the two diagonal terms.
+      r: ``[N, D]`` targets.
+
+    Returns:
+      Scalar.
+
+    References:
+      Lawrence 2005, eq. (6) and its gradient; Wang et al. 2008, eq. (8).
+
+    Raises:
+      JaxlrlError: the native kernel is not available (use :func:`gp_nll` then).
+    """
+    if native.load() is None:
+        raise JaxlrlError(
+            f"gp_nll_rbf needs the native kernel ({native.status()})", field="likelihood"
+        )
+    return _gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r)
+
+
+@jax.custom_vjp
+def _gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r):
+    return _ROUTES["native"](_rbf_k(x, log_var, log_gamma, bias, white, jitter), r)
+
+
+def _gp_nll_rbf_fwd(x, log_var, log_gamma, bias, white, jitter, r):
+    k = _rbf_k(x, log_var, log_gamma, bias, white, jitter)
+    value, packed, alpha = jax.lax.platform_dependent(k, r, cpu=_native_packed, default=_xla_packed)
+    return value, (x, log_var, log_gamma, bias, packed, alpha)
+
+
+def _gp_nll_rbf_bwd(res, g):
+    x, log_var, log_gamma, bias, packed, alpha = res
+    hyp = jnp.stack([jnp.exp(log_var), jnp.exp(log_gamma), bias]).astype(x.dtype)
+    dx, sums = jax.lax.platform_dependent(packed, x, hyp, cpu=_rbf_vjp_native, default=_rbf_vjp_xla)
+    return g * dx, g * sums[0], g * sums[1], g * sums[2], g * sums[3], g * sums[3], g * alpha
+
+
+_gp_nll_rbf.defvjp(_gp_nll_rbf_fwd, _gp_nll_rbf_bwd)
+
+
+def fused_rbf_route(impl: str, dtype, q: int) -> bool:
+    """Whether :func:`jaxlrl.latent.gplvm.obs_nll` takes :func:`gp_nll_rbf` for route
+    ``impl``: the route resolves to ``"native"`` (float64, kernel loaded) and ``Q ≤ 16``."""
+    route = resolve_impl(impl, dtype, native_available=_native_available(impl))
+    return route == "native" and q <= 16
 
 
 def _pair_route(parallel: bool):

@@ -66,7 +66,16 @@ TARGET_VALUE_GRAD = "jaxlrl_gp_value_grad"
 TARGET_VALUE = "jaxlrl_gp_value"
 TARGET_PAIR_VALUE_GRAD = "jaxlrl_gp_pair_value_grad"
 TARGET_PAIR_VALUE = "jaxlrl_gp_pair_value"
-TARGETS = (TARGET_VALUE_GRAD, TARGET_VALUE, TARGET_PAIR_VALUE_GRAD, TARGET_PAIR_VALUE)
+TARGET_VALUE_GRAD_PACKED = "jaxlrl_gp_value_grad_packed"
+TARGET_RBF_VJP = "jaxlrl_rbf_vjp"
+TARGETS = (
+    TARGET_VALUE_GRAD,
+    TARGET_VALUE,
+    TARGET_PAIR_VALUE_GRAD,
+    TARGET_PAIR_VALUE,
+    TARGET_VALUE_GRAD_PACKED,
+    TARGET_RBF_VJP,
+)
 BLAS_ORDER = (
     ("lapack", "dpotrf"),
     ("lapack", "dtrtri"),
