@@ -275,7 +275,9 @@ def epsilon_at(cfg: LearnerConfig, episode: jax.Array) -> jax.Array | float:
 
 
 def egreedy(q_row: jax.Array, word: jax.Array, epsilon: float | jax.Array) -> jax.Array:
-    """ε-greedy action from ``q_row [A]`` and one uint32 draw (see module docstring)."""
+    """ε-greedy action from ``q_row [A]`` and one uint32 draw (see module docstring). A NaN
+    entry (a learner whose Q-table overflowed) ranks above every number, as in
+    ``jnp.argmax``; the native kernel follows (``jaxlrl/rl/sarsa_ffi.cc``: ArgmaxFrom)."""
     A = q_row.shape[0]
     a_rand = (word % jnp.uint32(A)).astype(jnp.int32)
     u = (word >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
