@@ -33,6 +33,7 @@
 #include <limits>
 #include <system_error>
 #include <thread>
+#include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -254,7 +255,9 @@ ffi::Error GpPacked(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
 // The RBF kernel's VJP from a packed buffer (GpElement with packed): column-major, 2G_rc in
 // the lower triangle (r >= c), K_rc = K_cr in the strict upper one, K = v exp(-gamma/2
 // |x_r - x_c|^2) + b + (diagonal terms). One pass over the pairs r > c, in 64 x 64 tiles
-// (the strict upper triangle is read transposed: a tile of it stays in cache), with
+// (each tile of the strict upper triangle is first copied, along its rows, into a local
+// transposed tile), the column blocks split in two fixed halves run on two threads and
+// added in a fixed order (the same results with one thread), with
 // h = 2G_rc (K_rc - b), the RBF part:
 //   dx_r += h (x_r - x_c), dx_c -= h (x_r - x_c), then dx *= -gamma;
 //   sums[0] = sum h + v sum_i G_ii                   (d/d log v)
@@ -265,28 +268,37 @@ ffi::Error GpPacked(ffi::Buffer<ffi::F64> k, ffi::Buffer<ffi::F64> r,
 // term's, read off the triangular storage once instead of XLA's six N^2 passes.
 constexpr int kTile = 64;
 constexpr int kMaxQ = 16;
+constexpr int kParts = 2;  // fixed partition of the tiles: results do not depend on threads
 
-void RbfVjpElement(const double* buf, const double* x, const double* hyp, double* dx,
-                   double* sums, int64_t n, int64_t q) {
-  const double v = hyp[0], gamma = hyp[1], b = hyp[2];
-  double sh = 0.0, shd = 0.0, sg = 0.0, sd = 0.0;
-  std::memset(dx, 0, sizeof(double) * n * q);
-  for (int64_t c = 0; c < n; ++c) {
-    const double gii = 0.5 * buf[c * n + c];
-    sd += gii;
-  }
+struct RbfSums {
+  double sh = 0.0, shd = 0.0, sg = 0.0;
+};
+
+// The tiles of column blocks part, part + kParts, ...: accumulates into dx [n, q] and s.
+template <int Q>
+void RbfVjpPart(const double* buf, const double* x, double b, int64_t n, int64_t q_rt,
+                int part, double* dx, RbfSums* s) {
+  const int64_t q = Q > 0 ? Q : q_rt;
+  alignas(64) double kt[kTile * kTile];  // kt[cc * kTile + rr] = K[c0 + cc, r0 + rr]
   double diff[kMaxQ];
-  for (int64_t c0 = 0; c0 < n; c0 += kTile) {
+  double sh = 0.0, shd = 0.0, sg = 0.0;
+  for (int64_t c0 = static_cast<int64_t>(part) * kTile; c0 < n; c0 += kParts * kTile) {
     const int64_t c1 = std::min<int64_t>(c0 + kTile, n);
     for (int64_t r0 = c0; r0 < n; r0 += kTile) {
       const int64_t r1 = std::min<int64_t>(r0 + kTile, n);
+      for (int64_t r = r0; r < r1; ++r) {  // the strict upper tile, read along its rows
+        const double* row = buf + r * n;    // column r (column-major): K[c, r] for c < r
+        for (int64_t c = c0; c < std::min(c1, r); ++c) kt[(c - c0) * kTile + (r - r0)] = row[c];
+      }
       for (int64_t c = c0; c < c1; ++c) {
         const double* g2 = buf + c * n;  // column c: 2G_rc for r >= c
+        const double* kc = kt + (c - c0) * kTile - r0;
         const double* xc = x + c * q;
         double* dxc = dx + c * q;
+        double acc[kMaxQ] = {0.0};
         for (int64_t r = std::max(r0, c + 1); r < r1; ++r) {
           const double g = g2[r];
-          const double h = g * (buf[r * n + c] - b);
+          const double h = g * (kc[r] - b);
           const double* xr = x + r * q;
           double* dxr = dx + r * q;
           double d2 = 0.0;
@@ -296,19 +308,54 @@ void RbfVjpElement(const double* buf, const double* x, const double* hyp, double
           }
           for (int64_t i = 0; i < q; ++i) {
             dxr[i] += h * diff[i];
-            dxc[i] -= h * diff[i];
+            acc[i] += h * diff[i];
           }
           sh += h;
           shd += h * d2;
           sg += g;
         }
+        for (int64_t i = 0; i < q; ++i) dxc[i] -= acc[i];
       }
     }
   }
-  for (int64_t i = 0; i < n * q; ++i) dx[i] *= -gamma;
-  sums[0] = sh + v * sd;
-  sums[1] = -0.5 * gamma * shd;
-  sums[2] = sg + sd;
+  s->sh = sh;
+  s->shd = shd;
+  s->sg = sg;
+}
+
+template <int Q>
+void RbfVjpParts(const double* buf, const double* x, double b, int64_t n, int64_t q,
+                 double* dx0, double* dx1, RbfSums* s) {
+  bool threaded = false;
+  try {
+    std::thread second([&] { RbfVjpPart<Q>(buf, x, b, n, q, 1, dx1, s + 1); });
+    RbfVjpPart<Q>(buf, x, b, n, q, 0, dx0, s);
+    second.join();
+    threaded = true;
+  } catch (const std::system_error&) {  // no thread to be had: one after the other
+  }
+  if (!threaded) {
+    RbfVjpPart<Q>(buf, x, b, n, q, 0, dx0, s);
+    RbfVjpPart<Q>(buf, x, b, n, q, 1, dx1, s + 1);
+  }
+}
+
+void RbfVjpElement(const double* buf, const double* x, const double* hyp, double* dx,
+                   double* sums, int64_t n, int64_t q) {
+  const double v = hyp[0], gamma = hyp[1], b = hyp[2];
+  double sd = 0.0;
+  for (int64_t c = 0; c < n; ++c) sd += 0.5 * buf[c * n + c];  // sum G_ii
+  std::vector<double> dx1(n * q, 0.0);
+  std::memset(dx, 0, sizeof(double) * n * q);
+  RbfSums s[kParts];
+  if (q == 2)
+    RbfVjpParts<2>(buf, x, b, n, q, dx, dx1.data(), s);
+  else
+    RbfVjpParts<0>(buf, x, b, n, q, dx, dx1.data(), s);
+  for (int64_t i = 0; i < n * q; ++i) dx[i] = -gamma * (dx[i] + dx1[i]);
+  sums[0] = (s[0].sh + s[1].sh) + v * sd;
+  sums[1] = -0.5 * gamma * (s[0].shd + s[1].shd);
+  sums[2] = (s[0].sg + s[1].sg) + sd;
   sums[3] = sd;
 }
 
