@@ -23,6 +23,12 @@
 // Bientinesi, "Recursive algorithms for dense linear algebra: the ReLAPACK collection",
 // 2017), which measured 1.3-1.5x faster than the LAPACK routines here.
 //
+// The RBF kernel fused in (jaxlrl.latent.likelihood.gp_nll_rbf, the GPLVM's observation
+// term): jaxlrl_gp_value_grad_packed leaves K in the strict upper (column-major) triangle,
+// which no routine here writes, and 2G in the lower one; jaxlrl_rbf_vjp reads the pairs of
+// both in one pass to the kernel's gradients (dX, d log v, d log gamma, bias, diagonal), so
+// XLA neither copies K for the kernel's VJP nor makes its own N^2 passes.
+//
 // Batching (vmap_method="broadcast_all"): every leading axis is a batch axis and the
 // handlers loop over it. A failed Cholesky (K not positive definite) or a non-finite
 // result gives a NaN value, gradient and alpha for that element; callers test isfinite.

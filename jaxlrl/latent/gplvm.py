@@ -88,7 +88,6 @@ def obs_nll(
     if log_w is None and fused_rbf_route(impl, jnp.result_type(x, y), x.shape[1]):
         # the kernel and the likelihood in one (gp_nll_rbf): the same K, fewer N^2 passes
         p = clamp_log(ky, RBF_BOUNDS)
-        x, y = jnp.asarray(x, jnp.float64), jnp.asarray(y, jnp.float64)
         b = jnp.exp(p.log_bias) if bias else jnp.zeros((), x.dtype)
         jit = jnp.asarray(jitter, x.dtype)
         return gp_nll_rbf(x, p.log_var, p.log_gamma, b, jnp.exp(-p.log_beta), jit, y)

@@ -18,6 +18,12 @@ upper-triangular: ``2 G_ij`` above the diagonal, ``G_ii`` on it, where
 ``G = ½ (D K⁻¹ − K⁻¹RRᵀK⁻¹)`` is the symmetric gradient; through any kernel function (whose
 Jacobian is symmetric) this gives exactly the gradient ``G`` would. ``∂L/∂R = K⁻¹ R``.
 
+:func:`gp_nll_rbf` is the same likelihood of the RBF kernel matrix with the kernel fused in
+(what the GPLVM's observation term takes on the native route): the native call leaves K in
+the triangle of its buffer it never writes, beside ``2G`` in the other, and the kernel's VJP
+reads both in one native pass, so XLA keeps no copy of K and runs no ``N²`` passes of its
+own for the gradient.
+
 BLAS threads are the host's business: :func:`blas_threads` (a ``threadpoolctl`` context)
 sets OpenBLAS's process-wide count around the host calls that need another one and puts
 it back; the kernels never touch it.
