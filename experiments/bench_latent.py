@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -161,13 +162,16 @@ def _breakdown_fns(y, s, cfg):
       separate K: six ``N²`` passes), for comparison, not part of the sum;
     * ``copy_nn``: one ``N×N`` float64 copy (what the unfused objective added: XLA kept K
       for the kernel's VJP while the native call overwrote it), not part of the sum;
-    * ``dispatch``: a jitted call that takes the evaluation's operands and does nothing.
+    * ``dispatch``: a jitted call that takes the evaluation's operands and does nothing;
+    * ``unfused_eval``: the whole evaluation as it was before the kernel was fused into the
+      likelihood (``obs_parts`` then ``gp_nll(K, R, impl="native")``: XLA builds K, copies
+      it, runs the kernel's VJP in six ``N²`` passes), not part of the sum.
     """
     import scipy.linalg
 
     from jaxlrl.latent.gplvm import obs_parts
     from jaxlrl.latent.kernels import RBF_BOUNDS, _rbf_gram_bwd, clamp_log, rbf_gram
-    from jaxlrl.latent.likelihood import _native, _native_packed, _rbf_vjp_native
+    from jaxlrl.latent.likelihood import _native, _native_packed, _rbf_vjp_native, gp_nll
 
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
@@ -188,6 +192,15 @@ def _breakdown_fns(y, s, cfg):
     k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
     vjp_xla = jax.jit(lambda x, k, lg, g: _rbf_gram_bwd((x, k, lg), g))
     jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+    if cfg.x_prior or cfg.model != "gplvm":
+        raise ValueError("the breakdown is of the plain GPLVM objective (no X prior)")
+
+    def unfused_objective(p):
+        k, r, extra = obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter)
+        return gp_nll(k, r, impl="native") + extra
+
+    unfused = jax.jit(jax.value_and_grad(unfused_objective))
+    jax.block_until_ready(unfused(p))
     nothing = jax.jit(lambda p, data: p.x[0, 0])
     jax.block_until_ready(nothing(p, data))
     lib = native.load()
@@ -245,6 +258,7 @@ def _breakdown_fns(y, s, cfg):
         ),
         "copy_nn": timed(lambda _: np.copyto(out, kf)),
         "dispatch": timed(lambda _: jax.block_until_ready(nothing(p, data))),
+        "unfused_eval": timed(lambda _: jax.block_until_ready(unfused(p))),
     }
 
 
@@ -258,6 +272,7 @@ def _time_breakdown(y, s, cfg, total_fn, args, res):
     passes (``eval_breakdown_ffi_rest_s``)."""
     parts = _breakdown_fns(y, s, cfg)
     times = {k: [] for k in (*parts, "total")}
+    load0, before = os.getloadavg()[0], cpu_jiffies()
     for _ in range(args.rounds):
         for name, fn in parts.items():
             time.sleep(args.gap)
@@ -267,6 +282,9 @@ def _time_breakdown(y, s, cfg, total_fn, args, res):
         total_fn()
         times["total"].append(time.perf_counter() - t)
     med = {k: float(np.median(v)) for k, v in times.items()}
+    # other tenants: the 1-minute load average before and after, and the stolen CPU time
+    res["eval_breakdown_load_average"] = [load0, os.getloadavg()[0]]
+    res["eval_breakdown_cpu_steal_fraction"] = steal_fraction(before, cpu_jiffies())
     res["eval_breakdown_s"] = {k: med[k] for k in parts}
     res["eval_breakdown_min_s"] = {k: float(np.min(times[k])) for k in parts}
     once = ("kernel_build", "gp_ffi", "kernel_vjp", "dispatch")
