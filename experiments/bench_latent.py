@@ -10,7 +10,7 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   and ``jax.vmap``) against the same restarts run one after another;
 * peak resident memory of the process.
 
-Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
+Usage: ``python experiments/bench_latent.py [--quick] [--iters N] [--evals-only]``.
 """
 
 from __future__ import annotations
@@ -348,9 +348,11 @@ def _parse_args(argv):
         help="alternating rounds of batched / sequential restarts (min reported)",
     )
     ap.add_argument(
-        "--breakdown-only",
+        "--evals-only",
         action="store_true",
-        help="time only the GPLVM evaluation's passes (eval_breakdown_s); prints, writes nothing",
+        help="time only the evaluations and the GPLVM evaluation's passes; their keys replace "
+        "those in the existing JSON (fits and restarts stay from the last full run; "
+        "evals_only_run says so)",
     )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     return ap.parse_args(argv)
@@ -570,6 +572,24 @@ def _record_restart_mechanism(r, route, res):
     res["restarts"] = r
 
 
+def _merge_evals(res, out):
+    """``--evals-only``: the evaluation keys of ``res`` replace those of the JSON at ``out``
+    (which must hold a full run); ``evals_only_run`` records when and that fits and restarts
+    are the full run's."""
+    path = Path(out)
+    if not path.is_file():
+        raise SystemExit(f"--evals-only updates an existing full run's JSON; {path} is missing")
+    full = json.loads(path.read_text())
+    if full.get("quick") != res["quick"] or full.get("n") != res["n"]:
+        raise SystemExit(f"{path} is of another size (n, quick): run without --evals-only")
+    full.update(res)
+    full["evals_only_run"] = (
+        time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        + ": evaluation keys from this run; fit and restart keys from the last full run"
+    )
+    _write_results(full, out)
+
+
 def _write_results(res, out):
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -591,12 +611,13 @@ def main(argv=None):
     )
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
-    if args.breakdown_only:
-        _time_breakdown(y, s, cfg_gp, _eval_fn(y, s, cfg_gp), args, res)
-        return 0
     contenders = _contenders(y, s, cfg_gp, gpy, res)
     _time_evaluations(contenders, args, gpy, res)
     _time_breakdown(y, s, cfg_gp, contenders["gplvm"], args, res)
+    if args.evals_only:
+        _merge_evals(res, args.out)
+        return 0
+    res["evals_only_run"] = None
     _time_gpy_fit(gpy, iters, res)
     panels = _time_fits(y, s, cfg_gp, iters, gpy, res)
     _save_maps(panels, s, groups, args.out)
