@@ -10,13 +10,14 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   and ``jax.vmap``) against the same restarts run one after another;
 * peak resident memory of the process.
 
-Usage: ``python experiments/bench_latent.py [--quick] [--iters N]``.
+Usage: ``python experiments/bench_latent.py [--quick] [--iters N] [--evals-only]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -142,6 +143,166 @@ def _floor_fns(n):
     return fns
 
 
+def _breakdown_fns(y, s, cfg):
+    """The GPLVM evaluation of ``cfg`` (objective + exact gradient) cut into its passes, each
+    a callable returning its own seconds, timed alone at the same size (see
+    :func:`_time_breakdown`):
+
+    * ``kernel_build``: ``K = RBF(X) + white + jitter`` (XLA, jitted, as in the objective);
+    * ``potrf``, ``trtri``, ``lauum``: the native kernel's recursive Cholesky, triangular
+      inverse and ``WᵀW`` (K⁻¹), each in place on a prepared copy (the copy is not timed);
+    * ``alpha_symm``: ``α = K⁻¹R`` (``dsymm``, 2N²D flops) and ``w_syrk``: ``D·K⁻¹ − ααᵀ``
+      in place (``dsyrk``, N²D flops), through SciPy's OpenBLAS, which the kernel calls;
+    * ``gp_ffi``: the whole native likelihood call (value, ``2G`` packed beside K, α) in a
+      jitted function that owns K's buffer (donated; the fresh copy is not timed): the five
+      passes above plus the log-determinant and ``tr(RᵀK⁻¹R)``;
+    * ``kernel_vjp``: the RBF kernel's VJP from the packed buffer (``jaxlrl_rbf_vjp``: dX,
+      d log v, d log γ, the bias and diagonal terms in one pass), jitted; and
+      ``kernel_vjp_xla``, the XLA VJP the objective ran before (``rbf_gram``'s, on a
+      separate K: six ``N²`` passes), for comparison, not part of the sum;
+    * ``copy_nn``: one ``N×N`` float64 copy (what the unfused objective added: XLA kept K
+      for the kernel's VJP while the native call overwrote it), not part of the sum;
+    * ``dispatch``: a jitted call that takes the evaluation's operands and does nothing;
+    * ``unfused_eval``: the whole evaluation as it was before the kernel was fused into the
+      likelihood (``obs_parts`` then ``gp_nll(K, R, impl="native")``: XLA builds K, copies
+      it, runs the kernel's VJP in six ``N²`` passes), not part of the sum.
+    """
+    import scipy.linalg
+
+    from jaxlrl.latent.gplvm import obs_parts
+    from jaxlrl.latent.kernels import RBF_BOUNDS, _rbf_gram_bwd, clamp_log, rbf_gram
+    from jaxlrl.latent.likelihood import _native, _native_packed, _rbf_vjp_native, gp_nll
+
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data, jnp.asarray(prep.x0))
+    p = jax.tree_util.tree_map(lambda a: a[0], st.params)
+    data, jitter = prep.data, cfg.jitter
+    build = jax.jit(lambda p: obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter))
+    k, r, _ = jax.block_until_ready(build(p))
+    k_np, r_np = np.asarray(k), np.asarray(r)
+    d = r_np.shape[1]
+    gp = jax.jit(_native_packed, donate_argnums=0)
+    _, packed, _ = jax.block_until_ready(gp(jnp.array(k, copy=True), r))
+    ky = clamp_log(p.ky, RBF_BOUNDS)
+    hyp = jnp.stack([jnp.exp(ky.log_var), jnp.exp(ky.log_gamma), jnp.zeros(())])
+    vjp = jax.jit(_rbf_vjp_native)
+    jax.block_until_ready(vjp(packed, p.x, hyp))
+    _, gk, _ = jax.jit(lambda k, r: _native(k, r, True))(k, r)
+    k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
+    vjp_xla = jax.jit(lambda x, k, lg, g: _rbf_gram_bwd((x, k, lg), g))
+    jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+    if cfg.x_prior or cfg.model != "gplvm":
+        raise ValueError("the breakdown is of the plain GPLVM objective (no X prior)")
+
+    def unfused_objective(p):
+        k, r, extra = obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter)
+        return gp_nll(k, r, impl="native") + extra
+
+    unfused = jax.jit(jax.value_and_grad(unfused_objective))
+    jax.block_until_ready(unfused(p))
+    nothing = jax.jit(lambda p, data: p.x[0, 0])
+    jax.block_until_ready(nothing(p, data))
+    lib = native.load()
+    dsymm, dsyrk = scipy.linalg.get_blas_funcs(("symm", "syrk"), (k_np,))
+    kf = np.asfortranarray(k_np)
+    src = kf.copy(order="F")
+    lib.potrf(src)
+    chol = src.copy(order="F")
+    lib.trtri(src)
+    linv = src.copy(order="F")
+    lib.lauum(src)
+    kinv = src  # lower triangle: K⁻¹
+    alpha = dsymm(1.0, kinv, r_np, side=0, lower=1)
+    work = np.empty_like(kf)
+    out = np.empty_like(kf)
+    threads = loop_blas_threads(prep.spec, 1)
+
+    def in_place(fn, start):
+        def run():
+            np.copyto(work, start)  # untimed set-up
+            t = time.perf_counter()
+            with blas_threads(threads):
+                fn(work)
+            return time.perf_counter() - t
+
+        return run
+
+    def timed(fn, setup=lambda: None):
+        def run():
+            arg = setup()
+            t = time.perf_counter()
+            with blas_threads(threads):
+                fn(arg)
+            return time.perf_counter() - t
+
+        return run
+
+    def fresh_k():
+        return jax.block_until_ready(jnp.array(k, copy=True))
+
+    return {
+        "kernel_build": timed(lambda _: jax.block_until_ready(build(p))),
+        "potrf": in_place(lib.potrf, kf),
+        "trtri": in_place(lib.trtri, chol),
+        "lauum": in_place(lib.lauum, linv),
+        "alpha_symm": timed(lambda _: dsymm(1.0, kinv, r_np, side=0, lower=1)),
+        "w_syrk": in_place(
+            lambda w: dsyrk(-1.0, alpha, beta=float(d), c=w, trans=0, lower=1, overwrite_c=1),
+            kinv,
+        ),
+        "gp_ffi": timed(lambda kk: jax.block_until_ready(gp(kk, r)), fresh_k),
+        "kernel_vjp": timed(lambda _: jax.block_until_ready(vjp(packed, p.x, hyp))),
+        "kernel_vjp_xla": timed(
+            lambda _: jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+        ),
+        "copy_nn": timed(lambda _: np.copyto(out, kf)),
+        "dispatch": timed(lambda _: jax.block_until_ready(nothing(p, data))),
+        "unfused_eval": timed(lambda _: jax.block_until_ready(unfused(p))),
+    }
+
+
+def _time_breakdown(y, s, cfg, total_fn, args, res):
+    """Times the passes of :func:`_breakdown_fns` round-robin with the whole evaluation
+    (``total_fn``), each after ``args.gap`` s idle; records medians (``eval_breakdown_s``;
+    minima in ``eval_breakdown_min_s``), their sum over the passes the evaluation runs once
+    each (``eval_breakdown_sum_s``: ``kernel_build``, ``gp_ffi``, ``kernel_vjp``,
+    ``dispatch``), the evaluation's own median in the same rounds
+    (``eval_breakdown_total_s``) and what ``gp_ffi`` spends beyond its five BLAS/LAPACK
+    passes (``eval_breakdown_ffi_rest_s``)."""
+    parts = _breakdown_fns(y, s, cfg)
+    times = {k: [] for k in (*parts, "total")}
+    load0, before = os.getloadavg()[0], cpu_jiffies()
+    for _ in range(args.rounds):
+        for name, fn in parts.items():
+            time.sleep(args.gap)
+            times[name].append(fn())
+        time.sleep(args.gap)
+        t = time.perf_counter()
+        total_fn()
+        times["total"].append(time.perf_counter() - t)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    # other tenants: the 1-minute load average before and after, and the stolen CPU time
+    res["eval_breakdown_load_average"] = [load0, os.getloadavg()[0]]
+    res["eval_breakdown_cpu_steal_fraction"] = steal_fraction(before, cpu_jiffies())
+    res["eval_breakdown_s"] = {k: med[k] for k in parts}
+    res["eval_breakdown_min_s"] = {k: float(np.min(times[k])) for k in parts}
+    once = ("kernel_build", "gp_ffi", "kernel_vjp", "dispatch")
+    res["eval_breakdown_sum_s"] = float(sum(med[k] for k in once))
+    res["eval_breakdown_total_s"] = med["total"]
+    blas = ("potrf", "trtri", "lauum", "alpha_symm", "w_syrk")
+    res["eval_breakdown_ffi_rest_s"] = med["gp_ffi"] - sum(med[k] for k in blas)
+    print(
+        "breakdown",
+        res["eval_breakdown_s"],
+        "sum",
+        res["eval_breakdown_sum_s"],
+        "total",
+        med["total"],
+        flush=True,
+    )
+
+
 def _gpy_model(y):
     try:
         import GPy
@@ -185,6 +346,13 @@ def _parse_args(argv):
         type=int,
         default=2,
         help="alternating rounds of batched / sequential restarts (min reported)",
+    )
+    ap.add_argument(
+        "--evals-only",
+        action="store_true",
+        help="time only the evaluations and the GPLVM evaluation's passes; their keys replace "
+        "those in the existing JSON (fits and restarts stay from the last full run; "
+        "evals_only_run says so)",
     )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     return ap.parse_args(argv)
@@ -404,6 +572,24 @@ def _record_restart_mechanism(r, route, res):
     res["restarts"] = r
 
 
+def _merge_evals(res, out):
+    """``--evals-only``: the evaluation keys of ``res`` replace those of the JSON at ``out``
+    (which must hold a full run); ``evals_only_run`` records when and that fits and restarts
+    are the full run's."""
+    path = Path(out)
+    if not path.is_file():
+        raise SystemExit(f"--evals-only updates an existing full run's JSON; {path} is missing")
+    full = json.loads(path.read_text())
+    if full.get("quick") != res["quick"] or full.get("n") != res["n"]:
+        raise SystemExit(f"{path} is of another size (n, quick): run without --evals-only")
+    full.update(res)
+    full["evals_only_run"] = (
+        time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        + ": evaluation keys from this run; fit and restart keys from the last full run"
+    )
+    _write_results(full, out)
+
+
 def _write_results(res, out):
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -427,6 +613,11 @@ def main(argv=None):
     res["gpy_note"] = why
     contenders = _contenders(y, s, cfg_gp, gpy, res)
     _time_evaluations(contenders, args, gpy, res)
+    _time_breakdown(y, s, cfg_gp, contenders["gplvm"], args, res)
+    if args.evals_only:
+        _merge_evals(res, args.out)
+        return 0
+    res["evals_only_run"] = None
     _time_gpy_fit(gpy, iters, res)
     panels = _time_fits(y, s, cfg_gp, iters, gpy, res)
     _save_maps(panels, s, groups, args.out)
