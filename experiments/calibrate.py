@@ -146,6 +146,7 @@ def _one(label, reward, model, ds, grid, cfg, task_file, step, learner=None) -> 
         "max_pose_step",
         "path_length",
         "converged_episode",
+        "diverged_fraction",
     )
     rows = [{k: r[k] for k in keys} for r in result.summary()["tasks"]]
     conv = np.asarray(result.batch.converged_return_episode).reshape(len(rows), -1)

@@ -3,6 +3,7 @@ best trace → poses → FK, plus run writing/restoring and the paper-task defin
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -356,3 +357,22 @@ def test_reward_calibration_keeps_the_optimum_on_confident_states():
     assert np.mean(within) >= 0.9
     # and they settle early: the greedy return within 1 % of its final value by episode 100
     assert np.quantile(np.asarray(batch.converged_return_episode), 0.95) <= 100
+
+
+def test_diverging_learners_are_reported_not_silent(small):
+    """Learners whose updates overflow (optimistic Q near float32's limit, alpha = lam = 1)
+    end with inf/NaN Q-tables: the summary counts them and plan warns."""
+    cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    tf = _tasks(grid, start)
+    bad = dataclasses.replace(
+        cfg, learner=P.learner_config({"alpha": 1.0, "lam": 1.0, "q_init": 3e38, "episodes": 20})
+    )
+    with pytest.warns(RuntimeWarning, match="overflowed to inf/NaN"):
+        res = P.plan(model, ds, grid, tf, bad)
+    rows = res.summary()["tasks"]
+    assert max(r["diverged_fraction"] for r in rows) > 0
+    q = np.asarray(res.batch.q)
+    assert not np.isfinite(q).all()
+    good = P.plan(model, ds, grid, tf, cfg)
+    assert all(r["diverged_fraction"] == 0.0 for r in good.summary()["tasks"])

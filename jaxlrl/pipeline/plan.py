@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -89,6 +90,9 @@ class TaskOutcome:
       path_variance_quantile: where the path's least confident state falls among the grid
         variances at the training data (each training latent's nearest grid state; ≤ 0.95:
         within the data's 95th percentile).
+      diverged_fraction: fraction of seeds whose final Q-table holds inf or NaN (the
+        learner's updates overflowed: a step size too large for its traces; such a run is
+        reported, never silently used — :func:`plan` warns).
     """
 
     name: str
@@ -110,6 +114,7 @@ class TaskOutcome:
     optimal_fraction: float
     max_pose_step: float
     path_variance_quantile: float
+    diverged_fraction: float = 0.0
 
     def summary(self) -> dict:
         """The task's row of ``summary.json``."""
@@ -128,6 +133,7 @@ class TaskOutcome:
             "optimal_fraction": float(self.optimal_fraction),
             "max_pose_step": float(self.max_pose_step),
             "path_variance_quantile": float(self.path_variance_quantile),
+            "diverged_fraction": float(self.diverged_fraction),
         }
 
 
@@ -414,6 +420,7 @@ def _outcome(
         path_variance_quantile=float(
             np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
         ),
+        diverged_fraction=float(np.mean(~np.isfinite(np.asarray(batch.q)[idx]).all(axis=(1, 2)))),
     )
 
 
@@ -441,8 +448,11 @@ def plan_result(
     grid: LatentGrid,
     wall_s: float = 0.0,
 ) -> PlanResult:
-    """A :class:`PlanResult` from prepared tasks and the learners' batch (also restored)."""
-    return PlanResult(
+    """A :class:`PlanResult` from prepared tasks and the learners' batch (also restored).
+
+    Warns (``RuntimeWarning``) when a task's learners ended with non-finite Q-tables.
+    """
+    result = PlanResult(
         tasks=task_file.tasks,
         task_file=task_file,
         start_states=prep.starts,
@@ -455,6 +465,18 @@ def plan_result(
         wall_s=wall_s,
         limited_moves=prep.limited_moves,
     )
+    for o in result.outcomes:
+        if o.diverged_fraction > 0:
+            k = round(o.diverged_fraction * prep.seeds)
+            cfg = prep.learner_config
+            warnings.warn(
+                f"task {o.name!r}: {k} of {prep.seeds} learners' Q-tables overflowed to inf/NaN "
+                f"(alpha={cfg.alpha:g}, lam={cfg.lam:g}, {cfg.trace} traces: the updates "
+                "diverge; lower alpha or lam, or use replacing traces)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return result
 
 
 def plan(
