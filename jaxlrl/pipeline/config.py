@@ -63,7 +63,7 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: calibration in the README ("Choices"): optimistic initial values ``Q = 10`` (the target
 #: reward, which no return exceeds: every untried move looks best until tried, so the learners
 #: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
-#: λ = 0.95 one episode's trace drains the optimism of the whole path at once), γ = 0.99 (a
+#: λ = 0.95 and α = 0.5 the accumulating-trace updates diverge to inf/NaN), γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
 #: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode, 200 episodes.
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
