@@ -319,3 +319,28 @@ def _inspect_z(path):
     with contextlib.redirect_stdout(buf):
         assert main(["inspect", "--bvh", str(path), "--up=+z", "--facing=-y", "--json"]) == 0
     return json.loads(buf.getvalue())
+
+
+def test_overflowing_offsets_and_a_zero_length_arm_are_named_errors(rerigged, tmp_path):
+    """Found by experiments/fuzz.py: an OFFSET too large for the kinematics, and an arm whose
+    joints all coincide at rest (no shoulder to find), are JaxlrlErrors, not NumPy errors."""
+    lines = _text(rerigged).splitlines()
+    k = next(i for i, l in enumerate(lines) if l.strip().startswith("OFFSET"))
+    bad = lines.copy()
+    bad[k] = bad[k].split("OFFSET")[0] + "OFFSET 1e300 0 0"
+    e = _err(tmp_path, "\n".join(bad))
+    assert e.line == k + 1 and e.field == "OFFSET" and "too large" in e.message
+    zero = lines.copy()
+    top = next(i for i, l in enumerate(lines) if l.split()[:1] == ["JOINT"] and "LeftShoulder" in l)
+    depth = 0
+    for i in range(top + 1, len(lines)):  # every OFFSET of the left shoulder's subtree
+        word = lines[i].split()
+        depth += word.count("{") - word.count("}")
+        if word[:1] == ["OFFSET"]:
+            zero[i] = lines[i].split("OFFSET")[0] + "OFFSET 0 0 0"
+        if depth == 0 and "}" in word:
+            break
+    p = tmp_path / "flat.bvh"
+    p.write_text("\n".join(zero))
+    with pytest.raises(JaxlrlError, match="zero length at rest"):
+        load_bvh_rig(p, units="cm")

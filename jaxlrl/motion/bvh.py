@@ -23,6 +23,9 @@ from jaxlrl.motion.skeleton import Skeleton, mirror_name
 from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
 
+#: Largest OFFSET component accepted (file units): larger ones overflow the kinematics.
+MAX_OFFSET = 1e9
+
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 
 
@@ -314,6 +317,14 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                     field="OFFSET",
                 )
             v = tuple(_num(x, file=file, line=ln, field="OFFSET") for x in t[1:])
+            if max(abs(c) for c in v) > MAX_OFFSET:
+                raise JaxlrlError(
+                    f"OFFSET component {max(v, key=abs):g} is too large; expected at most "
+                    f"{MAX_OFFSET:g} in magnitude (a joint offset in the file's length unit)",
+                    file=file,
+                    line=ln,
+                    field="OFFSET",
+                )
             if stack[-1] == -2:
                 current_end[1] = v
             else:

@@ -322,6 +322,12 @@ def arm_path(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
             keep.append(j)
         else:  # the same point: keep the lower joint (the named one of a BVH pair)
             keep[-1] = j
+    if len(keep) < 2:
+        raise JaxlrlError(
+            f"the {side} arm chain from {names[path[0]]!r} to the fist {names[eff]!r} has zero "
+            "length at rest (every OFFSET along it is 0); expected a rig with arm offsets",
+            field="effector",
+        )
     return tuple(keep)
 
 
