@@ -49,6 +49,33 @@ def add_move_limit_flag(p) -> None:
     )
 
 
+#: Axis names ``--up`` and ``--facing`` accept.
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def add_bvh_flags(p) -> None:
+    """``--effector``, ``--units``, ``--up`` and ``--facing`` of a command reading BVH rigs."""
+    p.add_argument(
+        "--effector",
+        metavar="JOINT",
+        help="BVH: the left fist's joint (default: found by name, e.g. LeftHand, "
+        "mixamorig:LeftHand, hand_l)",
+    )
+    p.add_argument(
+        "--units",
+        choices=("cm", "m", "inch"),
+        help="BVH length unit (default: inferred from the standing height, and printed)",
+    )
+    p.add_argument(
+        "--up", choices=AXES, help="BVH rest pose's up axis (default: detected, root to shoulders)"
+    )
+    p.add_argument(
+        "--facing",
+        choices=AXES,
+        help="BVH rest pose's facing axis, e.g. --facing=-y (default: shoulder line x up)",
+    )
+
+
 def add_run_flags(p, what: str, *, animate: bool = True) -> None:
     """``--resume``, ``--overwrite``, ``--json`` (and ``--no-animate``) of a run command."""
     p.add_argument("--resume", action="store_true", help=f"continue an interrupted {what} in --out")

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from jaxlrl.commands._common import add_run_flags
+from jaxlrl.commands._common import add_bvh_flags, add_run_flags
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
 
@@ -30,27 +30,7 @@ def add_parser(subparsers) -> None:
     src.add_argument(
         "--bvh", nargs="+", metavar="FILE", help="BVH take(s) of one rig; segmented into punches"
     )
-    p.add_argument(
-        "--effector",
-        metavar="JOINT",
-        help="BVH: the left fist's joint (default: found by name, e.g. LeftHand, "
-        "mixamorig:LeftHand, hand_l)",
-    )
-    p.add_argument(
-        "--units",
-        choices=("cm", "m", "inch"),
-        help="BVH length unit (default: inferred from the standing height, and printed)",
-    )
-    p.add_argument(
-        "--up",
-        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
-        help="BVH rest pose's up axis (default: detected, root to shoulders)",
-    )
-    p.add_argument(
-        "--facing",
-        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
-        help="BVH rest pose's facing axis, e.g. --facing=-y (default: shoulder line x up)",
-    )
+    add_bvh_flags(p)
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
     p.add_argument("--iters", type=int, default=None, help="optimiser iterations")

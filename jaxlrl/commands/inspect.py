@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from jaxlrl.commands._common import add_bvh_flags
+
 #: Highest frame rate ``--fps`` accepts (motion capture runs at 60-480 Hz).
 MAX_FPS = 10_000.0
 
@@ -19,26 +21,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--asf", help="ASF skeleton file")
     p.add_argument("--amc", nargs="+", help="AMC take files")
     p.add_argument("--bvh", nargs="+", help="BVH take files of one rig (instead of --asf/--amc)")
-    p.add_argument(
-        "--units",
-        choices=("cm", "m", "inch"),
-        help="BVH length unit (default: inferred from the standing height, and printed)",
-    )
-    p.add_argument(
-        "--up",
-        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
-        help="BVH rest pose's up axis (default: detected, root to shoulders)",
-    )
-    p.add_argument(
-        "--facing",
-        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
-        help="BVH rest pose's facing axis, e.g. --facing=-y (default: shoulder line x up)",
-    )
-    p.add_argument(
-        "--effector",
-        metavar="JOINT",
-        help="BVH joint of the left fist (default: found by name, e.g. LeftHand)",
-    )
+    add_bvh_flags(p)
     p.add_argument("--synthetic", action="store_true", help="inspect the embedded punching dataset")
     p.add_argument(
         "--fps", type=float, default=120.0, help="frame rate of the AMC takes (default 120)"

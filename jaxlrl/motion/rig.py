@@ -128,6 +128,23 @@ def skeleton_from_bvh(
     def joint_name(j: int) -> str:
         return "root" if j == 0 else names[j]
 
+    def fixed_bone(name: str, parent: str, off, kind: str) -> Bone:
+        """A dof-less bone along the rest vector ``off`` (a joint's OFFSET or an End Site)."""
+        off = np.asarray(off, np.float64)
+        length = float(np.linalg.norm(off))
+        return Bone(
+            id=len(bones) + 1,
+            name=name,
+            parent=parent,
+            direction=tuple(float(v) for v in (off / length if length > 0 else off)),
+            length=length,
+            axis=(0.0, 0.0, 0.0),
+            axis_order="XYZ",
+            dofs=(),
+            limits=(),
+            kind=kind,
+        )
+
     for j in range(1, len(names)):
         cs = bvh.channels[j]
         pos = [c for c in cs if c.endswith("position")]
@@ -139,21 +156,8 @@ def skeleton_from_bvh(
                 line=lines[j],
                 field=names[j],
             )
-        off = np.asarray(bvh.offsets[j], np.float64)
-        length = float(np.linalg.norm(off))
         bones.append(
-            Bone(
-                id=len(bones) + 1,
-                name=f"{names[j]}@offset",
-                parent=joint_name(bvh.parents[j]),
-                direction=tuple(float(v) for v in (off / length if length > 0 else off)),
-                length=length,
-                axis=(0.0, 0.0, 0.0),
-                axis_order="XYZ",
-                dofs=(),
-                limits=(),
-                kind="offset",
-            )
+            fixed_bone(f"{names[j]}@offset", joint_name(bvh.parents[j]), bvh.offsets[j], "offset")
         )
         dofs = _dofs(cs)
         bones.append(
@@ -175,21 +179,8 @@ def skeleton_from_bvh(
     for p, off in bvh.end_sites:
         k = seen.get(p, 0)
         seen[p] = k + 1
-        off = np.asarray(off, np.float64)
-        length = float(np.linalg.norm(off))
         bones.append(
-            Bone(
-                id=len(bones) + 1,
-                name=f"{names[p]}@end" + (str(k) if k else ""),
-                parent=joint_name(p),
-                direction=tuple(float(v) for v in (off / length if length > 0 else off)),
-                length=length,
-                axis=(0.0, 0.0, 0.0),
-                axis_order="XYZ",
-                dofs=(),
-                limits=(),
-                kind="end",
-            )
+            fixed_bone(f"{names[p]}@end" + (str(k) if k else ""), joint_name(p), off, "end")
         )
     return Skeleton(
         name=name,
