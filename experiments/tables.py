@@ -1,16 +1,305 @@
-"""The README's calibration tables, printed as Markdown from the committed results JSON.
+"""Writes every generated block of the README and docs/ from the committed results JSON.
 
-Run: ``python experiments/tables.py [--data synthetic|cmu]`` after ``calibrate.py``; reads
-``experiments/results/calibrate_<data>.json`` (nothing is recomputed).
+Run: ``python experiments/tables.py`` (no arguments) after any results script; it rewrites,
+in ``README.md`` and ``docs/*.md``, the text between ``<!-- BEGIN generated:NAME -->`` and
+``<!-- END generated:NAME -->`` with what :data:`BLOCKS` ``[NAME]`` makes from
+``experiments/results/*.json`` (nothing is recomputed). ``--check`` rewrites nothing and
+exits 1, naming the stale blocks, when a file differs from what it would write
+(``tests/test_docs.py`` runs it). ``--print NAME`` prints one block.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
+import sys
+from collections.abc import Callable
+from functools import cache
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "experiments" / "results"
+TASKS = ("a", "b", "c", "d")
+BLOCK = re.compile(
+    r"(<!-- BEGIN generated:(?P<name>[a-z0-9_]+) -->\n)(?P<body>.*?)"
+    r"(<!-- END generated:(?P=name) -->)",
+    re.S,
+)
+
+
+@cache
+def load(name: str) -> dict:
+    """``experiments/results/<name>.json``."""
+    return json.loads((RESULTS / f"{name}.json").read_text())
+
+
+def _span(values, fmt: str = "{:.1f}") -> str:
+    """``lo–hi`` of the values (one value when they agree after formatting)."""
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return lo if lo == hi else f"{lo}–{hi}"
+
+
+def _pct(x: float) -> str:
+    return f"{x:.0%}"
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _header(cells) -> str:
+    return _row(cells) + "\n" + "|---" * len(cells) + "|"
+
+
+# --- coordinates ---------------------------------------------------------------------------
+
+
+def coordinates() -> str:
+    lines = [
+        _header(
+            [
+                "data",
+                "reading",
+                "(a) states / confident / data frames",
+                "(b)",
+                "(c)",
+                "(d)",
+                "confident states with z > 15",
+            ]
+        )
+    ]
+    for data, label in (("synthetic", "embedded"), ("cmu", "CMU 13")):
+        d = load(f"coordinates_{data}")
+        for r in d["readings"]:
+            boxes = [
+                f"{b['states']} / {b['confident_states']} / {b['data_frames']}"
+                for b in (r["boxes"][t] for t in TASKS)
+            ]
+            name = f"{label} ({d['n_frames']} frames)"
+            lines.append(_row([name, r["reading"], *boxes, r["confident_z_over_15"]]))
+    return "\n".join(lines)
+
+
+def coordinates_fit() -> str:
+    d = load("coordinates_synthetic")
+    shape = "×".join(str(n) for n in d["grid_shape"])
+    return (
+        f"Each dataset's GPDM is fitted for {d['fit_iters']} L-BFGS iterations and planned on "
+        f"a {shape} grid."
+    )
+
+
+def datasets() -> str:
+    syn, cmu = load("exp1_synthetic"), load("exp1_cmu")
+    return (
+        f"The embedded dataset: {syn['n_frames']} frames in {syn['n_sequences']} sequences; "
+        f"CMU 13_17 + 13_18: {cmu['n_sequences']} punches, {cmu['n_frames']} frames "
+        "(`experiments/results/exp1_<data>.json`)."
+    )
+
+
+# --- Experiment 1 --------------------------------------------------------------------------
+
+_EXP1_MODELS = (
+    ("gplvm", "GPLVM"),
+    ("gpdm", "GPDM (balanced)"),
+    ("gpdm-unbalanced", "GPDM (λ = 1)"),
+)
+
+
+def _exp1(data: str) -> str:
+    d = load(f"exp1_{data}")
+    lines = [
+        _header(
+            [
+                "data",
+                "model",
+                "rmse",
+                "max jump ratio",
+                "mean jump ratio",
+                "trustworthiness",
+                "continuity",
+                "iterations",
+            ]
+        )
+    ]
+    for part, label in (("three", "3 sequences"), ("all", f"{d['n_sequences']} sequences")):
+        for key, name in _EXP1_MODELS:
+            m = d[f"{part}_{key}"]
+            lines.append(
+                _row(
+                    [
+                        label,
+                        name,
+                        f"{m['rmse']:.3f}",
+                        f"{m['max_jump_ratio']:.1f}",
+                        f"{m['mean_jump_ratio']:.1f}",
+                        f"{m['trustworthiness']:.3f}",
+                        f"{m['continuity']:.3f}",
+                        m["n_iters"],
+                    ]
+                )
+            )
+    return "\n".join(lines)
+
+
+def exp1_synthetic() -> str:
+    return _exp1("synthetic")
+
+
+def exp1_cmu() -> str:
+    return _exp1("cmu")
+
+
+def exp1_balance() -> str:
+    d = load("exp1_cmu")
+    bal, unb, lvm = d["all_gpdm"], d["all_gpdm-unbalanced"], d["all_gplvm"]
+    return (
+        f"On CMU, all {d['n_sequences']} sequences: max jump ratio {bal['max_jump_ratio']:.0f} "
+        f"balanced against {unb['max_jump_ratio']:.0f} unbalanced and "
+        f"{lvm['max_jump_ratio']:.0f} for the GPLVM; rmse {bal['rmse']:.2f}° against "
+        f"{unb['rmse']:.2f}°; trustworthiness {bal['trustworthiness']:.3f} against "
+        f"{unb['trustworthiness']:.3f}."
+    )
+
+
+# --- Experiment 2 --------------------------------------------------------------------------
+
+
+def _exp2_cells(t: dict, *, moves_first: bool = False, optimal: bool = True) -> list:
+    ratio = "—" if t["return_ratio"] is None else f"{t['return_ratio']:.3f}"
+    new = f"{t['terminal_is_new']} ({t['terminal_novelty']:.2f})"
+    conv = f"{t['converged_episode']:.0f} / {t['converged_episode_p95']:.0f}"
+    cells = [_pct(t["success_rate"]), conv]
+    if moves_first:
+        cells += [t["path_length"], ratio]
+    else:
+        cells += [ratio]
+        if optimal:
+            cells += [_pct(t["optimal_fraction"])]
+        cells += [t["path_length"]]
+    cells += [f"{t['max_pose_step']:.2f}", f"{t['path_variance_quantile']:.2f}", new]
+    return cells
+
+
+_EXP2_HEAD = [
+    "model",
+    "task",
+    "success",
+    "converged (median / p95)",
+    "return / optimum",
+    "at optimum",
+    "moves",
+    "max step",
+    "var q",
+    "new (novelty)",
+]
+
+
+def _exp2(data: str) -> str:
+    d = load(f"exp2_{data}")
+    lines = [_header(_EXP2_HEAD)]
+    for kind, m in d["models"].items():
+        if "error" in m:
+            lines.append(_row([kind, "—", m["error"]]) + "|" * 7)
+            continue
+        for t in m["tasks"]:
+            lines.append(_row([kind, t["name"], *_exp2_cells(t)]))
+        lines.append(_row([kind, "(a) ≠ (b)", m["a_differs_from_b"]]) + "|" * 7)
+    return "\n".join(lines)
+
+
+def exp2_synthetic() -> str:
+    return _exp2("synthetic")
+
+
+def exp2_cmu() -> str:
+    return _exp2("cmu")
+
+
+def _gpdm_tasks() -> list[dict]:
+    return [
+        t for data in ("synthetic", "cmu") for t in load(f"exp2_{data}")["models"]["gpdm"]["tasks"]
+    ]
+
+
+def exp2_claims() -> str:
+    """The measured answer to the paper's claims, from both datasets' GPDM rows."""
+    ts = _gpdm_tasks()
+    syn = load("exp2_synthetic")["models"]
+    cmu = load("exp2_cmu")["models"]["gpdm"]["tasks"]
+    differs = all(
+        load(f"exp2_{x}")["models"]["gpdm"]["a_differs_from_b"] for x in ("synthetic", "cmu")
+    )
+    every = all(t["success_rate"] == 1.0 for t in ts)
+    optimum = all(round(t["return_ratio"], 3) == 1.0 for t in ts)
+    return (
+        f"In the GPDM space {'every' if every else 'not every'} task is solved by every seed on "
+        f"both datasets (success {_span([t['success_rate'] for t in ts], '{:.0%}')}), "
+        f"(a) ≠ (b) {'on both' if differs else 'not on both'}; the best learner's return / "
+        f"optimum is {_span([t['return_ratio'] for t in ts], '{:.3f}')}"
+        f"{' (the exact optimum on every task)' if optimum else ''}; the greedy return settles "
+        f"by episode {_span([t['converged_episode'] for t in ts], '{:.0f}')} (median), 95 % of "
+        f"the seeds by episode {_span([t['converged_episode_p95'] for t in ts], '{:.0f}')}; "
+        f"var q {_span([t['path_variance_quantile'] for t in ts], '{:.2f}')}, largest pose step "
+        f"{_span([t['max_pose_step'] for t in ts], '{:.1f}')} frame steps. Terminal-pose "
+        f"novelty: {_span([t['terminal_novelty'] for t in syn['gpdm']['tasks']], '{:.2f}')} "
+        f"on the embedded data (the generator's strikes end inside the boxes), "
+        f"{_span([t['terminal_novelty'] for t in cmu], '{:.1f}')} on CMU. The GPLVM's optimal "
+        f"returns on the embedded data are "
+        f"{_span([t['optimal_return'] for t in syn['gplvm']['tasks']], '{:.2f}')} against the "
+        f"GPDM's {_span([t['optimal_return'] for t in syn['gpdm']['tasks']], '{:.2f}')}, and "
+        f"{_span([t['success_rate'] for t in syn['gplvm']['tasks']], '{:.0%}')} of its "
+        f"learners succeed."
+    )
+
+
+def main_results() -> str:
+    """The README's one results table: the planner's GPDM on both datasets."""
+    lines = [
+        _header(
+            [
+                "data",
+                "task",
+                "success",
+                "return / optimum",
+                "converged (median / p95)",
+                "moves",
+                "max step",
+                "var q",
+                "new (novelty)",
+            ]
+        )
+    ]
+    for data, label in (("synthetic", "embedded"), ("cmu", "CMU 13")):
+        for t in load(f"exp2_{data}")["models"]["gpdm"]["tasks"]:
+            c = _exp2_cells(t, moves_first=True)
+            lines.append(_row([label, t["name"], c[0], c[3], c[1], c[2], *c[4:]]))
+    return "\n".join(lines)
+
+
+def paper_cli() -> str:
+    d = load("paper_cli_cmu")
+    head = [
+        "solver",
+        "task",
+        "success",
+        "converged (median / p95)",
+        "moves",
+        "return / optimum",
+        "max step",
+        "var q",
+        "new (novelty)",
+    ]
+    lines = [_header(head)]
+    for solver, rows in d["tasks"].items():
+        for t in rows:
+            lines.append(_row([solver, t["name"], *_exp2_cells(t, moves_first=True)]))
+    return "\n".join(lines)
+
+
+# --- calibration ---------------------------------------------------------------------------
 
 
 def _cell(t: dict) -> str:
@@ -23,24 +312,22 @@ def _cell(t: dict) -> str:
 
 def calibration_table(rows: list[dict], first: str) -> str:
     names = [t["name"] for t in rows[0]["tasks"]]
-    lines = [f"| {first} | " + " | ".join(f"({n})" for n in names) + " |"]
-    lines.append("|---" * (len(names) + 1) + "|")
+    lines = [_header([first, *(f"({n})" for n in names)])]
     for r in rows:
-        lines.append(f"| {r['label']} | " + " | ".join(_cell(t) for t in r["tasks"]) + " |")
+        lines.append(_row([r["label"], *(_cell(t) for t in r["tasks"])]))
     return "\n".join(lines)
 
 
 def optimum_table(d: dict) -> str:
     names = [t["name"] for t in d["settings"][0]["tasks"]]
-    lines = ["| optimum of | " + " | ".join(f"({n})" for n in names) + " |"]
-    lines.append("|---" * (len(names) + 1) + "|")
+    lines = [_header(["optimum of", *(f"({n})" for n in names)])]
     for r in d["settings"]:
         cells = [
             f"{t['optimum_path']['path_variance_quantile']:.2f} / "
             f"{t['optimum_path']['max_pose_step']:.1f} / {t['optimum_path']['moves']}"
             for t in r["tasks"]
         ]
-        lines.append(f"| {r['label']} | " + " | ".join(cells) + " |")
+        lines.append(_row([r["label"], *cells]))
     for g in d.get("grids", []):
         cells = [
             "unreachable"
@@ -51,19 +338,498 @@ def optimum_table(d: dict) -> str:
         shape = "×".join(str(n) for n in g["grid_shape"])
         limit = g.get("max_move_step")
         moves = "no move limit" if limit is None else f"moves ≤ {limit:g} frame steps"
-        lines.append(f"| planner's reward, {shape} grid, {moves} | " + " | ".join(cells) + " |")
+        lines.append(_row([f"planner's reward, {shape} grid, {moves}", *cells]))
     return "\n".join(lines)
 
 
-def main() -> None:
+def _calibration(data: str, part: str) -> Callable[[], str]:
+    def block() -> str:
+        d = load(f"calibrate_{data}")
+        if part == "optimum":
+            return optimum_table(d)
+        return calibration_table(d[part], "reward" if part == "settings" else "learner")
+
+    return block
+
+
+# --- benchmarks ----------------------------------------------------------------------------
+
+
+def bench_latent() -> str:
+    d = load("bench_latent")
+    g = d["gpy_gplvm_eval_s"]
+    rows = [
+        ("GPy `GPLVM(Y, 2, RBF)`", f"{g:.3f}"),
+        ("jaxlrl GPLVM", f"{d['gplvm_eval_s']:.3f} ({g / d['gplvm_eval_s']:.2f}× faster than GPy)"),
+        (
+            "jaxlrl GPDM (two kernel matrices)",
+            f"{d['gpdm_eval_s']:.3f} ({g / d['gpdm_eval_s']:.2f}× faster than GPy's GPLVM)",
+        ),
+        (
+            "same, likelihood through `pure_callback` (the fallback): GPLVM / GPDM",
+            f"{d['gplvm_callback_eval_s']:.3f} / {d['gpdm_callback_eval_s']:.3f}",
+        ),
+        (
+            "floor, LAPACK (K_Y; K_X)",
+            f"{d['floor_lapack_eval_s']:.3f}; {d['floor_dyn_lapack_eval_s']:.3f}",
+        ),
+        (
+            "floor, native recursive (K_Y; K_X)",
+            f"{d['floor_native_eval_s']:.3f}; {d['floor_dyn_native_eval_s']:.3f}",
+        ),
+        ("floor, XLA (K_Y)", f"{d['floor_xla_eval_s']:.3f}"),
+        (
+            "gradient floor: the floor + the full inverse (`lauum`), LAPACK / native (K_Y)",
+            f"{d['gradient_floor_lapack_eval_s']:.3f} / {d['gradient_floor_native_eval_s']:.3f}",
+        ),
+        (
+            f"GPy L-BFGS-B fit, {d['iters']} iterations",
+            f"{d['gpy_gplvm_fit_s']:.1f} s, objective {d['gpy_final_objective']:.0f}",
+        ),
+        (
+            f"jaxlrl GPLVM L-BFGS fit, {d['gplvm_fit_iters']} iterations",
+            f"{d['gplvm_fit_s']:.1f} s, objective {d['gplvm_final_objective']:.0f}",
+        ),
+        (f"jaxlrl GPDM L-BFGS fit, {d['gpdm_fit_iters']} iterations", f"{d['gpdm_fit_s']:.1f} s"),
+        (
+            f"{d['restarts']} restarts × {d['restarts_iters']} iterations: batched "
+            f"({d['restarts_devices']} devices) / one after another / `jax.vmap`",
+            f"{d['restarts_batched_s']:.2f} s / {d['restarts_sequential_s']:.2f} s / "
+            f"{d['restarts_vmap_s']:.1f} s",
+        ),
+    ]
+    head = f"N = {d['n']}, D = {d['d']}, Q = 2"
+    return "\n".join([_header([head, "seconds per evaluation"]), *(_row(r) for r in rows)])
+
+
+def bench_latent_goals() -> str:
+    d = load("bench_latent")
+    seq = d["restarts_batched_s"] / d["restarts_sequential_s"]
+    return "\n".join(
+        [
+            f"* GPLVM evaluation against GPy's: {d['speedup_gplvm_vs_gpy']:.2f}× faster "
+            "(goal ≥ 2×).",
+            f"* GPDM evaluation (two kernel matrices) against GPy's GPLVM: "
+            f"{d['speedup_gpdm_vs_gpy_gplvm']:.2f}× faster (goal > 1×).",
+            f"* Against the floor: the GPLVM is {d['gplvm_over_lapack_floor']:.2f}× and the GPDM "
+            f"{d['gpdm_over_lapack_floor']:.2f}× the LAPACK floor; {d['gplvm_over_floor']:.2f}× "
+            f"and {d['gpdm_over_floor']:.2f}× the native floor; "
+            f"{d['gplvm_over_gradient_floor']:.2f}× and {d['gpdm_over_gradient_floor']:.2f}× the "
+            "gradient floor (goal: within 2×; issue 15's GPLVM ≤ 1.3× the LAPACK floor is "
+            f"{'met' if d['gplvm_over_lapack_floor'] <= 1.3 else 'not met'}).",
+            f"* Batched restarts: {seq:.2f}× the sequential time, in one compiled call "
+            f"({d['restarts_mechanism']}); `jax.vmap` took "
+            f"{d['restarts_vmap_s'] / d['restarts_sequential_s']:.1f}× the sequential time.",
+            f"* The rounds saw {d['eval_cpu_steal_fraction']:.2%} of the CPU time stolen.",
+        ]
+    )
+
+
+_BREAKDOWN = (
+    ("kernel_build", "K = RBF(X) + white + jitter (XLA, one fused `exp` pass)"),
+    ("potrf", "`potrf`, native recursive (N³/3 flops)"),
+    ("trtri", "`trtri`, native recursive (N³/3)"),
+    ("lauum", "`lauum` → K⁻¹, native recursive (N³/3)"),
+    ("alpha_symm", "α = K⁻¹R, `dsymm` (2N²D)"),
+    ("w_syrk", "D K⁻¹ − ααᵀ in place, `dsyrk` (N²D)"),
+    ("gp_ffi", "the whole native likelihood call (the five above, log-determinant, `tr(RᵀK⁻¹R)`)"),
+    ("kernel_vjp", "kernel VJP: dX, d log v, d log γ, white, jitter in one native pass"),
+    ("dispatch", "XLA dispatch (a jitted call on the same operands that does nothing)"),
+)
+
+
+def bench_latent_breakdown() -> str:
+    d = load("bench_latent")
+    med, mn = d["eval_breakdown_s"], d["eval_breakdown_min_s"]
+    lines = [_header(["pass", "median ms", "min ms"])]
+    for key, label in _BREAKDOWN:
+        if key in med:
+            lines.append(_row([label, f"{1e3 * med[key]:.1f}", f"{1e3 * mn[key]:.1f}"]))
+    lines.append(
+        _row(
+            [
+                "**sum** (build + likelihood call + VJP + dispatch) / **measured evaluation**",
+                f"**{1e3 * d['eval_breakdown_sum_s']:.1f} / "
+                f"{1e3 * d['eval_breakdown_total_s']:.1f}**",
+                "",
+            ]
+        )
+    )
+    for keys, label in (
+        (
+            ("kernel_vjp_xla", "copy_nn"),
+            "*removed:* the XLA kernel VJP (six N² passes) / one N×N copy of K",
+        ),
+        (("unfused_eval",), "*before:* the unfused evaluation, timed in the same rounds"),
+    ):
+        if all(k in med for k in keys):
+            cells = [" / ".join(f"{1e3 * src[k]:.1f}" for k in keys) for src in (med, mn)]
+            lines.append(_row([label, *cells]))
+    return "\n".join(lines)
+
+
+_RL_ROWS = (
+    ("sparse/hash/native/d2", "batched, native kernel, hash draws, 2 devices"),
+    ("sparse/hash/native/d1", "batched, native kernel, hash draws, 1 device"),
+    (
+        "sparse/threefry/native/d2",
+        "batched, native kernel, threefry draws (the planner's), 2 devices",
+    ),
+    ("sparse/threefry/native/d1", "batched, native kernel, threefry draws, 1 device"),
+    (
+        "sparse/threefry/xla/d2",
+        'batched, pure-JAX lockstep loop (`kernel="xla"`), threefry, 2 devices',
+    ),
+    ("numba/2threads", "Numba SARSA(λ), `prange` over 2 threads (`numba_steps_per_s`)"),
+    ("numba/serial", "Numba SARSA(λ), one thread (`numba_serial_steps_per_s`)"),
+    ("numba/2threads/live", "Numba, 2 threads, visiting only the current episode's ring slots"),
+)
+
+
+def bench_rl() -> str:
+    d = load("bench_rl")
+    b = d["main_batch"]
+    runs = {r["variant"]: r for r in d["runs"] if r["batch"] == b}
+    lines = [
+        _header(
+            [
+                f"variant (B = {b})",
+                "steps/s",
+                "steps per CPU-s",
+                "success rate",
+                "mean episode length",
+            ]
+        )
+    ]
+    for key, label in _RL_ROWS:
+        r = runs[key]
+        rate = f"{r['steps_per_s']:.2e}"
+        rate = f"**{rate}**" if key == d["best_variant"] else rate
+        lines.append(
+            _row(
+                [
+                    label,
+                    rate,
+                    f"{r['steps_per_cpu_s']:.2e}",
+                    f"{r['success_rate']:.3f}",
+                    f"{r['mean_episode_length']:.1f}",
+                ]
+            )
+        )
+    return "\n".join(lines)
+
+
+def bench_rl_setup() -> str:
+    d = load("bench_rl")
+    lc = d["learner"]
+    nx, ny = d["grid"][:2]
+    return (
+        f"The grid is {nx}×{ny}×8, {lc['episodes']} episodes, γ = {lc['gamma']}, λ = {lc['lam']}, "
+        f"α = {lc['alpha']}, Q starting at 0, ε {lc['epsilon']} × {lc['epsilon_decay']} per "
+        f"episode; {d['rounds']} interleaved rounds (median); load average at the end "
+        f"{_span(d['load_average_at_end'])} on {d['cores']} cores."
+    )
+
+
+def bench_rl_claims() -> str:
+    d = load("bench_rl")
+    best = d["best_at_max_batch"]
+    nv = d["numba_vs_jax"]["threefry_draws"]
+    same = d["numba_vs_jax"]["same_draws"]
+    mem = d["memory_per_learner"]
+    return "\n".join(
+        [
+            f"* At B = {best['batch']} the batched learner ran at {best['speedup_vs_numba']:.2f}× "
+            f"the 2-thread Numba loop and {best['speedup_vs_numba_serial']:.2f}× the serial one; "
+            f"per CPU-second {d['best_steps_per_cpu_s'] / d['numba_steps_per_cpu_s']:.2f}× the "
+            f"2-thread loop; {best['speedup_vs_xla_lockstep']:.0f}× the pure-JAX lockstep loop; "
+            f"{best['speedup_vs_numpy']:.0f}× the per-learner NumPy loop of Figure 1 "
+            f"({d['numpy_steps_per_s']:.1e} steps/s).",
+            f"* The Numba loop that visits only the current episode's ring slots runs at "
+            f"{d['numba_live_steps_per_s'] / best['steps_per_s']:.2f}× the kernel's speed.",
+            f"* With the same (hash) draws, Numba and the batched learner give "
+            f"{'identical' if same['success_equal'] and same['episode_lengths_equal'] else 'other'}"
+            " "
+            f"successes and episode lengths for all {d['numba_vs_jax']['learners']} learners; "
+            f"against threefry draws success {nv['success_rate'][0]:.3f} vs "
+            f"{nv['success_rate'][1]:.3f} (z = {nv['success_z']:.2f}), mean episode length "
+            f"{nv['mean_episode_length'][0]:.1f} vs {nv['mean_episode_length'][1]:.1f} "
+            f"(Welch t = {nv['episode_length_welch_t']:.2f}).",
+            f"* Memory per learner: Q {mem['q_bytes']} B, trace {mem['trace_bytes']} B (K = "
+            f"{mem['K']} slots), curves and bookkeeping {mem['curves_and_state_bytes']} B: "
+            f"{mem['total_bytes']} B in all; native scratch "
+            f"{mem['native_scratch_bytes_per_thread']} B per thread; peak RSS of the benchmark "
+            f"{d['peak_rss_mb'] / 1024:.1f} GB.",
+            f"* Dense traces in the XLA loop: {d['dense_fraction_of_bound']:.0%} of the "
+            f"memory-bandwidth bound of {d['dense_bound_steps_per_s']:.1e} steps/s "
+            f"({d['dense_bytes_per_step'] // 1000} kB per step, {d['bandwidth_gb_s']:.1f} GB/s "
+            f"measured).",
+        ]
+    )
+
+
+_SCALING_ROWS = (
+    ("sparse/hash/native/d1", "native, 1 device"),
+    ("sparse/hash/native/d2", "native, 2 devices"),
+    ("numba/serial", "Numba, 1 thread"),
+    ("numba/2threads", "Numba, 2 threads"),
+)
+
+
+def bench_rl_scaling() -> str:
+    d = load("bench_rl")
+    batches = sorted({r["batch"] for r in d["scaling"]})
+    by = {(r["variant"], r["batch"]): r["steps_per_s"] for r in d["scaling"]}
+    lines = [_header(["B", *batches])]
+    for key, label in _SCALING_ROWS:
+        lines.append(_row([label, *(f"{by[key, b]:.2e}" for b in batches)]))
+    return "\n".join(lines)
+
+
+def bench_scale() -> str:
+    d = load("bench_scale")
+    m = d["m_inducing"]
+    head = [
+        "N",
+        "exact GPLVM",
+        "exact GPDM",
+        f"sparse GPDM (M = {m})",
+        f"GPy `SparseGPLVM` (M = {m})",
+        f"sparse GPDM {d['iters']} iterations",
+        "peak RSS sparse / exact GPDM",
+    ]
+    lines = [_header(head)]
+
+    def sec(x):
+        return "skipped" if x is None else (f"{x:.3g} s")
+
+    for s in d["sizes"]:
+        n = s["details"]["sparse_gpdm"]["n"]
+        label = f"CMU {n}" if isinstance(s["n"], str) else n
+        rss = s["peak_rss_mb"]
+        exact = "—" if rss["exact_gpdm"] is None else f"{rss['exact_gpdm']:.0f}"
+        lines.append(
+            _row(
+                [
+                    label,
+                    sec(s["exact_gplvm_s_per_iter"]),
+                    sec(s["exact_gpdm_s_per_iter"]),
+                    sec(s["sparse_gpdm_s_per_iter"]),
+                    sec(s["gpy_sparse_gplvm_s_per_iter"]),
+                    f"{s['sparse_gpdm_fit_s']:.0f} s",
+                    f"{rss['sparse_gpdm']:.0f} / {exact} MB",
+                ]
+            )
+        )
+    return "\n".join(lines)
+
+
+def bench_scale_goals() -> str:
+    d = load("bench_scale")
+    big = max((s for s in d["sizes"] if not isinstance(s["n"], str)), key=lambda s: s["n"])
+    n = big["details"]["sparse_gpdm"]["n"]
+    rss = big["peak_rss_mb"]["sparse_gpdm"]
+    fit = big["sparse_gpdm_fit_s"]
+    finite = "finite" if big["sparse_gpdm_fit_finite"] else "not finite"
+    return (
+        f"Against the goals at N = {n}: the sparse GPDM's peak RSS is {rss / 1024:.1f} GB "
+        f"(goal < 2 GB: {'met' if rss < 2048 else 'not met'}) and its objective is {finite}; its "
+        f"{d['iters']}-iteration fit took {fit:.0f} s in this contended run (goal < 60 s: "
+        f"{'met' if fit < 60 else 'not met in this run'})."
+    )
+
+
+# --- robustness, rigs ----------------------------------------------------------------------
+
+
+def native_parity() -> str:
+    d = load("native_parity")
+    lc = d["learner"]
+    return (
+        f"With α = {lc['alpha']}, λ = {lc['lam']}, γ = {lc['gamma']} and Q starting at "
+        f"{lc['q_init']:g} on a 50×40 test grid, {d['learners_q_above_1e6']} of "
+        f"{d['learners']} learners reached |Q| > 10⁶, {d['learners_q_nonfinite']} of them "
+        f"inf/NaN; native kernel and pure-JAX step "
+        f"{'bit-identical in every field' if d['bit_identical'] else 'differ'} "
+        f"(`experiments/native_parity.py`, `experiments/results/native_parity.json`)."
+    )
+
+
+def fuzz() -> str:
+    d = load("fuzz")
+    slowest = max(f["slowest_example_s"] for f in d["formats"].values())
+    per = sorted(set(d["examples_per_format"].values()))
+    return (
+        f"`experiments/fuzz.py`: {d['examples']:,} examples "
+        f"({', '.join(f'{n:,}' for n in per)} per "
+        f"format, {len(d['formats'])} formats), {d['non_project_exceptions']} exceptions other "
+        f"than `JaxlrlError`, {d['hangs']} hangs under a {d['hang_s']:g} s watchdog, slowest "
+        f"example {slowest:.2f} s (`experiments/results/fuzz.json`)."
+    )
+
+
+def _kill(d: dict) -> str:
+    return (
+        f"{d['kill_points_tried']} kill points tried ({d['signal']}), {d['resumed_cleanly']} "
+        f"resumed cleanly, {d['bit_identical']} bit-identical to the uninterrupted run, "
+        f"{d['restorable']} with every checkpoint folder restorable"
+    )
+
+
+def kill_resume() -> str:
+    return (
+        f"`experiments/kill_resume.py`: {_kill(load('kill_resume'))} "
+        f"(`experiments/results/kill_resume.json`); `--quick --signal INT`: "
+        f"{_kill(load('kill_resume_sigint'))} (`experiments/results/kill_resume_sigint.json`)."
+    )
+
+
+def bvh_rerig() -> str:
+    d = load("bvh_rerig")
+    names = list(d["takes"])
+    tk = [d["takes"][n] for n in names]
+    lines = [_header(["", *names])]
+    lines.append(
+        _row(
+            [
+                "FK of the BVH rig vs CMU FK (same points, cm)",
+                *(f"{t['fk_max_error_cm']:.1e} cm" for t in tk),
+            ]
+        )
+    )
+    lines.append(
+        _row(
+            [
+                "punches ASF/AMC → BVH",
+                *(
+                    f"{t['punches_asf']} → {t['punches_bvh']}, "
+                    f"{'same' if t['same_hands'] else 'different'} hands"
+                    for t in tk
+                ),
+            ]
+        )
+    )
+    lines.append(
+        _row(
+            [
+                "largest start / end / peak shift (BVH frames)",
+                *(
+                    " / ".join(
+                        f"{t['max_frame_shift_60fps'][k]:g}" for k in ("start", "end", "peak")
+                    )
+                    for t in tk
+                ),
+            ]
+        )
+    )
+    lines.append(
+        _row(
+            ["same height label", *(f"{t['same_height_label']} of {t['punches_asf']}" for t in tk)]
+        )
+    )
+    return "\n".join(lines)
+
+
+def bvh_rerig_plan() -> str:
+    d = load("bvh_rerig")
+    f, p = d["fit"], d["plan"]
+    cells = ", ".join(
+        f"({t['name']}) {_pct(t['success_rate'])} success, return ratio {t['return_ratio']:.3f}, "
+        f"optimal return {t['optimal_return']:.2f}"
+        for t in p["tasks"]
+    )
+    return (
+        f"A GPDM fitted to both BVH takes ({f['iters']} iterations, {f['n']} frames × {f['d']} "
+        f"channels) plans the paper's four tasks: {cells}. The exported BVHs have "
+        f"{'the source' if p['export_same_hierarchy'] else 'another'} hierarchy, and their joint "
+        f"positions read back by jaxlrl's own BVH parser match the rig's FK to "
+        f"{p['export_fk_max_error_cm']:.0e} cm."
+    )
+
+
+BLOCKS: dict[str, Callable[[], str]] = {
+    "datasets": datasets,
+    "coordinates": coordinates,
+    "coordinates_fit": coordinates_fit,
+    "exp1_synthetic": exp1_synthetic,
+    "exp1_cmu": exp1_cmu,
+    "exp1_balance": exp1_balance,
+    "exp2_synthetic": exp2_synthetic,
+    "exp2_cmu": exp2_cmu,
+    "exp2_claims": exp2_claims,
+    "main_results": main_results,
+    "paper_cli": paper_cli,
+    **{
+        f"calibrate_{data}_{part}": _calibration(data, part)
+        for data in ("synthetic", "cmu")
+        for part in ("settings", "learners", "optimum")
+    },
+    "bench_latent": bench_latent,
+    "bench_latent_goals": bench_latent_goals,
+    "bench_latent_breakdown": bench_latent_breakdown,
+    "bench_rl": bench_rl,
+    "bench_rl_setup": bench_rl_setup,
+    "bench_rl_claims": bench_rl_claims,
+    "bench_rl_scaling": bench_rl_scaling,
+    "bench_scale": bench_scale,
+    "bench_scale_goals": bench_scale_goals,
+    "native_parity": native_parity,
+    "fuzz": fuzz,
+    "kill_resume": kill_resume,
+    "bvh_rerig": bvh_rerig,
+    "bvh_rerig_plan": bvh_rerig_plan,
+}
+
+
+def documents() -> list[Path]:
+    """The files whose generated blocks this script writes."""
+    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def render(text: str, where: str = "") -> str:
+    """``text`` with every generated block rewritten; an unknown block name is an error."""
+
+    def sub(m: re.Match) -> str:
+        name = m["name"]
+        if name not in BLOCKS:
+            raise SystemExit(
+                f"{where}: unknown generated block {name!r} (known: {', '.join(BLOCKS)})"
+            )
+        return f"{m.group(1)}{BLOCKS[name]()}\n{m.group(4)}"
+
+    return BLOCK.sub(sub, text)
+
+
+def stale_blocks(old: str, new: str) -> list[str]:
+    """Names of the blocks whose text differs between ``old`` and ``new``."""
+    a = {m["name"]: m["body"] for m in BLOCK.finditer(old)}
+    b = {m["name"]: m["body"] for m in BLOCK.finditer(new)}
+    return sorted(n for n in b if a.get(n) != b[n])
+
+
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", choices=("synthetic", "cmu"), default="synthetic")
-    args = p.parse_args()
-    d = json.loads((RESULTS / f"calibrate_{args.data}.json").read_text())
-    print(calibration_table(d["settings"], "reward"), end="\n\n")
-    print(calibration_table(d["learners"], "learner"), end="\n\n")
-    print(optimum_table(d))
+    p.add_argument("--check", action="store_true", help="rewrite nothing; exit 1 if stale")
+    p.add_argument("--print", dest="name", choices=sorted(BLOCKS), help="print one block")
+    args = p.parse_args(argv)
+    if args.name:
+        print(BLOCKS[args.name]())
+        return 0
+    stale = []
+    for path in documents():
+        old = path.read_text()
+        new = render(old, str(path.relative_to(ROOT)))
+        if new != old:
+            stale += [f"{path.relative_to(ROOT)}: {n}" for n in stale_blocks(old, new)]
+            if not args.check:
+                path.write_text(new)
+    if args.check and stale:
+        print("stale generated blocks (run python experiments/tables.py):", *stale, sep="\n  ")
+        return 1
+    if not args.check:
+        print(f"{len(stale)} block(s) rewritten" + "".join(f"\n  {s}" for s in stale))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

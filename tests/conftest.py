@@ -1,22 +1,44 @@
-"""Test configuration: float64 on (entry point), CMU data location, shared fixtures."""
+"""Test configuration: float64 on (entry point), CMU data location, shared fixtures.
+
+Tests write only under temporary folders: before anything is imported or built, the native
+kernels' build cache (``JAXLRL_CACHE_DIR``) and Numba's cache (``NUMBA_CACHE_DIR``) point at
+one session-scoped temporary folder, which subprocess CLI tests inherit through the
+environment, and Hypothesis keeps no example database (no ``.hypothesis/`` in the working
+directory).
+"""
 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 
+_SESSION_TMP = tempfile.mkdtemp(prefix="jaxlrl-tests-")
+os.environ["JAXLRL_CACHE_DIR"] = os.path.join(_SESSION_TMP, "native-cache")
+os.environ["NUMBA_CACHE_DIR"] = os.path.join(_SESSION_TMP, "numba-cache")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("jaxlrl-tests", database=None)
+settings.load_profile("jaxlrl-tests")
 
 from jaxlrl import runtime  # noqa: E402
 
 runtime.configure()  # XLA flags (Eigen-pool deadlock guard) before any computation
 
-import jax
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
 import pytest  # noqa: E402
 
 from jaxlrl.paths import cmu_dir  # noqa: E402
+
+
+def pytest_unconfigure(config):
+    """Removes the session's temporary caches (the native builds, Numba's cache)."""
+    shutil.rmtree(_SESSION_TMP, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
