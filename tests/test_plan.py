@@ -118,18 +118,48 @@ def test_pipeline_end_to_end(small, tmp_path):
         assert a.success_rate == b.success_rate
 
 
-def test_obstacle_changes_or_blocks_the_solution(small):
+def test_obstacle_changes_the_solution(small):
+    """An obstacle on the free task's optimal path: the obstacle task's optimum still
+    succeeds, on another path that touches no obstacle state; the learners' greedy paths
+    never enter one."""
     cfg, ds, model, grid = small
     start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
-    tf = _tasks(grid, start)
-    res = P.plan(model, ds, grid, tf, cfg)
-    free, blocked = res.outcomes
-    ob = tf.tasks[1].obstacles[0]
+    target = _tasks(grid, start).tasks[0]  # the reach task's target box, as _tasks puts it
+    target = {"min": list(target.target.lo), "max": list(target.target.hi)}
+
+    def task_file(*tasks):
+        return parse_task_dict(
+            {"frame": "ground", "units": "data", "task": list(tasks)}, file="<test>"
+        )
+
+    dp_cfg = dataclasses.replace(cfg, solver="dp")
+    free_tf = task_file({"name": "free", "target": target})
+    free_path = P.plan(model, ds, grid, free_tf, dp_cfg).outcomes[0].path
     arm = np.asarray(grid.joints)[:, list(motion.arm_indices(ds.skeleton, "left"))]
-    inside = np.all((arm >= np.array(ob.lo)) & (arm <= np.array(ob.hi)), -1).any(-1)
-    # no state of the obstacle-task's best successful path touches the obstacle
-    if blocked.success:
-        assert not inside[blocked.path[1:]].any()
+    fist = np.asarray(grid.fist)
+
+    def touches(box, states):
+        lo, hi = np.asarray(box["min"]), np.asarray(box["max"])
+        return np.all((arm[states] >= lo) & (arm[states] <= hi), -1).any(-1)
+
+    lo, hi = np.asarray(target["min"]), np.asarray(target["max"])
+    keep = np.r_[start, np.flatnonzero(np.all((fist >= lo) & (fist <= hi), -1))]
+    # the obstacle: a small box around the fist of a state halfway along the free optimum,
+    # touching neither the start nor any target state
+    mids = [int(m) for m in free_path[1:-1] if not touches(_box_around(grid, m, 0.3), keep).any()]
+    assert mids, "the free optimum has no intermediate state to block"
+    box = _box_around(grid, mids[len(mids) // 2], 0.3)
+    tf = task_file(
+        {"name": "free", "target": target},
+        {"name": "blocked", "target": target, "obstacles": [box]},
+    )
+    free, blocked = P.plan(model, ds, grid, tf, dp_cfg).outcomes  # the exact optima
+    assert free.success and blocked.success
+    assert touches(box, free.path).any() and not touches(box, blocked.path[1:]).any()
+    assert not np.array_equal(free.path, blocked.path)
+    # the learners: no greedy path of the obstacle task enters an obstacle state
+    free, blocked = P.plan(model, ds, grid, tf, cfg).outcomes
+    assert free.success and not touches(box, blocked.path[1:]).any()
 
 
 def test_terminal_novelty_is_zero_on_training_frames(small):

@@ -2,6 +2,7 @@
 
 import itertools
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -105,10 +106,54 @@ def test_greedy_path_under_q_star_achieves_the_optimal_return():
         np.testing.assert_allclose(total, opt[t], rtol=1e-12)
 
 
-def test_value_iteration_runs_under_jit_once():
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+def test_value_iteration_runs_under_jit_once(monkeypatch):
+    """One compilation for every call of one shape (gamma, tol and max_iters are traced);
+    the counter and the trace guard both fire for a new shape (positive control)."""
     mdp, tasks = _toy(4)
     stacked = rl.stack_tasks(tasks)
-    a = dp.value_iteration(mdp, stacked, GAMMA)
-    b = dp.value_iteration(mdp, stacked, 0.5)  # gamma is traced: no retrace needed
+    dp._solve.clear_cache()  # another test may have compiled this shape already
+    chex.clear_trace_counter()
+    monkeypatch.setattr(dp, "_solve_one", chex.assert_max_traces(dp._solve_one, n=1))
+    compiles = []
+
+    def listen(event, duration, **kwargs):
+        if event == COMPILE_EVENT:
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        a = dp.value_iteration(mdp, stacked, GAMMA)
+        b = dp.value_iteration(mdp, stacked, 0.5, tol=1e-6, max_iters=50)
+        assert len(compiles) == 1, compiles
+        assert not np.allclose(np.asarray(a.q), np.asarray(b.q))  # the new gamma took effect
+        with pytest.raises(AssertionError, match="traced > 1 times"):  # the guard does fire
+            dp.value_iteration(mdp, rl.stack_tasks(tasks[:2]), GAMMA)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+        dp._solve.clear_cache()
+        chex.clear_trace_counter()
     assert np.all(np.isfinite(np.asarray(a.q))) and np.all(np.isfinite(np.asarray(b.q)))
     assert jax.numpy.result_type(a.q) == jax.numpy.result_type(float)
+
+
+def test_compile_counter_counts_a_new_shape():
+    """Positive control for the counter itself: a new task count compiles once more."""
+    mdp, tasks = _toy(5)
+    compiles = []
+
+    def listen(event, duration, **kwargs):
+        if event == COMPILE_EVENT:
+            compiles.append(event)
+
+    dp._solve.clear_cache()
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        dp.value_iteration(mdp, rl.stack_tasks(tasks), GAMMA)
+        dp.value_iteration(mdp, rl.stack_tasks(tasks), 0.7)
+        dp.value_iteration(mdp, rl.stack_tasks(tasks[:1]), GAMMA)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert len(compiles) == 2
