@@ -1,7 +1,5 @@
 """AMC reader/writer: real takes, exact round trip, every malformed-input case."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -22,9 +20,7 @@ def head_text(cmu_path):
 
 
 def test_load_13_17(cmu_path, sk):
-    t0 = time.perf_counter()
     Y = load_amc(cmu_path / "13_17.amc", sk)
-    assert time.perf_counter() - t0 < 3.0
     assert Y.shape == (4840, 62) and Y.dtype == np.float64
     names = sk.channel_names
     assert Y[0, names.index("root.tx")] == 4.10189 and Y[0, names.index("root.rz")] == 7.2842

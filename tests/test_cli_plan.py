@@ -129,6 +129,95 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
     assert (r / "figures/fig7.png").stat().st_size > 10_000 and (r / "report.html").is_file()
 
 
+def _neighbours(points: np.ndarray) -> np.ndarray:
+    """[S, 8] next states of the 8 moves on the grid of ``points`` (a move off the grid stays),
+    found from the latent coordinates alone."""
+    gx, gy = np.unique(points[:, 0]), np.unique(points[:, 1])
+    ix, iy = np.searchsorted(gx, points[:, 0]), np.searchsorted(gy, points[:, 1])
+    where = {(int(i), int(j)): s for s, (i, j) in enumerate(zip(ix, iy))}
+    moves = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if (dx, dy) != (0, 0)]
+    return np.array(
+        [
+            [where.get((int(i) + dx, int(j) + dy), s) for dx, dy in moves]
+            for s, (i, j) in enumerate(zip(ix, iy))
+        ]
+    )
+
+
+def _brute_force_optimum(ns, task, s0, gamma, horizon):
+    """Best discounted return over all 8^horizon action sequences from ``s0`` (vectorised):
+    a move into a blocked state stays and pays the penalty, entering a terminal state ends
+    the episode. Returns the best return and whether its sequence reached a terminal."""
+    reward, terminal = np.asarray(task.reward, float), np.asarray(task.terminal, bool)
+    blocked, penalty = np.asarray(task.blocked, bool), np.asarray(task.penalty, float)
+    s = np.array([s0])
+    total, done = np.zeros(1), np.zeros(1, bool)
+    best, best_done = -np.inf, False
+    for t in range(horizon):
+        s2 = ns[s].reshape(-1)  # [n * 8]
+        s = np.repeat(s, 8)
+        total, done = np.repeat(total, 8), np.repeat(done, 8)
+        blk = blocked[s2]
+        r = np.where(blk, reward[s] + penalty[s2], reward[s2])
+        s2 = np.where(blk, s, s2)
+        total = total + np.where(done, 0.0, gamma**t * r)
+        done = done | terminal[s2]
+        s = np.where(done, s, s2)
+        if done.any() and total[done].max() > best:
+            best, best_done = float(total[done].max()), True
+        keep = ~done  # finished sequences are recorded; the rest grow
+        s, total, done = s[keep], total[keep], done[keep]
+    if len(total) and total.max() > best:
+        best, best_done = float(total.max()), False
+    return best, best_done
+
+
+def test_plan_solver_dp_is_the_brute_force_optimum(demo_run, tmp_path):
+    """``plan --solver dp`` on a 5 × 4 grid: its optimal return and its greedy path's return
+    equal the best return over every action sequence (enumerated, not value iteration)."""
+    tasks = tmp_path / "tasks.json"
+    reach = {"min": [-100, -100, 10], "max": [100, 100, 100]}  # fist 10 in past the pelvis
+    tasks.write_text(
+        json.dumps(
+            {
+                "task": [
+                    {"name": "reach", "target": reach},
+                    {
+                        "name": "blocked",
+                        "target": reach,
+                        "obstacles": [{"min": [-100, -100, 6], "max": [100, 100, 8]}],
+                    },
+                ]
+            }
+        )
+    )
+    out = tmp_path / "dp-small"
+    args = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out)]
+    assert main([*args, "--solver", "dp", "--grid", "5", "4", "--no-animate", "--json"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    from jaxlrl import pipeline as P
+
+    run = P.load_run(out)
+    res = run.result
+    ns = _neighbours(np.asarray(run.grid.points))
+    np.testing.assert_array_equal(np.sort(ns, 1), np.sort(np.asarray(res.mdp.next_state), 1))
+    gamma = res.learner_config.gamma
+    for t, row in enumerate(s["tasks"]):
+        task, s0 = res.compiled[t], int(res.start_states[t])
+        want, reached = _brute_force_optimum(ns, task, s0, gamma, horizon=6)
+        assert reached, row["name"]  # the enumerated optimum ends in the target
+        assert row["optimal_return"] == pytest.approx(want, rel=1e-9, abs=1e-9), row["name"]
+        assert row["success_rate"] == 1.0 and row["return_ratio"] == pytest.approx(1.0, abs=1e-9)
+        # the dp's greedy path, replayed by the same rules, earns the enumerated optimum
+        path = res.outcomes[t].path
+        total = 0.0
+        for k, (a, b) in enumerate(zip(path[:-1], path[1:])):
+            assert b in ns[a] or b == a
+            total += gamma**k * float(task.reward[b])
+        assert task.terminal[path[-1]] and total == pytest.approx(want, rel=1e-9, abs=1e-9)
+    assert s["tasks"][0]["optimal_return"] != s["tasks"][1]["optimal_return"]
+
+
 def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
     tasks = tmp_path / "tasks.json"
     cfg = json.loads((demo_run / "config.json").read_text())

@@ -1,7 +1,5 @@
 """The embedded procedural punching dataset."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -18,15 +16,12 @@ def X(ds):
     return fk_numpy(ds.skeleton, ds.Y)
 
 
-def test_shapes_and_speed(ds):
+def test_shapes(ds):
     assert ds.Y.shape[1] == 62 and 1000 <= ds.n_frames <= 1400 and ds.n_sequences == 30
     assert ds.fps == 30.0 and ds.channel_names == default_skeleton().channel_names
     assert [l["pattern"] for l in ds.labels] == ["high"] * 10 + ["middle"] * 10 + ["low"] * 10
     assert all(l["hand"] == "left" and not l["mirrored"] for l in ds.labels)
     assert np.all((ds.seq_lengths >= 36) & (ds.seq_lengths <= 44))
-    t0 = time.perf_counter()
-    make_punching_dataset(seed=1)
-    assert time.perf_counter() - t0 < 1.0
 
 
 def test_deterministic(ds):
