@@ -173,27 +173,28 @@ def _brute_force_optimum(ns, task, s0, gamma, horizon):
 
 
 def test_plan_solver_dp_is_the_brute_force_optimum(demo_run, tmp_path):
-    """``plan --solver dp`` on a 5 × 4 grid: its optimal return and its greedy path's return
+    """``plan --solver dp`` on an 8 × 6 grid: its optimal return and its greedy path's return
     equal the best return over every action sequence (enumerated, not value iteration)."""
     tasks = tmp_path / "tasks.json"
-    reach = {"min": [-100, -100, 10], "max": [100, 100, 100]}  # fist 10 in past the pelvis
+    far = 100.0  # boxes reaching far past the grid's fists on all but one side
+    boxes = {
+        "wide": ([9, -far, -far], [far, far, far]),
+        "low": ([-far, -far, -far], [far, 6.5, far]),
+        "across": ([-far, -far, -far], [-2, far, far]),
+    }
     tasks.write_text(
         json.dumps(
             {
                 "task": [
-                    {"name": "reach", "target": reach},
-                    {
-                        "name": "blocked",
-                        "target": reach,
-                        "obstacles": [{"min": [-100, -100, 6], "max": [100, 100, 8]}],
-                    },
+                    {"name": n, "target": {"min": lo, "max": hi}} for n, (lo, hi) in boxes.items()
                 ]
             }
         )
     )
     out = tmp_path / "dp-small"
     args = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out)]
-    assert main([*args, "--solver", "dp", "--grid", "5", "4", "--no-animate", "--json"]) == 0
+    grid = ["--grid", "8", "6", "--max-move-step", "none"]
+    assert main([*args, "--solver", "dp", *grid, "--no-animate", "--json"]) == 0
     s = json.loads((out / "summary.json").read_text())
     from jaxlrl import pipeline as P
 
@@ -215,10 +216,11 @@ def test_plan_solver_dp_is_the_brute_force_optimum(demo_run, tmp_path):
             assert b in ns[a] or b == a
             total += gamma**k * float(task.reward[b])
         assert task.terminal[path[-1]] and total == pytest.approx(want, rel=1e-9, abs=1e-9)
-    assert s["tasks"][0]["optimal_return"] != s["tasks"][1]["optimal_return"]
+    assert max(r["path_length"] for r in s["tasks"]) >= 4  # not a one-move optimum
 
 
-def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
+def test_plan_solver_dp_writes_its_policy_and_renders(demo_run, tmp_path):
+    """The dp run's folder (its optimum against enumeration: the brute-force test above)."""
     tasks = tmp_path / "tasks.json"
     cfg = json.loads((demo_run / "config.json").read_text())
     tasks.write_text(json.dumps({"task": cfg["tasks"]["task"]}))
@@ -227,11 +229,7 @@ def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
     assert main([*args, "--solver", "dp", "--no-animate", "--json"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert json.loads((out / "config.json").read_text())["config"]["solver"] == "dp"
-    for r in s["tasks"]:  # one "learner" per task, at the optimum by construction
-        if r["optimal_return"] > 0:
-            assert r["success_rate"] == 1.0 and r["optimal_fraction"] == 1.0
-            assert r["return_ratio"] == pytest.approx(1.0, abs=1e-5)
-        assert r["converged_episode"] == 0
+    assert all(r["converged_episode"] == 0 for r in s["tasks"])  # no learning episodes
     batch = __import__("jaxlrl").rl.load_policy(out / "policy")[0]
     assert batch.q.shape[0] == len(s["tasks"])
     r = tmp_path / "render"
