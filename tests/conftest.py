@@ -1,8 +1,9 @@
 """Test configuration: float64 on (entry point), CMU data location, shared fixtures.
 
 Tests write only under temporary folders: before anything is imported or built, the native
-kernels' build cache (``JAXLRL_CACHE_DIR``) and Numba's cache (``NUMBA_CACHE_DIR``) point at
-one session-scoped temporary folder, which subprocess CLI tests inherit through the
+kernels' build cache (``JAXLRL_CACHE_DIR``), Numba's cache, matplotlib's font cache, the
+notebook kernel's runtime and IPython folders and any other ``$XDG_CACHE_HOME`` user point
+into one session-scoped temporary folder, which subprocess CLI tests inherit through the
 environment, and Hypothesis keeps no example database (no ``.hypothesis/`` in the working
 directory).
 """
@@ -14,8 +15,15 @@ import shutil
 import tempfile
 
 _SESSION_TMP = tempfile.mkdtemp(prefix="jaxlrl-tests-")
-os.environ["JAXLRL_CACHE_DIR"] = os.path.join(_SESSION_TMP, "native-cache")
-os.environ["NUMBA_CACHE_DIR"] = os.path.join(_SESSION_TMP, "numba-cache")
+for _var, _sub in (
+    ("JAXLRL_CACHE_DIR", "native-cache"),
+    ("NUMBA_CACHE_DIR", "numba-cache"),
+    ("MPLCONFIGDIR", "matplotlib"),
+    ("XDG_CACHE_HOME", "cache"),
+    ("JUPYTER_RUNTIME_DIR", "jupyter-runtime"),
+    ("IPYTHONDIR", "ipython"),
+):
+    os.environ[_var] = os.path.join(_SESSION_TMP, _sub)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from hypothesis import settings  # noqa: E402
@@ -37,7 +45,7 @@ from jaxlrl.paths import cmu_dir  # noqa: E402
 
 
 def pytest_unconfigure(config):
-    """Removes the session's temporary caches (the native builds, Numba's cache)."""
+    """Removes the session's temporary folder (the native builds and the other caches)."""
     shutil.rmtree(_SESSION_TMP, ignore_errors=True)
 
 

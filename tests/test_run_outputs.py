@@ -212,6 +212,41 @@ def test_report_opens_in_headless_chromium_with_every_figure_and_the_summary(dem
     assert sum(k.endswith(".success_rate") for k in page.cells) == len(TASKS)
 
 
+def _recomputed_success_rates(run: Path) -> list[float]:
+    """Each task's success rate from the saved greedy paths and the task boxes alone: the
+    last state of every learner's path, its grid pose through forward kinematics, the left
+    fist in inches from the pelvis, inside the target box or not (not from summary.json)."""
+    from jaxlrl import rl
+
+    spec = json.loads((run / "config.json").read_text())["tasks"]
+    assert (spec["frame"], spec["units"], spec["offset"]) == ("root", "inch", [0.0, 0.0, 0.0])
+    batch = rl.load_policy(run / "policy")[0]
+    loaded = P.load_run(run)
+    sk = loaded.dataset.skeleton
+    joints = motion.fk_numpy(sk, np.asarray(loaded.grid.mean_pose))  # [S, J, 3]
+    fist = joints[:, motion.effector_index(sk, "left_fist")] - joints[:, 0]
+    fist = fist / sk.length_unit  # data units -> inches
+    path, length = np.asarray(batch.path), np.asarray(batch.path_len)
+    rates = []
+    for t, task in enumerate(spec["task"]):
+        lo, hi = np.asarray(task["target"]["min"]), np.asarray(task["target"]["max"])
+        ends = [path[b, length[b] - 1] for b in np.flatnonzero(np.asarray(batch.task_index) == t)]
+        assert len(ends) == spec["seeds"]
+        rates.append(float(np.mean([np.all((fist[e] >= lo) & (fist[e] <= hi)) for e in ends])))
+    return rates
+
+
+def test_report_success_rates_equal_an_independent_recomputation(demo):
+    rates = _recomputed_success_rates(demo)
+    assert 0 < sum(rates) < len(rates)  # some learners succeed and some fail: a real check
+    page = _Page()
+    page.feed((demo / "report.html").read_text())  # the numbers the page shows
+    summary = json.loads((demo / "summary.json").read_text())
+    for t, rate in enumerate(rates):
+        assert summary["tasks"][t]["success_rate"] == pytest.approx(rate, abs=1e-12), t
+        assert float(page.cells[f"tasks.{t}.success_rate"]) == pytest.approx(rate, abs=5e-4), t
+
+
 def test_render_rebuilds_figures_gifs_exports_and_report(demo, rendered):
     for name in FIGURES:
         assert (rendered / "figures" / f"{name}.png").stat().st_size > 10_000, name
