@@ -30,7 +30,6 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-import jax
 import jaxlib
 import numpy as np
 from scipy.linalg import cython_blas, cython_lapack
@@ -41,6 +40,7 @@ from jaxlrl.nativebuild import (
     NativeUnavailable,
     build_library,
     cache_dir,
+    load_library,
     native_disabled,
 )
 
@@ -190,18 +190,12 @@ def _capsule_pointer(capsule) -> int:
 
 
 def build_and_load() -> NativeLib:
-    """Builds (or finds) the library, loads it, hands it SciPy's BLAS/LAPACK and registers
-    its FFI targets with XLA; uncached (see :func:`load`). Raises :class:`NativeUnavailable`."""
-    if native_disabled():
-        raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
-    include_dir = jax.ffi.include_dir()
-    if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
-        raise NativeUnavailable(f"no XLA FFI headers under {include_dir}")
-    path = build(include_dir, jaxlib.__version__)
-    try:
-        cdll = ctypes.CDLL(str(path))
-    except OSError as e:
-        raise NativeUnavailable(f"cannot load {path}: {e}") from e
+    """Builds (or finds) the library, loads it, registers its FFI targets with XLA and hands
+    it SciPy's BLAS/LAPACK (:func:`jaxlrl.nativebuild.load_library`); uncached (see
+    :func:`load`). Raises :class:`NativeUnavailable`."""
+    path, cdll = load_library(
+        SOURCE, _compiler_command, (jaxlib.__version__.encode(), sys.platform.encode()), TARGETS
+    )
     mods = {"lapack": cython_lapack, "blas": cython_blas}
     try:
         ptrs = [_capsule_pointer(mods[m].__pyx_capi__[name]) for m, name in BLAS_ORDER]
@@ -213,8 +207,4 @@ def build_and_load() -> NativeLib:
     cdll.jaxlrl_set_blas.restype = ctypes.c_int
     if cdll.jaxlrl_set_blas(*ptrs) != 0:
         raise NativeUnavailable("a SciPy BLAS/LAPACK pointer was null")
-    for target in TARGETS:
-        jax.ffi.register_ffi_target(
-            target, jax.ffi.pycapsule(getattr(cdll, target)), platform="cpu"
-        )
     return NativeLib(path, cdll)

@@ -17,7 +17,6 @@ returns ``None`` and the route ``"auto"`` resolves to the pure-JAX step; the rea
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import os
 import sys
@@ -28,7 +27,7 @@ import jax.numpy as jnp
 import jaxlib
 import numpy as np
 
-from jaxlrl.nativebuild import DISABLE_ENV, NativeUnavailable, build_library, native_disabled
+from jaxlrl.nativebuild import NativeUnavailable, load_library
 from jaxlrl.rl.learners import epsilon_at
 
 __all__ = [
@@ -64,31 +63,15 @@ def _command(include_dir: str, out: Path) -> list[str]:
     return [cxx, *flags, "-I", include_dir, str(SOURCE), "-o", str(out)]
 
 
-def _build(include_dir: str) -> Path:
-    return build_library(
-        SOURCE,
-        lambda out: _command(include_dir, out),
-        (jaxlib.__version__.encode(), sys.platform.encode()),
-    )
-
-
 @functools.cache
 def _load_result() -> tuple[Path | None, str]:
     try:
-        if native_disabled():
-            raise NativeUnavailable(f"{DISABLE_ENV}={os.environ[DISABLE_ENV]}")
-        include_dir = jax.ffi.include_dir()
-        if not (Path(include_dir) / "xla" / "ffi" / "api" / "ffi.h").is_file():
-            raise NativeUnavailable(f"no XLA FFI headers under {include_dir}")
-        path = _build(include_dir)
-        try:
-            cdll = ctypes.CDLL(str(path))
-        except OSError as e:
-            raise NativeUnavailable(f"cannot load {path}: {e}") from e
-        for target in (*TARGETS.values(), *GREEDY_TARGETS.values()):
-            jax.ffi.register_ffi_target(
-                target, jax.ffi.pycapsule(getattr(cdll, target)), platform="cpu"
-            )
+        path, _ = load_library(
+            SOURCE,
+            _command,
+            (jaxlib.__version__.encode(), sys.platform.encode()),
+            (*TARGETS.values(), *GREEDY_TARGETS.values()),
+        )
         xla_fuses_multiply_add()  # probed here, on the host, before any trace needs it
         return path, ""
     except NativeUnavailable as e:
