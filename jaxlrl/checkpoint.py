@@ -8,15 +8,22 @@ A checkpoint directory holds numbered steps; each step stores
 * ``meta`` — a JSON-serialisable dict (config, names, static settings) via
   ``ocp.args.JsonSave``.
 
-Saves are atomic per step (orbax writes to a temporary folder and renames it when complete),
-and :func:`restore` falls back to the newest step that restores cleanly when a later step is
-damaged, naming what it skipped. Higher-level helpers (latent models, policies) build on
+Saves are atomic per step (orbax writes to a temporary folder and renames it when complete);
+each finished step then gets a manifest (:data:`MANIFEST_FILE`: the size and SHA-256 of
+every file of the step), written atomically, and :func:`restore` verifies it before orbax
+reads a byte: a changed, missing, extra or non-regular file makes the step damaged. It falls
+back to the newest step that verifies and restores cleanly when a later step is damaged,
+naming what it skipped. A checkpoint folder (or its parent) that is a symbolic link is
+never written through. Higher-level helpers (latent models, policies) build on
 :func:`save` / :func:`restore` in their own modules.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import stat
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,7 +33,18 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 
-__all__ = ["save", "restore", "latest_step", "all_steps", "CheckpointWarning"]
+__all__ = [
+    "MANIFEST_FILE",
+    "CheckpointWarning",
+    "all_steps",
+    "latest_step",
+    "restore",
+    "save",
+    "verify_step",
+]
+
+#: The per-step manifest: ``{"files": {relative path: {"size": n, "sha256": hex}}}``.
+MANIFEST_FILE = "jaxlrl_manifest.json"
 
 
 class CheckpointWarning(UserWarning):
@@ -47,6 +65,88 @@ def _manager(directory: Path, keep: int | None = None, create: bool = True):
 
 def _abs(directory: str | os.PathLike) -> Path:
     return Path(directory).expanduser().resolve()
+
+
+def _writable(directory: str | os.PathLike) -> Path:
+    """``directory`` made absolute for writing: neither it nor its parent may be a symbolic
+    link (a planted link would send the checkpoint elsewhere)."""
+    path = Path(os.path.abspath(Path(directory).expanduser()))
+    for p in (path, path.parent):
+        if p.is_symlink():
+            raise JaxlrlError(
+                "checkpoint folder is a symbolic link; jaxlrl never writes through one", file=p
+            )
+    return path
+
+
+def _file_digest(path: Path) -> str:
+    digest = hashlib.sha256()
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    with os.fdopen(fd, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _step_files(step_dir: Path) -> dict[str, Path]:
+    """Every entry under ``step_dir`` but the manifest, by relative path; raises on an entry
+    that is neither a folder nor a regular file (a link, a FIFO, a device)."""
+    out = {}
+    for root, dirs, files in os.walk(step_dir, followlinks=False):
+        for name in (*dirs, *files):
+            p = Path(root) / name
+            mode = os.lstat(p).st_mode
+            if stat.S_ISDIR(mode):
+                continue
+            if not stat.S_ISREG(mode):
+                raise JaxlrlError("checkpoint holds a link or special file (damaged)", file=p)
+            rel = str(p.relative_to(step_dir))
+            if rel != MANIFEST_FILE:
+                out[rel] = p
+    return out
+
+
+def _write_manifest(step_dir: Path) -> None:
+    files = {
+        rel: {"size": p.stat().st_size, "sha256": _file_digest(p)}
+        for rel, p in sorted(_step_files(step_dir).items())
+    }
+    tmp = step_dir / f".{MANIFEST_FILE}.tmp"
+    tmp.write_text(json.dumps({"files": files}, indent=1))
+    os.replace(tmp, step_dir / MANIFEST_FILE)
+
+
+def verify_step(step_dir: str | os.PathLike) -> None:
+    """Checks every file of a checkpoint step against its manifest.
+
+    Raises:
+      JaxlrlError: the manifest is missing or unreadable, or a file is changed (its
+        SHA-256 or size), missing, extra or not a regular file — naming the file.
+    """
+    step_dir = Path(step_dir)
+    manifest = step_dir / MANIFEST_FILE
+    try:
+        if not stat.S_ISREG(os.lstat(manifest).st_mode):
+            raise OSError("not a regular file")
+        listed = json.loads(manifest.read_bytes().decode("utf-8"))["files"]
+        if not isinstance(listed, dict) or not all(isinstance(v, dict) for v in listed.values()):
+            raise TypeError("files is not a table of tables")
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise JaxlrlError(
+            f"checkpoint manifest is missing or damaged ({err}); the step cannot be trusted",
+            file=manifest,
+        ) from None
+    present = _step_files(step_dir)
+    for rel in sorted(set(listed) | set(present)):
+        if rel not in present:
+            raise JaxlrlError("checkpoint file is missing (damaged)", file=step_dir / rel)
+        if rel not in listed:
+            raise JaxlrlError("checkpoint file is not in the manifest (damaged)", file=present[rel])
+        p, want = present[rel], listed[rel]
+        if p.stat().st_size != want.get("size") or _file_digest(p) != want.get("sha256"):
+            raise JaxlrlError(
+                "checkpoint file does not match its manifest checksum (damaged)", file=p
+            )
 
 
 def _to_numpy_tree(tree: Any) -> Any:
@@ -74,7 +174,7 @@ def save(
       The absolute path of the written step folder.
     """
     ocp = _ocp()
-    directory = _abs(directory)
+    directory = _writable(directory)
     directory.mkdir(parents=True, exist_ok=True)
     mngr = _manager(directory, keep=keep)
     try:
@@ -90,6 +190,7 @@ def save(
         mngr.wait_until_finished()
     finally:
         mngr.close()
+    _write_manifest(directory / str(int(step)))
     return directory / str(int(step))
 
 
@@ -136,6 +237,7 @@ def _check_files(step_dir: Path) -> None:
 
 def _restore_step(directory: Path, step: int, template: Any | None) -> tuple[Any, dict]:
     ocp = _ocp()
+    verify_step(directory / str(step))
     _check_files(directory / str(step))
     mngr = _manager(directory, create=False)
     try:

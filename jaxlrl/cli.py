@@ -106,6 +106,14 @@ def _quiet_stdout() -> None:
         pass
 
 
+def _discard_refused() -> None:
+    """A refused run leaves no folder behind (:func:`jaxlrl.pipeline.rundir.discard_refused`;
+    only when the run-folder module was loaded at all)."""
+    rundir = sys.modules.get("jaxlrl.pipeline.rundir")
+    if rundir is not None:
+        rundir.discard_refused()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns its exit status (see the module docstring).
 
@@ -169,6 +177,7 @@ def _main(argv: list[str] | None) -> int:
         code = args.func(args)
     except JaxlrlError as err:
         print(f"jaxlrl {args.command}: error: {err}", file=sys.stderr)
+        _discard_refused()
         return 2
     except KeyboardInterrupt:
         print(f"jaxlrl {args.command}: interrupted", file=sys.stderr)

@@ -69,3 +69,65 @@ def test_truncated_data_file_is_named(tmp_path):
     with pytest.raises(JaxlrlError) as err:
         checkpoint.restore(ck, _state())
     assert str(ck) in str(err.value)
+
+
+def _flip(path, offset: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+def test_every_file_of_a_step_has_a_checksum_and_any_flipped_byte_is_named(tmp_path):
+    """One byte flipped anywhere (start, middle, end) in any file of the step — arrays,
+    metadata, orbax's own files, the manifest itself — is detected, naming the step; the
+    file restored, the step restores again."""
+    ck = tmp_path / "ck"
+    step_dir = checkpoint.save(ck, 0, _state(), {"n": 1})
+    files = sorted(p for p in step_dir.rglob("*") if p.is_file())
+    assert step_dir / checkpoint.MANIFEST_FILE in files and len(files) > 3
+    for p in files:
+        size = p.stat().st_size
+        for offset in sorted({0, size // 2, size - 1}):
+            _flip(p, offset)
+            with pytest.raises(JaxlrlError, match="cannot be restored") as err:
+                checkpoint.restore(ck, _state())
+            assert "step 0" in str(err.value), p
+            _flip(p, offset)
+    state, _, _ = checkpoint.restore(ck, _state())
+    np.testing.assert_array_equal(state.a, np.arange(5.0))
+
+
+def test_extra_or_missing_file_or_link_is_damage(tmp_path):
+    ck = tmp_path / "ck"
+    step_dir = checkpoint.save(ck, 0, _state(), {"n": 1})
+    (step_dir / "state" / "extra").write_bytes(b"x")
+    with pytest.raises(JaxlrlError, match="not in the manifest"):
+        checkpoint.restore(ck, _state())
+    (step_dir / "state" / "extra").unlink()
+    (step_dir / "state" / "extra").symlink_to(step_dir / checkpoint.MANIFEST_FILE)
+    with pytest.raises(JaxlrlError, match="link or special file"):
+        checkpoint.restore(ck, _state())
+    (step_dir / "state" / "extra").unlink()
+    (step_dir / checkpoint.MANIFEST_FILE).unlink()
+    with pytest.raises(JaxlrlError, match="manifest is missing"):
+        checkpoint.restore(ck, _state())
+
+
+def test_damaged_newest_step_falls_back_to_the_intact_one(tmp_path):
+    ck = tmp_path / "ck"
+    checkpoint.save(ck, 1, _state(), {"n": 1})
+    step2 = checkpoint.save(ck, 2, _state(3.0), {"n": 2})
+    data = next(p for p in (step2 / "state").rglob("*") if p.is_file() and p.parent.name == "d")
+    _flip(data, data.stat().st_size // 2)
+    with pytest.warns(checkpoint.CheckpointWarning, match="does not match its manifest"):
+        _, meta, step = checkpoint.restore(ck, _state())
+    assert step == 1 and meta == {"n": 1}
+
+
+def test_a_symlinked_checkpoint_folder_is_not_written_through(tmp_path):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "ck").symlink_to(elsewhere)
+    with pytest.raises(JaxlrlError, match="symbolic link"):
+        checkpoint.save(tmp_path / "ck", 0, _state())
+    assert list(elsewhere.iterdir()) == []

@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.skeleton import Skeleton
-from jaxlrl.textio import read_text
+from jaxlrl.textio import check_motion_range, read_text
 
 
 def _layout(skeleton: Skeleton) -> dict[str, tuple[int, int]]:
@@ -134,6 +134,7 @@ def parse_amc(text: str, skeleton: Skeleton, file: str = "<amc>") -> np.ndarray:
     out = np.stack(frames).astype(np.float64)
     if not np.all(np.isfinite(out)):
         _raise_non_finite(lines, file)
+    check_motion_range(out, lines, file)
     return out
 
 

@@ -20,7 +20,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.skeleton import Skeleton, mirror_name
-from jaxlrl.textio import parse_number as _num
+from jaxlrl.textio import parse_motion_number as _num
 from jaxlrl.textio import read_text
 
 #: Largest OFFSET component accepted (file units): larger ones overflow the kinematics.

@@ -81,13 +81,8 @@ from jaxlrl.pipeline.plan import (
     summary_table,
     task_mdp,
 )
-from jaxlrl.pipeline.rundir import (
-    CONFIG_FILE,
-    SUMMARY_FILE,
-    LoadedRun,
-    RunDir,
-    load_run,
-)
+from jaxlrl.pipeline.restore import LoadedRun, load_run
+from jaxlrl.pipeline.rundir import CONFIG_FILE, SUMMARY_FILE, RunDir
 from jaxlrl.pipeline.runs import demo_run, fit_run, plan_run, render_run, run, write_run
 from jaxlrl.pipeline.space import (
     LatentGrid,

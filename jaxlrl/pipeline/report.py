@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from jaxlrl.textio import write_text_atomic
 from jaxlrl.viz.report import report_html, table_html
 
 __all__ = ["REPORT_FILE", "write_fit_report", "write_report"]
@@ -186,7 +187,7 @@ def write_report(folder: str | Path, summary: dict, *, kind: str) -> Path:
         config={k: summary[k] for k in ("config", "learner") if k in summary},
     )
     path = folder / REPORT_FILE
-    path.write_text(page, encoding="utf-8")
+    write_text_atomic(path, page)
     return path
 
 
@@ -212,5 +213,5 @@ def write_fit_report(folder: str | Path, fit_json: dict) -> Path:
         config={k: v for k, v in fit_json.items() if isinstance(v, str)},
     )
     path = folder / REPORT_FILE
-    path.write_text(page, encoding="utf-8")
+    write_text_atomic(path, page)
     return path

@@ -1,9 +1,11 @@
 """The one owner of a run folder.
 
-A :class:`RunDir` creates the folder (never silently over an existing one), writes
-``config.json`` and checks it on ``--resume``, knows where the checkpoints live (``model/``,
-``fit_state/``, ``policies/``, ``policy/``), writes the AMC/BVH exports and writes
-``summary.json`` once. Commands and experiments go through it; :func:`load_run` restores a
+A :class:`RunDir` creates the folder (never silently over an existing one, never emptying a
+folder that is not a jaxlrl run), writes ``config.json`` and checks it on ``--resume``, knows
+where the checkpoints live (``model/``, ``fit_state/``, ``policies/``, ``policy/``), writes
+the AMC/BVH exports and writes ``summary.json`` once, last. Every write goes through
+:meth:`RunDir.entry` (the folder is still this run's; no symbolic link is followed).
+Commands and experiments go through it; :func:`jaxlrl.pipeline.restore.load_run` restores a
 finished run from its folder.
 
 Layout::
@@ -12,21 +14,27 @@ Layout::
     model/           latent-model checkpoint          fit_state/   fit checkpoints (resume)
     policies/        learner checkpoints (resume)     policy/      final Q-tables, curves
     compare/         Figure 2/3 comparison fits       figures/ animations/ exports/
-    summary.json     report.html (written with summary.json)
+    summary.json     report.html (written just before summary.json)
     .lock            the owner's PID, flock-ed for the whole run (one owner per folder)
+    .jaxlrl-run.json the run marker: the SHA-256 of config.json / summary.json / fit.json
+                     and of each config field as written, and a fit's settings
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import fcntl
+import hashlib
 import json
+import math
 import os
 import shutil
+import stat
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -36,40 +44,77 @@ from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
 from jaxlrl.pipeline.coords import DATA_READING
-from jaxlrl.pipeline.fitting import load_model_and_dataset
 from jaxlrl.pipeline.limits import check_finite_in, check_grid_shape
-from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
-from jaxlrl.pipeline.space import LatentGrid, build_grid
+from jaxlrl.pipeline.report import REPORT_FILE, write_report
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import vec3
-from jaxlrl.textio import read_text
+from jaxlrl.textio import read_text, write_text_atomic
 
 __all__ = [
     "CONFIG_FILE",
     "LOCK_FILE",
+    "MARKER_FILE",
     "SUMMARY_FILE",
-    "LoadedRun",
     "RunDir",
     "check_out_path",
-    "load_run",
+    "data_fingerprint",
+    "discard_refused",
+    "differing_fields",
+    "field_hashes",
+    "read_json_table",
 ]
 
 CONFIG_FILE = "config.json"
 SUMMARY_FILE = "summary.json"
 #: The owner's lock (``fcntl.flock``, held for the whole run; holds the owner's PID).
 LOCK_FILE = ".lock"
+#: The run marker, written when the folder is made: the folder is jaxlrl's (``--overwrite``
+#: empties only a folder holding it, or an empty one), and the SHA-256 of ``config.json`` /
+#: ``summary.json`` and of each config field as written (a hand edit is named on reading).
+MARKER_FILE = ".jaxlrl-run.json"
+#: Entries a folder may hold and still count as empty (a run killed while being made).
+_OURS_WHEN_ALONE = {LOCK_FILE, MARKER_FILE}
+
+#: Run folders this process made (or took over empty) and has not finished: what
+#: :func:`discard_refused` may remove when the run is refused.
+_FRESH: list[RunDir] = []
+#: What a refused fresh run may hold and still be removed (nothing of value written yet).
+_REFUSED_LEFTOVERS = {LOCK_FILE, MARKER_FILE, CONFIG_FILE}
 
 #: Folders this process owns: resolved path -> open lock file descriptor (a process that
 #: opens its own folder again, e.g. ``--resume`` in the same session, keeps the one lock).
 _HELD: dict[Path, int] = {}
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` through a temporary file and a rename (a kill mid-write
-    leaves the old file or none, never half of one)."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def field_hashes(content: dict, prefix: str = "") -> dict[str, str]:
+    """SHA-256 of every field of ``content`` (nested tables flattened to ``a.b`` names):
+    what :meth:`RunDir.read_config` compares to name the fields a hand edit changed."""
+    out: dict[str, str] = {}
+    for key, value in content.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out.update(field_hashes(value, f"{name}."))
+        else:
+            out[name] = _sha256(json.dumps(value, sort_keys=True).encode())
+    return out
+
+
+def data_fingerprint(dataset: Dataset) -> str:
+    """SHA-256 of a dataset's frames ``Y [N, D]`` and sequence starts (a fit's settings)."""
+    digest = hashlib.sha256()
+    for a in (dataset.Y, dataset.seq_starts):
+        a = np.ascontiguousarray(a)
+        digest.update(f"{a.dtype}{a.shape}".encode() + a.tobytes())
+    return digest.hexdigest()
+
+
+def differing_fields(saved: dict[str, str], now: dict[str, str]) -> list[str]:
+    """Names of the fields whose hashes differ, or that one side lacks."""
+    return sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
 
 
 def _owner_pid(lock: Path) -> str:
@@ -132,6 +177,38 @@ def _clear(path: Path) -> None:
             shutil.rmtree(entry)
 
 
+def _is_ours(path: Path) -> bool:
+    """Whether ``path`` holds the run marker (a regular file), or nothing but ours."""
+    marker = path / MARKER_FILE
+    if marker.is_file() and not marker.is_symlink():
+        return True
+    return {p.name for p in path.iterdir()} <= _OURS_WHEN_ALONE
+
+
+def _check_not_precious(path: Path, field: str) -> None:
+    """``--overwrite`` never empties ``/``, the home folder, the working folder or any of
+    its ancestors."""
+    cwd = Path.cwd().resolve()
+    home = Path.home().resolve()
+    if path in (cwd, home, Path(path.anchor)) or path in cwd.parents:
+        what = "the home folder" if path == home else "the working folder or one above it"
+        raise JaxlrlError(
+            f"--overwrite refuses to empty {what}; pass a run folder of its own",
+            file=path,
+            field=field,
+        )
+
+
+def _symlink_inside(path: Path) -> Path | None:
+    """The first symbolic link anywhere under ``path`` (jaxlrl never writes one)."""
+    for root, dirs, files in os.walk(path, followlinks=False):
+        for name in (*dirs, *files):
+            entry = Path(root) / name
+            if entry.is_symlink():
+                return entry
+    return None
+
+
 def check_out_path(out: str | os.PathLike, *, field: str = "--out") -> Path:
     """Checks that the run folder ``out`` can be created and written, before any work.
 
@@ -142,6 +219,13 @@ def check_out_path(out: str | os.PathLike, *, field: str = "--out") -> Path:
       JaxlrlError: ``out`` is a file, lies under a file, or its nearest existing ancestor
         is not a writable folder (``/proc``, a read-only or immutable folder).
     """
+    if str(out).strip() == "":
+        raise JaxlrlError(f"{field} is empty; expected a folder path", field=field)
+    if len(os.fsencode(Path(out).name)) > 255 or len(os.fsencode(str(out))) > 4000:
+        raise JaxlrlError(
+            f"{field} is too long (a name of at most 255 bytes, a path of at most 4000)",
+            field=field,
+        )
     path = Path(os.path.abspath(Path(out).expanduser()))
     if path.exists() and not path.is_dir():
         raise JaxlrlError(f"{field} exists and is not a folder", file=path, field=field)
@@ -180,10 +264,15 @@ def _default_path(default_name: str) -> Path:
     return path
 
 
-def _read_json_table(path: Path, what: str) -> dict:
-    """A JSON object from ``path`` (a one-line error for anything else)."""
+#: The largest ``config.json`` / ``summary.json`` read back.
+MAX_RUN_JSON_BYTES = 64 * 2**20
+
+
+def read_json_table(path: Path, what: str) -> dict:
+    """A JSON object from ``path`` (a one-line error for anything else: not a regular file,
+    too large, not UTF-8, not JSON, not an object)."""
     try:
-        data = json.loads(read_text(path, what))
+        data = json.loads(read_text(path, what, max_bytes=MAX_RUN_JSON_BYTES))
     except json.JSONDecodeError as err:
         raise JaxlrlError(f"invalid JSON: {err.msg}", file=path, line=err.lineno) from None
     except RecursionError:
@@ -248,6 +337,11 @@ def _check_plan_config(d: dict, file: Path) -> None:
 class RunDir:
     """A run folder (see the module docstring for its layout).
 
+    The instance holds the folder open and, before every write (and whenever a checkpoint
+    folder is asked for), checks that the path still names that folder and that the entry
+    written is not a symbolic link: a folder deleted or replaced under a running process,
+    or a link planted in it, stops the run with a :class:`JaxlrlError`.
+
     Args:
       path: the folder (made absolute).
       resume: this session continues an interrupted run in ``path``.
@@ -258,6 +352,13 @@ class RunDir:
         self.resume = bool(resume)
         self.kind = kind
         self._summary_written = False
+        self._config_fields: dict[str, str] | None = None
+        self._made = False
+        try:
+            st = os.stat(self.path)
+        except OSError:
+            st = None
+        self._identity = None if st is None else (st.st_dev, st.st_ino)
 
     # ---- creating and opening
 
@@ -271,24 +372,33 @@ class RunDir:
         overwrite: bool = False,
         marker: str = CONFIG_FILE,
         resume_empty: bool = False,
+        settings: dict | None = None,
     ) -> RunDir:
         """Resolves and creates the run folder; never silently overwrites one that exists.
+
+        Every check that can refuse runs before anything is created or deleted.
 
         Args:
           out: ``--out`` (``None``: ``checkpoints/<default_name>-<timestamp>``).
           default_name: run name prefix for the default folder.
           resume: continue the run in ``out`` (which must hold ``marker``).
-          overwrite: delete an existing ``out`` first.
+          overwrite: empty an existing ``out`` first (only a jaxlrl run folder, one that
+            holds :data:`MARKER_FILE`, or an empty one).
           marker: file or folder written at the start of every run (``config.json``).
           resume_empty: ``--resume`` also accepts an existing empty folder (a run killed
             before it wrote ``marker``; it starts afresh).
+          settings: the run's result-relevant settings (a fit's config), recorded in the
+            marker; on ``resume`` they must equal the recorded ones (differing fields named).
 
         Raises:
-          JaxlrlError: ``out`` is a file, lies under a file or in a folder that cannot be
-            written, is not empty (without ``--resume`` or ``--overwrite``), holds nothing
-            to resume, is a symbolic link given with ``--overwrite``, or is owned by
-            another running process (its PID is named; the lock, ``.lock``, is held with
-            ``fcntl.flock`` until this process exits or :meth:`release`).
+          JaxlrlError: ``out`` is empty, too long, a file, lies under a file or in a folder
+            that cannot be written, is not empty (without ``--resume`` or ``--overwrite``),
+            holds nothing to resume, holds a symbolic link (``--resume``), is not a jaxlrl
+            run folder, the working folder, one of its ancestors or the home folder
+            (``--overwrite``), is a symbolic link given with ``--overwrite``, was written
+            with other ``settings``, or is owned by another running process (its PID is
+            named; the lock, ``.lock``, is held with ``fcntl.flock`` until this process
+            exits).
         """
         if out is None:
             if resume:
@@ -296,7 +406,7 @@ class RunDir:
             given = _default_path(default_name)
         else:
             given = Path(out)
-        given = check_out_path(given)
+        given = check_out_path(out if out is not None else given)
         if overwrite and given.is_symlink():
             raise JaxlrlError(
                 "--out is a symbolic link; --overwrite replaces only a real folder (pass the "
@@ -305,17 +415,70 @@ class RunDir:
                 field="--out",
             )
         path = given.resolve()
+        if settings is not None:
+            settings = json.loads(json.dumps(settings))
+        cls._check_existing(path, resume, overwrite, marker, resume_empty, settings)
+        if path.is_dir():
+            _lock(path)  # before deleting or continuing anything: one owner at a time
+            if not resume and overwrite and _entries(path):
+                _clear(path)
+        existed = path.is_dir()
+        if not existed:
+            try:
+                path.mkdir(mode=0o755, parents=True, exist_ok=True)
+            except OSError as err:
+                raise JaxlrlError(
+                    f"cannot create the run folder: {err.strerror}", file=path, field="--out"
+                ) from None
+        _lock(path)
+        run = cls(path, resume=resume, kind=default_name)
+        if not resume:
+            run._made = not existed
+            _FRESH.append(run)
+        if not (resume and (path / MARKER_FILE).is_file()):
+            run._write_marker({"kind": default_name, "settings": settings, "files": {}})
+        return run
+
+    @staticmethod
+    def _check_existing(
+        path: Path,
+        resume: bool,
+        overwrite: bool,
+        marker: str,
+        resume_empty: bool,
+        settings: dict | None,
+    ) -> None:
+        """The refusals of :meth:`create` that depend on what ``path`` holds."""
         if resume and not path.is_dir():
             raise JaxlrlError(
                 f"nothing to resume: {marker} not found in the run folder",
                 file=path,
                 field="--resume",
             )
-        nonempty = path.is_dir() and bool(_entries(path))
+        if not path.is_dir():
+            return
+        nonempty = any(p.name not in _OURS_WHEN_ALONE for p in path.iterdir())
         if resume:
             if not ((path / marker).exists() or (resume_empty and not nonempty)):
                 raise JaxlrlError(
                     f"nothing to resume: {marker} not found in the run folder",
+                    file=path,
+                    field="--resume",
+                )
+            link = _symlink_inside(path)
+            if link is not None:
+                raise JaxlrlError(
+                    "the run folder holds a symbolic link (jaxlrl never writes one); "
+                    "remove it or start again with --overwrite",
+                    file=link,
+                    field="--resume",
+                )
+            recorded = _read_marker(path).get("settings")
+            if settings is not None and recorded is not None and recorded != settings:
+                fields = differing_fields(field_hashes(recorded), field_hashes(settings))
+                raise JaxlrlError(
+                    f"the run was written with other settings ({', '.join(fields)}); resume "
+                    "with the same arguments",
                     file=path,
                     field="--resume",
                 )
@@ -326,25 +489,15 @@ class RunDir:
                 file=path,
                 field="--out",
             )
-        if path.is_dir():
-            _lock(path)  # before deleting or continuing anything: one owner at a time
-            if not resume and overwrite and _entries(path):
-                _clear(path)
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise JaxlrlError(
-                f"cannot create the run folder: {err.strerror}", file=path, field="--out"
-            ) from None
-        _lock(path)
-        return cls(path, resume=resume, kind=default_name)
-
-    @classmethod
-    def release(self) -> None:
-        """Gives up this process's lock on the folder (the process's exit does it too)."""
-        fd = _HELD.pop(self.path, None)
-        if fd is not None:
-            os.close(fd)
+        elif nonempty:
+            _check_not_precious(path, "--out")
+            if not _is_ours(path):
+                raise JaxlrlError(
+                    f"--overwrite empties only a jaxlrl run folder (one holding {MARKER_FILE}) "
+                    "or an empty one; this folder holds other files",
+                    file=path,
+                    field="--out",
+                )
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> RunDir:
@@ -353,6 +506,61 @@ class RunDir:
         if not run.config_path.is_file():
             raise JaxlrlError(f"not a run folder: {CONFIG_FILE} is missing", file=run.path)
         return run
+
+    # ---- the folder's identity and safe writes
+
+    def check_alive(self) -> None:
+        """Raises unless the path still names the folder this run made or opened.
+
+        Raises:
+          JaxlrlError: the run folder was deleted, moved or replaced.
+        """
+        try:
+            st = os.stat(self.path, follow_symlinks=False)
+            same = (st.st_dev, st.st_ino) == self._identity and stat.S_ISDIR(st.st_mode)
+        except OSError:
+            same = False
+        if not same:
+            raise JaxlrlError(
+                "the run folder was deleted or replaced while this run was using it; "
+                "stopped (start again with --overwrite)",
+                file=self.path,
+                field="--out",
+            )
+
+    def entry(self, name: str) -> Path:
+        """``path/name``, checked before use: the folder is still this run's, and the entry
+        is not a symbolic link (a link is never followed, on resume neither).
+
+        Raises:
+          JaxlrlError: the folder was replaced, or ``name`` is a symbolic link.
+        """
+        self.check_alive()
+        target = self.path
+        for part in Path(name).parts:
+            target = target / part
+            if target.is_symlink():
+                raise JaxlrlError(
+                    f"{target.relative_to(self.path)} in the run folder is a symbolic link; "
+                    "jaxlrl never writes through one (remove it, or start again with --overwrite)",
+                    file=target,
+                )
+        return target
+
+    def write_text(self, name: str, text: str) -> Path:
+        """The one way a file of the run folder is written: checked (:meth:`entry`), then
+        atomically (:func:`jaxlrl.textio.write_text_atomic`)."""
+        return write_text_atomic(self.entry(name), text)
+
+    def _write_marker(self, marker: dict) -> None:
+        self.write_text(MARKER_FILE, json.dumps(marker, indent=2))
+
+    def _record(self, name: str, text: str, **extra) -> None:
+        """Writes ``name``, then its SHA-256 (and ``extra``) into the marker."""
+        self.write_text(name, text)
+        marker = _read_marker(self.path)
+        marker.setdefault("files", {})[name] = {"sha256": _sha256(text.encode()), **extra}
+        self._write_marker(marker)
 
     # ---- locations
 
@@ -367,34 +575,34 @@ class RunDir:
     @property
     def model_dir(self) -> Path:
         """Latent-model checkpoint."""
-        return self.path / "model"
+        return self.entry("model")
 
     @property
     def fit_state_dir(self) -> Path:
         """Fit checkpoints (``--resume`` of a fit)."""
-        return self.path / "fit_state"
+        return self.entry("fit_state")
 
     @property
     def policies_dir(self) -> Path:
         """Learner checkpoints written during the run (``--resume`` of a plan)."""
-        return self.path / "policies"
+        return self.entry("policies")
 
     @property
     def policy_dir(self) -> Path:
         """The final policy (Q-tables, curves, paths)."""
-        return self.path / "policy"
+        return self.entry("policy")
 
     @property
     def figures_dir(self) -> Path:
-        return self.path / "figures"
+        return self.entry("figures")
 
     @property
     def animations_dir(self) -> Path:
-        return self.path / "animations"
+        return self.entry("animations")
 
     @property
     def exports_dir(self) -> Path:
-        return self.path / "exports"
+        return self.entry("exports")
 
     def relative(self, paths: list[str]) -> list[str]:
         """``paths`` relative to the run folder."""
@@ -408,33 +616,50 @@ class RunDir:
         """Writes ``config.json``; on resume checks it against the interrupted run instead.
 
         Raises:
-          JaxlrlError: on resume, the config or the tasks differ from the saved ones.
+          JaxlrlError: on resume, the config or the tasks differ from the saved ones (the
+            differing fields named).
         """
-        if self.resume:
-            saved_cfg, saved_tasks, _ = self.read_config()
-            if saved_cfg != cfg or saved_tasks.to_dict() != task_file.to_dict():
-                raise JaxlrlError(
-                    "config or tasks differ from the interrupted run; resume "
-                    "with the same arguments",
-                    file=self.config_path,
-                )
-            return
         content: dict[str, Any] = {"config": cfg.to_dict(), "tasks": task_file.to_dict()}
         if model is not None:
             content["model"] = str(model)
-        _atomic_write(self.config_path, json.dumps(content, indent=2))
+        now = field_hashes(content)
+        if self.resume:
+            saved_cfg, saved_tasks, saved_model = self.read_config()
+            old: dict[str, Any] = {"config": saved_cfg.to_dict(), "tasks": saved_tasks.to_dict()}
+            if saved_model is not None:
+                old["model"] = str(saved_model)
+            if model is None:
+                old.pop("model", None)
+            saved = field_hashes(old)
+            fields = differing_fields(saved, now)
+            if fields:
+                raise JaxlrlError(
+                    f"config or tasks differ from the interrupted run ({', '.join(fields)}); "
+                    "resume with the same arguments",
+                    file=self.config_path,
+                )
+            self._config_fields = saved
+            return
+        self._config_fields = now
+        self._record(CONFIG_FILE, json.dumps(content, indent=2), fields=now)
 
     def read_config(self) -> tuple[PlanConfig, TaskFile, Path | None]:
         """``(config, tasks, model folder or None)`` from ``config.json`` (also older files
         whose learner/reward are dicts of overrides, and whose boxes, written before task files
-        had ``frame``/``units``, are in the data's own frame)."""
+        had ``frame``/``units``, are in the data's own frame).
+
+        Raises:
+          JaxlrlError: unreadable, of the wrong types, or changed since the run wrote it
+            (its SHA-256 differs from the marker's; the changed fields are named).
+        """
         file = self.config_path
-        saved = _read_json_table(file, "run config")
+        saved = read_json_table(file, "run config")
         for key, kind in (("config", dict), ("tasks", dict)):
             if not isinstance(saved.get(key), kind):
                 raise JaxlrlError(
                     f"expected a table '{key}', got {saved.get(key)!r:.80}", file=file, field=key
                 )
+        self._check_recorded(file, saved)
         model = saved.get("model")
         if model is not None and not (isinstance(model, str) and model):
             raise JaxlrlError(
@@ -456,6 +681,30 @@ class RunDir:
         model = saved.get("model")
         return cfg, task_file, Path(model) if model else None
 
+    def _check_recorded(self, file: Path, saved: dict) -> None:
+        """``config.json`` against the SHA-256 and field hashes the marker recorded."""
+        record = _read_marker(self.path).get("files", {}).get(CONFIG_FILE)
+        if not isinstance(record, dict):
+            return  # a run written before the marker recorded its files
+        fields = record.get("fields") or {}
+        now = field_hashes({k: saved[k] for k in ("config", "tasks", "model") if k in saved})
+        changed = differing_fields(fields, now) if isinstance(fields, dict) else ["config"]
+        if changed:
+            raise JaxlrlError(
+                f"config.json was changed after the run wrote it ({', '.join(changed)}): it "
+                "no longer describes the run's checkpoints; restore it or start a new run",
+                file=file,
+                field=changed[0] if changed else "config",
+            )
+        self._config_fields = fields
+
+    def config_fields(self) -> dict[str, str]:
+        """The field hashes of the run's config and tasks (:func:`field_hashes`), as written
+        or read by this instance (the policy records them)."""
+        if self._config_fields is None:
+            self.read_config()
+        return dict(self._config_fields or {})
+
     # ---- checkpoints
 
     def save_model(
@@ -466,18 +715,21 @@ class RunDir:
         extra: dict | None = None,
     ) -> None:
         """Writes the latent model (with its dataset description) to ``model/``."""
-        if self.model_dir.exists():  # a resumed fit is finalised again
-            shutil.rmtree(self.model_dir)
+        target = self.model_dir
+        if target.exists():  # a resumed fit is finalised again
+            shutil.rmtree(target)
         latent.save_model(
-            self.model_dir, model, config=fit_cfg, dataset_meta=dataset.meta_dict(), extra=extra
+            target, model, config=fit_cfg, dataset_meta=dataset.meta_dict(), extra=extra
         )
 
     def has_model(self) -> bool:
         """Whether ``model/`` holds a finished latent-model checkpoint."""
         return checkpoint.latest_step(self.model_dir) is not None
 
-    def save_policy(self, result: PlanResult) -> None:
-        """Writes the learners' final state (and the tasks and start states) to ``policy/``."""
+    def save_policy(self, result) -> None:
+        """Writes the learners' final state (and the tasks, the start states and the hashes
+        of the config fields they were trained under) of a
+        :class:`~jaxlrl.pipeline.plan.PlanResult` to ``policy/``."""
         rl.save_policy(
             self.policy_dir,
             result.batch,
@@ -486,6 +738,7 @@ class RunDir:
             extra={
                 "task_file": result.task_file.to_dict(),
                 "start_states": [int(s) for s in result.start_states],
+                "config_fields": self.config_fields(),
             },
         )
 
@@ -494,18 +747,25 @@ class RunDir:
         batch, _, _ = rl.load_policy(self.policy_dir)
         return batch
 
+    def policy_config_fields(self) -> dict[str, str] | None:
+        """The config field hashes the policy recorded (``None``: an older policy)."""
+        _, _, meta = rl.load_policy(self.policy_dir)
+        fields = (meta.get("extra") or {}).get("config_fields") if isinstance(meta, dict) else None
+        return fields if isinstance(fields, dict) else None
+
     # ---- outputs
 
-    def export_punches(self, dataset: Dataset, result: PlanResult, punches) -> list[str]:
+    def export_punches(self, dataset: Dataset, result, punches) -> list[str]:
         """Each task's best punch as AMC and BVH in ``exports/`` (a BVH-fitted rig: BVH only, in
         its own hierarchy and channel order): the frames of ``punches``
         (one :class:`~jaxlrl.pipeline.punch.PunchFrames` per task, resampled to the capture's
         speed), the BVH at their frame rate; returns the paths."""
-        self.exports_dir.mkdir(parents=True, exist_ok=True)
+        exports = self.exports_dir
+        exports.mkdir(parents=True, exist_ok=True)
         written = []
         for task, frames in zip(result.tasks, punches):
-            amc = self.exports_dir / f"punch_{task.name}.amc"
-            bvh = self.exports_dir / f"punch_{task.name}.bvh"
+            amc = self.entry(f"exports/punch_{task.name}.amc")
+            bvh = self.entry(f"exports/punch_{task.name}.bvh")
             if dataset.skeleton.source_format == "bvh":  # BVH in -> BVH out, the same rig
                 motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
                 written.append(str(bvh))
@@ -516,80 +776,124 @@ class RunDir:
         return written
 
     def write_summary(self, summary: dict) -> Path:
-        """Writes ``summary.json`` (once per session) and ``report.html`` from it and the
-        folder's figures (:func:`jaxlrl.pipeline.report.write_report`).
+        """Writes ``report.html`` (:func:`jaxlrl.pipeline.report.write_report`) and then
+        ``summary.json``, each atomically, once per session: the summary is the last file
+        of a run, so a run cut short never looks complete.
 
         Raises:
-          JaxlrlError: it was already written by this :class:`RunDir`.
+          JaxlrlError: it was already written by this :class:`RunDir`, or a number in it
+            is not finite (the run failed; nothing is written).
         """
         if self._summary_written:
             raise JaxlrlError("summary.json was already written", file=self.summary_path)
-        _atomic_write(self.summary_path, json.dumps(summary, indent=2))
-        self._summary_written = True
-        from jaxlrl.pipeline.report import write_report
-
+        text = _finite_json(summary, self.summary_path)
+        self.entry(REPORT_FILE)
         write_report(self.path, summary, kind=self.kind)
+        self._record(SUMMARY_FILE, text)
+        self._summary_written = True
         return self.summary_path
 
     def write_json(self, name: str, content: dict) -> Path:
-        """Writes another JSON file of the run (``fit.json``)."""
+        """Writes another JSON file of the run (``fit.json``); a non-finite number in it is
+        an error (the run failed)."""
+        self._record(name, _finite_json(content, self.path / name))
+        return self.path / name
+
+    def read_summary(self) -> dict:
+        """``summary.json``, checked against the SHA-256 the marker recorded.
+
+        Raises:
+          JaxlrlError: not a regular file, not a JSON object, or changed since written.
+        """
+        return self.read_recorded_json(SUMMARY_FILE, "run summary")
+
+    def read_recorded_json(self, name: str, what: str) -> dict:
+        """A JSON object the run wrote (:meth:`write_json`), checked against its SHA-256."""
         path = self.path / name
-        _atomic_write(path, json.dumps(content, indent=2))
-        return path
+        data = read_json_table(path, what)
+        record = _read_marker(self.path).get("files", {}).get(name)
+        if isinstance(record, dict):
+            text = read_text(path, what, max_bytes=MAX_RUN_JSON_BYTES)
+            if _sha256(text.encode()) != record.get("sha256"):
+                raise JaxlrlError(
+                    f"{name} was changed after the run wrote it (its SHA-256 differs)", file=path
+                )
+        return data
 
 
-class LoadedRun(NamedTuple):
-    """A run restored from its folder (:func:`load_run`)."""
+def discard_refused() -> list[Path]:
+    """Removes what refused runs of this process left: a run folder made in this session
+    that holds nothing but the lock, the marker and ``config.json`` (the run was refused
+    before it wrote anything of value) is removed (emptied, when it existed before);
+    anything more is kept (``--resume`` continues it). Called by the CLI on an error.
 
-    result: PlanResult
-    dataset: Dataset
-    model: latent.LatentModel
-    grid: LatentGrid
-
-
-def _check_policy(batch: rl.BatchResult, learners: int, mdp: rl.GridMDP, file: Path) -> None:
-    """The policy's arrays against the run: ``q [B, S, A]`` with ``B`` = tasks × seeds and
-    the grid's ``S``, ``A``; paths of grid states (or -1 padding) no longer than stored."""
-    s, a = (int(n) for n in np.shape(mdp.next_state))
-    q_shape = tuple(int(n) for n in np.shape(batch.q))
-    if q_shape != (learners, s, a):
-        raise JaxlrlError(
-            f"policy checkpoint's Q-tables have shape {list(q_shape)}, expected "
-            f"[{learners}, {s}, {a}] (the run's tasks × seeds, grid states, actions)",
-            file=file,
-        )
-    path, plen = np.asarray(batch.path), np.asarray(batch.path_len)
-    if (
-        path.ndim != 2
-        or path.shape[0] != learners
-        or np.shape(plen) != (learners,)
-        or np.any(path >= s)
-        or np.any(path < -2)
-        or np.any(plen < 1)
-        or np.any(plen > path.shape[1])
-    ):
-        raise JaxlrlError(
-            "policy checkpoint's greedy paths do not fit the run's grid (damaged)", file=file
-        )
-    if not np.all(np.isfinite(np.asarray(batch.q))):
-        raise JaxlrlError("policy checkpoint holds non-finite Q-values (damaged)", file=file)
-
-
-def load_run(path: str | os.PathLike) -> LoadedRun:
-    """Restores a run written by ``jaxlrl demo`` / ``jaxlrl plan``.
-
-    The grid and the per-task arrays are recomputed from the model and the saved config
-    (deterministic); Q-tables, curves and paths come from the policy checkpoint.
-
-    Raises:
-      JaxlrlError: not a run folder, an unreadable config, or a policy that does not match
-        the run's tasks × seeds.
+    Returns:
+      The folders removed or emptied.
     """
-    run_dir = RunDir.open(path)
-    cfg, task_file, model_ref = run_dir.read_config()
-    model, dataset, _ = load_model_and_dataset(model_ref or run_dir.path)
-    grid = build_grid(model, dataset, cfg)
-    batch = run_dir.load_policy()
-    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
-    _check_policy(batch, len(task_file.tasks) * prep.seeds, prep.mdp, run_dir.policy_dir)
-    return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)
+    removed = []
+    while _FRESH:
+        run = _FRESH.pop()
+        try:
+            run.check_alive()
+            names = {p.name for p in run.path.iterdir()}
+        except (JaxlrlError, OSError):
+            continue
+        if run._summary_written or not names <= _REFUSED_LEFTOVERS:
+            continue
+        for name in names - {LOCK_FILE}:
+            (run.path / name).unlink()
+        (run.path / LOCK_FILE).unlink(missing_ok=True)
+        fd = _HELD.pop(run.path, None)
+        if fd is not None:
+            os.close(fd)
+        if run._made:
+            with contextlib.suppress(OSError):
+                run.path.rmdir()
+        removed.append(run.path)
+    return removed
+
+
+def _non_finite(value, where: str = "") -> str | None:
+    """The first non-finite number in a JSON-ready value (its key path), or ``None``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return where or "value"
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, list | tuple):
+        items = enumerate(value)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, f"{where}.{k}" if where else str(k))
+        if found:
+            return found
+    return None
+
+
+def _finite_json(content: dict, file: Path) -> str:
+    """``content`` as JSON; a :class:`JaxlrlError` naming the first non-finite number (a
+    fit or plan whose numbers are not finite failed: never written as a success)."""
+    bad = _non_finite(content)
+    if bad is not None:
+        raise JaxlrlError(
+            f"the run's result is not finite ({bad} = {_lookup(content, bad)}); nothing written "
+            "as a success",
+            file=file,
+            field=bad,
+        )
+    return json.dumps(content, indent=2)
+
+
+def _lookup(content, dotted: str):
+    for part in dotted.split("."):
+        content = content[int(part)] if isinstance(content, list | tuple) else content[part]
+    return content
+
+
+def _read_marker(path: Path) -> dict:
+    """The run marker of ``path`` (``{}`` when there is none: an older run)."""
+    marker = path / MARKER_FILE
+    if not marker.is_file() or marker.is_symlink():
+        return {}
+    data = read_json_table(marker, "run marker")
+    return data

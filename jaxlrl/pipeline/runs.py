@@ -7,7 +7,6 @@ on disk (:func:`jaxlrl.pipeline.load_run` restores it).
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Callable
@@ -49,7 +48,8 @@ from jaxlrl.pipeline.plan import (
 )
 from jaxlrl.pipeline.punch import plan_punches, punch_summary
 from jaxlrl.pipeline.report import write_fit_report
-from jaxlrl.pipeline.rundir import RunDir, load_run
+from jaxlrl.pipeline.restore import load_run
+from jaxlrl.pipeline.rundir import RunDir, data_fingerprint
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
 
@@ -387,6 +387,7 @@ def fit_run(
         overwrite=overwrite,
         marker="fit_state",
         resume_empty=True,
+        settings={"fit": fit_cfg.to_dict(), "data_sha256": data_fingerprint(dataset)},
     )
     log(f"fit: {choose_sparse(dataset.Y.shape[0], dataset.Y.shape[1], fit_cfg)[1]}")
     fitted = fit_into(run_dir, dataset, fit_cfg, progress=progress)
@@ -455,7 +456,7 @@ def render_run(
     written += out_dir.export_punches(dataset, result, punches)
     summary = dict(result.summary())
     if src.summary_path.is_file():  # the numbers the run itself wrote (wall times, config)
-        saved = json.loads(src.summary_path.read_text())
+        saved = src.read_summary()
         summary.update({k: v for k, v in saved.items() if k not in summary})
     summary["reach"] = reach_stats(dataset, model, grid, result.task_file.reading)
     summary["punches"] = punch_summary(result, punches)
