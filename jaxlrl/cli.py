@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import importlib
 import os
 import signal
@@ -133,16 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         print(f"{_command[0]}: error: out of memory; use smaller sizes", file=sys.stderr)
         code = 2
-    except Exception as err:  # a bug: one line (JAXLRL_DEBUG=1 shows the traceback)
-        if os.environ.get("JAXLRL_DEBUG"):
-            raise
-        first = (str(err).strip().splitlines() or [""])[0][:300]
-        print(
-            f"{_command[0]}: internal error (please report; JAXLRL_DEBUG=1 shows the "
-            f"traceback): {type(err).__name__}: {first}",
-            file=sys.stderr,
-        )
-        code = 1
+    except Exception as err:  # a full disk, a failed write, else a bug
+        code = _environment_error(err)
+        if code is None:
+            code = _internal_error(err)
     except SystemExit as err:  # argparse: --help, usage errors
         code = err.code if isinstance(err.code, int) else (0 if err.code is None else 2)
         if not isinstance(err.code, int) and err.code is not None:
@@ -155,25 +150,91 @@ def main(argv: list[str] | None = None) -> int:
     os._exit(code)
 
 
+#: ``errno`` values of a failed write that are the machine's state, not a bug.
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
+def _environment_error(err: BaseException) -> int | None:
+    """One line (exit 2) for a full disk or a failed write anywhere in ``err``'s chain
+    (orbax and tensorstore wrap them); ``None`` for anything else."""
+    seen = err
+    while seen is not None:
+        no = getattr(seen, "errno", None)
+        text = str(seen)
+        full = no in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) or any(
+            s in text for s in ("No space left on device", "File too large", "Disk quota")
+        )
+        if full or (isinstance(seen, OSError) and no in _WRITE_ERRNOS):
+            where = getattr(seen, "filename", None)
+            where = f"{where}: " if where else ""
+            what = (
+                "disk full while writing; free some space or choose another --out"
+                if full
+                else f"cannot write ({getattr(seen, 'strerror', None) or text}); "
+                "choose another --out"
+            )
+            print(f"{_command[0]}: error: {where}{what}", file=sys.stderr)
+            _discard_refused()
+            return 2
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def _internal_error(err: BaseException) -> int:
+    """A bug: one line (``JAXLRL_DEBUG=1`` shows the traceback); exit 1."""
+    if os.environ.get("JAXLRL_DEBUG"):
+        raise err
+    first = (str(err).strip().splitlines() or [""])[0][:300]
+    print(
+        f"{_command[0]}: internal error (please report; JAXLRL_DEBUG=1 shows the "
+        f"traceback): {type(err).__name__}: {first}",
+        file=sys.stderr,
+    )
+    return 1
+
+
+#: Largest seed accepted (NumPy's and JAX's seeds are 64-bit signed integers here).
+MAX_SEED = 2**63 - 1
+
+
+def _check_seeds(args: argparse.Namespace) -> None:
+    """Every ``*seed`` argument within ``[0, MAX_SEED]`` (before any work)."""
+    from jaxlrl.errors import JaxlrlError
+
+    for name, value in vars(args).items():
+        if name.endswith("seed") and isinstance(value, int) and not 0 <= value <= MAX_SEED:
+            raise JaxlrlError(
+                f"expected an integer in [0, 2^63 - 1], got {value}",
+                field="--" + name.replace("_", "-"),
+            )
+
+
 def _main(argv: list[str] | None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures are written to files, never shown
     from jaxlrl import runtime
+    from jaxlrl.errors import JaxlrlError
 
+    try:
+        runtime.check_environment()  # before XLA or matplotlib can abort on them
+    except JaxlrlError as err:
+        print(f"jaxlrl: error: {err}", file=sys.stderr)
+        return 2
     runtime.configure()  # before the first computation initialises the XLA backend
     import logging
 
     # orbax logs through absl (e.g. "Metadata file does not exist" for a damaged step, which
     # the JaxlrlError names anyway): stderr keeps one line per error
-    logging.getLogger("absl").setLevel(logging.ERROR)
+    logging.getLogger("absl").setLevel(logging.CRITICAL)
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxlrl.errors import JaxlrlError
 
     parser = _build_parser()
     args = parser.parse_args(argv)
     _command[0] = f"jaxlrl {args.command}"
     try:
+        runtime.check_backend()
+        _check_seeds(args)
         code = args.func(args)
     except JaxlrlError as err:
         print(f"jaxlrl {args.command}: error: {err}", file=sys.stderr)

@@ -78,3 +78,98 @@ def configure() -> None:
     import jax
 
     jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
+#: ``JAX_PLATFORMS`` names jaxlib knows (a known name whose plugin is missing is named by
+#: JAX itself when the backend starts; see :func:`check_backend`).
+KNOWN_PLATFORMS = ("cpu", "cuda", "gpu", "rocm", "tpu", "metal")
+
+
+def _user_xla_flags() -> list[str]:
+    """The ``XLA_FLAGS`` tokens the user set beyond the ones :func:`configure` adds."""
+    ours = {f.split("=")[0] for f in (*SAFE_XLA_FLAGS, DEVICE_COUNT_FLAG)}
+    return [t for t in os.environ.get("XLA_FLAGS", "").split() if t.split("=")[0] not in ours]
+
+
+def check_environment() -> None:
+    """Refuses environment settings that would otherwise end the process deep inside a
+    library: an unknown ``MPLBACKEND``, a ``JAX_PLATFORMS`` entry jaxlib does not know, or
+    an ``XLA_FLAGS`` flag XLA does not know (XLA aborts the process on one; the user's
+    extra flags are tried in a short child process first). Call before :func:`configure`.
+
+    Raises:
+      JaxlrlError: naming the variable and what was expected.
+    """
+    from jaxlrl.errors import JaxlrlError
+
+    backend = os.environ.get("MPLBACKEND", "")
+    if backend and backend.lower() != "agg":
+        try:  # matplotlib checks MPLBACKEND when it is imported
+            import matplotlib.rcsetup
+
+            matplotlib.rcsetup.validate_backend(backend)
+        except ValueError:
+            raise JaxlrlError(
+                f"{backend!r} is not a matplotlib backend; unset it or use Agg "
+                "(figures are written to files)",
+                field="MPLBACKEND",
+            ) from None
+    platforms = [p.strip() for p in os.environ.get("JAX_PLATFORMS", "").split(",") if p.strip()]
+    unknown = [p for p in platforms if p.lower() not in KNOWN_PLATFORMS]
+    if unknown:
+        raise JaxlrlError(
+            f"unknown platform(s) {', '.join(unknown)}; expected a comma-separated list of "
+            f"{', '.join(KNOWN_PLATFORMS)} (or unset it)",
+            field="JAX_PLATFORMS",
+        )
+    extra = _user_xla_flags()
+    if extra:
+        _probe_xla_flags(extra)
+
+
+def _probe_xla_flags(flags: list[str]) -> None:
+    """Starts XLA's CPU backend with ``flags`` in a child process; raises with XLA's own
+    complaint if it refuses them."""
+    import subprocess
+    import sys
+
+    from jaxlrl.errors import JaxlrlError
+
+    env = {**os.environ, "XLA_FLAGS": " ".join(flags), "JAX_PLATFORMS": "cpu"}
+    try:
+        res = subprocess.run(
+            [sys.executable, "-c", "import jax; jax.devices()"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise JaxlrlError(f"cannot try the XLA flags: {err}", field="XLA_FLAGS") from None
+    if res.returncode != 0:
+        lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+        said = next((ln for ln in lines if "XLA_FLAGS" in ln), lines[-1] if lines else "")
+        said = said.split("] ", 1)[-1].strip()
+        raise JaxlrlError(
+            f"XLA refuses these flags ({said[:300]}); fix or unset XLA_FLAGS", field="XLA_FLAGS"
+        )
+
+
+def check_backend() -> None:
+    """Starts JAX's backend when ``JAX_PLATFORMS`` is set, turning its failure (a platform
+    whose plugin is not installed) into one line. Call after :func:`configure`.
+
+    Raises:
+      JaxlrlError: naming ``JAX_PLATFORMS`` and JAX's reason.
+    """
+    if not os.environ.get("JAX_PLATFORMS", "").strip():
+        return
+    import jax
+
+    from jaxlrl.errors import JaxlrlError
+
+    try:
+        jax.devices()
+    except RuntimeError as err:
+        first = (str(err).strip().splitlines() or [""])[0]
+        raise JaxlrlError(f"JAX cannot start: {first[:300]}", field="JAX_PLATFORMS") from None

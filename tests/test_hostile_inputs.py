@@ -327,14 +327,17 @@ def test_tampered_model_kind_and_deleted_checkpoint_data(tmp_path, fit_dir):
     content["spec"]["model"] = content["config"]["model"] = "gplvm"
     meta.write_text(json.dumps(content))
     res = _cli("plan", "--model", str(relabelled), "--tasks", str(tasks), "--out", _out(tmp_path))
-    assert res.returncode == 2 and "does not match the stored arrays" in _one_line(res.stderr)
+    line = _one_line(res.stderr)  # the edit is caught by the step's manifest, naming the file
+    assert res.returncode == 2 and "does not match its manifest checksum" in line, line
+    assert "meta/metadata" in line
     damaged = tmp_path / "damaged"
     shutil.copytree(fit_dir, damaged)
     for item in (damaged / "model").glob("*/state/*"):
         if item.is_file():
             item.unlink()
     res = _cli("plan", "--model", str(damaged), "--tasks", str(tasks), "--out", _out(tmp_path))
-    assert res.returncode == 2 and "cannot be restored" in _one_line(res.stderr)
+    line = _one_line(res.stderr)
+    assert res.returncode == 2 and "cannot be restored" in line and "missing" in line, line
     assert not (tmp_path / "out").exists()
 
 
@@ -360,20 +363,33 @@ def test_closed_stdout_ends_quietly():
     assert proc.returncode == 0 and err.strip() == "", err
 
 
+def _sigint_blocked(pid: int) -> bool:
+    """Whether the process has blocked SIGINT (the CLI's signal watcher is installed: from
+    then on it imports JAX and the pipeline)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    blocked = next((ln.split()[1] for ln in status.splitlines() if ln.startswith("SigBlk:")), "0")
+    return bool(int(blocked, 16) & (1 << (signal.SIGINT - 1)))
+
+
 def test_ctrl_c_during_import_is_interrupted():
+    """SIGINT sent at the event "the watcher is installed" (SIGINT blocked in the main
+    thread, read from /proc), i.e. while the command is still importing."""
     proc = _popen("inspect", "--synthetic")
-    time.sleep(0.3)
+    _wait_for(lambda: _sigint_blocked(proc.pid) or proc.poll() is not None, poll=0.002)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert _one_line(err).endswith("interrupted")
 
 
-def _wait_for(cond, timeout: float = 90.0) -> None:
+def _wait_for(cond, timeout: float = 90.0, poll: float = 0.1) -> None:
     t0 = time.perf_counter()
     while not cond():
         assert time.perf_counter() - t0 < timeout, "timed out"
-        time.sleep(0.1)
+        time.sleep(poll)
 
 
 FIT = ("fit", "--synthetic", "--variations", "3", "--optimizer", "adam", "--json")

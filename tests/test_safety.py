@@ -239,3 +239,33 @@ def test_a_bvh_frame_time_of_5e_324_is_refused(tmp_path):
     with pytest.raises(JaxlrlError, match="Frame Time") as err:
         load_bvh(bvh)
     assert err.value.line == 13
+
+
+# ---- environment junk and out-of-range seeds: one line, exit 2, nothing made
+
+
+@pytest.mark.parametrize(
+    ("var", "value", "needle"),
+    [
+        ("MPLBACKEND", "banana", "not a matplotlib backend"),
+        ("JAX_PLATFORMS", "banana", "unknown platform(s) banana"),
+        ("XLA_FLAGS", "--xla_bogus_flag=1", "Unknown flag in XLA_FLAGS"),
+    ],
+)
+def test_environment_junk_is_one_clean_error(tmp_path, monkeypatch, capsys, var, value, needle):
+    from jaxlrl.cli import main
+
+    monkeypatch.setenv(var, value)
+    assert main(["fit", "--synthetic", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"[{var}]" in err and needle in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**70)])
+def test_seeds_out_of_range_are_refused_before_anything(tmp_path, capsys, seed):
+    from jaxlrl.cli import main
+
+    assert main(["fit", "--synthetic", "--seed", seed, "--out", str(tmp_path / "out")]) == 2
+    assert "[--seed]: expected an integer in [0, 2^63 - 1]" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
