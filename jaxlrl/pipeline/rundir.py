@@ -455,6 +455,8 @@ class RunDir:
                 file=path,
                 field="--resume",
             )
+        if overwrite and not resume:
+            _check_not_precious(path, "--out")
         if not path.is_dir():
             return
         nonempty = any(p.name not in _OURS_WHEN_ALONE for p in path.iterdir())
@@ -489,15 +491,13 @@ class RunDir:
                 file=path,
                 field="--out",
             )
-        elif nonempty:
-            _check_not_precious(path, "--out")
-            if not _is_ours(path):
-                raise JaxlrlError(
-                    f"--overwrite empties only a jaxlrl run folder (one holding {MARKER_FILE}) "
-                    "or an empty one; this folder holds other files",
-                    file=path,
-                    field="--out",
-                )
+        elif nonempty and not _is_ours(path):
+            raise JaxlrlError(
+                f"--overwrite empties only a jaxlrl run folder (one holding {MARKER_FILE}) "
+                "or an empty one; this folder holds other files",
+                file=path,
+                field="--out",
+            )
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> RunDir:

@@ -27,10 +27,11 @@ import jax.numpy as jnp
 import jaxlib
 import numpy as np
 
-from jaxlrl.nativebuild import NativeUnavailable, load_library
+from jaxlrl.nativebuild import DISABLE_ENV, NativeUnavailable, load_library
 from jaxlrl.rl.learners import epsilon_at
 
 __all__ = [
+    "DISABLE_ENV",
     "GREEDY_TARGETS",
     "TARGETS",
     "greedy",
