@@ -481,8 +481,8 @@ def test_plan_memory_estimate_by_hand():
         tasks=2, seeds=3, grid_shape=(4, 5), learner=lc, channels=1, joints=1, frames=1
     )
     per_learner = 2 * 20 * 8 * 4 + 10 * 4 + (10 + 2 + 2) * 4 + 64  # Q + trace, path, curves
-    assert res.learner_bytes == 3 * 6 * per_learner + 2 * 20 * 24
-    assert res.grid_bytes == 20 * (8 * (3 + 1 + 3 + 1) + 8 * 4)
+    assert res.learner_bytes == 3 * 6 * per_learner + 2 * (20 * 24 + 3 * 20 * 8 * 8)
+    assert res.grid_bytes == 3 * 20 * 8 * (3 + 1 + 3 + 1) + 20 * 8 * 4
     limits.check_plan_resources(res, available=res.total_bytes)
     with pytest.raises(JaxlrlError, match="available") as err:
         limits.check_plan_resources(res, available=res.total_bytes - 1)

@@ -168,9 +168,13 @@ def plan_resources(
     trace = s * a * item if learner.impl == "dense" else learner.sparse_len * (4 + 4 + item)
     curves = (learner.episodes + learner.episodes // learner.eval_every + 2) * 4
     per_learner = s * a * item + trace + learner.greedy_len * 4 + curves + 64
-    per_task = s * (6 * 4)  # rewards, flags and optimum of each task ([S] arrays)
+    # rewards, flags and optimum of each task ([S] arrays), and value iteration's
+    # Q [S, A] per task in float64 (the optimum every task is scored against)
+    per_task = s * (6 * 4) + WORKING_COPIES * s * a * 8
     learner_bytes = WORKING_COPIES * b * per_learner + int(tasks) * per_task
-    grid_bytes = s * (8 * (2 + 1 + channels + 3 * joints + frames) + a * 4)
+    # points, variance, poses, FK joints and the GP cross-kernel [S, N] of the grid, with
+    # the predictive temporaries (working copies) of the same sizes
+    grid_bytes = WORKING_COPIES * s * 8 * (2 + 1 + channels + 3 * joints + frames) + s * a * 4
     return PlanResources(
         tasks=int(tasks),
         seeds=int(seeds),

@@ -49,7 +49,7 @@ from jaxlrl.pipeline.plan import (
 from jaxlrl.pipeline.punch import plan_punches, punch_summary
 from jaxlrl.pipeline.report import write_fit_report
 from jaxlrl.pipeline.restore import load_run
-from jaxlrl.pipeline.rundir import RunDir, data_fingerprint
+from jaxlrl.pipeline.rundir import RunDir, check_out_path, data_fingerprint
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
 
@@ -438,6 +438,8 @@ def render_run(
     Returns:
       ``(the restored result, paths written)``.
     """
+    if out is not None:
+        check_out_path(out)  # a bad --out is refused before the restore's work
     loaded = load_run(path)
     src = RunDir.open(path)
     _, _, model_ref = src.read_config()
