@@ -492,7 +492,7 @@ def disk_full_cases(base: Path, *, full: bool) -> list[tuple[str, Callable]]:
         mount.mkdir(exist_ok=True)
         mounted = (
             subprocess.run(
-                ["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)],
+                ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(mount)],
                 capture_output=True,
             ).returncode
             == 0
@@ -507,7 +507,7 @@ def disk_full_cases(base: Path, *, full: bool) -> list[tuple[str, Callable]]:
         def atomic():
             return _expect_error(lambda: write_text_atomic(mount / "big.json", "x" * (3 << 20)))
 
-        cases.append(("disk full: atomic write (tmpfs 2 MB)", atomic))
+        cases.append(("disk full: atomic write (tmpfs 300 kB)", atomic))
         if full:
 
             def fit_cli():
@@ -517,7 +517,19 @@ def disk_full_cases(base: Path, *, full: bool) -> list[tuple[str, Callable]]:
                 )
                 return _clean_process(res, "disk full")
 
-            cases.append(("disk full: jaxlrl fit (tmpfs 2 MB)", fit_cli))
+            cases.append(("disk full: jaxlrl fit (tmpfs 300 kB)", fit_cli))
+
+            def read_only_cwd():
+                ro = base / "ro"
+                ro.mkdir(exist_ok=True)
+                subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(ro)])
+                try:
+                    res = _cli("inspect", "--synthetic", "--out", "figs", cwd=ro)
+                    return _clean_process(res, "Read-only file system")
+                finally:
+                    _unmount(ro)
+
+            cases.append(("inspect --out in a read-only working folder", read_only_cwd))
     elif full:
 
         def fit_ulimit():

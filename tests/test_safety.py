@@ -269,3 +269,101 @@ def test_seeds_out_of_range_are_refused_before_anything(tmp_path, capsys, seed):
     assert main(["fit", "--synthetic", "--seed", seed, "--out", str(tmp_path / "out")]) == 2
     assert "[--seed]: expected an integer in [0, 2^63 - 1]" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+# ---- through the CLI: a real fit and plan, then edits, flips and links
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """A 10-iteration fit and a small SARSA plan of it (in this process)."""
+    from jaxlrl.cli import main
+
+    base = tmp_path_factory.mktemp("safety")
+    fit = base / "fit"
+    assert (
+        main(["fit", "--synthetic", "--variations", "3", "--iters", "10", "--out", str(fit)]) == 0
+    )
+    tasks = base / "t.toml"
+    tasks.write_text('[[task]]\nname = "a"\ntarget = { min = [-2, 12, 18], max = [2, 15, 23] }\n')
+    run = base / "run"
+    argv = ["plan", "--model", str(fit), "--tasks", str(tasks), "--grid", "20", "16"]
+    argv += ["--seeds", "2", "--episodes", "30", "--max-move-step", "none", "--no-animate"]
+    assert main([*argv, "--out", str(run), "--json"]) == 0
+    return fit, run, argv
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst, symlinks=True)
+    return dst
+
+
+@pytest.mark.slow
+def test_render_refuses_an_edited_config_naming_the_field(planned, tmp_path, capsys):
+    from jaxlrl.cli import main
+
+    _, run, _ = planned
+    for field, edit in (
+        ("config.grid_shape", lambda c: c["config"].update(grid_shape=[16, 20])),
+        ("config.learner.gamma", lambda c: c["config"]["learner"].update(gamma=0.5)),
+        ("model", lambda c: c.update(model=str(tmp_path / "other"))),
+    ):
+        copy = _copy(run, tmp_path / field)
+        content = json.loads((copy / "config.json").read_text())
+        edit(content)
+        (copy / "config.json").write_text(json.dumps(content, indent=2))
+        capsys.readouterr()
+        assert main(["render", str(copy), "--out", str(tmp_path / f"{field}.out")]) == 2
+        err = capsys.readouterr().err
+        assert field in err and "changed after the run wrote it" in err, err
+        assert not (tmp_path / f"{field}.out").exists()
+
+
+@pytest.mark.slow
+def test_a_flipped_policy_byte_is_named_by_render(planned, tmp_path, capsys):
+    from jaxlrl.cli import main
+
+    _, run, _ = planned
+    copy = _copy(run, tmp_path / "run")
+    data = max(
+        (p for p in (copy / "policy").rglob("*") if p.is_file() and p.parent.name == "d"),
+        key=lambda p: p.stat().st_size,
+    )
+    raw = bytearray(data.read_bytes())
+    raw[len(raw) // 2] ^= 0x04
+    data.write_bytes(bytes(raw))
+    capsys.readouterr()
+    assert main(["render", str(copy), "--out", str(tmp_path / "out")]) == 2
+    assert "does not match its manifest checksum" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_resume_does_not_follow_a_symlinked_exports(planned, tmp_path, capsys):
+    from jaxlrl.cli import main
+
+    _, run, argv = planned
+    copy = _copy(run, tmp_path / "run")
+    import shutil
+
+    shutil.rmtree(copy / "exports")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (copy / "exports").symlink_to(elsewhere)
+    capsys.readouterr()
+    assert main([*argv, "--out", str(copy), "--resume"]) == 2
+    assert "symbolic link" in capsys.readouterr().err
+    assert list(elsewhere.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_fit_resume_with_another_model_kind_is_refused(planned, capsys):
+    from jaxlrl.cli import main
+
+    fit, _, _ = planned
+    argv = ["fit", "--synthetic", "--variations", "3", "--iters", "10", "--out", str(fit)]
+    capsys.readouterr()
+    assert main([*argv, "--model", "gplvm", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings" in err and "fit.model" in err, err
