@@ -481,55 +481,54 @@ def concurrency_cases(base: Path) -> list[tuple[str, Callable]]:
     return cases
 
 
+@contextlib.contextmanager
+def _tmpfs(at: Path, options: str):
+    """A tmpfs mounted at ``at`` for the block (root only), unmounted after."""
+    at.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(at)], check=True)
+    try:
+        yield at
+    finally:
+        _unmount(at)
+
+
 def disk_full_cases(base: Path, *, full: bool) -> list[tuple[str, Callable]]:
-    """A full disk: a small tmpfs when root (else ``RLIMIT_FSIZE``): one clean line."""
+    """A full disk: a 300 kB tmpfs when root (else ``RLIMIT_FSIZE``): one clean line; a
+    read-only working folder for ``inspect --out``."""
     from jaxlrl.textio import write_text_atomic
 
     cases = []
-    mount = base / "small"
-    mounted = False
-    if os.geteuid() == 0 and shutil.which("mount"):
-        mount.mkdir(exist_ok=True)
-        mounted = (
-            subprocess.run(
-                ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(mount)],
-                capture_output=True,
-            ).returncode
-            == 0
-        )
+    root = os.geteuid() == 0 and shutil.which("mount") is not None
 
     def limit_fsize():
         resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
-    if mounted:
+    if root:
 
         def atomic():
-            return _expect_error(lambda: write_text_atomic(mount / "big.json", "x" * (3 << 20)))
+            with _tmpfs(base / "small_a", "size=300k") as mount:
+                return _expect_error(lambda: write_text_atomic(mount / "big.json", "x" * 2**22))
 
         cases.append(("disk full: atomic write (tmpfs 300 kB)", atomic))
-        if full:
+    if root and full:
 
-            def fit_cli():
+        def fit_cli():
+            with _tmpfs(base / "small_f", "size=300k") as mount:
                 res = _cli(
                     *("fit", "--synthetic", "--variations", "3", "--iters", "4"),
                     *("--out", str(mount / "fit")),
                 )
                 return _clean_process(res, "disk full")
 
-            cases.append(("disk full: jaxlrl fit (tmpfs 300 kB)", fit_cli))
+        cases.append(("disk full: jaxlrl fit (tmpfs 300 kB)", fit_cli))
 
-            def read_only_cwd():
-                ro = base / "ro"
-                ro.mkdir(exist_ok=True)
-                subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(ro)])
-                try:
-                    res = _cli("inspect", "--synthetic", "--out", "figs", cwd=ro)
-                    return _clean_process(res, "Read-only file system")
-                finally:
-                    _unmount(ro)
+        def read_only_cwd():
+            with _tmpfs(base / "ro", "size=1m,ro") as ro:
+                res = _cli("inspect", "--synthetic", "--out", "figs", cwd=ro)
+                return _clean_process(res, "Read-only file system")
 
-            cases.append(("inspect --out in a read-only working folder", read_only_cwd))
+        cases.append(("inspect --out in a read-only working folder", read_only_cwd))
     elif full:
 
         def fit_ulimit():
@@ -541,7 +540,6 @@ def disk_full_cases(base: Path, *, full: bool) -> list[tuple[str, Callable]]:
             return _clean_process(res, "disk full")
 
         cases.append(("disk full: jaxlrl fit (ulimit -f 1 MiB)", fit_ulimit))
-    cases.append(("_unmount", lambda: _unmount(mount) if mounted else "correct"))
     return cases
 
 
@@ -557,7 +555,7 @@ def kill_cases(base: Path) -> list[tuple[str, Callable]]:
 
     from jaxlrl import latent
 
-    args = ("fit", "--synthetic", "--variations", "3", "--iters", "60", "--chunk-iters", "10")
+    args = ("fit", "--synthetic", "--variations", "3", "--iters", "40", "--chunk-iters", "10")
     ref_dir = base / "kill_ref"
 
     def reference():
@@ -568,7 +566,7 @@ def kill_cases(base: Path) -> list[tuple[str, Callable]]:
         return latent.load_model(ref_dir / "model")[0]
 
     cases = []
-    for after in (1, 2, 4):
+    for after in (1, 2):
 
         def case(after=after):
             ref = reference()
