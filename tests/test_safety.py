@@ -367,3 +367,33 @@ def test_fit_resume_with_another_model_kind_is_refused(planned, capsys):
     assert main([*argv, "--model", "gplvm", "--resume"]) == 2
     err = capsys.readouterr().err
     assert "other settings" in err and "fit.model" in err, err
+
+
+@pytest.mark.slow
+def test_a_flipped_byte_in_each_checkpoint_kind_is_detected(planned, tmp_path):
+    """model/, fit_state/, policies/ and policy/ of a real fit and plan: one byte flipped in
+    the newest step's largest array file is named, never loaded."""
+    import warnings
+
+    from jaxlrl import checkpoint
+
+    fit, run, _ = planned
+    for kind in (fit / "model", fit / "fit_state", run / "policies", run / "policy"):
+        copy = _copy(kind, tmp_path / f"{kind.parent.name}_{kind.name}")
+        newest = max(int(p.name) for p in copy.iterdir() if p.name.isdigit())
+        data = max(
+            (p for p in (copy / str(newest)).rglob("*") if p.is_file() and p.parent.name == "d"),
+            key=lambda p: p.stat().st_size,
+        )
+        raw = bytearray(data.read_bytes())
+        raw[len(raw) // 2] ^= 0x01
+        data.write_bytes(bytes(raw))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                _, _, step = checkpoint.restore(copy)
+            except JaxlrlError as err:
+                assert "does not match its manifest checksum" in str(err), kind
+                continue
+        assert step < newest, kind  # fell back to an older intact step, naming the newest
+        assert any(f"step {newest}" in str(w.message) for w in caught), kind

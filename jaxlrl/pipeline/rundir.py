@@ -638,7 +638,8 @@ class RunDir:
                     "resume with the same arguments",
                     file=self.config_path,
                 )
-            self._config_fields = saved
+            if self._config_fields is None:  # an older run: no recorded field hashes
+                self._config_fields = saved
             return
         self._config_fields = now
         self._record(CONFIG_FILE, json.dumps(content, indent=2), fields=now)
