@@ -67,7 +67,8 @@ def _one_line(stderr: str) -> str:
 def fit_dir(tmp_path_factory) -> Path:
     """A small fitted model (``jaxlrl fit``), shared by the plan cases."""
     out = tmp_path_factory.mktemp("hostile") / "fit"
-    res = _cli("fit", "--synthetic", "--variations", "3", "--iters", "10", "--out", str(out))
+    fit = ("fit", "--synthetic", "--variations", "3", "--iters", "10")
+    res = _cli(*fit, "--out", str(out), timeout=900)  # a hang guard on a shared machine
     assert res.returncode == 0, res.stderr
     return out
 
