@@ -5,6 +5,7 @@ import pytest
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import fk_numpy, load_amc, load_asf, load_bvh, parse_bvh, save_bvh
+from jaxlrl.motion.bvh import BvhFrameCountWarning
 
 
 @pytest.fixture(scope="module")
@@ -99,11 +100,34 @@ def test_bad_bvh(old, new, line, what):
     assert err.value.file == "bad.bvh" and err.value.line == line
 
 
+def test_fewer_frame_rows_than_header_read_with_warning():
+    lines = _GOOD.splitlines()
+    with pytest.warns(BvhFrameCountWarning, match=r"cut\.bvh.*'Frames: 2' but 1 frame rows"):
+        sk, P, _ = parse_bvh("\n".join(lines[:-1]) + "\n", file="cut.bvh")
+    np.testing.assert_array_equal(P, np.zeros((1, 9)))
+
+
+def test_more_frame_rows_than_header_read_with_warning():
+    extra = _GOOD + "2 2 2 0 0 0 1 1 1\n"
+    with pytest.warns(BvhFrameCountWarning, match=r"long\.bvh.*'Frames: 2' but 3 frame rows"):
+        _, P, _ = parse_bvh(extra, file="long.bvh")
+    assert P.shape == (3, 9)
+    np.testing.assert_array_equal(P[2], [2, 2, 2, 0, 0, 0, 1, 1, 1])
+
+
+def test_matching_frame_rows_do_not_warn():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parse_bvh(_GOOD)
+
+
 def test_truncated_bvh():
     lines = _GOOD.splitlines()
-    with pytest.raises(JaxlrlError, match="truncated") as err:
-        parse_bvh("\n".join(lines[:-1]) + "\n", file="cut.bvh")
-    assert err.value.line == len(lines) - 1
+    with pytest.raises(JaxlrlError, match="no frame rows") as err:
+        parse_bvh("\n".join(lines[:-2]) + "\n", file="cut.bvh")
+    assert err.value.field == "Frames"
     with pytest.raises(JaxlrlError, match="truncated") as err:
         parse_bvh("\n".join(lines[:9]) + "\n", file="cut.bvh")
     assert err.value.line == 9

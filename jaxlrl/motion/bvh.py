@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from pathlib import Path
 
 import jax
@@ -87,6 +88,17 @@ class BvhSkeleton:
                 X[:, j] = X[:, p] + G[:, p] @ self.offsets[j] + t
         ends = [X[:, p] + G[:, p] @ np.asarray(o) for p, o in self.end_sites]
         return np.concatenate([X] + ([np.stack(ends, axis=1)] if ends else []), axis=1)
+
+
+class BvhFrameCountWarning(UserWarning):
+    """A BVH file whose frame rows differ in number from its ``Frames:`` header (the rows
+    are read: all of them when there are more, as many as there are when fewer)."""
+
+
+def frame_count_message(file: str, declared: int, read: int) -> str:
+    """The warning text for a ``Frames:`` header that disagrees with the rows."""
+    how = "more rows than declared" if read > declared else "fewer rows than declared"
+    return f"{file}: header 'Frames: {declared}' but {read} frame rows ({how}); read {read} frames"
 
 
 def _zyx_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -213,8 +225,15 @@ def save_bvh(
 def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:
     """Read a BVH file.
 
+    A ``Frames:`` header that disagrees with the frame rows is not an error: every row is
+    read (more rows than declared: all of them; fewer: as far as they go) and a
+    :class:`BvhFrameCountWarning` names the file and both counts.
+
     Returns:
       (hierarchy, poses [N, C] raw channel values in file order (degrees), fps).
+
+    Raises:
+      JaxlrlError: a malformed hierarchy or frame row (file, line, field), or no frame rows.
     """
     path = Path(path)
     text = read_text(path, "BVH file")
@@ -400,13 +419,15 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                 field=f"frame {len(rows)}",
             )
         rows.append([_num(x, file=file, line=k + 1, field=f"frame {len(rows)}") for x in t])
-    if len(rows) != n_frames:
+    if not rows:
         raise JaxlrlError(
-            f"truncated file: 'Frames: {n_frames}' but {len(rows)} frame rows",
+            f"truncated file: 'Frames: {n_frames}' but no frame rows",
             file=file,
             line=max(n, 1),
             field="Frames",
         )
+    if len(rows) != n_frames:
+        warnings.warn(frame_count_message(file, n_frames, len(rows)), BvhFrameCountWarning, 2)
     missing = [names[j] for j, o in enumerate(offsets) if o is None]
     if missing:
         raise JaxlrlError(
@@ -422,7 +443,7 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         end_sites=tuple(ends),
         lines=tuple(joint_lines),
     )
-    poses = np.asarray(rows, dtype=np.float64).reshape(n_frames, C)
+    poses = np.asarray(rows, dtype=np.float64).reshape(len(rows), C)
     return sk, poses, 1.0 / dt
 
 
@@ -555,11 +576,17 @@ def load_bvh_rig(
 
     path = Path(path)
     file = str(path)
-    bsk, poses, fps = load_bvh(path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BvhFrameCountWarning)
+        bsk, poses, fps = load_bvh(path)
+    notes = []
+    for w in caught:
+        warnings.warn(w.message, w.category, 2)
+        if issubclass(w.category, BvhFrameCountWarning):
+            notes.append(f"warning: {w.message}")
     sk = rig.skeleton_from_bvh(
         bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file
     )
-    notes = []
     try:
         if effector is not None:
             left = rig.find_joint(sk, [effector])
