@@ -10,8 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from jaxlrl.motion import fk_tables, local_rotations
 
-#: CMU bone -> the re-rig's joint name. A BVH joint sits at its CMU bone's START, so the
-#: joint at CMU's fist (lhand's end) is the one for lfingers: it is named LeftHand.
+#: CMU bone -> the re-rig's joint name. A BVH joint sits at its CMU bone's START: LeftHand
+#: (CMU lhand) at the wrist, LeftHandIndex1 (CMU lfingers) at CMU's fist (lhand's end), the
+#: hand's end the BVH reader picks by default (:func:`jaxlrl.motion.rig.hand_end`).
 NAMES = {"root": "mixamorig:Hips"}
 for _s, _S in (("l", "Left"), ("r", "Right")):
     NAMES.update(
@@ -25,8 +26,8 @@ for _s, _S in (("l", "Left"), ("r", "Right")):
             f"{_s}humerus": f"mixamorig:{_S}Arm",
             f"{_s}radius": f"mixamorig:{_S}ForeArm",
             f"{_s}wrist": f"mixamorig:{_S}WristTwist",
-            f"{_s}hand": f"mixamorig:{_S}Palm",
-            f"{_s}fingers": f"mixamorig:{_S}Hand",
+            f"{_s}hand": f"mixamorig:{_S}Hand",
+            f"{_s}fingers": f"mixamorig:{_S}HandIndex1",
             f"{_s}thumb": f"mixamorig:{_S}HandThumb1",
         }
     )
@@ -52,26 +53,48 @@ def _fmt(v) -> str:
 Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0, z_up=False):
-    """CMU poses as a BVH of another rig: joints renamed (:data:`NAMES`), lengths in cm,
-    every joint ``Zrotation Xrotation Yrotation`` (R = Rz·Rx·Ry) fitted to the ASF local
+#: CMU data units -> other BVH units (inches = units / 0.45).
+UNITS = {"cm": CM, "m": CM / 100.0, "inch": 1.0 / 0.45}
+
+
+def write_rerigged_bvh(
+    path,
+    sk,
+    poses,
+    *,
+    step: int = 2,
+    fps: float = 120.0,
+    z_up=False,
+    unit: str = "cm",
+    order: str = "ZXY",
+    names: dict | None = None,
+    header_offset: int = 0,
+):
+    """CMU poses as a BVH of another rig: joints renamed (``names``, default :data:`NAMES`),
+    lengths in ``unit`` (:data:`UNITS`), every joint's rotation channels listed in ``order``
+    (``"ZXY"``: ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry) fitted to the ASF local
     rotation C·M·C⁻¹, every ``step``-th frame (120 -> 60 fps); ``z_up``: the whole rig
-    turned by :data:`Z_UP` (offsets B·o, rotations B·R·Bᵀ, root B·t). Returns the frames
-    written (CMU poses)."""
+    turned by :data:`Z_UP` (offsets B·o, rotations B·R·Bᵀ, root B·t); ``header_offset``: the
+    ``Frames:`` header says that many frames more than the rows (a header off by one).
+    Returns the frames written (CMU poses)."""
+    names_map = NAMES if names is None else names
+    k = UNITS[unit]
     poses = np.asarray(poses)[::step]
     tab = fk_tables(sk)
     B = Z_UP if z_up else np.eye(3)
     L = B @ np.asarray(local_rotations(sk, poses)) @ B.T  # [N, J, 3, 3]
     offsets, root_position = tab.offsets @ B.T, B @ tab.root_position
     N, J = L.shape[:2]
-    # extrinsic y, x, z = Rz·Rx·Ry; columns (y, x, z) -> file order Z X Y
-    yxz = np.rad2deg(Rotation.from_matrix(L.reshape(-1, 3, 3)).as_euler("yxz")).reshape(N, J, 3)
-    zxy = np.unwrap(yxz[..., [2, 1, 0]], period=360.0, axis=0)
-    names, parents = sk.joint_names, sk.parents
+    # file order e.g. Z X Y -> R = Rz·Rx·Ry = extrinsic rotations y, x, z applied in turn
+    ext = order[::-1].lower()
+    ang = np.rad2deg(Rotation.from_matrix(L.reshape(-1, 3, 3)).as_euler(ext)).reshape(N, J, 3)
+    in_file = np.unwrap(ang[..., ::-1], period=360.0, axis=0)
+    rot_channels = " ".join(f"{a}rotation" for a in order)
+    joint_names, parents = sk.joint_names, sk.parents
     kids: dict[int, list[int]] = {}
     for j, p in enumerate(parents):
         kids.setdefault(p, []).append(j)
-    out, order = ["HIERARCHY"], []
+    out, walk = ["HIERARCHY"], []
     stack = [(0, 0, False)]
     while stack:
         j, depth, closing = stack.pop()
@@ -81,31 +104,31 @@ def write_rerigged_bvh(path, sk, poses, *, step: int = 2, fps: float = 120.0, z_
                 out += [
                     f"{ind}\tEnd Site",
                     f"{ind}\t{{",
-                    f"{ind}\t\tOFFSET {_fmt(offsets[j] * CM)}",
+                    f"{ind}\t\tOFFSET {_fmt(offsets[j] * k)}",
                     f"{ind}\t}}",
                 ]
             out.append(ind + "}")
             continue
-        order.append(j)
+        walk.append(j)
         if j == 0:
             out += [
-                f"ROOT {NAMES['root']}",
+                f"ROOT {names_map['root']}",
                 "{",
-                f"\tOFFSET {_fmt(root_position * CM)}",
-                "\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+                f"\tOFFSET {_fmt(root_position * k)}",
+                f"\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}",
             ]
         else:
             out += [
-                f"{ind}JOINT {NAMES[names[j]]}",
+                f"{ind}JOINT {names_map[joint_names[j]]}",
                 ind + "{",
-                f"{ind}\tOFFSET {_fmt(offsets[parents[j]] * CM)}",
-                f"{ind}\tCHANNELS 3 Zrotation Xrotation Yrotation",
+                f"{ind}\tOFFSET {_fmt(offsets[parents[j]] * k)}",
+                f"{ind}\tCHANNELS 3 {rot_channels}",
             ]
         stack.append((j, depth, True))
         stack.extend((c, depth + 1, False) for c in reversed(kids.get(j, [])))
-    trans = poses[:, tab.trans_idx] @ B.T * CM
-    rows = np.concatenate([trans, zxy[:, order].reshape(N, -1)], axis=1)
-    out += ["MOTION", f"Frames: {N}", f"Frame Time: {step / fps:.10g}"]
+    trans = poses[:, tab.trans_idx] @ B.T * k
+    rows = np.concatenate([trans, in_file[:, walk].reshape(N, -1)], axis=1)
+    out += ["MOTION", f"Frames: {N + header_offset}", f"Frame Time: {step / fps:.10g}"]
     out += [_fmt(r) for r in rows]
     path.write_text("\n".join(out) + "\n")
     return poses

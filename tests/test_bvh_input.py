@@ -60,7 +60,7 @@ def test_rig_skeleton_fk_equals_cmu_fk(cmu, rerigged):
     assert take.fps == pytest.approx(60.0) and take.poses.shape == (len(Y60), 6 + 30 * 3)
     assert rig.source_format == "bvh" and rig.unit == "cm" and "inferred" in rig.unit_source
     assert rig.length_unit == pytest.approx(2.54) and rig.to_metres(100.0) == pytest.approx(1.0)
-    assert rig.effectors == ("mixamorig:LeftHand", "mixamorig:RightHand")
+    assert rig.effectors == ("mixamorig:LeftHandIndex1", "mixamorig:RightHandIndex1")
     assert rig.forward == (0.0, 0.0, 1.0)
     assert rig.channel_names[3:9] == (
         "root.rz",
@@ -109,7 +109,7 @@ def test_inspect_bvh_lists_the_cmu_punches(capsys, cmu, cmu_path, rerigged):
     assert got["frames"] == {"13_17": len(Y60)} and len(got["channels"]) == 96
     assert got["skeleton"]["unit"] == "cm" and got["skeleton"]["format"] == "bvh"
     assert any("inferred from the standing height" in n for n in got["notes"])
-    assert got["skeleton"]["effectors"]["left"] == "mixamorig:LeftHand"
+    assert got["skeleton"]["effectors"]["left"] == "mixamorig:LeftHandIndex1"
     assert len(ref["punches"]) >= 15 and len(got["punches"]) == len(ref["punches"])
     cfg = SegmentConfig()
     sig = punch_signals(sk, unwrap_root(sk, Y), 120.0)

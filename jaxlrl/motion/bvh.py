@@ -560,9 +560,11 @@ def load_bvh_rig(
       path: the BVH file.
       units: ``"cm"``, ``"m"`` or ``"inch"``; ``None`` infers it from the standing height
         of the rest pose (0.9–2.5 m) and says so in ``notes``.
-      effector: the left fist's joint name (``--effector``); the right one is its mirror
-        name (``LeftHand`` -> ``RightHand``). ``None``: found by name
-        (:func:`jaxlrl.motion.rig.effector_joint`).
+      effector: the left fist: any joint, or an End Site as ``<joint>@end``
+        (``--effector LeftHand@end``); the right one is its mirror name (``LeftHand`` ->
+        ``RightHand``). ``None``: the hand's end, found by name
+        (:func:`jaxlrl.motion.rig.effector_joint`: the hand joint's End Site where it has
+        one).
       up, facing: the rest pose's up and facing axes (``"+z"``, ``"-y"``, ...); ``None``
         detects them (up: root to the shoulders; facing: the shoulder line × up). A rig
         that is not y-up is turned upright about its lateral axis (:attr:`Skeleton.world`).
@@ -591,9 +593,10 @@ def load_bvh_rig(
         if effector is not None:
             left = rig.find_joint(sk, [effector])
             if left is None:
-                joints = ", ".join(n for n in bsk.names)
+                joints = ", ".join(rig.joint_choices(sk))
                 raise JaxlrlError(
-                    f"no joint named {effector!r}; the file's joints are {joints}",
+                    f"no joint named {effector!r}; the file's joints and End Sites (<joint>@end) "
+                    f"are {joints}",
                     file=file,
                     field="--effector",
                 )

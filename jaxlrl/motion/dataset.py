@@ -30,6 +30,8 @@ class Dataset:
       guard_frame: row of a guard pose (default RL start state).
       heading: [P] heading (radians about +y) removed from each sequence.
       origin: [P, 3] ground translation removed from each sequence.
+      source_fps: the capture's own frame rate before resampling to ``fps`` (exports are
+        written at it); ``None``: ``fps`` (the data were never resampled).
     """
 
     Y: np.ndarray
@@ -43,6 +45,12 @@ class Dataset:
     guard_frame: int
     heading: np.ndarray | None = None
     origin: np.ndarray | None = None
+    source_fps: float | None = None
+
+    @property
+    def capture_fps(self) -> float:
+        """The capture's own frame rate (:attr:`source_fps`, else :attr:`fps`)."""
+        return float(self.fps if self.source_fps is None else self.source_fps)
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
@@ -55,6 +63,7 @@ class Dataset:
         labels: Sequence[dict],
         frames: Sequence | None = None,
         guard_frame: int | None = None,
+        source_fps: float | None = None,
     ) -> Dataset:
         """Stack sequences ``[T_p, D]`` into a dataset; computes mean/std and a guard frame.
 
@@ -99,6 +108,7 @@ class Dataset:
             guard_frame=int(guard_frame),
             heading=heading,
             origin=origin,
+            source_fps=None if source_fps is None else float(source_fps),
         )
 
     # ---- views --------------------------------------------------------------------------
@@ -151,6 +161,7 @@ class Dataset:
             fps=self.fps,
             labels=[self.labels[i] for i in idx],
             frames=frames,
+            source_fps=self.source_fps,
         )
 
     def world_sequence(self, p: int) -> np.ndarray:
@@ -176,6 +187,7 @@ class Dataset:
             "seq_starts": [int(s) for s in self.seq_starts],
             "heading": None if self.heading is None else [float(h) for h in self.heading],
             "origin": None if self.origin is None else [[float(v) for v in o] for o in self.origin],
+            "source_fps": None if self.source_fps is None else float(self.source_fps),
         }
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -200,4 +212,6 @@ class Dataset:
             if meta.get("heading") is None
             else np.asarray(meta["heading"], np.float64),
             origin=None if meta.get("origin") is None else np.asarray(meta["origin"], np.float64),
+            # absent in checkpoints written before exports kept the capture's rate
+            source_fps=None if meta.get("source_fps") is None else float(meta["source_fps"]),
         )

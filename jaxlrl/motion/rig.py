@@ -34,7 +34,9 @@ __all__ = [
     "axis_vector",
     "effector_joint",
     "find_joint",
+    "hand_end",
     "infer_unit",
+    "joint_choices",
     "rest_axes",
     "shoulder_joint",
     "skeleton_from_bvh",
@@ -50,6 +52,13 @@ BVH_UNITS = {"cm": 2.54, "m": 0.0254, "inch": 1.0}
 EFFECTOR_ALIASES = {
     "left": ("lhand", "lfingers", "LeftHand", "LeftWrist", "mixamorig:LeftHand", "hand_l"),
     "right": ("rhand", "rfingers", "RightHand", "RightWrist", "mixamorig:RightHand", "hand_r"),
+}
+#: Finger-base joint names: on a BVH rig whose hand joint (at the wrist) has no End Site,
+#: the child joint of one of these names marks the hand's end (the knuckles; CMU's
+#: ``lhand`` end).
+FINGER_ALIASES = {
+    "left": ("lfingers", "LeftHandIndex1", "LeftHandMiddle1", "LeftFingerBase", "index_01_l"),
+    "right": ("rfingers", "RightHandIndex1", "RightHandMiddle1", "RightFingerBase", "index_01_r"),
 }
 #: Shoulder (clavicle) joint names, the start of the fallback search for a fist.
 _SHOULDER_ALIASES = {
@@ -200,8 +209,40 @@ def skeleton_from_bvh(
 
 # ---- joints by name ---------------------------------------------------------------------
 def _named(skeleton: Skeleton) -> list[str]:
-    """Joint names a user may give (file names; not the ``@offset``/``@end`` helpers)."""
-    return [n for n in skeleton.joint_names[1:] if "@" not in n]
+    """Joint names a user may give: the file's joints, then its End Sites
+    (``<joint>@end``; not the ``@offset`` helpers)."""
+    joints = [n for n in skeleton.joint_names[1:] if "@" not in n]
+    return joints + [b.name for b in skeleton.bones if b.kind == "end"]
+
+
+def joint_choices(skeleton: Skeleton) -> list[str]:
+    """What ``--effector`` accepts: the root, the file's joints and its End Sites."""
+    return [skeleton.root_name] + _named(skeleton)
+
+
+def _same_name(a: str, n: str) -> bool:
+    """``a`` names ``n`` ignoring case and a namespace prefix (``mixamorig:``)."""
+    return a.rpartition(":")[2].lower() == n.rpartition(":")[2].lower()
+
+
+def hand_end(skeleton: Skeleton, hand: str, side: str = "left") -> str:
+    """The end of the hand whose joint is ``hand``: on a BVH rig (where a joint sits at its
+    segment's START, the wrist) its first End Site, else its child joint named as a finger
+    base (:data:`FINGER_ALIASES`), else ``hand`` itself; on an ASF rig ``hand`` (a bone's
+    joint is its END already)."""
+    if skeleton.source_format != "bvh":
+        return hand
+    ends = [b.name for b in skeleton.bones if b.kind == "end" and b.parent == hand]
+    if ends:
+        return ends[0]
+    kids = [
+        b.name[: -len("@offset")] for b in skeleton.bones if b.kind == "offset" and b.parent == hand
+    ]
+    for alias in FINGER_ALIASES[side]:
+        for k in kids:
+            if _same_name(alias, k):
+                return k
+    return hand
 
 
 def find_joint(skeleton: Skeleton, aliases) -> str | None:
@@ -211,7 +252,7 @@ def find_joint(skeleton: Skeleton, aliases) -> str | None:
     for match in (
         lambda a, n: a == n,
         lambda a, n: a.lower() == n.lower(),
-        lambda a, n: a.rpartition(":")[2].lower() == n.rpartition(":")[2].lower(),
+        _same_name,
     ):
         for a in aliases:
             for shown, joint in pairs:
@@ -251,8 +292,9 @@ def _chain_end(skeleton: Skeleton, start: int) -> int:
 
 def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
     """Name of the fist joint on ``side``: the joint chosen at load time
-    (:attr:`Skeleton.effectors`), else the first of :data:`EFFECTOR_ALIASES`, else the end of
-    the longest chain below the shoulder (:data:`_SHOULDER_ALIASES`).
+    (:attr:`Skeleton.effectors`), else the end (:func:`hand_end`) of the first hand joint of
+    :data:`EFFECTOR_ALIASES`, else the end of the longest chain below the shoulder
+    (:data:`_SHOULDER_ALIASES`).
 
     Raises:
       JaxlrlError: no joint found (the message lists the names tried).
@@ -264,7 +306,7 @@ def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
         return skeleton.effectors[i]
     hit = find_joint(skeleton, EFFECTOR_ALIASES[side])
     if hit is not None:
-        return hit
+        return hand_end(skeleton, hit, side)
     sh = find_joint(skeleton, _SHOULDER_ALIASES[side])
     if sh is not None:
         return skeleton.joint_names[_chain_end(skeleton, skeleton.joint_index(sh))]

@@ -305,7 +305,10 @@ def punches_dataset(
             )
     if not seqs:
         raise JaxlrlError("no punches found in the given takes", file=file)
-    return Dataset.from_sequences(skeleton, seqs, fps=fps, labels=labels, frames=frames)
+    rates = sorted({float(r) for _, _, r in takes})
+    return Dataset.from_sequences(
+        skeleton, seqs, fps=fps, labels=labels, frames=frames, source_fps=rates[-1]
+    )
 
 
 def load_cmu_punches(

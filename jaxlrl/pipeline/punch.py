@@ -21,12 +21,14 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Skeleton, fk_numpy
+from jaxlrl.motion.export import export_poses
 from jaxlrl.motion.retime import arc_length_params, hold_ends
 
 __all__ = [
     "GUARD_HOLD_S",
     "PunchFrames",
     "data_frame_step",
+    "export_punches",
     "plan_punches",
     "punch_frames",
     "punch_summary",
@@ -174,3 +176,24 @@ def punch_summary(result, punches: tuple[PunchFrames, ...]) -> list[dict]:
             }
         )
     return rows
+
+
+def export_punches(exports_dir, dataset, tasks, punches: tuple[PunchFrames, ...]) -> list[str]:
+    """Each task's punch as ``punch_<task>.bvh`` (and ``.amc`` for an ASF rig) in
+    ``exports_dir``, in the source's units and at the capture's frame rate
+    (:func:`jaxlrl.motion.export.export_poses`); returns the paths written."""
+    from pathlib import Path
+
+    exports_dir = Path(exports_dir)
+    exports_dir.mkdir(parents=True, exist_ok=True)
+    written: list[str] = []
+    for task, frames in zip(tasks, punches):
+        paths = export_poses(
+            exports_dir / f"punch_{task.name}",
+            dataset.skeleton,
+            frames.poses,
+            fps=frames.fps,
+            source_fps=dataset.capture_fps,
+        )
+        written += [str(p) for p in paths]
+    return written

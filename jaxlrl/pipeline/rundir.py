@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxlrl import checkpoint, latent, motion, rl
+from jaxlrl import checkpoint, latent, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
@@ -39,6 +39,7 @@ from jaxlrl.pipeline.coords import DATA_READING
 from jaxlrl.pipeline.fitting import load_model_and_dataset
 from jaxlrl.pipeline.limits import check_finite_in, check_grid_shape
 from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
+from jaxlrl.pipeline.punch import export_punches
 from jaxlrl.pipeline.space import LatentGrid, build_grid
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import vec3
@@ -497,23 +498,9 @@ class RunDir:
     # ---- outputs
 
     def export_punches(self, dataset: Dataset, result: PlanResult, punches) -> list[str]:
-        """Each task's best punch as AMC and BVH in ``exports/`` (a BVH-fitted rig: BVH only, in
-        its own hierarchy and channel order): the frames of ``punches``
-        (one :class:`~jaxlrl.pipeline.punch.PunchFrames` per task, resampled to the capture's
-        speed), the BVH at their frame rate; returns the paths."""
-        self.exports_dir.mkdir(parents=True, exist_ok=True)
-        written = []
-        for task, frames in zip(result.tasks, punches):
-            amc = self.exports_dir / f"punch_{task.name}.amc"
-            bvh = self.exports_dir / f"punch_{task.name}.bvh"
-            if dataset.skeleton.source_format == "bvh":  # BVH in -> BVH out, the same rig
-                motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
-                written.append(str(bvh))
-                continue
-            motion.save_amc(amc, dataset.skeleton, frames.poses)
-            motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
-            written += [str(amc), str(bvh)]
-        return written
+        """Each task's best punch in ``exports/`` (:func:`jaxlrl.pipeline.punch.export_punches`:
+        the source's units and frame rate); returns the paths."""
+        return export_punches(self.exports_dir, dataset, result.tasks, punches)
 
     def write_summary(self, summary: dict) -> Path:
         """Writes ``summary.json`` (once per session) and ``report.html`` from it and the
