@@ -24,7 +24,7 @@ from jaxlrl.motion import (
     unwrap_root,
 )
 from jaxlrl.motion.export import bvh_export_scale, export_poses
-from jaxlrl.motion.fk import effector_index
+from jaxlrl.motion.rig import effector_index
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 from _rerig import UNITS, write_rerigged_bvh  # noqa: E402
@@ -189,4 +189,5 @@ def test_fit_bvh_reads_the_projects_own_asf_export(cmu, cmu_path, tmp_path, caps
     assert main(["fit", "--bvh", str(bvh), "--iters", "2", "--out", str(out), "--json"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     ref = load_cmu_punches(cmu_path / "13.asf", [amc])
-    assert res["n"] == ref.n_frames and res["d"] == ref.Y.shape[1]
+    # the same punches (frames); every BVH joint carries 3 rotation channels
+    assert res["n"] == ref.n_frames and res["d"] == 6 + 3 * len(sk.bones)

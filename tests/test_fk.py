@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import (
     arm_indices,
     effector_index,
@@ -121,5 +122,20 @@ def test_effectors(sk):
     assert arm_indices(sk, "left") == tuple(
         sk.joint_index(n) for n in ("lclavicle", "lhumerus", "lradius", "lwrist", "lhand")
     )
-    with pytest.raises(KeyError):
+    with pytest.raises(JaxlrlError, match="unknown effector 'nose'") as err:
         effector_index(sk, "nose")
+    assert err.value.field == "effector"
+    with pytest.raises(JaxlrlError, match="side must be") as err:
+        arm_indices(sk, "middle")
+    assert err.value.field == "side"
+
+
+def test_unknown_names_are_jaxlrl_errors_with_their_field(sk):
+    for call, field in (
+        (lambda: sk.joint_index("nose"), "joint"),
+        (lambda: sk.bone("nose"), "bone"),
+        (lambda: sk.channel_index("nose.rx"), "channel"),
+    ):
+        with pytest.raises(JaxlrlError, match="unknown .*'nose") as err:
+            call()
+        assert err.value.field == field

@@ -93,3 +93,86 @@ def test_load_cmu_punches(cmu_ds):
     # world poses are restored
     w = ds.world_sequence(0)
     assert w.shape == ds.sequences()[0].shape
+
+
+def _turn_root(sk, poses, theta, *, move=True):
+    """The take with its root turned about the vertical by ``theta [N]`` (radians) at each
+    frame: R' = Ry(θ)·R and (``move``) x' = o + Ry(θ)·(x − o) about the first frame's ground
+    point o (the whole body turns), else x' = x (only the pelvis and what hangs on it)."""
+    from jaxlrl.motion.root import root_angles, root_channels, root_matrices
+
+    t, r = root_channels(sk)
+    c, s = np.cos(theta), np.sin(theta)
+    Ry = np.zeros((len(theta), 3, 3))
+    Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = c, s, 1.0, -s, c
+    out = np.array(poses)
+    R = Ry @ root_matrices(sk, poses)
+    out[:, r] = np.rad2deg(np.unwrap(root_angles(sk.root_axis, R), axis=0))
+    if move:
+        o = np.array([poses[0, t[0]], 0.0, poses[0, t[2]]])
+        out[:, t] = o + np.einsum("nij,nj->ni", Ry, poses[:, t] - o)
+    return out
+
+
+def test_punches_hold_through_a_turning_stance(sk, take):
+    """13_17 with its whole body turning one and a half times about the vertical through the
+    take: the same punches (hand, cut, peak, height), their reach measured in the body's frame
+    of each moment; measured in one fixed frame (the first frame's heading) most are lost."""
+    theta = np.linspace(0.0, 3 * np.pi, len(take))
+    turned = _turn_root(sk, take, theta)
+    X0, X1 = fk_numpy(sk, take), fk_numpy(sk, turned)
+    assert np.ptp(root_heading(sk, turned) - root_heading(sk, take)) > np.pi  # it does turn
+    # the body is the same up to the turn
+    rel0, rel1 = X0 - X0[:, :1], X1 - X1[:, :1]
+    np.testing.assert_allclose(
+        np.linalg.norm(rel1, axis=-1), np.linalg.norm(rel0, axis=-1), atol=1e-8
+    )
+    ref = segment_punches(sk, take, 120.0)
+    got = segment_punches(sk, turned, 120.0)
+    assert len(ref) >= 10 and got == ref
+    # the fixed-frame reading: reach along the first frame's facing loses many strikes
+    from jaxlrl.motion import SegmentConfig
+    from jaxlrl.motion.rig import arm_length, effector_index, shoulder_joint
+
+    h0 = root_heading(sk, turned[:1])[0]
+    ahead = np.array([np.sin(h0), 0.0, np.cos(h0)])
+    lost = 0
+    for p in ref:
+        d = (
+            X1[p.peak, effector_index(sk, f"{p.hand}_fist")]
+            - X1[p.peak, shoulder_joint(sk, p.hand)]
+        )
+        lost += d @ ahead / arm_length(sk, p.hand) < SegmentConfig().fwd_threshold
+    assert lost >= len(ref) // 3
+
+
+def test_a_bladed_pelvis_under_square_shoulders_still_punches(sk, take):
+    """The pelvis turned 60° away while the upper body keeps its pose in the world (the
+    lower back counter-turns): reach along the pelvis alone loses strikes, the body's frame
+    (pelvis or shoulders facing, SegmentConfig.facing="either") keeps every one."""
+    from scipy.spatial.transform import Rotation
+
+    from jaxlrl.motion import SegmentConfig, fk_tables
+    from jaxlrl.motion.root import root_matrices
+
+    seq = take[:4000]
+    twist = np.full(len(seq), np.deg2rad(60.0))
+    turned = _turn_root(sk, seq, twist, move=False)
+    # lower back: L' = R'^T R L so that every bone above it keeps its world rotation
+    tab = fk_tables(sk)
+    j = sk.joint_index("lowerback")
+    cols = [sk.channel_index(f"lowerback.r{a}") for a in "xyz"]
+    C, Ci = tab.C[j], tab.Cinv[j]
+    M = Rotation.from_euler("xyz", np.deg2rad(seq[:, cols])).as_matrix()
+    L = C @ M @ Ci
+    R, R2 = root_matrices(sk, seq), root_matrices(sk, turned)
+    L2 = np.transpose(R2, (0, 2, 1)) @ R @ L
+    turned[:, cols] = np.rad2deg(Rotation.from_matrix(Ci @ L2 @ C).as_euler("xyz"))
+    X0, X1 = fk_numpy(sk, seq), fk_numpy(sk, turned)
+    up = [sk.joint_index(n) for n in ("lhand", "rhand", "lclavicle", "rclavicle", "head")]
+    np.testing.assert_allclose(X1[:, up], X0[:, up], atol=1e-6)  # arms and head unchanged
+    ref = segment_punches(sk, seq, 120.0)
+    pelvis = segment_punches(sk, turned, 120.0, cfg=SegmentConfig(facing="pelvis"))
+    body = segment_punches(sk, turned, 120.0)
+    assert len(pelvis) < len(ref)
+    assert [(p.hand, p.peak) for p in body] == [(p.hand, p.peak) for p in ref]

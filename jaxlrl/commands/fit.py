@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from jaxlrl.commands._common import add_bvh_flags, add_run_flags
 from jaxlrl.errors import JaxlrlError
@@ -59,35 +58,31 @@ def add_parser(subparsers) -> None:
 
 
 def _dataset(args):
+    """The dataset the flags name, read through the one data-source seam."""
     from jaxlrl import motion
 
+    rig = {k: getattr(args, k) for k in ("units", "effector", "up", "facing")}
     if args.bvh:
         if args.amc:
             raise JaxlrlError("give --bvh or --asf/--amc, not both", field="--bvh")
-        for f in args.bvh:
-            if not Path(f).is_file():
-                raise JaxlrlError("file not found", file=f)
-        ds, notes = motion.load_bvh_punches(
-            args.bvh, units=args.units, effector=args.effector, up=args.up, facing=args.facing
-        )
-        if not args.json:
-            for line in notes:
-                print(f"bvh: {line}", flush=True)
-        return ds
-    if any(getattr(args, k) is not None for k in ("units", "effector", "up", "facing")):
+        source = motion.DataSource(kind="bvh", bvh=tuple(args.bvh), **rig)
+    elif any(v is not None for v in rig.values()):
         raise JaxlrlError(
             "--units, --effector, --up and --facing apply to --bvh input", field="--bvh"
         )
-    if args.asf or args.amc:
+    elif args.asf or args.amc:
         if not (args.asf and args.amc):
             raise JaxlrlError("real data needs both --asf and --amc", field="--asf/--amc")
-        for f in [args.asf, *args.amc]:
-            if not Path(f).is_file():
-                raise JaxlrlError("file not found", file=f)
-        return motion.load_cmu_punches(args.asf, args.amc)
-    return motion.make_punching_dataset(
-        seed=args.seed, n_variations=args.variations, n_frames=args.frames
-    )
+        source = motion.DataSource(kind="asf_amc", asf=args.asf, amc=tuple(args.amc))
+    else:
+        source = motion.DataSource(
+            kind="embedded", seed=args.seed, variations=args.variations, frames=args.frames
+        )
+    ds = motion.load_dataset(source)
+    if not args.json:
+        for line in ds.notes:
+            print(f"{source.kind}: {line}", flush=True)
+    return ds
 
 
 def run(args: argparse.Namespace) -> int:

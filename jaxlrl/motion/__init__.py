@@ -1,15 +1,13 @@
-"""Motion data: ASF/AMC/BVH, JAX forward kinematics, punch segmentation, datasets."""
+"""Motion data: ASF/AMC/BVH, JAX forward kinematics, punch segmentation, data sources,
+datasets and exports."""
 
 from jaxlrl.motion.amc import load_amc, parse_amc, save_amc
 from jaxlrl.motion.asf import load_asf, parse_asf
 from jaxlrl.motion.bvh import BvhSkeleton, BvhTake, load_bvh, load_bvh_rig, parse_bvh, save_bvh
 from jaxlrl.motion.dataset import Dataset
+from jaxlrl.motion.export import export_poses
 from jaxlrl.motion.fk import (
-    EFFECTORS,
     FKTables,
-    arm_chain,
-    arm_indices,
-    effector_index,
     fk,
     fk_numpy,
     fk_tables,
@@ -18,15 +16,21 @@ from jaxlrl.motion.fk import (
     rest_positions,
 )
 from jaxlrl.motion.ik import solve_ik
-from jaxlrl.motion.rig import effector_joint, shoulder_joint, skeleton_from_bvh
+from jaxlrl.motion.rig import (
+    EFFECTORS,
+    arm_chain,
+    arm_indices,
+    effector_index,
+    effector_joint,
+    shoulder_joint,
+    skeleton_from_bvh,
+)
 from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
 from jaxlrl.motion.segment import (
     Candidate,
     Punch,
     SegmentConfig,
     count_punches,
-    load_bvh_punches,
-    load_cmu_punches,
     punch_signals,
     punches_dataset,
     resample,
@@ -40,6 +44,14 @@ from jaxlrl.motion.skeleton import (
     mirror_poses,
     skeleton_from_dict,
     skeleton_to_dict,
+)
+from jaxlrl.motion.source import (
+    DataSource,
+    Takes,
+    load_bvh_punches,
+    load_cmu_punches,
+    load_dataset,
+    load_takes,
 )
 from jaxlrl.motion.synth import default_skeleton, make_punching_dataset
 
@@ -92,6 +104,11 @@ __all__ = [
     "effector_joint",
     "shoulder_joint",
     "Dataset",
+    "DataSource",
+    "Takes",
+    "load_dataset",
+    "load_takes",
+    "export_poses",
     "default_skeleton",
     "make_punching_dataset",
     "solve_ik",

@@ -18,8 +18,10 @@ import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion import rig
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
+from jaxlrl.motion.root import root_angles, root_channels, root_rotations
 from jaxlrl.motion.skeleton import Skeleton, mirror_name
 from jaxlrl.textio import parse_number as _num
 from jaxlrl.textio import read_text
@@ -533,15 +535,13 @@ def turn_root(skeleton: Skeleton, poses: np.ndarray, *, inverse: bool) -> np.nda
     (R' = A·R, t' = A·t with A = :attr:`Skeleton.world`), or back (``inverse``)."""
     if not skeleton.world:
         return np.asarray(poses, np.float64)
-    from jaxlrl.motion.root import _angles_of, _root_idx, _root_rot
-
     A = np.asarray(skeleton.world, np.float64).reshape(3, 3)
     if inverse:
         A = A.T
     out = np.array(poses, dtype=np.float64)
-    t, r = _root_idx(skeleton)
-    R = A @ _root_rot(skeleton.root_axis, np.deg2rad(out[:, r]))
-    out[:, r] = np.rad2deg(np.unwrap(_angles_of(skeleton.root_axis, R), axis=0))
+    t, r = root_channels(skeleton)
+    R = A @ root_rotations(skeleton.root_axis, np.deg2rad(out[:, r]))
+    out[:, r] = np.rad2deg(np.unwrap(root_angles(skeleton.root_axis, R), axis=0))
     out[:, t] = out[:, t] @ A.T
     return out
 
@@ -574,8 +574,6 @@ def load_bvh_rig(
         inferred, a missing effector (with the names tried), or up/facing axes that are
         not perpendicular or put the shoulder line vertical.
     """
-    from jaxlrl.motion import rig
-
     path = Path(path)
     file = str(path)
     with warnings.catch_warnings(record=True) as caught:

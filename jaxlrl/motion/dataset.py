@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.root import BodyFrame, from_body_frame
 from jaxlrl.motion.skeleton import Skeleton, skeleton_from_dict, skeleton_to_dict
 
 #: Floor of the per-channel standard deviation (constant channels standardise to 0).
@@ -32,6 +33,8 @@ class Dataset:
       origin: [P, 3] ground translation removed from each sequence.
       source_fps: the capture's own frame rate before resampling to ``fps`` (exports are
         written at it); ``None``: ``fps`` (the data were never resampled).
+      notes: what the loader declared, inferred or detected (unit, effector, axes, frame
+        count warnings), one line each; not stored with a checkpoint.
     """
 
     Y: np.ndarray
@@ -46,6 +49,7 @@ class Dataset:
     heading: np.ndarray | None = None
     origin: np.ndarray | None = None
     source_fps: float | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def capture_fps(self) -> float:
@@ -152,8 +156,6 @@ class Dataset:
         seqs = self.sequences()
         frames = None
         if self.heading is not None:
-            from jaxlrl.motion.root import BodyFrame
-
             frames = [BodyFrame(float(self.heading[i]), self.origin[i]) for i in idx]
         return Dataset.from_sequences(
             self.skeleton,
@@ -166,8 +168,6 @@ class Dataset:
 
     def world_sequence(self, p: int) -> np.ndarray:
         """Sequence ``p`` restored to world coordinates (undoing the body frame)."""
-        from jaxlrl.motion.root import BodyFrame, from_body_frame
-
         seq = self.sequences()[p]
         if self.heading is None:
             return seq.copy()

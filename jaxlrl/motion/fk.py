@@ -23,9 +23,6 @@ import numpy as np
 
 from jaxlrl.motion.skeleton import Skeleton
 
-#: Effector name -> bone whose END is the effector (the hand segment end).
-EFFECTORS = {"left_fist": "lhand", "right_fist": "rhand"}
-
 
 def _rot_np(axis: str, a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
@@ -213,36 +210,6 @@ def rest_positions(skeleton: Skeleton) -> np.ndarray:
         p = tab.parents[j]
         X[j] = tab.root_position if p < 0 else X[p] + tab.offsets[j]
     return X
-
-
-def effector_index(skeleton: Skeleton, name: str = "left_fist") -> int:
-    """Joint index (into fk's J axis) of an effector in :data:`EFFECTORS` (``left_fist`` /
-    ``right_fist``), found on any rig by :func:`jaxlrl.motion.rig.effector_joint` (CMU:
-    ``lhand``'s end; a BVH rig: ``LeftHand``, ``mixamorig:LeftHand``, ... or ``--effector``)."""
-    from jaxlrl.motion.rig import effector_joint
-
-    if name not in EFFECTORS:
-        raise KeyError(f"unknown effector {name!r}; expected one of {sorted(EFFECTORS)}")
-    return skeleton.joint_index(effector_joint(skeleton, name.split("_")[0]))
-
-
-def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
-    """Joints along one arm, below the chest down to the fist (CMU: clavicle end (shoulder),
-    humerus end (elbow), radius end (wrist), wrist end, hand end (fist)). Consecutive entries
-    are arm segments."""
-    return arm_chain(skeleton, side)[1:]
-
-
-def arm_chain(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
-    """The arm as a chain of joints for segment tests, from the spine (the joint where the
-    two arms' chains meet; CMU: the thorax end, the clavicle's start) to the fist
-    (:func:`jaxlrl.motion.rig.arm_path`); consecutive entries are the clavicle, upper arm,
-    forearm, wrist and hand segments on CMU."""
-    from jaxlrl.motion.rig import arm_path
-
-    if side not in ("left", "right"):
-        raise KeyError(f"side must be 'left' or 'right', got {side!r}")
-    return arm_path(skeleton, side)
 
 
 #: FK jitted with the skeleton static: one program per (skeleton, chunk shape, dtype), cached

@@ -22,10 +22,15 @@ import math
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.fk import rest_positions
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 __all__ = [
     "AXES",
+    "EFFECTORS",
+    "arm_chain",
+    "arm_indices",
+    "effector_index",
     "BVH_UNITS",
     "EFFECTOR_ALIASES",
     "arm_length",
@@ -319,8 +324,6 @@ def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
 
 
 def _rest(skeleton: Skeleton) -> np.ndarray:
-    from jaxlrl.motion.fk import rest_positions
-
     return rest_positions(skeleton)
 
 
@@ -379,6 +382,40 @@ def arm_length(skeleton: Skeleton, side: str = "left") -> float:
     rest = _rest(skeleton)[list(path)]
     k = path.index(shoulder_joint(skeleton, side))
     return float(np.sum(np.linalg.norm(np.diff(rest[k:], axis=0), axis=-1)))
+
+
+#: Effector names (the task files' ``effector``) -> the CMU bone whose END is the effector
+#: (on any rig the joint :func:`effector_joint` finds for that side).
+EFFECTORS = {"left_fist": "lhand", "right_fist": "rhand"}
+
+
+def effector_index(skeleton: Skeleton, name: str = "left_fist") -> int:
+    """Joint index (into fk's J axis) of an effector in :data:`EFFECTORS` (``left_fist`` /
+    ``right_fist``), found on any rig by :func:`jaxlrl.motion.rig.effector_joint` (CMU:
+    ``lhand``'s end; a BVH rig: ``LeftHand``, ``mixamorig:LeftHand``, ... or ``--effector``)."""
+    if name not in EFFECTORS:
+        raise JaxlrlError(
+            f"unknown effector {name!r}; expected one of {', '.join(sorted(EFFECTORS))}",
+            field="effector",
+        )
+    return skeleton.joint_index(effector_joint(skeleton, name.split("_")[0]))
+
+
+def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
+    """Joints along one arm, below the chest down to the fist (CMU: clavicle end (shoulder),
+    humerus end (elbow), radius end (wrist), wrist end, hand end (fist)). Consecutive entries
+    are arm segments."""
+    return arm_chain(skeleton, side)[1:]
+
+
+def arm_chain(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
+    """The arm as a chain of joints for segment tests, from the spine (the joint where the
+    two arms' chains meet; CMU: the thorax end, the clavicle's start) to the fist
+    (:func:`jaxlrl.motion.rig.arm_path`); consecutive entries are the clavicle, upper arm,
+    forearm, wrist and hand segments on CMU."""
+    if side not in ("left", "right"):
+        raise JaxlrlError(f"side must be 'left' or 'right', got {side!r}", field="side")
+    return arm_path(skeleton, side)
 
 
 # ---- axes and units ---------------------------------------------------------------------

@@ -27,7 +27,12 @@ class BodyFrame(NamedTuple):
     origin: np.ndarray  # [3] (x0, 0, z0) ground-plane translation that was removed
 
 
-def _root_idx(skeleton: Skeleton) -> tuple[list[int], list[int]]:
+def root_channels(skeleton: Skeleton) -> tuple[list[int], list[int]]:
+    """Indices of the root's ``(tx, ty, tz)`` and ``(rx, ry, rz)`` channels.
+
+    Raises:
+      JaxlrlError: a root without the six channels, or with a non-zero orientation.
+    """
     names = skeleton.channel_names
     try:
         t = [names.index(f"root.t{a}") for a in "xyz"]
@@ -61,7 +66,7 @@ def _elem_np(axis: str, a: np.ndarray) -> np.ndarray:
     return R
 
 
-def _root_rot(order: str, a: np.ndarray) -> np.ndarray:
+def root_rotations(order: str, a: np.ndarray) -> np.ndarray:
     """``[N, 3, 3]`` root rotations of angles ``a [N, 3]`` (radians, x y z) applied in
     ``order`` (``"XYZ"``: Rz·Ry·Rx)."""
     if order == "XYZ":
@@ -72,8 +77,8 @@ def _root_rot(order: str, a: np.ndarray) -> np.ndarray:
     return R
 
 
-def _angles_of(order: str, R: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_root_rot`: angles ``[N, 3]`` (x y z, radians)."""
+def root_angles(order: str, R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`root_rotations`: angles ``[N, 3]`` (x y z, radians)."""
     if order == "XYZ":
         return _xyz_from_rzyx(R)
     from scipy.spatial.transform import Rotation
@@ -89,7 +94,7 @@ def _angles_of(order: str, R: np.ndarray) -> np.ndarray:
 def unwrap_root(skeleton: Skeleton, poses) -> np.ndarray:
     """Unwrap the root rotation channels along time (removes 360° jumps). ``poses [N, D]``."""
     poses = np.array(poses, dtype=np.float64)
-    _, r = _root_idx(skeleton)
+    _, r = root_channels(skeleton)
     poses[:, r] = np.rad2deg(np.unwrap(np.deg2rad(poses[:, r]), axis=0))
     return poses
 
@@ -98,8 +103,8 @@ def root_matrices(skeleton: Skeleton, poses) -> np.ndarray:
     """Root rotation matrices ``[N, 3, 3]`` (Rz·Ry·Rx of the root rx, ry, rz for ASF; the
     root's channel order on a BVH rig)."""
     poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
-    _, r = _root_idx(skeleton)
-    return _root_rot(skeleton.root_axis, np.deg2rad(poses[:, r]))
+    _, r = root_channels(skeleton)
+    return root_rotations(skeleton.root_axis, np.deg2rad(poses[:, r]))
 
 
 def _rzyx(x, y, z) -> np.ndarray:
@@ -135,7 +140,7 @@ def root_heading(skeleton: Skeleton, poses) -> np.ndarray:
 def _rotate_root(
     skeleton: Skeleton, poses: np.ndarray, theta: float, origin: np.ndarray, inverse: bool
 ):
-    t, r = _root_idx(skeleton)
+    t, r = root_channels(skeleton)
     out = np.array(poses, dtype=np.float64)
     Ry = euler_matrix_np([theta], "Y")
     R = root_matrices(skeleton, out)
@@ -145,7 +150,7 @@ def _rotate_root(
     else:  # world -> body
         Rn = Ry.T @ R
         p = (out[:, t] - origin) @ Ry
-    ang = np.rad2deg(np.unwrap(_angles_of(skeleton.root_axis, Rn), axis=0))
+    ang = np.rad2deg(np.unwrap(root_angles(skeleton.root_axis, Rn), axis=0))
     out[:, r] = ang
     out[:, t] = p
     return out
@@ -167,7 +172,7 @@ def to_body_frame(
             f"expected a sequence of shape [T, {skeleton.n_channels}], got {poses.shape}",
             field="poses",
         )
-    t, _ = _root_idx(skeleton)
+    t, _ = root_channels(skeleton)
     if heading == "first":
         theta = float(root_heading(skeleton, poses[:1])[0])
     elif heading == "mean":

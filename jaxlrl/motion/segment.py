@@ -10,14 +10,17 @@ right-hand punches become left-hand ones.
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.dataset import Dataset
+from jaxlrl.motion.fk import fk_numpy
+from jaxlrl.motion.rig import arm_length as rig_arm_length
+from jaxlrl.motion.rig import effector_index, shoulder_joint
+from jaxlrl.motion.root import root_heading, to_body_frame
 from jaxlrl.motion.skeleton import Skeleton, mirror_poses
 
 
@@ -48,6 +51,8 @@ class SegmentConfig:
       low_max: fist height below (median shoulder height + this·arm length) -> "low".
       crouch_drop: pelvis (root above the floor) lowered by more than this fraction
         of its median height and the fist not high -> "low".
+      facing: the body frame forward reach is measured in, at each frame
+        (:func:`forward_reach`: ``"either"``, ``"pelvis"`` or ``"shoulders"``).
     """
 
     ext_threshold: float = 0.78
@@ -59,31 +64,58 @@ class SegmentConfig:
     high_min: float = 0.1
     low_max: float = -0.45
     crouch_drop: float = 0.1
+    facing: str = "either"
 
 
-def _heading_frame_rel(
-    skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str
-) -> np.ndarray:
-    """(fist − shoulder) rotated into the per-frame heading frame, [N, 3]."""
-    from jaxlrl.motion.fk import effector_index
-    from jaxlrl.motion.rig import shoulder_joint
-    from jaxlrl.motion.root import root_heading
+#: The body frames forward reach is measured in (:func:`forward_reach`).
+FACINGS = ("either", "pelvis", "shoulders")
 
-    th = root_heading(skeleton, poses)
-    sh = X[:, shoulder_joint(skeleton, side)]
-    fi = X[:, effector_index(skeleton, f"{side}_fist")]
-    d = fi - sh
+
+def body_heading(skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, facing: str) -> np.ndarray:
+    """Heading per frame ``[N]`` (radians about +y, 0 = +z) of the body at that moment:
+    ``"pelvis"``: the root's forward axis (:func:`~jaxlrl.motion.root_heading`);
+    ``"shoulders"``: (left − right shoulder) × up.
+
+    Args:
+      skeleton: the rig.
+      X: ``[N, J, 3]`` FK joint positions of ``poses``.
+      poses: ``[N, D]`` the frames.
+      facing: ``"pelvis"`` or ``"shoulders"``.
+    """
+    if facing == "pelvis":
+        return root_heading(skeleton, poses)
+    if facing != "shoulders":
+        raise JaxlrlError(f"expected 'pelvis' or 'shoulders', got {facing!r}", field="facing")
+    line = X[:, shoulder_joint(skeleton, "left")] - X[:, shoulder_joint(skeleton, "right")]
+    return np.arctan2(-line[:, 2], line[:, 0])  # (l − r) × +y = (−l_z, 0, l_x)
+
+
+def _rel(skeleton: Skeleton, X: np.ndarray, th: np.ndarray, side: str) -> np.ndarray:
+    """(fist − shoulder) rotated by −θ about y (into the frame facing θ), [N, 3]."""
+    d = X[:, effector_index(skeleton, f"{side}_fist")] - X[:, shoulder_joint(skeleton, side)]
     c, s = np.cos(th), np.sin(th)
-    # rotate by -theta about y: x' = c x - s z, z' = s x + c z
     return np.stack([c * d[:, 0] - s * d[:, 2], d[:, 1], s * d[:, 0] + c * d[:, 2]], axis=1)
+
+
+def forward_reach(
+    skeleton: Skeleton, X: np.ndarray, poses: np.ndarray, side: str, facing: str = "either"
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(|fist − shoulder| [N], forward reach [N])`` in data units, the reach measured in
+    the body's frame of each moment: along the pelvis's facing, the shoulders' facing, or
+    (``"either"``) the larger of the two, so a strike in front of the body counts however
+    the stance has turned and whether the pelvis or the shoulders face it (a bladed stance
+    whose shoulders square up to the punch)."""
+    if facing not in FACINGS:
+        raise JaxlrlError(f"expected one of {', '.join(FACINGS)}, got {facing!r}", field="facing")
+    kinds = ("pelvis", "shoulders") if facing == "either" else (facing,)
+    rels = [_rel(skeleton, X, body_heading(skeleton, X, poses, k), side) for k in kinds]
+    return np.linalg.norm(rels[0], axis=1), np.max([r[:, 2] for r in rels], axis=0)
 
 
 def arm_length(skeleton: Skeleton, side: str) -> float:
     """Rest length of the arm, shoulder to fist (data units; CMU: humerus + radius + wrist +
     hand), on any rig (:func:`jaxlrl.motion.rig.arm_length`)."""
-    from jaxlrl.motion.rig import arm_length as _arm_length
-
-    return _arm_length(skeleton, side)
+    return rig_arm_length(skeleton, side)
 
 
 def punch_signals(
@@ -99,9 +131,6 @@ def punch_signals(
     (data units) and ``pelvis`` [N] (root height above the floor: the median over frames of
     the lowest joint, so the file's origin does not matter).
     """
-    from jaxlrl.motion.fk import effector_index, fk_numpy
-    from jaxlrl.motion.rig import shoulder_joint
-
     poses = np.asarray(poses, dtype=np.float64)
     X = fk_numpy(skeleton, poses)
     w = max(1, int(round(cfg.smooth * fps)))
@@ -110,14 +139,13 @@ def punch_signals(
     out = {"root_y": X[:, 0, 1], "pelvis": X[:, 0, 1] - floor}
     for side in ("left", "right"):
         arm = arm_length(skeleton, side)
-        rel = _heading_frame_rel(skeleton, X, poses, side) / arm
-        ext = np.linalg.norm(rel, axis=1)
+        ext, fwd = (v / arm for v in forward_reach(skeleton, X, poses, side, cfg.facing))
         if w > 1:
             ext = np.convolve(np.pad(ext, (w // 2, w - 1 - w // 2), mode="edge"), ker, mode="valid")
         sh_y = X[:, shoulder_joint(skeleton, side), 1]
         fist_y = X[:, effector_index(skeleton, f"{side}_fist"), 1]
         height = (fist_y - np.median(sh_y)) / arm
-        out[side] = {"ext": ext, "fwd": rel[:, 2], "height": height, "fist_y": fist_y}
+        out[side] = {"ext": ext, "fwd": fwd, "height": height, "fist_y": fist_y}
     return out
 
 
@@ -282,9 +310,6 @@ def punches_dataset(
       cfg: segmenter settings.
       file: named in the error when no punch is found.
     """
-    from jaxlrl.motion.dataset import Dataset
-    from jaxlrl.motion.root import to_body_frame
-
     seqs, labels, frames = [], [], []
     for take, poses, source_fps in takes:
         for p in segment_punches(skeleton, poses, source_fps, take=take, cfg=cfg):
@@ -309,77 +334,3 @@ def punches_dataset(
     return Dataset.from_sequences(
         skeleton, seqs, fps=fps, labels=labels, frames=frames, source_fps=rates[-1]
     )
-
-
-def load_cmu_punches(
-    asf: str | os.PathLike,
-    amcs: Sequence[str | os.PathLike],
-    *,
-    fps: float = 30.0,
-    mirror: bool = True,
-    source_fps: float = 120.0,
-    cfg: SegmentConfig = SegmentConfig(),
-):
-    """Load CMU takes, segment punches, resample, move to the body frame, mirror right punches.
-
-    Args:
-      asf: skeleton file.
-      amcs: take files (``source_fps`` each, 120 for CMU).
-      fps: output frame rate.
-      mirror: mirror right-hand punches onto the left side.
-      source_fps: the takes' frame rate.
-      cfg: segmenter settings.
-
-    Returns:
-      :class:`jaxlrl.motion.dataset.Dataset` with one sequence per punch.
-    """
-    from jaxlrl.motion.amc import load_amc
-    from jaxlrl.motion.asf import load_asf
-    from jaxlrl.motion.root import unwrap_root
-
-    sk = load_asf(asf)
-    takes = [(Path(p).stem, unwrap_root(sk, load_amc(p, sk)), source_fps) for p in amcs]
-    return punches_dataset(
-        sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(amcs[0]) if amcs else None
-    )
-
-
-def load_bvh_punches(
-    paths: Sequence[str | os.PathLike],
-    *,
-    units: str | None = None,
-    effector: str | None = None,
-    up: str | None = None,
-    facing: str | None = None,
-    fps: float = 30.0,
-    mirror: bool = True,
-    cfg: SegmentConfig = SegmentConfig(),
-):
-    """BVH takes of one rig (:func:`jaxlrl.motion.bvh.load_bvh_rig`) segmented into punches.
-
-    Args:
-      paths: BVH files; every file must have the first file's hierarchy.
-      units, effector, up, facing: see :func:`~jaxlrl.motion.bvh.load_bvh_rig`.
-      fps, mirror, cfg: see :func:`punches_dataset`.
-
-    Returns:
-      ``(dataset, notes)``: the :class:`~jaxlrl.motion.dataset.Dataset` and the first file's
-      notes (unit, effector, facing).
-    """
-    from jaxlrl.motion.bvh import load_bvh_rig
-    from jaxlrl.motion.root import unwrap_root
-
-    if not paths:
-        raise JaxlrlError("expected at least one BVH file", field="--bvh")
-    takes, sk, notes = [], None, ()
-    for path in paths:
-        take = load_bvh_rig(path, units=units, effector=effector, up=up, facing=facing)
-        if sk is None:
-            sk, notes = take.skeleton, take.notes
-        elif take.skeleton.channel_names != sk.channel_names or take.skeleton.bones != sk.bones:
-            raise JaxlrlError(
-                f"hierarchy differs from {Path(paths[0]).name}'s (one rig per fit)", file=path
-            )
-        takes.append((Path(path).stem, unwrap_root(sk, take.poses), take.fps))
-    ds = punches_dataset(sk, takes, fps=fps, mirror=mirror, cfg=cfg, file=str(paths[0]))
-    return ds, notes

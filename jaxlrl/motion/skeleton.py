@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxlrl.errors import JaxlrlError
+
 #: Inches per metre factor used by CMU: metres = value * (1 / length_unit) * 0.0254.
 _INCH = 0.0254
 
@@ -135,13 +137,19 @@ class Skeleton:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f"unknown joint {name!r}") from None
+            raise JaxlrlError(
+                f"unknown joint {name!r}; expected one of {', '.join(self.joint_names)}",
+                field="joint",
+            ) from None
 
     def bone(self, name: str) -> Bone:
         for b in self.bones:
             if b.name == name:
                 return b
-        raise KeyError(f"unknown bone {name!r}")
+        raise JaxlrlError(
+            f"unknown bone {name!r}; expected one of {', '.join(b.name for b in self.bones)}",
+            field="bone",
+        )
 
     # ---- channels -----------------------------------------------------------------------
     @property
@@ -161,7 +169,10 @@ class Skeleton:
         try:
             return self.channel_names.index(name)
         except ValueError:
-            raise KeyError(f"unknown channel {name!r}") from None
+            raise JaxlrlError(
+                f"unknown channel {name!r}; expected one of {', '.join(self.channel_names)}",
+                field="channel",
+            ) from None
 
     @property
     def channel_limits(self) -> np.ndarray:

@@ -143,8 +143,9 @@ def _side(spec, s):
     return out
 
 
-def default_skeleton() -> Skeleton:
-    """The repo's CMU-style 31-joint (30 bones + root), 62-channel skeleton (y up, +z forward)."""
+def default_skeleton(scale: float = 1.0) -> Skeleton:
+    """The repo's CMU-style 31-joint (30 bones + root), 62-channel skeleton (y up, +z forward);
+    ``scale`` multiplies every bone length (body proportions: 0.85 a smaller body)."""
     specs = _side(_LEG, "l") + _side(_LEG, "r") + _SPINE + _side(_ARM, "l") + _side(_ARM, "r")
     bones = []
     for k, (name, parent, direc, length, axis, dofs, limits) in enumerate(specs, start=1):
@@ -156,7 +157,7 @@ def default_skeleton() -> Skeleton:
                 name=name,
                 parent=parent,
                 direction=tuple(float(v) for v in d),
-                length=float(length),
+                length=float(length) * float(scale),
                 axis=tuple(float(v) for v in axis),
                 axis_order="XYZ",
                 dofs=tuple(dofs),
@@ -349,7 +350,14 @@ def _sequence(rng, pat: str, keys: _Keys, n_frames: int, sway_idx: np.ndarray) -
     return pose
 
 
-def make_punching_dataset(seed: int = 0, n_variations: int = 10, n_frames: int = 40):
+def make_punching_dataset(
+    seed: int = 0,
+    n_variations: int = 10,
+    n_frames: int = 40,
+    *,
+    scale: float = 1.0,
+    speed: float = 1.0,
+):
     """Procedural left-fist punching data: 3 patterns × ``n_variations`` sequences.
 
     Each sequence (≈ ``n_frames`` frames at 30 fps, lengths vary by ±10 %) goes guard → strike
@@ -362,25 +370,35 @@ def make_punching_dataset(seed: int = 0, n_variations: int = 10, n_frames: int =
     Args:
       seed: NumPy seed (deterministic).
       n_variations: sequences per pattern.
-      n_frames: nominal frames per sequence.
+      n_frames: nominal frames per sequence (at ``speed`` 1).
+      scale: body size: every bone length and the root's translation × ``scale``.
+      speed: how fast the punches are performed: each sequence takes ``1 / speed`` of the
+        time (``round(n_frames / speed)`` nominal frames at the same 30 fps).
 
     Returns:
       :class:`jaxlrl.motion.dataset.Dataset` (labels ``pattern``, ``hand="left"``,
       ``mirrored=False``, ``source="synthetic:<pattern>:<k>"``) at 30 fps.
     """
+    for name, v in (("scale", scale), ("speed", speed)):
+        if not (np.isfinite(v) and v > 0):
+            raise JaxlrlError(f"expected a positive number, got {v!r}", field=name)
+    n_frames = int(round(n_frames / speed))
     if n_variations < 1 or n_frames < 12:
-        raise JaxlrlError("expected n_variations >= 1 and n_frames >= 12", field="n_frames")
-    sk = default_skeleton()
+        raise JaxlrlError("expected n_variations >= 1 and n_frames / speed >= 12", field="n_frames")
+    sk = default_skeleton(scale)
     rng = np.random.default_rng(seed)
     lim = sk.channel_limits
     keys = _keys(sk)
     sway = ("lowerback.ry", "upperback.rx", "thorax.rz", "head.ry")
     sway_idx = np.array([sk.channel_index(c) for c in sway])
+    trans = [sk.channel_index(f"root.t{a}") for a in "xyz"]
     seqs, labels = [], []
     for pat in PATTERNS:
         for k in range(n_variations):
-            pose = _sequence(rng, pat, keys, n_frames, sway_idx)
-            seqs.append(np.clip(pose, lim[:, 0], lim[:, 1]))
+            pose = np.clip(_sequence(rng, pat, keys, n_frames, sway_idx), lim[:, 0], lim[:, 1])
+            if scale != 1.0:
+                pose[:, trans] *= scale
+            seqs.append(pose)
             labels.append(
                 {
                     "pattern": pat,

@@ -11,6 +11,7 @@ from typing import Any
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import MODELS, FitConfig
+from jaxlrl.motion import DataSource
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import LearnerConfig, RewardConfig
 
@@ -167,7 +168,9 @@ class PlanConfig:
     """Everything a run depends on (saved as ``config.json``).
 
     Attributes:
-      data: ``"synthetic"`` (embedded generator) or ``"cmu"`` (``asf`` + ``amc`` files).
+      data: a :class:`~jaxlrl.motion.DataSource` (embedded, ASF/AMC or BVH; a dict in
+        ``config.json``), or the older names ``"synthetic"`` (embedded generator) and
+        ``"cmu"`` (``asf`` + ``amc`` files); :attr:`source` reads either.
       asf, amc: CMU skeleton and takes (``data="cmu"``).
       data_seed: generator seed.
       data_variations: generator sequences per pattern.
@@ -188,7 +191,7 @@ class PlanConfig:
       solver: one of :data:`SOLVERS` (``"dp"``: the exact optimum instead of learners).
     """
 
-    data: str = "synthetic"
+    data: str | DataSource = "synthetic"
     asf: str | None = None
     amc: tuple[str, ...] = ()
     data_seed: int = 0
@@ -206,6 +209,8 @@ class PlanConfig:
     solver: str = "sarsa"
 
     def __post_init__(self):
+        if isinstance(self.data, dict):
+            object.__setattr__(self, "data", DataSource.from_dict(self.data))
         self._check()
         object.__setattr__(self, "amc", tuple(str(a) for a in self.amc))
         object.__setattr__(self, "grid_shape", tuple(int(n) for n in self.grid_shape))
@@ -219,8 +224,11 @@ class PlanConfig:
             raise JaxlrlError(f"expected a RewardConfig, got {self.reward!r}", field="reward")
 
     def _check(self) -> None:
-        if self.data not in DATA_SOURCES:
-            raise JaxlrlError(f"expected 'synthetic' or 'cmu', got {self.data!r}", field="data")
+        if not isinstance(self.data, DataSource) and self.data not in DATA_SOURCES:
+            raise JaxlrlError(
+                f"expected 'synthetic', 'cmu' or a table of data settings, got {self.data!r:.80}",
+                field="data",
+            )
         if self.data == "cmu" and (not self.asf or not self.amc):
             raise JaxlrlError(
                 "data='cmu' needs an ASF file and at least one AMC file", field="asf/amc"
@@ -258,6 +266,15 @@ class PlanConfig:
                 f"expected a number > 0 (frame steps) or None, got {m!r}", field="max_move_step"
             )
 
+    @property
+    def source(self) -> DataSource:
+        """The :class:`~jaxlrl.motion.DataSource` of this run's data."""
+        if isinstance(self.data, DataSource):
+            return self.data
+        if self.data == "cmu":
+            return DataSource(kind="asf_amc", asf=self.asf, amc=self.amc)
+        return DataSource(kind="embedded", seed=self.data_seed, variations=self.data_variations)
+
     def fit_config(self) -> FitConfig:
         """The :class:`~jaxlrl.latent.FitConfig` of this run's latent model."""
         kwargs: dict[str, Any] = {
@@ -273,6 +290,8 @@ class PlanConfig:
         """JSON-ready dict (learner and reward written in full)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["amc"] = list(self.amc)
+        if isinstance(self.data, DataSource):
+            d["data"] = self.data.to_dict()
         d["grid_shape"] = list(self.grid_shape)
         d["learner"] = self.learner.to_dict()
         d["reward"] = self.reward.to_dict()

@@ -34,7 +34,7 @@ from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import plan as vplan
 from jaxlrl.viz import rl as vrl
-from jaxlrl.viz.style import confidence_norm
+from jaxlrl.viz.style import confidence_norm, pattern_phrase
 
 __all__ = [
     "FIG6_THRESHOLD",
@@ -261,7 +261,8 @@ def fig5_figure(
         joints,
         dataset.skeleton.parents,
         dataset.skeleton.joint_names,
-        title=f"{model.spec.model} latent space: the three patterns, and poses synthesised "
+        title=f"{model.spec.model} latent space: "
+        f"{pattern_phrase(vlat.sequence_labels(dataset, 'pattern'))}, and poses synthesised "
         "at confident grid points chosen to span the space (farthest apart in pose space)",
         units=reading.name,
         point_labels=caps,

@@ -51,10 +51,8 @@ class FitOutcome(NamedTuple):
 
 
 def load_dataset(cfg: PlanConfig) -> Dataset:
-    """The dataset the config names (embedded generator or segmented CMU takes)."""
-    if cfg.data == "synthetic":
-        return motion.make_punching_dataset(seed=cfg.data_seed, n_variations=cfg.data_variations)
-    return motion.load_cmu_punches(cfg.asf, list(cfg.amc))
+    """The dataset the config's source names (:func:`jaxlrl.motion.load_dataset`)."""
+    return motion.load_dataset(cfg.source)
 
 
 _INFO_KEYS = ("objective", "n_iters", "converged", "message")

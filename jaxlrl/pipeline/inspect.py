@@ -13,16 +13,16 @@ from matplotlib.figure import Figure
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import (
+    DataSource,
     Punch,
+    SegmentConfig,
     Skeleton,
     count_punches,
-    load_amc,
-    load_asf,
-    load_bvh_rig,
+    effector_joint,
+    load_takes,
     make_punching_dataset,
     punch_signals,
     segment_report,
-    unwrap_root,
 )
 from jaxlrl.viz.motion import plot_segmentation, plot_stick_figures
 
@@ -77,10 +77,6 @@ def _synthetic(out: Path | None) -> _Found:
     return _Found(ds.skeleton, takes, punches, figures)
 
 
-def _take(sk: Skeleton, amc: str, fps: float, out: Path | None, found: _Found) -> None:
-    _poses(sk, unwrap_root(sk, load_amc(amc, sk)), Path(amc).stem, fps, out, found)
-
-
 def _poses(sk: Skeleton, poses, name: str, fps: float, out: Path | None, found: _Found) -> None:
     sig = punch_signals(sk, poses, fps)
     segs, cands = segment_report(sk, poses, fps, take=name, signals=sig)
@@ -116,7 +112,7 @@ def _poses(sk: Skeleton, poses, name: str, fps: float, out: Path | None, found: 
     if out is None:
         return
     _save(
-        plot_segmentation(sig, segs, fps=fps, title=name),
+        plot_segmentation(sig, segs, fps=fps, title=name, candidates=cands, cfg=SegmentConfig()),
         out / f"{name}_segmentation.png",
         found.figures,
     )
@@ -177,26 +173,20 @@ def inspect_motion(
     out = Path(out) if out else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    if bvh is not None and not synthetic:
-        source, found = "bvh", None
-        for path in bvh:
-            take = load_bvh_rig(path, units=units, effector=effector, up=up, facing=facing)
-            if found is None:
-                found = _Found(take.skeleton, [], [], [], list(take.notes))
-            elif take.skeleton.bones != found.skeleton.bones:
-                raise JaxlrlError(f"hierarchy differs from {Path(bvh[0]).name}'s", file=path)
-            sk = found.skeleton
-            _poses(sk, unwrap_root(sk, take.poses), Path(path).stem, take.fps, out, found)
-    elif asf is None or synthetic:
+    if asf is None and bvh is None or synthetic:
         source, found = "synthetic", _synthetic(out)
     else:
-        source, sk = "files", load_asf(asf)
-        found = _Found(sk, [], [], [])
-        for take in amc:
-            _take(sk, take, fps, out, found)
+        rig = {"units": units, "effector": effector, "up": up, "facing": facing}
+        if bvh is not None:
+            data, source = DataSource(kind="bvh", bvh=tuple(bvh), **rig), "bvh"
+        else:
+            data = DataSource(kind="asf_amc", asf=asf, amc=tuple(amc), amc_fps=fps)
+            source = "files"
+        sk, takes, notes = load_takes(data)
+        found = _Found(sk, [], [], [], list(notes))
+        for name, poses, rate in takes:
+            _poses(sk, poses, name, rate, out, found)
     sk = found.skeleton
-    from jaxlrl.motion.rig import effector_joint
-
     counts = count_punches(
         [Punch(p["hand"], p["height"], p["start"], p["end"], p["take"]) for p in found.punches]
     )

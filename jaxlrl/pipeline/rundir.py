@@ -196,7 +196,7 @@ def _read_json_table(path: Path, what: str) -> dict:
 
 #: ``config.json``'s run settings: field -> (accepted types, ``None`` allowed).
 _CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
-    "data": ((str,), False),
+    "data": ((str, dict), False),  # a name, or a DataSource table
     "asf": ((str,), True),
     "amc": ((list,), False),
     "data_seed": ((int,), False),

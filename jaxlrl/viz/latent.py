@@ -171,7 +171,7 @@ def plot_latent_map(
     fig, ax = plt.subplots(figsize=(6.4, 5))
     draw_latent_map(ax, x, seq_starts, groups, var_grid, title, patterns=patterns, hands=hands)
     fig.tight_layout()
-    return fig
+    return style.plain_ticks(fig)
 
 
 def plot_latent_maps(panels, seq_starts, *, groups=None, patterns=None, hands=None, ncols=None):
@@ -191,7 +191,7 @@ def plot_latent_maps(panels, seq_starts, *, groups=None, patterns=None, hands=No
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     fig.tight_layout()
-    return fig
+    return style.plain_ticks(fig)
 
 
 def plot_latent_poses(
@@ -228,7 +228,7 @@ def plot_latent_poses(
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    from jaxlrl.viz.motion import draw_stick
+    from jaxlrl.viz.motion import draw_stick  # pyplot only when a figure is drawn
 
     points = np.asarray(points, float)
     J = np.asarray(joints, float)
@@ -265,4 +265,4 @@ def plot_latent_poses(
         fig.add_artist(
             Line2D([a[0], b[0]], [a[1], b[1]], transform=fig.transFigure, color="0.4", lw=0.7)
         )
-    return fig
+    return style.plain_ticks(fig)

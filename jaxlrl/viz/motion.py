@@ -5,17 +5,22 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.fk import fk_numpy
+from jaxlrl.motion.rig import EFFECTOR_ALIASES, effector_index
+from jaxlrl.motion.segment import count_punches
+from jaxlrl.motion.skeleton import mirror_name
+from jaxlrl.viz import style
 
 _VIEWS = {"side": (2, 1), "front": (0, 1), "top": (0, 2)}  # (horizontal axis, vertical axis)
 
 
 def _box_colour(c: str) -> str:
     """A box's colour: the shared style's for ``"target"`` / ``"obstacle"``, else ``c``."""
-    from jaxlrl.viz import style
-
     return {"target": style.TARGET, "obstacle": style.OBSTACLE}.get(c, c)
 
 
@@ -23,21 +28,68 @@ def _segments(skeleton):
     return [(j, p) for j, p in enumerate(skeleton.parents) if p >= 0]
 
 
-def _colour(name: str) -> str:
-    if name.startswith("l") and any(
-        k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")
-    ):
-        return "tab:red"
-    if name.startswith("r") and any(
-        k in name for k in ("clavicle", "humerus", "radius", "wrist", "hand", "fingers", "thumb")
-    ):
-        return "tab:blue"
-    return "0.25"
+def _bare(name: str) -> str:
+    return name.rpartition(":")[2].split("@")[0].lower()
+
+
+def _hand(names, side: str) -> int | None:
+    """The first joint named as a ``side`` hand (:data:`~jaxlrl.motion.rig.EFFECTOR_ALIASES`,
+    ignoring case and a namespace), or ``None``."""
+    bare = [_bare(n) if "@" not in n else "" for n in names]
+    for alias in EFFECTOR_ALIASES[side]:
+        a = _bare(alias)
+        if a in bare:
+            return bare.index(a)
+    return None
+
+
+def limb_sides(parents, names, *, effector: int | None = None) -> list[str]:
+    """``"left"``, ``"right"`` or ``""`` per joint: the whole limb (below the joint where the
+    two hands' chains meet) that carries each hand, found from the tree on any rig.
+
+    Args:
+      parents: ``[J]`` parent per joint (-1 root).
+      names: ``[J]`` joint names (the hands are found by name when not given).
+      effector: the left fist's joint (the limb drawn as the left arm); ``None``: by name.
+    """
+    parents = [int(p) for p in parents]
+    hands = {"left": _hand(names, "left") if effector is None else int(effector)}
+    hands["right"] = _hand(names, "right")
+    if hands["left"] is not None and hands["right"] is None:
+        other = mirror_name(names[hands["left"]], names)
+        hands["right"] = names.index(other) if other != names[hands["left"]] else None
+
+    def up(j):
+        out = [j]
+        while parents[out[-1]] >= 0:
+            out.append(parents[out[-1]])
+        return out
+
+    sides = [""] * len(parents)
+    if hands["left"] is None or hands["right"] is None or hands["left"] == hands["right"]:
+        return sides
+    chains = {s: up(j) for s, j in hands.items()}
+    for side, mine in chains.items():
+        theirs = set(chains["right" if side == "left" else "left"])
+        k = next((i for i, j in enumerate(mine) if j in theirs), len(mine))
+        if k == 0:
+            continue
+        top = mine[k - 1]  # the limb's first joint below the meeting point
+        for j in range(len(parents)):
+            if top in up(j):
+                sides[j] = side
+    return sides
+
+
+def limb_colours(parents, names, *, effector: int | None = None) -> list[str]:
+    """Stick colour per joint's bone: left arm :data:`~jaxlrl.viz.style.LEFT_ARM`, right arm
+    :data:`~jaxlrl.viz.style.RIGHT_ARM`, the rest :data:`~jaxlrl.viz.style.BODY`
+    (:func:`limb_sides`)."""
+    table = {"left": style.LEFT_ARM, "right": style.RIGHT_ARM, "": style.BODY}
+    return [table[s] for s in limb_sides(parents, names, effector=effector)]
 
 
 def _positions(skeleton, poses) -> np.ndarray:
-    from jaxlrl.motion.fk import fk_numpy
-
     return fk_numpy(skeleton, np.atleast_2d(np.asarray(poses, dtype=np.float64)))
 
 
@@ -81,7 +133,11 @@ def plot_stick_figures(
         fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(frames)), 3.6))
     else:
         fig = ax.figure
-    names = skeleton.joint_names
+    try:
+        left = effector_index(skeleton, "left_fist")
+    except JaxlrlError:  # no fist on this rig: the arms are found by name, or not coloured
+        left = None
+    colours = limb_colours(skeleton.parents, skeleton.joint_names, effector=left)
     for k, (f, P) in enumerate(zip(frames, X)):
         off = k * spacing - P[0, h]
         for lo, hi, col in boxes:
@@ -96,9 +152,7 @@ def plot_stick_figures(
                 )
             )
         for j, p in _segments(skeleton):
-            ax.plot(
-                [P[p, h] + off, P[j, h] + off], [P[p, v], P[j, v]], color=_colour(names[j]), lw=2
-            )
+            ax.plot([P[p, h] + off, P[j, h] + off], [P[p, v], P[j, v]], color=colours[j], lw=2)
         ax.text(off + P[0, h], np.min(X[..., v]) - 2.0, str(int(f)), ha="center", fontsize=8)
     ax.axhline(0.0, color="0.7", lw=0.8)
     ax.set_aspect("equal")
@@ -109,18 +163,69 @@ def plot_stick_figures(
     return fig
 
 
+#: Short marks of the segmenter's rejection reasons (:func:`~jaxlrl.motion.segment_report`).
+REJECT_CODES = {
+    "extension < ext_threshold": "E",
+    "forward reach < fwd_threshold": "F",
+    "plateau (same peak)": "P",
+    "rise from guard < prominence": "R",
+    "cut at the take's edge": "C",
+}
+
+
+def _rejected(ax, signals, candidates, fps: float, colours: dict, cfg) -> None:
+    """Each rejected peak on the extension panel: an x and the code of its reason, with the
+    forward reach drawn dotted and both thresholds, and a legend of the codes."""
+    t = np.arange(len(signals["root_y"])) / fps
+    for side in ("left", "right"):
+        ax.plot(t, signals[side]["fwd"], color=colours[side], lw=0.6, ls=":", label=f"{side} fwd")
+    if cfg is not None:
+        ax.axhline(cfg.ext_threshold, color="0.3", lw=0.7, ls="--", label="ext threshold")
+        ax.axhline(cfg.fwd_threshold, color="0.3", lw=0.7, ls=":", label="fwd threshold")
+    used = set()
+    for c in candidates:
+        if c.accepted:
+            continue
+        code = REJECT_CODES.get(c.reason, "?")
+        used.add((code, c.reason))
+        ax.plot(c.peak / fps, c.ext, "x", color=colours[c.hand], ms=6, mew=1.4)
+        ax.annotate(
+            code,
+            (c.peak / fps, c.ext),
+            xytext=(0, 5),
+            textcoords="offset points",
+            ha="center",
+            fontsize=7,
+            color=colours[c.hand],
+        )
+    if used:
+        text = "rejected peaks (x): " + "; ".join(f"{k} {r}" for k, r in sorted(used))
+        ax.text(0.0, -0.32, text, transform=ax.transAxes, fontsize=7, va="top")
+
+
 def plot_segmentation(
-    signals: dict, punches: Sequence, *, fps: float = 120.0, title: str | None = None
+    signals: dict,
+    punches: Sequence,
+    *,
+    fps: float = 120.0,
+    title: str | None = None,
+    candidates: Sequence = (),
+    cfg=None,
 ) -> Figure:
-    """Fist height and extension over time with the punch cuts.
+    """Fist height and extension over time with the punch cuts, and why every rejected
+    peak was rejected.
 
     Args:
       signals: :func:`jaxlrl.motion.segment.punch_signals` output for the take.
       punches: :class:`jaxlrl.motion.segment.Punch` list for the take.
       fps: frame rate (x axis in seconds).
       title: figure title.
+      candidates: the :class:`~jaxlrl.motion.segment.Candidate` peaks of
+        :func:`~jaxlrl.motion.segment_report`; each rejected one is marked with the code of
+        its reason (:data:`REJECT_CODES`).
+      cfg: the :class:`~jaxlrl.motion.SegmentConfig` used (its thresholds are drawn).
     """
-    fig, axes = plt.subplots(2, 1, figsize=(14, 5.5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(14, 6.0), sharex=True)
     colours = {"left": "tab:red", "right": "tab:blue"}
     N = len(signals["root_y"])
     t = np.arange(N) / fps
@@ -143,12 +248,12 @@ def plot_segmentation(
             axes[0].plot(
                 p.peak / fps, signals[p.hand]["fist_y"][p.peak], marks[p.height], color=c, ms=7
             )
+    _rejected(axes[1], signals, candidates, fps, colours, cfg)
     axes[0].set_ylabel("height (data units)")
-    axes[1].set_ylabel("|fist − shoulder| / arm")
+    axes[1].set_ylabel("reach / arm length")
     axes[1].set_xlabel("time (s)")
     axes[0].legend(loc="upper right", fontsize=7, ncol=3)
-    from jaxlrl.motion.segment import count_punches
-
+    axes[1].legend(loc="upper right", fontsize=7, ncol=4)
     cnt = count_punches(punches)
     summary = "; ".join(f"{h}: " + ", ".join(f"{k} {v}" for k, v in cnt[h].items()) for h in cnt)
     axes[0].set_title((title + " — " if title else "") + summary + "  (▲ high, ● middle, ▼ low)")
@@ -156,88 +261,28 @@ def plot_segmentation(
     return fig
 
 
-def animate_stick(
-    skeleton,
-    poses,
-    path_gif: str | os.PathLike,
+def draw_stick(
+    ax,
+    joints,
+    parents,
+    names,
+    h: int,
+    v: int,
     *,
-    boxes: Sequence = (),
-    fps: float = 30.0,
-    view: str = "side",
-    title: str | None = None,
-) -> str:
-    """Write a stick-figure GIF (matplotlib ``PillowWriter``).
-
-    Args:
-      skeleton: the skeleton.
-      poses: [T, D] poses.
-      path_gif: output file.
-      boxes: AABBs as ``(lo (3,), hi (3,))`` or ``(lo, hi, colour)``; the first is the target
-        (green) and the rest obstacles (red) unless a colour is given.
-      fps: frame rate of the GIF.
-      view: ``"side"``, ``"front"`` or ``"top"``.
-      title: title.
-
-    Returns:
-      the path written.
-    """
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
-    X = _positions(skeleton, poses)
-    h, v = _VIEWS[view]
-    items = []
-    for k, b in enumerate(boxes):
-        col = _box_colour(b[2]) if len(b) > 2 else ("tab:green" if k == 0 else "tab:red")
-        items.append((np.asarray(b[0]), np.asarray(b[1]), col))
-    fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    pts = [X[..., [h, v]].reshape(-1, 2)] + [
-        np.array([[lo[h], lo[v]], [hi[h], hi[v]]]) for lo, hi, _ in items
-    ]
-    allp = np.concatenate(pts)
-    lo_, hi_ = allp.min(0) - 2.0, allp.max(0) + 2.0
-    ax.set_xlim(lo_[0], hi_[0])
-    ax.set_ylim(min(lo_[1], -0.5), hi_[1])
-    ax.set_aspect("equal")
-    for lo, hi, col in items:
-        ax.add_patch(
-            plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], color=col, alpha=0.3)
-        )
-    ax.axhline(0.0, color="0.7", lw=0.8)
-    names = skeleton.joint_names
-    segs = _segments(skeleton)
-    lines = [ax.plot([], [], color=_colour(names[j]), lw=2)[0] for j, _ in segs]
-    label = ax.set_title(title or "")
-
-    def draw(f):
-        P = X[f]
-        for ln, (j, p) in zip(lines, segs):
-            ln.set_data([P[p, h], P[j, h]], [P[p, v], P[j, v]])
-        label.set_text(f"{title + '  ' if title else ''}frame {f}")
-        return lines
-
-    anim = FuncAnimation(fig, draw, frames=len(X), blit=False)
-    anim.save(str(path_gif), writer=PillowWriter(fps=max(1, int(round(fps)))))
-    plt.close(fig)
-    return str(path_gif)
-
-
-def _arm_colour(name: str) -> str:
-    """Stick colour of a bone in the shared style (left arm red, right arm blue)."""
-    from jaxlrl.viz import style
-
-    c = _colour(name)
-    return {"tab:red": style.LEFT_ARM, "tab:blue": style.RIGHT_ARM}.get(c, style.BODY)
-
-
-def draw_stick(ax, joints, parents, names, h: int, v: int, *, lw: float = 2.0, off=(0.0, 0.0)):
-    """One stick figure of ``joints [J, 3]`` projected on axes ``(h, v)`` into ``ax``;
-    returns the line artists (one per bone)."""
+    lw: float = 2.0,
+    off=(0.0, 0.0),
+    effector: int | None = None,
+):
+    """One stick figure of ``joints [J, 3]`` projected on axes ``(h, v)`` into ``ax``, the
+    arms coloured on any rig (:func:`limb_colours`); returns the line artists (one per
+    bone)."""
     P = np.asarray(joints, float)
+    colours = limb_colours(parents, names, effector=effector)
     return [
         ax.plot(
             [P[p, h] + off[0], P[j, h] + off[0]],
             [P[p, v] + off[1], P[j, v] + off[1]],
-            color=_arm_colour(names[j]),
+            color=colours[j],
             lw=lw,
             solid_capstyle="round",
         )[0]
@@ -247,8 +292,6 @@ def draw_stick(ax, joints, parents, names, h: int, v: int, *, lw: float = 2.0, o
 
 
 def _box_patch(lo, hi, kind: str, h: int, v: int):
-    from jaxlrl.viz import style
-
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     xy, w, ht = (lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v]
     if kind == "target":
@@ -296,8 +339,6 @@ def animate_punch(
     """
     from PIL import Image
 
-    from jaxlrl.viz import style
-
     X = np.asarray(joints, float)
     fig, axes = plt.subplots(1, 2, figsize=(7.0, 5.2))
     allp = np.concatenate(
@@ -314,7 +355,7 @@ def animate_punch(
         ax.axhline(float(X[:, :, 1].min()), color="0.75", lw=0.8)
         (trail,) = ax.plot([], [], "-", color=style.PATH, lw=1.6, zorder=4)
         (tip,) = ax.plot([], [], "o", color=style.PATH, mec="0.1", ms=5, zorder=5)
-        lines = draw_stick(ax, X[0], parents, names, h, v)
+        lines = draw_stick(ax, X[0], parents, names, h, v, effector=effector)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(units, fontsize=7)
         ax.tick_params(labelsize=7)

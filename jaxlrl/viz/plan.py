@@ -9,7 +9,7 @@ import numpy as np
 
 from jaxlrl.viz import style
 
-__all__ = ["box_edges", "plot_reach"]
+__all__ = ["box_edges", "plot_reach", "reach_span"]
 
 
 def box_edges(lo, hi) -> list[np.ndarray]:
@@ -37,6 +37,23 @@ def _triangles(fist: np.ndarray, keep: np.ndarray, conf: np.ndarray):
         tris.append(np.stack([fist[c][k] for c in corners], axis=1))
         confs.append(np.mean([conf[c][k] for c in corners], axis=0))
     return np.concatenate(tris), np.concatenate(confs)
+
+
+def reach_span(points, data_ends=None, boxes=(), *, margin: float = 0.08) -> np.ndarray:
+    """Axis ranges ``[3, 2]`` (lo, hi per x, y, z) of what a reach figure is about: the
+    drawn grid states, the data's end-points and the boxes, plus ``margin`` of the largest
+    extent on every side (the training frames' cloud is drawn but does not set the range)."""
+    parts = [np.asarray(points, float).reshape(-1, 3)]
+    if data_ends is not None:
+        parts.append(np.asarray(data_ends, float).reshape(-1, 3))
+    parts += [np.asarray([lo, hi], float) for lo, hi, *_ in boxes]
+    pts = np.concatenate(parts)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        return np.array([[-1.0, 1.0]] * 3)
+    lo, hi = pts.min(0), pts.max(0)
+    pad = margin * max(float(np.max(hi - lo)), 1e-9)
+    return np.stack([lo - pad, hi + pad], axis=1)
 
 
 def plot_reach(
@@ -76,6 +93,7 @@ def plot_reach(
 
     fist = np.asarray(fist, float)
     keep = np.asarray(keep, bool)
+    span = reach_span(fist[keep], data_ends, boxes)
     conf = style.confidence(variance)
     norm = style.confidence_norm(np.asarray(variance)[keep] if keep.any() else variance)
     cmap = plt.get_cmap(style.CONFIDENCE_CMAP)
@@ -108,6 +126,9 @@ def plot_reach(
     ax3.set_xlabel(f"x lateral ({units})", fontsize=8)
     ax3.set_ylabel(f"z forward ({units})", fontsize=8)
     ax3.set_zlabel(f"y up ({units})", fontsize=8)
+    ax3.set_xlim(*span[0])
+    ax3.set_ylim(*span[2])
+    ax3.set_zlim(*span[1])
     ax3.view_init(elev=18, azim=-62)
     if data_ends is not None and len(data_ends):
         ax3.legend(loc="upper left", fontsize=7)
@@ -160,7 +181,9 @@ def plot_reach(
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(("z forward" if h == 2 else "x lateral") + f" ({units})", fontsize=8)
         ax.set_ylabel(f"y up ({units})", fontsize=8)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlim(*span[h])
+        ax.set_ylim(*span[v])
+        ax.set_aspect("equal", adjustable="box")
     fig.colorbar(sc, ax=[views[0][0], views[1][0]], label=style.CONFIDENCE_LABEL, shrink=0.85)
     views[0][0].legend(loc="lower left", fontsize=6, framealpha=0.85)
     n_data = 0 if data_fist is None else int((np.asarray(data_fist)[:, 2] > threshold).sum())
@@ -173,4 +196,4 @@ def plot_reach(
         ),
         fontsize=10,
     )
-    return fig
+    return style.plain_ticks(fig)

@@ -104,7 +104,7 @@ def plot_learning_curves(
     ax2.set(xlabel="episode", ylabel="return per episode")
     ax2.legend(fontsize="small")
     fig.tight_layout()
-    return fig
+    return style.plain_ticks(fig)
 
 
 def _mask_image(ax, gx, gy, mask, *, colour: str, hatch: str | None, zorder: float, alpha: float):
@@ -212,7 +212,7 @@ def plot_greedy_path(
             fontsize=6,
             framealpha=0.85,
         )
-    return fig
+    return style.plain_ticks(fig)
 
 
 def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None, curves: bool = True):
@@ -275,10 +275,10 @@ def plot_task_panels(panels: Sequence[dict], *, fine=None, norm=None, curves: bo
             axes[row, t].set_xscale("log")
     if not curves:
         fig.tight_layout()
-        return fig
+        return style.plain_ticks(fig)
     axes[1, 0].legend(fontsize=7, loc="upper right")
     axes[2, 0].legend(
         handles=[axes[2, 0].lines[-1]], fontsize=7, loc="lower right", framealpha=0.85
     )
     fig.tight_layout()
-    return fig
+    return style.plain_ticks(fig)

@@ -16,6 +16,8 @@ Numpy in, matplotlib artists out; no state.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from matplotlib import patheffects
 from matplotlib.lines import Line2D
@@ -39,6 +41,8 @@ __all__ = [
     "hand_legend_handles",
     "path_effects",
     "pattern_colour",
+    "pattern_phrase",
+    "plain_ticks",
     "pattern_legend_handles",
     "stick_legend_handles",
 ]
@@ -124,3 +128,32 @@ def stick_legend_handles() -> list:
         Line2D([], [], color=RIGHT_ARM, lw=2, label="right arm"),
         Line2D([], [], color=BODY, lw=2, label="body"),
     ]
+
+
+def plain_ticks(fig):
+    """Plain tick labels on every 2-D axes of ``fig``: no offset or scientific notation (a
+    steps axis reads 199.99 ... 200.01, not ``1e-11 + 2e2``); returns ``fig``."""
+    for ax in fig.axes:
+        if getattr(ax, "name", "") == "3d":
+            continue
+        for axis in ("x", "y"):
+            # not a ScalarFormatter (log, categorical axes): left as it is
+            with contextlib.suppress(AttributeError):
+                ax.ticklabel_format(axis=axis, useOffset=False, style="plain")
+    return fig
+
+
+def pattern_phrase(patterns) -> str:
+    """The dataset's patterns in words: ``"its pattern (high)"``, ``"its 2 patterns (high,
+    middle)"``, ``"its 3 patterns (high, middle, low)"``, in :data:`PATTERN_COLOURS` order
+    then first seen."""
+    order = list(PATTERN_COLOURS)
+    seen = list(dict.fromkeys(str(p) for p in patterns))
+    names = sorted(
+        seen, key=lambda n: (order.index(n) if n in order else len(order), seen.index(n))
+    )
+    if not names:
+        return "no patterns"
+    if len(names) == 1:
+        return f"its pattern ({names[0]})"
+    return f"its {len(names)} patterns ({', '.join(names)})"
