@@ -122,6 +122,9 @@ def test_punches_hold_through_a_turning_stance(sk, take):
     turned = _turn_root(sk, take, theta)
     X0, X1 = fk_numpy(sk, take), fk_numpy(sk, turned)
     assert np.ptp(root_heading(sk, turned) - root_heading(sk, take)) > np.pi  # it does turn
+    from jaxlrl.motion import turn_heading  # the library's (generality captures): the same
+
+    np.testing.assert_allclose(fk_numpy(sk, turn_heading(sk, take, theta)), X1, atol=1e-8)
     # the body is the same up to the turn
     rel0, rel1 = X0 - X0[:, :1], X1 - X1[:, :1]
     np.testing.assert_allclose(

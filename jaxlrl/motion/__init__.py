@@ -25,7 +25,14 @@ from jaxlrl.motion.rig import (
     shoulder_joint,
     skeleton_from_bvh,
 )
-from jaxlrl.motion.root import BodyFrame, from_body_frame, root_heading, to_body_frame, unwrap_root
+from jaxlrl.motion.root import (
+    BodyFrame,
+    from_body_frame,
+    root_heading,
+    to_body_frame,
+    turn_heading,
+    unwrap_root,
+)
 from jaxlrl.motion.segment import (
     Candidate,
     Punch,
@@ -87,6 +94,7 @@ __all__ = [
     "from_body_frame",
     "root_heading",
     "unwrap_root",
+    "turn_heading",
     "Punch",
     "SegmentConfig",
     "segment_punches",

@@ -156,6 +156,25 @@ def _rotate_root(
     return out
 
 
+def turn_heading(skeleton: Skeleton, poses, theta) -> np.ndarray:
+    """The take ``poses [N, D]`` with the whole body turned about the vertical by ``theta``
+    (radians, a scalar or ``[N]`` per frame) about the first frame's ground point o:
+    R' = Ry(θ)·R, x' = o + Ry(θ)·(x − o). A stance that turns through a take (the generality
+    captures; segmentation tests)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    t, r = root_channels(skeleton)
+    theta = np.broadcast_to(np.asarray(theta, np.float64), (len(poses),))
+    c, s = np.cos(theta), np.sin(theta)
+    Ry = np.zeros((len(poses), 3, 3))
+    Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = c, s, 1.0, -s, c
+    out = np.array(poses)
+    R = Ry @ root_matrices(skeleton, poses)
+    out[:, r] = np.rad2deg(np.unwrap(root_angles(skeleton.root_axis, R), axis=0))
+    o = np.array([poses[0, t[0]], 0.0, poses[0, t[2]]])
+    out[:, t] = o + np.einsum("nij,nj->ni", Ry, poses[:, t] - o)
+    return out
+
+
 def to_body_frame(
     skeleton: Skeleton, poses, *, heading: str = "mean"
 ) -> tuple[np.ndarray, BodyFrame]:
