@@ -18,9 +18,22 @@ import jax
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.motion import rig
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
+from jaxlrl.motion.rig import (
+    BVH_UNITS,
+    axis_name,
+    axis_vector,
+    effector_joint,
+    find_joint,
+    infer_unit,
+    joint_choices,
+    rest_axes,
+    skeleton_from_bvh,
+    snap,
+    standing_height,
+    upright,
+)
 from jaxlrl.motion.root import root_angles, root_channels, root_rotations
 from jaxlrl.motion.skeleton import Skeleton, mirror_name
 from jaxlrl.textio import parse_number as _num
@@ -467,7 +480,7 @@ def _file_root(skeleton: Skeleton) -> np.ndarray:
 
 
 def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, scale: float):
-    """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.rig.skeleton_from_bvh`) in
+    """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.skeleton_from_bvh`) in
     the source hierarchy and channel order: the pose vector is the MOTION row."""
     bones = {b.name: b for b in skeleton.bones}
     kids: dict[str, list] = {}
@@ -563,7 +576,7 @@ def load_bvh_rig(
       effector: the left fist: any joint, or an End Site as ``<joint>@end``
         (``--effector LeftHand@end``); the right one is its mirror name (``LeftHand`` ->
         ``RightHand``). ``None``: the hand's end, found by name
-        (:func:`jaxlrl.motion.rig.effector_joint`: the hand joint's End Site where it has
+        (:func:`jaxlrl.motion.effector_joint`: the hand joint's End Site where it has
         one).
       up, facing: the rest pose's up and facing axes (``"+z"``, ``"-y"``, ...); ``None``
         detects them (up: root to the shoulders; facing: the shoulder line × up). A rig
@@ -584,14 +597,12 @@ def load_bvh_rig(
         warnings.warn(w.message, w.category, 2)
         if issubclass(w.category, BvhFrameCountWarning):
             notes.append(f"warning: {w.message}")
-    sk = rig.skeleton_from_bvh(
-        bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file
-    )
+    sk = skeleton_from_bvh(bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file)
     try:
         if effector is not None:
-            left = rig.find_joint(sk, [effector])
+            left = find_joint(sk, [effector])
             if left is None:
-                joints = ", ".join(rig.joint_choices(sk))
+                joints = ", ".join(joint_choices(sk))
                 raise JaxlrlError(
                     f"no joint named {effector!r}; the file's joints and End Sites (<joint>@end) "
                     f"are {joints}",
@@ -600,27 +611,27 @@ def load_bvh_rig(
                 )
             right = mirror_name(left, sk.joint_names)
             if right == left:
-                right = rig.effector_joint(sk, "right")
+                right = effector_joint(sk, "right")
             sk = dataclasses.replace(sk, effectors=(left, right))
             how = "declared (--effector)"
         else:
             sk = dataclasses.replace(
-                sk, effectors=(rig.effector_joint(sk, "left"), rig.effector_joint(sk, "right"))
+                sk, effectors=(effector_joint(sk, "left"), effector_joint(sk, "right"))
             )
             how = "found by name"
         notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
-        up_d, fwd_d = rig.rest_axes(sk)
-        up_v = rig.snap(up_d) if up is None else rig.axis_vector(up, field="--up")
-        fwd_v = rig.snap(fwd_d) if facing is None else rig.axis_vector(facing, field="--facing")
-        A = rig.upright(up_v, fwd_v)
+        up_d, fwd_d = rest_axes(sk)
+        up_v = snap(up_d) if up is None else axis_vector(up, field="--up")
+        fwd_v = snap(fwd_d) if facing is None else axis_vector(facing, field="--facing")
+        A = upright(up_v, fwd_v)
     except JaxlrlError as err:
         if err.file is None:
             raise JaxlrlError(err.message, file=file, field=err.field) from None
         raise
     said = {True: "declared", False: "detected from the rest pose"}
     notes.append(
-        f"up {rig.axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
-        f"{rig.axis_name(fwd_v)} ({said[facing is not None]}: shoulder line x up)"
+        f"up {axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
+        f"{axis_name(fwd_v)} ({said[facing is not None]}: shoulder line x up)"
         + ("" if np.allclose(A, np.eye(3)) else "; stored turned upright (y up)")
     )
     sk = dataclasses.replace(
@@ -630,9 +641,9 @@ def load_bvh_rig(
         world=() if np.allclose(A, np.eye(3)) else tuple(float(v) for v in A.ravel()),
         root_position=tuple(float(v) for v in A @ np.asarray(sk.root_position)),
     )
-    height = rig.standing_height(sk, up_v)
+    height = standing_height(sk, up_v)
     if units is None:
-        unit = rig.infer_unit(height)
+        unit = infer_unit(height)
         if unit is None:
             raise JaxlrlError(
                 f"cannot infer the length unit from the standing height {height:.4g} (not "
@@ -642,12 +653,12 @@ def load_bvh_rig(
             )
         source = f"inferred from the standing height {height:.4g} {unit}; --units overrides"
     else:
-        if units not in rig.BVH_UNITS:
+        if units not in BVH_UNITS:
             raise JaxlrlError(
-                f"expected one of {', '.join(rig.BVH_UNITS)}, got {units!r}", field="--units"
+                f"expected one of {', '.join(BVH_UNITS)}, got {units!r}", field="--units"
             )
         unit, source = units, "declared (--units)"
-    sk = dataclasses.replace(sk, length_unit=rig.BVH_UNITS[unit], unit=unit, unit_source=source)
+    sk = dataclasses.replace(sk, length_unit=BVH_UNITS[unit], unit=unit, unit_source=source)
     notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
     poses = turn_root(sk, poses, inverse=False)
     return BvhTake(sk, poses, float(fps), tuple(notes))
