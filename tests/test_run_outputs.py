@@ -18,6 +18,7 @@ from PIL import Image
 from jaxlrl import motion
 from jaxlrl import pipeline as P
 from jaxlrl.cli import main
+from jaxlrl.motion.export import bvh_export_scale
 from jaxlrl.pipeline.metrics import joint_step, pose_steps
 
 SMALL_DEMO = [
@@ -94,8 +95,11 @@ def test_exported_bvh_plays_at_the_capture_speed_through_bvhio(demo):
 
     ds = P.load_run(demo).dataset
     sk = ds.skeleton
-    # the data's median frame step, measured on the joints a BVH places (bone starts)
-    data_step = joint_step(_bone_starts(sk, motion.fk_numpy(sk, ds.Y)), np.asarray(ds.seq_starts))
+    # the data's median frame step, measured on the joints a BVH places (bone starts), in the
+    # export's unit (inches for an ASF rig: jaxlrl.motion.export)
+    scale = bvh_export_scale(sk)
+    bones = _bone_starts(sk, motion.fk_numpy(sk, ds.Y))
+    data_step = scale * joint_step(bones, np.asarray(ds.seq_starts))
     for t in TASKS:
         path = demo / "exports" / f"punch_{t}.bvh"
         container = bvhio.readAsBvh(str(path))
@@ -113,7 +117,9 @@ def test_exported_bvh_plays_at_the_capture_speed_through_bvhio(demo):
         assert 0.5 * data_step <= np.median(moving) <= 1.05 * data_step, t
         # bvhio reads back the joint positions of the poses in the AMC export
         amc = motion.load_amc(demo / "exports" / f"punch_{t}.amc", sk)
-        np.testing.assert_allclose(X, _bone_starts(sk, motion.fk_numpy(sk, amc)), atol=2e-3)
+        np.testing.assert_allclose(
+            X, scale * _bone_starts(sk, motion.fk_numpy(sk, amc)), atol=2e-3 * scale
+        )
 
 
 class _Page(HTMLParser):

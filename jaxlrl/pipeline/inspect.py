@@ -19,8 +19,8 @@ from jaxlrl.motion import (
     Skeleton,
     count_punches,
     effector_joint,
+    load_dataset,
     load_takes,
-    make_punching_dataset,
     punch_signals,
     segment_report,
 )
@@ -46,7 +46,7 @@ def _save(fig: Figure, path: Path, figures: list[str]) -> None:
 
 
 def _synthetic(out: Path | None) -> _Found:
-    ds = make_punching_dataset()
+    ds = load_dataset(DataSource())
     punches, figures = [], []
     for p, (s, lab) in enumerate(zip(ds.sequences(), ds.labels)):
         start = int(ds.seq_starts[p])
