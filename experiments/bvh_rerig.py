@@ -15,9 +15,9 @@ in the repository).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,7 +31,6 @@ from _common import RESULTS, parser, write_json  # noqa: E402
 from _rerig import CM, write_rerigged_bvh  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
-from jaxlrl.cli import main  # noqa: E402
 from jaxlrl.paths import cmu_dir  # noqa: E402
 from jaxlrl.pipeline.inspect import inspect_motion  # noqa: E402
 
@@ -69,12 +68,12 @@ def _compare(ref: list[dict], got: list[dict]) -> dict:
 
 
 def _cli(*args) -> dict:
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        code = main([*args, "--json"])
-    if code != 0:
-        raise SystemExit(f"jaxlrl {' '.join(args)} failed ({code})")
-    return json.loads(buf.getvalue().strip().splitlines()[-1])
+    """``jaxlrl ARGS --json`` as a user runs it (a subprocess); its last line, parsed."""
+    cmd = [sys.executable, "-m", "jaxlrl.cli", *args, "--json"]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"jaxlrl {' '.join(args)} failed ({done.returncode}): {done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main_() -> None:
