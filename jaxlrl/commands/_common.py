@@ -58,8 +58,8 @@ def add_bvh_flags(p) -> None:
     p.add_argument(
         "--effector",
         metavar="JOINT",
-        help="BVH: the left fist's joint (default: found by name, e.g. LeftHand, "
-        "mixamorig:LeftHand, hand_l)",
+        help="BVH: the left fist, any joint or an End Site as JOINT@end (default: the hand's "
+        "end, e.g. LeftHand's End Site, found by name: LeftHand, mixamorig:LeftHand, hand_l)",
     )
     p.add_argument(
         "--units",
