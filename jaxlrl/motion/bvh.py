@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from pathlib import Path
 
 import jax
@@ -19,6 +20,21 @@ import numpy as np
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
+from jaxlrl.motion.rig import (
+    BVH_UNITS,
+    axis_name,
+    axis_vector,
+    effector_joint,
+    find_joint,
+    infer_unit,
+    joint_choices,
+    rest_axes,
+    skeleton_from_bvh,
+    snap,
+    standing_height,
+    upright,
+)
+from jaxlrl.motion.root import root_angles, root_channels, root_rotations
 from jaxlrl.motion.skeleton import Skeleton, mirror_name
 from jaxlrl.textio import parse_motion_number as _num
 from jaxlrl.textio import read_text
@@ -87,6 +103,17 @@ class BvhSkeleton:
                 X[:, j] = X[:, p] + G[:, p] @ self.offsets[j] + t
         ends = [X[:, p] + G[:, p] @ np.asarray(o) for p, o in self.end_sites]
         return np.concatenate([X] + ([np.stack(ends, axis=1)] if ends else []), axis=1)
+
+
+class BvhFrameCountWarning(UserWarning):
+    """A BVH file whose frame rows differ in number from its ``Frames:`` header (the rows
+    are read: all of them when there are more, as many as there are when fewer)."""
+
+
+def frame_count_message(file: str, declared: int, read: int) -> str:
+    """The warning text for a ``Frames:`` header that disagrees with the rows."""
+    how = "more rows than declared" if read > declared else "fewer rows than declared"
+    return f"{file}: header 'Frames: {declared}' but {read} frame rows ({how}); read {read} frames"
 
 
 def _zyx_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -213,8 +240,15 @@ def save_bvh(
 def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:
     """Read a BVH file.
 
+    A ``Frames:`` header that disagrees with the frame rows is not an error: every row is
+    read (more rows than declared: all of them; fewer: as far as they go) and a
+    :class:`BvhFrameCountWarning` names the file and both counts.
+
     Returns:
       (hierarchy, poses [N, C] raw channel values in file order (degrees), fps).
+
+    Raises:
+      JaxlrlError: a malformed hierarchy or frame row (file, line, field), or no frame rows.
     """
     path = Path(path)
     text = read_text(path, "BVH file")
@@ -400,13 +434,15 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                 field=f"frame {len(rows)}",
             )
         rows.append([_num(x, file=file, line=k + 1, field=f"frame {len(rows)}") for x in t])
-    if len(rows) != n_frames:
+    if not rows:
         raise JaxlrlError(
-            f"truncated file: 'Frames: {n_frames}' but {len(rows)} frame rows",
+            f"truncated file: 'Frames: {n_frames}' but no frame rows",
             file=file,
             line=max(n, 1),
             field="Frames",
         )
+    if len(rows) != n_frames:
+        warnings.warn(frame_count_message(file, n_frames, len(rows)), BvhFrameCountWarning, 2)
     missing = [names[j] for j, o in enumerate(offsets) if o is None]
     if missing:
         raise JaxlrlError(
@@ -422,7 +458,7 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         end_sites=tuple(ends),
         lines=tuple(joint_lines),
     )
-    poses = np.asarray(rows, dtype=np.float64).reshape(n_frames, C)
+    poses = np.asarray(rows, dtype=np.float64).reshape(len(rows), C)
     return sk, poses, 1.0 / dt
 
 
@@ -444,7 +480,7 @@ def _file_root(skeleton: Skeleton) -> np.ndarray:
 
 
 def _save_source_bvh(path, skeleton: Skeleton, poses: np.ndarray, fps: float, scale: float):
-    """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.rig.skeleton_from_bvh`) in
+    """Write poses of a BVH-built skeleton (:func:`jaxlrl.motion.skeleton_from_bvh`) in
     the source hierarchy and channel order: the pose vector is the MOTION row."""
     bones = {b.name: b for b in skeleton.bones}
     kids: dict[str, list] = {}
@@ -512,15 +548,13 @@ def turn_root(skeleton: Skeleton, poses: np.ndarray, *, inverse: bool) -> np.nda
     (R' = A·R, t' = A·t with A = :attr:`Skeleton.world`), or back (``inverse``)."""
     if not skeleton.world:
         return np.asarray(poses, np.float64)
-    from jaxlrl.motion.root import _angles_of, _root_idx, _root_rot
-
     A = np.asarray(skeleton.world, np.float64).reshape(3, 3)
     if inverse:
         A = A.T
     out = np.array(poses, dtype=np.float64)
-    t, r = _root_idx(skeleton)
-    R = A @ _root_rot(skeleton.root_axis, np.deg2rad(out[:, r]))
-    out[:, r] = np.rad2deg(np.unwrap(_angles_of(skeleton.root_axis, R), axis=0))
+    t, r = root_channels(skeleton)
+    R = A @ root_rotations(skeleton.root_axis, np.deg2rad(out[:, r]))
+    out[:, r] = np.rad2deg(np.unwrap(root_angles(skeleton.root_axis, R), axis=0))
     out[:, t] = out[:, t] @ A.T
     return out
 
@@ -539,9 +573,11 @@ def load_bvh_rig(
       path: the BVH file.
       units: ``"cm"``, ``"m"`` or ``"inch"``; ``None`` infers it from the standing height
         of the rest pose (0.9–2.5 m) and says so in ``notes``.
-      effector: the left fist's joint name (``--effector``); the right one is its mirror
-        name (``LeftHand`` -> ``RightHand``). ``None``: found by name
-        (:func:`jaxlrl.motion.rig.effector_joint`).
+      effector: the left fist: any joint, or an End Site as ``<joint>@end``
+        (``--effector LeftHand@end``); the right one is its mirror name (``LeftHand`` ->
+        ``RightHand``). ``None``: the hand's end, found by name
+        (:func:`jaxlrl.motion.effector_joint`: the hand joint's End Site where it has
+        one).
       up, facing: the rest pose's up and facing axes (``"+z"``, ``"-y"``, ...); ``None``
         detects them (up: root to the shoulders; facing: the shoulder line × up). A rig
         that is not y-up is turned upright about its lateral axis (:attr:`Skeleton.world`).
@@ -551,48 +587,51 @@ def load_bvh_rig(
         inferred, a missing effector (with the names tried), or up/facing axes that are
         not perpendicular or put the shoulder line vertical.
     """
-    from jaxlrl.motion import rig
-
     path = Path(path)
     file = str(path)
-    bsk, poses, fps = load_bvh(path)
-    sk = rig.skeleton_from_bvh(
-        bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file
-    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BvhFrameCountWarning)
+        bsk, poses, fps = load_bvh(path)
     notes = []
+    for w in caught:
+        warnings.warn(w.message, w.category, 2)
+        if issubclass(w.category, BvhFrameCountWarning):
+            notes.append(f"warning: {w.message}")
+    sk = skeleton_from_bvh(bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file)
     try:
         if effector is not None:
-            left = rig.find_joint(sk, [effector])
+            left = find_joint(sk, [effector])
             if left is None:
-                joints = ", ".join(n for n in bsk.names)
+                joints = ", ".join(joint_choices(sk))
                 raise JaxlrlError(
-                    f"no joint named {effector!r}; the file's joints are {joints}",
+                    f"no joint named {effector!r}; the file's joints and End Sites (<joint>@end) "
+                    f"are {joints}",
                     file=file,
                     field="--effector",
                 )
             right = mirror_name(left, sk.joint_names)
             if right == left:
-                right = rig.effector_joint(sk, "right")
+                right = effector_joint(sk, "right")
             sk = dataclasses.replace(sk, effectors=(left, right))
             how = "declared (--effector)"
         else:
             sk = dataclasses.replace(
-                sk, effectors=(rig.effector_joint(sk, "left"), rig.effector_joint(sk, "right"))
+                sk, effectors=(effector_joint(sk, "left"), effector_joint(sk, "right"))
             )
             how = "found by name"
         notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
-        up_d, fwd_d = rig.rest_axes(sk)
-        up_v = rig.snap(up_d) if up is None else rig.axis_vector(up, field="--up")
-        fwd_v = rig.snap(fwd_d) if facing is None else rig.axis_vector(facing, field="--facing")
-        A = rig.upright(up_v, fwd_v)
+        up_d, fwd_d = rest_axes(sk)
+        up_v = snap(up_d) if up is None else axis_vector(up, field="--up")
+        fwd_v = snap(fwd_d) if facing is None else axis_vector(facing, field="--facing")
+        A = upright(up_v, fwd_v)
     except JaxlrlError as err:
         if err.file is None:
             raise JaxlrlError(err.message, file=file, field=err.field) from None
         raise
     said = {True: "declared", False: "detected from the rest pose"}
     notes.append(
-        f"up {rig.axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
-        f"{rig.axis_name(fwd_v)} ({said[facing is not None]}: shoulder line x up)"
+        f"up {axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
+        f"{axis_name(fwd_v)} ({said[facing is not None]}: shoulder line x up)"
         + ("" if np.allclose(A, np.eye(3)) else "; stored turned upright (y up)")
     )
     sk = dataclasses.replace(
@@ -602,9 +641,9 @@ def load_bvh_rig(
         world=() if np.allclose(A, np.eye(3)) else tuple(float(v) for v in A.ravel()),
         root_position=tuple(float(v) for v in A @ np.asarray(sk.root_position)),
     )
-    height = rig.standing_height(sk, up_v)
+    height = standing_height(sk, up_v)
     if units is None:
-        unit = rig.infer_unit(height)
+        unit = infer_unit(height)
         if unit is None:
             raise JaxlrlError(
                 f"cannot infer the length unit from the standing height {height:.4g} (not "
@@ -614,12 +653,12 @@ def load_bvh_rig(
             )
         source = f"inferred from the standing height {height:.4g} {unit}; --units overrides"
     else:
-        if units not in rig.BVH_UNITS:
+        if units not in BVH_UNITS:
             raise JaxlrlError(
-                f"expected one of {', '.join(rig.BVH_UNITS)}, got {units!r}", field="--units"
+                f"expected one of {', '.join(BVH_UNITS)}, got {units!r}", field="--units"
             )
         unit, source = units, "declared (--units)"
-    sk = dataclasses.replace(sk, length_unit=rig.BVH_UNITS[unit], unit=unit, unit_source=source)
+    sk = dataclasses.replace(sk, length_unit=BVH_UNITS[unit], unit=unit, unit_source=source)
     notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
     poses = turn_root(sk, poses, inverse=False)
     return BvhTake(sk, poses, float(fps), tuple(notes))

@@ -22,10 +22,15 @@ import math
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion.fk import rest_positions
 from jaxlrl.motion.skeleton import Bone, Skeleton
 
 __all__ = [
     "AXES",
+    "EFFECTORS",
+    "arm_chain",
+    "arm_indices",
+    "effector_index",
     "BVH_UNITS",
     "EFFECTOR_ALIASES",
     "arm_length",
@@ -34,7 +39,9 @@ __all__ = [
     "axis_vector",
     "effector_joint",
     "find_joint",
+    "hand_end",
     "infer_unit",
+    "joint_choices",
     "rest_axes",
     "shoulder_joint",
     "skeleton_from_bvh",
@@ -50,6 +57,13 @@ BVH_UNITS = {"cm": 2.54, "m": 0.0254, "inch": 1.0}
 EFFECTOR_ALIASES = {
     "left": ("lhand", "lfingers", "LeftHand", "LeftWrist", "mixamorig:LeftHand", "hand_l"),
     "right": ("rhand", "rfingers", "RightHand", "RightWrist", "mixamorig:RightHand", "hand_r"),
+}
+#: Finger-base joint names: on a BVH rig whose hand joint (at the wrist) has no End Site,
+#: the child joint of one of these names marks the hand's end (the knuckles; CMU's
+#: ``lhand`` end).
+FINGER_ALIASES = {
+    "left": ("lfingers", "LeftHandIndex1", "LeftHandMiddle1", "LeftFingerBase", "index_01_l"),
+    "right": ("rfingers", "RightHandIndex1", "RightHandMiddle1", "RightFingerBase", "index_01_r"),
 }
 #: Shoulder (clavicle) joint names, the start of the fallback search for a fist.
 _SHOULDER_ALIASES = {
@@ -200,8 +214,40 @@ def skeleton_from_bvh(
 
 # ---- joints by name ---------------------------------------------------------------------
 def _named(skeleton: Skeleton) -> list[str]:
-    """Joint names a user may give (file names; not the ``@offset``/``@end`` helpers)."""
-    return [n for n in skeleton.joint_names[1:] if "@" not in n]
+    """Joint names a user may give: the file's joints, then its End Sites
+    (``<joint>@end``; not the ``@offset`` helpers)."""
+    joints = [n for n in skeleton.joint_names[1:] if "@" not in n]
+    return joints + [b.name for b in skeleton.bones if b.kind == "end"]
+
+
+def joint_choices(skeleton: Skeleton) -> list[str]:
+    """What ``--effector`` accepts: the root, the file's joints and its End Sites."""
+    return [skeleton.root_name] + _named(skeleton)
+
+
+def _same_name(a: str, n: str) -> bool:
+    """``a`` names ``n`` ignoring case and a namespace prefix (``mixamorig:``)."""
+    return a.rpartition(":")[2].lower() == n.rpartition(":")[2].lower()
+
+
+def hand_end(skeleton: Skeleton, hand: str, side: str = "left") -> str:
+    """The end of the hand whose joint is ``hand``: on a BVH rig (where a joint sits at its
+    segment's START, the wrist) its first End Site, else its child joint named as a finger
+    base (:data:`FINGER_ALIASES`), else ``hand`` itself; on an ASF rig ``hand`` (a bone's
+    joint is its END already)."""
+    if skeleton.source_format != "bvh":
+        return hand
+    ends = [b.name for b in skeleton.bones if b.kind == "end" and b.parent == hand]
+    if ends:
+        return ends[0]
+    kids = [
+        b.name[: -len("@offset")] for b in skeleton.bones if b.kind == "offset" and b.parent == hand
+    ]
+    for alias in FINGER_ALIASES[side]:
+        for k in kids:
+            if _same_name(alias, k):
+                return k
+    return hand
 
 
 def find_joint(skeleton: Skeleton, aliases) -> str | None:
@@ -211,7 +257,7 @@ def find_joint(skeleton: Skeleton, aliases) -> str | None:
     for match in (
         lambda a, n: a == n,
         lambda a, n: a.lower() == n.lower(),
-        lambda a, n: a.rpartition(":")[2].lower() == n.rpartition(":")[2].lower(),
+        _same_name,
     ):
         for a in aliases:
             for shown, joint in pairs:
@@ -251,8 +297,9 @@ def _chain_end(skeleton: Skeleton, start: int) -> int:
 
 def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
     """Name of the fist joint on ``side``: the joint chosen at load time
-    (:attr:`Skeleton.effectors`), else the first of :data:`EFFECTOR_ALIASES`, else the end of
-    the longest chain below the shoulder (:data:`_SHOULDER_ALIASES`).
+    (:attr:`Skeleton.effectors`), else the end (:func:`hand_end`) of the first hand joint of
+    :data:`EFFECTOR_ALIASES`, else the end of the longest chain below the shoulder
+    (:data:`_SHOULDER_ALIASES`).
 
     Raises:
       JaxlrlError: no joint found (the message lists the names tried).
@@ -264,7 +311,7 @@ def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
         return skeleton.effectors[i]
     hit = find_joint(skeleton, EFFECTOR_ALIASES[side])
     if hit is not None:
-        return hit
+        return hand_end(skeleton, hit, side)
     sh = find_joint(skeleton, _SHOULDER_ALIASES[side])
     if sh is not None:
         return skeleton.joint_names[_chain_end(skeleton, skeleton.joint_index(sh))]
@@ -277,8 +324,6 @@ def effector_joint(skeleton: Skeleton, side: str = "left") -> str:
 
 
 def _rest(skeleton: Skeleton) -> np.ndarray:
-    from jaxlrl.motion.fk import rest_positions
-
     return rest_positions(skeleton)
 
 
@@ -337,6 +382,40 @@ def arm_length(skeleton: Skeleton, side: str = "left") -> float:
     rest = _rest(skeleton)[list(path)]
     k = path.index(shoulder_joint(skeleton, side))
     return float(np.sum(np.linalg.norm(np.diff(rest[k:], axis=0), axis=-1)))
+
+
+#: Effector names (the task files' ``effector``) -> the CMU bone whose END is the effector
+#: (on any rig the joint :func:`effector_joint` finds for that side).
+EFFECTORS = {"left_fist": "lhand", "right_fist": "rhand"}
+
+
+def effector_index(skeleton: Skeleton, name: str = "left_fist") -> int:
+    """Joint index (into fk's J axis) of an effector in :data:`EFFECTORS` (``left_fist`` /
+    ``right_fist``), found on any rig by :func:`jaxlrl.motion.rig.effector_joint` (CMU:
+    ``lhand``'s end; a BVH rig: ``LeftHand``, ``mixamorig:LeftHand``, ... or ``--effector``)."""
+    if name not in EFFECTORS:
+        raise JaxlrlError(
+            f"unknown effector {name!r}; expected one of {', '.join(sorted(EFFECTORS))}",
+            field="effector",
+        )
+    return skeleton.joint_index(effector_joint(skeleton, name.split("_")[0]))
+
+
+def arm_indices(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
+    """Joints along one arm, below the chest down to the fist (CMU: clavicle end (shoulder),
+    humerus end (elbow), radius end (wrist), wrist end, hand end (fist)). Consecutive entries
+    are arm segments."""
+    return arm_chain(skeleton, side)[1:]
+
+
+def arm_chain(skeleton: Skeleton, side: str = "left") -> tuple[int, ...]:
+    """The arm as a chain of joints for segment tests, from the spine (the joint where the
+    two arms' chains meet; CMU: the thorax end, the clavicle's start) to the fist
+    (:func:`jaxlrl.motion.rig.arm_path`); consecutive entries are the clavicle, upper arm,
+    forearm, wrist and hand segments on CMU."""
+    if side not in ("left", "right"):
+        raise JaxlrlError(f"side must be 'left' or 'right', got {side!r}", field="side")
+    return arm_path(skeleton, side)
 
 
 # ---- axes and units ---------------------------------------------------------------------

@@ -38,13 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from jaxlrl import checkpoint, latent, motion, rl
+from jaxlrl import checkpoint, latent, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
 from jaxlrl.pipeline.coords import DATA_READING
 from jaxlrl.pipeline.limits import check_finite_in, check_grid_shape
+from jaxlrl.pipeline.punch import export_punches
 from jaxlrl.pipeline.report import REPORT_FILE, write_report
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import vec3
@@ -284,7 +285,7 @@ def read_json_table(path: Path, what: str) -> dict:
 
 #: ``config.json``'s run settings: field -> (accepted types, ``None`` allowed).
 _CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
-    "data": ((str,), False),
+    "data": ((str, dict), False),  # a name, or a DataSource table
     "asf": ((str,), True),
     "amc": ((list,), False),
     "data_seed": ((int,), False),
@@ -757,24 +758,13 @@ class RunDir:
     # ---- outputs
 
     def export_punches(self, dataset: Dataset, result, punches) -> list[str]:
-        """Each task's best punch as AMC and BVH in ``exports/`` (a BVH-fitted rig: BVH only, in
-        its own hierarchy and channel order): the frames of ``punches``
-        (one :class:`~jaxlrl.pipeline.punch.PunchFrames` per task, resampled to the capture's
-        speed), the BVH at their frame rate; returns the paths."""
-        exports = self.exports_dir
-        exports.mkdir(parents=True, exist_ok=True)
-        written = []
-        for task, frames in zip(result.tasks, punches):
-            amc = self.entry(f"exports/punch_{task.name}.amc")
-            bvh = self.entry(f"exports/punch_{task.name}.bvh")
-            if dataset.skeleton.source_format == "bvh":  # BVH in -> BVH out, the same rig
-                motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
-                written.append(str(bvh))
-                continue
-            motion.save_amc(amc, dataset.skeleton, frames.poses)
-            motion.save_bvh(bvh, dataset.skeleton, frames.poses, fps=frames.fps)
-            written += [str(amc), str(bvh)]
-        return written
+        """Each task's best punch in ``exports/`` (:func:`jaxlrl.pipeline.punch.export_punches`:
+        the source's units and frame rate); returns the paths. Every path is checked first
+        (:meth:`entry`): ``exports/`` or a file in it that is a symbolic link is refused."""
+        for task in result.tasks:
+            for suffix in (".amc", ".bvh"):
+                self.entry(f"exports/punch_{task.name}{suffix}")
+        return export_punches(self.entry("exports"), dataset, result.tasks, punches)
 
     def write_summary(self, summary: dict) -> Path:
         """Writes ``report.html`` (:func:`jaxlrl.pipeline.report.write_report`) and then
