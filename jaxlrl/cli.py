@@ -33,7 +33,7 @@ import sys
 import threading
 
 #: Sub-commands, in the order ``--help`` lists them.
-COMMANDS = ("demo", "fit", "plan", "render", "inspect")
+COMMANDS = ("demo", "fit", "plan", "render", "inspect", "sweep")
 
 
 def _build_parser() -> argparse.ArgumentParser:

@@ -27,12 +27,19 @@ DEVICE_COUNT_FLAG = "--xla_force_host_platform_device_count"
 MAX_CPU_DEVICES = 16
 
 
+#: Caps :func:`cpu_cores` (a sweep's Ray worker sets it to the CPUs its task requested).
+CPUS_ENV = "JAXLRL_CPUS"
+
+
 def cpu_cores() -> int:
-    """Cores this process may run on (its affinity mask, else ``os.cpu_count()``)."""
+    """Cores this process may run on (its affinity mask, else ``os.cpu_count()``), at most
+    ``$JAXLRL_CPUS`` when that is set."""
     try:
-        return len(os.sched_getaffinity(0))
+        n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        return os.cpu_count() or 1
+        n = os.cpu_count() or 1
+    cap = os.environ.get(CPUS_ENV, "")
+    return max(1, min(n, int(cap))) if cap.isdigit() and int(cap) > 0 else n
 
 
 #: ``mallopt`` parameters (glibc ``malloc.h``) and the values :func:`tune_malloc` sets.

@@ -1,0 +1,314 @@
+"""The sweep's one door into the pipeline: every call a sweep makes into
+:mod:`jaxlrl.pipeline` (and the data loaders of :mod:`jaxlrl.motion`) is in this module, so a
+change of the pipeline's entry points is adapted here alone.
+
+A cell's fit is :func:`jaxlrl.pipeline.fit_run` into its fit folder and its plan
+:func:`jaxlrl.pipeline.plan_run` into its run folder (both with their ``--resume``
+machinery); a plan split into task slices runs :func:`plan_run` per slice and
+:func:`merge_slices` puts the slices' learners back into one run folder, written the way
+:func:`plan_run` writes one. Results are read from the folders' ``summary.json`` /
+``fit.json`` (:func:`cell_metrics`), never from in-memory objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.sweep.spec import Cell, FitJob, SweepSpec
+
+__all__ = [
+    "METRICS",
+    "cell_metrics",
+    "cell_task_file",
+    "check_spec",
+    "fit_config",
+    "load_data",
+    "merge_slices",
+    "run_fit",
+    "run_plan",
+    "slice_bounds",
+]
+
+#: The per-cell numbers of ``sweep.json`` / ``sweep.csv`` (means over the cell's tasks).
+METRICS: tuple[str, ...] = (
+    "success_rate",
+    "return_ratio",
+    "optimal_fraction",
+    "path_length",
+    "converged_episode",
+    "path_variance_quantile",
+    "max_pose_step",
+    "diverged_fraction",
+    "tasks",
+    "fit_objective",
+    "fit_seconds",
+    "plan_wall_s",
+)
+
+
+def fit_config(model: dict):
+    """The :class:`~jaxlrl.latent.FitConfig` of a model entry (``kind`` + FitConfig fields).
+
+    Raises:
+      JaxlrlError: an unknown field or a bad value (named).
+    """
+    from jaxlrl.latent import FitConfig
+
+    fields = {k: v for k, v in model.items() if k not in ("name", "kind")}
+    try:
+        return FitConfig(model=model["kind"], **fields)
+    except TypeError as err:
+        names = {f.name for f in dataclasses.fields(FitConfig)}
+        unknown = sorted(set(fields) - names)
+        what = f"unknown fit setting(s) {unknown}" if unknown else f"bad fit settings: {err}"
+        raise JaxlrlError(what, field="model") from None
+
+
+def load_data(data: dict):
+    """The :class:`~jaxlrl.motion.Dataset` of a data entry."""
+    from jaxlrl import motion
+
+    if data["source"] == "embedded":
+        return motion.make_punching_dataset(
+            seed=data["seed"], n_variations=data["variations"], n_frames=data["frames"]
+        )
+    return motion.load_cmu_punches(data["asf"], list(data["amc"]))
+
+
+def _sampled_tasks(name: str, s: dict) -> dict:
+    """A task-file dict of ``n`` target boxes of ``size`` whose centres are drawn uniformly in
+    ``[min, max]`` (NumPy ``default_rng(seed)``; the task file's reading: inches from the
+    pelvis)."""
+    rng = np.random.default_rng(s["seed"])
+    lo, hi, half = np.asarray(s["min"]), np.asarray(s["max"]), np.asarray(s["size"]) / 2
+    centres = rng.uniform(lo, hi, size=(s["n"], 3))
+    tasks = [
+        {"name": f"t{i:03d}", "target": {"min": (c - half).tolist(), "max": (c + half).tolist()}}
+        for i, c in enumerate(centres)
+    ]
+    return {"task": tasks}
+
+
+def cell_task_file(cell: Cell, *, tasks: slice | None = None):
+    """The cell's :class:`~jaxlrl.pipeline.TaskFile`: the tasks entry's file, the paper's
+    boxes or the sampled targets, with the cell's learner and reward overrides on top of
+    the file's ``[learner]`` / ``[reward]`` tables; ``tasks``: only those tasks (a slice)."""
+    from jaxlrl import pipeline as P
+
+    t = cell.tasks
+    if "file" in t:
+        tf = P.load_task_file(t["file"])
+    elif "sample" in t:
+        tf = P.parse_task_dict(_sampled_tasks(t["name"], t["sample"]), file=f"<{t['name']}>")
+    else:
+        tf = P.paper_task_file()
+    tf = dataclasses.replace(
+        tf, learner={**tf.learner, **cell.learner}, reward={**tf.reward, **cell.reward}
+    )
+    if tasks is not None:
+        tf = dataclasses.replace(tf, tasks=tf.tasks[tasks], starts=tf.starts[tasks])
+    return tf
+
+
+def slice_bounds(n_tasks: int, slices: int) -> list[slice]:
+    """``slices`` contiguous task ranges covering ``range(n_tasks)`` (task-major order)."""
+    k = min(slices, n_tasks)
+    edges = [round(i * n_tasks / k) for i in range(k + 1)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def check_spec(spec: SweepSpec) -> None:
+    """Every setting of the spec checked before any cell runs: model kinds and fit fields,
+    learner and reward fields, task files (parsed), grids.
+
+    Raises:
+      JaxlrlError: the first bad entry, naming the spec file, the line of its table and the
+        field.
+    """
+    from jaxlrl import pipeline as P
+
+    for i, m in enumerate(spec.axes["model"]):
+        try:
+            fit_config(m)
+        except JaxlrlError as err:
+            raise spec.error(err.message, "model", i, "kind") from None
+    for axis, make in (("learner", P.learner_config), ("reward", P.reward_config)):
+        for i, e in enumerate(spec.axes[axis]):
+            try:
+                make({k: v for k, v in e.items() if k != "name"})
+            except JaxlrlError as err:
+                raise spec.error(err.message, axis, i, err.field or axis) from None
+    seen = set()
+    for cell in spec.cells:
+        key = (cell.tasks["name"], json.dumps(cell.learner, sort_keys=True))
+        if key in seen:
+            continue
+        seen.add(key)
+        i = next(j for j, e in enumerate(spec.axes["tasks"]) if e["name"] == cell.tasks["name"])
+        try:
+            tf = cell_task_file(cell)
+            P.learner_config(tf.learner)
+        except JaxlrlError as err:
+            where = f" ({err})" if err.file else ""
+            raise spec.error(err.message + where, "tasks", i, err.field or "file") from None
+        if cell.slices > len(tf.tasks):
+            raise spec.error(
+                f"{cell.slices} slices but the task file has {len(tf.tasks)} tasks",
+                "tasks",
+                i,
+                "slices",
+            )
+
+
+def _resume_mode(path: Path, marker: str) -> dict:
+    """``resume`` / ``overwrite`` flags that continue whatever an earlier attempt left in
+    ``path``: its checkpoints (``marker`` present), or a fresh start over leftovers."""
+    if (path / marker).exists():
+        return {"resume": True, "overwrite": False}
+    leftovers = path.is_dir() and any(p.name != ".lock" for p in path.iterdir())
+    return {"resume": False, "overwrite": leftovers}
+
+
+def run_fit(job: FitJob, out: Path) -> dict:
+    """Fits ``job`` into ``out`` (continuing an interrupted fit there); returns ``fit.json``.
+
+    A finished fit (``fit.json`` present) is read, not run again."""
+    from jaxlrl import latent
+    from jaxlrl import pipeline as P
+
+    if (out / "fit.json").is_file():
+        return json.loads((out / "fit.json").read_text())
+    dataset = load_data(job.data)
+    cfg = fit_config(job.model)
+    m, _ = latent.choose_sparse(dataset.Y.shape[0], dataset.Y.shape[1], cfg)
+    latent.check_memory(dataset.Y.shape[0], dataset.Y.shape[1], m, cfg)
+    resume = out.is_dir()  # fit_run resumes from fit_state/, or starts an empty folder afresh
+    return P.fit_run(dataset, cfg, out=out, resume=resume)
+
+
+def _plan_kwargs(cell: Cell) -> dict:
+    g = cell.grid
+    kw: dict = {"seeds": cell.tasks.get("seeds"), "animate": False}
+    if "shape" in g:
+        kw["grid_shape"] = tuple(g["shape"])
+    if "max_move_step" in g:
+        kw["max_move_step"] = g["max_move_step"]
+    if "solver" in g:
+        kw["solver"] = g["solver"]
+    return kw
+
+
+def run_plan(cell: Cell, model_dir: Path, out: Path, *, tasks: slice | None = None) -> dict:
+    """Plans the cell's tasks (or the slice ``tasks`` of them) on the fit in ``model_dir``
+    into the run folder ``out`` (continuing an interrupted plan there); returns its
+    ``summary.json``. A finished plan is read, not run again."""
+    from jaxlrl import pipeline as P
+
+    if (out / "summary.json").is_file():
+        return json.loads((out / "summary.json").read_text())
+    tf = cell_task_file(cell, tasks=tasks)
+    _, summary = P.plan_run(
+        model_dir, tf, out=out, **_resume_mode(out, "config.json"), **_plan_kwargs(cell)
+    )
+    return summary
+
+
+def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path) -> dict:
+    """One run folder ``out`` from the cell's task slices: the slices' learners (each slice
+    planned by :func:`run_plan` with the same seeds: learner ``(t, k)`` uses seed ``k``
+    whichever slice holds task ``t``) concatenated in task order into one batch, and the
+    outcomes, figures, exports, policy checkpoint and ``summary.json`` written as
+    :func:`jaxlrl.pipeline.plan_run` writes them for the whole task file. The slices'
+    plan times add up to ``plan_wall_s``; ``slices.json`` lists the slice folders.
+
+    Returns:
+      The merged ``summary.json``.
+    """
+    from jaxlrl import pipeline as P
+    from jaxlrl import rl
+    from jaxlrl.pipeline.compare import compare_models
+
+    if (out / "summary.json").is_file():
+        return json.loads((out / "summary.json").read_text())
+    t0 = time.perf_counter()
+    kw = _plan_kwargs(cell)
+    source = P.load_model_and_dataset(model_dir)
+    model, dataset = source.model, source.dataset
+    tf = cell_task_file(cell)
+    seeds = kw["seeds"]
+    cfg = P.PlanConfig(
+        model=model.spec.model,
+        seeds=seeds or tf.seeds or P.DEFAULT_SEEDS,
+        grid_shape=tuple(kw.get("grid_shape", P.DEFAULT_GRID_SHAPE)),
+        learner={},
+        solver=kw.get("solver", "sarsa"),
+        max_move_step=kw.get("max_move_step", P.DEFAULT_MAX_MOVE_STEP),
+    )
+    if seeds is not None:
+        tf = tf.with_seeds(seeds)
+    P.preflight(cfg, tf, dataset, model)
+    batches, offset, wall = [], 0, 0.0
+    for d in slice_dirs:
+        run = P.RunDir.open(d)
+        b = run.load_policy()
+        n = len(run.read_config()[1].tasks)
+        batches.append(b._replace(task_index=np.asarray(b.task_index) + offset))
+        offset += n
+        wall += float(json.loads(run.summary_path.read_text())["plan_wall_s"])
+    if offset != len(tf.tasks):
+        raise JaxlrlError(f"the slices hold {offset} tasks, the cell has {len(tf.tasks)}", file=out)
+    fields = rl.BatchResult._fields
+    merged = rl.BatchResult(
+        **{
+            f: (
+                np.asarray(batches[0].eval_episodes)
+                if f == "eval_episodes"
+                else np.concatenate([np.asarray(getattr(b, f)) for b in batches])
+            )
+            for f in fields
+        }
+    )
+    mode = _resume_mode(out, "config.json")
+    run_dir = P.RunDir.create(out, default_name="plan", **mode)
+    run_dir.write_config(cfg, tf, model=source.path)
+    grid = P.build_grid(model, dataset, cfg)
+    prep = P.prepare_tasks(model, dataset, grid, tf, cfg)
+    result = P.plan_result(prep, merged, tf, dataset, grid, wall)
+    summary = P.write_run(
+        run_dir,
+        dataset,
+        model,
+        grid,
+        result,
+        cfg=cfg,
+        extra={"model_dir": str(source.path)},
+        animate=False,
+        compare=compare_models(source.path.parent, dataset, model, cfg.fit_config(), fit=False),
+    )
+    run_dir.write_json("slices.json", {"slices": [str(d) for d in slice_dirs]})
+    summary["wall_s"] = wall + time.perf_counter() - t0
+    run_dir.write_summary(summary)
+    return summary
+
+
+def _mean(values) -> float | None:
+    vals = [float(v) for v in values if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def cell_metrics(summary: dict, fit: dict | None) -> dict:
+    """The cell's row of numbers (:data:`METRICS`) from its ``summary.json`` and its fit's
+    ``fit.json``: means over the tasks (``None`` where no task has the number)."""
+    rows = summary.get("tasks", [])
+    out = {k: _mean(r.get(k) for r in rows) for k in METRICS[:8]}
+    out["tasks"] = len(rows)
+    out["fit_objective"] = None if fit is None else fit.get("objective")
+    out["fit_seconds"] = None if fit is None else fit.get("fit_seconds")
+    out["plan_wall_s"] = summary.get("plan_wall_s")
+    return out
