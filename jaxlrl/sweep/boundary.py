@@ -45,7 +45,7 @@ METRICS: tuple[str, ...] = (
     "path_variance_quantile",
     "max_pose_step",
     "diverged_fraction",
-    "tasks",
+    "n_tasks",
     "fit_objective",
     "fit_seconds",
     "plan_wall_s",
@@ -307,7 +307,7 @@ def cell_metrics(summary: dict, fit: dict | None) -> dict:
     ``fit.json``: means over the tasks (``None`` where no task has the number)."""
     rows = summary.get("tasks", [])
     out = {k: _mean(r.get(k) for r in rows) for k in METRICS[:8]}
-    out["tasks"] = len(rows)
+    out["n_tasks"] = len(rows)
     out["fit_objective"] = None if fit is None else fit.get("objective")
     out["fit_seconds"] = None if fit is None else fit.get("fit_seconds")
     out["plan_wall_s"] = summary.get("plan_wall_s")
