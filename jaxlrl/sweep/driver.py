@@ -300,7 +300,9 @@ def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
     def submit() -> None:
         while ready and (max_parallel is None or len(in_flight) < max_parallel):
             kind, args, kw = ready.pop(0)
-            ref = remote.remote(kind, cpus, args, kw, ctx)
+            # a split plan's slices go to different nodes where there are several
+            task = remote.options(scheduling_strategy="SPREAD") if kind == "slice" else remote
+            ref = task.remote(kind, cpus, args, kw, ctx)
             in_flight[ref] = (kind, args, kw)
         progress.running = len(in_flight)
 

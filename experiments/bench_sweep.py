@@ -1,0 +1,186 @@
+"""Sweep overhead and scaling: a 16-cell sweep (2 fits, 16 plans) run serially in one
+process, on a 1-node Ray cluster and on a 2-node Ray cluster (one CPU per node, all on this
+machine: ``ray.cluster_utils.Cluster``).
+
+``overhead_fraction`` = (1-node sweep wall − serial wall) / serial wall: what Ray, the
+workers' start-up and the sweep's bookkeeping add to the same cells (goal ≤ 0.10 for cells
+of ≥ 10 s); ``speedup_2_nodes`` = 1-node wall / 2-node wall (goal ≥ 1.8). The three runs'
+results are compared cell by cell (``identical_results``). The machine's load average is
+recorded before and after: timings on a shared machine are contended.
+
+Run: ``python experiments/bench_sweep.py [--quick]``; writes
+``experiments/results/bench_sweep.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+from _common import RESULTS, parser, write_json
+
+from jaxlrl import sweep as S
+
+TASKS = """\
+seeds = {seeds}
+[learner]
+episodes = {episodes}
+[[task]]
+name = "a"
+target = {{ min = [-6, 8, 12], max = [6, 18, 26] }}
+[[task]]
+name = "b"
+target = {{ min = [-6, 4, 10], max = [8, 14, 24] }}
+[[task]]
+name = "c"
+target = {{ min = [-4, 14, 12], max = [6, 22, 26] }}
+[[task]]
+name = "d"
+target = {{ min = [-8, 2, 8], max = [8, 12, 24] }}
+"""
+
+#: 2 models x 4 learners x 2 grids = 16 cells on 2 fits.
+SPEC = """\
+name = "bench16"
+max_retries = 1
+[[data]]
+name = "synth"
+variations = {variations}
+[[model]]
+name = "gpdm"
+kind = "gpdm"
+iters = {iters}
+[[model]]
+name = "gplvm"
+kind = "gplvm"
+iters = {iters}
+[[tasks]]
+name = "four"
+file = "tasks.toml"
+[[learner]]
+name = "a5"
+alpha = 0.5
+[[learner]]
+name = "a4"
+alpha = 0.4
+[[learner]]
+name = "a3"
+alpha = 0.3
+[[learner]]
+name = "l3"
+lam = 0.3
+[[grid]]
+name = "g{nx}"
+shape = [{nx}, {ny}]
+[[grid]]
+name = "g{nx2}"
+shape = [{nx2}, {ny2}]
+"""
+
+
+def _loadavg() -> list[float]:
+    return [float(v) for v in Path("/proc/loadavg").read_text().split()[:3]]
+
+
+def _serial(spec_path: Path, out: Path) -> float:
+    """The cells one by one in one fresh process with a worker's settings (1 CPU)."""
+    code = (
+        "import sys; from jaxlrl import sweep as S; S.setup_worker(1); "
+        "S.run_serial(S.load_sweep_spec(sys.argv[1]), sys.argv[2])"
+    )
+    t0 = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-c", code, str(spec_path), str(out)],
+        env={**os.environ, **S.worker_env(1)},
+        check=True,
+    )
+    return time.perf_counter() - t0
+
+
+def _on_cluster(spec, out: Path, nodes: int) -> float:
+    """The sweep on a cluster of ``nodes`` 1-CPU nodes (and a head without CPUs)."""
+    import ray
+    from ray.cluster_utils import Cluster
+
+    small = {"object_store_memory": 100 * 2**20}
+    c = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False, **small}
+    )
+    try:
+        for _ in range(nodes):
+            c.add_node(num_cpus=1, **small)
+        c.wait_for_nodes(timeout=120)
+        t0 = time.perf_counter()
+        S.run_sweep(spec, out, address=c.address, log=print)
+        return time.perf_counter() - t0
+    finally:
+        ray.shutdown()
+        c.shutdown()
+
+
+def _rows(out: Path) -> dict:
+    rows = json.loads((out / "sweep.json").read_text())["cells"]
+    return {
+        r["id"]: {k: v for k, v in r.items() if k not in ("fit_seconds", "plan_wall_s")}
+        for r in rows
+    }
+
+
+def _cell_seconds(out: Path) -> list[float]:
+    return [float(json.loads(p.read_text())["seconds"]) for p in sorted((out / "status").iterdir())]
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    args = p.parse_args()
+    size = (
+        {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 20, "ny": 16}
+        if args.quick
+        else {"variations": 4, "iters": 40, "seeds": 16, "episodes": 200, "nx": 50, "ny": 40}
+    )
+    size.update(nx2=size["nx"] + 10, ny2=size["ny"] + 8)
+    out_json = Path(args.out) / "bench_sweep.json"
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
+        root = Path(tmp)
+        (root / "tasks.toml").write_text(TASKS.format(**size))
+        spec_path = root / "spec.toml"
+        spec_path.write_text(textwrap.dedent(SPEC.format(**size)))
+        spec = S.load_sweep_spec(spec_path)
+        load_before = _loadavg()
+        serial = _serial(spec_path, root / "serial")
+        one = _on_cluster(spec, root / "one", 1)
+        two = _on_cluster(spec, root / "two", 2)
+        load_after = _loadavg()
+        cells = _cell_seconds(root / "serial")
+        same = _rows(root / "serial") == _rows(root / "one") == _rows(root / "two")
+    result = {
+        "cells": len(spec.cells),
+        "fits": len(spec.fits),
+        "settings": size,
+        "serial_wall_s": serial,
+        "one_node_wall_s": one,
+        "two_nodes_wall_s": two,
+        "overhead_fraction": (one - serial) / serial,
+        "speedup_2_nodes": one / two,
+        "goals": {"overhead_fraction": "<= 0.10 (cells >= 10 s)", "speedup_2_nodes": ">= 1.8"},
+        "serial_cell_seconds": {"min": min(cells), "median": sorted(cells)[len(cells) // 2]},
+        "identical_results": same,
+        "loadavg_before": load_before,
+        "loadavg_after": load_after,
+        "cpu_cores": os.cpu_count(),
+        "note": "1-CPU Ray nodes on this machine; serial = the same cells one by one in one "
+        "process with the workers' thread settings. Timings on a shared machine are "
+        "contended: read them with the load averages.",
+    }
+    print(json.dumps(result, indent=2))
+    write_json(out_json if args.out else RESULTS / "bench_sweep.json", result)
+
+
+if __name__ == "__main__":
+    main()
