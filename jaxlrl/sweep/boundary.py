@@ -233,6 +233,7 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     from jaxlrl import pipeline as P
     from jaxlrl import rl
     from jaxlrl.pipeline.compare import compare_models
+    from jaxlrl.pipeline.runs import preflight
 
     if (out / "summary.json").is_file():
         return json.loads((out / "summary.json").read_text())
@@ -252,7 +253,7 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     )
     if seeds is not None:
         tf = tf.with_seeds(seeds)
-    P.preflight(cfg, tf, dataset, model)
+    preflight(cfg, tf, dataset, model)
     batches, offset, wall = [], 0, 0.0
     for d in slice_dirs:
         run = P.RunDir.open(d)

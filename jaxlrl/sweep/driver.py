@@ -272,12 +272,13 @@ def run_sweep(
 def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
     """Submits the work as its inputs become ready and collects it (one event loop)."""
     cpus = spec.cpus_per_cell
-    remote = ray.remote(_run_in_worker).options(
-        num_cpus=cpus,
-        max_retries=spec.max_retries,
-        retry_exceptions=False,
-        runtime_env={"env_vars": worker_env(cpus)},
-    )
+    remote = ray.remote(_run_in_worker)
+    options = {
+        "num_cpus": cpus,
+        "max_retries": spec.max_retries,
+        "retry_exceptions": False,
+        "runtime_env": {"env_vars": worker_env(cpus)},
+    }
     ctx = {"session": session}
     fits: dict[str, dict] = {}
     waiting: dict[str, list[Cell]] = {}
@@ -301,8 +302,8 @@ def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
         while ready and (max_parallel is None or len(in_flight) < max_parallel):
             kind, args, kw = ready.pop(0)
             # a split plan's slices go to different nodes where there are several
-            task = remote.options(scheduling_strategy="SPREAD") if kind == "slice" else remote
-            ref = task.remote(kind, cpus, args, kw, ctx)
+            spread = {"scheduling_strategy": "SPREAD"} if kind == "slice" else {}
+            ref = remote.options(**options, **spread).remote(kind, cpus, args, kw, ctx)
             in_flight[ref] = (kind, args, kw)
         progress.running = len(in_flight)
 
