@@ -206,3 +206,32 @@ def test_slices_cover_the_tasks_in_order():
             parts = boundary.slice_bounds(n, k)
             assert [i for s in parts for i in range(n)[s]] == list(range(n))
             assert all(s.stop > s.start for s in parts)
+
+
+def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
+    import sys
+
+    from jaxlrl.sweep import driver
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # ``import ray`` raises ImportError
+    with pytest.raises(JaxlrlError, match=r"pip install 'jaxlrl\[cluster\]'"):
+        driver.import_ray()
+
+
+def test_worker_env_matches_the_cpus_requested():
+    from jaxlrl.sweep import worker_env
+
+    env = worker_env(3)
+    assert env["OMP_NUM_THREADS"] == env["OPENBLAS_NUM_THREADS"] == env["JAXLRL_CPUS"] == "3"
+    assert "--xla_force_host_platform_device_count=3" in env["XLA_FLAGS"]
+
+
+def test_jaxlrl_cpus_caps_the_cores(monkeypatch):
+    from jaxlrl import runtime
+
+    monkeypatch.delenv("JAXLRL_CPUS", raising=False)
+    n = runtime.cpu_cores()
+    monkeypatch.setenv("JAXLRL_CPUS", "1")
+    assert runtime.cpu_cores() == 1
+    monkeypatch.setenv("JAXLRL_CPUS", str(n + 5))
+    assert runtime.cpu_cores() == n
