@@ -78,9 +78,11 @@ lam = 0.3
 [[grid]]
 name = "g{nx}"
 shape = [{nx}, {ny}]
+max_move_step = "none"
 [[grid]]
 name = "g{nx2}"
 shape = [{nx2}, {ny2}]
+max_move_step = "none"
 """
 
 
@@ -159,6 +161,7 @@ def main() -> None:
         load_after = _loadavg()
         cells = _cell_seconds(root / "serial")
         same = _rows(root / "serial") == _rows(root / "one") == _rows(root / "two")
+        failed = sum(r["status"] != "done" for r in _rows(root / "serial").values())
     result = {
         "cells": len(spec.cells),
         "fits": len(spec.fits),
@@ -171,6 +174,7 @@ def main() -> None:
         "goals": {"overhead_fraction": "<= 0.10 (cells >= 10 s)", "speedup_2_nodes": ">= 1.8"},
         "serial_cell_seconds": {"min": min(cells), "median": sorted(cells)[len(cells) // 2]},
         "identical_results": same,
+        "failed_cells": failed,
         "loadavg_before": load_before,
         "loadavg_after": load_after,
         "cpu_cores": os.cpu_count(),
