@@ -165,9 +165,9 @@ def _known_fit(out: Path, key: str) -> dict | None:
 class _Progress:
     """Cells done / running / failed and the time left, printed when they change."""
 
-    def __init__(self, total: int, done: int, log: Log, every: float = 5.0):
+    def __init__(self, total: int, done: int, log: Log, every: float = 30.0):
         self.total, self.done0, self.log, self.every = total, done, log, every
-        self.done, self.failed, self.running = done, 0, 0
+        self.done, self.failed, self.running, self.queued = done, 0, 0, 0
         self.t0 = time.perf_counter()
         self._last = ("", 0.0)
 
@@ -178,7 +178,7 @@ class _Progress:
         eta = "?" if finished == 0 else f"{elapsed / finished * left / 60:.1f} min"
         return (
             f"sweep: {self.done}/{self.total} done, {self.running} running, "
-            f"{self.failed} failed, time left {eta if left else '0 min'}"
+            f"{self.queued} queued, {self.failed} failed, time left {eta if left else '0 min'}"
         )
 
     def show(self, force: bool = False) -> None:
@@ -298,6 +298,9 @@ def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
     slices: dict[str, dict[int, dict]] = {}
     in_flight: dict = {}
 
+    # tasks the cluster runs at once (the rest of those in flight wait in Ray's queue)
+    slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus)
+
     def submit() -> None:
         while ready and (max_parallel is None or len(in_flight) < max_parallel):
             kind, args, kw = ready.pop(0)
@@ -305,7 +308,8 @@ def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
             spread = {"scheduling_strategy": "SPREAD"} if kind == "slice" else {}
             ref = remote.options(**options, **spread).remote(kind, cpus, args, kw, ctx)
             in_flight[ref] = (kind, args, kw)
-        progress.running = len(in_flight)
+        progress.running = min(len(in_flight), slots)
+        progress.queued = len(in_flight) - progress.running + len(ready)
 
     submit()
     progress.show(force=True)
