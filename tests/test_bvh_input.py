@@ -151,15 +151,19 @@ def test_fit_plan_render_on_a_bvh_rig(capsys, cmu, tmp_path):
     box = {"min": [-2, 12, 18], "max": [0, 15, 23]}  # the paper's (b), inches from the root
     tasks.write_text(
         json.dumps(
-            {"seeds": 2, "learner": {"episodes": 10}, "task": [{"name": "b", "target": box}]}
+            {"seeds": 4, "learner": {"episodes": 150}, "task": [{"name": "b", "target": box}]}
         )
     )
     out = tmp_path / "plan"
     plan = ["plan", "--model", str(fit), "--tasks", str(tasks), "--out", str(out)]
-    assert main([*plan, "--no-animate", "--json"]) == 0
+    assert main([*plan, "--grid", "20", "16", "--no-animate", "--json"]) == 0
     capsys.readouterr()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exports"] == ["exports/punch_b.bvh"]
+    # figures of merit: the learners reach the box and the best one attains the exact optimum
+    (b,) = summary["tasks"]
+    assert b["optimal_return"] > 0 and b["success_rate"] >= 0.75, b
+    assert b["return_ratio"] >= 0.99 and b["path_length"] >= 1, b
     # BVH out: the source hierarchy and channel order, read back by the independent parser
     src, _, _ = load_bvh(bvh)
     back, P, fps = load_bvh(out / "exports/punch_b.bvh")
