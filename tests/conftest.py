@@ -22,6 +22,7 @@ for _var, _sub in (
     ("XDG_CACHE_HOME", "cache"),
     ("JUPYTER_RUNTIME_DIR", "jupyter-runtime"),
     ("IPYTHONDIR", "ipython"),
+    ("HYPOTHESIS_STORAGE_DIRECTORY", "hypothesis"),  # its constants cache, read lazily
 ):
     os.environ[_var] = os.path.join(_SESSION_TMP, _sub)
 os.environ.setdefault("MPLBACKEND", "Agg")
