@@ -14,6 +14,7 @@ from jaxlrl import motion, rl
 from jaxlrl import pipeline as P
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline import parse_task_dict
+from jaxlrl.pipeline.plan import STATUSES
 from jaxlrl.pipeline.punch import plan_punches
 
 
@@ -140,15 +141,37 @@ def test_terminal_novelty_is_zero_on_training_frames(small):
     assert P.terminal_novelty(mid, ds) > 1.0
 
 
-def test_unreachable_target_is_reported(small):
+def test_unreachable_target_is_reported_and_the_others_planned(small):
     cfg, ds, model, grid = small
+    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    reach = _tasks(grid, start).tasks[0]
     tf = parse_task_dict(
-        {"task": [{"name": "moon", "target": {"min": [0, 500, 0], "max": [1, 501, 1]}}]},
+        {
+            "frame": "ground",
+            "units": "data",
+            "task": [
+                {"name": "moon", "target": {"min": [0, 500, 0], "max": [1, 501, 1]}},
+                {
+                    "name": "reach",
+                    "target": {"min": list(reach.target.lo), "max": list(reach.target.hi)},
+                },
+            ],
+        },
         file="tasks.toml",
     )
-    with pytest.raises(JaxlrlError) as err:
-        P.plan(model, ds, grid, tf, cfg)
-    assert "moon" in str(err.value) and "tasks.toml" in str(err.value)
+    res = P.plan(model, ds, grid, tf, cfg)  # no abort
+    moon, ok = (o.summary() for o in res.outcomes)
+    assert moon["status"] == "unreachable" and "target box" in moon["reason"]
+    near = moon["nearest_reachable"]
+    fist = np.asarray(res.mdp.effector)
+    # the nearest reachable point is the grid fist closest to the box (distance in its units)
+    box = rl.Box((0, 500, 0), (1, 501, 1))
+    assert near["distance"] == pytest.approx(float(rl.box_distance(fist, box).min()), rel=1e-9)
+    assert np.allclose(near["point"], fist[near["state"]])
+    lo, hi = np.array(near["reachable_box"]["min"]), np.array(near["reachable_box"]["max"])
+    assert np.allclose(hi - lo, [1, 1, 1]) and rl.Box(tuple(lo), tuple(hi)).contains(fist).any()
+    assert ok["status"] in STATUSES and ok["status"] != "unreachable"
+    assert "moon unreachable" in P.summary_table(res.summary())
 
 
 def test_paper_tasks_and_offset_are_stated():
@@ -192,7 +215,8 @@ def test_config_json_round_trip():
     cfg = P.PlanConfig(seeds=4, learner={"episodes": 5}, grid_shape=(10, 8))
     assert isinstance(cfg.learner, rl.LearnerConfig) and isinstance(cfg.reward, rl.RewardConfig)
     # a dict is read as overrides of the planner's defaults (PLAN_LEARNER_DEFAULTS)
-    assert cfg.learner == rl.LearnerConfig(**{**P.PLAN_LEARNER_DEFAULTS, "episodes": 5})
+    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 5, "budget": "fixed"}  # a stated count
+    assert cfg.learner == rl.LearnerConfig(**want)
     assert cfg.reward == rl.RewardConfig(**P.PLAN_REWARD_DEFAULTS)
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(JaxlrlError, match="seedz"):
@@ -236,7 +260,7 @@ def test_task_file_settings_override_the_config(small):
         **{**tf.__dict__, "learner": {"max_steps": 30}, "reward": {"variance_weight": 2.0}}
     )
     prep = P.prepare_tasks(model, ds, grid, tf, cfg)
-    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 120, "max_steps": 30}
+    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 120, "budget": "fixed", "max_steps": 30}
     assert prep.learner_config == rl.LearnerConfig(**want)
     # the excess reward's reference is filled from the training data (the 95th percentile of
     # the grid variance at the training latents)

@@ -24,7 +24,13 @@ def add_parser(subparsers) -> None:
         default=None,
         help=f"learners per task (default: the task file's `seeds`, else {DEFAULT_SEEDS})",
     )
-    p.add_argument("--episodes", type=int, default=None, help="episodes per learner")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="a fixed budget of this many episodes per learner (the paper's 200; default: "
+        "adaptive, learning until 95%% of each task's learners have settled, at most 1000)",
+    )
     p.add_argument(
         "--grid",
         type=int,

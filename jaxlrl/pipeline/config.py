@@ -65,7 +65,11 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
 #: λ = 0.95 and α = 0.5 the accumulating-trace updates diverge to inf/NaN), γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode, 200 episodes.
+#: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
+#: (``budget="adaptive"``): learning goes on block by block until, for every task, 95 % of
+#: the learners' greedy returns have stayed within 1 % for 50 episodes, up to a cap of 1000
+#: episodes (the paper's fixed budget: a stated ``episodes`` without ``budget``, e.g.
+#: ``--episodes 200``).
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
@@ -77,7 +81,11 @@ PLAN_LEARNER_DEFAULTS: dict = {
     "alpha": 0.5,
     "epsilon": 0.02,
     "epsilon_decay": 0.9,
-    "episodes": 200,
+    "budget": "adaptive",
+    "episodes": 1000,
+    "settle_window": 50,
+    "settle_fraction": 0.95,
+    "settle_rtol": 0.01,
 }
 #: Reward settings the planner uses unless overridden: the variance term is 0 on confident
 #: poses (at most the 95th percentile of the grid variance at the training data,
@@ -128,12 +136,15 @@ def learner_config(
     overrides: dict | None = None, *, base: LearnerConfig | None = None
 ) -> LearnerConfig:
     """A :class:`~jaxlrl.rl.LearnerConfig` from overrides of ``base`` (default: the planner's
-    defaults, :data:`PLAN_LEARNER_DEFAULTS`).
+    defaults, :data:`PLAN_LEARNER_DEFAULTS`). Overrides that state ``episodes`` without
+    ``budget`` mean a fixed budget of that many episodes.
 
     Raises:
       JaxlrlError: an unknown field (named) or a bad value.
     """
     overrides = dict(overrides or {})
+    if "episodes" in overrides and "budget" not in overrides:
+        overrides["budget"] = "fixed"  # a stated episode count is a fixed budget
     try:
         if base is None:
             return LearnerConfig(**{**PLAN_LEARNER_DEFAULTS, **overrides})

@@ -9,15 +9,22 @@ from __future__ import annotations
 import numpy as np
 
 from jaxlrl.motion import Dataset, fk_numpy
-from jaxlrl.rl import TaskArrays
+from jaxlrl.rl import Box, TaskArrays, box_distance
+
+#: A retraction is a move away from the target by more than this fraction of the straight
+#: distance from the start to where the effector enters the target (see
+#: :func:`strike_quality`).
+RETRACTION_FRACTION = 0.1
 
 __all__ = [
+    "RETRACTION_FRACTION",
     "joint_step",
     "move_steps",
     "novelty",
     "path_return",
     "path_smoothness",
     "pose_steps",
+    "strike_quality",
     "terminal_novelty",
 ]
 
@@ -136,3 +143,45 @@ def path_smoothness(joints: np.ndarray, ref_step: float) -> dict[str, float]:
         "mean_pose_step": float(steps.mean() / ref_step),
         "max_pose_step": float(steps.max() / ref_step),
     }
+
+
+def strike_quality(
+    effector: np.ndarray,
+    in_target: np.ndarray,
+    target: Box,
+    *,
+    fraction: float = RETRACTION_FRACTION,
+) -> tuple[float | None, int | None]:
+    """How direct a planned strike is, up to where the effector enters the target.
+
+    Args:
+      effector: ``[T, 3]`` effector positions along the path (the task's units).
+      in_target: ``[T]`` bool, the path's state is a target state.
+      target: the target box.
+      fraction: the retraction threshold as a fraction of the straight distance.
+
+    Returns:
+      ``(directness, retractions)``: the straight distance from the start to the entry
+      point over the effector's path length between them (1 for a straight strike, 1 when
+      it does not move), and the number of times the effector's distance to the target rose
+      more than ``fraction`` × that straight distance above its smallest value so far (one
+      count per excursion: a new smallest value ends it). ``(None, None)`` when the path
+      never enters the target.
+    """
+    eff = np.asarray(effector, np.float64)
+    hit = np.flatnonzero(np.asarray(in_target, bool))
+    if hit.size == 0:
+        return None, None
+    seg = eff[: int(hit[0]) + 1]
+    straight = float(np.linalg.norm(seg[-1] - seg[0]))
+    length = float(np.sum(np.linalg.norm(np.diff(seg, axis=0), axis=-1)))
+    directness = straight / length if length > 0 else 1.0
+    dist = box_distance(seg, target)
+    thr = fraction * straight
+    best, away, count = np.inf, False, 0
+    for d in dist:
+        if d < best:
+            best, away = d, False
+        elif d > best + thr and not away:
+            away, count = True, count + 1
+    return directness, count

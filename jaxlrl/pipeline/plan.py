@@ -33,6 +33,7 @@ from jaxlrl.pipeline.metrics import (
     novelty,
     path_return,
     path_smoothness,
+    strike_quality,
 )
 from jaxlrl.pipeline.space import LatentGrid, confidence_reference
 from jaxlrl.pipeline.taskfile import Start, TaskFile
@@ -40,7 +41,11 @@ from jaxlrl.pipeline.taskfile import Start, TaskFile
 if TYPE_CHECKING:  # rundir.py imports this module
     from jaxlrl.pipeline.rundir import RunDir
 
+#: The statuses a planned task can end with (``TaskOutcome.status``).
+STATUSES = ("solved", "unreachable", "not_settled", "no_confident_route")
+
 __all__ = [
+    "STATUSES",
     "PlanResult",
     "dp_batch",
     "PreparedTasks",
@@ -93,6 +98,27 @@ class TaskOutcome:
       diverged_fraction: fraction of seeds whose final Q-table holds inf or NaN (the
         learner's updates overflowed: a step size too large for its traces; such a run is
         reported, never silently used — :func:`plan` warns).
+      status: one of :data:`STATUSES`: ``"unreachable"`` (no grid pose the start can reach
+        puts the effector in the target; the numbers of the row then describe the plan for
+        ``nearest_reachable["reachable_box"]``), ``"not_settled"`` (the best learner does
+        not reach the target, or fewer than ``settle_fraction`` of the learners settled
+        within the episode cap), ``"no_confident_route"`` (reached, but every route to the
+        target crosses poses less confident than the data's reference; or refused), else
+        ``"solved"``.
+      reason: why, in words (empty when solved).
+      nearest_reachable: for an unreachable task, ``{point, distance, state,
+        reachable_box}`` (:class:`jaxlrl.rl.NearestReachable`), else ``None``.
+      episodes_run: episodes each learner ran (an adaptive budget stops when settled).
+      settled_fraction: fraction of seeds whose greedy return stayed put over the settling
+        window at the end (:func:`jaxlrl.rl.settled_learners`; 1 for ``solver="dp"``).
+      directness: straight distance ÷ the effector's path length from the start to entering
+        the target, on the best path (``None`` if it does not enter).
+      retractions: times the effector moved away from the target by more than
+        :data:`~jaxlrl.pipeline.metrics.RETRACTION_FRACTION` of that straight distance
+        before entering it (``None`` if it does not enter).
+      unconfident_states: states of the best path less confident than the reference.
+      target_bonus: target reward added so that reaching beats not reaching (0 unless the
+        task's optimum under the configured rewards was never to reach).
     """
 
     name: str
@@ -115,11 +141,29 @@ class TaskOutcome:
     max_pose_step: float
     path_variance_quantile: float
     diverged_fraction: float = 0.0
+    status: str = "solved"
+    reason: str = ""
+    nearest_reachable: dict | None = None
+    episodes_run: int = 0
+    settled_fraction: float = 1.0
+    directness: float | None = None
+    retractions: int | None = None
+    unconfident_states: int = 0
+    target_bonus: float = 0.0
 
     def summary(self) -> dict:
         """The task's row of ``summary.json``."""
         return {
             "name": self.name,
+            "status": self.status,
+            "reason": self.reason,
+            "nearest_reachable": self.nearest_reachable,
+            "episodes_run": int(self.episodes_run),
+            "settled_fraction": float(self.settled_fraction),
+            "directness": None if self.directness is None else float(self.directness),
+            "retractions": self.retractions,
+            "unconfident_states": int(self.unconfident_states),
+            "target_bonus": float(self.target_bonus),
             "success_rate": float(self.success_rate),
             "episodes_to_converge": self.episodes_to_converge,
             "path_length": self.path_length,
@@ -154,6 +198,11 @@ class PreparedTasks:
         training latent's nearest grid state, :func:`~jaxlrl.pipeline.confidence_reference`).
       limited_moves: fraction of the grid's in-grid moves turned into stays by
         ``PlanConfig.max_move_step`` (0 without a limit).
+      reach: per task, how its target can be reached (:class:`jaxlrl.rl.Reach`).
+      planned: per task, what the learners plan for (the task, or for an unreachable target
+        the reachable box of the same size).
+      bonus: per task, target reward added so that reaching beats not reaching.
+      solver: the config's solver.
     """
 
     mdp: rl.GridMDP
@@ -166,6 +215,10 @@ class PreparedTasks:
     optimum: rl.DPResult
     data_variance: np.ndarray
     limited_moves: float = 0.0
+    reach: tuple[rl.Reach, ...] = ()
+    planned: tuple[rl.Task, ...] = ()
+    bonus: tuple[float, ...] = ()
+    solver: str = "sarsa"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -304,15 +357,23 @@ def prepare_tasks(
 ) -> PreparedTasks:
     """Grid MDP, per-task reward arrays and start states (validated, before any jit).
 
+    Each task is assessed on its own (:func:`jaxlrl.rl.assess_task`): a target no reachable
+    grid pose enters is planned as the reachable box of the same size at the nearest
+    reachable effector position, and reported (``status="unreachable"``), never an abort. A
+    reachable target whose exact optimum under the configured rewards is never to reach it
+    gets the smallest target reward that makes reaching pay
+    (:func:`jaxlrl.rl.reaching_bonus`), unless ``reward.unconfident_route="refuse"``.
+
     Raises:
-      JaxlrlError: bad learner/reward settings, mixed effectors, an unreachable target or a
-        start outside the grid (naming the task file and the task).
+      JaxlrlError: bad learner/reward settings, mixed effectors or a start outside the grid
+        (naming the task file and the task).
     """
     learner_cfg, reward_cfg = run_settings(cfg, task_file)
     data_var = confidence_reference(grid, model.x)
+    ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
     if reward_cfg.variance_scale == "excess" and reward_cfg.variance_ref is None:
-        ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
         reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
+    confident = np.asarray(grid.variance) <= (reward_cfg.variance_ref or ref)
     effector = _effector(task_file)
     mdp = task_mdp(grid, dataset.skeleton, effector, task_file.reading)
     limited = 0.0
@@ -322,30 +383,41 @@ def prepare_tasks(
         moves = nxt != np.arange(nxt.shape[0])[:, None]
         mdp = rl.limit_moves(mdp, move_steps(grid.joints, nxt) / step, cfg.max_move_step)
         limited = float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves]))
-    compiled, starts = [], []
+    hint = (
+        f"; the move limit ({cfg.max_move_step:g} frame steps per move) turned "
+        f"{limited:.0%} of the grid's moves into stays: plan on a finer grid (--grid) "
+        "or raise the limit (--max-move-step X, or none)"
+        if limited > 0
+        else ""
+    )
+    compiled, starts, reach, planned = [], [], [], []
     for task, start in zip(task_file.tasks, task_file.starts):
+        starts.append(resolve_start(start, model, dataset, mdp))
         try:
-            compiled.append(rl.compile_task(mdp, task, reward_cfg))
+            r, p, arrays = rl.assess_task(mdp, task, starts[-1], reward_cfg, confident)
         except JaxlrlError as err:
             raise JaxlrlError(
                 err.message, file=task_file.source, field=f"task {task.name}"
             ) from None
-        starts.append(resolve_start(start, model, dataset, mdp))
-        try:
-            rl.check_start(mdp, compiled[-1], starts[-1], name=task.name)
-        except JaxlrlError as err:
-            hint = (
-                f"; the move limit ({cfg.max_move_step:g} frame steps per move) turned "
-                f"{limited:.0%} of the grid's moves into stays: plan on a finer grid (--grid) "
-                "or raise the limit (--max-move-step X, or none)"
-                if limited > 0
-                else ""
-            )
-            raise JaxlrlError(
-                err.message + hint, file=task_file.source, field=f"task {task.name}"
-            ) from None
+        if not r.reachable:
+            r = dataclasses.replace(r, reason=r.reason + hint)
+        reach.append(r)
+        planned.append(p)
+        compiled.append(arrays)
     starts = np.asarray(starts, np.int32)
     optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+    opt = rl.optimal_return(optimum, starts)
+    bonus = [0.0] * len(compiled)
+    if reward_cfg.unconfident_route == "reach":
+        for t, r in enumerate(reach):
+            if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
+                bonus[t] = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
+                target = np.asarray(compiled[t].target)
+                reward = np.asarray(compiled[t].reward) + bonus[t] * target
+                compiled[t] = compiled[t]._replace(reward=reward)
+        if any(bonus):
+            optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+            opt = rl.optimal_return(optimum, starts)
     return PreparedTasks(
         mdp=mdp,
         compiled=tuple(compiled),
@@ -353,10 +425,14 @@ def prepare_tasks(
         seeds=1 if cfg.solver == "dp" else int(task_file.seeds or cfg.seeds),
         learner_config=learner_cfg,
         reward_config=reward_cfg,
-        optimal_returns=rl.optimal_return(optimum, starts),
+        optimal_returns=opt,
         optimum=optimum,
         data_variance=data_var,
         limited_moves=limited,
+        reach=tuple(reach),
+        planned=tuple(planned),
+        bonus=tuple(bonus),
+        solver=cfg.solver,
     )
 
 
@@ -397,7 +473,23 @@ def _outcome(
     joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
     nov = novelty(joints[-1], data_joints, step)
     ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))
-    worst = float(np.asarray(grid.variance)[path].max())
+    var = np.asarray(grid.variance)
+    worst = float(var[path].max())
+    quality = strike_quality(
+        np.asarray(prep.mdp.effector)[path],
+        np.asarray(prep.compiled[t].target)[path],
+        prep.planned[t].target,
+    )
+    if prep.solver == "dp":
+        settled = 1.0
+    else:
+        settled = float(
+            np.mean(rl.settled_learners(batch.greedy_returns[idx], prep.learner_config))
+        )
+    ref = prep.reward_config.variance_ref or float(np.quantile(prep.data_variance, 0.95))
+    unconfident = int(np.sum(var[path] > ref))
+    status, reason = _status(prep, t, bool(success[best - idx[0]]), settled, unconfident, worst)
+    reach = prep.reach[t] if prep.reach else None
     return TaskOutcome(
         name=name,
         best=best,
@@ -421,7 +513,65 @@ def _outcome(
             np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
         ),
         diverged_fraction=float(np.mean(~np.isfinite(np.asarray(batch.q)[idx]).all(axis=(1, 2)))),
+        status=status,
+        reason=reason,
+        nearest_reachable=(
+            reach.nearest.to_dict() if reach is not None and reach.nearest is not None else None
+        ),
+        episodes_run=0 if prep.solver == "dp" else int(np.shape(batch.steps)[1]),
+        settled_fraction=settled,
+        directness=quality[0],
+        retractions=quality[1],
+        unconfident_states=unconfident,
+        target_bonus=float(prep.bonus[t]) if prep.bonus else 0.0,
     )
+
+
+def _status(
+    prep: PreparedTasks, t: int, success: bool, settled: float, unconfident: int, worst: float
+) -> tuple[str, str]:
+    """``(status, reason)`` of task ``t`` (see :attr:`TaskOutcome.status`)."""
+    reach = prep.reach[t] if prep.reach else None
+    if reach is not None and not reach.reachable:
+        near = reach.nearest
+        box = near.box
+        return "unreachable", (
+            f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "
+            f"{_fmt(near.point)} is {near.distance:.3g} units from the box (grid state "
+            f"{near.state}); the box {_fmt(box.lo)}–{_fmt(box.hi)} of the same size is "
+            "reachable and was planned instead"
+        )
+    lc = prep.learner_config
+    refused = prep.reward_config.unconfident_route == "refuse"
+    no_route = reach is not None and not reach.confident_route
+    if no_route and refused and not success:
+        return "no_confident_route", (
+            "every route from the start to the target crosses poses less confident than the "
+            f"data's {CONFIDENT_QUANTILE:.0%} reference; refused (unconfident_route='refuse')"
+        )
+    if not success:
+        return "not_settled", (
+            f"no learner's greedy path reaches the target after {lc.episodes} episodes"
+            if prep.solver != "dp"
+            else "the exact optimum does not reach the target"
+        )
+    if settled < lc.settle_fraction:
+        return "not_settled", (
+            f"{settled:.0%} of the learners settled (greedy return within "
+            f"{lc.settle_rtol:g} over {lc.settle_window} episodes) by the cap of "
+            f"{lc.episodes} episodes; expected {lc.settle_fraction:.0%}"
+        )
+    if no_route:
+        return "no_confident_route", (
+            "every route from the start to the target crosses poses less confident than the "
+            f"data's {CONFIDENT_QUANTILE:.0%} reference; the plan reaches through "
+            f"{unconfident} of them (least confident variance {worst:.3g})"
+        )
+    return "solved", ""
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:.3g}" for x in v) + ")"
 
 
 def outcomes_from_batch(
@@ -515,7 +665,8 @@ def plan(
     tasks, seeds = rl.stack_tasks(prep.compiled), np.arange(prep.seeds)
     initial, save = None, None
     if run is not None:
-        chunk = max(lc.eval_every, (lc.episodes // 6) // lc.eval_every * lc.eval_every)
+        horizon = lc.episodes if lc.budget == "fixed" else min(lc.episodes, 300)
+        chunk = max(lc.eval_every, (horizon // 6) // lc.eval_every * lc.eval_every)
         if run.resume:
             initial = rl.restore_run_state(
                 run.policies_dir, lc, prep.mdp, tasks, prep.starts, seeds
@@ -576,6 +727,7 @@ def summary_table(summary: dict) -> str:
     """A plain-text table of ``summary["tasks"]``."""
     cols = (
         "task",
+        "status",
         "success",
         "converged",
         "moves",
@@ -585,7 +737,7 @@ def summary_table(summary: dict) -> str:
         "new pose",
         "novelty",
     )
-    widths = (8, 9, 11, 7, 12, 10, 7, 10, 9)
+    widths = (8, 20, 9, 11, 7, 12, 10, 7, 10, 9)
     head = "".join(
         f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(cols, widths))
     )
@@ -594,6 +746,7 @@ def summary_table(summary: dict) -> str:
         pl = "-" if r["path_length"] is None else str(r["path_length"])
         cells = (
             r["name"],
+            r.get("status", "solved"),
             f"{r['success_rate']:.0%}",
             f"{r['converged_episode']:.0f}",
             pl,
@@ -611,4 +764,7 @@ def summary_table(summary: dict) -> str:
         )
     if "a_differs_from_b" in summary:
         lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
+    for r in summary["tasks"]:
+        if r.get("reason"):
+            lines.append(f"task {r['name']} {r['status']}: {r['reason']}")
     return "\n".join(lines)

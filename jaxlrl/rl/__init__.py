@@ -9,6 +9,8 @@ from jaxlrl.rl.batch import (
     resolve_kernel,
     return_convergence,
     run_batch,
+    settled_learners,
+    tasks_settled,
 )
 from jaxlrl.rl.dp import DPResult, bellman_backup, optimal_return, value_iteration
 from jaxlrl.rl.env import env_step
@@ -33,6 +35,15 @@ from jaxlrl.rl.learners import (
     make_keys,
     q_lambda_td,
     sarsa_td,
+)
+from jaxlrl.rl.reach import (
+    NearestReachable,
+    Reach,
+    assess_task,
+    box_distance,
+    move_counts,
+    obstacle_mask,
+    reaching_bonus,
 )
 from jaxlrl.rl.tasks import (
     EFFECTOR_NAMES,
@@ -105,6 +116,15 @@ __all__ = [
     "return_convergence",
     "resolve_kernel",
     "run_batch",
+    "settled_learners",
+    "tasks_settled",
+    "NearestReachable",
+    "Reach",
+    "assess_task",
+    "box_distance",
+    "move_counts",
+    "obstacle_mask",
+    "reaching_bonus",
     "run_checkpointer",
     "sarsa_td",
     "save_policy",

@@ -69,6 +69,8 @@ __all__ = [
     "resolve_kernel",
     "return_convergence",
     "run_batch",
+    "settled_learners",
+    "tasks_settled",
 ]
 
 #: Ratio of consecutive working-batch sizes in the compaction ladder.
@@ -190,6 +192,44 @@ def return_convergence(greedy_returns: Any, eval_episodes: Any, rtol: float = 0.
     within[:, -1] = True
     settled = np.cumprod(within[:, ::-1], axis=1).sum(axis=1)  # trailing run of "within"
     return ep[g.shape[1] - settled].astype(np.int32)
+
+
+def settled_learners(greedy_returns: Any, cfg: LearnerConfig) -> np.ndarray:
+    """Learners whose greedy return has stayed put over the last ``cfg.settle_window``
+    episodes (host, numpy).
+
+    Learner ``b`` has settled when its last ``w + 1`` evaluated returns (``w = ceil(
+    settle_window / eval_every)``, the NaN slots of evaluations not yet run left out) are all
+    within ``settle_rtol`` of the last (absolute ``1e-6`` where it is 0); with fewer than
+    ``w + 1`` evaluations none has.
+
+    Args:
+      greedy_returns: ``[B, n]`` returns at the evaluations run so far (trailing NaN slots
+        of evaluations not yet run are ignored).
+      cfg: the learners' settings.
+
+    Returns:
+      ``[B]`` bool.
+    """
+    g = np.asarray(greedy_returns, np.float64)
+    run = int(np.sum(~np.isnan(g).all(axis=0))) if g.size else 0
+    w = -(-cfg.settle_window // cfg.eval_every)
+    if g.ndim != 2 or run < w + 1:
+        return np.zeros(g.shape[0] if g.ndim == 2 else 0, bool)
+    recent = g[:, run - w - 1 : run]
+    last = recent[:, -1:]
+    tol = np.where(last == 0, 1e-6, cfg.settle_rtol * np.abs(last))
+    return np.all(np.abs(recent - last) <= tol, axis=1)
+
+
+def tasks_settled(greedy_returns: Any, task_index: Any, cfg: LearnerConfig) -> np.ndarray:
+    """``[T]`` bool: at least ``cfg.settle_fraction`` of each task's learners have settled
+    (:func:`settled_learners`); ``task_index [B]`` maps learners to tasks."""
+    ok = settled_learners(greedy_returns, cfg)
+    tidx = np.asarray(task_index)
+    T = int(tidx.max()) + 1 if tidx.size else 0
+    frac = np.bincount(tidx, ok, T) / np.maximum(np.bincount(tidx, None, T), 1)
+    return frac >= cfg.settle_fraction - 1e-12
 
 
 def _mesh(num_devices: int) -> Mesh:
@@ -610,7 +650,13 @@ def run_batch(
         state, keys_b, tidx_b, starts_b = jax.device_put(
             (state, keys_b, tidx_b, starts_b), sharding
         )
-    for end in _block_ends(done, cfg):
+    B = T * K
+    adaptive = cfg.budget == "adaptive"
+    if adaptive and done > 0 and _settled(state, tidx, B, cfg):
+        ends = []  # a resumed run that had already settled when it was saved
+    else:
+        ends = _block_ends(done, cfg)
+    for end in ends:
         learner, sizes = _run_block(
             cfg, state.learner, keys_b, tidx_b, starts_b, env, end, ndev, sharding, compact_min
         )
@@ -623,14 +669,27 @@ def run_batch(
             cfg=cfg,
             num_devices=ndev,
         )
+        stop = adaptive and end < cfg.episodes and _settled(state, tidx, B, cfg)
         if on_block is not None:
-            on_block(BlockEvent(state, end, done, cfg.episodes, T * K, sizes))
+            on_block(
+                BlockEvent(state, end, done, cfg.episodes, B, sizes, stop or end == cfg.episodes)
+            )
         done = end
-    state = jax.tree_util.tree_map(lambda x: np.asarray(x)[: T * K], jax.device_get(state))
-    return _result(tasks, state, tidx, sidx, cfg)
+        if stop:
+            break
+    state = jax.tree_util.tree_map(lambda x: np.asarray(x)[:B], jax.device_get(state))
+    return _result(tasks, state, tidx, sidx, cfg, done)
 
 
-def _result(tasks, state: BatchState, tidx, sidx, cfg: LearnerConfig) -> BatchResult:
+def _settled(state: BatchState, tidx, B: int, cfg: LearnerConfig) -> bool:
+    """Every task has settled (the adaptive budget's stopping rule; host)."""
+    history = np.asarray(jax.device_get(state.greedy_return))[:B]
+    return bool(tasks_settled(history, tidx, cfg).all())
+
+
+def _result(tasks, state: BatchState, tidx, sidx, cfg: LearnerConfig, done: int) -> BatchResult:
+    """The run's outputs, curves cut to the ``done`` episodes run (an adaptive run that
+    settled before its cap ran fewer than ``cfg.episodes``)."""
     path = np.asarray(state.path)
     if np.any(path == -2):  # never evaluated (zero blocks run)
         raise JaxlrlError("run has no evaluated greedy path", field="episodes")
@@ -639,12 +698,14 @@ def _result(tasks, state: BatchState, tidx, sidx, cfg: LearnerConfig) -> BatchRe
     target = np.asarray(tasks.target)[tidx, last]
     terminal = np.asarray(tasks.terminal)[tidx, last]
     ln = state.learner
-    history = np.asarray(state.greedy_return)
     episodes = eval_episodes(cfg)
+    n_run = int(np.sum(episodes <= done))
+    episodes = episodes[:n_run]
+    history = np.asarray(state.greedy_return)[:, :n_run]
     return BatchResult(
         q=np.asarray(ln.q),
-        steps=np.asarray(ln.steps),
-        returns=np.asarray(ln.returns),
+        steps=np.asarray(ln.steps)[:, :done],
+        returns=np.asarray(ln.returns)[:, :done],
         path=path,
         path_len=path_len,
         success=(target & terminal).astype(bool),

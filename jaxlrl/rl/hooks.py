@@ -52,7 +52,7 @@ def progress_bar(desc: str | None = None, **tqdm_kwargs) -> Hook:
                 **tqdm_kwargs,
             )
         bar.update(event.episodes_done - event.episodes_before)
-        if event.episodes_done >= event.episodes_total:
+        if event.episodes_done >= event.episodes_total or event.final:
             bar.close()
             bar = None
 

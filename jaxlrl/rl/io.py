@@ -127,7 +127,7 @@ def run_checkpointer(
 
     def on_block(event: BlockEvent) -> None:
         end = event.episodes_done
-        if end % every == 0 or end == event.episodes_total:
+        if end % every == 0 or end == event.episodes_total or event.final:
             save_run(directory, event.state, meta, end)
 
     return on_block

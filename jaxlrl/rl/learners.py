@@ -67,6 +67,7 @@ from jaxlrl.rl.types import (
 
 __all__ = [
     "ALGORITHMS",
+    "BUDGETS",
     "IMPLS",
     "KERNELS",
     "RNGS",
@@ -90,6 +91,7 @@ TRACES = ("accumulating", "replacing")
 IMPLS = ("dense", "sparse")
 RNGS = ("threefry", "hash")
 KERNELS = ("auto", "xla", "native")
+BUDGETS = ("fixed", "adaptive")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +125,16 @@ class LearnerConfig:
         value at least the best return a task can pay ("optimism in the face of
         uncertainty") makes every untried move look best, so the learners try the moves
         around a paying path before they settle on it.
+      budget: ``"fixed"`` (every learner runs ``episodes`` episodes: the paper's budget) or
+        ``"adaptive"`` (``episodes`` is a cap: a batched run stops at the first evaluation
+        where, for every task, at least ``settle_fraction`` of its learners have a greedy
+        return that stayed within ``settle_rtol`` of its current value over the last
+        ``settle_window`` episodes; :func:`jaxlrl.rl.settled_learners`).
+      settle_window: episodes a greedy return must stay put to count as settled (a
+        multiple of ``eval_every`` is exact; others round up).
+      settle_fraction: fraction of a task's learners that must have settled, in (0, 1].
+      settle_rtol: relative tolerance of "stayed put" (finite, >= 0; absolute 1e-6 where
+        the return is 0).
       kernel: how a batched run steps its learners (:func:`jaxlrl.rl.make_run`):
         ``"xla"`` the pure-JAX :func:`learner_step` vmapped in lockstep (the reference, every
         platform), ``"native"`` the CPU FFI kernel of :mod:`jaxlrl.rl.native` (SARSA with
@@ -149,6 +161,10 @@ class LearnerConfig:
     rng: str = "threefry"
     q_init: float = 0.0
     kernel: str = "auto"
+    budget: str = "fixed"
+    settle_window: int = 50
+    settle_fraction: float = 0.95
+    settle_rtol: float = 0.01
 
     def __post_init__(self):
         for name, options in (
@@ -157,6 +173,7 @@ class LearnerConfig:
             ("impl", IMPLS),
             ("rng", RNGS),
             ("kernel", KERNELS),
+            ("budget", BUDGETS),
             ("dtype", ("float32", "float64")),
         ):
             if getattr(self, name) not in options:
@@ -189,11 +206,20 @@ class LearnerConfig:
                 f"epsilon_min must be in [0, epsilon={self.epsilon}], got {self.epsilon_min}",
                 field="epsilon_min",
             )
+        if not 0.0 < num("settle_fraction") <= 1.0:
+            raise JaxlrlError(
+                f"settle_fraction must be in (0, 1], got {self.settle_fraction}",
+                field="settle_fraction",
+            )
+        if not num("settle_rtol") >= 0.0:
+            raise JaxlrlError(
+                f"settle_rtol must be >= 0, got {self.settle_rtol}", field="settle_rtol"
+            )
         if not 0.0 < num("trace_tol") < 1.0:
             raise JaxlrlError(
                 f"trace_tol must be in (0, 1), got {self.trace_tol}", field="trace_tol"
             )
-        for name in ("episodes", "max_steps", "eval_every"):
+        for name in ("episodes", "max_steps", "eval_every", "settle_window"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise JaxlrlError(f"expected a positive int, got {v!r}", field=name)

@@ -210,6 +210,12 @@ class RewardConfig:
         it is ``None``).
       confidence_penalty: magnitude (>= 0) paid, on the ``"excess"`` scale, on entering any
         state whose variance exceeds ``variance_ref`` (on top of the graded term; default 0).
+      unconfident_route: what a planner does with a reachable target whose exact optimum
+        under these rewards is never to reach it (every route crosses poses that cost more
+        than the target pays): ``"reach"`` raises that task's target reward just enough that
+        reaching beats not reaching (:func:`jaxlrl.rl.reach.reaching_bonus`) and reports
+        the route as unconfident; ``"refuse"`` keeps the rewards (the plan does not reach,
+        and says why).
     """
 
     variance_weight: float = 1.0
@@ -220,6 +226,7 @@ class RewardConfig:
     variance_scale: str = "linear"
     variance_ref: float | None = None
     confidence_penalty: float = 0.0
+    unconfident_route: str = "reach"
 
     def __post_init__(self):
         for name in (
@@ -264,6 +271,11 @@ class RewardConfig:
                     f"expected a finite number > 0 or None, got {ref!r}", field="variance_ref"
                 )
             object.__setattr__(self, "variance_ref", float(ref))
+        if self.unconfident_route not in ("reach", "refuse"):
+            raise JaxlrlError(
+                f"expected 'reach' or 'refuse', got {self.unconfident_route!r}",
+                field="unconfident_route",
+            )
         if self.obstacle_mode not in ("terminate", "block"):
             raise JaxlrlError(
                 f"expected 'terminate' or 'block', got {self.obstacle_mode!r}",

@@ -187,10 +187,11 @@ class BlockEvent(NamedTuple):
         and are dropped from the result).
       episodes_done: episodes every learner has completed (the block's end).
       episodes_before: episodes completed before this block.
-      episodes_total: episodes of the whole run (``cfg.episodes``).
+      episodes_total: episodes of the whole run (``cfg.episodes``; an adaptive budget's cap).
       num_learners: ``B`` (tasks × seeds).
       batch_sizes: working-batch sizes the block ran in lockstep (more than one when the
         batch was compacted).
+      final: the run ends after this block (its cap, or an adaptive budget that settled).
     """
 
     state: BatchState
@@ -199,3 +200,4 @@ class BlockEvent(NamedTuple):
     episodes_total: int
     num_learners: int
     batch_sizes: tuple[int, ...]
+    final: bool = False

@@ -1,0 +1,265 @@
+"""What a task can reach on the grid: move counts from a start, the nearest reachable effector
+position of an unreachable target, and the reward that makes a reachable target worth reaching.
+
+Host-side (numpy) breadth-first search over the deterministic moves: terminal states are
+entered but not left, blocked states are never entered. These run once per task before any
+learner, so a plan can classify a task (reachable or not, through confident poses or not)
+instead of aborting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+
+import numpy as np
+
+from jaxlrl.errors import JaxlrlError
+from jaxlrl.rl.geometry import chain_hits_box
+from jaxlrl.rl.tasks import Box, RewardConfig, Task, compile_task
+from jaxlrl.rl.types import GridMDP, TaskArrays
+
+__all__ = [
+    "NearestReachable",
+    "Reach",
+    "assess_task",
+    "box_distance",
+    "move_counts",
+    "obstacle_mask",
+    "reaching_bonus",
+]
+
+
+def move_counts(
+    next_state: np.ndarray,
+    start: int,
+    *,
+    blocked: np.ndarray | None = None,
+    terminal: np.ndarray | None = None,
+    allowed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Fewest moves from ``start`` to every state (``-1``: not reachable).
+
+    Args:
+      next_state: ``[S, A]`` successors.
+      start: the start state.
+      blocked: ``[S]`` bool, never entered (default none).
+      terminal: ``[S]`` bool, entered but not left (default none).
+      allowed: ``[S]`` bool, only these states may be passed through (entering any other
+        state is allowed only when it is ``terminal``; default all).
+
+    Returns:
+      ``[S]`` int64 move counts (``0`` at the start).
+    """
+    nxt = np.asarray(next_state)
+    S = nxt.shape[0]
+    blocked = np.zeros(S, bool) if blocked is None else np.asarray(blocked, bool)
+    terminal = np.zeros(S, bool) if terminal is None else np.asarray(terminal, bool)
+    allowed = np.ones(S, bool) if allowed is None else np.asarray(allowed, bool)
+    dist = np.full(S, -1, np.int64)
+    dist[start] = 0
+    queue = deque([int(start)])
+    while queue:
+        s = queue.popleft()
+        for s2 in nxt[s]:
+            s2 = int(s2)
+            if dist[s2] >= 0 or blocked[s2] or not (allowed[s2] or terminal[s2]):
+                continue
+            dist[s2] = dist[s] + 1
+            if not terminal[s2]:
+                queue.append(s2)
+    return dist
+
+
+def obstacle_mask(mdp: GridMDP, obstacles: tuple[Box, ...]) -> np.ndarray:
+    """``[S]`` bool: the arm chain (``body_points`` + effector) meets one of ``obstacles``."""
+    eff = np.asarray(mdp.effector, np.float64)
+    chain = np.concatenate([np.asarray(mdp.body_points, np.float64), eff[:, None]], axis=1)
+    hit = np.zeros(eff.shape[0], bool)
+    for box in obstacles:
+        hit |= chain_hits_box(chain, box.lo, box.hi)
+    return hit
+
+
+def box_distance(points: np.ndarray, box: Box) -> np.ndarray:
+    """Euclidean distance from ``points [..., 3]`` to the (closed) ``box`` (0 inside)."""
+    p = np.asarray(points, np.float64)
+    gap = np.maximum(np.asarray(box.lo) - p, 0.0) + np.maximum(p - np.asarray(box.hi), 0.0)
+    return np.sqrt(np.sum(gap**2, axis=-1))
+
+
+@dataclasses.dataclass(frozen=True)
+class NearestReachable:
+    """The effector position closest to an unreachable target that the start can reach.
+
+    Attributes:
+      point: ``(x, y, z)`` effector position (the task's units and origin).
+      distance: its distance to the target box (the task's units).
+      state: its grid state.
+      box: a box of the target's size, moved the least distance that puts ``point`` in it
+        (a target this start reaches).
+    """
+
+    point: tuple[float, float, float]
+    distance: float
+    state: int
+    box: Box
+
+    def to_dict(self) -> dict:
+        return {
+            "point": list(self.point),
+            "distance": float(self.distance),
+            "state": int(self.state),
+            "reachable_box": {"min": list(self.box.lo), "max": list(self.box.hi)},
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Reach:
+    """How a task's target can be reached from its start (:func:`assess_task`).
+
+    Attributes:
+      reachable: some target state is reachable without passing an obstacle.
+      reason: why not (empty when reachable).
+      moves: fewest moves to a target state (``-1`` when unreachable).
+      confident_route: some target state is reachable through confident states only.
+      nearest: for an unreachable target, the nearest reachable effector position.
+    """
+
+    reachable: bool
+    reason: str
+    moves: int
+    confident_route: bool
+    nearest: NearestReachable | None = None
+
+
+def _at(n: int, i: int) -> np.ndarray:
+    m = np.zeros(n, bool)
+    m[i] = True
+    return m
+
+
+def _nearest(mdp: GridMDP, task: Task, start: int, hit: np.ndarray) -> NearestReachable:
+    eff = np.asarray(mdp.effector, np.float64)
+    dist = move_counts(mdp.next_state, start, blocked=hit & ~_at(hit.shape[0], start))
+    free = (dist >= 0) & ~hit
+    free[start] = False  # the start must stay outside the box it is given
+    cand = np.flatnonzero(free)
+    if cand.size == 0:
+        raise JaxlrlError(
+            f"task {task.name!r}: no move leaves the start state {start}", field="start"
+        )
+    lo, hi = np.asarray(task.target.lo), np.asarray(task.target.hi)
+    pts = eff[cand]
+    d = box_distance(pts, task.target)
+    shift = pts - np.clip(pts, lo, hi)  # [C, 3]: the least move putting each point in the box
+    lo_c, hi_c = np.minimum(lo + shift, pts), np.maximum(hi + shift, pts)
+    s0 = eff[start]
+    holds_start = np.all((s0 >= lo_c) & (s0 <= hi_c), axis=-1)
+    d_pick = np.where(holds_start, np.inf, d)  # the start must stay outside the box it gets
+    i = int(np.argmin(d_pick)) if np.isfinite(d_pick).any() else int(np.argmin(d))
+    best, p = int(cand[i]), pts[i]
+    box = Box(tuple(lo_c[i].tolist()), tuple(hi_c[i].tolist()))
+    return NearestReachable(tuple(p.tolist()), float(d[i]), best, box)
+
+
+def assess_task(
+    mdp: GridMDP,
+    task: Task,
+    start: int,
+    reward_cfg: RewardConfig,
+    confident: np.ndarray,
+) -> tuple[Reach, Task, TaskArrays]:
+    """Classifies a task and compiles what the learners will plan for it.
+
+    Args:
+      mdp: the grid MDP.
+      task: the task.
+      start: its start state.
+      reward_cfg: the reward settings.
+      confident: ``[S]`` bool, the confident states.
+
+    Returns:
+      ``(reach, planned task, its arrays)``: the task itself when its target is reachable;
+      otherwise the box of :attr:`NearestReachable.box` under the same obstacles (so every
+      consumer of a plan still has a path to show), with ``reach.nearest`` naming it.
+    """
+    S = mdp.num_states
+    if isinstance(start, bool) or int(start) != start or not 0 <= int(start) < S:
+        raise JaxlrlError(
+            f"task {task.name!r}: start state must be an int in [0, {S}), got {start!r}",
+            field="start",
+        )
+    hit = obstacle_mask(mdp, task.obstacles)
+    in_target = task.target.contains(np.asarray(mdp.effector)) & ~hit
+    reason = ""
+    if hit[start]:
+        reason = f"the start state {start} puts the arm inside an obstacle"
+    elif not in_target.any():
+        reason = (
+            f"no grid pose puts the {task.effector} inside the target box"
+            if not task.target.contains(np.asarray(mdp.effector)).any()
+            else "every grid pose with the effector inside the target box also touches an obstacle"
+        )
+    if not reason:
+        arrays = compile_task(mdp, task, reward_cfg)
+        term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
+        if term[start]:
+            raise JaxlrlError(
+                f"task {task.name!r}: the start state {start} already puts the "
+                f"{task.effector} inside the target; expected a start outside it",
+                field="start",
+            )
+        else:
+            dist = move_counts(mdp.next_state, start, blocked=blk, terminal=term)
+            hits = dist[np.asarray(arrays.target)]
+            if not (hits >= 0).any():
+                reason = (
+                    f"no target state is reachable from the start state {start} "
+                    f"without passing an obstacle ({int((dist >= 0).sum())} states reachable)"
+                )
+    if reason:
+        nearest = _nearest(mdp, task, int(start), hit)
+        # a start inside an obstacle would end every episode at once: plan the box without it
+        obstacles = () if hit[start] else task.obstacles
+        planned = dataclasses.replace(task, target=nearest.box, obstacles=obstacles)
+        arrays = compile_task(mdp, planned, reward_cfg)
+        return Reach(False, reason, -1, False, nearest), planned, arrays
+    moves = int(hits[hits >= 0].min())
+    confident_route = _confident_path_exists(mdp, start, arrays, confident)
+    return Reach(True, "", moves, confident_route), task, arrays
+
+
+def _confident_path_exists(mdp, start, arrays, confident) -> bool:
+    """A target reached with every state entered before it confident (the target state
+    itself confident too: the reward pays its variance as well)."""
+    term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
+    allowed = np.asarray(confident, bool)
+    dist = move_counts(
+        mdp.next_state, start, blocked=blk | ~allowed, terminal=term & allowed, allowed=allowed
+    )
+    return bool((dist[np.asarray(arrays.target)] >= 0).any())
+
+
+def reaching_bonus(arrays: TaskArrays, moves: int, gamma: float, *, margin: float = 2.0) -> float:
+    """Target reward that makes reaching beat never reaching on a task's arrays.
+
+    The shortest reaching route (``moves`` moves) pays at least
+    ``γ^(moves−1) R − p Σ_{t<moves} γ^t``, ``p`` the largest penalty one move can collect
+    (``-min`` over the rewards of the states that are neither target nor obstacle, plus
+    the largest refusal penalty); any route that never
+    reaches pays at most 0 (every other reward is ≤ 0). ``R = margin · p Σ γ^t / γ^(moves−1)``
+    (plus the reward already paid) makes the first positive, so the optimum reaches.
+
+    Returns:
+      The extra target reward (>= 0).
+    """
+    reward, target = np.asarray(arrays.reward, np.float64), np.asarray(arrays.target, bool)
+    free = ~target & ~np.asarray(arrays.obstacle, bool)  # an obstacle ends the route unpaid
+    worst = -min(0.0, float(reward[free].min()) if free.any() else 0.0)
+    worst -= min(0.0, float(np.asarray(arrays.penalty).min()))
+    if worst <= 0 or moves <= 0:
+        return 0.0
+    g = float(gamma)
+    collect = sum(g**t for t in range(moves))
+    return float(margin * worst * collect / max(g ** (moves - 1), 1e-300))
