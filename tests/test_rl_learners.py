@@ -76,6 +76,9 @@ def figure1_numpy(next_state, reward, terminal, start, cfg, words):
                 delta = r - Q[s, a]
             elif cfg.algorithm == "sarsa":
                 delta = r + cfg.gamma * Q[s2, a2] - Q[s, a]
+            elif cfg.algorithm == "expected_sarsa":
+                v = (1 - cfg.epsilon) * row2.max() + cfg.epsilon * row2.mean()
+                delta = r + cfg.gamma * v - Q[s, a]
             else:
                 delta = r + cfg.gamma * row2.max() - Q[s, a]
             if cfg.trace == "accumulating":
@@ -113,6 +116,7 @@ def _words(seed, cfg):
         ("sarsa", "accumulating", 0.0),
         ("sarsa", "replacing", 0.0),
         ("watkins_q", "accumulating", 0.0),
+        ("expected_sarsa", "replacing", 0.0),
         ("sarsa", "accumulating", 5.0),  # optimistic initial values (the planner's default)
     ],
 )

@@ -17,10 +17,14 @@ One environment step of one learner (Figure 1, SARSA)::
 Watkins's Q(λ): ``δ = r + γ max_b Q[s', b] − Q[s, a]`` and traces are cut (``e = 0``) when
 ``a'`` is exploratory (``Q[s', a'] < max_b Q[s', b]``).
 
+Expected SARSA: ``δ = r + γ ((1 − ε) max_b Q[s', b] + ε mean_b Q[s', b]) − Q[s, a]``.
+
 The pieces are separate pure functions (rlax / gymnax style): the move is
-:func:`jaxlrl.rl.env_step`, the TD error :func:`sarsa_td` / :func:`q_lambda_td` (discount
-``γ``, 0 on entering a terminal state), and :func:`learner_step` composes them with the trace
-update (dense table or sparse ring buffer).
+:func:`jaxlrl.rl.env_step`; :data:`ALGORITHM_TABLE` maps each algorithm to its TD error
+(:func:`sarsa_td`, :func:`q_lambda_td`, :func:`expected_sarsa_td`; discount ``γ``, 0 on
+entering a terminal state) and its trace rule (Watkins's cut belongs to Q(λ));
+:data:`TRACE_UPDATES` maps each trace implementation to its update (dense table or sparse
+ring buffer); :func:`learner_step` composes them.
 
 Episodes and traces: traces are cleared at the start of every episode. An episode ends on
 entering a terminal state or after ``max_steps`` steps (truncation bootstraps as usual).
@@ -46,8 +50,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -67,6 +71,8 @@ from jaxlrl.rl.types import (
 
 __all__ = [
     "ALGORITHMS",
+    "ALGORITHM_TABLE",
+    "Algorithm",
     "BUDGETS",
     "IMPLS",
     "KERNELS",
@@ -79,16 +85,17 @@ __all__ = [
     "draw_words",
     "egreedy",
     "epsilon_at",
+    "expected_sarsa_td",
     "init_learner",
     "learner_step",
     "make_keys",
     "q_lambda_td",
     "sarsa_td",
+    "TRACE_UPDATES",
 ]
 
-ALGORITHMS = ("sarsa", "watkins_q")
 TRACES = ("accumulating", "replacing")
-IMPLS = ("dense", "sparse")
+IMPLS = ("dense", "sparse")  # the keys of TRACE_UPDATES
 RNGS = ("threefry", "hash")
 KERNELS = ("auto", "xla", "native")
 BUDGETS = ("fixed", "adaptive")
@@ -99,9 +106,11 @@ class LearnerConfig:
     """Static learner settings (hashable; never traced).
 
     Args:
-      algorithm: ``"sarsa"`` (Figure 1) or ``"watkins_q"``.
+      algorithm: a key of :data:`ALGORITHM_TABLE`: ``"sarsa"`` (Figure 1), ``"watkins_q"``
+        or ``"expected_sarsa"``.
       trace: ``"accumulating"`` (Figure 1) or ``"replacing"``.
-      impl: ``"dense"`` (all ``S×A`` pairs per step) or ``"sparse"`` (ring buffer).
+      impl: a key of :data:`TRACE_UPDATES`: ``"dense"`` (all ``S×A`` pairs per step) or
+        ``"sparse"`` (ring buffer).
       alpha: step size in (0, 1].
       gamma: discount in [0, 1].
       lam: trace decay λ in [0, 1].
@@ -438,6 +447,74 @@ def q_lambda_td(
     return target_tm1 - q_tm1[a_tm1]
 
 
+def expected_sarsa_td(
+    q_tm1: jax.Array,
+    a_tm1: jax.typing.ArrayLike,
+    r_t: jax.typing.ArrayLike,
+    discount_t: jax.typing.ArrayLike,
+    q_t: jax.Array,
+    epsilon_t: jax.typing.ArrayLike,
+) -> jax.Array:
+    """Expected SARSA TD error under the ε-greedy policy:
+    ``δ = r_t + discount_t ((1 − ε) max_b q_t[b] + ε mean_b q_t[b]) − q_tm1[a_tm1]``.
+
+    Args:
+      q_tm1, a_tm1, r_t, discount_t, q_t: as :func:`sarsa_td`.
+      epsilon_t: the exploration rate of the step (a random action is uniform over the
+        ``A`` actions, the greedy one takes the rest).
+
+    Returns:
+      Scalar TD error (dtype of ``q_tm1``).
+
+    References:
+      Sutton & Barto (2018), Sec. 6.6 (Expected Sarsa); van Seijen et al. (2009).
+    """
+    chex.assert_rank([q_tm1, a_tm1, r_t, discount_t, q_t], [1, 0, 0, 0, 1])
+    chex.assert_type(a_tm1, int)
+    eps = jnp.asarray(epsilon_t, q_t.dtype)
+    v_t = (1 - eps) * jnp.max(q_t) + eps * jnp.mean(q_t)
+    return r_t + _bootstrap(discount_t, v_t) - q_tm1[a_tm1]
+
+
+class Algorithm(NamedTuple):
+    """One tabular algorithm: its TD error and its trace rule.
+
+    Attributes:
+      td: ``td(q_tm1 [A], a_tm1, r_t, discount_t, q_t [A], a_t, epsilon_t) -> δ``.
+      trace_decay: ``trace_decay(q_t [A], a_t, γλ) -> factor`` the traces are multiplied by
+        after the update (``γλ``; Watkins's Q(λ) cuts them to 0 after an exploratory
+        action).
+    """
+
+    td: Callable[..., jax.Array]
+    trace_decay: Callable[..., jax.Array]
+
+
+def _keep_traces(q_t, a_t, gl):
+    """Traces decay by ``γλ`` (SARSA(λ), expected SARSA(λ))."""
+    return gl
+
+
+def _watkins_cut(q_t, a_t, gl):
+    """Watkins's cut: traces go to 0 when ``a_t`` is exploratory (``q_t[a_t] < max q_t``)."""
+    return jnp.where(q_t[a_t] >= jnp.max(q_t), gl, jnp.zeros_like(gl))
+
+
+#: Algorithm name → its TD function and trace rule (a new algorithm is one entry here).
+ALGORITHM_TABLE: dict[str, Algorithm] = {
+    "sarsa": Algorithm(
+        lambda q0, a0, r, d, q1, a1, eps: sarsa_td(q0, a0, r, d, q1, a1), _keep_traces
+    ),
+    "watkins_q": Algorithm(
+        lambda q0, a0, r, d, q1, a1, eps: q_lambda_td(q0, a0, r, d, q1), _watkins_cut
+    ),
+    "expected_sarsa": Algorithm(
+        lambda q0, a0, r, d, q1, a1, eps: expected_sarsa_td(q0, a0, r, d, q1, eps), _keep_traces
+    ),
+}
+ALGORITHMS = tuple(ALGORITHM_TABLE)
+
+
 def _dense_update(cfg, trace, q, s, a, step, decay, active):
     """Trace bump at ``(s, a)``, ``Q += step e``, decay (the dense table, every pair)."""
     dt = cfg.jnp_dtype
@@ -469,6 +546,11 @@ def _sparse_update(cfg, trace, q, s, a, step, decay, active):
         e=jnp.where(active, be, trace.e),
         ptr=jnp.where(active, (trace.ptr + 1) % K, trace.ptr).astype(jnp.int32),
     )
+
+
+#: Trace implementation (``LearnerConfig.impl``) → its update ``(cfg, trace, q, s, a, step,
+#: decay, active) -> (q, trace)`` (each applies the accumulating or replacing rule).
+TRACE_UPDATES: dict[str, Callable] = {"dense": _dense_update, "sparse": _sparse_update}
 
 
 def _advance(cfg, state, q, trace, active, end, s2, a2, r, a0, start):
@@ -535,17 +617,15 @@ def learner_step(
     end = term | (state.t + 1 >= cfg.max_steps)
     words = draw_words(key, state.ep * cfg.max_steps + state.t + 1, cfg.rng)
     row2 = q[s2]
-    a2 = egreedy(row2, words[0], epsilon_at(cfg, state.ep))
+    eps = epsilon_at(cfg, state.ep)
+    a2 = egreedy(row2, words[0], eps)
     discount = jnp.where(term, jnp.zeros((), dt), gamma)
-    if cfg.algorithm == "sarsa":
-        delta = sarsa_td(q[s], a, r, discount, row2, a2)
-        decay = gl
-    else:
-        delta = q_lambda_td(q[s], a, r, discount, row2)
-        decay = jnp.where(row2[a2] >= jnp.max(row2), gl, jnp.zeros((), dt))  # cut: explored
+    algo = ALGORITHM_TABLE[cfg.algorithm]
+    delta = algo.td(q[s], a, r, discount, row2, a2, eps)
+    decay = algo.trace_decay(row2, a2, gl)
     delta = jnp.where(active, delta, jnp.zeros((), dt))
     decay = jnp.where(end, jnp.zeros((), dt), decay)
-    update = _dense_update if cfg.impl == "dense" else _sparse_update
+    update = TRACE_UPDATES[cfg.impl]
     q, trace = update(cfg, state.trace, q, s, a, jnp.asarray(cfg.alpha, dt) * delta, decay, active)
     a0 = egreedy(q[start], words[1], epsilon_at(cfg, state.ep + end.astype(jnp.int32)))
     return _advance(cfg, state, q, trace, active, end, s2, a2, r, a0, start)
