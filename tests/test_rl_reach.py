@@ -59,6 +59,14 @@ def test_reaching_beats_not_reaching_where_the_default_reward_does_not():
     assert rl.optimal_return(after, [start])[0] > 0
     path, n, ok = rl.greedy_path(mdp, boosted, np.asarray(after.q)[0], start, 60)
     assert bool(ok) and int(n) - 1 == reach.moves  # reaches, by a shortest route
+    # what the planner does: the same optimum with the penalties scaled down instead
+    R = cfg.target_reward
+    scaled = rl.scale_penalties(arrays, R / (R + bonus), R)
+    opt = rl.value_iteration(mdp, rl.stack_tasks([scaled]), gamma)
+    np.testing.assert_allclose(
+        np.asarray(opt.q)[0] * (R + bonus) / R, np.asarray(after.q)[0], rtol=1e-9, atol=1e-9
+    )
+    assert np.asarray(scaled.reward).max() <= R  # returns stay below the optimistic Q = R
 
 
 def test_a_confident_route_is_found_and_needs_no_bonus():

@@ -117,8 +117,9 @@ class TaskOutcome:
         :data:`~jaxlrl.pipeline.metrics.RETRACTION_FRACTION` of that straight distance
         before entering it (``None`` if it does not enter).
       unconfident_states: states of the best path less confident than the reference.
-      target_bonus: target reward added so that reaching beats not reaching (0 unless the
-        task's optimum under the configured rewards was never to reach).
+      penalty_scale: factor the task's penalties were scaled by so that reaching beats not
+        reaching (1 unless the task's optimum under the configured rewards was never to
+        reach; ``c`` is the same optimum as a target reward raised by ``R (1/c − 1)``).
     """
 
     name: str
@@ -149,7 +150,7 @@ class TaskOutcome:
     directness: float | None = None
     retractions: int | None = None
     unconfident_states: int = 0
-    target_bonus: float = 0.0
+    penalty_scale: float = 1.0
 
     def summary(self) -> dict:
         """The task's row of ``summary.json``."""
@@ -163,7 +164,7 @@ class TaskOutcome:
             "directness": None if self.directness is None else float(self.directness),
             "retractions": self.retractions,
             "unconfident_states": int(self.unconfident_states),
-            "target_bonus": float(self.target_bonus),
+            "penalty_scale": float(self.penalty_scale),
             "success_rate": float(self.success_rate),
             "episodes_to_converge": self.episodes_to_converge,
             "path_length": self.path_length,
@@ -201,7 +202,8 @@ class PreparedTasks:
       reach: per task, how its target can be reached (:class:`jaxlrl.rl.Reach`).
       planned: per task, what the learners plan for (the task, or for an unreachable target
         the reachable box of the same size).
-      bonus: per task, target reward added so that reaching beats not reaching.
+      penalty_scale: per task, the factor its rewards other than the target reward were
+        scaled by so that reaching beats not reaching (1: unchanged).
       solver: the config's solver.
     """
 
@@ -217,7 +219,7 @@ class PreparedTasks:
     limited_moves: float = 0.0
     reach: tuple[rl.Reach, ...] = ()
     planned: tuple[rl.Task, ...] = ()
-    bonus: tuple[float, ...] = ()
+    penalty_scale: tuple[float, ...] = ()
     solver: str = "sarsa"
 
 
@@ -361,8 +363,10 @@ def prepare_tasks(
     grid pose enters is planned as the reachable box of the same size at the nearest
     reachable effector position, and reported (``status="unreachable"``), never an abort. A
     reachable target whose exact optimum under the configured rewards is never to reach it
-    gets the smallest target reward that makes reaching pay
-    (:func:`jaxlrl.rl.reaching_bonus`), unless ``reward.unconfident_route="refuse"``.
+    gets its penalties scaled down (:func:`jaxlrl.rl.scale_penalties`) as far as raising
+    the target reward by :func:`jaxlrl.rl.reaching_bonus` would (the same optimal policy,
+    with returns that stay below the optimistic initial ``Q``), unless
+    ``reward.unconfident_route="refuse"``.
 
     Raises:
       JaxlrlError: bad learner/reward settings, mixed effectors or a start outside the grid
@@ -407,15 +411,14 @@ def prepare_tasks(
     starts = np.asarray(starts, np.int32)
     optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
     opt = rl.optimal_return(optimum, starts)
-    bonus = [0.0] * len(compiled)
+    scale = [1.0] * len(compiled)
     if reward_cfg.unconfident_route == "reach":
         for t, r in enumerate(reach):
             if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
-                bonus[t] = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
-                target = np.asarray(compiled[t].target)
-                reward = np.asarray(compiled[t].reward) + bonus[t] * target
-                compiled[t] = compiled[t]._replace(reward=reward)
-        if any(bonus):
+                bonus = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
+                scale[t] = reward_cfg.target_reward / (reward_cfg.target_reward + bonus)
+                compiled[t] = rl.scale_penalties(compiled[t], scale[t], reward_cfg.target_reward)
+        if any(c < 1 for c in scale):
             optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
             opt = rl.optimal_return(optimum, starts)
     return PreparedTasks(
@@ -431,7 +434,7 @@ def prepare_tasks(
         limited_moves=limited,
         reach=tuple(reach),
         planned=tuple(planned),
-        bonus=tuple(bonus),
+        penalty_scale=tuple(scale),
         solver=cfg.solver,
     )
 
@@ -488,7 +491,10 @@ def _outcome(
         )
     ref = prep.reward_config.variance_ref or float(np.quantile(prep.data_variance, 0.95))
     unconfident = int(np.sum(var[path] > ref))
-    status, reason = _status(prep, t, bool(success[best - idx[0]]), settled, unconfident, worst)
+    run = int(np.shape(batch.steps)[1])
+    status, reason = _status(
+        prep, t, bool(success[best - idx[0]]), settled, unconfident, worst, run
+    )
     reach = prep.reach[t] if prep.reach else None
     return TaskOutcome(
         name=name,
@@ -523,12 +529,18 @@ def _outcome(
         directness=quality[0],
         retractions=quality[1],
         unconfident_states=unconfident,
-        target_bonus=float(prep.bonus[t]) if prep.bonus else 0.0,
+        penalty_scale=float(prep.penalty_scale[t]) if prep.penalty_scale else 1.0,
     )
 
 
 def _status(
-    prep: PreparedTasks, t: int, success: bool, settled: float, unconfident: int, worst: float
+    prep: PreparedTasks,
+    t: int,
+    success: bool,
+    settled: float,
+    unconfident: int,
+    worst: float,
+    run: int,
 ) -> tuple[str, str]:
     """``(status, reason)`` of task ``t`` (see :attr:`TaskOutcome.status`)."""
     reach = prep.reach[t] if prep.reach else None
@@ -551,15 +563,15 @@ def _status(
         )
     if not success:
         return "not_settled", (
-            f"no learner's greedy path reaches the target after {lc.episodes} episodes"
+            f"no learner's greedy path reaches the target after {run} episodes"
             if prep.solver != "dp"
             else "the exact optimum does not reach the target"
         )
     if settled < lc.settle_fraction:
         return "not_settled", (
             f"{settled:.0%} of the learners settled (greedy return within "
-            f"{lc.settle_rtol:g} over {lc.settle_window} episodes) by the cap of "
-            f"{lc.episodes} episodes; expected {lc.settle_fraction:.0%}"
+            f"{lc.settle_rtol:g} over {lc.settle_window} episodes) in {run} episodes "
+            f"(cap {lc.episodes}); expected {lc.settle_fraction:.0%}"
         )
     if no_route:
         return "no_confident_route", (

@@ -44,6 +44,7 @@ from jaxlrl.rl.reach import (
     move_counts,
     obstacle_mask,
     reaching_bonus,
+    scale_penalties,
 )
 from jaxlrl.rl.tasks import (
     EFFECTOR_NAMES,
@@ -125,6 +126,7 @@ __all__ = [
     "move_counts",
     "obstacle_mask",
     "reaching_bonus",
+    "scale_penalties",
     "run_checkpointer",
     "sarsa_td",
     "save_policy",

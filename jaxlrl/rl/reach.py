@@ -27,6 +27,7 @@ __all__ = [
     "move_counts",
     "obstacle_mask",
     "reaching_bonus",
+    "scale_penalties",
 ]
 
 
@@ -263,3 +264,21 @@ def reaching_bonus(arrays: TaskArrays, moves: int, gamma: float, *, margin: floa
     g = float(gamma)
     collect = sum(g**t for t in range(moves))
     return float(margin * worst * collect / max(g ** (moves - 1), 1e-300))
+
+
+def scale_penalties(arrays: TaskArrays, scale: float, target_reward: float) -> TaskArrays:
+    """A task's arrays with every reward but the target reward ``R`` scaled by ``scale``:
+    ``r' = scale · r + (1 − scale) · R · target`` (refusal penalties scaled too).
+
+    With ``scale = R / (R + B)`` this is the task with its target reward raised by ``B``,
+    divided by ``(R + B) / R``: the same optimal policy, with returns bounded by ``R`` (so an
+    optimistic initial ``Q = R`` stays optimistic).
+    """
+    if not 0 < scale <= 1:
+        raise JaxlrlError(f"expected a scale in (0, 1], got {scale!r}", field="scale")
+    reward = np.asarray(arrays.reward, np.float64)
+    target = np.asarray(arrays.target, np.float64)
+    return arrays._replace(
+        reward=scale * reward + (1.0 - scale) * target_reward * target,
+        penalty=scale * np.asarray(arrays.penalty, np.float64),
+    )

@@ -1,0 +1,209 @@
+"""Generality: the planner's defaults on captures they were not chosen on.
+
+One set of defaults (the planner's: adaptive episode budget, the reaching bonus, the move
+limit), no per-capture tuning, over every capture buildable without downloads
+(:func:`captures`): CMU 13_17 alone, 13_18 alone, both; CMU 13 re-rigged as a BVH of
+another rig (Mixamo names, cm, ZXY channels, 60 fps, written by ``_rerig.py``); the embedded
+generator with other seeds. Per capture: the paper's four boxes plus 64 boxes of the paper's
+size (task (a)'s target, 4 × 3 × 5 inches) centred on effector positions sampled from the
+capture's confident grid states the guard pose can reach, half with one obstacle box between
+start and target, all planned in one batched call (``pipeline.plan``), then checked against
+value iteration on the same rewards.
+
+Reported per capture: status counts, success, return ÷ optimum, settled episode, directness,
+retractions, wall time; per task the row of ``summary.json``.
+
+Run: ``python experiments/generality.py [--quick] [--captures NAME ...]``; writes
+``experiments/results/generality.json`` (``--quick``: ``generality_quick.json``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+from _common import parser, write_json  # noqa: E402
+
+from jaxlrl import motion, rl  # noqa: E402
+from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.paths import cmu_dir  # noqa: E402
+from jaxlrl.pipeline.plan import STATUSES  # noqa: E402
+
+#: Fit budget of every capture (the README's results use 200).
+FIT_ITERS = 200
+#: Sampled boxes per capture (half with an obstacle).
+SAMPLED = 64
+#: The paper's box size (task (a)'s target, inches).
+BOX_SIZE = np.array([4.0, 3.0, 5.0])
+
+
+def _cmu(takes):
+    d = cmu_dir()
+    return lambda: motion.load_cmu_punches(str(d / "13.asf"), [str(d / f"{t}.amc") for t in takes])
+
+
+def _bvh_rerig():
+    from _rerig import write_rerigged_bvh
+
+    d = cmu_dir()
+    sk = motion.load_asf(d / "13.asf")
+    tmp = Path(tempfile.mkdtemp(prefix="generality-"))
+    paths = []
+    for t in ("13_17", "13_18"):
+        path = tmp / f"{t}.bvh"
+        write_rerigged_bvh(path, sk, motion.load_amc(d / f"{t}.amc", sk))
+        paths.append(str(path))
+    ds, _ = motion.load_bvh_punches(paths)
+    return ds
+
+
+def captures(quick: bool = False) -> dict:
+    """Capture name → a function building its :class:`~jaxlrl.motion.Dataset` (the one list;
+    swap in ``experiments/_captures.py`` when it lands)."""
+    out = {
+        "cmu_13_17": _cmu(["13_17"]),
+        "cmu_13_18": _cmu(["13_18"]),
+        "cmu_13_both": _cmu(["13_17", "13_18"]),
+        "cmu_13_bvh_rerig": _bvh_rerig,
+    }
+    for seed in (1, 2):
+        out[f"embedded_seed{seed}"] = lambda s=seed: motion.make_punching_dataset(
+            seed=s, n_variations=4 if quick else 10
+        )
+    return out
+
+
+def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
+    """``n`` boxes of :data:`BOX_SIZE` around effector positions of confident grid states
+    the guard start reaches (the paper's reading: inches from the pelvis); every second one
+    with an obstacle cube (a quarter of the start–target distance) 60 % of the way there."""
+    tf = P.paper_task_file()
+    mdp = P.task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
+    start = P.resolve_start("guard", model, ds, mdp)
+    ref = float(np.quantile(P.confidence_reference(grid, model.x), P.CONFIDENT_QUANTILE))
+    dist = rl.move_counts(mdp.next_state, start)
+    pool = np.flatnonzero((dist > 0) & (np.asarray(grid.variance) <= ref))
+    eff = np.asarray(mdp.effector)
+    p0 = eff[start]
+    far = pool[np.linalg.norm(eff[pool] - p0, axis=1) > np.linalg.norm(BOX_SIZE)]
+    pick = rng.choice(far if far.size >= n else pool, size=n, replace=far.size < n)
+    tasks = []
+    for i, s in enumerate(pick):
+        c = eff[s]
+        t = {
+            "name": f"s{i:02d}",
+            "target": {"min": list(c - BOX_SIZE / 2), "max": list(c + BOX_SIZE / 2)},
+        }
+        if i % 2:
+            mid = p0 + 0.6 * (c - p0)
+            half = 0.125 * np.linalg.norm(c - p0)
+            t["obstacles"] = [{"min": list(mid - half), "max": list(mid + half)}]
+        tasks.append(t)
+    return tasks
+
+
+def _capture_row(name, build, quick, seeds) -> dict:
+    t0 = time.perf_counter()
+    ds = build()
+    iters = 30 if quick else FIT_ITERS
+    cfg = P.PlanConfig(fit_iters=iters, seeds=seeds)
+    model, info = P.fit_latent(ds, cfg)
+    t_fit = time.perf_counter() - t0
+    grid = P.build_grid(model, ds, cfg)
+    rng = np.random.default_rng(0)
+    n = 8 if quick else SAMPLED
+    tasks = [dict(t) for t in P.PAPER_TASKS] + _sampled_tasks(grid, ds, model, cfg, n, rng)
+    tf = P.parse_task_dict({"task": tasks, "seeds": seeds}, file=f"<generality {name}>")
+    t1 = time.perf_counter()
+    res = P.plan(model, ds, grid, tf, cfg)
+    t_plan = time.perf_counter() - t1
+    rows = res.summary()["tasks"]
+    for row, task in zip(rows, tf.tasks):
+        row["obstacles"] = len(task.obstacles)
+        row["paper_task"] = row["name"] in {"a", "b", "c", "d"}
+    return {
+        "frames": int(ds.Y.shape[0]),
+        "sequences": int(ds.n_sequences),
+        "fit_iters": iters,
+        "fit_s": t_fit,
+        "plan_wall_s": t_plan,
+        "episodes_cap": res.learner_config.episodes,
+        "summary": _capture_summary(rows),
+        "tasks": rows,
+    }
+
+
+def _capture_summary(rows) -> dict:
+    """The per-capture figures the issue asks for (reachable tasks only, where it says so)."""
+    reach = [r for r in rows if r["status"] != "unreachable"]
+    free = [r for r in reach if r["obstacles"] == 0 and r["directness"] is not None]
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    ratio = [r["return_ratio"] for r in reach if r["return_ratio"] is not None]
+
+    def frac(xs):
+        return float(np.mean(xs)) if xs else None
+
+    return {
+        "tasks": len(rows),
+        "status_counts": counts,
+        "reachable": len(reach),
+        "success_rate_min": min((r["success_rate"] for r in reach), default=None),
+        "success_ge_0.95": frac([r["success_rate"] >= 0.95 for r in reach]),
+        "return_ratio_min": min(ratio, default=None),
+        "return_ratio_ge_0.99": frac([x >= 0.99 for x in ratio]),
+        "never_punch_optimum": sum(r["return_ratio"] is None for r in reach),
+        "settled_episode_p95_median": frac([r["converged_episode_p95"] for r in reach]),
+        "episodes_run": max((r["episodes_run"] for r in rows), default=0),
+        "directness_median_no_obstacle": (
+            float(np.median([r["directness"] for r in free])) if free else None
+        ),
+        "retractions_zero_fraction_no_obstacle": frac([r["retractions"] == 0 for r in free]),
+        "unreachable_with_nearest": sum(
+            r["status"] == "unreachable" and r["nearest_reachable"] is not None for r in rows
+        ),
+    }
+
+
+def main():
+    p = parser(__doc__.split("\n\n")[0])
+    p.add_argument("--captures", nargs="+", default=None, help="names from captures()")
+    p.add_argument("--seeds", type=int, default=32)
+    args = p.parse_args()
+    caps = captures(args.quick)
+    names = args.captures or list(caps)
+    seeds = 4 if args.quick else args.seeds
+    out = {
+        "note": "one set of defaults (the planner's), no per-capture tuning; boxes in the "
+        "paper's reading (inches from the pelvis)",
+        "defaults": {
+            "learner": P.learner_config().to_dict(),
+            "reward": P.reward_config().to_dict(),
+            "grid_shape": list(P.DEFAULT_GRID_SHAPE),
+            "max_move_step": P.DEFAULT_MAX_MOVE_STEP,
+        },
+        "seeds": seeds,
+        "quick": bool(args.quick),
+        "loadavg_start": Path("/proc/loadavg").read_text().split()[:3]
+        if os.path.exists("/proc/loadavg")
+        else None,
+        "captures": {},
+    }
+    path = Path(args.out) / ("generality_quick.json" if args.quick else "generality.json")
+    for name in names:
+        print(f"capture {name} ...", flush=True)
+        out["captures"][name] = _capture_row(name, caps[name], args.quick, seeds)
+        print(name, out["captures"][name]["summary"], flush=True)
+        write_json(path, out)  # what is done so far survives an interruption
+    out["loadavg_end"] = out["loadavg_start"] and Path("/proc/loadavg").read_text().split()[:3]
+    write_json(path, out)
+
+
+if __name__ == "__main__":
+    main()
