@@ -129,6 +129,30 @@ def test_plan_from_model_and_render(demo_run, tmp_path):
     assert (r / "figures/fig7.png").stat().st_size > 10_000 and (r / "report.html").is_file()
 
 
+def test_plan_with_one_unreachable_task_exits_0_and_reports_it(demo_run, tmp_path, capsys):
+    tasks = tmp_path / "tasks.json"
+    cfg = json.loads((demo_run / "config.json").read_text())
+    moon = {"name": "moon", "target": {"min": [0, 500, 0], "max": [4, 503, 5]}}
+    tasks.write_text(
+        json.dumps(
+            {"seeds": 2, "learner": {"episodes": 20}, "task": [cfg["tasks"]["task"][1], moon]}
+        )
+    )
+    out = tmp_path / "plan"
+    args = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out)]
+    assert main([*args, "--no-animate"]) == 0
+    printed = capsys.readouterr().out
+    s = json.loads((out / "summary.json").read_text())
+    b, m = s["tasks"]
+    assert b["name"] == "b" and b["status"] != "unreachable"
+    assert m["status"] == "unreachable" and m["reason"]
+    near = m["nearest_reachable"]
+    assert near["distance"] > 400 and len(near["point"]) == 3 and near["state"] >= 0
+    lo, hi = np.array(near["reachable_box"]["min"]), np.array(near["reachable_box"]["max"])
+    np.testing.assert_allclose(hi - lo, [4, 3, 5])
+    assert "moon unreachable" in printed and "nearest reachable" in printed
+
+
 def test_plan_solver_dp_is_the_exact_optimum_and_renders(demo_run, tmp_path):
     tasks = tmp_path / "tasks.json"
     cfg = json.loads((demo_run / "config.json").read_text())

@@ -5,6 +5,8 @@ import pytest
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import continuity_metrics, jump_ratios, trustworthiness
+from jaxlrl.pipeline.metrics import strike_quality
+from jaxlrl.rl import Box
 
 
 def naive_trust(high, low, k):
@@ -64,3 +66,20 @@ def test_streamed_blocks_and_ties_match_naive(monkeypatch):
     for k in (2, 5):
         assert trustworthiness(high, low, k) == pytest.approx(naive_trust(high, low, k), abs=1e-12)
         assert trustworthiness(low, high, k) == pytest.approx(naive_trust(low, high, k), abs=1e-12)
+
+
+def test_strike_quality_against_hand_values():
+    box = Box((9.0, -1.0, -1.0), (11.0, 1.0, 1.0))
+    # straight along x into the box: directness 1, no retraction
+    p = np.array([[0, 0, 0], [3, 0, 0], [6, 0, 0], [9, 0, 0], [10, 0, 0]], float)
+    hit = np.array([False, False, False, True, True])
+    assert strike_quality(p, hit, box) == (1.0, 0)
+    # out 3, back 2 (> 0.1 x 9 from the best so far), then in: one retraction;
+    # path length 3 + 2 + 8 = 13 for a straight distance of 9
+    p = np.array([[0, 0, 0], [3, 0, 0], [1, 0, 0], [9, 0, 0]], float)
+    d, r = strike_quality(p, np.array([False, False, False, True]), box)
+    assert d == pytest.approx(9 / 13) and r == 1
+    # a small wobble below the threshold is not a retraction
+    p = np.array([[0, 0, 0], [3, 0, 0], [2.5, 0, 0], [9, 0, 0]], float)
+    assert strike_quality(p, np.array([False, False, False, True]), box)[1] == 0
+    assert strike_quality(p, np.zeros(4, bool), box) == (None, None)

@@ -142,6 +142,8 @@ def _at(n: int, i: int) -> np.ndarray:
 
 def _nearest(mdp: GridMDP, task: Task, start: int, hit: np.ndarray) -> NearestReachable:
     eff = np.asarray(mdp.effector, np.float64)
+    if hit[start]:  # the arm starts inside an obstacle: the box is planned without obstacles
+        hit = np.zeros_like(hit)
     dist = move_counts(mdp.next_state, start, blocked=hit & ~_at(hit.shape[0], start))
     free = (dist >= 0) & ~hit
     free[start] = False  # the start must stay outside the box it is given
