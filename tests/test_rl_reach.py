@@ -172,3 +172,13 @@ def test_settled_learners_against_hand_values():
         rl.tasks_settled(g, np.array([0, 0, 1]), dataclasses.replace(cfg, settle_fraction=0.5)),
         [True, True],
     )
+
+
+def test_a_start_inside_an_obstacle_gets_a_reachable_box_without_it():
+    mdp, var = _strip(band=())
+    around = rl.Box((-0.5, 0.5, -1), (1.5, 1.5, 1))  # the start's effector is inside it
+    task = rl.Task("o", rl.Box((9.5, 0.5, -1), (10.5, 1.5, 1)), obstacles=(around,))
+    reach, planned, arrays = rl.assess_task(mdp, task, _sid(0, 1), rl.RewardConfig(), var < 1)
+    assert not reach.reachable and "inside an obstacle" in reach.reason
+    assert planned.obstacles == () and reach.nearest.distance == 0.0
+    rl.check_start(mdp, arrays, _sid(0, 1))
