@@ -19,6 +19,7 @@ Run: ``python experiments/generality.py [--quick] [--captures NAME ...]``; write
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 import time
@@ -171,11 +172,45 @@ def _capture_summary(rows) -> dict:
     }
 
 
+def table(results: dict) -> str:
+    """A markdown table of every capture's ``summary`` (docs/generality.md is written from it)."""
+    head = (
+        "| capture | tasks | solved / unreachable / not_settled / no_confident_route | "
+        "success ≥ 0.95 | return ÷ opt ≥ 0.99 | settled ep. (median p95) | episodes run | "
+        "directness (median, no obstacle) | no retraction | fit s | plan s |"
+    )
+    lines = [head, "|" + "---|" * 11]
+    for name, c in results["captures"].items():
+        m = c["summary"]
+        k = m["status_counts"]
+
+        def pct(x):
+            return "-" if x is None else f"{x:.0%}"
+
+        def num(x, f=".2f"):
+            return "-" if x is None else format(x, f)
+
+        lines.append(
+            f"| {name} | {m['tasks']} | {k['solved']} / {k['unreachable']} / {k['not_settled']}"
+            f" / {k['no_confident_route']} | {pct(m['success_ge_0.95'])} | "
+            f"{pct(m['return_ratio_ge_0.99'])} | {num(m['settled_episode_p95_median'], '.0f')} | "
+            f"{m['episodes_run']} | {num(m['directness_median_no_obstacle'])} | "
+            f"{pct(m['retractions_zero_fraction_no_obstacle'])} | {c['fit_s']:.0f} | "
+            f"{c['plan_wall_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def main():
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--captures", nargs="+", default=None, help="names from captures()")
     p.add_argument("--seeds", type=int, default=32)
+    p.add_argument("--table", action="store_true", help="print the table of the results JSON")
     args = p.parse_args()
+    if args.table:
+        name = "generality_quick.json" if args.quick else "generality.json"
+        print(table(json.loads((Path(args.out) / name).read_text())))
+        return
     caps = captures(args.quick)
     names = args.captures or list(caps)
     seeds = 4 if args.quick else args.seeds
