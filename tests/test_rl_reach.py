@@ -182,3 +182,30 @@ def test_a_start_inside_an_obstacle_gets_a_reachable_box_without_it():
     assert not reach.reachable and "inside an obstacle" in reach.reason
     assert planned.obstacles == () and reach.nearest.distance == 0.0
     rl.check_start(mdp, arrays, _sid(0, 1))
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_adaptive_resume_equals_uninterrupted(adaptive_run, tmp_path):
+    mdp, arrays, starts, full = adaptive_run
+    seeds, run = [0, 1, 2, 3], full.steps.shape[1]
+    ck = tmp_path / "run"
+    save = rl.run_checkpointer(ck, CFG, arrays, starts, seeds, every=20)
+
+    def kill(event):
+        if event.episodes_done == 20:
+            raise _Killed
+
+    with pytest.raises(_Killed):  # a run killed right after its checkpoint at episode 20
+        rl.run_batch(mdp, arrays, starts, seeds, CFG, on_block=rl.chain_hooks(save, kill))
+    initial = rl.restore_run_state(ck, CFG, mdp, arrays, starts, seeds)
+    assert initial[1] == 20
+    resumed = rl.run_batch(mdp, arrays, starts, seeds, CFG, initial=initial, on_block=save)
+    stop = rl.restore_run_state(ck, CFG, mdp, arrays, starts, seeds)
+    assert stop[1] == run  # the block it stopped at is saved
+    again = rl.run_batch(mdp, arrays, starts, seeds, CFG, initial=stop)  # nothing left to run
+    for res in (resumed, again):
+        for name in full._fields:
+            np.testing.assert_array_equal(getattr(res, name), getattr(full, name), err_msg=name)
