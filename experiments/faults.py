@@ -690,6 +690,12 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the small mode (CI): no fits")
     p.add_argument("--out", type=Path, default=None, help=f"JSON written (default {RESULTS})")
+    p.add_argument(
+        "--only",
+        choices=("kill",),
+        default=None,
+        help="rerun one family and replace its rows in the existing JSON (the rest kept)",
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
     runtime.configure()
@@ -703,6 +709,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     cmu = cmu_dir() if (cmu_dir() / "13.asf").is_file() else None
     t0 = time.perf_counter()
+    if args.only == "kill":
+        return _rerun_kill(args.out or RESULTS, t0)
     with tempfile.TemporaryDirectory(prefix="jaxlrl-faults-") as tmp:
         base = Path(tmp)
         cases = quick_fixtures(base) if args.quick else full_fixtures(base)
@@ -730,6 +738,36 @@ def main(argv: list[str] | None = None) -> dict:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=1))
     print(json.dumps({k: result[k] for k in ("mode", "cases", "counts", "wall_s")}))
+    for r in result["failures"]:
+        print(f"FAILURE {r['case']}: {r['detail']}")
+    return result
+
+
+def _summary(rows: list[dict]) -> dict:
+    counts = {k: sum(r["outcome"] == k for r in rows) for k in (*OUTCOMES, "failure")}
+    return {
+        "cases": len(rows),
+        "counts": counts,
+        "failures": [r for r in rows if r["outcome"] == "failure"],
+    }
+
+
+def _rerun_kill(path: Path, t0: float) -> dict:
+    """``--only kill``: the kill family run again, its rows replaced in ``path``."""
+    result = json.loads(path.read_text())
+    with tempfile.TemporaryDirectory(prefix="jaxlrl-faults-") as tmp:
+        fresh = run_cases(kill_cases(Path(tmp)))
+    rows = [r for r in result["rows"] if not r["case"].startswith("kill ")] + fresh
+    result.update(_summary(rows), rows=rows)
+    result.setdefault("reruns", []).append(
+        {
+            "family": "kill",
+            "wall_s": time.perf_counter() - t0,
+            "loadavg": Path("/proc/loadavg").read_text().split()[:3],
+        }
+    )
+    path.write_text(json.dumps(result, indent=1))
+    print(json.dumps({k: result[k] for k in ("mode", "cases", "counts")}))
     for r in result["failures"]:
         print(f"FAILURE {r['case']}: {r['detail']}")
     return result

@@ -195,15 +195,20 @@ def save(
 
 
 def all_steps(directory: str | os.PathLike) -> list[int]:
-    """Complete steps present in ``directory`` (ascending); ``[]`` if none or missing."""
+    """Complete steps present in ``directory`` (ascending; committed by orbax and holding
+    their manifest); ``[]`` if none or missing."""
     directory = _abs(directory)
     if not directory.is_dir():
         return []
     mngr = _manager(directory, create=False)
     try:
-        return sorted(int(s) for s in mngr.all_steps())
+        steps = sorted(int(s) for s in mngr.all_steps())
     finally:
         mngr.close()
+    # a step without its manifest was cut short between orbax's commit and the manifest
+    # (a kill): like a step orbax had not committed, it is not there
+    manifests = (directory / str(s) / MANIFEST_FILE for s in steps)
+    return [s for s, m in zip(steps, manifests) if m.exists() or m.is_symlink()]
 
 
 def latest_step(directory: str | os.PathLike) -> int | None:

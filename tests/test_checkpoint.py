@@ -108,8 +108,12 @@ def test_extra_or_missing_file_or_link_is_damage(tmp_path):
     with pytest.raises(JaxlrlError, match="link or special file"):
         checkpoint.restore(ck, _state())
     (step_dir / "state" / "extra").unlink()
-    (step_dir / checkpoint.MANIFEST_FILE).unlink()
-    with pytest.raises(JaxlrlError, match="manifest is missing"):
+    (step_dir / checkpoint.MANIFEST_FILE).write_text("{}")
+    with pytest.raises(JaxlrlError, match="manifest is missing or damaged"):
+        checkpoint.restore(ck, _state())
+    (step_dir / checkpoint.MANIFEST_FILE).unlink()  # a save killed before its manifest
+    assert checkpoint.all_steps(ck) == []
+    with pytest.raises(JaxlrlError, match="no complete checkpoint step"):
         checkpoint.restore(ck, _state())
 
 
