@@ -6,11 +6,20 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   ``GPLVM(Y, 2, RBF)``; the floor (one Cholesky + one triangular inverse per kernel matrix);
 * L-BFGS fits: GPy's ``lbfgsb`` and ours (matching objective: RBF + white, no X prior), with
   our time to reach GPy's final objective value;
+* time to a converged fit (``--convergence``, also part of a full run): GPLVM with GPy's
+  objective — ``time_to_gpy100_s`` (our wall time to GPy's 100-iteration objective),
+  ``converged_objective`` / ``converged_s`` (ours, default convergence test) against
+  ``gpy_converged_objective`` / ``gpy_converged_s`` (GPy's L-BFGS-B with ``factr`` set to
+  the same per-iteration relative tolerance); the GPDM against our own
+  ``--reference-iters``-iteration objective (``gpdm_reference_objective``,
+  ``gpdm_converged_*``, ``gpdm_time_to_reference_0p1pct_s``);
 * batched restarts (one compiled call: split over the CPU devices, ``lax.map`` on each;
   and ``jax.vmap``) against the same restarts run one after another;
 * peak resident memory of the process.
 
-Usage: ``python experiments/bench_latent.py [--quick] [--iters N] [--evals-only]``.
+Usage: ``python experiments/bench_latent.py [--quick] [--iters N] [--evals-only]
+[--convergence]`` (``--convergence``: only the time-to-convergence keys, merged into the
+existing JSON).
 """
 
 from __future__ import annotations
@@ -354,6 +363,17 @@ def _parse_args(argv):
         "those in the existing JSON (fits and restarts stay from the last full run; "
         "evals_only_run says so)",
     )
+    ap.add_argument(
+        "--convergence",
+        action="store_true",
+        help="time only the fits to convergence; their keys replace those in the existing JSON",
+    )
+    ap.add_argument(
+        "--reference-iters",
+        type=int,
+        default=2000,
+        help="iterations of the GPDM reference fit (no convergence test)",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_latent.json"))
     return ap.parse_args(argv)
 
@@ -493,6 +513,82 @@ def _time_fits(y, s, cfg_gp, iters, gpy, res):
     return panels
 
 
+class _Trace:
+    """An ``on_chunk`` hook recording ``(seconds since start, iterations, objective)``
+    after each jitted chunk (the best restart's last finite objective)."""
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.points = []
+
+    def __call__(self, st):
+        v = np.asarray(st.loop.value)
+        self.points.append((time.perf_counter() - self.t0, int(np.max(st.loop.it)), float(v.min())))
+
+    def time_to(self, target):
+        """Seconds until the objective first was at most ``target`` (``None``: never)."""
+        return next((t for t, _, v in self.points if v <= target), None)
+
+
+def _timed_fit(y, s, cfg, chunk=5):
+    """Our fit, compiled first (a 1-iteration warm-up of the same config), then timed with
+    a trace every ``chunk`` iterations: ``(info, seconds, trace)``."""
+    fit(y, s, dataclasses.replace(cfg, chunk_iters=chunk), on_chunk=lambda st: None)
+    trace = _Trace()
+    model, info = fit(y, s, dataclasses.replace(cfg, chunk_iters=chunk), on_chunk=trace)
+    return info, time.perf_counter() - trace.t0, trace
+
+
+def _gpy_converged(gpy, ftol, max_evals):
+    """GPy's L-BFGS-B from its start, to the per-iteration relative tolerance ``ftol``
+    (``factr = ftol / eps``: scipy stops when ``(f_k − f_{k+1}) / max(|f_k|, |f_{k+1}|, 1)
+    ≤ factr · eps``), at most ``max_evals`` evaluations."""
+    m, x0 = gpy
+    m.optimizer_array = x0.copy()
+    t = time.perf_counter()
+    m.optimize(
+        "lbfgsb", max_iters=max_evals, messages=False, bfgs_factor=ftol / np.finfo(float).eps
+    )
+    return float(m.objective_function()), time.perf_counter() - t
+
+
+def _time_convergence(y, s, cfg_gp, gpy, args, res):
+    """The time-to-convergence keys (see the module docstring)."""
+    res["convergence_load_average_before"] = list(os.getloadavg())
+    cap = 20000
+    conv = dataclasses.replace(cfg_gp, iters=cap)
+    res["convergence_test"] = (
+        f"ours: objective fell by less than ftol={conv.ftol:g} per iteration (relative) over "
+        f"the last {conv.window} iterations, or max |gradient| <= gtol·|f|/P "
+        f"(gtol={conv.gtol:g}); cap {cap}. GPy: L-BFGS-B factr = ftol/eps (the same "
+        "per-iteration relative decrease, tested on one iteration)"
+    )
+    if gpy is not None:
+        target = res.get("gpy_final_objective")
+        info, dt, trace = _timed_fit(y, s, conv)
+        res["time_to_gpy100_s"] = None if target is None else trace.time_to(target)
+        res["converged_objective"], res["converged_s"] = info.objective, dt
+        res["converged_iters"], res["converged_stop_reason"] = info.n_iters, info.stop_reason
+        obj, sec = _gpy_converged(gpy, conv.ftol, cap)
+        res["gpy_converged_objective"], res["gpy_converged_s"] = obj, sec
+        print("gplvm converged", info.objective, dt, "gpy", obj, sec, flush=True)
+    ref_cfg = FitConfig(model="gpdm", iters=args.reference_iters, ftol=0.0, gtol=0.0)
+    ref_info, ref_s, _ = _timed_fit(y, s, ref_cfg, chunk=max(1, args.reference_iters))
+    res["gpdm_reference_iters"] = ref_info.n_iters
+    res["gpdm_reference_objective"], res["gpdm_reference_s"] = ref_info.objective, ref_s
+    info, dt, trace = _timed_fit(y, s, FitConfig(model="gpdm"))
+    ref = ref_info.objective
+    res["gpdm_converged_objective"], res["gpdm_converged_s"] = info.objective, dt
+    res["gpdm_converged_iters"], res["gpdm_converged_stop_reason"] = (
+        info.n_iters,
+        info.stop_reason,
+    )
+    res["gpdm_converged_gap_to_reference"] = (info.objective - ref) / abs(ref)
+    res["gpdm_time_to_reference_0p1pct_s"] = trace.time_to(ref + 1e-3 * abs(ref))
+    res["convergence_load_average_after"] = list(os.getloadavg())
+    print("gpdm reference", ref, ref_s, "converged", info.objective, dt, flush=True)
+
+
 def _save_maps(panels, s, groups, out):
     try:
         from jaxlrl.viz.latent import plot_latent_maps
@@ -572,7 +668,7 @@ def _record_restart_mechanism(r, route, res):
     res["restarts"] = r
 
 
-def _merge_evals(res, out):
+def _merge_evals(res, out, what="evaluation"):
     """``--evals-only``: the evaluation keys of ``res`` replace those of the JSON at ``out``
     (which must hold a full run); ``evals_only_run`` records when and that fits and restarts
     are the full run's."""
@@ -583,9 +679,10 @@ def _merge_evals(res, out):
     if full.get("quick") != res["quick"] or full.get("n") != res["n"]:
         raise SystemExit(f"{path} is of another size (n, quick): run without --evals-only")
     full.update(res)
-    full["evals_only_run"] = (
+    key = "evals_only_run" if what == "evaluation" else "convergence_only_run"
+    full[key] = (
         time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-        + ": evaluation keys from this run; fit and restart keys from the last full run"
+        + f": {what} keys from this run; the others from the last full run"
     )
     _write_results(full, out)
 
@@ -611,6 +708,11 @@ def main(argv=None):
     )
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
+    if args.convergence:
+        _time_gpy_fit(gpy, iters, res)
+        _time_convergence(y, s, cfg_gp, gpy, args, res)
+        _merge_evals(res, args.out, what="time-to-convergence")
+        return 0
     contenders = _contenders(y, s, cfg_gp, gpy, res)
     _time_evaluations(contenders, args, gpy, res)
     _time_breakdown(y, s, cfg_gp, contenders["gplvm"], args, res)
@@ -620,6 +722,7 @@ def main(argv=None):
     res["evals_only_run"] = None
     _time_gpy_fit(gpy, iters, res)
     panels = _time_fits(y, s, cfg_gp, iters, gpy, res)
+    _time_convergence(y, s, cfg_gp, gpy, args, res)
     _save_maps(panels, s, groups, args.out)
     _time_restarts(y, s, iters, args, res)
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -1,6 +1,8 @@
 """Fitting: input validation, vmapped restarts, no retrace, non-finite handling, resume,
 BLAS threads set on the host and restored, strict config dicts."""
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -66,8 +68,11 @@ def test_bad_input_raises_before_tracing(data, mutate, match):
 
 
 def test_fit_decreases_objective_and_does_not_retrace(data):
+    """The listener is registered before the first fit, which must trace (the positive
+    control: a config no other test uses, so nothing is cached); a second fit of an equal
+    config traces nothing, and a changed static setting traces again."""
     y, s = data
-    m1, info1 = fit(y, s, CFG)
+    cfg = dataclasses.replace(CFG, iters=57)  # unique to this test: the first fit compiles
     traces = []
 
     def listen(event, duration, **kwargs):
@@ -76,13 +81,52 @@ def test_fit_decreases_objective_and_does_not_retrace(data):
 
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
-        m2, info2 = fit(y, s, CFG)  # a second fit of an equal config traces nothing
+        m1, info1 = fit(y, s, cfg)
+        first = len(traces)
+        m2, info2 = fit(y, s, cfg)  # a second fit of an equal config traces nothing
+        second = len(traces) - first
+        fit(y, s, dataclasses.replace(cfg, iters=58))  # a new static setting does trace
+        third = len(traces) - first - second
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
-    assert traces == []
+    assert first > 0, "the listener saw no trace of the first fit: the event name is stale"
+    assert second == 0
+    assert third > 0
     assert info1.objective == info2.objective
     assert info1.history[-1] < info1.history[0] and info1.objective <= info1.history[0]
     assert np.all(np.isfinite(np.asarray(m1.x)))
+
+
+def test_convergence_window_stops_the_fit(data):
+    """The ftol test ends the fit at the first iterate whose objective fell by at most
+    ftol · window · |f| over the last window iterations; with ftol = 0 (the positive control)
+    the same fit runs on to its cap; the cap still caps."""
+    y, s = data
+    cfg = FitConfig(model="gplvm", iters=400, ftol=1e-3, gtol=0.0, window=5)
+    _, info = fit(y, s, cfg)
+    h = info.history
+    k = info.n_iters
+    assert info.converged and info.stop_reason == "ftol" and 5 <= k < 400
+    assert len(h) == k + 1  # every iterate's objective, the converged one last
+
+    def met(j):
+        return h[j - 5] - h[j] <= 1e-3 * 5 * max(abs(h[j]), 1.0)
+
+    assert met(k) and not any(met(j) for j in range(5, k))
+    _, capped = fit(y, s, dataclasses.replace(cfg, ftol=0.0, iters=k + 3))
+    assert not capped.converged and capped.stop_reason == "iteration_cap"
+    assert capped.n_iters == k + 3
+    np.testing.assert_allclose(capped.history[: k + 1], h, rtol=1e-9)
+
+
+def test_gradient_test_and_bad_tolerances(data):
+    y, s = data
+    _, info = fit(y, s, FitConfig(model="gplvm", iters=50, ftol=0.0, gtol=1e9))
+    assert info.converged and info.stop_reason == "gtol" and info.n_iters == 0
+    for field, value in (("ftol", -1.0), ("gtol", float("nan")), ("window", 0)):
+        with pytest.raises(JaxlrlError, match=field) as err:
+            fit(y, s, FitConfig(model="gplvm", **{field: value}))
+        assert err.value.field == field
 
 
 def test_vmap_over_restarts_equals_python_loop(data):

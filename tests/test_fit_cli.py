@@ -29,6 +29,10 @@ def test_fit_cli_json_checkpoint_figure_and_no_overwrite(tmp_path, capsys):
     for k in ("objective", "rmse", "max_jump_ratio", "trustworthiness", "continuity"):
         assert isinstance(res[k], float)
     assert (out / "latent_map.png").stat().st_size > 0 and (out / "fit.json").exists()
+    saved = json.loads((out / "fit.json").read_text())
+    assert saved["iterations"] == saved["n_iters"] <= 30
+    assert saved["stop_reason"] in ("ftol", "gtol", "iteration_cap")
+    assert saved["converged"] == (saved["stop_reason"] != "iteration_cap")
     from jaxlrl.latent import load_model
 
     m, meta = load_model(out / "model")

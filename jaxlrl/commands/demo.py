@@ -51,6 +51,9 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import pipeline
+    from jaxlrl.compile_cache import enable_compile_cache
+
+    enable_compile_cache()  # compiled programs persist across runs (jaxlrl/compile_cache.py)
 
     for name in ("seeds", "episodes", "fit_iters", "variations"):
         positive(getattr(args, name), f"--{name.replace('_', '-')}")

@@ -9,7 +9,10 @@ from pathlib import Path
 
 from jaxlrl.commands._common import add_bvh_flags, add_run_flags
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.latent.fit import DEFAULT_MAX_ITERS, FitConfig
 from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
+
+_FIT = FitConfig()
 
 
 def add_parser(subparsers) -> None:
@@ -33,7 +36,15 @@ def add_parser(subparsers) -> None:
     add_bvh_flags(p)
     p.add_argument("--model", choices=MODELS, default=DEFAULT_MODEL)
     p.add_argument("--latent-dim", type=int, default=2)
-    p.add_argument("--iters", type=int, default=None, help="optimiser iterations")
+    p.add_argument(
+        "--iters",
+        type=int,
+        default=None,
+        help=f"iteration cap (default {DEFAULT_MAX_ITERS}); the fit stops earlier when it "
+        f"converges: the objective fell by less than {_FIT.ftol:g} per iteration (relative) "
+        f"over the last {_FIT.window} iterations, or the gradient vanished; fit.json records "
+        "converged, iterations and stop_reason",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restarts", type=int, default=1)
     p.add_argument(
@@ -92,6 +103,9 @@ def _dataset(args):
 
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import latent, pipeline
+    from jaxlrl.compile_cache import enable_compile_cache
+
+    enable_compile_cache()  # compiled programs persist across runs (jaxlrl/compile_cache.py)
 
     if args.iters is not None and args.iters < 1:
         raise JaxlrlError(f"--iters must be >= 1, got {args.iters}", field="--iters")

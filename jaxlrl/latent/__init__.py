@@ -26,12 +26,15 @@ from jaxlrl.latent.kernels import DynParams, RBFParams, dyn_kernel, rbf_y
 from jaxlrl.latent.likelihood import IMPLS, gp_nll, gp_nll_pair, host_impl, resolve_impl
 from jaxlrl.latent.metrics import continuity_metrics, jump_ratios, trustworthiness
 from jaxlrl.latent.model import (
+    KINDS,
     MODELS,
     SPARSE_MODELS,
     FitData,
     LatentArrays,
     LatentModel,
+    ModelKind,
     ModelSpec,
+    kind_of,
     objective,
 )
 from jaxlrl.latent.predict import (
@@ -74,6 +77,9 @@ __all__ = [
     "ModelSpec",
     "FitData",
     "MODELS",
+    "KINDS",
+    "ModelKind",
+    "kind_of",
     "GPParams",
     "RBFParams",
     "DynParams",

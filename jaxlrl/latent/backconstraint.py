@@ -16,7 +16,7 @@ import numpy as np
 from jaxlrl.latent.gplvm import GPParams, obs_nll, x_prior_nll
 from jaxlrl.latent.kernels import sqdist
 
-__all__ = ["default_bc_gamma", "bc_kernel", "bc_latents", "init_bc_weights", "bc_objective"]
+__all__ = ["default_bc_gamma", "bc_kernel", "bc_latents", "bc_objective"]
 
 
 def default_bc_gamma(y: np.ndarray) -> float:
@@ -37,13 +37,6 @@ def bc_kernel(ya: jax.Array, yb: jax.Array, gamma: float) -> jax.Array:
 def bc_latents(a: jax.Array, kbc: jax.Array) -> jax.Array:
     """Latents ``X = K_bc A`` ``[N, Q]`` from weights ``a [N, Q]`` and ``kbc [N, N]``."""
     return kbc @ a
-
-
-def init_bc_weights(kbc: np.ndarray, x0: np.ndarray, ridge: float = 1e-3) -> np.ndarray:
-    """Weights ``A`` whose latents reproduce ``x0`` (ridge least squares)."""
-    kbc = np.asarray(kbc)
-    n = kbc.shape[0]
-    return np.linalg.solve(kbc.T @ kbc + ridge * np.eye(n), kbc.T @ np.asarray(x0))
 
 
 def bc_objective(

@@ -38,12 +38,12 @@ from jaxlrl.latent.gplvm import GPParams, pca
 from jaxlrl.latent.kernels import DYN_THETA0, RBF_THETA0, log_params
 from jaxlrl.latent.likelihood import IMPLS, blas_threads, host_impl, pair_blas_threads
 from jaxlrl.latent.model import (
-    MODELS,
     SPARSE_MODELS,
     FitData,
     LatentModel,
     ModelSpec,
     build_model,
+    kind_of,
     objective,
 )
 from jaxlrl.latent.sparse import SparseParams, inducing_indices
@@ -75,9 +75,24 @@ __all__ = [
     "STATUS_RUNNING",
     "STATUS_CONVERGED",
     "STATUS_NONFINITE",
+    "STATUS_GTOL",
+    "STOP_REASONS",
+    "DEFAULT_MAX_ITERS",
 ]
 
-STATUS_RUNNING, STATUS_CONVERGED, STATUS_NONFINITE = 0, 1, 2
+#: Loop status: running; converged on the objective window (``ftol``); non-finite objective
+#: or gradient; converged on the gradient (``gtol``).
+STATUS_RUNNING, STATUS_CONVERGED, STATUS_NONFINITE, STATUS_GTOL = 0, 1, 2, 3
+#: Iteration cap of a fit unless ``iters`` is given: the convergence test (``ftol`` over
+#: ``window`` iterations, ``gtol``) normally ends it first.
+DEFAULT_MAX_ITERS = 1000
+#: ``FitInfo.stop_reason`` of each status (the fit.json key ``stop_reason``).
+STOP_REASONS = {
+    STATUS_RUNNING: "iteration_cap",
+    STATUS_CONVERGED: "ftol",
+    STATUS_NONFINITE: "nonfinite",
+    STATUS_GTOL: "gtol",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +103,8 @@ class FitConfig:
       model: ``'gpdm' | 'gplvm' | 'bc-gplvm' | 'pca'`` (``pca``: latents fixed at PCA,
         kernel hyperparameters learned so predictions work).
       latent_dim: ``Q``.
-      iters: maximum optimiser iterations.
+      iters: the iteration cap (:data:`DEFAULT_MAX_ITERS`); the convergence test below
+        normally stops the fit first.
       optimizer: ``'lbfgs'`` (optax L-BFGS with zoom line search) or ``'adam'``.
       learning_rate: Adam step size.
       balanced: GPDM λ = D/Q (else λ = 1).
@@ -102,8 +118,12 @@ class FitConfig:
       x_prior: unit-Gaussian prior on X for (bc-)GPLVM.
       jitter: initial diagonal jitter (raised ×10 on a Cholesky failure).
       max_retries: jitter raises allowed per restart.
-      ftol: stop when the relative objective change falls below this.
-      gtol: stop when the largest gradient entry falls below this.
+      ftol: converged when the objective fell by less than ``ftol`` per iteration, relative
+        to its magnitude, over the last ``window`` iterations:
+        ``f[k − window] − f[k] ≤ ftol · window · max(|f[k]|, 1)``.
+      gtol: converged when the largest gradient entry falls below ``gtol · max(|f|, 1) / P``
+        (``P`` parameters: the mean gradient entry a relative change of ``gtol`` implies).
+      window: iterations the ``ftol`` test looks back over.
       memory_size: L-BFGS history.
       chunk_iters: iterations per jitted chunk when :func:`fit` has an ``on_chunk`` hook.
       bc_gamma: back-constraint inverse squared width (``None``: 1/median squared distance).
@@ -116,7 +136,7 @@ class FitConfig:
 
     model: str = "gpdm"
     latent_dim: int = 2
-    iters: int = 40
+    iters: int = DEFAULT_MAX_ITERS
     optimizer: str = "lbfgs"
     learning_rate: float = 0.01
     balanced: bool = True
@@ -130,8 +150,9 @@ class FitConfig:
     x_prior: bool = True
     jitter: float = 1e-8
     max_retries: int = 3
-    ftol: float = 1e-10
+    ftol: float = 1e-5
     gtol: float = 1e-6
+    window: int = 10
     memory_size: int = 10
     chunk_iters: int = 25
     bc_gamma: float | None = None
@@ -163,6 +184,7 @@ class FitInfo:
     restart_objectives: np.ndarray  # [R]
     best_restart: int
     jitter: float  # jitter of the best restart at the end
+    stop_reason: str = "iteration_cap"  # one of STOP_REASONS' values
 
 
 class LoopState(NamedTuple):
@@ -197,8 +219,7 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
     Raises:
       JaxlrlError: naming the field and what was expected.
     """
-    if cfg.model not in MODELS:
-        raise JaxlrlError(f"unknown model {cfg.model!r}; expected one of {MODELS}", field="model")
+    kind = kind_of(cfg.model)  # an unknown model raises, naming the known ones
     if cfg.optimizer not in ("lbfgs", "adam"):
         raise JaxlrlError(
             f"unknown optimizer {cfg.optimizer!r}; expected 'lbfgs' or 'adam'", field="optimizer"
@@ -216,9 +237,13 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
         raise JaxlrlError(
             f"dynamics_order must be 1 or 2, got {cfg.dynamics_order}", field="dynamics_order"
         )
-    for name in ("iters", "restarts", "chunk_iters", "latent_dim"):
+    for name in ("iters", "restarts", "chunk_iters", "latent_dim", "window"):
         if int(getattr(cfg, name)) < 1:
             raise JaxlrlError(f"{name} must be >= 1, got {getattr(cfg, name)}", field=name)
+    for name in ("ftol", "gtol"):
+        v = getattr(cfg, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise JaxlrlError(f"{name} must be a finite number >= 0, got {v!r}", field=name)
     if not (cfg.jitter >= 0 and math.isfinite(cfg.jitter)):
         raise JaxlrlError(f"jitter must be a finite number >= 0, got {cfg.jitter}", field="jitter")
     if cfg.sparse is not None:
@@ -237,7 +262,7 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
             )
     y, s = _validate_data(y, seq_starts, cfg)
     if cfg.sparse:
-        need = 2 if cfg.model == "gplvm" else 3
+        need = 3 if kind.dynamics else 2
         if cfg.sparse < need or cfg.sparse > y.shape[0]:
             raise JaxlrlError(
                 f"sparse M = {cfg.sparse} inducing points must lie in {need} .. N = {y.shape[0]}",
@@ -290,13 +315,14 @@ def memory_needed(n: int, d: int, m: int, cfg: FitConfig) -> int:
     """Estimated peak bytes of a fit of ``n × d`` data with ``m`` inducing points (0: exact):
     the float64 matrices of every GP mapping (two for a GPDM), the ``N × D`` copies and
     the optimiser's history, per restart on one device at a time."""
-    mappings = 2 if cfg.model == "gpdm" else 1
+    kind = kind_of(cfg.model)
+    mappings = 2 if kind.dynamics else 1
     f8 = 8
     if m:
         gp = mappings * (_LIVE_CROSS * m * n + 4 * m * m) * f8
     else:
         gp = mappings * _LIVE_SQUARE * n * n * f8
-        if cfg.model == "bc-gplvm":
+        if kind.back_constraint:
             gp += 2 * n * n * f8
     rows = _LIVE_ROWS * n * d * f8
     q = int(cfg.latent_dim)
@@ -402,7 +428,7 @@ def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarra
             field="seq_starts",
         )
     lengths = np.diff(np.append(s, n))
-    need = 1 + (cfg.dynamics_order if cfg.model == "gpdm" else 1)
+    need = 1 + (cfg.dynamics_order if kind_of(cfg.model).dynamics else 1)
     if np.any(lengths < need):
         p = int(np.argmax(lengths < need))
         raise JaxlrlError(
@@ -416,9 +442,10 @@ def _validate_data(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarra
 def _spec(cfg: FitConfig, ystd: np.ndarray, sparse: int = 0) -> ModelSpec:
     d = ystd.shape[1]
     q = int(cfg.latent_dim)
-    bias = cfg.bias if cfg.bias is not None else cfg.model != "gpdm"
+    kind = kind_of(cfg.model)
+    bias = cfg.bias if cfg.bias is not None else kind.default_bias
     gamma = 1.0
-    if cfg.model == "bc-gplvm":
+    if kind.back_constraint:
         gamma = float(cfg.bc_gamma) if cfg.bc_gamma is not None else default_bc_gamma(ystd)
     return ModelSpec(
         model=cfg.model,
@@ -454,9 +481,10 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
     std = np.where(std > 1e-8 * max(1.0, float(np.abs(y).max())), std, 1.0)
     ystd = (y - mean) / std
     spec = _spec(cfg, ystd, m)
-    order = spec.order if cfg.model == "gpdm" else 1
+    kind = kind_of(spec)
+    order = spec.order if kind.dynamics else 1
     in_idx, start_idx = dynamics_indices(s, y.shape[0], order)
-    if cfg.model == "bc-gplvm":
+    if kind.back_constraint:
         kbc = np.asarray(bc_kernel(jnp.asarray(ystd), jnp.asarray(ystd), spec.bc_gamma))
     else:
         kbc = np.zeros((0, 0))
@@ -483,6 +511,7 @@ class LoopConfig:
     memory_size: int
     ftol: float
     gtol: float
+    window: int
     init_noise: float
     iters: int
     jitter: float
@@ -495,6 +524,7 @@ class LoopConfig:
             memory_size=int(cfg.memory_size),
             ftol=float(cfg.ftol),
             gtol=float(cfg.gtol),
+            window=int(cfg.window),
             init_noise=float(cfg.init_noise),
             iters=int(cfg.iters),
             jitter=float(cfg.jitter),
@@ -527,17 +557,12 @@ def _opt_init(params: GPParams, loop: LoopConfig):
     )
 
 
-def _bc_init(kbc, x0, ridge=1e-3):
-    n = kbc.shape[0]
-    return jnp.linalg.solve(kbc.T @ kbc + ridge * jnp.eye(n, dtype=kbc.dtype), kbc.T @ x0)
-
-
 def _sparse_init(params: GPParams, data: FitData, spec: ModelSpec) -> SparseParams:
     """Inducing inputs at ``M`` latents spread evenly over the frames (pose mapping) and over
     the dynamics inputs (GPDM; a GPLVM's unused ``z_x`` copies ``z_y``)."""
     x = params.x
     z_y = x[inducing_indices(x.shape[0], spec.sparse)]
-    if spec.model == "gpdm":
+    if kind_of(spec).dynamics:
         x_in, _ = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
         z_x = x_in[inducing_indices(x_in.shape[0], spec.sparse)]
     else:
@@ -547,18 +572,14 @@ def _sparse_init(params: GPParams, data: FitData, spec: ModelSpec) -> SparsePara
 
 def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -> LoopState:
     """The initial loop state of one restart: PCA latents ``x0 [N, Q]`` plus noise."""
-    x = x0 + loop.init_noise * jax.random.normal(key, x0.shape, x0.dtype)
-    if spec.model == "pca":
-        x = x0
+    noisy = x0 + loop.init_noise * jax.random.normal(key, x0.shape, x0.dtype)
     dt = x0.dtype
     params = GPParams(
-        x=x,
+        x=kind_of(spec).init_x(x0, noisy, data),
         ky=log_params(RBF_THETA0, dt),
         kx=log_params(DYN_THETA0, dt),
         log_w=jnp.zeros((data.y.shape[1],), dt),
     )
-    if spec.model == "bc-gplvm":
-        params = params._replace(x=_bc_init(data.kbc, x))
     if spec.sparse:
         params = _sparse_init(params, data, spec)
     return LoopState(
@@ -581,9 +602,8 @@ def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
     else:
         v, g = jax.value_and_grad(fn)(st.params)
     ok = jnp.isfinite(v) & _tree_finite(g)
-    gmax = jnp.max(jnp.stack([jnp.max(jnp.abs(l)) for l in jax.tree_util.tree_leaves(g)]))
-    small_change = jnp.abs(st.value - v) <= loop.ftol * jnp.maximum(1.0, jnp.abs(v))
-    conv = ok & ((small_change & (st.it > 0)) | (gmax < loop.gtol))
+    ftol_met, gtol_met = _converged(st, v, g, loop)
+    conv = ok & (ftol_met | gtol_met)
     if loop.optimizer == "lbfgs":
         updates, new_opt = opt.update(g, st.opt_state, st.params, value=v, grad=g, value_fn=fn)
     else:
@@ -597,11 +617,32 @@ def _step(st: LoopState, fn, loop: LoopConfig) -> LoopState:
         it=st.it + proceed.astype(jnp.int32),
         value=jnp.where(ok, v, st.value),
         status=jnp.where(
-            ok, jnp.where(conv, STATUS_CONVERGED, STATUS_RUNNING), STATUS_NONFINITE
+            ok,
+            jnp.where(conv, jnp.where(ftol_met, STATUS_CONVERGED, STATUS_GTOL), STATUS_RUNNING),
+            STATUS_NONFINITE,
         ).astype(jnp.int32),
         history=jnp.where(ok, st.history.at[st.it].set(v), st.history),
         jitter=st.jitter,
     )
+
+
+def _converged(st: LoopState, v, g, loop: LoopConfig) -> tuple[jax.Array, jax.Array]:
+    """``(ftol test, gtol test)`` at iterate ``it`` with objective ``v`` and gradient ``g``.
+
+    ftol: the objective fell by at most ``ftol · window · max(|v|, 1)`` over the last
+    ``window`` iterations (``history[it − window] − v``; a window, not one step, so a single
+    short line-search step does not end a fit that is still moving). gtol: the largest
+    gradient entry is at most ``gtol · max(|v|, 1) / P`` (``P`` parameters), a test free of
+    the objective's scale (it grows with ``N·D``)."""
+    leaves = jax.tree_util.tree_leaves(g)
+    gmax = jnp.max(jnp.stack([jnp.max(jnp.abs(l)) for l in leaves]))
+    n_par = sum(int(l.size) for l in leaves)
+    scale = jnp.maximum(jnp.abs(v), 1.0)
+    w = loop.window
+    past = st.history[jnp.maximum(st.it - w, 0)]
+    ftol_met = (st.it >= w) & (past - v <= loop.ftol * w * scale)
+    gtol_met = gmax <= loop.gtol * scale / n_par
+    return ftol_met, gtol_met
 
 
 def run_restart(
@@ -647,7 +688,7 @@ def loop_blas_threads(spec: ModelSpec, devices: int) -> int | None:
         return 1
     if devices > 1:
         return max(1, cpu_cores() // devices)
-    if spec.model == "gpdm" and spec.likelihood == "native":
+    if kind_of(spec).dynamics and spec.likelihood == "native":
         return pair_blas_threads()
     return None
 
@@ -798,9 +839,15 @@ def _optimise(
             on_chunk(st)
 
 
-def _status_message(status, it, iters, retries_used, jitter) -> str:
+def _status_message(status, it, cfg: FitConfig, retries_used, jitter) -> str:
+    iters = cfg.iters
     if status == STATUS_CONVERGED:
-        msg = f"converged after {it} iterations"
+        msg = (
+            f"converged after {it} iterations (objective fell by less than "
+            f"{cfg.ftol:g} per iteration over the last {cfg.window})"
+        )
+    elif status == STATUS_GTOL:
+        msg = f"converged after {it} iterations (gradient below gtol {cfg.gtol:g})"
     elif status == STATUS_NONFINITE:
         msg = (
             f"stopped at the last good parameters after {it} iterations: non-finite "
@@ -834,18 +881,19 @@ def _result(prep: Prepared, st: FitState, finals: np.ndarray, cfg: FitConfig):
         jnp.asarray(prep.seq_starts, jnp.int32),
     )
     it = int(pick.it)
-    hist = np.asarray(pick.history)[: max(it, 1)]
+    hist = np.asarray(pick.history)[: it + 1]  # + the converged iterate's value
     hist = hist[np.isfinite(hist)]
     status = int(pick.status)
     info = FitInfo(
         objective=float(finals[best]),
         n_iters=it,
-        converged=status == STATUS_CONVERGED,
-        message=_status_message(status, it, cfg.iters, int(st.retries[best]), float(pick.jitter)),
+        converged=status in (STATUS_CONVERGED, STATUS_GTOL),
+        message=_status_message(status, it, cfg, int(st.retries[best]), float(pick.jitter)),
         history=hist,
         restart_objectives=finals,
         best_restart=best,
         jitter=float(pick.jitter),
+        stop_reason=STOP_REASONS.get(status, "iteration_cap"),
     )
     return model, info
 

@@ -29,7 +29,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.fit import FitConfig, FitState, initial_state, prepare
 from jaxlrl.latent.gplvm import GPParams
 from jaxlrl.latent.kernels import DynParams, RBFParams
-from jaxlrl.latent.model import MODELS, LatentArrays, LatentModel, ModelSpec
+from jaxlrl.latent.model import MODELS, LatentArrays, LatentModel, ModelSpec, kind_of
 from jaxlrl.latent.sparse import SparseParams
 
 __all__ = ["save_model", "load_model", "FORMAT", "fit_checkpointer", "restore_fit_state"]
@@ -226,7 +226,8 @@ def _checked_spec(meta: dict, arrays: LatentArrays, directory) -> ModelSpec:
         )
     has_dynamics = int(np.shape(arrays.x_in)[0]) > 0
     has_bc = int(np.shape(arrays.a_bc)[0]) > 0
-    if has_dynamics != (kind == "gpdm") or has_bc != (kind == "bc-gplvm"):
+    entry = kind_of(kind)
+    if has_dynamics != entry.dynamics or has_bc != entry.back_constraint:
         stored = "GPDM dynamics" if has_dynamics else "back-constraint" if has_bc else "no"
         raise JaxlrlError(
             f"model kind {kind!r} does not match the stored arrays ({stored} arrays); the "

@@ -7,11 +7,13 @@ Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences,
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
@@ -21,6 +23,9 @@ from jaxlrl.settings import config_from_dict
 
 __all__ = [
     "MODELS",
+    "KINDS",
+    "ModelKind",
+    "kind_of",
     "ModelSpec",
     "FitData",
     "LatentArrays",
@@ -30,11 +35,6 @@ __all__ = [
     "latents_of",
     "build_model",
 ]
-
-#: The latent models (``FitConfig.model``, ``ModelSpec.model``).
-MODELS = ("gpdm", "gplvm", "bc-gplvm", "pca")
-#: The models with a sparse (inducing-point) variant (``ModelSpec.sparse > 0``).
-SPARSE_MODELS = ("gpdm", "gplvm")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,64 +74,186 @@ class FitData(NamedTuple):
     kbc: jax.Array  # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
 
 
+def _gpdm_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    return gpdm_objective(
+        params,
+        data.y,
+        data.in_idx,
+        data.start_idx,
+        lam=spec.lam,
+        order=spec.order,
+        velocity=spec.velocity,
+        bias=spec.bias,
+        jitter=jitter,
+        impl=spec.likelihood,
+        side_by_side=side_by_side,
+    )
+
+
+def _sparse_gpdm(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    del side_by_side
+    return sparse_gpdm_objective(
+        params,
+        data.y,
+        data.in_idx,
+        data.start_idx,
+        lam=spec.lam,
+        order=spec.order,
+        velocity=spec.velocity,
+        bias=spec.bias,
+        jitter=jitter,
+    )
+
+
+def _gplvm_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    del side_by_side
+    return gplvm_objective(
+        params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter, impl=spec.likelihood
+    )
+
+
+def _sparse_gplvm(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    del side_by_side
+    return sparse_gplvm_objective(
+        params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter
+    )
+
+
+def _bc_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    del side_by_side
+    return bc_objective(
+        params,
+        data.y,
+        data.kbc,
+        bias=spec.bias,
+        x_prior=spec.x_prior,
+        jitter=jitter,
+        impl=spec.likelihood,
+    )
+
+
+def _pca_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    """Latents fixed at PCA; only the kernel is learned (no X prior: X does not move)."""
+    del side_by_side
+    frozen = params._replace(x=jax.lax.stop_gradient(params.x))
+    return gplvm_objective(
+        frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter, impl=spec.likelihood
+    )
+
+
+def _own_latents(params, data: FitData):
+    del data
+    return params.x
+
+
+def _bc_of(params, data: FitData):
+    return bc_latents(params.x, data.kbc)
+
+
+def _start_at(x0, x_noisy, data: FitData):
+    """Initial ``params.x``: the perturbed PCA latents."""
+    del x0, data
+    return x_noisy
+
+
+def _start_at_pca(x0, x_noisy, data: FitData):
+    """Initial ``params.x`` of a model whose latents stay at PCA."""
+    del x_noisy, data
+    return x0
+
+
+def _start_bc(x0, x_noisy, data: FitData, ridge=1e-3):
+    """Initial back-constraint weights ``A``: ridge least squares, ``K_bc A ≈ x_noisy``."""
+    del x0
+    kbc = data.kbc
+    n = kbc.shape[0]
+    return jnp.linalg.solve(kbc.T @ kbc + ridge * jnp.eye(n, dtype=kbc.dtype), kbc.T @ x_noisy)
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelKind:
+    """One latent model kind: everything the fit, the checkpoints, the predictions and the
+    sparse variant need to know about it (one entry of :data:`KINDS`).
+
+    Attributes:
+      name: the ``FitConfig.model`` / ``ModelSpec.model`` string.
+      objective: ``(params, data, jitter, spec, side_by_side) -> []`` of the exact model.
+      sparse_objective: the same for the inducing-point model (``None``: no sparse variant).
+      latents: ``(params, data) -> X [N, Q]``.
+      init_x: ``(x0, x_noisy, data) -> params.x`` at the start of a restart (PCA latents,
+        the perturbed ones; back-constraint weights for the bc-GPLVM).
+      dynamics: has the GPDM's dynamics mapping (its arrays, its per-channel scales ``W``,
+        two GP mappings' memory, sequences of at least ``order + 1`` frames).
+      back_constraint: latents are ``K_bc A`` (stores ``y_bc``, ``a_bc``; projects by them).
+      linear_projection: projects new poses by the PCA map (latents fixed at PCA).
+      default_bias: bias term in the Y kernel unless ``FitConfig.bias`` says otherwise.
+    """
+
+    name: str
+    objective: Callable
+    sparse_objective: Callable | None
+    latents: Callable
+    init_x: Callable
+    dynamics: bool = False
+    back_constraint: bool = False
+    linear_projection: bool = False
+    default_bias: bool = True
+
+
+#: The latent-model table: fit, io, predict and sparse dispatch through it. A new model is
+#: one entry here (and its objective).
+KINDS: dict[str, ModelKind] = {
+    k.name: k
+    for k in (
+        ModelKind(
+            "gpdm",
+            _gpdm_objective,
+            _sparse_gpdm,
+            _own_latents,
+            _start_at,
+            dynamics=True,
+            default_bias=False,
+        ),
+        ModelKind("gplvm", _gplvm_objective, _sparse_gplvm, _own_latents, _start_at),
+        ModelKind("bc-gplvm", _bc_objective, None, _bc_of, _start_bc, back_constraint=True),
+        ModelKind("pca", _pca_objective, None, _own_latents, _start_at_pca, linear_projection=True),
+    )
+}
+#: The latent models (``FitConfig.model``, ``ModelSpec.model``).
+MODELS = tuple(KINDS)
+#: The models with a sparse (inducing-point) variant (``ModelSpec.sparse > 0``).
+SPARSE_MODELS = tuple(k for k, v in KINDS.items() if v.sparse_objective is not None)
+
+
+def kind_of(model: str | ModelSpec) -> ModelKind:
+    """The :class:`ModelKind` of a model name or spec.
+
+    Raises:
+      JaxlrlError: an unknown model, naming the known ones.
+    """
+    name = model.model if isinstance(model, ModelSpec) else model
+    kind = KINDS.get(name) if isinstance(name, str) else None
+    if kind is None:
+        raise JaxlrlError(f"unknown model {name!r}; expected one of {MODELS}", field="model")
+    return kind
+
+
 def objective(
     params: GPParams, data: FitData, jitter, spec: ModelSpec, *, side_by_side: bool = True
 ) -> jax.Array:
     """The objective of ``spec.model`` (scalar, lower is better), its likelihoods on the
     route ``spec.likelihood``; ``side_by_side`` (static): the GPDM's native pair on two
     threads (see :func:`jaxlrl.latent.likelihood.gp_nll_pair`)."""
-    impl = spec.likelihood
-    if spec.sparse and spec.model == "gpdm":
-        return sparse_gpdm_objective(
-            params,
-            data.y,
-            data.in_idx,
-            data.start_idx,
-            lam=spec.lam,
-            order=spec.order,
-            velocity=spec.velocity,
-            bias=spec.bias,
-            jitter=jitter,
-        )
-    if spec.sparse and spec.model == "gplvm":
-        return sparse_gplvm_objective(
-            params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter
-        )
-    if spec.model == "gpdm":
-        return gpdm_objective(
-            params,
-            data.y,
-            data.in_idx,
-            data.start_idx,
-            lam=spec.lam,
-            order=spec.order,
-            velocity=spec.velocity,
-            bias=spec.bias,
-            jitter=jitter,
-            impl=impl,
-            side_by_side=side_by_side,
-        )
-    if spec.model == "gplvm":
-        return gplvm_objective(
-            params, data.y, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter, impl=impl
-        )
-    if spec.model == "bc-gplvm":
-        return bc_objective(
-            params, data.y, data.kbc, bias=spec.bias, x_prior=spec.x_prior, jitter=jitter, impl=impl
-        )
-    if spec.model == "pca":  # latents fixed at PCA; only the kernel is learned
-        frozen = params._replace(x=jax.lax.stop_gradient(params.x))
-        return gplvm_objective(
-            frozen, data.y, bias=spec.bias, x_prior=False, jitter=jitter, impl=impl
-        )
-    raise ValueError(f"unknown model {spec.model!r}")
+    kind = kind_of(spec)
+    fn = kind.sparse_objective if spec.sparse else kind.objective
+    if fn is None:
+        raise JaxlrlError(f"{spec.model!r} has no sparse variant", field="sparse")
+    return fn(params, data, jitter, spec, side_by_side)
 
 
 def latents_of(params: GPParams, data: FitData, spec: ModelSpec) -> jax.Array:
     """Latent points ``[N, Q]`` of the parameters (``K_bc A`` for the back-constrained model)."""
-    if spec.model == "bc-gplvm":
-        return bc_latents(params.x, data.kbc)
-    return params.x
+    return kind_of(spec).latents(params, data)
 
 
 class LatentArrays(NamedTuple):
@@ -205,7 +327,8 @@ def build_model(
     k = add_diagonal(rbf_y(x, x, params.ky, bias=spec.bias, white=True), jitter)
     chol_y, alpha_y = _chol_alpha(k, data.y)
     q = x.shape[1]
-    if spec.model == "gpdm":
+    kind = kind_of(spec)
+    if kind.dynamics:
         x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
         kx = add_diagonal(dyn_kernel(x_in, x_in, params.kx, white=True), jitter)
         chol_x, alpha_x = _chol_alpha(kx, x_out)
@@ -213,7 +336,7 @@ def build_model(
         x_in = jnp.zeros((0, q * spec.order), x.dtype)
         chol_x = jnp.zeros((0, 0), x.dtype)
         alpha_x = jnp.zeros((0, q), x.dtype)
-    if spec.model == "bc-gplvm":
+    if kind.back_constraint:
         y_bc, a_bc = data.y, params.x
     else:
         y_bc = jnp.zeros((0, data.y.shape[1]), x.dtype)
@@ -247,7 +370,7 @@ def _build_sparse(params, data, jitter, spec, mean, std, seq_starts) -> LatentMo
         params,
         data.y,
         data.in_idx,
-        model=spec.model,
+        dynamics=kind_of(spec).dynamics,
         order=spec.order,
         velocity=spec.velocity,
         bias=spec.bias,

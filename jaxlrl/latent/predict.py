@@ -21,7 +21,7 @@ import optax
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.kernels import RBF_BOUNDS, clamp_log, dyn_kernel, rbf_y, sqdist
-from jaxlrl.latent.model import LatentModel, bc_project
+from jaxlrl.latent.model import LatentModel, bc_project, kind_of
 
 __all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "grid_points"]
 
@@ -106,7 +106,7 @@ def dynamics_predict(model: LatentModel, x_in) -> tuple[jax.Array, jax.Array]:
     References:
       Wang et al. 2008, eqs. (36)–(37).
     """
-    if model.spec.model != "gpdm":
+    if not kind_of(model.spec).dynamics:
         raise JaxlrlError(
             f"dynamics prediction needs a GPDM, this model is {model.spec.model!r}", field="model"
         )
@@ -127,7 +127,7 @@ def rollout(model: LatentModel, x_init, steps: int) -> jax.Array:
     Returns:
       ``[o + T, Q]`` the initial latents followed by the predicted ones.
     """
-    if model.spec.model != "gpdm":
+    if not kind_of(model.spec).dynamics:
         raise JaxlrlError(
             f"rollout needs a GPDM, this model is {model.spec.model!r}", field="model"
         )
@@ -157,7 +157,7 @@ _rollout = jax.jit(_rollout_impl, static_argnums=2)
 
 def _opt_project(model: LatentModel, ystd, x0, iters: int):
     a = model.arrays
-    w2 = jnp.exp(2.0 * a.params.log_w) if model.spec.model == "gpdm" else 1.0
+    w2 = jnp.exp(2.0 * a.params.log_w) if kind_of(model.spec).dynamics else 1.0
     noise = 1.0 / jnp.exp(clamp_log(a.params.ky, RBF_BOUNDS).log_beta)
     d = ystd.shape[-1]
 
@@ -221,9 +221,10 @@ def project(model: LatentModel, y, *, iters: int = 50) -> jax.Array:
     if not bool(jnp.all(jnp.isfinite(y))):
         raise JaxlrlError("poses to project contain NaN/inf", field="y")
     ystd = model.standardise(y)
-    if model.spec.model == "bc-gplvm":
+    kind = kind_of(model.spec)
+    if kind.back_constraint:
         return jax.jit(bc_project)(model, ystd)
-    if model.spec.model == "pca":
+    if kind.linear_projection:
         coef, *_ = jnp.linalg.lstsq(a.y, a.x)
         return ystd @ coef
     x0 = _nearest_latent(model, ystd)

@@ -267,15 +267,15 @@ def sparse_gpdm_objective(
     return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)
 
 
-def sparse_cache(params: SparseParams, y, in_idx, *, model, order, velocity, bias, jitter):
+def sparse_cache(params: SparseParams, y, in_idx, *, dynamics, order, velocity, bias, jitter):
     """Prediction caches of a sparse model: ``(L_y, L_By, α_y, Z_x, L_x, L_Bx, α_x)``
-    (the dynamics ones ``[0, …]`` for a GPLVM)."""
+    (the dynamics ones ``[0, …]`` for a model without dynamics, ``dynamics=False``)."""
     x = params.x
     r_y = y
     kmm, kmn, _, s2 = obs_terms(x, params.z_y, params.ky, bias=bias, jitter=jitter)
     chol_y, chol_by, alpha_y = vfe_cache(kmm, kmn, r_y, s2)
     q = x.shape[1]
-    if model == "gpdm":
+    if dynamics:
         x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
         kmm_x, kmn_x, _, s2_x = dyn_terms(x_in, params.z_x, params.kx, jitter=jitter)
         chol_x, chol_bx, alpha_x = vfe_cache(kmm_x, kmn_x, x_out, s2_x)

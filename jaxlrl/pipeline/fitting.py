@@ -41,7 +41,9 @@ class FitOutcome(NamedTuple):
 
     Attributes:
       model: the latent model.
-      info: ``{"objective", "n_iters", "converged", "message"}``.
+      info: ``{"objective", "n_iters", "converged", "stop_reason", "message"}``
+        (``stop_reason``: ``ftol`` | ``gtol`` | ``iteration_cap`` | ``nonfinite``; absent
+        from models saved before it existed).
       seconds: fit wall time (0 when restored from a finished checkpoint).
     """
 
@@ -57,7 +59,7 @@ def load_dataset(cfg: PlanConfig) -> Dataset:
     return motion.load_cmu_punches(cfg.asf, list(cfg.amc))
 
 
-_INFO_KEYS = ("objective", "n_iters", "converged", "message")
+_INFO_KEYS = ("objective", "n_iters", "converged", "stop_reason", "message")
 
 
 def info_dict(info: FitInfo) -> dict:
@@ -66,6 +68,7 @@ def info_dict(info: FitInfo) -> dict:
         "objective": float(info.objective),
         "n_iters": int(info.n_iters),
         "converged": bool(info.converged),
+        "stop_reason": str(info.stop_reason),
         "message": str(info.message),
     }
 

@@ -85,6 +85,7 @@ def write_run(
     extra: dict | None = None,
     animate: bool = True,
     compare: dict | None = None,
+    clock: _StageClock | None = None,
 ) -> dict:
     """Figures, animations, AMC/BVH exports and the policy checkpoint of a planned run.
 
@@ -94,17 +95,22 @@ def write_run(
     Args:
       compare: the Figure 2/3 models (:func:`~jaxlrl.pipeline.compare.compare_models`);
         ``None``: no ``fig2_3.png``.
+      clock: times the stages (punches, figures, exports, summary) for ``timings``.
 
     Returns:
       The run's summary (written to ``summary.json``, and ``report.html`` beside it, by
       :meth:`RunDir.write_summary`, once, when the caller has added its last numbers).
     """
+    lap = clock.lap if clock is not None else _quiet
     punches = plan_punches(model, dataset, result)
+    lap("punches")
     figures = _figures(
         run_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
     )
+    lap("figures")
     exports = run_dir.export_punches(dataset, result, punches)
     run_dir.save_policy(result)
+    lap("exports")
     summary = dict(result.summary())
     summary.update(extra or {})
     summary["config"] = cfg.to_dict()
@@ -113,6 +119,7 @@ def write_run(
     summary["punches"] = punch_summary(result, punches)
     summary["figures"] = run_dir.relative(figures)
     summary["exports"] = run_dir.relative(exports)
+    lap("summary")
     return summary
 
 
@@ -256,6 +263,7 @@ def demo_run(
       ``(run folder, the summary written to summary.json)``.
     """
     t0 = time.perf_counter()
+    clock = _StageClock()
     dataset = load_dataset(cfg)
     preflight(cfg, task_file, dataset)
     run_dir = RunDir.create(out, default_name="demo", resume=resume, overwrite=overwrite)
@@ -265,11 +273,17 @@ def demo_run(
         f"data: embedded punching set, {dataset.n_sequences} sequences, "
         f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
     )
+    clock.lap("data")
     fitted = fit_into(run_dir, dataset, cfg.fit_config(), progress=progress)
     log(f"fit: {cfg.model} objective {fitted.info['objective']:.1f} ({fitted.seconds:.1f} s)")
+    clock.lap("fit")
     grid = build_grid(fitted.model, dataset, cfg)
+    clock.lap("grid")
     result = plan(fitted.model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
     log(f"plan: {len(task_file.tasks)} tasks × {task_file.seeds} seeds in {result.wall_s:.1f} s")
+    clock.lap("plan")
+    compare = compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config())
+    clock.lap("compare_fits")
     summary = write_run(
         run_dir,
         dataset,
@@ -279,9 +293,28 @@ def demo_run(
         cfg=cfg,
         extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": PAPER_READING_NOTE},
         animate=animate,
-        compare=compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config()),
+        compare=compare,
+        clock=clock,
     )
+    summary["timings"] = clock.timings()
     return run_dir, _finish(run_dir, summary, t0)
+
+
+class _StageClock:
+    """Wall seconds per stage of a run (``summary.json`` ``timings``): :meth:`lap` closes
+    the stage that ran since the last lap."""
+
+    def __init__(self) -> None:
+        self._last = time.perf_counter()
+        self._laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self._laps[name] = self._laps.get(name, 0.0) + now - self._last
+        self._last = now
+
+    def timings(self) -> dict[str, float]:
+        return {k: round(v, 3) for k, v in self._laps.items()}
 
 
 def plan_run(
@@ -398,7 +431,9 @@ def fit_run(
         "objective": info["objective"],
         **metrics,
         "n_iters": info["n_iters"],
+        "iterations": info["n_iters"],
         "converged": info["converged"],
+        "stop_reason": info.get("stop_reason"),
         "message": info["message"],
         "n": int(x.shape[0]),
         "d": int(dataset.Y.shape[1]),
