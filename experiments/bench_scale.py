@@ -16,7 +16,13 @@ goal is N = 10⁴ in < 60 s with < 2 GB peak. GPy runs ``--gpy-iters`` (default 
 Exact models run a few iterations (their ``O(N³)`` iterations are long) and are skipped
 above ``--exact-max`` frames (null, with the reason).
 
-Usage: ``python experiments/bench_scale.py [--quick] [--sizes 300 1000 ...]``.
+The whole command ``jaxlrl fit --synthetic --variations 84 --sparse 200 --json`` (N ≈ 10⁴,
+its default cap and convergence test) is timed end to end in a subprocess
+(``sparse_command_s``, with its ``fit.json`` — ``n_iters``, ``converged``, ``stop_reason``,
+``fit_seconds`` — and the load average; goal ≤ 40 s); ``--command-only`` runs just that and
+merges it into the existing JSON.
+
+Usage: ``python experiments/bench_scale.py [--quick] [--sizes 300 1000 ...] [--command-only]``.
 """
 
 from __future__ import annotations
@@ -207,6 +213,38 @@ def _figure(rows, path):
     plt.close(fig)
 
 
+SPARSE_COMMAND = ("fit", "--synthetic", "--variations", "84", "--sparse", "200", "--json")
+
+
+def sparse_command(timeout: int) -> dict:
+    """Times the whole ``jaxlrl fit`` command of :data:`SPARSE_COMMAND` (a fresh process,
+    into a temporary folder): wall seconds, its ``fit.json`` summary, the load average."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="jaxlrl-bench-scale-"))
+    cmd = [sys.executable, "-m", "jaxlrl.cli", *SPARSE_COMMAND, "--out", str(tmp / "fit")]
+    before = list(os.getloadavg())
+    t = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        wall = time.perf_counter() - t
+        if proc.returncode != 0:
+            return {"error": proc.stderr[-2000:], "command": "jaxlrl " + " ".join(SPARSE_COMMAND)}
+        fit = json.loads((tmp / "fit" / "fit.json").read_text())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    keep = ("n", "n_iters", "converged", "stop_reason", "message", "fit_seconds", "objective")
+    return {
+        "command": "jaxlrl " + " ".join(SPARSE_COMMAND),
+        "sparse_command_s": wall,
+        "goal_s": 40.0,
+        "fit": {k: fit.get(k) for k in keep},
+        "load_average_before": before,
+        "load_average_after": list(os.getloadavg()),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 300, 1000 and 20 iterations")
@@ -218,12 +256,24 @@ def main(argv=None) -> int:
     ap.add_argument("--cmu", action="store_true", help="also the concatenated CMU 13 takes")
     ap.add_argument("--timeout", type=int, default=1800, help="seconds per measurement")
     ap.add_argument("--out", default=str(RESULTS / "bench_scale.json"))
+    ap.add_argument(
+        "--command-only",
+        action="store_true",
+        help="only time the sparse fit command; merged into the existing JSON",
+    )
     ap.add_argument("--worker", choices=METHODS, help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     iters = args.iters or (20 if args.quick else 200)
     if args.worker:
         print(json.dumps(worker(args.worker, args.n, iters, args.cmu)), flush=True)
+        return 0
+    if args.command_only:
+        out = Path(args.out)
+        res = json.loads(out.read_text()) if out.is_file() else {}
+        res["sparse_command"] = sparse_command(args.timeout)
+        out.write_text(json.dumps(res, indent=2))
+        print(json.dumps(res["sparse_command"], indent=2))
         return 0
     sizes = args.sizes or ([300, 1000] if args.quick else [300, 1000, 3000, 10000])
     cases = [(n, False) for n in sizes] + ([(None, True)] if args.cmu else [])
@@ -267,6 +317,7 @@ def main(argv=None) -> int:
         "note": "timed on a shared 2-core machine (other engineers' jobs running); each "
         "(method, N) in its own subprocess, peak_rss_mb its ru_maxrss",
         "sizes": rows,
+        "sparse_command": None if args.quick else sparse_command(args.timeout),
     }
     out.write_text(json.dumps(res, indent=2))
     _figure(rows, out.with_suffix(".png"))
