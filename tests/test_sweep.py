@@ -108,12 +108,13 @@ tasks = "whole"
 tasks = "unreachable"
 """
 
-#: A valid task file whose target no pose reaches: its cell fails on bad input.
+#: A task file that parses but cannot be planned: its box holds every pose, the start's too
+#: (an unreachable target is not bad input: the plan reports it and goes on).
 FAR = """\
 seeds = 2
 [[task]]
 name = "far"
-target = { min = [500, 500, 500], max = [501, 501, 501] }
+target = { min = [-5000, -5000, -5000], max = [5000, 5000, 5000] }
 """
 
 
