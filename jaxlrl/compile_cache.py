@@ -19,7 +19,10 @@ process-wide settings are set by the caller).
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
+
+from jaxlrl.nativebuild import cache_dir, trust_problem
 
 __all__ = ["CACHE_SUBDIR", "DISABLE_ENV", "compile_cache_dir", "enable_compile_cache"]
 
@@ -34,21 +37,27 @@ MIN_COMPILE_S = 0.2
 
 def compile_cache_dir() -> Path:
     """The folder of the persistent compilation cache (see the module docstring)."""
-    from jaxlrl.nativebuild import cache_dir
-
     return cache_dir() / CACHE_SUBDIR
 
 
 def enable_compile_cache() -> Path | None:
     """Points JAX's persistent compilation cache at :func:`compile_cache_dir` (created if
-    needed); returns the folder, or ``None`` when it is off (``$JAXLRL_COMPILE_CACHE``) or
-    cannot be created (a read-only home: the run compiles as before)."""
+    needed, mode 0700); returns the folder, or ``None`` when it is off
+    (``$JAXLRL_COMPILE_CACHE``), cannot be created (a read-only home: the run compiles as
+    before) or is not trusted. A cached program is executable code, so the folder and the
+    cache folder above it must be this user's and not writable by group or others (the rule
+    of :func:`jaxlrl.nativebuild.trust_problem`); otherwise one warning says why and the run
+    compiles without the cache."""
     if os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
         return None
     path = compile_cache_dir()
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
     except OSError:
+        return None
+    why = trust_problem(path.parent, folder=True) or trust_problem(path, folder=True)
+    if why:
+        warnings.warn(f"jaxlrl: compilation cache not used: {why}", RuntimeWarning, stacklevel=2)
         return None
     import jax
 

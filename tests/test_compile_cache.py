@@ -37,3 +37,22 @@ def test_cache_can_be_switched_off(tmp_path):
     env = {**os.environ, "JAXLRL_CACHE_DIR": str(tmp_path / "c"), "JAXLRL_COMPILE_CACHE": "0"}
     assert _run(env) == "None"
     assert not (tmp_path / "c" / CACHE_SUBDIR).exists()
+
+
+def test_a_cache_folder_writable_by_others_is_not_used(tmp_path):
+    # a cached program is code: a folder another user could write into is refused
+    planted = tmp_path / "c" / CACHE_SUBDIR
+    planted.mkdir(parents=True)
+    os.chmod(planted, 0o777)
+    env = {**os.environ, "JAXLRL_CACHE_DIR": str(tmp_path / "c")}
+    env.pop("JAXLRL_COMPILE_CACHE", None)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip().splitlines()[-1] == "None"
+    assert (
+        "compilation cache not used" in out.stderr and "writable by group or others" in out.stderr
+    )
+    assert not any(planted.iterdir())
+    os.chmod(planted, 0o700)  # positive control: the same folder, now private, is used
+    assert _run(env) == str(planted)
