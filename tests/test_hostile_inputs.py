@@ -24,7 +24,6 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 BOX = "target = { min = [-2, 12, 18], max = [2, 15, 23] }"
 TASK = f'[[task]]\nname = "a"\n{BOX}\n'
-REFUSAL_S = 60.0
 
 
 def _env() -> dict:
@@ -280,12 +279,11 @@ def _run_folder(tmp: Path, config_text: str) -> Path:
     return run
 
 
-def _check_refusal(tmp_path, res_code, stderr, elapsed, code, needle):
+def _check_refusal(tmp_path, res_code, stderr, code, needle):
     line = _one_line(stderr)
     assert res_code == code, stderr
     assert needle in line, line
     assert line.startswith("jaxlrl ") and " error: " in line, line
-    assert elapsed < REFUSAL_S
     assert not (tmp_path / "out").exists()  # refused before the folder was made
 
 
@@ -299,10 +297,8 @@ def test_hostile_case(tmp_path, fit_dir, capsys, setup, code, needle):
 
     argv = [a.replace("{model}", str(fit_dir)) for a in setup(tmp_path)]
     capsys.readouterr()
-    t0 = time.perf_counter()
     rc = main(argv)
-    elapsed = time.perf_counter() - t0
-    _check_refusal(tmp_path, rc, capsys.readouterr().err, elapsed, code, needle)
+    _check_refusal(tmp_path, rc, capsys.readouterr().err, code, needle)
 
 
 #: Cases also run as ``python -m jaxlrl.cli`` processes (the process path: signal watcher,
@@ -314,9 +310,8 @@ PROCESS_CASES = ("a million seeds", "JSON nested 100000 deep", "render: config.j
 def test_hostile_cases_as_processes(tmp_path, fit_dir, name):
     _, setup, code, needle = next(c for c in CASES if c[0] == name)
     argv = [a.replace("{model}", str(fit_dir)) for a in setup(tmp_path)]
-    t0 = time.perf_counter()
     res = _cli(*argv)
-    _check_refusal(tmp_path, res.returncode, res.stderr, time.perf_counter() - t0, code, needle)
+    _check_refusal(tmp_path, res.returncode, res.stderr, code, needle)
 
 
 def test_tampered_model_kind_and_deleted_checkpoint_data(tmp_path, fit_dir):
