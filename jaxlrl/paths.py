@@ -11,11 +11,6 @@ CMU_DIR_ENV = "JAXLRL_CMU_DIR"
 _REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
-def repo_root() -> Path:
-    """The source checkout's root (the folder holding ``pyproject.toml``)."""
-    return _REPO_ROOT
-
-
 def cmu_dir() -> Path:
     """Folder of the CMU subject-13 files: ``$JAXLRL_CMU_DIR`` or ``../shared/data/cmu``."""
     env = os.environ.get(CMU_DIR_ENV)

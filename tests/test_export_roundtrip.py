@@ -57,6 +57,7 @@ def _match(ref_rest, rig_rest):
 def _bvhio_positions(path, joint_names, frames):
     """``[F, J, 3]`` world positions of the named joints by ``bvhio`` (file units/axes)."""
     import bvhio  # a dev dependency: missing, the test fails (never skips)
+
     root = bvhio.readAsHierarchy(str(path))
     out = np.zeros((len(frames), len(joint_names), 3))
     for i, f in enumerate(frames):

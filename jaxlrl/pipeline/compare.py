@@ -19,7 +19,7 @@ from jaxlrl.latent import FitConfig, LatentModel, grid_points, predict
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.fitting import fit_latent, fit_metrics
 
-__all__ = ["COMPARE_DIR", "KINDS", "SUBSETS", "compare_models", "draw_fig2_3", "load_compare"]
+__all__ = ["COMPARE_DIR", "KINDS", "SUBSETS", "compare_models", "draw_fig2_3"]
 
 #: Folder of the comparison checkpoints inside a run folder.
 COMPARE_DIR = "compare"
@@ -95,11 +95,6 @@ def compare_models(
                     )
             out[(sub, kind)] = (m, data, _metrics(m, data))
     return out
-
-
-def load_compare(run_path: str | Path, dataset: Dataset, model: LatentModel) -> dict:
-    """The stored Figure 2/3 models of a run (no fitting)."""
-    return compare_models(run_path, dataset, model, FitConfig(), fit=False)
 
 
 def _var_grid(m: LatentModel) -> tuple:

@@ -37,7 +37,6 @@ __all__ = [
     "make_grid_mdp",
     "mdp_from_latent_grid",
     "nearest_state",
-    "state_coords",
     "state_index",
 ]
 
@@ -57,11 +56,6 @@ ACTIONS: tuple[tuple[int, int], ...] = (
 def state_index(ix, iy, ny: int):
     """``s = ix * ny + iy`` (works on ints and arrays)."""
     return ix * ny + iy
-
-
-def state_coords(s, ny: int):
-    """Inverse of :func:`state_index`: ``(ix, iy)``."""
-    return s // ny, s % ny
 
 
 def _next_state_table(nx: int, ny: int) -> np.ndarray:
