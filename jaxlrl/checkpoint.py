@@ -296,9 +296,16 @@ def restore(
         raise JaxlrlError("checkpoint directory does not exist", file=directory)
     steps = all_steps(directory)
     if not steps:
-        raise JaxlrlError(
-            "no complete checkpoint step found (empty or interrupted save)", file=directory
+        unlisted = sorted(
+            p.name for p in directory.iterdir() if p.name.isdigit() and (p / "state").is_dir()
         )
+        why = (
+            f"step(s) {', '.join(unlisted)} hold no {MANIFEST_FILE}: written by a jaxlrl "
+            "older than checkpoint manifests, or the save was cut short; run it again"
+            if unlisted
+            else "empty or interrupted save"
+        )
+        raise JaxlrlError(f"no complete checkpoint step found ({why})", file=directory)
     if step is not None:
         if step not in steps:
             raise JaxlrlError(f"step {step} not found; available steps: {steps}", file=directory)

@@ -113,7 +113,8 @@ def test_extra_or_missing_file_or_link_is_damage(tmp_path):
         checkpoint.restore(ck, _state())
     (step_dir / checkpoint.MANIFEST_FILE).unlink()  # a save killed before its manifest
     assert checkpoint.all_steps(ck) == []
-    with pytest.raises(JaxlrlError, match="no complete checkpoint step"):
+    # (or a folder from a jaxlrl before manifests): the step is named, and why
+    with pytest.raises(JaxlrlError, match="no complete checkpoint step.*step.s. 0 hold no"):
         checkpoint.restore(ck, _state())
 
 
