@@ -11,8 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_rl_batch import ROW, TARGET, corridor_mdp, sid
-from test_rl_native import OBST
+from corridor import OBST, ROW, TARGET, corridor_mdp, sid
 
 from jaxlrl.rl import (
     LearnerConfig,

@@ -14,12 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from corridor import NX, NY, RCFG, ROW, TARGET, corridor_mdp, sid
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import (
     Box,
     LearnerConfig,
-    RewardConfig,
     Task,
     batch_layout,
     chain_hooks,
@@ -27,7 +27,6 @@ from jaxlrl.rl import (
     greedy_path,
     learner_step,
     load_policy,
-    make_grid_mdp,
     make_keys,
     make_run,
     progress_bar,
@@ -39,22 +38,6 @@ from jaxlrl.rl import (
 )
 from jaxlrl.rl import batch as batch_mod
 
-NX, NY, ROW = 7, 5, 2  # corridor of confident states along iy = ROW
-
-
-def corridor_mdp():
-    ix, iy = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
-    var = np.where(iy == ROW, 0.01, 0.01 + 0.5 * np.abs(iy - ROW)).reshape(-1)
-    eff = np.stack([ix, iy, 0 * ix], -1).reshape(-1, 3).astype(float)
-    return make_grid_mdp((NX, NY), var, eff)
-
-
-def sid(ix, iy):
-    return ix * NY + iy
-
-
-TARGET = Box((NX - 1.5, ROW - 0.5, -1), (NX - 0.5, ROW + 0.5, 1))
-RCFG = RewardConfig(variance_weight=3.0, target_reward=5.0, step_reward=-0.05)
 CFG = LearnerConfig(
     episodes=200, max_steps=60, alpha=0.3, lam=0.3, trace="replacing", epsilon=0.1, eval_every=10
 )
@@ -274,7 +257,7 @@ SHARD_SCRIPT = textwrap.dedent("""
     jax.config.update("jax_enable_x64", True)
     assert jax.device_count() == 4, jax.devices()
     import sys; sys.path.insert(0, {tests!r})
-    from test_rl_batch import corridor_mdp, TARGET, RCFG, sid, ROW
+    from corridor import corridor_mdp, TARGET, RCFG, sid, ROW
     from jaxlrl.rl import LearnerConfig, Task, Box, compile_task, run_batch, stack_tasks
     mdp = corridor_mdp()
     arrays = stack_tasks([compile_task(mdp, Task("a", TARGET), RCFG)])

@@ -9,11 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_rl_batch import ROW, TARGET, corridor_mdp, sid
+from corridor import OBST, ROW, TARGET, corridor_mdp, sid
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import (
-    Box,
     LearnerConfig,
     RewardConfig,
     Task,
@@ -29,7 +28,6 @@ from jaxlrl.rl import (
 )
 from jaxlrl.rl import batch as batch_mod
 
-OBST = Box((2.5, ROW - 0.5, -1), (3.5, ROW + 0.5, 1))
 NATIVE_OFF = os.environ.get(native.DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
 needs_native = pytest.mark.skipif(NATIVE_OFF, reason="native kernel disabled")
 
