@@ -179,8 +179,8 @@ def _breakdown_fns(y, s, cfg):
     import scipy.linalg
 
     from jaxlrl.latent.gplvm import obs_parts
-    from jaxlrl.latent.kernels import RBF_BOUNDS, _rbf_gram_bwd, clamp_log, rbf_gram
-    from jaxlrl.latent.likelihood import _native, _native_packed, _rbf_vjp_native, gp_nll
+    from jaxlrl.latent.kernels import RBF_BOUNDS, clamp_log, rbf_gram, rbf_gram_bwd
+    from jaxlrl.latent.likelihood import gp_nll, native_nll, native_nll_packed, rbf_vjp_native
 
     prep = prepare(y, s, cfg)
     fns = make_fit(cfg, prep.spec)
@@ -191,15 +191,15 @@ def _breakdown_fns(y, s, cfg):
     k, r, _ = jax.block_until_ready(build(p))
     k_np, r_np = np.asarray(k), np.asarray(r)
     d = r_np.shape[1]
-    gp = jax.jit(_native_packed, donate_argnums=0)
+    gp = jax.jit(native_nll_packed, donate_argnums=0)
     _, packed, _ = jax.block_until_ready(gp(jnp.array(k, copy=True), r))
     ky = clamp_log(p.ky, RBF_BOUNDS)
     hyp = jnp.stack([jnp.exp(ky.log_var), jnp.exp(ky.log_gamma), jnp.zeros(())])
-    vjp = jax.jit(_rbf_vjp_native)
+    vjp = jax.jit(rbf_vjp_native)
     jax.block_until_ready(vjp(packed, p.x, hyp))
-    _, gk, _ = jax.jit(lambda k, r: _native(k, r, True))(k, r)
+    _, gk, _ = jax.jit(lambda k, r: native_nll(k, r, True))(k, r)
     k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
-    vjp_xla = jax.jit(lambda x, k, lg, g: _rbf_gram_bwd((x, k, lg), g))
+    vjp_xla = jax.jit(lambda x, k, lg, g: rbf_gram_bwd((x, k, lg), g))
     jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
     if cfg.x_prior or cfg.model != "gplvm":
         raise ValueError("the breakdown is of the plain GPLVM objective (no X prior)")

@@ -135,7 +135,7 @@ def _rbf_gram_fwd(x, log_var, log_gamma):
     return k, (x, k, log_gamma)
 
 
-def _rbf_gram_bwd(res, g):
+def rbf_gram_bwd(res, g):
     x, k, log_gamma = res
     gamma = jnp.exp(log_gamma)
     h = g * k
@@ -150,7 +150,7 @@ def _rbf_gram_bwd(res, g):
     return dx, d_log_var.astype(log_gamma.dtype), d_log_gamma
 
 
-rbf_gram.defvjp(_rbf_gram_fwd, _rbf_gram_bwd)
+rbf_gram.defvjp(_rbf_gram_fwd, rbf_gram_bwd)
 
 
 def _outer(x):
@@ -181,7 +181,7 @@ def _rbf_lin_gram_fwd(x, log_var, log_gamma, log_lin):
 
 def _rbf_lin_gram_bwd(res, g):
     x, k_rbf, log_gamma, log_lin = res
-    dx, d_log_var, d_log_gamma = _rbf_gram_bwd((x, k_rbf, log_gamma), g)
+    dx, d_log_var, d_log_gamma = rbf_gram_bwd((x, k_rbf, log_gamma), g)
     c = jnp.exp(log_lin)
     gx, gtx = g @ x, g.T @ x
     d_log_lin = c * jnp.sum(x * gx)

@@ -47,7 +47,7 @@ from threadpoolctl import threadpool_limits
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import native
-from jaxlrl.latent.kernels import _rbf_gram_bwd, add_diagonal, rbf_gram
+from jaxlrl.latent.kernels import add_diagonal, rbf_gram, rbf_gram_bwd
 from jaxlrl.runtime import cpu_cores
 
 __all__ = [
@@ -189,7 +189,7 @@ def _lapack(k, r, grad):
     return (res[0], jnp.triu(res[1]), res[2]) if grad else res
 
 
-def _native(k, r, grad):
+def native_nll(k, r, grad):
     """The FFI kernel, in place on K's buffer (aliased to the gradient output, so XLA copies
     K only when it is still needed); its gradient is exactly triangular."""
     target = native.TARGET_VALUE_GRAD if grad else native.TARGET_VALUE
@@ -244,7 +244,7 @@ def _with_vjp(route):
 
 #: The likelihood of each route (constant).
 _ROUTES = {
-    "native": _with_vjp(_on_cpu(_native)),
+    "native": _with_vjp(_on_cpu(native_nll)),
     "lapack": _with_vjp(_on_cpu(_lapack)),
     "xla": _with_vjp(_xla),
 }
@@ -291,7 +291,7 @@ def _rbf_k(x, log_var, log_gamma, bias, white, jitter):
     return add_diagonal(add_diagonal(k, white), jitter)
 
 
-def _native_packed(k, r):
+def native_nll_packed(k, r):
     """The native likelihood leaving K's buffer packed: ``2G`` on and above the diagonal
     (row-major), K itself below it (``gp_ffi.cc``: GpElement with ``packed``)."""
     out = jax.ffi.ffi_call(
@@ -308,7 +308,7 @@ def _xla_packed(k, r):
     return value, gk + jnp.diag(jnp.diagonal(gk)) + jnp.tril(k, -1), alpha
 
 
-def _rbf_vjp_native(packed, x, hyp):
+def rbf_vjp_native(packed, x, hyp):
     n, q = x.shape
     dt = x.dtype
     return jax.ffi.ffi_call(
@@ -323,7 +323,7 @@ def _rbf_vjp_xla(packed, x, hyp):
     v, gamma = hyp[0], hyp[1]
     gk = jnp.triu(packed) - 0.5 * jnp.diag(jnp.diagonal(packed))  # 2G above, G_ii on
     k_rbf = rbf_gram(x, jnp.log(v), jnp.log(gamma))
-    dx, d_log_var, d_log_gamma = _rbf_gram_bwd((x, k_rbf, jnp.log(gamma)), gk)
+    dx, d_log_var, d_log_gamma = rbf_gram_bwd((x, k_rbf, jnp.log(gamma)), gk)
     return dx, jnp.stack([d_log_var, d_log_gamma, jnp.sum(gk), jnp.trace(gk)])
 
 
@@ -366,14 +366,16 @@ def _gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r):
 
 def _gp_nll_rbf_fwd(x, log_var, log_gamma, bias, white, jitter, r):
     k = _rbf_k(x, log_var, log_gamma, bias, white, jitter)
-    value, packed, alpha = jax.lax.platform_dependent(k, r, cpu=_native_packed, default=_xla_packed)
+    value, packed, alpha = jax.lax.platform_dependent(
+        k, r, cpu=native_nll_packed, default=_xla_packed
+    )
     return value, (x, log_var, log_gamma, bias, packed, alpha)
 
 
 def _gp_nll_rbf_bwd(res, g):
     x, log_var, log_gamma, bias, packed, alpha = res
     hyp = jnp.stack([jnp.exp(log_var), jnp.exp(log_gamma), bias]).astype(x.dtype)
-    dx, sums = jax.lax.platform_dependent(packed, x, hyp, cpu=_rbf_vjp_native, default=_rbf_vjp_xla)
+    dx, sums = jax.lax.platform_dependent(packed, x, hyp, cpu=rbf_vjp_native, default=_rbf_vjp_xla)
     return g * dx, g * sums[0], g * sums[1], g * sums[2], g * sums[3], g * sums[3], g * alpha
 
 
