@@ -326,14 +326,15 @@ def _inspect_z(path):
 
 
 def test_overflowing_offsets_and_a_zero_length_arm_are_named_errors(rerigged, tmp_path):
-    """Found by experiments/fuzz.py: an OFFSET too large for the kinematics, and an arm whose
-    joints all coincide at rest (no shoulder to find), are JaxlrlErrors, not NumPy errors."""
+    """Found by experiments/fuzz.py: an OFFSET too large for the kinematics (now refused by the
+    parser's physical range, ±1e6, at its line), and an arm whose joints all coincide at rest
+    (no shoulder to find), are JaxlrlErrors, not NumPy errors."""
     lines = _text(rerigged).splitlines()
     k = next(i for i, l in enumerate(lines) if l.strip().startswith("OFFSET"))
     bad = lines.copy()
     bad[k] = bad[k].split("OFFSET")[0] + "OFFSET 1e300 0 0"
     e = _err(tmp_path, "\n".join(bad))
-    assert e.line == k + 1 and e.field == "OFFSET" and "too large" in e.message
+    assert e.line == k + 1 and e.field == "OFFSET" and "outside the physical range" in e.message
     zero = lines.copy()
     top = next(i for i, l in enumerate(lines) if l.split()[:1] == ["JOINT"] and "LeftShoulder" in l)
     depth = 0
