@@ -34,7 +34,7 @@ DEMO = [
     "--no-animate",
 ]
 #: summary keys that measure time (they differ between any two runs)
-CLOCKS = {"wall_s", "plan_wall_s", "fit_s"}
+CLOCKS = {"wall_s", "plan_wall_s", "fit_s", "timings"}  # seconds, not results
 
 
 def _harness():
