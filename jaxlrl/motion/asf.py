@@ -7,10 +7,12 @@ raises :class:`jaxlrl.errors.JaxlrlError` naming the file, the line and what was
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion.skeleton import Bone, Skeleton
@@ -32,99 +34,26 @@ def load_asf(path: str | os.PathLike) -> Skeleton:
 
 
 def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
-    """Parse ASF ``text``; ``file`` names the source in error messages."""
+    """Parse ASF ``text``; ``file`` names the source in error messages.
+
+    Each section has its own reader: ``:units`` (:func:`_units_line`), ``:root``
+    (:func:`_root_line`), ``:bonedata`` (:func:`_parse_bone`, one bone per ``begin``/``end``)
+    and ``:hierarchy`` (:func:`_hierarchy_line`); other sections are skipped.
+    """
     lines = text.splitlines()
-    n = len(lines)
-    name = "skeleton"
-    length_unit = 1.0
-    angle_unit = "deg"
-    root_order = ("tx", "ty", "tz", "rx", "ry", "rz")
-    root_axis = "XYZ"
-    root_position = (0.0, 0.0, 0.0)
-    root_orientation = (0.0, 0.0, 0.0)
-    bones: dict[str, dict] = {}
-    bone_order: list[str] = []
-    parent_of: dict[str, str] = {}
-    seen_sections: set[str] = set()
-
-    i = 0
-    section = None
-
-    def toks(k):
-        return lines[k].split("#", 1)[0].split()
-
-    while i < n:
-        t = toks(i)
+    st = _Asf()
+    i, section = 0, None
+    while i < len(lines):
+        t = _tokens(lines[i])
         ln = i + 1
         if not t:
             i += 1
             continue
         if t[0].startswith(":"):
             section = t[0][1:].lower()
-            seen_sections.add(section)
+            st.seen.add(section)
             if section == "name" and len(t) > 1:
-                name = t[1]
-            i += 1
-            continue
-        if section == "units":
-            if t[0] == "length":
-                if len(t) != 2:
-                    raise JaxlrlError(
-                        "expected 'length <value>'", file=file, line=ln, field="units.length"
-                    )
-                length_unit = _num(t[1], file=file, line=ln, field="units.length")
-                if length_unit <= 0:
-                    raise JaxlrlError(
-                        "expected a positive length unit", file=file, line=ln, field="units.length"
-                    )
-            elif t[0] == "angle":
-                if len(t) != 2 or t[1].lower() not in ("deg", "rad"):
-                    raise JaxlrlError(
-                        "expected 'angle deg' or 'angle rad'",
-                        file=file,
-                        line=ln,
-                        field="units.angle",
-                    )
-                angle_unit = t[1].lower()
-        elif section == "root":
-            key = t[0].lower()
-            if key == "order":
-                order = tuple(x.lower() for x in t[1:])
-                if (
-                    not order
-                    or any(x not in _DOFS[:6] for x in order)
-                    or len(set(order)) != len(order)
-                ):
-                    raise JaxlrlError(
-                        "expected root order of distinct TX TY TZ RX RY RZ, got "
-                        f"{' '.join(t[1:])!r}",
-                        file=file,
-                        line=ln,
-                        field="root.order",
-                    )
-                root_order = order
-            elif key == "axis":
-                if len(t) != 2 or sorted(t[1].upper()) != ["X", "Y", "Z"]:
-                    raise JaxlrlError(
-                        "expected 'axis' with a permutation of XYZ",
-                        file=file,
-                        line=ln,
-                        field="root.axis",
-                    )
-                root_axis = t[1].upper()
-            elif key in ("position", "orientation"):
-                if len(t) != 4:
-                    raise JaxlrlError(
-                        f"expected 3 numbers after '{key}', got {len(t) - 1}",
-                        file=file,
-                        line=ln,
-                        field=f"root.{key}",
-                    )
-                v = tuple(_num(x, file=file, line=ln, field=f"root.{key}") for x in t[1:])
-                if key == "position":
-                    root_position = v
-                else:
-                    root_orientation = v
+                st.name = t[1]
         elif section == "bonedata":
             if t[0] != "begin":
                 raise JaxlrlError(
@@ -133,66 +62,156 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                     line=ln,
                     field="bonedata",
                 )
-            i = _parse_bone(lines, i + 1, file, bones, bone_order)
+            i = _parse_bone(lines, i + 1, file, st.bones, st.bone_order)
             continue
         elif section == "hierarchy":
-            if t[0] in ("begin",):
-                i += 1
-                continue
-            if t[0] == "end":
-                section = None
-                seen_sections.add("hierarchy_end")
-                i += 1
-                continue
-            par = t[0]
-            if par != "root" and par not in bones:
-                raise JaxlrlError(
-                    f"hierarchy names unknown bone {par!r}; expected a bone defined in :bonedata",
-                    file=file,
-                    line=ln,
-                    field="hierarchy",
-                )
-            for child in t[1:]:
-                if child not in bones:
-                    raise JaxlrlError(
-                        f"hierarchy names unknown bone {child!r}; expected a bone defined in "
-                        ":bonedata",
-                        file=file,
-                        line=ln,
-                        field="hierarchy",
-                    )
-                if child in parent_of:
-                    raise JaxlrlError(
-                        f"bone {child!r} has two parents", file=file, line=ln, field="hierarchy"
-                    )
-                parent_of[child] = par
+            section = _hierarchy_line(st, t, ln, file)
+        elif section in _SECTION_LINE:
+            _SECTION_LINE[section](st, t, ln, file)
         i += 1
+    _check_complete(st, file, len(lines))
+    return _skeleton(st)
 
-    if "bonedata" not in seen_sections:
+
+@dataclasses.dataclass
+class _Asf:
+    """What :func:`parse_asf` has read so far (the defaults: what a file without the line
+    means)."""
+
+    name: str = "skeleton"
+    length_unit: float = 1.0
+    angle_unit: str = "deg"
+    root_order: tuple[str, ...] = _DOFS
+    root_axis: str = "XYZ"
+    root_position: tuple[float, ...] = (0.0, 0.0, 0.0)
+    root_orientation: tuple[float, ...] = (0.0, 0.0, 0.0)
+    bones: dict[str, dict] = dataclasses.field(default_factory=dict)
+    bone_order: list[str] = dataclasses.field(default_factory=list)
+    parent_of: dict[str, str] = dataclasses.field(default_factory=dict)
+    seen: set[str] = dataclasses.field(default_factory=set)
+
+
+def _tokens(line: str) -> list[str]:
+    return line.split("#", 1)[0].split()
+
+
+def _units_line(st: _Asf, t: list[str], ln: int, file: str) -> None:
+    """One line of ``:units`` (``length``, ``angle``; others, such as ``mass``, ignored)."""
+    if t[0] == "length":
+        if len(t) != 2:
+            raise JaxlrlError("expected 'length <value>'", file=file, line=ln, field="units.length")
+        st.length_unit = _num(t[1], file=file, line=ln, field="units.length")
+        if st.length_unit <= 0:
+            raise JaxlrlError(
+                "expected a positive length unit", file=file, line=ln, field="units.length"
+            )
+    elif t[0] == "angle":
+        if len(t) != 2 or t[1].lower() not in ("deg", "rad"):
+            raise JaxlrlError(
+                "expected 'angle deg' or 'angle rad'",
+                file=file,
+                line=ln,
+                field="units.angle",
+            )
+        st.angle_unit = t[1].lower()
+
+
+def _root_line(st: _Asf, t: list[str], ln: int, file: str) -> None:
+    """One line of ``:root`` (``order``, ``axis``, ``position``, ``orientation``)."""
+    key = t[0].lower()
+    if key == "order":
+        order = tuple(x.lower() for x in t[1:])
+        if not order or any(x not in _DOFS[:6] for x in order) or len(set(order)) != len(order):
+            raise JaxlrlError(
+                f"expected root order of distinct TX TY TZ RX RY RZ, got {' '.join(t[1:])!r}",
+                file=file,
+                line=ln,
+                field="root.order",
+            )
+        st.root_order = order
+    elif key == "axis":
+        if len(t) != 2 or sorted(t[1].upper()) != ["X", "Y", "Z"]:
+            raise JaxlrlError(
+                "expected 'axis' with a permutation of XYZ",
+                file=file,
+                line=ln,
+                field="root.axis",
+            )
+        st.root_axis = t[1].upper()
+    elif key in ("position", "orientation"):
+        if len(t) != 4:
+            raise JaxlrlError(
+                f"expected 3 numbers after '{key}', got {len(t) - 1}",
+                file=file,
+                line=ln,
+                field=f"root.{key}",
+            )
+        v = tuple(_num(x, file=file, line=ln, field=f"root.{key}") for x in t[1:])
+        setattr(st, f"root_{key}", v)
+
+
+_SECTION_LINE = {"units": _units_line, "root": _root_line}
+
+
+def _hierarchy_line(st: _Asf, t: list[str], ln: int, file: str) -> str | None:
+    """One line of ``:hierarchy`` (``parent child ...``); returns the section that goes on
+    (``None`` after the closing ``end``)."""
+    if t[0] == "begin":
+        return "hierarchy"
+    if t[0] == "end":
+        st.seen.add("hierarchy_end")
+        return None
+    par = t[0]
+    if par != "root" and par not in st.bones:
+        raise JaxlrlError(
+            f"hierarchy names unknown bone {par!r}; expected a bone defined in :bonedata",
+            file=file,
+            line=ln,
+            field="hierarchy",
+        )
+    for child in t[1:]:
+        if child not in st.bones:
+            raise JaxlrlError(
+                f"hierarchy names unknown bone {child!r}; expected a bone defined in :bonedata",
+                file=file,
+                line=ln,
+                field="hierarchy",
+            )
+        if child in st.parent_of:
+            raise JaxlrlError(
+                f"bone {child!r} has two parents", file=file, line=ln, field="hierarchy"
+            )
+        st.parent_of[child] = par
+    return "hierarchy"
+
+
+def _check_complete(st: _Asf, file: str, n: int) -> None:
+    """Every section present, every bone in the hierarchy, at most :data:`MAX_BONES`, and
+    no cycle."""
+    if "bonedata" not in st.seen:
         raise JaxlrlError("expected a :bonedata section", file=file, line=n)
-    if "hierarchy" not in seen_sections:
+    if "hierarchy" not in st.seen:
         raise JaxlrlError("truncated file: expected a :hierarchy section", file=file, line=n)
-    if "hierarchy_end" not in seen_sections:
+    if "hierarchy_end" not in st.seen:
         raise JaxlrlError(
             "truncated file: expected 'end' closing the :hierarchy", file=file, line=n
         )
-    for b in bone_order:
-        if b not in parent_of:
+    for b in st.bone_order:
+        if b not in st.parent_of:
             raise JaxlrlError(
-                f"bone {b!r} (line {bones[b]['line']}) is missing from the hierarchy",
+                f"bone {b!r} (line {st.bones[b]['line']}) is missing from the hierarchy",
                 file=file,
-                line=bones[b]["line"],
+                line=st.bones[b]["line"],
                 field="hierarchy",
             )
-    if len(bone_order) > MAX_BONES:
+    if len(st.bone_order) > MAX_BONES:
         raise JaxlrlError(
-            f"{len(bone_order)} bones, more than the limit of {MAX_BONES} (a human skeleton "
+            f"{len(st.bone_order)} bones, more than the limit of {MAX_BONES} (a human skeleton "
             "has about 30)",
             file=file,
             field="bonedata",
         )
-    # cycles: every bone must reach the root
-    for b in bone_order:
+    for b in st.bone_order:  # cycles: every bone must reach the root
         seen = set()
         p = b
         while p != "root":
@@ -200,34 +219,36 @@ def parse_asf(text: str, file: str = "<asf>") -> Skeleton:
                 raise JaxlrlError(
                     f"hierarchy has a cycle through {b!r}",
                     file=file,
-                    line=bones[b]["line"],
+                    line=st.bones[b]["line"],
                     field="hierarchy",
                 )
             seen.add(p)
-            p = parent_of[p]
+            p = st.parent_of[p]
 
+
+def _skeleton(st: _Asf) -> Skeleton:
     out = tuple(
         Bone(
-            id=bones[b]["id"],
+            id=st.bones[b]["id"],
             name=b,
-            parent=parent_of[b],
-            direction=bones[b]["direction"],
-            length=bones[b]["length"],
-            axis=bones[b]["axis"],
-            axis_order=bones[b]["axis_order"],
-            dofs=bones[b]["dofs"],
-            limits=bones[b]["limits"],
+            parent=st.parent_of[b],
+            direction=st.bones[b]["direction"],
+            length=st.bones[b]["length"],
+            axis=st.bones[b]["axis"],
+            axis_order=st.bones[b]["axis_order"],
+            dofs=st.bones[b]["dofs"],
+            limits=st.bones[b]["limits"],
         )
-        for b in bone_order
+        for b in st.bone_order
     )
     return Skeleton(
-        name=name,
-        length_unit=length_unit,
-        angle_unit=angle_unit,
-        root_order=root_order,
-        root_axis=root_axis,
-        root_position=root_position,
-        root_orientation=root_orientation,
+        name=st.name,
+        length_unit=st.length_unit,
+        angle_unit=st.angle_unit,
+        root_order=st.root_order,
+        root_axis=st.root_axis,
+        root_position=st.root_position,
+        root_orientation=st.root_orientation,
         bones=out,
     )
 
@@ -257,116 +278,160 @@ def _parse_limit(s: str, *, file, line, field) -> tuple[float, float]:
     return vals[0], vals[1]
 
 
+class _BoneLine(NamedTuple):
+    """One line of a bone: its tokens, the raw text (comment cut), 1-based number, the
+    bone's name so far (the field of its errors), and what the handler may need."""
+
+    t: list[str]
+    raw: str
+    ln: int
+    where: str
+    file: str
+    lines: list[str]
+    bones: dict[str, dict]
+
+
+def _bone_id(info: dict, b: _BoneLine) -> int:
+    if len(b.t) != 2:
+        raise JaxlrlError("expected 'id <int>'", file=b.file, line=b.ln, field=f"{b.where}.id")
+    try:
+        info["id"] = int(b.t[1])
+    except ValueError:
+        raise JaxlrlError(
+            f"expected an integer id, got {b.t[1]!r}", file=b.file, line=b.ln, field=f"{b.where}.id"
+        ) from None
+    return b.ln - 1
+
+
+def _bone_name(info: dict, b: _BoneLine) -> int:
+    if len(b.t) != 2:
+        raise JaxlrlError("expected 'name <bone>'", file=b.file, line=b.ln, field="name")
+    if b.t[1] in b.bones or b.t[1] == "root":
+        raise JaxlrlError(f"duplicate bone name {b.t[1]!r}", file=b.file, line=b.ln, field="name")
+    info["name"] = b.t[1]
+    info["line"] = b.ln
+    return b.ln - 1
+
+
+def _bone_direction(info: dict, b: _BoneLine) -> int:
+    field = f"{b.where}.direction"
+    if len(b.t) != 4:
+        raise JaxlrlError(
+            f"expected 3 numbers after 'direction', got {len(b.t) - 1}",
+            file=b.file,
+            line=b.ln,
+            field=field,
+        )
+    info["direction"] = tuple(_num(x, file=b.file, line=b.ln, field=field) for x in b.t[1:])
+    return b.ln - 1
+
+
+def _bone_length(info: dict, b: _BoneLine) -> int:
+    field = f"{b.where}.length"
+    if len(b.t) != 2:
+        raise JaxlrlError(
+            f"expected 1 number after 'length', got {len(b.t) - 1}",
+            file=b.file,
+            line=b.ln,
+            field=field,
+        )
+    info["length"] = _num(b.t[1], file=b.file, line=b.ln, field=field)
+    if info["length"] < 0:
+        raise JaxlrlError("expected a non-negative length", file=b.file, line=b.ln, field=field)
+    return b.ln - 1
+
+
+def _bone_axis(info: dict, b: _BoneLine) -> int:
+    field = f"{b.where}.axis"
+    if len(b.t) != 5 or sorted(b.t[4].upper()) != ["X", "Y", "Z"]:
+        raise JaxlrlError(
+            "expected 'axis <a> <b> <c> <order>' with order a permutation of XYZ",
+            file=b.file,
+            line=b.ln,
+            field=field,
+        )
+    info["axis"] = tuple(_num(x, file=b.file, line=b.ln, field=field) for x in b.t[1:4])
+    info["axis_order"] = b.t[4].upper()
+    return b.ln - 1
+
+
+def _bone_dof(info: dict, b: _BoneLine) -> int:
+    dofs = tuple(x.lower() for x in b.t[1:])
+    bad = [x for x in dofs if x not in ("rx", "ry", "rz")]
+    if not dofs or bad or len(set(dofs)) != len(dofs):
+        raise JaxlrlError(
+            f"expected distinct rotational dofs among rx ry rz, got {' '.join(b.t[1:])!r}",
+            file=b.file,
+            line=b.ln,
+            field=f"{b.where}.dof",
+        )
+    info["dofs"] = dofs
+    return b.ln - 1
+
+
+def _bone_limits(info: dict, b: _BoneLine) -> int:
+    """``limits (lo hi)`` and one more ``(lo hi)`` line per further dof; returns the index of
+    the last line read."""
+    field, i, n = f"{b.where}.limits", b.ln - 1, len(b.lines)
+    if not info["dofs"]:
+        raise JaxlrlError("'limits' before 'dof'", file=b.file, line=b.ln, field=field)
+    parts = b.raw.split(None, 1)
+    if len(parts) < 2:
+        raise JaxlrlError(
+            "expected '(min max)' after 'limits'", file=b.file, line=b.ln, field=field
+        )
+    lims = [_parse_limit(parts[1], file=b.file, line=b.ln, field=field)]
+    for _ in range(len(info["dofs"]) - 1):
+        i += 1
+        if i >= n:
+            raise JaxlrlError(
+                f"truncated file: expected {len(info['dofs'])} limits",
+                file=b.file,
+                line=n,
+                field=field,
+            )
+        lims.append(_parse_limit(b.lines[i].split("#", 1)[0], file=b.file, line=i + 1, field=field))
+    info["limits"] = tuple(lims)
+    return i
+
+
+#: Readers of a bone's lines by key (other keys, such as bodymass and cofmass, are ignored).
+_BONE_KEYS = {
+    "id": _bone_id,
+    "name": _bone_name,
+    "direction": _bone_direction,
+    "length": _bone_length,
+    "axis": _bone_axis,
+    "dof": _bone_dof,
+    "limits": _bone_limits,
+}
+
+
 def _parse_bone(lines, i, file, bones, bone_order) -> int:
-    start = i  # line index after 'begin'
-    info: dict = {"line": start, "dofs": (), "limits": ()}
+    """One ``begin`` ... ``end`` block of ``:bonedata`` from line index ``i`` (after
+    ``begin``); adds the bone to ``bones``/``bone_order`` and returns the index after
+    ``end``."""
+    info: dict = {"line": i, "dofs": (), "limits": ()}
     n = len(lines)
     while i < n:
         raw = lines[i].split("#", 1)[0]
         t = raw.split()
-        ln = i + 1
         if not t:
             i += 1
             continue
         key = t[0].lower()
-        where = info.get("name", "bone")
         if key == "end":
             break
         if key.startswith(":"):
             raise JaxlrlError(
-                f"truncated bone: expected 'end' before {t[0]!r}", file=file, line=ln, field=where
+                f"truncated bone: expected 'end' before {t[0]!r}",
+                file=file,
+                line=i + 1,
+                field=info.get("name", "bone"),
             )
-        if key == "id":
-            if len(t) != 2:
-                raise JaxlrlError("expected 'id <int>'", file=file, line=ln, field=f"{where}.id")
-            try:
-                info["id"] = int(t[1])
-            except ValueError:
-                raise JaxlrlError(
-                    f"expected an integer id, got {t[1]!r}", file=file, line=ln, field=f"{where}.id"
-                ) from None
-        elif key == "name":
-            if len(t) != 2:
-                raise JaxlrlError("expected 'name <bone>'", file=file, line=ln, field="name")
-            if t[1] in bones or t[1] == "root":
-                raise JaxlrlError(f"duplicate bone name {t[1]!r}", file=file, line=ln, field="name")
-            info["name"] = t[1]
-            info["line"] = ln
-        elif key == "direction":
-            if len(t) != 4:
-                raise JaxlrlError(
-                    f"expected 3 numbers after 'direction', got {len(t) - 1}",
-                    file=file,
-                    line=ln,
-                    field=f"{where}.direction",
-                )
-            info["direction"] = tuple(
-                _num(x, file=file, line=ln, field=f"{where}.direction") for x in t[1:]
-            )
-        elif key == "length":
-            if len(t) != 2:
-                raise JaxlrlError(
-                    f"expected 1 number after 'length', got {len(t) - 1}",
-                    file=file,
-                    line=ln,
-                    field=f"{where}.length",
-                )
-            info["length"] = _num(t[1], file=file, line=ln, field=f"{where}.length")
-            if info["length"] < 0:
-                raise JaxlrlError(
-                    "expected a non-negative length", file=file, line=ln, field=f"{where}.length"
-                )
-        elif key == "axis":
-            if len(t) != 5 or sorted(t[4].upper()) != ["X", "Y", "Z"]:
-                raise JaxlrlError(
-                    "expected 'axis <a> <b> <c> <order>' with order a permutation of XYZ",
-                    file=file,
-                    line=ln,
-                    field=f"{where}.axis",
-                )
-            info["axis"] = tuple(_num(x, file=file, line=ln, field=f"{where}.axis") for x in t[1:4])
-            info["axis_order"] = t[4].upper()
-        elif key == "dof":
-            dofs = tuple(x.lower() for x in t[1:])
-            bad = [x for x in dofs if x not in ("rx", "ry", "rz")]
-            if not dofs or bad or len(set(dofs)) != len(dofs):
-                raise JaxlrlError(
-                    f"expected distinct rotational dofs among rx ry rz, got {' '.join(t[1:])!r}",
-                    file=file,
-                    line=ln,
-                    field=f"{where}.dof",
-                )
-            info["dofs"] = dofs
-        elif key == "limits":
-            if not info["dofs"]:
-                raise JaxlrlError(
-                    "'limits' before 'dof'", file=file, line=ln, field=f"{where}.limits"
-                )
-            parts = raw.split(None, 1)
-            if len(parts) < 2:
-                raise JaxlrlError(
-                    "expected '(min max)' after 'limits'",
-                    file=file,
-                    line=ln,
-                    field=f"{where}.limits",
-                )
-            lims = [_parse_limit(parts[1], file=file, line=ln, field=f"{where}.limits")]
-            for _ in range(len(info["dofs"]) - 1):
-                i += 1
-                if i >= n:
-                    raise JaxlrlError(
-                        f"truncated file: expected {len(info['dofs'])} limits",
-                        file=file,
-                        line=n,
-                        field=f"{where}.limits",
-                    )
-                lims.append(
-                    _parse_limit(
-                        lines[i].split("#", 1)[0], file=file, line=i + 1, field=f"{where}.limits"
-                    )
-                )
-            info["limits"] = tuple(lims)
-        # other keys (bodymass, cofmass) are ignored
+        if key in _BONE_KEYS:
+            where = info.get("name", "bone")
+            i = _BONE_KEYS[key](info, _BoneLine(t, raw, i + 1, where, file, lines, bones))
         i += 1
     else:
         raise JaxlrlError(
@@ -375,6 +440,11 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
             line=n,
             field=info.get("name", "bonedata"),
         )
+    _finish_bone(info, i, file, bones, bone_order)
+    return i + 1
+
+
+def _finish_bone(info: dict, i: int, file: str, bones: dict, bone_order: list) -> None:
     for req in ("id", "name", "direction", "length", "axis"):
         if req not in info:
             raise JaxlrlError(
@@ -387,4 +457,3 @@ def _parse_bone(lines, i, file, bones, bone_order) -> int:
         info["limits"] = tuple((-math.inf, math.inf) for _ in info["dofs"])
     bones[info["name"]] = info
     bone_order.append(info["name"])
-    return i + 1
