@@ -40,74 +40,108 @@ def load_amc(path: str | os.PathLike, skeleton: Skeleton) -> np.ndarray:
 
 
 def parse_amc(text: str, skeleton: Skeleton, file: str = "<amc>") -> np.ndarray:
-    """Parse AMC ``text`` (see :func:`load_amc`)."""
-    layout = _layout(skeleton)
-    names_with_dofs = set(layout)
-    all_bones = {b.name for b in skeleton.bones}
-    D = skeleton.n_channels
+    """Parse AMC ``text`` (see :func:`load_amc`): frame-number lines and bone lines go to
+    :class:`_AmcFrames`; comments and ``:`` keywords are skipped."""
     lines = text.splitlines()
-    frames: list[np.ndarray] = []
-    frame_start_lines: list[int] = []
-    cur: np.ndarray | None = None
-    seen: set[str] = set()
-    expected_frame = None
-
-    def close(at_line: int):
-        missing = [b for b in layout if b not in seen]
-        if missing:
-            raise JaxlrlError(
-                f"frame {expected_frame - 1} is missing bone(s) {', '.join(missing)}; "
-                f"expected one line per bone with dofs",
-                file=file,
-                line=at_line,
-                field=missing[0],
-            )
-        frames.append(cur)
-
+    frames = _AmcFrames(skeleton, file)
     for idx, raw in enumerate(lines):
-        ln = idx + 1
         t = raw.split()
         if not t or t[0][0] in "#:":
             continue
         if len(t) == 1 and t[0].lstrip("-").isdigit():
-            if cur is not None:
-                close(ln)
-            k = int(t[0])
-            if expected_frame is None:
-                expected_frame = k
-            elif k != expected_frame:
-                raise JaxlrlError(
-                    f"expected frame number {expected_frame}, got {k}",
-                    file=file,
-                    line=ln,
-                    field="frame",
-                )
-            expected_frame += 1
-            cur = np.zeros(D)
-            seen = set()
-            frame_start_lines.append(ln)
-            continue
-        if cur is None:
+            frames.number(t[0], idx + 1)
+        else:
+            frames.bone(t, idx + 1)
+    if frames.cur is None:
+        raise JaxlrlError(
+            "no frames found; expected frame numbers followed by bone lines",
+            file=file,
+            line=max(1, len(lines)),
+        )
+    frames.close(len(lines))
+    out = np.stack(frames.frames).astype(np.float64)
+    if not np.all(np.isfinite(out)):
+        _raise_non_finite(lines, file)
+    check_motion_range(out, lines, file)
+    return out
+
+
+class _AmcFrames:
+    """The frames of an AMC file as they are read: ``cur`` is the open frame's pose [D]
+    (``None`` before the first frame number), ``seen`` its bones so far."""
+
+    def __init__(self, skeleton: Skeleton, file: str):
+        self.file = file
+        self.layout = _layout(skeleton)
+        self.all_bones = {b.name for b in skeleton.bones}
+        self.D = skeleton.n_channels
+        self.frames: list[np.ndarray] = []
+        self.cur: np.ndarray | None = None
+        self.seen: set[str] = set()
+        self.expected: int | None = None
+
+    def close(self, at_line: int) -> None:
+        """End the open frame: every bone with dofs must have been given."""
+        missing = [b for b in self.layout if b not in self.seen]
+        if missing:
+            raise JaxlrlError(
+                f"frame {self.expected - 1} is missing bone(s) {', '.join(missing)}; "
+                f"expected one line per bone with dofs",
+                file=self.file,
+                line=at_line,
+                field=missing[0],
+            )
+        self.frames.append(self.cur)
+
+    def number(self, tok: str, ln: int) -> None:
+        """A frame-number line: closes the open frame, opens the next (numbers must count
+        up by one from the first)."""
+        if self.cur is not None:
+            self.close(ln)
+        try:
+            k = int(tok)
+        except ValueError:
+            raise JaxlrlError(
+                f"expected a frame number, got {tok!r}", file=self.file, line=ln, field="frame"
+            ) from None
+        if self.expected is None:
+            self.expected = k
+        elif k != self.expected:
+            raise JaxlrlError(
+                f"expected frame number {self.expected}, got {k}",
+                file=self.file,
+                line=ln,
+                field="frame",
+            )
+        self.expected += 1
+        self.cur = np.zeros(self.D)
+        self.seen = set()
+
+    def bone(self, t: list[str], ln: int) -> None:
+        """A bone line ``<bone> <value> ...`` of the open frame."""
+        file = self.file
+        if self.cur is None:
             raise JaxlrlError(
                 f"expected a frame number before bone data, got {t[0]!r}", file=file, line=ln
             )
         bone = t[0]
-        if bone not in names_with_dofs:
-            what = "has no dofs in the skeleton" if bone in all_bones else "is not in the skeleton"
+        if bone not in self.layout:
+            has = "has no dofs in the skeleton" if bone in self.all_bones else None
+            what = has or "is not in the skeleton"
             raise JaxlrlError(
                 f"bone {bone!r} {what}; expected one of the skeleton's bones with dofs",
                 file=file,
                 line=ln,
                 field=bone,
             )
-        if bone in seen:
+        if bone in self.seen:
             raise JaxlrlError(
-                f"bone {bone!r} given twice in frame {expected_frame - 1}",
+                f"bone {bone!r} given twice in frame {self.expected - 1}",
                 file=file,
                 line=ln,
                 field=bone,
             )
-        off, cnt = layout[bone]
+        off, cnt = self.layout[bone]
         vals = t[1:]
         if len(vals) != cnt:
             raise JaxlrlError(
@@ -117,25 +151,13 @@ def parse_amc(text: str, skeleton: Skeleton, file: str = "<amc>") -> np.ndarray:
                 field=bone,
             )
         try:
-            cur[off : off + cnt] = list(map(float, vals))
+            self.cur[off : off + cnt] = list(map(float, vals))
         except ValueError:
             bad = next(tok for tok in vals if not _is_float(tok))
             raise JaxlrlError(
                 f"bone {bone!r}: expected a number, got {bad!r}", file=file, line=ln, field=bone
             ) from None
-        seen.add(bone)
-    if cur is None:
-        raise JaxlrlError(
-            "no frames found; expected frame numbers followed by bone lines",
-            file=file,
-            line=max(1, len(lines)),
-        )
-    close(len(lines))
-    out = np.stack(frames).astype(np.float64)
-    if not np.all(np.isfinite(out)):
-        _raise_non_finite(lines, file)
-    check_motion_range(out, lines, file)
-    return out
+        self.seen.add(bone)
 
 
 def _is_float(tok: str) -> bool:

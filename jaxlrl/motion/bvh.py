@@ -17,7 +17,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxlrl.errors import JaxlrlError
+from jaxlrl.errors import JaxlrlError, in_file
 from jaxlrl.motion.asf import MAX_BONES
 from jaxlrl.motion.fk import euler_matrix_np, fk_tables, local_rotations
 from jaxlrl.motion.rig import (
@@ -256,153 +256,220 @@ def load_bvh(path: str | os.PathLike) -> tuple[BvhSkeleton, np.ndarray, float]:
 
 
 def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, float]:
-    """Parse BVH ``text`` (see :func:`load_bvh`)."""
+    """Parse BVH ``text`` (see :func:`load_bvh`).
+
+    The sections have their own readers: the ``HIERARCHY`` joints, End Sites, offsets and
+    channels (:class:`_Hierarchy`), the ``MOTION`` header (:func:`_motion_header`) and the
+    frame rows (:func:`_frame_rows`).
+    """
     lines = text.splitlines()
     n = len(lines)
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[tuple] = []
-    channels: list[tuple] = []
-    ends: list = []
-    joint_lines: list[int] = []
-    stack: list[int] = []  # joint index, or -2 for an end site
-    i = 0
-
-    def toks(k):
-        return lines[k].split()
-
-    while i < n and not toks(i):
-        i += 1
-    if i >= n or toks(i)[0] != "HIERARCHY":
+    i = _keyword(lines, 0, "HIERARCHY", "expected 'HIERARCHY' as the first line", file)
+    h = _Hierarchy(file)
+    i = h.read(lines, i)
+    i = _keyword(lines, i, "MOTION", "truncated file: expected 'MOTION'", file)
+    i, n_frames, dt = _motion_header(lines, i, file)
+    C = sum(len(c) for c in h.channels)
+    rows = _frame_rows(lines, i, C, file)
+    if not rows:
         raise JaxlrlError(
-            "expected 'HIERARCHY' as the first line", file=file, line=min(i + 1, max(n, 1))
-        )
-    i += 1
-    pending = None  # ("joint", idx) or ("end", parent) awaiting '{'
-    current_end = None
-    done = False
-    while i < n:
-        t = toks(i)
-        ln = i + 1
-        i += 1
-        if not t:
-            continue
-        key = t[0]
-        if key in ("ROOT", "JOINT"):
-            if (key == "ROOT") != (not names and not stack):
-                raise JaxlrlError(
-                    f"unexpected {key}; expected one ROOT then JOINTs inside it", file=file, line=ln
-                )
-            if len(t) != 2:
-                raise JaxlrlError(f"expected '{key} <name>'", file=file, line=ln, field="joint")
-            if key == "JOINT" and not stack:
-                raise JaxlrlError(
-                    "JOINT outside a joint's braces (missing '{'?)", file=file, line=ln
-                )
-            parent = -1 if key == "ROOT" else stack[-1]
-            if parent == -2:
-                raise JaxlrlError("JOINT inside an End Site", file=file, line=ln)
-            if len(names) > MAX_BONES:
-                raise JaxlrlError(
-                    f"more than {MAX_BONES} joints below the root (the limit)", file=file, line=ln
-                )
-            names.append(t[1])
-            joint_lines.append(ln)
-            parents.append(parent)
-            offsets.append(None)
-            channels.append(())
-            pending = ("joint", len(names) - 1)
-        elif key == "End":
-            if len(t) != 2 or t[1] != "Site" or not stack:
-                raise JaxlrlError("expected 'End Site' inside a joint", file=file, line=ln)
-            pending = ("end", stack[-1])
-        elif key == "{":
-            if pending is None:
-                raise JaxlrlError("unexpected '{'", file=file, line=ln)
-            if pending[0] == "joint":
-                stack.append(pending[1])
-            else:
-                stack.append(-2)
-                current_end = [pending[1], None, ln]
-            pending = None
-        elif key == "}":
-            if not stack:
-                raise JaxlrlError("unbalanced '}'", file=file, line=ln)
-            top = stack.pop()
-            if top == -2:
-                if current_end[1] is None:
-                    raise JaxlrlError("End Site without OFFSET", file=file, line=ln)
-                ends.append((current_end[0], current_end[1]))
-            elif offsets[top] is None:
-                raise JaxlrlError(
-                    f"joint {names[top]!r} has no OFFSET", file=file, line=ln, field=names[top]
-                )
-            if not stack:
-                done = True
-                break
-        elif key == "OFFSET":
-            if not stack:
-                raise JaxlrlError("OFFSET outside a joint", file=file, line=ln)
-            if len(t) != 4:
-                raise JaxlrlError(
-                    f"expected 3 numbers after OFFSET, got {len(t) - 1}",
-                    file=file,
-                    line=ln,
-                    field="OFFSET",
-                )
-            v = tuple(_num(x, file=file, line=ln, field="OFFSET") for x in t[1:])
-            if max(abs(c) for c in v) > MAX_OFFSET:
-                raise JaxlrlError(
-                    f"OFFSET component {max(v, key=abs):g} is too large; expected at most "
-                    f"{MAX_OFFSET:g} in magnitude (a joint offset in the file's length unit)",
-                    file=file,
-                    line=ln,
-                    field="OFFSET",
-                )
-            if stack[-1] == -2:
-                current_end[1] = v
-            else:
-                offsets[stack[-1]] = v
-        elif key == "CHANNELS":
-            if not stack or stack[-1] == -2:
-                raise JaxlrlError("CHANNELS outside a joint", file=file, line=ln)
-            j = stack[-1]
-            try:
-                k = int(t[1])
-            except (IndexError, ValueError):
-                raise JaxlrlError(
-                    "expected 'CHANNELS <count> <names...>'", file=file, line=ln, field=names[j]
-                ) from None
-            cs = tuple(t[2:])
-            if len(cs) != k:
-                raise JaxlrlError(
-                    f"CHANNELS says {k} but lists {len(cs)}", file=file, line=ln, field=names[j]
-                )
-            bad = [c for c in cs if c not in _CHANNELS]
-            if bad:
-                raise JaxlrlError(
-                    f"unknown channel {bad[0]!r}; expected one of {', '.join(_CHANNELS)}",
-                    file=file,
-                    line=ln,
-                    field=names[j],
-                )
-            channels[j] = cs
-        else:
-            raise JaxlrlError(f"unexpected {key!r} in HIERARCHY", file=file, line=ln)
-    if not done:
-        raise JaxlrlError(
-            "truncated file: HIERARCHY not closed; expected '}' and a MOTION section",
+            f"truncated file: 'Frames: {n_frames}' but no frame rows",
             file=file,
             line=max(n, 1),
+            field="Frames",
         )
-    # MOTION
-    while i < n and not toks(i):
-        i += 1
-    if i >= n or toks(i)[0] != "MOTION":
+    if len(rows) != n_frames:
+        warnings.warn(frame_count_message(file, n_frames, len(rows)), BvhFrameCountWarning, 2)
+    missing = [h.names[j] for j, o in enumerate(h.offsets) if o is None]
+    if missing:
         raise JaxlrlError(
-            "truncated file: expected 'MOTION'", file=file, line=min(i + 1, max(n, 1))
+            f"joint {missing[0]!r} has no OFFSET (or its '{{' block is missing)",
+            file=file,
+            field=missing[0],
         )
-    i += 1
+    sk = BvhSkeleton(
+        names=tuple(h.names),
+        parents=tuple(h.parents),
+        offsets=np.asarray(h.offsets, dtype=np.float64),
+        channels=tuple(h.channels),
+        end_sites=tuple(h.ends),
+        lines=tuple(h.joint_lines),
+    )
+    poses = np.asarray(rows, dtype=np.float64).reshape(len(rows), C)
+    return sk, poses, 1.0 / dt
+
+
+def _keyword(lines: list[str], i: int, word: str, message: str, file: str) -> int:
+    """The index after the first non-blank line from ``i``, which must start with ``word``."""
+    n = len(lines)
+    while i < n and not lines[i].split():
+        i += 1
+    if i >= n or lines[i].split()[0] != word:
+        raise JaxlrlError(message, file=file, line=min(i + 1, max(n, 1)))
+    return i + 1
+
+
+class _Hierarchy:
+    """The ``HIERARCHY`` section as it is read, one keyword per method.
+
+    ``stack`` holds the open braces: a joint index, or -2 for an End Site; ``pending`` the
+    ``("joint", index)`` or ``("end", parent)`` awaiting its ``{``; ``current_end`` the open
+    End Site's ``[parent, offset, line]``.
+    """
+
+    def __init__(self, file: str):
+        self.file = file
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[tuple | None] = []
+        self.channels: list[tuple] = []
+        self.ends: list = []
+        self.joint_lines: list[int] = []
+        self.stack: list[int] = []
+        self.pending: tuple[str, int] | None = None
+        self.current_end: list | None = None
+
+    def read(self, lines: list[str], i: int) -> int:
+        """Read from line index ``i`` to the root's closing brace; returns the index after
+        it."""
+        keys = {
+            "ROOT": self.joint,
+            "JOINT": self.joint,
+            "End": self.end_site,
+            "{": self.open,
+            "OFFSET": self.offset,
+            "CHANNELS": self.channel_list,
+        }
+        n = len(lines)
+        while i < n:
+            t = lines[i].split()
+            ln = i + 1
+            i += 1
+            if not t:
+                continue
+            if t[0] == "}":
+                if self.close(ln):
+                    return i
+            elif t[0] in keys:
+                keys[t[0]](t, ln)
+            else:
+                raise JaxlrlError(f"unexpected {t[0]!r} in HIERARCHY", file=self.file, line=ln)
+        raise JaxlrlError(
+            "truncated file: HIERARCHY not closed; expected '}' and a MOTION section",
+            file=self.file,
+            line=max(n, 1),
+        )
+
+    def joint(self, t: list[str], ln: int) -> None:
+        key, file, stack = t[0], self.file, self.stack
+        if (key == "ROOT") != (not self.names and not stack):
+            raise JaxlrlError(
+                f"unexpected {key}; expected one ROOT then JOINTs inside it", file=file, line=ln
+            )
+        if len(t) != 2:
+            raise JaxlrlError(f"expected '{key} <name>'", file=file, line=ln, field="joint")
+        if key == "JOINT" and not stack:
+            raise JaxlrlError("JOINT outside a joint's braces (missing '{'?)", file=file, line=ln)
+        parent = -1 if key == "ROOT" else stack[-1]
+        if parent == -2:
+            raise JaxlrlError("JOINT inside an End Site", file=file, line=ln)
+        if len(self.names) > MAX_BONES:
+            raise JaxlrlError(
+                f"more than {MAX_BONES} joints below the root (the limit)", file=file, line=ln
+            )
+        self.names.append(t[1])
+        self.joint_lines.append(ln)
+        self.parents.append(parent)
+        self.offsets.append(None)
+        self.channels.append(())
+        self.pending = ("joint", len(self.names) - 1)
+
+    def end_site(self, t: list[str], ln: int) -> None:
+        if len(t) != 2 or t[1] != "Site" or not self.stack:
+            raise JaxlrlError("expected 'End Site' inside a joint", file=self.file, line=ln)
+        self.pending = ("end", self.stack[-1])
+
+    def open(self, t: list[str], ln: int) -> None:
+        if self.pending is None:
+            raise JaxlrlError("unexpected '{'", file=self.file, line=ln)
+        if self.pending[0] == "joint":
+            self.stack.append(self.pending[1])
+        else:
+            self.stack.append(-2)
+            self.current_end = [self.pending[1], None, ln]
+        self.pending = None
+
+    def close(self, ln: int) -> bool:
+        """A ``}``; true when it closes the root."""
+        if not self.stack:
+            raise JaxlrlError("unbalanced '}'", file=self.file, line=ln)
+        top = self.stack.pop()
+        if top == -2:
+            if self.current_end[1] is None:
+                raise JaxlrlError("End Site without OFFSET", file=self.file, line=ln)
+            self.ends.append((self.current_end[0], self.current_end[1]))
+        elif self.offsets[top] is None:
+            name = self.names[top]
+            raise JaxlrlError(f"joint {name!r} has no OFFSET", file=self.file, line=ln, field=name)
+        return not self.stack
+
+    def offset(self, t: list[str], ln: int) -> None:
+        file = self.file
+        if not self.stack:
+            raise JaxlrlError("OFFSET outside a joint", file=file, line=ln)
+        if len(t) != 4:
+            raise JaxlrlError(
+                f"expected 3 numbers after OFFSET, got {len(t) - 1}",
+                file=file,
+                line=ln,
+                field="OFFSET",
+            )
+        v = tuple(_num(x, file=file, line=ln, field="OFFSET") for x in t[1:])
+        if max(abs(c) for c in v) > MAX_OFFSET:
+            raise JaxlrlError(
+                f"OFFSET component {max(v, key=abs):g} is too large; expected at most "
+                f"{MAX_OFFSET:g} in magnitude (a joint offset in the file's length unit)",
+                file=file,
+                line=ln,
+                field="OFFSET",
+            )
+        if self.stack[-1] == -2:
+            self.current_end[1] = v
+        else:
+            self.offsets[self.stack[-1]] = v
+
+    def channel_list(self, t: list[str], ln: int) -> None:
+        file = self.file
+        if not self.stack or self.stack[-1] == -2:
+            raise JaxlrlError("CHANNELS outside a joint", file=file, line=ln)
+        j = self.stack[-1]
+        name = self.names[j]
+        try:
+            k = int(t[1])
+        except (IndexError, ValueError):
+            raise JaxlrlError(
+                "expected 'CHANNELS <count> <names...>'", file=file, line=ln, field=name
+            ) from None
+        cs = tuple(t[2:])
+        if len(cs) != k:
+            raise JaxlrlError(
+                f"CHANNELS says {k} but lists {len(cs)}", file=file, line=ln, field=name
+            )
+        bad = [c for c in cs if c not in _CHANNELS]
+        if bad:
+            raise JaxlrlError(
+                f"unknown channel {bad[0]!r}; expected one of {', '.join(_CHANNELS)}",
+                file=file,
+                line=ln,
+                field=name,
+            )
+        self.channels[j] = cs
+
+
+def _motion_header(lines: list[str], i: int, file: str) -> tuple[int, int, float]:
+    """``Frames:`` and ``Frame Time:`` from line index ``i``; returns ``(index after them,
+    declared frame count, frame time)``."""
+    n = len(lines)
     if i >= n or not lines[i].startswith("Frames:"):
         raise JaxlrlError("expected 'Frames: <count>'", file=file, line=min(i + 1, n))
     try:
@@ -419,10 +486,13 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
         raise JaxlrlError(
             "expected a positive frame time", file=file, line=i + 1, field="Frame Time"
         )
-    i += 1
-    C = sum(len(c) for c in channels)
+    return i + 1, n_frames, dt
+
+
+def _frame_rows(lines: list[str], i: int, C: int, file: str) -> list[list[float]]:
+    """The frame rows from line index ``i`` on (blank lines skipped), ``C`` values each."""
     rows = []
-    for k in range(i, n):
+    for k in range(i, len(lines)):
         t = lines[k].split()
         if not t:
             continue
@@ -434,32 +504,7 @@ def parse_bvh(text: str, file: str = "<bvh>") -> tuple[BvhSkeleton, np.ndarray, 
                 field=f"frame {len(rows)}",
             )
         rows.append([_num(x, file=file, line=k + 1, field=f"frame {len(rows)}") for x in t])
-    if not rows:
-        raise JaxlrlError(
-            f"truncated file: 'Frames: {n_frames}' but no frame rows",
-            file=file,
-            line=max(n, 1),
-            field="Frames",
-        )
-    if len(rows) != n_frames:
-        warnings.warn(frame_count_message(file, n_frames, len(rows)), BvhFrameCountWarning, 2)
-    missing = [names[j] for j, o in enumerate(offsets) if o is None]
-    if missing:
-        raise JaxlrlError(
-            f"joint {missing[0]!r} has no OFFSET (or its '{{' block is missing)",
-            file=file,
-            field=missing[0],
-        )
-    sk = BvhSkeleton(
-        names=tuple(names),
-        parents=tuple(parents),
-        offsets=np.asarray(offsets, dtype=np.float64),
-        channels=tuple(channels),
-        end_sites=tuple(ends),
-        lines=tuple(joint_lines),
-    )
-    poses = np.asarray(rows, dtype=np.float64).reshape(len(rows), C)
-    return sk, poses, 1.0 / dt
+    return rows
 
 
 # ---- BVH as fitting input ---------------------------------------------------------------
@@ -589,45 +634,14 @@ def load_bvh_rig(
     """
     path = Path(path)
     file = str(path)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", BvhFrameCountWarning)
-        bsk, poses, fps = load_bvh(path)
-    notes = []
-    for w in caught:
-        warnings.warn(w.message, w.category, 2)
-        if issubclass(w.category, BvhFrameCountWarning):
-            notes.append(f"warning: {w.message}")
+    bsk, poses, fps, notes = _read_noting_warnings(path)
     sk = skeleton_from_bvh(bsk, length_unit=1.0, unit="", unit_source="", name=path.stem, file=file)
-    try:
-        if effector is not None:
-            left = find_joint(sk, [effector])
-            if left is None:
-                joints = ", ".join(joint_choices(sk))
-                raise JaxlrlError(
-                    f"no joint named {effector!r}; the file's joints and End Sites (<joint>@end) "
-                    f"are {joints}",
-                    file=file,
-                    field="--effector",
-                )
-            right = mirror_name(left, sk.joint_names)
-            if right == left:
-                right = effector_joint(sk, "right")
-            sk = dataclasses.replace(sk, effectors=(left, right))
-            how = "declared (--effector)"
-        else:
-            sk = dataclasses.replace(
-                sk, effectors=(effector_joint(sk, "left"), effector_joint(sk, "right"))
-            )
-            how = "found by name"
-        notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
+    with in_file(file):
+        sk = _with_effectors(sk, effector, file, notes)
         up_d, fwd_d = rest_axes(sk)
         up_v = snap(up_d) if up is None else axis_vector(up, field="--up")
         fwd_v = snap(fwd_d) if facing is None else axis_vector(facing, field="--facing")
         A = upright(up_v, fwd_v)
-    except JaxlrlError as err:
-        if err.file is None:
-            raise JaxlrlError(err.message, file=file, field=err.field) from None
-        raise
     said = {True: "declared", False: "detected from the rest pose"}
     notes.append(
         f"up {axis_name(up_v)} ({said[up is not None]}: root to shoulders), facing "
@@ -642,6 +656,56 @@ def load_bvh_rig(
         root_position=tuple(float(v) for v in A @ np.asarray(sk.root_position)),
     )
     height = standing_height(sk, up_v)
+    unit, source = _length_unit(height, units, file)
+    sk = dataclasses.replace(sk, length_unit=BVH_UNITS[unit], unit=unit, unit_source=source)
+    notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
+    poses = turn_root(sk, poses, inverse=False)
+    return BvhTake(sk, poses, float(fps), tuple(notes))
+
+
+def _read_noting_warnings(path: Path) -> tuple[BvhSkeleton, np.ndarray, float, list[str]]:
+    """:func:`load_bvh`, its frame-count warnings passed on and also returned as notes."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BvhFrameCountWarning)
+        bsk, poses, fps = load_bvh(path)
+    notes = []
+    for w in caught:
+        warnings.warn(w.message, w.category, 3)
+        if issubclass(w.category, BvhFrameCountWarning):
+            notes.append(f"warning: {w.message}")
+    return bsk, poses, fps, notes
+
+
+def _with_effectors(sk: Skeleton, effector: str | None, file: str, notes: list[str]) -> Skeleton:
+    """``sk`` with its (left, right) fists: ``effector`` and its mirror name, or found by
+    name; the choice appended to ``notes``."""
+    if effector is not None:
+        left = find_joint(sk, [effector])
+        if left is None:
+            joints = ", ".join(joint_choices(sk))
+            raise JaxlrlError(
+                f"no joint named {effector!r}; the file's joints and End Sites (<joint>@end) "
+                f"are {joints}",
+                file=file,
+                field="--effector",
+            )
+        right = mirror_name(left, sk.joint_names)
+        if right == left:
+            right = effector_joint(sk, "right")
+        sk = dataclasses.replace(sk, effectors=(left, right))
+        how = "declared (--effector)"
+    else:
+        sk = dataclasses.replace(
+            sk, effectors=(effector_joint(sk, "left"), effector_joint(sk, "right"))
+        )
+        how = "found by name"
+    notes.append(f"effector: left {sk.effectors[0]}, right {sk.effectors[1]} ({how})")
+    return sk
+
+
+def _length_unit(height: float, units: str | None, file: str) -> tuple[str, str]:
+    """``(unit, how it was chosen)``: ``units`` as declared, else inferred from the rest
+    pose's standing ``height`` (file units)."""
     if units is None:
         unit = infer_unit(height)
         if unit is None:
@@ -651,14 +715,7 @@ def load_bvh_rig(
                 file=file,
                 field="--units",
             )
-        source = f"inferred from the standing height {height:.4g} {unit}; --units overrides"
-    else:
-        if units not in BVH_UNITS:
-            raise JaxlrlError(
-                f"expected one of {', '.join(BVH_UNITS)}, got {units!r}", field="--units"
-            )
-        unit, source = units, "declared (--units)"
-    sk = dataclasses.replace(sk, length_unit=BVH_UNITS[unit], unit=unit, unit_source=source)
-    notes.append(f"unit: {unit} ({source}); standing height {sk.to_metres(height):.3f} m")
-    poses = turn_root(sk, poses, inverse=False)
-    return BvhTake(sk, poses, float(fps), tuple(notes))
+        return unit, f"inferred from the standing height {height:.4g} {unit}; --units overrides"
+    if units not in BVH_UNITS:
+        raise JaxlrlError(f"expected one of {', '.join(BVH_UNITS)}, got {units!r}", field="--units")
+    return units, "declared (--units)"

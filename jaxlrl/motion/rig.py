@@ -111,24 +111,10 @@ def skeleton_from_bvh(
     """
     names = bvh.names
     lines = getattr(bvh, "lines", ()) or (None,) * len(names)
-    if len(set(names)) != len(names):
-        dup = next(n for n in names if names.count(n) > 1)
-        raise JaxlrlError(f"joint name {dup!r} is used twice", file=file, field=dup)
-    clash = [n for n in names[1:] if "@" in n or n == "root"]
-    if clash:
-        raise JaxlrlError(
-            f"joint name {clash[0]!r}: '@' and 'root' are reserved", file=file, field=clash[0]
-        )
+    _check_bvh_names(names, file)
     rc = bvh.channels[0]
-    if (
-        sorted(c for c in rc if c.endswith("position"))
-        != [
-            "Xposition",
-            "Yposition",
-            "Zposition",
-        ]
-        or len([c for c in rc if c.endswith("rotation")]) != 3
-    ):
+    root_pos = sorted(c for c in rc if c.endswith("position"))
+    if root_pos != ["Xposition", "Yposition", "Zposition"] or _n_rotations(rc) != 3:
         raise JaxlrlError(
             f"root {names[0]!r} has channels {' '.join(rc) or '(none)'}; expected 3 position "
             "and 3 rotation channels",
@@ -137,65 +123,14 @@ def skeleton_from_bvh(
             field=names[0],
         )
     bones: list[Bone] = []
-    inf = (-math.inf, math.inf)
-
-    def joint_name(j: int) -> str:
-        return "root" if j == 0 else names[j]
-
-    def fixed_bone(name: str, parent: str, off, kind: str) -> Bone:
-        """A dof-less bone along the rest vector ``off`` (a joint's OFFSET or an End Site)."""
-        off = np.asarray(off, np.float64)
-        length = float(np.linalg.norm(off))
-        return Bone(
-            id=len(bones) + 1,
-            name=name,
-            parent=parent,
-            direction=tuple(float(v) for v in (off / length if length > 0 else off)),
-            length=length,
-            axis=(0.0, 0.0, 0.0),
-            axis_order="XYZ",
-            dofs=(),
-            limits=(),
-            kind=kind,
-        )
-
     for j in range(1, len(names)):
-        cs = bvh.channels[j]
-        pos = [c for c in cs if c.endswith("position")]
-        if pos:
-            raise JaxlrlError(
-                f"joint {names[j]!r} has position channels ({' '.join(pos)}); only the root "
-                "may translate",
-                file=file,
-                line=lines[j],
-                field=names[j],
-            )
-        bones.append(
-            fixed_bone(f"{names[j]}@offset", joint_name(bvh.parents[j]), bvh.offsets[j], "offset")
-        )
-        dofs = _dofs(cs)
-        bones.append(
-            Bone(
-                id=len(bones) + 1,
-                name=names[j],
-                parent=f"{names[j]}@offset",
-                direction=(0.0, 0.0, 0.0),
-                length=0.0,
-                axis=(0.0, 0.0, 0.0),
-                axis_order="XYZ",
-                dofs=dofs,
-                limits=(inf,) * len(dofs),
-                rot_order=_rot_order(cs),
-                kind="joint",
-            )
-        )
+        bones += _joint_bones(bvh, j, len(bones) + 1, file=file, line=lines[j])
     seen: dict[int, int] = {}
     for p, off in bvh.end_sites:
         k = seen.get(p, 0)
         seen[p] = k + 1
-        bones.append(
-            fixed_bone(f"{names[p]}@end" + (str(k) if k else ""), joint_name(p), off, "end")
-        )
+        end = f"{names[p]}@end" + (str(k) if k else "")
+        bones.append(_fixed_bone(len(bones) + 1, end, _joint_name(names, p), off, "end"))
     return Skeleton(
         name=name,
         length_unit=float(length_unit),
@@ -210,6 +145,76 @@ def skeleton_from_bvh(
         unit_source=unit_source,
         root_name=names[0],
     )
+
+
+def _n_rotations(channels) -> int:
+    return len([c for c in channels if c.endswith("rotation")])
+
+
+def _check_bvh_names(names, file: str | None) -> None:
+    """Joint names are distinct and avoid the reserved ``@`` and ``root``."""
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise JaxlrlError(f"joint name {dup!r} is used twice", file=file, field=dup)
+    clash = [n for n in names[1:] if "@" in n or n == "root"]
+    if clash:
+        raise JaxlrlError(
+            f"joint name {clash[0]!r}: '@' and 'root' are reserved", file=file, field=clash[0]
+        )
+
+
+def _joint_name(names, j: int) -> str:
+    return "root" if j == 0 else names[j]
+
+
+def _fixed_bone(bone_id: int, name: str, parent: str, off, kind: str) -> Bone:
+    """A dof-less bone along the rest vector ``off`` (a joint's OFFSET or an End Site)."""
+    off = np.asarray(off, np.float64)
+    length = float(np.linalg.norm(off))
+    return Bone(
+        id=bone_id,
+        name=name,
+        parent=parent,
+        direction=tuple(float(v) for v in (off / length if length > 0 else off)),
+        length=length,
+        axis=(0.0, 0.0, 0.0),
+        axis_order="XYZ",
+        dofs=(),
+        limits=(),
+        kind=kind,
+    )
+
+
+def _joint_bones(bvh, j: int, first_id: int, *, file: str | None, line) -> list[Bone]:
+    """BVH joint ``j`` (not the root) as two bones: its ``OFFSET`` (dof-less, ids from
+    ``first_id``) and a zero-length bone carrying its rotation channels."""
+    names, cs = bvh.names, bvh.channels[j]
+    pos = [c for c in cs if c.endswith("position")]
+    if pos:
+        raise JaxlrlError(
+            f"joint {names[j]!r} has position channels ({' '.join(pos)}); only the root "
+            "may translate",
+            file=file,
+            line=line,
+            field=names[j],
+        )
+    parent = _joint_name(names, bvh.parents[j])
+    offset = _fixed_bone(first_id, f"{names[j]}@offset", parent, bvh.offsets[j], "offset")
+    dofs = _dofs(cs)
+    rotation = Bone(
+        id=first_id + 1,
+        name=names[j],
+        parent=f"{names[j]}@offset",
+        direction=(0.0, 0.0, 0.0),
+        length=0.0,
+        axis=(0.0, 0.0, 0.0),
+        axis_order="XYZ",
+        dofs=dofs,
+        limits=((-math.inf, math.inf),) * len(dofs),
+        rot_order=_rot_order(cs),
+        kind="joint",
+    )
+    return [offset, rotation]
 
 
 # ---- joints by name ---------------------------------------------------------------------

@@ -254,16 +254,20 @@ def segment_report(
                 continue
             cand.append(t)
             seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), True, ""))
-            h_t = float(hgt[t])
             crouch = pelvis[t] < pelvis_med * (1 - cfg.crouch_drop)
-            if h_t < cfg.low_max or (crouch and h_t < cfg.high_min):
-                height = "low"
-            elif h_t > cfg.high_min:
-                height = "high"
-            else:
-                height = "middle"
+            height = _height_class(float(hgt[t]), bool(crouch), cfg)
             found.append(Punch(side, height, start, end, take, t))
     return sorted(found, key=lambda p: p.peak), sorted(seen, key=lambda c: c.peak)
+
+
+def _height_class(h_t: float, crouch: bool, cfg: SegmentConfig) -> str:
+    """A punch's height label from the fist height at the strike ``h_t`` (a crouched
+    pelvis makes a middle punch low)."""
+    if h_t < cfg.low_max or (crouch and h_t < cfg.high_min):
+        return "low"
+    if h_t > cfg.high_min:
+        return "high"
+    return "middle"
 
 
 def count_punches(punches: Sequence[Punch]) -> dict[str, dict[str, int]]:

@@ -289,28 +289,31 @@ def mirror_name(name: str, names) -> str:
     names = set(names)
     head, _, base = name.rpartition(":")
     pre = head + ":" if head else ""
-    cands = []
-    for a, b in (("Left", "Right"), ("left", "right"), ("LEFT", "RIGHT")):
-        if a in base:
-            cands.append(base.replace(a, b))
-        if b in base:
-            cands.append(base.replace(b, a))
-    for a, b in (("_l", "_r"), ("_L", "_R"), (".L", ".R"), (".l", ".r")):
-        if base.endswith(a):
-            cands.append(base[: -len(a)] + b)
-        if base.endswith(b):
-            cands.append(base[: -len(b)] + a)
-    for a, b in (("L_", "R_"), ("l_", "r_")):
-        if base.startswith(a):
-            cands.append(b + base[len(a) :])
-        if base.startswith(b):
-            cands.append(a + base[len(b) :])
-    if base[:1] in ("l", "r"):
-        cands.append(("r" if base[0] == "l" else "l") + base[1:])
-    for c in cands:
+    for c in _mirror_candidates(base):
         if pre + c in names and pre + c != name:
             return pre + c
     return name
+
+
+def _mirror_candidates(base: str) -> list[str]:
+    """The other side's names of ``base`` (no namespace), in the order :func:`mirror_name`
+    tries them."""
+    cands = []
+    for a, b in (("Left", "Right"), ("left", "right"), ("LEFT", "RIGHT")):
+        for x, y in ((a, b), (b, a)):
+            if x in base:
+                cands.append(base.replace(x, y))
+    for a, b in (("_l", "_r"), ("_L", "_R"), (".L", ".R"), (".l", ".r")):
+        for x, y in ((a, b), (b, a)):
+            if base.endswith(x):
+                cands.append(base[: -len(x)] + y)
+    for a, b in (("L_", "R_"), ("l_", "r_")):
+        for x, y in ((a, b), (b, a)):
+            if base.startswith(x):
+                cands.append(y + base[len(x) :])
+    if base[:1] in ("l", "r"):
+        cands.append(("r" if base[0] == "l" else "l") + base[1:])
+    return cands
 
 
 def lateral_axis(skeleton: Skeleton) -> int:
