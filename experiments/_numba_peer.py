@@ -104,30 +104,11 @@ def _one(
             step = alpha * delta
             decay = zero if end else gl
             if dense:
-                if replacing:
-                    et[s, a] = np.float32(1.0)
-                else:
-                    et[s, a] += np.float32(1.0)
-                for i in range(S):
-                    for j in range(A):
-                        Q[i, j] += step * et[i, j]
-                        et[i, j] *= decay
+                _dense_update(Q, et, s, a, step, decay, replacing)
             else:
-                if replacing:
-                    for k in range(K):
-                        if bs[k] == s and ba[k] == a:
-                            be[k] = zero
-                bs[ptr], ba[ptr], be[ptr] = s, a, np.float32(1.0)
-                n = min(n + 1, K)
-                if live_only and n < K:
-                    for k in range(ptr - n + 1, ptr + 1):
-                        Q[bs[k], ba[k]] += step * be[k]
-                        be[k] *= decay
-                else:
-                    for k in range(K):
-                        Q[bs[k], ba[k]] += step * be[k]
-                        be[k] *= decay
-                ptr = (ptr + 1) % K
+                ptr, n = _buffer_update(
+                    Q, bs, ba, be, ptr, n, s, a, step, decay, replacing, live_only
+                )
             ret += r
             if end:
                 steps[b, ep], returns[b, ep] = t + 1, ret
@@ -135,7 +116,50 @@ def _one(
                 a = _egreedy(Q, start, w1, nxt)
                 break
             s, a = s2, a2
-    # greedy path (ties: lowest action), at most max_steps moves
+    s, done = _greedy_end(Q, next_state, reward, terminal, blocked, penalty, start, max_steps)
+    success[b] = done and targets[ti, s]
+
+
+@numba.njit(inline="always", cache=True)
+def _dense_update(Q, et, s, a, step, decay, replacing):
+    """SARSA(λ) on a dense [S, A] trace: mark (s, a), update every entry, decay."""
+    S, A = Q.shape
+    if replacing:
+        et[s, a] = np.float32(1.0)
+    else:
+        et[s, a] += np.float32(1.0)
+    for i in range(S):
+        for j in range(A):
+            Q[i, j] += step * et[i, j]
+            et[i, j] *= decay
+
+
+@numba.njit(inline="always", cache=True)
+def _buffer_update(Q, bs, ba, be, ptr, n, s, a, step, decay, replacing, live_only):
+    """SARSA(λ) on a ring buffer of the last K visits; returns the new (ptr, n)."""
+    K = bs.shape[0]
+    if replacing:
+        for k in range(K):
+            if bs[k] == s and ba[k] == a:
+                be[k] = np.float32(0.0)
+    bs[ptr], ba[ptr], be[ptr] = s, a, np.float32(1.0)
+    n = min(n + 1, K)
+    if live_only and n < K:
+        for k in range(ptr - n + 1, ptr + 1):
+            Q[bs[k], ba[k]] += step * be[k]
+            be[k] *= decay
+    else:
+        for k in range(K):
+            Q[bs[k], ba[k]] += step * be[k]
+            be[k] *= decay
+    return (ptr + 1) % K, n
+
+
+@numba.njit(inline="always", cache=True)
+def _greedy_end(Q, next_state, reward, terminal, blocked, penalty, start, max_steps):
+    """The greedy path's last state and whether it ended (ties: lowest action), at most
+    max_steps moves."""
+    A = Q.shape[1]
     s, done = start, terminal[start]
     for _ in range(max_steps):
         if done:
@@ -145,7 +169,7 @@ def _one(
             if Q[s, j] > Q[s, best]:
                 best = j
         s, _, done = _move(next_state, reward, terminal, blocked, penalty, s, best)
-    success[b] = done and targets[ti, s]
+    return s, done
 
 
 def _make(parallel):

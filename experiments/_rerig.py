@@ -90,6 +90,17 @@ def write_rerigged_bvh(
     ang = np.rad2deg(Rotation.from_matrix(L.reshape(-1, 3, 3)).as_euler(ext)).reshape(N, J, 3)
     in_file = np.unwrap(ang[..., ::-1], period=360.0, axis=0)
     rot_channels = " ".join(f"{a}rotation" for a in order)
+    out, walk = _hierarchy(sk, offsets * k, root_position * k, names_map, rot_channels)
+    trans = poses[:, tab.trans_idx] @ B.T * k
+    rows = np.concatenate([trans, in_file[:, walk].reshape(N, -1)], axis=1)
+    out += ["MOTION", f"Frames: {N + header_offset}", f"Frame Time: {step / fps:.10g}"]
+    out += [_fmt(r) for r in rows]
+    path.write_text("\n".join(out) + "\n")
+    return poses
+
+
+def _hierarchy(sk, offsets, root_position, names_map, rot_channels) -> tuple[list[str], list]:
+    """The HIERARCHY lines of the re-rig (offsets in its unit) and the joints in file order."""
     joint_names, parents = sk.joint_names, sk.parents
     kids: dict[int, list[int]] = {}
     for j, p in enumerate(parents):
@@ -104,7 +115,7 @@ def write_rerigged_bvh(
                 out += [
                     f"{ind}\tEnd Site",
                     f"{ind}\t{{",
-                    f"{ind}\t\tOFFSET {_fmt(offsets[j] * k)}",
+                    f"{ind}\t\tOFFSET {_fmt(offsets[j])}",
                     f"{ind}\t}}",
                 ]
             out.append(ind + "}")
@@ -114,21 +125,16 @@ def write_rerigged_bvh(
             out += [
                 f"ROOT {names_map['root']}",
                 "{",
-                f"\tOFFSET {_fmt(root_position * k)}",
+                f"\tOFFSET {_fmt(root_position)}",
                 f"\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}",
             ]
         else:
             out += [
                 f"{ind}JOINT {names_map[joint_names[j]]}",
                 ind + "{",
-                f"{ind}\tOFFSET {_fmt(offsets[parents[j]] * k)}",
+                f"{ind}\tOFFSET {_fmt(offsets[parents[j]])}",
                 f"{ind}\tCHANNELS 3 {rot_channels}",
             ]
         stack.append((j, depth, True))
         stack.extend((c, depth + 1, False) for c in reversed(kids.get(j, [])))
-    trans = poses[:, tab.trans_idx] @ B.T * k
-    rows = np.concatenate([trans, in_file[:, walk].reshape(N, -1)], axis=1)
-    out += ["MOTION", f"Frames: {N + header_offset}", f"Frame Time: {step / fps:.10g}"]
-    out += [_fmt(r) for r in rows]
-    path.write_text("\n".join(out) + "\n")
-    return poses
+    return out, walk

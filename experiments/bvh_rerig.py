@@ -84,22 +84,7 @@ def main_() -> None:
     out: dict = {"rig": "mixamorig names, cm, Zrotation Xrotation Yrotation, 60 fps"}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        bvhs = []
-        out["takes"] = {}
-        for t in TAKES:
-            Y = motion.load_amc(d / f"{t}.amc", sk)
-            bvh = tmp / f"{t}.bvh"
-            Y60 = write_rerigged_bvh(bvh, sk, Y)
-            bvhs.append(str(bvh))
-            ref, _ = inspect_motion(str(d / "13.asf"), [str(d / f"{t}.amc")])
-            got, rig = inspect_motion(bvh=[str(bvh)])
-            out["takes"][t] = {
-                "frames_asf": ref["frames"][t],
-                "frames_bvh": got["frames"][t],
-                "fk_max_error_cm": _fk_error(sk, Y60, bvh),
-                **_compare(ref["punches"], got["punches"]),
-            }
-        out["notes"] = got["notes"]
+        out["takes"], bvhs, out["notes"] = _takes(d, sk, tmp)
         if not args.quick:
             iters = args.iters or DEFAULT_ITERS
             t0 = time.perf_counter()
@@ -108,38 +93,7 @@ def main_() -> None:
                 k: fit[k] for k in ("objective", "n", "d", "rmse", "trustworthiness", "continuity")
             }
             out["fit"].update(iters=iters, wall_s=time.perf_counter() - t0)
-            tasks = Path(__file__).resolve().parent / "tasks" / "paper.toml"
-            run = tmp / "run"
-            _cli("plan", "--model", str(tmp / "fit"), "--tasks", str(tasks), "--out", str(run),
-                 "--no-animate")  # fmt: skip
-            s = json.loads((run / "summary.json").read_text())
-            out["plan"] = {
-                "tasks": [
-                    {
-                        k: r[k]
-                        for k in (
-                            "name",
-                            "success_rate",
-                            "return_ratio",
-                            "optimal_return",
-                            "path_length",
-                        )
-                    }
-                    for r in s["tasks"]
-                ],
-                "exports": s["exports"],
-            }
-            src, _, _ = motion.load_bvh(bvhs[0])
-            rig = motion.load_bvh_rig(bvhs[0]).skeleton
-            err = 0.0
-            for e in s["exports"]:
-                back, P, _ = motion.load_bvh(run / e)
-                assert back.names == src.names and back.channels == src.channels
-                X = motion.fk_numpy(rig, P)
-                idx = [0] + [rig.joint_names.index(n) for n in back.names[1:]]
-                err = max(err, float(np.abs(back.positions(P)[:, : len(idx)] - X[:, idx]).max()))
-            out["plan"]["export_same_hierarchy"] = True
-            out["plan"]["export_fk_max_error_cm"] = err
+            out["plan"] = _plan(tmp, bvhs)
     write_json(Path(args.out if args.out else RESULTS) / "bvh_rerig.json", out)
     for t, r in out["takes"].items():
         print(
@@ -147,6 +101,50 @@ def main_() -> None:
             f"{r['same_hands']}, labels {r['same_height_label']}/{r['punches_asf']}, "
             f"frame shift {r['max_frame_shift_60fps']}, FK error {r['fk_max_error_cm']:.2g} cm"
         )
+
+
+def _takes(d: Path, sk, tmp: Path) -> tuple[dict, list[str], list]:
+    """Each take re-rigged into ``tmp`` and inspected both ways: ``(per-take comparison,
+    the BVH files, the last BVH reading's notes)``."""
+    takes, bvhs = {}, []
+    for t in TAKES:
+        Y = motion.load_amc(d / f"{t}.amc", sk)
+        bvh = tmp / f"{t}.bvh"
+        Y60 = write_rerigged_bvh(bvh, sk, Y)
+        bvhs.append(str(bvh))
+        ref, _ = inspect_motion(str(d / "13.asf"), [str(d / f"{t}.amc")])
+        got, _ = inspect_motion(bvh=[str(bvh)])
+        takes[t] = {
+            "frames_asf": ref["frames"][t],
+            "frames_bvh": got["frames"][t],
+            "fk_max_error_cm": _fk_error(sk, Y60, bvh),
+            **_compare(ref["punches"], got["punches"]),
+        }
+    return takes, bvhs, got["notes"]
+
+
+def _plan(tmp: Path, bvhs: list[str]) -> dict:
+    """``jaxlrl plan`` on the fit in ``tmp/fit``: per task its outcome, and the exports'
+    hierarchy and FK error against the source rig."""
+    tasks = Path(__file__).resolve().parent / "tasks" / "paper.toml"
+    run = tmp / "run"
+    _cli("plan", "--model", str(tmp / "fit"), "--tasks", str(tasks), "--out", str(run),
+         "--no-animate")  # fmt: skip
+    s = json.loads((run / "summary.json").read_text())
+    keys = ("name", "success_rate", "return_ratio", "optimal_return", "path_length")
+    out = {"tasks": [{k: r[k] for k in keys} for r in s["tasks"]], "exports": s["exports"]}
+    src, _, _ = motion.load_bvh(bvhs[0])
+    rig = motion.load_bvh_rig(bvhs[0]).skeleton
+    err = 0.0
+    for e in s["exports"]:
+        back, P, _ = motion.load_bvh(run / e)
+        assert back.names == src.names and back.channels == src.channels
+        X = motion.fk_numpy(rig, P)
+        idx = [0] + [rig.joint_names.index(n) for n in back.names[1:]]
+        err = max(err, float(np.abs(back.positions(P)[:, : len(idx)] - X[:, idx]).max()))
+    out["export_same_hierarchy"] = True
+    out["export_fk_max_error_cm"] = err
+    return out
 
 
 if __name__ == "__main__":

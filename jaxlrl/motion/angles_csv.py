@@ -74,6 +74,7 @@ def _columns(header: list[str], skeleton: Skeleton, file: str, ln: int) -> np.nd
             file=file,
             line=ln,
             column=1,
+            field="header",
         )
     seen: dict[str, int] = {}
     for col, name in enumerate(header, 1):

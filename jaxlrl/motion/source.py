@@ -1,7 +1,8 @@
 """Where motion data comes from: one :class:`DataSource` value and one :func:`load_dataset`.
 
-A source is the embedded generator, ASF/AMC takes or BVH takes (with the rig options a BVH
-needs: unit, effector, up and facing axes). :func:`load_takes` reads a file source's
+A source is the embedded generator, the takes of an ASF skeleton (AMC files, or joint-angle
+CSV files: :data:`TAKE_READERS` picks the reader by suffix) or BVH takes (with the rig
+options a BVH needs: unit, effector, up and facing axes). :func:`load_takes` reads a file source's
 continuous takes (what ``jaxlrl inspect`` shows); :func:`load_dataset` segments them into
 punches (:func:`~jaxlrl.motion.segment.punches_dataset`) or runs the generator. ``fit``,
 ``plan``, ``demo`` and ``inspect`` all read data through here, so a new input format is one
@@ -19,8 +20,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxlrl.errors import JaxlrlError
+from jaxlrl.errors import JaxlrlError, in_file
 from jaxlrl.motion.amc import load_amc
+from jaxlrl.motion.angles_csv import load_angles_csv
 from jaxlrl.motion.asf import load_asf
 from jaxlrl.motion.bvh import load_bvh_rig
 from jaxlrl.motion.dataset import Dataset
@@ -53,7 +55,8 @@ class DataSource:
     Attributes:
       kind: ``"embedded"`` (the procedural generator), ``"asf_amc"`` or ``"bvh"``.
       asf: the ASF skeleton (``asf_amc``).
-      amc: AMC takes (``asf_amc``), at ``amc_fps``.
+      amc: the skeleton's takes (``asf_amc``), at ``amc_fps``: AMC files, or joint-angle
+        CSV files (suffix ``.csv``; :mod:`jaxlrl.motion.angles_csv`).
       bvh: BVH takes of one rig (``bvh``); each file's ``Frame Time`` gives its rate.
       amc_fps: frame rate of the AMC takes.
       units, effector, up, facing: BVH rig options (:func:`~jaxlrl.motion.load_bvh_rig`;
@@ -101,6 +104,20 @@ class DataSource:
             )
         if self.kind == "bvh" and not self.bvh:
             raise JaxlrlError("a BVH source needs at least one BVH file", field="data.bvh")
+        self._check_rig()
+        for name in ("amc_fps", "scale", "speed", "fps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise JaxlrlError(f"expected a positive number, got {v!r}", field=f"data.{name}")
+            if v <= 0:
+                raise JaxlrlError(f"expected a positive number, got {v!r}", field=f"data.{name}")
+        for name in ("variations", "frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise JaxlrlError(f"expected a positive integer, got {v!r}", field=f"data.{name}")
+
+    def _check_rig(self) -> None:
+        """The BVH rig options: only on a BVH source, each one of its choices."""
         rig = {"units": self.units, "effector": self.effector, "up": self.up}
         rig["facing"] = self.facing
         if self.kind != "bvh" and any(v is not None for v in rig.values()):
@@ -116,16 +133,6 @@ class DataSource:
                 raise JaxlrlError(
                     f"expected one of {', '.join(AXES)}, got {v!r}", field=f"data.{name}"
                 )
-        for name in ("amc_fps", "scale", "speed", "fps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise JaxlrlError(f"expected a positive number, got {v!r}", field=f"data.{name}")
-            if v <= 0:
-                raise JaxlrlError(f"expected a positive number, got {v!r}", field=f"data.{name}")
-        for name in ("variations", "frames"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise JaxlrlError(f"expected a positive integer, got {v!r}", field=f"data.{name}")
 
     # ---- serialisation ------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -157,12 +164,8 @@ class DataSource:
                         "expected a list of file names", file=file, field=f"data.{key}"
                     )
                 d[key] = tuple(d[key])
-        try:
+        with in_file(file):
             return cls(**d)
-        except JaxlrlError as err:
-            if file is not None and err.file is None:
-                raise JaxlrlError(err.message, file=file, field=err.field) from None
-            raise
 
     @property
     def files(self) -> tuple[str, ...]:
@@ -184,6 +187,15 @@ class Takes(NamedTuple):
     notes: tuple[str, ...]
 
 
+#: Readers of an ASF skeleton's takes by file suffix (lower case); any other suffix: AMC.
+TAKE_READERS = {".csv": load_angles_csv}
+
+
+def _take_reader(path: str):
+    """The reader of one take of an ``asf_amc`` source, chosen by its file's suffix."""
+    return TAKE_READERS.get(Path(path).suffix.lower(), load_amc)
+
+
 def _exists(paths: Sequence[str], field: str) -> None:
     for f in paths:
         if not Path(f).is_file():
@@ -201,7 +213,8 @@ def load_takes(source: DataSource) -> Takes:
         _exists([source.asf, *source.amc], "--asf/--amc")
         sk = load_asf(source.asf)
         takes = [
-            (Path(p).stem, unwrap_root(sk, load_amc(p, sk)), source.amc_fps) for p in source.amc
+            (Path(p).stem, unwrap_root(sk, _take_reader(p)(p, sk)), source.amc_fps)
+            for p in source.amc
         ]
         return Takes(sk, takes, ())
     if source.kind != "bvh":
