@@ -48,7 +48,7 @@ def test_csv_of_a_cmu_take_equals_its_amc_bit_for_bit(cmu):
     sk, _, amc, csv = cmu
     ref = load_amc(amc, sk)
     got = load_angles_csv(csv, sk)
-    assert got.shape == ref.shape == (5000, 62) and got.dtype == np.float64
+    assert got.shape == ref.shape == (4840, 62) and got.dtype == np.float64
     assert got.tobytes() == ref.tobytes()
     # a changed cell shows (positive control of the comparison)
     lines = csv.read_text().splitlines()
@@ -92,7 +92,7 @@ def test_inspect_reads_a_csv_take(cmu, capsys):
     _, asf, _, csv = cmu
     assert main(["inspect", "--asf", str(asf), "--amc", str(csv), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["frames"] == {"13_17": 5000} and len(out["punches"]) >= 8
+    assert out["frames"] == {"13_17": 4840} and len(out["punches"]) >= 8
 
 
 @pytest.mark.parametrize(

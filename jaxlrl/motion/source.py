@@ -6,7 +6,8 @@ options a BVH needs: unit, effector, up and facing axes). :func:`load_takes` rea
 continuous takes (what ``jaxlrl inspect`` shows); :func:`load_dataset` segments them into
 punches (:func:`~jaxlrl.motion.segment.punches_dataset`) or runs the generator. ``fit``,
 ``plan``, ``demo`` and ``inspect`` all read data through here, so a new input format is one
-loader here and its parser module.
+loader here (a new take format of an ASF skeleton: one entry of :data:`TAKE_READERS`) and its
+parser module.
 """
 
 from __future__ import annotations
