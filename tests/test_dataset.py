@@ -57,3 +57,21 @@ def test_bad_sequences(ds):
     bad[1, 7] = np.nan
     with pytest.raises(JaxlrlError, match="NaN"):
         Dataset.from_sequences(ds.skeleton, [bad], fps=30.0, labels=[{}])
+
+
+@pytest.mark.parametrize(
+    ("damage", "field"),
+    [
+        (lambda m: m.pop("fps"), "dataset.fps"),
+        (lambda m: m["skeleton"].pop("bones"), "dataset.bones"),
+        (lambda m: m.update(labels=7), "dataset"),
+        (lambda m: m.update(guard_frame="x"), "dataset"),
+    ],
+)
+def test_damaged_meta_is_a_named_error(ds, damage, field):
+    meta = json.loads(json.dumps(ds.meta_dict()))
+    Dataset.from_parts(ds.arrays(), meta)  # positive control: the undamaged meta reads
+    damage(meta)
+    with pytest.raises(JaxlrlError) as err:
+        Dataset.from_parts(ds.arrays(), meta)
+    assert err.value.field == field

@@ -196,7 +196,23 @@ class Dataset:
 
     @classmethod
     def from_parts(cls, arrays: dict, meta: dict) -> Dataset:
-        """Inverse of (:meth:`arrays`, :meth:`meta_dict`)."""
+        """Inverse of (:meth:`arrays`, :meth:`meta_dict`).
+
+        Raises:
+          JaxlrlError: a missing key (named as ``dataset.<key>``) or a value of the wrong
+            type in ``arrays`` / ``meta``.
+        """
+        try:
+            return cls._from_parts(arrays, meta)
+        except KeyError as err:
+            raise JaxlrlError(
+                f"the dataset description has no {err.args[0]!r}", field=f"dataset.{err.args[0]}"
+            ) from None
+        except (TypeError, ValueError) as err:
+            raise JaxlrlError(f"unreadable dataset description: {err}", field="dataset") from None
+
+    @classmethod
+    def _from_parts(cls, arrays: dict, meta: dict) -> Dataset:
         sk = skeleton_from_dict(meta["skeleton"])
         return cls(
             Y=np.asarray(arrays["Y"], dtype=np.float64),
