@@ -42,6 +42,9 @@ from _common import parser, plan_config, write_json  # noqa: E402
 from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.errors import JaxlrlError  # noqa: E402
+from jaxlrl.pipeline.config import learner_config, reward_config  # noqa: E402
+from jaxlrl.pipeline.metrics import joint_step, path_smoothness  # noqa: E402
+from jaxlrl.pipeline.plan import prepare_tasks  # noqa: E402
 
 FIT_ITERS = 200
 #: (label, reward overrides): the paper-style linear term, no variance reward, then the
@@ -94,7 +97,7 @@ def _grids(model, ds, cfg, task_file, step) -> list[dict]:
         tasks = []
         for t in range(len(task_file.tasks)):
             try:
-                prep = P.prepare_tasks(model, ds, grid, _one_task(task_file, t), c)
+                prep = prepare_tasks(model, ds, grid, _one_task(task_file, t), c)
             except JaxlrlError as err:
                 tasks.append({"success": False, "unreachable": err.message})
                 continue
@@ -120,7 +123,7 @@ def _optimum_paths(prep, grid, step) -> list[dict]:
         path = np.asarray(path)[: int(n)]
         worst = np.asarray(grid.variance)[path].max()
         q = np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
-        smooth = P.path_smoothness(np.asarray(grid.joints)[path], step)
+        smooth = path_smoothness(np.asarray(grid.joints)[path], step)
         rows.append(
             {
                 "success": bool(ok),
@@ -134,10 +137,10 @@ def _optimum_paths(prep, grid, step) -> list[dict]:
 
 def _one(label, reward, model, ds, grid, cfg, task_file, step, learner=None) -> dict:
     c = dataclasses.replace(
-        cfg, reward=P.reward_config(reward), learner=P.learner_config(learner or {})
+        cfg, reward=reward_config(reward), learner=learner_config(learner or {})
     )
     result = P.plan(model, ds, grid, task_file, c)
-    prep = P.prepare_tasks(model, ds, grid, task_file, c)
+    prep = prepare_tasks(model, ds, grid, task_file, c)
     keys = (
         "name",
         "success_rate",
@@ -194,7 +197,7 @@ def main() -> None:
     model, _ = P.fit_latent(ds, cfg)
     grid = P.build_grid(model, ds, cfg)
     task_file = P.paper_task_file(seeds=cfg.seeds)
-    step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
+    step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     results = [_one(lab, rew, model, ds, grid, cfg, task_file, step) for lab, rew in SETTINGS]
     learners = [
         _one(lab, {}, model, ds, grid, cfg, task_file, step, learner=ov) for lab, ov in LEARNERS

@@ -25,23 +25,26 @@ from _common import parser, plan_config, write_json  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.pipeline.config import CONFIDENT_QUANTILE, PAPER_TASKS  # noqa: E402
+from jaxlrl.pipeline.coords import READINGS, box_counts, to_reading  # noqa: E402
+from jaxlrl.pipeline.space import confidence_reference  # noqa: E402
 
 #: Fit budget of the table (L-BFGS iterations), the same on both datasets.
 DEFAULT_ITERS = 100
 
 
 def _boxes() -> dict[str, tuple]:
-    return {t["name"]: (t["target"]["min"], t["target"]["max"]) for t in P.PAPER_TASKS}
+    return {t["name"]: (t["target"]["min"], t["target"]["max"]) for t in PAPER_TASKS}
 
 
 def _counts(ds, model, grid) -> list[dict]:
-    threshold = float(np.quantile(P.confidence_reference(grid, model.x), P.CONFIDENT_QUANTILE))
+    threshold = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
     joints = np.asarray(grid.joints)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
     eff = motion.effector_index(ds.skeleton, "left_fist")
     rows = []
-    for reading in P.READINGS:
-        counts = P.box_counts(
+    for reading in READINGS:
+        counts = box_counts(
             joints,
             np.asarray(grid.variance),
             threshold,
@@ -51,7 +54,7 @@ def _counts(ds, model, grid) -> list[dict]:
             length_unit=ds.skeleton.length_unit,
             data_joints=data_joints,
         )
-        fist = P.to_reading(joints[:, eff], joints[:, 0], reading, ds.skeleton.length_unit)
+        fist = to_reading(joints[:, eff], joints[:, 0], reading, ds.skeleton.length_unit)
         conf = np.asarray(grid.variance) <= threshold
         rows.append(
             {

@@ -35,6 +35,7 @@ from _common import parser, plan_config, write_json  # noqa: E402
 from jaxlrl import latent, motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.pipeline import figures as PF  # noqa: E402
+from jaxlrl.pipeline.config import DEFAULT_GRID_SHAPE  # noqa: E402
 from jaxlrl.viz import latent as vlat  # noqa: E402
 
 #: Latent models compared; "gpdm-unbalanced" is Wang et al.'s MAP GPDM (λ = 1), "gpdm" the
@@ -147,7 +148,7 @@ def main():
     args = parser(__doc__.split("\n\n")[0]).parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else P.DEFAULT_GRID_SHAPE)
+    cfg = plan_config(args, grid_shape=(30, 24) if args.quick else DEFAULT_GRID_SHAPE)
     if cfg.fit_iters is None:
         cfg = dataclasses.replace(cfg, fit_iters=FIT_ITERS)
     ds = P.load_dataset(cfg)

@@ -29,6 +29,10 @@ from _common import parser, plan_config, write_json  # noqa: E402
 from jaxlrl import motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.errors import JaxlrlError  # noqa: E402
+from jaxlrl.pipeline.config import PAPER_READING_NOTE  # noqa: E402
+from jaxlrl.pipeline.fitting import info_dict, save_model  # noqa: E402
+from jaxlrl.pipeline.metrics import joint_step, path_smoothness  # noqa: E402
+from jaxlrl.pipeline.runs import write_run  # noqa: E402
 
 
 def _parse_args():
@@ -47,7 +51,7 @@ def _results_header(args, seeds, task_file, cfg):
         "data": args.data,
         "offset": list(task_file.offset),
         **task_file.reading.to_dict(),
-        "offset_note": P.PAPER_READING_NOTE,
+        "offset_note": PAPER_READING_NOTE,
         "fit_iters": cfg.fit_iters,
         "seeds": seeds,
         "tasks": task_file.to_dict()["task"],
@@ -59,9 +63,9 @@ def _save_gpdm_run(out, data, ds, model, info, grid, result, c, task_file):
     """The GPDM run folder (model, config, figures, animations, exports) and copies of its
     figures and punch (a) GIF beside the results."""
     run = P.RunDir.create(out / "runs" / f"exp2_{data}", default_name="exp2", overwrite=True)
-    run.save_model(model, c.fit_config(), ds, extra={"fit": P.info_dict(info)})
+    save_model(run, model, c.fit_config(), ds, extra={"fit": info_dict(info)})
     run.write_config(c, task_file)
-    run.write_summary(P.write_run(run, ds, model, grid, result, cfg=c))
+    run.write_summary(write_run(run, ds, model, grid, result, cfg=c))
     for name in ("fig6", "fig7"):
         shutil.copy(run.figures_dir / f"{name}.png", out / f"exp2_{data}_{name}.png")
     shutil.copy(run.animations_dir / "punch_a.gif", out / f"exp2_{data}_punch_a.gif")
@@ -82,7 +86,7 @@ def _plan_with(kind, args, out, cfg, ds, task_file, ref_step):
         return {"error": str(err), "fit_s": fit_s}
     summary = result.summary()
     for row, o in zip(summary["tasks"], result.outcomes):
-        row.update(P.path_smoothness(o.joints, ref_step))
+        row.update(path_smoothness(o.joints, ref_step))
     summary.update(
         fit_s=fit_s,
         objective=float(info.objective),
@@ -132,7 +136,7 @@ def main():
     ds = P.load_dataset(cfg)
     task_file = P.paper_task_file(seeds=seeds)
     data_joints = motion.fk_numpy(ds.skeleton, ds.Y)
-    ref_step = P.joint_step(data_joints, np.asarray(ds.seq_starts))
+    ref_step = joint_step(data_joints, np.asarray(ds.seq_starts))
     results = _results_header(args, seeds, task_file, cfg)
     for kind in args.models:
         results["models"][kind] = _plan_with(kind, args, out, cfg, ds, task_file, ref_step)

@@ -35,7 +35,21 @@ from _common import parser, write_json  # noqa: E402
 from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.paths import cmu_dir  # noqa: E402
-from jaxlrl.pipeline.plan import STATUSES  # noqa: E402
+from jaxlrl.pipeline.config import (  # noqa: E402
+    CONFIDENT_QUANTILE,
+    DEFAULT_GRID_SHAPE,
+    DEFAULT_MAX_MOVE_STEP,
+    PAPER_TASKS,
+    learner_config,
+    reward_config,
+)
+from jaxlrl.pipeline.plan import (  # noqa: E402
+    STATUSES,  # noqa: E402
+    resolve_start,
+    task_mdp,
+)
+from jaxlrl.pipeline.space import confidence_reference  # noqa: E402
+from jaxlrl.pipeline.taskfile import parse_task_dict  # noqa: E402
 
 #: Fit budget of every capture (the README's results use 200).
 FIT_ITERS = 200
@@ -86,9 +100,9 @@ def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
     the guard start reaches (the paper's reading: inches from the pelvis); every second one
     with an obstacle cube (a quarter of the start–target distance) 60 % of the way there."""
     tf = P.paper_task_file()
-    mdp = P.task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
-    start = P.resolve_start("guard", model, ds, mdp)
-    ref = float(np.quantile(P.confidence_reference(grid, model.x), P.CONFIDENT_QUANTILE))
+    mdp = task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
+    start = resolve_start("guard", model, ds, mdp)
+    ref = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
     dist = rl.move_counts(mdp.next_state, start)
     pool = np.flatnonzero((dist > 0) & (np.asarray(grid.variance) <= ref))
     eff = np.asarray(mdp.effector)
@@ -120,8 +134,8 @@ def _capture_row(name, build, quick, seeds) -> dict:
     grid = P.build_grid(model, ds, cfg)
     rng = np.random.default_rng(0)
     n = 8 if quick else SAMPLED
-    tasks = [dict(t) for t in P.PAPER_TASKS] + _sampled_tasks(grid, ds, model, cfg, n, rng)
-    tf = P.parse_task_dict({"task": tasks, "seeds": seeds}, file=f"<generality {name}>")
+    tasks = [dict(t) for t in PAPER_TASKS] + _sampled_tasks(grid, ds, model, cfg, n, rng)
+    tf = parse_task_dict({"task": tasks, "seeds": seeds}, file=f"<generality {name}>")
     t1 = time.perf_counter()
     res = P.plan(model, ds, grid, tf, cfg)
     t_plan = time.perf_counter() - t1
@@ -218,10 +232,10 @@ def main():
         "note": "one set of defaults (the planner's), no per-capture tuning; boxes in the "
         "paper's reading (inches from the pelvis)",
         "defaults": {
-            "learner": P.learner_config().to_dict(),
-            "reward": P.reward_config().to_dict(),
-            "grid_shape": list(P.DEFAULT_GRID_SHAPE),
-            "max_move_step": P.DEFAULT_MAX_MOVE_STEP,
+            "learner": learner_config().to_dict(),
+            "reward": reward_config().to_dict(),
+            "grid_shape": list(DEFAULT_GRID_SHAPE),
+            "max_move_step": DEFAULT_MAX_MOVE_STEP,
         },
         "seeds": seeds,
         "quick": bool(args.quick),

@@ -430,8 +430,9 @@ def make_case(quick: bool, optimizer: str = "lbfgs") -> dict:
 def write_task_file(fit_dir: Path, case: dict, path: Path) -> None:
     """A reach task whose target box is around the fist of the grid state farthest in z."""
     from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.fitting import load_model_and_dataset
 
-    model, ds, _ = P.load_model_and_dataset(fit_dir)
+    model, ds, _ = load_model_and_dataset(fit_dir)
     cfg = P.PlanConfig(
         model=model.spec.model,
         seeds=case["seeds"],

@@ -32,6 +32,13 @@ import numpy as np
 
 from jaxlrl import latent
 from jaxlrl import pipeline as P
+from jaxlrl.pipeline.config import (
+    DEFAULT_GRID_SHAPE,
+    DEFAULT_MAX_MOVE_STEP,
+    DEMO_FIT_ITERS,
+    PAPER_READING_NOTE,
+)
+from jaxlrl.pipeline.figures import task_boxes
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import rl as vrl
@@ -39,10 +46,10 @@ from jaxlrl.viz import rl as vrl
 SMALL = os.environ.get("JAXLRL_NOTEBOOK_SMALL") == "1"
 cfg = P.PlanConfig(
     data_variations=3 if SMALL else 10,
-    fit_iters=10 if SMALL else P.DEMO_FIT_ITERS,
-    grid_shape=(20, 16) if SMALL else P.DEFAULT_GRID_SHAPE,
+    fit_iters=10 if SMALL else DEMO_FIT_ITERS,
+    grid_shape=(20, 16) if SMALL else DEFAULT_GRID_SHAPE,
     # small mode's 20 x 16 grid on a 10-iteration fit has moves of many frame steps
-    max_move_step=None if SMALL else P.DEFAULT_MAX_MOVE_STEP,
+    max_move_step=None if SMALL else DEFAULT_MAX_MOVE_STEP,
     seeds=4 if SMALL else 32,
     learner={"episodes": 40} if SMALL else {},
 )
@@ -90,7 +97,7 @@ plt.show()
 # task's exact optimum beside the learners' result.
 
 # %%
-print(P.PAPER_READING_NOTE)
+print(PAPER_READING_NOTE)
 task_file = P.demo_task_file(seeds=cfg.seeds)
 result = P.plan(model, ds, grid, task_file, cfg)
 summary = result.summary()
@@ -126,7 +133,7 @@ vmot.plot_stick_figures(
     ds.skeleton,
     o.poses,
     n=min(8, len(o.poses)),
-    boxes=P.task_boxes(spec),
+    boxes=task_boxes(spec),
     title=f"task {spec.name}: {len(o.path) - 1} moves, terminal pose new: {o.terminal_is_new}",
 )
 plt.show()

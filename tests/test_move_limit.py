@@ -14,6 +14,10 @@ from jaxlrl import motion, rl
 from jaxlrl import pipeline as P
 from jaxlrl.commands._common import move_limit
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP
+from jaxlrl.pipeline.metrics import joint_step, move_steps
+from jaxlrl.pipeline.plan import prepare_tasks
+from jaxlrl.pipeline.taskfile import parse_task_dict
 
 
 def test_limit_moves_turns_long_moves_into_stays():
@@ -48,7 +52,7 @@ def test_move_steps_against_hand_values():
     J = np.zeros((2, 2, 3))
     J[1, 0, 0], J[1, 1, 1] = 3.0, 4.0  # joint displacements 3 and 4: RMS sqrt(12.5)
     nxt = np.array([[0, 1], [0, 1]])
-    np.testing.assert_allclose(P.move_steps(J, nxt), [[0, 12.5**0.5], [12.5**0.5, 0]])
+    np.testing.assert_allclose(move_steps(J, nxt), [[0, 12.5**0.5], [12.5**0.5, 0]])
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +71,7 @@ def _far_task(grid):
     var = np.asarray(grid.variance)
     conf = np.flatnonzero(var <= np.quantile(var, 0.3))
     f = fist[int(conf[np.argmax(fist[conf, 2])])]
-    return P.parse_task_dict(
+    return parse_task_dict(
         {
             "frame": "ground",
             "units": "data",
@@ -84,18 +88,18 @@ def test_planned_paths_keep_every_move_within_the_limit(fitted):
     cfg, ds, model, grid = fitted
     tf = _far_task(grid)
     free_cfg = dataclasses.replace(cfg, max_move_step=None, solver="dp")
-    free = P.prepare_tasks(model, ds, grid, tf, free_cfg)
+    free = prepare_tasks(model, ds, grid, tf, free_cfg)
     assert free.limited_moves == 0.0
-    step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
+    step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     opt = P.plan(model, ds, grid, tf, free_cfg).outcomes[0]
     limit = max(float(opt.max_pose_step), 1e-6)
-    steps = P.move_steps(grid.joints, free.mdp.next_state) / step
+    steps = move_steps(grid.joints, free.mdp.next_state) / step
     assert np.any(steps > limit)  # the limit bites somewhere
     limited_cfg = dataclasses.replace(cfg, max_move_step=limit)
-    prep = P.prepare_tasks(model, ds, grid, tf, limited_cfg)
+    prep = prepare_tasks(model, ds, grid, tf, limited_cfg)
     nxt = np.asarray(prep.mdp.next_state)
     moved = nxt != np.arange(nxt.shape[0])[:, None]
-    assert np.all(P.move_steps(grid.joints, nxt)[moved] / step <= limit)
+    assert np.all(move_steps(grid.joints, nxt)[moved] / step <= limit)
     assert prep.limited_moves == pytest.approx(np.mean(steps[steps > 0] > limit), abs=1e-12)
     assert 0.0 < prep.limited_moves < 1.0
     res = P.plan(model, ds, grid, tf, limited_cfg)
@@ -109,7 +113,7 @@ def test_planned_paths_keep_every_move_within_the_limit(fitted):
 
 def test_config_reads_the_limit_and_older_files_mean_none():
     cfg = P.PlanConfig()
-    assert cfg.max_move_step == P.DEFAULT_MAX_MOVE_STEP == 2.0
+    assert cfg.max_move_step == DEFAULT_MAX_MOVE_STEP == 2.0
     d = json.loads(json.dumps(cfg.to_dict()))
     assert P.PlanConfig.from_dict(d).max_move_step == 2.0
     d.pop("max_move_step")

@@ -13,9 +13,28 @@ import pytest
 from jaxlrl import motion, rl
 from jaxlrl import pipeline as P
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.pipeline import parse_task_dict
-from jaxlrl.pipeline.plan import STATUSES
-from jaxlrl.pipeline.punch import plan_punches
+from jaxlrl.pipeline.config import (
+    CONFIDENT_QUANTILE,
+    PLAN_LEARNER_DEFAULTS,
+    PLAN_REWARD_DEFAULTS,
+    learner_config,
+    reward_config,
+)
+from jaxlrl.pipeline.coords import PAPER_READING, to_reading
+from jaxlrl.pipeline.fitting import save_model
+from jaxlrl.pipeline.metrics import (
+    joint_step,
+    novelty,
+    path_return,
+    path_smoothness,
+    pose_steps,
+    terminal_novelty,
+)
+from jaxlrl.pipeline.plan import STATUSES, prepare_tasks, resolve_start, task_mdp
+from jaxlrl.pipeline.punch import plan_punches, write_exports
+from jaxlrl.pipeline.runs import write_run
+from jaxlrl.pipeline.space import confidence_reference
+from jaxlrl.pipeline.taskfile import parse_task_dict
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +81,7 @@ def _tasks(grid, start):
 
 def test_pipeline_end_to_end(small, tmp_path):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     res = P.plan(model, ds, grid, tf, cfg)
     B = len(tf.tasks) * cfg.seeds
@@ -95,9 +114,9 @@ def test_pipeline_end_to_end(small, tmp_path):
     # write the run, restore it, and get the same outcomes back
     run = P.RunDir.create(tmp_path / "run", default_name="run")
     out = run.path
-    run.save_model(model, cfg.fit_config(), ds)
+    save_model(run, model, cfg.fit_config(), ds)
     run.write_config(cfg, tf)
-    summary = P.write_run(run, ds, model, grid, res, cfg=cfg, animate=False)
+    summary = write_run(run, ds, model, grid, res, cfg=cfg, animate=False)
     run.write_summary(summary)
     assert json.loads((out / "summary.json").read_text())["tasks"] == summary["tasks"]
     with pytest.raises(JaxlrlError, match="already written"):
@@ -124,7 +143,7 @@ def test_obstacle_changes_the_solution(small):
     succeeds, on another path that touches no obstacle state; the learners' greedy paths
     never enter one."""
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     target = _tasks(grid, start).tasks[0]  # the reach task's target box, as _tasks puts it
     target = {"min": list(target.target.lo), "max": list(target.target.hi)}
 
@@ -165,15 +184,15 @@ def test_obstacle_changes_the_solution(small):
 
 def test_terminal_novelty_is_zero_on_training_frames(small):
     cfg, ds, model, grid = small
-    assert P.terminal_novelty(ds.Y[5], ds) == pytest.approx(0.0, abs=1e-9)
+    assert terminal_novelty(ds.Y[5], ds) == pytest.approx(0.0, abs=1e-9)
     # a pose halfway between two distant frames is new
     mid = 0.5 * (ds.Y[0] + ds.Y[ds.seq_starts[-1] + 20])
-    assert P.terminal_novelty(mid, ds) > 1.0
+    assert terminal_novelty(mid, ds) > 1.0
 
 
 def test_unreachable_target_is_reported_and_the_others_planned(small):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     reach = _tasks(grid, start).tasks[0]
     tf = parse_task_dict(
         {
@@ -217,7 +236,7 @@ def test_paper_tasks_and_offset_are_stated():
     for a, b in zip(tf.tasks, d.tasks):  # the demo plans the paper's boxes as written
         assert a.target == b.target and a.obstacles == b.obstacles
     assert d.offset == (0.0, 0.0, 0.0)
-    assert d.reading == P.PAPER_READING and d.reading.to_dict() == {
+    assert d.reading == PAPER_READING and d.reading.to_dict() == {
         "frame": "root",
         "units": "inch",
     }
@@ -245,9 +264,9 @@ def test_config_json_round_trip():
     cfg = P.PlanConfig(seeds=4, learner={"episodes": 5}, grid_shape=(10, 8))
     assert isinstance(cfg.learner, rl.LearnerConfig) and isinstance(cfg.reward, rl.RewardConfig)
     # a dict is read as overrides of the planner's defaults (PLAN_LEARNER_DEFAULTS)
-    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 5, "budget": "fixed"}  # a stated count
+    want = {**PLAN_LEARNER_DEFAULTS, "episodes": 5, "budget": "fixed"}  # a stated count
     assert cfg.learner == rl.LearnerConfig(**want)
-    assert cfg.reward == rl.RewardConfig(**P.PLAN_REWARD_DEFAULTS)
+    assert cfg.reward == rl.RewardConfig(**PLAN_REWARD_DEFAULTS)
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(JaxlrlError, match="seedz"):
         P.PlanConfig.from_dict({"seedz": 3})
@@ -278,30 +297,30 @@ def test_config_of_an_older_run_still_loads():
         "reward": {},
     }
     cfg = P.PlanConfig.from_dict(old)
-    assert cfg.learner == P.learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
-    assert cfg.reward == P.reward_config({})  # overrides of the planner's current defaults
+    assert cfg.learner == learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
+    assert cfg.reward == reward_config({})  # overrides of the planner's current defaults
 
 
 def test_task_file_settings_override_the_config(small):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     tf = P.TaskFile(
         **{**tf.__dict__, "learner": {"max_steps": 30}, "reward": {"variance_weight": 2.0}}
     )
-    prep = P.prepare_tasks(model, ds, grid, tf, cfg)
-    want = {**P.PLAN_LEARNER_DEFAULTS, "episodes": 120, "budget": "fixed", "max_steps": 30}
+    prep = prepare_tasks(model, ds, grid, tf, cfg)
+    want = {**PLAN_LEARNER_DEFAULTS, "episodes": 120, "budget": "fixed", "max_steps": 30}
     assert prep.learner_config == rl.LearnerConfig(**want)
     # the excess reward's reference is filled from the training data (the 95th percentile of
     # the grid variance at the training latents)
-    np.testing.assert_array_equal(prep.data_variance, P.confidence_reference(grid, model.x))
-    ref = np.quantile(prep.data_variance, P.CONFIDENT_QUANTILE)
+    np.testing.assert_array_equal(prep.data_variance, confidence_reference(grid, model.x))
+    ref = np.quantile(prep.data_variance, CONFIDENT_QUANTILE)
     assert prep.reward_config == rl.RewardConfig(
-        **{**P.PLAN_REWARD_DEFAULTS, "variance_weight": 2.0, "variance_ref": ref}
+        **{**PLAN_REWARD_DEFAULTS, "variance_weight": 2.0, "variance_ref": ref}
     )
     bad = P.TaskFile(**{**tf.__dict__, "learner": {"speed": 1}, "source": "t.toml"})
     with pytest.raises(JaxlrlError, match="speed") as err:
-        P.prepare_tasks(model, ds, grid, bad, cfg)
+        prepare_tasks(model, ds, grid, bad, cfg)
     assert "t.toml" in str(err.value)
 
 
@@ -310,10 +329,10 @@ def test_paper_boxes_reach_confident_grid_states_with_no_offset(small):
     data's GPDM (no offset), and the planner's MDP puts the fist there."""
     cfg, ds, model, grid = small
     tf = P.paper_task_file()
-    eff = P.to_reading(
+    eff = to_reading(
         np.asarray(grid.fist), np.asarray(grid.joints)[:, 0], tf.reading, ds.skeleton.length_unit
     )
-    mdp = P.task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
+    mdp = task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
     np.testing.assert_allclose(np.asarray(mdp.effector), eff)
     for t in tf.tasks:
         assert t.target.contains(eff).sum() >= 1, t.name
@@ -324,27 +343,27 @@ def test_metrics_against_hand_values():
     J[1, :, 0] = 1.0  # step 1 (RMS over joints)
     J[2, :, 0] = 3.0  # step 2
     J[3, :, 0] = 3.0  # step 0
-    np.testing.assert_allclose(P.pose_steps(J), [1.0, 2.0, 0.0])
-    assert P.joint_step(J, np.array([0])) == pytest.approx(1.5)  # median of non-zero steps
-    assert P.novelty(J[1] + [0.0, 0.0, 0.5], J, 0.5) == pytest.approx(1.0)
-    s = P.path_smoothness(J, 2.0)
+    np.testing.assert_allclose(pose_steps(J), [1.0, 2.0, 0.0])
+    assert joint_step(J, np.array([0])) == pytest.approx(1.5)  # median of non-zero steps
+    assert novelty(J[1] + [0.0, 0.0, 0.5], J, 0.5) == pytest.approx(1.0)
+    s = path_smoothness(J, 2.0)
     assert s == {"mean_pose_step": pytest.approx(0.5), "max_pose_step": pytest.approx(1.0)}
     ta = rl.make_task_arrays(np.array([0.0, 1.0, 2.0, 10.0]), np.array([0, 0, 0, 1], bool))
     # entered states 1, 2, 3 with gamma 0.5: 1 + 0.5 * 2 + 0.25 * 10
-    assert P.path_return(np.array([0, 1, 2, 3, -1]), 4, ta, 0.5) == pytest.approx(4.5)
+    assert path_return(np.array([0, 1, 2, 3, -1]), 4, ta, 0.5) == pytest.approx(4.5)
 
 
 def test_same_config_gives_identical_policies_and_exported_files(small, tmp_path):
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     r1 = P.plan(model, ds, grid, tf, cfg)
     r2 = P.plan(model, ds, grid, tf, cfg)
     np.testing.assert_array_equal(r1.batch.q, r2.batch.q)
     np.testing.assert_array_equal(r1.batch.path, r2.batch.path)
     p1, p2 = plan_punches(model, ds, r1), plan_punches(model, ds, r2)
-    f1 = P.RunDir.create(tmp_path / "one", default_name="one").export_punches(ds, r1, p1)
-    f2 = P.RunDir.create(tmp_path / "two", default_name="two").export_punches(ds, r2, p2)
+    f1 = write_exports(P.RunDir.create(tmp_path / "one", default_name="one"), ds, r1, p1)
+    f2 = write_exports(P.RunDir.create(tmp_path / "two", default_name="two"), ds, r2, p2)
     for a, b in zip(f1, f2):
         assert Path(a).read_bytes() == Path(b).read_bytes()
     # the grid (latent model -> poses -> FK) is rebuilt bit-identically
@@ -357,12 +376,12 @@ def test_confidence_reference_is_the_grid_variance_at_the_data_cells(small):
     x = np.asarray(model.x)
     pts, var = np.asarray(grid.points), np.asarray(grid.variance)
     by_hand = sorted(var[int(np.argmin(((pts - xi) ** 2).sum(1)))] for xi in x)
-    np.testing.assert_array_equal(P.confidence_reference(grid, x), by_hand)
+    np.testing.assert_array_equal(confidence_reference(grid, x), by_hand)
     # a grid point itself is its own cell
-    np.testing.assert_array_equal(P.confidence_reference(grid, pts[[5, 7]]), np.sort(var[[5, 7]]))
+    np.testing.assert_array_equal(confidence_reference(grid, pts[[5, 7]]), np.sort(var[[5, 7]]))
     for bad in (np.zeros((0, 2)), np.full((3, 2), np.nan), np.zeros(4)):
         with pytest.raises(JaxlrlError) as err:
-            P.confidence_reference(grid, bad)
+            confidence_reference(grid, bad)
         assert err.value.field == "latents"
 
 
@@ -384,8 +403,8 @@ def test_reward_calibration_keeps_the_optimum_on_confident_states():
     mdp = rl.make_grid_mdp((nx, ny), var.reshape(-1), eff)
     task = rl.Task(name="t", target=rl.Box((0.5, 0.5, 0.5), (1.5, 1.5, 1.5)))
     ref = 1e-3  # every state off the band is as confident as the data
-    defaults = {**P.PLAN_REWARD_DEFAULTS, "variance_ref": ref}
-    lc = P.learner_config()
+    defaults = {**PLAN_REWARD_DEFAULTS, "variance_ref": ref}
+    lc = learner_config()
     worst = {}
     for label, reward in (
         ("graded only", {**defaults, "confidence_penalty": 0.0}),
@@ -417,10 +436,10 @@ def test_diverging_learners_are_reported_not_silent(small):
     """Learners whose updates overflow (optimistic Q near float32's limit, alpha = lam = 1)
     end with inf/NaN Q-tables: the summary counts them and plan warns."""
     cfg, ds, model, grid = small
-    start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     bad = dataclasses.replace(
-        cfg, learner=P.learner_config({"alpha": 1.0, "lam": 1.0, "q_init": 3e38, "episodes": 20})
+        cfg, learner=learner_config({"alpha": 1.0, "lam": 1.0, "q_init": 3e38, "episodes": 20})
     )
     with pytest.warns(RuntimeWarning, match="overflowed to inf/NaN"):
         res = P.plan(model, ds, grid, tf, bad)

@@ -9,7 +9,7 @@ from jaxlrl import motion, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, fit, grid_points, predict
 from jaxlrl.latent.synthetic import cycles_dataset
-from jaxlrl.pipeline import grid_state, make_grid, variance_grid
+from jaxlrl.pipeline.space import grid_state, make_grid, variance_grid
 
 
 def test_grid_requires_two_dims():

@@ -7,7 +7,8 @@ import json
 import pytest
 
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.pipeline import load_task_file, parse_task_dict
+from jaxlrl.pipeline import load_task_file
+from jaxlrl.pipeline.taskfile import parse_task_dict
 from jaxlrl.rl import Box, Task
 
 GOOD_TOML = """

@@ -10,7 +10,7 @@ from pathlib import Path
 
 def positive(value: int | None, flag: str) -> None:
     """Raises a :class:`~jaxlrl.errors.JaxlrlError` naming ``flag`` unless ``value`` is
-    ``None`` or >= 1."""
+    ``None`` or >= 1 (flags that are no :class:`~jaxlrl.pipeline.PlanConfig` field)."""
     from jaxlrl.errors import JaxlrlError
 
     if value is not None and value < 1:
@@ -18,35 +18,72 @@ def positive(value: int | None, flag: str) -> None:
 
 
 def move_limit(text: str) -> float | None:
-    """``--max-move-step``: a number > 0 (frame steps), or ``none`` for no limit."""
+    """``--max-move-step``: a number > 0 (frame steps), or ``none`` for no limit (checked by
+    :func:`jaxlrl.pipeline.config.check_max_move_step`, the config's own check)."""
     import argparse
-    import math
+
+    from jaxlrl.errors import JaxlrlError
+    from jaxlrl.pipeline.config import check_max_move_step
 
     if text.strip().lower() in ("none", "off"):
         return None
     try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
+        return check_max_move_step(float(text))
+    except (ValueError, JaxlrlError):
         raise argparse.ArgumentTypeError(
             f"expected a number of frame steps > 0, or 'none', got {text!r}"
-        )
-    return value
+        ) from None
 
 
 def add_move_limit_flag(p) -> None:
-    """``--max-move-step X``: the planner's move limit (``PlanConfig.max_move_step``)."""
+    """``--max-move-step X``: the planner's move limit (``PlanConfig.max_move_step``; not
+    given: the config's default)."""
+    import argparse
+
     from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP
 
     p.add_argument(
         "--max-move-step",
         type=move_limit,
-        default=DEFAULT_MAX_MOVE_STEP,
+        default=argparse.SUPPRESS,
         metavar="X",
         help="largest pose change of one grid move, in the data's median frame steps; longer "
         f"moves are stays (default {DEFAULT_MAX_MOVE_STEP:g}; 'none': no limit)",
     )
+
+
+#: The flag of each :class:`~jaxlrl.pipeline.PlanConfig` field a command sets.
+CONFIG_FLAGS = {
+    "seeds": "--seeds",
+    "fit_iters": "--fit-iters",
+    "data_variations": "--variations",
+    "grid_shape": "--grid",
+    "max_move_step": "--max-move-step",
+    "learner": "--episodes",
+    "episodes": "--episodes",
+    "model": "--model",
+    "solver": "--solver",
+}
+
+
+def run_config(args, task_file, **options):
+    """``(PlanConfig, TaskFile)`` of a run command (:func:`jaxlrl.pipeline.config.plan_config`):
+    the stated ``options``, plus ``--max-move-step`` when given; an error in one of them
+    names its flag."""
+    from jaxlrl.errors import JaxlrlError
+    from jaxlrl.pipeline.config import plan_config
+
+    if hasattr(args, "max_move_step"):
+        options["max_move_step"] = args.max_move_step
+    if getattr(args, "episodes", None) is not None:
+        options["learner"] = {"episodes": args.episodes}
+    try:
+        return plan_config(task_file, **options)
+    except JaxlrlError as err:
+        if err.file is not None:
+            raise
+        key = (err.field or "").split(".")[0]
+        raise JaxlrlError(err.message, field=CONFIG_FLAGS.get(key, err.field)) from None
 
 
 #: Axis names ``--up`` and ``--facing`` accept.
@@ -87,7 +124,7 @@ def add_run_flags(p, what: str, *, animate: bool = True) -> None:
 
 def report(out: Path, summary: dict, *, as_json: bool, note: str | None = None) -> int:
     """Prints the summary table (or the summary as JSON) of a run written to ``out``."""
-    from jaxlrl.pipeline import summary_table
+    from jaxlrl.pipeline.present import summary_table
 
     if as_json:
         print(json.dumps(summary))

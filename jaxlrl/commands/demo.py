@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import argparse
 
-from jaxlrl.commands._common import add_move_limit_flag, add_run_flags, positive, report
+from jaxlrl.commands._common import (
+    add_move_limit_flag,
+    add_run_flags,
+    report,
+    run_config,
+)
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_SHAPE,
     DEFAULT_MODEL,
     DEFAULT_SEEDS,
     DEMO_FIT_ITERS,
     MODELS,
+    PAPER_READING_NOTE,
     PlanConfig,
 )
 
@@ -55,19 +61,15 @@ def run(args: argparse.Namespace) -> int:
 
     enable_compile_cache()  # compiled programs persist across runs (jaxlrl/compile_cache.py)
 
-    for name in ("seeds", "episodes", "fit_iters", "variations"):
-        positive(getattr(args, name), f"--{name.replace('_', '-')}")
-    learner = {} if args.episodes is None else {"episodes": args.episodes}
-    cfg = pipeline.PlanConfig(
+    cfg, task_file = run_config(
+        args,
+        pipeline.demo_task_file(seeds=None),
         model=args.model,
         fit_iters=args.fit_iters,
         seeds=args.seeds,
         grid_shape=tuple(args.grid),
-        max_move_step=args.max_move_step,
-        learner=learner,
         data_variations=args.variations,
     )
-    task_file = pipeline.demo_task_file(seeds=args.seeds)
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
     run_dir, summary = pipeline.demo_run(
         cfg,
@@ -79,9 +81,4 @@ def run(args: argparse.Namespace) -> int:
         animate=not args.no_animate,
         log=log,
     )
-    return report(
-        run_dir.path,
-        summary,
-        as_json=args.json,
-        note=pipeline.PAPER_READING_NOTE,
-    )
+    return report(run_dir.path, summary, as_json=args.json, note=PAPER_READING_NOTE)

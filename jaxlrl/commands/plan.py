@@ -1,10 +1,15 @@
-"""``jaxlrl plan``: a latent-model checkpoint + a task file → policies, figures, exports."""
+"""``jaxlrl plan``: a latent-model checkpoint (or the task file's ``[data]``, fitted first) +
+a task file → policies, figures, exports.
+
+Precedence, as :func:`jaxlrl.pipeline.config.plan_config` states it: a flag > the task file
+> the defaults. The data is the checkpoint's (``--model``) or the task file's ``[data]``
+table (fitted with ``--fit-iters``), never both."""
 
 from __future__ import annotations
 
 import argparse
 
-from jaxlrl.commands._common import add_move_limit_flag, add_run_flags, positive, report
+from jaxlrl.commands._common import add_move_limit_flag, add_run_flags, report, run_config
 from jaxlrl.pipeline.config import DEFAULT_GRID_SHAPE, DEFAULT_SEEDS
 
 
@@ -12,11 +17,24 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "plan",
         help="plan punches for the tasks of a file on a fitted latent model",
-        description="Loads a latent model (the --out folder of `jaxlrl fit`, or a run folder), "
-        "runs tasks x seeds learners in one batch, writes the policy checkpoint, "
-        "figures, punch animations, AMC/BVH exports and summary.json to --out.",
+        description="Loads a latent model (the --out folder of `jaxlrl fit`, or a run folder) "
+        "or fits one on the data the task file's [data] table names, runs tasks x seeds "
+        "learners in one batch, writes the policy checkpoint, figures, punch animations, "
+        "AMC/BVH exports and summary.json to --out.",
     )
-    p.add_argument("--model", required=True, help="folder written by `jaxlrl fit` (or its model/)")
+    p.add_argument(
+        "--model",
+        default=None,
+        help="folder written by `jaxlrl fit` (or its model/); without it the task file's "
+        "[data] table names the data, and a model is fitted on it first",
+    )
+    p.add_argument(
+        "--fit-iters",
+        type=int,
+        default=None,
+        help="without --model: the fit's iteration cap (default: the fitter's, ending on its "
+        "convergence test)",
+    )
     p.add_argument("--tasks", required=True, help="task file (.toml or .json)")
     p.add_argument(
         "--seeds",
@@ -56,20 +74,22 @@ def run(args: argparse.Namespace) -> int:
     from jaxlrl import pipeline
 
     task_file = pipeline.load_task_file(args.tasks)  # validate before touching the output folder
-    positive(args.seeds, "--seeds")
-    positive(args.episodes, "--episodes")
+    options = {"seeds": args.seeds, "solver": args.solver}
+    if args.grid is not None:
+        options["grid_shape"] = tuple(args.grid)
+    if args.fit_iters is not None:
+        options["fit_iters"] = args.fit_iters
+    cfg, task_file = run_config(args, task_file, **options)
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
     run_dir, summary = pipeline.plan_run(
         args.model,
         task_file,
+        cfg,
         out=args.out,
         resume=args.resume,
         overwrite=args.overwrite,
-        seeds=args.seeds,
-        learner=None if args.episodes is None else {"episodes": args.episodes},
-        grid_shape=args.grid,
         progress=not args.json,
         animate=not args.no_animate,
-        solver=args.solver,
-        max_move_step=args.max_move_step,
+        log=log,
     )
     return report(run_dir.path, summary, as_json=args.json)

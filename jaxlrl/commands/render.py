@@ -27,11 +27,12 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import pipeline
+    from jaxlrl.pipeline.present import summary_table
 
     result, written = pipeline.render_run(
         args.run, out=args.out, overwrite=args.overwrite, animate=not args.no_animate
     )
-    print(pipeline.summary_table(result.summary()))
+    print(summary_table(result.summary()))
     print(json.dumps({"written": written}, indent=1))
     sys.stdout.flush()
     return 0

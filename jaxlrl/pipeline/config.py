@@ -7,7 +7,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from numbers import Integral, Real
+from typing import Any, NamedTuple
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import MODELS, FitConfig
@@ -30,11 +31,15 @@ __all__ = [
     "PLAN_LEARNER_DEFAULTS",
     "PLAN_REWARD_DEFAULTS",
     "PlanConfig",
+    "RunSettings",
     "SOLVERS",
+    "check_max_move_step",
     "demo_task_file",
     "learner_config",
     "paper_task_file",
+    "plan_config",
     "reward_config",
+    "run_settings",
 ]
 
 #: Latent grid ``(nx, ny)`` the learners plan on (the paper gives none; 60 × 48: with the
@@ -174,6 +179,69 @@ def reward_config(
         raise _settings_error("reward", err, names, overrides) from None
 
 
+def check_max_move_step(value: Any, *, field: str = "max_move_step") -> float | None:
+    """The move limit: a finite number of frame steps > 0, or ``None`` (no limit).
+
+    Raises:
+      JaxlrlError: anything else (naming ``field``).
+    """
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, Real)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise JaxlrlError(
+            f"expected a number > 0 (frame steps) or None, got {value!r}", field=field
+        )
+    return float(value)
+
+
+#: :class:`PlanConfig`'s schema: field -> (accepted types, ``None`` allowed, at least 1).
+#: Checked on every construction (from Python, the command line or ``config.json``).
+_SCHEMA: dict[str, tuple[tuple[type, ...], bool, bool]] = {
+    "data": ((str, dict, DataSource), False, False),
+    "asf": ((str,), True, False),
+    "amc": ((list, tuple), False, False),
+    "data_seed": ((Integral,), False, False),
+    "data_variations": ((Integral,), False, True),
+    "model": ((str,), False, False),
+    "latent_dim": ((Integral,), False, True),
+    "fit_iters": ((Integral,), True, True),
+    "fit_seed": ((Integral,), False, False),
+    "grid_shape": ((list, tuple), False, False),
+    "grid_margin": ((Real,), False, False),
+    "max_move_step": ((Real,), True, False),
+    "seeds": ((Integral,), False, True),
+    "learner": ((dict, LearnerConfig), False, False),
+    "reward": ((dict, RewardConfig), False, False),
+    "solver": ((str,), False, False),
+}
+
+
+def _type_name(t: type) -> str:
+    return {Integral: "int", Real: "number"}.get(t, t.__name__)
+
+
+def _check_schema(values: dict) -> None:
+    """Types and lower bounds of :class:`PlanConfig`'s fields (:data:`_SCHEMA`)."""
+    for key, (types, nullable, positive) in _SCHEMA.items():
+        value = values[key]
+        if value is None and nullable:
+            continue
+        if isinstance(value, bool) or not isinstance(value, types):
+            names = " or ".join(dict.fromkeys(_type_name(t) for t in types))
+            raise JaxlrlError(f"expected {names}, got {value!r:.80}", field=key)
+        if positive and value < 1:
+            raise JaxlrlError(f"expected a positive integer, got {value}", field=key)
+    if not all(isinstance(a, str) for a in values["amc"]):
+        raise JaxlrlError("expected a list of file names", field="amc")
+    g = values["grid_shape"]
+    if len(g) != 2 or not all(isinstance(n, Integral) and not isinstance(n, bool) for n in g):
+        raise JaxlrlError(f"expected two integer grid sizes, got {g!r:.80}", field="grid_shape")
+
+
 @dataclasses.dataclass(frozen=True)
 class PlanConfig:
     """Everything a run depends on (saved as ``config.json``).
@@ -220,6 +288,7 @@ class PlanConfig:
     solver: str = "sarsa"
 
     def __post_init__(self):
+        _check_schema({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         if isinstance(self.data, dict):
             object.__setattr__(self, "data", DataSource.from_dict(self.data))
         self._check()
@@ -261,21 +330,11 @@ class PlanConfig:
             raise JaxlrlError(
                 f"expected two grid sizes >= 2, got {self.grid_shape!r}", field="grid_shape"
             )
-        if not (isinstance(self.seeds, int) and self.seeds >= 1):
-            raise JaxlrlError(f"expected a positive integer, got {self.seeds!r}", field="seeds")
         if not (math.isfinite(self.grid_margin) and self.grid_margin >= 0):
             raise JaxlrlError(
                 f"expected a margin >= 0, got {self.grid_margin!r}", field="grid_margin"
             )
-        m = self.max_move_step
-        if m is not None and (
-            isinstance(m, bool)
-            or not isinstance(m, (int, float))
-            or not (math.isfinite(m) and m > 0)
-        ):
-            raise JaxlrlError(
-                f"expected a number > 0 (frame steps) or None, got {m!r}", field="max_move_step"
-            )
+        check_max_move_step(self.max_move_step)
 
     @property
     def source(self) -> DataSource:
@@ -349,3 +408,64 @@ def paper_task_file(
 def demo_task_file(seeds: int | None = DEFAULT_SEEDS) -> TaskFile:
     """The paper's four tasks as written, in its reading (what ``jaxlrl demo`` plans)."""
     return paper_task_file(seeds=seeds)
+
+
+class RunSettings(NamedTuple):
+    """What the learners of a run use once the task file's settings are applied
+    (:func:`run_settings`)."""
+
+    learner: LearnerConfig
+    reward: RewardConfig
+    seeds: int  # learners per task asked for (``solver="dp"`` plans one per task)
+
+
+def run_settings(cfg: PlanConfig, task_file: TaskFile) -> RunSettings:
+    """The one merge of a config and a task file: the file's ``[learner]`` / ``[reward]``
+    tables over the config's settings, and its ``seeds`` (when it states them) over the
+    config's.
+
+    Raises:
+      JaxlrlError: a bad learner/reward setting, naming the task file and the field.
+    """
+    try:
+        learner = learner_config(task_file.learner, base=cfg.learner)
+        reward = reward_config(task_file.reward, base=cfg.reward)
+    except JaxlrlError as err:
+        raise JaxlrlError(err.message, file=task_file.source, field=err.field) from None
+    return RunSettings(learner, reward, int(task_file.seeds or cfg.seeds))
+
+
+def plan_config(task_file: TaskFile, **options: Any) -> tuple[PlanConfig, TaskFile]:
+    """A run's :class:`PlanConfig` from the options its caller states (command-line flags,
+    a sweep cell) and its task file: the one place where they meet the defaults.
+
+    Precedence, stated once: an option given here > the task file (its ``seeds`` and its
+    ``[data]`` source) > :class:`PlanConfig`'s defaults. The task file's ``[learner]`` and
+    ``[reward]`` tables are applied over the config's settings when the run starts
+    (:func:`run_settings`). A stated ``seeds`` is written into the returned task file too,
+    so config and tasks agree; ``seeds=None`` is "not stated".
+
+    Args:
+      task_file: the run's tasks.
+      options: :class:`PlanConfig` fields.
+
+    Returns:
+      ``(config, task file)``.
+
+    Raises:
+      JaxlrlError: an unknown option or a bad value (the field named).
+    """
+    names = {f.name for f in dataclasses.fields(PlanConfig)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise JaxlrlError(f"unknown config option(s) {unknown}", field=unknown[0])
+    options = dict(options)
+    seeds = options.pop("seeds", None)
+    if seeds is not None:
+        options["seeds"] = seeds
+        task_file = task_file.with_seeds(seeds)
+    elif task_file.seeds:
+        options["seeds"] = task_file.seeds
+    if task_file.data is not None:
+        options.setdefault("data", task_file.data)
+    return PlanConfig(**options), task_file

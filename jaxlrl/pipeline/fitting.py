@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,9 +19,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.config import PlanConfig
-
-if TYPE_CHECKING:  # rundir.py imports this module
-    from jaxlrl.pipeline.rundir import RunDir
+from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = [
     "FitOutcome",
@@ -33,6 +32,7 @@ __all__ = [
     "load_dataset",
     "load_model_and_dataset",
     "model_dir",
+    "save_model",
 ]
 
 
@@ -126,8 +126,23 @@ def fit_into(
         return FitOutcome(model, dict(info), 0.0)
     model, info = fit_latent(dataset, fit_cfg, progress=progress, run=run)
     info = info_dict(info)
-    run.save_model(model, fit_cfg, dataset, extra={"fit": info})
+    save_model(run, model, fit_cfg, dataset, extra={"fit": info})
     return FitOutcome(model, info, time.perf_counter() - t0)
+
+
+def save_model(
+    run: RunDir,
+    model: LatentModel,
+    fit_cfg: FitConfig,
+    dataset: Dataset,
+    extra: dict | None = None,
+) -> None:
+    """Writes the latent model (with its dataset description) to ``run.model_dir``,
+    replacing one a resumed fit finalises again."""
+    target = run.model_dir
+    if target.exists():
+        shutil.rmtree(target)
+    latent.save_model(target, model, config=fit_cfg, dataset_meta=dataset.meta_dict(), extra=extra)
 
 
 def fit_metrics(model: LatentModel, dataset: Dataset, *, k: int | None = None) -> dict:

@@ -127,6 +127,42 @@ def _poses(sk: Skeleton, poses, name: str, fps: float, out: Path | None, found: 
         _save(fig, out / f"{name}_strip.png", found.figures)
 
 
+def _skeleton_dict(sk: Skeleton) -> dict:
+    """``result["skeleton"]`` of :func:`inspect_motion`."""
+    return {
+        "name": sk.name,
+        "bones": len(sk.bones),
+        "joints": sk.n_joints,
+        "units": sk.length_unit,
+        "angle": sk.angle_unit,
+        "format": sk.source_format,
+        "unit": sk.unit or f"inch/{sk.length_unit:g}",
+        "unit_source": sk.unit_source or f"ASF :units length {sk.length_unit:g}",
+        "metres_per_unit": float(sk.to_metres(1.0)),
+        "effectors": {s: effector_joint(sk, s) for s in ("left", "right")},
+        "forward": list(sk.forward),
+        "up": list(sk.up),
+    }
+
+
+def _result(source: str, found: _Found) -> dict:
+    """:func:`inspect_motion`'s JSON-ready result from what was found."""
+    counts = count_punches(
+        [Punch(p["hand"], p["height"], p["start"], p["end"], p["take"]) for p in found.punches]
+    )
+    return {
+        "source": source,
+        "skeleton": _skeleton_dict(found.skeleton),
+        "channels": list(found.skeleton.channel_names),
+        "frames": {t["name"]: t["frames"] for t in found.takes},
+        "takes": found.takes,
+        "punches": found.punches,
+        "counts": counts,
+        "figures": found.figures,
+        "notes": list(found.notes),
+    }
+
+
 def inspect_motion(
     asf: str | None = None,
     amc: list[str] | None = None,
@@ -187,33 +223,7 @@ def inspect_motion(
         for name, poses, rate in takes:
             _poses(sk, poses, name, rate, out, found)
     sk = found.skeleton
-    counts = count_punches(
-        [Punch(p["hand"], p["height"], p["start"], p["end"], p["take"]) for p in found.punches]
-    )
-    return {
-        "source": source,
-        "skeleton": {
-            "name": sk.name,
-            "bones": len(sk.bones),
-            "joints": sk.n_joints,
-            "units": sk.length_unit,
-            "angle": sk.angle_unit,
-            "format": sk.source_format,
-            "unit": sk.unit or f"inch/{sk.length_unit:g}",
-            "unit_source": sk.unit_source or f"ASF :units length {sk.length_unit:g}",
-            "metres_per_unit": float(sk.to_metres(1.0)),
-            "effectors": {s: effector_joint(sk, s) for s in ("left", "right")},
-            "forward": list(sk.forward),
-            "up": list(sk.up),
-        },
-        "channels": list(sk.channel_names),
-        "frames": {t["name"]: t["frames"] for t in found.takes},
-        "takes": found.takes,
-        "punches": found.punches,
-        "counts": counts,
-        "figures": found.figures,
-        "notes": list(found.notes),
-    }, sk
+    return _result(source, found), sk
 
 
 def inspect_text(result: dict, skeleton: Skeleton) -> str:

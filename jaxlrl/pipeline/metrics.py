@@ -6,6 +6,8 @@ All functions take and return numpy (host) values; joints are FK positions in th
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from jaxlrl.motion import Dataset, fk_numpy
@@ -18,6 +20,8 @@ RETRACTION_FRACTION = 0.1
 
 __all__ = [
     "RETRACTION_FRACTION",
+    "DataKinematics",
+    "data_kinematics",
     "joint_step",
     "move_steps",
     "novelty",
@@ -70,6 +74,22 @@ def joint_step(joints: np.ndarray, seq_starts: np.ndarray) -> float:
     steps = [pose_steps(joints[s:e]) for s, e in zip(seq_starts, ends) if e - s > 1]
     steps = np.concatenate(steps) if steps else np.zeros(1)
     return float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+
+
+class DataKinematics(NamedTuple):
+    """The training data's forward kinematics, computed once per run
+    (:func:`data_kinematics`) and handed to everything that measures against the data: the
+    move limit, terminal novelty, path smoothness, the punches' frame spacing (and, through
+    :attr:`jaxlrl.pipeline.plan.PlanResult.kinematics`, the figures)."""
+
+    joints: np.ndarray  # [N, J, 3] FK of every training frame (body frame, data units)
+    step: float  # the data's median frame step (:func:`joint_step`)
+
+
+def data_kinematics(dataset: Dataset) -> DataKinematics:
+    """FK of every frame of ``dataset`` and its median frame step within sequences."""
+    joints = fk_numpy(dataset.skeleton, dataset.Y)
+    return DataKinematics(joints, joint_step(joints, np.asarray(dataset.seq_starts)))
 
 
 def novelty(joints: np.ndarray, data_joints: np.ndarray, step: float) -> float:

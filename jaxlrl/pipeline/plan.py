@@ -12,34 +12,27 @@ from __future__ import annotations
 import dataclasses
 import time
 import warnings
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel
-from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index, fk_numpy
-from jaxlrl.pipeline.config import (
-    CONFIDENT_QUANTILE,
-    PlanConfig,
-    learner_config,
-    reward_config,
-)
+from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index
+from jaxlrl.pipeline.config import CONFIDENT_QUANTILE, PlanConfig, run_settings
 from jaxlrl.pipeline.coords import Reading, to_reading
 from jaxlrl.pipeline.metrics import (
-    joint_step,
+    DataKinematics,
+    data_kinematics,
     move_steps,
     novelty,
     path_return,
     path_smoothness,
     strike_quality,
 )
+from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.space import LatentGrid, confidence_reference
 from jaxlrl.pipeline.taskfile import Start, TaskFile
-
-if TYPE_CHECKING:  # rundir.py imports this module
-    from jaxlrl.pipeline.rundir import RunDir
 
 #: The statuses a planned task can end with (``TaskOutcome.status``).
 STATUSES = ("solved", "unreachable", "not_settled", "no_confident_route")
@@ -55,9 +48,7 @@ __all__ = [
     "plan_result",
     "prepare_tasks",
     "resolve_start",
-    "run_settings",
     "task_mdp",
-    "summary_table",
 ]
 
 
@@ -205,6 +196,8 @@ class PreparedTasks:
       penalty_scale: per task, the factor its rewards other than the target reward were
         scaled by so that reaching beats not reaching (1: unchanged).
       solver: the config's solver.
+      kinematics: the training data's FK and frame step (:func:`~jaxlrl.pipeline.metrics.
+        data_kinematics`), computed once per run.
     """
 
     mdp: rl.GridMDP
@@ -221,6 +214,13 @@ class PreparedTasks:
     planned: tuple[rl.Task, ...] = ()
     penalty_scale: tuple[float, ...] = ()
     solver: str = "sarsa"
+    kinematics: DataKinematics | None = None
+
+    @property
+    def seed_array(self) -> np.ndarray:
+        """``[K]`` the learners' seeds, ``0 .. K-1`` (where the pipeline's count becomes the
+        array :func:`jaxlrl.rl.run_batch` takes)."""
+        return np.arange(self.seeds)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -238,6 +238,8 @@ class PlanResult:
       compiled: the per-task :class:`jaxlrl.rl.TaskArrays`.
       wall_s: seconds spent in :func:`plan`.
       limited_moves: fraction of in-grid moves the move limit turned into stays.
+      kinematics: the training data's FK and frame step the outcomes were measured with
+        (:func:`~jaxlrl.pipeline.metrics.data_kinematics`; for the punches and figures).
     """
 
     tasks: tuple[rl.Task, ...]
@@ -251,6 +253,7 @@ class PlanResult:
     compiled: tuple[rl.TaskArrays, ...]
     wall_s: float
     limited_moves: float = 0.0
+    kinematics: DataKinematics | None = None
 
     def summary(self) -> dict:
         """``tasks`` rows, ``plan_wall_s``, ``limited_moves``, ``offset`` and (tasks a and b)
@@ -309,17 +312,6 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
     return rl.nearest_state(mdp, point)
 
 
-def run_settings(cfg: PlanConfig, task_file: TaskFile) -> tuple[rl.LearnerConfig, rl.RewardConfig]:
-    """The config's learner/reward settings with the task file's tables on top."""
-    try:
-        return (
-            learner_config(task_file.learner, base=cfg.learner),
-            reward_config(task_file.reward, base=cfg.reward),
-        )
-    except JaxlrlError as err:
-        raise JaxlrlError(err.message, file=task_file.source, field=err.field) from None
-
-
 def _effector(task_file: TaskFile) -> str:
     effectors = {t.effector for t in task_file.tasks}
     if len(effectors) != 1:
@@ -354,8 +346,77 @@ def task_mdp(grid: LatentGrid, skeleton: Skeleton, effector: str, reading: Readi
     )
 
 
+def _limit_moves(
+    mdp: rl.GridMDP, grid: LatentGrid, limit: float | None, kin: DataKinematics
+) -> tuple[rl.GridMDP, float]:
+    """The MDP with every move longer than ``limit`` frame steps made a stay, and the
+    fraction of the in-grid moves that turned into stays (0 without a limit)."""
+    if limit is None:
+        return mdp, 0.0
+    nxt = np.asarray(mdp.next_state)
+    moves = nxt != np.arange(nxt.shape[0])[:, None]
+    mdp = rl.limit_moves(mdp, move_steps(grid.joints, nxt) / kin.step, limit)
+    return mdp, float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves]))
+
+
+def _assess(
+    mdp: rl.GridMDP,
+    task_file: TaskFile,
+    starts: list[int],
+    reward_cfg: rl.RewardConfig,
+    confident: np.ndarray,
+    hint: str,
+) -> tuple[list, list, list]:
+    """``(reach, planned, compiled)`` of every task (:func:`jaxlrl.rl.assess_task`)."""
+    reach, planned, compiled = [], [], []
+    for task, start in zip(task_file.tasks, starts):
+        try:
+            r, p, arrays = rl.assess_task(mdp, task, start, reward_cfg, confident)
+        except JaxlrlError as err:
+            raise JaxlrlError(
+                err.message, file=task_file.source, field=f"task {task.name}"
+            ) from None
+        reach.append(r if r.reachable else dataclasses.replace(r, reason=r.reason + hint))
+        planned.append(p)
+        compiled.append(arrays)
+    return reach, planned, compiled
+
+
+def _reaching_worth_it(
+    mdp: rl.GridMDP,
+    compiled: list,
+    reach: list,
+    starts: np.ndarray,
+    learner_cfg: rl.LearnerConfig,
+    reward_cfg: rl.RewardConfig,
+) -> tuple[rl.DPResult, np.ndarray, list[float]]:
+    """The exact optimum of every task, after scaling the penalties of a task whose optimum
+    never reaches its target (``compiled`` is updated in place); returns ``(optimum,
+    optimal returns [T], penalty scale per task)``."""
+    optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+    opt = rl.optimal_return(optimum, starts)
+    scale = [1.0] * len(compiled)
+    if reward_cfg.unconfident_route != "reach":
+        return optimum, opt, scale
+    for t, r in enumerate(reach):
+        if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
+            bonus = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
+            scale[t] = reward_cfg.target_reward / (reward_cfg.target_reward + bonus)
+            compiled[t] = rl.scale_penalties(compiled[t], scale[t], reward_cfg.target_reward)
+    if any(c < 1 for c in scale):
+        optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
+        opt = rl.optimal_return(optimum, starts)
+    return optimum, opt, scale
+
+
 def prepare_tasks(
-    model: LatentModel, dataset: Dataset, grid: LatentGrid, task_file: TaskFile, cfg: PlanConfig
+    model: LatentModel,
+    dataset: Dataset,
+    grid: LatentGrid,
+    task_file: TaskFile,
+    cfg: PlanConfig,
+    *,
+    kinematics: DataKinematics | None = None,
 ) -> PreparedTasks:
     """Grid MDP, per-task reward arrays and start states (validated, before any jit).
 
@@ -368,25 +429,24 @@ def prepare_tasks(
     with returns that stay below the optimistic initial ``Q``), unless
     ``reward.unconfident_route="refuse"``.
 
+    Args:
+      kinematics: the training data's FK and frame step
+        (:func:`~jaxlrl.pipeline.metrics.data_kinematics`; ``None``: computed here).
+
     Raises:
       JaxlrlError: bad learner/reward settings, mixed effectors or a start outside the grid
         (naming the task file and the task).
     """
-    learner_cfg, reward_cfg = run_settings(cfg, task_file)
+    kin = kinematics if kinematics is not None else data_kinematics(dataset)
+    settings = run_settings(cfg, task_file)
+    learner_cfg, reward_cfg = settings.learner, settings.reward
     data_var = confidence_reference(grid, model.x)
     ref = float(np.quantile(data_var, CONFIDENT_QUANTILE))
     if reward_cfg.variance_scale == "excess" and reward_cfg.variance_ref is None:
         reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
     confident = np.asarray(grid.variance) <= (reward_cfg.variance_ref or ref)
-    effector = _effector(task_file)
-    mdp = task_mdp(grid, dataset.skeleton, effector, task_file.reading)
-    limited = 0.0
-    if cfg.max_move_step is not None:
-        step = joint_step(fk_numpy(dataset.skeleton, dataset.Y), np.asarray(dataset.seq_starts))
-        nxt = np.asarray(mdp.next_state)
-        moves = nxt != np.arange(nxt.shape[0])[:, None]
-        mdp = rl.limit_moves(mdp, move_steps(grid.joints, nxt) / step, cfg.max_move_step)
-        limited = float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves]))
+    mdp = task_mdp(grid, dataset.skeleton, _effector(task_file), task_file.reading)
+    mdp, limited = _limit_moves(mdp, grid, cfg.max_move_step, kin)
     hint = (
         f"; the move limit ({cfg.max_move_step:g} frame steps per move) turned "
         f"{limited:.0%} of the grid's moves into stays: plan on a finer grid (--grid) "
@@ -394,38 +454,15 @@ def prepare_tasks(
         if limited > 0
         else ""
     )
-    compiled, starts, reach, planned = [], [], [], []
-    for task, start in zip(task_file.tasks, task_file.starts):
-        starts.append(resolve_start(start, model, dataset, mdp))
-        try:
-            r, p, arrays = rl.assess_task(mdp, task, starts[-1], reward_cfg, confident)
-        except JaxlrlError as err:
-            raise JaxlrlError(
-                err.message, file=task_file.source, field=f"task {task.name}"
-            ) from None
-        if not r.reachable:
-            r = dataclasses.replace(r, reason=r.reason + hint)
-        reach.append(r)
-        planned.append(p)
-        compiled.append(arrays)
+    starts = [resolve_start(s, model, dataset, mdp) for s in task_file.starts]
+    reach, planned, compiled = _assess(mdp, task_file, starts, reward_cfg, confident, hint)
     starts = np.asarray(starts, np.int32)
-    optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
-    opt = rl.optimal_return(optimum, starts)
-    scale = [1.0] * len(compiled)
-    if reward_cfg.unconfident_route == "reach":
-        for t, r in enumerate(reach):
-            if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
-                bonus = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
-                scale[t] = reward_cfg.target_reward / (reward_cfg.target_reward + bonus)
-                compiled[t] = rl.scale_penalties(compiled[t], scale[t], reward_cfg.target_reward)
-        if any(c < 1 for c in scale):
-            optimum = rl.value_iteration(mdp, rl.stack_tasks(compiled), learner_cfg.gamma)
-            opt = rl.optimal_return(optimum, starts)
+    optimum, opt, scale = _reaching_worth_it(mdp, compiled, reach, starts, learner_cfg, reward_cfg)
     return PreparedTasks(
         mdp=mdp,
         compiled=tuple(compiled),
         starts=starts,
-        seeds=1 if cfg.solver == "dp" else int(task_file.seeds or cfg.seeds),
+        seeds=1 if cfg.solver == "dp" else settings.seeds,
         learner_config=learner_cfg,
         reward_config=reward_cfg,
         optimal_returns=opt,
@@ -436,6 +473,7 @@ def prepare_tasks(
         planned=tuple(planned),
         penalty_scale=tuple(scale),
         solver=cfg.solver,
+        kinematics=kin,
     )
 
 
@@ -459,42 +497,52 @@ def _oracle(path_ret: np.ndarray, optimum: float) -> tuple[float, float]:
     return ratio, float(np.mean(path_ret >= optimum - tol))
 
 
+def _settled(t_idx: np.ndarray, batch: rl.BatchResult, prep: PreparedTasks) -> float:
+    """Fraction of the task's learners whose greedy return settled (1 for ``solver="dp"``)."""
+    if prep.solver == "dp":
+        return 1.0
+    return float(np.mean(rl.settled_learners(batch.greedy_returns[t_idx], prep.learner_config)))
+
+
+def _path_numbers(t: int, path: np.ndarray, prep: PreparedTasks, grid: LatentGrid) -> dict:
+    """The best path's confidence and strike numbers (:class:`TaskOutcome` fields)."""
+    var = np.asarray(grid.variance)
+    worst = float(var[path].max())
+    directness, retractions = strike_quality(
+        np.asarray(prep.mdp.effector)[path],
+        np.asarray(prep.compiled[t].target)[path],
+        prep.planned[t].target,
+    )
+    ref = prep.reward_config.variance_ref or float(np.quantile(prep.data_variance, 0.95))
+    return {
+        "worst": worst,
+        "path_variance_quantile": float(
+            np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
+        ),
+        "directness": directness,
+        "retractions": retractions,
+        "unconfident_states": int(np.sum(var[path] > ref)),
+    }
+
+
 def _outcome(
-    t: int,
-    name: str,
-    batch: rl.BatchResult,
-    prep: PreparedTasks,
-    grid: LatentGrid,
-    data_joints: np.ndarray,
-    step: float,
+    t: int, name: str, batch: rl.BatchResult, prep: PreparedTasks, grid: LatentGrid
 ) -> TaskOutcome:
+    kin = prep.kinematics
     idx, success, path_ret, best = _best_learner(t, batch, prep)
     path = np.asarray(batch.path[best])[: int(batch.path_len[best])]
     path = path[path >= 0]
     conv = np.asarray(batch.converged_episode)[idx][success]
     conv_ret = np.asarray(batch.converged_return_episode)
     joints = np.asarray(grid.joints)[path]  # FK of every grid pose, already computed
-    nov = novelty(joints[-1], data_joints, step)
+    nov = novelty(joints[-1], kin.joints, kin.step)
     ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))
-    var = np.asarray(grid.variance)
-    worst = float(var[path].max())
-    quality = strike_quality(
-        np.asarray(prep.mdp.effector)[path],
-        np.asarray(prep.compiled[t].target)[path],
-        prep.planned[t].target,
-    )
-    if prep.solver == "dp":
-        settled = 1.0
-    else:
-        settled = float(
-            np.mean(rl.settled_learners(batch.greedy_returns[idx], prep.learner_config))
-        )
-    ref = prep.reward_config.variance_ref or float(np.quantile(prep.data_variance, 0.95))
-    unconfident = int(np.sum(var[path] > ref))
+    numbers = _path_numbers(t, path, prep, grid)
+    worst = numbers.pop("worst")
+    settled = _settled(idx, batch, prep)
     run = int(np.shape(batch.steps)[1])
-    status, reason = _status(
-        prep, t, bool(success[best - idx[0]]), settled, unconfident, worst, run
-    )
+    reached = bool(success[best - idx[0]])
+    status, reason = _status(prep, t, reached, settled, numbers["unconfident_states"], worst, run)
     reach = prep.reach[t] if prep.reach else None
     return TaskOutcome(
         name=name,
@@ -503,7 +551,7 @@ def _outcome(
         latent_path=np.asarray(grid.points)[path],
         poses=np.asarray(grid.mean_pose)[path],
         joints=joints,
-        success=bool(success[best - idx[0]]),
+        success=reached,
         success_rate=float(success.mean()),
         episodes_to_converge=float(np.median(conv)) if conv.size else None,
         path_length=int(len(path) - 1) if success.any() else None,
@@ -514,22 +562,17 @@ def _outcome(
         optimal_return=float(prep.optimal_returns[t]),
         return_ratio=ratio,
         optimal_fraction=at_optimum,
-        max_pose_step=path_smoothness(joints, step)["max_pose_step"],
-        path_variance_quantile=float(
-            np.searchsorted(prep.data_variance, worst, side="right") / prep.data_variance.size
-        ),
+        max_pose_step=path_smoothness(joints, kin.step)["max_pose_step"],
         diverged_fraction=float(np.mean(~np.isfinite(np.asarray(batch.q)[idx]).all(axis=(1, 2)))),
         status=status,
         reason=reason,
         nearest_reachable=(
             reach.nearest.to_dict() if reach is not None and reach.nearest is not None else None
         ),
-        episodes_run=0 if prep.solver == "dp" else int(np.shape(batch.steps)[1]),
+        episodes_run=0 if prep.solver == "dp" else run,
         settled_fraction=settled,
-        directness=quality[0],
-        retractions=quality[1],
-        unconfident_states=unconfident,
         penalty_scale=float(prep.penalty_scale[t]) if prep.penalty_scale else 1.0,
+        **numbers,
     )
 
 
@@ -593,12 +636,13 @@ def outcomes_from_batch(
     dataset: Dataset,
     grid: LatentGrid,
 ) -> tuple[TaskOutcome, ...]:
-    """Best learner per task (highest-return successful greedy path) and its poses/FK."""
-    data_joints = fk_numpy(dataset.skeleton, dataset.Y)
-    step = joint_step(data_joints, np.asarray(dataset.seq_starts))
+    """Best learner per task (highest-return successful greedy path) and its poses/FK,
+    measured against the data's FK that ``prep`` carries (computed from ``dataset`` when it
+    carries none)."""
+    if prep.kinematics is None:
+        prep = dataclasses.replace(prep, kinematics=data_kinematics(dataset))
     return tuple(
-        _outcome(t, task.name, batch, prep, grid, data_joints, step)
-        for t, task in enumerate(task_file.tasks)
+        _outcome(t, task.name, batch, prep, grid) for t, task in enumerate(task_file.tasks)
     )
 
 
@@ -614,6 +658,8 @@ def plan_result(
 
     Warns (``RuntimeWarning``) when a task's learners ended with non-finite Q-tables.
     """
+    if prep.kinematics is None:
+        prep = dataclasses.replace(prep, kinematics=data_kinematics(dataset))
     result = PlanResult(
         tasks=task_file.tasks,
         task_file=task_file,
@@ -626,6 +672,7 @@ def plan_result(
         compiled=prep.compiled,
         wall_s=wall_s,
         limited_moves=prep.limited_moves,
+        kinematics=prep.kinematics,
     )
     for o in result.outcomes:
         if o.diverged_fraction > 0:
@@ -650,6 +697,7 @@ def plan(
     *,
     progress: bool = False,
     run: RunDir | None = None,
+    kinematics: DataKinematics | None = None,
 ) -> PlanResult:
     """Runs every task × seed learner in one batched call and extracts the best traces.
 
@@ -664,17 +712,19 @@ def plan(
       run: checkpoint the learners into ``run.policies_dir`` about every sixth of the run
         (orbax); with ``run.resume`` continue from the last complete chunk (same final
         Q-tables).
+      kinematics: the training data's FK and frame step
+        (:func:`~jaxlrl.pipeline.metrics.data_kinematics`; ``None``: computed here, once).
 
     Returns:
       A :class:`PlanResult`.
     """
     t0 = time.perf_counter()
-    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
+    prep = prepare_tasks(model, dataset, grid, task_file, cfg, kinematics=kinematics)
     if cfg.solver == "dp":
         batch = dp_batch(prep)
         return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
     lc = prep.learner_config
-    tasks, seeds = rl.stack_tasks(prep.compiled), np.arange(prep.seeds)
+    tasks, seeds = rl.stack_tasks(prep.compiled), prep.seed_array
     initial, save = None, None
     if run is not None:
         horizon = lc.episodes if lc.budget == "fixed" else min(lc.episodes, 300)
@@ -733,50 +783,3 @@ def dp_batch(prep: PreparedTasks) -> rl.BatchResult:
         eval_episodes=np.zeros(1, np.int32),
         converged_return_episode=zero,
     )
-
-
-def summary_table(summary: dict) -> str:
-    """A plain-text table of ``summary["tasks"]``."""
-    cols = (
-        "task",
-        "status",
-        "success",
-        "converged",
-        "moves",
-        "return/opt",
-        "max step",
-        "var q",
-        "new pose",
-        "novelty",
-    )
-    widths = (8, 20, 9, 11, 7, 12, 10, 7, 10, 9)
-    head = "".join(
-        f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(cols, widths))
-    )
-    lines = [head, "-" * len(head)]
-    for r in summary["tasks"]:
-        pl = "-" if r["path_length"] is None else str(r["path_length"])
-        cells = (
-            r["name"],
-            r.get("status", "solved"),
-            f"{r['success_rate']:.0%}",
-            f"{r['converged_episode']:.0f}",
-            pl,
-            "-" if r["return_ratio"] is None else f"{r['return_ratio']:.3f}",
-            f"{r['max_pose_step']:.2f}",
-            f"{r['path_variance_quantile']:.2f}",
-            str(r["terminal_is_new"]),
-            f"{r['terminal_novelty']:.2f}",
-        )
-        lines.append(
-            "".join(
-                f"{c:<{w}}" if i == 0 else f"{c:>{w}}"
-                for i, (c, w) in enumerate(zip(cells, widths))
-            )
-        )
-    if "a_differs_from_b" in summary:
-        lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
-    for r in summary["tasks"]:
-        if r.get("reason"):
-            lines.append(f"task {r['name']} {r['status']}: {r['reason']}")
-    return "\n".join(lines)

@@ -23,6 +23,8 @@ from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Skeleton, fk_numpy
 from jaxlrl.motion.export import export_poses
 from jaxlrl.motion.retime import arc_length_params, hold_ends
+from jaxlrl.pipeline.metrics import data_kinematics, pose_steps
+from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = [
     "GUARD_HOLD_S",
@@ -32,6 +34,7 @@ __all__ = [
     "plan_punches",
     "punch_frames",
     "punch_summary",
+    "write_exports",
 ]
 
 #: Seconds the first (guard) and the last (strike) pose are held in an exported punch.
@@ -133,15 +136,15 @@ def punch_frames(
 def data_frame_step(dataset) -> float:
     """The training data's median frame step (:func:`~jaxlrl.pipeline.joint_step` of the FK
     of every frame, within sequences)."""
-    from jaxlrl.pipeline.metrics import joint_step
-
-    return joint_step(fk_numpy(dataset.skeleton, dataset.Y), np.asarray(dataset.seq_starts))
+    return data_kinematics(dataset).step
 
 
 def plan_punches(model: LatentModel, dataset, result, *, hold_s: float = GUARD_HOLD_S) -> tuple:
     """:func:`punch_frames` of every task's best path in ``result`` (a
-    :class:`~jaxlrl.pipeline.PlanResult`), at the data's frame rate and median frame step."""
-    step = data_frame_step(dataset)
+    :class:`~jaxlrl.pipeline.PlanResult`), at the data's frame rate and median frame step
+    (the one ``result.kinematics`` carries; computed from ``dataset`` when it has none)."""
+    kin = result.kinematics
+    step = kin.step if kin is not None else data_frame_step(dataset)
     return tuple(
         punch_frames(
             model,
@@ -158,8 +161,6 @@ def plan_punches(model: LatentModel, dataset, result, *, hold_s: float = GUARD_H
 def punch_summary(result, punches: tuple[PunchFrames, ...]) -> list[dict]:
     """Per task: frames, frame rate, seconds, guard hold and the moving frames' median and
     largest joint step over the data's median frame step (``summary.json``'s ``punches``)."""
-    from jaxlrl.pipeline.metrics import pose_steps
-
     rows = []
     for task, f in zip(result.tasks, punches):
         s = pose_steps(f.joints) / f.step
@@ -197,3 +198,13 @@ def export_punches(exports_dir, dataset, tasks, punches: tuple[PunchFrames, ...]
         )
         written += [str(p) for p in paths]
     return written
+
+
+def write_exports(run: RunDir, dataset, result, punches: tuple[PunchFrames, ...]) -> list[str]:
+    """:func:`export_punches` into ``run``'s ``exports/``; every path is checked first
+    (:meth:`RunDir.entry`): ``exports/`` or a file in it that is a symbolic link is refused.
+    Returns the paths written."""
+    for task in result.tasks:
+        for suffix in (".amc", ".bvh"):
+            run.entry(f"exports/punch_{task.name}{suffix}")
+    return export_punches(run.entry("exports"), dataset, result.tasks, punches)

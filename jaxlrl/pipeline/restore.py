@@ -14,7 +14,9 @@ from jaxlrl import latent, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.fitting import load_model_and_dataset
+from jaxlrl.pipeline.metrics import data_kinematics
 from jaxlrl.pipeline.plan import PlanResult, plan_result, prepare_tasks
+from jaxlrl.pipeline.policy import load_policy, policy_config_fields
 from jaxlrl.pipeline.rundir import RunDir, differing_fields
 from jaxlrl.pipeline.space import LatentGrid, build_grid
 
@@ -65,7 +67,7 @@ def _check_trained_under(run_dir: RunDir) -> None:
       JaxlrlError: they differ (the fields named): the Q-tables were trained on another
         configuration (a swapped ``policy/`` or an edited ``config.json``).
     """
-    trained = run_dir.policy_config_fields()
+    trained = policy_config_fields(run_dir)
     if trained is None:
         return  # a policy written before it recorded its config
     fields = differing_fields(trained, run_dir.config_fields())
@@ -94,7 +96,7 @@ def load_run(path: str | os.PathLike) -> LoadedRun:
     _check_trained_under(run_dir)
     model, dataset, _ = load_model_and_dataset(model_ref or run_dir.path)
     grid = build_grid(model, dataset, cfg)
-    batch = run_dir.load_policy()
-    prep = prepare_tasks(model, dataset, grid, task_file, cfg)
+    batch = load_policy(run_dir)
+    prep = prepare_tasks(model, dataset, grid, task_file, cfg, kinematics=data_kinematics(dataset))
     _check_policy(batch, len(task_file.tasks) * prep.seeds, prep.mdp, run_dir.policy_dir)
     return LoadedRun(plan_result(prep, batch, task_file, dataset, grid), dataset, model, grid)

@@ -1,12 +1,14 @@
 """The one owner of a run folder.
 
 A :class:`RunDir` creates the folder (never silently over an existing one, never emptying a
-folder that is not a jaxlrl run), writes ``config.json`` and checks it on ``--resume``, knows
-where the checkpoints live (``model/``, ``fit_state/``, ``policies/``, ``policy/``), writes
-the AMC/BVH exports and writes ``summary.json`` once, last. Every write goes through
-:meth:`RunDir.entry` (the folder is still this run's; no symbolic link is followed).
-Commands and experiments go through it; :func:`jaxlrl.pipeline.restore.load_run` restores a
-finished run from its folder.
+folder that is not a jaxlrl run), holds its lock, writes ``config.json`` (read back through
+:meth:`PlanConfig.from_dict`, the config's one schema) and checks it on ``--resume``, knows
+where the checkpoints live (``model/``, ``fit_state/``, ``policies/``, ``policy/``) and
+writes ``summary.json`` once, last. Every write goes through :meth:`RunDir.entry` (the folder
+is still this run's; no symbolic link is followed). What is written into the folder belongs
+elsewhere: the latent model (:func:`jaxlrl.pipeline.fitting.fit_into`), the policy
+(:mod:`jaxlrl.pipeline.policy`), the exports (:func:`jaxlrl.pipeline.punch.export_punches`);
+:func:`jaxlrl.pipeline.restore.load_run` restores a finished run from its folder.
 
 Layout::
 
@@ -38,14 +40,13 @@ from typing import Any
 
 import numpy as np
 
-from jaxlrl import checkpoint, latent, rl
+from jaxlrl import checkpoint
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import Dataset
 from jaxlrl.paths import default_runs_dir
 from jaxlrl.pipeline.config import PlanConfig
 from jaxlrl.pipeline.coords import DATA_READING
 from jaxlrl.pipeline.limits import check_finite_in, check_grid_shape
-from jaxlrl.pipeline.punch import export_punches
 from jaxlrl.pipeline.report import REPORT_FILE, write_report
 from jaxlrl.pipeline.taskfile import TaskFile, parse_task_dict
 from jaxlrl.rl import vec3
@@ -281,58 +282,6 @@ def read_json_table(path: Path, what: str) -> dict:
     if not isinstance(data, dict):
         raise JaxlrlError(f"expected a JSON object, got {type(data).__name__}", file=path)
     return data
-
-
-#: ``config.json``'s run settings: field -> (accepted types, ``None`` allowed).
-_CONFIG_TYPES: dict[str, tuple[tuple[type, ...], bool]] = {
-    "data": ((str, dict), False),  # a name, or a DataSource table
-    "asf": ((str,), True),
-    "amc": ((list,), False),
-    "data_seed": ((int,), False),
-    "data_variations": ((int,), False),
-    "model": ((str,), False),
-    "latent_dim": ((int,), False),
-    "fit_iters": ((int,), True),
-    "fit_seed": ((int,), False),
-    "grid_shape": ((list,), False),
-    "grid_margin": ((int, float), False),
-    "max_move_step": ((int, float), True),
-    "seeds": ((int,), False),
-    "learner": ((dict,), False),
-    "reward": ((dict,), False),
-    "solver": ((str,), False),
-}
-
-
-def _check_plan_config(d: dict, file: Path) -> None:
-    """Types and ranges of the saved run settings (before any is used)."""
-    for key, value in d.items():
-        if key not in _CONFIG_TYPES:
-            continue  # PlanConfig.from_dict names unknown keys
-        types, nullable = _CONFIG_TYPES[key]
-        if value is None and nullable:
-            continue
-        if isinstance(value, bool) or not isinstance(value, types):
-            raise JaxlrlError(
-                f"expected {' or '.join(t.__name__ for t in types)}, got {value!r:.80}",
-                file=file,
-                field=f"config.{key}",
-            )
-    for key in ("data_variations", "latent_dim", "seeds", "fit_iters"):
-        if isinstance(d.get(key), int) and d[key] < 1:
-            raise JaxlrlError(
-                f"expected a positive integer, got {d[key]}", file=file, field=f"config.{key}"
-            )
-    if "amc" in d and not all(isinstance(a, str) for a in d["amc"]):
-        raise JaxlrlError("expected a list of file names", file=file, field="config.amc")
-    if "grid_shape" in d:
-        g = d["grid_shape"]
-        if len(g) != 2 or not all(isinstance(n, int) and not isinstance(n, bool) for n in g):
-            raise JaxlrlError(
-                f"expected two integer grid sizes, got {g!r:.80}",
-                file=file,
-                field="config.grid_shape",
-            )
 
 
 class RunDir:
@@ -667,9 +616,8 @@ class RunDir:
             raise JaxlrlError(
                 f"expected a folder name, got {model!r:.80}", file=file, field="model"
             )
-        _check_plan_config(saved["config"], file)
         try:
-            cfg = PlanConfig.from_dict(saved["config"])
+            cfg = _config_from_dict(saved["config"])
             check_grid_shape(cfg.grid_shape, field="config.grid_shape")
             check_finite_in(cfg.reward.to_dict(), cfg.learner.dtype, what="config.reward")
             tasks = {**DATA_READING.to_dict(), **saved["tasks"], "offset": [0.0, 0.0, 0.0]}
@@ -709,62 +657,11 @@ class RunDir:
 
     # ---- checkpoints
 
-    def save_model(
-        self,
-        model: latent.LatentModel,
-        fit_cfg: latent.FitConfig,
-        dataset: Dataset,
-        extra: dict | None = None,
-    ) -> None:
-        """Writes the latent model (with its dataset description) to ``model/``."""
-        target = self.model_dir
-        if target.exists():  # a resumed fit is finalised again
-            shutil.rmtree(target)
-        latent.save_model(
-            target, model, config=fit_cfg, dataset_meta=dataset.meta_dict(), extra=extra
-        )
-
     def has_model(self) -> bool:
         """Whether ``model/`` holds a finished latent-model checkpoint."""
         return checkpoint.latest_step(self.model_dir) is not None
 
-    def save_policy(self, result) -> None:
-        """Writes the learners' final state (and the tasks, the start states and the hashes
-        of the config fields they were trained under) of a
-        :class:`~jaxlrl.pipeline.plan.PlanResult` to ``policy/``."""
-        rl.save_policy(
-            self.policy_dir,
-            result.batch,
-            result.learner_config,
-            list(result.tasks),
-            extra={
-                "task_file": result.task_file.to_dict(),
-                "start_states": [int(s) for s in result.start_states],
-                "config_fields": self.config_fields(),
-            },
-        )
-
-    def load_policy(self) -> rl.BatchResult:
-        """The final learner state from ``policy/``."""
-        batch, _, _ = rl.load_policy(self.policy_dir)
-        return batch
-
-    def policy_config_fields(self) -> dict[str, str] | None:
-        """The config field hashes the policy recorded (``None``: an older policy)."""
-        _, _, meta = rl.load_policy(self.policy_dir)
-        fields = (meta.get("extra") or {}).get("config_fields") if isinstance(meta, dict) else None
-        return fields if isinstance(fields, dict) else None
-
     # ---- outputs
-
-    def export_punches(self, dataset: Dataset, result, punches) -> list[str]:
-        """Each task's best punch in ``exports/`` (:func:`jaxlrl.pipeline.punch.export_punches`:
-        the source's units and frame rate); returns the paths. Every path is checked first
-        (:meth:`entry`): ``exports/`` or a file in it that is a symbolic link is refused."""
-        for task in result.tasks:
-            for suffix in (".amc", ".bvh"):
-                self.entry(f"exports/punch_{task.name}{suffix}")
-        return export_punches(self.entry("exports"), dataset, result.tasks, punches)
 
     def write_summary(self, summary: dict) -> Path:
         """Writes ``report.html`` (:func:`jaxlrl.pipeline.report.write_report`) and then
@@ -810,6 +707,16 @@ class RunDir:
                     f"{name} was changed after the run wrote it (its SHA-256 differs)", file=path
                 )
         return data
+
+
+def _config_from_dict(d: dict) -> PlanConfig:
+    """``config.json``'s ``config`` table through the config's own schema
+    (:meth:`PlanConfig.from_dict`), its fields named as ``config.<field>``."""
+    try:
+        return PlanConfig.from_dict(d)
+    except JaxlrlError as err:
+        field = err.field if err.field == "config" else f"config.{err.field or ''}".rstrip(".")
+        raise JaxlrlError(err.message, field=field) from None
 
 
 def discard_refused() -> list[Path]:

@@ -10,7 +10,6 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -21,10 +20,10 @@ from jaxlrl.pipeline.compare import compare_models
 from jaxlrl.pipeline.config import (
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
-    DEFAULT_MAX_MOVE_STEP,
-    DEFAULT_SEEDS,
     PAPER_READING_NOTE,
     PlanConfig,
+    plan_config,
+    run_settings,
 )
 from jaxlrl.pipeline.figures import reach_stats, write_figures, write_latent_map
 from jaxlrl.pipeline.fitting import (
@@ -41,12 +40,11 @@ from jaxlrl.pipeline.limits import (
     check_plan_resources,
     plan_resources,
 )
-from jaxlrl.pipeline.plan import (
-    PlanResult,
-    plan,
-    run_settings,  # the one merge of the settings
-)
-from jaxlrl.pipeline.punch import plan_punches, punch_summary
+from jaxlrl.pipeline.metrics import data_kinematics
+from jaxlrl.pipeline.plan import PlanResult, plan
+from jaxlrl.pipeline.policy import save_policy
+from jaxlrl.pipeline.present import task_summary_figure
+from jaxlrl.pipeline.punch import plan_punches, punch_summary, write_exports
 from jaxlrl.pipeline.report import write_fit_report
 from jaxlrl.pipeline.restore import load_run
 from jaxlrl.pipeline.rundir import RunDir, check_out_path, data_fingerprint
@@ -70,7 +68,8 @@ def run(
     dataset = load_dataset(cfg)
     model, info = fit_latent(dataset, cfg, progress=progress)
     grid = build_grid(model, dataset, cfg)
-    result = plan(model, dataset, grid, task_file, cfg, progress=progress)
+    kin = data_kinematics(dataset)
+    result = plan(model, dataset, grid, task_file, cfg, progress=progress, kinematics=kin)
     return dataset, model, info, grid, result
 
 
@@ -108,8 +107,8 @@ def write_run(
         run_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
     )
     lap("figures")
-    exports = run_dir.export_punches(dataset, result, punches)
-    run_dir.save_policy(result)
+    exports = write_exports(run_dir, dataset, result, punches)
+    save_policy(run_dir, result)
     lap("exports")
     summary = dict(result.summary())
     summary.update(extra or {})
@@ -136,13 +135,14 @@ def preflight(
       JaxlrlError: the first check that fails.
     """
     check_grid_shape(cfg.grid_shape)
-    learner_cfg, reward_cfg = run_settings(cfg, task_file)
+    settings = run_settings(cfg, task_file)
+    learner_cfg, reward_cfg = settings.learner, settings.reward
     src = task_file.source
     check_finite_in(reward_cfg.to_dict(), learner_cfg.dtype, what="reward", file=src)
     check_finite_in(learner_cfg.to_dict(), learner_cfg.dtype, what="learner", file=src)
     res = plan_resources(
         tasks=len(task_file.tasks),
-        seeds=int(task_file.seeds or cfg.seeds),
+        seeds=settings.seeds,
         grid_shape=cfg.grid_shape,
         learner=learner_cfg,
         channels=int(dataset.Y.shape[1]),
@@ -192,24 +192,6 @@ def figure_view(result: PlanResult, limit: int = MAX_FIGURE_TASKS) -> PlanResult
     )
 
 
-def _task_summary_figure(path: Path, result: PlanResult) -> str:
-    """One figure for any number of tasks: success rate and path length per task."""
-    import matplotlib.pyplot as plt
-
-    rate = np.array([o.success_rate for o in result.outcomes], float)
-    length = np.array([np.nan if o.path_length is None else o.path_length for o in result.outcomes])
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
-    a1.hist(rate, bins=np.linspace(0, 1, 21))
-    a1.set(xlabel="success rate over seeds", ylabel="tasks", title=f"{len(rate)} tasks")
-    ok = length[np.isfinite(length)]
-    a2.hist(ok if ok.size else [0], bins=20)
-    a2.set(xlabel="moves in the best path", ylabel="tasks", title=f"{ok.size} tasks reached")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return str(path)
-
-
 def _figures(
     run_dir: RunDir, dataset, model, grid, result: PlanResult, *, punches, compare, animate: bool
 ) -> list:
@@ -226,7 +208,7 @@ def _figures(
         animate=animate,
     )
     if len(result.tasks) > MAX_FIGURE_TASKS:
-        written.append(_task_summary_figure(run_dir.figures_dir / "task_summary.png", result))
+        written.append(task_summary_figure(run_dir.figures_dir / "task_summary.png", result))
     return written
 
 
@@ -234,6 +216,74 @@ def _finish(run_dir: RunDir, summary: dict, t0: float) -> dict:
     summary["wall_s"] = time.perf_counter() - t0
     run_dir.write_summary(summary)
     return summary
+
+
+def _data_line(dataset: Dataset, source) -> str:
+    what = "embedded punching set" if source.kind == "embedded" else f"{source.kind} takes"
+    return (
+        f"data: {what}, {dataset.n_sequences} sequences, "
+        f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
+    )
+
+
+def _fit_and_plan(
+    cfg: PlanConfig,
+    task_file: TaskFile,
+    *,
+    kind: str,
+    out: str | os.PathLike | None,
+    resume: bool,
+    overwrite: bool,
+    progress: bool,
+    animate: bool,
+    compare: bool,
+    log: Log,
+) -> tuple[RunDir, dict]:
+    """The data ``cfg`` names → fit (or resume) → grid → plan → outputs, in a run folder of
+    ``kind`` (``demo`` / ``plan``); ``compare``: also the Figure 2/3 comparison fits."""
+    t0 = time.perf_counter()
+    clock = _StageClock()
+    dataset = load_dataset(cfg)
+    preflight(cfg, task_file, dataset)
+    run_dir = RunDir.create(out, default_name=kind, resume=resume, overwrite=overwrite)
+    run_dir.write_config(cfg, task_file)
+    log(f"jaxlrl {kind} → {run_dir.path}")
+    log(_data_line(dataset, cfg.source))
+    kin = data_kinematics(dataset)
+    clock.lap("data")
+    fitted = fit_into(run_dir, dataset, cfg.fit_config(), progress=progress)
+    log(f"fit: {cfg.model} objective {fitted.info['objective']:.1f} ({fitted.seconds:.1f} s)")
+    clock.lap("fit")
+    grid = build_grid(fitted.model, dataset, cfg)
+    clock.lap("grid")
+    result = plan(
+        fitted.model, dataset, grid, task_file, cfg, progress=progress, run=run_dir, kinematics=kin
+    )
+    per_task = len(result.batch.seed) // len(task_file.tasks)
+    log(f"plan: {len(task_file.tasks)} tasks × {per_task} seeds in {result.wall_s:.1f} s")
+    clock.lap("plan")
+    models = (
+        compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config()) if compare else None
+    )
+    if compare:
+        clock.lap("compare_fits")
+    extra = {"fit": fitted.info, "fit_s": fitted.seconds}
+    if kind == "demo":
+        extra["task_offset_note"] = PAPER_READING_NOTE
+    summary = write_run(
+        run_dir,
+        dataset,
+        fitted.model,
+        grid,
+        result,
+        cfg=cfg,
+        extra=extra,
+        animate=animate,
+        compare=models,
+        clock=clock,
+    )
+    summary["timings"] = clock.timings()
+    return run_dir, _finish(run_dir, summary, t0)
 
 
 def demo_run(
@@ -247,10 +297,11 @@ def demo_run(
     animate: bool = True,
     log: Log = _quiet,
 ) -> tuple[RunDir, dict]:
-    """``jaxlrl demo``: embedded data → fit (or resume) → grid → plan → outputs.
+    """``jaxlrl demo``: the data ``cfg`` names (the embedded set by default) → fit (or
+    resume) → grid → plan → outputs, with the Figure 2/3 comparison fits.
 
     Args:
-      cfg: the run config.
+      cfg: the run config (:func:`~jaxlrl.pipeline.config.plan_config`).
       task_file: the tasks (:func:`~jaxlrl.pipeline.demo_task_file`).
       out: run folder (``None``: ``checkpoints/demo-<time>``).
       resume: continue the interrupted run in ``out`` (same config and tasks).
@@ -262,42 +313,18 @@ def demo_run(
     Returns:
       ``(run folder, the summary written to summary.json)``.
     """
-    t0 = time.perf_counter()
-    clock = _StageClock()
-    dataset = load_dataset(cfg)
-    preflight(cfg, task_file, dataset)
-    run_dir = RunDir.create(out, default_name="demo", resume=resume, overwrite=overwrite)
-    run_dir.write_config(cfg, task_file)
-    log(f"jaxlrl demo → {run_dir.path}")
-    log(
-        f"data: embedded punching set, {dataset.n_sequences} sequences, "
-        f"{dataset.n_frames} frames × {dataset.Y.shape[1]} channels"
-    )
-    clock.lap("data")
-    fitted = fit_into(run_dir, dataset, cfg.fit_config(), progress=progress)
-    log(f"fit: {cfg.model} objective {fitted.info['objective']:.1f} ({fitted.seconds:.1f} s)")
-    clock.lap("fit")
-    grid = build_grid(fitted.model, dataset, cfg)
-    clock.lap("grid")
-    result = plan(fitted.model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
-    log(f"plan: {len(task_file.tasks)} tasks × {task_file.seeds} seeds in {result.wall_s:.1f} s")
-    clock.lap("plan")
-    compare = compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config())
-    clock.lap("compare_fits")
-    summary = write_run(
-        run_dir,
-        dataset,
-        fitted.model,
-        grid,
-        result,
-        cfg=cfg,
-        extra={"fit": fitted.info, "fit_s": fitted.seconds, "task_offset_note": PAPER_READING_NOTE},
+    return _fit_and_plan(
+        cfg,
+        task_file,
+        kind="demo",
+        out=out,
+        resume=resume,
+        overwrite=overwrite,
+        progress=progress,
         animate=animate,
-        compare=compare,
-        clock=clock,
+        compare=True,
+        log=log,
     )
-    summary["timings"] = clock.timings()
-    return run_dir, _finish(run_dir, summary, t0)
 
 
 class _StageClock:
@@ -318,60 +345,114 @@ class _StageClock:
 
 
 def plan_run(
-    model_path: str | os.PathLike,
+    model_path: str | os.PathLike | None,
     task_file: TaskFile,
+    cfg: PlanConfig | None = None,
     *,
     out: str | os.PathLike,
     resume: bool = False,
     overwrite: bool = False,
-    seeds: int | None = None,
-    learner: dict | None = None,
-    grid_shape: tuple[int, int] | None = None,
     progress: bool = False,
     animate: bool = True,
-    solver: str = "sarsa",
-    max_move_step: float | None = DEFAULT_MAX_MOVE_STEP,
+    log: Log = _quiet,
+    **options,
 ) -> tuple[RunDir, dict]:
-    """``jaxlrl plan``: a latent-model checkpoint + tasks → policies, figures, exports.
+    """``jaxlrl plan``: a latent-model checkpoint (or the task file's ``[data]``, fitted
+    first) + tasks → policies, figures, exports.
 
     The model is loaded and every input checked (:func:`preflight`) before the run folder
     is touched.
 
     Args:
-      model_path: a fit / run folder or the model checkpoint.
+      model_path: a fit / run folder or the model checkpoint; ``None``: fit a model on the
+        task file's ``[data]`` source first (its fit settings are ``cfg``'s).
       task_file: the tasks.
+      cfg: the run config (:func:`~jaxlrl.pipeline.config.plan_config`); with a checkpoint
+        its ``model`` is the checkpoint's kind. ``None``: ``plan_config(task_file,
+        **options)``.
       out: the run folder.
       resume: continue the interrupted run in ``out`` (same config and tasks).
       overwrite: replace an existing ``out``.
-      seeds: learners per task (default: the task file's, else :data:`DEFAULT_SEEDS`).
-      learner: overrides of the planner's learner defaults.
-      grid_shape: the grid (default :data:`DEFAULT_GRID_SHAPE`).
       progress: tqdm bars.
       animate: write GIFs and punch strips.
-      solver: ``"sarsa"`` (learners) or ``"dp"`` (the exact optimum, instantly).
-      max_move_step: the move limit in frame steps (``None``: none).
+      log: progress lines (a run that fits).
+      options: :class:`PlanConfig` fields (``seeds``, ``grid_shape``, ``learner``,
+        ``solver``, ``max_move_step``, …) when ``cfg`` is ``None``.
 
     Returns:
       ``(run folder, the summary written to summary.json)``.
+
+    Raises:
+      JaxlrlError: neither or both of a checkpoint and a ``[data]`` table; any refusal of
+        :func:`preflight` or :meth:`RunDir.create`.
     """
+    if cfg is None:
+        cfg, task_file = plan_config(task_file, **options)
+    elif options:
+        raise TypeError(f"plan_run: give cfg or options, not both ({sorted(options)})")
+    if model_path is None:
+        if task_file.data is None:
+            raise JaxlrlError(
+                "nothing to plan on: pass --model DIR (a fitted model) or name the data in the "
+                "task file's [data] table",
+                file=task_file.source,
+                field="--model",
+            )
+        return _fit_and_plan(
+            cfg,
+            task_file,
+            kind="plan",
+            out=out,
+            resume=resume,
+            overwrite=overwrite,
+            progress=progress,
+            animate=animate,
+            compare=False,
+            log=log,
+        )
+    if task_file.data is not None:
+        raise JaxlrlError(
+            "the task file names its data ([data]) and --model names a fitted model, which "
+            "carries its own: give one of them",
+            file=task_file.source,
+            field="data",
+        )
+    return _plan_on_checkpoint(
+        model_path,
+        task_file,
+        cfg,
+        out=out,
+        resume=resume,
+        overwrite=overwrite,
+        progress=progress,
+        animate=animate,
+    )
+
+
+def _plan_on_checkpoint(
+    model_path: str | os.PathLike,
+    task_file: TaskFile,
+    cfg: PlanConfig,
+    *,
+    out: str | os.PathLike,
+    resume: bool,
+    overwrite: bool,
+    progress: bool,
+    animate: bool,
+) -> tuple[RunDir, dict]:
+    """``jaxlrl plan`` on a fitted model's checkpoint (its data stored with it)."""
     t0 = time.perf_counter()
     source = load_model_and_dataset(model_path)
     model, dataset = source.model, source.dataset
-    cfg = PlanConfig(
-        model=model.spec.model,
-        seeds=seeds or task_file.seeds or DEFAULT_SEEDS,
-        grid_shape=check_grid_shape(grid_shape or DEFAULT_GRID_SHAPE),
-        learner=learner or {},
-        solver=solver,
-        max_move_step=max_move_step,
-    )
-    if seeds is not None:
-        task_file = task_file.with_seeds(seeds)
+    cfg = dataclasses.replace(cfg, model=model.spec.model)
     preflight(cfg, task_file, dataset, model)
     run_dir = RunDir.create(out, default_name="plan", resume=resume, overwrite=overwrite)
     run_dir.write_config(cfg, task_file, model=source.path)
     grid = build_grid(model, dataset, cfg)
-    result = plan(model, dataset, grid, task_file, cfg, progress=progress, run=run_dir)
+    kin = data_kinematics(dataset)
+    result = plan(
+        model, dataset, grid, task_file, cfg, progress=progress, run=run_dir, kinematics=kin
+    )
     summary = write_run(
         run_dir,
         dataset,
@@ -490,7 +571,7 @@ def render_run(
     written = _figures(
         out_dir, dataset, model, grid, result, punches=punches, compare=compare, animate=animate
     )
-    written += out_dir.export_punches(dataset, result, punches)
+    written += write_exports(out_dir, dataset, result, punches)
     summary = dict(result.summary())
     if src.summary_path.is_file():  # the numbers the run itself wrote (wall times, config)
         saved = src.read_summary()

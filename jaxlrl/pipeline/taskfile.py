@@ -15,10 +15,19 @@ Format (TOML shown; JSON has the same structure)::
     [reward]                         # any RewardConfig field (optional)
     variance_weight = 1.0
 
+    [data]                           # the motion data to fit and plan on (optional)
+    kind = "bvh"                     # "embedded" | "asf_amc" | "bvh"
+    bvh = ["take.bvh"]               # relative paths: from the task file's folder
+    units = "cm"                     # any jaxlrl.motion.DataSource field
+
     [[task]]
     name = "a"
     target = { min = [-2, 12, 18], max = [2, 15, 23] }
     obstacles = [ { min = [-2, 12, 18], max = [0, 15, 23] } ]
+
+A ``[data]`` table is a :class:`jaxlrl.motion.DataSource` (:attr:`TaskFile.data`):
+``jaxlrl plan --tasks FILE`` without ``--model`` fits the run's latent model on it first
+(:func:`jaxlrl.pipeline.config.plan_config` states the precedence).
 
 Boxes are read in the file's ``frame`` and ``units`` (:mod:`jaxlrl.pipeline.coords`; the
 default, inches from the pelvis with y up and +z the facing direction, is the reading under
@@ -44,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxlrl.errors import JaxlrlError
+from jaxlrl.motion import DataSource
 from jaxlrl.pipeline.coords import FRAMES, PAPER_READING, UNITS, Reading
 from jaxlrl.rl import EFFECTOR_NAMES, Box, Task, vec3
 from jaxlrl.textio import read_text
@@ -77,7 +87,19 @@ MAX_OBSTACLES = 1000
 Start = str | int | tuple[float, ...]
 
 _TOP_KEYS = frozenset(
-    {"seeds", "effector", "start", "frame", "units", "offset", "learner", "reward", "task", "tasks"}
+    {
+        "seeds",
+        "effector",
+        "start",
+        "frame",
+        "units",
+        "offset",
+        "learner",
+        "reward",
+        "data",
+        "task",
+        "tasks",
+    }
 )
 _TASK_KEYS = frozenset({"name", "target", "obstacles", "effector", "start"})
 
@@ -118,6 +140,7 @@ class TaskFile:
       learner: overrides of :class:`jaxlrl.rl.LearnerConfig` fields.
       reward: overrides of :class:`jaxlrl.rl.RewardConfig` fields.
       source: the file name (for messages).
+      data: the ``[data]`` table's :class:`~jaxlrl.motion.DataSource` (``None``: none).
     """
 
     tasks: tuple[Task, ...]
@@ -128,6 +151,7 @@ class TaskFile:
     learner: dict = dataclasses.field(default_factory=dict)
     reward: dict = dataclasses.field(default_factory=dict)
     source: str | None = None
+    data: DataSource | None = None
 
     def __post_init__(self):
         if not self.starts:
@@ -145,8 +169,8 @@ class TaskFile:
 
     def to_dict(self) -> dict:
         """The file's content as a dict (boxes already shifted; ``offset`` is only stated:
-        reset it to zero before parsing the dict again)."""
-        return {
+        reset it to zero before parsing the dict again; ``data`` only when the file has it)."""
+        out = {
             "seeds": self.seeds,
             **self.reading.to_dict(),
             "offset": list(self.offset),
@@ -154,6 +178,9 @@ class TaskFile:
             "reward": dict(self.reward),
             "task": [task_dict(t, s) for t, s in zip(self.tasks, self.starts)],
         }
+        if self.data is not None:
+            out["data"] = self.data.to_dict()
+        return out
 
     def with_seeds(self, seeds: int | None) -> TaskFile:
         """The same file with ``seeds`` replaced."""
@@ -244,8 +271,106 @@ def _reading(data: dict, file) -> Reading:
     return Reading(frame, units)
 
 
-def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
-    """Validates a decoded task file (``dict``) and returns a :class:`TaskFile`."""
+def _task_list(data: dict, file) -> tuple[str, list]:
+    """The ``task`` (or ``tasks``) list and its key."""
+    if "task" in data and "tasks" in data:
+        raise _err("give either 'task' or 'tasks', not both", file, "tasks")
+    key = "task" if "task" in data else "tasks"
+    raw = data.get(key)
+    if not isinstance(raw, list) or not raw:
+        raise _err("expected a non-empty list of tasks ([[task]] tables)", file, key)
+    return key, raw
+
+
+def _name(value: Any, file, field: str) -> str:
+    if (
+        not isinstance(value, str)
+        or not value
+        or len(value) > MAX_NAME_LEN
+        or not value.isascii()
+        or not value.replace("-", "_").replace(".", "_").isidentifier()
+    ):
+        raise _err(
+            f"expected a name of at most {MAX_NAME_LEN} ASCII letters, digits, '_', '-', "
+            f"'.' (not starting with a digit), got {value!r:.100}",
+            file,
+            field,
+        )
+    return value
+
+
+def _obstacles(value: Any, offset, file, field: str) -> tuple[Box, ...]:
+    if not isinstance(value, list):
+        raise _err(f"expected a list of boxes, got {value!r}", file, field)
+    if len(value) > MAX_OBSTACLES:
+        raise _err(
+            f"{len(value)} obstacles, more than the limit of {MAX_OBSTACLES} per task",
+            file,
+            field,
+        )
+    return tuple(_shifted(_box(b, file, f"{field}[{j}]"), offset) for j, b in enumerate(value))
+
+
+def _task(t: Any, i: int, key: str, defaults: dict, file) -> tuple[Task, Start]:
+    """One ``[[task]]`` table: the task (boxes shifted by the file's offset) and its start."""
+    f = f"{key}[{i}]"
+    if not isinstance(t, dict):
+        raise _err(f"expected a table, got {t!r}", file, f)
+    unknown = set(t) - _TASK_KEYS
+    if unknown:
+        raise _err(
+            f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TASK_KEYS)}", file, f
+        )
+    name = _name(t.get("name", f"task{i}"), file, f"{f}.name")
+    if "target" not in t:
+        raise _err("missing 'target' box", file, f"{f}.target")
+    offset = defaults["offset"]
+    start = _start(t.get("start", defaults["start"]), file, f"{f}.start")
+    task = Task(
+        name=name,
+        target=_shifted(_box(t["target"], file, f"{f}.target"), offset),
+        obstacles=_obstacles(t.get("obstacles", []), offset, file, f"{f}.obstacles"),
+        effector=_effector(t.get("effector", defaults["effector"]), file, f"{f}.effector"),
+        start=start if isinstance(start, int) else None,
+    )
+    return task, start
+
+
+def _data(value: Any, file, base: str | os.PathLike | None) -> DataSource | None:
+    """The ``[data]`` table as a :class:`~jaxlrl.motion.DataSource`; relative file names are
+    read from ``base`` (the task file's folder)."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise _err(f"expected a table of data settings, got {value!r:.80}", file, "data")
+    value = dict(value)
+    if base is not None:
+        for key in ("asf", "amc", "bvh"):
+            v = value.get(key)
+            if isinstance(v, str):
+                value[key] = str(Path(base) / v)
+            elif isinstance(v, list) and all(isinstance(p, str) for p in v):
+                value[key] = [str(Path(base) / p) for p in v]
+    return DataSource.from_dict(value, file=file)
+
+
+def _seeds(value: Any, file) -> int | None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise _err(f"expected a positive integer, got {value!r}", file, "seeds")
+    return value
+
+
+def parse_task_dict(
+    data: Any, *, file: str | None = None, base: str | os.PathLike | None = None
+) -> TaskFile:
+    """Validates a decoded task file (``dict``) and returns a :class:`TaskFile`.
+
+    Args:
+      data: the decoded file.
+      file: its name (for messages).
+      base: the folder relative file names of a ``[data]`` table are read from (``None``:
+        as written).
+    """
     if not isinstance(data, dict):
         raise _err("expected a table at the top level", file, "<root>")
     unknown = set(data) - _TOP_KEYS
@@ -255,84 +380,54 @@ def parse_task_dict(data: Any, *, file: str | None = None) -> TaskFile:
             file,
             "<root>",
         )
-    if "task" in data and "tasks" in data:
-        raise _err("give either 'task' or 'tasks', not both", file, "tasks")
-    raw_tasks = data.get("task", data.get("tasks"))
-    key = "task" if "task" in data else "tasks"
-    if not isinstance(raw_tasks, list) or not raw_tasks:
-        raise _err("expected a non-empty list of tasks ([[task]] tables)", file, key)
-    seeds = data.get("seeds")
-    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
-        raise _err(f"expected a positive integer, got {seeds!r}", file, "seeds")
-    effector = _effector(data.get("effector", "left_fist"), file, "effector")
-    start = _start(data.get("start", "guard"), file, "start")
+    key, raw_tasks = _task_list(data, file)
+    seeds = _seeds(data.get("seeds"), file)
+    defaults = {
+        "effector": _effector(data.get("effector", "left_fist"), file, "effector"),
+        "start": _start(data.get("start", "guard"), file, "start"),
+        "offset": vec3(data.get("offset", [0.0, 0.0, 0.0]), "offset", file=file),
+    }
     reading = _reading(data, file)
-    offset = vec3(data.get("offset", [0.0, 0.0, 0.0]), "offset", file=file)
     tasks, starts, names = [], [], set()
     for i, t in enumerate(raw_tasks):
-        f = f"{key}[{i}]"
-        if not isinstance(t, dict):
-            raise _err(f"expected a table, got {t!r}", file, f)
-        unknown = set(t) - _TASK_KEYS
-        if unknown:
-            raise _err(
-                f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_TASK_KEYS)}", file, f
-            )
-        name = t.get("name", f"task{i}")
-        if (
-            not isinstance(name, str)
-            or not name
-            or len(name) > MAX_NAME_LEN
-            or not name.isascii()
-            or not name.replace("-", "_").replace(".", "_").isidentifier()
-        ):
-            raise _err(
-                f"expected a name of at most {MAX_NAME_LEN} ASCII letters, digits, '_', '-', "
-                f"'.' (not starting with a digit), got {name!r:.100}",
-                file,
-                f"{f}.name",
-            )
-        if name in names:
-            raise _err(f"duplicate task name {name!r}", file, f"{f}.name")
-        names.add(name)
-        if "target" not in t:
-            raise _err("missing 'target' box", file, f"{f}.target")
-        target = _shifted(_box(t["target"], file, f"{f}.target"), offset)
-        obstacles_raw = t.get("obstacles", [])
-        if not isinstance(obstacles_raw, list):
-            raise _err(f"expected a list of boxes, got {obstacles_raw!r}", file, f"{f}.obstacles")
-        if len(obstacles_raw) > MAX_OBSTACLES:
-            raise _err(
-                f"{len(obstacles_raw)} obstacles, more than the limit of {MAX_OBSTACLES} per task",
-                file,
-                f"{f}.obstacles",
-            )
-        obstacles = tuple(
-            _shifted(_box(b, file, f"{f}.obstacles[{j}]"), offset)
-            for j, b in enumerate(obstacles_raw)
-        )
-        task_effector = _effector(t.get("effector", effector), file, f"{f}.effector")
-        task_start = _start(t.get("start", start), file, f"{f}.start")
-        tasks.append(
-            Task(
-                name=name,
-                target=target,
-                obstacles=obstacles,
-                effector=task_effector,
-                start=task_start if isinstance(task_start, int) else None,
-            )
-        )
-        starts.append(task_start)
+        task, start = _task(t, i, key, defaults, file)
+        if task.name in names:
+            raise _err(f"duplicate task name {task.name!r}", file, f"{key}[{i}].name")
+        names.add(task.name)
+        tasks.append(task)
+        starts.append(start)
     return TaskFile(
         tasks=tuple(tasks),
         starts=tuple(starts),
         seeds=seeds,
-        offset=offset,
+        offset=defaults["offset"],
         reading=reading,
         learner=_settings(data.get("learner", {}), file, "learner"),
         reward=_settings(data.get("reward", {}), file, "reward"),
         source=file,
+        data=_data(data.get("data"), file, base),
     )
+
+
+def _skip(text: str, i: int, toml: bool) -> int | None:
+    """The index past a string or a TOML comment starting at ``text[i]`` (``None``: neither
+    starts there)."""
+    c = text[i]
+    if toml and c == "#":
+        j = text.find("\n", i)
+        return len(text) if j < 0 else j
+    if not (c == '"' or (toml and c == "'")):
+        return None
+    quote = c * 3 if toml and text.startswith(c * 3, i) else c
+    i += len(quote)
+    while i < len(text):
+        if text[i] == "\\" and quote in ('"', '"""'):
+            i += 2
+        elif text.startswith(quote, i):
+            return i + len(quote)
+        else:
+            i += 1
+    return i
 
 
 def nesting_depth(text: str, *, toml: bool) -> int:
@@ -340,43 +435,23 @@ def nesting_depth(text: str, *, toml: bool) -> int:
     outside strings and comments: a linear scan, no recursion, run before any parser."""
     depth = best = 0
     i, n = 0, len(text)
-    quote = None  # the open string's delimiter
     key_dots = 0  # dots in the current TOML key / header (outside strings)
     in_key = True  # TOML: before the '=' of the line
     while i < n:
+        past = _skip(text, i, toml)
+        if past is not None:
+            i = past
+            continue
         c = text[i]
-        if quote is not None:
-            if c == "\\" and quote in ('"', '"""'):
-                i += 2
-                continue
-            if text.startswith(quote, i):
-                i += len(quote)
-                quote = None
-                continue
-            i += 1
-            continue
-        if c == '"' or (toml and c == "'"):
-            triple = c * 3
-            quote = triple if toml and text.startswith(triple, i) else c
-            i += len(quote)
-            continue
-        if toml and c == "#":
-            j = text.find("\n", i)
-            i = n if j < 0 else j
-            continue
         if c in "[{":
             depth += 1
-            if depth == 1 or c == "{":  # a header [a.b] / [[a.b]], or an inline table's key
-                in_key = True
+            in_key = in_key or depth == 1 or c == "{"  # a header, or an inline table's key
         elif c in "]}":
             depth = max(0, depth - 1)
-        elif toml and c == "." and in_key:
-            key_dots += 1
-        elif toml and c == "=":
-            in_key = False
-        elif toml and c == "," and depth:
-            in_key = True  # next key of an inline table
-            key_dots = 0
+        elif toml and c in ".=,":
+            key_dots += c == "." and in_key
+            in_key = (c != "=" and in_key) or (c == "," and depth > 0)
+            key_dots = 0 if c == "," and depth else key_dots
         elif c == "\n":
             in_key, key_dots = depth == 0, 0 if depth == 0 else key_dots
         best = max(best, depth + key_dots)
@@ -418,7 +493,7 @@ def load_task_file(path: str | os.PathLike) -> TaskFile:
             data = _load_json(text, file)
     except RecursionError:
         raise JaxlrlError("task file nests too deeply", file=file) from None
-    return parse_task_dict(data, file=file)
+    return parse_task_dict(data, file=file, base=path.parent)
 
 
 def _load_toml(text: str, file: str) -> Any:

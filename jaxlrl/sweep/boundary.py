@@ -100,12 +100,13 @@ def cell_task_file(cell: Cell, *, tasks: slice | None = None):
     boxes or the sampled targets, with the cell's learner and reward overrides on top of
     the file's ``[learner]`` / ``[reward]`` tables; ``tasks``: only those tasks (a slice)."""
     from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.taskfile import parse_task_dict
 
     t = cell.tasks
     if "file" in t:
         tf = P.load_task_file(t["file"])
     elif "sample" in t:
-        tf = P.parse_task_dict(_sampled_tasks(t["name"], t["sample"]), file=f"<{t['name']}>")
+        tf = parse_task_dict(_sampled_tasks(t["name"], t["sample"]), file=f"<{t['name']}>")
     else:
         tf = P.paper_task_file()
     tf = dataclasses.replace(
@@ -131,14 +132,14 @@ def check_spec(spec: SweepSpec) -> None:
       JaxlrlError: the first bad entry, naming the spec file, the line of its table and the
         field.
     """
-    from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.config import learner_config, reward_config
 
     for i, m in enumerate(spec.axes["model"]):
         try:
             fit_config(m)
         except JaxlrlError as err:
             raise spec.error(err.message, "model", i, "kind") from None
-    for axis, make in (("learner", P.learner_config), ("reward", P.reward_config)):
+    for axis, make in (("learner", learner_config), ("reward", reward_config)):
         for i, e in enumerate(spec.axes[axis]):
             try:
                 make({k: v for k, v in e.items() if k != "name"})
@@ -153,7 +154,7 @@ def check_spec(spec: SweepSpec) -> None:
         i = next(j for j, e in enumerate(spec.axes["tasks"]) if e["name"] == cell.tasks["name"])
         try:
             tf = cell_task_file(cell)
-            P.learner_config(tf.learner)
+            learner_config(tf.learner)
         except JaxlrlError as err:
             where = f" ({err})" if err.file else ""
             raise spec.error(err.message + where, "tasks", i, err.field or "file") from None
@@ -233,31 +234,25 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     from jaxlrl import pipeline as P
     from jaxlrl import rl
     from jaxlrl.pipeline.compare import compare_models
-    from jaxlrl.pipeline.runs import preflight
+    from jaxlrl.pipeline.config import plan_config
+    from jaxlrl.pipeline.fitting import load_model_and_dataset
+    from jaxlrl.pipeline.plan import plan_result, prepare_tasks
+    from jaxlrl.pipeline.policy import load_policy
+    from jaxlrl.pipeline.runs import preflight, write_run
 
     if (out / "summary.json").is_file():
         return json.loads((out / "summary.json").read_text())
     t0 = time.perf_counter()
     kw = _plan_kwargs(cell)
-    source = P.load_model_and_dataset(model_dir)
+    source = load_model_and_dataset(model_dir)
     model, dataset = source.model, source.dataset
-    tf = cell_task_file(cell)
-    seeds = kw["seeds"]
-    cfg = P.PlanConfig(
-        model=model.spec.model,
-        seeds=seeds or tf.seeds or P.DEFAULT_SEEDS,
-        grid_shape=tuple(kw.get("grid_shape", P.DEFAULT_GRID_SHAPE)),
-        learner={},
-        solver=kw.get("solver", "sarsa"),
-        max_move_step=kw.get("max_move_step", P.DEFAULT_MAX_MOVE_STEP),
-    )
-    if seeds is not None:
-        tf = tf.with_seeds(seeds)
+    kw.pop("animate")
+    cfg, tf = plan_config(cell_task_file(cell), model=model.spec.model, **kw)
     preflight(cfg, tf, dataset, model)
     batches, offset, wall = [], 0, 0.0
     for d in slice_dirs:
         run = P.RunDir.open(d)
-        b = run.load_policy()
+        b = load_policy(run)
         n = len(run.read_config()[1].tasks)
         batches.append(b._replace(task_index=np.asarray(b.task_index) + offset))
         offset += n
@@ -279,9 +274,9 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     run_dir = P.RunDir.create(out, default_name="plan", **mode)
     run_dir.write_config(cfg, tf, model=source.path)
     grid = P.build_grid(model, dataset, cfg)
-    prep = P.prepare_tasks(model, dataset, grid, tf, cfg)
-    result = P.plan_result(prep, merged, tf, dataset, grid, wall)
-    summary = P.write_run(
+    prep = prepare_tasks(model, dataset, grid, tf, cfg)
+    result = plan_result(prep, merged, tf, dataset, grid, wall)
+    summary = write_run(
         run_dir,
         dataset,
         model,
