@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -285,3 +286,64 @@ def test_bad_task_file_is_one_line_no_traceback(tmp_path, demo_run):
     assert "bad.toml" in proc.stderr and "task[0].target" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def _rerigged_bvh(cmu_path, path):
+    """700 frames of CMU 13_17 re-rigged as a BVH (Mixamo-style names, centimetres, 60 fps),
+    by the repository's own writer (``experiments/_rerig.py``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from _rerig import write_rerigged_bvh
+
+    from jaxlrl.motion import load_amc, load_asf
+
+    sk = load_asf(cmu_path / "13.asf")
+    write_rerigged_bvh(path, sk, load_amc(cmu_path / "13_17.amc", sk)[:1400])
+    return path
+
+
+def test_plan_on_the_bvh_source_a_task_file_names(cmu_path, tmp_path, capsys):
+    bvh = _rerigged_bvh(cmu_path, tmp_path / "takes" / "short.bvh")
+    box = {"min": [-2, 12, 18], "max": [0, 15, 23]}  # the paper's (b), inches from the root
+    tasks = tmp_path / "takes" / "tasks.toml"
+    tasks.write_text(
+        "seeds = 4\n[learner]\nepisodes = 150\n"
+        # a relative path: read from the task file's folder
+        '[data]\nkind = "bvh"\nbvh = ["short.bvh"]\nunits = "cm"\n'
+        'effector = "mixamorig:LeftHand"\n'
+        f'[[task]]\nname = "b"\ntarget = {{ min = {box["min"]}, max = {box["max"]} }}\n'
+    )
+    out = tmp_path / "plan"
+    argv = ["plan", "--tasks", str(tasks), "--out", str(out), "--fit-iters", "3"]
+    assert main([*argv, "--grid", "20", "16", "--no-animate", "--json"]) == 0
+    capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    source = summary["config"]["data"]
+    assert source["kind"] == "bvh" and source["bvh"] == [str(bvh)]
+    assert summary["config"]["fit_iters"] == 3 and summary["fit"]["n_iters"] <= 3
+    assert summary["exports"] == ["exports/punch_b.bvh"]  # the source's rig, no AMC
+    (b,) = summary["tasks"]
+    assert b["optimal_return"] > 0 and b["success_rate"] >= 0.75, b
+    # the run folder restores (the model fitted into it, the source in config.json)
+    from jaxlrl.pipeline import load_run
+
+    run = load_run(out)
+    assert run.dataset.Y.shape[1] == 96 and run.result.outcomes[0].name == "b"
+
+
+def test_plan_needs_one_data_source(cmu_path, demo_run, tmp_path, capsys):
+    bvh = _rerigged_bvh(cmu_path, tmp_path / "short.bvh")
+    tasks = tmp_path / "tasks.json"
+    task = {"name": "b", "target": {"min": [-2, 12, 18], "max": [0, 15, 23]}}
+    tasks.write_text(json.dumps({"data": {"kind": "bvh", "bvh": [str(bvh)]}, "task": [task]}))
+    capsys.readouterr()
+    both = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(tmp_path / "a")]
+    assert main(both) == 2
+    err = capsys.readouterr().err
+    assert f"{tasks} [data]" in err and "give one of them" in err
+    assert not (tmp_path / "a").exists()
+    tasks.write_text(json.dumps({"task": [task]}))
+    neither = ["plan", "--tasks", str(tasks), "--out", str(tmp_path / "b")]
+    assert main(neither) == 2
+    err = capsys.readouterr().err
+    assert "[--model]" in err and "nothing to plan on" in err
+    assert not (tmp_path / "b").exists()

@@ -94,3 +94,38 @@ def test_lock_is_held_and_renewed_and_links_are_not_followed(tmp_path):
     with pytest.raises(JaxlrlError, match="regular file"):
         RunDir.create(tmp_path / "file" / "sub", default_name="t")
     assert not (tmp_path / "file" / "sub").exists()
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "needle"),
+    [
+        ("seeds", "many", "expected int"),
+        ("seeds", 0, "positive integer"),
+        ("fit_iters", 2.5, "expected int"),
+        ("grid_shape", [10, "8"], "two integer grid sizes"),
+        ("grid_shape", 7, "expected list or tuple"),
+        ("amc", ["a.amc", 3], "list of file names"),
+        ("max_move_step", True, "expected number"),
+        ("learner", [1], "expected dict or LearnerConfig"),
+        ("solver", "astar", "sarsa, dp"),
+    ],
+)
+def test_config_json_is_read_through_the_configs_own_schema(tmp_path, field, value, needle):
+    """One schema: ``PlanConfig`` refuses a value (naming the field), and ``config.json``
+    holding the same value is refused by the same check (naming ``config.<field>``)."""
+    with pytest.raises(JaxlrlError, match=needle) as direct:
+        PlanConfig(**{field: value})
+    assert direct.value.field == field
+    run = RunDir.create(tmp_path / "run", default_name="t")
+    run.write_config(PlanConfig(seeds=2, grid_shape=(10, 8)), demo_task_file(seeds=2))
+    saved = json.loads(run.config_path.read_text())
+    saved["config"][field] = value
+    (tmp_path / "copy").mkdir()
+    (tmp_path / "copy" / "config.json").write_text(json.dumps(saved))  # no marker: unrecorded
+    with pytest.raises(JaxlrlError, match=needle) as err:
+        RunDir.open(tmp_path / "copy").read_config()
+    assert err.value.field == f"config.{field}" and err.value.file.endswith("config.json")
+    saved["config"][field] = PlanConfig(seeds=2, grid_shape=(10, 8)).to_dict()[field]
+    (tmp_path / "copy" / "config.json").write_text(json.dumps(saved))
+    cfg, _, _ = RunDir.open(tmp_path / "copy").read_config()  # the control: accepted again
+    assert cfg == PlanConfig(seeds=2, grid_shape=(10, 8))

@@ -155,3 +155,84 @@ def test_committed_paper_task_file_is_the_papers_tasks():
     ref = P.paper_task_file(seeds=32)
     assert tf.tasks == ref.tasks and tf.reading == ref.reading and tf.offset == (0.0, 0.0, 0.0)
     assert tf.seeds == 32
+
+
+DATA_TASK = '[[task]]\nname = "a"\ntarget = { min = [0, 0, 0], max = [1, 1, 1] }\n'
+
+
+def test_a_data_table_becomes_a_data_source(tmp_path):
+    from jaxlrl.motion import DataSource
+
+    f = tmp_path / "t.toml"
+    f.write_text(
+        '[data]\nkind = "bvh"\nbvh = ["takes/a.bvh"]\nunits = "cm"\nup = "+y"\n' + DATA_TASK
+    )
+    tf = load_task_file(f)
+    want = DataSource(kind="bvh", bvh=(str(tmp_path / "takes/a.bvh"),), units="cm", up="+y")
+    assert tf.data == want  # relative file names are read from the task file's folder
+    again = parse_task_dict({**tf.to_dict(), "offset": [0.0, 0.0, 0.0]})
+    assert again.data == want  # what config.json stores parses back to the same source
+    f.write_text('[data]\nkind = "embedded"\nvariations = 3\n' + DATA_TASK)
+    assert load_task_file(f).data == DataSource(kind="embedded", variations=3)
+    # no [data]: no "data" key (the config field hashes of runs without one are unchanged)
+    f.write_text(DATA_TASK)
+    tf = load_task_file(f)
+    assert tf.data is None and "data" not in tf.to_dict()
+
+
+@pytest.mark.parametrize(
+    ("table", "field", "needle"),
+    [
+        ('kind = "fbx"', "data.kind", "embedded, asf_amc, bvh"),
+        ('kind = "bvh"\nbvh = ["a.bvh"]\nunits = "furlong"', "data.units", "cm"),
+        ('kind = "bvh"\nbvh = ["a.bvh"]\nfacing = "north"', "data.facing", r"\+x, -x"),
+        ('kind = "bvh"', "data.bvh", "at least one BVH file"),
+        ('kind = "embedded"\nunits = "cm"', "data.kind", "need a BVH source"),
+        ('kind = "bvh"\nbvh = [1, 2]', "data.bvh", "list of file names"),
+        ('kind = "embedded"\nvariations = 0', "data.variations", "positive integer"),
+        ('kind = "embedded"\nrig = "x"', "data", "unknown data setting"),
+    ],
+)
+def test_bad_data_tables_name_the_file_and_field(tmp_path, table, field, needle):
+    f = tmp_path / "t.toml"
+    f.write_text(f"[data]\n{table}\n" + DATA_TASK)
+    with pytest.raises(JaxlrlError, match=needle) as err:
+        load_task_file(f)
+    assert err.value.file == str(f) and err.value.field == field
+    assert str(err.value).startswith(f"{f} [{field}]: ")
+
+
+def test_data_that_is_not_a_table_is_refused(tmp_path):
+    f = tmp_path / "t.json"
+    f.write_text(
+        '{"data": "bvh", "task": [{"name": "a", "target": {"min": [0,0,0], "max": [1,1,1]}}]}'
+    )
+    with pytest.raises(JaxlrlError, match="table of data settings") as err:
+        load_task_file(f)
+    assert (err.value.file, err.value.field) == (str(f), "data")
+
+
+def test_plan_config_states_the_precedence_once():
+    from jaxlrl.motion import DataSource
+    from jaxlrl.pipeline.config import DEFAULT_SEEDS, PlanConfig, plan_config, run_settings
+
+    src = DataSource(kind="embedded", variations=2)
+    box = {"min": [0, 0, 0], "max": [1, 1, 1]}
+    tf = parse_task_dict(
+        {"seeds": 5, "data": src.to_dict(), "learner": {"alpha": 0.25}, "task": [{"target": box}]}
+    )
+    cfg, tf2 = plan_config(tf)  # nothing stated: the task file's seeds and data
+    assert (cfg.seeds, cfg.data, tf2.seeds) == (5, src, 5)
+    cfg, tf2 = plan_config(tf, seeds=7, data="synthetic")  # stated: over the task file
+    assert (cfg.seeds, cfg.data, tf2.seeds) == (7, "synthetic", 7)
+    assert run_settings(cfg, tf2).seeds == 7
+    bare = parse_task_dict({"task": [{"target": box}]})
+    cfg, tf2 = plan_config(bare, seeds=None)  # None: not stated; the config's default
+    assert (cfg.seeds, tf2.seeds) == (DEFAULT_SEEDS, None) and cfg == PlanConfig()
+    # the task file's [learner] table applies over the config's learner settings
+    cfg, tf2 = plan_config(tf, learner={"alpha": 0.4, "episodes": 9})
+    s = run_settings(cfg, tf2)
+    assert (s.learner.alpha, s.learner.episodes, s.learner.budget) == (0.25, 9, "fixed")
+    with pytest.raises(JaxlrlError, match="unknown config option") as err:
+        plan_config(bare, seed=3)
+    assert err.value.field == "seed"

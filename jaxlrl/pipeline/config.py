@@ -369,10 +369,12 @@ class PlanConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> PlanConfig:
-        """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides).
+        """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides,
+        no ``max_move_step``).
 
         Raises:
-          JaxlrlError: unknown keys (named), here or in ``learner`` / ``reward``.
+          JaxlrlError: unknown keys (named), here or in ``learner`` / ``reward``; a value of
+            the wrong type or range (the field named; the same checks as construction).
         """
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
@@ -380,14 +382,7 @@ class PlanConfig:
             raise JaxlrlError(f"unknown config key(s) {sorted(unknown)}", field="config")
         d = dict(d)
         d.setdefault("max_move_step", None)  # older runs planned without a move limit
-        if "amc" in d:
-            d["amc"] = tuple(d["amc"])
-        if "grid_shape" in d:
-            d["grid_shape"] = tuple(d["grid_shape"])
-        for key in ("learner", "reward"):
-            if key in d and not isinstance(d[key], dict):
-                raise JaxlrlError(f"expected a table of settings, got {d[key]!r}", field=key)
-        return cls(**d)
+        return cls(**d)  # every field checked by the one schema (__post_init__)
 
 
 def paper_task_file(
