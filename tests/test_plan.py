@@ -449,3 +449,32 @@ def test_diverging_learners_are_reported_not_silent(small):
     assert not np.isfinite(q).all()
     good = P.plan(model, ds, grid, tf, cfg)
     assert all(r["diverged_fraction"] == 0.0 for r in good.summary()["tasks"])
+
+
+def test_the_datas_fk_is_computed_once_per_plan(small, monkeypatch):
+    """The training data's FK (and frame step) is computed once per plan and carried by the
+    result to the punches; handed in, it is not computed at all, and the numbers agree."""
+    from jaxlrl.pipeline import metrics
+    from jaxlrl.pipeline.metrics import data_kinematics
+
+    cfg, ds, model, grid = small
+    cfg = dataclasses.replace(cfg, solver="dp", max_move_step=50.0)  # the move limit reads it
+    calls = []
+    real = metrics.fk_numpy
+
+    def counting(skeleton, Y):
+        calls.append(np.shape(Y)[0])
+        return real(skeleton, Y)
+
+    monkeypatch.setattr(metrics, "fk_numpy", counting)
+    tf = _tasks(grid, "guard")
+    r1 = P.plan(model, ds, grid, tf, cfg)
+    p1 = plan_punches(model, ds, r1)
+    assert calls.count(ds.n_frames) == 1  # not once per consumer (limit, outcomes, punches)
+    kin = data_kinematics(ds)
+    calls.clear()
+    r2 = P.plan(model, ds, grid, tf, cfg, kinematics=kin)
+    p2 = plan_punches(model, ds, r2)
+    assert calls.count(ds.n_frames) == 0 and r2.kinematics is kin
+    assert r1.summary()["tasks"] == r2.summary()["tasks"]
+    np.testing.assert_array_equal(p1[0].poses, p2[0].poses)
