@@ -95,7 +95,7 @@ PLAN_LEARNER_DEFAULTS: dict = {
 }
 #: Reward settings the planner uses unless overridden: the variance term is 0 on confident
 #: poses (at most the 95th percentile of the grid variance at the training data,
-#: :data:`CONFIDENT_QUANTILE`, :func:`~jaxlrl.pipeline.confidence_reference`), costs
+#: :data:`CONFIDENT_QUANTILE`, :func:`~jaxlrl.pipeline.space.confidence_reference`), costs
 #: ``confidence_penalty`` = 1 (a tenth of the target reward, the paper's "negative value with
 #: big magnitude") on every less confident state and falls further on a log scale to -2 at
 #: the least confident grid state. ``experiments/calibrate.py`` measures the choice against

@@ -70,7 +70,7 @@ class TaskOutcome:
       path_length: moves in the best path (``None`` if no seed succeeded).
       terminal_novelty: RMS joint distance from the terminal pose to the nearest training
         frame over the median consecutive-frame joint step (see
-        :func:`jaxlrl.pipeline.terminal_novelty`).
+        :func:`jaxlrl.pipeline.metrics.terminal_novelty`).
       terminal_is_new: ``terminal_novelty > 1`` — the terminal pose is farther from every
         training frame than a typical frame step, i.e. synthesised, not replayed.
       converged_episode: median over seeds of the episode after which the greedy path's
@@ -187,7 +187,7 @@ class PreparedTasks:
       optimum: the value-iteration result those returns come from (its ``q [T, S, A]`` is
         what ``solver="dp"`` plans with).
       data_variance: ``[N]`` sorted grid variance at the training data (the variance of each
-        training latent's nearest grid state, :func:`~jaxlrl.pipeline.confidence_reference`).
+        training latent's nearest grid state, :func:`~jaxlrl.pipeline.space.confidence_reference`).
       limited_moves: fraction of the grid's in-grid moves turned into stays by
         ``PlanConfig.max_move_step`` (0 without a limit).
       reach: per task, how its target can be reached (:class:`jaxlrl.rl.Reach`).

@@ -5,7 +5,7 @@ The learners move one grid cell at a time, and one move can be several captured 
 of the body. Played one frame per move the punch is over in well under a second and jumps.
 :func:`punch_frames` instead walks the latent path (piecewise linear between grid points),
 measures how far the *body* moves along it (RMS joint displacement of the GP mean pose, the
-metric of :func:`~jaxlrl.pipeline.joint_step`), and places frames at equal arc length, at
+metric of :func:`~jaxlrl.pipeline.metrics.joint_step`), and places frames at equal arc length, at
 most one data frame step apart, so the exported frames move like the captured data at the
 capture's frame rate. The AMC, the BVH and the GIF of a run use these frames.
 
@@ -91,7 +91,7 @@ def punch_frames(
       model: the latent model the path was planned in.
       skeleton: the data's skeleton (FK of the poses).
       latent_path: ``[T, Q]`` latent points of the greedy path (``T >= 1``).
-      step: the data's median frame step (:func:`~jaxlrl.pipeline.joint_step` of the
+      step: the data's median frame step (:func:`~jaxlrl.pipeline.metrics.joint_step` of the
         training frames): the arc length between consecutive moving frames is at most this
         and within one frame's rounding of it.
       fps: the capture's frame rate (the frames' rate).
@@ -134,7 +134,7 @@ def punch_frames(
 
 
 def data_frame_step(dataset) -> float:
-    """The training data's median frame step (:func:`~jaxlrl.pipeline.joint_step` of the FK
+    """The training data's median frame step (:func:`~jaxlrl.pipeline.metrics.joint_step` of the FK
     of every frame, within sequences)."""
     return data_kinematics(dataset).step
 
