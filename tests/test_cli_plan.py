@@ -347,3 +347,48 @@ def test_plan_needs_one_data_source(cmu_path, demo_run, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "[--model]" in err and "nothing to plan on" in err
     assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["demo", "--seeds", "0"], "--seeds"),
+        (["demo", "--fit-iters", "0"], "--fit-iters"),
+        (["demo", "--variations", "0"], "--variations"),
+        (["demo", "--episodes", "0"], "--episodes"),
+        (["demo", "--grid", "1", "5"], "--grid"),
+        (["fit", "--synthetic", "--iters", "0"], "--iters"),
+        (["fit", "--synthetic", "--chunk-iters", "0"], "--chunk-iters"),
+    ],
+)
+def test_a_bad_option_is_refused_by_the_configs_check_naming_its_flag(tmp_path, capsys, argv, flag):
+    """Each run option is checked once, by the config it sets (PlanConfig, LearnerConfig), or
+    by the command for fit's loop settings, and the one-line error names the flag; nothing is
+    written."""
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"[{flag}]" in err[0], err
+    assert not out.exists()
+
+
+def test_move_limit_default_is_the_configs(tmp_path):
+    """``--max-move-step`` not given: the config's default, not one of the command's."""
+    import argparse
+
+    from jaxlrl.commands import plan as plan_cmd
+    from jaxlrl.pipeline.config import PlanConfig
+
+    parser = argparse.ArgumentParser()
+    plan_cmd.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["plan", "--model", "m", "--tasks", "t", "--out", "o"])
+    assert not hasattr(args, "max_move_step")
+    from jaxlrl.commands._common import run_config
+    from jaxlrl.pipeline.config import paper_task_file
+
+    cfg, _ = run_config(args, paper_task_file())
+    assert cfg.max_move_step == PlanConfig().max_move_step
+    args = parser.parse_args(
+        ["plan", "--model", "m", "--tasks", "t", "--out", "o", "--max-move-step", "none"]
+    )
+    assert run_config(args, paper_task_file())[0].max_move_step is None
