@@ -347,6 +347,9 @@ def test_plan_needs_one_data_source(cmu_path, demo_run, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "[--model]" in err and "nothing to plan on" in err
     assert not (tmp_path / "b").exists()
+    fitted = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--fit-iters", "3"]
+    assert main([*fitted, "--out", str(tmp_path / "c")]) == 2
+    assert "[--fit-iters]" in capsys.readouterr().err and not (tmp_path / "c").exists()
 
 
 @pytest.mark.parametrize(

@@ -417,6 +417,12 @@ def plan_run(
             file=task_file.source,
             field="data",
         )
+    if cfg.fit_iters is not None:
+        raise JaxlrlError(
+            "--fit-iters applies to a plan that fits its model (a task file's [data], no "
+            "--model); this model is fitted already",
+            field="--fit-iters",
+        )
     return _plan_on_checkpoint(
         model_path,
         task_file,
