@@ -297,6 +297,7 @@ def _rerigged_bvh(cmu_path, path):
     from jaxlrl.motion import load_amc, load_asf
 
     sk = load_asf(cmu_path / "13.asf")
+    path.parent.mkdir(parents=True, exist_ok=True)
     write_rerigged_bvh(path, sk, load_amc(cmu_path / "13_17.amc", sk)[:1400])
     return path
 
