@@ -5,7 +5,7 @@ The learners move one grid cell at a time, and one move can be several captured 
 of the body. Played one frame per move the punch is over in well under a second and jumps.
 :func:`punch_frames` instead walks the latent path (piecewise linear between grid points),
 measures how far the *body* moves along it (RMS joint displacement of the GP mean pose, the
-metric of :func:`~jaxlrl.pipeline.joint_step`), and places frames at equal arc length, at
+metric of :func:`~jaxlrl.pipeline.metrics.joint_step`), and places frames at equal arc length, at
 most one data frame step apart, so the exported frames move like the captured data at the
 capture's frame rate. The AMC, the BVH and the GIF of a run use these frames.
 
@@ -23,6 +23,8 @@ from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Skeleton, fk_numpy
 from jaxlrl.motion.export import export_poses
 from jaxlrl.motion.retime import arc_length_params, hold_ends
+from jaxlrl.pipeline.metrics import data_kinematics, pose_steps
+from jaxlrl.pipeline.rundir import RunDir
 
 __all__ = [
     "GUARD_HOLD_S",
@@ -32,6 +34,7 @@ __all__ = [
     "plan_punches",
     "punch_frames",
     "punch_summary",
+    "write_exports",
 ]
 
 #: Seconds the first (guard) and the last (strike) pose are held in an exported punch.
@@ -88,7 +91,7 @@ def punch_frames(
       model: the latent model the path was planned in.
       skeleton: the data's skeleton (FK of the poses).
       latent_path: ``[T, Q]`` latent points of the greedy path (``T >= 1``).
-      step: the data's median frame step (:func:`~jaxlrl.pipeline.joint_step` of the
+      step: the data's median frame step (:func:`~jaxlrl.pipeline.metrics.joint_step` of the
         training frames): the arc length between consecutive moving frames is at most this
         and within one frame's rounding of it.
       fps: the capture's frame rate (the frames' rate).
@@ -131,17 +134,17 @@ def punch_frames(
 
 
 def data_frame_step(dataset) -> float:
-    """The training data's median frame step (:func:`~jaxlrl.pipeline.joint_step` of the FK
+    """The training data's median frame step (:func:`~jaxlrl.pipeline.metrics.joint_step` of the FK
     of every frame, within sequences)."""
-    from jaxlrl.pipeline.metrics import joint_step
-
-    return joint_step(fk_numpy(dataset.skeleton, dataset.Y), np.asarray(dataset.seq_starts))
+    return data_kinematics(dataset).step
 
 
 def plan_punches(model: LatentModel, dataset, result, *, hold_s: float = GUARD_HOLD_S) -> tuple:
     """:func:`punch_frames` of every task's best path in ``result`` (a
-    :class:`~jaxlrl.pipeline.PlanResult`), at the data's frame rate and median frame step."""
-    step = data_frame_step(dataset)
+    :class:`~jaxlrl.pipeline.PlanResult`), at the data's frame rate and median frame step
+    (the one ``result.kinematics`` carries; computed from ``dataset`` when it has none)."""
+    kin = result.kinematics
+    step = kin.step if kin is not None else data_frame_step(dataset)
     return tuple(
         punch_frames(
             model,
@@ -158,8 +161,6 @@ def plan_punches(model: LatentModel, dataset, result, *, hold_s: float = GUARD_H
 def punch_summary(result, punches: tuple[PunchFrames, ...]) -> list[dict]:
     """Per task: frames, frame rate, seconds, guard hold and the moving frames' median and
     largest joint step over the data's median frame step (``summary.json``'s ``punches``)."""
-    from jaxlrl.pipeline.metrics import pose_steps
-
     rows = []
     for task, f in zip(result.tasks, punches):
         s = pose_steps(f.joints) / f.step
@@ -197,3 +198,13 @@ def export_punches(exports_dir, dataset, tasks, punches: tuple[PunchFrames, ...]
         )
         written += [str(p) for p in paths]
     return written
+
+
+def write_exports(run: RunDir, dataset, result, punches: tuple[PunchFrames, ...]) -> list[str]:
+    """:func:`export_punches` into ``run``'s ``exports/``; every path is checked first
+    (:meth:`RunDir.entry`): ``exports/`` or a file in it that is a symbolic link is refused.
+    Returns the paths written."""
+    for task in result.tasks:
+        for suffix in (".amc", ".bvh"):
+            run.entry(f"exports/punch_{task.name}{suffix}")
+    return export_punches(run.entry("exports"), dataset, result.tasks, punches)
