@@ -99,6 +99,7 @@ def _dataset(args):
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import latent, pipeline
     from jaxlrl.compile_cache import enable_compile_cache
+    from jaxlrl.pipeline import limits
 
     enable_compile_cache()  # compiled programs persist across runs (jaxlrl/compile_cache.py)
 
@@ -123,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
     )
     m, _ = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
     latent.check_memory(ds.Y.shape[0], ds.Y.shape[1], m, cfg)  # before the run folder
+    limits.check_fit_restarts(limits.restarts_of(cfg, *ds.Y.shape, inducing=m))  # likewise
     result = pipeline.fit_run(
         ds,
         cfg,

@@ -8,7 +8,9 @@ Python's recursion limit; past each one the run stops at once with a one-line
 seeds × grid states × actions, the greedy path length, episodes) and
 :func:`check_plan_resources` refuses a run whose estimate exceeds the memory available
 (``MemAvailable`` of ``/proc/meminfo``, else ``os.sysconf``) before the run folder is made.
-The GP fit's own estimate belongs to :mod:`jaxlrl.latent`.
+:func:`fit_restart_resources` / :func:`check_fit_restarts` do the same for the loop states
+of a fit's ``--restarts`` (every restart's parameters, optimiser history and objective
+trace live at once); the GP matrices of one restart are :func:`jaxlrl.latent.check_memory`'s.
 """
 
 from __future__ import annotations
@@ -30,12 +32,16 @@ __all__ = [
     "MAX_PATH_LEN",
     "MAX_SEEDS",
     "MAX_TASKS",
+    "FitRestartResources",
     "PlanResources",
     "check_finite_in",
+    "check_fit_restarts",
     "check_grid_shape",
     "check_plan_resources",
+    "fit_restart_resources",
     "memory_available",
     "plan_resources",
+    "restarts_of",
 ]
 
 #: Most cells along one side of the latent grid (``--grid NX NY``).
@@ -228,5 +234,97 @@ def check_plan_resources(
             "is available; use fewer seeds or tasks, a smaller --grid or a shorter path_len",
             file=file,
             field="resources",
+        )
+    return res
+
+
+@dataclasses.dataclass(frozen=True)
+class FitRestartResources:
+    """The sizes of a fit's restarts and the estimated memory of their loop states (bytes).
+
+    Attributes:
+      restarts: ``R``.
+      params: ``P`` optimised numbers of one restart (latents ``N × Q``, inducing points
+        ``M × Q``, kernel hyperparameters and channel weights ``D``).
+      per_restart_bytes: one restart's loop state: parameters and the last good ones,
+        optimiser state (L-BFGS: ``2 × memory_size`` vectors of ``P`` and its working
+        vectors; Adam: two moments) and the objective trace ``[iters]``.
+      total_bytes: ``R`` states × :data:`WORKING_COPIES` (the compiled chunk's input and
+        output and the host copy a checkpoint saves).
+    """
+
+    restarts: int
+    params: int
+    per_restart_bytes: int
+    total_bytes: int
+
+
+def fit_restart_resources(
+    *,
+    restarts: int,
+    frames: int,
+    channels: int,
+    latent_dim: int,
+    iters: int,
+    optimizer: str = "lbfgs",
+    memory_size: int = 10,
+    inducing: int = 0,
+) -> FitRestartResources:
+    """Estimated memory of the loop states of ``restarts`` restarts, from the sizes alone.
+
+    Args:
+      restarts: ``R``.
+      frames, channels, latent_dim: the data's ``N`` and ``D`` and the latent ``Q``.
+      iters: the iteration cap (length of each restart's objective trace).
+      optimizer: ``'lbfgs'`` or ``'adam'``.
+      memory_size: the L-BFGS history.
+      inducing: ``M`` inducing points (0: the exact GP).
+    """
+    q = int(latent_dim)
+    params = (int(frames) + int(inducing)) * q + int(channels) + 16
+    vectors = 2 * int(memory_size) + 6 if optimizer == "lbfgs" else 4
+    per_restart = (2 + vectors) * params * 8 + int(iters) * 8 + 64
+    r = int(restarts)
+    return FitRestartResources(
+        restarts=r,
+        params=int(params),
+        per_restart_bytes=int(per_restart),
+        total_bytes=int(WORKING_COPIES * r * per_restart),
+    )
+
+
+def restarts_of(cfg, frames: int, channels: int, *, inducing: int = 0) -> FitRestartResources:
+    """:func:`fit_restart_resources` of a :class:`jaxlrl.latent.FitConfig` on ``frames × channels``
+    data with ``inducing`` points."""
+    return fit_restart_resources(
+        restarts=cfg.restarts,
+        frames=frames,
+        channels=channels,
+        latent_dim=cfg.latent_dim,
+        iters=cfg.iters,
+        optimizer=cfg.optimizer,
+        memory_size=cfg.memory_size,
+        inducing=inducing,
+    )
+
+
+def check_fit_restarts(
+    res: FitRestartResources, *, available: int | None = None
+) -> FitRestartResources:
+    """Refuses restarts whose loop states exceed the memory available, before any is made.
+
+    Raises:
+      JaxlrlError: naming ``--restarts``, the sizes, the memory needed and available, and
+        the most restarts that fit.
+    """
+    available = memory_available() if available is None else int(available)
+    if res.total_bytes > available:
+        most = max(available // max(WORKING_COPIES * res.per_restart_bytes, 1), 0)
+        raise JaxlrlError(
+            f"{res.restarts} restarts need about {_gib(res.total_bytes)} of memory for their "
+            f"loop states ({res.params} parameters each: {_gib(res.per_restart_bytes)} per "
+            f"restart, x{WORKING_COPIES} working copies) but {_gib(available)} is available; "
+            f"use at most {most} restarts",
+            field="--restarts",
         )
     return res
