@@ -5,8 +5,11 @@ Families: byte flips across every file of every checkpoint kind (model, fit stat
 policies) and of ``config.json`` / ``summary.json``; hand-edited configs; symbolic links
 and folder swaps; ``--overwrite`` of folders that are not ours; special files as inputs;
 motion values out of range; environment junk; concurrency (a second owner); disk full (a
-size-limited filesystem when root, else ``RLIMIT_FSIZE``); kill points of ``fit`` (full
-mode) resumed and compared bit for bit.
+size-limited filesystem when root, else ``RLIMIT_FSIZE``); kill points of ``fit``, ``plan``
+and ``demo`` (SIGKILL and SIGTERM at compilation, mid-fit / mid-learning, a checkpoint step
+being written, the final policy being written, the figures / exports after it), resumed
+with ``--resume`` and compared with an uninterrupted run: arrays bit for bit and
+``summary.json`` without its clocks (the quick mode runs one ``plan`` kill point).
 
 Each case ends as one of
 
@@ -21,8 +24,9 @@ and anything else is a ``failure`` (silent wrong result, internal error, traceba
 data lost, a write outside the run folder), with the reason.
 
 Usage: ``python experiments/faults.py [--quick] [--out FILE]``; ``--quick`` (run by
-``tests/test_faults.py``) uses tiny checkpoints written directly and skips the fits; the full
-mode writes ``experiments/results/faults.json``.
+``tests/test_faults.py``) uses tiny checkpoints written directly and one small fit and plan
+for its kill point; the full mode writes ``experiments/results/faults.json``; ``--only kill``
+reruns the kill families and replaces their rows.
 """
 
 from __future__ import annotations
@@ -229,9 +233,20 @@ def run_file_cases(run: Path) -> list[tuple[str, Callable]]:
 def link_cases(base: Path) -> list[tuple[str, Callable]]:
     """Symbolic links planted in a run folder, the folder replaced mid-run, ``--overwrite``
     of folders that are not ours: refused, and nothing outside written or deleted."""
-    from jaxlrl.pipeline import PlanConfig, RunDir, demo_task_file
+    return _symlink_cases(base) + _swap_cases(base) + _overwrite_cases(base)
 
-    cfg, tf = PlanConfig(seeds=2, grid_shape=(10, 8)), demo_task_file(seeds=2)
+
+def _config_and_tasks():
+    from jaxlrl.pipeline import PlanConfig, demo_task_file
+
+    return PlanConfig(seeds=2, grid_shape=(10, 8)), demo_task_file(seeds=2)
+
+
+def _symlink_cases(base: Path) -> list[tuple[str, Callable]]:
+    """Each sub-folder of a run folder replaced by a link to an outside folder."""
+    from jaxlrl.pipeline import RunDir
+
+    cfg, tf = _config_and_tasks()
     cases = []
     for entry in ("exports", "policy", "policies", "figures", "model", "fit_state", "compare"):
 
@@ -251,6 +266,14 @@ def link_cases(base: Path) -> list[tuple[str, Callable]]:
             return out
 
         cases.append((f"symlinked {entry}/ on resume", case))
+    return cases
+
+
+def _swap_cases(base: Path) -> list[tuple[str, Callable]]:
+    """The run folder replaced by another, or deleted, under a running owner."""
+    from jaxlrl.pipeline import RunDir
+
+    cfg, tf = _config_and_tasks()
 
     def replaced():
         work = Path(tempfile.mkdtemp(dir=base))
@@ -263,8 +286,6 @@ def link_cases(base: Path) -> list[tuple[str, Callable]]:
             raise Failure("wrote into the replacement folder")
         return out
 
-    cases.append(("run folder replaced mid-run", replaced))
-
     def deleted():
         work = Path(tempfile.mkdtemp(dir=base))
         run = RunDir.create(work / "run", default_name="t")
@@ -274,23 +295,36 @@ def link_cases(base: Path) -> list[tuple[str, Callable]]:
             raise Failure("re-created the deleted run folder")
         return out
 
-    cases.append(("run folder deleted mid-run", deleted))
+    return [("run folder replaced mid-run", replaced), ("run folder deleted mid-run", deleted)]
+
+
+def _overwrite_target(what: str, work: Path, other: Path) -> str:
+    """The ``--out`` a ``--overwrite`` case names (``what``), made under ``work``."""
+    from jaxlrl.pipeline import RunDir
+
+    if what == "a symlink":
+        RunDir.create(work / "real", default_name="t")
+        (work / "link").symlink_to(work / "real")
+        return str(work / "link")
+    return {"''": "", ".": ".", "..": ".."}.get(what, str(other))
+
+
+def _overwrite_cases(base: Path) -> list[tuple[str, Callable]]:
+    """``--overwrite`` of the empty path, ``.``, ``..``, the home folder, a folder with files
+    and a link: refused, every canary file kept."""
+    from jaxlrl.pipeline import RunDir
+
+    cases = []
     for what in ("''", ".", "..", "the home folder", "a folder with files", "a symlink"):
 
         def case(what=what):
             work = Path(tempfile.mkdtemp(dir=base))
             cwd, other = work / "cwd", work / "other"
-            cwd.mkdir()
-            other.mkdir()
+            for folder in (cwd, other):
+                folder.mkdir()
             for folder in (work, cwd, other):
                 (folder / "canary").write_text("alive")
-            target = {"''": "", ".": ".", "..": "..", "the home folder": str(other)}.get(what)
-            if what == "a folder with files":
-                target = str(other)
-            if what == "a symlink":
-                RunDir.create(work / "real", default_name="t")
-                (work / "link").symlink_to(work / "real")
-                target = str(work / "link")
+            target = _overwrite_target(what, work, other)
             old_cwd, old_home = os.getcwd(), os.environ.get("HOME")
             os.chdir(cwd)
             if what == "the home folder":
@@ -604,6 +638,156 @@ def kill_cases(base: Path) -> list[tuple[str, Callable]]:
     return cases
 
 
+#: summary / fit.json keys that are clocks (or the folder's own path): left out of the
+#: bit-identical comparison of a resumed run with the uninterrupted one
+CLOCK_KEYS = ("wall_s", "plan_wall_s", "fit_seconds", "timings", "seconds", "out")
+
+
+def _clockless(value, run: Path):
+    """``value`` (a JSON tree) without its clocks, the run folder's path made relative."""
+    if isinstance(value, dict):
+        return {k: _clockless(v, run) for k, v in value.items() if k not in CLOCK_KEYS}
+    if isinstance(value, list):
+        return [_clockless(v, run) for v in value]
+    if isinstance(value, str):
+        return value.replace(str(run), "<run>")
+    return value
+
+
+def _same_json(name: str, got: Path, ref: Path) -> None:
+    """Raises :class:`Failure` unless ``got/name`` equals ``ref/name`` minus the clocks."""
+    a = _clockless(json.loads((got / name).read_text()), got)
+    b = _clockless(json.loads((ref / name).read_text()), ref)
+    if a != b:
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise Failure(f"resumed {name} differs from the uninterrupted run's in {diff}")
+
+
+class KillBench:
+    """The reference runs of the ``plan`` / ``demo`` kill cases, made on first use and shared:
+    a small fit, a task file, an uninterrupted plan and demo (``experiments/kill_resume.py``'s
+    setup; a JAX compilation cache shared by the children keeps them short)."""
+
+    def __init__(self, base: Path):
+        import kill_resume as K  # experiments/ is this script's folder
+
+        self.K, self.work, self.case = K, base / "kills", K.make_case(True)
+        self.cache, self._refs = self.work / "jax-cache", None
+
+    def refs(self) -> dict:
+        if self._refs is None:
+            self.work.mkdir(exist_ok=True)
+            self._refs = self.K.setup(self.work, self.case, self.cache)
+        return self._refs
+
+    def argv(self, kind: str, out: Path, resume: bool) -> list[str]:
+        if kind != "demo":
+            return self.K.argv_for(kind, self.case, out, resume)
+        demo = ("demo", "--fit-iters", "30", "--variations", "2", "--seeds", "2")
+        demo += ("--episodes", "60", "--grid", "12", "10", "--max-move-step", "none")
+        return [*demo, "--no-animate", "--json", "--out", str(out)] + ["--resume"] * resume
+
+    def demo_ref(self) -> Path:
+        out = self.work / "ref-demo"
+        if not (out / "summary.json").is_file():
+            child = self.K.Child(self.argv("demo", out, False), self.cache)
+            if child.wait() != 0:
+                raise Failure(f"reference demo failed: {child.tail()}")
+        return out
+
+
+def _after_policy(child, out: Path, timeout: float = 300) -> bool:
+    """Waits until the final policy is written and the figures / exports stage has begun
+    (``summary.json`` not yet there); ``False`` when the child ended first."""
+    end = time.perf_counter() + timeout
+    while time.perf_counter() < end and child.alive():
+        if any(p.name.isdigit() for p in (out / "policy").glob("*")):
+            return not (out / "summary.json").exists()
+        time.sleep(0.001)
+    return False
+
+
+def _kill_once(bench: KillBench, kind: str, event: str, out: Path, resume: bool) -> None:
+    """One run of ``kind`` killed at ``event`` (``Failure`` when it ended before it). Events
+    of :func:`kill_resume.kill_at` on the policy checkpoints, or on the fit's with ``-fit``
+    (``demo``), and ``exports``: after the final policy, in the figures / exports stage."""
+    K = bench.K
+    cache = out.parent / f"cache-{out.name}" if event == "compile" else bench.cache
+    child = K.Child(bench.argv(kind, out, resume), cache)
+    if event == "exports":
+        landed = _after_policy(child, out) and child.alive()
+        if landed:
+            child.kill()
+    else:
+        stage = "fit" if event.endswith("-fit") else "plan"
+        ckpt, final = K.paths(stage, out)
+        landed = K.kill_at(child, event.removesuffix("-fit"), ckpt, final, stage) is not None
+    if event == "compile":
+        shutil.rmtree(cache, ignore_errors=True)
+    if not landed:
+        rc = child.wait()
+        raise Failure(f"the run ended (exit {rc}) before the kill point {event}: {child.tail()}")
+    if child.proc.returncode not in (-signal.SIGKILL, -signal.SIGTERM, 143):
+        raise Failure(f"killed run exit {child.proc.returncode}: {child.tail()}")
+
+
+def _resumed_identical(bench: KillBench, kind: str, out: Path, ref: Path) -> str:
+    """Resumes ``out`` to the end and compares it with ``ref``: every array of the policy
+    (and, for ``demo``, the model) bit for bit, ``summary.json`` minus its clocks."""
+    K = bench.K
+    child = K.Child(bench.argv(kind, out, True), bench.cache)
+    if child.wait() != 0:
+        raise Failure(f"resume failed: {child.tail()}")
+    for what in ("plan", "fit") if kind == "demo" else ("plan",):
+        same, bad = K.bit_equal(K.final_arrays(what, ref), K.final_arrays(what, out))
+        if not same:
+            raise Failure(f"resumed {what} arrays differ: {bad[:5]}")
+    checked = K.check_dirs([out / "policies", out / "policy", out / "fit_state", out / "model"])
+    if not checked["ok"]:
+        raise Failure(f"a checkpoint step does not restore: {checked['errors'][:2]}")
+    _same_json("summary.json", out, ref)
+    return "resumed_identical"
+
+
+#: (command, kill events in turn, signal): stage boundaries (compilation, a checkpoint step
+#: being written, the final policy being written, the figures / exports after it) and
+#: mid-learning / mid-fit, by SIGKILL and by SIGTERM
+PLAN_KILLS = [
+    ("plan", ev, sig)
+    for sig in ("KILL", "TERM")
+    for ev in (("compile",), ("mid",), ("save",), ("final_save",), ("exports",), ("mid", "mid2"))
+]
+DEMO_KILLS = [
+    ("demo", ("mid-fit",), "KILL"),
+    ("demo", ("save-fit", "mid"), "TERM"),
+    ("demo", ("exports",), "KILL"),
+]
+QUICK_KILLS = [("plan", ("mid",), "TERM")]
+
+
+def plan_kill_cases(base: Path, points) -> list[tuple[str, Callable]]:
+    """``plan`` / ``demo`` killed at each point (resumed in between), resumed to the end,
+    compared with the uninterrupted run (:func:`_resumed_identical`)."""
+    bench = KillBench(base)
+    cases = []
+    for i, (kind, events, sig) in enumerate(points):
+
+        def case(kind=kind, events=events, sig=sig, i=i):
+            bench.refs()
+            ref = bench.demo_ref() if kind == "demo" else bench.work / "ref-plan"
+            out = bench.work / f"{kind}-{i}"
+            bench.K.KILL_SIGNAL[0] = getattr(signal, f"SIG{sig}")
+            try:
+                for k, event in enumerate(events):
+                    _kill_once(bench, kind, event, out, resume=k > 0)
+            finally:
+                bench.K.KILL_SIGNAL[0] = signal.SIGKILL
+            return _resumed_identical(bench, kind, out, ref)
+
+        cases.append((f"kill {kind} SIG{sig} at {'+'.join(events)}", case))
+    return cases
+
+
 # ---------------------------------------------------------------------------------------
 # fixtures: tiny checkpoints (quick) or a real fit + plan (full)
 
@@ -722,6 +906,7 @@ def main(argv: list[str] | None = None) -> dict:
         cases += disk_full_cases(base, full=not args.quick)
         if not args.quick:
             cases += kill_cases(base)
+        cases += plan_kill_cases(base, QUICK_KILLS if args.quick else PLAN_KILLS + DEMO_KILLS)
         rows = run_cases(cases)
     counts = {k: sum(r["outcome"] == k for r in rows) for k in (*OUTCOMES, "failure")}
     result = {
@@ -756,7 +941,8 @@ def _rerun_kill(path: Path, t0: float) -> dict:
     """``--only kill``: the kill family run again, its rows replaced in ``path``."""
     result = json.loads(path.read_text())
     with tempfile.TemporaryDirectory(prefix="jaxlrl-faults-") as tmp:
-        fresh = run_cases(kill_cases(Path(tmp)))
+        kills = kill_cases(Path(tmp)) + plan_kill_cases(Path(tmp), PLAN_KILLS + DEMO_KILLS)
+        fresh = run_cases(kills)
     rows = [r for r in result["rows"] if not r["case"].startswith("kill ")] + fresh
     result.update(_summary(rows), rows=rows)
     result.setdefault("reruns", []).append(

@@ -1,5 +1,6 @@
 """The fault harness in its small mode (``experiments/faults.py --quick``): every case a clean
-error or a correct result, none a failure (silent result, internal error, data lost)."""
+error, a correct result or a killed ``plan`` resumed bit-identical, none a failure (silent
+result, internal error, data lost)."""
 
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ def test_quick_fault_harness_has_no_failures(tmp_path):
     assert res.returncode == 0 and result["counts"]["failure"] == 0, result["failures"]
     assert result["cases"] >= 150
     families = {r["case"].split()[0] for r in result["rows"]}
-    assert {"flip", "edit", "symlinked", "--overwrite", "second", "env"} <= families
+    assert {"flip", "edit", "symlinked", "--overwrite", "second", "env", "kill"} <= families
+    kills = [r for r in result["rows"] if r["case"].startswith("kill plan")]
+    assert kills and all(r["outcome"] == "resumed_identical" for r in kills)
     flips = [r for r in result["rows"] if r["case"].startswith("flip")]
     assert flips and all(r["outcome"] in ("clean_error", "correct") for r in flips)
