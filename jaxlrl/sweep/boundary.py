@@ -219,29 +219,12 @@ def run_plan(cell: Cell, model_dir: Path, out: Path, *, tasks: slice | None = No
     return summary
 
 
-def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path) -> dict:
-    """One run folder ``out`` from the cell's task slices: the slices' learners (each slice
-    planned by :func:`run_plan` with the same seeds: learner ``(t, k)`` uses seed ``k``
-    whichever slice holds task ``t``) concatenated in task order into one batch, and the
-    outcomes, figures, exports, policy checkpoint and ``summary.json`` written as
-    :func:`jaxlrl.pipeline.plan_run` writes them for the whole task file. The slices'
-    plan times add up to ``plan_wall_s``; ``slices.json`` lists the slice folders.
-
-    Returns:
-      The merged ``summary.json``.
-    """
+def _merge_config(cell: Cell, model, tf):
+    """The :class:`~jaxlrl.pipeline.PlanConfig` and task file :func:`run_plan` uses for the
+    whole cell (``plan_run``'s defaults, the cell's seeds)."""
     from jaxlrl import pipeline as P
-    from jaxlrl import rl
-    from jaxlrl.pipeline.compare import compare_models
-    from jaxlrl.pipeline.runs import preflight
 
-    if (out / "summary.json").is_file():
-        return json.loads((out / "summary.json").read_text())
-    t0 = time.perf_counter()
     kw = _plan_kwargs(cell)
-    source = P.load_model_and_dataset(model_dir)
-    model, dataset = source.model, source.dataset
-    tf = cell_task_file(cell)
     seeds = kw["seeds"]
     cfg = P.PlanConfig(
         model=model.spec.model,
@@ -251,9 +234,15 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
         solver=kw.get("solver", "sarsa"),
         max_move_step=kw.get("max_move_step", P.DEFAULT_MAX_MOVE_STEP),
     )
-    if seeds is not None:
-        tf = tf.with_seeds(seeds)
-    preflight(cfg, tf, dataset, model)
+    return cfg, (tf.with_seeds(seeds) if seeds is not None else tf)
+
+
+def _merged_batch(slice_dirs: list[Path], n_tasks: int, out: Path):
+    """The slices' learner batches concatenated in task order (task indices shifted), and
+    the sum of their plan times."""
+    from jaxlrl import pipeline as P
+    from jaxlrl import rl
+
     batches, offset, wall = [], 0, 0.0
     for d in slice_dirs:
         run = P.RunDir.open(d)
@@ -262,35 +251,51 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
         batches.append(b._replace(task_index=np.asarray(b.task_index) + offset))
         offset += n
         wall += float(json.loads(run.summary_path.read_text())["plan_wall_s"])
-    if offset != len(tf.tasks):
-        raise JaxlrlError(f"the slices hold {offset} tasks, the cell has {len(tf.tasks)}", file=out)
-    fields = rl.BatchResult._fields
-    merged = rl.BatchResult(
-        **{
-            f: (
-                np.asarray(batches[0].eval_episodes)
-                if f == "eval_episodes"
-                else np.concatenate([np.asarray(getattr(b, f)) for b in batches])
-            )
-            for f in fields
-        }
-    )
-    mode = _resume_mode(out, "config.json")
-    run_dir = P.RunDir.create(out, default_name="plan", **mode)
+    if offset != n_tasks:
+        raise JaxlrlError(f"the slices hold {offset} tasks, the cell has {n_tasks}", file=out)
+
+    def field(f: str):
+        if f == "eval_episodes":
+            return np.asarray(batches[0].eval_episodes)
+        return np.concatenate([np.asarray(getattr(b, f)) for b in batches])
+
+    return rl.BatchResult(**{f: field(f) for f in rl.BatchResult._fields}), wall
+
+
+def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path) -> dict:
+    """One run folder ``out`` from the cell's task slices: the slices' learners (each slice
+    planned by :func:`run_plan` with the same seeds: learner ``(t, k)`` uses seed ``k``
+    whichever slice holds task ``t``) concatenated in task order into one batch, and the
+    outcomes, figures, exports, policy checkpoint and ``summary.json`` written by
+    :func:`jaxlrl.pipeline.write_run`, as :func:`jaxlrl.pipeline.plan_run` writes them for
+    the whole task file. The slices' plan times add up to ``plan_wall_s``; ``slices.json``
+    lists the slice folders.
+
+    Returns:
+      The merged ``summary.json``.
+    """
+    from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.compare import compare_models
+    from jaxlrl.pipeline.runs import preflight
+
+    if (out / "summary.json").is_file():
+        return json.loads((out / "summary.json").read_text())
+    t0 = time.perf_counter()
+    source = P.load_model_and_dataset(model_dir)
+    model, dataset = source.model, source.dataset
+    cfg, tf = _merge_config(cell, model, cell_task_file(cell))
+    preflight(cfg, tf, dataset, model)
+    merged, wall = _merged_batch(slice_dirs, len(tf.tasks), out)
+    run_dir = P.RunDir.create(out, default_name="plan", **_resume_mode(out, "config.json"))
     run_dir.write_config(cfg, tf, model=source.path)
     grid = P.build_grid(model, dataset, cfg)
-    prep = P.prepare_tasks(model, dataset, grid, tf, cfg)
-    result = P.plan_result(prep, merged, tf, dataset, grid, wall)
+    result = P.plan_result(
+        P.prepare_tasks(model, dataset, grid, tf, cfg), merged, tf, dataset, grid, wall
+    )
+    compare = compare_models(source.path.parent, dataset, model, cfg.fit_config(), fit=False)
+    extra = {"model_dir": str(source.path)}
     summary = P.write_run(
-        run_dir,
-        dataset,
-        model,
-        grid,
-        result,
-        cfg=cfg,
-        extra={"model_dir": str(source.path)},
-        animate=False,
-        compare=compare_models(source.path.parent, dataset, model, cfg.fit_config(), fit=False),
+        run_dir, dataset, model, grid, result, cfg=cfg, extra=extra, animate=False, compare=compare
     )
     run_dir.write_json("slices.json", {"slices": [str(d) for d in slice_dirs]})
     summary["wall_s"] = wall + time.perf_counter() - t0

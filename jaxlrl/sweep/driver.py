@@ -14,9 +14,6 @@ another in this process (no Ray: the reference the benchmark measures the overhe
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import fcntl
 import json
 import os
 import time
@@ -30,7 +27,6 @@ from jaxlrl.sweep.spec import Cell, SweepSpec
 __all__ = ["INSTALL_HINT", "import_ray", "run_serial", "run_sweep", "worker_env"]
 
 INSTALL_HINT = "pip install 'jaxlrl[cluster]' (or: pip install 'ray[default]>=2.40')"
-LOCK_FILE = ".sweep.lock"
 SESSIONS_FILE = "sessions.json"
 
 Log = Callable[[str], None]
@@ -88,32 +84,14 @@ def _run_in_worker(kind: str, cpus: int, args: tuple, kw: dict, ctx: dict) -> di
 # ---- the sweep folder
 
 
-def _lock(out: Path) -> int:
-    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as err:
-        os.close(fd)
-        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise JaxlrlError(
-                "the sweep folder is in use by another jaxlrl sweep", file=out, field="--out"
-            ) from None
-        raise
-    return fd
+def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[object, int]:
+    """Creates (or, resuming, checks) the sweep folder; returns ``(its RunDir, session)``.
 
+    The folder is a :class:`~jaxlrl.pipeline.RunDir` (marker ``sweep_spec.json``): one owner
+    at a time (its lock, held until this process ends), nothing followed through a link,
+    an existing folder refused unless resumed."""
+    from jaxlrl.pipeline.rundir import RunDir
 
-def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[int, int]:
-    """Creates (or, resuming, checks) the sweep folder; returns ``(lock fd, session)``."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise JaxlrlError("--out exists and is not a folder", file=out, field="--out")
-    saved = out / C.SPEC_FILE
-    if resume and not saved.is_file():
-        raise JaxlrlError(
-            f"nothing to resume: {C.SPEC_FILE} not found in the sweep folder",
-            file=out,
-            field="--resume",
-        )
     if not resume and out.is_dir() and any(out.iterdir()):
         raise JaxlrlError(
             "sweep folder exists and is not empty; pass --resume to continue its sweep or "
@@ -121,22 +99,15 @@ def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[int, int]:
             file=out,
             field="--out",
         )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise JaxlrlError(
-            f"cannot create the sweep folder: {err.strerror}", file=out, field="--out"
-        ) from None
-    fd = _lock(out)
+    folder = RunDir.create(out, default_name="sweep", resume=resume, marker=C.SPEC_FILE)
+    saved = folder.entry(C.SPEC_FILE)
     want = json.loads(json.dumps(spec.to_dict(), default=str))
     if resume:
         try:
             have = json.loads(saved.read_text())
         except json.JSONDecodeError as err:
-            os.close(fd)
             raise JaxlrlError(f"invalid JSON: {err.msg}", file=saved, line=err.lineno) from None
         if have != want:
-            os.close(fd)
             raise JaxlrlError(
                 "the spec differs from the interrupted sweep's (cells or settings); resume "
                 "with the same spec",
@@ -145,12 +116,12 @@ def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[int, int]:
             )
     else:
         C._atomic_json(saved, want)
-    sessions_path = out / SESSIONS_FILE
+    sessions_path = folder.entry(SESSIONS_FILE)
     sessions = json.loads(sessions_path.read_text()) if sessions_path.is_file() else []
     session = len(sessions) + 1
     sessions.append({"session": session, "started": time.time(), "resume": bool(resume)})
     C._atomic_json(sessions_path, sessions)  # a list: written whole
-    return fd, session
+    return folder, session
 
 
 def _known_fit(out: Path, key: str) -> dict | None:
@@ -240,7 +211,7 @@ def run_sweep(
     boundary.check_spec(spec)
     ray = import_ray()
     out = Path(os.path.abspath(Path(out).expanduser()))
-    fd, session = _open_folder(spec, out, resume)
+    _, session = _open_folder(spec, out, resume)
     started = False
     try:
         if not ray.is_initialized():
@@ -265,86 +236,116 @@ def run_sweep(
     finally:
         if started:
             ray.shutdown()
-        os.close(fd)
     return results.write_results(spec, out)
 
 
 def _schedule(ray, spec, out, todo, session, max_parallel, progress) -> None:
     """Submits the work as its inputs become ready and collects it (one event loop)."""
-    cpus = spec.cpus_per_cell
-    remote = ray.remote(_run_in_worker)
-    options = {
-        "num_cpus": cpus,
-        "max_retries": spec.max_retries,
-        "retry_exceptions": False,
-        "runtime_env": {"env_vars": worker_env(cpus)},
-    }
-    ctx = {"session": session}
-    fits: dict[str, dict] = {}
-    waiting: dict[str, list[Cell]] = {}
-    ready: list[tuple[str, tuple, dict]] = []  # (kind, args, keywords) ready to submit
-    for cell in todo:
-        key = cell.fit.key
-        if key not in fits:
-            known = _known_fit(out, key)
-            if known is not None:
-                fits[key] = known
-        if key in fits:
-            ready.extend(_after_fit(cell, fits[key], out))
-        else:
-            if key not in waiting:
-                ready.append(("fit", (cell.fit, out), {}))
-            waiting.setdefault(key, []).append(cell)
-    slices: dict[str, dict[int, dict]] = {}
-    in_flight: dict = {}
+    sched = _Scheduler(ray, spec, out, session, max_parallel, progress)
+    sched.seed(todo)
+    sched.submit()
+    progress.show(force=True)
+    while sched.in_flight:
+        finished, _ = ray.wait(list(sched.in_flight), num_returns=1, timeout=1.0)
+        for ref in finished:
+            sched.collect(ref)
+        sched.submit()
+        progress.show()
 
-    # tasks the cluster runs at once (the rest of those in flight wait in Ray's queue)
-    slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus)
 
-    def submit() -> None:
-        while ready and (max_parallel is None or len(in_flight) < max_parallel):
-            kind, args, kw = ready.pop(0)
+def _cost(cell: Cell) -> int:
+    """A cell's plan size (grid states x learners): the larger ones are submitted first."""
+    shape = cell.grid.get("shape") or (60, 48)
+    return int(shape[0]) * int(shape[1]) * int(cell.tasks.get("seeds") or 32)
+
+
+class _Scheduler:
+    """The work of :func:`_schedule`: what is ready to submit, what is in flight, the fits'
+    results and the slices collected so far.
+
+    Order: every fit first (a fit holds up all of its cells), then the plans, the largest
+    first among those ready at once (the longest cells do not end the sweep alone on one
+    node while the other idles)."""
+
+    def __init__(self, ray, spec: SweepSpec, out: Path, session: int, max_parallel, progress):
+        self.ray, self.out, self.max_parallel, self.progress = ray, out, max_parallel, progress
+        self.cpus = spec.cpus_per_cell
+        self.remote = ray.remote(_run_in_worker)
+        self.options = {
+            "num_cpus": self.cpus,
+            "max_retries": spec.max_retries,
+            "retry_exceptions": False,
+            "runtime_env": {"env_vars": worker_env(self.cpus)},
+        }
+        self.ctx = {"session": session}
+        self.fits: dict[str, dict] = {}
+        self.waiting: dict[str, list[Cell]] = {}
+        self.ready: list[tuple[str, tuple, dict]] = []  # (kind, args, keywords) to submit
+        self.slices: dict[str, dict[int, dict]] = {}
+        self.in_flight: dict = {}
+        # tasks the cluster runs at once (the rest of those in flight wait in Ray's queue)
+        self.slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // self.cpus)
+
+    def seed(self, todo: list[Cell]) -> None:
+        """The fits not yet done, then the plans of cells whose fit is."""
+        fits, plans = [], []
+        for cell in sorted(todo, key=_cost, reverse=True):
+            key = cell.fit.key
+            if key not in self.fits:
+                known = _known_fit(self.out, key)
+                if known is not None:
+                    self.fits[key] = known
+            if key in self.fits:
+                plans.extend(_after_fit(cell, self.fits[key], self.out))
+                continue
+            if key not in self.waiting:
+                fits.append(("fit", (cell.fit, self.out), {}))
+            self.waiting.setdefault(key, []).append(cell)
+        self.ready = fits + plans
+
+    def submit(self) -> None:
+        while self.ready and (self.max_parallel is None or len(self.in_flight) < self.max_parallel):
+            kind, args, kw = self.ready.pop(0)
             # a split plan's slices go to different nodes where there are several
             spread = {"scheduling_strategy": "SPREAD"} if kind == "slice" else {}
-            ref = remote.options(**options, **spread).remote(kind, cpus, args, kw, ctx)
-            in_flight[ref] = (kind, args, kw)
-        progress.running = min(len(in_flight), slots)
-        progress.queued = len(in_flight) - progress.running + len(ready)
+            ref = self.remote.options(**self.options, **spread).remote(
+                kind, self.cpus, args, kw, self.ctx
+            )
+            self.in_flight[ref] = (kind, args, kw)
+        self.progress.running = min(len(self.in_flight), self.slots)
+        self.progress.queued = len(self.in_flight) - self.progress.running + len(self.ready)
 
-    submit()
-    progress.show(force=True)
-    while in_flight:
-        finished, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
-        for ref in finished:
-            kind, args, kw = in_flight.pop(ref)
-            try:
-                res = ray.get(ref)
-            except ray.exceptions.RayError as err:  # lost after every retry, or a Ray bug
-                res = {"ok": False, "status": "failed", "error": f"{type(err).__name__}: {err}"}
-            if kind == "fit":
-                job = args[0]
-                fits[job.key] = res
-                for cell in waiting.pop(job.key, []):
-                    ready.extend(_after_fit(cell, res, out))
-            elif kind == "slice":
-                cell, fit, _ = args
-                got = slices.setdefault(cell.id, {})
-                got[kw["slice_index"]] = res
-                if len(got) == cell.slices:
-                    parts = [got[i] for i in range(cell.slices)]
-                    ready.append(("merge", (cell, fit, parts, out), {}))
-            else:  # plan / merge: the cell is finished
-                cell = args[0]
-                if res.get("status") not in ("done", "failed"):  # lost: record it
-                    res = C.write_status(
-                        out, cell, "failed", error=res.get("error"), session=ctx["session"]
-                    )
-                if res["status"] == "done":
-                    progress.done += 1
-                else:
-                    progress.failed += 1
-        submit()
-        progress.show()
+    def collect(self, ref) -> None:
+        """One finished task's result: what it makes ready, or the cell it finishes."""
+        kind, args, kw = self.in_flight.pop(ref)
+        try:
+            res = self.ray.get(ref)
+        except self.ray.exceptions.RayError as err:  # lost after every retry, or a Ray bug
+            res = {"ok": False, "status": "failed", "error": f"{type(err).__name__}: {err}"}
+        if kind == "fit":
+            job = args[0]
+            self.fits[job.key] = res
+            for cell in self.waiting.pop(job.key, []):
+                self.ready.extend(_after_fit(cell, res, self.out))
+        elif kind == "slice":
+            cell, fit, _ = args
+            got = self.slices.setdefault(cell.id, {})
+            got[kw["slice_index"]] = res
+            if len(got) == cell.slices:
+                parts = [got[i] for i in range(cell.slices)]
+                self.ready.append(("merge", (cell, fit, parts, self.out), {}))
+        else:  # plan / merge: the cell is finished
+            self._finished(args[0], res)
+
+    def _finished(self, cell: Cell, res: dict) -> None:
+        if res.get("status") not in ("done", "failed"):  # lost: record it
+            res = C.write_status(
+                self.out, cell, "failed", error=res.get("error"), session=self.ctx["session"]
+            )
+        if res["status"] == "done":
+            self.progress.done += 1
+        else:
+            self.progress.failed += 1
 
 
 def _after_fit(cell: Cell, fit: dict, out: Path) -> list[tuple[str, tuple, dict]]:
@@ -362,24 +363,20 @@ def run_serial(spec: SweepSpec, out: str | os.PathLike, *, log: Log = _quiet) ->
 
     boundary.check_spec(spec)
     out = Path(os.path.abspath(Path(out).expanduser()))
-    fd, session = _open_folder(spec, out, False)
+    _, session = _open_folder(spec, out, False)
     ctx = {"session": session, "node": "serial"}
-    try:
-        fits: dict[str, dict] = {}
-        for cell in spec.cells:
-            key = cell.fit.key
-            if key not in fits:
-                fits[key] = C.fit_task(cell.fit, out, ctx)
-            if cell.slices == 1:
-                st = C.plan_task(cell, fits[key], out, ctx=ctx)
-            else:
-                parts = [
-                    C.plan_task(cell, fits[key], out, ctx=ctx, slice_index=k)
-                    for k in range(cell.slices)
-                ]
-                st = C.merge_task(cell, fits[key], parts, out, ctx=ctx)
-            log(f"cell {cell.id}: {st['status']}")
-    finally:
-        with contextlib.suppress(OSError):
-            os.close(fd)
+    fits: dict[str, dict] = {}
+    for cell in spec.cells:
+        key = cell.fit.key
+        if key not in fits:
+            fits[key] = C.fit_task(cell.fit, out, ctx)
+        if cell.slices == 1:
+            st = C.plan_task(cell, fits[key], out, ctx=ctx)
+        else:
+            parts = [
+                C.plan_task(cell, fits[key], out, ctx=ctx, slice_index=k)
+                for k in range(cell.slices)
+            ]
+            st = C.merge_task(cell, fits[key], parts, out, ctx=ctx)
+        log(f"cell {cell.id}: {st['status']}")
     return results.write_results(spec, out)

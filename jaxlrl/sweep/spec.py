@@ -344,6 +344,37 @@ def _vec(value, where, field, axis, index) -> list[float]:
     return [float(v) for v in value]
 
 
+def _sample_entry(s, where: _Where, f: str, i: int) -> dict:
+    """The ``sample = {...}`` table of a tasks entry, checked."""
+    if not isinstance(s, dict):
+        raise where.error(f"expected a table, got {s!r:.80}", f"{f}.sample", "tasks", i)
+    unknown = set(s) - _SAMPLE_KEYS
+    if unknown:
+        raise where.error(
+            f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_SAMPLE_KEYS)}",
+            f"{f}.sample",
+            "tasks",
+            i,
+        )
+    for key in ("n", "min", "max", "size"):
+        if key not in s:
+            raise where.error(f"missing '{key}'", f"{f}.sample.{key}", "tasks", i)
+    lo = _vec(s["min"], where, f"{f}.sample.min", "tasks", i)
+    hi = _vec(s["max"], where, f"{f}.sample.max", "tasks", i)
+    size = _vec(s["size"], where, f"{f}.sample.size", "tasks", i)
+    if any(a > b for a, b in zip(lo, hi)) or any(v <= 0 for v in size):
+        raise where.error(
+            "expected min <= max on every axis and sizes > 0", f"{f}.sample", "tasks", i
+        )
+    return {
+        "n": _int(s["n"], where, f"{f}.sample.n", "tasks", i, low=1),
+        "seed": _int(s.get("seed", 0), where, f"{f}.sample.seed", "tasks", i),
+        "min": lo,
+        "max": hi,
+        "size": size,
+    }
+
+
 def _tasks_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
     unknown = set(e) - _TASKS_KEYS
     if unknown:
@@ -371,35 +402,8 @@ def _tasks_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
             )
         out["paper"] = True
     else:
-        s = e["sample"]
-        if not isinstance(s, dict):
-            raise where.error(f"expected a table, got {s!r:.80}", f"{f}.sample", "tasks", i)
-        unknown = set(s) - _SAMPLE_KEYS
-        if unknown:
-            raise where.error(
-                f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_SAMPLE_KEYS)}",
-                f"{f}.sample",
-                "tasks",
-                i,
-            )
-        for key in ("n", "min", "max", "size"):
-            if key not in s:
-                raise where.error(f"missing '{key}'", f"{f}.sample.{key}", "tasks", i)
-        lo = _vec(s["min"], where, f"{f}.sample.min", "tasks", i)
-        hi = _vec(s["max"], where, f"{f}.sample.max", "tasks", i)
-        size = _vec(s["size"], where, f"{f}.sample.size", "tasks", i)
-        if any(a > b for a, b in zip(lo, hi)) or any(v <= 0 for v in size):
-            raise where.error(
-                "expected min <= max on every axis and sizes > 0", f"{f}.sample", "tasks", i
-            )
-        out["sample"] = {
-            "n": _int(s["n"], where, f"{f}.sample.n", "tasks", i, low=1),
-            "seed": _int(s.get("seed", 0), where, f"{f}.sample.seed", "tasks", i),
-            "min": lo,
-            "max": hi,
-            "size": size,
-        }
-    if out["slices"] > 1 and kind == "sample" and out["slices"] > out["sample"]["n"]:
+        out["sample"] = _sample_entry(e["sample"], where, f, i)
+    if kind == "sample" and out["slices"] > out["sample"]["n"]:
         raise where.error(
             f"{out['slices']} slices but only {out['sample']['n']} tasks", f"{f}.slices", "tasks", i
         )
@@ -527,17 +531,8 @@ def _combos(data: dict, axes: dict, where: _Where, combine: str) -> list[dict]:
     return out
 
 
-def parse_sweep_text(text: str, *, file: str, base: Path | None = None) -> SweepSpec:
-    """Parses a spec's TOML text (``base``: the folder relative file names start from)."""
-    where = _Where(file, text)
-    base = Path(file).resolve().parent if base is None else Path(base)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        m = re.search(r"line (\d+)", str(err))
-        raise JaxlrlError(
-            f"invalid TOML: {err}", file=file, line=int(m.group(1)) if m else None
-        ) from None
+def _top(data: dict, where: _Where, file: str) -> tuple[str, str, int, int]:
+    """The top-level keys: ``(name, combine, cpus_per_cell, max_retries)``, checked."""
     unknown = set(data) - _TOP_KEYS
     if unknown:
         key = sorted(unknown)[0]
@@ -554,33 +549,56 @@ def parse_sweep_text(text: str, *, file: str, base: Path | None = None) -> Sweep
         )
     cpus = _int(data.get("cpus_per_cell", 1), where, "cpus_per_cell", "cpus_per_cell", low=1)
     retries = _int(data.get("max_retries", 3), where, "max_retries", "max_retries")
+    return name, combine, cpus, retries
+
+
+def _overrides(entry: dict) -> dict:
+    """An axis entry's settings without its name."""
+    return {k: v for k, v in _strip(entry).items() if k != "name"}
+
+
+def _cells(combos: list[dict]) -> list[Cell]:
+    """The cells of the combinations, each fit keyed by its data and fit settings (one
+    :class:`FitJob` per key)."""
+    fits: dict[str, FitJob] = {}
+    cells = []
+    for i, combo in enumerate(combos):
+        d, m = _strip(combo["data"]), _strip(combo["model"])
+        fkey = canonical_hash({"data": _data_key(combo["data"]), "model": _overrides(m)})
+        fit = fits.setdefault(fkey, FitJob(fkey, d, m))
+        settings = {a: _strip(combo[a]) for a in AXES}
+        cells.append(
+            Cell(
+                id=f"{i:04d}-{canonical_hash(settings, 8)}",
+                index=i,
+                axes={a: combo[a]["name"] for a in AXES},
+                fit=fit,
+                tasks=_strip(combo["tasks"]),
+                learner=_overrides(combo["learner"]),
+                reward=_overrides(combo["reward"]),
+                grid=_overrides(combo["grid"]),
+            )
+        )
+    return cells
+
+
+def parse_sweep_text(text: str, *, file: str, base: Path | None = None) -> SweepSpec:
+    """Parses a spec's TOML text (``base``: the folder relative file names start from)."""
+    where = _Where(file, text)
+    base = Path(file).resolve().parent if base is None else Path(base)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        m = re.search(r"line (\d+)", str(err))
+        raise JaxlrlError(
+            f"invalid TOML: {err}", file=file, line=int(m.group(1)) if m else None
+        ) from None
+    name, combine, cpus, retries = _top(data, where, file)
     axes = {a: _axis(data, a, base, where) for a in AXES}
     combos = _combos(data, axes, where, combine)
     if len(combos) > MAX_CELLS:
         raise where.error(
             f"{len(combos)} cells, more than the limit of {MAX_CELLS}", "combine", "combine"
-        )
-    fits: dict[str, FitJob] = {}
-    cells = []
-    for i, combo in enumerate(combos):
-        d, m = _strip(combo["data"]), _strip(combo["model"])
-        fkey = canonical_hash(
-            {"data": _data_key(combo["data"]), "model": {k: v for k, v in m.items() if k != "name"}}
-        )
-        fit = fits.setdefault(fkey, FitJob(fkey, d, m))
-        settings = {a: _strip(combo[a]) for a in AXES}
-        cid = f"{i:04d}-{canonical_hash(settings, 8)}"
-        cells.append(
-            Cell(
-                id=cid,
-                index=i,
-                axes={a: combo[a]["name"] for a in AXES},
-                fit=fit,
-                tasks=_strip(combo["tasks"]),
-                learner={k: v for k, v in _strip(combo["learner"]).items() if k != "name"},
-                reward={k: v for k, v in _strip(combo["reward"]).items() if k != "name"},
-                grid={k: v for k, v in _strip(combo["grid"]).items() if k != "name"},
-            )
         )
     return SweepSpec(
         source=file,
@@ -589,7 +607,7 @@ def parse_sweep_text(text: str, *, file: str, base: Path | None = None) -> Sweep
         cpus_per_cell=cpus,
         max_retries=retries,
         axes={a: [_strip(e) for e in axes[a]] for a in AXES},
-        cells=tuple(cells),
+        cells=tuple(_cells(combos)),
         lines={a: list(where.headers.get(a, [])) for a in AXES},
     )
 
