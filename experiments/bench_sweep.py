@@ -4,9 +4,12 @@ machine: ``ray.cluster_utils.Cluster``).
 
 ``overhead_fraction`` = (1-node sweep wall − serial wall) / serial wall: what Ray, the
 workers' start-up and the sweep's bookkeeping add to the same cells (goal ≤ 0.10 for cells
-of ≥ 10 s); ``speedup_2_nodes`` = 1-node wall / 2-node wall (goal ≥ 1.8). The three runs'
-results are compared cell by cell (``identical_results``). The machine's load average is
-recorded before and after: timings on a shared machine are contended.
+of ≥ 10 s: the full size; ``cells_at_least_10_s`` says whether its cells were); and
+``speedup_2_nodes`` = 1-node wall / 2-node wall (goal ≥ 1.8). ``nodes`` splits each cluster
+run's wall time per node into the seconds inside its tasks and the rest (worker start,
+imports, scheduling gaps, the idle tail). The three runs' results are compared cell by cell
+(``identical_results``). The machine's load average is recorded before and after: timings on
+a shared machine are contended.
 
 Run: ``python experiments/bench_sweep.py [--quick]``; writes
 ``experiments/results/bench_sweep.json``.
@@ -138,13 +141,36 @@ def _cell_seconds(out: Path) -> list[float]:
     return [float(json.loads(p.read_text())["seconds"]) for p in sorted((out / "status").iterdir())]
 
 
+def _nodes(out: Path, wall: float) -> dict:
+    """Where a cluster run's wall time went, per node: tasks run, seconds inside them (the
+    fits' ``fit_seconds``, the plans' cell seconds) and the rest of the wall time (worker
+    start, imports, scheduling gaps, the idle tail)."""
+    names: dict[str, str] = {}
+    busy: dict[str, float] = {}
+    tasks: dict[str, int] = {}
+    for row in S.attempts(out):
+        node = names.setdefault(row["node"], f"node{len(names) + 1}")
+        tasks[node] = tasks.get(node, 0) + 1
+        if row["kind"] == "fit":
+            fit = json.loads((out / "fits" / row["id"] / "fit.json").read_text())
+            busy[node] = busy.get(node, 0.0) + float(fit["fit_seconds"])
+        else:
+            st = json.loads((out / "status" / f"{row['id']}.json").read_text())
+            busy[node] = busy.get(node, 0.0) + float(st["seconds"])
+    return {
+        n: {"tasks": tasks[n], "busy_s": busy.get(n, 0.0), "other_s": wall - busy.get(n, 0.0)}
+        for n in tasks
+    }
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     args = p.parse_args()
+    # the full size: cells of >= 10 s (the overhead goal is stated for them; checked below)
     size = (
         {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 20, "ny": 16}
         if args.quick
-        else {"variations": 4, "iters": 40, "seeds": 16, "episodes": 200, "nx": 50, "ny": 40}
+        else {"variations": 4, "iters": 40, "seeds": 8, "episodes": 200, "nx": 50, "ny": 40}
     )
     size.update(nx2=size["nx"] + 10, ny2=size["ny"] + 8)
     out_json = Path(args.out) / "bench_sweep.json"
@@ -160,6 +186,7 @@ def main() -> None:
         two = _on_cluster(spec, root / "two", 2)
         load_after = _loadavg()
         cells = _cell_seconds(root / "serial")
+        nodes = {"one_node": _nodes(root / "one", one), "two_nodes": _nodes(root / "two", two)}
         same = _rows(root / "serial") == _rows(root / "one") == _rows(root / "two")
         failed = sum(r["status"] != "done" for r in _rows(root / "serial").values())
     result = {
@@ -173,6 +200,8 @@ def main() -> None:
         "speedup_2_nodes": one / two,
         "goals": {"overhead_fraction": "<= 0.10 (cells >= 10 s)", "speedup_2_nodes": ">= 1.8"},
         "serial_cell_seconds": {"min": min(cells), "median": sorted(cells)[len(cells) // 2]},
+        "cells_at_least_10_s": min(cells) >= 10.0,
+        "nodes": nodes,
         "identical_results": same,
         "failed_cells": failed,
         "loadavg_before": load_before,

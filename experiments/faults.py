@@ -707,15 +707,33 @@ def _after_policy(child, out: Path, timeout: float = 300) -> bool:
     return False
 
 
+#: the jitted learner block a plan compiles first (its ``JAX_LOG_COMPILES`` line)
+PLAN_JIT = "_block_step"
+
+
+def _in_compilation(child, out: Path, timeout: float = 300) -> bool:
+    """Waits until XLA compiles the plan's learner block and lets 0.3 s of that compilation
+    pass (an empty compilation cache: seconds long); ``False`` when the child ended first."""
+    end = time.perf_counter() + timeout
+    while time.perf_counter() < end and child.alive():
+        if any("Compiling" in ln and PLAN_JIT in ln for ln in list(child.err)):
+            time.sleep(0.3)
+            return True
+        time.sleep(0.001)
+    return False
+
+
 def _kill_once(bench: KillBench, kind: str, event: str, out: Path, resume: bool) -> None:
     """One run of ``kind`` killed at ``event`` (``Failure`` when it ended before it). Events
     of :func:`kill_resume.kill_at` on the policy checkpoints, or on the fit's with ``-fit``
-    (``demo``), and ``exports``: after the final policy, in the figures / exports stage."""
+    (``demo``); ``compile``: in the learner block's XLA compilation; ``exports``: after the
+    final policy, in the figures / exports stage."""
     K = bench.K
     cache = out.parent / f"cache-{out.name}" if event == "compile" else bench.cache
     child = K.Child(bench.argv(kind, out, resume), cache)
-    if event == "exports":
-        landed = _after_policy(child, out) and child.alive()
+    if event in ("exports", "compile"):
+        landed = (_after_policy if event == "exports" else _in_compilation)(child, out)
+        landed = landed and child.alive()
         if landed:
             child.kill()
     else:

@@ -11,6 +11,9 @@ Sweep folder layout::
     slices/<id>/<k>/       the task slices of a split plan (merged into cells/<id>/)
     status/<id>.json       the cell's outcome: done (its metrics) or failed (its error)
     attempts.jsonl         one line per attempt started: session, kind, id, node, PID
+    sessions.json          one entry per driver session (started, resumed)
+    xla-cache/             JAX's compilation cache, shared by the workers (0700)
+    .lock, .jaxlrl-run.json   the driver's lock and the folder's marker (a RunDir's)
     sweep.json, sweep.csv, sweep.png, report.html     the results (jaxlrl.sweep.results)
 
 Bad input (a :class:`~jaxlrl.errors.JaxlrlError`) and any other exception of a task are

@@ -28,6 +28,8 @@ __all__ = ["INSTALL_HINT", "import_ray", "run_serial", "run_sweep", "worker_env"
 
 INSTALL_HINT = "pip install 'jaxlrl[cluster]' (or: pip install 'ray[default]>=2.40')"
 SESSIONS_FILE = "sessions.json"
+#: The sweep's compilation cache (JAX's persistent cache, shared by every worker).
+XLA_CACHE = "xla-cache"
 
 Log = Callable[[str], None]
 
@@ -52,10 +54,13 @@ def import_ray():
     return ray
 
 
-def worker_env(cpus: int) -> dict:
+def worker_env(cpus: int, *, xla_cache: str | os.PathLike | None = None) -> dict:
     """Environment of a worker running ``cpus``-CPU tasks: XLA's CPU devices, Eigen, OpenBLAS,
     OpenMP and MKL threads, and ``$JAXLRL_CPUS`` (:func:`jaxlrl.runtime.cpu_cores`) all at
-    ``cpus``; figures to files; ``$JAXLRL_CMU_DIR`` passed on."""
+    ``cpus``; figures to files; ``$JAXLRL_CMU_DIR`` passed on; with ``xla_cache``, JAX's
+    persistent compilation cache in that folder (every worker of the sweep compiles a
+    program once for all of them: a cell's learner settings are static arguments of its
+    jitted blocks, so each distinct setting is a program of its own)."""
     n = str(int(cpus))
     env = {
         "JAXLRL_CPUS": n,
@@ -68,6 +73,14 @@ def worker_env(cpus: int) -> dict:
     }
     if os.environ.get("JAXLRL_CMU_DIR"):
         env["JAXLRL_CMU_DIR"] = os.environ["JAXLRL_CMU_DIR"]
+    if xla_cache is not None:
+        from jaxlrl.compile_cache import MIN_COMPILE_S
+
+        env.update(
+            JAX_COMPILATION_CACHE_DIR=str(xla_cache),
+            JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=str(MIN_COMPILE_S),
+            JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+        )
     return env
 
 
@@ -122,6 +135,15 @@ def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[object, int]
     sessions.append({"session": session, "started": time.time(), "resume": bool(resume)})
     C._atomic_json(sessions_path, sessions)  # a list: written whole
     return folder, session
+
+
+def _xla_cache(out: Path) -> Path:
+    """The sweep folder's compilation cache, made 0700 (a cached program is executable code:
+    :func:`jaxlrl.compile_cache.enable_compile_cache`'s rule)."""
+    path = Path(out) / XLA_CACHE
+    path.mkdir(mode=0o700, exist_ok=True)
+    os.chmod(path, 0o700)
+    return path
 
 
 def _known_fit(out: Path, key: str) -> dict | None:
@@ -275,7 +297,7 @@ class _Scheduler:
             "num_cpus": self.cpus,
             "max_retries": spec.max_retries,
             "retry_exceptions": False,
-            "runtime_env": {"env_vars": worker_env(self.cpus)},
+            "runtime_env": {"env_vars": worker_env(self.cpus, xla_cache=_xla_cache(out))},
         }
         self.ctx = {"session": session}
         self.fits: dict[str, dict] = {}
