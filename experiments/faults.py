@@ -640,7 +640,7 @@ def kill_cases(base: Path) -> list[tuple[str, Callable]]:
 
 #: summary / fit.json keys that are clocks (or the folder's own path): left out of the
 #: bit-identical comparison of a resumed run with the uninterrupted one
-CLOCK_KEYS = ("wall_s", "plan_wall_s", "fit_seconds", "timings", "seconds", "out")
+CLOCK_KEYS = ("wall_s", "plan_wall_s", "fit_s", "fit_seconds", "timings", "out")
 
 
 def _clockless(value, run: Path):
