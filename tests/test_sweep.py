@@ -353,3 +353,48 @@ def test_plan_split_over_two_nodes_equals_the_single_process_plan(interrupted):
     _same_policy(a, b)
     assert _summary(a) == _summary(b)
     assert json.loads((b / "slices.json").read_text())["slices"][1].endswith("001")
+
+
+def _holder(folder: Path, seconds: float) -> subprocess.Popen:
+    """Another process that takes ``folder``'s lock (a RunDir) and holds it ``seconds``."""
+    code = (
+        "import sys, time; from jaxlrl.pipeline.rundir import RunDir; "
+        "RunDir.create(sys.argv[1], default_name='t'); print('held', flush=True); "
+        "time.sleep(float(sys.argv[2]))"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(folder), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_retried_task_waits_for_the_lost_workers_lock(tmp_path, monkeypatch):
+    """A task retried after its node was lost can start while the lost worker still holds its
+    folder's lock: it waits for the lock (the first run's flake), and past the wait it is the
+    error it was (the control)."""
+    from jaxlrl.errors import JaxlrlError
+    from jaxlrl.pipeline.rundir import RunDir
+    from jaxlrl.sweep import cells as C
+
+    folder = tmp_path / "cell"
+    holder = _holder(folder, 2.0)
+    try:
+        t0 = time.monotonic()
+        run = C._when_unlocked(
+            RunDir.create, folder, default_name="t", resume=True, resume_empty=True
+        )
+        assert run.path == folder.resolve() and time.monotonic() - t0 >= 1.0
+        assert holder.poll() is not None  # it got the lock only once the holder had exited
+    finally:
+        holder.kill()
+        holder.wait(30)
+    other = tmp_path / "other"
+    holder = _holder(other, 30.0)
+    monkeypatch.setattr(C, "LOCK_WAIT_S", 0.5)
+    try:
+        with pytest.raises(JaxlrlError, match="in use by another jaxlrl process"):
+            C._when_unlocked(RunDir.create, other, default_name="t", resume=True, resume_empty=True)
+    finally:
+        holder.kill()
+        holder.wait(30)

@@ -18,7 +18,8 @@ Sweep folder layout::
 
 Bad input (a :class:`~jaxlrl.errors.JaxlrlError`) and any other exception of a task are
 caught and returned as a failure, never raised into Ray: Ray retries only lost workers and
-nodes (``max_retries``), and the retried task continues from the folder's checkpoints.
+nodes (``max_retries``), and the retried task continues from the folder's checkpoints (once
+the lost worker, which may outlive its node for a while, has let go of the folder's lock).
 """
 
 from __future__ import annotations
@@ -136,6 +137,27 @@ def setup_worker(cpus: int) -> None:
     jax.config.update("jax_enable_x64", True)
 
 
+#: How long a task waits for its folder's lock held by another process (seconds).
+LOCK_WAIT_S = 120.0
+#: What :class:`~jaxlrl.pipeline.RunDir` says when another process holds a folder's lock.
+_IN_USE = "in use by another jaxlrl process"
+
+
+def _when_unlocked(fn, *args, **kw):
+    """``fn(*args, **kw)``, tried again (every half second, up to :data:`LOCK_WAIT_S`) while
+    its folder is locked by another process: a task retried after its node was lost can
+    start before the lost node's worker has exited, and that worker's lock goes only with
+    it. A lock still held after the wait is the error it was."""
+    end = time.monotonic() + LOCK_WAIT_S
+    while True:
+        try:
+            return fn(*args, **kw)
+        except JaxlrlError as err:
+            if _IN_USE not in str(err) or time.monotonic() >= end:
+                raise
+        time.sleep(0.5)
+
+
 def _check_visible(out: Path) -> None:
     if not (Path(out) / SPEC_FILE).is_file():
         raise JaxlrlError(
@@ -161,7 +183,7 @@ def fit_task(job: FitJob, out: Path, ctx: dict) -> dict:
         from jaxlrl.sweep import boundary
 
         d = fit_dir(out, job.key)
-        fit = boundary.run_fit(job, d)
+        fit = _when_unlocked(boundary.run_fit, job, d)
         return {"ok": True, "dir": str(d), "fit": fit}
     except Exception as err:  # recorded with the cells, never raised into Ray
         return {"ok": False, "error": f"fit {job.key}: {_error(err)}"}
@@ -196,12 +218,12 @@ def plan_task(cell: Cell, fit: dict, out: Path, ctx: dict, slice_index: int | No
 
         model = Path(fit["dir"])
         if slice_index is None:
-            summary = boundary.run_plan(cell, model, cell_dir(out, cell.id))
+            summary = _when_unlocked(boundary.run_plan, cell, model, cell_dir(out, cell.id))
             return _finish(out, cell, summary, fit, ctx, t0)
         n = len(boundary.cell_task_file(cell).tasks)
         part = boundary.slice_bounds(n, cell.slices)[slice_index]
         d = slice_dir(out, cell.id, slice_index)
-        boundary.run_plan(cell, model, d, tasks=part)
+        _when_unlocked(boundary.run_plan, cell, model, d, tasks=part)
         return {"ok": True, "dir": str(d)}
     except Exception as err:  # recorded, never raised into Ray
         if slice_index is not None:
@@ -224,8 +246,9 @@ def merge_task(cell: Cell, fit: dict, slices: list[dict], out: Path, ctx: dict) 
             raise JaxlrlError("; ".join(bad))
         from jaxlrl.sweep import boundary
 
-        summary = boundary.merge_slices(
-            cell, Path(fit["dir"]), [Path(s["dir"]) for s in slices], cell_dir(out, cell.id)
+        parts = [Path(s["dir"]) for s in slices]
+        summary = _when_unlocked(
+            boundary.merge_slices, cell, Path(fit["dir"]), parts, cell_dir(out, cell.id)
         )
         return _finish(out, cell, summary, fit, ctx, t0)
     except Exception as err:  # recorded, never raised into Ray
