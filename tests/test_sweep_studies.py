@@ -1,8 +1,10 @@
 """The studies as sweeps: cells of a reduced ``experiments/sweeps`` spec run through
 ``jaxlrl sweep`` (a local Ray instance on this machine, started and stopped by the command)
 give the same numbers as the scripts' own functions for the same cells
-(``experiments/exp2_punching.py``'s ``_plan_with``, ``experiments/calibrate.py``'s ``_one``),
-and the committed specs expand to the scripts' cells."""
+(``experiments/exp2_punching.py``'s ``_plan_with``, ``experiments/calibrate.py``'s ``_one``):
+equal to the bit but for the distance to the nearest training frame (its last digit: the
+sweep, as ``jaxlrl plan``, reads the frames back from the fit folder), and the committed
+specs expand to the scripts' cells."""
 
 from __future__ import annotations
 
@@ -63,6 +65,8 @@ reward = "planner"
 reward = "excess_c2"
 """
 
+#: numbers measured against the training frames (the nearest one): see the Experiment 2 test
+FROM_RESTORED_FRAMES = ("terminal_novelty",)
 #: calibrate's own per-task numbers beside the summary's (the exact optimum's path, seeds
 #: settled by episode 100): not in a plan's summary
 CALIBRATE_ONLY = {"optimum_path", "converged_by_100", "converged_p95"}
@@ -141,7 +145,15 @@ def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     want = exp2._plan_with("gpdm", args, tmp_path, cfg, ds, task_file, step)
     got = _cell_summary(swept, "planner")
     a, b = _common(got["tasks"], want["tasks"])
-    assert a == b
+    # the sweep plans as `jaxlrl plan` does, on the dataset its fit folder stores, whose
+    # frames come back as standardised Y x std + mean: a distance to the nearest training
+    # frame can differ in its last digit from the script's, which plans on the frames
+    # themselves; every other number is equal to the bit
+    for x, y in zip(a, b):
+        near = {k: (x.pop(k), y.pop(k)) for k in FROM_RESTORED_FRAMES}
+        assert x == y
+        for k, (u, v) in near.items():
+            assert u == pytest.approx(v, rel=1e-12, abs=0), k
     fit = json.loads(next((swept / "fits").glob("*/fit.json")).read_text())
     assert fit["objective"] == want["objective"] and fit["n_iters"] == want["fit_iters"]
 
