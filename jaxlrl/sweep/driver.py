@@ -241,7 +241,12 @@ def run_sweep(
                 if address:
                     ray.init(address=address, log_to_driver=False, logging_level="ERROR")
                 else:
-                    ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+                    ray.init(  # "local": a new instance, never one found running here
+                        address="local",
+                        include_dashboard=False,
+                        log_to_driver=False,
+                        logging_level="ERROR",
+                    )
             except (ConnectionError, RuntimeError, ValueError) as err:
                 raise JaxlrlError(
                     f"cannot reach the Ray cluster: {err}", field="--address"
