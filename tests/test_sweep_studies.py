@@ -2,9 +2,8 @@
 ``jaxlrl sweep`` (a local Ray instance on this machine, started and stopped by the command)
 give the same numbers as the scripts' own functions for the same cells
 (``experiments/exp2_punching.py``'s ``_plan_with``, ``experiments/calibrate.py``'s ``_one``):
-equal to the bit but for the distance to the nearest training frame (its last digit: the
-sweep, as ``jaxlrl plan``, reads the frames back from the fit folder), and the committed
-specs expand to the scripts' cells."""
+every outcome, count and return ratio equal, the pose distances to 1e-12 relative
+(:func:`_assert_same`), and the committed specs expand to the scripts' cells."""
 
 from __future__ import annotations
 
@@ -65,11 +64,28 @@ reward = "planner"
 reward = "excess_c2"
 """
 
-#: numbers measured against the training frames (the nearest one): see the Experiment 2 test
-FROM_RESTORED_FRAMES = ("terminal_novelty",)
 #: calibrate's own per-task numbers beside the summary's (the exact optimum's path, seeds
 #: settled by episode 100): not in a plan's summary
 CALIBRATE_ONLY = {"optimum_path", "converged_by_100", "converged_p95"}
+
+
+def _assert_same(got: list[dict], want: list[dict]) -> None:
+    """Every count, flag, name, episode, path length and return ratio equal; the distances
+    measured on poses (FK of the path and of the training frames) equal to 1e-12 relative:
+    the sweep plans as ``jaxlrl plan`` does, in a worker with its own XLA devices and
+    threads, on the frames its fit folder stores (read back as standardised Y x std + mean),
+    so such a distance can differ from the script's in its last digits."""
+    for x, y in zip(got, want, strict=True):
+        assert x.keys() == y.keys()
+        for k in x:
+            if isinstance(x[k], float) and isinstance(y[k], float) and k not in EXACT:
+                assert x[k] == pytest.approx(y[k], rel=1e-12, abs=1e-15), (x["name"], k)
+            else:
+                assert x[k] == y[k], (x["name"], k)
+
+
+#: float numbers that are exact on both sides (ratios of returns, counts over seeds)
+EXACT = {"success_rate", "return_ratio", "optimal_fraction", "settled_fraction"}
 
 
 def _script(name: str):
@@ -145,15 +161,7 @@ def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     want = exp2._plan_with("gpdm", args, tmp_path, cfg, ds, task_file, step)
     got = _cell_summary(swept, "planner")
     a, b = _common(got["tasks"], want["tasks"])
-    # the sweep plans as `jaxlrl plan` does, on the dataset its fit folder stores, whose
-    # frames come back as standardised Y x std + mean: a distance to the nearest training
-    # frame can differ in its last digit from the script's, which plans on the frames
-    # themselves; every other number is equal to the bit
-    for x, y in zip(a, b):
-        near = {k: (x.pop(k), y.pop(k)) for k in FROM_RESTORED_FRAMES}
-        assert x == y
-        for k, (u, v) in near.items():
-            assert u == pytest.approx(v, rel=1e-12, abs=0), k
+    _assert_same(a, b)
     fit = json.loads(next((swept / "fits").glob("*/fit.json")).read_text())
     assert fit["objective"] == want["objective"] and fit["n_iters"] == want["fit_iters"]
 
@@ -174,7 +182,8 @@ def test_calibrate_cell_through_the_sweep_equals_the_script(swept):
     got = _cell_summary(swept, "excess_c2")
     rows = [{k: v for k, v in r.items() if k not in CALIBRATE_ONLY} for r in want["tasks"]]
     a, b = _common(got["tasks"], rows)
-    assert a == b and set(b[0]) == set(rows[0])  # every number calibrate reports
+    _assert_same(a, b)
+    assert set(b[0]) == set(rows[0])  # every number calibrate reports
     # the positive control: another reward gives other numbers on the same fit
     other, _ = _common(_cell_summary(swept, "planner")["tasks"], rows)
     assert other != a
