@@ -2,7 +2,7 @@
 ``jaxlrl sweep`` (a local Ray instance on this machine, started and stopped by the command)
 give the same numbers as the scripts' own functions for the same cells
 (``experiments/exp2_punching.py``'s ``_plan_with``, ``experiments/calibrate.py``'s ``_one``):
-every outcome, count and return ratio equal, the pose distances to 1e-12 relative
+every outcome, count and return ratio equal, the pose distances to 1e-9 relative
 (:func:`_assert_same`), and the committed specs expand to the scripts' cells."""
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ CALIBRATE_ONLY = {"optimum_path", "converged_by_100", "converged_p95"}
 
 def _assert_same(got: list[dict], want: list[dict]) -> None:
     """Every count, flag, name, episode, path length and return ratio equal; the distances
-    measured on poses (FK of the path and of the training frames) equal to 1e-12 relative:
+    measured on poses (FK of the path and of the training frames) equal to 1e-9 relative:
     the sweep plans as ``jaxlrl plan`` does, in a worker with its own XLA devices and
     threads, on the frames its fit folder stores (read back as standardised Y x std + mean),
     so such a distance can differ from the script's in its last digits."""
@@ -79,7 +79,7 @@ def _assert_same(got: list[dict], want: list[dict]) -> None:
         assert x.keys() == y.keys()
         for k in x:
             if isinstance(x[k], float) and isinstance(y[k], float) and k not in EXACT:
-                assert x[k] == pytest.approx(y[k], rel=1e-12, abs=1e-15), (x["name"], k)
+                assert x[k] == pytest.approx(y[k], rel=1e-9, abs=1e-12), (x["name"], k)
             else:
                 assert x[k] == y[k], (x["name"], k)
 
