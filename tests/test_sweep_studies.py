@@ -23,6 +23,8 @@ pytest.importorskip("ray", reason="the cluster extra: pip install -e '.[cluster]
 from jaxlrl import motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl import sweep as S  # noqa: E402
+from jaxlrl.pipeline.config import learner_config  # noqa: E402
+from jaxlrl.pipeline.metrics import joint_step  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = REPO / "experiments"
@@ -145,7 +147,7 @@ def _script_config(**kw) -> P.PlanConfig:
         data_variations=VARIATIONS,
         fit_iters=ITERS,
         seeds=SEEDS,
-        learner=P.learner_config({"episodes": EPISODES}),
+        learner=learner_config({"episodes": EPISODES}),
         **kw,
     )
 
@@ -155,7 +157,7 @@ def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     exp2 = _script("exp2_punching")
     cfg = _script_config()
     ds = P.load_dataset(cfg)
-    step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
+    step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     task_file = P.paper_task_file(seeds=SEEDS)
     args = argparse.Namespace(data="synthetic")
     want = exp2._plan_with("gpdm", args, tmp_path, cfg, ds, task_file, step)
@@ -174,10 +176,10 @@ def test_calibrate_cell_through_the_sweep_equals_the_script(swept):
     model, _ = P.fit_latent(ds, cfg)
     grid = P.build_grid(model, ds, cfg)
     task_file = P.paper_task_file(seeds=SEEDS)
-    step = P.joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
+    step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     label, reward = next(s for s in cal.SETTINGS if s[0] == "excess c=2")
     # calibrate keeps the planner's learner; the reduced study shortens its episodes
-    cfg = dataclasses.replace(cfg, learner=P.learner_config({"episodes": EPISODES}))
+    cfg = dataclasses.replace(cfg, learner=learner_config({"episodes": EPISODES}))
     want = cal._one(label, reward, model, ds, grid, cfg, task_file, step, {"episodes": EPISODES})
     got = _cell_summary(swept, "excess_c2")
     rows = [{k: v for k, v in r.items() if k not in CALIBRATE_ONLY} for r in want["tasks"]]
