@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results" / "kill_resume.json"
 
 #: the jitted function whose compilation a "compile" kill point interrupts
-MAIN_JIT = {"fit": "jit(run)", "plan": "jit(fn)"}
+MAIN_JIT = {"fit": "jit(run)", "plan": "jit(_block_step)"}
 
 
 # ---------------------------------------------------------------------------------------
