@@ -31,6 +31,7 @@ import resource
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from _machine import cpu_jiffies, steal_fraction  # noqa: E402
 
@@ -176,56 +177,13 @@ def _breakdown_fns(y, s, cfg):
       likelihood (``obs_parts`` then ``gp_nll(K, R, impl="native")``: XLA builds K, copies
       it, runs the kernel's VJP in six ``N²`` passes), not part of the sum.
     """
-    import scipy.linalg
-
-    from jaxlrl.latent.gplvm import obs_parts
-    from jaxlrl.latent.kernels import RBF_BOUNDS, clamp_log, rbf_gram, rbf_gram_bwd
-    from jaxlrl.latent.likelihood import gp_nll, native_nll, native_nll_packed, rbf_vjp_native
-
-    prep = prepare(y, s, cfg)
-    fns = make_fit(cfg, prep.spec)
-    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data, jnp.asarray(prep.x0))
-    p = jax.tree_util.tree_map(lambda a: a[0], st.params)
-    data, jitter = prep.data, cfg.jitter
-    build = jax.jit(lambda p: obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter))
-    k, r, _ = jax.block_until_ready(build(p))
-    k_np, r_np = np.asarray(k), np.asarray(r)
+    e = _xla_pieces(y, s, cfg)
+    k_np, r_np = np.asarray(e.k), np.asarray(e.r)
+    n = _native_pieces(k_np, r_np)
     d = r_np.shape[1]
-    gp = jax.jit(native_nll_packed, donate_argnums=0)
-    _, packed, _ = jax.block_until_ready(gp(jnp.array(k, copy=True), r))
-    ky = clamp_log(p.ky, RBF_BOUNDS)
-    hyp = jnp.stack([jnp.exp(ky.log_var), jnp.exp(ky.log_gamma), jnp.zeros(())])
-    vjp = jax.jit(rbf_vjp_native)
-    jax.block_until_ready(vjp(packed, p.x, hyp))
-    _, gk, _ = jax.jit(lambda k, r: native_nll(k, r, True))(k, r)
-    k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
-    vjp_xla = jax.jit(lambda x, k, lg, g: rbf_gram_bwd((x, k, lg), g))
-    jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
-    if cfg.x_prior or cfg.model != "gplvm":
-        raise ValueError("the breakdown is of the plain GPLVM objective (no X prior)")
-
-    def unfused_objective(p):
-        k, r, extra = obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter)
-        return gp_nll(k, r, impl="native") + extra
-
-    unfused = jax.jit(jax.value_and_grad(unfused_objective))
-    jax.block_until_ready(unfused(p))
-    nothing = jax.jit(lambda p, data: p.x[0, 0])
-    jax.block_until_ready(nothing(p, data))
-    lib = native.load()
-    dsymm, dsyrk = scipy.linalg.get_blas_funcs(("symm", "syrk"), (k_np,))
-    kf = np.asfortranarray(k_np)
-    src = kf.copy(order="F")
-    lib.potrf(src)
-    chol = src.copy(order="F")
-    lib.trtri(src)
-    linv = src.copy(order="F")
-    lib.lauum(src)
-    kinv = src  # lower triangle: K⁻¹
-    alpha = dsymm(1.0, kinv, r_np, side=0, lower=1)
-    work = np.empty_like(kf)
-    out = np.empty_like(kf)
-    threads = loop_blas_threads(prep.spec, 1)
+    work = np.empty_like(n.kf)
+    out = np.empty_like(n.kf)
+    threads = loop_blas_threads(e.spec, 1)
 
     def in_place(fn, start):
         def run():
@@ -248,27 +206,104 @@ def _breakdown_fns(y, s, cfg):
         return run
 
     def fresh_k():
-        return jax.block_until_ready(jnp.array(k, copy=True))
+        return jax.block_until_ready(jnp.array(e.k, copy=True))
+
+    def ready(fn, *args):
+        return timed(lambda _: jax.block_until_ready(fn(*args)))
 
     return {
-        "kernel_build": timed(lambda _: jax.block_until_ready(build(p))),
-        "potrf": in_place(lib.potrf, kf),
-        "trtri": in_place(lib.trtri, chol),
-        "lauum": in_place(lib.lauum, linv),
-        "alpha_symm": timed(lambda _: dsymm(1.0, kinv, r_np, side=0, lower=1)),
+        "kernel_build": ready(e.build, e.p),
+        "potrf": in_place(n.lib.potrf, n.kf),
+        "trtri": in_place(n.lib.trtri, n.chol),
+        "lauum": in_place(n.lib.lauum, n.linv),
+        "alpha_symm": timed(lambda _: n.dsymm(1.0, n.kinv, r_np, side=0, lower=1)),
         "w_syrk": in_place(
-            lambda w: dsyrk(-1.0, alpha, beta=float(d), c=w, trans=0, lower=1, overwrite_c=1),
-            kinv,
+            lambda w: n.dsyrk(-1.0, n.alpha, beta=float(d), c=w, trans=0, lower=1, overwrite_c=1),
+            n.kinv,
         ),
-        "gp_ffi": timed(lambda kk: jax.block_until_ready(gp(kk, r)), fresh_k),
-        "kernel_vjp": timed(lambda _: jax.block_until_ready(vjp(packed, p.x, hyp))),
-        "kernel_vjp_xla": timed(
-            lambda _: jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
-        ),
-        "copy_nn": timed(lambda _: np.copyto(out, kf)),
-        "dispatch": timed(lambda _: jax.block_until_ready(nothing(p, data))),
-        "unfused_eval": timed(lambda _: jax.block_until_ready(unfused(p))),
+        "gp_ffi": timed(lambda kk: jax.block_until_ready(e.gp(kk, e.r)), fresh_k),
+        "kernel_vjp": ready(e.vjp, e.packed, e.p.x, e.hyp),
+        "kernel_vjp_xla": ready(e.vjp_xla, e.p.x, e.k_rbf, e.log_gamma, e.gk),
+        "copy_nn": timed(lambda _: np.copyto(out, n.kf)),
+        "dispatch": ready(e.nothing, e.p, e.data),
+        "unfused_eval": ready(e.unfused, e.p),
     }
+
+
+def _xla_pieces(y, s, cfg):
+    """The jitted pieces of :func:`_breakdown_fns` at the start of a fit of ``cfg``, each
+    called once (compiled), and their operands."""
+    from jaxlrl.latent.gplvm import obs_parts
+    from jaxlrl.latent.kernels import RBF_BOUNDS, clamp_log, rbf_gram, rbf_gram_bwd
+    from jaxlrl.latent.likelihood import gp_nll, native_nll, native_nll_packed, rbf_vjp_native
+
+    if cfg.x_prior or cfg.model != "gplvm":
+        raise ValueError("the breakdown is of the plain GPLVM objective (no X prior)")
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    st = fns.init_batched(jax.random.split(jax.random.key(0), 1), prep.data, jnp.asarray(prep.x0))
+    p = jax.tree_util.tree_map(lambda a: a[0], st.params)
+    data, jitter = prep.data, cfg.jitter
+    build = jax.jit(lambda p: obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter))
+    k, r, _ = jax.block_until_ready(build(p))
+    gp = jax.jit(native_nll_packed, donate_argnums=0)
+    _, packed, _ = jax.block_until_ready(gp(jnp.array(k, copy=True), r))
+    ky = clamp_log(p.ky, RBF_BOUNDS)
+    hyp = jnp.stack([jnp.exp(ky.log_var), jnp.exp(ky.log_gamma), jnp.zeros(())])
+    vjp = jax.jit(rbf_vjp_native)
+    jax.block_until_ready(vjp(packed, p.x, hyp))
+    _, gk, _ = jax.jit(lambda k, r: native_nll(k, r, True))(k, r)
+    k_rbf = jax.jit(rbf_gram)(p.x, ky.log_var, ky.log_gamma)
+    vjp_xla = jax.jit(lambda x, k, lg, g: rbf_gram_bwd((x, k, lg), g))
+    jax.block_until_ready(vjp_xla(p.x, k_rbf, ky.log_gamma, gk))
+
+    def unfused_objective(p):
+        k, r, extra = obs_parts(p.x, p.ky, None, data.y, bias=cfg.bias, jitter=jitter)
+        return gp_nll(k, r, impl="native") + extra
+
+    unfused = jax.jit(jax.value_and_grad(unfused_objective))
+    jax.block_until_ready(unfused(p))
+    nothing = jax.jit(lambda p, data: p.x[0, 0])
+    jax.block_until_ready(nothing(p, data))
+    return SimpleNamespace(
+        spec=prep.spec,
+        p=p,
+        data=data,
+        build=build,
+        k=k,
+        r=r,
+        gp=gp,
+        packed=packed,
+        hyp=hyp,
+        vjp=vjp,
+        gk=gk,
+        k_rbf=k_rbf,
+        log_gamma=ky.log_gamma,
+        vjp_xla=vjp_xla,
+        unfused=unfused,
+        nothing=nothing,
+    )
+
+
+def _native_pieces(k_np, r_np):
+    """The native kernel's factors of ``K`` (Cholesky, its inverse, ``K⁻¹``), ``α = K⁻¹R``
+    and SciPy's ``dsymm`` / ``dsyrk``: the inputs of the in-place passes."""
+    import scipy.linalg
+
+    lib = native.load()
+    dsymm, dsyrk = scipy.linalg.get_blas_funcs(("symm", "syrk"), (k_np,))
+    kf = np.asfortranarray(k_np)
+    src = kf.copy(order="F")
+    lib.potrf(src)
+    chol = src.copy(order="F")
+    lib.trtri(src)
+    linv = src.copy(order="F")
+    lib.lauum(src)
+    kinv = src  # lower triangle: K⁻¹
+    alpha = dsymm(1.0, kinv, r_np, side=0, lower=1)
+    return SimpleNamespace(
+        lib=lib, dsymm=dsymm, dsyrk=dsyrk, kf=kf, chol=chol, linv=linv, kinv=kinv, alpha=alpha
+    )
 
 
 def _time_breakdown(y, s, cfg, total_fn, args, res):

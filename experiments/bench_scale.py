@@ -245,7 +245,7 @@ def sparse_command(timeout: int) -> dict:
     }
 
 
-def main(argv=None) -> int:
+def _parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 300, 1000 and 20 iterations")
     ap.add_argument("--sizes", type=int, nargs="+", default=None)
@@ -263,7 +263,41 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--worker", choices=METHODS, help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def _case(n, cmu, iters, args):
+    """One row of the table: every method at ``n`` frames (or the CMU takes)."""
+    results, notes = {}, {}
+    for m in METHODS:
+        exact = m.startswith("exact")
+        if exact and n is not None and n > args.exact_max:
+            results[m] = None
+            notes[m] = f"skipped: N > --exact-max {args.exact_max} (O(N^3) iterations)"
+            continue
+        k = args.exact_iters if exact else args.gpy_iters if m.startswith("gpy") else iters
+        print(f"N={n or 'cmu'} {m} ({k} iterations) ...", flush=True)
+        results[m] = _run_worker(m, n, k, cmu, args.timeout)
+        if "error" in results[m]:
+            notes[m] = results[m]["error"]
+            print(f"  {notes[m]}", flush=True)
+            results[m] = None
+        else:
+            r = results[m]
+            print(
+                f"  {r['s_per_iter']:.4f} s/iter, peak {r['peak_rss_mb']:.0f} MB"
+                + (f", fit {r['fit_s']:.1f} s" if "fit_s" in r else ""),
+                flush=True,
+            )
+    label = n if not cmu else "cmu"
+    if cmu:
+        got = [r for r in results.values() if r]
+        label = f"cmu ({got[0]['n']} frames)" if got else "cmu"
+    return _row(label, results, notes)
+
+
+def main(argv=None) -> int:
+    args = _parse_args(argv)
     iters = args.iters or (20 if args.quick else 200)
     if args.worker:
         print(json.dumps(worker(args.worker, args.n, iters, args.cmu)), flush=True)
@@ -277,34 +311,7 @@ def main(argv=None) -> int:
         return 0
     sizes = args.sizes or ([300, 1000] if args.quick else [300, 1000, 3000, 10000])
     cases = [(n, False) for n in sizes] + ([(None, True)] if args.cmu else [])
-    rows = []
-    for n, cmu in cases:
-        results, notes = {}, {}
-        for m in METHODS:
-            exact = m.startswith("exact")
-            if exact and n is not None and n > args.exact_max:
-                results[m] = None
-                notes[m] = f"skipped: N > --exact-max {args.exact_max} (O(N^3) iterations)"
-                continue
-            k = args.exact_iters if exact else args.gpy_iters if m.startswith("gpy") else iters
-            print(f"N={n or 'cmu'} {m} ({k} iterations) ...", flush=True)
-            results[m] = _run_worker(m, n, k, cmu, args.timeout)
-            if "error" in results[m]:
-                notes[m] = results[m]["error"]
-                print(f"  {notes[m]}", flush=True)
-                results[m] = None
-            else:
-                r = results[m]
-                print(
-                    f"  {r['s_per_iter']:.4f} s/iter, peak {r['peak_rss_mb']:.0f} MB"
-                    + (f", fit {r['fit_s']:.1f} s" if "fit_s" in r else ""),
-                    flush=True,
-                )
-        label = n if not cmu else "cmu"
-        if cmu:
-            got = [r for r in results.values() if r]
-            label = f"cmu ({got[0]['n']} frames)" if got else "cmu"
-        rows.append(_row(label, results, notes))
+    rows = [_case(n, cmu, iters, args) for n, cmu in cases]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     res = {

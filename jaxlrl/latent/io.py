@@ -1,11 +1,12 @@
 """Saving and loading fitted latent models and fit states (built on :mod:`jaxlrl.checkpoint`).
 
-A model checkpoint stores the :class:`~jaxlrl.latent.model.LatentArrays` (latents,
-parameters, standardiser, cached Cholesky factors) as the orbax state and, as JSON meta, the
-model spec, the fit config, the dataset description (skeleton reference, channel names, ...)
-and anything extra. Restoring gives the very same arrays, hence bit-identical predictions.
-Models written before the hyperparameters had names (``log_ky`` / ``log_kx`` vectors) load
-too.
+A model checkpoint stores the model kind's arrays (:attr:`~jaxlrl.latent.model.ModelKind.arrays`:
+latents, parameters, standardiser, cached Cholesky factors) as the orbax state and, as JSON
+meta, the model spec, the fit config, the dataset description (skeleton reference, channel
+names, ...), the arrays' shapes and anything extra. Restoring gives the very same arrays,
+hence bit-identical predictions. Checkpoints of layout ``jaxlrl.latent.model/1`` (every
+kind's arrays in one record, the unused ones zero-size) and those written before the
+hyperparameters had names (``log_ky`` / ``log_kx`` vectors) load too.
 
 A fit-state checkpoint (:func:`fit_checkpointer`, :func:`restore_fit_state`) stores the
 :class:`~jaxlrl.latent.fit.FitState` of every restart after each chunk, so an interrupted
@@ -32,10 +33,20 @@ from jaxlrl.latent.kernels import DynParams, RBFParams
 from jaxlrl.latent.model import MODELS, LatentArrays, LatentModel, ModelSpec, kind_of
 from jaxlrl.latent.sparse import SparseParams
 
-__all__ = ["save_model", "load_model", "FORMAT", "fit_checkpointer", "restore_fit_state"]
+__all__ = [
+    "save_model",
+    "load_model",
+    "FORMAT",
+    "READABLE_FORMATS",
+    "fit_checkpointer",
+    "restore_fit_state",
+]
 
-#: Identifies the checkpoint layout written by :func:`save_model`.
-FORMAT = "jaxlrl.latent.model/1"
+#: Identifies the checkpoint layout written by :func:`save_model` (``/2``: each kind's own
+#: arrays; ``/1``: the union of every kind's arrays).
+FORMAT = "jaxlrl.latent.model/2"
+#: The layouts :func:`load_model` reads.
+READABLE_FORMATS = ("jaxlrl.latent.model/1", FORMAT)
 
 
 def _jsonable(d):
@@ -77,7 +88,7 @@ def save_model(
             "extra": extra or {},
             "shapes": {
                 k: list(np.shape(v))
-                for k, v in zip(LatentArrays._fields, model.arrays)
+                for k, v in zip(model.arrays._fields, model.arrays)
                 if k != "params"
             },
         }
@@ -87,48 +98,30 @@ def save_model(
 
 def _to_state(arrays: LatentArrays) -> dict:
     """Checkpoint state: the non-empty arrays (orbax cannot store zero-size ones; their
-    shapes are in the meta and they come back as zeros)."""
+    shapes are in the meta)."""
     state = {"params": jax.tree_util.tree_map(np.asarray, arrays.params)}
-    for k, v in zip(LatentArrays._fields, arrays):
+    for k, v in zip(arrays._fields, arrays):
         if k != "params" and np.size(v) > 0:
             state[k] = np.asarray(v)
     return state
 
 
-def _template(meta: dict) -> LatentArrays:
-    shapes = meta["shapes"]
-    n, q = shapes["x"]
-    d = shapes["y"][1]
-    f8 = np.float64
-
-    # fields added later (sparse models) are absent from older checkpoints: zero-size
-    absent = {"z_y": (0, q), "chol_by": (0, 0), "chol_bx": (0, 0)}
-
-    def z(name, dtype=f8):
-        return np.zeros(shapes.get(name, absent.get(name)), dtype)
-
-    params = GPParams(
-        x=np.zeros((n, q), f8),
-        ky=RBFParams(*np.zeros((4,), f8)),
-        kx=DynParams(*np.zeros((4,), f8)),
-        log_w=np.zeros(d, f8),
-    )
-    return LatentArrays(
-        params=params,
-        **{
-            k: z(k, np.int32 if k == "seq_starts" else f8)
-            for k in LatentArrays._fields
-            if k != "params"
-        },
-    )
+def _arrays_type(spec: ModelSpec) -> type:
+    kind = kind_of(spec)
+    return kind.sparse_arrays if spec.sparse else kind.arrays
 
 
-def _from_state(state: dict, template: LatentArrays) -> LatentArrays:
-    """Arrays from a checkpoint state (restored without a template, so ``params`` is a dict
-    by field name); arrays missing from the state (the zero-size ones) come from
-    ``template``."""
-    vals = {k: state.get(k, getattr(template, k)) for k in LatentArrays._fields if k != "params"}
-    return LatentArrays(params=_params_from_state(state["params"]), **vals)
+def _from_state(state: dict, shapes: dict, cls: type) -> LatentArrays:
+    """The ``cls`` arrays from a checkpoint state (restored without a template, so
+    ``params`` is a dict by field name); a field stored zero-size (a ``/1`` layout's
+    unused array) comes back as zeros of its stored shape."""
+    vals = {}
+    for k in cls._fields:
+        if k == "params":
+            continue
+        dtype = np.int32 if k == "seq_starts" else np.float64
+        vals[k] = state[k] if k in state else np.zeros(shapes[k], dtype)
+    return cls(params=_params_from_state(state["params"]), **vals)
 
 
 def _params_from_state(p: dict) -> GPParams:
@@ -145,7 +138,7 @@ def _params_from_state(p: dict) -> GPParams:
 
 
 def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict]:
-    """Restores a model written by :func:`save_model`.
+    """Restores a model written by :func:`save_model` (layouts :data:`READABLE_FORMATS`).
 
     Returns:
       ``(model, meta)``; ``meta`` holds ``spec``, ``config``, ``dataset``, ``extra``.
@@ -155,21 +148,42 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
     """
     directory = os.fspath(directory)
     state, meta, _ = checkpoint.restore(directory, None, step=step)
-    if meta.get("format") != FORMAT or "spec" not in meta or "shapes" not in meta:
+    if meta.get("format") not in READABLE_FORMATS or "spec" not in meta or "shapes" not in meta:
         raise JaxlrlError(
-            f"not a latent-model checkpoint (format {meta.get('format')!r}, expected {FORMAT!r})",
+            f"not a latent-model checkpoint (format {meta.get('format')!r}, expected one of "
+            f"{READABLE_FORMATS})",
             file=directory,
         )
+    spec = _checked_spec(meta, directory)
+    cls = _arrays_type(spec)
+    _check_kind(spec, cls, state, meta["shapes"], directory)
     try:
-        template = _template(meta)
-        arrays = _from_state(state, template)
+        arrays = _from_state(state, meta["shapes"], cls)
+        _check_shapes(arrays, meta["shapes"], directory)
     except (KeyError, TypeError, ValueError) as err:
         raise JaxlrlError(f"latent-model checkpoint is damaged: {err}", file=directory) from None
-    expected = {
-        **meta["shapes"],
-        "params.x": np.shape(template.params.x),
-        "params.log_w": np.shape(template.params.log_w),
-    }
+    leaves = jax.tree_util.tree_leaves(arrays)
+    if not all(np.all(np.isfinite(l)) for l in leaves if np.issubdtype(l.dtype, np.floating)):
+        raise JaxlrlError(
+            "latent-model checkpoint holds non-finite values (damaged)", file=directory
+        )
+    q = int(np.shape(arrays.x)[1])
+    if spec.latent_dim != q:
+        raise JaxlrlError(
+            f"spec says latent_dim {spec.latent_dim} but the latents have {q} columns",
+            file=directory,
+            field="spec.latent_dim",
+        )
+    arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
+    return LatentModel(arrays=arrays, spec=spec), meta
+
+
+def _check_shapes(arrays: LatentArrays, shapes: dict, directory) -> None:
+    """Every array has the shape the meta records (``params.x [N, Q]``, ``params.log_w
+    [D]`` from those of ``x`` and ``y``)."""
+    n, q = shapes["x"]
+    expected = {k: shapes[k] for k in arrays._fields if k != "params"}
+    expected["params.x"], expected["params.log_w"] = [n, q], [shapes["y"][1]]
     for name, shape in expected.items():
         obj = arrays.params if name.startswith("params.") else arrays
         got = list(np.shape(getattr(obj, name.split(".")[-1])))
@@ -179,23 +193,34 @@ def load_model(directory, *, step: int | None = None) -> tuple[LatentModel, dict
                 file=directory,
                 field=name,
             )
-    leaves = jax.tree_util.tree_leaves(arrays)
-    if not all(np.all(np.isfinite(l)) for l in leaves if np.issubdtype(l.dtype, np.floating)):
-        raise JaxlrlError(
-            "latent-model checkpoint holds non-finite values (damaged)", file=directory
-        )
-    spec = _checked_spec(meta, arrays, directory)
-    arrays = jax.tree_util.tree_map(jax.numpy.asarray, arrays)
-    return LatentModel(arrays=arrays, spec=spec), meta
 
 
-def _checked_spec(meta: dict, arrays: LatentArrays, directory) -> ModelSpec:
-    """The checkpoint's :class:`ModelSpec`, checked against its arrays and its fit config:
-    the model kind (dynamics arrays only for a GPDM, back-constraint arrays only for a
-    bc-GPLVM, the config's ``model`` the same), ``latent_dim`` and ``order``.
+def _check_kind(spec: ModelSpec, cls: type, state: dict, shapes: dict, directory) -> None:
+    """The stored arrays are those of the spec's kind: every field of ``cls`` non-empty (a
+    ``/1`` layout stored the other kinds' arrays zero-size) and no other non-empty array.
 
     Raises:
       JaxlrlError: a spec that does not describe the stored arrays (a tampered meta).
+    """
+    fields = set(cls._fields) - {"params"}
+    empty = sorted(k for k in fields if k in shapes and 0 in list(shapes[k]))
+    foreign = sorted(k for k in state if k != "params" and k not in fields)
+    if empty or foreign:
+        raise JaxlrlError(
+            f"model kind {spec.model!r} does not match the stored arrays (stored "
+            f"{foreign or 'none'} beyond its own, empty {empty or 'none'}); the checkpoint "
+            "metadata was changed",
+            file=directory,
+            field="spec.model",
+        )
+
+
+def _checked_spec(meta: dict, directory) -> ModelSpec:
+    """The checkpoint's :class:`ModelSpec`, checked against its fit config: the model kind
+    (the config's ``model`` the same), ``latent_dim`` and ``order`` positive integers.
+
+    Raises:
+      JaxlrlError: a spec that is not one (a tampered meta).
     """
     raw = meta["spec"]
     if not isinstance(raw, dict):
@@ -203,7 +228,9 @@ def _checked_spec(meta: dict, arrays: LatentArrays, directory) -> ModelSpec:
     spec = ModelSpec.from_dict(raw)
     kind = spec.model
     if not isinstance(kind, str) or kind not in MODELS:
-        raise JaxlrlError(f"expected a model kind in {MODELS}, got {kind!r}", file=directory)
+        raise JaxlrlError(
+            f"expected a model kind in {MODELS}, got {kind!r}", file=directory, field="spec.model"
+        )
     cfg = meta.get("config")
     if isinstance(cfg, dict) and "model" in cfg and cfg["model"] != kind:
         raise JaxlrlError(
@@ -212,28 +239,16 @@ def _checked_spec(meta: dict, arrays: LatentArrays, directory) -> ModelSpec:
             file=directory,
             field="spec.model",
         )
-    q = int(np.shape(arrays.x)[1])
     for name, value in (("latent_dim", spec.latent_dim), ("order", spec.order)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise JaxlrlError(
                 f"expected a positive integer, got {value!r}", file=directory, field=f"spec.{name}"
             )
-    if spec.latent_dim != q:
+    if spec.sparse and kind_of(spec).sparse_arrays is None:
         raise JaxlrlError(
-            f"spec says latent_dim {spec.latent_dim} but the latents have {q} columns",
+            f"model kind {kind!r} has no sparse variant, the spec says sparse {spec.sparse}",
             file=directory,
-            field="spec.latent_dim",
-        )
-    has_dynamics = int(np.shape(arrays.x_in)[0]) > 0
-    has_bc = int(np.shape(arrays.a_bc)[0]) > 0
-    entry = kind_of(kind)
-    if has_dynamics != entry.dynamics or has_bc != entry.back_constraint:
-        stored = "GPDM dynamics" if has_dynamics else "back-constraint" if has_bc else "no"
-        raise JaxlrlError(
-            f"model kind {kind!r} does not match the stored arrays ({stored} arrays); the "
-            "checkpoint metadata was changed",
-            file=directory,
-            field="spec.model",
+            field="spec.sparse",
         )
     return spec
 

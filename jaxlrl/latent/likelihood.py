@@ -252,8 +252,13 @@ _ROUTES = {
 
 def _check_gp_inputs(k, r):
     k, r = jnp.asarray(k), jnp.asarray(r)
-    if k.ndim != 2 or k.shape[0] != k.shape[1] or r.ndim != 2 or r.shape[0] != k.shape[0]:
-        raise ValueError(f"gp_nll expects K [N, N] and R [N, D], got {k.shape} and {r.shape}")
+    if k.ndim != 2 or k.shape[0] != k.shape[1]:
+        raise JaxlrlError(f"gp_nll expects a square K [N, N], got shape {k.shape}", field="K")
+    if r.ndim != 2 or r.shape[0] != k.shape[0]:
+        raise JaxlrlError(
+            f"gp_nll expects R [N, D] with N = {k.shape[0]} rows (those of K), got shape {r.shape}",
+            field="R",
+        )
     dt = jnp.result_type(k, r)
     if not jnp.issubdtype(dt, jnp.floating):
         dt = jnp.result_type(float)

@@ -29,6 +29,11 @@ __all__ = [
     "ModelSpec",
     "FitData",
     "LatentArrays",
+    "GPLVMArrays",
+    "GPDMArrays",
+    "BCArrays",
+    "SparseGPLVMArrays",
+    "SparseGPDMArrays",
     "LatentModel",
     "SPARSE_MODELS",
     "objective",
@@ -72,6 +77,96 @@ class FitData(NamedTuple):
     in_idx: jax.Array  # [M] dynamics window starts (int32)
     start_idx: jax.Array  # [oP] sequence-start frames (int32)
     kbc: jax.Array  # [N, N] back-constraint kernel (bc-gplvm) or [0, 0]
+
+
+class GPLVMArrays(NamedTuple):
+    """The arrays of a fitted GPLVM or ``pca`` model (what a checkpoint stores)."""
+
+    params: GPParams  # the optimised unconstrained parameters
+    x: jax.Array  # [N, Q] latents
+    y: jax.Array  # [N, D] standardised training data
+    mean: jax.Array  # [D] standardiser mean (data units)
+    std: jax.Array  # [D] standardiser scale (data units)
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array  # [N, N] lower Cholesky factor of K_Y (+ jitter)
+    alpha_y: jax.Array  # [N, D] K_Y⁻¹ Y
+    jitter: jax.Array  # [] diagonal jitter used
+
+
+class GPDMArrays(NamedTuple):
+    """The arrays of a fitted GPDM: those of :class:`GPLVMArrays` plus the dynamics."""
+
+    params: GPParams
+    x: jax.Array  # [N, Q]
+    y: jax.Array  # [N, D]
+    mean: jax.Array  # [D]
+    std: jax.Array  # [D]
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array  # [N, N]
+    alpha_y: jax.Array  # [N, D]
+    jitter: jax.Array  # []
+    x_in: jax.Array  # [M, Qi] dynamics inputs
+    chol_x: jax.Array  # [M, M] lower Cholesky factor of K_X (+ jitter)
+    alpha_x: jax.Array  # [M, Q] K_X⁻¹ X_out
+
+
+class BCArrays(NamedTuple):
+    """The arrays of a fitted back-constrained GPLVM: :class:`GPLVMArrays` plus the
+    back-constraint (``x = k_bc(y, y_bc) a_bc``)."""
+
+    params: GPParams  # params.x holds the weights A
+    x: jax.Array  # [N, Q] latents K_bc A
+    y: jax.Array  # [N, D]
+    mean: jax.Array  # [D]
+    std: jax.Array  # [D]
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array  # [N, N]
+    alpha_y: jax.Array  # [N, D]
+    jitter: jax.Array  # []
+    y_bc: jax.Array  # [N, D] data the back-constraint is anchored on
+    a_bc: jax.Array  # [N, Q] back-constraint weights
+
+
+class SparseGPLVMArrays(NamedTuple):
+    """The arrays of a sparse GPLVM (:mod:`jaxlrl.latent.sparse`): ``chol_y`` / ``alpha_y``
+    are ``L = chol(K_mm) [M, M]`` and ``α [M, D]`` on the inducing inputs ``z_y``."""
+
+    params: GPParams  # a SparseParams
+    x: jax.Array  # [N, Q]
+    y: jax.Array  # [N, D]
+    mean: jax.Array  # [D]
+    std: jax.Array  # [D]
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array  # [M, M]
+    alpha_y: jax.Array  # [M, D]
+    jitter: jax.Array  # []
+    z_y: jax.Array  # [M, Q] inducing inputs of the pose mapping
+    chol_by: jax.Array  # [M, M] L_B of the pose mapping
+
+
+class SparseGPDMArrays(NamedTuple):
+    """The arrays of a sparse GPDM: :class:`SparseGPLVMArrays` plus the dynamics on its
+    own inducing inputs (``x_in``, ``chol_x``, ``alpha_x``, ``chol_bx``)."""
+
+    params: GPParams  # a SparseParams
+    x: jax.Array  # [N, Q]
+    y: jax.Array  # [N, D]
+    mean: jax.Array  # [D]
+    std: jax.Array  # [D]
+    seq_starts: jax.Array  # [P] int32
+    chol_y: jax.Array  # [M, M]
+    alpha_y: jax.Array  # [M, D]
+    jitter: jax.Array  # []
+    z_y: jax.Array  # [M, Q]
+    chol_by: jax.Array  # [M, M]
+    x_in: jax.Array  # [Mx, Qi] inducing inputs of the dynamics
+    chol_x: jax.Array  # [Mx, Mx] chol(K_mm) of the dynamics
+    alpha_x: jax.Array  # [Mx, Q]
+    chol_bx: jax.Array  # [Mx, Mx] L_B of the dynamics
+
+
+#: Any model's arrays (each kind has its own type: :attr:`ModelKind.arrays`).
+LatentArrays = GPLVMArrays | GPDMArrays | BCArrays | SparseGPLVMArrays | SparseGPDMArrays
 
 
 def _gpdm_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
@@ -141,6 +236,13 @@ def _pca_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side:
     )
 
 
+def _pca_dyn_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side: bool):
+    """PCA latents held fixed; the GPDM's pose-mapping and dynamics hyperparameters (and
+    per-channel scales ``W``) are learned, so predictions and dynamics rollouts work."""
+    frozen = params._replace(x=jax.lax.stop_gradient(params.x))
+    return _gpdm_objective(frozen, data, jitter, spec, side_by_side)
+
+
 def _own_latents(params, data: FitData):
     del data
     return params.x
@@ -170,6 +272,29 @@ def _start_bc(x0, x_noisy, data: FitData, ridge=1e-3):
     return jnp.linalg.solve(kbc.T @ kbc + ridge * jnp.eye(n, dtype=kbc.dtype), kbc.T @ x_noisy)
 
 
+def _chol_alpha(k, r):
+    chol = jnp.linalg.cholesky(k)
+    return chol, jax.scipy.linalg.cho_solve((chol, True), r)
+
+
+def _no_extras(x, params, data: FitData, jitter, spec: ModelSpec) -> dict:
+    del x, params, data, jitter, spec
+    return {}
+
+
+def _dyn_extras(x, params, data: FitData, jitter, spec: ModelSpec) -> dict:
+    """The dynamics' cached arrays: inputs, Cholesky factor of ``K_X``, ``K_X⁻¹ X_out``."""
+    x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
+    kx = add_diagonal(dyn_kernel(x_in, x_in, params.kx, white=True), jitter)
+    chol_x, alpha_x = _chol_alpha(kx, x_out)
+    return {"x_in": x_in, "chol_x": chol_x, "alpha_x": alpha_x}
+
+
+def _bc_extras(x, params, data: FitData, jitter, spec: ModelSpec) -> dict:
+    del x, jitter, spec
+    return {"y_bc": data.y, "a_bc": params.x}
+
+
 @dataclasses.dataclass(frozen=True)
 class ModelKind:
     """One latent model kind: everything the fit, the checkpoints, the predictions and the
@@ -187,6 +312,10 @@ class ModelKind:
       back_constraint: latents are ``K_bc A`` (stores ``y_bc``, ``a_bc``; projects by them).
       linear_projection: projects new poses by the PCA map (latents fixed at PCA).
       default_bias: bias term in the Y kernel unless ``FitConfig.bias`` says otherwise.
+      arrays: the NamedTuple of the fitted model's arrays (what a checkpoint stores).
+      extras: ``(x, params, data, jitter, spec) -> {field: array}``, the fields of
+        ``arrays`` beyond the pose mapping's (the dynamics', the back-constraint's).
+      sparse_arrays: the arrays of the sparse variant (``None``: no sparse variant).
     """
 
     name: str
@@ -198,6 +327,9 @@ class ModelKind:
     back_constraint: bool = False
     linear_projection: bool = False
     default_bias: bool = True
+    arrays: type = GPLVMArrays
+    extras: Callable = _no_extras
+    sparse_arrays: type | None = None
 
 
 #: The latent-model table: fit, io, predict and sparse dispatch through it. A new model is
@@ -213,10 +345,41 @@ KINDS: dict[str, ModelKind] = {
             _start_at,
             dynamics=True,
             default_bias=False,
+            arrays=GPDMArrays,
+            extras=_dyn_extras,
+            sparse_arrays=SparseGPDMArrays,
         ),
-        ModelKind("gplvm", _gplvm_objective, _sparse_gplvm, _own_latents, _start_at),
-        ModelKind("bc-gplvm", _bc_objective, None, _bc_of, _start_bc, back_constraint=True),
+        ModelKind(
+            "gplvm",
+            _gplvm_objective,
+            _sparse_gplvm,
+            _own_latents,
+            _start_at,
+            sparse_arrays=SparseGPLVMArrays,
+        ),
+        ModelKind(
+            "bc-gplvm",
+            _bc_objective,
+            None,
+            _bc_of,
+            _start_bc,
+            back_constraint=True,
+            arrays=BCArrays,
+            extras=_bc_extras,
+        ),
         ModelKind("pca", _pca_objective, None, _own_latents, _start_at_pca, linear_projection=True),
+        ModelKind(
+            "pca_dyn",
+            _pca_dyn_objective,
+            None,
+            _own_latents,
+            _start_at_pca,
+            dynamics=True,
+            linear_projection=True,
+            default_bias=False,
+            arrays=GPDMArrays,
+            extras=_dyn_extras,
+        ),
     )
 }
 #: The latent models (``FitConfig.model``, ``ModelSpec.model``).
@@ -256,31 +419,6 @@ def latents_of(params: GPParams, data: FitData, spec: ModelSpec) -> jax.Array:
     return kind_of(spec).latents(params, data)
 
 
-class LatentArrays(NamedTuple):
-    """Every array of a fitted model (what a checkpoint stores)."""
-
-    params: GPParams  # the optimised unconstrained parameters
-    x: jax.Array  # [N, Q] latents
-    y: jax.Array  # [N, D] standardised training data
-    mean: jax.Array  # [D] standardiser mean (data units)
-    std: jax.Array  # [D] standardiser scale (data units)
-    seq_starts: jax.Array  # [P] int32
-    chol_y: jax.Array  # [N, N] lower Cholesky factor of K_Y (+ jitter)
-    alpha_y: jax.Array  # [N, D] K_Y⁻¹ Y
-    x_in: jax.Array  # [M, Qi] dynamics inputs
-    chol_x: jax.Array  # [M, M] lower Cholesky factor of K_X (+ jitter)
-    alpha_x: jax.Array  # [M, Q] K_X⁻¹ X_out
-    y_bc: jax.Array  # [N, D] data the back-constraint is anchored on (or [0, D])
-    a_bc: jax.Array  # [N, Q] back-constraint weights (or [0, Q])
-    jitter: jax.Array  # [] diagonal jitter used
-    # sparse models (jaxlrl.latent.sparse): chol_y / alpha_y are then L = chol(K_mm) [M, M]
-    # and α [M, D] on the inducing inputs z_y, x_in / chol_x / alpha_x those of the
-    # dynamics on its inducing inputs; the exact model has the [0, …] shapes below
-    z_y: jax.Array  # [M, Q] inducing inputs of the pose mapping (or [0, Q])
-    chol_by: jax.Array  # [M, M] L_B of the pose mapping (or [0, 0])
-    chol_bx: jax.Array  # [Mx, Mx] L_B of the dynamics (or [0, 0])
-
-
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class LatentModel:
@@ -312,90 +450,64 @@ class LatentModel:
         return jnp.asarray(z) * self.arrays.std + self.arrays.mean
 
 
-def _chol_alpha(k, r):
-    chol = jnp.linalg.cholesky(k)
-    return chol, jax.scipy.linalg.cho_solve((chol, True), r)
-
-
 def build_model(
     params: GPParams, data: FitData, jitter, spec: ModelSpec, mean, std, seq_starts
 ) -> LatentModel:
-    """Caches latents and Cholesky factors of fitted parameters (pure; jit-able)."""
+    """Caches latents and Cholesky factors of fitted parameters (pure; jit-able); the arrays
+    are the kind's own type (:attr:`ModelKind.arrays` / ``sparse_arrays``)."""
+    kind = kind_of(spec)
+    common = {
+        "params": params,
+        "y": data.y,
+        "mean": jnp.asarray(mean),
+        "std": jnp.asarray(std),
+        "seq_starts": jnp.asarray(seq_starts, jnp.int32),
+    }
     if spec.sparse:
-        return _build_sparse(params, data, jitter, spec, mean, std, seq_starts)
+        return LatentModel(
+            arrays=_sparse_arrays(kind, params, data, jitter, spec, common), spec=spec
+        )
     x = latents_of(params, data, spec)
     k = add_diagonal(rbf_y(x, x, params.ky, bias=spec.bias, white=True), jitter)
     chol_y, alpha_y = _chol_alpha(k, data.y)
-    q = x.shape[1]
-    kind = kind_of(spec)
-    if kind.dynamics:
-        x_in, x_out = dynamics_pairs(x, data.in_idx, order=spec.order, velocity=spec.velocity)
-        kx = add_diagonal(dyn_kernel(x_in, x_in, params.kx, white=True), jitter)
-        chol_x, alpha_x = _chol_alpha(kx, x_out)
-    else:
-        x_in = jnp.zeros((0, q * spec.order), x.dtype)
-        chol_x = jnp.zeros((0, 0), x.dtype)
-        alpha_x = jnp.zeros((0, q), x.dtype)
-    if kind.back_constraint:
-        y_bc, a_bc = data.y, params.x
-    else:
-        y_bc = jnp.zeros((0, data.y.shape[1]), x.dtype)
-        a_bc = jnp.zeros((0, q), x.dtype)
-    arrays = LatentArrays(
-        params=params,
+    arrays = kind.arrays(
+        **common,
         x=x,
-        y=data.y,
-        mean=jnp.asarray(mean),
-        std=jnp.asarray(std),
-        seq_starts=jnp.asarray(seq_starts, jnp.int32),
         chol_y=chol_y,
         alpha_y=alpha_y,
-        x_in=x_in,
-        chol_x=chol_x,
-        alpha_x=alpha_x,
-        y_bc=y_bc,
-        a_bc=a_bc,
         jitter=jnp.asarray(jitter, x.dtype),
-        z_y=jnp.zeros((0, q), x.dtype),
-        chol_by=jnp.zeros((0, 0), x.dtype),
-        chol_bx=jnp.zeros((0, 0), x.dtype),
+        **kind.extras(x, params, data, jitter, spec),
     )
     return LatentModel(arrays=arrays, spec=spec)
 
 
-def _build_sparse(params, data, jitter, spec, mean, std, seq_starts) -> LatentModel:
-    """:func:`build_model` of a sparse model (:func:`~jaxlrl.latent.sparse.sparse_cache`)."""
-    x = params.x
+def _sparse_arrays(kind: ModelKind, params, data, jitter, spec, common: dict):
+    """The arrays of a sparse model (:func:`~jaxlrl.latent.sparse.sparse_cache`)."""
     chol_y, chol_by, alpha_y, z_x, chol_x, chol_bx, alpha_x = sparse_cache(
         params,
         data.y,
         data.in_idx,
-        dynamics=kind_of(spec).dynamics,
+        dynamics=kind.dynamics,
         order=spec.order,
         velocity=spec.velocity,
         bias=spec.bias,
         jitter=jitter,
     )
-    arrays = LatentArrays(
-        params=params,
-        x=x,
-        y=data.y,
-        mean=jnp.asarray(mean),
-        std=jnp.asarray(std),
-        seq_starts=jnp.asarray(seq_starts, jnp.int32),
-        chol_y=chol_y,
-        alpha_y=alpha_y,
-        x_in=z_x,
-        chol_x=chol_x,
-        alpha_x=alpha_x,
-        y_bc=jnp.zeros((0, data.y.shape[1]), x.dtype),
-        a_bc=jnp.zeros((0, x.shape[1]), x.dtype),
-        jitter=jnp.asarray(jitter, x.dtype),
-        z_y=params.z_y,
-        chol_by=chol_by,
-        chol_bx=chol_bx,
-    )
-    return LatentModel(arrays=arrays, spec=spec)
+    vals = {
+        **common,
+        "x": params.x,
+        "chol_y": chol_y,
+        "alpha_y": alpha_y,
+        "jitter": jnp.asarray(jitter, params.x.dtype),
+        "z_y": params.z_y,
+        "chol_by": chol_by,
+        "x_in": z_x,
+        "chol_x": chol_x,
+        "alpha_x": alpha_x,
+        "chol_bx": chol_bx,
+    }
+    cls = kind.sparse_arrays
+    return cls(**{f: vals[f] for f in cls._fields})
 
 
 def bc_project(model: LatentModel, y_std: jax.Array) -> jax.Array:

@@ -28,11 +28,11 @@ __all__ = ["predict", "predict_std", "dynamics_predict", "rollout", "project", "
 
 def _explained(chol, chol_b, kstar_t):
     """``‖L⁻¹k*‖² − ‖L_B⁻¹L⁻¹k*‖²`` per column of ``kstar_t [N, M]``: the variance the data
-    explain (exact model: no ``L_B``, ``chol`` of ``K + σ²I``; sparse: ``chol`` of ``K_mm``
-    and the bound's ``L_B``, :mod:`jaxlrl.latent.sparse`)."""
+    explain (exact model: ``chol_b`` is ``None``, ``chol`` of ``K + σ²I``; sparse: ``chol``
+    of ``K_mm`` and the bound's ``L_B``, :mod:`jaxlrl.latent.sparse`)."""
     v = jax.scipy.linalg.solve_triangular(chol, kstar_t, lower=True)
     out = jnp.sum(v * v, axis=0)
-    if chol_b.shape[0]:  # static: sparse model
+    if chol_b is not None:  # static: sparse model
         u = jax.scipy.linalg.solve_triangular(chol_b, v, lower=True)
         out = out - jnp.sum(u * u, axis=0)
     return out
@@ -45,7 +45,8 @@ def _predict_std(model: LatentModel, x: jax.Array) -> tuple[jax.Array, jax.Array
     mean = kstar @ a.alpha_y
     ky = clamp_log(a.params.ky, RBF_BOUNDS)
     prior = jnp.exp(ky.log_var) + (jnp.exp(ky.log_bias) if model.spec.bias else 0.0)
-    var = jnp.maximum(prior - _explained(a.chol_y, a.chol_by, kstar.T), 0.0)
+    # a sparse model's arrays carry L_B (SparseGPLVMArrays / SparseGPDMArrays)
+    var = jnp.maximum(prior - _explained(a.chol_y, getattr(a, "chol_by", None), kstar.T), 0.0)
     return mean, var
 
 
@@ -88,7 +89,7 @@ def _dyn_predict(model: LatentModel, x_in):
     kstar = dyn_kernel(x_in, a.x_in, a.params.kx, white=False)  # [M, Mtr]
     mean = kstar @ a.alpha_x
     kself = jnp.diagonal(dyn_kernel(x_in, x_in, a.params.kx, white=False))
-    var = jnp.maximum(kself - _explained(a.chol_x, a.chol_bx, kstar.T), 0.0)
+    var = jnp.maximum(kself - _explained(a.chol_x, getattr(a, "chol_bx", None), kstar.T), 0.0)
     return mean, var
 
 
