@@ -736,11 +736,19 @@ def main(argv=None):
     y, s, groups = _data(n_target, args.quick)
     res = _header(y, s, args.quick, iters)
 
-    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior); GPy fits the very
-    # data ours does (standardised by ``prepare``)
+    # our GPLVM with GPy's objective (RBF + white, no bias, no X prior) and GPy's start
+    # (unit-variance PCA latents, variance 1, lengthscale 1, noise variance 1: init_beta 1);
+    # GPy fits the very data ours does (standardised by ``prepare``)
     cfg_gp = FitConfig(
-        model="gplvm", latent_dim=2, iters=iters, bias=False, x_prior=False, init_noise=0.0
+        model="gplvm",
+        latent_dim=2,
+        iters=iters,
+        bias=False,
+        x_prior=False,
+        init_noise=0.0,
+        init_beta=1.0,
     )
+    res["gplvm_init_beta"] = cfg_gp.init_beta
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
     if args.convergence:

@@ -248,3 +248,18 @@ def test_likelihood_routes_agree(data):
     }
     for impl in ("lapack", "xla"):
         assert infos[impl].objective == pytest.approx(infos["auto"].objective, rel=1e-8)
+
+
+def test_init_beta_sets_the_pose_kernel_start_and_is_validated():
+    y, s, _ = cycles_dataset(2, 2, 15, 8, seed=1)
+    logs = {}
+    for beta in (None, 1.0, 7.5):
+        cfg = FitConfig(model="gplvm", iters=3, init_beta=beta)
+        st = initial_state(prepare(y, s, cfg), cfg)
+        logs[beta] = float(st.loop.params.ky.log_beta[0])
+    assert logs[None] == pytest.approx(np.log(100.0))  # the default start is unchanged
+    assert logs[1.0] == 0.0 and logs[7.5] == pytest.approx(np.log(7.5))
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(JaxlrlError, match="init_beta") as err:
+            fit(y, s, FitConfig(model="gplvm", iters=3, init_beta=bad))
+        assert err.value.field == "init_beta"

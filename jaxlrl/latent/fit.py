@@ -148,6 +148,7 @@ class LoopConfig:
     gtol: float
     window: int
     init_noise: float
+    init_beta: float | None
     iters: int
     jitter: float
 
@@ -161,6 +162,7 @@ class LoopConfig:
             gtol=float(cfg.gtol),
             window=int(cfg.window),
             init_noise=float(cfg.init_noise),
+            init_beta=None if cfg.init_beta is None else float(cfg.init_beta),
             iters=int(cfg.iters),
             jitter=float(cfg.jitter),
         )
@@ -205,13 +207,20 @@ def _sparse_init(params: GPParams, data: FitData, spec: ModelSpec) -> SparsePara
     return SparseParams(*params, z_y=z_y, z_x=z_x)
 
 
+def _rbf_start(loop: LoopConfig):
+    """The pose kernel's start: :data:`RBF_THETA0`, its ``β`` replaced by ``init_beta``."""
+    if loop.init_beta is None:
+        return RBF_THETA0
+    return RBF_THETA0._replace(log_beta=loop.init_beta)
+
+
 def init_restart(key, data: FitData, x0, *, loop: LoopConfig, spec: ModelSpec) -> LoopState:
     """The initial loop state of one restart: PCA latents ``x0 [N, Q]`` plus noise."""
     noisy = x0 + loop.init_noise * jax.random.normal(key, x0.shape, x0.dtype)
     dt = x0.dtype
     params = GPParams(
         x=kind_of(spec).init_x(x0, noisy, data),
-        ky=log_params(RBF_THETA0, dt),
+        ky=log_params(_rbf_start(loop), dt),
         kx=log_params(DYN_THETA0, dt),
         log_w=jnp.zeros((data.y.shape[1],), dt),
     )

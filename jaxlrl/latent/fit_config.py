@@ -63,6 +63,8 @@ class FitConfig:
       seed: PRNG seed of the restart perturbations.
       init: ``'pca_whiten'`` or ``'pca'``.
       init_noise: std of the Gaussian perturbation added to the PCA latents per restart.
+      init_beta: initial noise precision ``β`` of the pose mapping (``None``: the kernel's
+        default start, ``RBF_THETA0.log_beta`` = 100; GPy's GPLVM starts at ``β = 1``).
       bias: bias term in the Y kernel (``None``: on for GPLVM models, off for GPDM).
       x_prior: unit-Gaussian prior on X for (bc-)GPLVM.
       jitter: initial diagonal jitter (raised ×10 on a Cholesky failure).
@@ -95,6 +97,7 @@ class FitConfig:
     seed: int = 0
     init: str = "pca_whiten"
     init_noise: float = 0.01
+    init_beta: float | None = None
     bias: bool | None = None
     x_prior: bool = True
     jitter: float = 1e-8
@@ -173,6 +176,13 @@ def _validate_numbers(cfg: FitConfig) -> None:
         v = getattr(cfg, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise JaxlrlError(f"{name} must be a finite number >= 0, got {v!r}", field=name)
+    b = cfg.init_beta
+    if b is not None and not (
+        isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) and b > 0
+    ):
+        raise JaxlrlError(
+            f"init_beta must be a finite number > 0 (or None), got {b!r}", field="init_beta"
+        )
 
 
 def _validate_sparse(cfg: FitConfig) -> None:

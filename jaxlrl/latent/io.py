@@ -261,6 +261,17 @@ def _cfg_json(cfg: FitConfig) -> dict:
     return json.loads(json.dumps(cfg.to_dict()))
 
 
+def _stored_cfg(raw) -> dict | None:
+    """A fit-state checkpoint's config with the defaults of fields added since it was
+    written (``None``: not a config)."""
+    if not isinstance(raw, dict):
+        return None
+    try:
+        return _cfg_json(FitConfig.from_dict(raw))
+    except JaxlrlError:
+        return raw
+
+
 def _fit_state_tree(st: FitState) -> dict:
     return {"loop": jax.tree_util.tree_map(np.asarray, st.loop), "retries": np.asarray(st.retries)}
 
@@ -290,7 +301,7 @@ def restore_fit_state(directory, cfg: FitConfig, y, seq_starts) -> FitState | No
         return None
     template = initial_state(prepare(y, seq_starts, cfg), cfg)
     restored, meta, step = checkpoint.restore(directory, _fit_state_tree(template))
-    if meta.get("config") != _cfg_json(cfg):
+    if _stored_cfg(meta.get("config")) != _cfg_json(cfg):
         raise JaxlrlError(
             f"the checkpoint was written with a different configuration: {meta.get('config')}",
             file=directory,
