@@ -106,3 +106,17 @@ def test_fit_cli_refuses_too_large_input_before_the_run_folder(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "203956 frames: the exact GP needs about" in err and "--sparse 200" in err
     assert "Traceback" not in err and not out.exists()
+
+
+def test_fit_cli_pca_dyn_model(tmp_path, capsys):
+    """A kind added to the model table is a ``--model`` choice and fits end to end."""
+    from jaxlrl.latent import dynamics_predict, load_model
+
+    out = tmp_path / "pd"
+    args = [a if a != "gpdm" else "pca_dyn" for a in ARGS]
+    assert main(args[:-2] + ["5", "--json", "--out", str(out)]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert isinstance(res["objective"], float)
+    m, meta = load_model(out / "model")
+    assert m.spec.model == meta["config"]["model"] == "pca_dyn"
+    assert dynamics_predict(m, m.x[:3])[0].shape == (3, 2)
