@@ -337,10 +337,45 @@ def animate_punch(
     Returns:
       the path written.
     """
-    from PIL import Image
-
     X = np.asarray(joints, float)
     fig, axes = plt.subplots(1, 2, figsize=(7.0, 5.2))
+    arts = _punch_views(axes, X, parents, names, effector=effector, boxes=boxes, units=units)
+    handles = style.stick_legend_handles()[:1] + [
+        plt.Line2D([], [], color=style.PATH, lw=1.6, label="fist trail")
+    ]
+    handles += style.box_legend_handles(path=False, start=False, obstacle=len(boxes) > 1)
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7, frameon=False)
+    label = fig.suptitle(title or "", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    segs = [(j, p) for j, p in enumerate(parents) if p >= 0]
+
+    def update(f: int) -> None:
+        P = X[f]
+        for h, v, lines, trail, tip in arts:
+            for ln, (j, p) in zip(lines, segs):
+                ln.set_data([P[p, h], P[j, h]], [P[p, v], P[j, v]])
+            trail.set_data(X[: f + 1, effector, h], X[: f + 1, effector, v])
+            tip.set_data([P[effector, h]], [P[effector, v]])
+        label.set_text(f"{title + '  ' if title else ''}frame {f + 1}/{len(X)} ({fps:g} fps)")
+
+    moving = [label] + [a for _, _, lines, trail, tip in arts for a in (*lines, trail, tip)]
+    images = _blit_frames(fig, moving, update, len(X))
+    plt.close(fig)
+    images[0].save(
+        str(path_gif),
+        save_all=True,
+        append_images=images[1:],
+        duration=max(20, int(round(1000.0 / fps / 10.0)) * 10),
+        loop=0,
+        disposal=1,
+    )
+    return str(path_gif)
+
+
+def _punch_views(axes, X, parents, names, *, effector: int, boxes, units: str) -> list:
+    """The front and side views of :func:`animate_punch` at its first frame: limits over
+    every frame and box, the boxes, the ground line; returns per view ``(h, v, bone lines,
+    trail, tip)``, the artists each frame moves."""
     allp = np.concatenate(
         [X.reshape(-1, 3)] + [np.stack([np.asarray(b[0]), np.asarray(b[1])]) for b in boxes]
     )
@@ -360,30 +395,24 @@ def animate_punch(
         ax.set_xlabel(units, fontsize=7)
         ax.tick_params(labelsize=7)
         arts.append((h, v, lines, trail, tip))
-    handles = style.stick_legend_handles()[:1] + [
-        plt.Line2D([], [], color=style.PATH, lw=1.6, label="fist trail")
-    ]
-    handles += style.box_legend_handles(path=False, start=False, obstacle=len(boxes) > 1)
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7, frameon=False)
-    label = fig.suptitle(title or "", fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    segs = [(j, p) for j, p in enumerate(parents) if p >= 0]
-    moving = [label] + [a for _, _, lines, trail, tip in arts for a in (*lines, trail, tip)]
-    for a in moving:  # drawn per frame over a background rendered once (blitting)
+    return arts
+
+
+def _blit_frames(fig, moving: Sequence, update, n: int) -> list:
+    """``n`` GIF frames of ``fig`` by blitting: everything but the ``moving`` artists is
+    rendered once as the background; per frame ``update(f)`` moves them and only they are
+    drawn over it. Frames share one 128-colour palette, from the first frame."""
+    from PIL import Image
+
+    for a in moving:
         a.set_animated(True)
     canvas = fig.canvas
     canvas.draw()
     background = canvas.copy_from_bbox(fig.bbox)
     images = []
-    for f in range(len(X)):
-        P = X[f]
+    for f in range(n):
         canvas.restore_region(background)
-        for h, v, lines, trail, tip in arts:
-            for ln, (j, p) in zip(lines, segs):
-                ln.set_data([P[p, h], P[j, h]], [P[p, v], P[j, v]])
-            trail.set_data(X[: f + 1, effector, h], X[: f + 1, effector, v])
-            tip.set_data([P[effector, h]], [P[effector, v]])
-        label.set_text(f"{title + '  ' if title else ''}frame {f + 1}/{len(X)} ({fps:g} fps)")
+        update(f)
         for a in moving:
             if a.axes is not None:
                 a.axes.draw_artist(a)
@@ -393,16 +422,7 @@ def animate_punch(
         if not images:  # one palette for the whole GIF, from its first frame
             palette = frame.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
         images.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
-    plt.close(fig)
-    images[0].save(
-        str(path_gif),
-        save_all=True,
-        append_images=images[1:],
-        duration=max(20, int(round(1000.0 / fps / 10.0)) * 10),
-        loop=0,
-        disposal=1,
-    )
-    return str(path_gif)
+    return images
 
 
 def plot_punch_strip(

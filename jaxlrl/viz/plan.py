@@ -56,6 +56,100 @@ def reach_span(points, data_ends=None, boxes=(), *, margin: float = 0.08) -> np.
     return np.stack([lo - pad, hi + pad], axis=1)
 
 
+def _to3(p: np.ndarray) -> np.ndarray:
+    """Plot axes of the 3-D panel: x lateral, z forward (depth), y up."""
+    return p[..., [0, 2, 1]]
+
+
+def _box_rect(lo, hi, kind: str, label: str, h: int, v: int):
+    """A box's rectangle in the projection on axes ``(h, v)``: the target filled green, an
+    obstacle hatched red above it."""
+    import matplotlib.pyplot as plt
+
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    if kind == "target":
+        rect = {"fill": True, "fc": style.TARGET, "ec": style.TARGET, "alpha": 0.35, "zorder": 3}
+    else:
+        rect = {"fill": False, "ec": style.OBSTACLE, "hatch": style.OBSTACLE_HATCH, "zorder": 3.5}
+    return plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], label=label, lw=1.5, **rect)
+
+
+def _draw_3d(ax3, fist, keep, conf, norm, cmap, span, *, units: str, data_ends, boxes) -> None:
+    """The 3-D panel: the kept states' surface and points, the data's end-points, the boxes'
+    edges."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    tris, tc = _triangles(fist, keep, conf)
+    if len(tris):
+        poly = Poly3DCollection(
+            _to3(tris), facecolors=cmap(norm(tc)), edgecolors="0.35", linewidths=0.2, alpha=0.9
+        )
+        ax3.add_collection3d(poly)
+    ax3.scatter(
+        *_to3(fist[keep]).T,
+        c=conf[keep],
+        cmap=style.CONFIDENCE_CMAP,
+        norm=norm,
+        s=9,
+        depthshade=False,
+    )
+    has_ends = data_ends is not None and len(data_ends)
+    if has_ends:
+        de = _to3(np.asarray(data_ends, float))
+        ax3.scatter(*de.T, marker="^", c="black", s=22, depthshade=False, label="data end-points")
+    for lo, hi, kind, _ in boxes:
+        colour = style.TARGET if kind == "target" else style.OBSTACLE
+        ls = "-" if kind == "target" else "--"
+        for e in box_edges(lo, hi):
+            ax3.plot(*_to3(e).T, color=colour, lw=0.9, alpha=0.55, ls=ls)
+    ax3.set_xlabel(f"x lateral ({units})", fontsize=8)
+    ax3.set_ylabel(f"z forward ({units})", fontsize=8)
+    ax3.set_zlabel(f"y up ({units})", fontsize=8)
+    ax3.set_xlim(*span[0])
+    ax3.set_ylim(*span[2])
+    ax3.set_zlim(*span[1])
+    ax3.view_init(elev=18, azim=-62)
+    if has_ends:
+        ax3.legend(loc="upper left", fontsize=7)
+
+
+def _draw_view(
+    ax, h, v, name, pk, ck, norm, span, *, threshold, units, data_ends, data_fist, boxes
+):
+    """One projection panel on axes ``(h, v)``: the training frames' fists, the kept states
+    (``pk [K, 3]``, confidence ``ck [K]``), the data's end-points, the boxes and (side view)
+    the threshold. Returns the states' scatter (for the colour bar)."""
+    if data_fist is not None:
+        d = np.asarray(data_fist)
+        ax.scatter(d[:, h], d[:, v], s=2, c="0.75", label="training frames", zorder=1)
+    sc = ax.scatter(
+        pk[:, h],
+        pk[:, v],
+        c=ck,
+        cmap=style.CONFIDENCE_CMAP,
+        norm=norm,
+        s=6,
+        label="confident grid states",
+        zorder=2,
+    )
+    if data_ends is not None and len(data_ends):
+        de = np.asarray(data_ends)
+        ax.scatter(
+            de[:, h], de[:, v], marker="^", c="black", s=22, label="data end-points", zorder=4
+        )
+    for lo, hi, kind, label in boxes:
+        ax.add_patch(_box_rect(lo, hi, kind, label, h, v))
+    if h == 2:
+        ax.axvline(threshold, color="0.3", lw=0.8, ls=":", label=f"z = {threshold:g}")
+    ax.set_title(name, fontsize=9)
+    ax.set_xlabel(("z forward" if h == 2 else "x lateral") + f" ({units})", fontsize=8)
+    ax.set_ylabel(f"y up ({units})", fontsize=8)
+    ax.set_xlim(*span[h])
+    ax.set_ylim(*span[v])
+    ax.set_aspect("equal", adjustable="box")
+    return sc
+
+
 def plot_reach(
     fist,
     variance,
@@ -89,101 +183,37 @@ def plot_reach(
       The matplotlib Figure.
     """
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     fist = np.asarray(fist, float)
     keep = np.asarray(keep, bool)
     span = reach_span(fist[keep], data_ends, boxes)
     conf = style.confidence(variance)
     norm = style.confidence_norm(np.asarray(variance)[keep] if keep.any() else variance)
-    cmap = plt.get_cmap(style.CONFIDENCE_CMAP)
     fig = plt.figure(figsize=(16, 5.6))
     gs = fig.add_gridspec(1, 3, width_ratios=[1.35, 1, 1], wspace=0.3)
     ax3 = fig.add_subplot(gs[0], projection="3d")
-
-    def to3(p):  # plot axes: x lateral, z forward (depth), y up
-        return p[..., [0, 2, 1]]
-
-    tris, tc = _triangles(fist, keep, conf)
-    if len(tris):
-        poly = Poly3DCollection(
-            to3(tris), facecolors=cmap(norm(tc)), edgecolors="0.35", linewidths=0.2, alpha=0.9
-        )
-        ax3.add_collection3d(poly)
-    pk = fist[keep]
-    ax3.scatter(
-        *to3(pk).T, c=conf[keep], cmap=style.CONFIDENCE_CMAP, norm=norm, s=9, depthshade=False
-    )
-    if data_ends is not None and len(data_ends):
-        de = to3(np.asarray(data_ends, float))
-        ax3.scatter(*de.T, marker="^", c="black", s=22, depthshade=False, label="data end-points")
-    for lo, hi, kind, _ in boxes:
-        colour = style.TARGET if kind == "target" else style.OBSTACLE
-        for e in box_edges(lo, hi):
-            ax3.plot(
-                *to3(e).T, color=colour, lw=0.9, alpha=0.55, ls="-" if kind == "target" else "--"
-            )
-    ax3.set_xlabel(f"x lateral ({units})", fontsize=8)
-    ax3.set_ylabel(f"z forward ({units})", fontsize=8)
-    ax3.set_zlabel(f"y up ({units})", fontsize=8)
-    ax3.set_xlim(*span[0])
-    ax3.set_ylim(*span[2])
-    ax3.set_zlim(*span[1])
-    ax3.view_init(elev=18, azim=-62)
-    if data_ends is not None and len(data_ends):
-        ax3.legend(loc="upper left", fontsize=7)
+    cmap = plt.get_cmap(style.CONFIDENCE_CMAP)
+    _draw_3d(ax3, fist, keep, conf, norm, cmap, span, units=units, data_ends=data_ends, boxes=boxes)
     views = [
         (fig.add_subplot(gs[1]), 2, 1, "side view (z forward, y up)"),
         (fig.add_subplot(gs[2]), 0, 1, "front view (x lateral, y up)"),
     ]
     for ax, h, v, name in views:
-        if data_fist is not None:
-            d = np.asarray(data_fist)
-            ax.scatter(d[:, h], d[:, v], s=2, c="0.75", label="training frames", zorder=1)
-        sc = ax.scatter(
-            pk[:, h],
-            pk[:, v],
-            c=conf[keep],
-            cmap=style.CONFIDENCE_CMAP,
-            norm=norm,
-            s=6,
-            label="confident grid states",
-            zorder=2,
+        sc = _draw_view(
+            ax,
+            h,
+            v,
+            name,
+            fist[keep],
+            conf[keep],
+            norm,
+            span,
+            threshold=threshold,
+            units=units,
+            data_ends=data_ends,
+            data_fist=data_fist,
+            boxes=boxes,
         )
-        if data_ends is not None and len(data_ends):
-            de = np.asarray(data_ends)
-            ax.scatter(
-                de[:, h], de[:, v], marker="^", c="black", s=22, label="data end-points", zorder=4
-            )
-        for lo, hi, kind, label in boxes:
-            lo, hi = np.asarray(lo), np.asarray(hi)
-            rect = {
-                "fill": True,
-                "fc": style.TARGET,
-                "ec": style.TARGET,
-                "alpha": 0.35,
-                "lw": 1.5,
-                "zorder": 3,
-            }
-            if kind != "target":
-                rect = {
-                    "fill": False,
-                    "ec": style.OBSTACLE,
-                    "hatch": style.OBSTACLE_HATCH,
-                    "lw": 1.5,
-                    "zorder": 3.5,
-                }
-            ax.add_patch(
-                plt.Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], label=label, **rect)
-            )
-        if h == 2:
-            ax.axvline(threshold, color="0.3", lw=0.8, ls=":", label=f"z = {threshold:g}")
-        ax.set_title(name, fontsize=9)
-        ax.set_xlabel(("z forward" if h == 2 else "x lateral") + f" ({units})", fontsize=8)
-        ax.set_ylabel(f"y up ({units})", fontsize=8)
-        ax.set_xlim(*span[h])
-        ax.set_ylim(*span[v])
-        ax.set_aspect("equal", adjustable="box")
     fig.colorbar(sc, ax=[views[0][0], views[1][0]], label=style.CONFIDENCE_LABEL, shrink=0.85)
     views[0][0].legend(loc="lower left", fontsize=6, framealpha=0.85)
     n_data = 0 if data_fist is None else int((np.asarray(data_fist)[:, 2] > threshold).sum())
