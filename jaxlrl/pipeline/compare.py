@@ -19,7 +19,7 @@ from jaxlrl.latent import FitConfig, LatentModel, grid_points, predict
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.fitting import fit_latent, fit_metrics
 
-__all__ = ["COMPARE_DIR", "KINDS", "SUBSETS", "compare_models", "draw_fig2_3"]
+__all__ = ["COMPARE_DIR", "KINDS", "SUBSETS", "compare_models", "dispatch_var_grids", "draw_fig2_3"]
 
 #: Folder of the comparison checkpoints inside a run folder.
 COMPARE_DIR = "compare"
@@ -98,17 +98,33 @@ def compare_models(
 
 
 def _var_grid(m: LatentModel) -> tuple:
+    """``(gx, gy, var)``: the panel's confidence grid; ``var`` is the dispatched (not yet
+    awaited) prediction, so several models' grids compute while the caller draws."""
     gx, gy, pts = grid_points(np.asarray(m.x), shape=_FINE_SHAPE, margin=0.1)
     _, var = predict(m, np.asarray(pts, np.asarray(m.x).dtype))
-    return gx, gy, np.asarray(var, np.float64)
+    return gx, gy, var
 
 
-def draw_fig2_3(models: dict):
+def dispatch_var_grids(models: dict) -> dict:
+    """The confidence grid of every Figure 2/3 model, ``{(subset, kind): (gx, gy, var)}``,
+    dispatched at once (JAX computes them asynchronously; :func:`draw_fig2_3` waits)."""
+    return {key: _var_grid(m) for key, (m, _, _) in models.items()}
+
+
+def draw_fig2_3(models: dict, var_grids: dict | None = None):
     """Rows: three sequences, all sequences; columns: GPLVM, GPDM (the kinds present). Each
     panel: the training latents in temporal order over the confidence map, the continuity
-    numbers in its title."""
+    numbers in its title.
+
+    Args:
+      models: :func:`compare_models`' result.
+      var_grids: ``{(subset, kind): (gx, gy, var [S])}`` confidence grids to draw (e.g.
+        :func:`dispatch_var_grids`' or the run's own finer one); missing keys are computed.
+    """
     from jaxlrl.viz import latent as vlat
 
+    grids = dict(var_grids or {})
+    grids.update(dispatch_var_grids({k: v for k, v in models.items() if k not in grids}))
     panels = []
     for sub in SUBSETS:
         for kind in KINDS:
@@ -121,11 +137,12 @@ def draw_fig2_3(models: dict):
                 f"max jump {met['max_jump_ratio']:.1f}×, trustworthiness "
                 f"{met['trustworthiness']:.3f}, continuity {met['continuity']:.3f}"
             )
+            gx, gy, var = grids[(sub, kind)]
             panels.append(
                 (
                     title,
                     np.asarray(m.x),
-                    _var_grid(m),
+                    (gx, gy, np.asarray(var, np.float64).reshape(-1)),
                     np.asarray(data.seq_starts),
                     vlat.sequence_labels(data, "pattern"),
                     vlat.sequence_labels(data, "hand", "left"),

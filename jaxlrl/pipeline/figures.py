@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from jaxlrl import rl
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Dataset, effector_index, fk_numpy
 from jaxlrl.pipeline.config import CONFIDENT_QUANTILE
@@ -39,6 +40,8 @@ from jaxlrl.viz.style import confidence_norm, pattern_phrase
 __all__ = [
     "FIG6_THRESHOLD",
     "FINE",
+    "data_fist",
+    "dispatch_fine_variance",
     "fig5_figure",
     "fig6_figure",
     "fig7_figure",
@@ -72,15 +75,54 @@ def _save(fig: Figure, path: Path, written: list[str], *, dpi: int = 100) -> Non
     written.append(str(path))
 
 
-def fine_variance(model: LatentModel, gx, gy, factor: int = FINE) -> tuple:
-    """``(fgx, fgy, var [S'])``: the GP variance on a grid ``factor`` times finer over the
-    same extent as ``(gx, gy)`` (state order ``ix * ny + iy``), for smooth images."""
+def _fine_points(gx, gy, factor: int) -> tuple:
     gx, gy = np.asarray(gx), np.asarray(gy)
     fgx = np.linspace(gx[0], gx[-1], factor * (len(gx) - 1) + 1)
     fgy = np.linspace(gy[0], gy[-1], factor * (len(gy) - 1) + 1)
-    pts = np.stack(np.meshgrid(fgx, fgy, indexing="ij"), -1).reshape(-1, 2)
+    return fgx, fgy, np.stack(np.meshgrid(fgx, fgy, indexing="ij"), -1).reshape(-1, 2)
+
+
+def dispatch_fine_variance(model: LatentModel, gx, gy, factor: int = FINE) -> tuple:
+    """:func:`fine_variance` with its prediction dispatched and not awaited: ``var`` is the
+    JAX array being computed (``np.asarray`` waits), so the caller can draw meanwhile."""
+    fgx, fgy, pts = _fine_points(gx, gy, factor)
     _, var = predict(model, np.asarray(pts, np.asarray(model.x).dtype))
+    return fgx, fgy, var
+
+
+def fine_variance(model: LatentModel, gx, gy, factor: int = FINE) -> tuple:
+    """``(fgx, fgy, var [S'])``: the GP variance on a grid ``factor`` times finer over the
+    same extent as ``(gx, gy)`` (state order ``ix * ny + iy``), for smooth images."""
+    fgx, fgy, var = dispatch_fine_variance(model, gx, gy, factor)
     return fgx, fgy, np.asarray(var, np.float64).reshape(-1)
+
+
+def _awaited(fine: tuple) -> tuple:
+    fgx, fgy, var = fine
+    return fgx, fgy, np.asarray(var, np.float64).reshape(-1)
+
+
+def data_fist(dataset: Dataset, reading: Reading, data_joints=None) -> np.ndarray:
+    """``[N, 3]`` the left fist of every training frame in ``reading``.
+
+    Args:
+      dataset: the training data.
+      reading: the task reading.
+      data_joints: ``[N, J, 3]`` the body-frame joints of ``dataset.Y``
+        (``fk_numpy(dataset.skeleton, dataset.Y)``) when the caller has them; ``None``:
+        computed here.
+    """
+    if data_joints is None:
+        data_joints = fk_numpy(dataset.skeleton, dataset.Y)
+    joints = np.asarray(data_joints)
+    if joints.shape[:1] != (dataset.n_frames,) or joints.ndim != 3:
+        raise JaxlrlError(
+            f"data_joints must be [N={dataset.n_frames}, J, 3] joints of the dataset's frames, "
+            f"got shape {joints.shape}",
+            field="data_joints",
+        )
+    eff = effector_index(dataset.skeleton, "left_fist")
+    return _in_reading(joints, reading, dataset.skeleton.length_unit)[:, eff]
 
 
 def _labels(dataset: Dataset) -> dict:
@@ -122,16 +164,21 @@ def _in_reading(joints: np.ndarray, reading: Reading, unit: float) -> np.ndarray
 
 
 def reach_stats(
-    dataset: Dataset, model: LatentModel, grid: LatentGrid, reading: Reading = PAPER_READING
+    dataset: Dataset,
+    model: LatentModel,
+    grid: LatentGrid,
+    reading: Reading = PAPER_READING,
+    *,
+    data_joints=None,
 ) -> dict:
     """The numbers behind Figure 6: confident grid states whose fist is past
     ``z > FIG6_THRESHOLD`` in ``reading``, and the training frames and sequence end-points
-    past it."""
+    past it (``data_joints``: the dataset's FK when the caller has it, :func:`data_fist`)."""
     unit = dataset.skeleton.length_unit
     eff = effector_index(dataset.skeleton, "left_fist")
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
     confident = np.asarray(grid.variance) <= _confident_below(model, grid)
-    data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
+    data = data_fist(dataset, reading, data_joints)
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     past = fist[:, 2] > FIG6_THRESHOLD
     return {
@@ -160,16 +207,18 @@ def fig6_figure(
     *,
     reading: Reading = PAPER_READING,
     tasks: tuple = (),
+    data_joints=None,
 ) -> Figure:
     """The paper's Figure 6: the fist positions of the confident grid states past ``z > 15``
-    in ``reading`` as a 3-D surface beside the data's end-points, with the tasks' boxes."""
+    in ``reading`` as a 3-D surface beside the data's end-points, with the tasks' boxes
+    (``data_joints``: the dataset's FK when the caller has it, :func:`data_fist`)."""
     unit = dataset.skeleton.length_unit
     eff = effector_index(dataset.skeleton, "left_fist")
     nx, ny = (len(a) for a in grid.axes)
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
     var = np.asarray(grid.variance)
     keep = (var <= _confident_below(model, grid)) & (fist[:, 2] > FIG6_THRESHOLD)
-    data = _in_reading(fk_numpy(dataset.skeleton, dataset.Y), reading, unit)[:, eff]
+    data = data_fist(dataset, reading, data_joints)
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     boxes = []
     for task in tasks:
@@ -366,8 +415,14 @@ def write_figures(
     punches: tuple[PunchFrames, ...] = (),
     compare: dict | None = None,
     animate: bool = True,
+    data_joints=None,
 ) -> list[str]:
     """The paper's figures 2/3, 5, 6 and 7, punch strips and GIFs into ``run``.
+
+    The GP predictions behind the confidence images (this model's finer grid, each
+    comparison model's) are dispatched first and computed by JAX while the figures that
+    need none of them (6, the punch strips and GIFs) are drawn; the paths come back in the
+    same order whatever was drawn first.
 
     Args:
       run: the run folder.
@@ -377,29 +432,39 @@ def write_figures(
         plan_punches`), for the strips and GIFs.
       compare: the Figure 2/3 models (:func:`compare_models`); ``None``: no ``fig2_3.png``.
       animate: write the GIFs.
+      data_joints: ``[N, J, 3]`` body-frame FK of ``dataset.Y`` when the caller has it
+        (``None``: computed once here).
 
     Returns:
       The paths written.
     """
-    from jaxlrl.pipeline.compare import draw_fig2_3
+    from jaxlrl.pipeline.compare import dispatch_var_grids, draw_fig2_3
 
     figs = run.figures_dir
     figs.mkdir(parents=True, exist_ok=True)
-    written: list[str] = []
     reading = result.task_file.reading if result is not None else PAPER_READING
     gx, gy = (np.asarray(a) for a in grid.axes)
-    fine = fine_variance(model, gx, gy)
-    if len({kind for _, kind in compare or {}}) > 1:  # both kinds: the comparison
-        _save(draw_fig2_3(compare), figs / "fig2_3.png", written)
+    fine = dispatch_fine_variance(model, gx, gy)
+    both = len({kind for _, kind in compare or {}}) > 1  # both kinds: the comparison
+    var_grids = dispatch_var_grids(compare) if both else {}
+    if data_joints is None:
+        data_joints = fk_numpy(dataset.skeleton, dataset.Y)
+    tasks = result.tasks if result is not None else ()
+    fig6: list[str] = []
+    fig = fig6_figure(dataset, model, grid, reading=reading, tasks=tasks, data_joints=data_joints)
+    _save(fig, figs / "fig6.png", fig6)
+    later: list[str] = []
+    if result is not None:
+        _punches(run, dataset, result, punches, reading, later, animate)
+    written: list[str] = []
+    if both:
+        _save(draw_fig2_3(compare, var_grids), figs / "fig2_3.png", written)
+    fine = _awaited(fine)
     start = int(result.start_states[0]) if result is not None else None
     fig = fig5_figure(dataset, model, grid, reading=reading, start=start, fine=fine)
     _save(fig, figs / "fig5.png", written)
-    tasks = result.tasks if result is not None else ()
-    _save(
-        fig6_figure(dataset, model, grid, reading=reading, tasks=tasks), figs / "fig6.png", written
-    )
+    written += fig6
     if result is None:
         return written
     _save(fig7_figure(grid, result, fine), figs / "fig7.png", written)
-    _punches(run, dataset, result, punches, reading, written, animate)
-    return written
+    return written + later
