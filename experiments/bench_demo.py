@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -67,14 +68,23 @@ def _install(tmp: Path) -> dict:
     }
 
 
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _demo(jaxlrl: str, out: Path, env: dict) -> dict:
-    """One ``jaxlrl demo --json`` run: wall time, stage timings and figures of merit."""
+    """One ``jaxlrl demo --json`` run: wall and CPU time, stage timings and figures of merit
+    (CPU seconds over both cores: a load-independent check on a busy machine)."""
     before = _loadavg()
+    cpu0 = _children_cpu()
     wall, proc = _sh([jaxlrl, "demo", "--out", str(out), "--json"], env=env, cwd=out.parent)
+    cpu = _children_cpu() - cpu0
     summary = json.loads((out / "summary.json").read_text())
     tasks = summary.get("tasks") or []
     return {
         "wall_s": wall,
+        "cpu_s": cpu,
         "load_average_before": before,
         "load_average_after": _loadavg(),
         "timings": summary.get("timings"),

@@ -51,7 +51,9 @@ DEFAULT_SEEDS: int = 32
 #: Latent model of a run unless another is chosen (one of :data:`MODELS`).
 DEFAULT_MODEL: str = "gpdm"
 #: GPDM optimiser iterations of ``jaxlrl demo`` (the experiments' budget: the demo plans on the
-#: same GPDM as Experiment 2's embedded-data row).
+#: same GPDM as Experiment 2's embedded-data row). A stated cap, not convergence: the demo's
+#: GPDM does not meet the convergence test within the fitter's 1000 either (docs/benchmarks.md,
+#: "The demo"), so ``fit.json`` says ``stop_reason: iteration_cap``.
 DEMO_FIT_ITERS: int = 200
 #: Where the training data comes from.
 DATA_SOURCES: tuple[str, ...] = ("synthetic", "cmu")
