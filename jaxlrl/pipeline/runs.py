@@ -114,7 +114,9 @@ def write_run(
     summary.update(extra or {})
     summary["config"] = cfg.to_dict()
     summary["learner"] = result.learner_config.to_dict()
-    summary["reach"] = reach_stats(dataset, model, grid, result.task_file.reading)
+    summary["reach"] = reach_stats(
+        dataset, model, grid, result.task_file.reading, data_joints=_data_joints(result)
+    )
     summary["punches"] = punch_summary(result, punches)
     summary["figures"] = run_dir.relative(figures)
     summary["exports"] = run_dir.relative(exports)
@@ -192,6 +194,11 @@ def figure_view(result: PlanResult, limit: int = MAX_FIGURE_TASKS) -> PlanResult
     )
 
 
+def _data_joints(result: PlanResult):
+    """The training data's forward kinematics the plan computed once, or ``None``."""
+    return None if result.kinematics is None else result.kinematics.joints
+
+
 def _figures(
     run_dir: RunDir, dataset, model, grid, result: PlanResult, *, punches, compare, animate: bool
 ) -> list:
@@ -206,6 +213,7 @@ def _figures(
         punches=tuple(punches)[:MAX_FIGURE_TASKS],
         compare=compare,
         animate=animate,
+        data_joints=_data_joints(result),
     )
     if len(result.tasks) > MAX_FIGURE_TASKS:
         written.append(task_summary_figure(run_dir.figures_dir / "task_summary.png", result))
@@ -582,7 +590,9 @@ def render_run(
     if src.summary_path.is_file():  # the numbers the run itself wrote (wall times, config)
         saved = src.read_summary()
         summary.update({k: v for k, v in saved.items() if k not in summary})
-    summary["reach"] = reach_stats(dataset, model, grid, result.task_file.reading)
+    summary["reach"] = reach_stats(
+        dataset, model, grid, result.task_file.reading, data_joints=_data_joints(result)
+    )
     summary["punches"] = punch_summary(result, punches)
     summary["rendered_from"] = str(src.path)
     summary["figures"] = out_dir.relative(written)
