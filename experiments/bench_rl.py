@@ -419,17 +419,14 @@ def _kernel_status() -> str:
     return f"loaded {path.name}" if path is not None else f"not built: {why}"
 
 
-def main(argv=None):
-    args = _parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
-
+def _measure(args) -> dict:
+    """Every timing of the benchmark (sections 1-3 and the baselines), as named values."""
     mdp = synthetic_grid()
     specs, start = tasks_for(mdp)
     arrays = stack_tasks([compile_task(mdp, t, RewardConfig(step_reward=-0.01)) for t in specs])
     starts = np.full(len(specs), start)
     quick = args.quick
-    episodes = 10 if quick else 40
-    base = _learner_base(episodes)
+    base = _learner_base(10 if quick else 40)
     cores = runtime.cpu_cores()
     devs = (1, 2) if jax.device_count() >= 2 else (1,)
     main_batch = 256 if quick else 1024
@@ -452,8 +449,6 @@ def main(argv=None):
     jax_runs = [r for r in main_runs if not r["variant"].startswith("numba")]
     best = max(jax_runs, key=lambda r: r["steps_per_s"])
     best_v = next(v for v in variants if v.name == best["variant"])
-    peer = by[NumbaVariant(cores).name]
-    serial = by[NumbaVariant(1).name]
 
     # 2. the Numba peer against the JAX learner on the same learners
     check = _peer_check(
@@ -474,13 +469,33 @@ def main(argv=None):
         scaling += bench_batch(scale_vs, mdp, arrays, starts, b, base, rounds)[0]
     fig_path = Path(args.out).with_name("bench_rl_scaling.png")
     _figure(scaling, fig_path)
+    return {
+        "quick": quick,
+        "base": base,
+        "cores": cores,
+        "main_batch": main_batch,
+        "rounds": rounds,
+        "runs": runs,
+        "by": by,
+        "xla": xla,
+        "best": best,
+        "check": check,
+        "scaling": scaling,
+        "fig_path": fig_path,
+        "np_sps": _numpy_baseline(mdp, arrays, start, base, quick),
+    }
 
-    np_sps = _numpy_baseline(mdp, arrays, start, base, quick)
+
+def _results(m: dict) -> dict:
+    """``bench_rl.json``'s content from :func:`_measure`'s values."""
+    by, best, cores, xla = m["by"], m["best"], m["cores"], m["xla"]
+    peer, serial = by[NumbaVariant(cores).name], by[NumbaVariant(1).name]
+    np_sps = m["np_sps"]
     bw = bandwidth_gb_s()
     bytes_per_step = 2 * 2 * NX * NY * A * 4
-    dense = [r for r in runs if r.get("impl") == "dense"]
-    out = {
-        "quick": quick,
+    dense = [r for r in m["runs"] if r.get("impl") == "dense"]
+    return {
+        "quick": m["quick"],
         "grid": [NX, NY, A],
         "devices": jax.device_count(),
         "cores": cores,
@@ -489,14 +504,14 @@ def main(argv=None):
         "load_average_at_end": os.getloadavg(),
         # the file name only: the cache folder is this machine's
         "native_kernel": _kernel_status(),
-        "learner": base,
-        "main_batch": main_batch,
-        "rounds": rounds,
-        "runs": runs,
+        "learner": m["base"],
+        "main_batch": m["main_batch"],
+        "rounds": m["rounds"],
+        "runs": m["runs"],
         "best_variant": best["variant"],
         "best_at_max_batch": {
             "variant": best["variant"],
-            "batch": main_batch,
+            "batch": m["main_batch"],
             "steps_per_s": best["steps_per_s"],
             "speedup_vs_numpy": best["steps_per_s"] / np_sps,
             "speedup_vs_numba": best["steps_per_s"] / peer["steps_per_s"],
@@ -512,10 +527,10 @@ def main(argv=None):
         "numba_steps_per_cpu_s": peer["steps_per_cpu_s"],
         "numba_serial_steps_per_cpu_s": serial["steps_per_cpu_s"],
         "numba_threads": cores,
-        "numba_vs_jax": check,
-        "scaling": scaling,
-        "scaling_figure": fig_path.name,
-        "memory_per_learner": _memory_per_learner(base, NX * NY),
+        "numba_vs_jax": m["check"],
+        "scaling": m["scaling"],
+        "scaling_figure": m["fig_path"].name,
+        "memory_per_learner": _memory_per_learner(m["base"], NX * NY),
         "numpy_steps_per_s": np_sps,
         "bandwidth_gb_s": bw,
         "dense_bytes_per_step": bytes_per_step,
@@ -525,13 +540,22 @@ def main(argv=None):
         ),
         "peak_rss_mb": peak_rss_mb(),
     }
+
+
+def main(argv=None):
+    args = _parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    m = _measure(args)
+    out = _results(m)
+    best, cores = m["best"], m["cores"]
+    peer, serial = m["by"][NumbaVariant(cores).name], m["by"][NumbaVariant(1).name]
     ratio = best["steps_per_s"] / peer["steps_per_s"]
-    same, dist = check["same_draws"], check["threefry_draws"]
+    same, dist = m["check"]["same_draws"], m["check"]["threefry_draws"]
     print(
-        f"B={main_batch}: best {best['variant']} {best['steps_per_s']:.3e} steps/s; numba "
+        f"B={m['main_batch']}: best {best['variant']} {best['steps_per_s']:.3e} steps/s; numba "
         f"{cores} threads {peer['steps_per_s']:.3e} (x{ratio:.2f}), serial "
-        f"{serial['steps_per_s']:.3e}; numpy {np_sps:.3e}; peer check: same draws identical "
-        f"{same['episode_lengths_equal']}, threefry equal in distribution "
+        f"{serial['steps_per_s']:.3e}; numpy {m['np_sps']:.3e}; peer check: same draws "
+        f"identical {same['episode_lengths_equal']}, threefry equal in distribution "
         f"{dist['equal_in_distribution']}"
     )
     _write_results(out, args.out)

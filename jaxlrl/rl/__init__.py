@@ -36,9 +36,11 @@ from jaxlrl.rl.learners import (
     q_lambda_td,
     sarsa_td,
 )
+from jaxlrl.rl.optimism import moves_to_target, reach_bound
 from jaxlrl.rl.reach import (
     NearestReachable,
     Reach,
+    add_strike_cost,
     assess_task,
     box_distance,
     move_counts,
@@ -110,6 +112,8 @@ __all__ = [
     "make_run",
     "make_task_arrays",
     "mdp_from_latent_grid",
+    "moves_to_target",
+    "reach_bound",
     "nearest_state",
     "progress_bar",
     "q_lambda_td",
@@ -121,6 +125,7 @@ __all__ = [
     "tasks_settled",
     "NearestReachable",
     "Reach",
+    "add_strike_cost",
     "assess_task",
     "box_distance",
     "move_counts",

@@ -48,6 +48,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.rl import native
 from jaxlrl.rl.env import env_step
 from jaxlrl.rl.learners import LearnerConfig, init_learner, learner_step, make_keys
+from jaxlrl.rl.optimism import reach_bound
 from jaxlrl.rl.tasks import check_start
 from jaxlrl.rl.types import (
     BatchResult,
@@ -222,10 +223,17 @@ def settled_learners(greedy_returns: Any, cfg: LearnerConfig) -> np.ndarray:
     return np.all(np.abs(recent - last) <= tol, axis=1)
 
 
-def tasks_settled(greedy_returns: Any, task_index: Any, cfg: LearnerConfig) -> np.ndarray:
+def tasks_settled(
+    greedy_returns: Any, task_index: Any, cfg: LearnerConfig, reached: Any = None
+) -> np.ndarray:
     """``[T]`` bool: at least ``cfg.settle_fraction`` of each task's learners have settled
-    (:func:`settled_learners`); ``task_index [B]`` maps learners to tasks."""
+    (:func:`settled_learners`); ``task_index [B]`` maps learners to tasks. With
+    ``reached [B]`` bool (the greedy path ends in a target state) only learners that reach
+    count: a greedy path that wanders among confident poses keeps a steady return of 0
+    while its learner is still lowering the values that keep it there."""
     ok = settled_learners(greedy_returns, cfg)
+    if reached is not None:
+        ok = ok & np.asarray(reached, bool)
     tidx = np.asarray(task_index)
     T = int(tidx.max()) + 1 if tidx.size else 0
     frac = np.bincount(tidx, ok, T) / np.maximum(np.bincount(tidx, None, T), 1)
@@ -296,8 +304,9 @@ def make_run(
     Returns:
       :class:`RunFns` with
 
-      * ``init(keys [B], starts [B]) -> BatchState``: fresh learners (paths ``-2`` and
-        returns NaN: not yet evaluated);
+      * ``init(keys [B], starts [B], q0=None) -> BatchState``: fresh learners (paths ``-2``
+        and returns NaN: not yet evaluated) with ``Q = q0 [B, S, A]`` (``None``:
+        ``cfg.q_init``);
       * ``run_block(learner, keys [B], task_index [B], starts [B], env, ep_end, min_active)
         -> LearnerState``: steps the batch in lockstep while more than ``min_active``
         learners (per device) have fewer than ``ep_end`` episodes (``0``: until all do);
@@ -315,10 +324,15 @@ def make_run(
     cfg = resolve_kernel(cfg)
     n_evals = int(eval_episodes(cfg).shape[0])
 
-    def init(keys, starts):
-        learner = jax.vmap(lambda k, st: init_learner(cfg, k, num_states, num_actions, st))(
-            keys, starts
-        )
+    def init(keys, starts, q0=None):
+        if q0 is None:
+            learner = jax.vmap(lambda k, st: init_learner(cfg, k, num_states, num_actions, st))(
+                keys, starts
+            )
+        else:
+            learner = jax.vmap(
+                lambda k, st, q: init_learner(cfg, k, num_states, num_actions, st, q)
+            )(keys, starts, q0)
         B = starts.shape[0]
         return BatchState(
             learner,
@@ -375,9 +389,11 @@ def _block_step(learner, keys, tidx, starts, env, ep_end, min_active, *, cfg, nu
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_states", "num_actions", "num_devices"))
-def _init(keys, starts, *, cfg, num_states, num_actions, num_devices):
-    """Fresh learners, made where they will run (batch axis split over the devices)."""
-    state = make_run(cfg, num_states, num_actions).init(keys, starts)
+def _init(keys, starts, q0_tasks, tidx, *, cfg, num_states, num_actions, num_devices):
+    """Fresh learners, made where they will run (batch axis split over the devices);
+    ``q0_tasks [T, S, A]`` (or ``None``) their initial values by task, ``tidx [B]``."""
+    q0 = None if q0_tasks is None else q0_tasks[tidx]
+    state = make_run(cfg, num_states, num_actions).init(keys, starts, q0)
     if num_devices > 1:
         sharding = NamedSharding(_mesh(num_devices), PartitionSpec("b"))
         state = jax.lax.with_sharding_constraint(state, sharding)
@@ -559,13 +575,20 @@ def _device_env(mdp, tasks, cfg) -> Env:
     return _env_mdp(mdp), stacked
 
 
-def _initial_state(fns, initial, keys_b, starts_b, pad, B, cfg, shape, ndev):
-    """Fresh learners (one jitted call), or ``initial = (state [B], episodes_done)`` padded
-    like the batch."""
+def _initial_state(fns, initial, env, tidx_b, keys_b, starts_b, pad, B, cfg, ndev):
+    """Fresh learners (one jitted call; ``cfg.q_init_rule`` sets their values), or
+    ``initial = (state [B], episodes_done)`` padded like the batch."""
     episodes = cfg.episodes
     if initial is None:
-        S, A = shape
-        return _init(keys_b, starts_b, cfg=cfg, num_states=S, num_actions=A, num_devices=ndev), 0
+        mdp, tasks = env
+        S, A = np.shape(mdp.next_state)
+        q0 = None
+        if cfg.q_init_rule == "reach_bound":
+            q0 = jnp.asarray(reach_bound(mdp.next_state, tasks, cfg.gamma), cfg.jnp_dtype)
+        state = _init(
+            keys_b, starts_b, q0, tidx_b, cfg=cfg, num_states=S, num_actions=A, num_devices=ndev
+        )
+        return state, 0
     state, done = initial
     want = jax.eval_shape(fns.init, keys_b[:B], starts_b[:B])
     leaves, wants = jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(want)
@@ -634,25 +657,21 @@ def run_batch(
         compact_min = None  # no learner runs masked steps: nothing to compact
     keys = make_keys(seeds)
     T, K = starts.shape[0], keys.shape[0]
-    ndev = jax.device_count() if shard else 1
-    ndev = max(1, ndev)
+    ndev = max(1, jax.device_count() if shard else 1)
     tidx, sidx, pad = batch_layout(T, K, ndev)
     keys_b = keys[sidx[pad]]
     tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
     env = _device_env(mdp, tasks, cfg)
-    shape = np.shape(mdp.next_state)
-    fns = make_run(cfg, *shape)
-    sharding = None
-    if ndev > 1:
-        sharding = NamedSharding(_mesh(ndev), PartitionSpec("b"))
-    state, done = _initial_state(fns, initial, keys_b, starts_b, pad, T * K, cfg, shape, ndev)
+    fns = make_run(cfg, *np.shape(mdp.next_state))
+    sharding = NamedSharding(_mesh(ndev), PartitionSpec("b")) if ndev > 1 else None
+    state, done = _initial_state(fns, initial, env, tidx_b, keys_b, starts_b, pad, T * K, cfg, ndev)
     if ndev > 1:
         state, keys_b, tidx_b, starts_b = jax.device_put(
             (state, keys_b, tidx_b, starts_b), sharding
         )
     B = T * K
     adaptive = cfg.budget == "adaptive"
-    if adaptive and done > 0 and _settled(state, tidx, B, cfg):
+    if adaptive and done > 0 and _settled(state, tasks, tidx, B, cfg):
         ends = []  # a resumed run that had already settled when it was saved
     else:
         ends = _block_ends(done, cfg)
@@ -669,7 +688,7 @@ def run_batch(
             cfg=cfg,
             num_devices=ndev,
         )
-        stop = adaptive and end < cfg.episodes and _settled(state, tidx, B, cfg)
+        stop = adaptive and end < cfg.episodes and _settled(state, tasks, tidx, B, cfg)
         if on_block is not None:
             on_block(
                 BlockEvent(state, end, done, cfg.episodes, B, sizes, stop or end == cfg.episodes)
@@ -681,10 +700,20 @@ def run_batch(
     return _result(tasks, state, tidx, sidx, cfg, done)
 
 
-def _settled(state: BatchState, tidx, B: int, cfg: LearnerConfig) -> bool:
-    """Every task has settled (the adaptive budget's stopping rule; host)."""
+def _settled(state: BatchState, tasks, tidx, B: int, cfg: LearnerConfig) -> bool:
+    """Every task has settled, counting only learners whose greedy path reaches (the
+    adaptive budget's stopping rule; host)."""
     history = np.asarray(jax.device_get(state.greedy_return))[:B]
-    return bool(tasks_settled(history, tidx, cfg).all())
+    return bool(tasks_settled(history, tidx, cfg, _reached(tasks, state, tidx, B)).all())
+
+
+def _reached(tasks, state: BatchState, tidx, B: int) -> np.ndarray:
+    """``[B]`` bool: the current greedy path ends in a target state."""
+    path = np.asarray(jax.device_get(state.path))[:B]
+    n = np.maximum((path >= 0).sum(axis=1), 1)
+    last = np.maximum(path[np.arange(B), n - 1], 0)
+    target = np.asarray(tasks.target, bool) & np.asarray(tasks.terminal, bool)
+    return target[tidx, last] & (path[:, 0] >= 0)
 
 
 def _result(tasks, state: BatchState, tidx, sidx, cfg: LearnerConfig, done: int) -> BatchResult:

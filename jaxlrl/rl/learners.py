@@ -74,6 +74,7 @@ __all__ = [
     "ALGORITHM_TABLE",
     "Algorithm",
     "BUDGETS",
+    "Q_INIT_RULES",
     "IMPLS",
     "KERNELS",
     "RNGS",
@@ -99,6 +100,54 @@ IMPLS = ("dense", "sparse")  # the keys of TRACE_UPDATES
 RNGS = ("threefry", "hash")
 KERNELS = ("auto", "xla", "native")
 BUDGETS = ("fixed", "adaptive")
+Q_INIT_RULES = ("constant", "reach_bound")
+
+
+#: Fields with a fixed set of values (:class:`LearnerConfig`).
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "algorithm": (),  # filled below, once ALGORITHM_TABLE exists
+    "trace": TRACES,
+    "impl": IMPLS,
+    "rng": RNGS,
+    "kernel": KERNELS,
+    "budget": BUDGETS,
+    "q_init_rule": Q_INIT_RULES,
+    "dtype": ("float32", "float64"),
+}
+#: Finite float fields and their ranges ``(lo, lo open, hi, hi open)``; ``"epsilon"`` as a
+#: bound reads that field.
+_RANGES: dict[str, tuple[float, bool, Any, bool]] = {
+    "q_init": (-math.inf, True, math.inf, True),
+    "alpha": (0.0, True, 1.0, False),
+    "gamma": (0.0, False, 1.0, False),
+    "lam": (0.0, False, 1.0, False),
+    "epsilon": (0.0, False, 1.0, False),
+    "epsilon_decay": (0.0, True, 1.0, False),
+    "epsilon_min": (0.0, False, "epsilon", False),
+    "settle_fraction": (0.0, True, 1.0, False),
+    "settle_rtol": (0.0, False, math.inf, True),
+    "trace_tol": (0.0, True, 1.0, True),
+}
+
+
+def _finite(cfg, name: str) -> float:
+    """The field as a float (in place), or an error naming it."""
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise JaxlrlError(f"expected a finite number, got {v!r}", field=name)
+    object.__setattr__(cfg, name, float(v))
+    return float(v)
+
+
+def _positive_int(cfg, name: str, *, optional: bool) -> None:
+    """The field as a positive int (in place; ``None`` kept when ``optional``)."""
+    v = getattr(cfg, name)
+    if v is None and optional:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        what = "a positive int or None" if optional else "a positive int"
+        raise JaxlrlError(f"expected {what}, got {v!r}", field=name)
+    object.__setattr__(cfg, name, int(v))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,12 +182,19 @@ class LearnerConfig:
       q_init: the initial value of every ``Q(s, a)`` (finite; 0 in the paper's Figure 1). A
         value at least the best return a task can pay ("optimism in the face of
         uncertainty") makes every untried move look best, so the learners try the moves
-        around a paying path before they settle on it.
+        around a paying path before they settle on it. Used where ``q_init_rule`` is
+        ``"constant"``.
+      q_init_rule: ``"constant"`` (every ``Q(s, a) = q_init``: the paper's Figure 1 with
+        0) or ``"reach_bound"`` (each task's ``Q(s, a)`` starts at an upper bound of the
+        return the move can lead to: the best undiscounted reward sum of any route to the
+        target, discounted over the fewest moves left; :func:`jaxlrl.rl.reach_bound`,
+        computed by :func:`jaxlrl.rl.run_batch` from the task arrays).
       budget: ``"fixed"`` (every learner runs ``episodes`` episodes: the paper's budget) or
         ``"adaptive"`` (``episodes`` is a cap: a batched run stops at the first evaluation
         where, for every task, at least ``settle_fraction`` of its learners have a greedy
-        return that stayed within ``settle_rtol`` of its current value over the last
-        ``settle_window`` episodes; :func:`jaxlrl.rl.settled_learners`).
+        path that reaches the target with a return that stayed within ``settle_rtol`` of
+        its current value over the last ``settle_window`` episodes;
+        :func:`jaxlrl.rl.tasks_settled`).
       settle_window: episodes a greedy return must stay put to count as settled (a
         multiple of ``eval_every`` is exact; others round up).
       settle_fraction: fraction of a task's learners that must have settled, in (0, 1].
@@ -169,6 +225,7 @@ class LearnerConfig:
     dtype: str = "float32"
     rng: str = "threefry"
     q_init: float = 0.0
+    q_init_rule: str = "constant"
     kernel: str = "auto"
     budget: str = "fixed"
     settle_window: int = 50
@@ -176,69 +233,21 @@ class LearnerConfig:
     settle_rtol: float = 0.01
 
     def __post_init__(self):
-        for name, options in (
-            ("algorithm", ALGORITHMS),
-            ("trace", TRACES),
-            ("impl", IMPLS),
-            ("rng", RNGS),
-            ("kernel", KERNELS),
-            ("budget", BUDGETS),
-            ("dtype", ("float32", "float64")),
-        ):
+        for name, options in _CHOICES.items():
             if getattr(self, name) not in options:
                 raise JaxlrlError(
                     f"expected one of {options}, got {getattr(self, name)!r}", field=name
                 )
-
-        def num(name):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise JaxlrlError(f"expected a finite number, got {v!r}", field=name)
-            object.__setattr__(self, name, float(v))
-            return float(v)
-
-        num("q_init")
-        if not 0.0 < num("alpha") <= 1.0:
-            raise JaxlrlError(f"alpha must be in (0, 1], got {self.alpha}", field="alpha")
-        if not 0.0 <= num("gamma") <= 1.0:
-            raise JaxlrlError(f"gamma must be in [0, 1], got {self.gamma}", field="gamma")
-        if not 0.0 <= num("lam") <= 1.0:
-            raise JaxlrlError(f"lam (λ) must be in [0, 1], got {self.lam}", field="lam")
-        if not 0.0 <= num("epsilon") <= 1.0:
-            raise JaxlrlError(f"epsilon must be in [0, 1], got {self.epsilon}", field="epsilon")
-        if not 0.0 < num("epsilon_decay") <= 1.0:
-            raise JaxlrlError(
-                f"epsilon_decay must be in (0, 1], got {self.epsilon_decay}", field="epsilon_decay"
-            )
-        if not 0.0 <= num("epsilon_min") <= self.epsilon:
-            raise JaxlrlError(
-                f"epsilon_min must be in [0, epsilon={self.epsilon}], got {self.epsilon_min}",
-                field="epsilon_min",
-            )
-        if not 0.0 < num("settle_fraction") <= 1.0:
-            raise JaxlrlError(
-                f"settle_fraction must be in (0, 1], got {self.settle_fraction}",
-                field="settle_fraction",
-            )
-        if not num("settle_rtol") >= 0.0:
-            raise JaxlrlError(
-                f"settle_rtol must be >= 0, got {self.settle_rtol}", field="settle_rtol"
-            )
-        if not 0.0 < num("trace_tol") < 1.0:
-            raise JaxlrlError(
-                f"trace_tol must be in (0, 1), got {self.trace_tol}", field="trace_tol"
-            )
+        for name, (lo, lo_open, hi, hi_open) in _RANGES.items():
+            v = _finite(self, name)
+            hi = self.epsilon if hi == "epsilon" else hi
+            if (v <= lo if lo_open else v < lo) or (v >= hi if hi_open else v > hi):
+                lb, rb = "(" if lo_open else "[", ")" if hi_open else "]"
+                raise JaxlrlError(f"{name} must be in {lb}{lo:g}, {hi:g}{rb}, got {v}", field=name)
         for name in ("episodes", "max_steps", "eval_every", "settle_window"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise JaxlrlError(f"expected a positive int, got {v!r}", field=name)
-            object.__setattr__(self, name, int(v))
+            _positive_int(self, name, optional=False)
         for name in ("trace_len", "path_len"):
-            v = getattr(self, name)
-            if v is not None:
-                if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                    raise JaxlrlError(f"expected a positive int or None, got {v!r}", field=name)
-                object.__setattr__(self, name, int(v))
+            _positive_int(self, name, optional=True)
         if self.episodes * self.max_steps + 1 >= 2**31:
             raise JaxlrlError(
                 "episodes * max_steps must stay below 2^31 (step counter)", field="episodes"
@@ -327,11 +336,16 @@ def init_learner(
     num_states: int,
     num_actions: int,
     start: jax.typing.ArrayLike,
+    q0: jax.typing.ArrayLike | None = None,
 ) -> LearnerState:
-    """Fresh learner: ``Q = cfg.q_init``, empty traces, at ``start`` with its first action
-    drawn."""
+    """Fresh learner: ``Q = q0`` (``[S, A]``; ``None``: ``cfg.q_init`` everywhere), empty
+    traces, at ``start`` with its first action drawn."""
     dt = cfg.jnp_dtype
-    q = jnp.full((num_states, num_actions), cfg.q_init, dt)
+    if q0 is None:
+        q = jnp.full((num_states, num_actions), cfg.q_init, dt)
+    else:
+        q = jnp.asarray(q0, dt)
+        chex.assert_shape(q, (num_states, num_actions))
     if cfg.impl == "dense":
         trace = DenseTrace(jnp.zeros((num_states, num_actions), dt))
     else:
@@ -513,6 +527,7 @@ ALGORITHM_TABLE: dict[str, Algorithm] = {
     ),
 }
 ALGORITHMS = tuple(ALGORITHM_TABLE)
+_CHOICES["algorithm"] = ALGORITHMS
 
 
 def _dense_update(cfg, trace, q, s, a, step, decay, active):

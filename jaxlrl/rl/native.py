@@ -93,6 +93,10 @@ def status() -> str:
     return f"loaded from {path}" if path is not None else f"not built: {why}"
 
 
+#: The learner fields after ``q`` and the trace, in the kernel's argument order.
+_SCALARS = ("s", "a", "t", "ep", "ret", "steps", "returns")
+
+
 def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
     """Runs every learner of the batch to ``ep_end`` episodes with the native kernel.
 
@@ -110,20 +114,7 @@ def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
     """
     mdp, tasks = env
     tr = learner.trace
-    state = (
-        learner.q,
-        tr.s,
-        tr.a,
-        tr.e,
-        tr.ptr,
-        learner.s,
-        learner.a,
-        learner.t,
-        learner.ep,
-        learner.ret,
-        learner.steps,
-        learner.returns,
-    )
+    state = (learner.q, tr.s, tr.a, tr.e, tr.ptr, *(getattr(learner, f) for f in _SCALARS))
     E = cfg.episodes
     eps = jnp.broadcast_to(
         jnp.asarray(epsilon_at(cfg, jnp.arange(E + 1, dtype=jnp.int32)), jnp.float32), (E + 1,)
@@ -157,18 +148,9 @@ def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
         threefry=cfg.rng == "threefry",
         threads=np.int64(threads),
     )
-    (q, ts, ta, te, ptr, s, a, t, ep, ret, steps, returns) = out
-    return learner._replace(
-        q=q,
-        trace=tr._replace(s=ts, a=ta, e=te, ptr=ptr),
-        s=s,
-        a=a,
-        t=t,
-        ep=ep,
-        ret=ret,
-        steps=steps,
-        returns=returns,
-    )
+    q, ts, ta, te, ptr, *rest = out
+    trace = tr._replace(s=ts, a=ta, e=te, ptr=ptr)
+    return learner._replace(q=q, trace=trace, **dict(zip(_SCALARS, rest)))
 
 
 def greedy(q, tidx, starts, env, path_len: int, gamma: float):

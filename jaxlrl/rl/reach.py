@@ -22,6 +22,7 @@ from jaxlrl.rl.types import GridMDP, TaskArrays
 __all__ = [
     "NearestReachable",
     "Reach",
+    "add_strike_cost",
     "assess_task",
     "box_distance",
     "move_counts",
@@ -205,7 +206,7 @@ def assess_task(
             else "every grid pose with the effector inside the target box also touches an obstacle"
         )
     if not reason:
-        arrays = compile_task(mdp, task, reward_cfg)
+        arrays = _compile(mdp, task, reward_cfg, int(start))
         term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
         if term[start]:
             raise JaxlrlError(
@@ -226,11 +227,17 @@ def assess_task(
         # a start inside an obstacle would end every episode at once: plan the box without it
         obstacles = () if hit[start] else task.obstacles
         planned = dataclasses.replace(task, target=nearest.box, obstacles=obstacles)
-        arrays = compile_task(mdp, planned, reward_cfg)
+        arrays = _compile(mdp, planned, reward_cfg, int(start))
         return Reach(False, reason, -1, False, nearest), planned, arrays
     moves = int(hits[hits >= 0].min())
     confident_route = _confident_path_exists(mdp, start, arrays, confident)
     return Reach(True, "", moves, confident_route), task, arrays
+
+
+def _compile(mdp: GridMDP, task: Task, reward_cfg: RewardConfig, start: int) -> TaskArrays:
+    """``compile_task`` plus the direct-strike cost of ``reward_cfg.strike_cost``."""
+    arrays = compile_task(mdp, task, reward_cfg)
+    return add_strike_cost(arrays, mdp.effector, start, task.target, reward_cfg.strike_cost)
 
 
 def _confident_path_exists(mdp, start, arrays, confident) -> bool:
@@ -242,6 +249,38 @@ def _confident_path_exists(mdp, start, arrays, confident) -> bool:
         mdp.next_state, start, blocked=blk | ~allowed, terminal=term & allowed, allowed=allowed
     )
     return bool((dist[np.asarray(arrays.target)] >= 0).any())
+
+
+def add_strike_cost(
+    arrays: TaskArrays, effector: np.ndarray, start: int, target: Box, weight: float
+) -> TaskArrays:
+    """A task's arrays with the direct-strike cost on every non-terminal state.
+
+    Entering ``s'`` costs ``weight · min(2, d(s') / d(start))`` more, ``d`` the effector's
+    distance to the target box: 0 inside it, ``weight`` as far as the start, capped at twice
+    that. Summed over a path it is the effector's distance to the target integrated over
+    the moves, so among routes of equal confidence the one that closes on the target
+    soonest and never pulls back wins (a retraction pays twice: the moves back and the
+    distance lost); ``weight`` far below the confidence penalty keeps confidence first.
+
+    Args:
+      arrays: one task's arrays (``[S]`` fields).
+      effector: ``[S, 3]`` effector positions (the task's units).
+      start: the start state.
+      target: the target box.
+      weight: the cost's magnitude (>= 0; 0 returns ``arrays``).
+
+    Returns:
+      The arrays with ``reward`` lowered on non-terminal states.
+    """
+    if weight < 0:
+        raise JaxlrlError(f"expected a weight >= 0, got {weight!r}", field="strike_cost")
+    d = box_distance(np.asarray(effector, np.float64), target)
+    d0 = float(d[int(start)])
+    if weight == 0 or d0 <= 0:
+        return arrays
+    cost = weight * np.minimum(d / d0, 2.0) * ~np.asarray(arrays.terminal, bool)
+    return arrays._replace(reward=np.asarray(arrays.reward, np.float64) - cost)
 
 
 def reaching_bonus(arrays: TaskArrays, moves: int, gamma: float, *, margin: float = 2.0) -> float:

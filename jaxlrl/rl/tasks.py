@@ -216,6 +216,10 @@ class RewardConfig:
         reaching beats not reaching (:func:`jaxlrl.rl.reach.reaching_bonus`) and reports
         the route as unconfident; ``"refuse"`` keeps the rewards (the plan does not reach,
         and says why).
+      strike_cost: magnitude (>= 0) of the direct-strike cost a planner adds on entering
+        each non-terminal state: ``strike_cost · min(2, d(s') / d(start))``, ``d`` the
+        effector's distance to the target box (:func:`jaxlrl.rl.reach.add_strike_cost`;
+        default 0: the paper's rewards).
     """
 
     variance_weight: float = 1.0
@@ -227,6 +231,7 @@ class RewardConfig:
     variance_ref: float | None = None
     confidence_penalty: float = 0.0
     unconfident_route: str = "reach"
+    strike_cost: float = 0.0
 
     def __post_init__(self):
         for name in (
@@ -235,6 +240,7 @@ class RewardConfig:
             "obstacle_penalty",
             "step_reward",
             "confidence_penalty",
+            "strike_cost",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -242,18 +248,13 @@ class RewardConfig:
             object.__setattr__(self, name, float(v))
         if self.variance_weight < 0:
             raise JaxlrlError(f"expected >= 0, got {self.variance_weight}", field="variance_weight")
-        if self.confidence_penalty < 0:
-            raise JaxlrlError(
-                f"expected >= 0 (a magnitude), got {self.confidence_penalty}",
-                field="confidence_penalty",
-            )
+        for name in ("confidence_penalty", "strike_cost", "obstacle_penalty"):
+            if getattr(self, name) < 0:
+                raise JaxlrlError(
+                    f"expected >= 0 (a magnitude), got {getattr(self, name)}", field=name
+                )
         if self.target_reward <= 0:
             raise JaxlrlError(f"expected > 0, got {self.target_reward}", field="target_reward")
-        if self.obstacle_penalty < 0:
-            raise JaxlrlError(
-                f"expected >= 0 (a magnitude), got {self.obstacle_penalty}",
-                field="obstacle_penalty",
-            )
         if self.variance_scale not in ("linear", "log", "excess"):
             raise JaxlrlError(
                 f"expected 'linear', 'log' or 'excess', got {self.variance_scale!r}",
