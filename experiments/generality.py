@@ -2,19 +2,21 @@
 
 One set of defaults (the planner's: adaptive episode budget, the reaching bonus, the move
 limit), no per-capture tuning, over every capture buildable without downloads
-(:func:`captures`): CMU 13_17 alone, 13_18 alone, both; CMU 13 re-rigged as a BVH of
-another rig (Mixamo names, cm, ZXY channels, 60 fps, written by ``_rerig.py``); the embedded
-generator with other seeds. Per capture: the paper's four boxes plus 64 boxes of the paper's
-size (task (a)'s target, 4 × 3 × 5 inches) centred on effector positions sampled from the
-capture's confident grid states the guard pose can reach, half with one obstacle box between
-start and target, all planned in one batched call (``pipeline.plan``), then checked against
-value iteration on the same rewards.
+(``experiments/_captures.py``): CMU 13_17 alone, 13_18 alone, both; CMU 13 re-rigged as a
+BVH of another rig (Mixamo-style names, cm, ZXY channels, 60 fps, a header one frame short);
+CMU 13 with its yaw turning through the take; the embedded generator with other seeds, body
+proportions (0.85×, 1.15×) and speeds (0.5×, 2×). Per capture: the paper's four boxes plus
+64 boxes of the paper's size (task (a)'s target, 4 × 3 × 5 inches) centred on effector
+positions sampled from the capture's confident grid states the guard pose can reach, half
+with one obstacle box between start and target, all planned in one batched call
+(``pipeline.plan``), then checked against value iteration on the same rewards.
 
 Reported per capture: status counts, success, return ÷ optimum, settled episode, directness,
 retractions, wall time; per task the row of ``summary.json``.
 
-Run: ``python experiments/generality.py [--quick] [--captures NAME ...]``; writes
-``experiments/results/generality.json`` (``--quick``: ``generality_quick.json``).
+Run: ``python experiments/generality.py [--quick] [--captures NAME ...] [--resume]``;
+writes ``experiments/results/generality.json`` (``--quick``: ``generality_quick.json``)
+after every capture (``--resume`` keeps the captures already there).
 """
 
 from __future__ import annotations
@@ -23,18 +25,19 @@ import json
 import os
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import _captures  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import parser, write_json  # noqa: E402
 
 from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
-from jaxlrl.paths import cmu_dir  # noqa: E402
 from jaxlrl.pipeline.plan import STATUSES  # noqa: E402
 
 #: Fit budget of every capture (the README's results use 200).
@@ -45,40 +48,14 @@ SAMPLED = 64
 BOX_SIZE = np.array([4.0, 3.0, 5.0])
 
 
-def _cmu(takes):
-    d = cmu_dir()
-    return lambda: motion.load_cmu_punches(str(d / "13.asf"), [str(d / f"{t}.amc") for t in takes])
-
-
-def _bvh_rerig():
-    from _rerig import write_rerigged_bvh
-
-    d = cmu_dir()
-    sk = motion.load_asf(d / "13.asf")
-    tmp = Path(tempfile.mkdtemp(prefix="generality-"))
-    paths = []
-    for t in ("13_17", "13_18"):
-        path = tmp / f"{t}.bvh"
-        write_rerigged_bvh(path, sk, motion.load_amc(d / f"{t}.amc", sk))
-        paths.append(str(path))
-    ds, _ = motion.load_bvh_punches(paths)
-    return ds
-
-
-def captures(quick: bool = False) -> dict:
-    """Capture name → a function building its :class:`~jaxlrl.motion.Dataset` (the one list;
-    swap in ``experiments/_captures.py`` when it lands)."""
-    out = {
-        "cmu_13_17": _cmu(["13_17"]),
-        "cmu_13_18": _cmu(["13_18"]),
-        "cmu_13_both": _cmu(["13_17", "13_18"]),
-        "cmu_13_bvh_rerig": _bvh_rerig,
+def captures(work: str | os.PathLike) -> dict:
+    """Capture name → ``(what it is, a function building its Dataset, why it was skipped)``:
+    the list of ``experiments/_captures.py``, each read like a user's file
+    (:func:`jaxlrl.motion.load_dataset`)."""
+    return {
+        c.name: (c.what, (lambda src=c.source: motion.load_dataset(src)), c.skipped)
+        for c in _captures.captures(work)
     }
-    for seed in (1, 2):
-        out[f"embedded_seed{seed}"] = lambda s=seed: motion.make_punching_dataset(
-            seed=s, n_variations=4 if quick else 10
-        )
-    return out
 
 
 def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
@@ -112,7 +89,9 @@ def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
 
 def _capture_row(name, build, quick, seeds) -> dict:
     t0 = time.perf_counter()
-    ds = build()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds = build()
     iters = 30 if quick else FIT_ITERS
     cfg = P.PlanConfig(fit_iters=iters, seeds=seeds)
     model, info = P.fit_latent(ds, cfg)
@@ -130,6 +109,7 @@ def _capture_row(name, build, quick, seeds) -> dict:
         row["obstacles"] = len(task.obstacles)
         row["paper_task"] = row["name"] in {"a", "b", "c", "d"}
     return {
+        "load_warnings": sorted({str(w.message)[:200] for w in caught}),
         "frames": int(ds.Y.shape[0]),
         "sequences": int(ds.n_sequences),
         "fit_iters": iters,
@@ -181,6 +161,9 @@ def table(results: dict) -> str:
     )
     lines = [head, "|" + "---|" * 11]
     for name, c in results["captures"].items():
+        if "summary" not in c:
+            lines.append(f"| {name} | skipped: {c.get('skipped', '')} |" + " |" * 9)
+            continue
         m = c["summary"]
         k = m["status_counts"]
 
@@ -201,20 +184,9 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main():
-    p = parser(__doc__.split("\n\n")[0])
-    p.add_argument("--captures", nargs="+", default=None, help="names from captures()")
-    p.add_argument("--seeds", type=int, default=32)
-    p.add_argument("--table", action="store_true", help="print the table of the results JSON")
-    args = p.parse_args()
-    if args.table:
-        name = "generality_quick.json" if args.quick else "generality.json"
-        print(table(json.loads((Path(args.out) / name).read_text())))
-        return
-    caps = captures(args.quick)
-    names = args.captures or list(caps)
-    seeds = 4 if args.quick else args.seeds
-    out = {
+def _header(seeds: int, quick: bool) -> dict:
+    load = Path("/proc/loadavg")
+    return {
         "note": "one set of defaults (the planner's), no per-capture tuning; boxes in the "
         "paper's reading (inches from the pelvis)",
         "defaults": {
@@ -224,19 +196,51 @@ def main():
             "max_move_step": P.DEFAULT_MAX_MOVE_STEP,
         },
         "seeds": seeds,
-        "quick": bool(args.quick),
-        "loadavg_start": Path("/proc/loadavg").read_text().split()[:3]
-        if os.path.exists("/proc/loadavg")
-        else None,
+        "quick": bool(quick),
+        "loadavg_start": load.read_text().split()[:3] if load.exists() else None,
         "captures": {},
     }
+
+
+def main():
+    p = parser(__doc__.split("\n\n")[0])
+    p.add_argument("--captures", nargs="+", default=None, help="names from _captures.py")
+    p.add_argument("--seeds", type=int, default=32)
+    p.add_argument("--table", action="store_true", help="print the table of the results JSON")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the captures already in the results JSON (same defaults) and run the rest",
+    )
+    args = p.parse_args()
     path = Path(args.out) / ("generality_quick.json" if args.quick else "generality.json")
+    if args.table:
+        print(table(json.loads(path.read_text())))
+        return
+    caps = captures(Path(tempfile.gettempdir()) / f"jaxlrl-generality-{os.getuid()}")
+    names = args.captures or list(caps)
+    unknown = sorted(set(names) - set(caps))
+    if unknown:
+        p.error(f"unknown capture(s) {unknown}; expected names from {sorted(caps)}")
+    seeds = 4 if args.quick else args.seeds
+    out = _header(seeds, args.quick)
+    if args.resume and path.exists():
+        old = json.loads(path.read_text())
+        if old.get("defaults") == out["defaults"] and old.get("seeds") == seeds:
+            out["captures"] = old.get("captures", {})
     for name in names:
+        what, build, skipped = caps[name]
+        if name in out["captures"] and "summary" in out["captures"][name]:
+            continue
+        if skipped:
+            out["captures"][name] = {"what": what, "skipped": skipped}
+            continue
         print(f"capture {name} ...", flush=True)
-        out["captures"][name] = _capture_row(name, caps[name], args.quick, seeds)
+        out["captures"][name] = {"what": what, **_capture_row(name, build, args.quick, seeds)}
         print(name, out["captures"][name]["summary"], flush=True)
         write_json(path, out)  # what is done so far survives an interruption
-    out["loadavg_end"] = out["loadavg_start"] and Path("/proc/loadavg").read_text().split()[:3]
+    load = Path("/proc/loadavg")
+    out["loadavg_end"] = load.read_text().split()[:3] if load.exists() else None
     write_json(path, out)
 
 

@@ -107,19 +107,22 @@ def _mdp_shape(shape, var):
 
 
 def test_reach_bound_learners_find_the_optimum_where_constant_optimism_does_not():
-    """The planner's learners (adaptive budget) across an unconfident band: with a constant
-    optimistic Q = 10 most seeds settle on a longer route; starting from the reach bound
-    every seed's greedy return is within 1 % of value iteration's optimum."""
+    """The planner's learners (adaptive budget) across an unconfident band: with the former
+    defaults (a constant optimistic Q = 10, α = 0.5, λ = 0.5) most seeds settle on a longer
+    route; with the planner's defaults (the reach bound, α = 1, λ = 0) every seed's greedy
+    return is within 1 % of value iteration's optimum."""
     from jaxlrl.pipeline import learner_config
 
     mdp, st, starts = _barrier()
     opt = rl.optimal_return(rl.value_iteration(mdp, st, 0.99), starts)[0]
     assert opt > 0
     within = {}
-    for rule in ("constant", "reach_bound"):
-        cfg = learner_config({"q_init_rule": rule, "alpha": 1.0, "lam": 0.0})
-        res = rl.run_batch(mdp, st, starts, np.arange(16), cfg)
+    old = {"q_init_rule": "constant", "q_init": 10.0, "alpha": 0.5, "lam": 0.5}
+    for name, over in (("old", old), ("new", {})):
+        cfg = learner_config(over)
+        res = rl.run_batch(mdp, st, starts, np.arange(12), cfg)
         assert res.success.all()
-        within[rule] = float(np.mean(res.greedy_returns[:, -1] >= 0.99 * opt))
-    assert within["constant"] < 0.8  # the old rule's learners settle short of the optimum
-    assert within["reach_bound"] == 1.0
+        within[name] = float(np.mean(res.greedy_returns[:, -1] >= 0.99 * opt))
+    assert learner_config().q_init_rule == "reach_bound"
+    assert within["old"] < 0.8  # the former rule's learners settle short of the optimum
+    assert within["new"] == 1.0

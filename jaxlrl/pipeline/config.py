@@ -74,12 +74,13 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
-PLAN_LEARNER_DEFAULTS: dict = {
+PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 0 (deterministic)
     "impl": "sparse",
     "q_init": 10.0,
-    "lam": 0.5,
+    "q_init_rule": "reach_bound",
+    "lam": 0.0,
     "gamma": 0.99,
-    "alpha": 0.5,
+    "alpha": 1.0,
     "epsilon": 0.02,
     "epsilon_decay": 0.9,
     "budget": "adaptive",
@@ -96,10 +97,12 @@ PLAN_LEARNER_DEFAULTS: dict = {
 #: the least confident grid state. ``experiments/calibrate.py`` measures the choice against
 #: the penalty: without it the exact optimum cuts through unsupported poses; larger penalties
 #: make the optimum a long confident detour the learners find less often.
-PLAN_REWARD_DEFAULTS: dict = {
+PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: strike_cost, crossing_penalty
     "variance_scale": "excess",
     "variance_weight": 1.0,
     "confidence_penalty": 1.0,
+    "strike_cost": 0.03,
+    "crossing_penalty": 0.0,
 }
 
 #: A grid state is confident when its GP variance is at most this quantile of the grid

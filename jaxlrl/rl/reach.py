@@ -183,6 +183,9 @@ def assess_task(
       reward_cfg: the reward settings.
       confident: ``[S]`` bool, the confident states.
 
+    A reachable target with no confident route is compiled with
+    ``reward_cfg.crossing_penalty`` in place of ``confidence_penalty`` (where it is set).
+
     Returns:
       ``(reach, planned task, its arrays)``: the task itself when its target is reachable;
       otherwise the box of :attr:`NearestReachable.box` under the same obstacles (so every
@@ -231,6 +234,10 @@ def assess_task(
         return Reach(False, reason, -1, False, nearest), planned, arrays
     moves = int(hits[hits >= 0].min())
     confident_route = _confident_path_exists(mdp, start, arrays, confident)
+    crossing = reward_cfg.crossing_penalty
+    if not confident_route and crossing is not None and crossing != reward_cfg.confidence_penalty:
+        crossing_cfg = dataclasses.replace(reward_cfg, confidence_penalty=crossing)
+        arrays = _compile(mdp, task, crossing_cfg, int(start))
     return Reach(True, "", moves, confident_route), task, arrays
 
 

@@ -187,6 +187,16 @@ class Task:
         }
 
 
+def _optional_magnitude(cfg, name: str) -> None:
+    """The field as a float >= 0 (in place), ``None`` kept, or an error naming it."""
+    v = getattr(cfg, name)
+    if v is None:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+        raise JaxlrlError(f"expected a finite number >= 0 or None, got {v!r}", field=name)
+    object.__setattr__(cfg, name, float(v))
+
+
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
     """Reward settings (see the module docstring for the formula).
@@ -220,6 +230,12 @@ class RewardConfig:
         each non-terminal state: ``strike_cost · min(2, d(s') / d(start))``, ``d`` the
         effector's distance to the target box (:func:`jaxlrl.rl.reach.add_strike_cost`;
         default 0: the paper's rewards).
+      crossing_penalty: the ``confidence_penalty`` a planner uses instead on a task none of
+        whose routes stays on confident states (>= 0; ``None``: ``confidence_penalty``).
+        There the flat penalty no longer keeps the path on confident poses, it only counts
+        them, and sends the path on long detours to cross where the unconfident band is
+        narrowest; the graded term still steers it through the most confident of them
+        (:func:`jaxlrl.rl.assess_task`).
     """
 
     variance_weight: float = 1.0
@@ -232,8 +248,10 @@ class RewardConfig:
     confidence_penalty: float = 0.0
     unconfident_route: str = "reach"
     strike_cost: float = 0.0
+    crossing_penalty: float | None = None
 
     def __post_init__(self):
+        _optional_magnitude(self, "crossing_penalty")
         for name in (
             "variance_weight",
             "target_reward",
