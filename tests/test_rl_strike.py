@@ -52,3 +52,26 @@ def test_strike_cost_values():
         rl.RewardConfig(strike_cost=-1.0)
     with pytest.raises(JaxlrlError, match="crossing_penalty"):
         rl.RewardConfig(crossing_penalty=float("nan"))
+
+
+def test_crossing_penalty_applies_only_without_a_confident_route():
+    nx, ny = 10, 5
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    eff = np.stack([ix, iy, 0 * ix], -1).reshape(-1, 3).astype(float)
+    task = rl.Task("t", rl.Box((8.5, 1.5, -1), (9.5, 2.5, 1)))
+    start = 0 * ny + 2
+    for gap, crossed in ((False, True), (True, False)):
+        band = (ix >= 4) & (ix <= 5) & ~((iy == 0) & gap)  # a confident gap in row 0
+        var = np.where(band, 1.0, 0.01).reshape(-1)
+        mdp = rl.make_grid_mdp((nx, ny), var, eff)
+        base = rl.RewardConfig(variance_scale="excess", variance_ref=0.1, confidence_penalty=1.0)
+        rows = []
+        for cfg in (base, rl.RewardConfig(**{**base.to_dict(), "crossing_penalty": 0.0})):
+            reach, _, arrays = rl.assess_task(mdp, task, start, cfg, var <= 0.1)
+            assert reach.confident_route == gap
+            rows.append(np.asarray(arrays.reward))
+        diff = rows[1] - rows[0]
+        if crossed:  # no confident route: the flat penalty is lifted on the band, only there
+            np.testing.assert_allclose(diff, np.where(band.reshape(-1), 1.0, 0.0))
+        else:
+            np.testing.assert_array_equal(diff, 0.0)

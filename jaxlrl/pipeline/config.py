@@ -97,12 +97,11 @@ PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 
 #: the least confident grid state. ``experiments/calibrate.py`` measures the choice against
 #: the penalty: without it the exact optimum cuts through unsupported poses; larger penalties
 #: make the optimum a long confident detour the learners find less often.
-PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: strike_cost, crossing_penalty
+PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: direct strikes (strike_cost)
     "variance_scale": "excess",
     "variance_weight": 1.0,
     "confidence_penalty": 1.0,
     "strike_cost": 0.03,
-    "crossing_penalty": 0.0,
 }
 
 #: A grid state is confident when its GP variance is at most this quantile of the grid
