@@ -55,21 +55,34 @@ SETTINGS = (
     ("excess c=4", {"variance_scale": "excess", "variance_weight": 1.0, "confidence_penalty": 4}),
 )
 
+#: The former planner learner (constant optimistic Q = 10, α = 0.5, λ = 0.5): the base of the
+#: rows that vary one of its settings.
+_FORMER = {"q_init_rule": "constant", "q_init": 10.0, "alpha": 0.5, "lam": 0.5}
+
 #: (label, learner overrides of the planner's defaults), each with the planner's reward: the
-#: paper's constants, the earlier decaying-ε default, and the optimistic start by λ
+#: paper's constants, the earlier decaying-ε default, the constant optimistic start by λ, the
+#: former planner learner and the planner's (the reach bound, α = 1, λ = 0)
 LEARNERS = (
     (
         "paper: Q0=0, a=.3, e=.1, l=.95",
-        {"q_init": 0.0, "alpha": 0.3, "epsilon": 0.1, "epsilon_decay": 1.0, "lam": 0.95},
+        {**_FORMER, "q_init": 0.0, "alpha": 0.3, "epsilon": 0.1, "epsilon_decay": 1.0, "lam": 0.95},
     ),
     (
         "Q0=0, e=.3x.985, l=.95, 400 ep",
-        {"q_init": 0.0, "epsilon": 0.3, "epsilon_decay": 0.985, "lam": 0.95, "episodes": 400},
+        {
+            **_FORMER,
+            "q_init": 0.0,
+            "epsilon": 0.3,
+            "epsilon_decay": 0.985,
+            "lam": 0.95,
+            "episodes": 400,
+        },
     ),
-    ("Q0=10, l=.95", {"lam": 0.95}),
-    ("Q0=10, l=.3", {"lam": 0.3}),
-    ("Q0=10, l=.5, e=.02x.95", {"epsilon_decay": 0.95}),
-    ("planner: Q0=10, l=.5, e=.02x.9", {}),
+    ("Q0=10, l=.95", {**_FORMER, "lam": 0.95}),
+    ("Q0=10, l=.3", {**_FORMER, "lam": 0.3}),
+    ("Q0=10, l=.5, e=.02x.95", {**_FORMER, "epsilon_decay": 0.95}),
+    ("former: Q0=10, a=.5, l=.5, e=.02x.9", dict(_FORMER)),
+    ("planner: reach bound, a=1, l=0", {}),
 )
 
 #: (grid, move limit in frame steps) the exact optimum is measured on: the earlier 50 × 40
