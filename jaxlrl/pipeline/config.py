@@ -61,14 +61,14 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 
 #: Learner settings the planner uses unless a config or task file overrides them: the paper's
 #: Figure 1 SARSA(λ) (accumulating traces) with the choices the paper leaves open made by the
-#: calibration in the README ("Choices"): optimistic initial values ``Q = 10`` (the target
-#: reward, which no return exceeds: every untried move looks best until tried, so the learners
-#: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
-#: λ = 0.95 and α = 0.5 the accumulating-trace updates diverge to inf/NaN), γ = 0.99 (a
+#: calibration in docs/choices.md: optimistic initial values from each task's reach bound
+#: (``rl.reach_bound``: an upper bound of the optimum, so every untried move toward the target
+#: looks best until tried), α = 1 and λ = 0 (one-step backups of a deterministic MDP),
+#: γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
+#: poses), ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
 #: (``budget="adaptive"``): learning goes on block by block until, for every task, 95 % of
-#: the learners' greedy returns have stayed within 1 % for 50 episodes, up to a cap of 1000
+#: the learners' greedy paths reach with returns steady within 1 % for 50 episodes, up to 1000
 #: episodes (the paper's fixed budget: a stated ``episodes`` without ``budget``, e.g.
 #: ``--episodes 200``).
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
