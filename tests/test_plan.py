@@ -420,7 +420,10 @@ def test_diverging_learners_are_reported_not_silent(small):
     start = P.resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
     tf = _tasks(grid, start)
     bad = dataclasses.replace(
-        cfg, learner=P.learner_config({"alpha": 1.0, "lam": 1.0, "q_init": 3e38, "episodes": 20})
+        cfg,
+        learner=P.learner_config(
+            {"alpha": 1.0, "lam": 1.0, "q_init_rule": "constant", "q_init": 3e38, "episodes": 20}
+        ),
     )
     with pytest.warns(RuntimeWarning, match="overflowed to inf/NaN"):
         res = P.plan(model, ds, grid, tf, bad)
