@@ -68,25 +68,26 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 
 #: Learner settings the planner uses unless a config or task file overrides them: the paper's
 #: Figure 1 SARSA(λ) (accumulating traces) with the choices the paper leaves open made by the
-#: calibration in the README ("Choices"): optimistic initial values ``Q = 10`` (the target
-#: reward, which no return exceeds: every untried move looks best until tried, so the learners
-#: find confident detours that ε-greedy exploration from ``Q = 0`` misses), λ = 0.5 (with
-#: λ = 0.95 and α = 0.5 the accumulating-trace updates diverge to inf/NaN), γ = 0.99 (a
+#: calibration in docs/choices.md: optimistic initial values from each task's reach bound
+#: (``rl.reach_bound``: an upper bound of the optimum, so every untried move toward the target
+#: looks best until tried), α = 1 and λ = 0 (one-step backups of a deterministic MDP),
+#: γ = 0.99 (a
 #: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), α = 0.5, ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
+#: poses), ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
 #: (``budget="adaptive"``): learning goes on block by block until, for every task, 95 % of
-#: the learners' greedy returns have stayed within 1 % for 50 episodes, up to a cap of 1000
+#: the learners' greedy paths reach with returns steady within 1 % for 50 episodes, up to 1000
 #: episodes (the paper's fixed budget: a stated ``episodes`` without ``budget``, e.g.
 #: ``--episodes 200``).
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
-PLAN_LEARNER_DEFAULTS: dict = {
+PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 0 (deterministic)
     "impl": "sparse",
     "q_init": 10.0,
-    "lam": 0.5,
+    "q_init_rule": "reach_bound",
+    "lam": 0.0,
     "gamma": 0.99,
-    "alpha": 0.5,
+    "alpha": 1.0,
     "epsilon": 0.02,
     "epsilon_decay": 0.9,
     "budget": "adaptive",
@@ -103,10 +104,11 @@ PLAN_LEARNER_DEFAULTS: dict = {
 #: the least confident grid state. ``experiments/calibrate.py`` measures the choice against
 #: the penalty: without it the exact optimum cuts through unsupported poses; larger penalties
 #: make the optimum a long confident detour the learners find less often.
-PLAN_REWARD_DEFAULTS: dict = {
+PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: direct strikes (strike_cost)
     "variance_scale": "excess",
     "variance_weight": 1.0,
     "confidence_penalty": 1.0,
+    "strike_cost": 0.03,
 }
 
 #: A grid state is confident when its GP variance is at most this quantile of the grid
