@@ -68,6 +68,29 @@ def draw_confidence(ax, var_grid, *, norm=None, colorbar: bool = True, zorder: f
     return im
 
 
+def _draw_sequence(ax, xs, ys, colour, marker, fill) -> None:
+    """One sequence's latent line, its frames as markers and an arrow-head at its end."""
+    ax.plot(xs, ys, "-", lw=0.9, color=colour, alpha=0.9, zorder=2)
+    ax.plot(xs, ys, ls="", marker=marker, fillstyle=fill, ms=2.6, mew=0.6, color=colour, zorder=3)
+    if len(xs) > 1:
+        ax.annotate(
+            "",
+            xy=(xs[-1], ys[-1]),
+            xytext=(xs[-2], ys[-2]),
+            arrowprops={"arrowstyle": "-|>", "color": colour, "lw": 0.8},
+            zorder=3,
+        )
+
+
+def _pattern_legend(ax, patterns, hands) -> None:
+    """The legend of the patterns (and hands) present."""
+    present = [p for p in PATTERN_ORDER if p in set(patterns)]
+    handles = style.pattern_legend_handles(present)
+    if hands is not None:
+        handles += style.hand_legend_handles([h for h in ("left", "right") if h in hands])
+    ax.legend(handles=handles, loc="best", fontsize=7, framealpha=0.85)
+
+
 def draw_latent_map(
     ax,
     x,
@@ -117,40 +140,9 @@ def draw_latent_map(
         else:
             colour = cmap((p if groups is None else int(groups[p])) % 10)
         marker, fill = style.HAND_MARKERS.get(hands[p] if hands is not None else "left")
-        ax.plot(
-            x[s:e, 0],
-            y2[s:e],
-            "-",
-            lw=0.9,
-            color=colour,
-            alpha=0.9,
-            zorder=2,
-        )
-        ax.plot(
-            x[s:e, 0],
-            y2[s:e],
-            ls="",
-            marker=marker,
-            fillstyle=fill,
-            ms=2.6,
-            mew=0.6,
-            color=colour,
-            zorder=3,
-        )
-        if e - s > 1:
-            ax.annotate(
-                "",
-                xy=(x[e - 1, 0], y2[e - 1]),
-                xytext=(x[e - 2, 0], y2[e - 2]),
-                arrowprops={"arrowstyle": "-|>", "color": colour, "lw": 0.8},
-                zorder=3,
-            )
+        _draw_sequence(ax, x[s:e, 0], y2[s:e], colour, marker, fill)
     if legend and patterns is not None:
-        present = [p for p in PATTERN_ORDER if p in set(patterns)]
-        handles = style.pattern_legend_handles(present)
-        if hands is not None:
-            handles += style.hand_legend_handles([h for h in ("left", "right") if h in hands])
-        ax.legend(handles=handles, loc="best", fontsize=7, framealpha=0.85)
+        _pattern_legend(ax, patterns, hands)
     if title:
         ax.set_title(title, fontsize=9)
     ax.set_xlabel("latent x₁")

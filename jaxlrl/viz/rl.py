@@ -126,6 +126,26 @@ def _mask_image(ax, gx, gy, mask, *, colour: str, hatch: str | None, zorder: flo
     line.set_zorder(zorder + 0.1)
 
 
+def _draw_paths(ax, gx, gy, paths) -> None:
+    """Each ``[L]`` state path (``-1`` padding ignored) as a line, its start a white square."""
+    ny = gy.size
+    for p in paths:
+        p = p[p >= 0]
+        ix, iy = p // ny, p % ny
+        ax.plot(
+            gx[ix],
+            gy[iy],
+            "-o",
+            color=style.PATH,
+            ms=2.5,
+            lw=1.6,
+            zorder=5,
+            path_effects=style.path_effects(),
+        )
+        if p.size:
+            ax.plot(gx[ix[0]], gy[iy[0]], "s", color="white", mec="0.1", ms=6, zorder=6)
+
+
 def plot_greedy_path(
     gx,
     gy,
@@ -164,7 +184,6 @@ def plot_greedy_path(
     from jaxlrl.viz.latent import draw_confidence
 
     gx, gy = np.asarray(gx, float), np.asarray(gy, float)
-    ny = gy.size
     if ax is None:
         fig, ax = plt.subplots(figsize=(5.2, 4))
     else:
@@ -185,22 +204,7 @@ def plot_greedy_path(
             zorder=3,
             alpha=1.0,
         )
-    paths = np.atleast_2d(np.asarray(path))
-    for p in paths:
-        p = p[p >= 0]
-        ix, iy = p // ny, p % ny
-        ax.plot(
-            gx[ix],
-            gy[iy],
-            "-o",
-            color=style.PATH,
-            ms=2.5,
-            lw=1.6,
-            zorder=5,
-            path_effects=style.path_effects(),
-        )
-        if p.size:
-            ax.plot(gx[ix[0]], gy[iy[0]], "s", color="white", mec="0.1", ms=6, zorder=6)
+    _draw_paths(ax, gx, gy, np.atleast_2d(np.asarray(path)))
     ax.set_xlim(gx[0], gx[-1])
     ax.set_ylim(gy[0], gy[-1])
     ax.set(xlabel="latent x₁", ylabel="latent x₂", title=title or "greedy path")
