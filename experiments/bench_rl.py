@@ -415,7 +415,7 @@ def _write_results(out, path):
 
 
 def _kernel_status() -> str:
-    path, why = native._load_result()
+    path, why = native.load_result()
     return f"loaded {path.name}" if path is not None else f"not built: {why}"
 
 

@@ -320,15 +320,15 @@ def test_gp_nll_rbf_other_platform_branches_equal_native():
     from jaxlrl.latent import likelihood as lik
 
     x, (lv, lg, b, white, jit), r = _rbf_case()
-    k = lik._rbf_k(x, lv, lg, b, white, jit)
+    k = lik.rbf_k(x, lv, lg, b, white, jit)
     vn, pn, an = jax.jit(lik.native_nll_packed)(k, r)
-    vx, px, ax = jax.jit(lik._xla_packed)(k, r)
+    vx, px, ax = jax.jit(lik.xla_packed)(k, r)
     np.testing.assert_allclose(vx, vn, rtol=1e-12)
     np.testing.assert_allclose(px, pn, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(pn))))
     np.testing.assert_array_equal(np.tril(pn, -1), np.tril(np.asarray(k), -1))  # K kept
     hyp = jnp.stack([jnp.exp(lv), jnp.exp(lg), b])
     dn, sn = jax.jit(lik.rbf_vjp_native)(pn, x, hyp)
-    dx, sx = jax.jit(lik._rbf_vjp_xla)(pn, x, hyp)
+    dx, sx = jax.jit(lik.rbf_vjp_xla)(pn, x, hyp)
     np.testing.assert_allclose(dx, dn, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(dn))))
     np.testing.assert_allclose(sx, sn, rtol=1e-9)
 

@@ -39,6 +39,35 @@ TEST_MODULES = frozenset(
 ) | {"conftest"}
 
 
+#: The namedtuple API (``_fields``, ``_replace`` …): public despite the underscore.
+NAMEDTUPLE_API = frozenset({"_fields", "_replace", "_asdict", "_make", "_field_defaults"})
+
+
+def find_private_attributes(source: str, where: str) -> list[str]:
+    """``where:line alias._name`` for every private attribute read through a name that an
+    import of ``jaxlrl`` bound in ``source`` (``from jaxlrl.rl import dp`` … ``dp._solve``)."""
+    tree = ast.parse(source, filename=where)
+    bound = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            bound |= {
+                (a.asname or a.name.split(".")[0])
+                for a in node.names
+                if a.name.startswith("jaxlrl")
+            }
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("jaxlrl"):
+            bound |= {a.asname or a.name for a in node.names}
+    return [
+        f"{where}:{node.lineno} {ast.unparse(node)}"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Attribute)
+        and _private(node.attr)
+        and node.attr not in NAMEDTUPLE_API
+        and isinstance(node.value, (ast.Name, ast.Attribute))
+        and ast.unparse(node.value).split(".")[0] in bound
+    ]
+
+
 def find_test_imports(source: str, where: str) -> list[str]:
     """``where:line`` of every import of a test module (one of :data:`TEST_MODULES`, or
     anything under ``tests.``)."""
@@ -75,10 +104,21 @@ def test_checks_catch_a_private_import_and_a_test_import():
         "t.py:2 imports tests.conftest",
     ]
     assert find_test_imports("from jax import test_util\nimport jax.test_util\n", "t.py") == []
+    reach = "from jaxlrl.rl import dp\nimport jaxlrl.sweep.cells\nx = dp._solve\n"
+    reach += "y = jaxlrl.sweep.cells._lock\nz = dp.Params._fields\nw = np._core\n"
+    assert find_private_attributes(reach, "m.py") == [
+        "m.py:3 dp._solve",
+        "m.py:4 jaxlrl.sweep.cells._lock",
+    ]
 
 
 def test_no_private_name_is_imported_across_modules():
     found = [hit for source, where in _sources() for hit in find_private_imports(source, where)]
+    assert found == [], "\n".join(found)
+
+
+def test_no_private_name_is_read_across_modules():
+    found = [hit for source, where in _sources() for hit in find_private_attributes(source, where)]
     assert found == [], "\n".join(found)
 
 

@@ -114,9 +114,9 @@ def test_value_iteration_runs_under_jit_once(monkeypatch):
     the counter and the trace guard both fire for a new shape (positive control)."""
     mdp, tasks = _toy(4)
     stacked = rl.stack_tasks(tasks)
-    dp._solve.clear_cache()  # another test may have compiled this shape already
+    dp.solve_batch.clear_cache()  # another test may have compiled this shape already
     chex.clear_trace_counter()
-    monkeypatch.setattr(dp, "_solve_one", chex.assert_max_traces(dp._solve_one, n=1))
+    monkeypatch.setattr(dp, "solve_one", chex.assert_max_traces(dp.solve_one, n=1))
     compiles = []
 
     def listen(event, duration, **kwargs):
@@ -133,7 +133,7 @@ def test_value_iteration_runs_under_jit_once(monkeypatch):
             dp.value_iteration(mdp, rl.stack_tasks(tasks[:2]), GAMMA)
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
-        dp._solve.clear_cache()
+        dp.solve_batch.clear_cache()
         chex.clear_trace_counter()
     assert np.all(np.isfinite(np.asarray(a.q))) and np.all(np.isfinite(np.asarray(b.q)))
     assert jax.numpy.result_type(a.q) == jax.numpy.result_type(float)
@@ -148,7 +148,7 @@ def test_compile_counter_counts_a_new_shape():
         if event == COMPILE_EVENT:
             compiles.append(event)
 
-    dp._solve.clear_cache()
+    dp.solve_batch.clear_cache()
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
         dp.value_iteration(mdp, rl.stack_tasks(tasks), GAMMA)

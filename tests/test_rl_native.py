@@ -130,7 +130,7 @@ def test_native_equals_reference_non_finite_q(setup):
     mdp, arrays, starts = setup
     cfg = LearnerConfig(impl="sparse", episodes=6, max_steps=30, trace_len=8, kernel="xla")
     ncfg = dataclasses.replace(cfg, kernel="native")
-    env = batch_mod._device_env(mdp, arrays, cfg)
+    env = batch_mod.device_env(mdp, arrays, cfg)
     tidx, sidx, _ = batch_layout(3, 2)
     keys = make_keys([4, 5])[sidx]
     st, ti = jnp.asarray(starts[tidx], jnp.int32), jnp.asarray(tidx)
@@ -154,7 +154,9 @@ def test_native_equals_reference_non_finite_q(setup):
     for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(nat)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     path = jax.jit(
-        jax.vmap(lambda qq, t, s0: batch_mod._greedy(env[0], _task(env, t), qq, s0, 31, 0.9))
+        jax.vmap(
+            lambda qq, t, s0: batch_mod.greedy_step_path(env[0], _task(env, t), qq, s0, 31, 0.9)
+        )
     )
     p_ref = path(ref.q, ti, st)
     p_nat = native.greedy(ref.q, ti, st, env, 31, 0.9)
@@ -177,7 +179,7 @@ def test_native_block_independent_of_threads_and_batch(setup):
     mdp, arrays, starts = setup
     cfg = resolve_kernel(LearnerConfig(impl="sparse", episodes=6, max_steps=40, rng="hash"))
     assert cfg.kernel == "native"
-    env = batch_mod._device_env(mdp, arrays, cfg)
+    env = batch_mod.device_env(mdp, arrays, cfg)
     tidx, sidx, _ = batch_layout(3, 4)
     keys = make_keys([9, 8, 7, 6])[sidx]
     st = jnp.asarray(starts[tidx], jnp.int32)
@@ -208,7 +210,7 @@ def test_native_resumes_mid_block_state(setup):
     mdp, arrays, starts = setup
     cfg = LearnerConfig(impl="sparse", episodes=8, max_steps=40, lam=0.9, kernel="xla")
     ncfg = dataclasses.replace(cfg, kernel="native")
-    env = batch_mod._device_env(mdp, arrays, cfg)
+    env = batch_mod.device_env(mdp, arrays, cfg)
     tidx, sidx, _ = batch_layout(3, 2)
     keys = make_keys([1, 2])[sidx]
     st, ti = jnp.asarray(starts[tidx], jnp.int32), jnp.asarray(tidx)
@@ -253,7 +255,7 @@ def test_native_run_block_under_vmap(setup):
     replica alone."""
     mdp, arrays, starts = setup
     cfg = resolve_kernel(LearnerConfig(impl="sparse", episodes=4, max_steps=30))
-    env = batch_mod._device_env(mdp, arrays, cfg)
+    env = batch_mod.device_env(mdp, arrays, cfg)
     tidx, sidx, _ = batch_layout(3, 2)
     st, ti = jnp.asarray(starts[tidx], jnp.int32), jnp.asarray(tidx)
     fns = make_run(cfg, *np.shape(mdp.next_state))

@@ -381,7 +381,7 @@ def test_a_retried_task_waits_for_the_lost_workers_lock(tmp_path, monkeypatch):
     holder = _holder(folder, 2.0)
     try:
         t0 = time.monotonic()
-        run = C._when_unlocked(
+        run = C.when_unlocked(
             RunDir.create, folder, default_name="t", resume=True, resume_empty=True
         )
         assert run.path == folder.resolve() and time.monotonic() - t0 >= 1.0
@@ -394,7 +394,7 @@ def test_a_retried_task_waits_for_the_lost_workers_lock(tmp_path, monkeypatch):
     monkeypatch.setattr(C, "LOCK_WAIT_S", 0.5)
     try:
         with pytest.raises(JaxlrlError, match="in use by another jaxlrl process"):
-            C._when_unlocked(RunDir.create, other, default_name="t", resume=True, resume_empty=True)
+            C.when_unlocked(RunDir.create, other, default_name="t", resume=True, resume_empty=True)
     finally:
         holder.kill()
         holder.wait(30)

@@ -289,7 +289,7 @@ def gp_nll(k: jax.typing.ArrayLike, r: jax.typing.ArrayLike, *, impl: str = "aut
     return _ROUTES[resolve_impl(impl, k.dtype, native_available=_native_available(impl))](k, r)
 
 
-def _rbf_k(x, log_var, log_gamma, bias, white, jitter):
+def rbf_k(x, log_var, log_gamma, bias, white, jitter):
     """``K = v exp(−γ/2 D²) + b + (white + jitter) I`` with the operations (and so the
     rounding) of :func:`jaxlrl.latent.gplvm.obs_parts` (``b = 0`` adds exactly nothing)."""
     k = rbf_gram(x, log_var, log_gamma) + bias
@@ -308,7 +308,7 @@ def native_nll_packed(k, r):
     return tuple(out)
 
 
-def _xla_packed(k, r):
+def xla_packed(k, r):
     value, gk, alpha = _xla(k, r, True)
     return value, gk + jnp.diag(jnp.diagonal(gk)) + jnp.tril(k, -1), alpha
 
@@ -323,7 +323,7 @@ def rbf_vjp_native(packed, x, hyp):
     )(packed, x, hyp)
 
 
-def _rbf_vjp_xla(packed, x, hyp):
+def rbf_vjp_xla(packed, x, hyp):
     """The same sums as the native ``jaxlrl_rbf_vjp`` from the packed buffer, in XLA."""
     v, gamma = hyp[0], hyp[1]
     gk = jnp.triu(packed) - 0.5 * jnp.diag(jnp.diagonal(packed))  # 2G above, G_ii on
@@ -366,13 +366,13 @@ def gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r) -> jax.Array:
 
 @jax.custom_vjp
 def _gp_nll_rbf(x, log_var, log_gamma, bias, white, jitter, r):
-    return _ROUTES["native"](_rbf_k(x, log_var, log_gamma, bias, white, jitter), r)
+    return _ROUTES["native"](rbf_k(x, log_var, log_gamma, bias, white, jitter), r)
 
 
 def _gp_nll_rbf_fwd(x, log_var, log_gamma, bias, white, jitter, r):
-    k = _rbf_k(x, log_var, log_gamma, bias, white, jitter)
+    k = rbf_k(x, log_var, log_gamma, bias, white, jitter)
     value, packed, alpha = jax.lax.platform_dependent(
-        k, r, cpu=native_nll_packed, default=_xla_packed
+        k, r, cpu=native_nll_packed, default=xla_packed
     )
     return value, (x, log_var, log_gamma, bias, packed, alpha)
 
@@ -380,7 +380,7 @@ def _gp_nll_rbf_fwd(x, log_var, log_gamma, bias, white, jitter, r):
 def _gp_nll_rbf_bwd(res, g):
     x, log_var, log_gamma, bias, packed, alpha = res
     hyp = jnp.stack([jnp.exp(log_var), jnp.exp(log_gamma), bias]).astype(x.dtype)
-    dx, sums = jax.lax.platform_dependent(packed, x, hyp, cpu=rbf_vjp_native, default=_rbf_vjp_xla)
+    dx, sums = jax.lax.platform_dependent(packed, x, hyp, cpu=rbf_vjp_native, default=rbf_vjp_xla)
     return g * dx, g * sums[0], g * sums[1], g * sums[2], g * sums[3], g * sums[3], g * alpha
 
 

@@ -91,7 +91,7 @@ class RunFns(NamedTuple):
     evaluate: Callable[..., BatchState]
 
 
-def _greedy(mdp, task, q, start, L, gamma=0.0):
+def greedy_step_path(mdp, task, q, start, L, gamma=0.0):
     """Greedy rollout of one learner (ties: lowest action): ``(path [L], length, success,
     ret)``, ``ret`` the discounted return ``sum_t gamma^t r_t`` of the path's moves (the
     rewards of :func:`env_step`, dtype of ``task.reward``)."""
@@ -142,7 +142,7 @@ def greedy_path(
     chex.assert_shape(q, np.shape(mdp.next_state))
     chex.assert_rank(jnp.asarray(task_arrays.terminal), 1)
     task = TaskArrays(*(jnp.asarray(f) for f in task_arrays))
-    return _greedy(_env_mdp(mdp), task, q, start, int(max_len))[:3]
+    return greedy_step_path(_env_mdp(mdp), task, q, start, int(max_len))[:3]
 
 
 def eval_episodes(cfg: LearnerConfig) -> np.ndarray:
@@ -365,7 +365,9 @@ def make_run(
         L = state.path.shape[1]
 
         def one(q, ti, st):
-            path, _, _, ret = _greedy(mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L, cfg.gamma)
+            path, _, _, ret = greedy_step_path(
+                mdp, TaskArrays(*(f[ti] for f in tasks)), q, st, L, cfg.gamma
+            )
             return path, ret
 
         if cfg.kernel == "native":
@@ -562,7 +564,7 @@ def _env_mdp(mdp) -> GridMDP:
     )
 
 
-def _device_env(mdp, tasks, cfg) -> Env:
+def device_env(mdp, tasks, cfg) -> Env:
     dt = cfg.jnp_dtype
     stacked = TaskArrays(
         reward=jnp.asarray(tasks.reward, dt),
@@ -661,7 +663,7 @@ def run_batch(
     tidx, sidx, pad = batch_layout(T, K, ndev)
     keys_b = keys[sidx[pad]]
     tidx_b, starts_b = jnp.asarray(tidx[pad]), jnp.asarray(starts[tidx[pad]])
-    env = _device_env(mdp, tasks, cfg)
+    env = device_env(mdp, tasks, cfg)
     fns = make_run(cfg, *np.shape(mdp.next_state))
     sharding = NamedSharding(_mesh(ndev), PartitionSpec("b")) if ndev > 1 else None
     state, done = _initial_state(fns, initial, env, tidx_b, keys_b, starts_b, pad, T * K, cfg, ndev)

@@ -76,7 +76,7 @@ def bellman_backup(
     return r + jnp.where(term, 0.0, gamma * v[s2])
 
 
-def _solve_one(next_state, task, gamma, tol, max_iters):
+def solve_one(next_state, task, gamma, tol, max_iters):
     r, s2, term = _transitions(next_state, task.reward, task.terminal, task.blocked, task.penalty)
     S, A = next_state.shape
 
@@ -101,8 +101,8 @@ def _solve_one(next_state, task, gamma, tol, max_iters):
 
 
 @jax.jit
-def _solve(next_state, tasks, gamma, tol, max_iters):
-    return jax.vmap(_solve_one, in_axes=(None, 0, None, None, None))(
+def solve_batch(next_state, tasks, gamma, tol, max_iters):
+    return jax.vmap(solve_one, in_axes=(None, 0, None, None, None))(
         next_state, tasks, gamma, tol, max_iters
     )
 
@@ -132,7 +132,7 @@ def value_iteration(
     arrays = type(tasks)(*(jnp.asarray(f) for f in tasks))
     chex.assert_rank(arrays.reward, 2)
     arrays = arrays._replace(reward=arrays.reward.astype(dt), penalty=arrays.penalty.astype(dt))
-    q, v, it, res = _solve(
+    q, v, it, res = solve_batch(
         next_state,
         arrays,
         jnp.asarray(gamma, dt),

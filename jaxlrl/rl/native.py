@@ -45,9 +45,10 @@ __all__ = [
 @functools.cache
 def xla_fuses_multiply_add() -> bool:
     """Whether XLA's CPU compiler here fuses ``a + b * c`` into one multiply-add (it does
-    where the CPU has FMA instructions): the greedy return of :func:`jaxlrl.rl.batch._greedy`
-    (``ret + disc * r``) rounds accordingly, and :func:`greedy` follows. Probed once with
-    values whose fused and unfused results differ; call on the host."""
+    where the CPU has FMA instructions): the greedy return of
+    :func:`jaxlrl.rl.batch.greedy_step_path` (``ret + disc * r``) rounds accordingly, and
+    :func:`greedy` follows. Probed once with values whose fused and unfused results differ;
+    call on the host."""
     b = np.float32(1 + 2**-12)
     out = jax.jit(lambda a, b, c: a + b * c)(np.float32(-1), b, b)
     return bool(np.asarray(out) != np.float32(2**-11))
@@ -65,7 +66,7 @@ def _command(include_dir: str, out: Path) -> list[str]:
 
 
 @functools.cache
-def _load_result() -> tuple[Path | None, str]:
+def load_result() -> tuple[Path | None, str]:
     try:
         path, _ = load_library(
             SOURCE,
@@ -82,14 +83,14 @@ def _load_result() -> tuple[Path | None, str]:
 def load() -> Path | None:
     """The loaded library's path (built on the first call in this process), or ``None`` when
     it cannot be had (the reason: :func:`status`). Call on the host, outside any trace."""
-    return _load_result()[0]
+    return load_result()[0]
 
 
 def status() -> str:
     """``"loaded from PATH"``, ``"not built: REASON"``, or ``"not tried"``."""
-    if _load_result.cache_info().currsize == 0:
+    if load_result.cache_info().currsize == 0:
         return "not tried"
-    path, why = _load_result()
+    path, why = load_result()
     return f"loaded from {path}" if path is not None else f"not built: {why}"
 
 
@@ -155,7 +156,7 @@ def sarsa_block(cfg, learner, keys, tidx, starts, env, ep_end, *, threads: int):
 
 def greedy(q, tidx, starts, env, path_len: int, gamma: float):
     """Greedy paths ``[B, L]`` int32 and their discounted returns ``[B]`` for every learner,
-    as :func:`jaxlrl.rl.batch._greedy` computes them (bit-identical, tested)."""
+    as :func:`jaxlrl.rl.batch.greedy_step_path` computes them (bit-identical, tested)."""
     mdp, tasks = env
     B = q.shape[0]
     out = jax.ffi.ffi_call(

@@ -67,7 +67,7 @@ def status_path(out: Path, cell_id: str) -> Path:
     return Path(out) / "status" / f"{cell_id}.json"
 
 
-def _atomic_json(path: Path, content: dict) -> None:
+def atomic_json(path: Path, content: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_text(json.dumps(content, indent=2, default=str))
@@ -77,7 +77,7 @@ def _atomic_json(path: Path, content: dict) -> None:
 def write_status(out: Path, cell: Cell, status: str, **info) -> dict:
     """Writes ``status/<id>.json`` (``status``: ``"done"`` or ``"failed"``) and returns it."""
     content = {"id": cell.id, "status": status, "axes": dict(cell.axes), **info}
-    _atomic_json(status_path(out, cell.id), content)
+    atomic_json(status_path(out, cell.id), content)
     return content
 
 
@@ -143,7 +143,7 @@ LOCK_WAIT_S = 120.0
 _IN_USE = "in use by another jaxlrl process"
 
 
-def _when_unlocked(fn, *args, **kw):
+def when_unlocked(fn, *args, **kw):
     """``fn(*args, **kw)``, tried again (every half second, up to :data:`LOCK_WAIT_S`) while
     its folder is locked by another process: a task retried after its node was lost can
     start before the lost node's worker has exited, and that worker's lock goes only with
@@ -183,7 +183,7 @@ def fit_task(job: FitJob, out: Path, ctx: dict) -> dict:
         from jaxlrl.sweep import boundary
 
         d = fit_dir(out, job.key)
-        fit = _when_unlocked(boundary.run_fit, job, d)
+        fit = when_unlocked(boundary.run_fit, job, d)
         return {"ok": True, "dir": str(d), "fit": fit}
     except Exception as err:  # recorded with the cells, never raised into Ray
         return {"ok": False, "error": f"fit {job.key}: {_error(err)}"}
@@ -218,12 +218,12 @@ def plan_task(cell: Cell, fit: dict, out: Path, ctx: dict, slice_index: int | No
 
         model = Path(fit["dir"])
         if slice_index is None:
-            summary = _when_unlocked(boundary.run_plan, cell, model, cell_dir(out, cell.id))
+            summary = when_unlocked(boundary.run_plan, cell, model, cell_dir(out, cell.id))
             return _finish(out, cell, summary, fit, ctx, t0)
         n = len(boundary.cell_task_file(cell).tasks)
         part = boundary.slice_bounds(n, cell.slices)[slice_index]
         d = slice_dir(out, cell.id, slice_index)
-        _when_unlocked(boundary.run_plan, cell, model, d, tasks=part)
+        when_unlocked(boundary.run_plan, cell, model, d, tasks=part)
         return {"ok": True, "dir": str(d)}
     except Exception as err:  # recorded, never raised into Ray
         if slice_index is not None:
@@ -247,7 +247,7 @@ def merge_task(cell: Cell, fit: dict, slices: list[dict], out: Path, ctx: dict) 
         from jaxlrl.sweep import boundary
 
         parts = [Path(s["dir"]) for s in slices]
-        summary = _when_unlocked(
+        summary = when_unlocked(
             boundary.merge_slices, cell, Path(fit["dir"]), parts, cell_dir(out, cell.id)
         )
         return _finish(out, cell, summary, fit, ctx, t0)

@@ -128,12 +128,12 @@ def _open_folder(spec: SweepSpec, out: Path, resume: bool) -> tuple[object, int]
                 field="--resume",
             )
     else:
-        C._atomic_json(saved, want)
+        C.atomic_json(saved, want)
     sessions_path = folder.entry(SESSIONS_FILE)
     sessions = json.loads(sessions_path.read_text()) if sessions_path.is_file() else []
     session = len(sessions) + 1
     sessions.append({"session": session, "started": time.time(), "resume": bool(resume)})
-    C._atomic_json(sessions_path, sessions)  # a list: written whole
+    C.atomic_json(sessions_path, sessions)  # a list: written whole
     return folder, session
 
 

@@ -133,7 +133,7 @@ def write_results(spec: SweepSpec, out: str | os.PathLike) -> dict:
         "metrics": list(METRICS),
         "cells": table,
     }
-    C._atomic_json(out / "sweep.json", content)
+    C.atomic_json(out / "sweep.json", content)
     (out / "sweep.csv").write_text(_csv(table))
     figure = _figure(spec, table, out / "sweep.png")
     (out / "report.html").write_text(_html(spec, content, figure))
