@@ -186,6 +186,7 @@ def _exp2_cells(t: dict, *, moves_first: bool = False, optimal: bool = True) -> 
 _EXP2_HEAD = [
     "model",
     "task",
+    "status",
     "success",
     "converged (median / p95)",
     "return / optimum",
@@ -202,11 +203,11 @@ def _exp2(data: str) -> str:
     lines = [_header(_EXP2_HEAD)]
     for kind, m in d["models"].items():
         if "error" in m:
-            lines.append(_row([kind, "—", m["error"]]) + "|" * 7)
+            lines.append(_row([kind, "—", m["error"]]) + "|" * 8)
             continue
         for t in m["tasks"]:
-            lines.append(_row([kind, t["name"], *_exp2_cells(t)]))
-        lines.append(_row([kind, "(a) ≠ (b)", m["a_differs_from_b"]]) + "|" * 7)
+            lines.append(_row([kind, t["name"], t.get("status", "—"), *_exp2_cells(t)]))
+        lines.append(_row([kind, "(a) ≠ (b)", m["a_differs_from_b"]]) + "|" * 8)
     return "\n".join(lines)
 
 
@@ -251,8 +252,16 @@ def exp2_claims() -> str:
         f"{_span([t['optimal_return'] for t in syn['gplvm']['tasks']], '{:.2f}')} against the "
         f"GPDM's {_span([t['optimal_return'] for t in syn['gpdm']['tasks']], '{:.2f}')}, and "
         f"{_span([t['success_rate'] for t in syn['gplvm']['tasks']], '{:.0%}')} of its "
-        f"learners succeed."
+        f"learners reach the box, on paths whose least confident pose has var q "
+        f"{_span([t['path_variance_quantile'] for t in syn['gplvm']['tasks']], '{:.2f}')}: "
+        f"{_count_status(syn['gplvm']['tasks'], 'no_confident_route')} of its "
+        f"{len(syn['gplvm']['tasks'])} tasks have no confident route "
+        f"(status `no_confident_route`)."
     )
+
+
+def _count_status(tasks: list[dict], status: str) -> int:
+    return sum(t.get("status") == status for t in tasks)
 
 
 def main_results() -> str:
