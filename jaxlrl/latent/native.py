@@ -34,6 +34,7 @@ import jaxlib
 import numpy as np
 from scipy.linalg import cython_blas, cython_lapack
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.nativebuild import (
     CACHE_ENV,
     DISABLE_ENV,
@@ -99,9 +100,10 @@ class NativeLib:
     def _call(self, name: str, a: np.ndarray) -> int:
         square = a.ndim == 2 and a.shape[0] == a.shape[1]
         if a.dtype != np.float64 or not square or not a.flags.f_contiguous:
-            raise ValueError(
+            raise JaxlrlError(
                 f"{name} expects a square F-ordered float64 array, got "
-                f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})"
+                f"{a.dtype} {a.shape} (F-contiguous: {a.flags.f_contiguous})",
+                field="a",
             )
         fn = getattr(self.cdll, name)
         fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int

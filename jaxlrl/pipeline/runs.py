@@ -397,7 +397,9 @@ def plan_run(
     if cfg is None:
         cfg, task_file = plan_config(task_file, **options)
     elif options:
-        raise TypeError(f"plan_run: give cfg or options, not both ({sorted(options)})")
+        raise JaxlrlError(
+            f"plan_run: give cfg or options, not both ({sorted(options)})", field="cfg"
+        )
     if model_path is None:
         if task_file.data is None:
             raise JaxlrlError(

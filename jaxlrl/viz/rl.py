@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.viz import style
 
 __all__ = ["draw_curve_band", "plot_greedy_path", "plot_learning_curves", "plot_task_panels"]
@@ -89,8 +90,9 @@ def plot_learning_curves(
 
     steps, returns = np.asarray(steps, float), np.asarray(returns, float)
     if steps.ndim != 2 or steps.shape != returns.shape:
-        raise ValueError(
-            f"steps and returns must both be [B, E], got {steps.shape}, {returns.shape}"
+        raise JaxlrlError(
+            f"steps and returns must both be [B, E], got {steps.shape}, {returns.shape}",
+            field="steps",
         )
     groups = np.zeros(steps.shape[0], int) if groups is None else np.asarray(groups)
     fig = fig or plt.figure(figsize=(7, 5.5))
