@@ -185,13 +185,7 @@ def _raise_non_finite(lines, file):
 
 def save_amc(path: str | os.PathLike, skeleton: Skeleton, poses) -> None:
     """Write ``poses [N, D]`` as an AMC file (``repr``-exact floats: reading it back is exact)."""
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(
-            f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
-        )
-    if not np.all(np.isfinite(poses)):
-        raise JaxlrlError("poses contain NaN or inf", field="poses")
+    poses = skeleton.checked_poses(poses)
     layout = _layout(skeleton)
     out = [
         "# AMC written by jaxlrl",

@@ -152,13 +152,7 @@ def _is_number(cell: str) -> bool:
 def save_angles_csv(path: str | os.PathLike, skeleton: Skeleton, poses) -> None:
     """Write ``poses [N, D]`` as a joint-angle CSV (header: the channel names; ``repr``-exact
     floats, so reading it back is exact)."""
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(
-            f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
-        )
-    if not np.all(np.isfinite(poses)):
-        raise JaxlrlError("poses contain NaN or inf", field="poses")
+    poses = skeleton.checked_poses(poses)
     out = [",".join(skeleton.channel_names)]
     out += [",".join(repr(float(v)) for v in row) for row in poses]
     Path(path).write_text("\n".join(out) + "\n")

@@ -213,13 +213,7 @@ def save_bvh(
       fps: frame rate (frames per second).
       scale: multiply lengths by this (e.g. ``skeleton.to_metres(1.0)`` for metres).
     """
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != skeleton.n_channels:
-        raise JaxlrlError(
-            f"expected poses of shape [N, {skeleton.n_channels}], got {poses.shape}", field="poses"
-        )
-    if not np.all(np.isfinite(poses)):
-        raise JaxlrlError("poses contain NaN or inf", field="poses")
+    poses = skeleton.checked_poses(poses)
     if not (fps > 0):
         raise JaxlrlError(f"expected a positive frame rate, got {fps}", field="fps")
     if skeleton.source_format == "bvh":

@@ -164,6 +164,18 @@ class Skeleton:
     def n_channels(self) -> int:
         return len(self.root_order) + sum(len(b.dofs) for b in self.bones)
 
+    def checked_poses(self, poses) -> np.ndarray:
+        """``poses`` as a finite float64 ``[N, D]`` array of this skeleton's channels (what a
+        writer accepts), else a :class:`JaxlrlError` naming ``poses``."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != self.n_channels:
+            raise JaxlrlError(
+                f"expected poses of shape [N, {self.n_channels}], got {poses.shape}", field="poses"
+            )
+        if not np.all(np.isfinite(poses)):
+            raise JaxlrlError("poses contain NaN or inf", field="poses")
+        return poses
+
     def channel_index(self, name: str) -> int:
         """Index of channel ``name`` (``"lhumerus.rz"``) in the pose vector."""
         try:

@@ -397,9 +397,7 @@ def plan_run(
     if cfg is None:
         cfg, task_file = plan_config(task_file, **options)
     elif options:
-        raise JaxlrlError(
-            f"plan_run: give cfg or options, not both ({sorted(options)})", field="cfg"
-        )
+        raise JaxlrlError(f"give cfg or options, not both ({sorted(options)})", field="cfg")
     if model_path is None:
         if task_file.data is None:
             raise JaxlrlError(
