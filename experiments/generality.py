@@ -34,7 +34,8 @@ jax.config.update("jax_enable_x64", True)
 
 import _captures  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import parser, write_json  # noqa: E402
+from _common import parser, write_json
+from tables import generality_table  # noqa: E402
 
 from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
@@ -166,38 +167,6 @@ def _capture_summary(rows) -> dict:
     }
 
 
-def table(results: dict) -> str:
-    """A markdown table of every capture's ``summary`` (docs/generality.md is written from it)."""
-    head = (
-        "| capture | tasks | solved / unreachable / not_settled / no_confident_route | "
-        "success ≥ 0.95 | return ÷ opt ≥ 0.99 | settled ep. (median p95) | episodes run | "
-        "directness (median, no obstacle) | no retraction | fit s | plan s |"
-    )
-    lines = [head, "|" + "---|" * 11]
-    for name, c in results["captures"].items():
-        if "summary" not in c:
-            lines.append(f"| {name} | skipped: {c.get('skipped', '')} |" + " |" * 9)
-            continue
-        m = c["summary"]
-        k = m["status_counts"]
-
-        def pct(x):
-            return "-" if x is None else f"{x:.0%}"
-
-        def num(x, f=".2f"):
-            return "-" if x is None else format(x, f)
-
-        lines.append(
-            f"| {name} | {m['tasks']} | {k['solved']} / {k['unreachable']} / {k['not_settled']}"
-            f" / {k['no_confident_route']} | {pct(m['success_ge_0.95'])} | "
-            f"{pct(m['return_ratio_ge_0.99'])} | {num(m['settled_episode_p95_median'], '.0f')} | "
-            f"{m['episodes_run']} | {num(m['directness_median_no_obstacle'])} | "
-            f"{pct(m['retractions_zero_fraction_no_obstacle'])} | {c['fit_s']:.0f} | "
-            f"{c['plan_wall_s']:.0f} |"
-        )
-    return "\n".join(lines)
-
-
 def _header(seeds: int, quick: bool) -> dict:
     load = Path("/proc/loadavg")
     return {
@@ -229,7 +198,7 @@ def main():
     args = p.parse_args()
     path = Path(args.out) / ("generality_quick.json" if args.quick else "generality.json")
     if args.table:
-        print(table(json.loads(path.read_text())))
+        print(generality_table(json.loads(path.read_text())))
         return
     caps = captures(Path(tempfile.gettempdir()) / f"jaxlrl-generality-{os.getuid()}")
     names = args.captures or list(caps)

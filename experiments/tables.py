@@ -756,6 +756,50 @@ def bvh_rerig_plan() -> str:
     )
 
 
+def generality_table(results: dict) -> str:
+    """A markdown table of every capture's ``summary`` in ``generality.json``."""
+    head = (
+        "| capture | tasks | solved / unreachable / not_settled / no_confident_route | "
+        "success ≥ 0.95 | return ÷ opt ≥ 0.99 | settled ep. (median p95) | episodes run | "
+        "directness (median, no obstacle) | no retraction | fit s | plan s |"
+    )
+    lines = [head, "|" + "---|" * 11]
+    for name, c in results["captures"].items():
+        if "summary" not in c:
+            lines.append(f"| {name} | skipped: {c.get('skipped', '')} |" + " |" * 9)
+            continue
+        m = c["summary"]
+        k = m["status_counts"]
+
+        def pct(x):
+            return "-" if x is None else f"{x:.0%}"
+
+        def num(x, f=".2f"):
+            return "-" if x is None else format(x, f)
+
+        lines.append(
+            f"| {name} | {m['tasks']} | {k['solved']} / {k['unreachable']} / {k['not_settled']}"
+            f" / {k['no_confident_route']} | {pct(m['success_ge_0.95'])} | "
+            f"{pct(m['return_ratio_ge_0.99'])} | {num(m['settled_episode_p95_median'], '.0f')} | "
+            f"{m['episodes_run']} | {num(m['directness_median_no_obstacle'])} | "
+            f"{pct(m['retractions_zero_fraction_no_obstacle'])} | {c['fit_s']:.0f} | "
+            f"{c['plan_wall_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def generality() -> str:
+    """docs/generality.md's results: the table and which captures the JSON holds."""
+    d = load("generality")
+    done = [n for n, c in d["captures"].items() if "summary" in c]
+    load_avg = f"{'/'.join(d['loadavg_start'])} → {'/'.join(d.get('loadavg_end') or ['?'])}"
+    return (
+        generality_table(d)
+        + f"\n\n{len(done)} captures, {d['seeds']} seeds per task; load average (1/5/15 min) "
+        f"{load_avg}. The success and return columns are shares of the reachable tasks."
+    )
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "datasets": datasets,
     "coordinates": coordinates,
@@ -787,6 +831,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "kill_resume": kill_resume,
     "bvh_rerig": bvh_rerig,
     "bvh_rerig_plan": bvh_rerig_plan,
+    "generality": generality,
 }
 
 
