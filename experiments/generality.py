@@ -102,6 +102,16 @@ def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
     return tasks
 
 
+def _work_dir() -> Path:
+    """Where the built captures (re-rigged BVHs, turning takes) are written."""
+    return Path(tempfile.gettempdir()) / f"jaxlrl-generality-{os.getuid()}"
+
+
+def _portable(message: str) -> str:
+    """``message`` with this machine's work folder written as ``<work>``."""
+    return message.replace(str(_work_dir()), "<work>")
+
+
 def _capture_row(name, build, quick, seeds) -> dict:
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -124,7 +134,7 @@ def _capture_row(name, build, quick, seeds) -> dict:
         row["obstacles"] = len(task.obstacles)
         row["paper_task"] = row["name"] in {"a", "b", "c", "d"}
     return {
-        "load_warnings": sorted({str(w.message)[:200] for w in caught}),
+        "load_warnings": sorted({_portable(str(w.message))[:200] for w in caught}),
         "frames": int(ds.Y.shape[0]),
         "sequences": int(ds.n_sequences),
         "fit_iters": iters,
@@ -200,7 +210,7 @@ def main():
     if args.table:
         print(generality_table(json.loads(path.read_text())))
         return
-    caps = captures(Path(tempfile.gettempdir()) / f"jaxlrl-generality-{os.getuid()}")
+    caps = captures(_work_dir())
     names = args.captures or list(caps)
     unknown = sorted(set(names) - set(caps))
     if unknown:

@@ -40,9 +40,16 @@ def execute(source: Path, out: Path | None, *, small: bool, timeout: int = 900) 
     finally:
         if saved is not None:
             os.environ["MPLBACKEND"] = saved
+    for cell in nb.cells:  # tqdm's notebook warning names this machine's install path
+        cell["outputs"] = [o for o in cell.get("outputs", []) if not _tqdm_warning(o)]
     out = out or source.with_suffix(".ipynb")
     nbformat.write(nb, out)
     return out
+
+
+def _tqdm_warning(output) -> bool:
+    text = "".join(output.get("text", ""))
+    return output.get("name") == "stderr" and "TqdmWarning" in text
 
 
 def main(argv=None) -> int:
