@@ -41,7 +41,8 @@ def execute(source: Path, out: Path | None, *, small: bool, timeout: int = 900) 
         if saved is not None:
             os.environ["MPLBACKEND"] = saved
     for cell in nb.cells:  # tqdm's notebook warning names this machine's install path
-        cell["outputs"] = [o for o in cell.get("outputs", []) if not _tqdm_warning(o)]
+        if cell.cell_type == "code":
+            cell.outputs = [o for o in cell.outputs if not _tqdm_warning(o)]
     out = out or source.with_suffix(".ipynb")
     nbformat.write(nb, out)
     return out
