@@ -71,9 +71,8 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: calibration in docs/choices.md: optimistic initial values from each task's reach bound
 #: (``rl.reach_bound``: an upper bound of the optimum, so every untried move toward the target
 #: looks best until tried), α = 1 and λ = 0 (one-step backups of a deterministic MDP),
-#: γ = 0.99 (a
-#: confident detour of a dozen moves stays worth more than a short cut through unsupported
-#: poses), ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
+#: γ = 0.99 (a confident detour of a dozen moves stays worth more than a short cut through
+#: unsupported poses), ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
 #: (``budget="adaptive"``): learning goes on block by block until, for every task, 95 % of
 #: the learners' greedy paths reach with returns steady within 1 % for 50 episodes, up to 1000
 #: episodes (the paper's fixed budget: a stated ``episodes`` without ``budget``, e.g.
