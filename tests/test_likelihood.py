@@ -146,7 +146,7 @@ def test_native_recursive_factorisations_match_lapack(n):
     bad[n // 2, n // 2] = -1.0  # first non-positive leading minor at n//2 + 1 (or earlier)
     info = lib.potrf(bad)
     assert 1 <= info <= n // 2 + 1
-    with pytest.raises(ValueError, match="F-ordered float64"):
+    with pytest.raises(JaxlrlError, match="F-ordered float64"):
         lib.potrf(np.ascontiguousarray(k)[:, :-1])
 
 
