@@ -218,10 +218,11 @@ def test_report_opens_in_headless_chromium_with_every_figure_and_the_summary(dem
     assert sum(k.endswith(".success_rate") for k in page.cells) == len(TASKS)
 
 
-def _recomputed_success_rates(run: Path) -> list[float]:
+def _recomputed_success_rates(run: Path, shift=(0.0, 0.0, 0.0)) -> list[float]:
     """Each task's success rate from the saved greedy paths and the task boxes alone: the
     last state of every learner's path, its grid pose through forward kinematics, the left
-    fist in inches from the pelvis, inside the target box or not (not from summary.json)."""
+    fist in inches from the pelvis, inside the target box (moved by ``shift`` inches) or not
+    (not from summary.json)."""
     from jaxlrl import rl
 
     spec = json.loads((run / "config.json").read_text())["tasks"]
@@ -235,7 +236,7 @@ def _recomputed_success_rates(run: Path) -> list[float]:
     path, length = np.asarray(batch.path), np.asarray(batch.path_len)
     rates = []
     for t, task in enumerate(spec["task"]):
-        lo, hi = np.asarray(task["target"]["min"]), np.asarray(task["target"]["max"])
+        lo, hi = (np.asarray(task["target"][k]) + np.asarray(shift) for k in ("min", "max"))
         ends = [path[b, length[b] - 1] for b in np.flatnonzero(np.asarray(batch.task_index) == t)]
         assert len(ends) == spec["seeds"]
         rates.append(float(np.mean([np.all((fist[e] >= lo) & (fist[e] <= hi)) for e in ends])))
@@ -244,7 +245,9 @@ def _recomputed_success_rates(run: Path) -> list[float]:
 
 def test_report_success_rates_equal_an_independent_recomputation(demo):
     rates = _recomputed_success_rates(demo)
-    assert 0 < sum(rates) < len(rates)  # some learners succeed and some fail: a real check
+    assert sum(rates) > 0  # the learners reach
+    # positive control: the same recomputation against boxes moved 50 inches finds no success
+    assert _recomputed_success_rates(demo, shift=(50.0, 0.0, 0.0)) == [0.0] * len(rates)
     page = _Page()
     page.feed((demo / "report.html").read_text())  # the numbers the page shows
     summary = json.loads((demo / "summary.json").read_text())
