@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 pytest.importorskip("ray", reason="the cluster extra: pip install -e '.[cluster]'")
 
@@ -33,9 +34,12 @@ SWEEPS = EXPERIMENTS / "sweeps"
 #: The reduced study: Experiment 2's GPDM cell and calibrate's "excess c=2" reward cell on a
 #: small embedded set, a short fit, few seeds and episodes (the scripts' settings otherwise).
 VARIATIONS, ITERS, SEEDS, EPISODES = 2, 10, 4, 60
+#: CPUs of each cell's Ray task: its worker runs OpenBLAS on that many threads
+CPUS = 1
 SPEC = f"""\
 name = "studies_reduced"
 combine = "list"
+cpus_per_cell = {CPUS}
 [[data]]
 name = "synthetic"
 source = "embedded"
@@ -142,6 +146,16 @@ def _cell_summary(out: Path, reward: str) -> dict:
     return json.loads((out / "cells" / cell["id"] / "summary.json").read_text())
 
 
+def as_in_the_worker():
+    """The script's side on the BLAS threads of the sweep's worker (:data:`CPUS`; the worker
+    pins OpenBLAS to its task's CPUs, :func:`jaxlrl.sweep.worker_env`). The grid's GP
+    prediction runs LAPACK's triangular solve through SciPy's OpenBLAS, whose last digits
+    depend on the thread count; with the planner's reaching rule a task no learner reaches
+    (task a here) has a return made of those continuous penalties, so its return ratio
+    differs in the 14th digit between 1 and 2 threads (the fit itself does not)."""
+    return threadpool_limits(limits=CPUS, user_api="blas")
+
+
 def _script_config(**kw) -> P.PlanConfig:
     return P.PlanConfig(
         data_variations=VARIATIONS,
@@ -152,11 +166,6 @@ def _script_config(**kw) -> P.PlanConfig:
     )
 
 
-@pytest.mark.xfail(
-    reason="since the planner's reach-bound defaults were merged, the sweep's cell and the "
-    "script's differ in task a's return_ratio (found by CI at the stop; not yet diagnosed)",
-    strict=False,
-)
 def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     """Experiment 2's GPDM cell: ``_plan_with`` of the script vs the sweep's cell."""
     exp2 = _script("exp2_punching")
@@ -165,7 +174,8 @@ def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     task_file = P.paper_task_file(seeds=SEEDS)
     args = argparse.Namespace(data="synthetic")
-    want = exp2._plan_with("gpdm", args, tmp_path, cfg, ds, task_file, step)
+    with as_in_the_worker():
+        want = exp2._plan_with("gpdm", args, tmp_path, cfg, ds, task_file, step)
     got = _cell_summary(swept, "planner")
     a, b = _common(got["tasks"], want["tasks"])
     _assert_same(a, b)
@@ -173,24 +183,22 @@ def test_exp2_cell_through_the_sweep_equals_the_script(swept, tmp_path):
     assert fit["objective"] == want["objective"] and fit["n_iters"] == want["fit_iters"]
 
 
-@pytest.mark.xfail(
-    reason="since the planner's reach-bound defaults were merged, the sweep's cell and the "
-    "script's differ in task a's return_ratio (found by CI at the stop; not yet diagnosed)",
-    strict=False,
-)
 def test_calibrate_cell_through_the_sweep_equals_the_script(swept):
     """calibrate's "excess c=2" reward setting: ``_one`` of the script vs the sweep's cell."""
     cal = _script("calibrate")
     cfg = _script_config()
     ds = P.load_dataset(cfg)
-    model, _ = P.fit_latent(ds, cfg)
-    grid = P.build_grid(model, ds, cfg)
     task_file = P.paper_task_file(seeds=SEEDS)
     step = joint_step(motion.fk_numpy(ds.skeleton, ds.Y), np.asarray(ds.seq_starts))
     label, reward = next(s for s in cal.SETTINGS if s[0] == "excess c=2")
     # calibrate keeps the planner's learner; the reduced study shortens its episodes
     cfg = dataclasses.replace(cfg, learner=learner_config({"episodes": EPISODES}))
-    want = cal._one(label, reward, model, ds, grid, cfg, task_file, step, {"episodes": EPISODES})
+    with as_in_the_worker():
+        model, _ = P.fit_latent(ds, cfg)
+        grid = P.build_grid(model, ds, cfg)
+        want = cal._one(
+            label, reward, model, ds, grid, cfg, task_file, step, {"episodes": EPISODES}
+        )
     got = _cell_summary(swept, "excess_c2")
     rows = [{k: v for k, v in r.items() if k not in CALIBRATE_ONLY} for r in want["tasks"]]
     a, b = _common(got["tasks"], rows)
