@@ -140,3 +140,27 @@ def captures(work: str | os.PathLike, *, cmu: str | os.PathLike | None = None) -
 def datasets(work: str | os.PathLike, **kw) -> dict[str, motion.Dataset]:
     """``{name: dataset}`` of every capture that is there (:func:`jaxlrl.motion.load_dataset`)."""
     return {c.name: motion.load_dataset(c.source) for c in captures(work, **kw) if c.source}
+
+
+#: The sweep spec's data keys of each source kind (``jaxlrl.sweep``'s ``[[data]]`` tables).
+_SPEC_KEYS = {
+    "embedded": ("seed", "variations", "frames", "scale", "speed"),
+    "asf_amc": ("asf", "amc", "amc_fps", "fps", "mirror"),
+    "bvh": ("bvh", "units", "effector", "up", "facing", "fps", "mirror"),
+}
+#: Keys a sweep data table states even at their defaults.
+_ALWAYS = frozenset({"seed", "variations", "frames", "asf", "amc", "bvh"})
+
+
+def data_entry(capture: Capture) -> dict:
+    """The capture as a sweep spec's ``[[data]]`` table (``name``, ``source`` = the source's
+    kind, its settings; a setting at the source's default left out unless it names the
+    data): the same :class:`~jaxlrl.motion.DataSource` again when the sweep reads it."""
+    src = capture.source.to_dict()
+    default = motion.DataSource().to_dict()
+    kind = src["kind"]
+    entry = {"name": capture.name, "source": kind}
+    for key in _SPEC_KEYS[kind]:
+        if key in _ALWAYS or src[key] != default[key]:
+            entry[key] = src[key]
+    return entry

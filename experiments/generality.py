@@ -7,9 +7,12 @@ BVH of another rig (Mixamo-style names, cm, ZXY channels, 60 fps, a header one f
 CMU 13 with its yaw turning through the take; the embedded generator with other seeds, body
 proportions (0.85×, 1.15×) and speeds (0.5×, 2×). Per capture: the paper's four boxes plus
 64 boxes of the paper's size (task (a)'s target, 4 × 3 × 5 inches) centred on effector
-positions sampled from the capture's confident grid states the guard pose can reach, half
+positions sampled from the capture's confident grid states the guard pose can reach in the
+plan's own move graph (the move limit applied: :func:`jaxlrl.pipeline.sample_tasks`), half
 with one obstacle box between start and target, all planned in one batched call
-(``pipeline.plan``), then checked against value iteration on the same rewards.
+(``pipeline.plan``), then checked against value iteration on the same rewards. The same
+rows come from ``jaxlrl sweep`` over the spec :func:`sweep_spec` writes
+(``experiments/generality_sweep.py``).
 
 Reported per capture: status counts, success, return ÷ optimum, settled episode, directness,
 retractions, wall time; per task the row of ``summary.json``.
@@ -37,22 +40,17 @@ import numpy as np  # noqa: E402
 from _common import parser, write_json
 from tables import generality_table  # noqa: E402
 
-from jaxlrl import motion, rl  # noqa: E402
+from jaxlrl import motion  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl.pipeline.config import (  # noqa: E402
-    CONFIDENT_QUANTILE,
     DEFAULT_GRID_SHAPE,
     DEFAULT_MAX_MOVE_STEP,
     PAPER_TASKS,
     learner_config,
     reward_config,
 )
-from jaxlrl.pipeline.plan import (  # noqa: E402
-    STATUSES,  # noqa: E402
-    resolve_start,
-    task_mdp,
-)
-from jaxlrl.pipeline.space import confidence_reference  # noqa: E402
+from jaxlrl.pipeline.plan import STATUSES  # noqa: E402
+from jaxlrl.pipeline.targets import PAPER_BOX_SIZE  # noqa: E402
 from jaxlrl.pipeline.taskfile import parse_task_dict  # noqa: E402
 
 #: Fit budget of every capture (the README's results use 200).
@@ -60,7 +58,7 @@ FIT_ITERS = 200
 #: Sampled boxes per capture (half with an obstacle).
 SAMPLED = 64
 #: The paper's box size (task (a)'s target, inches).
-BOX_SIZE = np.array([4.0, 3.0, 5.0])
+BOX_SIZE = PAPER_BOX_SIZE
 
 
 def captures(work: str | os.PathLike) -> dict:
@@ -73,66 +71,89 @@ def captures(work: str | os.PathLike) -> dict:
     }
 
 
-def _sampled_tasks(grid, ds, model, cfg, n, rng) -> list[dict]:
-    """``n`` boxes of :data:`BOX_SIZE` around effector positions of confident grid states
-    the guard start reaches (the paper's reading: inches from the pelvis); every second one
-    with an obstacle cube (a quarter of the start–target distance) 60 % of the way there."""
-    tf = P.paper_task_file()
-    mdp = task_mdp(grid, ds.skeleton, "left_fist", tf.reading)
-    start = resolve_start("guard", model, ds, mdp)
-    ref = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
-    dist = rl.move_counts(mdp.next_state, start)
-    pool = np.flatnonzero((dist > 0) & (np.asarray(grid.variance) <= ref))
-    eff = np.asarray(mdp.effector)
-    p0 = eff[start]
-    far = pool[np.linalg.norm(eff[pool] - p0, axis=1) > np.linalg.norm(BOX_SIZE)]
-    pick = rng.choice(far if far.size >= n else pool, size=n, replace=far.size < n)
-    tasks = []
-    for i, s in enumerate(pick):
-        c = eff[s]
-        t = {
-            "name": f"s{i:02d}",
-            "target": {"min": list(c - BOX_SIZE / 2), "max": list(c + BOX_SIZE / 2)},
-        }
-        if i % 2:
-            mid = p0 + 0.6 * (c - p0)
-            half = 0.125 * np.linalg.norm(c - p0)
-            t["obstacles"] = [{"min": list(mid - half), "max": list(mid + half)}]
-        tasks.append(t)
-    return tasks
+def _toml_value(v) -> str:
+    """A TOML value of a string, number, flag or list of them (JSON's spelling is TOML's)."""
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(float(v) if isinstance(v, np.floating) else v)
 
 
-def _work_dir() -> Path:
+def sweep_spec(caps, *, iters, sampled, seeds, learner=None, name="generality") -> str:
+    """The sweep spec (TOML text) whose cells are :func:`capture_row`'s for the captures
+    ``caps`` (``_captures.Capture`` values): one ``[[data]]`` table per capture, one GPDM
+    fit of ``iters`` iterations, the paper's four boxes plus ``sampled`` reachable boxes
+    (seed 0, the paper's size, every second one with an obstacle), ``seeds`` learners per
+    task, ``learner`` overrides (none: the planner's)."""
+    lines = [f'name = "{name}"', ""]
+    for c in caps:
+        lines.append("[[data]]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in _captures.data_entry(c).items()]
+        lines.append("")
+    size = _toml_value(list(BOX_SIZE))
+    lines += ["[[model]]", 'name = "gpdm"', 'kind = "gpdm"', f"iters = {int(iters)}", ""]
+    lines += ["[[tasks]]", 'name = "generality"', "paper = true", f"seeds = {int(seeds)}"]
+    lines += [f"sample = {{ n = {int(sampled)}, seed = 0, size = {size}, obstacles = 0.5 }}", ""]
+    lines += ["[[learner]]", 'name = "planner"']
+    lines += [f"{k} = {_toml_value(v)}" for k, v in (learner or {}).items()]
+    return "\n".join(lines) + "\n"
+
+
+def task_rows(rows: list[dict], task_file) -> list[dict]:
+    """A plan's ``summary.json`` task rows with the benchmark's two columns added: the
+    task's obstacle count and whether it is one of the paper's four boxes."""
+    for row, task in zip(rows, task_file.tasks, strict=True):
+        row["obstacles"] = len(task.obstacles)
+        row["paper_task"] = row["name"] in {"a", "b", "c", "d"}
+    return rows
+
+
+def sweep_rows(sweep_dir) -> dict:
+    """Capture name → ``{"tasks", "summary"}`` (:func:`capture_row`'s numbers) of a finished
+    ``jaxlrl sweep`` over :func:`sweep_spec`: each cell's run folder read back."""
+    sweep_dir = Path(sweep_dir)
+    out = {}
+    for cell in json.loads((sweep_dir / "sweep.json").read_text())["cells"]:
+        name = cell["axes"]["data"]
+        if cell["status"] != "done":
+            out[name] = {"error": cell.get("error", cell["status"])}
+            continue
+        run = P.RunDir.open(sweep_dir / "cells" / cell["id"])
+        rows = task_rows(json.loads(run.summary_path.read_text())["tasks"], run.read_config()[1])
+        out[name] = {"summary": capture_summary(rows), "tasks": rows}
+    return out
+
+
+def work_dir() -> Path:
     """Where the built captures (re-rigged BVHs, turning takes) are written."""
     return Path(tempfile.gettempdir()) / f"jaxlrl-generality-{os.getuid()}"
 
 
 def _portable(message: str) -> str:
     """``message`` with this machine's work folder written as ``<work>``."""
-    return message.replace(str(_work_dir()), "<work>")
+    return message.replace(str(work_dir()), "<work>")
 
 
-def _capture_row(name, build, quick, seeds) -> dict:
+def capture_row(name, build, *, iters, sampled, seeds, learner=None) -> dict:
+    """One capture's entry of the results: ``build()``'s dataset fitted with ``iters``
+    iterations, the paper's four boxes and ``sampled`` boxes of :func:`jaxlrl.pipeline.
+    sample_tasks` (seed 0, the paper's box size, every second one with an obstacle) planned
+    with ``seeds`` learners per task (``learner``: overrides of the planner's learner, for a
+    shorter check; the benchmark uses none)."""
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         ds = build()
-    iters = 30 if quick else FIT_ITERS
-    cfg = P.PlanConfig(fit_iters=iters, seeds=seeds)
+    cfg = P.PlanConfig(fit_iters=iters, seeds=seeds, learner=learner_config(learner))
     model, info = P.fit_latent(ds, cfg)
     t_fit = time.perf_counter() - t0
     grid = P.build_grid(model, ds, cfg)
-    rng = np.random.default_rng(0)
-    n = 8 if quick else SAMPLED
-    tasks = [dict(t) for t in PAPER_TASKS] + _sampled_tasks(grid, ds, model, cfg, n, rng)
+    drawn = P.sample_tasks(model, ds, grid, cfg, n=sampled, seed=0, size=BOX_SIZE, obstacles=0.5)
+    tasks = [dict(t) for t in PAPER_TASKS] + drawn
     tf = parse_task_dict({"task": tasks, "seeds": seeds}, file=f"<generality {name}>")
     t1 = time.perf_counter()
     res = P.plan(model, ds, grid, tf, cfg)
     t_plan = time.perf_counter() - t1
-    rows = res.summary()["tasks"]
-    for row, task in zip(rows, tf.tasks):
-        row["obstacles"] = len(task.obstacles)
-        row["paper_task"] = row["name"] in {"a", "b", "c", "d"}
+    rows = task_rows(res.summary()["tasks"], tf)
     return {
         "load_warnings": sorted({_portable(str(w.message))[:200] for w in caught}),
         "frames": int(ds.Y.shape[0]),
@@ -141,12 +162,12 @@ def _capture_row(name, build, quick, seeds) -> dict:
         "fit_s": t_fit,
         "plan_wall_s": t_plan,
         "episodes_cap": res.learner_config.episodes,
-        "summary": _capture_summary(rows),
+        "summary": capture_summary(rows),
         "tasks": rows,
     }
 
 
-def _capture_summary(rows) -> dict:
+def capture_summary(rows) -> dict:
     """The per-capture figures the issue asks for (reachable tasks only, where it says so)."""
     reach = [r for r in rows if r["status"] != "unreachable"]
     free = [r for r in reach if r["obstacles"] == 0 and r["directness"] is not None]
@@ -210,7 +231,7 @@ def main():
     if args.table:
         print(generality_table(json.loads(path.read_text())))
         return
-    caps = captures(_work_dir())
+    caps = captures(work_dir())
     names = args.captures or list(caps)
     unknown = sorted(set(names) - set(caps))
     if unknown:
@@ -229,7 +250,14 @@ def main():
             out["captures"][name] = {"what": what, "skipped": skipped}
             continue
         print(f"capture {name} ...", flush=True)
-        out["captures"][name] = {"what": what, **_capture_row(name, build, args.quick, seeds)}
+        row = capture_row(
+            name,
+            build,
+            iters=30 if args.quick else FIT_ITERS,
+            sampled=8 if args.quick else SAMPLED,
+            seeds=seeds,
+        )
+        out["captures"][name] = {"what": what, **row}
         print(name, out["captures"][name]["summary"], flush=True)
         write_json(path, out)  # what is done so far survives an interruption
     load = Path("/proc/loadavg")

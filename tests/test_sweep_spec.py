@@ -235,3 +235,148 @@ def test_jaxlrl_cpus_caps_the_cores(monkeypatch):
     assert runtime.cpu_cores() == 1
     monkeypatch.setenv("JAXLRL_CPUS", str(n + 5))
     assert runtime.cpu_cores() == n
+
+
+def test_data_sources_are_the_libraries_sources(tmp_path):
+    """Embedded (seed, scale, speed), ASF/AMC and BVH tables read as the
+    :class:`~jaxlrl.motion.DataSource` a task file's ``[data]`` would give; files by their
+    content in the fit key."""
+    from jaxlrl import motion
+
+    for f in ("a.bvh", "b.bvh", "s.asf", "t.amc"):
+        (tmp_path / f).write_text("x\n")
+    spec = load_sweep_spec(
+        _spec(
+            tmp_path,
+            """
+            [[data]]
+            name = "fast"
+            seed = 2
+            speed = 2
+            scale = 0.85
+            [[data]]
+            name = "rig"
+            source = "bvh"
+            bvh = ["a.bvh", "b.bvh"]
+            units = "cm"
+            fps = 60
+            mirror = false
+            [[data]]
+            name = "takes"
+            source = "asf_amc"
+            asf = "s.asf"
+            amc = "t.amc"
+            amc_fps = 60
+            """,
+        )
+    )
+    got = [boundary.data_source(d) for d in spec.axes["data"]]
+    assert got[0] == motion.DataSource(seed=2, speed=2.0, scale=0.85)
+    bvh = tuple(str((tmp_path / f).resolve()) for f in ("a.bvh", "b.bvh"))
+    assert got[1] == motion.DataSource(kind="bvh", bvh=bvh, units="cm", fps=60.0, mirror=False)
+    assert got[2] == motion.DataSource(
+        kind="asf_amc",
+        asf=str((tmp_path / "s.asf").resolve()),
+        amc=(str((tmp_path / "t.amc").resolve()),),
+        amc_fps=60.0,
+    )
+    boundary.check_spec(spec)
+    # an embedded table without the new keys keeps its fit key (no scale / speed stated)
+    plain = parse_sweep_text('[[data]]\nname = "x"\n', file=str(tmp_path / "p.toml"))
+    assert plain.axes["data"][0] == {
+        "name": "x",
+        "source": "embedded",
+        "seed": 0,
+        "variations": 10,
+        "frames": 40,
+    }
+    key = plain.cells[0].fit.key
+    (tmp_path / "a.bvh").write_text("changed\n")
+    again = load_sweep_spec(tmp_path / "s.toml")
+    assert again.cells[1].fit.key != spec.cells[1].fit.key  # a file's content changed
+    assert parse_sweep_text('[[data]]\nname = "y"\n', file="q.toml").cells[0].fit.key == key
+
+
+@pytest.mark.parametrize(
+    ("table", "field", "message"),
+    [
+        ('source = "bvh"', "data[0].bvh", "needs 'bvh'"),
+        ('source = "bvh"\nbvh = []', "data[0].bvh", "at least one"),
+        ('source = "bvh"\nbvh = ["missing.bvh"]', "data[0].bvh[0]", "file not found"),
+        ("speed = -1", "data[0].speed", "number > 0"),
+        ('source = "bvh"\nbvh = ["a.bvh"]\nmirror = "yes"', "data[0].mirror", "true or false"),
+        ('source = "bvh"\nbvh = ["a.bvh"]\nunits = 3', "data[0].units", "a name"),
+        ('source = "asf_amc"\nasf = "s.asf"\nunits = "cm"', "data[0]", "unknown key"),
+        ('source = "fbx"', "data[0].source", "'bvh'"),
+    ],
+)
+def test_data_table_errors_name_file_line_field(tmp_path, table, field, message):
+    (tmp_path / "a.bvh").write_text("x\n")
+    (tmp_path / "s.asf").write_text("x\n")
+    path = _spec(tmp_path, f'name = "e"\n\n[[data]]\nname = "d"\n{table}\n')
+    with pytest.raises(JaxlrlError, match=message) as info:
+        load_sweep_spec(path)
+    assert info.value.field == field and info.value.line == 3
+    assert str(info.value).startswith(f"{path}:3")
+
+
+def test_a_bad_rig_value_is_named_before_any_cell_runs(tmp_path):
+    (tmp_path / "a.bvh").write_text("x\n")
+    path = _spec(tmp_path, '[[data]]\nname = "d"\nsource = "bvh"\nbvh = ["a.bvh"]\nup = "w"\n')
+    spec = load_sweep_spec(path)  # a name: its value is the DataSource's to check
+    with pytest.raises(JaxlrlError, match="expected one of") as info:
+        boundary.check_spec(spec)
+    assert info.value.field == "data[0].up" and info.value.line == 1
+
+
+def test_reachable_samples_parse_with_the_papers_defaults(tmp_path):
+    """A ``sample`` without min / max: boxes drawn on the cell's fit (count known before),
+    the paper's size and every second one with an obstacle unless stated; with
+    ``paper = true`` the paper's four boxes come first."""
+    spec = load_sweep_spec(
+        _spec(
+            tmp_path,
+            """
+            [[tasks]]
+            name = "g"
+            paper = true
+            sample = { n = 6, seed = 3 }
+            [[tasks]]
+            name = "h"
+            sample = { n = 2, size = [2, 2, 2], obstacles = 0 }
+            """,
+        )
+    )
+    g, h = spec.cells
+    assert g.tasks["sample"] == {
+        "reachable": True,
+        "n": 6,
+        "seed": 3,
+        "size": [4.0, 3.0, 5.0],
+        "obstacles": 0.5,
+    }
+    assert g.tasks["paper"] is True and boundary.cell_task_count(g) == 10
+    assert h.tasks["sample"]["obstacles"] == 0.0 and boundary.cell_task_count(h) == 2
+    boundary.check_spec(spec)
+    with pytest.raises(JaxlrlError, match="drawn on a fit"):
+        boundary.cell_task_file(g)  # no fit given
+
+
+@pytest.mark.parametrize(
+    ("sample", "field", "message"),
+    [
+        ("{ seed = 1 }", "tasks[0].sample.n", "missing 'n'"),
+        ("{ n = 2, obstacles = 1.5 }", "tasks[0].sample.obstacles", r"in \[0, 1\]"),
+        ("{ n = 2, size = [1, 0, 1] }", "tasks[0].sample.size", "sizes > 0"),
+        (
+            "{ n = 2, min = [0, 0, 0], max = [1, 1, 1], size = [1, 1, 1], obstacles = 0.5 }",
+            "tasks[0].sample",
+            "unknown key",
+        ),
+    ],
+)
+def test_sample_errors_name_file_line_field(tmp_path, sample, field, message):
+    path = _spec(tmp_path, f'[[tasks]]\nname = "t"\nsample = {sample}\n')
+    with pytest.raises(JaxlrlError, match=message) as info:
+        load_sweep_spec(path)
+    assert info.value.field == field and info.value.line == 1

@@ -10,6 +10,7 @@ This namespace holds what a user calls; the steps behind it are imported from th
 * :mod:`~jaxlrl.pipeline.fitting` — the dataset and the latent-model fit;
 * :mod:`~jaxlrl.pipeline.space` — the planning state space (latent grid + FK);
 * :mod:`~jaxlrl.pipeline.plan` — tasks → MDP → learners → outcomes;
+* :mod:`~jaxlrl.pipeline.targets` — sampled targets the plan's move graph reaches;
 * :mod:`~jaxlrl.pipeline.metrics` — the data's FK once per run, novelty, joint steps, path
   return, smoothness;
 * :mod:`~jaxlrl.pipeline.rundir` — :class:`RunDir`, the one owner of a run folder;
@@ -33,6 +34,7 @@ from jaxlrl.pipeline.restore import load_run
 from jaxlrl.pipeline.rundir import RunDir
 from jaxlrl.pipeline.runs import demo_run, fit_run, plan_run, render_run, run
 from jaxlrl.pipeline.space import build_grid
+from jaxlrl.pipeline.targets import sample_tasks
 from jaxlrl.pipeline.taskfile import TaskFile, load_task_file
 
 __all__ = [
@@ -53,5 +55,6 @@ __all__ = [
     "plan_run",
     "render_run",
     "run",
+    "sample_tasks",
     "summary_table",
 ]

@@ -25,8 +25,10 @@ from jaxlrl.sweep.spec import Cell, FitJob, SweepSpec
 __all__ = [
     "METRICS",
     "cell_metrics",
+    "cell_task_count",
     "cell_task_file",
     "check_spec",
+    "data_source",
     "fit_config",
     "load_data",
     "merge_slices",
@@ -70,15 +72,26 @@ def fit_config(model: dict):
         raise JaxlrlError(what, field="model") from None
 
 
-def load_data(data: dict):
-    """The :class:`~jaxlrl.motion.Dataset` of a data entry."""
+def data_source(data: dict):
+    """The :class:`~jaxlrl.motion.DataSource` of a data entry (``source = "cmu"``: an ASF/AMC
+    source with the loader's defaults).
+
+    Raises:
+      JaxlrlError: a bad setting (its ``data.<field>`` named).
+    """
     from jaxlrl import motion
 
-    if data["source"] == "embedded":
-        return motion.make_punching_dataset(
-            seed=data["seed"], n_variations=data["variations"], n_frames=data["frames"]
-        )
-    return motion.load_cmu_punches(data["asf"], list(data["amc"]))
+    fields = {k: v for k, v in data.items() if k not in ("name", "source")}
+    kind = {"cmu": "asf_amc"}.get(data["source"], data["source"])
+    return motion.DataSource.from_dict({"kind": kind, **fields})
+
+
+def load_data(data: dict):
+    """The :class:`~jaxlrl.motion.Dataset` of a data entry (:func:`jaxlrl.motion.load_dataset`
+    of its :func:`data_source`, as ``jaxlrl fit`` reads a task file's ``[data]``)."""
+    from jaxlrl import motion
+
+    return motion.load_dataset(data_source(data))
 
 
 def _sampled_tasks(name: str, s: dict) -> dict:
@@ -95,16 +108,59 @@ def _sampled_tasks(name: str, s: dict) -> dict:
     return {"task": tasks}
 
 
-def cell_task_file(cell: Cell, *, tasks: slice | None = None):
+def cell_task_count(cell: Cell) -> int:
+    """How many tasks the cell plans, known before its fit (a reachable sample's boxes are
+    drawn on the fit)."""
+    t = cell.tasks
+    if "sample" in t:
+        return int(t["sample"]["n"]) + 4 * bool(t.get("paper"))
+    return len(cell_task_file(cell).tasks)
+
+
+def _reachable_tasks(cell: Cell, model_dir: Path | None) -> list[dict]:
+    """The cell's reachable sample (:func:`jaxlrl.pipeline.sample_tasks`) on the fit in
+    ``model_dir`` and the grid the cell plans on (its grid entry, ``plan_run``'s defaults),
+    the paper's four boxes first when the entry says ``paper = true``."""
+    from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.config import PAPER_TASKS
+    from jaxlrl.pipeline.fitting import load_model_and_dataset
+
+    t, s = cell.tasks, cell.tasks["sample"]
+    if model_dir is None:
+        raise JaxlrlError(
+            f"the reachable sample of tasks {t['name']!r} is drawn on a fit: none given",
+            field="sample",
+        )
+    source = load_model_and_dataset(model_dir)
+    cfg, _ = _merge_config(cell, source.model, P.paper_task_file())
+    grid = P.build_grid(source.model, source.dataset, cfg)
+    drawn = P.sample_tasks(
+        source.model,
+        source.dataset,
+        grid,
+        cfg,
+        n=s["n"],
+        seed=s["seed"],
+        size=s["size"],
+        obstacles=s["obstacles"],
+    )
+    return ([dict(p) for p in PAPER_TASKS] if t.get("paper") else []) + drawn
+
+
+def cell_task_file(cell: Cell, *, tasks: slice | None = None, model_dir: Path | None = None):
     """The cell's :class:`~jaxlrl.pipeline.TaskFile`: the tasks entry's file, the paper's
-    boxes or the sampled targets, with the cell's learner and reward overrides on top of
-    the file's ``[learner]`` / ``[reward]`` tables; ``tasks``: only those tasks (a slice)."""
+    boxes or the sampled targets (a reachable sample: drawn on the fit in ``model_dir``),
+    with the cell's learner and reward overrides on top of the file's ``[learner]`` /
+    ``[reward]`` tables; ``tasks``: only those tasks (a slice)."""
     from jaxlrl import pipeline as P
     from jaxlrl.pipeline.taskfile import parse_task_dict
 
     t = cell.tasks
     if "file" in t:
         tf = P.load_task_file(t["file"])
+    elif "sample" in t and t["sample"].get("reachable"):
+        drawn = _reachable_tasks(cell, model_dir)
+        tf = parse_task_dict({"task": drawn}, file=f"<{t['name']}>")
     elif "sample" in t:
         tf = parse_task_dict(_sampled_tasks(t["name"], t["sample"]), file=f"<{t['name']}>")
     else:
@@ -134,6 +190,12 @@ def check_spec(spec: SweepSpec) -> None:
     """
     from jaxlrl.pipeline.config import learner_config, reward_config
 
+    for i, d in enumerate(spec.axes["data"]):
+        try:
+            data_source(d)
+        except JaxlrlError as err:
+            field = (err.field or "data").removeprefix("data.")
+            raise spec.error(err.message, "data", i, field) from None
     for i, m in enumerate(spec.axes["model"]):
         try:
             fit_config(m)
@@ -153,14 +215,15 @@ def check_spec(spec: SweepSpec) -> None:
         seen.add(key)
         i = next(j for j, e in enumerate(spec.axes["tasks"]) if e["name"] == cell.tasks["name"])
         try:
-            tf = cell_task_file(cell)
-            learner_config(tf.learner)
+            n = cell_task_count(cell)
+            tf = cell_task_file(cell) if "sample" not in cell.tasks else None
+            learner_config({**(tf.learner if tf else {}), **cell.learner})
         except JaxlrlError as err:
             where = f" ({err})" if err.file else ""
             raise spec.error(err.message + where, "tasks", i, err.field or "file") from None
-        if cell.slices > len(tf.tasks):
+        if cell.slices > n:
             raise spec.error(
-                f"{cell.slices} slices but the task file has {len(tf.tasks)} tasks",
+                f"{cell.slices} slices but the task file has {n} tasks",
                 "tasks",
                 i,
                 "slices",
@@ -213,7 +276,7 @@ def run_plan(cell: Cell, model_dir: Path, out: Path, *, tasks: slice | None = No
 
     if (out / "summary.json").is_file():
         return json.loads((out / "summary.json").read_text())
-    tf = cell_task_file(cell, tasks=tasks)
+    tf = cell_task_file(cell, tasks=tasks, model_dir=model_dir)
     _, summary = P.plan_run(
         model_dir, tf, out=out, **_resume_mode(out, "config.json"), **_plan_kwargs(cell)
     )
@@ -279,7 +342,7 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     t0 = time.perf_counter()
     source = load_model_and_dataset(model_dir)
     model, dataset = source.model, source.dataset
-    cfg, tf = _merge_config(cell, model, cell_task_file(cell))
+    cfg, tf = _merge_config(cell, model, cell_task_file(cell, model_dir=model_dir))
     preflight(cfg, tf, dataset, model)
     merged, wall = _merged_batch(slice_dirs, len(tf.tasks), out)
     run_dir = P.RunDir.create(out, default_name="plan", **_resume_mode(out, "config.json"))

@@ -220,7 +220,7 @@ def plan_task(cell: Cell, fit: dict, out: Path, ctx: dict, slice_index: int | No
         if slice_index is None:
             summary = when_unlocked(boundary.run_plan, cell, model, cell_dir(out, cell.id))
             return _finish(out, cell, summary, fit, ctx, t0)
-        n = len(boundary.cell_task_file(cell).tasks)
+        n = boundary.cell_task_count(cell)
         part = boundary.slice_bounds(n, cell.slices)[slice_index]
         d = slice_dir(out, cell.id, slice_index)
         when_unlocked(boundary.run_plan, cell, model, d, tasks=part)

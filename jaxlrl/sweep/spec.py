@@ -7,18 +7,24 @@ Format (every axis optional; an absent axis is one entry of defaults)::
     cpus_per_cell = 1            # CPUs each Ray task requests (threads are set to match)
     max_retries = 3              # retries of a cell whose worker or node was lost
 
-    [[data]]                     # axis: data sources
+    [[data]]                     # axis: data sources (a DataSource each)
     name = "synthetic"
-    source = "embedded"          # "embedded" (the generator) | "cmu" (ASF + AMC files)
-    seed = 0                     # embedded: generator seed, variations per pattern, frames
-    variations = 10
+    source = "embedded"          # "embedded" | "cmu" | "asf_amc" | "bvh"
+    seed = 0                     # embedded: generator seed, variations per pattern, frames,
+    variations = 10              # and (optional) scale, speed
     frames = 40
 
     [[data]]
     name = "cmu13"
-    source = "cmu"
+    source = "cmu"               # or "asf_amc" (also: amc_fps, fps, mirror)
     asf = "13.asf"               # relative to the spec's folder, else to $JAXLRL_CMU_DIR
     amc = ["13_17.amc", "13_18.amc"]
+
+    [[data]]
+    name = "rig"
+    source = "bvh"
+    bvh = ["a.bvh", "b.bvh"]     # relative to the spec's folder
+    units = "cm"                 # rig options: units, effector, up, facing; fps, mirror
 
     [[model]]                    # axis: model kinds and fit settings
     name = "gpdm"
@@ -32,8 +38,13 @@ Format (every axis optional; an absent axis is one entry of defaults)::
     slices = 1                   # task slices run as Ray tasks on several nodes, then merged
 
     [[tasks]]
-    name = "sampled"
+    name = "sampled"             # box centres uniform in [min, max]
     sample = { n = 20, seed = 0, min = [-8, 8, 10], max = [8, 20, 26], size = [4, 3, 5] }
+
+    [[tasks]]
+    name = "reachable"           # no min / max: jaxlrl.pipeline.sample_tasks on the cell's
+    paper = true                 # fit (the paper's four boxes first, with paper = true)
+    sample = { n = 64, seed = 0, size = [4, 3, 5], obstacles = 0.5 }
 
     [[learner]]                  # axis: learner overrides (any LearnerConfig field)
     name = "base"
@@ -89,11 +100,28 @@ __all__ = [
 AXES: tuple[str, ...] = ("data", "model", "tasks", "learner", "reward", "grid")
 _TOP_KEYS = frozenset({"name", "combine", "cpus_per_cell", "max_retries", "cell", *AXES})
 _DATA_KEYS = {
-    "embedded": frozenset({"name", "source", "seed", "variations", "frames"}),
+    "embedded": frozenset({"name", "source", "seed", "variations", "frames", "scale", "speed"}),
     "cmu": frozenset({"name", "source", "asf", "amc"}),
+    "asf_amc": frozenset({"name", "source", "asf", "amc", "amc_fps", "fps", "mirror"}),
+    "bvh": frozenset(
+        {"name", "source", "bvh", "units", "effector", "up", "facing", "fps", "mirror"}
+    ),
 }
+#: Data settings of a file source that are numbers > 0, a flag, or rig names (strings);
+#: their values are checked by :class:`jaxlrl.motion.DataSource` (``check_spec``).
+_DATA_NUMBERS = ("scale", "speed", "amc_fps", "fps")
+_DATA_NAMES = ("units", "effector", "up", "facing")
 _TASKS_KEYS = frozenset({"name", "file", "paper", "sample", "seeds", "slices"})
-_SAMPLE_KEYS = frozenset({"n", "seed", "min", "max", "size", "start", "obstacles"})
+#: ``sample`` tables: uniform box centres in ``[min, max]`` ("box"), or boxes around the
+#: effector positions of grid states the plan reaches ("reachable": no min / max)
+_SAMPLE_KEYS = {
+    "box": frozenset({"n", "seed", "min", "max", "size"}),
+    "reachable": frozenset({"n", "seed", "size", "obstacles"}),
+}
+#: A reachable sample's box size unless given: the paper's (task (a)'s target, inches).
+SAMPLE_SIZE = (4.0, 3.0, 5.0)
+#: The fraction of a reachable sample's tasks with an obstacle unless given.
+SAMPLE_OBSTACLES = 0.5
 _GRID_KEYS = frozenset({"name", "shape", "max_move_step", "solver"})
 #: Largest spec file read (bytes).
 MAX_SPEC_BYTES = 1 << 20
@@ -297,11 +325,63 @@ def _resolve_file(
     raise where.error(f"file not found: {where_txt}{hint}", field, axis, index)
 
 
+def _data_options(e: dict, where: _Where, f: str, i: int) -> dict:
+    """The optional numbers, flag and rig names of a data entry (only those given, so a
+    spec without them keeps its fit keys), their types checked."""
+    out: dict[str, Any] = {}
+    for key in _DATA_NUMBERS:
+        if key in e:
+            v = e[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise where.error(f"expected a number > 0, got {v!r:.80}", f"{f}.{key}", "data", i)
+            if not math.isfinite(v):
+                raise where.error(f"expected a finite number, got {v!r}", f"{f}.{key}", "data", i)
+            out[key] = float(v)
+    if "mirror" in e:
+        if not isinstance(e["mirror"], bool):
+            raise where.error(
+                f"expected true or false, got {e['mirror']!r:.80}", f"{f}.mirror", "data", i
+            )
+        out["mirror"] = e["mirror"]
+    for key in _DATA_NAMES:
+        if key in e:
+            if not (isinstance(e[key], str) and e[key]):
+                raise where.error(f"expected a name, got {e[key]!r:.80}", f"{f}.{key}", "data", i)
+            out[key] = e[key]
+    return out
+
+
+def _data_files(e: dict, base: Path, where: _Where, f: str, i: int, source: str) -> dict:
+    """The files of a file source, resolved (``bvh``: relative to the spec's folder; ASF /
+    AMC: else to ``$JAXLRL_CMU_DIR``)."""
+    keys = ("bvh",) if source == "bvh" else ("asf", "amc")
+    for key in keys:
+        if key not in e:
+            raise where.error(f"source {source!r} needs '{key}'", f"{f}.{key}", "data", i)
+    out: dict[str, Any] = {}
+    if "asf" in keys:
+        out["asf"] = _resolve_file(e["asf"], base, where, f"{f}.asf", "data", i, cmu=True)
+    for key in ("amc", "bvh"):
+        if key not in keys:
+            continue
+        files = e[key] if isinstance(e[key], list) else [e[key]]
+        if not files:
+            raise where.error(f"expected at least one {key.upper()} file", f"{f}.{key}", "data", i)
+        out[key] = [
+            _resolve_file(a, base, where, f"{f}.{key}[{j}]", "data", i, cmu=key == "amc")
+            for j, a in enumerate(files)
+        ]
+    return out
+
+
 def _data_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
     source = e.get("source", "embedded")
     if source not in _DATA_KEYS:
         raise where.error(
-            f"expected source 'embedded' or 'cmu', got {source!r:.80}", f"{f}.source", "data", i
+            f"expected source 'embedded', 'cmu', 'asf_amc' or 'bvh', got {source!r:.80}",
+            f"{f}.source",
+            "data",
+            i,
         )
     unknown = set(e) - _DATA_KEYS[source]
     if unknown:
@@ -319,19 +399,8 @@ def _data_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
             e.get("variations", 10), where, f"{f}.variations", "data", i, low=1
         )
         out["frames"] = _int(e.get("frames", 40), where, f"{f}.frames", "data", i, low=4)
-        return out
-    for key in ("asf", "amc"):
-        if key not in e:
-            raise where.error(f"source 'cmu' needs '{key}'", f"{f}.{key}", "data", i)
-    amc = e["amc"] if isinstance(e["amc"], list) else [e["amc"]]
-    if not amc:
-        raise where.error("expected at least one AMC file", f"{f}.amc", "data", i)
-    out["asf"] = _resolve_file(e["asf"], base, where, f"{f}.asf", "data", i, cmu=True)
-    out["amc"] = [
-        _resolve_file(a, base, where, f"{f}.amc[{j}]", "data", i, cmu=True)
-        for j, a in enumerate(amc)
-    ]
-    return out
+        return {**out, **_data_options(e, where, f, i)}
+    return {**out, **_data_files(e, base, where, f, i, source), **_data_options(e, where, f, i)}
 
 
 def _vec(value, where, field, axis, index) -> list[float]:
@@ -344,18 +413,49 @@ def _vec(value, where, field, axis, index) -> list[float]:
     return [float(v) for v in value]
 
 
+def _reachable_sample(s: dict, where: _Where, f: str, i: int) -> dict:
+    """A ``sample`` table without ``min`` / ``max``: ``n`` boxes around effector positions of
+    confident states the plan's move graph reaches (:func:`jaxlrl.pipeline.sample_tasks`,
+    drawn on the cell's own fit and grid)."""
+    if "n" not in s:
+        raise where.error("missing 'n'", f"{f}.sample.n", "tasks", i)
+    size = _vec(s.get("size", list(SAMPLE_SIZE)), where, f"{f}.sample.size", "tasks", i)
+    if any(v <= 0 for v in size):
+        raise where.error("expected sizes > 0", f"{f}.sample.size", "tasks", i)
+    frac = s.get("obstacles", SAMPLE_OBSTACLES)
+    ok = isinstance(frac, (int, float)) and not isinstance(frac, bool)
+    if not (ok and 0.0 <= frac <= 1.0):
+        raise where.error(
+            f"expected the fraction of tasks with an obstacle, in [0, 1], got {frac!r:.80}",
+            f"{f}.sample.obstacles",
+            "tasks",
+            i,
+        )
+    return {
+        "reachable": True,
+        "n": _int(s["n"], where, f"{f}.sample.n", "tasks", i, low=1),
+        "seed": _int(s.get("seed", 0), where, f"{f}.sample.seed", "tasks", i),
+        "size": size,
+        "obstacles": float(frac),
+    }
+
+
 def _sample_entry(s, where: _Where, f: str, i: int) -> dict:
     """The ``sample = {...}`` table of a tasks entry, checked."""
     if not isinstance(s, dict):
         raise where.error(f"expected a table, got {s!r:.80}", f"{f}.sample", "tasks", i)
-    unknown = set(s) - _SAMPLE_KEYS
+    mode = "box" if "min" in s or "max" in s else "reachable"
+    unknown = set(s) - _SAMPLE_KEYS[mode]
     if unknown:
         raise where.error(
-            f"unknown key(s) {sorted(unknown)}; expected some of {sorted(_SAMPLE_KEYS)}",
+            f"unknown key(s) {sorted(unknown)} for {mode} samples; expected some of "
+            f"{sorted(_SAMPLE_KEYS[mode])}",
             f"{f}.sample",
             "tasks",
             i,
         )
+    if mode == "reachable":
+        return _reachable_sample(s, where, f, i)
     for key in ("n", "min", "max", "size"):
         if key not in s:
             raise where.error(f"missing '{key}'", f"{f}.sample.{key}", "tasks", i)
@@ -385,8 +485,22 @@ def _tasks_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
             i,
         )
     kinds = [k for k in ("file", "paper", "sample") if k in e]
-    if len(kinds) > 1:
-        raise where.error(f"give one of 'file', 'paper', 'sample', not {kinds}", f, "tasks", i)
+    if kinds == ["paper", "sample"]:  # the paper's four boxes, then the sampled ones
+        kinds = ["sample"]
+        if e["paper"] is not True:
+            raise where.error(
+                f"expected paper = true, got {e['paper']!r:.80}", f"{f}.paper", "tasks", i
+            )
+        out_paper = True
+    elif len(kinds) > 1:
+        raise where.error(
+            f"give one of 'file', 'paper', 'sample' (or 'paper' with 'sample'), not {kinds}",
+            f,
+            "tasks",
+            i,
+        )
+    else:
+        out_paper = False
     out: dict[str, Any] = {"name": e["name"]}
     if "seeds" in e:
         out["seeds"] = _int(e["seeds"], where, f"{f}.seeds", "tasks", i, low=1)
@@ -403,10 +517,11 @@ def _tasks_entry(e: dict, base: Path, where: _Where, f: str, i: int) -> dict:
         out["paper"] = True
     else:
         out["sample"] = _sample_entry(e["sample"], where, f, i)
-    if kind == "sample" and out["slices"] > out["sample"]["n"]:
-        raise where.error(
-            f"{out['slices']} slices but only {out['sample']['n']} tasks", f"{f}.slices", "tasks", i
-        )
+        if out_paper:
+            out["paper"] = True
+    n = out["sample"]["n"] + 4 * out_paper if kind == "sample" else None
+    if n is not None and out["slices"] > n:
+        raise where.error(f"{out['slices']} slices but only {n} tasks", f"{f}.slices", "tasks", i)
     return out
 
 
@@ -487,9 +602,11 @@ def _axis(data: dict, axis: str, base: Path, where: _Where) -> list[dict]:
 def _data_key(d: dict) -> dict:
     """The data entry as it enters the fit's content hash: files by their content."""
     out = {k: v for k, v in d.items() if k not in ("name", "_index")}
-    if d["source"] == "cmu":
+    if "asf" in d:
         out["asf"] = _file_hash(Path(d["asf"]))
-        out["amc"] = [_file_hash(Path(a)) for a in d["amc"]]
+    for key in ("amc", "bvh"):
+        if key in d:
+            out[key] = [_file_hash(Path(a)) for a in d[key]]
     return out
 
 
