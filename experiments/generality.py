@@ -113,7 +113,7 @@ def sweep_rows(sweep_dir) -> dict:
     sweep_dir = Path(sweep_dir)
     out = {}
     for cell in json.loads((sweep_dir / "sweep.json").read_text())["cells"]:
-        name = cell["axes"]["data"]
+        name = cell["data"]
         if cell["status"] != "done":
             out[name] = {"error": cell.get("error", cell["status"])}
             continue
