@@ -148,11 +148,13 @@ def _cell_summary(out: Path, reward: str) -> dict:
 
 def as_in_the_worker():
     """The script's side on the BLAS threads of the sweep's worker (:data:`CPUS`; the worker
-    pins OpenBLAS to its task's CPUs, :func:`jaxlrl.sweep.worker_env`). The grid's GP
-    prediction runs LAPACK's triangular solve through SciPy's OpenBLAS, whose last digits
-    depend on the thread count; with the planner's reaching rule a task no learner reaches
-    (task a here) has a return made of those continuous penalties, so its return ratio
-    differs in the 14th digit between 1 and 2 threads (the fit itself does not)."""
+    pins OpenBLAS to its task's CPUs, :func:`jaxlrl.sweep.worker_env`). A fit's parameters
+    do not depend on the thread count, but the factors the fitted model caches (the
+    Cholesky factor of ``K_Y`` and ``K_Y⁻¹Y``: LAPACK through SciPy's OpenBLAS) differ in
+    their last digits, and so do the grid's variances and poses predicted from them; with
+    the planner's reaching rule a task no learner reaches (task a here) has a return made
+    of continuous penalties, so its return ratio differs in the 14th digit between 1 and 2
+    threads."""
     return threadpool_limits(limits=CPUS, user_api="blas")
 
 
