@@ -193,6 +193,13 @@ def test_sampled_targets_are_deterministic(tmp_path):
     cell = load_sweep_spec(path).cells[0]
     a, b = boundary.cell_task_file(cell), boundary.cell_task_file(cell)
     assert len(a.tasks) == 5 and a.to_dict() == b.to_dict()
+    assert boundary.cell_task_count(cell) == 5
+    path.write_text(path.read_text().replace('name = "r"\n', 'name = "r"\npaper = true\n'))
+    with_paper = load_sweep_spec(path).cells[0]
+    c = boundary.cell_task_file(with_paper)
+    assert [t.name for t in c.tasks][:4] == ["a", "b", "c", "d"]
+    assert len(c.tasks) == boundary.cell_task_count(with_paper) == 9
+    assert c.tasks[4:] == a.tasks
     for t in a.tasks:
         size = [h - l for l, h in zip(t.target.lo, t.target.hi)]
         assert size == pytest.approx([4, 3, 5])

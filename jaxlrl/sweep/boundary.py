@@ -122,7 +122,6 @@ def _reachable_tasks(cell: Cell, model_dir: Path | None) -> list[dict]:
     ``model_dir`` and the grid the cell plans on (its grid entry, ``plan_run``'s defaults),
     the paper's four boxes first when the entry says ``paper = true``."""
     from jaxlrl import pipeline as P
-    from jaxlrl.pipeline.config import PAPER_TASKS
     from jaxlrl.pipeline.fitting import load_model_and_dataset
 
     t, s = cell.tasks, cell.tasks["sample"]
@@ -144,7 +143,14 @@ def _reachable_tasks(cell: Cell, model_dir: Path | None) -> list[dict]:
         size=s["size"],
         obstacles=s["obstacles"],
     )
-    return ([dict(p) for p in PAPER_TASKS] if t.get("paper") else []) + drawn
+    return _paper_first(t) + drawn
+
+
+def _paper_first(tasks: dict) -> list[dict]:
+    """The paper's four boxes when a sampled tasks entry says ``paper = true``, else none."""
+    from jaxlrl.pipeline.config import PAPER_TASKS
+
+    return [dict(p) for p in PAPER_TASKS] if tasks.get("paper") else []
 
 
 def cell_task_file(cell: Cell, *, tasks: slice | None = None, model_dir: Path | None = None):
@@ -162,7 +168,8 @@ def cell_task_file(cell: Cell, *, tasks: slice | None = None, model_dir: Path | 
         drawn = _reachable_tasks(cell, model_dir)
         tf = parse_task_dict({"task": drawn}, file=f"<{t['name']}>")
     elif "sample" in t:
-        tf = parse_task_dict(_sampled_tasks(t["name"], t["sample"]), file=f"<{t['name']}>")
+        drawn = _sampled_tasks(t["name"], t["sample"])["task"]
+        tf = parse_task_dict({"task": _paper_first(t) + drawn}, file=f"<{t['name']}>")
     else:
         tf = P.paper_task_file()
     tf = dataclasses.replace(
@@ -216,8 +223,9 @@ def check_spec(spec: SweepSpec) -> None:
         i = next(j for j, e in enumerate(spec.axes["tasks"]) if e["name"] == cell.tasks["name"])
         try:
             n = cell_task_count(cell)
-            tf = cell_task_file(cell) if "sample" not in cell.tasks else None
-            learner_config({**(tf.learner if tf else {}), **cell.learner})
+            reachable = cell.tasks.get("sample", {}).get("reachable", False)
+            tf = None if reachable else cell_task_file(cell)  # a reachable one needs the fit
+            learner_config(tf.learner if tf else cell.learner)
         except JaxlrlError as err:
             where = f" ({err})" if err.file else ""
             raise spec.error(err.message + where, "tasks", i, err.field or "file") from None
