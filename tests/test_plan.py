@@ -301,6 +301,22 @@ def test_config_of_an_older_run_still_loads():
     assert cfg.reward == reward_config({})  # overrides of the planner's current defaults
 
 
+def test_config_line_cost_round_trip_and_older_full_reward():
+    cfg = P.PlanConfig(reward={"line_cost": 0.25})
+    d = json.loads(json.dumps(cfg.to_dict()))
+    assert d["reward"]["line_cost"] == 0.25
+    assert P.PlanConfig.from_dict(d) == cfg
+    assert P.PlanConfig().reward.line_cost == PLAN_REWARD_DEFAULTS["line_cost"] > 0
+    # a reward written in full before line_cost existed planned without it
+    del d["reward"]["line_cost"]
+    assert P.PlanConfig.from_dict(d).reward.line_cost == 0.0
+    # overrides (an older run's partial table) still mean the current defaults
+    d["reward"] = {"strike_cost": 0.03}
+    assert P.PlanConfig.from_dict(d).reward.line_cost == PLAN_REWARD_DEFAULTS["line_cost"]
+    with pytest.raises(JaxlrlError, match="line_cost"):
+        P.PlanConfig(reward={"line_cost": -1.0})
+
+
 def test_task_file_settings_override_the_config(small):
     cfg, ds, model, grid = small
     start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))

@@ -75,3 +75,61 @@ def test_crossing_penalty_applies_only_without_a_confident_route():
             np.testing.assert_allclose(diff, np.where(band.reshape(-1), 1.0, 0.0))
         else:
             np.testing.assert_array_equal(diff, 0.0)
+
+
+def _bow_grid(bow: float = 3.0):
+    """Every pose equally confident; along row 1 the fist moves straight at a wide target
+    slab, along rows 0 and 2 it bows sideways (``bow``) in as many moves, keeping the same
+    distance to the slab at every move (so the strike cost cannot tell the routes apart)."""
+    ix, iy = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
+    side = np.where(iy != 1, bow * np.sin(np.pi * ix / (NX - 1)) * (iy - 1), 0.0)
+    eff = np.stack([ix, side, 0 * ix], -1).reshape(-1, 3).astype(float)
+    mdp = rl.make_grid_mdp((NX, NY), np.full(NX * NY, 0.01), eff)
+    return mdp, eff, 1, rl.Box((6.5, -20.0, -0.5), (7.5, 20.0, 0.5))
+
+
+def _first_move_values(reward: rl.RewardConfig):
+    """``(Q of the straight first move, best Q of a bowed first move, optimal path quality)``."""
+    mdp, eff, start, box = _bow_grid()
+    _, _, arrays = rl.assess_task(mdp, rl.Task("t", box), start, reward, np.ones(NX * NY, bool))
+    q = np.asarray(rl.value_iteration(mdp, rl.stack_tasks([arrays]), 0.99).q[0])
+    nxt = np.asarray(mdp.next_state)[start]
+    straight = [a for a in range(len(nxt)) if int(nxt[a]) == (1 * NY + 1)]
+    bowed = [a for a in range(len(nxt)) if int(nxt[a]) in ((1 * NY + 0), (1 * NY + 2))]
+    path, n, ok = rl.greedy_path(mdp, arrays, q, start, 30)
+    path = np.asarray(path)[: int(n)]
+    assert bool(ok)
+    quality = strike_quality(eff[path], np.asarray(arrays.target)[path], box)
+    return float(q[start, straight].max()), float(q[start, bowed].max()), quality
+
+
+def test_line_cost_default_prefers_the_straight_route():
+    from jaxlrl.pipeline.config import reward_config
+
+    default = reward_config({"variance_ref": 0.1})
+    assert default.line_cost > 0
+    q_straight, q_bowed, (directness, retractions) = _first_move_values(default)
+    assert q_straight > q_bowed + 1e-6  # the straight strike is the optimum with the default
+    assert directness == pytest.approx(1.0) and retractions == 0
+    without = reward_config({"variance_ref": 0.1, "line_cost": 0.0})
+    q_straight, q_bowed, _ = _first_move_values(without)
+    assert q_straight == pytest.approx(q_bowed, abs=1e-9)  # a tie: not the optimum without it
+
+
+def test_line_cost_values():
+    from jaxlrl.rl.reach import add_line_cost, segment_distance
+
+    mdp, eff, start, box = _bow_grid()
+    arrays = rl.compile_task(mdp, rl.Task("t", box), rl.RewardConfig())
+    out = add_line_cost(arrays, eff, start, box, 0.2)
+    p0 = eff[start]
+    d0 = float(rl.box_distance(p0, box))
+    h = segment_distance(eff, p0, np.clip(p0, box.lo, box.hi))
+    want = -0.2 * np.minimum(h / d0, 1.0) * ~np.asarray(arrays.terminal)
+    np.testing.assert_allclose(np.asarray(out.reward) - np.asarray(arrays.reward), want)
+    assert np.any(want < 0) and np.all(want[np.abs(eff[:, 1]) < 1e-12] == 0)  # 0 on the line
+    assert add_line_cost(arrays, eff, start, box, 0.0) is arrays
+    with pytest.raises(JaxlrlError, match="line_cost"):
+        rl.RewardConfig(line_cost=-1.0)
+    with pytest.raises(JaxlrlError, match="line_cost"):
+        add_line_cost(arrays, eff, start, box, -0.1)

@@ -19,12 +19,15 @@ from jaxlrl.rl import LearnerConfig, RewardConfig
 __all__ = [
     "CONFIDENT_QUANTILE",
     "DATA_SOURCES",
+    "DEFAULT_GRID_CELLS_PER_STEP",
     "DEFAULT_GRID_MARGIN",
     "DEFAULT_GRID_SHAPE",
     "DEFAULT_MAX_MOVE_STEP",
     "DEFAULT_MODEL",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
+    "GRID_RULE_CAP",
+    "GRID_RULE_FLOOR",
     "PAPER_READING_NOTE",
     "MODELS",
     "PAPER_TASKS",
@@ -46,6 +49,11 @@ __all__ = [
 #: move limit below, the coarsest grid on which every paper task has a confident route on
 #: both datasets — README, "Choices").
 DEFAULT_GRID_SHAPE: tuple[int, int] = (60, 48)
+#: The grid rule (:func:`jaxlrl.pipeline.space.data_grid_shape`): grid cells per median step
+#: between consecutive training latents, per axis, and the floor and cap of the per-axis count.
+DEFAULT_GRID_CELLS_PER_STEP: float = 2.0
+GRID_RULE_FLOOR: int = 20
+GRID_RULE_CAP: int = 120
 #: Largest pose change of one grid move, in the data's median frame steps (RMS joint
 #: displacement of the two grid poses): longer moves are stays (``rl.limit_moves``).
 DEFAULT_MAX_MOVE_STEP: float = 2.0
@@ -108,6 +116,7 @@ PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: direct strikes (strike_cost)
     "variance_weight": 1.0,
     "confidence_penalty": 1.0,
     "strike_cost": 0.03,
+    "line_cost": 0.1,
 }
 
 #: A grid state is confident when its GP variance is at most this quantile of the grid
@@ -373,7 +382,8 @@ class PlanConfig:
     @classmethod
     def from_dict(cls, d: dict) -> PlanConfig:
         """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides,
-        no ``max_move_step``).
+        no ``max_move_step``; a reward written in full without ``line_cost``: planned
+        without it).
 
         Raises:
           JaxlrlError: unknown keys (named), here or in ``learner`` / ``reward``; a value of
@@ -385,6 +395,10 @@ class PlanConfig:
             raise JaxlrlError(f"unknown config key(s) {sorted(unknown)}", field="config")
         d = dict(d)
         d.setdefault("max_move_step", None)  # older runs planned without a move limit
+        reward = d.get("reward")
+        full = {f.name for f in dataclasses.fields(RewardConfig)} - {"line_cost"}
+        if isinstance(reward, dict) and full <= set(reward) and "line_cost" not in reward:
+            d["reward"] = {**reward, "line_cost": 0.0}  # written in full before line_cost
         return cls(**d)  # every field checked by the one schema (__post_init__)
 
 

@@ -7,6 +7,7 @@ with :func:`jaxlrl.motion.fk`, so the latent package never needs to know about f
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -17,12 +18,21 @@ from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, grid_points, predict
 from jaxlrl.motion import Dataset, Skeleton, effector_index, fk
-from jaxlrl.pipeline.config import DEFAULT_GRID_MARGIN, DEFAULT_GRID_SHAPE, PlanConfig
+from jaxlrl.pipeline.config import (
+    DEFAULT_GRID_CELLS_PER_STEP,
+    DEFAULT_GRID_MARGIN,
+    DEFAULT_GRID_SHAPE,
+    GRID_RULE_CAP,
+    GRID_RULE_FLOOR,
+    PlanConfig,
+)
 
 __all__ = [
     "LatentGrid",
     "build_grid",
     "confidence_reference",
+    "data_grid_shape",
+    "grid_shape_rule",
     "grid_state",
     "make_grid",
     "variance_grid",
@@ -151,3 +161,58 @@ def confidence_reference(grid: LatentGrid, latents: jax.typing.ArrayLike) -> np.
         d = ((x[i : i + 1024, None, :] - pts[None]) ** 2).sum(-1)
         nearest[i : i + 1024] = d.argmin(axis=1)
     return np.sort(np.asarray(grid.variance, np.float64)[nearest])
+
+
+def grid_shape_rule(
+    latents: np.ndarray,
+    seq_starts: np.ndarray,
+    *,
+    margin: float = DEFAULT_GRID_MARGIN,
+    cells_per_step: float = DEFAULT_GRID_CELLS_PER_STEP,
+    floor: int = GRID_RULE_FLOOR,
+    cap: int = GRID_RULE_CAP,
+) -> tuple[int, int]:
+    """A grid shape from the data: ``cells_per_step`` cells per median distance between
+    consecutive latents of the same sequence, along each axis of the latent bounding box
+    plus ``margin`` (the box :func:`make_grid` spans), each count clipped to ``[floor, cap]``.
+
+    Args:
+      latents: ``[N, 2]`` training latents.
+      seq_starts: ``[P]`` first row of each sequence.
+
+    Returns:
+      ``(nx, ny)``: ``clip(ceil(span · (1 + 2 · margin) · cells_per_step / step) + 1)``.
+
+    Raises:
+      JaxlrlError: latents not ``[N, 2]`` finite numbers, no two consecutive distinct
+        latents in a sequence, or bad settings (the field named).
+    """
+    x = np.asarray(latents, np.float64)
+    if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 2 or not np.isfinite(x).all():
+        raise JaxlrlError(
+            f"expected finite latents [N >= 2, 2], got shape {x.shape}", field="latents"
+        )
+    if not (cells_per_step > 0 and math.isfinite(cells_per_step)):
+        raise JaxlrlError(f"expected a number > 0, got {cells_per_step!r}", field="cells_per_step")
+    if not 2 <= int(floor) <= int(cap):
+        raise JaxlrlError(f"expected 2 <= floor <= cap, got {floor}, {cap}", field="floor")
+    bounds = [*np.asarray(seq_starts, np.int64).tolist(), x.shape[0]]
+    steps = np.concatenate(
+        [np.linalg.norm(np.diff(x[a:b], axis=0), axis=1) for a, b in zip(bounds[:-1], bounds[1:])]
+        + [np.zeros(0)]
+    )
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        raise JaxlrlError("no two consecutive latents of a sequence differ", field="latents")
+    step = float(np.median(steps))
+    span = (x.max(axis=0) - x.min(axis=0)) * (1.0 + 2.0 * margin)
+    counts = np.ceil(span * cells_per_step / step - 1e-9).astype(np.int64) + 1
+    nx, ny = np.clip(counts, int(floor), int(cap)).tolist()
+    return int(nx), int(ny)
+
+
+def data_grid_shape(model: LatentModel, **kwargs) -> tuple[int, int]:
+    """:func:`grid_shape_rule` on a fitted model's training latents and sequences."""
+    return grid_shape_rule(
+        np.asarray(model.x)[:, :2], np.asarray(model.arrays.seq_starts), **kwargs
+    )

@@ -22,6 +22,7 @@ from jaxlrl.rl.types import GridMDP, TaskArrays
 __all__ = [
     "NearestReachable",
     "Reach",
+    "add_line_cost",
     "add_strike_cost",
     "assess_task",
     "box_distance",
@@ -29,6 +30,7 @@ __all__ = [
     "obstacle_mask",
     "reaching_bonus",
     "scale_penalties",
+    "segment_distance",
 ]
 
 
@@ -242,9 +244,11 @@ def assess_task(
 
 
 def _compile(mdp: GridMDP, task: Task, reward_cfg: RewardConfig, start: int) -> TaskArrays:
-    """``compile_task`` plus the direct-strike cost of ``reward_cfg.strike_cost``."""
+    """``compile_task`` plus the direct-strike costs of ``reward_cfg.strike_cost`` and
+    ``reward_cfg.line_cost``."""
     arrays = compile_task(mdp, task, reward_cfg)
-    return add_strike_cost(arrays, mdp.effector, start, task.target, reward_cfg.strike_cost)
+    arrays = add_strike_cost(arrays, mdp.effector, start, task.target, reward_cfg.strike_cost)
+    return add_line_cost(arrays, mdp.effector, start, task.target, reward_cfg.line_cost)
 
 
 def _confident_path_exists(mdp, start, arrays, confident) -> bool:
@@ -287,6 +291,51 @@ def add_strike_cost(
     if weight == 0 or d0 <= 0:
         return arrays
     cost = weight * np.minimum(d / d0, 2.0) * ~np.asarray(arrays.terminal, bool)
+    return arrays._replace(reward=np.asarray(arrays.reward, np.float64) - cost)
+
+
+def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distance from ``points [..., 3]`` to the segment from ``a`` to ``b``."""
+    p = np.asarray(points, np.float64)
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    return np.sqrt(np.sum((p - (a + t[..., None] * ab)) ** 2, axis=-1))
+
+
+def add_line_cost(
+    arrays: TaskArrays, effector: np.ndarray, start: int, target: Box, weight: float
+) -> TaskArrays:
+    """A task's arrays with the straight-line cost on every non-terminal state.
+
+    Entering ``s'`` costs ``weight · min(1, h(s') / d(start))`` more, ``h`` the effector's
+    distance to the straight segment from its start position to the nearest point of the
+    target box, ``d(start)`` the start's distance to the box: 0 on the straight strike,
+    ``weight`` at most. The strike cost (:func:`add_strike_cost`) rewards closing on the
+    target in few moves, whichever way round; this one rewards closing along the line, so
+    among routes of equal confidence the one whose fist travels straightest wins. Capped at
+    ``weight`` per move, so with ``weight`` a tenth of the confidence penalty a detour has
+    to run ten moves off the line before it costs what one unconfident pose does.
+
+    Args:
+      arrays: one task's arrays (``[S]`` fields).
+      effector: ``[S, 3]`` effector positions (the task's units).
+      start: the start state.
+      target: the target box.
+      weight: the cost's magnitude (>= 0; 0 returns ``arrays``).
+
+    Returns:
+      The arrays with ``reward`` lowered on non-terminal states.
+    """
+    if weight < 0:
+        raise JaxlrlError(f"expected a weight >= 0, got {weight!r}", field="line_cost")
+    eff = np.asarray(effector, np.float64)
+    p0 = eff[int(start)]
+    d0 = float(box_distance(p0, target))
+    if weight == 0 or d0 <= 0:
+        return arrays
+    h = segment_distance(eff, p0, np.clip(p0, target.lo, target.hi))
+    cost = weight * np.minimum(h / d0, 1.0) * ~np.asarray(arrays.terminal, bool)
     return arrays._replace(reward=np.asarray(arrays.reward, np.float64) - cost)
 
 

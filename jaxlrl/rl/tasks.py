@@ -230,6 +230,11 @@ class RewardConfig:
         each non-terminal state: ``strike_cost · min(2, d(s') / d(start))``, ``d`` the
         effector's distance to the target box (:func:`jaxlrl.rl.reach.add_strike_cost`;
         default 0: the paper's rewards).
+      line_cost: magnitude (>= 0) of the straight-line cost a planner adds on entering each
+        non-terminal state: ``line_cost · min(1, h(s') / d(start))``, ``h`` the effector's
+        distance to the straight segment from its start position to the nearest point of
+        the target box (:func:`jaxlrl.rl.reach.add_line_cost`; default 0: the paper's
+        rewards).
       crossing_penalty: the ``confidence_penalty`` a planner uses instead on a task none of
         whose routes stays on confident states (>= 0; ``None``: ``confidence_penalty``).
         There the flat penalty no longer keeps the path on confident poses, it only counts
@@ -249,6 +254,7 @@ class RewardConfig:
     unconfident_route: str = "reach"
     strike_cost: float = 0.0
     crossing_penalty: float | None = None
+    line_cost: float = 0.0
 
     def __post_init__(self):
         _optional_magnitude(self, "crossing_penalty")
@@ -259,6 +265,7 @@ class RewardConfig:
             "step_reward",
             "confidence_penalty",
             "strike_cost",
+            "line_cost",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -266,7 +273,7 @@ class RewardConfig:
             object.__setattr__(self, name, float(v))
         if self.variance_weight < 0:
             raise JaxlrlError(f"expected >= 0, got {self.variance_weight}", field="variance_weight")
-        for name in ("confidence_penalty", "strike_cost", "obstacle_penalty"):
+        for name in ("confidence_penalty", "strike_cost", "line_cost", "obstacle_penalty"):
             if getattr(self, name) < 0:
                 raise JaxlrlError(
                     f"expected >= 0 (a magnitude), got {getattr(self, name)}", field=name
