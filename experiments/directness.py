@@ -13,7 +13,8 @@ guard start reaches under the move limit, every second one with an obstacle cube
   (Dijkstra over the moves, weight = fist displacement), through confident states only and
   through any state: what no reward on these grid states can beat;
 * ``variants``: the exact optimum (value iteration, ``pipeline.prepare_tasks`` + ``dp_batch``)
-  of every sampled task under each reward variant: median directness and the fraction without
+  of every obstacle-free sampled task (the half the issue's directness figures are on) under
+  each reward variant: median directness and the fraction without
   retractions on the obstacle-free reachable tasks, paths through unconfident states, tasks
   whose optimum never reaches (before the reaching bonus);
 * ``grid_rule``: the shapes of :func:`jaxlrl.pipeline.space.data_grid_shape`.
@@ -253,6 +254,9 @@ def summarise(rows: list[dict]) -> dict:
         "reachable": len(reach),
         "success": sum(r["success"] for r in reach),
         "reaching_bonus": sum(r["reaching_bonus"] for r in reach),
+        "reaching_bonus_with_confident_route": sum(
+            r["reaching_bonus"] for r in reach if r["confident_route"]
+        ),
         "unconfident_paths_with_confident_route": sum(
             r["unconfident_states"] > 0 for r in reach if r["confident_route"]
         ),
@@ -280,7 +284,8 @@ def capture_row(cap, args, n: int) -> dict:
     ds, model = _model(cap, args.models, args.iters)
     kin = data_kinematics(ds)
     grid = P.build_grid(model, ds, P.PlanConfig())
-    tasks = sampled_tasks(grid, ds, model, kin, n, np.random.default_rng(0))
+    sampled = sampled_tasks(grid, ds, model, kin, n, np.random.default_rng(0))
+    tasks = [t for t in sampled if not t.get("obstacles")]  # the issue's figures' half
     out = {
         "what": cap.what,
         "frames": int(ds.Y.shape[0]),
@@ -295,7 +300,7 @@ def capture_row(cap, args, n: int) -> dict:
         rows, prep_v = optimum_rows(ds, model, grid, kin, tasks, reward)
         prep = prep if prep is not None else prep_v
         out["variants"][name] = {"reward": reward, "summary": summarise(rows), "tasks": rows}
-    free = [i for i, t in enumerate(tasks) if not t.get("obstacles") and prep.reach[i].reachable]
+    free = [i for i in range(len(tasks)) if prep.reach[i].reachable]
     out["route_bound"] = route_bound(prep, free)
     if args.rule_grid:
         shape = data_grid_shape(model, margin=DEFAULT_GRID_MARGIN)
@@ -306,8 +311,31 @@ def capture_row(cap, args, n: int) -> dict:
             "summary": summarise(rows),
             "tasks": rows,
         }
+    if cap.name == CHOSEN:
+        out["line_cost_choice"] = line_cost_choice(out["variants"])
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def line_cost_choice(variants: dict) -> dict:
+    """The rule that picks ``line_cost`` on :data:`CHOSEN`: the largest scanned weight under
+    which no task with a confident route leaves confident poses or needs the reaching bonus
+    (the preference stays below confidence and below reaching)."""
+    ok = []
+    for w in LINE_COSTS:
+        m = variants[f"line_cost_{w:g}"]["summary"]
+        if (
+            m["unconfident_paths_with_confident_route"] == 0
+            and m["reaching_bonus_with_confident_route"] == 0
+        ):
+            ok.append(w)
+    return {
+        "rule": "largest line_cost with no confident-route task leaving confident poses or "
+        "needing the reaching bonus",
+        "scanned": list(LINE_COSTS),
+        "passing": ok,
+        "chosen": max(ok) if ok else 0.0,
+    }
 
 
 def main():

@@ -133,3 +133,26 @@ def test_line_cost_values():
         rl.RewardConfig(line_cost=-1.0)
     with pytest.raises(JaxlrlError, match="line_cost"):
         add_line_cost(arrays, eff, start, box, -0.1)
+
+
+def test_line_cost_only_on_tasks_with_a_confident_route():
+    nx, ny = 10, 5
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    eff = np.stack([ix, iy, 0 * ix], -1).reshape(-1, 3).astype(float)
+    task = rl.Task("t", rl.Box((8.5, 1.5, -1), (9.5, 2.5, 1)))
+    start = 0 * ny + 0
+    for gap in (False, True):
+        band = (ix >= 4) & (ix <= 5) & ~((iy == 0) & gap)  # a confident gap in row 0
+        var = np.where(band, 1.0, 0.01).reshape(-1)
+        mdp = rl.make_grid_mdp((nx, ny), var, eff)
+        base = rl.RewardConfig(variance_scale="excess", variance_ref=0.1, confidence_penalty=1.0)
+        rows = []
+        for w in (0.0, 0.1):
+            cfg = rl.RewardConfig(**{**base.to_dict(), "line_cost": w})
+            reach, _, arrays = rl.assess_task(mdp, task, start, cfg, var <= 0.1)
+            assert reach.confident_route == gap
+            rows.append(np.asarray(arrays.reward))
+        if gap:  # a confident route: the line cost is paid off the line
+            assert np.any(rows[1] < rows[0] - 1e-12)
+        else:  # none: the route is a crossing, planned without the line cost
+            np.testing.assert_array_equal(rows[1], rows[0])

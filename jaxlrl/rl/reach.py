@@ -186,7 +186,8 @@ def assess_task(
       confident: ``[S]`` bool, the confident states.
 
     A reachable target with no confident route is compiled with
-    ``reward_cfg.crossing_penalty`` in place of ``confidence_penalty`` (where it is set).
+    ``reward_cfg.crossing_penalty`` in place of ``confidence_penalty`` (where it is set) and
+    without the line cost (``reward_cfg.line_cost``).
 
     Returns:
       ``(reach, planned task, its arrays)``: the task itself when its target is reachable;
@@ -236,11 +237,24 @@ def assess_task(
         return Reach(False, reason, -1, False, nearest), planned, arrays
     moves = int(hits[hits >= 0].min())
     confident_route = _confident_path_exists(mdp, start, arrays, confident)
-    crossing = reward_cfg.crossing_penalty
-    if not confident_route and crossing is not None and crossing != reward_cfg.confidence_penalty:
-        crossing_cfg = dataclasses.replace(reward_cfg, confidence_penalty=crossing)
-        arrays = _compile(mdp, task, crossing_cfg, int(start))
+    if not confident_route:
+        crossing_cfg = _crossing_config(reward_cfg)
+        if crossing_cfg != reward_cfg:
+            arrays = _compile(mdp, task, crossing_cfg, int(start))
     return Reach(True, "", moves, confident_route), task, arrays
+
+
+def _crossing_config(reward_cfg: RewardConfig) -> RewardConfig:
+    """The reward settings of a task none of whose routes stays on confident states:
+    ``crossing_penalty`` (where set) in place of ``confidence_penalty``, and no line cost
+    (the route is already a detour to cross where the unconfident band is narrowest; a
+    preference for straight fist paths there would trade it for more unconfident poses)."""
+    crossing = reward_cfg.crossing_penalty
+    if crossing is not None and crossing != reward_cfg.confidence_penalty:
+        reward_cfg = dataclasses.replace(reward_cfg, confidence_penalty=crossing)
+    if reward_cfg.line_cost:
+        reward_cfg = dataclasses.replace(reward_cfg, line_cost=0.0)
+    return reward_cfg
 
 
 def _compile(mdp: GridMDP, task: Task, reward_cfg: RewardConfig, start: int) -> TaskArrays:

@@ -233,8 +233,8 @@ class RewardConfig:
       line_cost: magnitude (>= 0) of the straight-line cost a planner adds on entering each
         non-terminal state: ``line_cost · min(1, h(s') / d(start))``, ``h`` the effector's
         distance to the straight segment from its start position to the nearest point of
-        the target box (:func:`jaxlrl.rl.reach.add_line_cost`; default 0: the paper's
-        rewards).
+        the target box (:func:`jaxlrl.rl.reach.add_line_cost`; only on a task with a
+        confident route, :func:`jaxlrl.rl.assess_task`; default 0: the paper's rewards).
       crossing_penalty: the ``confidence_penalty`` a planner uses instead on a task none of
         whose routes stays on confident states (>= 0; ``None``: ``confidence_penalty``).
         There the flat penalty no longer keeps the path on confident poses, it only counts
