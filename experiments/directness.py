@@ -319,19 +319,19 @@ def capture_row(cap, args, n: int) -> dict:
 
 def line_cost_choice(variants: dict) -> dict:
     """The rule that picks ``line_cost`` on :data:`CHOSEN`: the largest scanned weight under
-    which no task with a confident route leaves confident poses or needs the reaching bonus
-    (the preference stays below confidence and below reaching)."""
+    which no task's optimum passes more unconfident poses than with ``line_cost = 0`` and no
+    task with a confident route needs the reaching bonus (the preference stays below
+    confidence and below reaching)."""
+    base = {r["name"]: r["unconfident_states"] for r in variants["line_cost_0"]["tasks"]}
     ok = []
     for w in LINE_COSTS:
-        m = variants[f"line_cost_{w:g}"]["summary"]
-        if (
-            m["unconfident_paths_with_confident_route"] == 0
-            and m["reaching_bonus_with_confident_route"] == 0
-        ):
+        v = variants[f"line_cost_{w:g}"]
+        worse = [r["name"] for r in v["tasks"] if r["unconfident_states"] > base[r["name"]]]
+        if not worse and v["summary"]["reaching_bonus_with_confident_route"] == 0:
             ok.append(w)
     return {
-        "rule": "largest line_cost with no confident-route task leaving confident poses or "
-        "needing the reaching bonus",
+        "rule": "largest line_cost under which no optimum passes more unconfident poses than "
+        "with line_cost 0 and no confident-route task needs the reaching bonus",
         "scanned": list(LINE_COSTS),
         "passing": ok,
         "chosen": max(ok) if ok else 0.0,

@@ -328,8 +328,10 @@ def add_line_cost(
     ``weight`` at most. The strike cost (:func:`add_strike_cost`) rewards closing on the
     target in few moves, whichever way round; this one rewards closing along the line, so
     among routes of equal confidence the one whose fist travels straightest wins. Capped at
-    ``weight`` per move, so with ``weight`` a tenth of the confidence penalty a detour has
-    to run ten moves off the line before it costs what one unconfident pose does.
+    ``weight`` per move; the planner applies it only on tasks with a confident route
+    (:func:`assess_task`), and the confidence penalty still prices each unconfident pose
+    above the cost of a move off the line (the study in ``experiments/directness.py``
+    checks that no optimum passes more unconfident poses with it).
 
     Args:
       arrays: one task's arrays (``[S]`` fields).
