@@ -800,6 +800,51 @@ def generality() -> str:
     )
 
 
+def _quality_cell(m: dict) -> str:
+    if m["directness_median"] is None:
+        return "-"
+    return f"{m['directness_median']:.3f}, {m['retractions_zero_fraction']:.0%}"
+
+
+def directness() -> str:
+    """docs/choices.md's direct-strike and grid measurements (``directness.json``)."""
+    d = load("directness")
+    head = (
+        "| capture | data strikes: captured / GP mean / grid | shortest confident route | "
+        "optimum, strike cost only | optimum, defaults | defaults, confident-route tasks | "
+        "no confident route | rule grid (2 cells/step) | defaults on it |"
+    )
+    lines = [head, "|" + "---|" * 9]
+    q = _quality_cell
+    for name, c in d["captures"].items():
+        if "variants" not in c:
+            continue
+        s, v = c["data_strikes"], c["variants"]
+        after = v["defaults"]["summary"]
+        rule = v.get("defaults_on_rule_grid")
+        free = after["no_obstacle"]["tasks"]
+        conf = after["no_obstacle_confident_route"]["tasks"]
+        label = f"{name} (chosen on)" if name == d["chosen_on"] else name
+        lines.append(
+            f"| {label} | {s['captured_median']:.2f} / {s['gp_mean_median']:.2f} / "
+            f"{s['grid_median']:.2f} | {q(c['route_bound']['confident'])} | "
+            f"{q(v['strike_cost_only']['summary']['no_obstacle'])} | {q(after['no_obstacle'])} | "
+            f"{q(after['no_obstacle_confident_route'])} | {free - conf} of {free} | "
+            f"{'×'.join(map(str, c['grid_rule']['default_rule']))} | "
+            f"{q(rule['summary']['no_obstacle']) if rule else '-'} |"
+        )
+    choice = d["captures"][d["chosen_on"]]["line_cost_choice"]
+    return (
+        "\n".join(lines)
+        + "\n\nCells: median directness, share without a retraction, of the exact optima on "
+        "the obstacle-free reachable sampled tasks. `line_cost` scanned "
+        f"{', '.join(f'{w:g}' for w in choice['scanned'])} on {d['chosen_on']}: "
+        f"{choice['rule']}; passing {', '.join(f'{w:g}' for w in choice['passing'])}; "
+        f"chosen {choice['chosen']:g}. Load average (1/5/15 min) "
+        f"{'/'.join(d['loadavg_start'] or ['?'])} → {'/'.join(d.get('loadavg_end') or ['?'])}."
+    )
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "datasets": datasets,
     "coordinates": coordinates,
@@ -832,6 +877,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bvh_rerig": bvh_rerig,
     "bvh_rerig_plan": bvh_rerig_plan,
     "generality": generality,
+    "directness": directness,
 }
 
 
