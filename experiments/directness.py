@@ -70,11 +70,13 @@ SAMPLED = 64
 BOX_SIZE = np.array([4.0, 3.0, 5.0])
 #: ``line_cost`` values scanned on :data:`CHOSEN`.
 LINE_COSTS = (0.0, 0.05, 0.1, 0.2, 0.3)
+#: The ``line_cost`` :func:`line_cost_choice` picks on :data:`CHOSEN` (checked on the others).
+CHOSEN_LINE_COST = 0.3
 #: Reward variants measured on every capture (overrides of the planner's defaults).
 VARIANTS = {
     "no_preference": {"strike_cost": 0.0, "line_cost": 0.0},
     "strike_cost_only": {"strike_cost": 0.03, "line_cost": 0.0},
-    "defaults": {},
+    "with_line_cost": {"strike_cost": 0.03, "line_cost": CHOSEN_LINE_COST},
 }
 #: Grid cells per median latent frame step tried by the grid rule.
 CELLS_PER_STEP = (1.0, 1.5, 2.0)
@@ -305,14 +307,16 @@ def capture_row(cap, args, n: int) -> dict:
     if args.rule_grid:
         shape = data_grid_shape(model, margin=DEFAULT_GRID_MARGIN)
         rgrid = P.build_grid(model, ds, P.PlanConfig(grid_shape=shape))
-        rows, _ = optimum_rows(ds, model, rgrid, kin, tasks, {})
-        out["variants"]["defaults_on_rule_grid"] = {
+        rows, _ = optimum_rows(ds, model, rgrid, kin, tasks, VARIANTS["strike_cost_only"])
+        out["variants"]["strike_cost_only_on_rule_grid"] = {
             "grid_shape": list(shape),
             "summary": summarise(rows),
             "tasks": rows,
         }
     if cap.name == CHOSEN:
         out["line_cost_choice"] = line_cost_choice(out["variants"])
+        if out["line_cost_choice"]["chosen"] != CHOSEN_LINE_COST:
+            print(f"note: the rule now picks {out['line_cost_choice']['chosen']:g}", flush=True)
     out["wall_s"] = time.perf_counter() - t0
     return out
 

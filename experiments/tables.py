@@ -811,8 +811,8 @@ def directness() -> str:
     d = load("directness")
     head = (
         "| capture | data strikes: captured / GP mean / grid | shortest confident route | "
-        "optimum, strike cost only | optimum, defaults | defaults, confident-route tasks | "
-        "no confident route | rule grid (2 cells/step) | defaults on it |"
+        "optimum, strike cost only (default) | with line cost | with line cost, confident-route "
+        "tasks | no confident route | rule grid (2 cells/step) | strike cost only on it |"
     )
     lines = [head, "|" + "---|" * 9]
     q = _quality_cell
@@ -820,8 +820,8 @@ def directness() -> str:
         if "variants" not in c:
             continue
         s, v = c["data_strikes"], c["variants"]
-        after = v["defaults"]["summary"]
-        rule = v.get("defaults_on_rule_grid")
+        after = v["with_line_cost"]["summary"]
+        rule = v.get("strike_cost_only_on_rule_grid")
         free = after["no_obstacle"]["tasks"]
         conf = after["no_obstacle_confident_route"]["tasks"]
         label = f"{name} (chosen on)" if name == d["chosen_on"] else name
@@ -840,7 +840,8 @@ def directness() -> str:
         "the obstacle-free reachable sampled tasks. `line_cost` scanned "
         f"{', '.join(f'{w:g}' for w in choice['scanned'])} on {d['chosen_on']}: "
         f"{choice['rule']}; passing {', '.join(f'{w:g}' for w in choice['passing'])}; "
-        f"chosen {choice['chosen']:g}. Load average (1/5/15 min) "
+        f"chosen {choice['chosen']:g}; the planner's default stays 0 (docs/choices.md, "
+        "direct strikes). Load average (1/5/15 min) "
         f"{'/'.join(d['loadavg_start'] or ['?'])} → {'/'.join(d.get('loadavg_end') or ['?'])}."
     )
 

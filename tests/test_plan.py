@@ -306,13 +306,16 @@ def test_config_line_cost_round_trip_and_older_full_reward():
     d = json.loads(json.dumps(cfg.to_dict()))
     assert d["reward"]["line_cost"] == 0.25
     assert P.PlanConfig.from_dict(d) == cfg
-    assert P.PlanConfig().reward.line_cost == PLAN_REWARD_DEFAULTS["line_cost"] > 0
-    # a reward written in full before line_cost existed planned without it
+    assert P.PlanConfig().reward.line_cost == PLAN_REWARD_DEFAULTS["line_cost"]
+    # a reward written in full before line_cost existed planned without it, whatever the
+    # current default (shown with a nonzero one)
     del d["reward"]["line_cost"]
-    assert P.PlanConfig.from_dict(d).reward.line_cost == 0.0
-    # overrides (an older run's partial table) still mean the current defaults
-    d["reward"] = {"strike_cost": 0.03}
-    assert P.PlanConfig.from_dict(d).reward.line_cost == PLAN_REWARD_DEFAULTS["line_cost"]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(PLAN_REWARD_DEFAULTS, "line_cost", 0.5)
+        assert P.PlanConfig.from_dict(d).reward.line_cost == 0.0
+        # overrides (an older run's partial table) still mean the current defaults
+        d["reward"] = {"strike_cost": 0.03}
+        assert P.PlanConfig.from_dict(d).reward.line_cost == 0.5
     with pytest.raises(JaxlrlError, match="line_cost"):
         P.PlanConfig(reward={"line_cost": -1.0})
 

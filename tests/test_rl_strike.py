@@ -103,13 +103,33 @@ def _first_move_values(reward: rl.RewardConfig):
     return float(q[start, straight].max()), float(q[start, bowed].max()), quality
 
 
-def test_line_cost_default_prefers_the_straight_route():
+def test_default_preference_picks_the_direct_strike():
+    """The planner's default reward (``strike_cost``) makes the straight strike the optimum
+    on the swing grid, where without the preference the wind-up ties and wins."""
     from jaxlrl.pipeline.config import reward_config
 
+    def quality(reward):
+        mdp, eff, start, box = _swing_grid()
+        _, _, arrays = rl.assess_task(mdp, rl.Task("t", box), start, reward, np.ones(NX * NY, bool))
+        q = np.asarray(rl.value_iteration(mdp, rl.stack_tasks([arrays]), 0.99).q[0])
+        path, n, ok = rl.greedy_path(mdp, arrays, q, start, 30)
+        path = np.asarray(path)[: int(n)]
+        assert bool(ok)
+        return strike_quality(eff[path], np.asarray(arrays.target)[path], box)
+
     default = reward_config({"variance_ref": 0.1})
-    assert default.line_cost > 0
-    q_straight, q_bowed, (directness, retractions) = _first_move_values(default)
-    assert q_straight > q_bowed + 1e-6  # the straight strike is the optimum with the default
+    assert default.strike_cost > 0
+    assert quality(default) == (pytest.approx(1.0), 0)
+    directness, retractions = quality(reward_config({"variance_ref": 0.1, "strike_cost": 0.0}))
+    assert retractions >= 1 and directness < 0.8
+
+
+def test_line_cost_prefers_the_straight_route():
+    from jaxlrl.pipeline.config import reward_config
+
+    line = reward_config({"variance_ref": 0.1, "line_cost": 0.3})  # directness.py's choice
+    q_straight, q_bowed, (directness, retractions) = _first_move_values(line)
+    assert q_straight > q_bowed + 1e-6  # the straight strike is the optimum with it
     assert directness == pytest.approx(1.0) and retractions == 0
     without = reward_config({"variance_ref": 0.1, "line_cost": 0.0})
     q_straight, q_bowed, _ = _first_move_values(without)

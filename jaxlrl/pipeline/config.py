@@ -111,15 +111,15 @@ PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 
 #: the least confident grid state. ``experiments/calibrate.py`` measures the choice against
 #: the penalty: without it the exact optimum cuts through unsupported poses; larger penalties
 #: make the optimum a long confident detour the learners find less often.
-#: The direct-strike preference is ``strike_cost`` (closing on the target soonest) plus
-#: ``line_cost`` (closing along the straight line; only on tasks with a confident route),
-#: ``line_cost`` chosen on CMU 13_17 alone (``experiments/directness.py``).
+#: The direct-strike preference is ``strike_cost`` (closing on the target soonest);
+#: ``line_cost`` (closing along the straight line) stays 0: chosen on CMU 13_17 alone it made
+#: the held-out embedded data's optima less direct (``experiments/directness.py``).
 PLAN_REWARD_DEFAULTS: dict = {  # docs/choices.md: direct strikes (strike_cost, line_cost)
     "variance_scale": "excess",
     "variance_weight": 1.0,
     "confidence_penalty": 1.0,
     "strike_cost": 0.03,
-    "line_cost": 0.3,
+    "line_cost": 0.0,
 }
 
 #: A grid state is confident when its GP variance is at most this quantile of the grid
