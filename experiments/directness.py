@@ -19,8 +19,9 @@ guard start reaches under the move limit, every second one with an obstacle cube
   whose optimum never reaches (before the reaching bonus);
 * ``grid_rule``: the shapes of :func:`jaxlrl.pipeline.space.data_grid_shape`.
 
-The constant (``line_cost``) is chosen on :data:`CHOSEN` alone (``line_cost_scan``) and
-checked on the captures held out.
+The constant (``line_cost``) is chosen on :data:`CHOSEN` alone (the ``line_cost_<w>``
+variants and ``line_cost_choice``) and checked on the captures held out (``with_line_cost``
+against ``strike_cost_only``, the planner's default).
 
 Run: ``python experiments/directness.py [--quick] [--captures NAME ...] [--models DIR]``
 (``--models``: keep the fitted models there and reuse them); writes
