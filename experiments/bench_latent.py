@@ -587,9 +587,12 @@ def _gpy_converged(gpy, ftol, max_evals):
     return float(m.objective_function()), time.perf_counter() - t
 
 
-def _time_convergence(y, s, cfg_gp, gpy, args, res):
-    """The time-to-convergence keys (see the module docstring)."""
+def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
+    """The time-to-convergence keys (see the module docstring), GPy's converged fit last
+    (it is the longest); ``save()`` after each part, so a run cut short keeps what it got
+    (``convergence_parts_done`` lists the parts)."""
     res["convergence_load_average_before"] = list(os.getloadavg())
+    res["convergence_parts_done"] = []
     cap = 20000
     conv = dataclasses.replace(cfg_gp, iters=cap)
     res["convergence_test"] = (
@@ -598,15 +601,37 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res):
         f"(gtol={conv.gtol:g}); cap {cap}. GPy: L-BFGS-B factr = ftol/eps (the same "
         "per-iteration relative decrease, tested on one iteration)"
     )
+    parts = [("gplvm_ours", lambda: _gplvm_converged(y, s, conv, gpy, res))]
+    parts.append(("gpdm", lambda: _gpdm_convergence(y, s, args, res)))
     if gpy is not None:
-        target = res.get("gpy_final_objective")
-        info, dt, trace = _timed_fit(y, s, conv)
-        res["time_to_gpy100_s"] = None if target is None else trace.time_to(target)
-        res["converged_objective"], res["converged_s"] = info.objective, dt
-        res["converged_iters"], res["converged_stop_reason"] = info.n_iters, info.stop_reason
-        obj, sec = _gpy_converged(gpy, conv.ftol, cap)
-        res["gpy_converged_objective"], res["gpy_converged_s"] = obj, sec
-        print("gplvm converged", info.objective, dt, "gpy", obj, sec, flush=True)
+        parts.append(("gplvm_gpy", lambda: _gpy_converged_keys(gpy, conv, cap, res)))
+    for name, part in parts:
+        part()
+        res["convergence_parts_done"].append(name)
+        res["convergence_load_average_after"] = list(os.getloadavg())
+        save()
+
+
+def _gplvm_converged(y, s, conv, gpy, res):
+    """Our GPLVM (GPy's objective and start) to convergence, and its time to GPy's
+    100-evaluation objective."""
+    target = res.get("gpy_final_objective") if gpy is not None else None
+    info, dt, trace = _timed_fit(y, s, conv)
+    res["time_to_gpy100_s"] = None if target is None else trace.time_to(target)
+    res["converged_objective"], res["converged_s"] = info.objective, dt
+    res["converged_iters"], res["converged_stop_reason"] = info.n_iters, info.stop_reason
+    print("gplvm converged", info.objective, dt, res["time_to_gpy100_s"], flush=True)
+
+
+def _gpy_converged_keys(gpy, conv, cap, res):
+    obj, sec = _gpy_converged(gpy, conv.ftol, cap)
+    res["gpy_converged_objective"], res["gpy_converged_s"] = obj, sec
+    print("gpy converged", obj, sec, flush=True)
+
+
+def _gpdm_convergence(y, s, args, res):
+    """The GPDM (default config) to convergence against our own ``--reference-iters``
+    reference objective (no convergence test)."""
     ref_cfg = FitConfig(model="gpdm", iters=args.reference_iters, ftol=0.0, gtol=0.0)
     ref_info, ref_s, _ = _timed_fit(y, s, ref_cfg, chunk=max(1, args.reference_iters))
     res["gpdm_reference_iters"] = ref_info.n_iters
@@ -620,7 +645,6 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res):
     )
     res["gpdm_converged_gap_to_reference"] = (info.objective - ref) / abs(ref)
     res["gpdm_time_to_reference_0p1pct_s"] = trace.time_to(ref + 1e-3 * abs(ref))
-    res["convergence_load_average_after"] = list(os.getloadavg())
     print("gpdm reference", ref, ref_s, "converged", info.objective, dt, flush=True)
 
 
@@ -753,8 +777,11 @@ def main(argv=None):
     res["gpy_note"] = why
     if args.convergence:
         _time_gpy_fit(gpy, iters, res)
-        _time_convergence(y, s, cfg_gp, gpy, args, res)
-        _merge_evals(res, args.out, what="time-to-convergence")
+
+        def save():
+            _merge_evals(dict(res), args.out, what="time-to-convergence")
+
+        _time_convergence(y, s, cfg_gp, gpy, args, res, save=save)
         return 0
     contenders = _contenders(y, s, cfg_gp, gpy, res)
     _time_evaluations(contenders, args, gpy, res)
