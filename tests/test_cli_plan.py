@@ -49,6 +49,8 @@ def test_demo_writes_everything(demo_run, capsys):
             "terminal_is_new",
         } <= set(r)
     assert s["wall_s"] > 0 and s["offset"] == [0.0, 0.0, 0.0]
+    # the comparison fits ran beside the figures: their own time and the wait for them
+    assert {"fit", "plan", "compare_fits", "compare_wait", "figures"} <= set(s["timings"])
     assert (s["frame"], s["units"]) == ("root", "inch")
     for r in s["tasks"]:  # the exact optimum beside every result
         assert np.isfinite(r["optimal_return"]) and 0 <= r["optimal_fraction"] <= 1

@@ -89,6 +89,39 @@ def test_write_figures_with_given_fk_draws_the_same_files_in_the_same_order(run,
         assert a.shape == b.shape and np.array_equal(a, b), rel
 
 
+def test_comparison_models_given_as_a_callable_are_awaited_once_and_drawn_the_same(run, tmp_path):
+    """A run hands write_figures a callable that waits for its background comparison fits:
+    it is called once, after the other figures, and draws what the models themselves draw;
+    a callable that returns no models draws no fig2_3 (control)."""
+    _, L, compare = run
+    ds, model, grid, result = L.dataset, L.model, L.grid, L.result
+    punches = tuple(plan_punches(model, ds, result))
+    calls = []
+
+    def later(models):
+        def wait():
+            calls.append(sorted(p.name for p in (rd.path / "figures").glob("*.png")))
+            return models
+
+        return wait
+
+    outs = {}
+    for name, given in (("dict", compare), ("callable", later(compare)), ("none", later({}))):
+        rd = RunDir.create(tmp_path / name, default_name="x")
+        written = PF.write_figures(
+            rd, ds, model, grid, result, punches=punches, compare=given, animate=False
+        )
+        outs[name] = (rd.path, [str(rd.relative([p])[0]) for p in written])
+    assert len(calls) == 2  # once per callable
+    assert {"fig5.png", "fig6.png", "fig7.png"} <= set(calls[0]) and "fig2_3.png" not in calls[0]
+    assert outs["callable"][1] == outs["dict"][1]
+    assert outs["none"][1] == [p for p in outs["dict"][1] if p != "figures/fig2_3.png"]
+    assert "figures/fig2_3.png" in outs["dict"][1]
+    for rel in outs["dict"][1]:
+        a, b = _pixels(outs["dict"][0] / rel), _pixels(outs["callable"][0] / rel)
+        assert a.shape == b.shape and np.array_equal(a, b), rel
+
+
 def test_fig2_3_draws_the_given_confidence_grids(run):
     _, _, compare = run
     assert len({k for _, k in compare}) == 2

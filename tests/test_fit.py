@@ -263,3 +263,31 @@ def test_init_beta_sets_the_pose_kernel_start_and_is_validated():
         with pytest.raises(JaxlrlError, match="init_beta") as err:
             fit(y, s, FitConfig(model="gplvm", iters=3, init_beta=bad))
         assert err.value.field == "init_beta"
+
+
+def test_gplvm_init_starts_the_gpdm_at_a_gplvm_fits_latents_and_is_validated(data):
+    """``init="gplvm"`` (opt-in): the GPDM's first objective is its objective at the latents
+    of the short GPLVM fit (``gplvm_start``), not at the PCA start (control); the GPLVM
+    start is those of a plain GPLVM fit of ``GPLVM_INIT_ITERS``; refused for a GPLVM."""
+    from jaxlrl.latent.fit import GPLVM_INIT_ITERS, gplvm_start
+
+    y, s = data
+    cfg = FitConfig(model="gpdm", iters=3, init="gplvm", init_noise=0.0)
+    x_gplvm = gplvm_start(y, s, cfg)
+    ref, _ = fit(y, s, FitConfig(model="gplvm", iters=GPLVM_INIT_ITERS, init_noise=0.0))
+    np.testing.assert_array_equal(x_gplvm, np.asarray(ref.x))
+    prep = prepare(y, s, cfg)
+    fns = make_fit(cfg, prep.spec)
+    keys = jax.random.split(jax.random.key(int(cfg.seed)), 1)
+    starts = {}
+    for name, x0 in (("gplvm", x_gplvm), ("pca", prep.x0)):
+        st = fns.init_batched(keys, prep.data, jnp.asarray(x0))
+        starts[name] = float(fns.value(st.params, prep.data, st.jitter)[0])
+    _, info = fit(y, s, cfg)
+    _, info_pca = fit(y, s, dataclasses.replace(cfg, init="pca_whiten"))
+    assert info.history[0] == pytest.approx(starts["gplvm"], rel=1e-12)
+    assert info_pca.history[0] == pytest.approx(starts["pca"], rel=1e-12)
+    assert abs(starts["gplvm"] - starts["pca"]) > 1e-6 * abs(starts["pca"])
+    with pytest.raises(JaxlrlError, match="no dynamics") as err:
+        fit(y, s, FitConfig(model="gplvm", iters=3, init="gplvm"))
+    assert err.value.field == "init"

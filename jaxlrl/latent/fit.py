@@ -36,6 +36,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.fit_config import (
     DEFAULT_MAX_ITERS,
     EXACT_MAX_FRAMES,
+    GPLVM_INIT_ITERS,
     SPARSE_DEFAULT,
     FitConfig,
     Prepared,
@@ -82,6 +83,8 @@ __all__ = [
     "STATUS_GTOL",
     "STOP_REASONS",
     "DEFAULT_MAX_ITERS",
+    "GPLVM_INIT_ITERS",
+    "gplvm_start",
 ]
 
 #: Loop status: running; converged on the objective window (``ftol``); non-finite objective
@@ -542,6 +545,26 @@ def _result(prep: Prepared, st: FitState, finals: np.ndarray, cfg: FitConfig):
     return model, info
 
 
+def gplvm_start(y, seq_starts, cfg: FitConfig) -> np.ndarray:
+    """``[N, Q]`` the latents that start a fit with ``init = "gplvm"``: those of a
+    :data:`GPLVM_INIT_ITERS`-iteration GPLVM fit of the same data (whitened-PCA start, its
+    unit-Gaussian X prior and bias, one restart; ``cfg``'s ``Q``, seed, jitter, optimiser
+    and sparsity), in the standardised data's latent space that :func:`prepare`'s PCA
+    latents live in."""
+    sub = dataclasses.replace(
+        cfg,
+        model="gplvm",
+        init="pca_whiten",
+        iters=GPLVM_INIT_ITERS,
+        restarts=1,
+        bias=None,
+        x_prior=True,
+        bc_gamma=None,
+    )
+    model, _ = fit(y, seq_starts, sub)
+    return np.asarray(model.x, np.float64)
+
+
 def fit(
     y,
     seq_starts,
@@ -570,6 +593,8 @@ def fit(
       JaxlrlError: bad data or config (before anything is traced).
     """
     prep = prepare(y, seq_starts, cfg)
+    if cfg.init == "gplvm" and initial is None:
+        prep = prep._replace(x0=gplvm_start(y, seq_starts, cfg))
     fns = make_fit(cfg, prep.spec)
     st = initial if initial is not None else initial_state(prep, cfg)
     chunk = int(cfg.chunk_iters) if on_chunk is not None else int(cfg.iters)

@@ -36,6 +36,7 @@ __all__ = [
     "EXACT_MAX_FRAMES",
     "SPARSE_DEFAULT",
     "DEFAULT_MAX_ITERS",
+    "GPLVM_INIT_ITERS",
 ]
 
 #: Iteration cap of a fit unless ``iters`` is given: the convergence test (``ftol`` over
@@ -61,7 +62,10 @@ class FitConfig:
       velocity: model velocities in the dynamics.
       restarts: ``R`` random restarts (batched in one compiled call); the best objective wins.
       seed: PRNG seed of the restart perturbations.
-      init: ``'pca_whiten'`` or ``'pca'``.
+      init: ``'pca_whiten'`` or ``'pca'``; ``'gplvm'`` (opt-in, dynamics models only): the
+        latents of a :data:`GPLVM_INIT_ITERS`-iteration GPLVM fit of the same data
+        (whitened-PCA start, the GPLVM's X prior, the same ``Q``, seed and jitter) instead
+        of PCA (``docs/convergence.md``).
       init_noise: std of the Gaussian perturbation added to the PCA latents per restart.
       init_beta: initial noise precision ``β`` of the pose mapping (``None``: the kernel's
         default start, ``RBF_THETA0.log_beta`` = 100; GPy's GPLVM starts at ``β = 1``).
@@ -136,6 +140,12 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
     """
     kind = kind_of(cfg.model)  # an unknown model raises, naming the known ones
     _validate_choices(cfg)
+    if cfg.init == "gplvm" and not kind.dynamics:
+        raise JaxlrlError(
+            f"init 'gplvm' starts a dynamics model (gpdm) from a GPLVM fit; {cfg.model!r} "
+            "has no dynamics: use 'pca_whiten'",
+            field="init",
+        )
     _validate_numbers(cfg)
     _validate_sparse(cfg)
     y, s = _validate_data(y, seq_starts, cfg)
@@ -149,10 +159,13 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
     return y, s
 
 
+#: Iterations of the GPLVM fit whose latents start a fit with ``init = "gplvm"``.
+GPLVM_INIT_ITERS = 50
+
 #: The options of :class:`FitConfig` with a fixed set of values: ``(what, values)``.
 _CHOICES = {
     "optimizer": ("optimizer", ("lbfgs", "adam")),
-    "init": ("init", ("pca", "pca_whiten")),
+    "init": ("init", ("pca", "pca_whiten", "gplvm")),
     "likelihood": ("likelihood route", IMPLS),
     "dynamics_order": ("dynamics_order", (1, 2)),
 }
@@ -425,5 +438,5 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
         start_idx=jnp.asarray(start_idx),
         kbc=jnp.asarray(kbc),
     )
-    x0 = pca(ystd, spec.latent_dim, whiten=cfg.init == "pca_whiten")
+    x0 = pca(ystd, spec.latent_dim, whiten=cfg.init != "pca")  # "gplvm": fit() replaces it
     return Prepared(data, spec, mean, std, s, x0)

@@ -15,6 +15,7 @@ named after the paper's figures:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -413,16 +414,17 @@ def write_figures(
     result: PlanResult | None,
     *,
     punches: tuple[PunchFrames, ...] = (),
-    compare: dict | None = None,
+    compare: dict | Callable[[], dict] | None = None,
     animate: bool = True,
     data_joints=None,
 ) -> list[str]:
     """The paper's figures 2/3, 5, 6 and 7, punch strips and GIFs into ``run``.
 
-    The GP predictions behind the confidence images (this model's finer grid, each
-    comparison model's) are dispatched first and computed by JAX while the figures that
-    need none of them (6, the punch strips and GIFs) are drawn; the paths come back in the
-    same order whatever was drawn first.
+    The GP prediction behind this model's finer confidence image is dispatched first and
+    computed by JAX while Figure 6, the punch strips and GIFs are drawn; Figure 2/3 is drawn
+    last (its models may still be fitting in a background thread: ``compare`` a callable
+    that waits for them). The paths come back in the same order whatever was drawn first:
+    ``fig2_3``, ``fig5``, ``fig6``, ``fig7``, then each task's strip and GIF.
 
     Args:
       run: the run folder.
@@ -430,7 +432,8 @@ def write_figures(
       result: the plan (``None``: only the latent-space figures).
       punches: each task's frames at the capture's speed (:func:`~jaxlrl.pipeline.punch.
         plan_punches`), for the strips and GIFs.
-      compare: the Figure 2/3 models (:func:`compare_models`); ``None``: no ``fig2_3.png``.
+      compare: the Figure 2/3 models (:func:`compare_models`), or a callable returning
+        them; ``None``: no ``fig2_3.png``.
       animate: write the GIFs.
       data_joints: ``[N, J, 3]`` body-frame FK of ``dataset.Y`` when the caller has it
         (``None``: computed once here).
@@ -438,15 +441,11 @@ def write_figures(
     Returns:
       The paths written.
     """
-    from jaxlrl.pipeline.compare import dispatch_var_grids, draw_fig2_3
-
     figs = run.figures_dir
     figs.mkdir(parents=True, exist_ok=True)
     reading = result.task_file.reading if result is not None else PAPER_READING
     gx, gy = (np.asarray(a) for a in grid.axes)
     fine = dispatch_fine_variance(model, gx, gy)
-    both = len({kind for _, kind in compare or {}}) > 1  # both kinds: the comparison
-    var_grids = dispatch_var_grids(compare) if both else {}
     if data_joints is None:
         data_joints = fk_numpy(dataset.skeleton, dataset.Y)
     tasks = result.tasks if result is not None else ()
@@ -456,15 +455,24 @@ def write_figures(
     later: list[str] = []
     if result is not None:
         _punches(run, dataset, result, punches, reading, later, animate)
-    written: list[str] = []
-    if both:
-        _save(draw_fig2_3(compare, var_grids), figs / "fig2_3.png", written)
     fine = _awaited(fine)
     start = int(result.start_states[0]) if result is not None else None
+    fig5: list[str] = []
     fig = fig5_figure(dataset, model, grid, reading=reading, start=start, fine=fine)
-    _save(fig, figs / "fig5.png", written)
-    written += fig6
-    if result is None:
-        return written
-    _save(fig7_figure(grid, result, fine), figs / "fig7.png", written)
-    return written + later
+    _save(fig, figs / "fig5.png", fig5)
+    fig7: list[str] = []
+    if result is not None:
+        _save(fig7_figure(grid, result, fine), figs / "fig7.png", fig7)
+    fig2_3 = _fig2_3(figs / "fig2_3.png", compare() if callable(compare) else compare)
+    return fig2_3 + fig5 + fig6 + fig7 + later
+
+
+def _fig2_3(path: Path, compare: dict | None) -> list[str]:
+    """``fig2_3.png`` when ``compare`` holds both kinds (the comparison), else nothing."""
+    from jaxlrl.pipeline.compare import dispatch_var_grids, draw_fig2_3
+
+    if len({kind for _, kind in compare or {}}) < 2:
+        return []
+    written: list[str] = []
+    _save(draw_fig2_3(compare, dispatch_var_grids(compare)), path, written)
+    return written

@@ -10,11 +10,13 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, FitInfo, LatentModel, choose_sparse, grid_points
+from jaxlrl.latent import native as gp_native
 from jaxlrl.motion import Dataset
 from jaxlrl.pipeline.compare import compare_models
 from jaxlrl.pipeline.config import (
@@ -50,6 +52,7 @@ from jaxlrl.pipeline.restore import load_run
 from jaxlrl.pipeline.rundir import RunDir, check_out_path, data_fingerprint
 from jaxlrl.pipeline.space import LatentGrid, build_grid, variance_grid
 from jaxlrl.pipeline.taskfile import TaskFile
+from jaxlrl.rl import native as rl_native
 
 __all__ = ["demo_run", "fit_run", "plan_run", "preflight", "render_run", "run", "write_run"]
 
@@ -83,7 +86,7 @@ def write_run(
     cfg: PlanConfig,
     extra: dict | None = None,
     animate: bool = True,
-    compare: dict | None = None,
+    compare: dict | Callable[[], dict] | None = None,
     clock: _StageClock | None = None,
 ) -> dict:
     """Figures, animations, AMC/BVH exports and the policy checkpoint of a planned run.
@@ -92,8 +95,9 @@ def write_run(
     the BVH and the GIF of each task use those frames.
 
     Args:
-      compare: the Figure 2/3 models (:func:`~jaxlrl.pipeline.compare.compare_models`);
-        ``None``: no ``fig2_3.png``.
+      compare: the Figure 2/3 models (:func:`~jaxlrl.pipeline.compare.compare_models`), or
+        a callable that returns them (called once the other figures are drawn: the fits
+        may still run in a background thread); ``None``: no ``fig2_3.png``.
       clock: times the stages (punches, figures, exports, summary) for ``timings``.
 
     Returns:
@@ -248,9 +252,16 @@ def _fit_and_plan(
     log: Log,
 ) -> tuple[RunDir, dict]:
     """The data ``cfg`` names → fit (or resume) → grid → plan → outputs, in a run folder of
-    ``kind`` (``demo`` / ``plan``); ``compare``: also the Figure 2/3 comparison fits."""
+    ``kind`` (``demo`` / ``plan``); ``compare``: also the Figure 2/3 comparison fits.
+
+    What does not feed the plan runs beside it: the native kernels are built (first run)
+    in background threads while the data loads and the model fits, and the comparison fits
+    run in a background thread while the punches and figures are drawn (after the plan, so
+    the plan's numbers are those of a run without them; ``timings`` holds each stage's own
+    wall time, so with ``compare`` the stages add up to more than ``wall_s``)."""
     t0 = time.perf_counter()
     clock = _StageClock()
+    kernels = _prebuild_kernels(cfg, task_file)
     dataset = load_dataset(cfg)
     preflight(cfg, task_file, dataset)
     run_dir = RunDir.create(out, default_name=kind, resume=resume, overwrite=overwrite)
@@ -259,22 +270,23 @@ def _fit_and_plan(
     log(_data_line(dataset, cfg.source))
     kin = data_kinematics(dataset)
     clock.lap("data")
+    kernels["gp"].result()  # built once per process: the fit must not start a second build
     fitted = fit_into(run_dir, dataset, cfg.fit_config(), progress=progress)
     log(f"fit: {cfg.model} objective {fitted.info['objective']:.1f} ({fitted.seconds:.1f} s)")
     clock.lap("fit")
     grid = build_grid(fitted.model, dataset, cfg)
     clock.lap("grid")
+    kernels["rl"].result()
     result = plan(
         fitted.model, dataset, grid, task_file, cfg, progress=progress, run=run_dir, kinematics=kin
     )
     per_task = len(result.batch.seed) // len(task_file.tasks)
     log(f"plan: {len(task_file.tasks)} tasks × {per_task} seeds in {result.wall_s:.1f} s")
     clock.lap("plan")
-    models = (
-        compare_models(run_dir.path, dataset, fitted.model, cfg.fit_config()) if compare else None
-    )
+    models = None
     if compare:
-        clock.lap("compare_fits")
+        job = _background(compare_models, run_dir.path, dataset, fitted.model, cfg.fit_config())
+        models = _Joined(job, clock)
     extra = {"fit": fitted.info, "fit_s": fitted.seconds}
     if kind == "demo":
         extra["task_offset_note"] = PAPER_READING_NOTE
@@ -292,6 +304,61 @@ def _fit_and_plan(
     )
     summary["timings"] = clock.timings()
     return run_dir, _finish(run_dir, summary, t0)
+
+
+def _timed(fn: Callable, *args) -> tuple:
+    t = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t
+
+
+def _background(fn: Callable, *args) -> Future:
+    """``fn(*args)`` in a background thread; the future's result is ``(value, seconds)``."""
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jaxlrl-run")
+    try:
+        return pool.submit(_timed, fn, *args)
+    finally:
+        pool.shutdown(wait=False)
+
+
+def _done(value=None) -> Future:
+    fut: Future = Future()
+    fut.set_result((value, 0.0))
+    return fut
+
+
+def _prebuild_kernels(cfg: PlanConfig, task_file: TaskFile) -> dict[str, Future]:
+    """The native kernels the run will load, built (or found) in background threads:
+    ``{"gp": …, "rl": …}`` (a done future where the run uses none on this backend). Each
+    ``load`` is cached per process, so the run's own calls find the library once the future
+    is done; a kernel that cannot be had says so when the run asks for it, as before."""
+    import jax
+
+    out = {"gp": _done(), "rl": _done()}
+    if jax.default_backend() != "cpu":
+        return out
+    if cfg.fit_config().likelihood in ("auto", "native"):
+        out["gp"] = _background(gp_native.load)
+    learner = run_settings(cfg, task_file).learner
+    if learner.kernel != "xla" and (learner.algorithm, learner.impl) == ("sarsa", "sparse"):
+        out["rl"] = _background(rl_native.load)
+    return out
+
+
+class _Joined:
+    """The comparison models of a background :func:`compare_models`: calling it closes the
+    ``figures`` stage so far, waits for them (the ``compare_wait`` stage) and records the
+    fits' own wall time (``compare_fits``, which ran beside punches and figures)."""
+
+    def __init__(self, job: Future, clock: _StageClock) -> None:
+        self._job, self._clock = job, clock
+
+    def __call__(self) -> dict:
+        self._clock.lap("figures")
+        models, seconds = self._job.result()
+        self._clock.lap("compare_wait")
+        self._clock.add("compare_fits", seconds)
+        return models
 
 
 def demo_run(
@@ -347,6 +414,10 @@ class _StageClock:
         now = time.perf_counter()
         self._laps[name] = self._laps.get(name, 0.0) + now - self._last
         self._last = now
+
+    def add(self, name: str, seconds: float) -> None:
+        """Records a stage that ran beside the others (its own wall time)."""
+        self._laps[name] = self._laps.get(name, 0.0) + seconds
 
     def timings(self) -> dict[str, float]:
         return {k: round(v, 3) for k, v in self._laps.items()}
