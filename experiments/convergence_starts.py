@@ -7,12 +7,21 @@ Each start is ``(noise precision β, latent scale c)``: latents ``c · PCA`` (un
 with the RBF's inverse squared width ``γ / c²``, the same function, a different point for
 L-BFGS. GPy's start is ``β = 1, c = 1``.
 
-Usage: ``python experiments/convergence_starts.py [--iters 150] [--starts 100,1 1,1 10,1]``
+``--gpdm-init``: instead, the default GPDM (``FitConfig(model="gpdm")``, no convergence
+test) from its PCA start against the opt-in ``init="gplvm"`` start (the latents of a
+``GPLVM_INIT_ITERS``-iteration GPLVM fit, its time counted), each compiled first: the
+objective every ``--chunk`` iterations with wall and process-CPU seconds, and each start's
+first wall/CPU seconds and iteration at or below the PCA start's objective after
+``--target-iters`` (200, the demo's budget). Writes ``results/convergence_gpdm_init.json``.
+
+Usage: ``python experiments/convergence_starts.py [--iters 150] [--starts 100,1 1,1 10,1]``,
+``python experiments/convergence_starts.py --gpdm-init [--iters 400] [--target-iters 200]``
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -31,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from jaxlrl import motion  # noqa: E402
 from jaxlrl.latent import FitConfig  # noqa: E402
-from jaxlrl.latent.fit import loop_blas_threads, make_fit, prepare  # noqa: E402
+from jaxlrl.latent.fit import gplvm_start, loop_blas_threads, make_fit, prepare  # noqa: E402
 from jaxlrl.latent.likelihood import blas_threads  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -61,11 +70,70 @@ def _run(fns, prep, st0, beta, c, iters):
     return hist, time.perf_counter() - t
 
 
+def _clocks() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _traced(fns, prep, st, iters: int, chunk: int, t0: tuple) -> list:
+    """Runs ``st`` to ``iters`` in chunks: ``[(wall s, CPU s since t0, iterations, objective)]``."""
+    pts = []
+    with blas_threads(loop_blas_threads(prep.spec, 1)):
+        for until in range(chunk, iters + chunk, chunk):
+            st = fns.run_batched(st, prep.data, jnp.asarray(min(until, iters), jnp.int32))
+            v = float(np.asarray(st.value)[0])
+            w, c = _clocks()
+            pts.append((w - t0[0], c - t0[1], int(np.asarray(st.it)[0]), v))
+    return pts
+
+
+def _gpdm_start(fns, prep, x0):
+    keys = jax.random.split(jax.random.key(0), 1)
+    return fns.init_batched(keys, prep.data, jnp.asarray(x0))
+
+
+def gpdm_init(args) -> int:
+    """``--gpdm-init`` (see the module docstring)."""
+    y, s = _bench_data()
+    base = FitConfig(model="gpdm", iters=args.iters, ftol=0.0, gtol=0.0)
+    cfgs = {"pca_whiten": base, "gplvm": dataclasses.replace(base, init="gplvm")}
+    prep = prepare(y, s, base)
+    fns = make_fit(base, prep.spec)
+    st = _gpdm_start(fns, prep, prep.x0)
+    fns.run_batched(st, prep.data, jnp.asarray(0, jnp.int32))  # compile the loop
+    gplvm_start(y, s, cfgs["gplvm"])  # compile the GPLVM start's loop
+    res = {"n": int(y.shape[0]), "iters": args.iters, "chunk": args.chunk}
+    res["load_average_before"] = list(os.getloadavg())
+    for name, cfg in cfgs.items():
+        t0 = _clocks()
+        x0 = gplvm_start(y, s, cfg) if name == "gplvm" else prep.x0
+        w, c = _clocks()
+        pts = _traced(fns, prep, _gpdm_start(fns, prep, x0), args.iters, args.chunk, t0)
+        res[name] = {"start_wall_s": w - t0[0], "start_cpu_s": c - t0[1], "trace": pts}
+        print(name, pts[-1], flush=True)
+    target = next(v for _, _, it, v in res["pca_whiten"]["trace"] if it >= args.target_iters)
+    res["target_iters"], res["target_objective"] = args.target_iters, target
+    for name in cfgs:
+        hit = next((p for p in res[name]["trace"] if p[3] <= target), None)
+        res[name]["to_target"] = None if hit is None else dict(zip(("wall_s", "cpu_s", "it"), hit))
+    res["load_average_after"] = list(os.getloadavg())
+    out = RESULTS / "convergence_gpdm_init.json"
+    out.write_text(json.dumps(res, indent=2))
+    print(json.dumps({k: res[k]["to_target"] for k in cfgs}, indent=2), "target", target)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--iters", type=int, default=150)
+    ap.add_argument("--iters", type=int, default=None, help="150; --gpdm-init: 400")
     ap.add_argument("--starts", nargs="+", default=["100,1", "1,1", "10,1"], help="beta,c")
+    ap.add_argument("--gpdm-init", action="store_true", help="PCA vs GPLVM start of the GPDM")
+    ap.add_argument("--target-iters", type=int, default=200)
+    ap.add_argument("--chunk", type=int, default=10)
     args = ap.parse_args(argv)
+    if args.gpdm_init:
+        args.iters = args.iters or 400
+        return gpdm_init(args)
+    args.iters = args.iters or 150
     target = json.loads((RESULTS / "bench_latent.json").read_text())["gpy_final_objective"]
     y, s = _bench_data()
     cfg = FitConfig(
