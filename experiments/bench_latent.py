@@ -25,9 +25,11 @@ existing JSON).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
+import signal
 import sys
 import time
 from pathlib import Path
@@ -550,28 +552,62 @@ def _time_fits(y, s, cfg_gp, iters, gpy, res):
 
 class _Trace:
     """An ``on_chunk`` hook recording ``(seconds since start, iterations, objective)``
-    after each jitted chunk (the best restart's last finite objective)."""
+    after each jitted chunk (the best restart's last finite objective); ``progress(points)``
+    after each (a run cut short keeps what it reached)."""
 
-    def __init__(self):
+    def __init__(self, progress=lambda pts: None):
         self.t0 = time.perf_counter()
         self.points = []
+        self.progress = progress
 
     def __call__(self, st):
         v = np.asarray(st.loop.value)
         self.points.append((time.perf_counter() - self.t0, int(np.max(st.loop.it)), float(v.min())))
+        self.progress(self.points)
 
     def time_to(self, target):
         """Seconds until the objective first was at most ``target`` (``None``: never)."""
         return next((t for t, _, v in self.points if v <= target), None)
 
 
-def _timed_fit(y, s, cfg, chunk=5):
-    """Our fit, compiled first (a 1-iteration warm-up of the same config), then timed with
-    a trace every ``chunk`` iterations: ``(info, seconds, trace)``."""
-    fit(y, s, dataclasses.replace(cfg, chunk_iters=chunk), on_chunk=lambda st: None)
-    trace = _Trace()
-    model, info = fit(y, s, dataclasses.replace(cfg, chunk_iters=chunk), on_chunk=trace)
+class _Compiled(Exception):
+    """Ends a warm-up fit after its first chunk (the program is compiled by then)."""
+
+
+def _abort(st):
+    raise _Compiled
+
+
+def _timed_fit(y, s, cfg, chunk=5, progress=lambda pts: None):
+    """Our fit, compiled first (the same config stopped after its first chunk), then timed
+    with a trace every ``chunk`` iterations: ``(info, seconds, trace)``."""
+    cfg = dataclasses.replace(cfg, chunk_iters=chunk)
+    with contextlib.suppress(_Compiled):
+        fit(y, s, cfg, on_chunk=_abort)
+    trace = _Trace(progress)
+    model, info = fit(y, s, cfg, on_chunk=trace)
     return info, time.perf_counter() - trace.t0, trace
+
+
+class _Cut(Exception):
+    """SIGTERM (``timeout``): the part running is cut; what it reached is saved."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Cut
+
+
+def _progress(res, prefix, target=None, key=None):
+    """A :class:`_Trace` progress hook: ``res[prefix + "_progress"]`` = the last point, and
+    ``res[key]`` = the seconds to ``target`` once reached."""
+
+    def hook(pts):
+        t, it, v = pts[-1]
+        res[f"{prefix}_progress"] = {"s": t, "iters": it, "objective": v}
+        if key is not None and target is not None and res.get(key) is None and v <= target:
+            res[key] = t
+
+    return hook
 
 
 def _gpy_converged(gpy, ftol, max_evals):
@@ -605,8 +641,15 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
     parts.append(("gpdm", lambda: _gpdm_convergence(y, s, args, res)))
     if gpy is not None:
         parts.append(("gplvm_gpy", lambda: _gpy_converged_keys(gpy, conv, cap, res)))
+    signal.signal(signal.SIGTERM, _on_sigterm)
     for name, part in parts:
-        part()
+        try:
+            part()
+        except _Cut:
+            res["convergence_cut"] = f"{name}: cut by the time limit (SIGTERM); *_progress holds"
+            res["convergence_load_average_after"] = list(os.getloadavg())
+            save()
+            return
         res["convergence_parts_done"].append(name)
         res["convergence_load_average_after"] = list(os.getloadavg())
         save()
@@ -616,7 +659,9 @@ def _gplvm_converged(y, s, conv, gpy, res):
     """Our GPLVM (GPy's objective and start) to convergence, and its time to GPy's
     100-evaluation objective."""
     target = res.get("gpy_final_objective") if gpy is not None else None
-    info, dt, trace = _timed_fit(y, s, conv)
+    res["time_to_gpy100_s"] = None
+    hook = _progress(res, "converged", target, "time_to_gpy100_s")
+    info, dt, trace = _timed_fit(y, s, conv, progress=hook)
     res["time_to_gpy100_s"] = None if target is None else trace.time_to(target)
     res["converged_objective"], res["converged_s"] = info.objective, dt
     res["converged_iters"], res["converged_stop_reason"] = info.n_iters, info.stop_reason
@@ -633,10 +678,12 @@ def _gpdm_convergence(y, s, args, res):
     """The GPDM (default config) to convergence against our own ``--reference-iters``
     reference objective (no convergence test)."""
     ref_cfg = FitConfig(model="gpdm", iters=args.reference_iters, ftol=0.0, gtol=0.0)
-    ref_info, ref_s, _ = _timed_fit(y, s, ref_cfg, chunk=max(1, args.reference_iters))
+    ref_info, ref_s, _ = _timed_fit(
+        y, s, ref_cfg, chunk=100, progress=_progress(res, "gpdm_reference")
+    )
     res["gpdm_reference_iters"] = ref_info.n_iters
     res["gpdm_reference_objective"], res["gpdm_reference_s"] = ref_info.objective, ref_s
-    info, dt, trace = _timed_fit(y, s, FitConfig(model="gpdm"))
+    info, dt, trace = _timed_fit(y, s, FitConfig(model="gpdm"), progress=_progress(res, "gpdm"))
     ref = ref_info.objective
     res["gpdm_converged_objective"], res["gpdm_converged_s"] = info.objective, dt
     res["gpdm_converged_iters"], res["gpdm_converged_stop_reason"] = (
