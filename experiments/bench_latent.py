@@ -824,6 +824,8 @@ def main(argv=None):
     res["gpy_note"] = why
     if args.convergence:
         _time_gpy_fit(gpy, iters, res)
+        # this run's GPy 100-evaluation time beside ours; the full run's stays in the table
+        res["convergence_gpy100_s"] = res.pop("gpy_gplvm_fit_s")
 
         def save():
             _merge_evals(dict(res), args.out, what="time-to-convergence")
