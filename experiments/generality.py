@@ -40,8 +40,9 @@ import numpy as np  # noqa: E402
 from _common import parser, write_json
 from tables import generality_table  # noqa: E402
 
-from jaxlrl import motion  # noqa: E402
+from jaxlrl import motion, rl  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
+from jaxlrl.errors import JaxlrlError  # noqa: E402
 from jaxlrl.pipeline.config import (  # noqa: E402
     DEFAULT_GRID_SHAPE,
     DEFAULT_MAX_MOVE_STEP,
@@ -216,6 +217,23 @@ def _header(seeds: int, quick: bool) -> dict:
     }
 
 
+def same_defaults(old: dict | None, new: dict) -> bool:
+    """Whether two results' ``defaults`` plan alike: learner and reward read through their
+    configs (a field an older file lacks reads as its default, e.g. ``line_cost`` 0), grid
+    and move limit equal."""
+    if not isinstance(old, dict):
+        return False
+    try:
+        configs = all(
+            cls.from_dict(old[key]) == cls.from_dict(new[key])
+            for key, cls in (("learner", rl.LearnerConfig), ("reward", rl.RewardConfig))
+        )
+    except (KeyError, TypeError, JaxlrlError):
+        return False
+    rest = ("grid_shape", "max_move_step")
+    return configs and all(old.get(k) == new.get(k) for k in rest)
+
+
 def main():
     p = parser(__doc__.split("\n\n")[0])
     p.add_argument("--captures", nargs="+", default=None, help="names from _captures.py")
@@ -240,7 +258,7 @@ def main():
     out = _header(seeds, args.quick)
     if args.resume and path.exists():
         old = json.loads(path.read_text())
-        if old.get("defaults") == out["defaults"] and old.get("seeds") == seeds:
+        if same_defaults(old.get("defaults"), out["defaults"]) and old.get("seeds") == seeds:
             out["captures"] = old.get("captures", {})
     for name in names:
         what, build, skipped = caps[name]

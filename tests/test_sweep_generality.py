@@ -23,6 +23,7 @@ from jaxlrl import motion
 from jaxlrl import pipeline as P
 from jaxlrl.pipeline.config import learner_config
 from jaxlrl.pipeline.plan import prepare_tasks
+from jaxlrl.pipeline.targets import reachable_pool
 from jaxlrl.pipeline.taskfile import parse_task_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -75,6 +76,24 @@ def test_sampled_targets_are_in_the_plans_move_graph(small):
         assert np.subtract(t["target"]["max"], t["target"]["min"]) == pytest.approx([4, 3, 5])
     half = P.sample_tasks(model, ds, grid, cfg, n=6, seed=0, size=[2, 2, 2], obstacles=0.5)
     assert ["obstacles" in t for t in half] == [False, True] * 3
+
+
+def test_no_sampled_box_holds_the_start(small):
+    """Boxes so large that few states lie a diagonal away (the draw falls back to the whole
+    pool): none holds the start's effector position, so the plan takes every one of them;
+    the control: half the pool's states have a box that would hold it."""
+    ds, model, grid, cfg = small
+    pool, eff, start = reachable_pool(model, ds, grid, cfg)
+    size = np.full(3, 2.0 * np.median(np.abs(eff[pool] - eff[start]).max(axis=1)))
+    inside = (np.abs(eff[pool] - eff[start]) <= size / 2).all(axis=1)
+    assert inside.any() and not inside.all()
+    far = np.linalg.norm(eff[pool] - eff[start], axis=1) > np.linalg.norm(size)
+    n = int(far.sum()) + 16  # more than lie a diagonal away: the fallback draws
+    tasks = P.sample_tasks(model, ds, grid, cfg, n=n, seed=0, size=size, obstacles=0.0)
+    for t in tasks:
+        lo, hi = np.asarray(t["target"]["min"]), np.asarray(t["target"]["max"])
+        assert not ((lo <= eff[start]) & (eff[start] <= hi)).all()
+    assert len(_reachable(small, tasks, cfg)) == n
 
 
 def test_sample_tasks_names_a_bad_setting(small):

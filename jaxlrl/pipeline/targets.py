@@ -81,7 +81,8 @@ def sample_tasks(
     from the pelvis) whose boxes of ``size`` are centred on the effector positions of
     states of :func:`reachable_pool`, drawn with ``numpy.random.default_rng(seed)`` (or the
     generator given) among the states farther from the start than the box's diagonal
-    (all of the pool when fewer than ``n`` are, then with replacement). The tasks
+    (when fewer than ``n`` are: among every state whose box leaves the start's effector
+    position outside, with replacement). The tasks
     :func:`obstacle_flags` picks get an obstacle cube (a quarter of the start–target
     distance wide) 60 % of the way from the start's effector position to the target's.
 
@@ -102,6 +103,14 @@ def sample_tasks(
         raise JaxlrlError("no confident grid state is reachable from the start", field="sample")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     p0 = eff[start]
+    # a box around the start's own effector position is no task: the plan refuses it
+    pool = pool[(np.abs(eff[pool] - p0) > half).any(axis=1)]
+    if pool.size == 0:
+        raise JaxlrlError(
+            "every confident grid state the start reaches is within a box's size of the "
+            "start's effector position",
+            field="sample",
+        )
     far = pool[np.linalg.norm(eff[pool] - p0, axis=1) > np.linalg.norm(2 * half)]
     pick = rng.choice(far if far.size >= n else pool, size=n, replace=far.size < n)
     tasks = []
