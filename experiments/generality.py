@@ -148,15 +148,18 @@ def capture_row(name, build, *, iters, sampled, seeds, learner=None) -> dict:
     model, info = P.fit_latent(ds, cfg)
     t_fit = time.perf_counter() - t0
     grid = P.build_grid(model, ds, cfg)
-    drawn = P.sample_tasks(model, ds, grid, cfg, n=sampled, seed=0, size=BOX_SIZE, obstacles=0.5)
+    drawn, sample_error = _drawn(model, ds, grid, cfg, sampled)
     tasks = [dict(t) for t in PAPER_TASKS] + drawn
     tf = parse_task_dict({"task": tasks, "seeds": seeds}, file=f"<generality {name}>")
     t1 = time.perf_counter()
     res = P.plan(model, ds, grid, tf, cfg)
     t_plan = time.perf_counter() - t1
-    rows = task_rows(res.summary()["tasks"], tf)
+    summary = res.summary()
+    rows = task_rows(summary["tasks"], tf)
     return {
         "load_warnings": sorted({_portable(str(w.message))[:200] for w in caught}),
+        "sample_error": sample_error,
+        "limited_moves": summary["limited_moves"],
         "frames": int(ds.Y.shape[0]),
         "sequences": int(ds.n_sequences),
         "fit_iters": iters,
@@ -166,6 +169,16 @@ def capture_row(name, build, *, iters, sampled, seeds, learner=None) -> dict:
         "summary": capture_summary(rows),
         "tasks": rows,
     }
+
+
+def _drawn(model, ds, grid, cfg, sampled: int) -> tuple[list[dict], str | None]:
+    """The sampled boxes, or none and why (a capture whose start reaches no confident state
+    beyond a box's size: the paper's four tasks are still planned and reported)."""
+    try:
+        kw = {"n": sampled, "seed": 0, "size": BOX_SIZE, "obstacles": 0.5}
+        return P.sample_tasks(model, ds, grid, cfg, **kw), None
+    except JaxlrlError as err:
+        return [], str(err)
 
 
 def capture_summary(rows) -> dict:

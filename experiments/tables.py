@@ -788,15 +788,44 @@ def generality_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def bench_sweep() -> str:
+    """docs/sweep.md's benchmark numbers, from ``bench_sweep.json``."""
+    d = load("bench_sweep")
+    per = d["nodes"]
+    one = sum(n["busy_s"] for n in per["one_node"].values())
+    two = sum(n["busy_s"] for n in per["two_nodes"].values())
+    return (
+        f"Last run ({d['cells']} cells on {d['fits']} fits, {d['cpu_cores']} cores): serial "
+        f"{d['serial_wall_s']:.1f} s, 1 node {d['one_node_wall_s']:.1f} s, 2 nodes "
+        f"{d['two_nodes_wall_s']:.1f} s; `overhead_fraction` {d['overhead_fraction']:.3f}, "
+        f"`speedup_2_nodes` {d['speedup_2_nodes']:.2f}, identical results: "
+        f"{d['identical_results']}, cells of at least 10 s: {d['cells_at_least_10_s']}. "
+        f"The nodes spent {one:.1f} s inside tasks on 1 node and {two:.1f} s on 2 nodes "
+        "together: the same tasks take longer when both cores run one. A 1-CPU Ray node is "
+        "a scheduling count, not a core of its own (nothing pins its processes), so the "
+        "1-node run's cells can also use the second core in part (Ray's own processes, "
+        "JAX's runtime threads); that split was not measured."
+    )
+
+
 def generality() -> str:
     """docs/generality.md's results: the table and which captures the JSON holds."""
     d = load("generality")
     done = [n for n, c in d["captures"].items() if "summary" in c]
     load_avg = f"{'/'.join(d['loadavg_start'])} → {'/'.join(d.get('loadavg_end') or ['?'])}"
+    unsampled = "".join(
+        f" {n}: no boxes sampled ({c['sample_error'].split(': ', 1)[-1]}; the move limit "
+        f"turned {c['limited_moves']:.0%} of the grid's moves into stays), so only the "
+        "paper's four tasks were planned."
+        for n, c in d["captures"].items()
+        if c.get("sample_error")
+    )
     return (
         generality_table(d)
         + f"\n\n{len(done)} captures, {d['seeds']} seeds per task; load average (1/5/15 min) "
-        f"{load_avg}. The success and return columns are shares of the reachable tasks."
+        f"{load_avg} over the script's last run (`--resume` runs only the missing captures: "
+        "earlier rows ran under other loads). The success and return columns are shares of "
+        "the reachable tasks." + unsampled
     )
 
 
@@ -878,6 +907,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bvh_rerig": bvh_rerig,
     "bvh_rerig_plan": bvh_rerig_plan,
     "generality": generality,
+    "bench_sweep": bench_sweep,
     "directness": directness,
 }
 
