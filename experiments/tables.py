@@ -788,6 +788,21 @@ def generality_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def bench_demo() -> str:
+    """docs/benchmarks.md's demo timings, from ``bench_demo.json``."""
+    d = load("bench_demo")
+
+    def stages(run: dict) -> str:
+        return ", ".join(f"{k} {v:.1f}" for k, v in run["timings"].items())
+
+    return (
+        f"Last run ({d['cores']} cores): first run {d['first_run_s']:.1f} s, warm run "
+        f"{d['warm_run_s']:.1f} s (goal {d['goal_first_run_s']:.0f} s: "
+        f"{'met' if d['goal_met'] else 'not met'}). Stages of the first run (s): "
+        f"{stages(d['first_run'])}; of the warm run: {stages(d['warm_run'])}."
+    )
+
+
 def bench_sweep() -> str:
     """docs/sweep.md's benchmark numbers, from ``bench_sweep.json``."""
     d = load("bench_sweep")
@@ -908,6 +923,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bvh_rerig_plan": bvh_rerig_plan,
     "generality": generality,
     "bench_sweep": bench_sweep,
+    "bench_demo": bench_demo,
     "directness": directness,
 }
 
