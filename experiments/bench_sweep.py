@@ -1,6 +1,10 @@
 """Sweep overhead and scaling: a 16-cell sweep (2 fits, 16 plans) run serially in one
 process, on a 1-node Ray cluster and on a 2-node Ray cluster (one CPU per node, all on this
-machine: ``ray.cluster_utils.Cluster``).
+machine: ``ray.cluster_utils.Cluster``). Each cell plans the paper's four boxes and 12 boxes
+sampled on its fit (every second one with an obstacle), 16 seeds, 300 episodes: a study's
+cell, of >= 10 s. Every worker (and the serial process) is pinned to the one core it
+requested (:func:`jaxlrl.runtime.claim_cores`; ``cores`` per attempt in
+``attempts.jsonl``), so a 1-CPU cell uses one CPU in all three runs.
 
 ``overhead_fraction`` = (1-node sweep wall − serial wall) / serial wall: what Ray, the
 workers' start-up and the sweep's bookkeeping add to the same cells (goal ≤ 0.10 for cells
@@ -30,24 +34,6 @@ from _common import RESULTS, parser, write_json
 
 from jaxlrl import sweep as S
 
-TASKS = """\
-seeds = {seeds}
-[learner]
-episodes = {episodes}
-[[task]]
-name = "a"
-target = {{ min = [-6, 8, 12], max = [6, 18, 26] }}
-[[task]]
-name = "b"
-target = {{ min = [-6, 4, 10], max = [8, 14, 24] }}
-[[task]]
-name = "c"
-target = {{ min = [-4, 14, 12], max = [6, 22, 26] }}
-[[task]]
-name = "d"
-target = {{ min = [-8, 2, 8], max = [8, 12, 24] }}
-"""
-
 #: 2 models x 4 learners x 2 grids = 16 cells on 2 fits.
 SPEC = """\
 name = "bench16"
@@ -64,20 +50,26 @@ name = "gplvm"
 kind = "gplvm"
 iters = {iters}
 [[tasks]]
-name = "four"
-file = "tasks.toml"
+name = "paper+{sampled}"
+paper = true
+seeds = {seeds}
+sample = {{ n = {sampled}, seed = 0, size = [4.0, 3.0, 5.0], obstacles = 0.5 }}
 [[learner]]
 name = "a5"
 alpha = 0.5
+episodes = {episodes}
 [[learner]]
 name = "a4"
 alpha = 0.4
+episodes = {episodes}
 [[learner]]
 name = "a3"
 alpha = 0.3
+episodes = {episodes}
 [[learner]]
 name = "l3"
 lam = 0.3
+episodes = {episodes}
 [[grid]]
 name = "g{nx}"
 shape = [{nx}, {ny}]
@@ -141,6 +133,11 @@ def _cell_seconds(out: Path) -> list[float]:
     return [float(json.loads(p.read_text())["seconds"]) for p in sorted((out / "status").iterdir())]
 
 
+def _cores(out: Path) -> list:
+    """The distinct core sets the run's attempts ran on."""
+    return sorted({tuple(r.get("cores") or ()) for r in S.attempts(out)})
+
+
 def _nodes(out: Path, wall: float) -> dict:
     """Where a cluster run's wall time went, per node: tasks run, seconds inside them (the
     fits' ``fit_seconds``, the plans' cell seconds) and the rest of the wall time (worker
@@ -168,15 +165,14 @@ def main() -> None:
     args = p.parse_args()
     # the full size: cells of >= 10 s (the overhead goal is stated for them; checked below)
     size = (
-        {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 20, "ny": 16}
+        {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 24, "ny": 20}
         if args.quick
-        else {"variations": 4, "iters": 40, "seeds": 8, "episodes": 200, "nx": 50, "ny": 40}
+        else {"variations": 4, "iters": 40, "seeds": 16, "episodes": 300, "nx": 50, "ny": 40}
     )
-    size.update(nx2=size["nx"] + 10, ny2=size["ny"] + 8)
+    size.update(nx2=size["nx"] + 10, ny2=size["ny"] + 8, sampled=2 if args.quick else 12)
     out_json = Path(args.out) / "bench_sweep.json"
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         root = Path(tmp)
-        (root / "tasks.toml").write_text(TASKS.format(**size))
         spec_path = root / "spec.toml"
         spec_path.write_text(textwrap.dedent(SPEC.format(**size)))
         spec = S.load_sweep_spec(spec_path)
@@ -187,6 +183,7 @@ def main() -> None:
         load_after = _loadavg()
         cells = _cell_seconds(root / "serial")
         nodes = {"one_node": _nodes(root / "one", one), "two_nodes": _nodes(root / "two", two)}
+        cores = {k: _cores(root / k) for k in ("serial", "one", "two")}
         same = _rows(root / "serial") == _rows(root / "one") == _rows(root / "two")
         failed = sum(r["status"] != "done" for r in _rows(root / "serial").values())
     result = {
@@ -202,6 +199,7 @@ def main() -> None:
         "serial_cell_seconds": {"min": min(cells), "median": sorted(cells)[len(cells) // 2]},
         "cells_at_least_10_s": min(cells) >= 10.0,
         "nodes": nodes,
+        "worker_cores": cores,
         "identical_results": same,
         "failed_cells": failed,
         "loadavg_before": load_before,

@@ -816,11 +816,18 @@ def bench_sweep() -> str:
         f"`speedup_2_nodes` {d['speedup_2_nodes']:.2f}, identical results: "
         f"{d['identical_results']}, cells of at least 10 s: {d['cells_at_least_10_s']}. "
         f"The nodes spent {one:.1f} s inside tasks on 1 node and {two:.1f} s on 2 nodes "
-        "together: the same tasks take longer when both cores run one. A 1-CPU Ray node is "
-        "a scheduling count, not a core of its own (nothing pins its processes), so the "
-        "1-node run's cells can also use the second core in part (Ray's own processes, "
-        "JAX's runtime threads); that split was not measured."
+        f"together ({two / one - 1:+.0%}): the same tasks take longer when both cores run "
+        "one, with Ray's own processes and the driver sharing those two cores (the head "
+        "node has no core of its own here). Every worker was pinned to the one core it "
+        f"requested (cores per run: {_cores_text(d.get('worker_cores'))}), so the 1-node "
+        "run's cells could not borrow the idle second core."
     )
+
+
+def _cores_text(cores) -> str:
+    if not cores:
+        return "not recorded"
+    return "; ".join(f"{k} {', '.join(str(list(c)) for c in v)}" for k, v in cores.items())
 
 
 def generality() -> str:

@@ -180,3 +180,95 @@ def check_backend() -> None:
     except RuntimeError as err:
         first = (str(err).strip().splitlines() or [""])[0]
         raise JaxlrlError(f"JAX cannot start: {first[:300]}", field="JAX_PLATFORMS") from None
+
+
+#: ``0`` turns off :func:`claim_cores` (a sweep worker then runs on any core).
+PIN_ENV = "JAXLRL_PIN_CORES"
+#: Open lock files of the cores this process claimed (held until it exits).
+_CLAIMED: list = []
+
+
+def _core_lock_dir():
+    import tempfile
+    from pathlib import Path
+
+    d = Path(tempfile.gettempdir()) / f"jaxlrl-cores-{os.getuid()}"
+    d.mkdir(mode=0o700, exist_ok=True)
+    return d
+
+
+def claim_cores(n: int) -> tuple[int, ...] | None:
+    """Pins this process (every thread it has and will start) to ``n`` cores no other
+    process that called this claims; returns them, or ``None`` where it did not pin.
+
+    A Ray task that requests ``n`` CPUs otherwise runs on every core of the machine: jaxlib
+    sizes its thread pools to the cores a process may use, so a "1-CPU" sweep worker alone
+    on a 2-core machine also keeps part of the second core busy, and beside other workers
+    it competes with them for theirs.
+    Pinned before its first computation, a task uses the CPUs it requested and its pools
+    have that many threads. Claims are ``flock`` s on one file per core in
+    ``$TMPDIR/jaxlrl-cores-<uid>/`` (per machine, so the nodes of a Ray cluster on one host
+    share them), released when the process ends, however it ends.
+
+    Not pinned: ``$JAXLRL_PIN_CORES`` is ``0``, ``n`` is not below the cores this process
+    may use, fewer than ``n`` of them are free, or the platform has no affinity calls.
+    """
+    if _CLAIMED:
+        return tuple(sorted(os.sched_getaffinity(0)))
+    if os.environ.get(PIN_ENV, "1") == "0":
+        return None
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+    if n < 1 or n >= len(allowed):
+        return None
+    held = _lock_cores(allowed, n)
+    if held is None:
+        return None
+    cores = set(held)
+    if not _pin_threads(cores):
+        for f in held.values():
+            f.close()
+        return None
+    _CLAIMED.extend(held.values())
+    return tuple(sorted(cores))
+
+
+def _lock_cores(allowed: list[int], n: int) -> dict | None:
+    """``{core: open lock file}`` of the first ``n`` of ``allowed`` no other process holds,
+    or ``None`` (none taken) when fewer are free."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    lock_dir = _core_lock_dir()
+    held: dict = {}
+    for core in allowed:
+        f = open(lock_dir / f"core{core}", "a")  # noqa: SIM115 - held for the process's life
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        held[core] = f
+        if len(held) == n:
+            return held
+    for f in held.values():
+        f.close()
+    return None
+
+
+def _pin_threads(cores: set[int]) -> bool:
+    """Every thread of this process (those running: Ray's, XLA's) and those it will start
+    on ``cores``; whether that worked."""
+    import contextlib
+
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError):  # a thread that has just ended
+                os.sched_setaffinity(int(tid), cores)
+        os.sched_setaffinity(0, cores)
+    except OSError:
+        return False
+    return True

@@ -10,7 +10,7 @@ Sweep folder layout::
     cells/<id>/            one plan run folder per cell (jaxlrl plan's: summary.json, ...)
     slices/<id>/<k>/       the task slices of a split plan (merged into cells/<id>/)
     status/<id>.json       the cell's outcome: done (its metrics) or failed (its error)
-    attempts.jsonl         one line per attempt started: session, kind, id, node, PID
+    attempts.jsonl         one line per attempt started: session, kind, id, node, PID, cores
     sessions.json          one entry per driver session (started, resumed)
     xla-cache/             JAX's compilation cache, shared by the workers (0700)
     .lock, .jaxlrl-run.json   the driver's lock and the folder's marker (a RunDir's)
@@ -111,6 +111,7 @@ def _log_attempt(out: Path, ctx: dict, kind: str, ident: str) -> None:
         "id": ident,
         "node": ctx.get("node"),
         "pid": os.getpid(),
+        "cores": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
         "t": time.time(),
     }
     fd = os.open(Path(out) / ATTEMPTS_FILE, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -123,13 +124,16 @@ def _log_attempt(out: Path, ctx: dict, kind: str, ident: str) -> None:
 def setup_worker(cpus: int) -> None:
     """Process set-up of a worker before its first computation: ``$JAXLRL_CPUS`` (the CPUs
     the task requested: XLA devices and BLAS threads follow it), the XLA flags
-    (:func:`jaxlrl.runtime.configure`), float64, figures to files."""
+    (:func:`jaxlrl.runtime.configure`), float64, figures to files; the process pinned to
+    ``cpus`` cores no other worker on this machine holds (:func:`jaxlrl.runtime.claim_cores`:
+    a task uses the CPUs it requested, not an idle core beside them)."""
     os.environ.setdefault("JAXLRL_CPUS", str(int(cpus)))
     os.environ.setdefault("MPLBACKEND", "Agg")
     import logging
 
     from jaxlrl import runtime
 
+    runtime.claim_cores(int(cpus))
     runtime.configure()
     logging.getLogger("absl").setLevel(logging.ERROR)
     import jax

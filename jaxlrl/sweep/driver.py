@@ -57,7 +57,8 @@ def import_ray():
 def worker_env(cpus: int, *, xla_cache: str | os.PathLike | None = None) -> dict:
     """Environment of a worker running ``cpus``-CPU tasks: XLA's CPU devices, Eigen, OpenBLAS,
     OpenMP and MKL threads, and ``$JAXLRL_CPUS`` (:func:`jaxlrl.runtime.cpu_cores`) all at
-    ``cpus``; figures to files; ``$JAXLRL_CMU_DIR`` passed on; with ``xla_cache``, JAX's
+    ``cpus``; figures to files; ``$JAXLRL_CMU_DIR`` and ``$JAXLRL_PIN_CORES``
+    (:func:`jaxlrl.runtime.claim_cores`) passed on; with ``xla_cache``, JAX's
     persistent compilation cache in that folder (every worker of the sweep compiles a
     program once for all of them: a cell's learner settings are static arguments of its
     jitted blocks, so each distinct setting is a program of its own)."""
@@ -71,8 +72,9 @@ def worker_env(cpus: int, *, xla_cache: str | os.PathLike | None = None) -> dict
         f"--xla_force_host_platform_device_count={n}",
         "MPLBACKEND": "Agg",
     }
-    if os.environ.get("JAXLRL_CMU_DIR"):
-        env["JAXLRL_CMU_DIR"] = os.environ["JAXLRL_CMU_DIR"]
+    for name in ("JAXLRL_CMU_DIR", "JAXLRL_PIN_CORES"):
+        if os.environ.get(name):
+            env[name] = os.environ[name]
     if xla_cache is not None:
         from jaxlrl.compile_cache import MIN_COMPILE_S
 
