@@ -3,8 +3,9 @@ process, on a 1-node Ray cluster and on a 2-node Ray cluster (one CPU per node, 
 machine: ``ray.cluster_utils.Cluster``). Each cell plans the paper's four boxes and 12 boxes
 sampled on its fit (every second one with an obstacle), 16 seeds, 300 episodes: a study's
 cell, of >= 10 s. Every worker (and the serial process) is pinned to the one core it
-requested (:func:`jaxlrl.runtime.claim_cores`; ``cores`` per attempt in
-``attempts.jsonl``), so a 1-CPU cell uses one CPU in all three runs.
+requested (``$JAXLRL_PIN_CORES=1``, :func:`jaxlrl.runtime.claim_cores`; ``cores`` per
+attempt in ``attempts.jsonl``, ``worker_cores`` here), so a 1-CPU cell uses one CPU in all
+three runs: unpinned, the 1-node run's cells also use part of the idle second core.
 
 ``overhead_fraction`` = (1-node sweep wall − serial wall) / serial wall: what Ray, the
 workers' start-up and the sweep's bookkeeping add to the same cells (goal ≤ 0.10 for cells
@@ -33,6 +34,7 @@ from pathlib import Path
 from _common import RESULTS, parser, write_json
 
 from jaxlrl import sweep as S
+from jaxlrl.runtime import PIN_ENV
 
 #: 2 models x 4 learners x 2 grids = 16 cells on 2 fits.
 SPEC = """\
@@ -163,6 +165,7 @@ def _nodes(out: Path, wall: float) -> dict:
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     args = p.parse_args()
+    os.environ[PIN_ENV] = "1"  # the workers (worker_env passes it on) and the serial run
     # the full size: cells of >= 10 s (the overhead goal is stated for them; checked below)
     size = (
         {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 24, "ny": 20}

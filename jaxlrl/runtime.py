@@ -182,7 +182,7 @@ def check_backend() -> None:
         raise JaxlrlError(f"JAX cannot start: {first[:300]}", field="JAX_PLATFORMS") from None
 
 
-#: ``0`` turns off :func:`claim_cores` (a sweep worker then runs on any core).
+#: ``1`` turns on :func:`claim_cores` in sweep workers (off by default: see there).
 PIN_ENV = "JAXLRL_PIN_CORES"
 #: Open lock files of the cores this process claimed (held until it exits).
 _CLAIMED: list = []
@@ -210,12 +210,18 @@ def claim_cores(n: int) -> tuple[int, ...] | None:
     ``$TMPDIR/jaxlrl-cores-<uid>/`` (per machine, so the nodes of a Ray cluster on one host
     share them), released when the process ends, however it ends.
 
-    Not pinned: ``$JAXLRL_PIN_CORES`` is ``0``, ``n`` is not below the cores this process
+    Off unless ``$JAXLRL_PIN_CORES`` is ``1``: XLA's results depend in their last digits
+    on the size of those pools, so pinned sweep cells would no longer equal the study
+    scripts run in an ordinary process digit for digit (``tests/test_sweep_studies.py``),
+    and on a machine whose nodes fill every core pinning also took the idle moments of one
+    worker from the other (``experiments/bench_sweep.py`` pins; docs/sweep.md).
+
+    Not pinned: ``$JAXLRL_PIN_CORES`` is not ``1``, ``n`` is not below the cores this process
     may use, fewer than ``n`` of them are free, or the platform has no affinity calls.
     """
     if _CLAIMED:
         return tuple(sorted(os.sched_getaffinity(0)))
-    if os.environ.get(PIN_ENV, "1") == "0":
+    if os.environ.get(PIN_ENV, "0") != "1":
         return None
     try:
         allowed = sorted(os.sched_getaffinity(0))

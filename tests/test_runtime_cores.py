@@ -54,7 +54,7 @@ def _end(*procs):
 
 @pytest.mark.skipif(CORES < 2, reason="needs 2 cores to pin one")
 def test_claims_are_distinct_pin_every_thread_and_end_with_the_process(tmp_path):
-    env = {"TMPDIR": str(tmp_path)}
+    env = {"TMPDIR": str(tmp_path), runtime.PIN_ENV: "1"}
     first, second = _start(env), _start(env)
     try:
         (a, masks_a), (b, masks_b) = _report(first), _report(second)
@@ -74,10 +74,17 @@ def test_claims_are_distinct_pin_every_thread_and_end_with_the_process(tmp_path)
     assert got is not None and len(got) == 1
 
 
-def test_no_pinning_when_turned_off_or_all_cores_asked(tmp_path):
-    p = _start({"TMPDIR": str(tmp_path), runtime.PIN_ENV: "0"})
-    got, masks = _report(p)
-    _end(p)
-    assert got is None and masks == [tuple(sorted(os.sched_getaffinity(0)))]
+def test_no_pinning_by_default_or_when_all_cores_are_asked(tmp_path, monkeypatch):
+    for setting in (None, "0"):  # the default, and turned off
+        env = {"TMPDIR": str(tmp_path)}
+        env.update({} if setting is None else {runtime.PIN_ENV: setting})
+        if setting is None:
+            monkeypatch.delenv(runtime.PIN_ENV, raising=False)
+        p = _start(env)
+        got, masks = _report(p)
+        _end(p)
+        assert got is None and masks == [tuple(sorted(os.sched_getaffinity(0)))]
+    monkeypatch.setenv(runtime.PIN_ENV, "1")
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     assert runtime.claim_cores(CORES) is None  # all of them: nothing to pin
     assert runtime.claim_cores(0) is None

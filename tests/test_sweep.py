@@ -222,10 +222,8 @@ def test_sweep_equals_its_cells_run_one_by_one(four, tmp_path):
     runs = S.attempts(out)
     assert sorted(r["kind"] for r in runs) == ["fit"] + ["plan"] * 4  # the fit ran once
     assert len({r["node"] for r in runs}) == 2  # both nodes worked
-    # each 1-CPU worker pinned to a core of its own (jaxlrl.runtime.claim_cores)
-    cores = {r["pid"]: tuple(r["cores"]) for r in runs}
-    assert all(len(c) == 1 for c in cores.values()), cores
-    assert len(set(cores.values())) == len(cores), cores
+    # not pinned by default (jaxlrl.runtime.claim_cores): the cores recorded are this host's
+    assert {tuple(r["cores"]) for r in runs} == {tuple(sorted(os.sched_getaffinity(0)))}
     # the reference: the same cells one after another in one process with a worker's
     # settings (1 CPU), no Ray
     ref = tmp_path / "serial"

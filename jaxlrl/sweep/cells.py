@@ -124,9 +124,10 @@ def _log_attempt(out: Path, ctx: dict, kind: str, ident: str) -> None:
 def setup_worker(cpus: int) -> None:
     """Process set-up of a worker before its first computation: ``$JAXLRL_CPUS`` (the CPUs
     the task requested: XLA devices and BLAS threads follow it), the XLA flags
-    (:func:`jaxlrl.runtime.configure`), float64, figures to files; the process pinned to
-    ``cpus`` cores no other worker on this machine holds (:func:`jaxlrl.runtime.claim_cores`:
-    a task uses the CPUs it requested, not an idle core beside them)."""
+    (:func:`jaxlrl.runtime.configure`), float64, figures to files; with
+    ``$JAXLRL_PIN_CORES=1``, the process pinned to ``cpus`` cores no other worker on this
+    machine holds (:func:`jaxlrl.runtime.claim_cores`: a task then uses the CPUs it
+    requested, not an idle core beside them)."""
     os.environ.setdefault("JAXLRL_CPUS", str(int(cpus)))
     os.environ.setdefault("MPLBACKEND", "Agg")
     import logging
