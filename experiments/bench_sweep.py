@@ -16,8 +16,9 @@ imports, scheduling gaps, the idle tail). The three runs' results are compared c
 (``identical_results``). The machine's load average is recorded before and after: timings on
 a shared machine are contended.
 
-Run: ``python experiments/bench_sweep.py [--quick]``; writes
-``experiments/results/bench_sweep.json``.
+Run: ``python experiments/bench_sweep.py [--quick] [--unpinned]``; writes
+``experiments/results/bench_sweep.json`` (``--unpinned``: the workers on any core, the
+sweep's default, into ``bench_sweep_unpinned.json``).
 """
 
 from __future__ import annotations
@@ -164,8 +165,14 @@ def _nodes(out: Path, wall: float) -> dict:
 
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
+    p.add_argument(
+        "--unpinned",
+        action="store_true",
+        help="workers on any core (the sweep's default) -> bench_sweep_unpinned.json",
+    )
     args = p.parse_args()
-    os.environ[PIN_ENV] = "1"  # the workers (worker_env passes it on) and the serial run
+    # pinned: the workers (worker_env passes it on) and the serial run
+    os.environ[PIN_ENV] = "0" if args.unpinned else "1"
     # the full size: cells of >= 10 s (the overhead goal is stated for them; checked below)
     size = (
         {"variations": 2, "iters": 10, "seeds": 4, "episodes": 50, "nx": 24, "ny": 20}
@@ -173,7 +180,8 @@ def main() -> None:
         else {"variations": 4, "iters": 40, "seeds": 16, "episodes": 300, "nx": 50, "ny": 40}
     )
     size.update(nx2=size["nx"] + 10, ny2=size["ny"] + 8, sampled=2 if args.quick else 12)
-    out_json = Path(args.out) / "bench_sweep.json"
+    name = "bench_sweep_unpinned.json" if args.unpinned else "bench_sweep.json"
+    out_json = Path(args.out) / name
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         root = Path(tmp)
         spec_path = root / "spec.toml"
@@ -203,6 +211,7 @@ def main() -> None:
         "cells_at_least_10_s": min(cells) >= 10.0,
         "nodes": nodes,
         "worker_cores": cores,
+        "pinned": not args.unpinned,
         "identical_results": same,
         "failed_cells": failed,
         "loadavg_before": load_before,
@@ -213,7 +222,7 @@ def main() -> None:
         "contended: read them with the load averages.",
     }
     print(json.dumps(result, indent=2))
-    write_json(out_json if args.out else RESULTS / "bench_sweep.json", result)
+    write_json(out_json if args.out else RESULTS / name, result)
 
 
 if __name__ == "__main__":

@@ -804,23 +804,32 @@ def bench_demo() -> str:
 
 
 def bench_sweep() -> str:
-    """docs/sweep.md's benchmark numbers, from ``bench_sweep.json``."""
+    """docs/sweep.md's benchmark numbers, from ``bench_sweep.json`` (workers pinned) and
+    ``bench_sweep_unpinned.json`` (the default)."""
     d = load("bench_sweep")
     per = d["nodes"]
     one = sum(n["busy_s"] for n in per["one_node"].values())
     two = sum(n["busy_s"] for n in per["two_nodes"].values())
+    u = load("bench_sweep_unpinned")
     return (
-        f"Last run ({d['cells']} cells on {d['fits']} fits, {d['cpu_cores']} cores): serial "
-        f"{d['serial_wall_s']:.1f} s, 1 node {d['one_node_wall_s']:.1f} s, 2 nodes "
-        f"{d['two_nodes_wall_s']:.1f} s; `overhead_fraction` {d['overhead_fraction']:.3f}, "
-        f"`speedup_2_nodes` {d['speedup_2_nodes']:.2f}, identical results: "
-        f"{d['identical_results']}, cells of at least 10 s: {d['cells_at_least_10_s']}. "
+        f"Last run ({d['cells']} cells on {d['fits']} fits, {d['cpu_cores']} cores, workers "
+        f"pinned): serial {d['serial_wall_s']:.1f} s, 1 node {d['one_node_wall_s']:.1f} s, "
+        f"2 nodes {d['two_nodes_wall_s']:.1f} s; `overhead_fraction` "
+        f"{d['overhead_fraction']:.3f}, `speedup_2_nodes` {d['speedup_2_nodes']:.2f}, "
+        f"identical results: {d['identical_results']}, cells of at least 10 s: "
+        f"{d['cells_at_least_10_s']}. "
         f"The nodes spent {one:.1f} s inside tasks on 1 node and {two:.1f} s on 2 nodes "
         f"together ({two / one - 1:+.0%}): the same tasks take longer when both cores run "
         "one, with Ray's own processes and the driver sharing those two cores (the head "
-        "node has no core of its own here). Every worker was pinned to the one core it "
-        f"requested (cores per run: {_cores_text(d.get('worker_cores'))}), so the 1-node "
-        "run's cells could not borrow the idle second core."
+        "node has no core of its own here). Cores per run: "
+        f"{_cores_text(d.get('worker_cores'))}. Unpinned (`--unpinned`, the default; cores "
+        f"per run: {_cores_text(u.get('worker_cores'))}): serial {u['serial_wall_s']:.1f} s, "
+        f"1 node {u['one_node_wall_s']:.1f} s "
+        f"({u['one_node_wall_s'] / d['one_node_wall_s'] - 1:+.0%} against pinned), 2 nodes "
+        f"{u['two_nodes_wall_s']:.1f} s "
+        f"({u['two_nodes_wall_s'] / d['two_nodes_wall_s'] - 1:+.0%}), "
+        f"`overhead_fraction` {u['overhead_fraction']:.3f}, `speedup_2_nodes` "
+        f"{u['speedup_2_nodes']:.2f}."
     )
 
 
@@ -828,6 +837,34 @@ def _cores_text(cores) -> str:
     if not cores:
         return "not recorded"
     return "; ".join(f"{k} {', '.join(str(list(c)) for c in v)}" for k, v in cores.items())
+
+
+def grid_steps() -> str:
+    """docs/generality.md's table of one grid move in frame steps, from ``grid_steps.json``."""
+    d = load("grid_steps")
+    caps = {n: c for n, c in d["captures"].items() if "grids" in c}
+    shapes = ["×".join(map(str, g["shape"])) for g in next(iter(caps.values()))["grids"]]
+    head = "| capture | " + " | ".join(f"{s}: median move, limited" for s in shapes) + " |"
+    rows = [head, "|---|" + "---|" * len(shapes)]
+    for n, c in caps.items():
+        cells = [
+            f"{g['median_confident_move']:.2f}, {g['limited_confident']:.0%}" for g in c["grids"]
+        ]
+        rows.append(f"| {n} | " + " | ".join(cells) + " |")
+    worst = max(caps, key=lambda n: caps[n]["grids"][0]["median_confident_move"])
+    w = caps[worst]["grids"]
+    return (
+        "\n".join(rows)
+        + f"\n\nMedian pose change of one move between confident grid states, in the data's "
+        f"median frame steps, and the share of those moves longer than the move limit "
+        f"({d['max_move_step']:g} frame steps: the moves it turns into stays), after a "
+        f"{d['fit_iters']}-iteration GPDM. {worst}: {w[0]['median_confident_move']:.2f} "
+        f"frame steps on the default grid and still {w[-1]['median_confident_move']:.2f} "
+        f"on the {shapes[-1]} grid, where the limit still stops "
+        f"{w[-1]['limited_confident']:.0%} of its confident moves: a finer grid alone does "
+        "not rescue a capture sampled more densely in time, because the limit's unit (the "
+        "median frame step) shrinks as the same motion is sampled more densely."
+    )
 
 
 def generality() -> str:
@@ -932,6 +969,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_sweep": bench_sweep,
     "bench_demo": bench_demo,
     "directness": directness,
+    "grid_steps": grid_steps,
 }
 
 
