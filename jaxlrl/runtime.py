@@ -212,9 +212,8 @@ def claim_cores(n: int) -> tuple[int, ...] | None:
 
     Off unless ``$JAXLRL_PIN_CORES`` is ``1``: XLA's results depend in their last digits
     on the size of those pools, so pinned sweep cells would no longer equal the study
-    scripts run in an ordinary process digit for digit (``tests/test_sweep_studies.py``),
-    and on a machine whose nodes fill every core pinning also took the idle moments of one
-    worker from the other (``experiments/bench_sweep.py`` pins; docs/sweep.md).
+    scripts run in an ordinary process digit for digit (``tests/test_sweep_studies.py``).
+    ``experiments/bench_sweep.py`` measures both ways (docs/sweep.md).
 
     Not pinned: ``$JAXLRL_PIN_CORES`` is not ``1``, ``n`` is not below the cores this process
     may use, fewer than ``n`` of them are free, or the platform has no affinity calls.
