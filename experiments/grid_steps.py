@@ -30,12 +30,11 @@ from generality import FIT_ITERS, captures, work_dir  # noqa: E402
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl import rl  # noqa: E402
 from jaxlrl.pipeline.config import (  # noqa: E402
-    CONFIDENT_QUANTILE,
     DEFAULT_GRID_SHAPE,
     DEFAULT_MAX_MOVE_STEP,
 )
 from jaxlrl.pipeline.metrics import data_kinematics, move_steps  # noqa: E402
-from jaxlrl.pipeline.space import confidence_reference  # noqa: E402
+from jaxlrl.pipeline.space import confidence_bound  # noqa: E402
 
 #: Grid shapes measured: the default and 1.5x, 2x finer.
 FACTORS = (1.0, 1.5, 2.0)
@@ -45,8 +44,7 @@ def shape_row(model, ds, kin, shape: tuple[int, int]) -> dict:
     grid = P.build_grid(model, ds, P.PlanConfig(fit_iters=FIT_ITERS, grid_shape=shape))
     nxt = np.asarray(rl.mdp_from_latent_grid(grid).next_state)
     steps = move_steps(grid.joints, nxt) / kin.step
-    ref = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
-    conf = np.asarray(grid.variance) <= ref
+    conf = np.asarray(grid.variance) <= confidence_bound(grid, model.x)
     moves = nxt != np.arange(nxt.shape[0])[:, None]
     both = moves & conf[:, None] & conf[nxt]
     return {

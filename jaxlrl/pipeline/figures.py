@@ -26,12 +26,11 @@ from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, predict
 from jaxlrl.motion import Dataset, effector_index, fk_numpy
-from jaxlrl.pipeline.config import CONFIDENT_QUANTILE
 from jaxlrl.pipeline.coords import PAPER_READING, Reading, to_reading
 from jaxlrl.pipeline.plan import PlanResult
 from jaxlrl.pipeline.punch import PunchFrames
 from jaxlrl.pipeline.rundir import RunDir
-from jaxlrl.pipeline.space import LatentGrid, confidence_reference, grid_state
+from jaxlrl.pipeline.space import LatentGrid, confidence_bound, grid_state
 from jaxlrl.viz import latent as vlat
 from jaxlrl.viz import motion as vmot
 from jaxlrl.viz import plan as vplan
@@ -152,12 +151,6 @@ def write_latent_map(
     return str(path)
 
 
-def _confident_below(model: LatentModel, grid: LatentGrid) -> float:
-    """The planner's confidence bound: the :data:`CONFIDENT_QUANTILE` of the grid variance at
-    the training data (:func:`~jaxlrl.pipeline.space.confidence_reference`)."""
-    return float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
-
-
 def _in_reading(joints: np.ndarray, reading: Reading, unit: float) -> np.ndarray:
     """``[N, J, 3]`` body-frame joints (data units) in a reading."""
     joints = np.asarray(joints, np.float64)
@@ -178,7 +171,7 @@ def reach_stats(
     unit = dataset.skeleton.length_unit
     eff = effector_index(dataset.skeleton, "left_fist")
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
-    confident = np.asarray(grid.variance) <= _confident_below(model, grid)
+    confident = np.asarray(grid.variance) <= confidence_bound(grid, model.x)
     data = data_fist(dataset, reading, data_joints)
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     past = fist[:, 2] > FIG6_THRESHOLD
@@ -218,7 +211,7 @@ def fig6_figure(
     nx, ny = (len(a) for a in grid.axes)
     fist = _in_reading(np.asarray(grid.joints), reading, unit)[:, eff]
     var = np.asarray(grid.variance)
-    keep = (var <= _confident_below(model, grid)) & (fist[:, 2] > FIG6_THRESHOLD)
+    keep = (var <= confidence_bound(grid, model.x)) & (fist[:, 2] > FIG6_THRESHOLD)
     data = data_fist(dataset, reading, data_joints)
     ends = _data_end_points(data, np.asarray(dataset.seq_starts))
     boxes = []
@@ -275,7 +268,7 @@ def spread_states(joints: np.ndarray, candidates: np.ndarray, start: int, k: int
 
 def _fig5_states(grid: LatentGrid, model: LatentModel, start: int, k: int) -> np.ndarray:
     """:func:`spread_states` over the confident grid states, ordered by latent x₁."""
-    conf = np.flatnonzero(np.asarray(grid.variance) <= _confident_below(model, grid))
+    conf = np.flatnonzero(np.asarray(grid.variance) <= confidence_bound(grid, model.x))
     if conf.size == 0:
         conf = np.argsort(np.asarray(grid.variance))[: max(k, 1)]
     chosen = spread_states(np.asarray(grid.joints), conf, start, k)

@@ -19,6 +19,7 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel, grid_points, predict
 from jaxlrl.motion import Dataset, Skeleton, effector_index, fk
 from jaxlrl.pipeline.config import (
+    CONFIDENT_QUANTILE,
     DEFAULT_GRID_CELLS_PER_STEP,
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
@@ -30,6 +31,7 @@ from jaxlrl.pipeline.config import (
 __all__ = [
     "LatentGrid",
     "build_grid",
+    "confidence_bound",
     "confidence_reference",
     "data_grid_shape",
     "grid_shape_rule",
@@ -161,6 +163,12 @@ def confidence_reference(grid: LatentGrid, latents: jax.typing.ArrayLike) -> np.
         d = ((x[i : i + 1024, None, :] - pts[None]) ** 2).sum(-1)
         nearest[i : i + 1024] = d.argmin(axis=1)
     return np.sort(np.asarray(grid.variance, np.float64)[nearest])
+
+
+def confidence_bound(grid: LatentGrid, latents: jax.typing.ArrayLike) -> float:
+    """The planner's confidence bound: the :data:`~jaxlrl.pipeline.config.CONFIDENT_QUANTILE`
+    of :func:`confidence_reference` (a grid state is confident at or below it)."""
+    return float(np.quantile(confidence_reference(grid, latents), CONFIDENT_QUANTILE))
 
 
 def grid_shape_rule(

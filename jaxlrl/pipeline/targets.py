@@ -21,10 +21,10 @@ from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel
 from jaxlrl.motion import Dataset
-from jaxlrl.pipeline.config import CONFIDENT_QUANTILE, PlanConfig, paper_task_file
+from jaxlrl.pipeline.config import PlanConfig, paper_task_file
 from jaxlrl.pipeline.metrics import DataKinematics
 from jaxlrl.pipeline.plan import prepare_tasks
-from jaxlrl.pipeline.space import LatentGrid, confidence_reference
+from jaxlrl.pipeline.space import LatentGrid, confidence_bound
 
 __all__ = ["PAPER_BOX_SIZE", "obstacle_flags", "reachable_pool", "sample_tasks"]
 
@@ -58,7 +58,7 @@ def reachable_pool(
     one = dataclasses.replace(tf, tasks=tf.tasks[:1], starts=tf.starts[:1])
     prep = prepare_tasks(model, dataset, grid, one, cfg, kinematics=kinematics)
     start = int(prep.starts[0])
-    ref = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
+    ref = confidence_bound(grid, model.x)
     dist = np.asarray(rl.move_counts(prep.mdp.next_state, start))
     pool = np.flatnonzero((dist > 0) & (np.asarray(grid.variance) <= ref))
     return pool, np.asarray(prep.mdp.effector), start
