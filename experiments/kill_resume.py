@@ -111,7 +111,17 @@ class Child:
 
 
 def _steps(d: Path) -> list[int]:
-    return sorted(int(p.name) for p in d.iterdir() if p.name.isdigit()) if d.is_dir() else []
+    """The complete steps in ``d``: numbered folders holding their manifest. A kill between
+    orbax's commit (the folder renamed into place) and the manifest leaves a numbered folder
+    that is not a step (``checkpoint.all_steps``); counting it made the damage check pick a
+    folder the library does not list, whose error then named only the checkpoint folder."""
+    from jaxlrl.checkpoint import MANIFEST_FILE
+
+    if not d.is_dir():
+        return []
+    return sorted(
+        int(p.name) for p in d.iterdir() if p.name.isdigit() and (p / MANIFEST_FILE).exists()
+    )
 
 
 def _tmp_dirs(d: Path) -> list[str]:
