@@ -6,6 +6,9 @@ offset; the same boxes for every latent space): the greedy path on the latent va
 map, steps and return per episode (mean ± std over seeds), success rate, episodes to
 convergence, path length, novelty of the terminal pose and whether (a)'s solution differs
 from (b)'s; a stick-figure GIF of each best punch with its boxes; AMC and BVH exports.
+Every latent space is planned with the same move limit as given (``move_limit_rule =
+"fixed"``); each model's row records the limit the planner's default rule would choose on it
+(``connected_move_limit``).
 
 Run: ``python experiments/exp2_punching.py [--data cmu] [--quick]``; writes
 ``experiments/results/exp2_<data>.json``, ``exp2_<data>_*.png`` and the GPDM run folder
@@ -32,6 +35,7 @@ from jaxlrl.errors import JaxlrlError  # noqa: E402
 from jaxlrl.pipeline.config import PAPER_READING_NOTE  # noqa: E402
 from jaxlrl.pipeline.fitting import info_dict, save_model  # noqa: E402
 from jaxlrl.pipeline.metrics import joint_step, path_smoothness  # noqa: E402
+from jaxlrl.pipeline.plan import planned_move_limit  # noqa: E402
 from jaxlrl.pipeline.runs import write_run  # noqa: E402
 
 
@@ -53,6 +57,8 @@ def _results_header(args, seeds, task_file, cfg):
         **task_file.reading.to_dict(),
         "offset_note": PAPER_READING_NOTE,
         "fit_iters": cfg.fit_iters,
+        "max_move_step": cfg.max_move_step,
+        "move_limit_rule": cfg.move_limit_rule,
         "seeds": seeds,
         "tasks": task_file.to_dict()["task"],
         "models": {},
@@ -79,12 +85,17 @@ def _plan_with(kind, args, out, cfg, ds, task_file, ref_step):
     model, info = P.fit_latent(ds, c)
     fit_s = time.perf_counter() - t0
     grid = P.build_grid(model, ds, c)
+    # what the planner's own rule would plan with here (the ablation plans with the same
+    # fixed limit on every latent space)
+    rule = dataclasses.replace(c, move_limit_rule="connected")
+    connected = planned_move_limit(model, ds, grid, rule)
     try:
         result = P.plan(model, ds, grid, task_file, c)
     except JaxlrlError as err:  # e.g. a box this latent space cannot reach: report it
         print(f"== {kind}: {err}")
-        return {"error": str(err), "fit_s": fit_s}
+        return {"error": str(err), "fit_s": fit_s, "connected_move_limit": connected}
     summary = result.summary()
+    summary["connected_move_limit"] = connected
     for row, o in zip(summary["tasks"], result.outcomes):
         row.update(path_smoothness(o.joints, ref_step))
     summary.update(
@@ -130,7 +141,9 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     seeds = 8 if args.quick else args.seeds
     learner = {"episodes": 100} if args.quick else {}
-    cfg = plan_config(args, seeds=seeds, learner=learner)
+    # the ablation compares latent spaces under one move limit (2 frame steps as given, not
+    # raised where it splits a space's confident region: that split is what it measures)
+    cfg = plan_config(args, seeds=seeds, learner=learner, move_limit_rule="fixed")
     if cfg.fit_iters is None:
         cfg = dataclasses.replace(cfg, fit_iters=FIT_ITERS)
     ds = P.load_dataset(cfg)

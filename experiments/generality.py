@@ -46,6 +46,7 @@ from jaxlrl.errors import JaxlrlError  # noqa: E402
 from jaxlrl.pipeline.config import (  # noqa: E402
     DEFAULT_GRID_SHAPE,
     DEFAULT_MAX_MOVE_STEP,
+    DEFAULT_MOVE_LIMIT_RULE,
     PAPER_TASKS,
     learner_config,
     reward_config,
@@ -160,6 +161,7 @@ def capture_row(name, build, *, iters, sampled, seeds, learner=None) -> dict:
         "load_warnings": sorted({_portable(str(w.message))[:200] for w in caught}),
         "sample_error": sample_error,
         "limited_moves": summary["limited_moves"],
+        "move_limit": summary["move_limit"],
         "frames": int(ds.Y.shape[0]),
         "sequences": int(ds.n_sequences),
         "fit_iters": iters,
@@ -222,6 +224,7 @@ def _header(seeds: int, quick: bool) -> dict:
             "reward": reward_config().to_dict(),
             "grid_shape": list(DEFAULT_GRID_SHAPE),
             "max_move_step": DEFAULT_MAX_MOVE_STEP,
+            "move_limit_rule": DEFAULT_MOVE_LIMIT_RULE,
         },
         "seeds": seeds,
         "quick": bool(quick),
@@ -243,7 +246,7 @@ def same_defaults(old: dict | None, new: dict) -> bool:
         )
     except (KeyError, TypeError, JaxlrlError):
         return False
-    rest = ("grid_shape", "max_move_step")
+    rest = ("grid_shape", "max_move_step", "move_limit_rule")
     return configs and all(old.get(k) == new.get(k) for k in rest)
 
 
@@ -289,6 +292,7 @@ def main():
             seeds=seeds,
         )
         out["captures"][name] = {"what": what, **row}
+        out["captures"] = {n: out["captures"][n] for n in caps if n in out["captures"]}
         print(name, out["captures"][name]["summary"], flush=True)
         write_json(path, out)  # what is done so far survives an interruption
     load = Path("/proc/loadavg")

@@ -256,7 +256,26 @@ def exp2_claims() -> str:
         f"{_span([t['path_variance_quantile'] for t in syn['gplvm']['tasks']], '{:.2f}')}: "
         f"{_count_status(syn['gplvm']['tasks'], 'no_confident_route')} of its "
         f"{len(syn['gplvm']['tasks'])} tasks have no confident route "
-        f"(status `no_confident_route`)."
+        f"(status `no_confident_route`).{_ablation_limits()}"
+    )
+
+
+def _ablation_limits() -> str:
+    """The move limit the ablation plans every latent space with, and what the planner's
+    default rule would choose on each (``connected_move_limit`` of the exp2 JSON)."""
+    parts, fixed = [], None
+    for data, label in (("synthetic", "the embedded data"), ("cmu", "CMU")):
+        d = load(f"exp2_{data}")
+        fixed = d.get("max_move_step", fixed)
+        got = {k: m.get("connected_move_limit") for k, m in d["models"].items()}
+        if d.get("move_limit_rule") != "fixed" or None in got.values():
+            return ""
+        parts.append(f"{label}: " + ", ".join(f"{k} {v:.2f}" for k, v in got.items()))
+    return (
+        f" Every latent space is planned with the same move limit, {fixed:g} frame steps as "
+        'given (`move_limit_rule = "fixed"`); the planner\'s default rule, which raises the '
+        "limit where it leaves no piece of the confident region with half of it, would plan "
+        f"with ({'; '.join(parts)}) frame steps."
     )
 
 
@@ -759,14 +778,16 @@ def bvh_rerig_plan() -> str:
 def generality_table(results: dict) -> str:
     """A markdown table of every capture's ``summary`` in ``generality.json``."""
     head = (
-        "| capture | tasks | solved / unreachable / not_settled / no_confident_route | "
+        "| capture | tasks | move limit (frame steps) | "
+        "solved / unreachable / not_settled / no_confident_route | "
         "success ≥ 0.95 | return ÷ opt ≥ 0.99 | settled ep. (median p95) | episodes run | "
         "directness (median, no obstacle) | no retraction | fit s | plan s |"
     )
-    lines = [head, "|" + "---|" * 11]
+    lines = [head, "|" + "---|" * 12]
+    asked = results.get("defaults", {}).get("max_move_step")
     for name, c in results["captures"].items():
         if "summary" not in c:
-            lines.append(f"| {name} | skipped: {c.get('skipped', '')} |" + " |" * 9)
+            lines.append(f"| {name} | skipped: {c.get('skipped', '')} |" + " |" * 10)
             continue
         m = c["summary"]
         k = m["status_counts"]
@@ -777,8 +798,12 @@ def generality_table(results: dict) -> str:
         def num(x, f=".2f"):
             return "-" if x is None else format(x, f)
 
+        limit = c.get("move_limit", asked)
+        raised = limit is not None and asked is not None and limit > asked
+        limit_cell = "none" if limit is None else f"{limit:.2f}{' (raised)' if raised else ''}"
         lines.append(
-            f"| {name} | {m['tasks']} | {k['solved']} / {k['unreachable']} / {k['not_settled']}"
+            f"| {name} | {m['tasks']} | {limit_cell} | "
+            f"{k['solved']} / {k['unreachable']} / {k['not_settled']}"
             f" / {k['no_confident_route']} | {pct(m['success_ge_0.95'])} | "
             f"{pct(m['return_ratio_ge_0.99'])} | {num(m['settled_episode_p95_median'], '.0f')} | "
             f"{m['episodes_run']} | {num(m['directness_median_no_obstacle'])} | "

@@ -1,5 +1,6 @@
 """The move limit: grid moves longer than a pose step are stays (``rl.limit_moves``,
-``PlanConfig.max_move_step``, ``--max-move-step``)."""
+``PlanConfig.max_move_step``, ``--max-move-step``), raised where it would split the
+confident region (``rl.connected_move_limit``, ``PlanConfig.move_limit_rule``)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from jaxlrl import motion, rl
 from jaxlrl import pipeline as P
 from jaxlrl.commands._common import move_limit
 from jaxlrl.errors import JaxlrlError
-from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP
+from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP, MOVE_LIMIT_KEEP
 from jaxlrl.pipeline.metrics import joint_step, move_steps
 from jaxlrl.pipeline.plan import prepare_tasks
 from jaxlrl.pipeline.taskfile import parse_task_dict
@@ -95,7 +96,7 @@ def test_planned_paths_keep_every_move_within_the_limit(fitted):
     limit = max(float(opt.max_pose_step), 1e-6)
     steps = move_steps(grid.joints, free.mdp.next_state) / step
     assert np.any(steps > limit)  # the limit bites somewhere
-    limited_cfg = dataclasses.replace(cfg, max_move_step=limit)
+    limited_cfg = dataclasses.replace(cfg, max_move_step=limit, move_limit_rule="fixed")
     prep = prepare_tasks(model, ds, grid, tf, limited_cfg)
     nxt = np.asarray(prep.mdp.next_state)
     moved = nxt != np.arange(nxt.shape[0])[:, None]
@@ -129,3 +130,132 @@ def test_cli_flag_parses_numbers_and_none():
     for bad in ("0", "-2", "nan", "inf", "x"):
         with pytest.raises(argparse.ArgumentTypeError, match="frame steps"):
             move_limit(bad)
+
+
+def _symmetric_costs(nxt: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``[S, A]`` move costs from a symmetric ``[S, S]`` table (the same both ways)."""
+    sym = np.maximum(table, table.T)
+    return sym[np.arange(nxt.shape[0])[:, None], nxt]
+
+
+def _largest_piece(nxt: np.ndarray, nodes: np.ndarray) -> int:
+    """Largest connected set of ``nodes`` (moves between nodes only), by breadth-first
+    search from every node (``rl.move_counts``): the reference for the union-find sweep."""
+    best, seen = 0, np.zeros(nxt.shape[0], bool)
+    for s in np.flatnonzero(nodes):
+        if seen[s]:
+            continue
+        piece = np.asarray(rl.move_counts(nxt, int(s), allowed=nodes)) >= 0
+        piece &= nodes
+        seen |= piece
+        best = max(best, int(piece.sum()))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_connected_limit_against_breadth_first_search(seed):
+    """On random symmetric costs over a 7 x 5 grid with a random node set, the limit is the
+    smallest one (>= the floor) at which breadth-first search finds a piece holding half of
+    the unlimited largest piece."""
+    rng = np.random.default_rng(seed)
+    mdp = rl.make_grid_mdp((7, 5), np.ones(35), np.zeros((35, 3)))
+    nxt = np.asarray(mdp.next_state)
+    cost = _symmetric_costs(nxt, rng.exponential(1.0, (35, 35)))
+    nodes = rng.random(35) < 0.8
+    floor = float(np.quantile(cost, 0.2))
+    got = rl.connected_move_limit(nxt, cost, nodes, floor, MOVE_LIMIT_KEEP)
+    full = _largest_piece(nxt, nodes)
+
+    def piece_at(limit):
+        return _largest_piece(np.asarray(rl.limit_moves(mdp, cost, limit).next_state), nodes)
+
+    want = next(
+        c for c in [floor, *np.unique(cost[cost > floor])] if piece_at(c) >= MOVE_LIMIT_KEEP * full
+    )
+    assert got == pytest.approx(want)
+    assert piece_at(got) >= MOVE_LIMIT_KEEP * full
+
+
+def test_connected_limit_keeps_the_floor_past_isolated_jumps_and_raises_it_otherwise():
+    """A 9 x 1 strip whose moves cost 1, except 10 between states 2|3 (and 5|6 in the
+    second case): one jump leaves a piece of 6 of 9 (the floor stands); two jumps leave
+    pieces of 3 (the limit becomes 10). Every move costing 3 (a densely sampled capture):
+    the limit becomes 3. Non-nodes are not counted."""
+    mdp = rl.make_grid_mdp((9, 1), np.ones(9), np.zeros((9, 3)))
+    nxt = np.asarray(mdp.next_state)
+    nodes = np.ones(9, bool)
+
+    def strip(jumps, base=1.0):
+        t = np.full((9, 9), base)
+        for j in jumps:
+            t[j, j + 1] = t[j + 1, j] = 10.0
+        return _symmetric_costs(nxt, t)
+
+    assert rl.connected_move_limit(nxt, strip([2]), nodes, 2.0) == 2.0
+    assert rl.connected_move_limit(nxt, strip([2, 5]), nodes, 2.0) == 10.0
+    assert rl.connected_move_limit(nxt, strip([], base=3.0), nodes, 2.0) == 3.0
+    assert rl.connected_move_limit(nxt, strip([2, 5]), nodes, 2.0, keep=1 / 3) == 2.0
+    # states 0-2 are not nodes: the pieces are 3 | 3, each half of the 6 nodes
+    assert rl.connected_move_limit(nxt, strip([2, 5]), np.arange(9) > 2, 2.0) == 2.0
+    assert rl.connected_move_limit(nxt, strip([2]), np.zeros(9, bool), 2.0) == 2.0
+    cost = strip([2])
+    for kwargs, field in (
+        ({"floor": 0.0}, "floor"),
+        ({"floor": float("inf")}, "floor"),
+        ({"floor": 2.0, "keep": 0.0}, "keep"),
+        ({"floor": 2.0, "keep": 1.5}, "keep"),
+    ):
+        with pytest.raises(JaxlrlError, match=field):
+            rl.connected_move_limit(nxt, cost, nodes, **kwargs)
+    with pytest.raises(JaxlrlError, match="move_cost"):
+        rl.connected_move_limit(nxt, cost[:, :3], nodes, 2.0)
+    with pytest.raises(JaxlrlError, match="move_cost"):
+        rl.connected_move_limit(nxt, -cost, nodes, 2.0)
+
+
+def test_connected_rule_raises_a_limit_that_shatters_the_plan(fitted):
+    """A limit far below one move (0.05 frame steps) as given ("fixed") makes nearly every
+    move a stay; the default rule raises it to where the confident region holds together,
+    plans with it, and says so in summary.json and the report's choices."""
+    cfg, ds, model, grid = fitted
+    tf = _far_task(grid)
+    tiny = dataclasses.replace(cfg, max_move_step=0.05)
+    assert tiny.move_limit_rule == "connected"
+    raised = prepare_tasks(model, ds, grid, tf, tiny)
+    free = np.asarray(rl.mdp_from_latent_grid(grid).next_state)
+    moves = free != np.arange(free.shape[0])[:, None]
+    all_steps = move_steps(grid.joints, free) / raised.kinematics.step
+    assert np.mean(all_steps[moves] > 0.05) > 0.95  # the limit as given: hardly a move left
+    with pytest.raises(JaxlrlError, match="no move leaves the start"):
+        prepare_tasks(model, ds, grid, tf, dataclasses.replace(tiny, move_limit_rule="fixed"))
+    assert raised.move_limit > 0.05
+    assert raised.limited_moves == pytest.approx(np.mean(all_steps[moves] > raised.move_limit))
+    nxt = np.asarray(raised.mdp.next_state)
+    moved = nxt != np.arange(nxt.shape[0])[:, None]
+    steps = move_steps(grid.joints, nxt) / raised.kinematics.step
+    assert np.all(steps[moved] <= raised.move_limit * (1 + 1e-12))
+    summary = P.plan(model, ds, grid, tf, tiny).summary()
+    assert summary["move_limit"] == pytest.approx(raised.move_limit)
+    from jaxlrl.pipeline.report import _move_limit_text
+
+    text = _move_limit_text(dataclasses.replace(tiny).to_dict(), summary)
+    assert "raised" in text and "0.05 asked" in text
+
+
+def test_move_limit_rule_in_config_flags_and_older_files():
+    assert P.PlanConfig().move_limit_rule == "connected"
+    d = json.loads(json.dumps(P.PlanConfig().to_dict()))
+    assert P.PlanConfig.from_dict(d).move_limit_rule == "connected"
+    d.pop("move_limit_rule")
+    assert P.PlanConfig.from_dict(d).move_limit_rule == "fixed"  # as older runs planned
+    with pytest.raises(JaxlrlError, match="move_limit_rule"):
+        P.PlanConfig(move_limit_rule="auto")
+    from jaxlrl.commands._common import add_move_limit_flag, run_config
+
+    p = argparse.ArgumentParser()
+    add_move_limit_flag(p)
+    args = p.parse_args(["--move-limit-rule", "fixed"])
+    cfg, _ = run_config(args, P.paper_task_file())
+    assert cfg.move_limit_rule == "fixed"
+    with pytest.raises(SystemExit):
+        p.parse_args(["--move-limit-rule", "auto"])

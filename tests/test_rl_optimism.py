@@ -126,3 +126,27 @@ def test_reach_bound_learners_find_the_optimum_where_constant_optimism_does_not(
     assert learner_config().q_init_rule == "reach_bound"
     assert within["old"] < 0.8  # the former rule's learners settle short of the optimum
     assert within["new"] == 1.0
+
+
+def test_greedy_learners_never_value_a_move_below_its_optimum():
+    """From the reach bound (>= Q*), greedy one-step backups keep every value >= Q*
+    (Q(s, a) <- r + γ max Q(s') >= r + γ max Q*(s') = Q*(s, a)), so no learner gives up on
+    a move worth taking: the planner's ε = 0. The former default's ε-exploration (0.02,
+    × 0.9 per episode) backs an exploratory move's value up on-policy and leaves values
+    below Q* (by up to a third of the target reward here), where a greedy learner never
+    looks again (the positive control). Values are float32: 1e-5 of slack."""
+    from jaxlrl.pipeline.config import learner_config
+
+    mdp, st, starts = _barrier()
+    q_star = np.asarray(rl.value_iteration(mdp, st, 0.99).q)[0]
+    assert learner_config().epsilon == 0.0
+    below = {}
+    for name, over in (("greedy", {}), ("former", {"epsilon": 0.02, "epsilon_decay": 0.9})):
+        cfg = learner_config({**over, "episodes": 300, "budget": "fixed"})
+        res = rl.run_batch(mdp, st, starts, np.arange(8), cfg)
+        gap = q_star[None] - np.asarray(res.q, np.float64)
+        below[name] = float(gap.max())
+        if name == "greedy":
+            assert res.success.all()
+    assert below["greedy"] < 1e-5
+    assert below["former"] > 1.0

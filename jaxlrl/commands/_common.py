@@ -40,7 +40,7 @@ def add_move_limit_flag(p) -> None:
     given: the config's default)."""
     import argparse
 
-    from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP
+    from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP, MOVE_LIMIT_KEEP, MOVE_LIMIT_RULES
 
     p.add_argument(
         "--max-move-step",
@@ -49,6 +49,14 @@ def add_move_limit_flag(p) -> None:
         metavar="X",
         help="largest pose change of one grid move, in the data's median frame steps; longer "
         f"moves are stays (default {DEFAULT_MAX_MOVE_STEP:g}; 'none': no limit)",
+    )
+    p.add_argument(
+        "--move-limit-rule",
+        choices=MOVE_LIMIT_RULES,
+        default=argparse.SUPPRESS,
+        help="'connected' (default): raise the limit where it would leave no piece of the "
+        f"confident region with {MOVE_LIMIT_KEEP:.0%} of its states (data sampled densely in "
+        "time); 'fixed': plan with the limit as given",
     )
 
 
@@ -59,6 +67,7 @@ CONFIG_FLAGS = {
     "data_variations": "--variations",
     "grid_shape": "--grid",
     "max_move_step": "--max-move-step",
+    "move_limit_rule": "--move-limit-rule",
     "learner": "--episodes",
     "episodes": "--episodes",
     "model": "--model",
@@ -68,13 +77,14 @@ CONFIG_FLAGS = {
 
 def run_config(args, task_file, **options):
     """``(PlanConfig, TaskFile)`` of a run command (:func:`jaxlrl.pipeline.config.plan_config`):
-    the stated ``options``, plus ``--max-move-step`` when given; an error in one of them
-    names its flag."""
+    the stated ``options``, plus ``--max-move-step`` and ``--move-limit-rule`` when given;
+    an error in one of them names its flag."""
     from jaxlrl.errors import JaxlrlError
     from jaxlrl.pipeline.config import plan_config
 
-    if hasattr(args, "max_move_step"):
-        options["max_move_step"] = args.max_move_step
+    for key in ("max_move_step", "move_limit_rule"):
+        if hasattr(args, key):
+            options[key] = getattr(args, key)
     if getattr(args, "episodes", None) is not None:
         options["learner"] = {"episodes": args.episodes}
     try:

@@ -24,12 +24,15 @@ __all__ = [
     "DEFAULT_GRID_SHAPE",
     "DEFAULT_MAX_MOVE_STEP",
     "DEFAULT_MODEL",
+    "DEFAULT_MOVE_LIMIT_RULE",
     "DEFAULT_SEEDS",
     "DEMO_FIT_ITERS",
     "GRID_RULE_CAP",
     "GRID_RULE_FLOOR",
     "PAPER_READING_NOTE",
     "MODELS",
+    "MOVE_LIMIT_KEEP",
+    "MOVE_LIMIT_RULES",
     "PAPER_TASKS",
     "PLAN_LEARNER_DEFAULTS",
     "PLAN_REWARD_DEFAULTS",
@@ -57,6 +60,14 @@ GRID_RULE_CAP: int = 120
 #: Largest pose change of one grid move, in the data's median frame steps (RMS joint
 #: displacement of the two grid poses): longer moves are stays (``rl.limit_moves``).
 DEFAULT_MAX_MOVE_STEP: float = 2.0
+#: How the move limit is applied (``PlanConfig.move_limit_rule``): ``"connected"`` raises
+#: ``max_move_step`` where it would leave no piece of the confident region with half of its
+#: states (:func:`jaxlrl.rl.connected_move_limit`); ``"fixed"`` applies it as given.
+MOVE_LIMIT_RULES: tuple[str, ...] = ("connected", "fixed")
+DEFAULT_MOVE_LIMIT_RULE: str = "connected"
+#: Share of the confident region the limited move graph's largest piece must keep (a
+#: majority: the limit cuts jumps off the region, not the region apart).
+MOVE_LIMIT_KEEP: float = 0.5
 #: Fraction of the latent bounding box the grid extends past it on every side.
 DEFAULT_GRID_MARGIN: float = 0.1
 #: Learners (seeds) per task.
@@ -80,7 +91,10 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: (``rl.reach_bound``: an upper bound of the optimum, so every untried move toward the target
 #: looks best until tried), α = 1 and λ = 0 (one-step backups of a deterministic MDP),
 #: γ = 0.99 (a confident detour of a dozen moves stays worth more than a short cut through
-#: unsupported poses), ε = 0.02 decaying by 0.9 per episode. The episode budget adapts
+#: unsupported poses), ε = 0: the optimistic start is the exploration, ties are broken at
+#: random (an ε-exploratory move's value, backed up on-policy with α = 1, can put a value
+#: below the optimum where no greedy learner looks again: docs/choices.md). The episode
+#: budget adapts
 #: (``budget="adaptive"``): learning goes on block by block until, for every task, 95 % of
 #: the learners' greedy paths reach with returns steady within 1 % for 50 episodes, up to 1000
 #: episodes (the paper's fixed budget: a stated ``episodes`` without ``budget``, e.g.
@@ -88,15 +102,15 @@ SOLVERS: tuple[str, ...] = ("sarsa", "dp")
 #: ``jaxlrl.rl.LearnerConfig()`` keeps the paper's constant α = 0.3, ε = 0.1 and ``Q = 0``.
 #: The sparse (ring-buffer) trace is exact to the trace tolerance (tested against dense) and
 #: several times faster on CPU.
-PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 0 (deterministic)
+PLAN_LEARNER_DEFAULTS: dict = {  # docs/choices.md: reach-bound Q, α = 1, λ = 0, ε = 0
     "impl": "sparse",
     "q_init": 10.0,
     "q_init_rule": "reach_bound",
     "lam": 0.0,
     "gamma": 0.99,
     "alpha": 1.0,
-    "epsilon": 0.02,
-    "epsilon_decay": 0.9,
+    "epsilon": 0.0,
+    "epsilon_decay": 1.0,
     "budget": "adaptive",
     "episodes": 1000,
     "settle_window": 50,
@@ -228,6 +242,7 @@ _SCHEMA: dict[str, tuple[tuple[type, ...], bool, bool]] = {
     "grid_shape": ((list, tuple), False, False),
     "grid_margin": ((Real,), False, False),
     "max_move_step": ((Real,), True, False),
+    "move_limit_rule": ((str,), False, False),
     "seeds": ((Integral,), False, True),
     "learner": ((dict, LearnerConfig), False, False),
     "reward": ((dict, RewardConfig), False, False),
@@ -277,6 +292,10 @@ class PlanConfig:
       max_move_step: largest pose change of one grid move in the data's median frame steps
         (RMS joint displacement between the two grid poses); a longer move is a stay, like a
         move off the grid. ``None``: no limit (what ``config.json`` files of older runs mean).
+      move_limit_rule: one of :data:`MOVE_LIMIT_RULES`: ``"connected"`` (the default) plans
+        with ``max_move_step`` unless it leaves no piece of the confident region with
+        :data:`MOVE_LIMIT_KEEP` of its states, and then with the least limit that does;
+        ``"fixed"`` (what ``config.json`` files without the key mean) with ``max_move_step``.
       seeds: learners per task.
       learner: the learners' settings; a dict is read as overrides of
         :data:`PLAN_LEARNER_DEFAULTS` (what ``config.json`` files of older runs hold).
@@ -297,6 +316,7 @@ class PlanConfig:
     grid_shape: tuple[int, int] = DEFAULT_GRID_SHAPE
     grid_margin: float = DEFAULT_GRID_MARGIN
     max_move_step: float | None = DEFAULT_MAX_MOVE_STEP
+    move_limit_rule: str = DEFAULT_MOVE_LIMIT_RULE
     seeds: int = DEFAULT_SEEDS
     learner: LearnerConfig = dataclasses.field(default_factory=learner_config)
     reward: RewardConfig = dataclasses.field(default_factory=reward_config)
@@ -350,6 +370,11 @@ class PlanConfig:
                 f"expected a margin >= 0, got {self.grid_margin!r}", field="grid_margin"
             )
         check_max_move_step(self.max_move_step)
+        if self.move_limit_rule not in MOVE_LIMIT_RULES:
+            raise JaxlrlError(
+                f"expected one of {', '.join(MOVE_LIMIT_RULES)}, got {self.move_limit_rule!r:.80}",
+                field="move_limit_rule",
+            )
 
     @property
     def source(self) -> DataSource:
@@ -385,8 +410,8 @@ class PlanConfig:
     @classmethod
     def from_dict(cls, d: dict) -> PlanConfig:
         """Inverse of :meth:`to_dict`; also reads older files (learner/reward as overrides,
-        no ``max_move_step``; a reward written in full without ``line_cost``: planned
-        without it).
+        no ``max_move_step`` or ``move_limit_rule``; a reward written in full without
+        ``line_cost``: planned without it).
 
         Raises:
           JaxlrlError: unknown keys (named), here or in ``learner`` / ``reward``; a value of
@@ -398,6 +423,7 @@ class PlanConfig:
             raise JaxlrlError(f"unknown config key(s) {sorted(unknown)}", field="config")
         d = dict(d)
         d.setdefault("max_move_step", None)  # older runs planned without a move limit
+        d.setdefault("move_limit_rule", "fixed")  # or with the limit as given
         reward = d.get("reward")
         full = {f.name for f in dataclasses.fields(RewardConfig)} - {"line_cost"}
         if isinstance(reward, dict) and full <= set(reward) and "line_cost" not in reward:

@@ -19,7 +19,7 @@ from jaxlrl import rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import LatentModel
 from jaxlrl.motion import Dataset, Skeleton, arm_chain, effector_index
-from jaxlrl.pipeline.config import CONFIDENT_QUANTILE, PlanConfig, run_settings
+from jaxlrl.pipeline.config import CONFIDENT_QUANTILE, MOVE_LIMIT_KEEP, PlanConfig, run_settings
 from jaxlrl.pipeline.coords import Reading, to_reading
 from jaxlrl.pipeline.metrics import (
     DataKinematics,
@@ -31,7 +31,7 @@ from jaxlrl.pipeline.metrics import (
     strike_quality,
 )
 from jaxlrl.pipeline.rundir import RunDir
-from jaxlrl.pipeline.space import LatentGrid, confidence_reference
+from jaxlrl.pipeline.space import LatentGrid, confidence_bound, confidence_reference
 from jaxlrl.pipeline.taskfile import Start, TaskFile
 
 #: The statuses a planned task can end with (``TaskOutcome.status``).
@@ -46,6 +46,7 @@ __all__ = [
     "outcomes_from_batch",
     "plan",
     "plan_result",
+    "planned_move_limit",
     "prepare_tasks",
     "resolve_start",
     "task_mdp",
@@ -188,8 +189,10 @@ class PreparedTasks:
         what ``solver="dp"`` plans with).
       data_variance: ``[N]`` sorted grid variance at the training data (the variance of each
         training latent's nearest grid state, :func:`~jaxlrl.pipeline.space.confidence_reference`).
-      limited_moves: fraction of the grid's in-grid moves turned into stays by
-        ``PlanConfig.max_move_step`` (0 without a limit).
+      limited_moves: fraction of the grid's in-grid moves turned into stays by the move
+        limit (0 without a limit).
+      move_limit: the move limit planned with, in frame steps (``PlanConfig.max_move_step``,
+        raised by its ``move_limit_rule``; ``None``: no limit).
       reach: per task, how its target can be reached (:class:`jaxlrl.rl.Reach`).
       planned: per task, what the learners plan for (the task, or for an unreachable target
         the reachable box of the same size).
@@ -210,6 +213,7 @@ class PreparedTasks:
     optimum: rl.DPResult
     data_variance: np.ndarray
     limited_moves: float = 0.0
+    move_limit: float | None = None
     reach: tuple[rl.Reach, ...] = ()
     planned: tuple[rl.Task, ...] = ()
     penalty_scale: tuple[float, ...] = ()
@@ -238,6 +242,7 @@ class PlanResult:
       compiled: the per-task :class:`jaxlrl.rl.TaskArrays`.
       wall_s: seconds spent in :func:`plan`.
       limited_moves: fraction of in-grid moves the move limit turned into stays.
+      move_limit: the move limit in frame steps (``None``: no limit).
       kinematics: the training data's FK and frame step the outcomes were measured with
         (:func:`~jaxlrl.pipeline.metrics.data_kinematics`; for the punches and figures).
     """
@@ -253,16 +258,18 @@ class PlanResult:
     compiled: tuple[rl.TaskArrays, ...]
     wall_s: float
     limited_moves: float = 0.0
+    move_limit: float | None = None
     kinematics: DataKinematics | None = None
 
     def summary(self) -> dict:
-        """``tasks`` rows, ``plan_wall_s``, ``limited_moves``, ``offset`` and (tasks a and b)
-        ``a_differs_from_b``."""
+        """``tasks`` rows, ``plan_wall_s``, ``limited_moves``, ``move_limit``, ``offset`` and
+        (tasks a and b) ``a_differs_from_b``."""
         rows = [o.summary() for o in self.outcomes]
         out = {
             "tasks": rows,
             "plan_wall_s": self.wall_s,
             "limited_moves": float(self.limited_moves),
+            "move_limit": self.move_limit,
             "offset": list(self.task_file.offset),
             **self.task_file.reading.to_dict(),
         }
@@ -347,16 +354,45 @@ def task_mdp(grid: LatentGrid, skeleton: Skeleton, effector: str, reading: Readi
 
 
 def _limit_moves(
-    mdp: rl.GridMDP, grid: LatentGrid, limit: float | None, kin: DataKinematics
-) -> tuple[rl.GridMDP, float]:
-    """The MDP with every move longer than ``limit`` frame steps made a stay, and the
-    fraction of the in-grid moves that turned into stays (0 without a limit)."""
-    if limit is None:
-        return mdp, 0.0
+    mdp: rl.GridMDP,
+    grid: LatentGrid,
+    cfg: PlanConfig,
+    kin: DataKinematics,
+    confident: np.ndarray,
+) -> tuple[rl.GridMDP, float, float | None]:
+    """The MDP with every move longer than the run's move limit made a stay, the fraction of
+    the in-grid moves that turned into stays (0 without a limit) and the limit in frame
+    steps (``cfg.max_move_step``, raised by ``cfg.move_limit_rule="connected"`` where it
+    would split the ``confident`` states: :func:`jaxlrl.rl.connected_move_limit`)."""
+    if cfg.max_move_step is None:
+        return mdp, 0.0, None
     nxt = np.asarray(mdp.next_state)
     moves = nxt != np.arange(nxt.shape[0])[:, None]
-    mdp = rl.limit_moves(mdp, move_steps(grid.joints, nxt) / kin.step, limit)
-    return mdp, float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves]))
+    steps = move_steps(grid.joints, nxt) / kin.step
+    limit = cfg.max_move_step
+    if cfg.move_limit_rule == "connected":
+        limit = rl.connected_move_limit(nxt, steps, confident, limit, MOVE_LIMIT_KEEP)
+    mdp = rl.limit_moves(mdp, steps, limit)
+    return mdp, float(np.mean(np.asarray(mdp.next_state)[moves] != nxt[moves])), limit
+
+
+def planned_move_limit(
+    model: LatentModel,
+    dataset: Dataset,
+    grid: LatentGrid,
+    cfg: PlanConfig,
+    *,
+    kinematics: DataKinematics | None = None,
+) -> float | None:
+    """The move limit (frame steps) :func:`prepare_tasks` plans with under ``cfg``: its
+    ``max_move_step``, raised by ``move_limit_rule="connected"`` where that would leave no
+    piece of the confident grid states with half of them (``None``: no limit)."""
+    if cfg.max_move_step is None:
+        return None
+    kin = kinematics if kinematics is not None else data_kinematics(dataset)
+    mdp = rl.mdp_from_latent_grid(grid)
+    confident = np.asarray(grid.variance) <= confidence_bound(grid, model.x)
+    return _limit_moves(mdp, grid, cfg, kin, confident)[2]
 
 
 def _assess(
@@ -446,9 +482,9 @@ def prepare_tasks(
         reward_cfg = dataclasses.replace(reward_cfg, variance_ref=ref)
     confident = np.asarray(grid.variance) <= (reward_cfg.variance_ref or ref)
     mdp = task_mdp(grid, dataset.skeleton, _effector(task_file), task_file.reading)
-    mdp, limited = _limit_moves(mdp, grid, cfg.max_move_step, kin)
+    mdp, limited, limit = _limit_moves(mdp, grid, cfg, kin, np.asarray(grid.variance) <= ref)
     hint = (
-        f"; the move limit ({cfg.max_move_step:g} frame steps per move) turned "
+        f"; the move limit ({limit:.3g} frame steps per move) turned "
         f"{limited:.0%} of the grid's moves into stays: plan on a finer grid (--grid) "
         "or raise the limit (--max-move-step X, or none)"
         if limited > 0
@@ -469,6 +505,7 @@ def prepare_tasks(
         optimum=optimum,
         data_variance=data_var,
         limited_moves=limited,
+        move_limit=limit,
         reach=tuple(reach),
         planned=tuple(planned),
         penalty_scale=tuple(scale),
@@ -672,6 +709,7 @@ def plan_result(
         compiled=prep.compiled,
         wall_s=wall_s,
         limited_moves=prep.limited_moves,
+        move_limit=prep.move_limit,
         kinematics=prep.kinematics,
     )
     for o in result.outcomes:

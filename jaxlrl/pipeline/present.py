@@ -10,7 +10,7 @@ import numpy as np
 
 from jaxlrl.pipeline.plan import PlanResult
 
-__all__ = ["summary_table", "task_summary_figure"]
+__all__ = ["move_limit_raised", "summary_table", "task_summary_figure"]
 
 
 def task_summary_figure(path: Path, result: PlanResult) -> str:
@@ -30,6 +30,21 @@ def task_summary_figure(path: Path, result: PlanResult) -> str:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return str(path)
+
+
+def move_limit_raised(summary: dict) -> str | None:
+    """The line saying that the move limit was raised (``move_limit_rule="connected"``), or
+    ``None`` where the run planned with the limit it was given."""
+    cfg = summary.get("config") or {}
+    limit, asked = summary.get("move_limit"), cfg.get("max_move_step")
+    if limit is None or asked is None or limit <= asked:
+        return None
+    return (
+        f"move limit raised from {asked:g} to {limit:.3g} frame steps: with {asked:g} no piece "
+        "of the confident region kept half of its states (one grid move spans several frames "
+        "of this data, or its latent space is discontinuous); --move-limit-rule fixed keeps "
+        f"{asked:g}"
+    )
 
 
 def summary_table(summary: dict) -> str:
@@ -73,6 +88,9 @@ def summary_table(summary: dict) -> str:
         )
     if "a_differs_from_b" in summary:
         lines.append(f"(a) solution differs from (b): {summary['a_differs_from_b']}")
+    raised = move_limit_raised(summary)
+    if raised:
+        lines.append(raised)
     for r in summary["tasks"]:
         if r.get("reason"):
             lines.append(f"task {r['name']} {r['status']}: {r['reason']}")

@@ -106,6 +106,18 @@ def _numbers_table(summary: dict, keys: tuple[str, ...]) -> str:
     )
 
 
+def _move_limit_text(cfg: dict, summary: dict) -> str:
+    """The move limit a run planned with, and the rule that set it."""
+    limit = summary.get("move_limit", cfg.get("max_move_step"))
+    if limit is None:
+        return "none"
+    asked, rule = cfg.get("max_move_step"), cfg.get("move_limit_rule", "fixed")
+    text = f"{limit:.3g} frame steps (rule {rule!r}"
+    if asked is not None and limit > asked:
+        text += f"; {asked:g} asked, raised: it would have split the confident region"
+    return text + f"; {summary.get('limited_moves', 0):.0%} of the moves are stays)"
+
+
 def _choices(summary: dict) -> str:
     """What the run chose (the README's "Choices the paper leaves open", with this run's
     values)."""
@@ -124,6 +136,11 @@ def _choices(summary: dict) -> str:
             "grid",
             f"{cfg.get('grid_shape')} + margin {cfg.get('grid_margin')}",
             "states = grid points",
+        ),
+        (
+            "move limit",
+            _move_limit_text(cfg, summary),
+            "a move longer than the limit is a stay: the punch moves smoothly",
         ),
         ("start pose", "grid state nearest the guard frame", "every punch starts from the guard"),
         ("algorithm", f"{lc.get('algorithm')}, {lc.get('trace')} traces", "the paper's Figure 1"),

@@ -17,6 +17,7 @@ from jaxlrl.rl.env import env_step
 from jaxlrl.rl.geometry import chain_hits_box, segments_hit_box
 from jaxlrl.rl.grid import (
     ACTIONS,
+    connected_move_limit,
     default_start,
     limit_moves,
     make_grid_mdp,
@@ -106,6 +107,7 @@ __all__ = [
     "init_learner",
     "learner_step",
     "load_policy",
+    "connected_move_limit",
     "limit_moves",
     "make_grid_mdp",
     "make_keys",

@@ -10,7 +10,9 @@ the Q-table is a dense ``[S, A]`` array.
 
 Move limit (optional, :func:`limit_moves`): a move whose cost (e.g. the pose change between
 the two grid poses) exceeds a limit is treated like a move off the grid — the agent stays —
-so every path the learners can take is made of short moves only.
+so every path the learners can take is made of short moves only. :func:`connected_move_limit`
+raises a limit that would split the confident region into pieces none of which keeps half of
+it (a capture sampled densely in time, whose every move is long in frame steps).
 
 References:
   Reinforcement Learning in Latent Space, Sec. 4 (states are latent grid points; actions move
@@ -32,6 +34,7 @@ from jaxlrl.rl.types import GridMDP
 __all__ = [
     "ACTIONS",
     "GridMDP",
+    "connected_move_limit",
     "default_start",
     "limit_moves",
     "make_grid_mdp",
@@ -262,3 +265,83 @@ def limit_moves(mdp: GridMDP, move_cost: jax.typing.ArrayLike, limit: float) -> 
         raise JaxlrlError(f"expected a finite number > 0, got {limit!r}", field="limit")
     stay = np.arange(nxt.shape[0], dtype=nxt.dtype)[:, None]
     return mdp._replace(next_state=np.where(cost > limit, stay, nxt).astype(np.int32))
+
+
+def connected_move_limit(
+    next_state: jax.typing.ArrayLike,
+    move_cost: jax.typing.ArrayLike,
+    nodes: jax.typing.ArrayLike,
+    floor: float,
+    keep: float = 0.5,
+) -> float:
+    """The smallest move limit ``>= floor`` under which the largest connected piece of the
+    ``nodes`` (moves between two of them only) holds at least ``keep`` of the states its
+    largest piece holds without any limit.
+
+    A limit removes the long moves. Where they are a few isolated jumps, the region stays
+    in one piece and ``floor`` is returned. Where most moves are long, because the data was
+    sampled so densely in time that one grid move spans several frame steps, the limit
+    shatters the region; the limit is then raised to the least cost at which a piece keeps
+    ``keep`` of it (Kruskal's sweep over the moves in order of cost, union-find).
+
+    Args:
+      next_state: ``[S, A]`` successors (a move off the grid is ``next_state[s, a] = s``).
+      move_cost: ``[S, A]`` cost of each move (finite, >= 0, the same both ways).
+      nodes: ``[S]`` bool, the states that count (e.g. the confident ones).
+      floor: the limit asked for (finite, > 0).
+      keep: share of the unlimited largest piece the limited one must keep, in (0, 1].
+
+    Returns:
+      The limit (``floor`` or one of the move costs).
+
+    Raises:
+      JaxlrlError: mismatched shapes, bad costs, a bad ``floor`` or ``keep``.
+    """
+    nxt = np.asarray(next_state)
+    cost = np.asarray(move_cost, dtype=np.float64)
+    mask = np.asarray(nodes, dtype=bool)
+    if cost.shape != nxt.shape or mask.shape != nxt.shape[:1]:
+        raise JaxlrlError(
+            f"expected move_cost {list(nxt.shape)} and nodes [{nxt.shape[0]}], got "
+            f"{list(cost.shape)} and {list(mask.shape)}",
+            field="move_cost",
+        )
+    _finite("move_cost", cost)
+    if np.any(cost < 0):
+        raise JaxlrlError("move costs must be >= 0", field="move_cost")
+    if isinstance(floor, bool) or not (
+        isinstance(floor, (int, float)) and math.isfinite(floor) and floor > 0
+    ):
+        raise JaxlrlError(f"expected a finite number > 0, got {floor!r}", field="floor")
+    if isinstance(keep, bool) or not (isinstance(keep, (int, float)) and 0 < keep <= 1):
+        raise JaxlrlError(f"expected a fraction in (0, 1], got {keep!r}", field="keep")
+    S = nxt.shape[0]
+    src, act = np.nonzero((nxt != np.arange(S)[:, None]) & mask[:, None] & mask[nxt])
+    dst = nxt[src, act]
+    one_way = src < dst  # each move once (the grid's moves come in pairs)
+    src, dst, w = src[one_way], dst[one_way], cost[src, act][one_way]
+    order = np.argsort(w, kind="stable")
+    parent = np.arange(S)
+    size = np.ones(S, np.int64)
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    grown = []  # (cost, largest piece so far) after each merge
+    largest = 1 if mask.any() else 0
+    for k in order:
+        a, b = root(int(src[k])), root(int(dst[k]))
+        if a == b:
+            continue
+        if size[a] < size[b]:
+            a, b = b, a
+        parent[b] = a
+        size[a] += size[b]
+        largest = max(largest, int(size[a]))
+        grown.append((float(w[k]), largest))
+    need = keep * largest
+    first = next((c for c, n in grown if n >= need), 0.0) if largest > 1 else 0.0
+    return max(float(floor), first)

@@ -269,8 +269,9 @@ def _plan_kwargs(cell: Cell) -> dict:
     kw: dict = {"seeds": cell.tasks.get("seeds"), "animate": False}
     if "shape" in g:
         kw["grid_shape"] = tuple(g["shape"])
-    if "max_move_step" in g:
-        kw["max_move_step"] = g["max_move_step"]
+    for key in ("max_move_step", "move_limit_rule"):
+        if key in g:
+            kw[key] = g[key]
     if "solver" in g:
         kw["solver"] = g["solver"]
     return kw

@@ -58,6 +58,7 @@ Format (every axis optional; an absent axis is one entry of defaults)::
     name = "60x48"
     shape = [60, 48]
     max_move_step = 2.0          # frame steps, or "none"
+    move_limit_rule = "connected"  # "connected" | "fixed"
     solver = "sarsa"             # "sarsa" | "dp"
 
     [[cell]]                     # combine = "list": one table per cell naming one entry per
@@ -122,7 +123,7 @@ _SAMPLE_KEYS = {
 SAMPLE_SIZE = (4.0, 3.0, 5.0)
 #: The fraction of a reachable sample's tasks with an obstacle unless given.
 SAMPLE_OBSTACLES = 0.5
-_GRID_KEYS = frozenset({"name", "shape", "max_move_step", "solver"})
+_GRID_KEYS = frozenset({"name", "shape", "max_move_step", "move_limit_rule", "solver"})
 #: Largest spec file read (bytes).
 MAX_SPEC_BYTES = 1 << 20
 #: Most cells one spec may expand to.
@@ -556,6 +557,15 @@ def _grid_entry(e: dict, where: _Where, f: str, i: int) -> dict:
                 "grid",
                 i,
             )
+    if "move_limit_rule" in e:
+        if e["move_limit_rule"] not in ("connected", "fixed"):
+            raise where.error(
+                f"expected 'connected' or 'fixed', got {e['move_limit_rule']!r:.80}",
+                f"{f}.move_limit_rule",
+                "grid",
+                i,
+            )
+        out["move_limit_rule"] = e["move_limit_rule"]
     if "solver" in e:
         if e["solver"] not in ("sarsa", "dp"):
             raise where.error(
