@@ -60,11 +60,19 @@ SETTINGS = (
 
 #: The former planner learner (constant optimistic Q = 10, α = 0.5, λ = 0.5): the base of the
 #: rows that vary one of its settings.
-_FORMER = {"q_init_rule": "constant", "q_init": 10.0, "alpha": 0.5, "lam": 0.5}
+_FORMER = {
+    "q_init_rule": "constant",
+    "q_init": 10.0,
+    "alpha": 0.5,
+    "lam": 0.5,
+    "epsilon": 0.02,
+    "epsilon_decay": 0.9,
+}
 
 #: (label, learner overrides of the planner's defaults), each with the planner's reward: the
 #: paper's constants, the earlier decaying-ε default, the constant optimistic start by λ, the
-#: former planner learner and the planner's (the reach bound, α = 1, λ = 0)
+#: former planner learner, the reach bound with the former ε and the planner's (the reach
+#: bound, α = 1, λ = 0, ε = 0)
 LEARNERS = (
     (
         "paper: Q0=0, a=.3, e=.1, l=.95",
@@ -85,7 +93,8 @@ LEARNERS = (
     ("Q0=10, l=.3", {**_FORMER, "lam": 0.3}),
     ("Q0=10, l=.5, e=.02x.95", {**_FORMER, "epsilon_decay": 0.95}),
     ("former: Q0=10, a=.5, l=.5, e=.02x.9", dict(_FORMER)),
-    ("planner: reach bound, a=1, l=0", {}),
+    ("reach bound, a=1, l=0, e=.02x.9", {"epsilon": 0.02, "epsilon_decay": 0.9}),
+    ("planner: reach bound, a=1, l=0, e=0", {}),
 )
 
 #: (grid, move limit in frame steps) the exact optimum is measured on: the earlier 50 × 40
@@ -105,7 +114,7 @@ def _grids(model, ds, cfg, task_file, step) -> list[dict]:
     order; a task the limit cuts off from the start is recorded with the planner's error."""
     rows = []
     for shape, limit in GRIDS:
-        c = dataclasses.replace(cfg, grid_shape=shape, max_move_step=limit)
+        c = dataclasses.replace(cfg, grid_shape=shape, max_move_step=limit, move_limit_rule="fixed")
         grid = P.build_grid(model, ds, c)
         tasks = []
         for t in range(len(task_file.tasks)):

@@ -30,6 +30,7 @@ Run: ``python experiments/directness.py [--quick] [--captures NAME ...] [--model
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 import time
@@ -52,12 +53,17 @@ from jaxlrl.pipeline.config import (  # noqa: E402
     CONFIDENT_QUANTILE,
     DEFAULT_GRID_MARGIN,
     DEFAULT_GRID_SHAPE,
-    DEFAULT_MAX_MOVE_STEP,
     reward_config,
 )
 from jaxlrl.pipeline.coords import to_reading  # noqa: E402
 from jaxlrl.pipeline.metrics import data_kinematics, move_steps, strike_quality  # noqa: E402
-from jaxlrl.pipeline.plan import dp_batch, prepare_tasks, resolve_start, task_mdp  # noqa: E402
+from jaxlrl.pipeline.plan import (  # noqa: E402
+    dp_batch,
+    planned_move_limit,
+    prepare_tasks,
+    resolve_start,
+    task_mdp,
+)
 from jaxlrl.pipeline.space import confidence_reference, data_grid_shape  # noqa: E402
 from jaxlrl.pipeline.taskfile import parse_task_dict  # noqa: E402
 
@@ -100,18 +106,20 @@ def _model(cap, models: Path | None, iters: int):
     return ds, model
 
 
-def limited_mdp(grid, ds, kin):
-    """The planner's left-fist MDP under the default move limit (boxes in the paper's reading)."""
+def limited_mdp(grid, ds, kin, model):
+    """The planner's left-fist MDP under the planner's default move limit (raised where the
+    default rule raises it; boxes in the paper's reading)."""
     mdp = task_mdp(grid, ds.skeleton, "left_fist", P.paper_task_file().reading)
     steps = move_steps(grid.joints, np.asarray(mdp.next_state)) / kin.step
-    return rl.limit_moves(mdp, steps, DEFAULT_MAX_MOVE_STEP)
+    limit = planned_move_limit(model, ds, grid, P.PlanConfig(), kinematics=kin)
+    return rl.limit_moves(mdp, steps, limit)
 
 
 def sampled_tasks(grid, ds, model, kin, n, rng) -> list[dict]:
     """``n`` boxes of :data:`BOX_SIZE` around effector positions of confident grid states the
     guard start reaches under the move limit; every second one with an obstacle cube (a
     quarter of the start–target distance) 60 % of the way there."""
-    mdp = limited_mdp(grid, ds, kin)
+    mdp = limited_mdp(grid, ds, kin, model)
     start = resolve_start("guard", model, ds, mdp)
     ref = float(np.quantile(confidence_reference(grid, model.x), CONFIDENT_QUANTILE))
     dist = rl.move_counts(mdp.next_state, start)
@@ -348,6 +356,11 @@ def main():
     p.add_argument("--captures", nargs="+", default=None, help="names from _captures.py")
     p.add_argument("--models", type=Path, default=None, help="keep/reuse fitted models here")
     p.add_argument("--rule-grid", action="store_true", help="also plan on the rule's grid")
+    p.add_argument(
+        "--update",
+        action="store_true",
+        help="rerun only --captures and keep the other captures of the results JSON",
+    )
     args = p.parse_args()
     args.iters = args.iters or (30 if args.quick else FIT_ITERS)
     work = Path(tempfile.gettempdir()) / f"jaxlrl-directness-{os.getuid()}"
@@ -363,6 +376,13 @@ def main():
         "loadavg_start": load.read_text().split()[:3] if load.exists() else None,
         "captures": {},
     }
+    if args.update and path.exists():
+        old = json.loads(path.read_text())
+        out["captures"] = {k: v for k, v in old["captures"].items() if k not in names}
+        out["held_out"] = [c for c in old["captures"] if c != CHOSEN]
+        names = [n for n in old["captures"] if n in names] + [
+            n for n in names if n not in old["captures"]
+        ]
     for name in names:
         if caps[name].skipped:
             out["captures"][name] = {"what": caps[name].what, "skipped": caps[name].skipped}

@@ -913,6 +913,60 @@ def generality() -> str:
     )
 
 
+def generality_goals() -> str:
+    """docs/generality.md's reading of ``generality.json`` against the issue's goals."""
+    d = load("generality")
+    caps = {n: c for n, c in d["captures"].items() if "summary" in c}
+    asked = d["defaults"]["max_move_step"]
+    rows = [(n, r) for n, c in caps.items() for r in c["tasks"]]
+    reach = [(n, r) for n, r in rows if r["status"] != "unreachable"]
+    unreach = [r for _, r in rows if r["status"] == "unreachable"]
+    with_nearest = sum(r["nearest_reachable"] is not None for r in unreach)
+    never = sum(c["summary"]["never_punch_optimum"] for c in caps.values())
+    ratio_ok = sum(r["return_ratio"] is not None and r["return_ratio"] >= 0.99 for _, r in reach)
+    low = [(n, r) for n, r in reach if r["success_rate"] < 0.95]
+    raised = {n: c["move_limit"] for n, c in caps.items() if (c.get("move_limit") or 0) > asked}
+    dirs = {n: c["summary"]["directness_median_no_obstacle"] for n, c in caps.items()}
+    dirs = {n: v for n, v in dirs.items() if v is not None}
+    dir_ok = [n for n, v in dirs.items() if v >= 0.8]
+    ret = {n: c["summary"]["retractions_zero_fraction_no_obstacle"] for n, c in caps.items()}
+    ret = {n: v for n, v in ret.items() if v is not None}
+    ret_ok = [n for n, v in ret.items() if v >= 0.9]
+
+    def span(xs, f):
+        return f"{f.format(min(xs))}–{f.format(max(xs))}" if xs else "-"
+
+    def met(ok):
+        return "met" if ok else "not met"
+
+    low_text = (
+        "; below it: " + ", ".join(f"{n} {r['name']} ({r['success_rate']:.2f})" for n, r in low)
+        if low
+        else ""
+    )
+    lim_text = ", ".join(f"{n} {v:.2f}" for n, v in raised.items()) or "none"
+    return "\n".join(
+        [
+            f"- **No plan aborted: {met(with_nearest == len(unreach))}.** Every unreachable "
+            f"task ({len(unreach)} over the {len(caps)} captures) carries its nearest "
+            f"reachable point and a reachable box ({with_nearest} of {len(unreach)}); "
+            f'{never} reachable task(s) with a "never punch" optimum.',
+            f"- **Return ÷ optimum ≥ 0.99: {met(ratio_ok == len(reach))}** on {ratio_ok} of "
+            f"the {len(reach)} reachable tasks.",
+            f"- **Success ≥ 0.95: {met(not low)}** on {len(reach) - len(low)} of the "
+            f"{len(reach)} reachable tasks{low_text}.",
+            f"- **Move limit raised** (from {asked:g} frame steps, where it left no piece of "
+            f"the confident region with half of it) on: {lim_text}.",
+            f"- **Median directness ≥ 0.8 on obstacle-free tasks: {met(len(dir_ok) == len(dirs))}"
+            f"** (reached on {len(dir_ok)} of the {len(dirs)} captures"
+            f"{': ' + ', '.join(dir_ok) if dir_ok else ''}; the medians run "
+            f"{span(list(dirs.values()), '{:.2f}')}). **No retraction on ≥ 90 % of best paths: "
+            f"{met(len(ret_ok) == len(ret))}** (reached on {len(ret_ok)} of {len(ret)}; "
+            f"{span(list(ret.values()), '{:.0%}')} of the best paths without one).",
+        ]
+    )
+
+
 def _quality_cell(m: dict) -> str:
     if m["directness_median"] is None:
         return "-"
@@ -991,6 +1045,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bvh_rerig": bvh_rerig,
     "bvh_rerig_plan": bvh_rerig_plan,
     "generality": generality,
+    "generality_goals": generality_goals,
     "bench_sweep": bench_sweep,
     "bench_demo": bench_demo,
     "directness": directness,

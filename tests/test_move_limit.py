@@ -18,6 +18,8 @@ from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline.config import DEFAULT_MAX_MOVE_STEP, MOVE_LIMIT_KEEP
 from jaxlrl.pipeline.metrics import joint_step, move_steps
 from jaxlrl.pipeline.plan import prepare_tasks
+from jaxlrl.pipeline.present import move_limit_raised
+from jaxlrl.pipeline.report import move_limit_choice
 from jaxlrl.pipeline.taskfile import parse_task_dict
 
 
@@ -236,10 +238,11 @@ def test_connected_rule_raises_a_limit_that_shatters_the_plan(fitted):
     assert np.all(steps[moved] <= raised.move_limit * (1 + 1e-12))
     summary = P.plan(model, ds, grid, tf, tiny).summary()
     assert summary["move_limit"] == pytest.approx(raised.move_limit)
-    from jaxlrl.pipeline.report import _move_limit_text
-
-    text = _move_limit_text(dataclasses.replace(tiny).to_dict(), summary)
+    text = move_limit_choice(tiny.to_dict(), summary)
     assert "raised" in text and "0.05 asked" in text
+    line = move_limit_raised({**summary, "config": tiny.to_dict()})
+    assert line.startswith("move limit raised from 0.05 to ")
+    assert move_limit_raised({**summary, "config": cfg.to_dict(), "move_limit": 2.0}) is None
 
 
 def test_move_limit_rule_in_config_flags_and_older_files():

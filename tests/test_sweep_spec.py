@@ -55,6 +55,7 @@ def test_product_of_axes_and_shared_fits(tmp_path):
             name = "g"
             shape = [12, 10]
             max_move_step = "none"
+            move_limit_rule = "fixed"
             """,
         )
     )
@@ -64,7 +65,11 @@ def test_product_of_axes_and_shared_fits(tmp_path):
     assert len(spec.fits) == 2  # one per data source: the learners share it
     assert spec.cells[0].fit.key == spec.cells[1].fit.key != spec.cells[2].fit.key
     assert spec.cells[0].learner == {"alpha": 0.5}
-    assert spec.cells[0].grid == {"shape": [12, 10], "max_move_step": None}
+    assert spec.cells[0].grid == {
+        "shape": [12, 10],
+        "max_move_step": None,
+        "move_limit_rule": "fixed",
+    }
     assert spec.cells[0].tasks["file"] == str((tmp_path / "tasks.toml").resolve())
     assert len({c.id for c in spec.cells}) == 4
     # the same settings parse to the same cells and fit keys (what --resume compares)
@@ -121,6 +126,12 @@ def test_explicit_cells(tmp_path):
         ('[[tasks]]\nname = "t"\nfile = "missing.toml"\n', 1, "tasks[0].file", "not found"),
         ('[[grid]]\nname = "g"\nshape = [1, 5]\n', 1, "grid[0].shape", "[nx, ny]"),
         ('[[grid]]\nname = "g"\nmax_move_step = -1\n', 1, "grid[0].max_move_step", "none"),
+        (
+            '[[grid]]\nname = "g"\nmove_limit_rule = "auto"\n',
+            1,
+            "grid[0].move_limit_rule",
+            "'connected' or 'fixed'",
+        ),
         ('combine = "zip"\n', 1, "combine", "product"),
         ('name = "x"\n\ncpus_per_cell = 0\n', 3, "cpus_per_cell", ">= 1"),
         ('[[cell]]\ndata = "x"\n', 1, "cell", "list"),

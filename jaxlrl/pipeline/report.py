@@ -10,7 +10,7 @@ from pathlib import Path
 from jaxlrl.textio import write_text_atomic
 from jaxlrl.viz.report import report_html, table_html
 
-__all__ = ["REPORT_FILE", "write_fit_report", "write_report"]
+__all__ = ["REPORT_FILE", "move_limit_choice", "write_fit_report", "write_report"]
 
 REPORT_FILE = "report.html"
 
@@ -106,7 +106,7 @@ def _numbers_table(summary: dict, keys: tuple[str, ...]) -> str:
     )
 
 
-def _move_limit_text(cfg: dict, summary: dict) -> str:
+def move_limit_choice(cfg: dict, summary: dict) -> str:
     """The move limit a run planned with, and the rule that set it."""
     limit = summary.get("move_limit", cfg.get("max_move_step"))
     if limit is None:
@@ -139,7 +139,7 @@ def _choices(summary: dict) -> str:
         ),
         (
             "move limit",
-            _move_limit_text(cfg, summary),
+            move_limit_choice(cfg, summary),
             "a move longer than the limit is a stay: the punch moves smoothly",
         ),
         ("start pose", "grid state nearest the guard frame", "every punch starts from the guard"),
