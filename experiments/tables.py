@@ -950,7 +950,9 @@ def generality_goals() -> str:
             f"- **No plan aborted: {met(with_nearest == len(unreach))}.** Every unreachable "
             f"task ({len(unreach)} over the {len(caps)} captures) carries its nearest "
             f"reachable point and a reachable box ({with_nearest} of {len(unreach)}); "
-            f'{never} reachable task(s) with a "never punch" optimum.',
+            f'{never} reachable task(s) with a "never punch" optimum. The boxes planned in '
+            "the unreachable tasks' place are reached by ≥ 95 % of the seeds on "
+            f"{sum(r['success_rate'] >= 0.95 for r in unreach)} of {len(unreach)}.",
             f"- **Return ÷ optimum ≥ 0.99: {met(ratio_ok == len(reach))}** on {ratio_ok} of "
             f"the {len(reach)} reachable tasks.",
             f"- **Success ≥ 0.95: {met(not low)}** on {len(reach) - len(low)} of the "

@@ -69,6 +69,37 @@ def test_reaching_beats_not_reaching_where_the_default_reward_does_not():
     assert np.asarray(scaled.reward).max() <= R  # returns stay below the optimistic Q = R
 
 
+def test_the_box_planned_for_an_unreachable_target_gets_its_own_bonus():
+    """A target above the grid, beyond an 8-column unconfident band: unreachable, so the
+    nearest reachable box (past the band) is planned in its place. ``planned_moves`` counts
+    the moves to that box, and its bonus makes the planned box's optimum reach; a bonus for
+    one move (the former wiring: ``moves`` is -1 for an unreachable target) leaves it at
+    "never punch"."""
+    mdp, var = _strip()
+    cfg = rl.RewardConfig(**PLAN_REWARD_DEFAULTS, variance_ref=1e-2)
+    task = rl.Task("above", rl.Box((10.5, 6.0, -1), (11.5, 7.0, 1)))
+    start, gamma, R = _sid(0, 1), 0.99, cfg.target_reward
+    reach, planned, arrays = rl.assess_task(mdp, task, start, cfg, var <= 1e-2)
+    assert not reach.reachable and reach.moves == -1
+    assert reach.nearest.point[:2] == (11.0, 2.0) and reach.planned_moves == 11
+    d = rl.move_counts(mdp.next_state, start)
+    assert reach.planned_moves == d[np.asarray(arrays.target)].min()
+    optimum = {}
+    for name, h in (("planned", reach.planned_moves), ("one move", 1)):
+        bonus = rl.reaching_bonus(arrays, h, gamma)
+        scaled = rl.scale_penalties(arrays, R / (R + bonus), R)
+        optimum[name] = rl.optimal_return(
+            rl.value_iteration(mdp, rl.stack_tasks([scaled]), gamma), [start]
+        )[0]
+    assert optimum["planned"] > 0
+    assert optimum["one move"] <= 0
+    # a reachable target plans itself: its planned moves are its moves
+    reach, _, _ = rl.assess_task(
+        mdp, rl.Task("far", rl.Box((10.5, -0.5, -1), (11.5, 2.5, 1))), start, cfg, var <= 1e-2
+    )
+    assert reach.reachable and reach.planned_moves == reach.moves == 11
+
+
 def test_a_confident_route_is_found_and_needs_no_bonus():
     mdp, var = _strip(band=range(2, 10))
     # a confident gap in the band's top row: a route through confident states exists

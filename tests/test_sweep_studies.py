@@ -226,6 +226,8 @@ def test_committed_specs_expand_to_the_scripts_cells():
     spec = S.load_sweep_spec(SWEEPS / "exp2_synthetic.toml")
     assert [c.fit.model["kind"] for c in spec.cells] == ["gpdm", "gplvm", "pca"]
     assert {c.fit.model["iters"] for c in spec.cells} == {exp2.FIT_ITERS}
+    # the ablation's one fixed move limit (exp2_punching.py: move_limit_rule="fixed")
+    assert {c.grid.get("move_limit_rule") for c in spec.cells} == {"fixed"}
     assert {c.tasks["seeds"] for c in spec.cells} == {32}
     (data,) = {json.dumps(c.fit.data, sort_keys=True) for c in spec.cells}
     want = P.PlanConfig()

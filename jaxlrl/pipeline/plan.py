@@ -436,7 +436,8 @@ def _reaching_worth_it(
         return optimum, opt, scale
     for t, r in enumerate(reach):
         if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
-            bonus = rl.reaching_bonus(compiled[t], max(r.moves, 1), learner_cfg.gamma)
+            # the box the learners plan for: the target, or the reachable box in its place
+            bonus = rl.reaching_bonus(compiled[t], max(r.planned_moves, 1), learner_cfg.gamma)
             scale[t] = reward_cfg.target_reward / (reward_cfg.target_reward + bonus)
             compiled[t] = rl.scale_penalties(compiled[t], scale[t], reward_cfg.target_reward)
     if any(c < 1 for c in scale):

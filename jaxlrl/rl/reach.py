@@ -128,6 +128,9 @@ class Reach:
       moves: fewest moves to a target state (``-1`` when unreachable).
       confident_route: some target state is reachable through confident states only.
       nearest: for an unreachable target, the nearest reachable effector position.
+      planned_moves: fewest moves to a target state of the box planned in the task's place
+        (:attr:`NearestReachable.box`; ``moves`` when the target is reachable), what
+        :func:`reaching_bonus` needs for it (``-1``: not computed).
     """
 
     reachable: bool
@@ -135,6 +138,7 @@ class Reach:
     moves: int
     confident_route: bool
     nearest: NearestReachable | None = None
+    planned_moves: int = -1
 
 
 def _at(n: int, i: int) -> np.ndarray:
@@ -234,14 +238,19 @@ def assess_task(
         obstacles = () if hit[start] else task.obstacles
         planned = dataclasses.replace(task, target=nearest.box, obstacles=obstacles)
         arrays = _compile(mdp, planned, reward_cfg, int(start))
-        return Reach(False, reason, -1, False, nearest), planned, arrays
+        term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
+        dist = move_counts(mdp.next_state, start, blocked=blk, terminal=term)
+        hits = dist[np.asarray(arrays.target)]
+        hits = hits[hits >= 0]
+        box_moves = int(hits.min()) if hits.size else -1
+        return Reach(False, reason, -1, False, nearest, box_moves), planned, arrays
     moves = int(hits[hits >= 0].min())
     confident_route = _confident_path_exists(mdp, start, arrays, confident)
     if not confident_route:
         crossing_cfg = _crossing_config(reward_cfg)
         if crossing_cfg != reward_cfg:
             arrays = _compile(mdp, task, crossing_cfg, int(start))
-    return Reach(True, "", moves, confident_route), task, arrays
+    return Reach(True, "", moves, confident_route, planned_moves=moves), task, arrays
 
 
 def _crossing_config(reward_cfg: RewardConfig) -> RewardConfig:
