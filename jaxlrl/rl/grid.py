@@ -230,6 +230,29 @@ def default_start(mdp: GridMDP) -> int:
     return int(np.argmin(np.asarray(mdp.variance)))
 
 
+def _move_costs(move_cost: jax.typing.ArrayLike, next_state: np.ndarray) -> np.ndarray:
+    """``move_cost`` as float64, checked: the shape of ``next_state``, finite, >= 0."""
+    cost = np.asarray(move_cost, dtype=np.float64)
+    if cost.shape != next_state.shape:
+        raise JaxlrlError(
+            f"expected shape {list(next_state.shape)}, got {list(cost.shape)}", field="move_cost"
+        )
+    _finite("move_cost", cost)
+    if np.any(cost < 0):
+        raise JaxlrlError("move costs must be >= 0", field="move_cost")
+    return cost
+
+
+def _check_limit(value: Any, field: str) -> None:
+    """A move limit: a finite number > 0."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise JaxlrlError(f"expected a finite number > 0, got {value!r}", field=field)
+
+
 def limit_moves(mdp: GridMDP, move_cost: jax.typing.ArrayLike, limit: float) -> GridMDP:
     """The MDP with every move costing more than ``limit`` turned into a stay.
 
@@ -249,20 +272,8 @@ def limit_moves(mdp: GridMDP, move_cost: jax.typing.ArrayLike, limit: float) -> 
       JaxlrlError: a wrong shape, a non-finite or negative cost, or a bad limit.
     """
     nxt = np.asarray(mdp.next_state)
-    cost = np.asarray(move_cost, dtype=np.float64)
-    if cost.shape != nxt.shape:
-        raise JaxlrlError(
-            f"expected shape {list(nxt.shape)}, got {list(cost.shape)}", field="move_cost"
-        )
-    _finite("move_cost", cost)
-    if np.any(cost < 0):
-        raise JaxlrlError("move costs must be >= 0", field="move_cost")
-    if (
-        isinstance(limit, bool)
-        or not isinstance(limit, (int, float))
-        or not (math.isfinite(limit) and limit > 0)
-    ):
-        raise JaxlrlError(f"expected a finite number > 0, got {limit!r}", field="limit")
+    cost = _move_costs(move_cost, nxt)
+    _check_limit(limit, "limit")
     stay = np.arange(nxt.shape[0], dtype=nxt.dtype)[:, None]
     return mdp._replace(next_state=np.where(cost > limit, stay, nxt).astype(np.int32))
 
@@ -298,21 +309,11 @@ def connected_move_limit(
       JaxlrlError: mismatched shapes, bad costs, a bad ``floor`` or ``keep``.
     """
     nxt = np.asarray(next_state)
-    cost = np.asarray(move_cost, dtype=np.float64)
+    cost = _move_costs(move_cost, nxt)
     mask = np.asarray(nodes, dtype=bool)
-    if cost.shape != nxt.shape or mask.shape != nxt.shape[:1]:
-        raise JaxlrlError(
-            f"expected move_cost {list(nxt.shape)} and nodes [{nxt.shape[0]}], got "
-            f"{list(cost.shape)} and {list(mask.shape)}",
-            field="move_cost",
-        )
-    _finite("move_cost", cost)
-    if np.any(cost < 0):
-        raise JaxlrlError("move costs must be >= 0", field="move_cost")
-    if isinstance(floor, bool) or not (
-        isinstance(floor, (int, float)) and math.isfinite(floor) and floor > 0
-    ):
-        raise JaxlrlError(f"expected a finite number > 0, got {floor!r}", field="floor")
+    if mask.shape != nxt.shape[:1]:
+        raise JaxlrlError(f"expected shape [{nxt.shape[0]}], got {list(mask.shape)}", field="nodes")
+    _check_limit(floor, "floor")
     if isinstance(keep, bool) or not (isinstance(keep, (int, float)) and 0 < keep <= 1):
         raise JaxlrlError(f"expected a fraction in (0, 1], got {keep!r}", field="keep")
     S = nxt.shape[0]

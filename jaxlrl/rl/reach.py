@@ -217,7 +217,7 @@ def assess_task(
         )
     if not reason:
         arrays = _compile(mdp, task, reward_cfg, int(start))
-        term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
+        term = np.asarray(arrays.terminal)
         if term[start]:
             raise JaxlrlError(
                 f"task {task.name!r}: the start state {start} already puts the "
@@ -225,12 +225,11 @@ def assess_task(
                 field="start",
             )
         else:
-            dist = move_counts(mdp.next_state, start, blocked=blk, terminal=term)
-            hits = dist[np.asarray(arrays.target)]
-            if not (hits >= 0).any():
+            moves, reached = _target_moves(mdp, arrays, start)
+            if moves < 0:
                 reason = (
                     f"no target state is reachable from the start state {start} "
-                    f"without passing an obstacle ({int((dist >= 0).sum())} states reachable)"
+                    f"without passing an obstacle ({reached} states reachable)"
                 )
     if reason:
         nearest = _nearest(mdp, task, int(start), hit)
@@ -238,13 +237,8 @@ def assess_task(
         obstacles = () if hit[start] else task.obstacles
         planned = dataclasses.replace(task, target=nearest.box, obstacles=obstacles)
         arrays = _compile(mdp, planned, reward_cfg, int(start))
-        term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
-        dist = move_counts(mdp.next_state, start, blocked=blk, terminal=term)
-        hits = dist[np.asarray(arrays.target)]
-        hits = hits[hits >= 0]
-        box_moves = int(hits.min()) if hits.size else -1
+        box_moves = _target_moves(mdp, arrays, start)[0]
         return Reach(False, reason, -1, False, nearest, box_moves), planned, arrays
-    moves = int(hits[hits >= 0].min())
     confident_route = _confident_path_exists(mdp, start, arrays, confident)
     if not confident_route:
         crossing_cfg = _crossing_config(reward_cfg)
@@ -272,6 +266,16 @@ def _compile(mdp: GridMDP, task: Task, reward_cfg: RewardConfig, start: int) -> 
     arrays = compile_task(mdp, task, reward_cfg)
     arrays = add_strike_cost(arrays, mdp.effector, start, task.target, reward_cfg.strike_cost)
     return add_line_cost(arrays, mdp.effector, start, task.target, reward_cfg.line_cost)
+
+
+def _target_moves(mdp: GridMDP, arrays: TaskArrays, start: int) -> tuple[int, int]:
+    """``(fewest moves from start to a target state or -1, states reachable)``: terminal
+    states are not left, blocked ones never entered."""
+    term, blk = np.asarray(arrays.terminal), np.asarray(arrays.blocked)
+    dist = move_counts(mdp.next_state, start, blocked=blk, terminal=term)
+    hits = dist[np.asarray(arrays.target)]
+    hits = hits[hits >= 0]
+    return (int(hits.min()) if hits.size else -1), int((dist >= 0).sum())
 
 
 def _confident_path_exists(mdp, start, arrays, confident) -> bool:
