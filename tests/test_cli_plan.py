@@ -246,6 +246,46 @@ def test_plan_with_one_unreachable_task_exits_0_and_reports_it(demo_run, tmp_pat
     assert "moon unreachable" in printed and "nearest reachable" in printed
 
 
+@pytest.mark.parametrize("command", ["", "demo", "fit", "plan", "render", "inspect", "sweep"])
+def test_every_command_prints_its_help(command, capsys):
+    """``--help`` of every command (argparse expands ``%`` in help texts: a literal one
+    must be doubled, or the help itself fails)."""
+    with pytest.raises(SystemExit) as done:
+        main([*([command] if command else []), "--help"])
+    assert done.value.code == 0 and "usage:" in capsys.readouterr().out
+
+
+def test_plan_with_a_start_inside_its_box_or_no_move_out_exits_0(demo_run, tmp_path, capsys):
+    """Two starts that used to abort the whole plan: a start no move leaves (every move past
+    a 0.05-frame-step limit) and a target box around the start's own fist. Each is an
+    ``unreachable`` task with its reason; the plan exits 0 and renders."""
+    cfg = json.loads((demo_run / "config.json").read_text())
+    b = cfg["tasks"]["task"][1]
+    tasks = tmp_path / "tasks.json"
+    tasks.write_text(json.dumps({"seeds": 2, "learner": {"episodes": 20}, "task": [b]}))
+    base = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--no-animate"]
+    stuck = tmp_path / "stuck"
+    tiny = ["--max-move-step", "0.05", "--move-limit-rule", "fixed"]
+    assert main([*base, "--out", str(stuck), *tiny]) == 0
+    (row,) = json.loads((stuck / "summary.json").read_text())["tasks"]
+    assert row["status"] == "unreachable" and "no move leaves the start" in row["reason"]
+    assert row["nearest_reachable"]["reachable_box"] is None
+    assert "b unreachable" in capsys.readouterr().out
+    fist = np.asarray(row["nearest_reachable"]["point"])  # the start's own fist, task units
+    here = {"name": "here", "target": {"min": list(fist - 1.0), "max": list(fist + 1.0)}}
+    tasks.write_text(json.dumps({"seeds": 2, "learner": {"episodes": 20}, "task": [b, here]}))
+    out = tmp_path / "here"
+    assert main([*base, "--out", str(out)]) == 0
+    rb, rh = json.loads((out / "summary.json").read_text())["tasks"]
+    assert rb["status"] != "unreachable"
+    assert rh["status"] == "unreachable" and "already puts" in rh["reason"]
+    box = rh["nearest_reachable"]["reachable_box"]
+    lo, hi = np.array(box["min"]), np.array(box["max"])
+    np.testing.assert_allclose(hi - lo, [2, 2, 2])
+    assert not np.all((fist >= lo) & (fist <= hi))  # the box planned leaves the start out
+    assert (out / "figures/punch_here.png").exists()
+
+
 def test_plan_solver_dp_writes_its_policy_and_renders(demo_run, tmp_path):
     """The dp run's folder (its optimum against enumeration: the brute-force test above)."""
     tasks = tmp_path / "tasks.json"

@@ -228,8 +228,6 @@ def test_connected_rule_raises_a_limit_that_shatters_the_plan(fitted):
     moves = free != np.arange(free.shape[0])[:, None]
     all_steps = move_steps(grid.joints, free) / raised.kinematics.step
     assert np.mean(all_steps[moves] > 0.05) > 0.95  # the limit as given: hardly a move left
-    with pytest.raises(JaxlrlError, match="no move leaves the start"):
-        prepare_tasks(model, ds, grid, tf, dataclasses.replace(tiny, move_limit_rule="fixed"))
     assert raised.move_limit > 0.05
     assert raised.limited_moves == pytest.approx(np.mean(all_steps[moves] > raised.move_limit))
     nxt = np.asarray(raised.mdp.next_state)
@@ -262,3 +260,53 @@ def test_move_limit_rule_in_config_flags_and_older_files():
     assert cfg.move_limit_rule == "fixed"
     with pytest.raises(SystemExit):
         p.parse_args(["--move-limit-rule", "auto"])
+
+
+def test_a_start_no_move_leaves_is_reported_and_the_other_tasks_planned(fitted):
+    """Under a limit far below one move (0.05 frame steps, "fixed") the guard's grid state
+    has no move out: its tasks are ``unreachable`` with no reachable box and the start's own
+    fist as the nearest point, while a task started where moves remain is planned as
+    usual, in the same plan (no abort)."""
+    cfg, ds, model, grid = fitted
+    stuck_cfg = dataclasses.replace(cfg, max_move_step=0.05, move_limit_rule="fixed")
+    tf = _far_task(grid)
+    prep = prepare_tasks(model, ds, grid, tf, stuck_cfg)
+    assert prep.idle.tolist() == [True]
+    res = P.plan(model, ds, grid, tf, stuck_cfg)  # every task idle: nothing to learn
+    (row,) = res.summary()["tasks"]
+    start = int(res.start_states[0])
+    assert row["status"] == "unreachable" and "no move leaves the start" in row["reason"]
+    near = row["nearest_reachable"]
+    assert near["reachable_box"] is None and near["state"] == start
+    assert np.allclose(near["point"], np.asarray(res.mdp.effector)[start])
+    assert row["success_rate"] == 0.0 and len(res.outcomes[0].path) == 1
+    assert "t unreachable" in P.summary_table(res.summary())
+    # a second task, started from a state that keeps its moves under a limit of 2
+    limited = dataclasses.replace(cfg, move_limit_rule="fixed")
+    nxt = np.asarray(prepare_tasks(model, ds, grid, tf, limited).mdp.next_state)
+    stays = nxt == np.arange(nxt.shape[0])[:, None]
+    stuck = np.flatnonzero(stays.all(axis=1))
+    assert stuck.size, "expected a grid state no move leaves under the fixed limit"
+    (t,) = tf.tasks
+    raw = {
+        "frame": "ground",
+        "units": "data",
+        "task": [
+            {"name": "free", "target": {"min": list(t.target.lo), "max": list(t.target.hi)}},
+            {
+                "name": "stuck",
+                "start": int(stuck[0]),
+                "target": {"min": list(t.target.lo), "max": list(t.target.hi)},
+            },
+        ],
+    }
+    both = parse_task_dict(raw, file="<test>")
+    res = P.plan(model, ds, grid, both, limited)
+    free_row, stuck_row = res.summary()["tasks"]
+    assert stuck_row["status"] == "unreachable"
+    assert stuck_row["nearest_reachable"]["reachable_box"] is None
+    assert stuck_row["episodes_run"] == 0 and stuck_row["penalty_scale"] == 1.0
+    assert free_row["success_rate"] > 0  # its own target, or the box planned in its place
+    alone = parse_task_dict({**raw, "task": raw["task"][:1]}, file="<test>")
+    alone = P.plan(model, ds, grid, alone, limited)
+    np.testing.assert_array_equal(res.batch.q[: limited.seeds], alone.batch.q)

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from jaxlrl import rl
-from jaxlrl.errors import JaxlrlError
 from jaxlrl.pipeline.config import PLAN_REWARD_DEFAULTS
 
 
@@ -136,12 +135,34 @@ def test_unreachable_target_names_the_nearest_point_and_a_reachable_box():
     rl.check_start(mdp, arrays, start)
 
 
-def test_a_start_inside_the_target_is_an_input_error():
+def test_a_start_inside_the_target_gets_a_box_it_can_enter():
+    """The start's effector is already inside the box: nothing can enter it, so the task is
+    unreachable and planned as the nearest box of the same size that leaves the start
+    outside and that the start reaches."""
     mdp, var = _strip(band=())
     task = rl.Task("here", rl.Box((-0.5, 0.5, -1), (0.5, 1.5, 1)))
-    with pytest.raises(JaxlrlError) as err:
-        rl.assess_task(mdp, task, _sid(0, 1), rl.RewardConfig(), var < 1)
-    assert err.value.field == "start"
+    start = _sid(0, 1)
+    reach, planned, arrays = rl.assess_task(mdp, task, start, rl.RewardConfig(), var < 1)
+    assert not reach.reachable and "already puts" in reach.reason
+    box = reach.nearest.box
+    assert planned.target == box and np.allclose(np.subtract(box.hi, box.lo), [1, 1, 2])
+    assert not box.contains(np.asarray(mdp.effector)[start][None])[0]
+    rl.check_start(mdp, arrays, start)  # the start is outside it and reaches it
+    assert reach.planned_moves >= 1
+
+
+def test_a_start_no_move_leaves_has_no_reachable_box():
+    mdp, var = _strip(band=())
+    nxt = np.asarray(mdp.next_state).copy()
+    start = _sid(0, 1)
+    nxt[start] = start  # every move from the start stays
+    stuck = mdp._replace(next_state=nxt)
+    task = rl.Task("far", rl.Box((9.5, 0.5, -1), (10.5, 1.5, 1)))
+    reach, planned, _ = rl.assess_task(stuck, task, start, rl.RewardConfig(), var < 1)
+    assert not reach.reachable and "no move leaves the start" in reach.reason
+    assert reach.nearest.box is None and reach.nearest.state == start
+    assert reach.nearest.distance == pytest.approx(9.5)
+    assert reach.nearest.to_dict()["reachable_box"] is None and planned.target == task.target
 
 
 # ------------------------------------------------------------------ the adaptive budget

@@ -55,8 +55,8 @@ def add_move_limit_flag(p) -> None:
         choices=MOVE_LIMIT_RULES,
         default=argparse.SUPPRESS,
         help="'connected' (default): raise the limit where it would leave no piece of the "
-        f"confident region with {MOVE_LIMIT_KEEP:.0%} of its states (data sampled densely in "
-        "time); 'fixed': plan with the limit as given",
+        f"confident region with {MOVE_LIMIT_KEEP * 100:.0f}%% of its states (data sampled "
+        "densely in time); 'fixed': plan with the limit as given",
     )
 
 

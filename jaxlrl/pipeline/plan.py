@@ -226,6 +226,16 @@ class PreparedTasks:
         array :func:`jaxlrl.rl.run_batch` takes)."""
         return np.arange(self.seeds)
 
+    @property
+    def idle(self) -> np.ndarray:
+        """``[T]`` bool: tasks whose start no move leaves (no box is reachable from it, so
+        there is nothing for their learners to learn: :func:`plan` runs the others)."""
+        return np.array([_no_move_out(r) for r in self.reach], bool).reshape(-1)
+
+
+def _no_move_out(reach: rl.Reach) -> bool:
+    return reach.nearest is not None and reach.nearest.box is None
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PlanResult:
@@ -435,7 +445,8 @@ def _reaching_worth_it(
     if reward_cfg.unconfident_route != "reach":
         return optimum, opt, scale
     for t, r in enumerate(reach):
-        if opt[t] <= 0:  # rewards ≤ 0 everywhere but the target: the optimum never reaches
+        if opt[t] <= 0 and not _no_move_out(r):  # the optimum never reaches (rewards ≤ 0
+            # everywhere but the target), while a route does: the start has a move out
             # the box the learners plan for: the target, or the reachable box in its place
             bonus = rl.reaching_bonus(compiled[t], max(r.planned_moves, 1), learner_cfg.gamma)
             scale[t] = reward_cfg.target_reward / (reward_cfg.target_reward + bonus)
@@ -577,8 +588,9 @@ def _outcome(
     ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))
     numbers = _path_numbers(t, path, prep, grid)
     worst = numbers.pop("worst")
-    settled = _settled(idx, batch, prep)
-    run = int(np.shape(batch.steps)[1])
+    idle = bool(prep.reach) and _no_move_out(prep.reach[t])
+    settled = 0.0 if idle else _settled(idx, batch, prep)
+    run = 0 if idle else int(np.shape(batch.steps)[1])
     reached = bool(success[best - idx[0]])
     status, reason = _status(prep, t, reached, settled, numbers["unconfident_states"], worst, run)
     reach = prep.reach[t] if prep.reach else None
@@ -628,6 +640,12 @@ def _status(
     if reach is not None and not reach.reachable:
         near = reach.nearest
         box = near.box
+        if box is None:
+            return "unreachable", (
+                f"{reach.reason}; the {prep.planned[t].effector} stays at "
+                f"{_fmt(near.point)}, {near.distance:.3g} units from the box: nothing was "
+                "planned for this task"
+            )
         return "unreachable", (
             f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "
             f"{_fmt(near.point)} is {near.distance:.3g} units from the box (grid state "
@@ -763,29 +781,70 @@ def plan(
         batch = dp_batch(prep)
         return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
     lc = prep.learner_config
-    tasks, seeds = rl.stack_tasks(prep.compiled), prep.seed_array
+    keep = np.flatnonzero(~prep.idle) if prep.reach else np.arange(len(prep.compiled))
+    if keep.size == 0:  # no task's start has a move out of it: nothing to learn
+        return plan_result(
+            prep, _idle_batch(prep, keep, None), task_file, dataset, grid, time.perf_counter() - t0
+        )
+    tasks, seeds = rl.stack_tasks([prep.compiled[t] for t in keep]), prep.seed_array
+    starts = prep.starts[keep]
+    names = [task_file.tasks[t] for t in keep]
     initial, save = None, None
     if run is not None:
         horizon = lc.episodes if lc.budget == "fixed" else min(lc.episodes, 300)
         chunk = max(lc.eval_every, (horizon // 6) // lc.eval_every * lc.eval_every)
         if run.resume:
-            initial = rl.restore_run_state(
-                run.policies_dir, lc, prep.mdp, tasks, prep.starts, seeds
-            )
-        save = rl.run_checkpointer(
-            run.policies_dir, lc, tasks, prep.starts, seeds, list(task_file.tasks), every=chunk
-        )
+            initial = rl.restore_run_state(run.policies_dir, lc, prep.mdp, tasks, starts, seeds)
+        save = rl.run_checkpointer(run.policies_dir, lc, tasks, starts, seeds, names, every=chunk)
     batch = rl.run_batch(
         prep.mdp,
         tasks,
-        prep.starts,
+        starts,
         seeds,
         lc,
         initial=initial,
         on_block=rl.chain_hooks(rl.progress_bar() if progress else None, save),
     )
     batch = rl.BatchResult(*[np.asarray(x) for x in batch])
+    if keep.size < len(prep.compiled):
+        batch = _idle_batch(prep, keep, batch)
     return plan_result(prep, batch, task_file, dataset, grid, time.perf_counter() - t0)
+
+
+def _idle_batch(prep: PreparedTasks, keep: np.ndarray, run: rl.BatchResult | None):
+    """The learner batch of every task: ``run``'s rows for the tasks ``keep`` (in order),
+    and for the others (:attr:`PreparedTasks.idle`: no move leaves their start) learners
+    that never moved: zero values, a greedy path of the start alone, no success, converged
+    at episode 0."""
+    K, T = prep.seeds, len(prep.compiled)
+    S, A = np.shape(prep.mdp.next_state)
+    dtype = prep.learner_config.dtype
+    # with no learner run at all: one "episode" at episode 0, as solver="dp" records
+    E = 1 if run is None else np.shape(run.steps)[1]
+    n = 1 if run is None else np.shape(run.greedy_returns)[1]
+    L = prep.learner_config.greedy_len if run is None else np.shape(run.path)[1]
+    B = T * K
+    out = rl.BatchResult(
+        q=np.zeros((B, S, A), dtype),
+        steps=np.zeros((B, E), np.int32 if run is None else run.steps.dtype),
+        returns=np.zeros((B, E), dtype if run is None else run.returns.dtype),
+        path=np.full((B, L), -1, np.int32),
+        path_len=np.ones(B, np.int32),
+        success=np.zeros(B, bool),
+        converged_episode=np.zeros(B, np.int32),
+        task_index=np.repeat(np.arange(T, dtype=np.int32), K),
+        seed=np.tile(np.arange(K, dtype=np.int32), T),
+        greedy_returns=np.zeros((B, n), dtype if run is None else run.greedy_returns.dtype),
+        eval_episodes=np.zeros(1, np.int32) if run is None else run.eval_episodes,
+        converged_return_episode=np.zeros(B, np.int32),
+    )
+    out.path[:, 0] = np.repeat(prep.starts, K)
+    for j, t in enumerate(keep):
+        rows, src = slice(t * K, (t + 1) * K), slice(j * K, (j + 1) * K)
+        for name in rl.BatchResult._fields:
+            if name not in ("task_index", "eval_episodes"):
+                getattr(out, name)[rows] = getattr(run, name)[src]
+    return out
 
 
 def dp_batch(prep: PreparedTasks) -> rl.BatchResult:

@@ -101,20 +101,22 @@ class NearestReachable:
       distance: its distance to the target box (the task's units).
       state: its grid state.
       box: a box of the target's size, moved the least distance that puts ``point`` in it
-        (a target this start reaches).
+        (a target this start reaches); ``None`` where no move leaves the start (``point``
+        is then the start's own effector position and no box is reachable from it).
     """
 
     point: tuple[float, float, float]
     distance: float
     state: int
-    box: Box
+    box: Box | None
 
     def to_dict(self) -> dict:
+        box = self.box
         return {
             "point": list(self.point),
             "distance": float(self.distance),
             "state": int(self.state),
-            "reachable_box": {"min": list(self.box.lo), "max": list(self.box.hi)},
+            "reachable_box": None if box is None else {"min": list(box.lo), "max": list(box.hi)},
         }
 
 
@@ -155,9 +157,10 @@ def _nearest(mdp: GridMDP, task: Task, start: int, hit: np.ndarray) -> NearestRe
     free = (dist >= 0) & ~hit
     free[start] = False  # the start must stay outside the box it is given
     cand = np.flatnonzero(free)
-    if cand.size == 0:
-        raise JaxlrlError(
-            f"task {task.name!r}: no move leaves the start state {start}", field="start"
+    if cand.size == 0:  # a start no move leaves: no box is reachable from it
+        p = eff[start]
+        return NearestReachable(
+            tuple(p.tolist()), float(box_distance(p[None], task.target)[0]), start, None
         )
     lo, hi = np.asarray(task.target.lo), np.asarray(task.target.hi)
     pts = eff[cand]
@@ -219,10 +222,9 @@ def assess_task(
         arrays = _compile(mdp, task, reward_cfg, int(start))
         term = np.asarray(arrays.terminal)
         if term[start]:
-            raise JaxlrlError(
-                f"task {task.name!r}: the start state {start} already puts the "
-                f"{task.effector} inside the target; expected a start outside it",
-                field="start",
+            reason = (
+                f"the start state {start} already puts the {task.effector} inside the "
+                "target box (a punch must enter it from outside)"
             )
         else:
             moves, reached = _target_moves(mdp, arrays, start)
@@ -233,9 +235,13 @@ def assess_task(
                 )
     if reason:
         nearest = _nearest(mdp, task, int(start), hit)
+        if nearest.box is None:
+            reason = f"no move leaves the start state {start}, so no box is reachable from it"
         # a start inside an obstacle would end every episode at once: plan the box without it
         obstacles = () if hit[start] else task.obstacles
-        planned = dataclasses.replace(task, target=nearest.box, obstacles=obstacles)
+        # no box reachable: the task as given (the learners can only stay; nothing reaches)
+        target = task.target if nearest.box is None else nearest.box
+        planned = dataclasses.replace(task, target=target, obstacles=obstacles)
         arrays = _compile(mdp, planned, reward_cfg, int(start))
         box_moves = _target_moves(mdp, arrays, start)[0]
         return Reach(False, reason, -1, False, nearest, box_moves), planned, arrays
