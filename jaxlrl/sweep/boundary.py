@@ -277,15 +277,28 @@ def _plan_kwargs(cell: Cell) -> dict:
     return kw
 
 
-def run_plan(cell: Cell, model_dir: Path, out: Path, *, tasks: slice | None = None) -> dict:
+def run_plan(
+    cell: Cell,
+    model_dir: Path,
+    out: Path,
+    *,
+    tasks: slice | None = None,
+    episodes: int | None = None,
+) -> dict:
     """Plans the cell's tasks (or the slice ``tasks`` of them) on the fit in ``model_dir``
     into the run folder ``out`` (continuing an interrupted plan there); returns its
-    ``summary.json``. A finished plan is read, not run again."""
+    ``summary.json``. A finished plan is read, not run again. ``episodes``: a fixed budget
+    of that many episodes in place of the cell's (a split plan's joint stop,
+    :func:`merge_slices`)."""
     from jaxlrl import pipeline as P
 
     if (out / "summary.json").is_file():
         return json.loads((out / "summary.json").read_text())
     tf = cell_task_file(cell, tasks=tasks, model_dir=model_dir)
+    if episodes is not None:
+        tf = dataclasses.replace(
+            tf, learner={**tf.learner, "budget": "fixed", "episodes": int(episodes)}
+        )
     _, summary = P.plan_run(
         model_dir, tf, out=out, **_resume_mode(out, "config.json"), **_plan_kwargs(cell)
     )
@@ -302,21 +315,27 @@ def _merge_config(cell: Cell, model, tf):
     return plan_config(tf, model=model.spec.model, **kw)
 
 
+def _slice_run(d: Path):
+    """``(learner batch, tasks, plan seconds)`` of the slice folder ``d``."""
+    from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.policy import load_policy
+
+    run = P.RunDir.open(d)
+    n = len(run.read_config()[1].tasks)
+    return load_policy(run), n, float(json.loads(run.summary_path.read_text())["plan_wall_s"])
+
+
 def _merged_batch(slice_dirs: list[Path], n_tasks: int, out: Path):
     """The slices' learner batches concatenated in task order (task indices shifted), and
     the sum of their plan times."""
-    from jaxlrl import pipeline as P
     from jaxlrl import rl
-    from jaxlrl.pipeline.policy import load_policy
 
     batches, offset, wall = [], 0, 0.0
     for d in slice_dirs:
-        run = P.RunDir.open(d)
-        b = load_policy(run)
-        n = len(run.read_config()[1].tasks)
+        b, n, w = _slice_run(d)
         batches.append(b._replace(task_index=np.asarray(b.task_index) + offset))
         offset += n
-        wall += float(json.loads(run.summary_path.read_text())["plan_wall_s"])
+        wall += w
     if offset != n_tasks:
         raise JaxlrlError(f"the slices hold {offset} tasks, the cell has {n_tasks}", file=out)
 
@@ -353,22 +372,61 @@ def merge_slices(cell: Cell, model_dir: Path, slice_dirs: list[Path], out: Path)
     model, dataset = source.model, source.dataset
     cfg, tf = _merge_config(cell, model, cell_task_file(cell, model_dir=model_dir))
     preflight(cfg, tf, dataset, model)
+    grid = P.build_grid(model, dataset, cfg)
+    prep = prepare_tasks(model, dataset, grid, tf, cfg)
+    slice_dirs, extra_wall, stop = _joint_stop(cell, model_dir, slice_dirs, prep, out)
     merged, wall = _merged_batch(slice_dirs, len(tf.tasks), out)
+    wall += extra_wall
     run_dir = P.RunDir.create(out, default_name="plan", **_resume_mode(out, "config.json"))
     run_dir.write_config(cfg, tf, model=source.path)
-    grid = P.build_grid(model, dataset, cfg)
-    result = plan_result(
-        prepare_tasks(model, dataset, grid, tf, cfg), merged, tf, dataset, grid, wall
-    )
+    result = plan_result(prep, merged, tf, dataset, grid, wall)
     compare = compare_models(source.path.parent, dataset, model, cfg.fit_config(), fit=False)
     extra = {"model_dir": str(source.path)}
     summary = write_run(
         run_dir, dataset, model, grid, result, cfg=cfg, extra=extra, animate=False, compare=compare
     )
-    run_dir.write_json("slices.json", {"slices": [str(d) for d in slice_dirs]})
+    run_dir.write_json("slices.json", {"slices": [str(d) for d in slice_dirs], **stop})
     summary["wall_s"] = wall + time.perf_counter() - t0
     run_dir.write_summary(summary)
     return summary
+
+
+def _joint_stop(cell: Cell, model_dir: Path, slice_dirs: list[Path], prep, out: Path):
+    """The slice folders to merge, the plan seconds of slices planned again, and what
+    ``slices.json`` records of the stop.
+
+    Under the adaptive budget each slice stops at the first block where its own tasks have
+    settled, while the whole plan stops at the first block where every task has (tasks
+    other than those no move leaves the start of). Learners of different tasks never
+    interact and an adaptive run that stops at episode ``E`` is the fixed run of ``E``
+    episodes, so a slice that stopped before the whole plan would is planned again with a
+    fixed budget of ``E`` episodes (into ``<slice>.to<E>``), starting from ``E`` = the
+    latest slice's stop and going on block by block until the merged learners meet the
+    stopping rule (or the cap): the merge equals the single-process plan's learners.
+    """
+    from jaxlrl import rl
+
+    lc = prep.learner_config
+    runs = [_slice_run(d) for d in slice_dirs]
+    if prep.solver == "dp" or lc.budget != "adaptive":
+        return slice_dirs, 0.0, {}
+    parts = slice_bounds(cell_task_count(cell), cell.slices)
+    stops = [int(np.shape(b.steps)[1]) for b, _, _ in runs]
+    walls = [w for _, _, w in runs]
+    stop, dirs, extra = max(stops), list(slice_dirs), 0.0  # extra: the replaced runs' seconds
+    active = ~prep.idle
+    while True:
+        for k, d in enumerate(slice_dirs):
+            if stops[k] != stop:
+                dirs[k], extra = d.with_name(f"{d.name}.to{stop}"), extra + walls[k]
+                summary = run_plan(cell, model_dir, dirs[k], tasks=parts[k], episodes=stop)
+                stops[k], walls[k] = stop, float(summary["plan_wall_s"])
+        merged, _ = _merged_batch(dirs, len(prep.compiled), out)
+        done = rl.tasks_settled(merged.greedy_returns, merged.task_index, lc, merged.success)
+        if done[active].all() or stop >= lc.episodes:
+            replanned = [str(d) for d, s in zip(dirs, slice_dirs) if d != s]
+            return dirs, extra, {"stop_episodes": stop, "replanned": replanned}
+        stop += lc.eval_every
 
 
 def _mean(values) -> float | None:
