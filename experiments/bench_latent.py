@@ -10,7 +10,8 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   objective — ``time_to_gpy100_s`` (our wall time to GPy's 100-iteration objective),
   ``converged_objective`` / ``converged_s`` (ours, default convergence test) against
   ``gpy_converged_objective`` / ``gpy_converged_s`` (GPy's L-BFGS-B with ``factr`` set to
-  the same per-iteration relative tolerance); the GPDM against our own
+  the same per-iteration relative tolerance) and ``time_to_gpy_converged_s`` (our time to
+  the objective GPy's converged fit stopped at); the GPDM against our own
   ``--reference-iters``-iteration objective (``gpdm_reference_objective``,
   ``gpdm_converged_*``, ``gpdm_time_to_reference_0p1pct_s``);
 * batched restarts (one compiled call: split over the CPU devices, ``lax.map`` on each;
@@ -629,6 +630,7 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
     (``convergence_parts_done`` lists the parts)."""
     res["convergence_load_average_before"] = list(os.getloadavg())
     res["convergence_parts_done"] = []
+    res.pop("convergence_cut", None)  # an earlier run's
     cap = 20000
     conv = dataclasses.replace(cfg_gp, iters=cap)
     res["convergence_test"] = (
@@ -637,10 +639,11 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
         f"(gtol={conv.gtol:g}); cap {cap}. GPy: L-BFGS-B factr = ftol/eps (the same "
         "per-iteration relative decrease, tested on one iteration)"
     )
-    parts = [("gplvm_ours", lambda: _gplvm_converged(y, s, conv, gpy, res))]
+    traces: dict = {}  # our GPLVM's trace, for our time to GPy's converged objective
+    parts = [("gplvm_ours", lambda: _gplvm_converged(y, s, conv, gpy, res, traces))]
     parts.append(("gpdm", lambda: _gpdm_convergence(y, s, args, res)))
     if gpy is not None:
-        parts.append(("gplvm_gpy", lambda: _gpy_converged_keys(gpy, conv, cap, res)))
+        parts.append(("gplvm_gpy", lambda: _gpy_converged_keys(gpy, conv, cap, res, traces)))
     signal.signal(signal.SIGTERM, _on_sigterm)
     for name, part in parts:
         try:
@@ -655,22 +658,27 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
         save()
 
 
-def _gplvm_converged(y, s, conv, gpy, res):
+def _gplvm_converged(y, s, conv, gpy, res, traces):
     """Our GPLVM (GPy's objective and start) to convergence, and its time to GPy's
     100-evaluation objective."""
     target = res.get("gpy_final_objective") if gpy is not None else None
     res["time_to_gpy100_s"] = None
     hook = _progress(res, "converged", target, "time_to_gpy100_s")
     info, dt, trace = _timed_fit(y, s, conv, progress=hook)
+    traces["gplvm"] = trace
     res["time_to_gpy100_s"] = None if target is None else trace.time_to(target)
     res["converged_objective"], res["converged_s"] = info.objective, dt
     res["converged_iters"], res["converged_stop_reason"] = info.n_iters, info.stop_reason
     print("gplvm converged", info.objective, dt, res["time_to_gpy100_s"], flush=True)
 
 
-def _gpy_converged_keys(gpy, conv, cap, res):
+def _gpy_converged_keys(gpy, conv, cap, res, traces):
+    """GPy's converged fit, and our GPLVM's time to the objective it stopped at
+    (``time_to_gpy_converged_s``, from the trace of our converged fit)."""
     obj, sec = _gpy_converged(gpy, conv.ftol, cap)
     res["gpy_converged_objective"], res["gpy_converged_s"] = obj, sec
+    ours = traces.get("gplvm")
+    res["time_to_gpy_converged_s"] = None if ours is None else ours.time_to(obj)
     print("gpy converged", obj, sec, flush=True)
 
 

@@ -453,6 +453,66 @@ def bench_latent_goals() -> str:
     )
 
 
+def _sec(x) -> str:
+    return "—" if x is None else f"{x:.1f} s"
+
+
+def _met(ok: bool | None) -> str:
+    return "not measured" if ok is None else ("met" if ok else "**not met**")
+
+
+def bench_latent_convergence() -> str:
+    """The time-to-convergence keys of ``bench_latent.py --convergence`` against issue 23's
+    goals."""
+    d = load("bench_latent")
+    t100, g100 = d.get("time_to_gpy100_s"), d.get("convergence_gpy100_s")
+    ours, ours_s = d.get("converged_objective"), d.get("converged_s")
+    gpy, gpy_s = d.get("gpy_converged_objective"), d.get("gpy_converged_s")
+    ref, t_ref = d.get("gpdm_reference_objective"), d.get("gpdm_time_to_reference_0p1pct_s")
+    rows = [
+        (
+            "GPLVM, GPy's objective: to GPy's 100-iteration objective "
+            f"({d['gpy_final_objective']:.0f})",
+            f"{_sec(t100)} against GPy's {_sec(g100)} for its 100 iterations",
+            _met(None if t100 is None or g100 is None else t100 <= 0.25 * g100) + " (goal ≤ ¼)",
+        ),
+        (
+            "GPLVM to convergence (ours / GPy's L-BFGS-B, the same tolerance)",
+            f"{ours:.0f} in {_sec(ours_s)} ({d.get('converged_iters')} iterations, "
+            f"{d.get('converged_stop_reason')}) / "
+            + ("not run" if gpy is None else f"{gpy:.0f} in {_sec(gpy_s)}")
+            + (
+                ""
+                if d.get("time_to_gpy_converged_s") is None
+                else f"; ours reached GPy's converged objective after "
+                f"{_sec(d['time_to_gpy_converged_s'])}"
+            ),
+            _met(None if gpy is None else ours <= gpy and ours_s <= 0.25 * gpy_s)
+            + " (goal: ours ≤ GPy's objective, in ≤ ¼ of its time)",
+        ),
+        (
+            f"GPDM to convergence against our {d.get('gpdm_reference_iters')}-iteration "
+            f"reference ({ref:.0f} in {_sec(d.get('gpdm_reference_s'))})",
+            f"{d['gpdm_converged_objective']:.0f} in {_sec(d.get('gpdm_converged_s'))} "
+            f"({d.get('gpdm_converged_iters')} iterations, "
+            f"{d.get('gpdm_converged_stop_reason')}; "
+            f"{d['gpdm_converged_gap_to_reference']:.2%} worse than the reference); "
+            + (
+                "never within 0.1 % of it" if t_ref is None else f"within 0.1 % after {_sec(t_ref)}"
+            ),
+            _met(t_ref is not None and t_ref <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
+        ),
+    ]
+    before = "/".join(f"{x:.2f}" for x in d["convergence_load_average_before"])
+    after = "/".join(f"{x:.2f}" for x in d["convergence_load_average_after"])
+    cut = d.get("convergence_cut")
+    note = (
+        f"From `{d['convergence_only_run']}`; {d['convergence_test']}. Load average "
+        f"(1/5/15 min) {before} → {after}." + (f" Cut: {cut}." if cut else "")
+    )
+    return "\n".join([_header(["fit", "measured", "goal"]), *(_row(r) for r in rows), "", note])
+
+
 _BREAKDOWN = (
     ("kernel_build", "K = RBF(X) + white + jitter (XLA, one fused `exp` pass)"),
     ("potrf", "`potrf`, native recursive (N³/3 flops)"),
@@ -1035,6 +1095,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_latent": bench_latent,
     "bench_latent_goals": bench_latent_goals,
     "bench_latent_breakdown": bench_latent_breakdown,
+    "bench_latent_convergence": bench_latent_convergence,
     "bench_rl": bench_rl,
     "bench_rl_setup": bench_rl_setup,
     "bench_rl_claims": bench_rl_claims,
