@@ -292,6 +292,8 @@ def restore(
       JaxlrlError: the folder is missing, holds no complete step, or the step is damaged.
     """
     directory = _abs(directory)
+    if directory.is_file():
+        raise JaxlrlError("is a file; expected a checkpoint folder", file=directory)
     if not directory.is_dir():
         raise JaxlrlError("checkpoint directory does not exist", file=directory)
     steps = all_steps(directory)

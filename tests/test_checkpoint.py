@@ -40,6 +40,9 @@ def test_round_trip_namedtuple_and_meta(tmp_path):
 def test_missing_directory_is_clear(tmp_path):
     with pytest.raises(JaxlrlError, match="does not exist"):
         checkpoint.restore(tmp_path / "nope")
+    (tmp_path / "tasks.toml").write_text("")
+    with pytest.raises(JaxlrlError, match="is a file; expected a checkpoint folder"):
+        checkpoint.restore(tmp_path / "tasks.toml")
     (tmp_path / "empty").mkdir()
     with pytest.raises(JaxlrlError, match="no complete checkpoint"):
         checkpoint.restore(tmp_path / "empty")

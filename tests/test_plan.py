@@ -182,6 +182,19 @@ def test_obstacle_changes_the_solution(small):
     assert free.success and not touches(box, blocked.path[1:]).any()
 
 
+def test_a_fixed_budget_too_short_to_settle_says_so(small):
+    """With 20 episodes the settle test (steady over 50 episodes) cannot apply: a task that
+    is not settled says the budget is too short and how long it must be."""
+    cfg, ds, model, grid = small
+    start = resolve_start("guard", model, ds, rl.mdp_from_latent_grid(grid))
+    short = dataclasses.replace(cfg, learner={"episodes": 20, "max_steps": 60})
+    rows = P.plan(model, ds, grid, _tasks(grid, start), short).summary()["tasks"]
+    late = [r for r in rows if r["status"] == "not_settled" and r["success_rate"] > 0]
+    assert late, rows
+    for r in late:
+        assert "20 episodes are too few" in r["reason"] and "--episodes 60" in r["reason"]
+
+
 def test_terminal_novelty_is_zero_on_training_frames(small):
     cfg, ds, model, grid = small
     assert terminal_novelty(ds.Y[5], ds) == pytest.approx(0.0, abs=1e-9)

@@ -51,6 +51,16 @@ def test_config_is_written_read_back_and_checked_on_resume(tmp_path):
         RunDir.open(tmp_path)
 
 
+def test_a_command_without_resume_is_not_told_to_pass_it(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "x.png").write_text("")
+    with pytest.raises(JaxlrlError) as err:
+        RunDir.create(tmp_path / "out", default_name="render", resumable=False)
+    assert "--overwrite" in err.value.message and "--resume" not in err.value.message
+    with pytest.raises(JaxlrlError, match="pass --resume to continue it"):
+        RunDir.create(tmp_path / "out", default_name="plan")
+
+
 def test_summary_is_written_once(tmp_path):
     run = RunDir.create(tmp_path / "run", default_name="t")
     run.write_summary({"tasks": []})

@@ -1,9 +1,13 @@
 """Root handling and punch segmentation on CMU subject 13."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from jaxlrl.errors import JaxlrlError
 from jaxlrl.motion import (
+    SegmentConfig,
     count_punches,
     fk_numpy,
     from_body_frame,
@@ -11,9 +15,11 @@ from jaxlrl.motion import (
     load_asf,
     load_cmu_punches,
     punch_signals,
+    punches_dataset,
     resample,
     root_heading,
     segment_punches,
+    segment_report,
     to_body_frame,
     unwrap_root,
 )
@@ -179,3 +185,21 @@ def test_a_bladed_pelvis_under_square_shoulders_still_punches(sk, take):
     body = segment_punches(sk, turned, 120.0)
     assert len(pelvis) < len(ref)
     assert [(p.hand, p.peak) for p in body] == [(p.hand, p.peak) for p in ref]
+
+
+def test_a_held_pose_is_one_candidate_and_a_take_without_punches_says_why(sk, take):
+    """A take ending on its fullest pose held for half a second (as a planned punch's
+    export ends) reports that flat top as one candidate peak, not one per frame; a take
+    whose peaks are all rejected names the takes and the fullest extension."""
+    sig = punch_signals(sk, take, 120.0)
+    t = int(np.argmax(sig["left"]["ext"][:1500]))
+    held = np.concatenate([take[t - 60 : t + 1], np.repeat(take[t : t + 1], 60, axis=0)])
+    _, seen = segment_report(sk, held, 120.0, take="held")
+    at_top = [c for c in seen if c.hand == "left" and c.peak >= 60]
+    assert len(at_top) == 1 and 60 <= at_top[0].peak <= 62  # the signals are smoothed
+    strict = dataclasses.replace(SegmentConfig(), ext_threshold=2.0)  # nothing extends that far
+    with pytest.raises(JaxlrlError) as err:
+        punches_dataset(sk, [("13_17", take, 120.0)], cfg=strict, file="13_17.amc")
+    msg = err.value.message
+    assert "(13_17)" in msg and "candidate peak(s), all rejected" in msg
+    assert "extension >= 2" in msg and "jaxlrl inspect" in msg

@@ -94,6 +94,9 @@ def test_source_round_trip_and_named_errors(tmp_path):
     with pytest.raises(JaxlrlError, match="file not found") as err:
         load_dataset(DataSource(kind="bvh", bvh=(str(tmp_path / "none.bvh"),)))
     assert err.value.file.endswith("none.bvh")
+    with pytest.raises(JaxlrlError, match="is a folder; expected a file") as err:
+        load_dataset(DataSource(kind="bvh", bvh=(str(tmp_path),)))
+    assert err.value.field == "--bvh"
 
 
 def test_plan_config_names_a_bvh_source_and_reads_old_configs(bvh_file, tmp_path):

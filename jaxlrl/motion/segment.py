@@ -229,6 +229,8 @@ def segment_report(
             lo, hi = max(0, t - gap), min(N, t + gap + 1)
             if ext[t] < ext[lo:hi].max() or ext[t] < REPORT_FLOOR:
                 continue
+            if ext[t] == ext[t - 1]:  # a flat top (a held pose) is one peak: its first frame
+                continue
 
             def reject(why, t=t, side=side, ext=ext, fwd=fwd):
                 seen.append(Candidate(side, t, float(ext[t]), float(fwd[t]), False, why))
@@ -258,6 +260,24 @@ def segment_report(
             height = _height_class(float(hgt[t]), bool(crouch), cfg)
             found.append(Punch(side, height, start, end, take, t))
     return sorted(found, key=lambda p: p.peak), sorted(seen, key=lambda c: c.peak)
+
+
+def _no_punch_message(skeleton: Skeleton, takes, cfg: SegmentConfig) -> str:
+    """Why no take held a punch: the takes, their candidate peaks and the fullest one."""
+    names = ", ".join(str(t) for t, _, _ in takes)
+    seen = [c for t, p, f in takes for c in segment_report(skeleton, p, f, take=t, cfg=cfg)[1]]
+    if not seen:
+        return (
+            f"no punches found in the given takes ({names}): no fist extension peak reaches "
+            f"{REPORT_FLOOR:g} arm lengths"
+        )
+    best = max(seen, key=lambda c: c.ext)
+    return (
+        f"no punches found in the given takes ({names}): {len(seen)} candidate peak(s), all "
+        f"rejected; the fullest extends {best.ext:.2f} arm lengths ({best.hand}, frame "
+        f"{best.peak}: {best.reason}; a punch needs extension >= {cfg.ext_threshold:g} and "
+        f"forward reach >= {cfg.fwd_threshold:g}). `jaxlrl inspect` shows every candidate"
+    )
 
 
 def _height_class(h_t: float, crouch: bool, cfg: SegmentConfig) -> str:
@@ -333,7 +353,7 @@ def punches_dataset(
                 }
             )
     if not seqs:
-        raise JaxlrlError("no punches found in the given takes", file=file)
+        raise JaxlrlError(_no_punch_message(skeleton, takes, cfg), file=file)
     rates = sorted({float(r) for _, _, r in takes})
     return Dataset.from_sequences(
         skeleton, seqs, fps=fps, labels=labels, frames=frames, source_fps=rates[-1]

@@ -199,6 +199,8 @@ def _take_reader(path: str):
 
 def _exists(paths: Sequence[str], field: str) -> None:
     for f in paths:
+        if Path(f).is_dir():
+            raise JaxlrlError("is a folder; expected a file", file=f, field=field)
         if not Path(f).is_file():
             raise JaxlrlError("file not found", file=f, field=field)
 

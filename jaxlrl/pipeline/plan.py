@@ -666,6 +666,13 @@ def _status(
             if prep.solver != "dp"
             else "the exact optimum does not reach the target"
         )
+    need = lc.settle_window + lc.eval_every  # the settle test's first chance
+    if settled < lc.settle_fraction and run < need:
+        return "not_settled", (
+            f"{run} episodes are too few to tell whether the learners settled (greedy "
+            f"return steady over {lc.settle_window} episodes needs at least {need}): give "
+            f"--episodes {need} or more, or leave the budget adaptive (the default)"
+        )
     if settled < lc.settle_fraction:
         return "not_settled", (
             f"{settled:.0%} of the learners settled (greedy return within "

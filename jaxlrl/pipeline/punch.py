@@ -1,5 +1,6 @@
 """A planned punch at the capture's speed: the greedy latent path resampled by arc length in
-pose space, the GP mean pose at every sample, and a short guard hold at both ends.
+pose space, the GP mean pose at every sample, and a short hold at both ends (the guard
+before the strike, its last pose after it).
 
 The learners move one grid cell at a time, and one move can be several captured frame steps
 of the body. Played one frame per move the punch is over in well under a second and jumps.
@@ -50,7 +51,7 @@ class PunchFrames(NamedTuple):
     poses: np.ndarray  # [F, D] GP mean pose of every frame (data units)
     joints: np.ndarray  # [F, J, 3] FK joint positions of every frame
     fps: float  # the capture's frame rate
-    hold: int  # frames of guard hold at each end (F = moving frames + 2 * hold)
+    hold: int  # frames held at each end: guard first, last pose last (F = moving + 2 * hold)
     step: float  # the data's median frame step the frames were spaced by
 
 
@@ -95,7 +96,7 @@ def punch_frames(
         training frames): the arc length between consecutive moving frames is at most this
         and within one frame's rounding of it.
       fps: the capture's frame rate (the frames' rate).
-      hold_s: seconds of guard hold at each end.
+      hold_s: seconds of hold at each end (the first and the last pose).
 
     Returns:
       :class:`PunchFrames`; consecutive moving frames are equally far apart along the path in

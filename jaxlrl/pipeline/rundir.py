@@ -323,6 +323,7 @@ class RunDir:
         marker: str = CONFIG_FILE,
         resume_empty: bool = False,
         settings: dict | None = None,
+        resumable: bool = True,
     ) -> RunDir:
         """Resolves and creates the run folder; never silently overwrites one that exists.
 
@@ -339,6 +340,8 @@ class RunDir:
             before it wrote ``marker``; it starts afresh).
           settings: the run's result-relevant settings (a fit's config), recorded in the
             marker; on ``resume`` they must equal the recorded ones (differing fields named).
+          resumable: the command has ``--resume`` (``jaxlrl render`` has not: a refusal
+            offers ``--overwrite`` or another ``--out`` only).
 
         Raises:
           JaxlrlError: ``out`` is empty, too long, a file, lies under a file or in a folder
@@ -367,7 +370,7 @@ class RunDir:
         path = given.resolve()
         if settings is not None:
             settings = json.loads(json.dumps(settings))
-        cls._check_existing(path, resume, overwrite, marker, resume_empty, settings)
+        cls._check_existing(path, resume, overwrite, marker, resume_empty, settings, resumable)
         if path.is_dir():
             _lock(path)  # before deleting or continuing anything: one owner at a time
             if not resume and overwrite and _entries(path):
@@ -397,6 +400,7 @@ class RunDir:
         marker: str,
         resume_empty: bool,
         settings: dict | None,
+        resumable: bool = True,
     ) -> None:
         """The refusals of :meth:`create` that depend on what ``path`` holds."""
         if resume and not path.is_dir():
@@ -436,8 +440,12 @@ class RunDir:
                 )
         elif nonempty and not overwrite:
             raise JaxlrlError(
-                "run folder exists and is not empty; pass --resume to "
-                "continue it or --overwrite to replace it",
+                "run folder exists and is not empty; "
+                + (
+                    "pass --resume to continue it or --overwrite to replace it"
+                    if resumable
+                    else "pass --overwrite to replace it, or choose another --out"
+                ),
                 file=path,
                 field="--out",
             )

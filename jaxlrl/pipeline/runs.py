@@ -645,7 +645,7 @@ def render_run(
     src = RunDir.open(path)
     _, _, model_ref = src.read_config()
     out = out or src.path / "render"
-    out_dir = RunDir.create(out, default_name="render", overwrite=overwrite)
+    out_dir = RunDir.create(out, default_name="render", overwrite=overwrite, resumable=False)
     compare = compare_models(src.path, loaded.dataset, loaded.model, None, fit=False) or (
         compare_models(model_ref.parent, loaded.dataset, loaded.model, None, fit=False)
         if model_ref is not None
