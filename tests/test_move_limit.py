@@ -281,6 +281,10 @@ def test_a_start_no_move_leaves_is_reported_and_the_other_tasks_planned(fitted):
     assert np.allclose(near["point"], np.asarray(res.mdp.effector)[start])
     assert row["success_rate"] == 0.0 and len(res.outcomes[0].path) == 1
     assert "t unreachable" in P.summary_table(res.summary())
+    fixed = dataclasses.replace(stuck_cfg, learner={"episodes": 70, "budget": "fixed"})
+    res = P.plan(model, ds, grid, tf, fixed)  # as wide as a fixed run (merges with slices)
+    assert res.batch.steps.shape[1] == 70 and res.batch.eval_episodes[-1] == 70
+    assert res.batch.greedy_returns.shape[1] == res.batch.eval_episodes.size
     # a second task, started from a state that keeps its moves under a limit of 2
     limited = dataclasses.replace(cfg, move_limit_rule="fixed")
     nxt = np.asarray(prepare_tasks(model, ds, grid, tf, limited).mdp.next_state)

@@ -825,11 +825,15 @@ def _idle_batch(prep: PreparedTasks, keep: np.ndarray, run: rl.BatchResult | Non
     at episode 0."""
     K, T = prep.seeds, len(prep.compiled)
     S, A = np.shape(prep.mdp.next_state)
-    dtype = prep.learner_config.dtype
-    # with no learner run at all: one "episode" at episode 0, as solver="dp" records
-    E = 1 if run is None else np.shape(run.steps)[1]
-    n = 1 if run is None else np.shape(run.greedy_returns)[1]
-    L = prep.learner_config.greedy_len if run is None else np.shape(run.path)[1]
+    lc = prep.learner_config
+    dtype = lc.dtype
+    # with no learner run at all: a fixed budget's episodes and evaluations (so a slice of
+    # such tasks merges with the others), else one "episode" at 0, as solver="dp" records
+    fixed = run is None and lc.budget == "fixed"
+    evals = rl.eval_episodes(lc) if fixed else np.zeros(1, np.int32)
+    E = (lc.episodes if fixed else 1) if run is None else np.shape(run.steps)[1]
+    n = evals.size if run is None else np.shape(run.greedy_returns)[1]
+    L = lc.greedy_len if run is None else np.shape(run.path)[1]
     B = T * K
     out = rl.BatchResult(
         q=np.zeros((B, S, A), dtype),
@@ -842,7 +846,7 @@ def _idle_batch(prep: PreparedTasks, keep: np.ndarray, run: rl.BatchResult | Non
         task_index=np.repeat(np.arange(T, dtype=np.int32), K),
         seed=np.tile(np.arange(K, dtype=np.int32), T),
         greedy_returns=np.zeros((B, n), dtype if run is None else run.greedy_returns.dtype),
-        eval_episodes=np.zeros(1, np.int32) if run is None else run.eval_episodes,
+        eval_episodes=evals if run is None else run.eval_episodes,
         converged_return_episode=np.zeros(B, np.int32),
     )
     out.path[:, 0] = np.repeat(prep.starts, K)
