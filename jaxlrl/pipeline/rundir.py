@@ -187,6 +187,16 @@ def _is_ours(path: Path) -> bool:
     return {p.name for p in path.iterdir()} <= _OURS_WHEN_ALONE
 
 
+def _not_empty(resumable: bool) -> str:
+    """The refusal of a non-empty ``--out``: what the command can do about it."""
+    what = (
+        "pass --resume to continue it or --overwrite to replace it"
+        if resumable
+        else "pass --overwrite to replace it, or choose another --out"
+    )
+    return f"run folder exists and is not empty; {what}"
+
+
 def _check_not_precious(path: Path, field: str) -> None:
     """``--overwrite`` never empties ``/``, the home folder, the working folder or any of
     its ancestors."""
@@ -439,16 +449,7 @@ class RunDir:
                     field="--resume",
                 )
         elif nonempty and not overwrite:
-            raise JaxlrlError(
-                "run folder exists and is not empty; "
-                + (
-                    "pass --resume to continue it or --overwrite to replace it"
-                    if resumable
-                    else "pass --overwrite to replace it, or choose another --out"
-                ),
-                file=path,
-                field="--out",
-            )
+            raise JaxlrlError(_not_empty(resumable), file=path, field="--out")
         elif nonempty and not _is_ours(path):
             raise JaxlrlError(
                 f"--overwrite empties only a jaxlrl run folder (one holding {MARKER_FILE}) "
