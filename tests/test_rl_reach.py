@@ -151,6 +151,18 @@ def test_a_start_inside_the_target_gets_a_box_it_can_enter():
     assert reach.planned_moves >= 1
 
 
+def test_a_box_that_holds_every_pose_gets_no_box_to_plan():
+    """The box holds the start's effector and every other: no box of its size can be
+    entered from the start, so the task is unreachable with no reachable box."""
+    mdp, var = _strip(band=())
+    task = rl.Task("all", rl.Box((-100, -100, -100), (100, 100, 100)))
+    start = _sid(0, 1)
+    reach, planned, _ = rl.assess_task(mdp, task, start, rl.RewardConfig(), var < 1)
+    assert not reach.reachable and "already puts" in reach.reason
+    assert "no box can be entered" in reach.reason
+    assert reach.nearest.box is None and reach.nearest.state != start
+
+
 def test_a_start_no_move_leaves_has_no_reachable_box():
     mdp, var = _strip(band=())
     nxt = np.asarray(mdp.next_state).copy()

@@ -108,12 +108,14 @@ tasks = "whole"
 tasks = "unreachable"
 """
 
-#: A task file that parses but cannot be planned: its box holds every pose, the start's too
-#: (an unreachable target is not bad input: the plan reports it and goes on).
+#: A task file that parses but cannot be planned: its start state lies past the grid (an
+#: unreachable target, even one whose box holds the start, is not bad input: the plan
+#: reports it and goes on).
 FAR = """\
 seeds = 2
 [[task]]
 name = "far"
+start = 1000000
 target = { min = [-5000, -5000, -5000], max = [5000, 5000, 5000] }
 """
 

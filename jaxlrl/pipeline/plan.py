@@ -228,8 +228,9 @@ class PreparedTasks:
 
     @property
     def idle(self) -> np.ndarray:
-        """``[T]`` bool: tasks whose start no move leaves (no box is reachable from it, so
-        there is nothing for their learners to learn: :func:`plan` runs the others)."""
+        """``[T]`` bool: tasks no box can be planned for (no move leaves their start, or
+        every box of the target's size a reachable pose enters holds the start): nothing
+        for their learners to learn, so :func:`plan` runs the others."""
         return np.array([_no_move_out(r) for r in self.reach], bool).reshape(-1)
 
 
@@ -327,6 +328,14 @@ def resolve_start(start: Start, model: LatentModel, dataset: Dataset, mdp: rl.Gr
             field="start",
         )
     return rl.nearest_state(mdp, point)
+
+
+def _start(start: Start, task, model, dataset, mdp, task_file: TaskFile) -> int:
+    """:func:`resolve_start`, its error naming the task file and the task."""
+    try:
+        return resolve_start(start, model, dataset, mdp)
+    except JaxlrlError as err:
+        raise JaxlrlError(err.message, file=task_file.source, field=f"task {task.name}") from None
 
 
 def _effector(task_file: TaskFile) -> str:
@@ -502,7 +511,10 @@ def prepare_tasks(
         if limited > 0
         else ""
     )
-    starts = [resolve_start(s, model, dataset, mdp) for s in task_file.starts]
+    starts = [
+        _start(s, t, model, dataset, mdp, task_file)
+        for s, t in zip(task_file.starts, task_file.tasks)
+    ]
     reach, planned, compiled = _assess(mdp, task_file, starts, reward_cfg, confident, hint)
     starts = np.asarray(starts, np.int32)
     optimum, opt, scale = _reaching_worth_it(mdp, compiled, reach, starts, learner_cfg, reward_cfg)
@@ -640,11 +652,17 @@ def _status(
     if reach is not None and not reach.reachable:
         near = reach.nearest
         box = near.box
-        if box is None:
+        if box is None and near.state == int(prep.starts[t]):
             return "unreachable", (
                 f"{reach.reason}; the {prep.planned[t].effector} stays at "
                 f"{_fmt(near.point)}, {near.distance:.3g} units from the box: nothing was "
                 "planned for this task"
+            )
+        if box is None:
+            return "unreachable", (
+                f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "
+                f"{_fmt(near.point)} is {near.distance:.3g} units from the box (grid state "
+                f"{near.state}): nothing was planned for this task"
             )
         return "unreachable", (
             f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "

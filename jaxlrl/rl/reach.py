@@ -101,8 +101,9 @@ class NearestReachable:
       distance: its distance to the target box (the task's units).
       state: its grid state.
       box: a box of the target's size, moved the least distance that puts ``point`` in it
-        (a target this start reaches); ``None`` where no move leaves the start (``point``
-        is then the start's own effector position and no box is reachable from it).
+        (a target this start reaches); ``None`` where no such box leaves the start's
+        effector outside, or no move leaves the start (``point`` is then the start's own
+        effector position and ``state`` the start).
     """
 
     point: tuple[float, float, float]
@@ -170,7 +171,10 @@ def _nearest(mdp: GridMDP, task: Task, start: int, hit: np.ndarray) -> NearestRe
     s0 = eff[start]
     holds_start = np.all((s0 >= lo_c) & (s0 <= hi_c), axis=-1)
     d_pick = np.where(holds_start, np.inf, d)  # the start must stay outside the box it gets
-    i = int(np.argmin(d_pick)) if np.isfinite(d_pick).any() else int(np.argmin(d))
+    if not np.isfinite(d_pick).any():  # every such box holds the start: none can be entered
+        i = int(np.argmin(d))
+        return NearestReachable(tuple(pts[i].tolist()), float(d[i]), int(cand[i]), None)
+    i = int(np.argmin(d_pick))
     best, p = int(cand[i]), pts[i]
     box = Box(tuple(lo_c[i].tolist()), tuple(hi_c[i].tolist()))
     return NearestReachable(tuple(p.tolist()), float(d[i]), best, box)
@@ -235,8 +239,13 @@ def assess_task(
                 )
     if reason:
         nearest = _nearest(mdp, task, int(start), hit)
-        if nearest.box is None:
+        if nearest.box is None and nearest.state == int(start):
             reason = f"no move leaves the start state {start}, so no box is reachable from it"
+        elif nearest.box is None:
+            reason += (
+                "; every box of the target's size around a pose the start reaches also "
+                f"holds the start's {task.effector}, so no box can be entered from it"
+            )
         # a start inside an obstacle would end every episode at once: plan the box without it
         obstacles = () if hit[start] else task.obstacles
         # no box reachable: the task as given (the learners can only stay; nothing reaches)
