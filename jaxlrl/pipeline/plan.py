@@ -638,6 +638,27 @@ def _outcome(
     )
 
 
+def _unreachable_reason(prep: PreparedTasks, t: int, reach: rl.Reach) -> str:
+    """Why task ``t`` is unreachable, its nearest reachable point and what was planned."""
+    near, eff = reach.nearest, prep.planned[t].effector
+    if near.box is None and near.state == int(prep.starts[t]):
+        return (
+            f"{reach.reason}; the {eff} stays at {_fmt(near.point)}, {near.distance:.3g} "
+            "units from the box: nothing was planned for this task"
+        )
+    where = (
+        f"{reach.reason}; nearest reachable {eff} position {_fmt(near.point)} is "
+        f"{near.distance:.3g} units from the box (grid state {near.state})"
+    )
+    if near.box is None:
+        return f"{where}: nothing was planned for this task"
+    box = near.box
+    return (
+        f"{where}; the box {_fmt(box.lo)}–{_fmt(box.hi)} of the same size is reachable and "
+        "was planned instead"
+    )
+
+
 def _status(
     prep: PreparedTasks,
     t: int,
@@ -650,26 +671,7 @@ def _status(
     """``(status, reason)`` of task ``t`` (see :attr:`TaskOutcome.status`)."""
     reach = prep.reach[t] if prep.reach else None
     if reach is not None and not reach.reachable:
-        near = reach.nearest
-        box = near.box
-        if box is None and near.state == int(prep.starts[t]):
-            return "unreachable", (
-                f"{reach.reason}; the {prep.planned[t].effector} stays at "
-                f"{_fmt(near.point)}, {near.distance:.3g} units from the box: nothing was "
-                "planned for this task"
-            )
-        if box is None:
-            return "unreachable", (
-                f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "
-                f"{_fmt(near.point)} is {near.distance:.3g} units from the box (grid state "
-                f"{near.state}): nothing was planned for this task"
-            )
-        return "unreachable", (
-            f"{reach.reason}; nearest reachable {prep.planned[t].effector} position "
-            f"{_fmt(near.point)} is {near.distance:.3g} units from the box (grid state "
-            f"{near.state}); the box {_fmt(box.lo)}–{_fmt(box.hi)} of the same size is "
-            "reachable and was planned instead"
-        )
+        return "unreachable", _unreachable_reason(prep, t, reach)
     lc = prep.learner_config
     refused = prep.reward_config.unconfident_route == "refuse"
     no_route = reach is not None and not reach.confident_route
