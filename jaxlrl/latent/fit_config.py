@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma
-from jaxlrl.latent.gpdm import dynamics_indices
+from jaxlrl.latent.gpdm import W_UPDATES, dynamics_indices
 from jaxlrl.latent.gplvm import pca
 from jaxlrl.latent.likelihood import IMPLS, host_impl
 from jaxlrl.latent.model import SPARSE_MODELS, FitData, ModelSpec, kind_of
@@ -87,6 +87,11 @@ class FitConfig:
       sparse: inducing points ``M`` of the sparse GPDM / GPLVM (:mod:`jaxlrl.latent.sparse`);
         ``0`` the exact GP; ``None`` chooses from ``N`` (:func:`choose_sparse`: exact up to
         :data:`EXACT_MAX_FRAMES` frames, else ``M =`` :data:`SPARSE_DEFAULT`).
+      w_update: how the GPDM's channel scales ``W`` are fitted: ``'joint'`` (optimised
+        with everything else) or ``'profile'`` (opt-in: closed form given X and the kernel
+        at every evaluation, :func:`jaxlrl.latent.gpdm.channel_log_w`; exact dynamics
+        models only). Both keep every channel's noise precision ``β w_d²`` under the noise
+        floor (``docs/convergence.md``).
     """
 
     model: str = "gpdm"
@@ -114,6 +119,7 @@ class FitConfig:
     bc_gamma: float | None = None
     likelihood: str = "auto"
     sparse: int | None = None
+    w_update: str = "joint"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -146,6 +152,12 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
             "has no dynamics: use 'pca_whiten'",
             field="init",
         )
+    if cfg.w_update == "profile" and not kind.dynamics:
+        raise JaxlrlError(
+            f"w_update 'profile' fits the channel scales W of a dynamics model (gpdm, "
+            f"pca_dyn); {cfg.model!r} has none: use 'joint'",
+            field="w_update",
+        )
     _validate_numbers(cfg)
     _validate_sparse(cfg)
     y, s = _validate_data(y, seq_starts, cfg)
@@ -168,6 +180,7 @@ _CHOICES = {
     "init": ("init", ("pca", "pca_whiten", "gplvm")),
     "likelihood": ("likelihood route", IMPLS),
     "dynamics_order": ("dynamics_order", (1, 2)),
+    "w_update": ("w_update", W_UPDATES),
 }
 
 
@@ -253,6 +266,21 @@ def choose_sparse(n: int, d: int, cfg: FitConfig) -> tuple[int, str]:
         f"would need {_gb(memory_needed(n, d, 0, cfg))} and O(N^3) per iteration; "
         "--sparse 0 forces it)"
     )
+
+
+def check_w_update(m: int, why: str, cfg: FitConfig) -> None:
+    """Refuses ``w_update = "profile"`` for a sparse fit (``m`` inducing points, chosen by
+    :func:`choose_sparse` for ``why``): the closed form needs the exact GP.
+
+    Raises:
+      JaxlrlError: naming ``w_update``.
+    """
+    if m and cfg.w_update == "profile":
+        raise JaxlrlError(
+            f"w_update 'profile' needs the exact GP, and this fit is a {why}: use "
+            "w_update 'joint', or sparse 0",
+            field="w_update",
+        )
 
 
 def memory_needed(n: int, d: int, m: int, cfg: FitConfig) -> int:
@@ -402,6 +430,7 @@ def _spec(cfg: FitConfig, ystd: np.ndarray, sparse: int = 0) -> ModelSpec:
         bc_gamma=gamma,
         likelihood=host_impl(cfg.likelihood),
         sparse=int(sparse),
+        w_update=str(cfg.w_update),
     )  # loads the kernel: host side
 
 
@@ -418,7 +447,8 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
     """Validates, standardises and builds the objective's data, and resolves the likelihood
     route (host side, before anything is traced)."""
     y, s = validate_inputs(y, seq_starts, cfg)
-    m, _ = choose_sparse(y.shape[0], y.shape[1], cfg)
+    m, why = choose_sparse(y.shape[0], y.shape[1], cfg)
+    check_w_update(m, why, cfg)
     check_memory(y.shape[0], y.shape[1], m, cfg)
     mean = y.mean(axis=0)
     std = y.std(axis=0)

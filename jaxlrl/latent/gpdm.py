@@ -20,9 +20,19 @@ Which choices follow the paper and which follow the authors' (Jack Wang's) code:
   ``+Σ log θ`` with no Jacobian term (the paper's priors are on θ itself); X initialised
   by whitened PCA; second-order / velocity dynamics as in the code's ``modelType``
   options. The prior covers (θ1, θ2, θ4) of the Y kernel (bias excluded) and all four α.
-* ours: W is optimised jointly with everything else (as log w) by L-BFGS, instead of the
-  code's closed-form update every few iterations; second order uses one RBF width on the
-  stacked input ``[x_{t}, x_{t+1}]``.
+* ours: W is optimised jointly with everything else (as log w) by L-BFGS (``w_update =
+  "joint"``, the default), or (``"profile"``) set at every evaluation to its closed-form
+  optimum given X and the kernel, ``w_d² = N / (y_dᵀ K_Y⁻¹ y_d + κ⁻²)`` — the code's
+  closed-form update, made at every evaluation instead of every few iterations, so the
+  objective minimised is the profile over W and its gradient (envelope theorem) is the
+  partial one at that W; second order uses one RBF width on the stacked input
+  ``[x_{t}, x_{t+1}]``;
+* ours: the noise floor holds per channel. Channel d's noise variance in standardised
+  units is ``1 / (β w_d²)``; each ``w_d`` is capped so that ``β w_d² ≤``
+  :data:`CHANNEL_PRECISION_MAX` (the floor ``β`` has on its own, ``RBF_BOUNDS``). Without
+  the cap W sidesteps β's floor: on noise-free data (the embedded generator) the channels
+  the GP interpolates exactly drive ``w_d`` up towards κ, and the objective falls without
+  bound while X barely moves (``docs/convergence.md``).
 
 Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences.
 """
@@ -44,12 +54,55 @@ from jaxlrl.latent.kernels import (
     clamp_log,
     dyn_kernel,
 )
-from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair
+from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair, gp_quad
 
-__all__ = ["KAPPA", "dynamics_indices", "dynamics_pairs", "dyn_nll", "gpdm_objective"]
+__all__ = [
+    "CHANNEL_PRECISION_MAX",
+    "KAPPA",
+    "W_UPDATES",
+    "channel_log_w",
+    "dynamics_indices",
+    "dynamics_pairs",
+    "dyn_nll",
+    "gpdm_objective",
+]
 
 #: Width of the Gaussian prior on the channel scales w_d (Wang et al. 2008, §3.3).
 KAPPA = 1e3
+#: Largest noise precision ``β w_d²`` of a channel (standardised units): β's own floor.
+CHANNEL_PRECISION_MAX = math.exp(RBF_BOUNDS.log_beta[1])
+#: How the channel scales W are fitted (``FitConfig.w_update``): ``"joint"`` with the
+#: other parameters, ``"profile"`` in closed form at every evaluation.
+W_UPDATES = ("joint", "profile")
+
+
+def channel_log_w(
+    params: GPParams,
+    y: jax.Array,
+    *,
+    bias: bool,
+    jitter: jax.Array | float,
+    w_update: str = "joint",
+    impl: str = "auto",
+) -> jax.Array:
+    """``[D]`` the log channel scales the objective uses: ``params.log_w`` (``"joint"``)
+    or the closed-form optimum ``½ ln(N / (y_dᵀ K_Y⁻¹ y_d + κ⁻²))`` given ``params.x`` and
+    ``params.ky`` (``"profile"``; its gradient stopped: by the envelope theorem the
+    profile's gradient is the partial one), each capped at ``½ (ln`` CHANNEL_PRECISION_MAX
+    ``− ln β)`` so no channel's noise precision exceeds the floor. The cap depends on β
+    and passes its gradient (a channel at the cap is not at a stationary point in w).
+    """
+    log_beta = clamp_log(params.ky, RBF_BOUNDS).log_beta
+    cap = 0.5 * (math.log(CHANNEL_PRECISION_MAX) - log_beta)
+    if w_update == "profile":
+        k, _, _ = obs_parts(params.x, params.ky, None, y, bias=bias, jitter=jitter)
+        q = gp_quad(k, y, impl=impl)
+        log_w = jax.lax.stop_gradient(0.5 * jnp.log(y.shape[0] / (q + 1.0 / KAPPA**2)))
+    elif w_update == "joint":
+        log_w = params.log_w
+    else:
+        raise ValueError(f"unknown w_update {w_update!r}; expected one of {W_UPDATES}")
+    return jnp.minimum(log_w, cap)
 
 
 def dynamics_indices(seq_starts, n: int, order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -142,6 +195,7 @@ def gpdm_objective(
     jitter: jax.Array | float = 1e-8,
     impl: str = "auto",
     side_by_side: bool = True,
+    w_update: str = "joint",
 ) -> jax.Array:
     """GPDM negative log-posterior (see the module docstring for the formula).
 
@@ -157,6 +211,8 @@ def gpdm_objective(
       jitter: diagonal jitter for both kernel matrices.
       impl: likelihood route (static; :func:`jaxlrl.latent.likelihood.gp_nll_pair`).
       side_by_side: the native route runs both likelihoods on two threads (static).
+      w_update: ``"joint"`` (``params.log_w``) or ``"profile"`` (closed-form W), both
+        capped at the per-channel noise floor (:func:`channel_log_w`; static).
 
     Returns:
       Scalar objective (lower is better).
@@ -164,7 +220,8 @@ def gpdm_objective(
     References:
       Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
     """
-    k_y, r_y, extra_y = obs_parts(params.x, params.ky, params.log_w, y, bias=bias, jitter=jitter)
+    log_w = channel_log_w(params, y, bias=bias, jitter=jitter, w_update=w_update, impl=impl)
+    k_y, r_y, extra_y = obs_parts(params.x, params.ky, log_w, y, bias=bias, jitter=jitter)
     k_x, r_x, prior_x = dyn_parts(
         params.x, params.kx, in_idx, start_idx, order=order, velocity=velocity, jitter=jitter
     )
@@ -174,5 +231,5 @@ def gpdm_objective(
     lx = clamp_log(params.kx, DYN_BOUNDS)
     # +Σ log θ over (θ1, θ2, θ4) and all four α; the α sum as one 4-vector reduction
     hyper = ly.log_var + ly.log_gamma + ly.log_beta + jnp.sum(jnp.stack(lx))
-    w2 = jnp.exp(2.0 * params.log_w)
+    w2 = jnp.exp(2.0 * log_w)
     return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)

@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.gpdm import KAPPA, dynamics_pairs
+from jaxlrl.latent.gpdm import KAPPA, channel_log_w, dynamics_pairs
 from jaxlrl.latent.gplvm import x_prior_nll
 from jaxlrl.latent.kernels import (
     DYN_BOUNDS,
@@ -252,9 +252,10 @@ def sparse_gpdm_objective(
       Wang et al. 2008, eqs. (6)–(16); Titsias 2009, eq. (9).
     """
     x = params.x
-    r_y = y * jnp.exp(params.log_w)[None, :]
+    log_w = channel_log_w(params, y, bias=bias, jitter=jitter)  # joint W, the noise floor
+    r_y = y * jnp.exp(log_w)[None, :]
     kmm, kmn, tr, s2 = obs_terms(x, params.z_y, params.ky, bias=bias, jitter=jitter)
-    l_y = vfe_nll(kmm, kmn, tr, r_y, s2) - x.shape[0] * jnp.sum(params.log_w)
+    l_y = vfe_nll(kmm, kmn, tr, r_y, s2) - x.shape[0] * jnp.sum(log_w)
     x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
     kmm_x, kmn_x, tr_x, s2_x = dyn_terms(x_in, params.z_x, params.kx, jitter=jitter)
     xs = x[start_idx]
@@ -263,7 +264,7 @@ def sparse_gpdm_objective(
     ly = clamp_log(params.ky, RBF_BOUNDS)
     lx = clamp_log(params.kx, DYN_BOUNDS)
     hyper = ly.log_var + ly.log_gamma + ly.log_beta + jnp.sum(jnp.stack(lx))
-    w2 = jnp.exp(2.0 * params.log_w)
+    w2 = jnp.exp(2.0 * log_w)
     return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)
 
 
