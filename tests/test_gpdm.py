@@ -1,5 +1,6 @@
 """GPDM objective against NumPy; GPDM vs GPLVM on a 3-cycle dataset."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -235,3 +236,26 @@ def test_w_update_is_checked_and_stored():
         back, _ = load_model(d + "/m")
     assert back.spec.w_update == "profile"
     np.testing.assert_array_equal(np.asarray(back.params.log_w), np.asarray(m.params.log_w))
+
+
+def test_profile_agrees_on_every_route():
+    """The closed-form-W objective and gradient are the same on the native, LAPACK and XLA
+    routes, and its W is :func:`channel_log_w`'s (one factorisation there, another here)."""
+    rng = np.random.default_rng(6)
+    p, y, starts = _setup(rng)
+    y[:, :3] = np.sin(np.asarray(p.x) @ rng.normal(size=(2, 3)))
+    p = p._replace(ky=p.ky._replace(log_beta=jnp.asarray(np.log(3e5))))
+    vals, grads = [], []
+    for impl in ("auto", "lapack", "xla"):
+        v, g = jax.value_and_grad(
+            lambda p, impl=impl: _objective(p, y, starts, w_update="profile", impl=impl)
+        )(p)
+        vals.append(float(v))
+        grads.append(np.concatenate([np.ravel(a) for a in jax.tree_util.tree_leaves(g)]))
+    np.testing.assert_allclose(vals, vals[0], rtol=1e-11)
+    for g in grads[1:]:
+        np.testing.assert_allclose(g, grads[0], rtol=1e-8, atol=1e-8)
+    lw = channel_log_w(p, jnp.asarray(y), bias=False, jitter=1e-6, w_update="profile")
+    x, lky, lkx, _ = _np_args(p)
+    want = np_gpdm(x, lky, lkx, np.asarray(lw), y, starts, 2.5, 1, False, 1e-6)
+    np.testing.assert_allclose(vals[0], want, rtol=1e-11)

@@ -39,6 +39,7 @@ Shape legend: ``N`` frames, ``D`` channels, ``Q`` latent dims, ``P`` sequences.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -54,7 +55,7 @@ from jaxlrl.latent.kernels import (
     clamp_log,
     dyn_kernel,
 )
-from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair, gp_quad
+from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair, gp_nll_pair_parts, gp_quad
 
 __all__ = [
     "CHANNEL_PRECISION_MAX",
@@ -182,6 +183,52 @@ def dyn_parts(x, kx, in_idx, start_idx, *, order, velocity, jitter):
     return k, x_out, prior
 
 
+def _profile_y(v0, gk0, a0, y, cap):
+    """The observation term at the closed-form W from the likelihood of ``R = Y``:
+    ``(value, K-gradient, ∂/∂cap)``.
+
+    With ``q_d = y_dᵀK⁻¹y_d`` (``α₀ = K⁻¹Y``), ``ln w_d = min(½ ln(N/(q_d + κ⁻²)), cap)``
+    and ``v0`` the likelihood at ``W = I``: value ``= v0 + ½Σ(w_d² − 1)q_d − NΣ ln w_d +
+    Σw_d²/(2κ²)``; its K-gradient at that W (envelope theorem) ``½(D K⁻¹ − α₀W²α₀ᵀ) =
+    G₀ + ½ α₀(I − W²)α₀ᵀ``, in the routes' upper-triangular form; ``∂/∂ cap = Σ_d (w_d²q_d − N +
+    w_d²/κ²)`` over the channels where the (one, scalar) cap binds."""
+    n = y.shape[0]
+    q = jnp.sum(y * a0, axis=0)
+    free = 0.5 * jnp.log(n / (q + 1.0 / KAPPA**2))
+    log_w = jnp.minimum(free, cap)
+    w2 = jnp.exp(2.0 * log_w)
+    value = v0 + 0.5 * jnp.sum((w2 - 1.0) * q) - n * jnp.sum(log_w) + jnp.sum(w2) / (2 * KAPPA**2)
+    sm = (a0 * (1.0 - w2)[None, :]) @ a0.T  # 2 · ½ α₀(I − W²)α₀ᵀ
+    gk = gk0 + jnp.triu(sm) - 0.5 * jnp.diag(jnp.diagonal(sm))
+    dcap = jnp.sum(jnp.where(free > cap, w2 * q - n + w2 / KAPPA**2, 0.0))
+    return value, gk, dcap
+
+
+@functools.cache
+def _profiled_pair(impl: str, side_by_side: bool):
+    """``(k_y, y, cap, k_x, r_x) -> (L_Y at the closed-form W, gp_nll(k_x, r_x))`` in one
+    likelihood-pair call, with its VJP; one custom_vjp object per route and setting. ``L_Y``
+    includes ``−N ln|W|`` and W's prior."""
+
+    def fwd(k_y, y, cap, k_x, r_x):
+        v0, gk0, a0, v_x, g_x, a_x = gp_nll_pair_parts(
+            k_y, y, k_x, r_x, impl=impl, side_by_side=side_by_side
+        )
+        value, gk, dcap = _profile_y(v0, gk0, a0, y, cap)
+        return (value, v_x), (gk, dcap, g_x, a_x, y)
+
+    @jax.custom_vjp
+    def pair(k_y, y, cap, k_x, r_x):
+        return fwd(k_y, y, cap, k_x, r_x)[0]
+
+    def bwd(res, cot):
+        gk, dcap, g_x, a_x, y = res
+        return cot[0] * gk, jnp.zeros_like(y), cot[0] * dcap, cot[1] * g_x, cot[1] * a_x
+
+    pair.defvjp(fwd, bwd)
+    return pair
+
+
 def gpdm_objective(
     params: GPParams,
     y: jax.Array,
@@ -220,16 +267,24 @@ def gpdm_objective(
     References:
       Wang et al. 2008, eqs. (6)–(16); Urtasun et al. 2006 (balanced λ = D/Q).
     """
-    log_w = channel_log_w(params, y, bias=bias, jitter=jitter, w_update=w_update, impl=impl)
-    k_y, r_y, extra_y = obs_parts(params.x, params.ky, log_w, y, bias=bias, jitter=jitter)
+    if w_update == "profile":  # W in closed form from the same factorisation (_profile_y)
+        k_y, _, _ = obs_parts(params.x, params.ky, None, y, bias=bias, jitter=jitter)
+    else:
+        log_w = channel_log_w(params, y, bias=bias, jitter=jitter, w_update=w_update, impl=impl)
+        k_y, r_y, extra_y = obs_parts(params.x, params.ky, log_w, y, bias=bias, jitter=jitter)
     k_x, r_x, prior_x = dyn_parts(
         params.x, params.kx, in_idx, start_idx, order=order, velocity=velocity, jitter=jitter
     )
-    nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x, impl=impl, side_by_side=side_by_side)
-    l_y, l_x = nll_y + extra_y, nll_x + prior_x
     ly = clamp_log(params.ky, RBF_BOUNDS)
+    if w_update == "profile":
+        cap = 0.5 * (math.log(CHANNEL_PRECISION_MAX) - ly.log_beta)
+        l_y, nll_x = _profiled_pair(impl, bool(side_by_side))(k_y, y, cap, k_x, r_x)
+        l_x, w_terms = nll_x + prior_x, 0.0  # l_y holds −N ln|W| and W's prior
+    else:
+        nll_y, nll_x = gp_nll_pair(k_y, r_y, k_x, r_x, impl=impl, side_by_side=side_by_side)
+        l_y, l_x = nll_y + extra_y, nll_x + prior_x
+        w_terms = jnp.sum(jnp.exp(2.0 * log_w)) / (2.0 * KAPPA**2)
     lx = clamp_log(params.kx, DYN_BOUNDS)
     # +Σ log θ over (θ1, θ2, θ4) and all four α; the α sum as one 4-vector reduction
     hyper = ly.log_var + ly.log_gamma + ly.log_beta + jnp.sum(jnp.stack(lx))
-    w2 = jnp.exp(2.0 * log_w)
-    return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)
+    return l_y + lam * l_x + hyper + w_terms
