@@ -513,6 +513,66 @@ def bench_latent_convergence() -> str:
     return "\n".join([_header(["fit", "measured", "goal"]), *(_row(r) for r in rows), "", note])
 
 
+def gpdm_descent() -> str:
+    """``gpdm_descent.py``: what moves in the default GPDM's fit, per ``w_update``."""
+    d = load("gpdm_descent")
+    show = (50, 200, 350, 600, d["iters"])
+    rows = []
+    for w, m in d["modes"].items():
+        for r in m["trace"]:
+            if r["iteration"] not in show:
+                continue
+            x = r["x_rms_change"]
+            rows.append(
+                _row(
+                    [
+                        f"`{w}`",
+                        r["iteration"],
+                        f"{r['seconds']:.1f}",
+                        f"{r['objective']:.0f}",
+                        f"{r['beta']:.3g}",
+                        f"{r['dyn_beta']:.3g}",
+                        f"{r['max_channel_precision']:.3g}",
+                        r["channels_at_floor"],
+                        "—" if x is None else f"{x:.4f}",
+                    ]
+                )
+            )
+    hits = []
+    for t, j, p in zip(d["targets"], d["time_to_target"]["joint"], d["time_to_target"]["profile"]):
+        if j and p:
+            hits.append(
+                f"{t:.0f}: `joint` at iteration {j['iteration']} ({j['seconds']:.1f} s), "
+                f"`profile` at {p['iteration']} ({p['seconds']:.1f} s), "
+                f"{j['seconds'] / p['seconds']:.1f}× sooner"
+            )
+    data = d["data"]
+    head = _header(
+        [
+            "W",
+            "iteration",
+            "s",
+            "objective",
+            "β",
+            "dynamics β",
+            "max β w_d²",
+            "channels at the floor",
+            f"X RMS change over the last {d['chunk']}",
+        ]
+    )
+    load_b = "/".join(f"{x:.2f}" for x in d["load_average_before"])
+    modes = d["modes"].items()
+    compiled = ", ".join(f"`{w}` {m['compile_s']:.1f} s" for w, m in modes)
+    per_it = ", ".join(f"`{w}` {1000 * m['seconds_per_iteration']:.0f} ms" for w, m in modes)
+    note = (
+        f"The embedded data ({data['frames']} frames × {data['channels']} channels), "
+        f"{d['config']}, on {d['cores']} cores (load average {load_b} at the start); "
+        f"seconds after compilation ({compiled}); {per_it} per iteration. First iteration "
+        "at or below each target objective: " + "; ".join(hits) + "."
+    )
+    return "\n".join([head, *rows, "", note])
+
+
 _BREAKDOWN = (
     ("kernel_build", "K = RBF(X) + white + jitter (XLA, one fused `exp` pass)"),
     ("potrf", "`potrf`, native recursive (N³/3 flops)"),
@@ -1096,6 +1156,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_latent_goals": bench_latent_goals,
     "bench_latent_breakdown": bench_latent_breakdown,
     "bench_latent_convergence": bench_latent_convergence,
+    "gpdm_descent": gpdm_descent,
     "bench_rl": bench_rl,
     "bench_rl_setup": bench_rl_setup,
     "bench_rl_claims": bench_rl_claims,
