@@ -503,12 +503,32 @@ def bench_latent_convergence() -> str:
             _met(t_ref is not None and t_ref <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
         ),
     ]
+    if d.get("gpdm_profile_objective") is not None:
+        t_p = d.get("gpdm_profile_time_to_reference_0p1pct_s")
+        rows.append(
+            (
+                'GPDM with the closed-form channel scales (`w_update = "profile"`, opt-in) '
+                "against the same reference",
+                f"{d['gpdm_profile_objective']:.0f} in {_sec(d.get('gpdm_profile_s'))} "
+                f"({d.get('gpdm_profile_iters')} iterations, "
+                f"{d.get('gpdm_profile_stop_reason')}; "
+                f"{d['gpdm_profile_gap_to_reference']:+.2%} against the reference); "
+                + (
+                    "never within 0.1 % of it" if t_p is None else f"within 0.1 % after {_sec(t_p)}"
+                ),
+                _met(t_p is not None and t_p <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
+            )
+        )
     before = "/".join(f"{x:.2f}" for x in d["convergence_load_average_before"])
     after = "/".join(f"{x:.2f}" for x in d["convergence_load_average_after"])
     cut = d.get("convergence_cut")
+    runs = d.get("convergence_part_runs") or {}
+    when = (
+        " Parts last run: " + ", ".join(f"{k} {v}" for k, v in runs.items()) + "." if runs else ""
+    )
     note = (
-        f"From `{d['convergence_only_run']}`; {d['convergence_test']}. Load average "
-        f"(1/5/15 min) {before} → {after}." + (f" Cut: {cut}." if cut else "")
+        f"{d['convergence_test']}. Load average (1/5/15 min) of the last run {before} → "
+        f"{after}." + (f" Cut: {cut}." if cut else "") + when
     )
     return "\n".join([_header(["fit", "measured", "goal"]), *(_row(r) for r in rows), "", note])
 
@@ -783,7 +803,22 @@ def bench_scale_goals() -> str:
         f"Against the goals at N = {n}: the sparse GPDM's peak RSS is {rss / 1024:.1f} GB "
         f"(goal < 2 GB: {'met' if rss < 2048 else 'not met'}) and its objective is {finite}; its "
         f"{d['iters']}-iteration fit took {fit:.0f} s in this contended run (goal < 60 s: "
-        f"{'met' if fit < 60 else 'not met in this run'})."
+        f"{'met' if fit < 60 else 'not met in this run'})." + _sparse_command(d)
+    )
+
+
+def _sparse_command(d: dict) -> str:
+    c = d.get("sparse_command")
+    if not c:
+        return ""
+    f = c["fit"]
+    load_b = "/".join(f"{x:.2f}" for x in c["load_average_before"])
+    return (
+        f" The whole command `{c['command']}` (N = {f['n']}, its default cap and convergence "
+        f"test) took {c['sparse_command_s']:.0f} s, the fit {f['fit_seconds']:.0f} s of it: "
+        f"{f['n_iters']} iterations, stop reason `{f['stop_reason']}`, objective "
+        f"{f['objective']:.0f}; load average {load_b} at its start (goal ≤ "
+        f"{c['goal_s']:.0f} s: {'met' if c['sparse_command_s'] <= c['goal_s'] else 'not met'})."
     )
 
 

@@ -33,6 +33,7 @@ __all__ = [
     "memory_needed",
     "available_memory",
     "check_memory",
+    "check_w_update",
     "EXACT_MAX_FRAMES",
     "SPARSE_DEFAULT",
     "DEFAULT_MAX_ITERS",
