@@ -1047,6 +1047,60 @@ def grid_steps() -> str:
     )
 
 
+def grid_reference() -> str:
+    """docs/generality.md: the planner's confidence bound per grid against a bound no grid
+    enters (the GP variance at the midpoints of consecutive training latents), from
+    ``grid_steps.json``."""
+    d = load("grid_steps")
+    caps = {n: c for n, c in d["captures"].items() if "grids" in c and "midpoint_bound" in c}
+    if not caps:
+        return "(grid_steps.json has no midpoint bound: rerun experiments/grid_steps.py)"
+    shapes = ["×".join(map(str, g["shape"])) for g in next(iter(caps.values()))["grids"]]
+    head = (
+        "| capture | "
+        + " | ".join(f"{s}: bound ÷ midpoint bound" for s in shapes)
+        + " | confident share on "
+        + ", ".join(shapes)
+        + ": grid bound / midpoint bound |"
+    )
+    rows = [head, "|---|" + "---|" * (len(shapes) + 1)]
+    for n, c in caps.items():
+        mid = c["midpoint_bound"]
+        ratios = [f"{g['confidence_bound'] / mid:.2f}" for g in c["grids"]]
+        shares = "; ".join(
+            f"{g['confident_fraction']:.0%} / {g['confident_fraction_midpoint']:.0%}"
+            for g in c["grids"]
+        )
+        rows.append(f"| {n} | " + " | ".join(ratios) + f" | {shares} |")
+    return "\n".join(rows)
+
+
+def floor_check() -> str:
+    """docs/convergence.md: the per-channel noise floor against the committed fits."""
+    d = load("floor_check")
+    rows = [_header(["capture", "frames", "largest β w_d²", "channels at the floor"])]
+    for r in d["captures"]:
+        rows.append(
+            _row(
+                [
+                    r["capture"],
+                    r["frames"],
+                    f"{r['max_channel_precision']:.3g}",
+                    r["channels_at_floor"],
+                ]
+            )
+        )
+    verdict = (
+        "The floor binds in at least one of these fits."
+        if d["floor_binds_anywhere"]
+        else "No channel of any of these fits reaches the floor "
+        f"({d['channel_precision_max']:.0e})."
+    )
+    return "\n".join(
+        [*rows, "", f"The default GPDM after {d['iters']} iterations on each capture. {verdict}"]
+    )
+
+
 def generality() -> str:
     """docs/generality.md's results: the table and which captures the JSON holds."""
     d = load("generality")
@@ -1209,6 +1263,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_demo": bench_demo,
     "directness": directness,
     "grid_steps": grid_steps,
+    "grid_reference": grid_reference,
+    "floor_check": floor_check,
 }
 
 

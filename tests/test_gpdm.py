@@ -259,3 +259,15 @@ def test_profile_agrees_on_every_route():
     x, lky, lkx, _ = _np_args(p)
     want = np_gpdm(x, lky, lkx, np.asarray(lw), y, starts, 2.5, 1, False, 1e-6)
     np.testing.assert_allclose(vals[0], want, rtol=1e-11)
+
+
+def test_profile_restarts_run_batched():
+    """Restarts of a ``profile`` fit run batched in one compiled call (vmap over the
+    likelihood pair, its custom VJP and the closed form): every restart ends finite, from
+    its own start, and the best one wins."""
+    y, s, _ = cycles_dataset(3, 2, 20, 10, seed=0)
+    cfg = FitConfig(iters=15, w_update="profile", restarts=3, init_noise=0.05)
+    _, info = fit(y, s, cfg)
+    assert np.all(np.isfinite(info.restart_objectives))
+    assert info.objective == pytest.approx(np.min(info.restart_objectives), rel=1e-12)
+    assert len(set(np.round(info.restart_objectives, 6))) == 3  # three different starts
