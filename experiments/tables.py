@@ -461,6 +461,19 @@ def _met(ok: bool | None) -> str:
     return "not measured" if ok is None else ("met" if ok else "**not met**")
 
 
+def _gpdm_row(d: dict, prefix: str, time_key: str, label: str) -> tuple:
+    """A GPDM row of :func:`bench_latent_convergence`: the ``<prefix>_*`` keys of one fit
+    against the reference objective, and the 30 s goal."""
+    t = d.get(time_key)
+    measured = (
+        f"{d[prefix + '_objective']:.0f} in {_sec(d.get(prefix + '_s'))} "
+        f"({d.get(prefix + '_iters')} iterations, {d.get(prefix + '_stop_reason')}; "
+        f"{d[prefix + '_gap_to_reference']:+.2%} against the reference); "
+        + ("never within 0.1 % of it" if t is None else f"within 0.1 % after {_sec(t)}")
+    )
+    return label, measured, _met(t is not None and t <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)"
+
+
 def bench_latent_convergence() -> str:
     """The time-to-convergence keys of ``bench_latent.py --convergence`` against issue 23's
     goals."""
@@ -468,7 +481,7 @@ def bench_latent_convergence() -> str:
     t100, g100 = d.get("time_to_gpy100_s"), d.get("convergence_gpy100_s")
     ours, ours_s = d.get("converged_objective"), d.get("converged_s")
     gpy, gpy_s = d.get("gpy_converged_objective"), d.get("gpy_converged_s")
-    ref, t_ref = d.get("gpdm_reference_objective"), d.get("gpdm_time_to_reference_0p1pct_s")
+    ref = d.get("gpdm_reference_objective")
     rows = [
         (
             "GPLVM, GPy's objective: to GPy's 100-iteration objective "
@@ -490,33 +503,22 @@ def bench_latent_convergence() -> str:
             _met(None if gpy is None else ours <= gpy and ours_s <= 0.25 * gpy_s)
             + " (goal: ours ≤ GPy's objective, in ≤ ¼ of its time)",
         ),
-        (
+        _gpdm_row(
+            d,
+            "gpdm_converged",
+            "gpdm_time_to_reference_0p1pct_s",
             f"GPDM to convergence against our {d.get('gpdm_reference_iters')}-iteration "
             f"reference ({ref:.0f} in {_sec(d.get('gpdm_reference_s'))})",
-            f"{d['gpdm_converged_objective']:.0f} in {_sec(d.get('gpdm_converged_s'))} "
-            f"({d.get('gpdm_converged_iters')} iterations, "
-            f"{d.get('gpdm_converged_stop_reason')}; "
-            f"{d['gpdm_converged_gap_to_reference']:.2%} worse than the reference); "
-            + (
-                "never within 0.1 % of it" if t_ref is None else f"within 0.1 % after {_sec(t_ref)}"
-            ),
-            _met(t_ref is not None and t_ref <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
         ),
     ]
     if d.get("gpdm_profile_objective") is not None:
-        t_p = d.get("gpdm_profile_time_to_reference_0p1pct_s")
         rows.append(
-            (
+            _gpdm_row(
+                d,
+                "gpdm_profile",
+                "gpdm_profile_time_to_reference_0p1pct_s",
                 'GPDM with the closed-form channel scales (`w_update = "profile"`, opt-in) '
                 "against the same reference",
-                f"{d['gpdm_profile_objective']:.0f} in {_sec(d.get('gpdm_profile_s'))} "
-                f"({d.get('gpdm_profile_iters')} iterations, "
-                f"{d.get('gpdm_profile_stop_reason')}; "
-                f"{d['gpdm_profile_gap_to_reference']:+.2%} against the reference); "
-                + (
-                    "never within 0.1 % of it" if t_p is None else f"within 0.1 % after {_sec(t_p)}"
-                ),
-                _met(t_p is not None and t_p <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
             )
         )
     before = "/".join(f"{x:.2f}" for x in d["convergence_load_average_before"])
