@@ -218,7 +218,6 @@ def test_w_update_is_checked_and_stored():
     for cfg, says in (
         (FitConfig(model="gplvm", w_update="profile"), "has none"),
         (FitConfig(w_update="closed"), "expected one of"),
-        (FitConfig(w_update="profile", sparse=10), "needs the exact GP"),
     ):
         with pytest.raises(JaxlrlError, match=says) as e:
             fit(y, s, cfg)

@@ -9,7 +9,6 @@ import sys
 from jaxlrl.commands._common import add_bvh_flags, add_run_flags
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.fit import DEFAULT_MAX_ITERS, FitConfig
-from jaxlrl.latent.fit_config import check_w_update
 from jaxlrl.latent.gpdm import W_UPDATES
 from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
 
@@ -68,7 +67,7 @@ def add_parser(subparsers) -> None:
         choices=W_UPDATES,
         default="joint",
         help="GPDM channel scales W: 'joint' (optimised with the rest, the default) or "
-        "'profile' (closed form at every evaluation: a faster descent; exact GP only)",
+        "'profile' (closed form at every evaluation: a faster descent)",
     )
     p.add_argument("--variations", type=int, default=10, help="synthetic: variations per pattern")
     p.add_argument("--frames", type=int, default=40, help="synthetic: frames per sequence")
@@ -132,8 +131,7 @@ def run(args: argparse.Namespace) -> int:
         w_update=args.w_update,
         **kw,
     )
-    m, why = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
-    check_w_update(m, why, cfg)  # before the run folder
+    m, _ = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)
     latent.check_memory(ds.Y.shape[0], ds.Y.shape[1], m, cfg)  # before the run folder
     limits.check_fit_restarts(limits.restarts_of(cfg, *ds.Y.shape, inducing=m))  # likewise
     result = pipeline.fit_run(

@@ -33,7 +33,6 @@ __all__ = [
     "memory_needed",
     "available_memory",
     "check_memory",
-    "check_w_update",
     "EXACT_MAX_FRAMES",
     "SPARSE_DEFAULT",
     "DEFAULT_MAX_ITERS",
@@ -90,9 +89,10 @@ class FitConfig:
         :data:`EXACT_MAX_FRAMES` frames, else ``M =`` :data:`SPARSE_DEFAULT`).
       w_update: how the GPDM's channel scales ``W`` are fitted: ``'joint'`` (optimised
         with everything else) or ``'profile'`` (opt-in: closed form given X and the kernel
-        at every evaluation, :func:`jaxlrl.latent.gpdm.channel_log_w`; exact dynamics
-        models only). Both keep every channel's noise precision ``β w_d²`` under the noise
-        floor (``docs/convergence.md``).
+        at every evaluation, :func:`jaxlrl.latent.gpdm.channel_log_w`, or from the sparse
+        bound, :func:`jaxlrl.latent.sparse.vfe_nll_profiled`; dynamics models only).
+        Both keep every channel's noise precision ``β w_d²`` under the noise floor
+        (``docs/convergence.md``).
     """
 
     model: str = "gpdm"
@@ -269,21 +269,6 @@ def choose_sparse(n: int, d: int, cfg: FitConfig) -> tuple[int, str]:
     )
 
 
-def check_w_update(m: int, why: str, cfg: FitConfig) -> None:
-    """Refuses ``w_update = "profile"`` for a sparse fit (``m`` inducing points, chosen by
-    :func:`choose_sparse` for ``why``): the closed form needs the exact GP.
-
-    Raises:
-      JaxlrlError: naming ``w_update``.
-    """
-    if m and cfg.w_update == "profile":
-        raise JaxlrlError(
-            f"w_update 'profile' needs the exact GP, and this fit is a {why}: use "
-            "w_update 'joint', or sparse 0",
-            field="w_update",
-        )
-
-
 def memory_needed(n: int, d: int, m: int, cfg: FitConfig) -> int:
     """Estimated peak bytes of a fit of ``n × d`` data with ``m`` inducing points (0: exact):
     the float64 matrices of every GP mapping (two for a GPDM), the ``N × D`` copies and
@@ -448,8 +433,7 @@ def prepare(y, seq_starts, cfg: FitConfig) -> Prepared:
     """Validates, standardises and builds the objective's data, and resolves the likelihood
     route (host side, before anything is traced)."""
     y, s = validate_inputs(y, seq_starts, cfg)
-    m, why = choose_sparse(y.shape[0], y.shape[1], cfg)
-    check_w_update(m, why, cfg)
+    m, _ = choose_sparse(y.shape[0], y.shape[1], cfg)
     check_memory(y.shape[0], y.shape[1], m, cfg)
     mean = y.mean(axis=0)
     std = y.std(axis=0)

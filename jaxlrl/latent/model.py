@@ -18,7 +18,12 @@ from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
 from jaxlrl.latent.gpdm import channel_log_w, dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
 from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
-from jaxlrl.latent.sparse import sparse_cache, sparse_gpdm_objective, sparse_gplvm_objective
+from jaxlrl.latent.sparse import (
+    sparse_cache,
+    sparse_channel_log_w,
+    sparse_gpdm_objective,
+    sparse_gplvm_objective,
+)
 from jaxlrl.settings import config_from_dict
 
 __all__ = [
@@ -199,6 +204,7 @@ def _sparse_gpdm(params, data: FitData, jitter, spec: ModelSpec, side_by_side: b
         velocity=spec.velocity,
         bias=spec.bias,
         jitter=jitter,
+        w_update=spec.w_update,
     )
 
 
@@ -459,14 +465,17 @@ def build_model(
     are the kind's own type (:attr:`ModelKind.arrays` / ``sparse_arrays``)."""
     kind = kind_of(spec)
     if kind.dynamics:  # the channel scales the objective used (floored; closed form if so)
-        log_w = channel_log_w(
-            params,
-            data.y,
-            bias=spec.bias,
-            jitter=jitter,
-            w_update=spec.w_update,
-            impl=spec.likelihood,
-        )
+        if spec.sparse and spec.w_update == "profile":
+            log_w = sparse_channel_log_w(params, data.y, bias=spec.bias, jitter=jitter)
+        else:
+            log_w = channel_log_w(
+                params,
+                data.y,
+                bias=spec.bias,
+                jitter=jitter,
+                w_update=spec.w_update,
+                impl=spec.likelihood,
+            )
         params = params._replace(log_w=log_w)
     common = {
         "params": params,
