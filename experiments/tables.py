@@ -810,18 +810,22 @@ def bench_scale_goals() -> str:
 
 
 def _sparse_command(d: dict) -> str:
-    c = d.get("sparse_command")
-    if not c:
-        return ""
-    f = c["fit"]
-    load_b = "/".join(f"{x:.2f}" for x in c["load_average_before"])
-    return (
-        f" The whole command `{c['command']}` (N = {f['n']}, its default cap and convergence "
-        f"test) took {c['sparse_command_s']:.0f} s, the fit {f['fit_seconds']:.0f} s of it: "
-        f"{f['n_iters']} iterations, stop reason `{f['stop_reason']}`, objective "
-        f"{f['objective']:.0f}; load average {load_b} at its start (goal ≤ "
-        f"{c['goal_s']:.0f} s: {'met' if c['sparse_command_s'] <= c['goal_s'] else 'not met'})."
-    )
+    out = ""
+    for key in ("sparse_command", "sparse_command_profile"):
+        c = d.get(key)
+        if not c or "fit" not in c:
+            continue
+        f = c["fit"]
+        load_b = "/".join(f"{x:.2f}" for x in c["load_average_before"])
+        met = "met" if c["sparse_command_s"] <= c["goal_s"] else "not met"
+        out += (
+            f" The whole command `{c['command']}` (N = {f['n']}, its default cap and "
+            f"convergence test) took {c['sparse_command_s']:.0f} s, the fit "
+            f"{f['fit_seconds']:.0f} s of it: {f['n_iters']} iterations, stop reason "
+            f"`{f['stop_reason']}`, objective {f['objective']:.0f}; load average {load_b} at "
+            f"its start (goal ≤ {c['goal_s']:.0f} s: {met})."
+        )
+    return out
 
 
 # --- robustness, rigs ----------------------------------------------------------------------
