@@ -55,13 +55,14 @@ from jaxlrl.latent.kernels import (
     clamp_log,
     dyn_kernel,
 )
-from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair, gp_nll_pair_parts, gp_quad
+from jaxlrl.latent.likelihood import gp_nll, gp_nll_pair, gp_nll_pair_parts
 
 __all__ = [
     "CHANNEL_PRECISION_MAX",
     "KAPPA",
     "W_UPDATES",
     "channel_log_w",
+    "closed_form_log_w",
     "dynamics_indices",
     "dynamics_pairs",
     "dyn_nll",
@@ -77,6 +78,15 @@ CHANNEL_PRECISION_MAX = math.exp(RBF_BOUNDS.log_beta[1])
 W_UPDATES = ("joint", "profile")
 
 
+def closed_form_log_w(k: jax.Array, y: jax.Array) -> jax.Array:
+    """``[D]`` the uncapped closed-form ``ln w_d = ½ ln(N / (y_dᵀK⁻¹y_d + κ⁻²))`` for the
+    pose kernel matrix ``k`` (XLA's Cholesky; what models and diagnostics store, not what
+    the fit evaluates: :func:`_profile_y` takes ``q`` from the likelihood call itself)."""
+    chol = jnp.linalg.cholesky(k)
+    q = jnp.sum(y * jax.scipy.linalg.cho_solve((chol, True), y), axis=0)
+    return 0.5 * jnp.log(y.shape[0] / (q + 1.0 / KAPPA**2))
+
+
 def channel_log_w(
     params: GPParams,
     y: jax.Array,
@@ -84,10 +94,9 @@ def channel_log_w(
     bias: bool,
     jitter: jax.Array | float,
     w_update: str = "joint",
-    impl: str = "auto",
 ) -> jax.Array:
     """``[D]`` the log channel scales the objective uses: ``params.log_w`` (``"joint"``)
-    or the closed-form optimum ``½ ln(N / (y_dᵀ K_Y⁻¹ y_d + κ⁻²))`` given ``params.x`` and
+    or the closed-form optimum :func:`closed_form_log_w` given ``params.x`` and
     ``params.ky`` (``"profile"``; its gradient stopped: by the envelope theorem the
     profile's gradient is the partial one), each capped at ``½ (ln`` CHANNEL_PRECISION_MAX
     ``− ln β)`` so no channel's noise precision exceeds the floor. The cap depends on β
@@ -97,8 +106,7 @@ def channel_log_w(
     cap = 0.5 * (math.log(CHANNEL_PRECISION_MAX) - log_beta)
     if w_update == "profile":
         k, _, _ = obs_parts(params.x, params.ky, None, y, bias=bias, jitter=jitter)
-        q = gp_quad(k, y, impl=impl)
-        log_w = jax.lax.stop_gradient(0.5 * jnp.log(y.shape[0] / (q + 1.0 / KAPPA**2)))
+        log_w = jax.lax.stop_gradient(closed_form_log_w(k, y))
     elif w_update == "joint":
         log_w = params.log_w
     else:
@@ -270,7 +278,7 @@ def gpdm_objective(
     if w_update == "profile":  # W in closed form from the same factorisation (_profile_y)
         k_y, _, _ = obs_parts(params.x, params.ky, None, y, bias=bias, jitter=jitter)
     else:
-        log_w = channel_log_w(params, y, bias=bias, jitter=jitter, w_update=w_update, impl=impl)
+        log_w = channel_log_w(params, y, bias=bias, jitter=jitter, w_update=w_update)
         k_y, r_y, extra_y = obs_parts(params.x, params.ky, log_w, y, bias=bias, jitter=jitter)
     k_x, r_x, prior_x = dyn_parts(
         params.x, params.kx, in_idx, start_idx, order=order, velocity=velocity, jitter=jitter

@@ -58,7 +58,6 @@ __all__ = [
     "gp_nll_pair",
     "gp_nll_pair_parts",
     "gp_nll_rbf",
-    "gp_quad",
     "fused_rbf_route",
     "gp_nll_reference_autodiff",
     "blas_threads",
@@ -287,55 +286,6 @@ def gp_nll(k: jax.typing.ArrayLike, r: jax.typing.ArrayLike, *, impl: str = "aut
     """
     k, r = _check_gp_inputs(k, r)
     return _ROUTES[resolve_impl(impl, k.dtype, native_available=_native_available(impl))](k, r)
-
-
-def _quad_host(k, r):
-    """``[D]`` ``r_dᵀ K⁻¹ r_d`` by LAPACK ``potrf`` + ``potrs`` on the host (K's upper
-    triangle); NaNs when K is not positive definite."""
-    potrf, potrs = scipy.linalg.get_lapack_funcs(("potrf", "potrs"), (k,))
-    c, info = potrf(k.T, lower=1, clean=0)  # k.T is K F-ordered: reads K's upper triangle
-    if info != 0:
-        return np.full(r.shape[1:], np.nan, k.dtype)
-    alpha, _ = potrs(c, r, lower=1)
-    return np.einsum("nd,nd->d", r, alpha).astype(k.dtype)
-
-
-def _quad_callback(k, r):
-    out = jax.ShapeDtypeStruct(r.shape[-1:], k.dtype)
-
-    def host(k_, r_):
-        k_, r_ = np.asarray(k_), np.asarray(r_)
-        if k_.ndim == 2:
-            return _quad_host(k_, r_)
-        res = np.empty(k_.shape[:-2] + r_.shape[-1:], k_.dtype)
-        for idx in np.ndindex(*k_.shape[:-2]):
-            res[idx] = _quad_host(k_[idx], r_[idx])
-        return res
-
-    return jax.pure_callback(host, out, k, r, vmap_method="broadcast_all")
-
-
-def _quad_xla(k, r):
-    chol = jax.lax.linalg.cholesky(k.T, symmetrize_input=False)  # reads K's upper triangle
-    return jnp.sum(r * jax.scipy.linalg.cho_solve((chol, True), r), axis=0)
-
-
-def gp_quad(k: jax.typing.ArrayLike, r: jax.typing.ArrayLike, *, impl: str = "auto") -> jax.Array:
-    """``[D]`` the quadratic forms ``r_dᵀ K⁻¹ r_d`` of the columns of ``R`` (``K`` read from
-    its upper triangle), by one Cholesky factorisation and solve: a value, not
-    differentiated (its inputs' gradients are stopped). What the GPDM's closed-form channel
-    scales need (:func:`jaxlrl.latent.gpdm.channel_log_w`).
-
-    Routes as :func:`gp_nll`'s: ``"native"`` and ``"lapack"`` take LAPACK ``potrf`` +
-    ``potrs`` on the host (CPU; the XLA route elsewhere), ``"xla"`` XLA's Cholesky and
-    solves. A failed Cholesky gives NaNs.
-    """
-    k, r = _check_gp_inputs(k, r)
-    k, r = jax.lax.stop_gradient(k), jax.lax.stop_gradient(r)
-    route = resolve_impl(impl, k.dtype, native_available=_native_available(impl))
-    if route == "xla":
-        return _quad_xla(k, r)
-    return jax.lax.platform_dependent(k, r, cpu=_quad_callback, default=_quad_xla)
 
 
 def rbf_k(x, log_var, log_gamma, bias, white, jitter):

@@ -469,12 +469,7 @@ def build_model(
             log_w = sparse_channel_log_w(params, data.y, bias=spec.bias, jitter=jitter)
         else:
             log_w = channel_log_w(
-                params,
-                data.y,
-                bias=spec.bias,
-                jitter=jitter,
-                w_update=spec.w_update,
-                impl=spec.likelihood,
+                params, data.y, bias=spec.bias, jitter=jitter, w_update=spec.w_update
             )
         params = params._replace(log_w=log_w)
     common = {
