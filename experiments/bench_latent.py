@@ -13,14 +13,17 @@ Writes ``experiments/results/bench_latent.json``. Same data, same machine, same 
   the same per-iteration relative tolerance) and ``time_to_gpy_converged_s`` (our time to
   the objective GPy's converged fit stopped at); the GPDM against our own
   ``--reference-iters``-iteration objective (``gpdm_reference_objective``,
-  ``gpdm_converged_*``, ``gpdm_time_to_reference_0p1pct_s``);
+  ``gpdm_converged_*``, ``gpdm_time_to_reference_0p1pct_s``), and the GPDM with the
+  closed-form channel scales (``w_update="profile"``) against the same reference
+  (``gpdm_profile_*``, ``gpdm_profile_time_to_reference_0p1pct_s``);
 * batched restarts (one compiled call: split over the CPU devices, ``lax.map`` on each;
   and ``jax.vmap``) against the same restarts run one after another;
 * peak resident memory of the process.
 
 Usage: ``python experiments/bench_latent.py [--quick] [--iters N] [--evals-only]
-[--convergence]`` (``--convergence``: only the time-to-convergence keys, merged into the
-existing JSON).
+[--convergence [--convergence-parts gpdm gpdm_profile ...]]`` (``--convergence``: only the
+time-to-convergence keys, merged into the existing JSON; ``convergence_part_runs`` records
+when each part last ran).
 """
 
 from __future__ import annotations
@@ -371,6 +374,11 @@ def _gpy_fit(m, iters):
     }
 
 
+#: The parts of ``--convergence``, in the order they run (GPy's converged fit, the
+#: longest, last).
+CONVERGENCE_PARTS = ("gplvm_ours", "gpdm", "gpdm_profile", "gplvm_gpy")
+
+
 def _parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small case (N ≈ 360)")
@@ -405,6 +413,14 @@ def _parse_args(argv):
         "--convergence",
         action="store_true",
         help="time only the fits to convergence; their keys replace those in the existing JSON",
+    )
+    ap.add_argument(
+        "--convergence-parts",
+        nargs="+",
+        choices=CONVERGENCE_PARTS,
+        default=None,
+        help="with --convergence: only these parts (default all; gpdm_profile needs gpdm, "
+        "whose reference it is measured against); the others' keys stay as they were",
     )
     ap.add_argument(
         "--reference-iters",
@@ -642,8 +658,12 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
     traces: dict = {}  # our GPLVM's trace, for our time to GPy's converged objective
     parts = [("gplvm_ours", lambda: _gplvm_converged(y, s, conv, gpy, res, traces))]
     parts.append(("gpdm", lambda: _gpdm_convergence(y, s, args, res)))
+    parts.append(("gpdm_profile", lambda: _gpdm_profile_convergence(y, s, res)))
     if gpy is not None:
         parts.append(("gplvm_gpy", lambda: _gpy_converged_keys(gpy, conv, cap, res, traces)))
+    chosen = _chosen_parts(args)
+    parts = [(name, part) for name, part in parts if name in chosen]
+    res["convergence_part_runs"] = {}
     signal.signal(signal.SIGTERM, _on_sigterm)
     for name, part in parts:
         try:
@@ -654,8 +674,17 @@ def _time_convergence(y, s, cfg_gp, gpy, args, res, save=lambda: None):
             save()
             return
         res["convergence_parts_done"].append(name)
+        res["convergence_part_runs"][name] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         res["convergence_load_average_after"] = list(os.getloadavg())
         save()
+
+
+def _chosen_parts(args) -> tuple:
+    """The convergence parts ``--convergence-parts`` names (all by default)."""
+    chosen = tuple(args.convergence_parts or CONVERGENCE_PARTS)
+    if "gpdm_profile" in chosen and "gpdm" not in chosen:
+        raise SystemExit("--convergence-parts gpdm_profile is measured against gpdm's reference")
+    return chosen
 
 
 def _gplvm_converged(y, s, conv, gpy, res, traces):
@@ -701,6 +730,19 @@ def _gpdm_convergence(y, s, args, res):
     res["gpdm_converged_gap_to_reference"] = (info.objective - ref) / abs(ref)
     res["gpdm_time_to_reference_0p1pct_s"] = trace.time_to(ref + 1e-3 * abs(ref))
     print("gpdm reference", ref, ref_s, "converged", info.objective, dt, flush=True)
+
+
+def _gpdm_profile_convergence(y, s, res):
+    """The GPDM with the closed-form channel scales (``w_update="profile"``, default cap and
+    convergence test) against the same reference objective as :func:`_gpdm_convergence`."""
+    cfg = FitConfig(model="gpdm", w_update="profile")
+    info, dt, trace = _timed_fit(y, s, cfg, progress=_progress(res, "gpdm_profile"))
+    ref = res["gpdm_reference_objective"]
+    res["gpdm_profile_objective"], res["gpdm_profile_s"] = info.objective, dt
+    res["gpdm_profile_iters"], res["gpdm_profile_stop_reason"] = info.n_iters, info.stop_reason
+    res["gpdm_profile_gap_to_reference"] = (info.objective - ref) / abs(ref)
+    res["gpdm_profile_time_to_reference_0p1pct_s"] = trace.time_to(ref + 1e-3 * abs(ref))
+    print("gpdm profile", info.objective, dt, flush=True)
 
 
 def _save_maps(panels, s, groups, out):
@@ -792,7 +834,10 @@ def _merge_evals(res, out, what="evaluation"):
     full = json.loads(path.read_text())
     if full.get("quick") != res["quick"] or full.get("n") != res["n"]:
         raise SystemExit(f"{path} is of another size (n, quick): run without --evals-only")
+    runs = {**full.get("convergence_part_runs", {}), **res.get("convergence_part_runs", {})}
     full.update(res)
+    if "convergence_part_runs" in res:
+        full["convergence_part_runs"] = runs
     key = "evals_only_run" if what == "evaluation" else "convergence_only_run"
     full[key] = (
         time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
@@ -831,9 +876,10 @@ def main(argv=None):
     gpy, why = _gpy_model(np.asarray(prepare(y, s, cfg_gp).data.y))
     res["gpy_note"] = why
     if args.convergence:
-        _time_gpy_fit(gpy, iters, res)
-        # this run's GPy 100-evaluation time beside ours; the full run's stays in the table
-        res["convergence_gpy100_s"] = res.pop("gpy_gplvm_fit_s")
+        if "gplvm_ours" in _chosen_parts(args):
+            _time_gpy_fit(gpy, iters, res)
+            # this run's GPy 100-evaluation time beside ours; the full run's stays in the table
+            res["convergence_gpy100_s"] = res.pop("gpy_gplvm_fit_s")
 
         def save():
             _merge_evals(dict(res), args.out, what="time-to-convergence")

@@ -20,7 +20,8 @@ The whole command ``jaxlrl fit --synthetic --variations 84 --sparse 200 --json``
 its default cap and convergence test) is timed end to end in a subprocess
 (``sparse_command_s``, with its ``fit.json`` — ``n_iters``, ``converged``, ``stop_reason``,
 ``fit_seconds`` — and the load average; goal ≤ 40 s); ``--command-only`` runs just that and
-merges it into the existing JSON.
+merges it into the existing JSON (``--w-update-profile``: the same command with
+``--w-update profile``, as ``sparse_command_profile``).
 
 Usage: ``python experiments/bench_scale.py [--quick] [--sizes 300 1000 ...] [--command-only]``.
 """
@@ -216,27 +217,29 @@ def _figure(rows, path):
 SPARSE_COMMAND = ("fit", "--synthetic", "--variations", "84", "--sparse", "200", "--json")
 
 
-def sparse_command(timeout: int) -> dict:
-    """Times the whole ``jaxlrl fit`` command of :data:`SPARSE_COMMAND` (a fresh process,
-    into a temporary folder): wall seconds, its ``fit.json`` summary, the load average."""
+def sparse_command(timeout: int, extra: tuple = ()) -> dict:
+    """Times the whole ``jaxlrl fit`` command of :data:`SPARSE_COMMAND` (plus ``extra``
+    flags; a fresh process, into a temporary folder): wall seconds, its ``fit.json``
+    summary, the load average."""
     import shutil
     import tempfile
 
     tmp = Path(tempfile.mkdtemp(prefix="jaxlrl-bench-scale-"))
-    cmd = [sys.executable, "-m", "jaxlrl.cli", *SPARSE_COMMAND, "--out", str(tmp / "fit")]
+    command = (*SPARSE_COMMAND, *extra)
+    cmd = [sys.executable, "-m", "jaxlrl.cli", *command, "--out", str(tmp / "fit")]
     before = list(os.getloadavg())
     t = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
         wall = time.perf_counter() - t
         if proc.returncode != 0:
-            return {"error": proc.stderr[-2000:], "command": "jaxlrl " + " ".join(SPARSE_COMMAND)}
+            return {"error": proc.stderr[-2000:], "command": "jaxlrl " + " ".join(command)}
         fit = json.loads((tmp / "fit" / "fit.json").read_text())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     keep = ("n", "n_iters", "converged", "stop_reason", "message", "fit_seconds", "objective")
     return {
-        "command": "jaxlrl " + " ".join(SPARSE_COMMAND),
+        "command": "jaxlrl " + " ".join(command),
         "sparse_command_s": wall,
         "goal_s": 40.0,
         "fit": {k: fit.get(k) for k in keep},
@@ -256,6 +259,12 @@ def _parse_args(argv):
     ap.add_argument("--cmu", action="store_true", help="also the concatenated CMU 13 takes")
     ap.add_argument("--timeout", type=int, default=1800, help="seconds per measurement")
     ap.add_argument("--out", default=str(RESULTS / "bench_scale.json"))
+    ap.add_argument(
+        "--w-update-profile",
+        action="store_true",
+        help="with --command-only: time the command with --w-update profile instead "
+        "(sparse_command_profile)",
+    )
     ap.add_argument(
         "--command-only",
         action="store_true",
@@ -305,9 +314,11 @@ def main(argv=None) -> int:
     if args.command_only:
         out = Path(args.out)
         res = json.loads(out.read_text()) if out.is_file() else {}
-        res["sparse_command"] = sparse_command(args.timeout)
+        key = "sparse_command" + ("_profile" if args.w_update_profile else "")
+        extra = ("--w-update", "profile") if args.w_update_profile else ()
+        res[key] = sparse_command(args.timeout, extra)
         out.write_text(json.dumps(res, indent=2))
-        print(json.dumps(res["sparse_command"], indent=2))
+        print(json.dumps(res[key], indent=2))
         return 0
     sizes = args.sizes or ([300, 1000] if args.quick else [300, 1000, 3000, 10000])
     cases = [(n, False) for n in sizes] + ([(None, True)] if args.cmu else [])

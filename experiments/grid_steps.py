@@ -10,6 +10,12 @@ in-grid moves, and the confident states. A grid on which the median confident mo
 one frame step plans poses as far apart as consecutive frames; the default grid's median
 runs from under one frame step to several, capture by capture.
 
+Per grid also the planner's confidence bound (``confidence_bound``: its quantile of the grid
+variance at the data's nearest grid states, so it moves with the grid) and the share of
+grid states under it (``confident_fraction``), against a bound no grid enters
+(``midpoint_bound``, per capture: the same quantile of the GP variance at the midpoints of
+consecutive training latents) and the share under that (``confident_fraction_midpoint``).
+
 Run: ``python experiments/grid_steps.py [--captures NAME ...]``; writes
 ``experiments/results/grid_steps.json``.
 """
@@ -23,13 +29,16 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import parser, write_json  # noqa: E402
 from generality import FIT_ITERS, captures, work_dir  # noqa: E402
 
 from jaxlrl import pipeline as P  # noqa: E402
 from jaxlrl import rl  # noqa: E402
+from jaxlrl.latent import predict  # noqa: E402
 from jaxlrl.pipeline.config import (  # noqa: E402
+    CONFIDENT_QUANTILE,
     DEFAULT_GRID_SHAPE,
     DEFAULT_MAX_MOVE_STEP,
 )
@@ -40,11 +49,25 @@ from jaxlrl.pipeline.space import confidence_bound  # noqa: E402
 FACTORS = (1.0, 1.5, 2.0)
 
 
-def shape_row(model, ds, kin, shape: tuple[int, int]) -> dict:
+def midpoint_bound(model) -> float:
+    """A confidence bound that no grid enters: the ``CONFIDENT_QUANTILE`` of the GP variance
+    at the midpoints of consecutive training latents (within each sequence), the points a
+    trajectory through the data passes between its frames."""
+    x = np.asarray(model.x)
+    s = np.asarray(model.seq_starts)
+    ends = np.append(s[1:], len(x))
+    mids = np.concatenate([(x[a : b - 1] + x[a + 1 : b]) / 2 for a, b in zip(s, ends) if b - a > 1])
+    _, var = predict(model, jnp.asarray(mids, x.dtype))
+    return float(np.quantile(np.asarray(var), CONFIDENT_QUANTILE))
+
+
+def shape_row(model, ds, kin, shape: tuple[int, int], mid: float) -> dict:
     grid = P.build_grid(model, ds, P.PlanConfig(fit_iters=FIT_ITERS, grid_shape=shape))
     nxt = np.asarray(rl.mdp_from_latent_grid(grid).next_state)
     steps = move_steps(grid.joints, nxt) / kin.step
-    conf = np.asarray(grid.variance) <= confidence_bound(grid, model.x)
+    bound = confidence_bound(grid, model.x)
+    var = np.asarray(grid.variance)
+    conf = var <= bound
     moves = nxt != np.arange(nxt.shape[0])[:, None]
     both = moves & conf[:, None] & conf[nxt]
     return {
@@ -54,6 +77,9 @@ def shape_row(model, ds, kin, shape: tuple[int, int]) -> dict:
         "median_move": float(np.median(steps[moves])),
         "limited": float(np.mean(steps[moves] > DEFAULT_MAX_MOVE_STEP)),
         "confident_states": int(conf.sum()),
+        "confidence_bound": bound,
+        "confident_fraction": float(conf.mean()),
+        "confident_fraction_midpoint": float(np.mean(var <= mid)),
     }
 
 
@@ -80,9 +106,11 @@ def main() -> None:
         kin = data_kinematics(ds)
         nx, ny = DEFAULT_GRID_SHAPE
         shapes = [(round(nx * f), round(ny * f)) for f in FACTORS]
+        mid = midpoint_bound(model)
         out["captures"][name] = {
             "what": what,
-            "grids": [shape_row(model, ds, kin, s) for s in shapes],
+            "midpoint_bound": mid,
+            "grids": [shape_row(model, ds, kin, s, mid) for s in shapes],
             "seconds": time.perf_counter() - t0,
         }
         print(name, out["captures"][name]["grids"][0], flush=True)

@@ -461,6 +461,19 @@ def _met(ok: bool | None) -> str:
     return "not measured" if ok is None else ("met" if ok else "**not met**")
 
 
+def _gpdm_row(d: dict, prefix: str, time_key: str, label: str) -> tuple:
+    """A GPDM row of :func:`bench_latent_convergence`: the ``<prefix>_*`` keys of one fit
+    against the reference objective, and the 30 s goal."""
+    t = d.get(time_key)
+    measured = (
+        f"{d[prefix + '_objective']:.0f} in {_sec(d.get(prefix + '_s'))} "
+        f"({d.get(prefix + '_iters')} iterations, {d.get(prefix + '_stop_reason')}; "
+        f"{d[prefix + '_gap_to_reference']:+.2%} against the reference); "
+        + ("never within 0.1 % of it" if t is None else f"within 0.1 % after {_sec(t)}")
+    )
+    return label, measured, _met(t is not None and t <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)"
+
+
 def bench_latent_convergence() -> str:
     """The time-to-convergence keys of ``bench_latent.py --convergence`` against issue 23's
     goals."""
@@ -468,7 +481,7 @@ def bench_latent_convergence() -> str:
     t100, g100 = d.get("time_to_gpy100_s"), d.get("convergence_gpy100_s")
     ours, ours_s = d.get("converged_objective"), d.get("converged_s")
     gpy, gpy_s = d.get("gpy_converged_objective"), d.get("gpy_converged_s")
-    ref, t_ref = d.get("gpdm_reference_objective"), d.get("gpdm_time_to_reference_0p1pct_s")
+    ref = d.get("gpdm_reference_objective")
     rows = [
         (
             "GPLVM, GPy's objective: to GPy's 100-iteration objective "
@@ -490,27 +503,96 @@ def bench_latent_convergence() -> str:
             _met(None if gpy is None else ours <= gpy and ours_s <= 0.25 * gpy_s)
             + " (goal: ours ≤ GPy's objective, in ≤ ¼ of its time)",
         ),
-        (
+        _gpdm_row(
+            d,
+            "gpdm_converged",
+            "gpdm_time_to_reference_0p1pct_s",
             f"GPDM to convergence against our {d.get('gpdm_reference_iters')}-iteration "
             f"reference ({ref:.0f} in {_sec(d.get('gpdm_reference_s'))})",
-            f"{d['gpdm_converged_objective']:.0f} in {_sec(d.get('gpdm_converged_s'))} "
-            f"({d.get('gpdm_converged_iters')} iterations, "
-            f"{d.get('gpdm_converged_stop_reason')}; "
-            f"{d['gpdm_converged_gap_to_reference']:.2%} worse than the reference); "
-            + (
-                "never within 0.1 % of it" if t_ref is None else f"within 0.1 % after {_sec(t_ref)}"
-            ),
-            _met(t_ref is not None and t_ref <= 30.0) + " (goal: within 0.1 % in ≤ 30 s)",
         ),
     ]
+    if d.get("gpdm_profile_objective") is not None:
+        rows.append(
+            _gpdm_row(
+                d,
+                "gpdm_profile",
+                "gpdm_profile_time_to_reference_0p1pct_s",
+                'GPDM with the closed-form channel scales (`w_update = "profile"`, opt-in) '
+                "against the same reference",
+            )
+        )
     before = "/".join(f"{x:.2f}" for x in d["convergence_load_average_before"])
     after = "/".join(f"{x:.2f}" for x in d["convergence_load_average_after"])
     cut = d.get("convergence_cut")
+    runs = d.get("convergence_part_runs") or {}
+    when = (
+        " Parts last run: " + ", ".join(f"{k} {v}" for k, v in runs.items()) + "." if runs else ""
+    )
     note = (
-        f"From `{d['convergence_only_run']}`; {d['convergence_test']}. Load average "
-        f"(1/5/15 min) {before} → {after}." + (f" Cut: {cut}." if cut else "")
+        f"{d['convergence_test']}. Load average (1/5/15 min) of the last run {before} → "
+        f"{after}." + (f" Cut: {cut}." if cut else "") + when
     )
     return "\n".join([_header(["fit", "measured", "goal"]), *(_row(r) for r in rows), "", note])
+
+
+def gpdm_descent() -> str:
+    """``gpdm_descent.py``: what moves in the default GPDM's fit, per ``w_update``."""
+    d = load("gpdm_descent")
+    show = (50, 200, 350, 600, d["iters"])
+    rows = []
+    for w, m in d["modes"].items():
+        for r in m["trace"]:
+            if r["iteration"] not in show:
+                continue
+            x = r["x_rms_change"]
+            rows.append(
+                _row(
+                    [
+                        f"`{w}`",
+                        r["iteration"],
+                        f"{r['seconds']:.1f}",
+                        f"{r['objective']:.0f}",
+                        f"{r['beta']:.3g}",
+                        f"{r['dyn_beta']:.3g}",
+                        f"{r['max_channel_precision']:.3g}",
+                        r["channels_at_floor"],
+                        "—" if x is None else f"{x:.4f}",
+                    ]
+                )
+            )
+    hits = []
+    for t, j, p in zip(d["targets"], d["time_to_target"]["joint"], d["time_to_target"]["profile"]):
+        if j and p:
+            hits.append(
+                f"{t:.0f}: `joint` at iteration {j['iteration']} ({j['seconds']:.1f} s), "
+                f"`profile` at {p['iteration']} ({p['seconds']:.1f} s), "
+                f"{j['seconds'] / p['seconds']:.1f}× sooner"
+            )
+    data = d["data"]
+    head = _header(
+        [
+            "W",
+            "iteration",
+            "s",
+            "objective",
+            "β",
+            "dynamics β",
+            "max β w_d²",
+            "channels at the floor",
+            f"X RMS change over the last {d['chunk']}",
+        ]
+    )
+    load_b = "/".join(f"{x:.2f}" for x in d["load_average_before"])
+    modes = d["modes"].items()
+    compiled = ", ".join(f"`{w}` {m['compile_s']:.1f} s" for w, m in modes)
+    per_it = ", ".join(f"`{w}` {1000 * m['seconds_per_iteration']:.0f} ms" for w, m in modes)
+    note = (
+        f"The embedded data ({data['frames']} frames × {data['channels']} channels), "
+        f"{d['config']}, on {d['cores']} cores (load average {load_b} at the start); "
+        f"seconds after compilation ({compiled}); {per_it} per iteration. First iteration "
+        "at or below each target objective: " + "; ".join(hits) + "."
+    )
+    return "\n".join([head, *rows, "", note])
 
 
 _BREAKDOWN = (
@@ -723,8 +805,27 @@ def bench_scale_goals() -> str:
         f"Against the goals at N = {n}: the sparse GPDM's peak RSS is {rss / 1024:.1f} GB "
         f"(goal < 2 GB: {'met' if rss < 2048 else 'not met'}) and its objective is {finite}; its "
         f"{d['iters']}-iteration fit took {fit:.0f} s in this contended run (goal < 60 s: "
-        f"{'met' if fit < 60 else 'not met in this run'})."
+        f"{'met' if fit < 60 else 'not met in this run'})." + _sparse_command(d)
     )
+
+
+def _sparse_command(d: dict) -> str:
+    out = ""
+    for key in ("sparse_command", "sparse_command_profile"):
+        c = d.get(key)
+        if not c or "fit" not in c:
+            continue
+        f = c["fit"]
+        load_b = "/".join(f"{x:.2f}" for x in c["load_average_before"])
+        met = "met" if c["sparse_command_s"] <= c["goal_s"] else "not met"
+        out += (
+            f" The whole command `{c['command']}` (N = {f['n']}, its default cap and "
+            f"convergence test) took {c['sparse_command_s']:.0f} s, the fit "
+            f"{f['fit_seconds']:.0f} s of it: {f['n_iters']} iterations, stop reason "
+            f"`{f['stop_reason']}`, objective {f['objective']:.0f}; load average {load_b} at "
+            f"its start (goal ≤ {c['goal_s']:.0f} s: {met})."
+        )
+    return out
 
 
 # --- robustness, rigs ----------------------------------------------------------------------
@@ -952,6 +1053,60 @@ def grid_steps() -> str:
     )
 
 
+def grid_reference() -> str:
+    """docs/generality.md: the planner's confidence bound per grid against a bound no grid
+    enters (the GP variance at the midpoints of consecutive training latents), from
+    ``grid_steps.json``."""
+    d = load("grid_steps")
+    caps = {n: c for n, c in d["captures"].items() if "grids" in c and "midpoint_bound" in c}
+    if not caps:
+        return "(grid_steps.json has no midpoint bound: rerun experiments/grid_steps.py)"
+    shapes = ["×".join(map(str, g["shape"])) for g in next(iter(caps.values()))["grids"]]
+    head = (
+        "| capture | "
+        + " | ".join(f"{s}: bound ÷ midpoint bound" for s in shapes)
+        + " | confident share on "
+        + ", ".join(shapes)
+        + ": grid bound / midpoint bound |"
+    )
+    rows = [head, "|---|" + "---|" * (len(shapes) + 1)]
+    for n, c in caps.items():
+        mid = c["midpoint_bound"]
+        ratios = [f"{g['confidence_bound'] / mid:.2f}" for g in c["grids"]]
+        shares = "; ".join(
+            f"{g['confident_fraction']:.0%} / {g['confident_fraction_midpoint']:.0%}"
+            for g in c["grids"]
+        )
+        rows.append(f"| {n} | " + " | ".join(ratios) + f" | {shares} |")
+    return "\n".join(rows)
+
+
+def floor_check() -> str:
+    """docs/convergence.md: the per-channel noise floor against the committed fits."""
+    d = load("floor_check")
+    rows = [_header(["capture", "frames", "largest β w_d²", "channels at the floor"])]
+    for r in d["captures"]:
+        rows.append(
+            _row(
+                [
+                    r["capture"],
+                    r["frames"],
+                    f"{r['max_channel_precision']:.3g}",
+                    r["channels_at_floor"],
+                ]
+            )
+        )
+    verdict = (
+        "The floor binds in at least one of these fits."
+        if d["floor_binds_anywhere"]
+        else "No channel of any of these fits reaches the floor "
+        f"({d['channel_precision_max']:.0e})."
+    )
+    return "\n".join(
+        [*rows, "", f"The default GPDM after {d['iters']} iterations on each capture. {verdict}"]
+    )
+
+
 def generality() -> str:
     """docs/generality.md's results: the table and which captures the JSON holds."""
     d = load("generality")
@@ -1096,6 +1251,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_latent_goals": bench_latent_goals,
     "bench_latent_breakdown": bench_latent_breakdown,
     "bench_latent_convergence": bench_latent_convergence,
+    "gpdm_descent": gpdm_descent,
     "bench_rl": bench_rl,
     "bench_rl_setup": bench_rl_setup,
     "bench_rl_claims": bench_rl_claims,
@@ -1113,6 +1269,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "bench_demo": bench_demo,
     "directness": directness,
     "grid_steps": grid_steps,
+    "grid_reference": grid_reference,
+    "floor_check": floor_check,
 }
 
 

@@ -120,3 +120,25 @@ def test_fit_cli_pca_dyn_model(tmp_path, capsys):
     m, meta = load_model(out / "model")
     assert m.spec.model == meta["config"]["model"] == "pca_dyn"
     assert dynamics_predict(m, m.x[:3])[0].shape == (3, 2)
+
+
+def test_fit_cli_w_update_profile_exact_sparse_and_refused(tmp_path, capsys):
+    """``--w-update profile`` fits the closed-form channel scales end to end, exact and
+    sparse (the checkpoint says so); on a model without W it is refused in one line naming
+    ``w_update``, exit 2, before any run folder is written."""
+    from jaxlrl.latent import load_model
+
+    for extra in ([], ["--sparse", "12"]):
+        out = tmp_path / f"profile{len(extra)}"
+        argv = [*ARGS[:-2], "5", "--w-update", "profile", *extra, "--json", "--out", str(out)]
+        assert main(argv) == 0
+        res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert isinstance(res["objective"], float)
+        m, meta = load_model(out / "model")
+        assert m.spec.w_update == meta["config"]["w_update"] == "profile"
+        assert m.spec.sparse == (12 if extra else 0)
+    bad = tmp_path / "bad"
+    assert main([*ARGS, "--w-update", "profile", "--model", "gplvm", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "has none" in err and "w_update" in err and "Traceback" not in err
+    assert not bad.exists()

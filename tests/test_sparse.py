@@ -253,3 +253,62 @@ def test_vfe_hand_vjp_equals_autodiff_of_the_forward_pass():
 def test_fit_config_round_trips_sparse():
     cfg = FitConfig(sparse=200)
     assert FitConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def _profile_setup(data, log_beta):
+    y, s = data
+    prep, p = _params(y[:24], np.array([0, 12]), "gpdm", 6, {"w_update": "profile"})
+    rng = np.random.default_rng(3)
+    return prep, p._replace(
+        z_y=p.z_y + 0.1 * rng.normal(size=p.z_y.shape),
+        z_x=p.z_x + 0.1 * rng.normal(size=p.z_x.shape),
+        ky=p.ky._replace(log_beta=jnp.asarray(log_beta)),
+        kx=log_params(DYN_THETA0, jnp.float64)._replace(log_beta=jnp.asarray(2.0)),
+    )
+
+
+def test_sparse_profile_is_the_bound_minimised_over_w(data):
+    """``w_update="profile"`` on the sparse GPDM: the objective is the joint objective
+    minimised over W numerically, at :func:`sparse_channel_log_w`'s W."""
+    import dataclasses
+
+    import scipy.optimize
+
+    from jaxlrl.latent.sparse import sparse_channel_log_w
+
+    prep, p = _profile_setup(data, 2.0)
+    joint = dataclasses.replace(prep.spec, w_update="joint")
+    got = float(objective(p, prep.data, 1e-6, prep.spec))
+    f = jax.jit(lambda lw: objective(p._replace(log_w=lw), prep.data, 1e-6, joint))
+    res = scipy.optimize.minimize(
+        lambda lw: float(f(jnp.asarray(lw))),
+        np.zeros(p.log_w.shape),
+        jac=lambda lw: np.asarray(jax.grad(f)(jnp.asarray(lw))),
+        method="BFGS",
+        options={"gtol": 1e-9},
+    )
+    np.testing.assert_allclose(got, res.fun, rtol=1e-10)
+    lw = sparse_channel_log_w(p, prep.data.y, bias=prep.spec.bias, jitter=1e-6)
+    np.testing.assert_allclose(np.asarray(lw), res.x, atol=1e-4)
+    np.testing.assert_allclose(float(f(lw)), got, rtol=1e-12)
+
+
+@pytest.mark.parametrize("floor", [None, 8.0])
+def test_sparse_profile_gradient_is_the_total_derivative(data, floor, monkeypatch):
+    """The sparse profile's VJP (the bound's at the closed-form W, plus the floor's β term)
+    against finite differences. The bound's residual keeps this small problem's channel
+    precisions far below 10⁶, so the capped case lowers the floor to 8, where it holds some
+    channels and not others."""
+    from jaxlrl.latent.sparse import sparse_channel_log_w
+
+    if floor is not None:
+        monkeypatch.setattr(sparse_mod, "CHANNEL_PRECISION_MAX", floor)
+    prep, p = _profile_setup(data, 2.0)
+    lw = np.asarray(sparse_channel_log_w(p, prep.data.y, bias=prep.spec.bias, jitter=1e-6))
+    at_floor = np.isclose(2.0 + 2 * lw, np.log(floor or 1e6))
+    assert at_floor.any() == (floor is not None) and not at_floor.all()
+
+    def f(p):
+        return objective(p, prep.data, 1e-6, prep.spec)
+
+    check_grads(f, (p,), order=1, modes=("rev",), atol=1e-4, rtol=1e-4, eps=1e-6)

@@ -9,6 +9,7 @@ import sys
 from jaxlrl.commands._common import add_bvh_flags, add_run_flags
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.fit import DEFAULT_MAX_ITERS, FitConfig
+from jaxlrl.latent.gpdm import W_UPDATES
 from jaxlrl.pipeline.config import DEFAULT_MODEL, MODELS
 
 _FIT = FitConfig()
@@ -60,6 +61,13 @@ def add_parser(subparsers) -> None:
         metavar="M",
         help="sparse GPDM/GPLVM with M inducing points (0: exact GP; default: exact up to "
         "4000 frames, else 200 inducing points)",
+    )
+    p.add_argument(
+        "--w-update",
+        choices=W_UPDATES,
+        default="joint",
+        help="GPDM channel scales W: 'joint' (optimised with the rest, the default) or "
+        "'profile' (closed form at every evaluation: a faster descent)",
     )
     p.add_argument("--variations", type=int, default=10, help="synthetic: variations per pattern")
     p.add_argument("--frames", type=int, default=40, help="synthetic: frames per sequence")
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         restarts=args.restarts,
         optimizer=args.optimizer,
         sparse=args.sparse,
+        w_update=args.w_update,
         **kw,
     )
     m, _ = latent.choose_sparse(ds.Y.shape[0], ds.Y.shape[1], cfg)

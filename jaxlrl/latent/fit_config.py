@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, default_bc_gamma
-from jaxlrl.latent.gpdm import dynamics_indices
+from jaxlrl.latent.gpdm import W_UPDATES, dynamics_indices
 from jaxlrl.latent.gplvm import pca
 from jaxlrl.latent.likelihood import IMPLS, host_impl
 from jaxlrl.latent.model import SPARSE_MODELS, FitData, ModelSpec, kind_of
@@ -87,6 +87,12 @@ class FitConfig:
       sparse: inducing points ``M`` of the sparse GPDM / GPLVM (:mod:`jaxlrl.latent.sparse`);
         ``0`` the exact GP; ``None`` chooses from ``N`` (:func:`choose_sparse`: exact up to
         :data:`EXACT_MAX_FRAMES` frames, else ``M =`` :data:`SPARSE_DEFAULT`).
+      w_update: how the GPDM's channel scales ``W`` are fitted: ``'joint'`` (optimised
+        with everything else) or ``'profile'`` (opt-in: closed form given X and the kernel
+        at every evaluation, :func:`jaxlrl.latent.gpdm.channel_log_w`, or from the sparse
+        bound, :func:`jaxlrl.latent.sparse.vfe_nll_profiled`; dynamics models only).
+        Both keep every channel's noise precision ``β w_d²`` under the noise floor
+        (``docs/convergence.md``).
     """
 
     model: str = "gpdm"
@@ -114,6 +120,7 @@ class FitConfig:
     bc_gamma: float | None = None
     likelihood: str = "auto"
     sparse: int | None = None
+    w_update: str = "joint"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -146,6 +153,12 @@ def validate_inputs(y, seq_starts, cfg: FitConfig) -> tuple[np.ndarray, np.ndarr
             "has no dynamics: use 'pca_whiten'",
             field="init",
         )
+    if cfg.w_update == "profile" and not kind.dynamics:
+        raise JaxlrlError(
+            f"w_update 'profile' fits the channel scales W of a dynamics model (gpdm, "
+            f"pca_dyn); {cfg.model!r} has none: use 'joint'",
+            field="w_update",
+        )
     _validate_numbers(cfg)
     _validate_sparse(cfg)
     y, s = _validate_data(y, seq_starts, cfg)
@@ -168,6 +181,7 @@ _CHOICES = {
     "init": ("init", ("pca", "pca_whiten", "gplvm")),
     "likelihood": ("likelihood route", IMPLS),
     "dynamics_order": ("dynamics_order", (1, 2)),
+    "w_update": ("w_update", W_UPDATES),
 }
 
 
@@ -402,6 +416,7 @@ def _spec(cfg: FitConfig, ystd: np.ndarray, sparse: int = 0) -> ModelSpec:
         bc_gamma=gamma,
         likelihood=host_impl(cfg.likelihood),
         sparse=int(sparse),
+        w_update=str(cfg.w_update),
     )  # loads the kernel: host side
 
 

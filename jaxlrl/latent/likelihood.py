@@ -56,6 +56,7 @@ __all__ = [
     "host_impl",
     "gp_nll",
     "gp_nll_pair",
+    "gp_nll_pair_parts",
     "gp_nll_rbf",
     "fused_rbf_route",
     "gp_nll_reference_autodiff",
@@ -242,12 +243,10 @@ def _with_vjp(route):
     return nll
 
 
+#: ``route(k, r, grad)`` of each route (constant).
+_RAW = {"native": _on_cpu(native_nll), "lapack": _on_cpu(_lapack), "xla": _xla}
 #: The likelihood of each route (constant).
-_ROUTES = {
-    "native": _with_vjp(_on_cpu(native_nll)),
-    "lapack": _with_vjp(_on_cpu(_lapack)),
-    "xla": _with_vjp(_xla),
-}
+_ROUTES = {name: _with_vjp(route) for name, route in _RAW.items()}
 
 
 def _check_gp_inputs(k, r):
@@ -394,9 +393,9 @@ def fused_rbf_route(impl: str, dtype, q: int) -> bool:
     return route == "native" and q <= 16
 
 
-def _pair_route(parallel: bool):
-    """Two likelihoods in one native call (side by side on two threads when ``parallel``);
-    one custom_vjp object per setting. Other platforms: the XLA route twice."""
+def _pair_both(parallel: bool, grad: bool):
+    """``(k1, r1, k2, r2) -> outputs`` of the native pair kernel (``(v1, v2)``, or with
+    ``grad`` ``(v1, gk1, α1, v2, gk2, α2)``) on CPU, the XLA route twice elsewhere."""
 
     def call(target, k1, r1, k2, r2):
         outs = _result_shapes(k1, r1) + _result_shapes(k2, r2)
@@ -404,26 +403,30 @@ def _pair_route(parallel: bool):
             target, outs, vmap_method="broadcast_all", input_output_aliases={0: 1, 2: 4}
         )(k1, r1, k2, r2, parallel=np.int32(parallel))
 
-    def both(grad):
-        def cpu(k1, r1, k2, r2):
-            out = call(
-                native.TARGET_PAIR_VALUE_GRAD if grad else native.TARGET_PAIR_VALUE, k1, r1, k2, r2
-            )
-            return tuple(out) if grad else (out[0], out[3])
+    def cpu(k1, r1, k2, r2):
+        out = call(
+            native.TARGET_PAIR_VALUE_GRAD if grad else native.TARGET_PAIR_VALUE, k1, r1, k2, r2
+        )
+        return tuple(out) if grad else (out[0], out[3])
 
-        def other(k1, r1, k2, r2):
-            if grad:
-                return _xla(k1, r1, True) + _xla(k2, r2, True)
-            return _xla(k1, r1, False) + _xla(k2, r2, False)
+    def other(k1, r1, k2, r2):
+        if grad:
+            return _xla(k1, r1, True) + _xla(k2, r2, True)
+        return _xla(k1, r1, False) + _xla(k2, r2, False)
 
-        return lambda *a: jax.lax.platform_dependent(*a, cpu=cpu, default=other)
+    return lambda *a: jax.lax.platform_dependent(*a, cpu=cpu, default=other)
+
+
+def _pair_route(parallel: bool):
+    """Two likelihoods in one native call (side by side on two threads when ``parallel``);
+    one custom_vjp object per setting. Other platforms: the XLA route twice."""
 
     @jax.custom_vjp
     def pair(k1, r1, k2, r2):
-        return both(False)(k1, r1, k2, r2)
+        return _pair_both(parallel, False)(k1, r1, k2, r2)
 
     def fwd(k1, r1, k2, r2):
-        v1, g1, a1, v2, g2, a2 = both(True)(k1, r1, k2, r2)
+        v1, g1, a1, v2, g2, a2 = _pair_both(parallel, True)(k1, r1, k2, r2)
         return (v1, v2), (g1, a1, g2, a2)
 
     def bwd(res, cot):
@@ -462,6 +465,19 @@ def gp_nll_pair(
     if route == "native" and k2.dtype == k1.dtype:
         return _PAIRS[bool(side_by_side)](k1, r1, k2, r2)
     return gp_nll(k1, r1, impl=route), gp_nll(k2, r2, impl=route)
+
+
+def gp_nll_pair_parts(k1, r1, k2, r2, *, impl: str = "auto", side_by_side: bool = True):
+    """The raw outputs of the two likelihoods of :func:`gp_nll_pair`, not differentiable:
+    ``(v1, gk1, α1, v2, gk2, α2)`` with each value, its upper-triangular K-gradient (the
+    module docstring's form) and ``α = K⁻¹R``. For objectives that build their own VJP
+    from them (the GPDM's closed-form channel scales, :mod:`jaxlrl.latent.gpdm`)."""
+    k1, r1 = _check_gp_inputs(k1, r1)
+    k2, r2 = _check_gp_inputs(k2, r2)
+    route = resolve_impl(impl, k1.dtype, native_available=_native_available(impl))
+    if route == "native" and k2.dtype == k1.dtype:
+        return tuple(_pair_both(bool(side_by_side), True)(k1, r1, k2, r2))
+    return tuple(_RAW[route](k1, r1, True)) + tuple(_RAW[route](k2, r2, True))
 
 
 def gp_nll_reference_autodiff(k: jax.Array, r: jax.Array) -> jax.Array:

@@ -15,10 +15,15 @@ import jax.numpy as jnp
 
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent.backconstraint import bc_kernel, bc_latents, bc_objective
-from jaxlrl.latent.gpdm import dynamics_pairs, gpdm_objective
+from jaxlrl.latent.gpdm import channel_log_w, dynamics_pairs, gpdm_objective
 from jaxlrl.latent.gplvm import GPParams, gplvm_objective
 from jaxlrl.latent.kernels import add_diagonal, dyn_kernel, rbf_y
-from jaxlrl.latent.sparse import sparse_cache, sparse_gpdm_objective, sparse_gplvm_objective
+from jaxlrl.latent.sparse import (
+    sparse_cache,
+    sparse_channel_log_w,
+    sparse_gpdm_objective,
+    sparse_gplvm_objective,
+)
 from jaxlrl.settings import config_from_dict
 
 __all__ = [
@@ -56,6 +61,7 @@ class ModelSpec:
     bc_gamma: float = 1.0  # back-constraint inverse squared width
     likelihood: str = "auto"  # GP-likelihood route (jaxlrl.latent.likelihood.IMPLS)
     sparse: int = 0  # inducing points M of the sparse model (0: the exact GP)
+    w_update: str = "joint"  # channel scales W: "joint" or "profile" (closed form; GPDM)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -182,6 +188,7 @@ def _gpdm_objective(params, data: FitData, jitter, spec: ModelSpec, side_by_side
         jitter=jitter,
         impl=spec.likelihood,
         side_by_side=side_by_side,
+        w_update=spec.w_update,
     )
 
 
@@ -197,6 +204,7 @@ def _sparse_gpdm(params, data: FitData, jitter, spec: ModelSpec, side_by_side: b
         velocity=spec.velocity,
         bias=spec.bias,
         jitter=jitter,
+        w_update=spec.w_update,
     )
 
 
@@ -456,6 +464,14 @@ def build_model(
     """Caches latents and Cholesky factors of fitted parameters (pure; jit-able); the arrays
     are the kind's own type (:attr:`ModelKind.arrays` / ``sparse_arrays``)."""
     kind = kind_of(spec)
+    if kind.dynamics:  # the channel scales the objective used (floored; closed form if so)
+        if spec.sparse and spec.w_update == "profile":
+            log_w = sparse_channel_log_w(params, data.y, bias=spec.bias, jitter=jitter)
+        else:
+            log_w = channel_log_w(
+                params, data.y, bias=spec.bias, jitter=jitter, w_update=spec.w_update
+            )
+        params = params._replace(log_w=log_w)
     common = {
         "params": params,
         "y": data.y,

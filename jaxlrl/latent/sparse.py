@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlrl.latent.gpdm import KAPPA, dynamics_pairs
+from jaxlrl.latent.gpdm import CHANNEL_PRECISION_MAX, KAPPA, channel_log_w, dynamics_pairs
 from jaxlrl.latent.gplvm import x_prior_nll
 from jaxlrl.latent.kernels import (
     DYN_BOUNDS,
@@ -67,6 +67,8 @@ __all__ = [
     "dyn_terms",
     "sparse_gplvm_objective",
     "sparse_gpdm_objective",
+    "vfe_nll_profiled",
+    "sparse_channel_log_w",
     "sparse_cache",
     "inducing_indices",
 ]
@@ -191,6 +193,64 @@ def _vfe_bwd(res, g):
 vfe_nll.defvjp(_vfe_fwd, _vfe_bwd)
 
 
+@jax.custom_vjp
+def vfe_nll_profiled(kmm, kmn, kdiag_sum, y, noise_var, cap):
+    """The pose term of the sparse GPDM at the closed-form channel scales:
+    ``F(R = Y W*) − N ln|W*| + Σ w_d²/(2κ²)`` with ``ln w*_d = min(½ ln(N / (q_d + κ⁻²)),
+    cap)`` and ``q_d = y_dᵀ(Q + σ²I)⁻¹y_d`` from the bound's own factors at ``R = Y``
+    (``c`` is linear in R, so ``c(Y W) = c(Y) W``: no second factorisation). Its VJP is the
+    bound's at that W (envelope theorem) plus the scalar ``cap``'s term for the channels
+    the cap holds (:func:`jaxlrl.latent.gpdm.channel_log_w` is the exact GP's).
+    """
+    return _vfe_profiled_fwd(kmm, kmn, kdiag_sum, y, noise_var, cap)[0]
+
+
+def _vfe_profiled_fwd(kmm, kmn, kdiag_sum, y, noise_var, cap):
+    n, d = y.shape
+    chol, chol_b, aat, c0 = _vfe_parts(kmm, kmn, y, noise_var)
+    yy = jnp.sum(y * y, axis=0)
+    cc0 = jnp.sum(c0 * c0, axis=0)
+    q = yy / noise_var - cc0
+    free = 0.5 * jnp.log(n / (q + 1.0 / KAPPA**2))
+    log_w = jnp.minimum(free, cap)
+    w = jnp.exp(log_w)
+    w2 = w * w
+    r, c = y * w[None, :], c0 * w[None, :]
+    rr, cc = jnp.sum(w2 * yy), jnp.sum(w2 * cc0)
+    logdet = n * jnp.log(noise_var) + 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol_b)))
+    trace = kdiag_sum / noise_var - jnp.trace(aat)
+    value = (
+        0.5 * d * logdet
+        + 0.5 * (rr / noise_var - cc)
+        + 0.5 * n * d * math.log(2 * math.pi)
+        + 0.5 * d * trace
+        - n * jnp.sum(log_w)
+        + jnp.sum(w2) / (2.0 * KAPPA**2)
+    )
+    d_cap = jnp.sum(jnp.where(free > cap, w2 * q - n + w2 / KAPPA**2, 0.0))
+    res = (kmn, r, noise_var, kdiag_sum, chol, chol_b, aat, c, rr, cc)
+    return value, (res, d_cap, y)
+
+
+def _vfe_profiled_bwd(res, g):
+    bound, d_cap, y = res
+    d_kmm, d_kmn, d_kdiag, _, d_s = _vfe_bwd(bound, g)
+    return d_kmm, d_kmn, d_kdiag, jnp.zeros_like(y), d_s, (g * d_cap).astype(d_s.dtype)
+
+
+vfe_nll_profiled.defvjp(_vfe_profiled_fwd, _vfe_profiled_bwd)
+
+
+def sparse_channel_log_w(params: SparseParams, y, *, bias: bool, jitter) -> jax.Array:
+    """``[D]`` the closed-form log channel scales :func:`vfe_nll_profiled` uses, for the
+    stored model of a sparse ``w_update = "profile"`` fit."""
+    kmm, kmn, _, s2 = obs_terms(params.x, params.z_y, params.ky, bias=bias, jitter=jitter)
+    _, _, _, c0 = _vfe_parts(kmm, kmn, y, s2)
+    q = jnp.sum(y * y, axis=0) / s2 - jnp.sum(c0 * c0, axis=0)
+    cap = 0.5 * (math.log(CHANNEL_PRECISION_MAX) - clamp_log(params.ky, RBF_BOUNDS).log_beta)
+    return jnp.minimum(0.5 * jnp.log(y.shape[0] / (q + 1.0 / KAPPA**2)), cap)
+
+
 def vfe_cache(kmm, kmn, r, noise_var) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(L [M, M], L_B [M, M], α [M, D])`` for predictions (module docstring)."""
     chol, chol_b, _, c = _vfe_parts(kmm, kmn, r, noise_var)
@@ -244,17 +304,26 @@ def sparse_gpdm_objective(
     velocity: bool = False,
     bias: bool = False,
     jitter=1e-8,
+    w_update: str = "joint",
 ) -> jax.Array:
     """Sparse GPDM: :func:`jaxlrl.latent.gpdm.gpdm_objective` with both GP likelihoods
-    replaced by their collapsed bounds (pose mapping on ``z_y``, dynamics on ``z_x``).
+    replaced by their collapsed bounds (pose mapping on ``z_y``, dynamics on ``z_x``);
+    ``w_update = "profile"`` (static) takes the channel scales in closed form
+    (:func:`vfe_nll_profiled`).
 
     References:
       Wang et al. 2008, eqs. (6)–(16); Titsias 2009, eq. (9).
     """
     x = params.x
-    r_y = y * jnp.exp(params.log_w)[None, :]
-    kmm, kmn, tr, s2 = obs_terms(x, params.z_y, params.ky, bias=bias, jitter=jitter)
-    l_y = vfe_nll(kmm, kmn, tr, r_y, s2) - x.shape[0] * jnp.sum(params.log_w)
+    if w_update == "profile":  # W in closed form from the bound's factors; l_y has W's terms
+        kmm, kmn, tr, s2 = obs_terms(x, params.z_y, params.ky, bias=bias, jitter=jitter)
+        cap = 0.5 * (math.log(CHANNEL_PRECISION_MAX) - clamp_log(params.ky, RBF_BOUNDS).log_beta)
+        l_y, log_w = vfe_nll_profiled(kmm, kmn, tr, y, s2, cap), None
+    else:
+        log_w = channel_log_w(params, y, bias=bias, jitter=jitter)  # joint W, the noise floor
+        r_y = y * jnp.exp(log_w)[None, :]
+        kmm, kmn, tr, s2 = obs_terms(x, params.z_y, params.ky, bias=bias, jitter=jitter)
+        l_y = vfe_nll(kmm, kmn, tr, r_y, s2) - x.shape[0] * jnp.sum(log_w)
     x_in, x_out = dynamics_pairs(x, in_idx, order=order, velocity=velocity)
     kmm_x, kmn_x, tr_x, s2_x = dyn_terms(x_in, params.z_x, params.kx, jitter=jitter)
     xs = x[start_idx]
@@ -263,7 +332,9 @@ def sparse_gpdm_objective(
     ly = clamp_log(params.ky, RBF_BOUNDS)
     lx = clamp_log(params.kx, DYN_BOUNDS)
     hyper = ly.log_var + ly.log_gamma + ly.log_beta + jnp.sum(jnp.stack(lx))
-    w2 = jnp.exp(2.0 * params.log_w)
+    if log_w is None:
+        return l_y + lam * l_x + hyper
+    w2 = jnp.exp(2.0 * log_w)
     return l_y + lam * l_x + hyper + jnp.sum(w2) / (2.0 * KAPPA**2)
 
 

@@ -231,10 +231,12 @@ class PreparedTasks:
         """``[T]`` bool: tasks no box can be planned for (no move leaves their start, or
         every box of the target's size a reachable pose enters holds the start): nothing
         for their learners to learn, so :func:`plan` runs the others."""
-        return np.array([_no_move_out(r) for r in self.reach], bool).reshape(-1)
+        return np.array([_no_box_to_plan(r) for r in self.reach], bool).reshape(-1)
 
 
-def _no_move_out(reach: rl.Reach) -> bool:
+def _no_box_to_plan(reach: rl.Reach) -> bool:
+    """The task is unreachable and no box of its target's size can be planned instead (no
+    move leaves the start, or every such box a reachable pose enters holds the start)."""
     return reach.nearest is not None and reach.nearest.box is None
 
 
@@ -454,7 +456,7 @@ def _reaching_worth_it(
     if reward_cfg.unconfident_route != "reach":
         return optimum, opt, scale
     for t, r in enumerate(reach):
-        if opt[t] <= 0 and not _no_move_out(r):  # the optimum never reaches (rewards ≤ 0
+        if opt[t] <= 0 and not _no_box_to_plan(r):  # the optimum never reaches (rewards ≤ 0
             # everywhere but the target), while a route does: the start has a move out
             # the box the learners plan for: the target, or the reachable box in its place
             bonus = rl.reaching_bonus(compiled[t], max(r.planned_moves, 1), learner_cfg.gamma)
@@ -600,7 +602,7 @@ def _outcome(
     ratio, at_optimum = _oracle(path_ret, float(prep.optimal_returns[t]))
     numbers = _path_numbers(t, path, prep, grid)
     worst = numbers.pop("worst")
-    idle = bool(prep.reach) and _no_move_out(prep.reach[t])
+    idle = bool(prep.reach) and _no_box_to_plan(prep.reach[t])
     settled = 0.0 if idle else _settled(idx, batch, prep)
     run = 0 if idle else int(np.shape(batch.steps)[1])
     reached = bool(success[best - idx[0]])
