@@ -87,6 +87,45 @@ def configure() -> None:
     jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 
+#: Share of the kernel's limit on a process's memory mappings (``vm.max_map_count``) at
+#: which :func:`release_compiled_programs` drops JAX's compiled programs (constant).
+MAP_SHARE = 0.5
+
+
+def memory_maps() -> tuple[int, int] | None:
+    """``(mappings this process holds, the kernel's limit vm.max_map_count)``, or ``None``
+    where ``/proc`` does not tell (not Linux)."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as f:
+            limit = int(f.read())
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f), limit
+    except (OSError, ValueError):
+        return None
+
+
+def release_compiled_programs(share: float = MAP_SHARE) -> bool:
+    """Drops JAX's compiled programs (``jax.clear_caches()``) once this process holds more
+    than ``share`` of the kernel's limit on memory mappings; returns whether it did.
+
+    Each CPU executable keeps about six mappings of its own (code, read-only data, data)
+    for as long as JAX's caches hold it. A process that compiles thousands of programs —
+    the test suite, a long notebook, many fits of different shapes — reaches
+    ``vm.max_map_count`` (65 530 by default); the next ``mmap`` then fails and XLA aborts
+    or crashes while compiling or serialising, far from the cause. Programs dropped here
+    compile again on their next call."""
+    maps = memory_maps()
+    if maps is None or maps[0] <= share * maps[1]:
+        return False
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    return True
+
+
 #: ``JAX_PLATFORMS`` names jaxlib knows (a known name whose plugin is missing is named by
 #: JAX itself when the backend starts; see :func:`check_backend`).
 KNOWN_PLATFORMS = ("cpu", "cuda", "gpu", "rocm", "tpu", "metal")

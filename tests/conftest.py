@@ -42,15 +42,17 @@ jax.config.update("jax_enable_x64", True)
 
 import pytest  # noqa: E402
 
-import jaxlrl.compile_cache  # noqa: E402
 from jaxlrl.paths import cmu_dir  # noqa: E402
 
-# In-process CLI runs (``main(["fit", ...])``) compile without JAX's persistent cache: with
-# it switched on in this long-lived process, the full suite aborted (SIGABRT) inside JAX's
-# cache write (``put_executable_and_time``) of a later fit, at the same test on every run;
-# the subset of files involved did not. Cause not found. The cache itself is still tested,
-# in fresh processes (``tests/test_compile_cache.py``, the subprocess CLI tests).
-jaxlrl.compile_cache.enable_compile_cache = lambda: None
+
+@pytest.fixture(autouse=True)
+def _bounded_compiled_programs():
+    """Drops JAX's compiled programs after a test once the process holds half the kernel's
+    limit of memory mappings (:func:`jaxlrl.runtime.release_compiled_programs`): without it
+    the suite's thousands of programs, compiled in one process, reached
+    ``vm.max_map_count`` and XLA aborted or crashed at 79–89 % of the suite."""
+    yield
+    runtime.release_compiled_programs()
 
 
 def pytest_unconfigure(config):
