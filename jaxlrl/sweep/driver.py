@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from jaxlrl import runtime
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.sweep import cells as C
 from jaxlrl.sweep.spec import Cell, SweepSpec
@@ -91,6 +92,7 @@ def _run_in_worker(kind: str, cpus: int, args: tuple, kw: dict, ctx: dict) -> di
     import ray
 
     C.setup_worker(cpus)
+    runtime.release_compiled_programs()  # Ray reuses workers: their programs add up
     ctx = {**ctx, "node": ray.get_runtime_context().get_node_id()}
     fn = {"fit": C.fit_task, "plan": C.plan_task, "slice": C.plan_task, "merge": C.merge_task}
     return fn[kind](*args, ctx=ctx, **kw)
@@ -396,6 +398,7 @@ def run_serial(spec: SweepSpec, out: str | os.PathLike, *, log: Log = _quiet) ->
     ctx = {"session": session, "node": "serial"}
     fits: dict[str, dict] = {}
     for cell in spec.cells:
+        runtime.release_compiled_programs()
         key = cell.fit.key
         if key not in fits:
             fits[key] = C.fit_task(cell.fit, out, ctx)
