@@ -1081,6 +1081,60 @@ def grid_reference() -> str:
     return "\n".join(rows)
 
 
+def _plan_cell(plan: dict) -> str:
+    """One plan of ``confidence_grid.json``: solved count, statuses of (a)-(d), confident share."""
+    st = [t["status"] for t in plan["tasks"]]
+    short = {"solved": "s", "unreachable": "u", "no_confident_route": "n", "not_settled": "x"}
+    return (
+        f"{sum(x == 'solved' for x in st)}/4 ({''.join(short.get(x, '?') for x in st)}), "
+        f"{plan['confident_fraction']:.0%}"
+    )
+
+
+def confidence_grid() -> str:
+    """docs/generality.md: the paper's tasks on the data's grid with the reference on that
+    grid and at the default resolution, from ``confidence_grid.json``."""
+    d = load("confidence_grid")
+    caps = {n: c for n, c in d["captures"].items() if "plans" in c}
+    head = _header(
+        [
+            "capture",
+            "data grid",
+            "60×48",
+            "data grid, reference on it",
+            "data grid, reference at 60×48",
+            "directness (a)-(d), 60×48 → data grid at 60×48",
+        ]
+    )
+    rows = [head]
+    solved = dict.fromkeys(("default", "rule", "rule_reference_60x48"), 0)
+    for n, c in caps.items():
+        pl = c["plans"]
+        for k in solved:
+            solved[k] += sum(t["status"] == "solved" for t in pl[k]["tasks"])
+
+        def direct(plan):
+            return "/".join(
+                "–" if t["directness"] is None else f"{t['directness']:.2f}" for t in plan["tasks"]
+            )
+
+        rows.append(
+            f"| {n} | {'×'.join(map(str, pl['rule']['grid_shape']))} | {_plan_cell(pl['default'])} "
+            f"| {_plan_cell(pl['rule'])} | {_plan_cell(pl['rule_reference_60x48'])} "
+            f"| {direct(pl['default'])} → {direct(pl['rule_reference_60x48'])} |"
+        )
+    return (
+        "\n".join(rows)
+        + f"\n\nThe paper's four boxes as written, the exact optimum (value iteration) after a "
+        f"{d['fit_iters']}-iteration GPDM, per capture: tasks solved of 4 and (a)–(d)'s "
+        "status (s solved, n no confident route, u unreachable, x not settled), and the share "
+        f"of the grid's states that are confident. Solved over the {len(caps)} captures: "
+        f"{solved['default']} on 60×48, {solved['rule']} on the data's grid with the "
+        f"reference on it, {solved['rule_reference_60x48']} on the data's grid with the "
+        "reference at 60×48."
+    )
+
+
 def floor_check() -> str:
     """docs/convergence.md: the per-channel noise floor against the committed fits."""
     d = load("floor_check")
@@ -1270,6 +1324,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "directness": directness,
     "grid_steps": grid_steps,
     "grid_reference": grid_reference,
+    "confidence_grid": confidence_grid,
     "floor_check": floor_check,
 }
 

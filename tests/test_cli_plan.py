@@ -438,3 +438,37 @@ def test_move_limit_default_is_the_configs(tmp_path):
         ["plan", "--model", "m", "--tasks", "t", "--out", "o", "--max-move-step", "none"]
     )
     assert run_config(args, paper_task_file())[0].max_move_step is None
+
+
+def test_plan_confidence_grid_measures_the_reference_on_the_stated_grid(demo_run, tmp_path):
+    """``plan --grid 16 12 --confidence-grid 8 6``: config.json records it, the run's grid
+    (rebuilt from the folder) carries the 8 × 6 grid's reference, and the planned
+    confident region is the 16 × 12 states at or below that reference's bound."""
+    from jaxlrl import pipeline as P
+    from jaxlrl.pipeline.space import confidence_bound, confidence_reference, make_grid
+
+    tasks = tmp_path / "tasks.json"
+    tasks.write_text(
+        json.dumps(
+            {"task": [{"name": "wide", "target": {"min": [9, -100, -100], "max": [100, 100, 100]}}]}
+        )
+    )
+    out = tmp_path / "cg"
+    args = ["plan", "--model", str(demo_run), "--tasks", str(tasks), "--out", str(out)]
+    flags = ["--grid", "16", "12", "--confidence-grid", "8", "6", "--solver", "dp"]
+    assert main([*args, *flags, "--no-animate", "--json"]) == 0
+    cfg = json.loads((out / "config.json").read_text())["config"]
+    assert cfg["grid_shape"] == [16, 12] and cfg["confidence_grid"] == [8, 6]
+    run = P.load_run(out)
+    model, skeleton = run.model, run.dataset.skeleton
+    coarse = make_grid(model, skeleton, shape=(8, 6))
+    assert run.grid.reference is not None and len(run.grid.points) == 16 * 12
+    np.testing.assert_allclose(
+        confidence_reference(run.grid, model.x), confidence_reference(coarse, model.x), rtol=1e-12
+    )
+    bound = confidence_bound(coarse, model.x)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["reach"]["confident_states"] == int(np.sum(np.asarray(run.grid.variance) <= bound))
+    assert (
+        main(["plan", *args[1:5], "--confidence-grid", "8", "1", "--out", str(tmp_path / "x")]) == 2
+    )

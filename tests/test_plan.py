@@ -265,6 +265,10 @@ def test_paper_tasks_and_offset_are_stated():
         ({"seeds": 0}, "seeds"),
         ({"data": "cmu"}, "asf/amc"),
         ({"grid_margin": -1.0}, "grid_margin"),
+        ({"confidence_grid": (60, 1)}, "confidence_grid"),
+        ({"confidence_grid": (60,)}, "confidence_grid"),
+        ({"confidence_grid": (60.0, 48)}, "confidence_grid"),
+        ({"confidence_grid": "60 48"}, "confidence_grid"),
     ],
 )
 def test_config_validation(kw, field):
@@ -281,6 +285,10 @@ def test_config_json_round_trip():
     assert cfg.learner == rl.LearnerConfig(**want)
     assert cfg.reward == rl.RewardConfig(**PLAN_REWARD_DEFAULTS)
     assert P.PlanConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert cfg.confidence_grid is None  # the default: the reference on the planning grid
+    ref = P.PlanConfig(grid_shape=(90, 72), confidence_grid=[60, 48])
+    assert ref.confidence_grid == (60, 48) and ref.to_dict()["confidence_grid"] == [60, 48]
+    assert P.PlanConfig.from_dict(json.loads(json.dumps(ref.to_dict()))) == ref
     with pytest.raises(JaxlrlError, match="seedz"):
         P.PlanConfig.from_dict({"seedz": 3})
     with pytest.raises(JaxlrlError, match="episodez") as err:
@@ -312,6 +320,7 @@ def test_config_of_an_older_run_still_loads():
     cfg = P.PlanConfig.from_dict(old)
     assert cfg.learner == learner_config({"episodes": 40}) and cfg.learner.impl == "sparse"
     assert cfg.reward == reward_config({})  # overrides of the planner's current defaults
+    assert cfg.confidence_grid is None  # no key: the reference on the planning grid
 
 
 def test_config_line_cost_round_trip_and_older_full_reward():

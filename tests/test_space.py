@@ -9,7 +9,13 @@ from jaxlrl import motion, rl
 from jaxlrl.errors import JaxlrlError
 from jaxlrl.latent import FitConfig, fit, grid_points, predict
 from jaxlrl.latent.synthetic import cycles_dataset
-from jaxlrl.pipeline.space import grid_state, make_grid, variance_grid
+from jaxlrl.pipeline.space import (
+    confidence_bound,
+    confidence_reference,
+    grid_state,
+    make_grid,
+    variance_grid,
+)
 
 
 def test_grid_requires_two_dims():
@@ -42,3 +48,32 @@ def test_make_grid_on_punching_data():
     d = np.sum((np.asarray(g.points) - p) ** 2, -1)
     assert grid_state(g, p) == int(np.argmin(d))
     assert grid_state(g, p) == rl.nearest_state(rl.mdp_from_latent_grid(g), p)
+
+
+def test_confidence_reference_at_a_stated_resolution_on_any_grid():
+    ds = motion.make_punching_dataset(0, n_variations=2, n_frames=20)
+    m, _ = fit(ds.Y, ds.seq_starts, FitConfig(model="gpdm", iters=30))
+    coarse = make_grid(m, ds.skeleton, shape=(12, 10))
+    fine = make_grid(m, ds.skeleton, shape=(36, 30))
+    assert coarse.reference is None and fine.reference is None
+    # the same shape stated: the grid's own reference, bit for bit
+    same = make_grid(m, ds.skeleton, shape=(12, 10), reference_shape=(12, 10))
+    assert same.reference is None
+    own = confidence_reference(coarse, m.x)
+    np.testing.assert_array_equal(confidence_reference(same, m.x), own)
+    # its definition: each training latent's nearest grid state's variance, sorted
+    pts, var = np.asarray(coarse.points), np.asarray(coarse.variance)
+    nearest = np.argmin(((np.asarray(m.x)[:, None] - pts[None]) ** 2).sum(-1), axis=1)
+    np.testing.assert_array_equal(own, np.sort(var[nearest]))
+    # on the fine grid, stated at 12 x 10: the coarse grid's reference and bound
+    fixed = make_grid(m, ds.skeleton, shape=(36, 30), reference_shape=(12, 10))
+    np.testing.assert_allclose(confidence_reference(fixed, m.x), own, rtol=1e-12)
+    assert confidence_bound(fixed, m.x) == pytest.approx(confidence_bound(coarse, m.x))
+    np.testing.assert_array_equal(np.asarray(fixed.variance), np.asarray(fine.variance))
+    # measured on the fine grid itself, the reference tightens (nearer states, lower variance)
+    assert confidence_bound(fine, m.x) < confidence_bound(coarse, m.x)
+    with pytest.raises(JaxlrlError) as err:
+        confidence_reference(fixed, np.asarray(m.x)[:-1])
+    assert err.value.field == "latents"
+    with pytest.raises(JaxlrlError, match="grid shape"):
+        make_grid(m, ds.skeleton, shape=(36, 30), reference_shape=(1, 10))

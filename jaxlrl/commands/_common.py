@@ -66,6 +66,7 @@ CONFIG_FLAGS = {
     "fit_iters": "--fit-iters",
     "data_variations": "--variations",
     "grid_shape": "--grid",
+    "confidence_grid": "--confidence-grid",
     "max_move_step": "--max-move-step",
     "move_limit_rule": "--move-limit-rule",
     "learner": "--episodes",

@@ -49,14 +49,7 @@ def add_parser(subparsers) -> None:
         help="a fixed budget of this many episodes per learner (the paper's 200; default: "
         "adaptive, learning until 95%% of each task's learners have settled, at most 1000)",
     )
-    p.add_argument(
-        "--grid",
-        type=int,
-        nargs=2,
-        default=None,
-        metavar=("NX", "NY"),
-        help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE),
-    )
+    _add_grid_flags(p)
     add_move_limit_flag(p)
     p.add_argument(
         "--solver",
@@ -70,6 +63,28 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _add_grid_flags(p: argparse.ArgumentParser) -> None:
+    """``--grid`` and ``--confidence-grid``."""
+    p.add_argument(
+        "--grid",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("NX", "NY"),
+        help="latent grid size (default {} {})".format(*DEFAULT_GRID_SHAPE),
+    )
+    p.add_argument(
+        "--confidence-grid",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("NX", "NY"),
+        help="measure the confidence reference on a grid of this size over the same box, "
+        "whatever --grid plans on (default: on the planning grid itself; e.g. {} {} keeps "
+        "the default grid's confident region on a finer grid)".format(*DEFAULT_GRID_SHAPE),
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from jaxlrl import pipeline
 
@@ -77,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
     options = {"seeds": args.seeds, "solver": args.solver}
     if args.grid is not None:
         options["grid_shape"] = tuple(args.grid)
+    if args.confidence_grid is not None:
+        options["confidence_grid"] = tuple(args.confidence_grid)
     if args.fit_iters is not None:
         options["fit_iters"] = args.fit_iters
     cfg, task_file = run_config(args, task_file, **options)

@@ -241,6 +241,7 @@ _SCHEMA: dict[str, tuple[tuple[type, ...], bool, bool]] = {
     "fit_seed": ((Integral,), False, False),
     "grid_shape": ((list, tuple), False, False),
     "grid_margin": ((Real,), False, False),
+    "confidence_grid": ((list, tuple), True, False),
     "max_move_step": ((Real,), True, False),
     "move_limit_rule": ((str,), False, False),
     "seeds": ((Integral,), False, True),
@@ -270,6 +271,14 @@ def _check_schema(values: dict) -> None:
     g = values["grid_shape"]
     if len(g) != 2 or not all(isinstance(n, Integral) and not isinstance(n, bool) for n in g):
         raise JaxlrlError(f"expected two integer grid sizes, got {g!r:.80}", field="grid_shape")
+    c = values["confidence_grid"]
+    if c is not None and (
+        len(c) != 2
+        or not all(isinstance(n, Integral) and not isinstance(n, bool) and n >= 2 for n in c)
+    ):
+        raise JaxlrlError(
+            f"expected two integer grid sizes >= 2 or none, got {c!r:.80}", field="confidence_grid"
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -289,6 +298,10 @@ class PlanConfig:
       fit_seed: fit seed (restarts, initial noise).
       grid_shape: (nx, ny) grid over the latent bounding box.
       grid_margin: fraction of the bounding box added on each side.
+      confidence_grid: (nx, ny) of the grid over the same box the confidence reference is
+        measured on (:func:`~jaxlrl.pipeline.space.confidence_reference`), whatever grid is
+        planned on; ``None`` (the default, what ``config.json`` files without the key mean):
+        the planning grid itself.
       max_move_step: largest pose change of one grid move in the data's median frame steps
         (RMS joint displacement between the two grid poses); a longer move is a stay, like a
         move off the grid. ``None``: no limit (what ``config.json`` files of older runs mean).
@@ -315,6 +328,7 @@ class PlanConfig:
     fit_seed: int = 0
     grid_shape: tuple[int, int] = DEFAULT_GRID_SHAPE
     grid_margin: float = DEFAULT_GRID_MARGIN
+    confidence_grid: tuple[int, int] | None = None
     max_move_step: float | None = DEFAULT_MAX_MOVE_STEP
     move_limit_rule: str = DEFAULT_MOVE_LIMIT_RULE
     seeds: int = DEFAULT_SEEDS
@@ -329,6 +343,8 @@ class PlanConfig:
         self._check()
         object.__setattr__(self, "amc", tuple(str(a) for a in self.amc))
         object.__setattr__(self, "grid_shape", tuple(int(n) for n in self.grid_shape))
+        if self.confidence_grid is not None:
+            object.__setattr__(self, "confidence_grid", tuple(int(n) for n in self.confidence_grid))
         if isinstance(self.learner, dict):
             object.__setattr__(self, "learner", learner_config(self.learner))
         if isinstance(self.reward, dict):
@@ -403,6 +419,8 @@ class PlanConfig:
         if isinstance(self.data, DataSource):
             d["data"] = self.data.to_dict()
         d["grid_shape"] = list(self.grid_shape)
+        if self.confidence_grid is not None:
+            d["confidence_grid"] = list(self.confidence_grid)
         d["learner"] = self.learner.to_dict()
         d["reward"] = self.reward.to_dict()
         return d
@@ -424,6 +442,7 @@ class PlanConfig:
         d = dict(d)
         d.setdefault("max_move_step", None)  # older runs planned without a move limit
         d.setdefault("move_limit_rule", "fixed")  # or with the limit as given
+        d.setdefault("confidence_grid", None)  # the reference on the planning grid
         reward = d.get("reward")
         full = {f.name for f in dataclasses.fields(RewardConfig)} - {"line_cost"}
         if isinstance(reward, dict) and full <= set(reward) and "line_cost" not in reward:

@@ -53,6 +53,9 @@ class LatentGrid(NamedTuple):
     variance: jax.Array  # [S]
     joints: jax.Array  # [S, J, 3] FK joint positions
     fist: jax.Array  # [S, 3] effector position
+    #: ``[N]`` the confidence reference measured at another resolution
+    #: (:func:`make_grid`'s ``reference_shape``); ``None``: at this grid's own states
+    reference: np.ndarray | None = None
 
 
 def _check_grid(model: LatentModel, shape, margin) -> None:
@@ -74,6 +77,7 @@ def make_grid(
     shape: tuple[int, int] = DEFAULT_GRID_SHAPE,
     margin: float = DEFAULT_GRID_MARGIN,
     effector: str = "left_fist",
+    reference_shape: tuple[int, int] | None = None,
 ) -> LatentGrid:
     """Predictions and forward kinematics on a latent grid.
 
@@ -83,15 +87,24 @@ def make_grid(
       shape: ``(nx, ny)`` grid points per axis (``S = nx * ny``).
       margin: grid extends past the latent bounding box by this fraction per side.
       effector: joint whose position is ``fist``.
+      reference_shape: ``(nx, ny)`` of the grid (same box and margin) the confidence
+        reference is measured on (:func:`confidence_reference`); ``None`` or ``shape``:
+        this grid itself.
 
     Returns:
       :class:`LatentGrid` (``points [S, 2]``, ``mean_pose [S, D]``, ``variance [S]``,
-      ``joints [S, J, 3]``, ``fist [S, 3]``).
+      ``joints [S, J, 3]``, ``fist [S, 3]``, ``reference``).
 
     Raises:
       JaxlrlError: ``Q != 2``, a grid size below 2 or a negative margin.
     """
     _check_grid(model, shape, margin)
+    reference = None
+    if reference_shape is not None and tuple(reference_shape) != tuple(shape):
+        _check_grid(model, reference_shape, margin)
+        _, _, ref_pts = grid_points(np.asarray(model.x), shape=reference_shape, margin=margin)
+        _, ref_var = predict(model, jnp.asarray(ref_pts, model.arrays.x.dtype))
+        reference = _nearest_variance(ref_pts, np.asarray(ref_var), model.x)
     gx, gy, pts = grid_points(np.asarray(model.x), shape=shape, margin=margin)
     points = jnp.asarray(pts, model.arrays.x.dtype)
     mean, var = predict(model, points)
@@ -104,12 +117,20 @@ def make_grid(
         variance=var,
         joints=joints,
         fist=fist,
+        reference=reference,
     )
 
 
 def build_grid(model: LatentModel, dataset: Dataset, cfg: PlanConfig) -> LatentGrid:
-    """The grid of a run (``cfg.grid_shape``, ``cfg.grid_margin``) on ``dataset``'s skeleton."""
-    return make_grid(model, dataset.skeleton, shape=cfg.grid_shape, margin=cfg.grid_margin)
+    """The grid of a run (``cfg.grid_shape``, ``cfg.grid_margin``, the confidence reference
+    at ``cfg.confidence_grid``) on ``dataset``'s skeleton."""
+    return make_grid(
+        model,
+        dataset.skeleton,
+        shape=cfg.grid_shape,
+        margin=cfg.grid_margin,
+        reference_shape=cfg.confidence_grid,
+    )
 
 
 def variance_grid(
@@ -147,8 +168,15 @@ def confidence_reference(grid: LatentGrid, latents: jax.typing.ArrayLike) -> np.
     passes through is as confident as the data, and the confident region follows the
     training sequences.
 
+    A grid made with a ``reference_shape`` (:func:`make_grid`) carries the reference of
+    that resolution instead (``grid.reference``, of its model's training latents): a finer
+    grid's nearest states lie closer to the data, where the variance is lower, so a
+    reference taken on the planning grid itself tightens as the grid is refined
+    (``docs/generality.md``).
+
     Raises:
-      JaxlrlError: ``latents`` is not ``[N, 2]`` finite numbers with ``N >= 1``.
+      JaxlrlError: ``latents`` is not ``[N, 2]`` finite numbers with ``N >= 1``, or not as
+        many as the grid's own reference holds.
     """
     x = np.asarray(latents, dtype=np.float64)
     pts = np.asarray(grid.points, dtype=np.float64)
@@ -157,12 +185,26 @@ def confidence_reference(grid: LatentGrid, latents: jax.typing.ArrayLike) -> np.
             f"expected finite training latents [N, >= {pts.shape[1]}], got shape {x.shape}",
             field="latents",
         )
-    x = x[:, : pts.shape[1]]
+    if grid.reference is None:
+        return _nearest_variance(pts, np.asarray(grid.variance), x)
+    if len(grid.reference) != x.shape[0]:
+        raise JaxlrlError(
+            f"this grid's confidence reference holds {len(grid.reference)} training latents, "
+            f"got {x.shape[0]}",
+            field="latents",
+        )
+    return np.asarray(grid.reference, np.float64)
+
+
+def _nearest_variance(pts, variance, latents) -> np.ndarray:
+    """``[N]`` sorted: the variance of each training latent's nearest point of ``pts``."""
+    pts = np.asarray(pts, np.float64)
+    x = np.asarray(latents, np.float64)[:, : pts.shape[1]]
     nearest = np.empty(x.shape[0], np.int64)
     for i in range(0, x.shape[0], 1024):  # [1024, S] distances at a time
         d = ((x[i : i + 1024, None, :] - pts[None]) ** 2).sum(-1)
         nearest[i : i + 1024] = d.argmin(axis=1)
-    return np.sort(np.asarray(grid.variance, np.float64)[nearest])
+    return np.sort(np.asarray(variance, np.float64)[nearest])
 
 
 def confidence_bound(grid: LatentGrid, latents: jax.typing.ArrayLike) -> float:
